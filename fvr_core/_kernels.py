@@ -1,0 +1,119 @@
+"""Numba kernels for the hot loops: filling the padded basis volumes and gathering slices from the spectra.
+
+Private: callers validate their arguments (see ``renderer.py``). Spectra are laid out as (X, Y, Z, M)
+complex64, so one kernel tap reads the M values of all spectra from one or two cache lines.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+_cache: dict[int, object] = {}
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True)
+def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
+                       corr_i, corr_j, corr_k, centre):  # pragma: no cover - compiled
+    """out[(i - c_i) % Pi, (j - c_j) % Pj, (k - c_k) % Pk, m] = x(v) c_m(v) / (corr_i corr_j corr_k).
+
+    Only index slabs i0 <= i < i1 are filled (for progress and cancellation); lut is (n_grid, M) complex64.
+    """
+    ni, nj, nk = data.shape
+    pi_, pj, pk, m_count = out.shape
+    n_grid = lut.shape[0]
+    for i in nb.prange(i0, i1):
+        oi = (i - centre[0]) % pi_
+        ci = corr_i[i]
+        for j in range(nj):
+            oj = (j - centre[1]) % pj
+            cij = ci * corr_j[j]
+            for k in range(nk):
+                v = np.float64(data[i, j, k])
+                x = v - floor
+                ok = (k - centre[2]) % pk
+                if x <= 0.0:
+                    for m in range(m_count):
+                        out[oi, oj, ok, m] = 0.0
+                    continue
+                pos = (v - grid_start) * grid_inv_step
+                if pos < 0.0:
+                    pos = 0.0
+                idx = int(pos)
+                if idx > n_grid - 2:
+                    idx = n_grid - 2
+                f = pos - idx
+                if f > 1.0:
+                    f = 1.0
+                s = x * cij * corr_k[k]
+                a = s * (1.0 - f)
+                b = s * f
+                for m in range(m_count):
+                    out[oi, oj, ok, m] = a * lut[idx, m] + b * lut[idx + 1, m]
+
+
+def gather_kernel(width: int):
+    """The slice-gather kernel specialised (unrolled) for an ES kernel of ``width`` taps per axis."""
+    if width in _cache:
+        return _cache[width]
+    w = int(width)
+    half = w / 2.0
+
+    @nb.njit(parallel=True, fastmath=True, cache=True)
+    def gather(spec, coords, factors, beta, out):  # pragma: no cover - compiled
+        """out[m, p] = factors[p] * sum_taps phi * spec[tap, m] at grid coordinates coords[p] (3 floats)."""
+        px, py, pz, m_count = spec.shape
+        n = coords.shape[0]
+        inv_half = 1.0 / half
+        n_chunks = (n + 255) // 256
+        for c in nb.prange(n_chunks):
+            wx = np.empty(w)
+            wy = np.empty(w)
+            wz = np.empty(w)
+            acc = np.empty(m_count, dtype=np.complex64)
+            for p in range(c * 256, min(n, (c + 1) * 256)):
+                gx = coords[p, 0]
+                gy = coords[p, 1]
+                gz = coords[p, 2]
+                lx = int(math.floor(gx - half)) + 1
+                ly = int(math.floor(gy - half)) + 1
+                lz = int(math.floor(gz - half)) + 1
+                for t in range(w):
+                    z = (gx - (lx + t)) * inv_half
+                    wx[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
+                    z = (gy - (ly + t)) * inv_half
+                    wy[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
+                    z = (gz - (lz + t)) * inv_half
+                    wz[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
+                for m in range(m_count):
+                    acc[m] = 0.0
+                for a in range(w):
+                    ix = (lx + a) % px
+                    for b in range(w):
+                        iy = (ly + b) % py
+                        wab = wx[a] * wy[b]
+                        for cc in range(w):
+                            iz = (lz + cc) % pz
+                            wt = np.float32(wab * wz[cc])
+                            for m in range(m_count):
+                                acc[m] += wt * spec[ix, iy, iz, m]
+                f = factors[p]
+                for m in range(m_count):
+                    out[m, p] = acc[m] * f
+    _cache[width] = gather
+    return gather
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True)
+def weighted_sum(images, gamma, out):  # pragma: no cover - compiled
+    """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32)."""
+    m_count, nr, nc = images.shape
+    for r in nb.prange(nr):
+        for c in range(nc):
+            s = 0.0
+            for m in range(m_count):
+                z = images[m, r, c]
+                s += gamma[m].real * z.real - gamma[m].imag * z.imag
+            out[r, c] = s

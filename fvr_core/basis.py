@@ -1,0 +1,246 @@
+"""Value bases: functions of the voxel value over which the transfer function is expanded.
+
+Every basis provides M complex value functions c_m(v) on a uniform value grid. Basis volume m is
+``x(v) * c_m(v)`` with ``x(v) = max(v - floor, 0)``; two real functions are packed into each complex one
+(real and imaginary part), so M complex spectra hold 2M real basis volumes. A transfer function w becomes M
+complex coefficients gamma_m, and the image is ``Re(sum_m gamma_m P_m)`` with P_m the projection of basis
+volume m. The effective (truncated) weight that the coefficients give is ``w_t(v) = Re(sum_m gamma_m c_m(v))``.
+
+Bases:
+
+* ``fourier`` -- the paper's Fourier series in the value, with values mapped to u in [0, 1/2] and the sign
+  fixed (FOURIER_TF.md section 2): c_k = exp(2 pi i k u), k = 0..t, so M = t + 1. The free half-period
+  [1/2, 1) returns to w(floor) by a raised cosine, leaving tau as the only sharp edge.
+* ``svd`` -- data-adaptive: the top right singular vectors of the histogram-weighted threshold matrix
+  M[tau, v] = H(v - tau) x(v) sqrt(h(v)) (FOURIER_TF.md section 6), 2M real functions packed in pairs;
+  coefficients are the histogram-weighted least-squares fit.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from .transfer import TransferFunction
+
+__all__ = ["ValueGrid", "ValueBasis", "FourierBasis", "SVDBasis", "BASES", "make_basis", "histogram"]
+
+#: integer data with at most this many distinct values gets an exact grid (one node per integer value)
+_MAX_EXACT_INTEGER_RANGE = 8192
+_FLOAT_GRID_SIZE = 4096
+
+
+@dataclass(frozen=True)
+class ValueGrid:
+    """A uniform grid of values ``start + step * arange(n)`` covering the data range.
+
+    For integer data with a small range the nodes are the integers themselves, so evaluating a value
+    function at a voxel is exact; otherwise voxels interpolate linearly between nodes.
+    """
+
+    start: float
+    step: float
+    n: int
+
+    @classmethod
+    def for_data(cls, data: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> "ValueGrid":
+        vmin = float(np.min(data)) if vmin is None else float(vmin)
+        vmax = float(np.max(data)) if vmax is None else float(vmax)
+        if data.dtype.kind in "iu" and vmax - vmin <= _MAX_EXACT_INTEGER_RANGE:
+            return cls(vmin, 1.0, int(vmax - vmin) + 2)  # one spare node so idx + 1 is always valid
+        step = (vmax - vmin) / (_FLOAT_GRID_SIZE - 2) if vmax > vmin else 1.0
+        return cls(vmin, step, _FLOAT_GRID_SIZE)
+
+    @property
+    def values(self) -> np.ndarray:
+        return self.start + self.step * np.arange(self.n)
+
+    def position(self, v: np.ndarray) -> np.ndarray:
+        """Fractional grid position of values (clipped to the grid)."""
+        return np.clip((np.asarray(v, dtype=float) - self.start) / self.step, 0.0, self.n - 1.000001)
+
+    def interpolate(self, table: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Linear interpolation of ``table`` (n, ...) at values ``v``: the same rule the preprocessing uses."""
+        pos = self.position(v)
+        idx = np.floor(pos).astype(np.int64)
+        f = (pos - idx).reshape(pos.shape + (1,) * (table.ndim - 1))
+        return table[idx] * (1.0 - f) + table[idx + 1] * f
+
+
+def histogram(data: np.ndarray, grid: ValueGrid) -> np.ndarray:
+    """Voxel counts per grid node (values split linearly between the two nearest nodes)."""
+    pos = grid.position(data.ravel())
+    idx = np.floor(pos).astype(np.int64)
+    f = pos - idx
+    h = np.bincount(idx, weights=1.0 - f, minlength=grid.n)
+    h += np.bincount(idx + 1, weights=f, minlength=grid.n + 1)[: grid.n]
+    return h[: grid.n]
+
+
+class ValueBasis(ABC):
+    """M complex value functions on a value grid, and the projection of transfer functions onto them."""
+
+    name: str = ""
+
+    def __init__(self, grid: ValueGrid, floor: float) -> None:
+        self.grid = grid
+        self.floor = float(floor)
+        self._x = np.maximum(grid.values - self.floor, 0.0)
+
+    @property
+    @abstractmethod
+    def functions(self) -> np.ndarray:
+        """(n_grid, M) complex128: c_m(v) at the grid nodes."""
+
+    @property
+    def n_spectra(self) -> int:
+        """M, the number of complex spectra (memory unit)."""
+        return int(self.functions.shape[1])
+
+    @abstractmethod
+    def coefficients(self, tf: TransferFunction) -> np.ndarray:
+        """(M,) complex128 gamma_m such that w(v) ~ Re(sum_m gamma_m c_m(v))."""
+
+    def effective_weight(self, coeffs: np.ndarray) -> np.ndarray:
+        """(n_grid,) float64: the truncated weight w_t(v) at the grid nodes for these coefficients."""
+        return np.real(self.functions @ np.asarray(coeffs))
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.n_spectra} complex spectra)"
+
+
+class FourierBasis(ValueBasis):
+    """The paper's Fourier series in the value (sign fixed, smooth return on the free half-period).
+
+    Parameters
+    ----------
+    grid : ValueGrid
+    floor : float
+        Value mapped to u = 0.
+    t : int
+        Highest harmonic; M = t + 1 complex spectra.
+    vmax : float, optional
+        Value mapped to u = 1/2 (higher values are clipped to 1/2). Default: the grid's maximum (the paper).
+    """
+
+    name = "fourier"
+
+    def __init__(self, grid: ValueGrid, floor: float, t: int = 8, vmax: float | None = None) -> None:
+        super().__init__(grid, floor)
+        if t < 0:
+            raise ValueError(f"the number of Fourier terms t must be >= 0, got {t}")
+        self.t = int(t)
+        top = grid.values[-1] if vmax is None else float(vmax)
+        if top <= self.floor:
+            raise ValueError(f"the mapped range is empty: vmax {top} <= floor {self.floor}")
+        self.vmax = float(top)
+        u = self._u(grid.values)
+        k = np.arange(self.t + 1)
+        self._functions = np.exp(2j * np.pi * u[:, None] * k[None, :])
+        # fine grid on the period [0, 1) for the coefficient integrals
+        self._ns = 16384
+        self._s = (np.arange(self._ns) + 0.5) / self._ns
+
+    def _u(self, v: np.ndarray) -> np.ndarray:
+        return 0.5 * np.clip((np.asarray(v, dtype=float) - self.floor) / (self.vmax - self.floor), 0.0, 1.0)
+
+    @property
+    def functions(self) -> np.ndarray:
+        return self._functions
+
+    def coefficients(self, tf: TransferFunction) -> np.ndarray:
+        s = self._s
+        inside = s <= 0.5
+        wt = np.empty_like(s)
+        wt[inside] = tf.weight(self.floor + (s[inside] / 0.5) * (self.vmax - self.floor))
+        # raised-cosine return from w(vmax) at s = 1/2 to w(floor) at s = 1 (== s = 0)
+        w_top = float(tf.weight(np.array([self.vmax]))[0])
+        w_bot = float(tf.weight(np.array([self.floor]))[0])
+        z = (s[~inside] - 0.5) / 0.5
+        wt[~inside] = w_top + (w_bot - w_top) * (0.5 - 0.5 * np.cos(np.pi * z))
+        k = np.arange(self.t + 1)
+        wk = (wt[None, :] * np.exp(-2j * np.pi * k[:, None] * s[None, :])).mean(axis=1)
+        gamma = 2.0 * wk
+        gamma[0] = wk[0]
+        return gamma
+
+    def describe(self) -> str:
+        return f"fourier t={self.t} ({self.n_spectra} complex spectra)"
+
+
+class SVDBasis(ValueBasis):
+    """Histogram-weighted SVD basis of the threshold family (FOURIER_TF.md section 6).
+
+    Parameters
+    ----------
+    grid : ValueGrid
+    floor : float
+    hist : (n_grid,) ndarray
+        Voxel counts per grid node (see :func:`histogram`).
+    n_spectra : int
+        M complex spectra, i.e. 2M real value functions.
+    n_thresholds : int, optional
+        Thresholds sampled across the value range to build the matrix.
+    """
+
+    name = "svd"
+
+    def __init__(self, grid: ValueGrid, floor: float, hist: np.ndarray, n_spectra: int = 9,
+                 n_thresholds: int = 768) -> None:
+        super().__init__(grid, floor)
+        if n_spectra < 1:
+            raise ValueError(f"n_spectra must be >= 1, got {n_spectra}")
+        hist = np.asarray(hist, dtype=float)
+        if hist.shape != (grid.n,):
+            raise ValueError(f"`hist` must have one count per grid node ({grid.n}), got {hist.shape}")
+        v = grid.values
+        x = self._x
+        # a small floor on the histogram keeps the functions defined (and bounded) where no voxel lies
+        h = hist + 1e-4 * max(hist.sum(), 1.0) / grid.n
+        self._sqrt_w = x * np.sqrt(h)  # x sqrt(h): the least-squares metric
+        lo = max(self.floor, v[0])
+        taus = np.linspace(lo, v[-1], n_thresholds)
+        mat = (v[None, :] >= taus[:, None]) * self._sqrt_w[None, :]
+        r = 2 * n_spectra
+        _, sv, vt = np.linalg.svd(mat, full_matrices=False)
+        psi = vt[:r].T  # (n_grid, r) orthonormal columns
+        if psi.shape[1] < r:
+            psi = np.pad(psi, ((0, 0), (0, r - psi.shape[1])))
+        self._psi = psi
+        safe = np.where(self._sqrt_w > 0, self._sqrt_w, np.inf)
+        real = psi / safe[:, None]  # b_j(v); 0 at and below the floor (where x = 0)
+        # scale each function to unit max so spectra share a dynamic range
+        scale = np.maximum(np.abs(real).max(axis=0), 1e-300)
+        self._real = real / scale
+        self._scale = scale
+        self._functions = self._real[:, 0::2] + 1j * self._real[:, 1::2]
+        self.singular_values = sv[:r]
+
+    @property
+    def functions(self) -> np.ndarray:
+        return self._functions
+
+    def coefficients(self, tf: TransferFunction) -> np.ndarray:
+        a = self._psi.T @ (self._sqrt_w * tf.weight(self.grid.values))  # coefficients of psi / sqrt_w
+        a = a * self._scale  # of the scaled functions
+        return a[0::2] - 1j * a[1::2]
+
+    def describe(self) -> str:
+        return f"svd ({2 * self.n_spectra} real functions in {self.n_spectra} complex spectra)"
+
+
+BASES = ("svd", "fourier")
+
+
+def make_basis(name: str, data: np.ndarray, floor: float, n_spectra: int = 9,
+               grid: ValueGrid | None = None, hist: np.ndarray | None = None) -> ValueBasis:
+    """Build a basis by name with ``n_spectra`` complex spectra (the Fourier basis gets t = n_spectra - 1)."""
+    grid = ValueGrid.for_data(data) if grid is None else grid
+    if name == "fourier":
+        return FourierBasis(grid, floor, t=n_spectra - 1)
+    if name == "svd":
+        return SVDBasis(grid, floor, histogram(data, grid) if hist is None else hist, n_spectra)
+    raise ValueError(f"unknown basis {name!r}; choose one of {', '.join(BASES)}")

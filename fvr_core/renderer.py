@@ -1,0 +1,465 @@
+"""FourierRenderer: pre-transformed basis spectra (built once) and cheap per-view / per-threshold rendering.
+
+How a frame is computed (FOURIER_TF.md sections 2-4):
+
+1. Preprocessing (once): for each complex basis function c_m, the basis volume x(v) c_m(v) is divided by the
+   ES kernel's transform per axis (separable pre-compensation), placed centred in a zero-padded grid
+   (oversampling ``sigma``), and 3-D FFT'd by pyFFTW on all cores. The M spectra live interleaved in one
+   (Px, Py, Pz, M) complex64 array, so a kernel tap reads all M values at once.
+2. New view: the spectra are sampled on the central slice perpendicular to the view (a type-2 NUFFT
+   interpolation with the ES kernel), phase-shifted to the image centre, and inverse 2-D FFT'd: this gives
+   the M complex images P_m of the view, which are kept.
+3. Transfer-function change: the coefficients gamma_m of the new w are computed (a few hundred
+   multiply-adds) and the image is ``Re(sum_m gamma_m P_m)``: no slicing and no FFT.
+
+Image values are line integrals of the classified volume (value - floor) * w(value) with path length in mm.
+The image plane passes through ``centre`` (default: the volume centre); pixel (r, c) lies at
+``centre + (c - (cols - 1) / 2) * pixel_size * right + (r - (rows - 1) / 2) * pixel_size * down``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pyfftw
+
+from . import _kernels
+from ._es import es_beta, es_transform
+from ._fftsize import next_fast_even_size, next_fast_size
+from .basis import BASES, ValueBasis, ValueGrid, histogram, make_basis
+from .estimate import ErrorEstimator
+from .transfer import TransferFunction, default_floor, paper_bound
+from .views import check_rotation
+from .volume import Volume
+
+__all__ = [
+    "FourierRenderer",
+    "Frame",
+    "ImageGeometry",
+    "RenderRequest",
+    "QUALITIES",
+    "PreprocessCancelled",
+    "NotEnoughMemoryError",
+    "memory_estimate",
+    "render_volume",
+]
+
+#: Quality presets: ``preview`` renders half the image size (4x fewer slice samples) for interaction;
+#: ``final`` renders the full size. Both use the kernel the spectra were pre-compensated for.
+QUALITIES = {"preview": 0.5, "final": 1.0}
+
+DEFAULT_SIGMA = 1.3
+DEFAULT_WIDTH = 6
+DEFAULT_IMAGE_SIZE = 256
+
+_request_ids = itertools.count(1)
+_kernel_lock = threading.Lock()  # numba's workqueue threading layer must not be entered concurrently
+
+
+class PreprocessCancelled(Exception):
+    """Raised inside preprocessing when the ``cancel`` callback returned True."""
+
+
+class NotEnoughMemoryError(RuntimeError):
+    """The spectra would not fit in the memory available; the message says how much and what to change."""
+
+
+@dataclass(frozen=True)
+class RenderRequest:
+    """Everything needed to draw one frame; ``id`` comes from a process-wide counter."""
+
+    rotation: np.ndarray
+    transfer: TransferFunction
+    quality: str = "final"
+    image_size: int | None = None
+    id: int = field(default_factory=lambda: next(_request_ids))
+
+
+@dataclass(frozen=True)
+class ImageGeometry:
+    """Where an image lies in world (LPS, mm) coordinates.
+
+    ``rotation`` columns: world directions of the image's right, down and the viewing direction.
+    """
+
+    rotation: np.ndarray
+    centre: np.ndarray
+    pixel_size: float
+    shape: tuple[int, int]  # (rows, cols)
+
+    @property
+    def right(self) -> np.ndarray:
+        return self.rotation[:, 0]
+
+    @property
+    def down(self) -> np.ndarray:
+        return self.rotation[:, 1]
+
+    @property
+    def view_direction(self) -> np.ndarray:
+        return self.rotation[:, 2]
+
+    @property
+    def pixel00(self) -> np.ndarray:
+        """World position of the centre of pixel [0, 0]."""
+        rows, cols = self.shape
+        return (self.centre - (cols - 1) / 2.0 * self.pixel_size * self.right
+                - (rows - 1) / 2.0 * self.pixel_size * self.down)
+
+    def world_of_pixel(self, row: float, col: float) -> np.ndarray:
+        """World position (on the image plane) of a pixel position."""
+        return self.pixel00 + col * self.pixel_size * self.right + row * self.pixel_size * self.down
+
+    def to_dict(self) -> dict:
+        return {
+            "pixel00_world_mm": self.pixel00.tolist(),
+            "row_step_world_mm": (self.pixel_size * self.right).tolist(),
+            "column_step_world_mm": (self.pixel_size * self.down).tolist(),
+            "view_direction": self.view_direction.tolist(),
+            "pixel_size_mm": self.pixel_size,
+            "shape_rows_cols": list(self.shape),
+            "world_frame": "LPS",
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """A rendered image and what it shows. ``image`` is (rows, cols) float32 line integrals (value x mm)."""
+
+    image: np.ndarray
+    geometry: ImageGeometry
+    transfer: TransferFunction
+    quality: str
+    coefficients: np.ndarray
+    timings: dict
+    request_id: int | None = None
+    resliced: bool = True
+
+
+def _available_bytes() -> int:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 8 << 30
+
+
+def padded_shape(shape: tuple[int, int, int], sigma: float) -> tuple[int, int, int]:
+    """Zero-padded grid for oversampling ``sigma``: FFT-friendly sizes >= sigma * n per axis."""
+    return tuple(next_fast_size(int(np.ceil(sigma * n))) for n in shape)  # type: ignore[return-value]
+
+
+def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA) -> int:
+    """Bytes the spectra of a volume of ``shape`` need: (sigma N)^3 x M complex64 values."""
+    p = padded_shape(shape, sigma)
+    return int(np.prod(p, dtype=np.int64)) * n_spectra * 8
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.1f} GiB"
+
+
+class FourierRenderer:
+    """Pre-transformed spectra of one volume and the per-view renderer (prepare once, render many).
+
+    Parameters
+    ----------
+    volume : Volume
+    basis : {'svd', 'fourier'} or ValueBasis, optional
+        The value basis; ``'svd'`` (default) is the histogram-weighted SVD basis, which measures best on CT.
+    n_spectra : int, optional
+        Number of complex spectra M (memory); the Fourier basis then has t = M - 1 terms.
+    floor : float, optional
+        Value mapped to zero weight; default -1024 for CT in HU, the data minimum otherwise.
+    sigma : float, optional
+        Oversampling factor of the padded spectra.
+    kernel_width : int, optional
+        ES kernel taps per axis; 6 at sigma 1.3 keeps slice interpolation within 1e-3 of the exact DFT.
+    image_size : int, optional
+        Default image size in pixels (square) at final quality; the field of view is the volume's
+        diagonal, so no rotation ever wraps the projection around.
+    progress : callable(fraction, message), optional
+    cancel : callable() -> bool, optional
+        Polled between chunks; returning True raises :class:`PreprocessCancelled`.
+    max_bytes : int, optional
+        Refuse (NotEnoughMemoryError) if the spectra need more; default: 85 % of available memory.
+    threads : int, optional
+        FFT threads; default all cores.
+
+    Notes
+    -----
+    ``render`` may be called from one background thread while other threads read the returned frames;
+    calls are serialised by an internal lock and every frame owns its arrays.
+    """
+
+    def __init__(self, volume: Volume, basis: str | ValueBasis = "svd", n_spectra: int = 9,
+                 floor: float | None = None, sigma: float = DEFAULT_SIGMA, kernel_width: int = DEFAULT_WIDTH,
+                 image_size: int = DEFAULT_IMAGE_SIZE,
+                 progress: Callable[[float, str], None] | None = None,
+                 cancel: Callable[[], bool] | None = None, max_bytes: int | None = None,
+                 threads: int | None = None) -> None:
+        if not isinstance(volume, Volume):
+            raise TypeError(f"`volume` must be a fvr_core.Volume, got {type(volume).__name__}")
+        if not (1 <= int(n_spectra) <= 64):
+            raise ValueError(f"`n_spectra` must be between 1 and 64, got {n_spectra}")
+        if not (1.0 <= sigma <= 3.0):
+            raise ValueError(f"`sigma` (oversampling) must be between 1 and 3, got {sigma}")
+        if int(kernel_width) not in range(2, 9):
+            raise ValueError(f"`kernel_width` must be 2..8 taps, got {kernel_width}")
+        if int(image_size) < 8:
+            raise ValueError(f"`image_size` must be at least 8 pixels, got {image_size}")
+        data = volume.data
+        if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
+            raise ValueError(f"{volume.name or 'the volume'} contains NaN or Inf values; replace them before rendering")
+        self.volume = volume
+        self.threads = threads or os.cpu_count() or 1
+        self._progress = progress or (lambda f, m: None)
+        self._cancel = cancel or (lambda: False)
+        self.sigma = float(sigma)
+        self.kernel_width = int(kernel_width)
+        self.beta = es_beta(self.kernel_width, self.sigma)
+        self.image_size = int(image_size)
+        self.field_of_view = volume.diagonal  # mm; the projection of the box never exceeds it
+        vmin, vmax = volume.value_range()
+        if vmax <= vmin:
+            raise ValueError(f"{volume.name or 'the volume'} is constant (all values {vmin:g}): nothing to render")
+        self.value_range = (vmin, vmax)
+        self.floor = default_floor(volume.units, vmin) if floor is None else float(floor)
+        if self.floor >= vmax:
+            raise ValueError(f"the floor {self.floor:g} is at or above the largest value {vmax:g}; lower it")
+        self.padded_shape = padded_shape(volume.shape, self.sigma)
+        m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
+        need = memory_estimate(volume.shape, m, self.sigma)
+        limit = int(0.85 * _available_bytes()) if max_bytes is None else int(max_bytes)
+        if need > limit:
+            fewer = max(1, int(m * limit / need))
+            raise NotEnoughMemoryError(
+                f"{volume.name or 'this volume'} {volume.shape}: {m} spectra of {self.padded_shape} need "
+                f"{_gib(need)} but only {_gib(limit)} can be used; use fewer terms (at most {fewer}, "
+                f"{_gib(memory_estimate(volume.shape, fewer, self.sigma))}) or downsample the volume by 2 "
+                f"({_gib(memory_estimate(tuple(-(-n // 2) for n in volume.shape), m, self.sigma))})"
+            )
+        self._progress(0.0, "analysing values")
+        self.grid = ValueGrid.for_data(data, vmin, vmax)
+        self.hist = histogram(data, self.grid)
+        if isinstance(basis, str):
+            if basis not in BASES:
+                raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")
+            self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist)
+        else:
+            self.basis = basis
+        self._lock = threading.Lock()
+        self._view_key: tuple | None = None
+        self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view
+        self._view_geometry: ImageGeometry | None = None
+        self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
+        t0 = time.perf_counter()
+        self.spectra = self._build_spectra()
+        self.preprocess_seconds = time.perf_counter() - t0
+        self.estimator = ErrorEstimator(volume, self.floor, self.basis)
+        self._progress(1.0, "ready")
+
+    # ------------------------------------------------------------------------------------ preprocessing
+    def _check_cancel(self) -> None:
+        if self._cancel():
+            raise PreprocessCancelled("preprocessing was cancelled")
+
+    def _build_spectra(self) -> np.ndarray:
+        vol = self.volume
+        n = np.asarray(vol.shape)
+        p = np.asarray(self.padded_shape)
+        m = self.basis.n_spectra
+        centre = n // 2  # index n sits at padded position (n - centre) mod P
+        corr = []
+        for ax in range(3):
+            idx = np.arange(n[ax]) - centre[ax]
+            phihat = es_transform(idx / p[ax], self.kernel_width, self.beta)
+            corr.append((1.0 / phihat).astype(np.float64))
+        spectra = pyfftw.zeros_aligned((*self.padded_shape, m), dtype=np.complex64)
+        lut = np.ascontiguousarray(self.basis.functions.astype(np.complex64))
+        data = vol.data
+        chunk = max(1, int(n[0]) // 32)
+        for i0 in range(0, int(n[0]), chunk):
+            self._check_cancel()
+            with _kernel_lock:
+                _kernels.fill_basis_volumes(data, i0, min(i0 + chunk, int(n[0])), spectra, lut,
+                                            self.grid.start, 1.0 / self.grid.step, self.floor,
+                                            corr[0], corr[1], corr[2], centre.astype(np.int64))
+            self._progress(0.05 + 0.35 * min(1.0, (i0 + chunk) / n[0]), "building basis volumes")
+        # 2-D FFTs over (j, k) of the occupied i-slabs only (the rest are zero), then 1-D FFTs along i
+        occupied = [(int(p[0] - centre[0]), int(p[0])), (0, int(n[0] - centre[0]))]
+        slabs = [(a, min(a + chunk, b)) for a0, b in occupied for a in range(a0, b, chunk)]
+        flags = ("FFTW_ESTIMATE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED")
+        for s, (a, b) in enumerate(slabs):
+            self._check_cancel()
+            sub = spectra[a:b]
+            pyfftw.FFTW(sub, sub, axes=(1, 2), threads=self.threads, flags=flags)()
+            self._progress(0.4 + 0.3 * (s + 1) / len(slabs), "transforming (1/2)")
+        jchunk = max(1, int(p[1]) // 16)
+        for j0 in range(0, int(p[1]), jchunk):
+            self._check_cancel()
+            sub = spectra[:, j0:j0 + jchunk]
+            pyfftw.FFTW(sub, sub, axes=(0,), threads=self.threads, flags=flags)()
+            self._progress(0.7 + 0.3 * min(1.0, (j0 + jchunk) / p[1]), "transforming (2/2)")
+        return spectra
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the spectra."""
+        return int(self.spectra.nbytes)
+
+    # --------------------------------------------------------------------------------------- rendering
+    def geometry(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
+                 pixel_size: float | None = None, centre: np.ndarray | None = None) -> ImageGeometry:
+        """The image geometry a render with these arguments produces."""
+        if quality not in QUALITIES:
+            raise ValueError(f"`quality` must be one of {tuple(QUALITIES)}, got {quality!r}")
+        size = self.image_size if image_size is None else int(image_size)
+        if size < 8 or size > 8192:
+            raise ValueError(f"`image_size` must be 8..8192 pixels, got {size}")
+        if pixel_size is None:
+            size = max(8, next_fast_even_size(int(round(size * QUALITIES[quality]))))
+            pixel_size = self.field_of_view / size
+        elif not (np.isfinite(pixel_size) and pixel_size > 0):
+            raise ValueError(f"`pixel_size` must be a positive number of mm, got {pixel_size}")
+        c = self.volume.center if centre is None else np.asarray(centre, dtype=float).reshape(3)
+        return ImageGeometry(check_rotation(rotation), c, float(pixel_size), (size, size))
+
+    def _slice_points(self, geo: ImageGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """In-band slice sample indices, their padded-grid coordinates and complex factors."""
+        rows, cols = geo.shape
+        a = self.volume.index_to_world  # index step -> world mm
+        fr = np.fft.fftfreq(rows, d=geo.pixel_size)  # cycles / mm along down
+        fc = np.fft.fftfreq(cols, d=geo.pixel_size)  # along right
+        # world frequency xi = fc * right + fr * down; index frequency kappa = A^T xi (cycles / index)
+        kr = a.T @ geo.down
+        kc = a.T @ geo.right
+        kappa = fr[:, None, None] * kr[None, None, :] + fc[None, :, None] * kc[None, None, :]
+        kappa = kappa.reshape(-1, 3)
+        inband = np.all(np.abs(kappa) <= 0.5 + 1e-9, axis=1)
+        idx = np.nonzero(inband)[0]
+        kappa = kappa[idx]
+        n = np.asarray(self.volume.shape)
+        n_c = self.volume.index_from_world(geo.centre)
+        shift = (n // 2) - n_c  # padded placement offset relative to the image centre
+        ir, ic = np.divmod(idx, cols)
+        fr_i = np.fft.fftfreq(rows)[ir] * rows
+        fc_i = np.fft.fftfreq(cols)[ic] * cols
+        phase = -2.0 * np.pi * (kappa @ shift + fr_i * (rows - 1) / (2.0 * rows) + fc_i * (cols - 1) / (2.0 * cols))
+        scale = self.volume.voxel_volume / geo.pixel_size**2
+        factors = (scale * np.exp(1j * phase)).astype(np.complex64)
+        coords = kappa * np.asarray(self.padded_shape)[None, :]
+        return idx, np.ascontiguousarray(coords), factors
+
+    def _ifft_plan(self, shape: tuple[int, int]) -> tuple[np.ndarray, pyfftw.FFTW]:
+        key = (self.basis.n_spectra, *shape)
+        if key not in self._fft_plans:
+            buf = pyfftw.empty_aligned(key, dtype=np.complex64)
+            plan = pyfftw.FFTW(buf, buf, axes=(1, 2), direction="FFTW_BACKWARD", threads=self.threads,
+                               flags=("FFTW_ESTIMATE",))
+            self._fft_plans = {key: (buf, plan)}  # keep one size: the current view's
+        return self._fft_plans[key]
+
+    def _slice(self, geo: ImageGeometry) -> tuple[np.ndarray, dict]:
+        t0 = time.perf_counter()
+        idx, coords, factors = self._slice_points(geo)
+        t1 = time.perf_counter()
+        m = self.basis.n_spectra
+        buf, plan = self._ifft_plan(geo.shape)
+        flat = buf.reshape(m, -1)
+        gathered = np.empty((m, idx.size), dtype=np.complex64)
+        with _kernel_lock:
+            _kernels.gather_kernel(self.kernel_width)(self.spectra, coords, factors, self.beta, gathered)
+        flat[:] = 0
+        flat[:, idx] = gathered
+        t2 = time.perf_counter()
+        plan()
+        t3 = time.perf_counter()
+        return buf.copy(), {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1), "fft_ms": 1e3 * (t3 - t2)}
+
+    def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
+                    pixel_size: float | None = None, centre: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, ImageGeometry]:
+        """The M complex images P_m of a view (computed, or the cached ones of the current view)."""
+        with self._lock:
+            return self._view_images(self.geometry(rotation, quality, image_size, pixel_size, centre))[:2]
+
+    def _view_images(self, geo: ImageGeometry) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
+        key = (geo.rotation.round(12).tobytes(), geo.centre.round(9).tobytes(), geo.pixel_size, geo.shape)
+        if key == self._view_key and self._images is not None:
+            return self._images, self._view_geometry, {}, False  # type: ignore[return-value]
+        images, timings = self._slice(geo)
+        self._view_key, self._images, self._view_geometry = key, images, geo
+        return images, geo, timings, True
+
+    def coefficients(self, transfer: TransferFunction) -> np.ndarray:
+        """The basis coefficients gamma_m of a transfer function."""
+        if not isinstance(transfer, TransferFunction):
+            raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
+        return self.basis.coefficients(transfer)
+
+    def render(self, rotation: np.ndarray, transfer: TransferFunction, quality: str = "final",
+               image_size: int | None = None, pixel_size: float | None = None,
+               centre: np.ndarray | None = None, request_id: int | None = None) -> Frame:
+        """Render one frame: a new view slices and FFTs; the same view with another ``transfer`` only reweights.
+
+        Parameters
+        ----------
+        rotation : (3, 3) array_like
+            Columns: world directions of the image's right, down and the viewing direction.
+        transfer : TransferFunction
+        quality : {'preview', 'final'}
+            ``preview`` renders half the image size, for interaction.
+        image_size : int, optional
+            Final-quality image size in pixels (square); default ``self.image_size``.
+        pixel_size : float, optional
+            Pixel size in mm; overrides the size rule (then ``image_size`` is taken as is).
+        centre : (3,) array_like, optional
+            World point at the image centre; default the volume centre.
+        """
+        t0 = time.perf_counter()
+        gamma = self.coefficients(transfer)
+        geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+        with self._lock:
+            images, geo, timings, resliced = self._view_images(geo)
+            t1 = time.perf_counter()
+            out = np.empty(geo.shape, dtype=np.float32)
+            with _kernel_lock:
+                _kernels.weighted_sum(images, gamma.astype(np.complex128), out)
+        t2 = time.perf_counter()
+        timings = dict(timings, weight_ms=1e3 * (t2 - t1), total_ms=1e3 * (t2 - t0))
+        return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced)
+
+    def render_request(self, request: RenderRequest) -> Frame:
+        """Render a :class:`RenderRequest` (the worker's entry point)."""
+        return self.render(request.rotation, request.transfer, request.quality, request.image_size,
+                           request_id=request.id)
+
+    # ------------------------------------------------------------------------------------ diagnostics
+    def effective_weight(self, transfer: TransferFunction) -> tuple[np.ndarray, np.ndarray]:
+        """(values, w_t(values)): the truncated weight the basis gives for ``transfer``, for plotting."""
+        return self.grid.values, self.basis.effective_weight(self.coefficients(transfer))
+
+    def error_estimate(self, rotation: np.ndarray, transfer: TransferFunction) -> dict:
+        """Estimated relative L2 error of the image for this view and transfer function, and the paper's bound."""
+        est = self.estimator.estimate(check_rotation(rotation), transfer, self.coefficients(transfer))
+        return {"image_relative_error": est, "paper_bound": paper_bound(self.basis.n_spectra - 1)}
+
+
+def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:
+    """One-shot render: build a :class:`FourierRenderer` and render one final-quality frame."""
+    quality = kwargs.pop("quality", "final")
+    image_size = kwargs.pop("image_size", None)
+    return FourierRenderer(volume, **kwargs).render(rotation, transfer, quality, image_size)

@@ -1,0 +1,144 @@
+"""Volumes with geometry: values plus spacing, origin and direction in world (patient LPS) coordinates.
+
+Conventions, used everywhere in fvr_core:
+
+* Array axis order is index order (i, j, k): ``data[i, j, k]``, as NRRD, NIfTI and ITK number voxels, with
+  i the fastest-varying axis in the file. (The array itself may be C- or F-contiguous; nothing depends on it.)
+* World coordinates are patient LPS in millimetres: +x towards the patient's Left, +y Posterior, +z Superior.
+* ``direction`` is a 3x3 matrix whose columns are the world unit vectors of the i, j and k index axes;
+  the world position of the centre of voxel (i, j, k) is ``origin + direction @ (spacing * (i, j, k))``.
+  Directions may be negative or oblique (and even non-orthogonal, as with gantry tilt); they must be
+  non-singular.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Volume"]
+
+
+@dataclass(frozen=True, eq=False)
+class Volume:
+    """A 3-D scalar volume with its world geometry.
+
+    Parameters
+    ----------
+    data : (Ni, Nj, Nk) ndarray of a real numeric dtype
+        Voxel values in index order (i, j, k). Integer dtypes are kept as they are (they save memory).
+    spacing : (3,) sequence of float
+        Voxel size in mm along i, j and k, all > 0.
+    origin : (3,) sequence of float, optional
+        World (LPS, mm) position of the centre of voxel (0, 0, 0).
+    direction : (3, 3) array_like, optional
+        Columns are the world directions of the i, j, k axes (normalised here). Identity by default.
+    units : str, optional
+        Value units, e.g. ``"HU"`` for CT in Hounsfield units; ``""`` when unknown.
+    modality : str, optional
+        ``"CT"``, ``"MR"``, ... or ``""`` when unknown.
+    name : str, optional
+        Short human-readable name (usually the file name).
+    meta : dict, optional
+        Reader-specific extras (kept for display only).
+    """
+
+    data: np.ndarray
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    direction: np.ndarray = field(default_factory=lambda: np.eye(3))
+    units: str = ""
+    modality: str = ""
+    name: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        data = np.asarray(self.data)
+        if data.ndim != 3:
+            raise ValueError(
+                f"a volume must be 3-D, got {data.ndim}-D data of shape {data.shape}; "
+                "open a 3-D scan (a single slice or a time series is not a volume)"
+            )
+        if data.dtype.kind not in "iuf" or data.dtype.itemsize > 8:
+            raise TypeError(f"volume values must be real integers or floats, got dtype {data.dtype}")
+        if min(data.shape) < 2:
+            raise ValueError(f"a volume needs at least 2 voxels along each axis, got shape {data.shape}")
+        spacing = tuple(float(s) for s in np.asarray(self.spacing, dtype=float).reshape(-1))
+        if len(spacing) != 3 or not all(np.isfinite(s) and s > 0 for s in spacing):
+            raise ValueError(f"`spacing` must be 3 finite positive numbers in mm, got {self.spacing}")
+        origin = tuple(float(s) for s in np.asarray(self.origin, dtype=float).reshape(-1))
+        if len(origin) != 3 or not all(np.isfinite(s) for s in origin):
+            raise ValueError(f"`origin` must be 3 finite numbers in mm, got {self.origin}")
+        direction = np.array(self.direction, dtype=float)
+        if direction.shape != (3, 3) or not np.all(np.isfinite(direction)):
+            raise ValueError(f"`direction` must be a finite 3x3 matrix, got {self.direction!r}")
+        norms = np.linalg.norm(direction, axis=0)
+        if np.any(norms < 1e-9):
+            raise ValueError("`direction` has a zero column; each column is an index axis's world direction")
+        direction = direction / norms
+        if abs(np.linalg.det(direction)) < 1e-6:
+            raise ValueError("`direction` is singular: its columns must span 3-D space")
+        direction.setflags(write=False)
+        object.__setattr__(self, "data", data)
+        object.__setattr__(self, "spacing", spacing)
+        object.__setattr__(self, "origin", origin)
+        object.__setattr__(self, "direction", direction)
+
+    # ----------------------------------------------------------------------------------------- geometry
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(n) for n in self.data.shape)  # type: ignore[return-value]
+
+    @property
+    def index_to_world(self) -> np.ndarray:
+        """(3, 3) matrix A mapping an index step (di, dj, dk) to a world step in mm: ``direction @ diag(spacing)``."""
+        return self.direction * np.asarray(self.spacing)[None, :]
+
+    @property
+    def affine(self) -> np.ndarray:
+        """(4, 4) homogeneous index-to-world (LPS, mm) matrix."""
+        out = np.eye(4)
+        out[:3, :3] = self.index_to_world
+        out[:3, 3] = self.origin
+        return out
+
+    @property
+    def center(self) -> np.ndarray:
+        """World position (mm) of the volume's centre, ``(shape - 1) / 2`` in index coordinates."""
+        return self.world_from_index((np.asarray(self.shape) - 1) / 2.0)
+
+    @property
+    def voxel_volume(self) -> float:
+        """Volume of one voxel in mm^3."""
+        return float(abs(np.linalg.det(self.index_to_world)))
+
+    @property
+    def diagonal(self) -> float:
+        """Length in mm of the diagonal of the box spanned by the voxel centres plus one voxel."""
+        return float(np.linalg.norm(self.index_to_world @ np.asarray(self.shape, dtype=float)))
+
+    def world_from_index(self, ijk: np.ndarray) -> np.ndarray:
+        """World positions (mm, LPS) of index coordinates ``ijk`` (..., 3)."""
+        return np.asarray(ijk, dtype=float) @ self.index_to_world.T + np.asarray(self.origin)
+
+    def index_from_world(self, xyz: np.ndarray) -> np.ndarray:
+        """Index coordinates of world positions ``xyz`` (..., 3)."""
+        inv = np.linalg.inv(self.index_to_world)
+        return (np.asarray(xyz, dtype=float) - np.asarray(self.origin)) @ inv.T
+
+    # ------------------------------------------------------------------------------------------- values
+    def value_range(self) -> tuple[float, float]:
+        """(min, max) of the finite values."""
+        return float(np.min(self.data)), float(np.max(self.data))
+
+    def replace(self, **changes) -> "Volume":
+        """A copy with some fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def __repr__(self) -> str:  # arrays make the dataclass repr unreadable
+        return (
+            f"Volume(name={self.name!r}, shape={self.shape}, dtype={self.data.dtype}, "
+            f"spacing={self.spacing}, origin={self.origin}, units={self.units!r}, modality={self.modality!r})"
+        )
