@@ -1,0 +1,201 @@
+"""`fvr render`: the headless renderer (no Qt). Bad arguments and bad files end with one line and exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
+from .transfer import TransferFunction
+from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
+
+__all__ = ["main", "build_parser", "write_image", "sidecar"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2
+        self.exit(2, f"fvr render: error: {message} (see fvr render --help)\n")
+
+
+class UsageError(ValueError):
+    """A bad command-line combination."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="fvr render", description="Render an X-ray-like Fourier volume rendering of a volume.")
+    p.add_argument("volume", help="volume file or DICOM folder (NRRD, NIfTI, MetaImage, DICOM, raw, .npy/.npz)")
+    p.add_argument("-o", "--output", required=True, help="output image: .png (8-bit), .tif/.tiff (16-bit), .npy (float32)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT and OUT.json if they exist")
+    tf = p.add_argument_group("transfer function (values in the data's units, HU for CT)")
+    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else the middle of the range)")
+    tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
+    tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
+    tf.add_argument("--soft", type=float, default=0.0, metavar="WIDTH", help="edge width (soft threshold), data units")
+    tf.add_argument("--floor", type=float, help="value mapped to zero weight (default -1024 for CT in HU, else the minimum)")
+    b = p.add_argument_group("basis")
+    b.add_argument("--terms", type=int, default=8, metavar="T",
+                   help="t: the volume is expanded over T+1 complex spectra (Fourier terms 0..T); default 8")
+    b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd: measured best)")
+    v = p.add_argument_group("view (patient directions)")
+    v.add_argument("--view", choices=tuple(NAMED_VIEWS), help="named view (default anterior)")
+    v.add_argument("--azimuth", type=float, metavar="DEG", help="turn from anterior towards the patient's left")
+    v.add_argument("--elevation", type=float, default=None, metavar="DEG", help="tilt the camera towards superior")
+    v.add_argument("--rotation", nargs=9, type=float, metavar="R",
+                   help="3x3 matrix row by row; columns: world directions of image right, down and the view direction")
+    v.add_argument("--quality", choices=("preview", "final"), default="final")
+    v.add_argument("--size", type=int, default=512, metavar="PIXELS", help="final image size (square, default 512)")
+    r = p.add_argument_group("headerless raw files")
+    r.add_argument("--raw-shape", nargs=3, type=int, metavar=("X", "Y", "Z"))
+    r.add_argument("--raw-dtype", choices=("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"))
+    r.add_argument("--raw-endian", choices=("little", "big"), default="little")
+    r.add_argument("--raw-spacing", nargs=3, type=float, metavar=("SX", "SY", "SZ"), default=(1.0, 1.0, 1.0))
+    r.add_argument("--raw-offset", type=int, default=0, metavar="BYTES")
+    return p
+
+
+def _rotation(args: argparse.Namespace) -> np.ndarray:
+    chosen = [n for n, on in (("--view", args.view is not None), ("--rotation", args.rotation is not None),
+                              ("--azimuth/--elevation", args.azimuth is not None or args.elevation is not None)) if on]
+    if len(chosen) > 1:
+        raise UsageError(f"give only one of {', '.join(chosen)}")
+    if args.rotation is not None:
+        return check_rotation(np.asarray(args.rotation, dtype=float).reshape(3, 3))
+    if args.azimuth is not None or args.elevation is not None:
+        return view_from_angles(args.azimuth or 0.0, args.elevation or 0.0)
+    return named_view(args.view or "anterior")
+
+
+def _transfer(args: argparse.Namespace, units: str, vrange: tuple[float, float]) -> TransferFunction:
+    if args.window is not None:
+        if args.tau is not None or args.below:
+            raise UsageError("--window cannot be combined with --tau or --below")
+        return TransferFunction("window", args.window[0], args.window[1], args.soft)
+    tau = args.tau
+    if tau is None:
+        tau = 300.0 if units.upper() == "HU" else 0.5 * (vrange[0] + vrange[1])
+    return TransferFunction("below" if args.below else "above", tau, None, args.soft)
+
+
+def _load(args: argparse.Namespace):
+    from . import io as fio  # the loader package
+
+    raw = None
+    if args.raw_shape is not None or args.raw_dtype is not None:
+        if args.raw_shape is None or args.raw_dtype is None:
+            raise UsageError("a raw file needs both --raw-shape and --raw-dtype")
+        raw = fio.RawParams(tuple(args.raw_shape), args.raw_dtype, args.raw_endian, tuple(args.raw_spacing),
+                            args.raw_offset)
+    return fio.load_volume(args.volume, raw=raw)
+
+
+def display_window(image: np.ndarray) -> tuple[float, float]:
+    """Default display window of a line-integral image: 0 to its 99.8th percentile (never empty)."""
+    hi = float(np.percentile(image, 99.8)) if image.size else 1.0
+    if not np.isfinite(hi) or hi <= 0:
+        hi = float(np.max(image)) if image.size and np.max(image) > 0 else 1.0
+    return 0.0, hi
+
+
+def write_image(path: Path, image: np.ndarray, window: tuple[float, float]) -> dict:
+    """Write ``image`` by extension; returns how values map to the file's numbers (for the sidecar)."""
+    ext = path.suffix.lower()
+    lo, hi = window
+    if ext == ".npy":
+        np.save(path, image.astype(np.float32))
+        return {"encoding": "float32 line integrals (value x mm)"}
+    if ext == ".png":
+        from PIL import Image
+
+        u8 = np.clip((image - lo) / (hi - lo) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        Image.fromarray(u8).save(path)
+        return {"encoding": "8-bit windowed", "window": [lo, hi]}
+    if ext in (".tif", ".tiff"):
+        import tifffile
+
+        top = max(float(image.max()), 1e-30)
+        u16 = np.clip(image / top * 65535.0 + 0.5, 0, 65535).astype(np.uint16)
+        tifffile.imwrite(path, u16)
+        return {"encoding": "16-bit, value = pixel * scale", "scale": top / 65535.0}
+    raise UsageError(f"unknown output type {ext!r}: use .png, .tif/.tiff or .npy")
+
+
+def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timings: dict, encoding: dict) -> dict:
+    """The JSON record written beside every output image."""
+    return {
+        "volume": {"name": volume.name, "shape": list(volume.shape), "spacing_mm": list(volume.spacing),
+                   "units": volume.units, "modality": volume.modality},
+        "geometry": frame.geometry.to_dict(),
+        "value_floor": renderer.floor,
+        "transfer_function": frame.transfer.to_dict(),
+        "basis": renderer.basis.name,
+        "t": renderer.basis.n_spectra - 1,
+        "complex_spectra": renderer.basis.n_spectra,
+        "quality": frame.quality,
+        "error_estimates": errors,
+        "image_values": "line integrals of (value - floor) * w(value) along the view, in value x mm",
+        "file_encoding": encoding,
+        "timings_ms": timings,
+    }
+
+
+def run(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    out = Path(args.output)
+    side = out.with_name(out.name + ".json")
+    if out.suffix.lower() not in (".png", ".tif", ".tiff", ".npy"):
+        raise UsageError(f"unknown output type {out.suffix!r}: use .png, .tif/.tiff or .npy")
+    if not args.overwrite:
+        for p in (out, side):
+            if p.exists():
+                raise UsageError(f"{p} exists; pass --overwrite to replace it")
+    if not out.parent.exists():
+        raise UsageError(f"the output folder {out.parent} does not exist")
+    if args.terms < 0 or args.terms > 63:
+        raise UsageError(f"--terms must be 0..63, got {args.terms}")
+    if args.size < 16 or args.size > 4096:
+        raise UsageError(f"--size must be 16..4096 pixels, got {args.size}")
+    rotation = _rotation(args)
+    t0 = time.perf_counter()
+    volume = _load(args)
+    t1 = time.perf_counter()
+    tf = _transfer(args, volume.units, volume.value_range())
+    renderer = FourierRenderer(volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor,
+                               image_size=args.size)
+    t2 = time.perf_counter()
+    frame = renderer.render(rotation, tf, args.quality)
+    errors = renderer.error_estimate(rotation, tf)
+    t3 = time.perf_counter()
+    encoding = write_image(out, frame.image, display_window(frame.image))
+    timings = {"load": 1e3 * (t1 - t0), "preprocess": 1e3 * (t2 - t1), "render": 1e3 * (t3 - t2),
+               **{f"render_{k}": v for k, v in frame.timings.items()}}
+    side.write_text(json.dumps(sidecar(frame, renderer, volume, errors, timings, encoding), indent=2))
+    print(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
+          f"estimated image error {100 * errors['image_relative_error']:.1f} % "
+          f"(paper bound {100 * errors['paper_bound']:.1f} %)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``fvr render``; ``argv`` excludes the program name and the word ``render``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        return run(argv)
+    except KeyboardInterrupt:
+        print("fvr render: interrupted", file=sys.stderr)
+        return 130
+    except PreprocessCancelled as exc:
+        print(f"fvr render: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, TypeError, NotEnoughMemoryError, OSError, MemoryError) as exc:
+        msg = str(exc).replace("\n", " ") or type(exc).__name__
+        print(f"fvr render: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,195 @@
+"""FourierRenderer against brute force: direct sums, exact DFTs and analytic projections."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from fvr_core import FourierRenderer, TransferFunction, Volume, named_view, view_from_angles
+from fvr_core import _kernels
+from fvr_core.renderer import NotEnoughMemoryError, PreprocessCancelled
+
+
+def _direct_anterior(r: FourierRenderer, frame, data: np.ndarray, spacing_j: float) -> np.ndarray:
+    """The anterior view (rays along +j) of x * w_t placed on the frame's pixel grid."""
+    wt = r.basis.effective_weight(frame.coefficients)
+    g = np.maximum(data.astype(float) - r.floor, 0.0) * r.grid.interpolate(wt, data)
+    proj = g.sum(axis=1) * spacing_j  # (i, k)
+    rows, cols = frame.image.shape
+    ni, nk = proj.shape
+    out = np.zeros((rows, cols))
+    # pixel c at (c - (cols-1)/2) mm right (+i); pixel r at (r - (rows-1)/2) mm down (-k)
+    c0 = (cols - 1) / 2 - (ni - 1) / 2
+    r0 = (rows - 1) / 2 + (nk - 1) / 2
+    assert c0 == int(c0) and r0 == int(r0)
+    for k in range(nk):
+        out[int(r0) - k, int(c0): int(c0) + ni] = proj[:, k]
+    return out
+
+
+@pytest.mark.parametrize("shape", [(24, 20, 16), (23, 19, 17)])
+@pytest.mark.parametrize("dtype", [np.float32, np.int16, np.uint8])
+@pytest.mark.parametrize("basis", ["svd", "fourier"])
+def test_axis_view_equals_direct_sum(shape, dtype, basis):
+    rng = np.random.default_rng(1)
+    data = (rng.random(shape) * 200).astype(dtype)
+    vol = Volume(data, spacing=(1.0, 2.0, 1.0))
+    r = FourierRenderer(vol, basis=basis, n_spectra=4)
+    size = 40 if shape[0] % 2 == 0 else 41  # keeps pixel and voxel centres aligned
+    for tf in (TransferFunction("above", 50.0), TransferFunction("below", 120.0, soft=10.0),
+               TransferFunction("window", 40.0, 150.0)):
+        frame = r.render(named_view("anterior"), tf, pixel_size=1.0, image_size=size)
+        ref = _direct_anterior(r, frame, data, 2.0)
+        err = np.linalg.norm(frame.image - ref) / np.linalg.norm(ref)
+        assert err < 1e-3, (tf, err)
+
+
+def test_real_volume_axis_view(request):
+    from conftest import data_file
+    import nibabel as nib
+
+    path = data_file("open_scivis/engine.nii.gz")
+    data = np.asanyarray(nib.load(str(path)).dataobj)[96:160, 96:160, 32:96].copy()
+    vol = Volume(data)
+    r = FourierRenderer(vol, n_spectra=9)
+    tf = TransferFunction.threshold(80.0)
+    frame = r.render(named_view("anterior"), tf, pixel_size=1.0, image_size=96)
+    ref = _direct_anterior(r, frame, data, 1.0)
+    assert np.linalg.norm(frame.image - ref) / np.linalg.norm(ref) < 1e-3
+
+
+def test_slice_interpolation_matches_exact_dft():
+    """Final-quality slice samples are within 1e-3 (relative L2) of the exact DFT at random in-band points."""
+    rng = np.random.default_rng(0)
+    shape = (32, 30, 28)
+    data = rng.random(shape).astype(np.float32)
+    r = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0)
+    kappa = rng.uniform(-0.5, 0.5, (400, 3))
+    out = np.empty((1, 400), np.complex64)
+    _kernels.gather_kernel(r.kernel_width)(r.spectra, kappa * np.asarray(r.padded_shape),
+                                           np.ones(400, np.complex64), r.beta, out)
+    n = np.indices(shape).reshape(3, -1).T - np.asarray(shape) // 2
+    exact = np.exp(-2j * np.pi * (kappa @ n.T)) @ data.ravel().astype(float)
+    assert np.linalg.norm(out[0] - exact) / np.linalg.norm(exact) < 1e-3
+
+
+def _gaussians(rng, n, centre, radius):
+    return [(rng.uniform(0.5, 2.0), centre + rng.uniform(-radius, radius, 3), rng.uniform(3.5, 5.5)) for _ in range(n)]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gaussian_phantom_matches_analytic_projection(seed):
+    """Arbitrary rotation, anisotropic spacing, oblique direction, non-cubic shape: analytic line integrals."""
+    rng = np.random.default_rng(seed)
+    shape = (48, 40, 30)
+    spacing = (1.2, 1.5, 2.4)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    direction = q if np.linalg.det(q) > 0 else -q
+    vol0 = Volume(np.zeros(shape, np.float32), spacing, (10.0, -20.0, 5.0), direction)
+    blobs = _gaussians(rng, 4, vol0.center, 5.0)  # 4 sigma inside the box: no truncation
+    ijk = np.indices(shape).reshape(3, -1).T
+    world = vol0.world_from_index(ijk)
+    data = np.zeros(len(world))
+    for a, mu, s in blobs:
+        data += a * np.exp(-np.sum((world - mu) ** 2, axis=1) / (2 * s * s))
+    vol = vol0.replace(data=data.reshape(shape).astype(np.float32))
+    r = FourierRenderer(vol, basis="fourier", n_spectra=1, floor=0.0)
+    for _ in range(2):
+        rot = view_from_angles(rng.uniform(-180, 180), rng.uniform(-80, 80))
+        frame = r.render(rot, TransferFunction("above", -1.0), image_size=96)
+        geo = frame.geometry
+        rows, cols = np.indices(geo.shape)
+        pix = geo.pixel00 + cols[..., None] * geo.pixel_size * geo.right + rows[..., None] * geo.pixel_size * geo.down
+        ref = np.zeros(geo.shape)
+        d = geo.view_direction
+        for a, mu, s in blobs:
+            off = pix - mu
+            perp = off - (off @ d)[..., None] * d
+            ref += a * np.sqrt(2 * np.pi) * s * np.exp(-np.sum(perp**2, axis=-1) / (2 * s * s))
+        err = np.linalg.norm(frame.image - ref) / np.linalg.norm(ref)
+        assert err < 1e-3, err
+
+
+def test_transfer_change_reuses_view():
+    data = np.random.default_rng(3).random((20, 20, 20)).astype(np.float32)
+    r = FourierRenderer(Volume(data), n_spectra=3)
+    rot = view_from_angles(20, 10)
+    f1 = r.render(rot, TransferFunction.threshold(0.2))
+    f2 = r.render(rot, TransferFunction.threshold(0.6))
+    assert f1.resliced and not f2.resliced
+    assert f2.image.sum() < f1.image.sum()  # a higher threshold keeps less
+    f3 = r.render(view_from_angles(25, 10), TransferFunction.threshold(0.6))
+    assert f3.resliced
+
+
+def test_preview_is_half_size_and_resolution_independent_values():
+    data = np.random.default_rng(4).random((24, 24, 24)).astype(np.float32)
+    r = FourierRenderer(Volume(data, spacing=(0.5, 0.5, 0.5)), basis="fourier", n_spectra=1, image_size=64)
+    tf = TransferFunction.threshold(0.0)
+    fin = r.render(named_view("left"), tf, "final")
+    pre = r.render(named_view("left"), tf, "preview")
+    assert pre.image.shape == (32, 32) and fin.image.shape == (64, 64)
+    # line integrals in value x mm: the total (integral over the image area) does not depend on pixel size
+    tot_f = fin.image.sum() * fin.geometry.pixel_size**2
+    tot_p = pre.image.sum() * pre.geometry.pixel_size**2
+    assert abs(tot_f - tot_p) / tot_f < 1e-3
+    expected = data.sum() * 0.5**3  # the integral of the volume in value x mm^3 (floor = min ~ 0)
+    assert abs(tot_f - (data - r.floor).sum() * 0.125) / expected < 1e-3
+
+
+def test_memory_check_refuses_with_advice():
+    data = np.zeros((40, 40, 40), np.float32)
+    data[0, 0, 0] = 1
+    with pytest.raises(NotEnoughMemoryError, match=r"need .* GiB .* use fewer terms .* downsample"):
+        FourierRenderer(Volume(data, name="big"), n_spectra=9, max_bytes=1000)
+
+
+def test_cancel_and_progress():
+    data = np.random.default_rng(5).random((30, 30, 30)).astype(np.float32)
+    seen = []
+    with pytest.raises(PreprocessCancelled):
+        FourierRenderer(Volume(data), progress=lambda f, m: seen.append(f), cancel=lambda: len(seen) > 3)
+    seen.clear()
+    FourierRenderer(Volume(data), progress=lambda f, m: seen.append(f))
+    assert seen[-1] == 1.0 and all(b >= a for a, b in zip(seen, seen[1:]))
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(n_spectra=0), "n_spectra"), (dict(sigma=0.5), "sigma"), (dict(kernel_width=1), "kernel_width"),
+])
+def test_bad_arguments(bad, match):
+    with pytest.raises(ValueError, match=match):
+        FourierRenderer(Volume(np.random.rand(8, 8, 8)), **bad)
+
+
+def test_constant_and_nan_volumes_refused():
+    with pytest.raises(ValueError, match="constant"):
+        FourierRenderer(Volume(np.ones((8, 8, 8))))
+    d = np.random.rand(8, 8, 8)
+    d[1, 1, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        FourierRenderer(Volume(d))
+
+
+def test_render_from_background_thread_while_reading():
+    data = np.random.default_rng(6).random((20, 20, 20)).astype(np.float32)
+    r = FourierRenderer(Volume(data), n_spectra=2)
+    frames, errors = [], []
+
+    def work():
+        try:
+            for i in range(6):
+                frames.append(r.render(view_from_angles(10 * i, 0), TransferFunction.threshold(0.1 * i)))
+        except Exception as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    th = threading.Thread(target=work)
+    th.start()
+    while th.is_alive():
+        for f in list(frames):
+            assert np.isfinite(f.image).all()
+    th.join()
+    assert not errors and len(frames) == 6
+    assert len({id(f.image) for f in frames}) == 6  # every frame owns its image
