@@ -17,12 +17,14 @@ _cache: dict[int, object] = {}
 @nb.njit(parallel=True, fastmath=True, cache=True)
 def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                        corr_i, corr_j, corr_k, centre):  # pragma: no cover - compiled
-    """out[(i - c_i) % Pi, (j - c_j) % Pj, (k - c_k) % Pk, m] = x(v) c_m(v) / (corr_i corr_j corr_k).
+    """out[(i - c_i) % Pi, (j - c_j) % Pj, (k - c_k) % Pk, m] = x(v) c_m(v) * corr_i corr_j corr_k.
 
-    Only index slabs i0 <= i < i1 are filled (for progress and cancellation); lut is (n_grid, M) complex64.
+    Only index slabs i0 <= i < i1 are filled (for progress and cancellation); lut is (n_grid, M) complex64
+    and fills out[..., :M].
     """
     ni, nj, nk = data.shape
-    pi_, pj, pk, m_count = out.shape
+    pi_, pj, pk, _ = out.shape
+    m_count = lut.shape[1]
     n_grid = lut.shape[0]
     for i in nb.prange(i0, i1):
         oi = (i - centre[0]) % pi_

@@ -12,8 +12,11 @@ Bases:
   fixed (FOURIER_TF.md section 2): c_k = exp(2 pi i k u), k = 0..t, so M = t + 1. The free half-period
   [1/2, 1) returns to w(floor) by a raised cosine, leaving tau as the only sharp edge.
 * ``svd`` -- data-adaptive: the top right singular vectors of the histogram-weighted threshold matrix
-  M[tau, v] = H(v - tau) x(v) sqrt(h(v)) (FOURIER_TF.md section 6), 2M real functions packed in pairs;
+  M[tau, v] = H(v - tau) x(v) sqrt(h(v)) (FOURIER_TF.md section 6), 2M - 1 real functions packed in pairs;
   coefficients are the histogram-weighted least-squares fit.
+
+Every basis leaves the imaginary part of one spectrum (``free_slot``) unused: the renderer's refinement puts
+the residual x (w - w_t) of the settled transfer function there, which makes that image exact.
 """
 
 from __future__ import annotations
@@ -94,6 +97,9 @@ class ValueBasis(ABC):
     @abstractmethod
     def functions(self) -> np.ndarray:
         """(n_grid, M) complex128: c_m(v) at the grid nodes."""
+
+    #: index of the spectrum whose imaginary part no basis function uses: the refinement slot
+    free_slot: int = 0
 
     @property
     def n_spectra(self) -> int:
@@ -181,7 +187,7 @@ class SVDBasis(ValueBasis):
     hist : (n_grid,) ndarray
         Voxel counts per grid node (see :func:`histogram`).
     n_spectra : int
-        M complex spectra, i.e. 2M real value functions.
+        M complex spectra holding 2M - 1 real value functions (the last imaginary part is the free slot).
     n_thresholds : int, optional
         Thresholds sampled across the value range to build the matrix.
     """
@@ -204,7 +210,7 @@ class SVDBasis(ValueBasis):
         lo = max(self.floor, v[0])
         taus = np.linspace(lo, v[-1], n_thresholds)
         mat = (v[None, :] >= taus[:, None]) * self._sqrt_w[None, :]
-        r = 2 * n_spectra
+        r = 2 * n_spectra - 1
         _, sv, vt = np.linalg.svd(mat, full_matrices=False)
         psi = vt[:r].T  # (n_grid, r) orthonormal columns
         if psi.shape[1] < r:
@@ -216,7 +222,9 @@ class SVDBasis(ValueBasis):
         scale = np.maximum(np.abs(real).max(axis=0), 1e-300)
         self._real = real / scale
         self._scale = scale
-        self._functions = self._real[:, 0::2] + 1j * self._real[:, 1::2]
+        paired = np.concatenate([self._real, np.zeros((grid.n, 1))], axis=1)
+        self._functions = paired[:, 0::2] + 1j * paired[:, 1::2]
+        self.free_slot = n_spectra - 1
         self.singular_values = sv[:r]
 
     @property
@@ -225,11 +233,11 @@ class SVDBasis(ValueBasis):
 
     def coefficients(self, tf: TransferFunction) -> np.ndarray:
         a = self._psi.T @ (self._sqrt_w * tf.weight(self.grid.values))  # coefficients of psi / sqrt_w
-        a = a * self._scale  # of the scaled functions
+        a = np.concatenate([a * self._scale, [0.0]])  # of the scaled functions; the free slot gets 0
         return a[0::2] - 1j * a[1::2]
 
     def describe(self) -> str:
-        return f"svd ({2 * self.n_spectra} real functions in {self.n_spectra} complex spectra)"
+        return f"svd ({2 * self.n_spectra - 1} real functions in {self.n_spectra} complex spectra)"
 
 
 BASES = ("svd", "fourier")

@@ -69,13 +69,14 @@ class ErrorEstimator:
             self._rot_key = key
         return self._bins, self._n_bins  # type: ignore[return-value]
 
-    def estimate(self, rotation: np.ndarray, transfer: TransferFunction, coeffs: np.ndarray) -> float:
+    def estimate(self, rotation: np.ndarray, transfer: TransferFunction, weight_grid: np.ndarray) -> float:
         """Relative L2 error ||P(g - g_t)|| / ||P(g)|| of the projection along ``rotation``'s view direction.
 
-        Returns 0.0 when nothing is kept and nothing leaks, and ``inf`` when nothing is kept but some leaks.
+        ``weight_grid`` is the weight the image applies (w_t) at the basis grid's nodes. Returns 0.0 when
+        nothing is kept and nothing leaks, and ``inf`` when nothing is kept but some leaks.
         """
         bins, n = self._splat_bins(rotation)
-        wt_grid = self._basis.effective_weight(coeffs)
+        wt_grid = np.asarray(weight_grid, dtype=float)
         wt = wt_grid[self._idx] * (1.0 - self._frac) + wt_grid[np.minimum(self._idx + 1, wt_grid.size - 1)] * self._frac
         w = transfer.weight(self._v)
         exact = np.bincount(bins, weights=self._x * w, minlength=n)

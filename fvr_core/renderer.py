@@ -265,6 +265,7 @@ class FourierRenderer:
         self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
+        self._refined: TransferFunction | None = None
         t0 = time.perf_counter()
         self.spectra = self._build_spectra()
         self.preprocess_seconds = time.perf_counter() - t0
@@ -276,44 +277,96 @@ class FourierRenderer:
         if self._cancel():
             raise PreprocessCancelled("preprocessing was cancelled")
 
-    def _build_spectra(self) -> np.ndarray:
-        vol = self.volume
-        n = np.asarray(vol.shape)
+    def _correction(self) -> list[np.ndarray]:
+        """Per-axis pre-compensation 1 / phi_hat for the voxel positions relative to the padded centre."""
+        n = np.asarray(self.volume.shape)
         p = np.asarray(self.padded_shape)
-        m = self.basis.n_spectra
-        centre = n // 2  # index n sits at padded position (n - centre) mod P
-        corr = []
+        out = []
         for ax in range(3):
-            idx = np.arange(n[ax]) - centre[ax]
-            phihat = es_transform(idx / p[ax], self.kernel_width, self.beta)
-            corr.append((1.0 / phihat).astype(np.float64))
-        spectra = pyfftw.zeros_aligned((*self.padded_shape, m), dtype=np.complex64)
-        lut = np.ascontiguousarray(self.basis.functions.astype(np.complex64))
-        data = vol.data
-        chunk = max(1, int(n[0]) // 32)
-        for i0 in range(0, int(n[0]), chunk):
-            self._check_cancel()
+            idx = np.arange(n[ax]) - n[ax] // 2
+            out.append((1.0 / es_transform(idx / p[ax], self.kernel_width, self.beta)).astype(np.float64))
+        return out
+
+    def _fill(self, out: np.ndarray, lut: np.ndarray, progress: Callable[[float], None],
+              cancel: Callable[[], None]) -> None:
+        """Fill ``out[..., :lut.shape[1]]`` with the pre-compensated basis volumes, centred in the padded grid."""
+        n0 = self.volume.shape[0]
+        corr = self._correction()
+        centre = (np.asarray(self.volume.shape) // 2).astype(np.int64)
+        chunk = max(1, n0 // 32)
+        for i0 in range(0, n0, chunk):
+            cancel()
             with _kernel_lock:
-                _kernels.fill_basis_volumes(data, i0, min(i0 + chunk, int(n[0])), spectra, lut,
+                _kernels.fill_basis_volumes(self.volume.data, i0, min(i0 + chunk, n0), out,
+                                            np.ascontiguousarray(lut.astype(np.complex64)),
                                             self.grid.start, 1.0 / self.grid.step, self.floor,
-                                            corr[0], corr[1], corr[2], centre.astype(np.int64))
-            self._progress(0.05 + 0.35 * min(1.0, (i0 + chunk) / n[0]), "building basis volumes")
-        # 2-D FFTs over (j, k) of the occupied i-slabs only (the rest are zero), then 1-D FFTs along i
-        occupied = [(int(p[0] - centre[0]), int(p[0])), (0, int(n[0] - centre[0]))]
+                                            corr[0], corr[1], corr[2], centre)
+            progress(min(1.0, (i0 + chunk) / n0))
+
+    def _fft3(self, arr: np.ndarray, progress: Callable[[float], None], cancel: Callable[[], None]) -> None:
+        """In-place 3-D FFT over the first three axes, in chunks (progress, cancel), skipping all-zero i-slabs."""
+        n0 = self.volume.shape[0]
+        p0, p1 = self.padded_shape[0], self.padded_shape[1]
+        c0 = n0 // 2
+        chunk = max(1, n0 // 32)
+        occupied = [(p0 - c0, p0), (0, n0 - c0)]  # where the (wrapped) volume lies along i
         slabs = [(a, min(a + chunk, b)) for a0, b in occupied for a in range(a0, b, chunk)]
         flags = ("FFTW_ESTIMATE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED")
         for s, (a, b) in enumerate(slabs):
-            self._check_cancel()
-            sub = spectra[a:b]
+            cancel()
+            sub = arr[a:b]
             pyfftw.FFTW(sub, sub, axes=(1, 2), threads=self.threads, flags=flags)()
-            self._progress(0.4 + 0.3 * (s + 1) / len(slabs), "transforming (1/2)")
-        jchunk = max(1, int(p[1]) // 16)
-        for j0 in range(0, int(p[1]), jchunk):
-            self._check_cancel()
-            sub = spectra[:, j0:j0 + jchunk]
+            progress(0.5 * (s + 1) / len(slabs))
+        jchunk = max(1, p1 // 16)
+        for j0 in range(0, p1, jchunk):
+            cancel()
+            sub = arr[:, j0:j0 + jchunk]
             pyfftw.FFTW(sub, sub, axes=(0,), threads=self.threads, flags=flags)()
-            self._progress(0.7 + 0.3 * min(1.0, (j0 + jchunk) / p[1]), "transforming (2/2)")
+            progress(0.5 + 0.5 * min(1.0, (j0 + jchunk) / p1))
+
+    def _build_spectra(self) -> np.ndarray:
+        spectra = pyfftw.zeros_aligned((*self.padded_shape, self.basis.n_spectra), dtype=np.complex64)
+        self._fill(spectra, self.basis.functions, lambda f: self._progress(0.05 + 0.35 * f, "building basis volumes"),
+                   self._check_cancel)
+        self._fft3(spectra, lambda f: self._progress(0.4 + 0.6 * f, "transforming"), self._check_cancel)
         return spectra
+
+    # ------------------------------------------------------------------------------------- refinement
+    @property
+    def refined_transfer(self) -> TransferFunction | None:
+        """The transfer function whose image is currently exact (see :meth:`refine`), or None."""
+        return self._refined
+
+    def refine(self, transfer: TransferFunction, progress: Callable[[float, str], None] | None = None,
+               cancel: Callable[[], bool] | None = None) -> None:
+        """Make ``transfer``'s images exact: put its residual x (w - w_t) in the basis's free imaginary slot.
+
+        Costs one basis-volume fill and one 3-D FFT (about a second at 256^3) and a temporary spectrum of
+        memory; afterwards every view of ``transfer`` equals the exact threshold projection up to the slice
+        interpolation error, while other transfer functions render from the basis alone, as before. Raises
+        :class:`PreprocessCancelled` (leaving the previous refinement in place) when ``cancel()`` is True.
+        """
+        if not isinstance(transfer, TransferFunction):
+            raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
+        report = progress or (lambda f, m: None)
+        stop = cancel or (lambda: False)
+
+        def check() -> None:
+            if stop():
+                raise PreprocessCancelled("refinement was cancelled")
+
+        basis = self.basis
+        slot = basis.free_slot
+        residual = transfer.weight(self.grid.values) - basis.effective_weight(basis.coefficients(transfer))
+        lut = (basis.functions[:, slot] + 1j * residual)[:, None]
+        tmp = pyfftw.zeros_aligned((*self.padded_shape, 1), dtype=np.complex64)
+        self._fill(tmp, lut, lambda f: report(0.3 * f, "refining: residual volume"), check)
+        self._fft3(tmp, lambda f: report(0.3 + 0.6 * f, "refining: transform"), check)
+        with self._lock:
+            self.spectra[..., slot] = tmp[..., 0]
+            self._refined = transfer
+            self._view_key = None  # the cached view images used the old slot
+        report(1.0, "refined")
 
     @property
     def nbytes(self) -> int:
@@ -405,10 +458,13 @@ class FourierRenderer:
         return images, geo, timings, True
 
     def coefficients(self, transfer: TransferFunction) -> np.ndarray:
-        """The basis coefficients gamma_m of a transfer function."""
+        """The coefficients gamma_m of a transfer function (with the refinement slot when it is refined)."""
         if not isinstance(transfer, TransferFunction):
             raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
-        return self.basis.coefficients(transfer)
+        gamma = self.basis.coefficients(transfer).astype(np.complex128)
+        if self._refined is not None and transfer == self._refined:
+            gamma[self.basis.free_slot] += -1j  # Re(-i P) = Im(P): the residual's projection
+        return gamma
 
     def render(self, rotation: np.ndarray, transfer: TransferFunction, quality: str = "final",
                image_size: int | None = None, pixel_size: float | None = None,
@@ -449,13 +505,19 @@ class FourierRenderer:
 
     # ------------------------------------------------------------------------------------ diagnostics
     def effective_weight(self, transfer: TransferFunction) -> tuple[np.ndarray, np.ndarray]:
-        """(values, w_t(values)): the truncated weight the basis gives for ``transfer``, for plotting."""
-        return self.grid.values, self.basis.effective_weight(self.coefficients(transfer))
+        """(values, w_t(values)): the weight the image applies for ``transfer``, for plotting.
+
+        The basis's truncated weight, or the exact weight once ``transfer`` is refined.
+        """
+        if self._refined is not None and transfer == self._refined:
+            return self.grid.values, transfer.weight(self.grid.values)
+        return self.grid.values, self.basis.effective_weight(self.basis.coefficients(transfer))
 
     def error_estimate(self, rotation: np.ndarray, transfer: TransferFunction) -> dict:
         """Estimated relative L2 error of the image for this view and transfer function, and the paper's bound."""
-        est = self.estimator.estimate(check_rotation(rotation), transfer, self.coefficients(transfer))
-        return {"image_relative_error": est, "paper_bound": paper_bound(self.basis.n_spectra - 1)}
+        est = self.estimator.estimate(check_rotation(rotation), transfer, self.effective_weight(transfer)[1])
+        return {"image_relative_error": est, "paper_bound": paper_bound(self.basis.n_spectra - 1),
+                "refined": bool(self._refined is not None and transfer == self._refined)}
 
 
 def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:

@@ -193,3 +193,43 @@ def test_render_from_background_thread_while_reading():
     th.join()
     assert not errors and len(frames) == 6
     assert len({id(f.image) for f in frames}) == 6  # every frame owns its image
+
+
+def test_refine_makes_the_settled_transfer_function_exact():
+    rng = np.random.default_rng(7)
+    data = (rng.random((24, 20, 16)) * 300).astype(np.int16)
+    vol = Volume(data, spacing=(1.0, 2.0, 1.0))
+    for basis in ("svd", "fourier"):
+        r = FourierRenderer(vol, basis=basis, n_spectra=3)
+        tf = TransferFunction.threshold(150.0)
+        rot = named_view("anterior")
+        exact = np.maximum(data - r.floor, 0) * tf.weight(data)
+        before = r.render(rot, tf, pixel_size=1.0, image_size=40)
+        ref = _direct_anterior(r, before, data, 2.0)  # with w_t
+        r.refine(tf)
+        after = r.render(rot, tf, pixel_size=1.0, image_size=40)
+        assert after.resliced  # the slot changed, so the view was sliced again
+        # the refined image is the exact threshold projection
+        ones = r.render(rot, TransferFunction("above", -1e9), pixel_size=1.0, image_size=40)
+        proj = exact.sum(axis=1) * 2.0
+        ref_exact = np.zeros_like(ref)
+        ref_exact[27 - np.arange(16)[:, None], 8 + np.arange(24)[None, :]] = proj.T
+        err_before = np.linalg.norm(before.image - ref_exact) / np.linalg.norm(ref_exact)
+        err_after = np.linalg.norm(after.image - ref_exact) / np.linalg.norm(ref_exact)
+        assert err_after < 1e-3 < err_before
+        assert r.error_estimate(rot, tf)["refined"]
+        assert r.error_estimate(rot, tf)["image_relative_error"] < 1e-9
+        # other transfer functions are unaffected by the refinement slot
+        other = TransferFunction.threshold(60.0)
+        assert np.allclose(r.render(rot, other, pixel_size=1.0, image_size=40).image,
+                           _direct_anterior(r, r.render(rot, other, pixel_size=1.0, image_size=40), data, 2.0),
+                           rtol=0, atol=1e-3 * np.abs(ones.image).max())
+
+
+def test_refine_cancel_keeps_previous_state():
+    data = np.random.default_rng(8).random((20, 20, 20)).astype(np.float32)
+    r = FourierRenderer(Volume(data), n_spectra=2)
+    before = r.spectra.copy()
+    with pytest.raises(PreprocessCancelled):
+        r.refine(TransferFunction.threshold(0.5), cancel=lambda: True)
+    assert r.refined_transfer is None and np.array_equal(before, r.spectra)
