@@ -167,6 +167,8 @@ def run(argv: list[str]) -> int:
     renderer = FourierRenderer(volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor,
                                image_size=args.size)
     t2 = time.perf_counter()
+    if args.quality == "final":
+        renderer.refine(tf)  # the residual of this transfer function: the image becomes exact
     frame = renderer.render(rotation, tf, args.quality)
     errors = renderer.error_estimate(rotation, tf)
     t3 = time.perf_counter()
@@ -185,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         return run(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2), already printed
+        return int(exc.code or 0)
     except KeyboardInterrupt:
         print("fvr render: interrupted", file=sys.stderr)
         return 130
