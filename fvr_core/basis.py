@@ -211,8 +211,11 @@ class SVDBasis(ValueBasis):
         taus = np.linspace(lo, v[-1], n_thresholds)
         mat = (v[None, :] >= taus[:, None]) * self._sqrt_w[None, :]
         r = 2 * n_spectra - 1
-        _, sv, vt = np.linalg.svd(mat, full_matrices=False)
-        psi = vt[:r].T  # (n_grid, r) orthonormal columns
+        # the constant weight (no classification) is kept exactly: psi_0 is w = 1 in the metric, and the
+        # remaining functions are the top singular vectors of the threshold matrix with psi_0 projected out
+        psi0 = self._sqrt_w / max(np.linalg.norm(self._sqrt_w), 1e-300)
+        _, sv, vt = np.linalg.svd(mat - np.outer(mat @ psi0, psi0), full_matrices=False)
+        psi = np.column_stack([psi0, vt[: r - 1].T])  # (n_grid, r) orthonormal columns
         if psi.shape[1] < r:
             psi = np.pad(psi, ((0, 0), (0, r - psi.shape[1])))
         self._psi = psi

@@ -1,0 +1,102 @@
+"""Transfer functions, view rotations and value bases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fvr_core import FourierBasis, SVDBasis, TransferFunction, ValueGrid, named_view, paper_bound, view_from_angles
+from fvr_core.basis import histogram, make_basis
+from fvr_core.views import (axis_angle_quaternion, check_rotation, matrix_to_quaternion, quaternion_multiply,
+                            quaternion_to_matrix)
+
+
+def test_transfer_weights():
+    v = np.array([-10.0, 0.0, 5.0, 10.0, 20.0])
+    assert TransferFunction.threshold(5.0).weight(v).tolist() == [0, 0, 1, 1, 1]
+    assert TransferFunction("below", 5.0).weight(v).tolist() == [1, 1, 0, 0, 0]
+    assert TransferFunction("window", 0.0, 10.0).weight(v).tolist() == [0, 1, 1, 1, 0]
+    soft = TransferFunction.threshold(5.0, soft=10.0).weight(np.array([0.0, 5.0, 10.0]))
+    assert soft == pytest.approx([0.0, 0.5, 1.0])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(mode="sideways"), "mode"), (dict(lo=float("nan")), "finite"), (dict(mode="window", lo=1.0), "high edge"),
+    (dict(mode="window", lo=5.0, hi=1.0), "reversed"), (dict(soft=-1.0), "soft"),
+])
+def test_transfer_errors(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TransferFunction(**kwargs)
+
+
+def test_paper_bound_matches_quoted_figures():
+    assert [round(100 * paper_bound(t), 1) for t in (4, 6, 8, 12)] == [13.5, 9.3, 7.1, 4.9]
+
+
+def test_named_views_are_patient_directions():
+    a = named_view("anterior")
+    assert np.allclose(a[:, 2], [0, 1, 0])  # looking towards posterior
+    assert np.allclose(a[:, 1], [0, 0, -1])  # head up
+    assert np.allclose(a[:, 0], [1, 0, 0])  # patient's left on the image's right
+    for name in ("anterior", "posterior", "left", "right", "superior", "inferior"):
+        r = named_view(name)
+        assert np.allclose(r.T @ r, np.eye(3)) and np.linalg.det(r) == pytest.approx(1.0)
+    assert np.allclose(view_from_angles(90, 0), named_view("left"))
+    assert np.allclose(view_from_angles(180, 0), named_view("posterior"))
+    with pytest.raises(ValueError, match="unknown view"):
+        named_view("front")
+    with pytest.raises(ValueError, match="reflection"):
+        check_rotation(np.diag([1.0, 1.0, -1.0]))
+
+
+def test_quaternions_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        q = q if q[0] >= 0 else -q
+        assert np.allclose(matrix_to_quaternion(quaternion_to_matrix(q)), q, atol=1e-9)
+    qa = axis_angle_quaternion([0, 0, 1], 0.3)
+    qb = axis_angle_quaternion([0, 0, 1], 0.5)
+    assert np.allclose(quaternion_to_matrix(quaternion_multiply(qa, qb)),
+                       quaternion_to_matrix(axis_angle_quaternion([0, 0, 1], 0.8)))
+
+
+def test_integer_grid_is_exact_and_histogram_counts():
+    d = np.arange(-5, 20, dtype=np.int16).reshape(5, 5, 1).repeat(2, axis=2)
+    g = ValueGrid.for_data(d)
+    assert g.step == 1.0 and g.start == -5
+    h = histogram(d, g)
+    assert h.sum() == pytest.approx(d.size) and np.allclose(h[:25], 2)
+
+
+@pytest.mark.parametrize("name", ["svd", "fourier"])
+def test_bases_reproduce_a_constant_weight_and_approximate_steps(name):
+    rng = np.random.default_rng(2)
+    d = (rng.random((20, 20, 20)) * 1000).astype(np.int16)
+    b = make_basis(name, d, 0.0, 9)
+    assert b.n_spectra == 9
+    assert np.imag(b.functions[:, b.free_slot]).max() == 0  # the refinement slot is free
+    one = b.effective_weight(b.coefficients(TransferFunction("above", -1.0)))
+    x = np.maximum(b.grid.values, 0.0)  # what matters is the classified value x * w_t
+    assert np.abs(x * (one - 1.0)).max() < 0.02 * x.max()
+    tf = TransferFunction.threshold(500.0)
+    wt = b.effective_weight(b.coefficients(tf))
+    w = tf.weight(b.grid.values)
+    far = np.abs(b.grid.values - 500) > 150
+    assert np.abs(wt - w)[far].max() < 0.15
+
+
+def test_svd_beats_fourier_in_the_volume_metric_on_skewed_histograms():
+    rng = np.random.default_rng(3)
+    d = np.concatenate([rng.normal(40, 20, 6000), rng.normal(1200, 200, 2000)]).astype(np.int16).reshape(20, 20, 20)
+    g = ValueGrid.for_data(d)
+    h = histogram(d, g)
+    x = np.maximum(g.values + 1024, 0)
+    errs = {}
+    for basis in (SVDBasis(g, -1024, h, 9), FourierBasis(g, -1024, 8)):
+        tf = TransferFunction.threshold(700.0)
+        wt = basis.effective_weight(basis.coefficients(tf))
+        w = tf.weight(g.values)
+        errs[basis.name] = np.sqrt((h * x**2 * (w - wt) ** 2).sum() / (h * x**2 * w**2).sum())
+    assert errs["svd"] < errs["fourier"]
