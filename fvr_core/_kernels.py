@@ -108,11 +108,15 @@ def gather_kernel(width: int):
     return gather
 
 
-@nb.njit(parallel=True, fastmath=True, cache=True)
+@nb.njit(fastmath=True, cache=True)
 def weighted_sum(images, gamma, out):  # pragma: no cover - compiled
-    """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32)."""
+    """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32).
+
+    Serial on purpose: it is well under a millisecond, and a parallel region on a busy machine waits for
+    its slowest (descheduled) thread (measured: median 0.3 ms but 90th percentile 13 ms under load).
+    """
     m_count, nr, nc = images.shape
-    for r in nb.prange(nr):
+    for r in range(nr):
         for c in range(nc):
             s = 0.0
             for m in range(m_count):
