@@ -1,0 +1,517 @@
+"""Shared machinery of the readers: read plans, crop/downsample selections, progress and cancel, memory
+limits, value checks (non-finite, constant) and the CT/HU heuristic."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..volume import Volume
+from ._errors import (
+    CorruptFileError,
+    EmptyVolumeError,
+    InvalidSelectionError,
+    LoadCancelled,
+    NotAVolumeError,
+    UnsupportedDataTypeError,
+    VolumeTooLargeError,
+)
+
+#: Fraction of the available memory (``MemAvailable`` in /proc/meminfo) a load may use when ``max_bytes`` is
+#: not given. The renderer needs several times the volume's size for its spectra; that is its own budget.
+DEFAULT_MEMORY_FRACTION = 0.5
+
+#: Most voxels a volume may have along one axis (guards against absurd headers).
+MAX_AXIS = 1 << 20
+
+GiB = float(1 << 30)
+
+
+def fmt_int(n: int) -> str:
+    """``1558802`` -> ``'1,558,802'``."""
+    return f"{int(n):,}"
+
+
+def fmt_shape(shape: Sequence[int]) -> str:
+    """``(103, 94, 161)`` -> ``'103x94x161'``."""
+    return "x".join(str(int(s)) for s in shape)
+
+
+def fmt_gib(n: float) -> str:
+    """Bytes as GiB with 2 decimals (3 significant digits for small values)."""
+    g = n / GiB
+    return f"{g:.2f} GiB" if g >= 0.1 else f"{g:.3g} GiB"
+
+
+# ------------------------------------------------------------------------------------------------ selection
+@dataclass(frozen=True)
+class Selection:
+    """Which voxels to read: per axis a half-open ``[start, stop)`` range and a stride ``step``."""
+
+    start: tuple[int, int, int]
+    stop: tuple[int, int, int]
+    step: tuple[int, int, int]
+
+    @classmethod
+    def full(cls, shape: Sequence[int]) -> Selection:
+        return cls((0, 0, 0), tuple(int(s) for s in shape), (1, 1, 1))  # type: ignore[arg-type]
+
+    def slices(self) -> tuple[slice, slice, slice]:
+        return tuple(slice(a, b, s) for a, b, s in zip(self.start, self.stop, self.step))  # type: ignore[return-value]
+
+    @property
+    def out_shape(self) -> tuple[int, int, int]:
+        return tuple(len(range(a, b, s)) for a, b, s in zip(self.start, self.stop, self.step))  # type: ignore
+
+    @property
+    def n_out(self) -> int:
+        return int(np.prod(self.out_shape, dtype=object))
+
+    def is_full(self, shape: Sequence[int]) -> bool:
+        return self.start == (0, 0, 0) and tuple(self.stop) == tuple(shape) and self.step == (1, 1, 1)
+
+    def axis_indices(self, axis: int) -> range:
+        return range(self.start[axis], self.stop[axis], self.step[axis])
+
+
+def normalize_downsample(downsample: object) -> tuple[int, int, int]:
+    """Validate ``downsample`` (an int >= 1 or three of them) at the public entry point."""
+    vals = downsample if isinstance(downsample, (tuple, list)) else (downsample,) * 3
+    if len(vals) != 3:
+        raise ValueError(f"`downsample` must be an integer >= 1 or three of them, got {downsample!r}")
+    out = []
+    for v in vals:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise TypeError(f"`downsample` must be an integer >= 1 or three of them, got {downsample!r}")
+        if v < 1:
+            raise ValueError(f"`downsample` must be >= 1, got {downsample!r}")
+        out.append(int(v))
+    return tuple(out)  # type: ignore[return-value]
+
+
+def normalize_crop(crop: object) -> tuple[tuple[int, int] | None, ...] | None:
+    """Validate the form of ``crop`` (three ``(start, stop)`` pairs or None) at the public entry point."""
+    if crop is None:
+        return None
+    if not isinstance(crop, (tuple, list)) or len(crop) != 3:
+        raise TypeError(f"`crop` must be ((i0, i1), (j0, j1), (k0, k1)), got {crop!r}")
+    out: list[tuple[int, int] | None] = []
+    for pair in crop:
+        if pair is None:
+            out.append(None)
+            continue
+        if not isinstance(pair, (tuple, list)) or len(pair) != 2:
+            raise TypeError(f"`crop` must be ((i0, i1), (j0, j1), (k0, k1)), got {crop!r}")
+        a, b = pair
+        for v in (a, b):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
+                raise TypeError(f"`crop` bounds must be integers (or None), got {crop!r}")
+        out.append((a, b))  # type: ignore[arg-type]
+    return tuple(out)
+
+
+def make_selection(
+    name: str, shape: Sequence[int], crop: tuple | None, step: tuple[int, int, int], path: Path | None = None
+) -> Selection:
+    """The :class:`Selection` for ``crop`` and ``downsample`` on a volume of ``shape``; errors name the file."""
+    start, stop = [0, 0, 0], [int(s) for s in shape]
+    if crop is not None:
+        for ax, pair in enumerate(crop):
+            if pair is None:
+                continue
+            a = 0 if pair[0] is None else int(pair[0])
+            b = int(shape[ax]) if pair[1] is None else int(pair[1])
+            if not 0 <= a < b <= shape[ax]:
+                raise InvalidSelectionError(
+                    f"{name}: crop {tuple(crop)} does not fit the volume of {fmt_shape(shape)} voxels "
+                    f"(axis {'ijk'[ax]} allows 0 <= start < stop <= {shape[ax]}); choose a range inside it",
+                    path,
+                )
+            start[ax], stop[ax] = a, b
+    sel = Selection(tuple(start), tuple(stop), tuple(step))  # type: ignore[arg-type]
+    if min(sel.out_shape) < 2:
+        raise InvalidSelectionError(
+            f"{name}: crop {crop} with downsample {step} leaves {fmt_shape(sel.out_shape)} voxels; a volume "
+            "needs at least 2 along each axis: use a larger region or a smaller downsample factor",
+            path,
+        )
+    return sel
+
+
+# ---------------------------------------------------------------------------------------- progress, cancel
+class Task:
+    """Progress reporting and cancellation for one load (``progress(fraction, message)``, ``cancel()``)."""
+
+    def __init__(
+        self,
+        name: str,
+        progress: Callable[[float, str], None] | None,
+        cancel: Callable[[], bool] | None,
+        path: Path | None = None,
+    ) -> None:
+        self.name = name
+        self.path = path
+        self._progress = progress
+        self._cancel = cancel
+        self._lo, self._hi = 0.0, 1.0
+        self._last = -1.0
+
+    def check(self) -> None:
+        """Raise :class:`LoadCancelled` when ``cancel()`` says so."""
+        if self._cancel is not None and self._cancel():
+            raise LoadCancelled(f"{self.name}: loading was cancelled", self.path)
+
+    def stage(self, lo: float, hi: float) -> None:
+        """Map the fractions of the following :meth:`report` calls into ``[lo, hi]`` of the whole load."""
+        self._lo, self._hi = float(lo), float(hi)
+
+    def report(self, fraction: float, message: str, *, force: bool = False) -> None:
+        """Report progress (throttled to steps of 1 %) and check for cancellation."""
+        self.check()
+        if self._progress is None:
+            return
+        f = self._lo + (self._hi - self._lo) * min(max(float(fraction), 0.0), 1.0)
+        if force or f >= self._last + 0.01 or f >= 1.0 > self._last:
+            self._last = f
+            self._progress(f, message)
+
+
+# --------------------------------------------------------------------------------------------- read plans
+@dataclass
+class ReadPlan:
+    """What a reader learned from the header, and how to read the voxels.
+
+    ``read(selection, task)`` returns the ``(Ni, Nj, Nk)`` array of the selected voxels, of dtype ``dtype``.
+    ``units_known`` means the file states its value units (DICOM), so the HU heuristic is not used.
+    ``extra_bytes(selection)`` estimates the transient memory the read needs beyond its output (full-size
+    temporary copies; streaming buffers of a few MiB are not counted).
+    Geometry is in LPS millimetres for the full-resolution grid.
+    """
+
+    path: Path
+    name: str
+    shape: tuple[int, int, int]
+    dtype: np.dtype
+    read: Callable[[Selection, Task], np.ndarray]
+    spacing: np.ndarray = field(default_factory=lambda: np.ones(3))
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    direction: np.ndarray = field(default_factory=lambda: np.eye(3))
+    modality: str = ""
+    units: str = ""
+    ct_hint: bool = False
+    units_known: bool = False
+    format: str = ""
+    meta: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    extra_bytes: Callable[[Selection], int] = field(default=lambda sel: 0)
+
+    def needed_bytes(self, sel: Selection) -> int:
+        return int(sel.n_out * np.dtype(self.dtype).itemsize + int(self.extra_bytes(sel)))
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now (``MemAvailable`` of /proc/meminfo), or None when unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def default_max_bytes() -> int | None:
+    """The memory limit used when ``max_bytes`` is not given: a fraction of the available memory."""
+    avail = available_memory()
+    return None if avail is None else int(avail * DEFAULT_MEMORY_FRACTION)
+
+
+def check_memory(plan: ReadPlan, sel: Selection, max_bytes: int | None, crop: tuple | None) -> None:
+    """Raise :class:`VolumeTooLargeError` when the read would need more than ``max_bytes``."""
+    if max_bytes is None:
+        return
+    needed = plan.needed_bytes(sel)
+    if needed <= max_bytes:
+        return
+    suggestion = None
+    for f in range(2, 17):
+        step = tuple(s * f for s in sel.step)
+        s2 = Selection(sel.start, sel.stop, step)  # type: ignore[arg-type]
+        if min(s2.out_shape) >= 2 and plan.needed_bytes(s2) <= max_bytes:
+            suggestion = f
+            break
+    what = f"{fmt_shape(sel.out_shape)} {np.dtype(plan.dtype).name}"
+    if suggestion is not None:
+        s2 = Selection(sel.start, sel.stop, tuple(s * suggestion for s in sel.step))  # type: ignore[arg-type]
+        fix = (
+            f"open it with downsample={suggestion} (every {suggestion}th voxel along each axis, "
+            f"needs {fmt_gib(plan.needed_bytes(s2))}) or crop a smaller region"
+        )
+    else:
+        fix = "crop a smaller region (crop=((i0, i1), (j0, j1), (k0, k1)))"
+    raise VolumeTooLargeError(
+        f"{plan.name}: the volume ({what}) needs {fmt_gib(needed)} of memory to load but only "
+        f"{fmt_gib(max_bytes)} are available; {fix}",
+        plan.path,
+        needed_bytes=needed,
+        available_bytes=max_bytes,
+        suggested_downsample=suggestion,
+    )
+
+
+# ----------------------------------------------------------------------------------------------- dtypes
+def volume_dtype(dtype: np.dtype, name: str, path: Path | None = None) -> np.dtype:
+    """Native-order dtype a volume stores for file values of ``dtype`` (bool -> uint8, float16 -> float32).
+
+    Raises :class:`UnsupportedDataTypeError` for complex, structured (RGB), string or object data.
+    """
+    dtype = np.dtype(dtype)
+    if dtype.fields is not None or dtype.subdtype is not None:
+        raise UnsupportedDataTypeError(
+            f"{name}: holds {dtype} records per voxel (colour or vector data); only scalar volumes can be rendered: "
+            "convert it to a single grey value per voxel",
+            path,
+        )
+    if dtype.kind == "b":
+        return np.dtype(np.uint8)
+    if dtype.kind == "c":
+        raise UnsupportedDataTypeError(
+            f"{name}: holds complex values ({dtype}); convert it to magnitudes (real values) first", path
+        )
+    if dtype.kind not in "iuf":
+        raise UnsupportedDataTypeError(
+            f"{name}: holds values of type {dtype}, which are not numbers; save the volume as integers or floats",
+            path,
+        )
+    if dtype.kind == "f" and dtype.itemsize < 4:
+        return np.dtype(np.float32)
+    if dtype.kind == "f" and dtype.itemsize > 8:
+        return np.dtype(np.float64)
+    return dtype.newbyteorder("=")
+
+
+# ------------------------------------------------------------------------------------------- axes / shape
+def squeeze_to_3d(
+    name: str,
+    shape: Sequence[int],
+    path: Path | None = None,
+    *,
+    droppable: Sequence[bool] | None = None,
+    what: str = "",
+) -> list[int]:
+    """Indices of the 3 axes kept from ``shape``: singleton axes are dropped until 3 remain.
+
+    ``droppable[a]`` marks axes that may go first (non-spatial ones). Raises :class:`NotAVolumeError` when the
+    data is 1-D or 2-D, or has more than 3 axes longer than 1.
+    """
+    shape = [int(s) for s in shape]
+    nd = len(shape)
+    desc = f"{nd}-D data of {fmt_shape(shape)} values" + (f" ({what})" if what else "")
+    if nd < 3:
+        kind = "a 1-D signal" if nd <= 1 else "a 2-D image"
+        raise NotAVolumeError(
+            f"{name}: holds {desc}, {kind}, not a 3-D volume; open a 3-D scan (this viewer renders volumes only)",
+            path,
+        )
+    keep = list(range(nd))
+    drop_first = list(droppable) if droppable is not None else [False] * nd
+    while len(keep) > 3:
+        cands = [a for a in keep if shape[a] == 1 and drop_first[a]] or [a for a in reversed(keep) if shape[a] == 1]
+        if not cands:
+            break
+        keep.remove(cands[0])
+    if len(keep) > 3:
+        big = [a for a in keep if shape[a] > 1]
+        raise NotAVolumeError(
+            f"{name}: holds {desc} with {len(big)} axes longer than 1 (e.g. a time series or multi-channel data), "
+            "not a single 3-D volume; extract one 3-D volume from it first",
+            path,
+        )
+    return keep
+
+
+def check_min_size(name: str, shape: Sequence[int], path: Path | None = None, original: str = "") -> None:
+    """Refuse volumes with fewer than 2 voxels along an axis (a single slice is a 2-D image)."""
+    if min(shape) >= 2:
+        return
+    if sum(1 for s in shape if s >= 2) == 2:
+        kind = "a single 2-D slice"
+    elif max(shape) >= 2:
+        kind = "a 1-D line of values"
+    else:
+        kind = "a single voxel"
+    extra = f" ({original})" if original else ""
+    raise NotAVolumeError(
+        f"{name}: holds {fmt_shape(shape)} voxels{extra}, {kind}, not a 3-D volume; a volume needs at least "
+        "2 voxels along each axis: open the whole scan",
+        path,
+    )
+
+
+# -------------------------------------------------------------------------------------- post-processing
+def replace_nonfinite(
+    data: np.ndarray, name: str, warnings_out: list[str], meta: dict, path: Path | None
+) -> np.ndarray:
+    """Replace NaN by the smallest finite value, +Inf by the largest and -Inf by the smallest (in place).
+
+    The rule keeps the volume renderable: NaN voxels (usually "no data") become background. A volume with no
+    finite value at all is refused with :class:`EmptyVolumeError`.
+    """
+    if data.dtype.kind != "f":
+        return data
+    finite = np.isfinite(data)
+    n_bad = int(data.size - np.count_nonzero(finite))
+    if n_bad == 0:
+        return data
+    if n_bad == data.size:
+        raise EmptyVolumeError(
+            f"{name}: none of its {fmt_int(data.size)} values is a finite number (all NaN or Inf); nothing to render",
+            path,
+        )
+    lo = float(np.min(data, where=finite, initial=np.inf))
+    hi = float(np.max(data, where=finite, initial=-np.inf))
+    n_nan = int(np.count_nonzero(np.isnan(data)))
+    if not data.flags.writeable:
+        data = data.copy()
+    np.nan_to_num(data, copy=False, nan=lo, posinf=hi, neginf=lo)
+    msg = (
+        f"{name}: {fmt_int(n_bad)} of {fmt_int(data.size)} values were not finite ({fmt_int(n_nan)} NaN, "
+        f"{fmt_int(n_bad - n_nan)} Inf); NaN and -Inf were replaced by the smallest finite value ({lo:g}) and +Inf "
+        f"by the largest ({hi:g})"
+    )
+    warnings_out.append(msg)
+    meta["nonfinite_replaced"] = n_bad
+    return data
+
+
+def value_range(data: np.ndarray) -> tuple[float, float]:
+    return float(np.min(data)), float(np.max(data))
+
+
+_CT_TOKENS = {"ct", "cta", "hu", "cbct", "ctvol"}
+_MR_TOKENS = {"mr", "mri", "t1", "t2", "t1w", "t2w", "flair", "dwi", "pd", "bold", "mprage"}
+
+
+def name_tokens(text: str) -> set[str]:
+    return {t for t in re.split(r"[^a-z0-9]+", text.lower()) if t}
+
+
+def modality_from_text(text: str) -> str:
+    """``'CT'`` or ``'MR'`` when a word of ``text`` (file name, description) says so, else ``''``."""
+    toks = name_tokens(text)
+    if toks & _CT_TOKENS:
+        return "CT"
+    if toks & _MR_TOKENS:
+        return "MR"
+    return ""
+
+
+def looks_like_hu(dtype: np.dtype, lo: float, hi: float) -> bool:
+    """The documented HU heuristic: signed-integer or float values whose minimum is air or scanner padding.
+
+    CT in Hounsfield units has air at -1000 (stored minimum usually -1024, or padding down to -3072 outside the
+    field of view) and bone/contrast above +100. Values are taken as HU when the dtype is signed or float,
+    ``-3072 <= min <= -900`` and ``max >= 100``.
+    """
+    return np.dtype(dtype).kind in "if" and -3072.0 <= lo <= -900.0 and hi >= 100.0
+
+
+def finalize(plan: ReadPlan, sel: Selection, data: np.ndarray, path: Path | None) -> Volume:
+    """Check the values, decide units/modality and build the :class:`Volume` for ``sel`` of ``plan``."""
+    name = plan.name
+    meta = dict(plan.meta)
+    warns = list(plan.warnings)
+    data = replace_nonfinite(data, name, warns, meta, path)
+    lo, hi = value_range(data)
+    if lo == hi:
+        where = "" if sel.is_full(plan.shape) else " in the selected region"
+        raise EmptyVolumeError(
+            f"{name}: all {fmt_int(data.size)} voxels{where} have the same value ({lo:g}); nothing to render",
+            path,
+        )
+    modality, units = plan.modality, plan.units
+    if not units and not plan.units_known and modality in ("", "CT") and looks_like_hu(data.dtype, lo, hi):
+        units = "HU"
+        modality = "CT"
+        meta["units_from"] = "value-range heuristic (min in [-3072, -900], max >= 100)"
+    if not modality and plan.ct_hint:
+        modality = "CT"
+    spacing = np.asarray(plan.spacing, float)
+    direction = np.asarray(plan.direction, float)
+    start = np.asarray(sel.start, float)
+    origin = np.asarray(plan.origin, float) + direction @ (spacing * start)
+    out_spacing = spacing * np.asarray(sel.step, float)
+    meta.setdefault("format", plan.format)
+    meta["file_shape"] = tuple(int(s) for s in plan.shape)
+    if not sel.is_full(plan.shape):
+        meta["selection"] = {"start": sel.start, "stop": sel.stop, "step": sel.step}
+    meta["value_range"] = (lo, hi)
+    if warns:
+        meta["warnings"] = warns
+    try:
+        return Volume(
+            data=data,
+            spacing=tuple(out_spacing),
+            origin=tuple(origin),
+            direction=direction,
+            units=units,
+            modality=modality,
+            name=name,
+            meta=meta,
+        )
+    except (ValueError, TypeError) as exc:
+        raise CorruptFileError(
+            f"{name}: its geometry is unusable ({exc}); check the spacing, origin and direction in its header",
+            path,
+        ) from None
+
+
+def geometry_from_axes(name: str, axes: np.ndarray, path: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(spacing, direction)`` from a 3x3 matrix whose columns are the index axes' world steps (mm)."""
+    axes = np.asarray(axes, dtype=float)
+    if axes.shape != (3, 3) or not np.all(np.isfinite(axes)):
+        raise CorruptFileError(f"{name}: its axis directions are not finite numbers; fix the header", path)
+    spacing = np.linalg.norm(axes, axis=0)
+    if np.any(spacing <= 0) or not np.all(np.isfinite(spacing)):
+        bad = "ijk"[int(np.argmin(spacing))]
+        raise CorruptFileError(
+            f"{name}: the step along axis {bad} is zero, so voxel positions are undefined; fix the spacing or "
+            "direction in the header",
+            path,
+        )
+    direction = axes / spacing
+    if abs(np.linalg.det(direction)) < 1e-6:
+        raise CorruptFileError(
+            f"{name}: its three axis directions are (nearly) parallel, so they do not span 3-D space; fix the "
+            "direction (or affine) in the header",
+            path,
+        )
+    return spacing, direction
+
+
+def check_axis_sizes(name: str, shape: Sequence[int], path: Path | None = None) -> None:
+    for s in shape:
+        if s > MAX_AXIS:
+            raise CorruptFileError(
+                f"{name}: its header claims {fmt_shape(shape)} voxels, more than {fmt_int(MAX_AXIS)} along an axis; "
+                "the header is probably damaged",
+                path,
+            )
+
+
+def ceil_div(a: int, b: int) -> int:
+    return -(-a // b)
+
+
+def isfinite_all(x: Sequence[float]) -> bool:
+    return all(math.isfinite(float(v)) for v in x)

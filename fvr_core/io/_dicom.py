@@ -1,0 +1,903 @@
+"""DICOM series (a folder, a DICOMDIR, or one file of a series) and multi-frame DICOM files, through pydicom.
+
+* Slices are ordered by ImagePositionPatient projected on the slice normal (row x column direction cosines),
+  not by file name or InstanceNumber; their spacing must be regular.
+* i runs along a row (the column index, DICOM "Columns"), j down the columns; so ``spacing_i`` is
+  PixelSpacing[1] and ``spacing_j`` PixelSpacing[0]. DICOM patient coordinates are LPS already.
+* Rescale slope/intercept are applied. Integer rescales keep an integer dtype (int16 while the values fit).
+* Compressed transfer syntaxes are decoded by pydicom's plugins (pylibjpeg-openjpeg for JPEG 2000); when none
+  is installed for a syntax, GDCM inside SimpleITK is tried (it handles JPEG lossless and JPEG-LS too).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, geometry_from_axes
+from ._errors import (
+    CorruptFileError,
+    InconsistentSeriesError,
+    InvalidSelectionError,
+    MultipleSeriesError,
+    NotAVolumeError,
+    UnsupportedDataTypeError,
+    UnsupportedFormatError,
+)
+
+__all__ = ["DicomSeriesInfo", "list_dicom_series"]
+
+DICOMDIR_SOP = "1.2.840.10008.1.3.10"
+_MAX_SCAN = 100_000
+
+
+@dataclass(frozen=True)
+class DicomSeriesInfo:
+    """One DICOM series found in a folder.
+
+    Attributes
+    ----------
+    uid : str
+        SeriesInstanceUID (pass it as ``series_uid`` to :func:`load_volume`).
+    description : str
+        SeriesDescription (may be empty).
+    modality : str
+        Modality (``'CT'``, ``'MR'``, ...).
+    n_slices : int
+        Number of images (or frames of a multi-frame file).
+    shape : (int, int, int)
+        Volume shape (i, j, k) = (Columns, Rows, n_slices).
+    number : int or None
+        SeriesNumber.
+    problem : str
+        Why the series cannot be opened as a volume (empty when it probably can).
+    files : tuple of str
+        The series' files.
+    """
+
+    uid: str
+    description: str
+    modality: str
+    n_slices: int
+    shape: tuple[int, int, int]
+    number: int | None = None
+    problem: str = ""
+    files: tuple[str, ...] = field(default=(), repr=False, compare=False)
+
+    @property
+    def label(self) -> str:
+        """A one-line description for a chooser, e.g. ``"#2 'CT Body' (CT, 20 slices, 512x512x20)"``."""
+        num = f"#{self.number} " if self.number is not None else ""
+        desc = f"'{self.description}' " if self.description else ""
+        p = f"; {self.problem}" if self.problem else ""
+        slices = f"{self.n_slices} slice{'s' * (self.n_slices != 1)}"
+        return f"{num}{desc}({self.modality or '?'}, {slices}, {fmt_shape(self.shape)}{p})"
+
+
+@dataclass
+class _Image:
+    path: Path
+    series_uid: str
+    modality: str
+    description: str
+    series_number: int | None
+    rows: int
+    cols: int
+    frames: int
+    samples: int
+    bits_allocated: int
+    bits_stored: int
+    pixel_rep: int
+    photometric: str
+    transfer_syntax: str
+    ipp: np.ndarray | None
+    iop: np.ndarray | None
+    pixel_spacing: tuple[float, float] | None
+    slope: float
+    intercept: float
+    has_rescale: bool
+    rescale_type: str
+    instance: int | None
+    slice_spacing: float | None
+    float_pixels: bool
+    ds: object = field(repr=False, default=None)
+
+
+# ----------------------------------------------------------------------------------------------- headers
+def _num(v, default=None, cast=float):
+    try:
+        if v is None or v == "":
+            return default
+        return cast(v)
+    except (TypeError, ValueError, OverflowError):
+        return default
+
+
+def _vec(v, n):
+    try:
+        a = np.asarray([float(x) for x in v], dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return a if a.size == n and np.all(np.isfinite(a)) else None
+
+
+def _head(path: Path) -> bytes:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(132)
+    except (OSError, ValueError):
+        return b""
+
+
+def sniff(path: Path) -> bool:
+    """True when ``path`` starts like a DICOM Part 10 file (``DICM`` at byte 128)."""
+    pre = _head(path)
+    return len(pre) == 132 and pre[128:132] == b"DICM"
+
+
+# first bytes of a DICOM file without the Part 10 preamble: a group 0x0008 (or 0x0002) element, LE or BE
+_BARE_STARTS = (b"\x08\x00", b"\x02\x00", b"\x00\x08", b"\x00\x02")
+
+
+def _dcmread(path: Path, *, force: bool, pixels: bool = False):
+    import pydicom
+
+    return pydicom.dcmread(str(path), stop_before_pixels=not pixels, force=force, defer_size="2 MB")
+
+
+def _header(path: Path, *, strict: bool) -> _Image | str | None:
+    """Parse a file's DICOM header.
+
+    Returns an :class:`_Image`, ``'dicomdir'``, ``'noimage'`` (DICOM without pixels), or None (not DICOM).
+    With ``strict`` a file that looks like DICOM but cannot be parsed raises :class:`CorruptFileError`.
+    """
+    from pydicom.errors import InvalidDicomError
+
+    head = _head(path)
+    part10 = len(head) == 132 and head[128:132] == b"DICM"
+    if not part10 and head[:2] not in _BARE_STARTS:
+        return None  # neither Part 10 nor a bare (ACR-NEMA style) data set: not DICOM
+    try:
+        ds = _dcmread(path, force=not part10)
+    except InvalidDicomError:
+        return None
+    except Exception as exc:  # noqa: BLE001 - pydicom raises many types on damaged or non-DICOM files
+        if part10 and strict:
+            raise CorruptFileError(
+                f"{path.name}: its DICOM header cannot be read ({type(exc).__name__}: {exc}); the file is damaged",
+                path,
+            ) from None
+        return None
+    try:
+        meta = getattr(ds, "file_meta", None)
+        msop = str(getattr(meta, "MediaStorageSOPClassUID", "") or "")
+        if msop == DICOMDIR_SOP or "DirectoryRecordSequence" in ds:
+            return "dicomdir"
+        if not part10 and not ("SOPClassUID" in ds or "Modality" in ds):
+            return None  # force-read garbage
+        rows = _num(ds.get("Rows"), None, int)
+        cols = _num(ds.get("Columns"), None, int)
+        if not rows or not cols:
+            return "noimage"
+        if not part10 and "PixelData" not in ds and "FloatPixelData" not in ds and ds.get("BitsAllocated") is None:
+            return None
+        frames = _num(ds.get("NumberOfFrames"), 1, int) or 1
+        ts = str(getattr(meta, "TransferSyntaxUID", "") or "1.2.840.10008.1.2")
+        slope = _num(ds.get("RescaleSlope"), None)
+        inter = _num(ds.get("RescaleIntercept"), None)
+        rtype = str(ds.get("RescaleType", "") or "")
+        ps = _vec(ds.get("PixelSpacing") or [], 2)
+        if ps is None:
+            ps = _vec(ds.get("ImagerPixelSpacing") or [], 2)
+        img = _Image(
+            path=path,
+            series_uid=str(ds.get("SeriesInstanceUID", "") or ""),
+            modality=str(ds.get("Modality", "") or "").upper(),
+            description=str(ds.get("SeriesDescription", "") or ""),
+            series_number=_num(ds.get("SeriesNumber"), None, int),
+            rows=int(rows),
+            cols=int(cols),
+            frames=int(frames),
+            samples=_num(ds.get("SamplesPerPixel"), 1, int) or 1,
+            bits_allocated=_num(ds.get("BitsAllocated"), 16, int) or 16,
+            bits_stored=_num(ds.get("BitsStored"), None, int) or _num(ds.get("BitsAllocated"), 16, int) or 16,
+            pixel_rep=_num(ds.get("PixelRepresentation"), 0, int) or 0,
+            photometric=str(ds.get("PhotometricInterpretation", "") or ""),
+            transfer_syntax=ts,
+            ipp=_vec(ds.get("ImagePositionPatient") or [], 3),
+            iop=_vec(ds.get("ImageOrientationPatient") or [], 6),
+            pixel_spacing=None if ps is None else (float(ps[0]), float(ps[1])),
+            slope=1.0 if slope is None or slope == 0 else slope,
+            intercept=0.0 if inter is None else inter,
+            has_rescale=slope is not None or inter is not None,
+            rescale_type=rtype.upper(),
+            instance=_num(ds.get("InstanceNumber"), None, int),
+            slice_spacing=_num(ds.get("SpacingBetweenSlices"), None) or _num(ds.get("SliceThickness"), None),
+            float_pixels="FloatPixelData" in ds or "DoubleFloatPixelData" in ds,
+            ds=ds if frames > 1 else None,
+        )
+    except Exception as exc:  # noqa: BLE001 - a damaged value of any element
+        if part10 and strict:
+            raise CorruptFileError(
+                f"{path.name}: its DICOM header holds invalid values ({type(exc).__name__}: {exc}); "
+                "the file is damaged",
+                path,
+            ) from None
+        return None
+    return img
+
+
+def _walk(folder: Path, recursive: bool) -> list[Path]:
+    out: list[Path] = []
+    if recursive:
+        for root, dirs, files in os.walk(folder):
+            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+            out.extend(Path(root) / f for f in sorted(files) if not f.startswith("."))
+            if len(out) > _MAX_SCAN:
+                break
+    else:
+        out = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    return out
+
+
+def scan_folder_files(folder: Path) -> list[Path]:
+    """The files under ``folder`` (recursively, hidden ones skipped), in sorted order."""
+    return _walk(folder, True)
+
+
+@dataclass
+class _Scan:
+    images: list[_Image]
+    n_files: int
+    n_noimage: int
+    n_dicomdir: int
+    other: list[Path]
+
+
+def _scan_files(files: list[Path], task: Task | None, *, strict: bool = False) -> _Scan:
+    images: list[_Image] = []
+    n_noimage = n_dir = 0
+    other: list[Path] = []
+    for n, p in enumerate(files):
+        if task is not None and n % 8 == 0:
+            task.report(n / max(len(files), 1), f"Scanning DICOM files ({n} of {len(files)})")
+        h = _header(p, strict=strict)
+        if isinstance(h, _Image):
+            images.append(h)
+        elif h == "noimage":
+            n_noimage += 1
+        elif h == "dicomdir":
+            n_dir += 1
+        else:
+            other.append(p)
+    return _Scan(images, len(files), n_noimage, n_dir, other)
+
+
+def _group(images: list[_Image], where: str) -> dict[str, list[_Image]]:
+    groups: dict[str, list[_Image]] = {}
+    for im in images:
+        groups.setdefault(im.series_uid or f"(no SeriesInstanceUID in {where})", []).append(im)
+    return groups
+
+
+def _problem(imgs: list[_Image]) -> str:
+    """Why a series cannot be a volume ('' when it probably can)."""
+    if len(imgs) == 1:
+        return "" if imgs[0].frames > 1 else "a single 2-D image"
+    if any(im.frames > 1 for im in imgs):
+        return "several multi-frame files"
+    if len({(im.rows, im.cols) for im in imgs}) > 1:
+        return "images of different sizes"
+    iops = [im.iop for im in imgs if im.iop is not None]
+    if iops and any(np.max(np.abs(o - iops[0])) > 1e-3 for o in iops):
+        return "images of different orientations (e.g. a localizer)"
+    return ""
+
+
+def _info(uid: str, imgs: list[_Image]) -> DicomSeriesInfo:
+    first = imgs[0]
+    n = first.frames if len(imgs) == 1 else len(imgs)
+    return DicomSeriesInfo(
+        uid=uid,
+        description=first.description,
+        modality=first.modality,
+        n_slices=n,
+        shape=(first.cols, first.rows, n),
+        number=first.series_number,
+        problem=_problem(imgs),
+        files=tuple(str(im.path) for im in imgs),
+    )
+
+
+def _sort_infos(infos: list[DicomSeriesInfo]) -> list[DicomSeriesInfo]:
+    return sorted(infos, key=lambda s: (s.number is None, s.number or 0, s.description, s.uid))
+
+
+def dicomdir_files(path: Path) -> list[Path]:
+    """Files referenced by the image records of a DICOMDIR."""
+    try:
+        ds = _dcmread(path, force=True, pixels=True)
+        records = ds.DirectoryRecordSequence
+    except Exception as exc:  # noqa: BLE001 - damaged DICOMDIRs raise many types
+        raise CorruptFileError(
+            f"{path.name}: this DICOMDIR cannot be read ({type(exc).__name__}: {exc}); open the folder of the "
+            "series instead",
+            path,
+        ) from None
+    out: list[Path] = []
+    for rec in records:
+        ref = rec.get("ReferencedFileID")
+        if not ref:
+            continue
+        parts = [ref] if isinstance(ref, str) else list(ref)
+        try:
+            p = path.parent.joinpath(*[str(x) for x in parts])
+            if p.is_file():
+                out.append(p)
+        except (ValueError, OSError):  # a damaged record (NUL characters, absurd names)
+            continue
+    return out
+
+
+def list_dicom_series(folder: str | os.PathLike) -> list[DicomSeriesInfo]:
+    """List the DICOM series in a folder (searched recursively) or referenced by a DICOMDIR file.
+
+    Parameters
+    ----------
+    folder : path-like
+        A folder, or a DICOMDIR file.
+
+    Returns
+    -------
+    list of DicomSeriesInfo
+        Sorted by SeriesNumber; empty when there are no DICOM images.
+    """
+    p = Path(folder)
+    if not p.exists():
+        from ._errors import VolumeNotFoundError
+
+        raise VolumeNotFoundError(f"{p.name}: the folder {p} does not exist", p)
+    files = dicomdir_files(p) if p.is_file() else _walk(p, True)
+    scan = _scan_files(files, None)
+    return _sort_infos([_info(uid, imgs) for uid, imgs in _group(scan.images, p.name).items()])
+
+
+# ------------------------------------------------------------------------------------------- choosing
+def plan_dicom_files(
+    files: list[Path], where: Path, name: str, series_uid: str | None, task: Task, *, from_dicomdir: bool = False
+) -> ReadPlan:
+    """Plan the read of the series ``series_uid`` (or the only volume-like one) among ``files``."""
+    task.stage(0.0, 0.15)
+    scan = _scan_files(files, task)
+    task.stage(0.15, 1.0)
+    groups = _group(scan.images, where.name)
+    if not groups:
+        if scan.n_noimage:
+            raise NotAVolumeError(
+                f"{name}: holds {scan.n_noimage} DICOM file(s) but none is an image (no rows, columns or pixel data: "
+                "reports, structured data or a DICOMDIR); open the folder of an image series",
+                where,
+            )
+        what = (
+            "lists no image files"
+            if from_dicomdir
+            else f"holds no DICOM images ({fmt_int(scan.n_files)} files looked at)"
+        )
+        hint = ""
+        vols = [p for p in scan.other if _known_volume_name(p.name)]
+        if vols:
+            hint = f"; it holds {vols[0].name}: open that file"
+        elif scan.other and len({_size(p) for p in scan.other}) == 1:
+            hint = "; if its files are headerless raw slices, give the raw parameters (shape, dtype, byte order)"
+        from ._errors import RawParamsRequiredError
+
+        if "raw parameters" in hint:
+            sz = _size(scan.other[0])
+            raise RawParamsRequiredError(
+                f"{name}: {what}{hint} (each file has {fmt_int(sz)} bytes{_square_hint(sz)})",
+                where,
+                hint={"n_files": len(scan.other), "file_bytes": sz},
+            )
+        raise UnsupportedFormatError(f"{name}: {what}{hint}", where)
+    infos = _sort_infos([_info(uid, imgs) for uid, imgs in groups.items()])
+    if series_uid is not None:
+        if series_uid not in groups:
+            listed = "; ".join(f"{s.uid} {s.label}" for s in infos[:8])
+            raise InvalidSelectionError(f"{name}: has no DICOM series with UID {series_uid}; it holds: {listed}", where)
+        uid = series_uid
+    else:
+        usable = [s for s in infos if not s.problem]
+        if len(usable) > 1:
+            listed = "; ".join(s.label for s in usable[:8]) + (" ..." if len(usable) > 8 else "")
+            raise MultipleSeriesError(
+                f"{name}: holds {len(usable)} DICOM series that could be volumes: {listed}; choose one "
+                "(series_uid) to open",
+                where,
+                series=infos,
+            )
+        if len(usable) == 1:
+            uid = usable[0].uid
+        elif len(infos) == 1:
+            uid = infos[0].uid
+        else:
+            listed = "; ".join(s.label for s in infos[:8])
+            raise NotAVolumeError(
+                f"{name}: none of its {len(infos)} DICOM series is a 3-D volume ({listed}); open a folder with a "
+                "stack of slices",
+                where,
+            )
+    imgs = groups[uid]
+    plan = plan_series(imgs, name, where, task)
+    others = [s.label for s in infos if s.uid != uid]
+    if others:
+        plan.meta["other_series"] = others
+    plan.meta["series_uid"] = uid
+    return plan
+
+
+def plan_dicom_file(path: Path, name: str, series_uid: str | None, task: Task) -> ReadPlan:
+    """A single DICOM file: a multi-frame volume, a DICOMDIR, or one slice of a series in its folder."""
+    h = _header(path, strict=True)
+    if h == "dicomdir":
+        files = dicomdir_files(path)
+        return plan_dicom_files(files, path, name, series_uid, task, from_dicomdir=True)
+    if h == "noimage":
+        raise NotAVolumeError(
+            f"{name}: is a DICOM file without an image (no rows, columns or pixel data); open an image series", path
+        )
+    if not isinstance(h, _Image):
+        raise UnsupportedFormatError(f"{name}: is not a DICOM file pydicom can read", path)
+    if h.frames > 1:
+        if series_uid is not None and series_uid != h.series_uid:
+            raise InvalidSelectionError(f"{name}: belongs to series {h.series_uid}, not {series_uid}", path)
+        return plan_series([h], name, path, task)
+    # a single slice: open its series when the other slices are next to it
+    task.stage(0.0, 0.15)
+    sib = _scan_files([p for p in _walk(path.parent, False) if p != path], task)
+    task.stage(0.15, 1.0)
+    same = [im for im in sib.images if im.series_uid == h.series_uid and h.series_uid]
+    if same:
+        plan = plan_series([h] + same, path.parent.name, path.parent, task)
+        plan.meta["opened_from_file"] = str(path)
+        return plan
+    raise NotAVolumeError(
+        f"{name}: is a single 2-D DICOM image ({h.cols}x{h.rows}), not a volume, and no other slice of its series "
+        "is in the same folder; open the folder that holds the whole series",
+        path,
+    )
+
+
+def _known_volume_name(n: str) -> bool:
+    n = n.lower()
+    return n.endswith((".nrrd", ".nhdr", ".nii", ".nii.gz", ".mha", ".mhd", ".npy", ".npz"))
+
+
+def _size(p: Path) -> int:
+    try:
+        return p.stat().st_size
+    except OSError:
+        return -1
+
+
+def _square_hint(size: int) -> str:
+    for b, t in ((2, "16-bit"), (1, "8-bit"), (4, "32-bit")):
+        n = size / b
+        r = int(round(math.sqrt(n)))
+        if r > 1 and r * r == n:
+            return f", e.g. {r}x{r} {t} per slice"
+    return ""
+
+
+# ------------------------------------------------------------------------------------------- geometry
+def _stored_dtype(im: _Image, name: str, path: Path) -> np.dtype:
+    if im.samples != 1:
+        raise UnsupportedDataTypeError(
+            f"{name}: holds colour images ({im.samples} samples per pixel, {im.photometric}); only grey-value "
+            "volumes can be rendered",
+            path,
+        )
+    if im.float_pixels:
+        return np.dtype(np.float32 if im.bits_allocated == 32 else np.float64)
+    if im.bits_allocated not in (1, 8, 16, 32):
+        raise UnsupportedDataTypeError(f"{name}: holds {im.bits_allocated}-bit pixels, which are not supported", path)
+    size = max(im.bits_allocated, 8) // 8
+    return np.dtype(f"{'i' if im.pixel_rep == 1 else 'u'}{size}")
+
+
+def _out_dtype(stored: np.dtype, slopes: list[float], inters: list[float]) -> np.dtype:
+    if all(s == 1 for s in slopes) and all(b == 0 for b in inters):
+        return stored
+    if stored.kind == "f" or not all(float(s).is_integer() and float(b).is_integer() for s, b in zip(slopes, inters)):
+        return np.dtype(np.float32)
+    return np.dtype(np.int16) if stored.itemsize <= 2 else np.dtype(np.int32)
+
+
+def _check_decoder(ts: str, name: str, path: Path) -> str:
+    """``'pydicom'`` or ``'gdcm'``: who can decode transfer syntax ``ts``; raise when nobody can."""
+    from pydicom.pixels import get_decoder
+    from pydicom.uid import UID
+
+    uid = UID(ts)
+    try:
+        if get_decoder(uid).is_available:
+            return "pydicom"
+    except NotImplementedError:
+        pass
+    if _gdcm_available():
+        return "gdcm"
+    raise UnsupportedFormatError(
+        f"{name}: its pixel data use the transfer syntax '{uid.name}' ({ts}), which no installed decoder handles; "
+        "install one (e.g. pylibjpeg-libjpeg or python-gdcm) or convert the files to uncompressed DICOM "
+        "(gdcmconv --raw, dcmdjpeg)",
+        path,
+    )
+
+
+def _gdcm_available() -> bool:
+    try:
+        import SimpleITK as sitk
+
+        return "GDCMImageIO" in sitk.ImageFileReader().GetRegisteredImageIOs()
+    except (ImportError, AttributeError, RuntimeError):
+        return False
+
+
+def plan_series(imgs: list[_Image], name: str, where: Path, task: Task) -> ReadPlan:
+    """Check a series' geometry and plan reading its pixels."""
+    first = imgs[0]
+    if len(imgs) == 1 and first.frames > 1:
+        return _plan_multiframe(first, name, task)
+    if len(imgs) == 1:
+        raise NotAVolumeError(
+            f"{name}: its series holds a single 2-D image ({first.cols}x{first.rows}), not a volume; open a series "
+            "with several slices",
+            first.path,
+        )
+    prob = _problem(imgs)
+    if prob:
+        raise InconsistentSeriesError(
+            f"{name}: the series {first.description or first.series_uid} mixes {prob[:1].lower() + prob[1:]}, so "
+            "its images do not form one volume; choose another series",
+            where,
+        )
+    stored = _stored_dtype(first, name, first.path)
+    for im in imgs[1:]:
+        if _stored_dtype(im, name, im.path) != stored:
+            raise InconsistentSeriesError(f"{name}: its images store pixels of different types; not one volume", where)
+    notes: list[str] = []
+    warns: list[str] = []
+    iop = first.iop
+    if iop is None:
+        row, col = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+        notes.append("no ImageOrientationPatient: axes L, P, S assumed")
+    else:
+        row, col = iop[:3] / np.linalg.norm(iop[:3]), iop[3:] / np.linalg.norm(iop[3:])
+    normal = np.cross(row, col)
+    if np.linalg.norm(normal) < 1e-6:
+        raise CorruptFileError(
+            f"{name}: its ImageOrientationPatient rows and columns are parallel; the header is damaged", where
+        )
+    normal /= np.linalg.norm(normal)
+    have_pos = [im.ipp is not None for im in imgs]
+    if all(have_pos):
+        proj = np.array([float(im.ipp @ normal) for im in imgs])
+        order = sorted(range(len(imgs)), key=lambda n: (proj[n], imgs[n].instance or 0))
+        imgs = [imgs[n] for n in order]
+        pos = np.array([im.ipp for im in imgs])
+        p = proj[order]
+        gaps = np.diff(p)
+        if np.any(np.abs(gaps) < 1e-4):
+            dup = int(np.sum(np.abs(gaps) < 1e-4))
+            raise InconsistentSeriesError(
+                f"{name}: {dup + 1} or more of its {len(imgs)} images lie at the same position (several echoes, "
+                "phases or time points?), so they do not form one volume; split the series by acquisition first",
+                where,
+            )
+        step = (pos[-1] - pos[0]) / (len(imgs) - 1)
+        dk = float(np.linalg.norm(step))
+        dev = np.linalg.norm(pos - (pos[0] + np.arange(len(imgs))[:, None] * step), axis=1)
+        if np.max(dev) > max(0.05, 0.1 * dk):
+            raise InconsistentSeriesError(
+                f"{name}: its slice spacing is irregular (gaps from {np.min(gaps):.3g} to {np.max(gaps):.3g} mm "
+                f"between {len(imgs)} slices: missing slices or several stacks?), so the slices do not form a "
+                "regular volume; open a complete series",
+                where,
+            )
+        kdir = step / dk
+        origin = pos[0]
+        if abs(float(kdir @ normal)) < 0.9999:
+            notes.append("slices are sheared (gantry tilt): the k axis is not perpendicular to them")
+    else:
+        if any(have_pos):
+            raise InconsistentSeriesError(
+                f"{name}: only some of its images have ImagePositionPatient; not one volume", where
+            )
+        imgs = sorted(imgs, key=lambda im: (im.instance or 0, str(im.path)))
+        dk = first.slice_spacing or 1.0
+        kdir = normal
+        origin = np.zeros(3)
+        warns.append(
+            f"{name}: its images have no ImagePositionPatient; slices ordered by InstanceNumber, " f"{dk:g} mm apart"
+        )
+    if first.pixel_spacing is None:
+        si = sj = 1.0
+        warns.append(f"{name}: its images have no PixelSpacing; 1 mm pixels assumed")
+    else:
+        sj, si = first.pixel_spacing
+    axes = np.stack([row * si, col * sj, kdir * dk], axis=1)
+    spacing, direction = geometry_from_axes(name, axes, where)
+    slopes = [im.slope for im in imgs]
+    inters = [im.intercept for im in imgs]
+    out_dtype = _out_dtype(stored, slopes, inters)
+    tss = {im.transfer_syntax for im in imgs}
+    decoders = {ts: _check_decoder(ts, name, first.path) for ts in tss}
+    shape = (first.cols, first.rows, len(imgs))
+    modality = "MR" if first.modality in ("MR", "MRI") else first.modality
+    units = ""
+    if modality == "CT" and first.has_rescale and first.rescale_type in ("", "HU"):
+        units = "HU"
+
+    def read(sel: Selection, task: Task) -> np.ndarray:
+        return _read_slices(imgs, sel, out_dtype, decoders, name, task)
+
+    return ReadPlan(
+        path=where,
+        name=name,
+        shape=shape,
+        dtype=out_dtype,
+        read=read,
+        spacing=spacing,
+        origin=origin,
+        direction=direction,
+        modality=modality,
+        units=units,
+        units_known=True,
+        format="DICOM",
+        meta={
+            "format": "DICOM",
+            "series_description": first.description,
+            "series_number": first.series_number,
+            "transfer_syntaxes": sorted(tss),
+            "rescale": (slopes[0], inters[0]),
+            "rescale_type": first.rescale_type,
+            "files": (
+                [str(im.path) for im in imgs] if len(imgs) <= 16 else [str(imgs[0].path), "...", str(imgs[-1].path)]
+            ),
+            "geometry_notes": notes,
+            "photometric": first.photometric,
+        },
+        warnings=warns,
+        extra_bytes=lambda sel: 0,  # slice by slice
+    )
+
+
+def _decode(
+    path: Path, decoder: str, name: str, ts: str, rows: int, cols: int, index: int | None = None
+) -> tuple[np.ndarray, bool]:
+    """Pixel values of a frame as stored (``rescaled=False``), or as GDCM rescaled them (``True``)."""
+    if decoder == "gdcm":
+        import SimpleITK as sitk
+
+        try:
+            r = sitk.ImageFileReader()
+            r.SetImageIO("GDCMImageIO")
+            r.SetFileName(str(path))
+            arr = sitk.GetArrayFromImage(r.Execute())
+        except RuntimeError as exc:
+            from ._itk import itk_reason
+
+            raise CorruptFileError(
+                f"{name}: the pixel data of {path.name} cannot be decoded ({itk_reason(exc)})", path
+            ) from None
+        arr = arr.reshape(-1, rows, cols)
+        return arr[0 if index is None else index], True
+    from pydicom.pixels import pixel_array
+
+    try:
+        arr = pixel_array(str(path), index=index)
+    except (NotImplementedError, RuntimeError) as exc:
+        raise UnsupportedFormatError(
+            f"{name}: the pixel data of {path.name} cannot be decoded ({exc}); convert the files to uncompressed "
+            "DICOM (gdcmconv --raw)",
+            path,
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - decoders raise many types on damaged data
+        raise CorruptFileError(
+            f"{name}: the pixel data of {path.name} are damaged or truncated ({type(exc).__name__}: {exc})", path
+        ) from None
+    if arr.shape != (rows, cols):
+        raise CorruptFileError(
+            f"{name}: {path.name} decodes to {arr.shape} pixels instead of {rows}x{cols}; the file is damaged", path
+        )
+    return arr, False
+
+
+def _store(out: np.ndarray, kk: int, plane: np.ndarray, slope: float, inter: float, rescaled: bool) -> np.ndarray:
+    """Put rescaled ``plane`` (i, j) into ``out[:, :, kk]``; widens ``out`` when the values do not fit."""
+    if not rescaled and (slope != 1 or inter != 0):
+        if out.dtype.kind == "f":
+            vals = plane.astype(np.float64) * slope + inter
+        else:
+            vals = plane.astype(np.int64) * int(slope) + int(inter)
+    else:
+        vals = plane
+    if out.dtype.kind in "iu" and vals.size:
+        lo, hi = vals.min(), vals.max()
+        info = np.iinfo(out.dtype)
+        if lo < info.min or hi > info.max:
+            wider = np.int32 if lo >= np.iinfo(np.int32).min and hi <= np.iinfo(np.int32).max else np.float64
+            out = out.astype(wider, order="F")
+    out[:, :, kk] = vals
+    return out
+
+
+def _read_slices(
+    imgs: list[_Image], sel: Selection, out_dtype: np.dtype, decoders: dict, name: str, task: Task
+) -> np.ndarray:
+    isl, jsl, _ = sel.slices()
+    ks = sel.axis_indices(2)
+    out = np.empty(sel.out_shape, dtype=out_dtype, order="F")
+    for kk, k in enumerate(ks):
+        task.report(kk / len(ks), f"Reading slice {kk + 1} of {len(ks)}")
+        im = imgs[k]
+        arr, rescaled = _decode(im.path, decoders[im.transfer_syntax], name, im.transfer_syntax, im.rows, im.cols)
+        if arr.ndim != 2 or arr.shape != (im.rows, im.cols):
+            raise CorruptFileError(f"{name}: {im.path.name} has {arr.shape} pixels, not {im.rows}x{im.cols}", im.path)
+        out = _store(out, kk, arr[jsl, isl].T, im.slope, im.intercept, rescaled)
+    task.report(1.0, f"Read {len(ks)} slices")
+    return out
+
+
+# ----------------------------------------------------------------------------------------- multi-frame
+def _fg(ds, seq: str, attr: str, frame: int):
+    """An attribute from per-frame functional groups, else shared ones, else the top level."""
+    for groups, idx in (
+        (ds.get("PerFrameFunctionalGroupsSequence"), frame),
+        (ds.get("SharedFunctionalGroupsSequence"), 0),
+    ):
+        try:
+            item = groups[idx]
+            sub = item.get(seq)
+            if sub:
+                v = sub[0].get(attr)
+                if v is not None:
+                    return v
+        except (IndexError, TypeError, AttributeError, KeyError):
+            continue
+    return ds.get(attr)
+
+
+def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
+    ds = im.ds
+    n = im.frames
+    stored = _stored_dtype(im, name, im.path)
+    notes: list[str] = []
+    warns: list[str] = []
+    iop = _vec(_fg(ds, "PlaneOrientationSequence", "ImageOrientationPatient", 0) or [], 6)
+    ps = _vec(_fg(ds, "PixelMeasuresSequence", "PixelSpacing", 0) or [], 2)
+    positions = [_vec(_fg(ds, "PlanePositionSequence", "ImagePositionPatient", f) or [], 3) for f in range(n)]
+    slopes = [_num(_fg(ds, "PixelValueTransformationSequence", "RescaleSlope", f), 1.0) or 1.0 for f in range(n)]
+    inters = [_num(_fg(ds, "PixelValueTransformationSequence", "RescaleIntercept", f), 0.0) for f in range(n)]
+    rtype = str(_fg(ds, "PixelValueTransformationSequence", "RescaleType", 0) or "").upper()
+    has_rescale = _fg(ds, "PixelValueTransformationSequence", "RescaleIntercept", 0) is not None
+    if iop is None:
+        row, col = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    else:
+        row, col = iop[:3] / np.linalg.norm(iop[:3]), iop[3:] / np.linalg.norm(iop[3:])
+    normal = np.cross(row, col)
+    if np.linalg.norm(normal) < 1e-6:
+        raise CorruptFileError(
+            f"{name}: its ImageOrientationPatient rows and columns are parallel; the header is damaged", im.path
+        )
+    normal /= np.linalg.norm(normal)
+    if all(p is not None for p in positions):
+        proj = np.array([float(p @ normal) for p in positions])
+        order = [int(x) for x in np.argsort(proj, kind="stable")]
+        pos = np.array([positions[f] for f in order])
+        gaps = np.diff(proj[order])
+        if np.any(np.abs(gaps) < 1e-4):
+            raise InconsistentSeriesError(
+                f"{name}: several of its {n} frames lie at the same position (a time series or several echoes?), "
+                "so they do not form one volume",
+                im.path,
+            )
+        step = (pos[-1] - pos[0]) / (n - 1)
+        dk = float(np.linalg.norm(step))
+        dev = np.linalg.norm(pos - (pos[0] + np.arange(n)[:, None] * step), axis=1)
+        if np.max(dev) > max(0.05, 0.1 * dk):
+            raise InconsistentSeriesError(
+                f"{name}: its frames are irregularly spaced (gaps {np.min(gaps):.3g} to {np.max(gaps):.3g} mm); not "
+                "a regular volume",
+                im.path,
+            )
+        kdir, origin = step / dk, pos[0]
+    else:
+        order = list(range(n))
+        dk = (
+            _num(_fg(ds, "PixelMeasuresSequence", "SpacingBetweenSlices", 0), None)
+            or _num(_fg(ds, "PixelMeasuresSequence", "SliceThickness", 0), None)
+            or 1.0
+        )
+        kdir, origin = normal, np.zeros(3)
+        warns.append(
+            f"{name}: its frames have no ImagePositionPatient; frames kept in file order, {dk:g} mm apart, origin 0"
+        )
+    if iop is None:
+        notes.append("no ImageOrientationPatient: axes L, P, S assumed")
+    if ps is None:
+        si = sj = 1.0
+        warns.append(f"{name}: it has no PixelSpacing; 1 mm pixels assumed")
+    else:
+        sj, si = float(ps[0]), float(ps[1])
+    spacing, direction = geometry_from_axes(name, np.stack([row * si, col * sj, kdir * dk], axis=1), im.path)
+    out_dtype = _out_dtype(stored, slopes, inters)
+    decoder = _check_decoder(im.transfer_syntax, name, im.path)
+    modality = "MR" if im.modality in ("MR", "MRI") else im.modality
+    units = "HU" if modality == "CT" and has_rescale and rtype in ("", "HU") else ""
+    shape = (im.cols, im.rows, n)
+
+    def read(sel: Selection, task: Task) -> np.ndarray:
+        isl, jsl, _ = sel.slices()
+        ks = sel.axis_indices(2)
+        out = np.empty(sel.out_shape, dtype=out_dtype, order="F")
+        frames = [order[k] for k in ks]
+        if decoder == "gdcm":
+            planes = None
+        else:
+            from pydicom.pixels import iter_pixels
+
+            try:
+                planes = iter_pixels(str(im.path), indices=frames)
+            except Exception as exc:  # noqa: BLE001
+                raise CorruptFileError(
+                    f"{name}: its pixel data cannot be read ({type(exc).__name__}: {exc})", im.path
+                ) from None
+        for kk, f in enumerate(frames):
+            task.report(kk / len(frames), f"Reading frame {kk + 1} of {len(frames)}")
+            if planes is None:
+                arr, rescaled = _decode(im.path, "gdcm", name, im.transfer_syntax, im.rows, im.cols, index=f)
+            else:
+                try:
+                    arr, rescaled = next(planes), False
+                except StopIteration:
+                    raise CorruptFileError(f"{name}: holds fewer frames than NumberOfFrames ({n})", im.path) from None
+                except Exception as exc:  # noqa: BLE001 - decoders raise many types on damaged data
+                    raise CorruptFileError(
+                        f"{name}: its pixel data are damaged or truncated ({type(exc).__name__}: {exc})", im.path
+                    ) from None
+            if arr.shape != (im.rows, im.cols):
+                raise CorruptFileError(f"{name}: a frame has {arr.shape} pixels, not {im.rows}x{im.cols}", im.path)
+            out = _store(out, kk, arr[jsl, isl].T, slopes[f], inters[f], rescaled)
+        task.report(1.0, f"Read {len(frames)} frames")
+        return out
+
+    return ReadPlan(
+        path=im.path,
+        name=name,
+        shape=shape,
+        dtype=out_dtype,
+        read=read,
+        spacing=spacing,
+        origin=origin,
+        direction=direction,
+        modality=modality,
+        units=units,
+        units_known=True,
+        format="DICOM multi-frame",
+        meta={
+            "format": "DICOM multi-frame",
+            "series_description": im.description,
+            "series_number": im.series_number,
+            "series_uid": im.series_uid,
+            "transfer_syntaxes": [im.transfer_syntax],
+            "rescale": (slopes[0], inters[0]),
+            "rescale_type": rtype,
+            "geometry_notes": notes,
+        },
+        warnings=warns,
+        extra_bytes=lambda sel: 0,  # frame by frame
+    )

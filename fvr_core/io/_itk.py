@@ -1,0 +1,210 @@
+"""MetaImage (``.mha``, ``.mhd`` + data file) through SimpleITK.
+
+ITK geometry is LPS already: ``direction`` columns are the index axes (as here). SimpleITK's arrays are in
+(k, j, i) order; they are transposed to (i, j, k).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ._common import (
+    ReadPlan,
+    Selection,
+    Task,
+    check_min_size,
+    fmt_shape,
+    geometry_from_axes,
+    modality_from_text,
+    squeeze_to_3d,
+)
+from ._errors import (
+    CorruptFileError,
+    LoadCancelled,
+    NotAVolumeError,
+    UnsupportedDataTypeError,
+    VolumeNotFoundError,
+)
+
+_SCALAR = {
+    "sitkUInt8": "u1",
+    "sitkInt8": "i1",
+    "sitkUInt16": "u2",
+    "sitkInt16": "i2",
+    "sitkUInt32": "u4",
+    "sitkInt32": "i4",
+    "sitkUInt64": "u8",
+    "sitkInt64": "i8",
+    "sitkFloat32": "f4",
+    "sitkFloat64": "f8",
+}
+
+
+def itk_reason(exc: BaseException) -> str:
+    """The readable part of a SimpleITK exception (without C++ file names and line numbers)."""
+    text = str(exc)
+    parts = re.findall(r"(?:ERROR|Reason):\s*(.*)", text)
+    pieces = []
+    for p in parts:
+        p = re.sub(r"^\w+\(0x[0-9a-f]+\):\s*", "", p.strip())
+        if p and p not in pieces:
+            pieces.append(p)
+    reason = "; ".join(pieces) if pieces else text.strip().splitlines()[-1] if text.strip() else type(exc).__name__
+    reason = re.sub(r"/[^\s:]+/", "", reason)  # drop folder names
+    return reason[:300]
+
+
+def _meta_header(path: Path) -> dict[str, str]:
+    """``key = value`` lines of a MetaImage header (up to ElementDataFile)."""
+    out: dict[str, str] = {}
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(65536)
+    except OSError as exc:
+        raise CorruptFileError(f"{path.name}: cannot be read ({exc.strerror or exc})", path) from None
+    for raw in head.split(b"\n"):
+        line = raw.decode("latin-1").strip()
+        if "=" not in line:
+            continue
+        k, v = line.split("=", 1)
+        out[k.strip()] = v.strip()
+        if k.strip() == "ElementDataFile":
+            break
+    return out
+
+
+def plan_metaimage(path: Path, name: str) -> ReadPlan:
+    """Read the header of a MetaImage file and plan the read of its voxels."""
+    import SimpleITK as sitk
+
+    header = _meta_header(path)
+    if "NDims" not in header and "ObjectType" not in header:
+        raise CorruptFileError(
+            f"{name}: has no MetaImage header (NDims = ..., DimSize = ...); not a MetaImage file", path
+        )
+    data_file = header.get("ElementDataFile", "")
+    if any(ord(c) < 32 for c in data_file):
+        raise CorruptFileError(f"{name}: its ElementDataFile name contains control characters; fix the header", path)
+    if data_file and data_file.upper() not in ("LOCAL", "LIST") and "%" not in data_file:
+        p = Path(data_file)
+        p = p if p.is_absolute() else path.parent / p
+        if not p.exists():
+            raise VolumeNotFoundError(
+                f"{name}: its data file {data_file} does not exist; put it next to {name} (or fix ElementDataFile)",
+                p,
+            )
+    reader = sitk.ImageFileReader()
+    reader.SetFileName(str(path))
+    reader.SetImageIO("MetaImageIO")
+    try:
+        reader.ReadImageInformation()
+    except RuntimeError as exc:
+        raise CorruptFileError(
+            f"{name}: its MetaImage header cannot be read ({itk_reason(exc)}); fix the header", path
+        ) from None
+    dim = int(reader.GetDimension())
+    size = [int(s) for s in reader.GetSize()]
+    ncomp = int(reader.GetNumberOfComponents())
+    pid = sitk.GetPixelIDValueAsString(reader.GetPixelID())
+    if ncomp != 1:
+        raise UnsupportedDataTypeError(
+            f"{name}: holds {ncomp} values per voxel (colour or vector data); only scalar volumes can be rendered: "
+            "extract one component first",
+            path,
+        )
+    dtype = None
+    for k, v in _SCALAR.items():
+        if reader.GetPixelID() == getattr(sitk, k, -999):
+            dtype = np.dtype(v)
+    if dtype is None:
+        raise UnsupportedDataTypeError(f"{name}: holds voxels of type '{pid}', which are not real numbers", path)
+    keep = squeeze_to_3d(name, size, path, droppable=[a >= 3 for a in range(dim)], what="MetaImage")
+    if keep != [0, 1, 2]:
+        raise NotAVolumeError(
+            f"{name}: is a {dim}-D MetaImage of {fmt_shape(size)} voxels, not a single 3-D volume; extract one "
+            "3-D volume first",
+            path,
+        )
+    shape3 = tuple(size[:3])
+    check_min_size(name, shape3, path)
+    spacing = np.asarray(reader.GetSpacing(), float)[:3]
+    origin = np.asarray(reader.GetOrigin(), float)[:3]
+    dmat = np.asarray(reader.GetDirection(), float).reshape(dim, dim)[:3, :3]
+    if not np.all(np.isfinite(spacing)) or np.any(spacing <= 0):
+        raise CorruptFileError(
+            f"{name}: its ElementSpacing {tuple(spacing)} must be positive numbers; fix the header", path
+        )
+    spacing, direction = geometry_from_axes(name, dmat * spacing[None, :], path)
+    keys: dict[str, str] = {}
+    try:
+        for k in reader.GetMetaDataKeys():
+            try:
+                keys[k] = reader.GetMetaData(k)
+            except (TypeError, RuntimeError, UnicodeError):  # undecodable bytes in a damaged header
+                pass
+    except (TypeError, RuntimeError, UnicodeError):
+        pass
+    modality_tag = (keys.get("Modality") or header.get("Modality") or "").upper()
+    modality = {"MET_MOD_CT": "CT", "MET_MOD_MR": "MR", "MET_MOD_PET": "PT", "MET_MOD_US": "US"}.get(modality_tag, "")
+    hint = modality_from_text(path.stem)
+
+    def read(sel: Selection, task: Task) -> np.ndarray:
+        r = sitk.ImageFileReader()
+        r.SetFileName(str(path))
+        r.SetImageIO("MetaImageIO")
+        if not sel.is_full(shape3):
+            idx = list(sel.start) + [0] * (dim - 3)
+            ext = [b - a for a, b in zip(sel.start, sel.stop)] + [1] * (dim - 3)
+            r.SetExtractIndex(idx)
+            r.SetExtractSize(ext)
+        state = {"cancelled": False}
+
+        def on_progress() -> None:
+            try:
+                task.report(r.GetProgress(), f"Reading {name}")
+            except LoadCancelled:
+                state["cancelled"] = True
+                r.Abort()
+
+        r.AddCommand(sitk.sitkProgressEvent, on_progress)
+        task.check()
+        try:
+            img = r.Execute()
+        except RuntimeError as exc:
+            if state["cancelled"]:
+                raise LoadCancelled(f"{name}: loading was cancelled", path) from None
+            raise CorruptFileError(
+                f"{name}: its voxel data cannot be read ({itk_reason(exc)}); the file (or its data file) is "
+                "truncated or damaged",
+                path,
+            ) from None
+        if state["cancelled"]:
+            raise LoadCancelled(f"{name}: loading was cancelled", path)
+        arr = sitk.GetArrayViewFromImage(img)
+        arr = arr.reshape(arr.shape[arr.ndim - 3 :]) if arr.ndim > 3 else arr
+        ijk = arr.transpose(2, 1, 0)
+        st = sel.step
+        out = np.array(ijk[:: st[0], :: st[1], :: st[2]], dtype=dtype.newbyteorder("="), order="F")
+        del img
+        return out
+
+    return ReadPlan(
+        path=path,
+        name=name,
+        shape=shape3,  # type: ignore[arg-type]
+        dtype=dtype.newbyteorder("="),
+        read=read,
+        spacing=spacing,
+        origin=origin,
+        direction=direction,
+        modality=modality or ("MR" if hint == "MR" else ""),
+        units="",
+        ct_hint=hint == "CT" or modality == "CT",
+        format="MetaImage",
+        meta={"format": "MetaImage", "metaimage_header": header, "itk_metadata": keys},
+        extra_bytes=lambda sel: math.prod(b - a for a, b in zip(sel.start, sel.stop)) * dtype.itemsize,
+    )

@@ -1,0 +1,338 @@
+"""Headerless raw volumes: one file, or one file per slice (or per slab), described by :class:`RawParams`."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, modality_from_text, volume_dtype
+from ._errors import CorruptFileError, SizeMismatchError, VolumeNotFoundError
+from ._stream import DataSource, read_sources
+
+__all__ = ["RawParams", "guess_raw_params", "check_raw_params"]
+
+RAW_DTYPES = ("uint8", "int16", "uint16", "int32", "uint32", "float32", "float64")
+
+
+@dataclass(frozen=True)
+class RawParams:
+    """How to read a headerless raw volume.
+
+    Parameters
+    ----------
+    shape : (int, int, int)
+        Voxels along i, j, k; i varies fastest in the file (``x`` fastest, as in ``tooth_103x94x161``).
+    dtype : str
+        One of ``'uint8', 'int16', 'uint16', 'int32', 'uint32', 'float32', 'float64'``.
+    endian : {'little', 'big'}
+        Byte order of multi-byte values.
+    spacing : (float, float, float)
+        Voxel size in mm along i, j, k.
+    offset : int
+        Bytes to skip at the start of the file (a header), or of each file when the slices are separate files.
+
+    Raises
+    ------
+    TypeError
+        When ``shape`` is not three integers or ``dtype`` is not one of the names above.
+    ValueError
+        When a size is below 1, ``endian`` is neither 'little' nor 'big', a spacing is not positive, or
+        ``offset`` is negative.
+    """
+
+    shape: tuple[int, int, int]
+    dtype: str = "uint8"
+    endian: str = "little"
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    offset: int = 0
+
+    def __post_init__(self) -> None:
+        shape = self.shape
+        if (
+            not isinstance(shape, (tuple, list))
+            or len(shape) != 3
+            or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) for s in shape)
+        ):
+            raise TypeError(f"RawParams.shape must be three integers (i, j, k), got {shape!r}")
+        if min(shape) < 1:
+            raise ValueError(f"RawParams.shape must be positive, got {tuple(shape)}")
+        object.__setattr__(self, "shape", tuple(int(s) for s in shape))
+        if not isinstance(self.dtype, str) or self.dtype not in RAW_DTYPES:
+            raise TypeError(f"RawParams.dtype must be one of {', '.join(RAW_DTYPES)}; got {self.dtype!r}")
+        if self.endian not in ("little", "big"):
+            raise ValueError(f"RawParams.endian must be 'little' or 'big', got {self.endian!r}")
+        try:
+            sp = tuple(float(s) for s in self.spacing)
+        except (TypeError, ValueError):
+            raise TypeError(f"RawParams.spacing must be three numbers, got {self.spacing!r}") from None
+        if len(sp) != 3 or not all(math.isfinite(s) and s > 0 for s in sp):
+            raise ValueError(f"RawParams.spacing must be three positive numbers (mm), got {self.spacing!r}")
+        object.__setattr__(self, "spacing", sp)
+        if isinstance(self.offset, bool) or not isinstance(self.offset, (int, np.integer)):
+            raise TypeError(f"RawParams.offset must be an integer, got {self.offset!r}")
+        if self.offset < 0:
+            raise ValueError(f"RawParams.offset must be >= 0, got {self.offset}")
+        object.__setattr__(self, "offset", int(self.offset))
+
+    @property
+    def numpy_dtype(self) -> np.dtype:
+        """The dtype with its byte order."""
+        return np.dtype(self.dtype).newbyteorder("<" if self.endian == "little" else ">")
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of voxel data (without the offset)."""
+        return math.prod(self.shape) * np.dtype(self.dtype).itemsize
+
+    def describe(self) -> str:
+        e = "" if np.dtype(self.dtype).itemsize == 1 else f" {self.endian}-endian"
+        return f"{fmt_shape(self.shape)} {self.dtype}{e}"
+
+
+# ------------------------------------------------------------------------------------------------ guessing
+_DTYPE_WORDS = {
+    "uint8": "uint8",
+    "u8": "uint8",
+    "uchar": "uint8",
+    "ubyte": "uint8",
+    "byte": "uint8",
+    "8bit": "uint8",
+    "int16": "int16",
+    "i16": "int16",
+    "short": "int16",
+    "sint16": "int16",
+    "s16": "int16",
+    "uint16": "uint16",
+    "u16": "uint16",
+    "ushort": "uint16",
+    "16bit": "uint16",
+    "int32": "int32",
+    "i32": "int32",
+    "sint32": "int32",
+    "uint32": "uint32",
+    "u32": "uint32",
+    "float32": "float32",
+    "float": "float32",
+    "f32": "float32",
+    "real32": "float32",
+    "float64": "float64",
+    "double": "float64",
+    "f64": "float64",
+    "real64": "float64",
+}
+_BIG_WORDS = {"be", "big", "bigendian", "msb", "sun", "mac"}
+_LITTLE_WORDS = {"le", "little", "littleendian", "lsb", "pc"}
+_SIZE_DEFAULT = {1: "uint8", 2: "int16", 4: "float32", 8: "float64"}
+_SHAPE_RE = re.compile(r"(?<!\d)(?<!\d\.)(\d+)\s*[xX×]\s*(\d+)\s*[xX×]\s*(\d+)(?!\d)(?!\.\d)")
+_SPACING_RE = re.compile(r"(\d+(?:\.\d+)?)\s*[xX×]\s*(\d+(?:\.\d+)?)\s*[xX×]\s*(\d+(?:\.\d+)?)\s*mm", re.IGNORECASE)
+
+
+def parse_name(name: str) -> dict:
+    """What a file name says: ``shape``, ``dtype``, ``endian``, ``spacing`` (keys present only when found)."""
+    out: dict = {}
+    stem = name
+    m = _SHAPE_RE.search(stem)
+    if m:
+        out["shape"] = tuple(int(g) for g in m.groups())
+    ms = _SPACING_RE.search(stem)
+    if ms:
+        try:
+            sp = tuple(float(g) for g in ms.groups())
+            if all(s > 0 for s in sp):
+                out["spacing"] = sp
+        except ValueError:
+            pass
+    toks = [t for t in re.split(r"[^a-z0-9]+", stem.lower()) if t]
+    for t in toks:
+        if t in _DTYPE_WORDS and "dtype" not in out:
+            out["dtype"] = _DTYPE_WORDS[t]
+        if t in _BIG_WORDS:
+            out["endian"] = "big"
+        elif t in _LITTLE_WORDS:
+            out.setdefault("endian", "little")
+    return out
+
+
+def guess_raw_params(path: str | os.PathLike) -> RawParams | None:
+    """Guess :class:`RawParams` from a file name such as ``tooth_103x94x161_uint8.raw``.
+
+    The name must give the shape as ``NxMxK`` (i fastest); a dtype word (``uint8``, ``int16``, ``u16``,
+    ``float``, ...), an endianness word (``be``/``le``) and a spacing (``0.5x0.5x1mm``) are optional. The guess
+    must account for the file size exactly: with a dtype word, ``size == N*M*K*itemsize``; without, the item
+    size is ``size / (N*M*K)`` and the type taken for it is uint8, int16, float32 or float64 (int16 rather than
+    uint16 for 2 bytes: it also reads uint16 data below 32768 right). Little-endian unless the name says ``be``.
+
+    Returns
+    -------
+    RawParams or None
+        None when the name gives no shape or the size does not fit.
+    """
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+    except OSError:
+        return None
+    info = parse_name(p.name)
+    shape = info.get("shape")
+    if shape is None or min(shape) < 1:
+        return None
+    n = math.prod(shape)
+    dtype = info.get("dtype")
+    if dtype is None:
+        if size % n:
+            return None
+        dtype = _SIZE_DEFAULT.get(size // n)
+        if dtype is None:
+            return None
+    elif size != n * np.dtype(dtype).itemsize:
+        return None
+    return RawParams(shape, dtype, info.get("endian", "little"), info.get("spacing", (1.0, 1.0, 1.0)), 0)
+
+
+def raw_hint(path: Path) -> dict:
+    """Partial parameters told by the name and size of ``path`` (for messages and raw dialogs)."""
+    info = parse_name(path.name)
+    try:
+        info["file_bytes"] = path.stat().st_size
+    except OSError:
+        pass
+    return info
+
+
+# ------------------------------------------------------------------------------------------------- slices
+_NUM_RE = re.compile(r"^(.*?)(\d+)(\D*)$")
+
+
+def natural_key(p: Path) -> list:
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
+
+
+def sibling_series(first: Path, count: int) -> list[Path] | None:
+    """``count`` files numbered like ``first`` (``CThead.1``, ``CThead.2``, ...), starting at ``first``."""
+    m = _NUM_RE.match(first.name)
+    if not m:
+        return None
+    prefix, num, suffix = m.groups()
+    start = int(num)
+    width = len(num) if num.startswith("0") else 0
+    out = []
+    for i in range(start, start + count):
+        cand = first.with_name(f"{prefix}{i:0{width}d}{suffix}" if width else f"{prefix}{i}{suffix}")
+        if not cand.is_file():
+            return None
+        out.append(cand)
+    return out
+
+
+def _size(p: Path) -> int:
+    try:
+        return p.stat().st_size
+    except FileNotFoundError:
+        raise VolumeNotFoundError(f"{p.name}: the file {p} does not exist", p) from None
+    except OSError as exc:
+        raise CorruptFileError(f"{p.name}: cannot be read ({exc.strerror or exc})", p) from None
+
+
+def check_raw_params(path_or_paths: str | os.PathLike | Sequence[str | os.PathLike], params: RawParams) -> None:
+    """Check that the file(s) hold exactly the bytes ``params`` describe.
+
+    With several files (one per slice, or per slab), the k axis is split evenly among them and each file holds
+    ``offset`` header bytes plus its share of the data.
+
+    Raises
+    ------
+    SizeMismatchError
+        Naming the file, the bytes expected (shape, dtype, offset) and the bytes it has.
+    VolumeNotFoundError
+        When a file does not exist.
+    """
+    if not isinstance(params, RawParams):
+        raise TypeError(f"`params` must be a RawParams, got {type(params).__name__}")
+    paths = [Path(path_or_paths)] if isinstance(path_or_paths, (str, os.PathLike)) else [Path(p) for p in path_or_paths]
+    if not paths:
+        raise ValueError("no files given")
+    n = len(paths)
+    nk = params.shape[2]
+    desc = params.describe()
+    if n > 1 and nk % n:
+        raise SizeMismatchError(
+            f"{paths[0].name}: {n} files cannot hold {nk} slices evenly ({desc}); give a shape whose k size is a "
+            f"multiple of {n}, or the right set of files",
+            paths[0],
+            expected=params.nbytes,
+            actual=sum(_size(p) for p in paths),
+        )
+    per = params.nbytes // n
+    expected = per + params.offset
+    for p in paths:
+        size = _size(p)
+        if size != expected:
+            if n == 1:
+                what = f"{desc} at offset {fmt_int(params.offset)}"
+            else:
+                what = f"one of {n} slice files of {desc} ({nk // n} slice(s) each) at offset {fmt_int(params.offset)}"
+            hint = ""
+            if n == 1 and size < expected and size > params.offset and (params.nbytes % (size - params.offset)) == 0:
+                hint = "; if the slices are separate files, pass all of them (a list or a glob pattern) or the folder"
+            raise SizeMismatchError(
+                f"{p.name}: {fmt_int(expected)} bytes expected for {what}, but the file has {fmt_int(size)} bytes; "
+                f"check the shape, dtype and header offset{hint}",
+                p,
+                expected=expected,
+                actual=size,
+            )
+
+
+def expand_single(path: Path, params: RawParams) -> list[Path]:
+    """``[path]``, or the numbered slice files starting at ``path`` when ``params`` describe the whole stack."""
+    size = _size(path)
+    if size == params.nbytes + params.offset:
+        return [path]
+    slice_bytes = params.shape[0] * params.shape[1] * np.dtype(params.dtype).itemsize
+    body = size - params.offset
+    if body > 0 and body % slice_bytes == 0 and body < params.nbytes:
+        per = body // slice_bytes
+        if params.shape[2] % per == 0:
+            sib = sibling_series(path, params.shape[2] // per)
+            if sib:
+                return sib
+    return [path]
+
+
+def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
+    """Plan the read of headerless raw data from one or several files."""
+    check_raw_params(paths, params)
+    per = params.nbytes // len(paths)
+    label = (lambda p: p.name) if len(paths) == 1 else (lambda p: f"{name}: slice file {p.name}")
+    sources = [DataSource(p, "raw", per, params.offset, 0, 0, label(p)) for p in paths]
+    out_dtype = volume_dtype(np.dtype(params.dtype), name, paths[0])
+    file_dtype = params.numpy_dtype
+
+    def read(sel: Selection, task: Task) -> np.ndarray:
+        return read_sources(sources, params.shape, file_dtype, sel, out_dtype, task, name)
+
+    hint = modality_from_text(name)
+    return ReadPlan(
+        path=paths[0],
+        name=name,
+        shape=params.shape,
+        dtype=out_dtype,
+        read=read,
+        spacing=np.asarray(params.spacing, float),
+        modality="MR" if hint == "MR" else "",
+        ct_hint=hint == "CT",
+        format="raw",
+        meta={
+            "format": "raw",
+            "raw_params": params,
+            "data_files": [str(p) for p in paths] if len(paths) <= 16 else [str(paths[0]), "...", str(paths[-1])],
+            "geometry_notes": ["headerless raw: origin 0 and axes along L, P, S assumed"],
+        },
+        extra_bytes=lambda sel: 0,  # streamed
+    )

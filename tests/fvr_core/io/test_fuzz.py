@@ -1,0 +1,50 @@
+"""Short, bounded version of benchmarks/fuzz_loaders.py: random NRRD headers, raw parameters and damaged files
+must give a Volume or a VolumeLoadError, nothing else (about 30 s)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+_PATH = Path(__file__).resolve().parents[3] / "benchmarks" / "fuzz_loaders.py"
+_spec = importlib.util.spec_from_file_location("fvr_fuzz_loaders", _PATH)
+fuzz = importlib.util.module_from_spec(_spec)
+sys.modules["fvr_fuzz_loaders"] = fuzz
+_spec.loader.exec_module(fuzz)
+
+COMMON = dict(deadline=None, database=None, suppress_health_check=list(HealthCheck), derandomize=True)
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory) -> Path:
+    fuzz.seeds()
+    return tmp_path_factory.mktemp("fuzz")
+
+
+def _run(case, base: Path) -> None:
+    try:
+        fuzz.run_case(case, base)
+    except fuzz.LoaderBug as bug:
+        raise AssertionError(f"{bug}\n{case.describe()}") from None
+
+
+@settings(max_examples=1500, **COMMON)
+@given(case=fuzz.nrrd_case())
+def test_fuzz_nrrd_headers(base, case) -> None:
+    _run(case, base)
+
+
+@settings(max_examples=1000, **COMMON)
+@given(case=fuzz.raw_case())
+def test_fuzz_raw_params(base, case) -> None:
+    _run(case, base)
+
+
+@settings(max_examples=1500, **COMMON)
+@given(case=fuzz.corrupt_case())
+def test_fuzz_damaged_files(base, case) -> None:
+    _run(case, base)

@@ -1,0 +1,323 @@
+"""DICOM series written with pydicom into tmp_path: slice order, row/column mapping, geometry, rescale and the
+error paths (several series, single slice, duplicates, irregular spacing, undecodable or damaged pixels)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydicom.dataset import Dataset, FileMetaDataset
+from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, JPEGLSLossless, MRImageStorage, generate_uid
+
+from fvr_core.io import (
+    CorruptFileError,
+    DicomSeriesInfo,
+    InconsistentSeriesError,
+    InvalidSelectionError,
+    MultipleSeriesError,
+    NotAVolumeError,
+    UnsupportedFormatError,
+    list_dicom_series,
+    load_volume,
+)
+
+ROWS, COLS = 6, 8
+PS = (0.7, 0.5)  # PixelSpacing = [between rows (j), between columns (i)]
+ANG = np.deg2rad(20)
+ROW = np.array([np.cos(ANG), np.sin(ANG), 0.0])  # direction along a row (i)
+COL = np.array([0.0, 0.0, -1.0])  # direction down a column (j)
+NORMAL = np.cross(ROW, COL)
+ORIGIN = np.array([-10.0, 20.0, 30.0])
+
+
+def pixels(k: int) -> np.ndarray:
+    r, c = np.mgrid[:ROWS, :COLS]
+    return (100 * r + c + 1000 * k).astype(np.uint16)
+
+
+def write_slice(
+    path,
+    pix,
+    ipp,
+    *,
+    series,
+    iop=None,
+    ps=PS,
+    slope="1",
+    intercept="-1024",
+    modality="CT",
+    instance=1,
+    ts=ExplicitVRLittleEndian,
+    description="synthetic",
+    pixel_bytes=None,
+    number=1,
+):
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = CTImageStorage if modality == "CT" else MRImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ts
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID = meta.MediaStorageSOPClassUID
+    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds.Modality = modality
+    ds.StudyInstanceUID = "1.2.3.4"
+    ds.SeriesInstanceUID = series
+    ds.SeriesDescription = description
+    ds.SeriesNumber = number
+    ds.InstanceNumber = instance
+    ds.Rows, ds.Columns = pix.shape
+    ds.SamplesPerPixel = 1
+    ds.PhotometricInterpretation = "MONOCHROME2"
+    ds.BitsAllocated = 16
+    ds.BitsStored = 16
+    ds.HighBit = 15
+    ds.PixelRepresentation = 1 if pix.dtype.kind == "i" else 0
+    if ipp is not None:
+        ds.ImagePositionPatient = [f"{v:.6f}" for v in ipp]
+    ds.ImageOrientationPatient = [f"{v:.6f}" for v in (iop if iop is not None else np.r_[ROW, COL])]
+    if ps is not None:
+        ds.PixelSpacing = [str(v) for v in ps]
+    if slope is not None:
+        ds.RescaleSlope = slope
+        ds.RescaleIntercept = intercept
+    ds.PixelData = pixel_bytes if pixel_bytes is not None else pix.tobytes()
+    ds.save_as(path, enforce_file_format=True)
+
+
+def write_series(folder, n=5, dz=2.5, *, series=None, name_order=None, positions=None, **kw):
+    folder.mkdir(parents=True, exist_ok=True)
+    series = series or generate_uid()
+    order = name_order or list(range(n))
+    for f, k in enumerate(order):
+        ipp = ORIGIN + NORMAL * dz * k if positions is None else positions[k]
+        write_slice(folder / f"IM{f:04d}", pixels(k), ipp, series=series, instance=n - k, **kw)
+    return series
+
+
+def test_slices_ordered_by_position_with_row_column_mapping(tmp_path) -> None:
+    # file names and InstanceNumbers both disagree with the position order
+    write_series(tmp_path / "s", n=5, name_order=[3, 0, 4, 1, 2])
+    vol = load_volume(tmp_path / "s")
+    assert vol.shape == (COLS, ROWS, 5)
+    assert vol.data.dtype == np.int16
+    assert (vol.modality, vol.units) == ("CT", "HU")
+    for k in range(5):
+        expected = pixels(k).astype(int) - 1024  # [row, col]
+        np.testing.assert_array_equal(vol.data[:, :, k], expected.T)  # data[i=col, j=row]
+    np.testing.assert_allclose(vol.spacing, (PS[1], PS[0], 2.5), rtol=1e-6)
+    np.testing.assert_allclose(vol.direction, np.stack([ROW, COL, NORMAL], axis=1), atol=1e-6)
+    # DICOM's own formula for a pixel centre: IPP + col * colspacing * row_dir + row * rowspacing * col_dir
+    c, r, k = 7, 5, 3
+    want = ORIGIN + NORMAL * 2.5 * k + c * PS[1] * ROW + r * PS[0] * COL
+    np.testing.assert_allclose(vol.world_from_index([c, r, k]), want, atol=1e-5)
+
+
+def test_slices_written_against_the_normal_are_reordered(tmp_path) -> None:
+    write_series(tmp_path / "s", n=4, dz=-3.0)
+    vol = load_volume(tmp_path / "s")
+    np.testing.assert_allclose(vol.direction[:, 2], NORMAL, atol=1e-6)  # k always runs along row x column
+    np.testing.assert_allclose(vol.origin, ORIGIN + NORMAL * -3.0 * 3, atol=1e-5)
+    np.testing.assert_array_equal(vol.data[:, :, 0], pixels(3).astype(int).T - 1024)
+
+
+def test_gantry_tilt_gives_a_sheared_k_axis(tmp_path) -> None:
+    shift = np.array([0.0, 0.0, 0.0])
+    pos = [ORIGIN + NORMAL * 2.0 * k + COL * 0.5 * k + shift for k in range(4)]
+    write_series(tmp_path / "s", n=4, positions=pos)
+    vol = load_volume(tmp_path / "s")
+    np.testing.assert_allclose(vol.world_from_index([0, 0, 3]), pos[3], atol=1e-5)
+    assert abs(vol.direction[:, 2] @ NORMAL) < 0.999
+    assert any("gantry tilt" in n for n in vol.meta["geometry_notes"])
+
+
+def test_rescale_dtypes(tmp_path) -> None:
+    write_series(tmp_path / "f", n=3, slope="0.5", intercept="-10")
+    vol = load_volume(tmp_path / "f")
+    assert vol.data.dtype == np.float32
+    np.testing.assert_allclose(vol.data[:, :, 1], pixels(1).T * 0.5 - 10)
+    write_series(tmp_path / "n", n=3, slope=None)
+    vol = load_volume(tmp_path / "n")
+    assert vol.data.dtype == np.uint16 and vol.units == ""  # CT without a rescale: raw stored values
+    write_series(tmp_path / "w", n=3, slope="20", intercept="0")  # 1000*k+... * 20 overflows int16
+    vol = load_volume(tmp_path / "w")
+    assert vol.data.dtype == np.int32
+    np.testing.assert_array_equal(vol.data[:, :, 2], pixels(2).astype(int).T * 20)
+
+
+def test_several_series_need_a_choice(tmp_path) -> None:
+    a = write_series(tmp_path / "study" / "a", n=3, description="Body 3mm", number=2)
+    b = write_series(tmp_path / "study" / "b", n=4, description="Lung 1mm", number=3)
+    write_slice(tmp_path / "study" / "scout", pixels(0), ORIGIN, series=generate_uid(), description="Scout", number=1)
+    infos = list_dicom_series(tmp_path / "study")
+    assert [s.description for s in infos] == ["Scout", "Body 3mm", "Lung 1mm"]
+    assert all(isinstance(s, DicomSeriesInfo) for s in infos)
+    assert infos[1].shape == (COLS, ROWS, 3) and infos[1].n_slices == 3 and infos[1].modality == "CT"
+    assert infos[0].problem == "a single 2-D image"
+    with pytest.raises(MultipleSeriesError) as ei:
+        load_volume(tmp_path / "study")
+    msg = str(ei.value)
+    assert msg.startswith("study: holds 2 DICOM series") and "'Body 3mm'" in msg and "'Lung 1mm'" in msg
+    assert "choose one" in msg
+    assert {s.uid for s in ei.value.series} == {s.uid for s in infos}
+    assert load_volume(tmp_path / "study", series_uid=b).shape == (COLS, ROWS, 4)
+    assert load_volume(tmp_path / "study", series_uid=a).shape == (COLS, ROWS, 3)
+    with pytest.raises(InvalidSelectionError, match="no DICOM series with UID 9.9"):
+        load_volume(tmp_path / "study", series_uid="9.9")
+
+
+def test_a_scout_next_to_one_series_is_ignored(tmp_path) -> None:
+    write_series(tmp_path / "st", n=3)
+    write_slice(tmp_path / "st" / "scout", pixels(0), ORIGIN, series=generate_uid(), description="Scout")
+    vol = load_volume(tmp_path / "st")
+    assert vol.shape[2] == 3 and vol.meta["other_series"]
+
+
+def test_one_file_opens_its_series_and_a_lone_slice_is_refused(tmp_path) -> None:
+    write_series(tmp_path / "s", n=3)
+    assert load_volume(tmp_path / "s" / "IM0001").shape == (COLS, ROWS, 3)
+    write_slice(tmp_path / "one.dcm", pixels(0), ORIGIN, series=generate_uid())
+    with pytest.raises(NotAVolumeError, match=r"one.dcm: is a single 2-D DICOM image \(8x6\)"):
+        load_volume(tmp_path / "one.dcm")
+
+
+def test_duplicate_positions_and_irregular_spacing(tmp_path) -> None:
+    pos = [ORIGIN + NORMAL * z for z in (0, 2, 2, 4)]
+    write_series(tmp_path / "d", n=4, positions=pos)
+    with pytest.raises(InconsistentSeriesError, match="same position"):
+        load_volume(tmp_path / "d")
+    pos = [ORIGIN + NORMAL * z for z in (0, 2, 4, 8)]  # a missing slice
+    write_series(tmp_path / "g", n=4, positions=pos)
+    with pytest.raises(InconsistentSeriesError, match="irregular"):
+        load_volume(tmp_path / "g")
+
+
+def test_mixed_sizes_are_refused(tmp_path) -> None:
+    uid = write_series(tmp_path / "m", n=3)
+    write_slice(tmp_path / "m" / "odd", np.zeros((4, 4), np.uint16), ORIGIN + NORMAL * 9, series=uid)
+    with pytest.raises(InconsistentSeriesError, match="m: the series synthetic mixes images of different sizes"):
+        load_volume(tmp_path / "m")
+    with pytest.raises(InconsistentSeriesError, match="different sizes"):
+        load_volume(tmp_path / "m", series_uid=uid)
+
+
+def test_missing_geometry_is_assumed_with_a_warning(tmp_path) -> None:
+    from fvr_core.io import VolumeLoadWarning
+
+    write_series(tmp_path / "s", n=3, positions=[None] * 3, ps=None)
+    with pytest.warns(VolumeLoadWarning) as rec:
+        vol = load_volume(tmp_path / "s")
+    texts = " | ".join(str(w.message) for w in rec)
+    assert "no ImagePositionPatient" in texts and "no PixelSpacing" in texts
+    assert vol.spacing == (1.0, 1.0, 1.0)
+    # ordered by InstanceNumber (written as n - k)
+    np.testing.assert_array_equal(vol.data[:, :, 0], pixels(2).astype(int).T - 1024)
+
+
+def test_undecodable_transfer_syntax(tmp_path, monkeypatch) -> None:
+    from pydicom.encaps import encapsulate
+
+    import fvr_core.io._dicom as dicom_mod
+
+    folder = tmp_path / "jls"
+    folder.mkdir()
+    uid = generate_uid()
+    for k in range(3):
+        write_slice(
+            folder / f"f{k}",
+            pixels(k),
+            ORIGIN + NORMAL * k,
+            series=uid,
+            ts=JPEGLSLossless,
+            pixel_bytes=encapsulate([b"\xff\xd8not really jpeg-ls\xff\xd9"]),
+        )
+    monkeypatch.setattr(dicom_mod, "_gdcm_available", lambda: False)
+    with pytest.raises(UnsupportedFormatError, match="JPEG-LS Lossless") as ei:
+        load_volume(folder)
+    assert "install one" in str(ei.value)
+
+
+def test_jpeg2000_through_the_gdcm_fallback(monkeypatch) -> None:
+    """With pydicom's decoders hidden, the real JPEG 2000 series is decoded by GDCM (SimpleITK) instead."""
+    from fvr_io_testdata import data
+
+    import fvr_core.io._dicom as dicom_mod
+
+    folder = data("totalsegmentator/example_ct_dicom")
+    ref = load_volume(folder, crop=(None, None, (0, 3)))
+
+    class NoDecoder:
+        is_available = False
+
+    monkeypatch.setattr("pydicom.pixels.get_decoder", lambda uid: NoDecoder())
+    vol = load_volume(folder, crop=(None, None, (0, 3)))
+    assert dicom_mod._gdcm_available()
+    np.testing.assert_array_equal(vol.data, ref.data)
+
+
+def test_truncated_pixel_data(tmp_path) -> None:
+    folder = tmp_path / "t"
+    uid = write_series(folder, n=3)
+    write_slice(folder / "IM0001", pixels(1), ORIGIN + NORMAL * 2.5, series=uid, pixel_bytes=b"\0" * 20)
+    with pytest.raises(CorruptFileError, match="IM0001"):
+        load_volume(folder)
+
+
+def test_no_dicom_in_folder(tmp_path) -> None:
+    (tmp_path / "notes.txt").write_text("hello")
+    (tmp_path / "x.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)
+    with pytest.raises(UnsupportedFormatError, match="holds no DICOM images"):
+        load_volume(tmp_path)
+    assert list_dicom_series(tmp_path) == []
+
+
+def test_enhanced_multiframe_frames_sorted_by_position(tmp_path) -> None:
+    from pydicom.uid import EnhancedCTImageStorage
+
+    n = 3
+    frames = np.stack([pixels(k) for k in range(n)])  # frame f holds pixels(f)
+    z = [5.0, 0.0, 2.5]  # frame 1 is the lowest, then 2, then 0
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = EnhancedCTImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID = EnhancedCTImageStorage
+    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds.Modality = "CT"
+    ds.SeriesInstanceUID = generate_uid()
+    ds.NumberOfFrames = n
+    ds.Rows, ds.Columns = ROWS, COLS
+    ds.SamplesPerPixel = 1
+    ds.PhotometricInterpretation = "MONOCHROME2"
+    ds.BitsAllocated = ds.BitsStored = 16
+    ds.HighBit = 15
+    ds.PixelRepresentation = 0
+    shared = Dataset()
+    po, pm, pv = Dataset(), Dataset(), Dataset()
+    po.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+    pm.PixelSpacing = [0.7, 0.5]
+    pv.RescaleSlope, pv.RescaleIntercept, pv.RescaleType = 1, -1024, "HU"
+    shared.PlaneOrientationSequence = [po]
+    shared.PixelMeasuresSequence = [pm]
+    shared.PixelValueTransformationSequence = [pv]
+    ds.SharedFunctionalGroupsSequence = [shared]
+    per = []
+    for f in range(n):
+        item, pp = Dataset(), Dataset()
+        pp.ImagePositionPatient = [1.0, 2.0, z[f]]
+        item.PlanePositionSequence = [pp]
+        per.append(item)
+    ds.PerFrameFunctionalGroupsSequence = per
+    ds.PixelData = frames.tobytes()
+    ds.save_as(tmp_path / "mf.dcm", enforce_file_format=True)
+    vol = load_volume(tmp_path / "mf.dcm")
+    assert vol.shape == (COLS, ROWS, 3) and (vol.modality, vol.units) == ("CT", "HU")
+    np.testing.assert_allclose(vol.spacing, (0.5, 0.7, 2.5))
+    np.testing.assert_allclose(vol.origin, (1.0, 2.0, 0.0))
+    for k, f in enumerate([1, 2, 0]):
+        np.testing.assert_array_equal(vol.data[:, :, k], pixels(f).astype(int).T - 1024)
+    ds.PixelData = frames.tobytes()[:-100]
+    ds.save_as(tmp_path / "short.dcm", enforce_file_format=True)
+    with pytest.raises(CorruptFileError, match="short.dcm"):
+        load_volume(tmp_path / "short.dcm")

@@ -1,0 +1,203 @@
+"""NIfTI (nibabel), MetaImage (SimpleITK) and NumPy files written into tmp_path."""
+
+from __future__ import annotations
+
+import gzip
+
+import nibabel as nib
+import numpy as np
+import pytest
+import SimpleITK as sitk
+
+from fvr_core.io import (
+    CorruptFileError,
+    EmptyVolumeError,
+    NotAVolumeError,
+    UnsupportedDataTypeError,
+    UnsupportedFormatError,
+    VolumeLoadWarning,
+    VolumeNotFoundError,
+    load_volume,
+)
+
+
+def arr(shape=(6, 5, 4), dtype=np.int16) -> np.ndarray:
+    return (np.arange(np.prod(shape)).reshape(shape) % 97).astype(dtype)
+
+
+OBLIQUE = np.array(
+    [[0.9, -0.3, 0.2, 10.0], [0.35, 0.8, -0.1, -20.0], [0.0, 0.4, 2.5, 5.0], [0, 0, 0, 1]]
+)  # RAS, non-orthogonal columns
+
+
+@pytest.mark.parametrize("suffix", [".nii", ".nii.gz"])
+def test_nifti_round_trip_oblique(tmp_path, suffix) -> None:
+    a = arr()
+    p = tmp_path / f"v{suffix}"
+    nib.save(nib.Nifti1Image(a, OBLIQUE), p)
+    vol = load_volume(p)
+    np.testing.assert_array_equal(vol.data, a)
+    assert vol.data.dtype == np.int16
+    lps = np.diag([-1.0, -1.0, 1.0, 1.0]) @ OBLIQUE
+    np.testing.assert_allclose(vol.affine, lps, atol=1e-6)
+    ijk = np.array([[0, 0, 0], [5, 4, 3], [5, 0, 3]])
+    np.testing.assert_allclose(vol.world_from_index(ijk), (ijk @ lps[:3, :3].T) + lps[:3, 3], atol=1e-6)
+    assert sorted(x.name for x in tmp_path.iterdir()) == [p.name]  # nothing written next to the data
+
+
+def test_nifti_scaling(tmp_path) -> None:
+    a = arr(dtype=np.uint16)
+    img = nib.Nifti1Image(a, np.eye(4))
+    img.header.set_slope_inter(1, -1024)
+    nib.save(img, tmp_path / "hu.nii")
+    vol = load_volume(tmp_path / "hu.nii")
+    assert vol.data.dtype == np.int16  # integer rescale kept integer, narrowed to int16
+    np.testing.assert_array_equal(vol.data, a.astype(int) - 1024)
+    img.header.set_slope_inter(0.5, 3)
+    nib.save(img, tmp_path / "f.nii")
+    vol = load_volume(tmp_path / "f.nii")
+    assert vol.data.dtype == np.float32
+    np.testing.assert_allclose(vol.data, a * 0.5 + 3)
+
+
+def test_nifti_dimensions(tmp_path) -> None:
+    a = arr()
+    nib.save(nib.Nifti1Image(a[..., None], np.eye(4)), tmp_path / "t1.nii")
+    assert load_volume(tmp_path / "t1.nii").shape == a.shape  # trivial 4th axis squeezed
+    nib.save(nib.Nifti1Image(np.stack([a, a + 1, a + 2], axis=-1), np.eye(4)), tmp_path / "t3.nii")
+    with pytest.raises(NotAVolumeError, match="t3.nii: is a 4-D NIfTI image of 6x5x4x3 voxels"):
+        load_volume(tmp_path / "t3.nii")
+    nib.save(nib.Nifti1Image(a[:, :, 0], np.eye(4)), tmp_path / "2d.nii")
+    with pytest.raises(NotAVolumeError, match="2-D"):
+        load_volume(tmp_path / "2d.nii")
+    nib.save(nib.Nifti1Image(a[:, :, :1], np.eye(4)), tmp_path / "one.nii")
+    with pytest.raises(NotAVolumeError, match="single 2-D slice"):
+        load_volume(tmp_path / "one.nii")
+
+
+def test_nifti_units_and_hints(tmp_path) -> None:
+    a = arr()
+    img = nib.Nifti1Image(a, np.diag([0.001, 0.001, 0.002, 1]))
+    img.header.set_xyzt_units("meter")
+    img.header["descrip"] = b"MR T1 brain"
+    nib.save(img, tmp_path / "m.nii")
+    vol = load_volume(tmp_path / "m.nii")
+    np.testing.assert_allclose(vol.spacing, (1, 1, 2))
+    assert vol.modality == "MR"
+
+
+def test_nifti_nan_and_constant(tmp_path) -> None:
+    a = arr(dtype=np.float32)
+    a[1, 1, 1] = np.nan
+    nib.save(nib.Nifti1Image(a, np.eye(4)), tmp_path / "nan.nii.gz")
+    with pytest.warns(VolumeLoadWarning, match="1 of 120 values were not finite"):
+        vol = load_volume(tmp_path / "nan.nii.gz")
+    assert vol.data[1, 1, 1] == np.nanmin(a)
+    nib.save(nib.Nifti1Image(np.full((4, 4, 4), np.nan, np.float32), np.eye(4)), tmp_path / "allnan.nii")
+    with pytest.raises(EmptyVolumeError, match="none of its 64 values is a finite number"):
+        load_volume(tmp_path / "allnan.nii")
+    nib.save(nib.Nifti1Image(np.full((4, 4, 4), 7, np.int16), np.eye(4)), tmp_path / "c.nii")
+    with pytest.raises(EmptyVolumeError, match="c.nii: all 64 voxels have the same value \\(7\\); nothing to render"):
+        load_volume(tmp_path / "c.nii")
+
+
+def test_nifti_truncated_and_garbage(tmp_path) -> None:
+    a = np.random.default_rng(0).integers(-1000, 2000, size=(30, 30, 30)).astype(np.int16)
+    p = tmp_path / "t.nii.gz"
+    nib.save(nib.Nifti1Image(a, np.eye(4)), p)
+    blob = p.read_bytes()
+    p.write_bytes(blob[: len(blob) * 2 // 3])
+    with pytest.raises(CorruptFileError, match="truncated"):
+        load_volume(p)
+    q = tmp_path / "u.nii"
+    nib.save(nib.Nifti1Image(a, np.eye(4)), q)
+    q.write_bytes(q.read_bytes()[:-1000])
+    with pytest.raises(CorruptFileError):
+        load_volume(q)
+    g = tmp_path / "g.nii.gz"
+    g.write_bytes(gzip.compress(b"not a nifti header at all" * 20))
+    with pytest.raises((UnsupportedFormatError, CorruptFileError), match="g.nii.gz"):
+        load_volume(g)
+
+
+def test_nifti_rgb_is_refused(tmp_path) -> None:
+    rgb = np.zeros((4, 4, 4), dtype=[("R", "u1"), ("G", "u1"), ("B", "u1")])
+    nib.save(nib.Nifti1Image(rgb, np.eye(4)), tmp_path / "rgb.nii")
+    with pytest.raises(UnsupportedDataTypeError, match="colour or vector") as ei:
+        load_volume(tmp_path / "rgb.nii")
+    assert isinstance(ei.value, TypeError) and isinstance(ei.value, ValueError)
+
+
+# ---------------------------------------------------------------------------------------- MetaImage
+def test_metaimage_round_trip_with_geometry(tmp_path) -> None:
+    a = arr()
+    img = sitk.GetImageFromArray(a.transpose(2, 1, 0))  # SimpleITK arrays are (k, j, i)
+    img.SetSpacing((0.5, 0.6, 1.5))
+    img.SetOrigin((1.0, -2.0, 3.0))
+    d = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]], float)
+    img.SetDirection(tuple(d.flatten()))
+    for name in ("v.mha", "v.mhd"):
+        sitk.WriteImage(img, str(tmp_path / name))
+        vol = load_volume(tmp_path / name)
+        np.testing.assert_array_equal(vol.data, a)
+        np.testing.assert_allclose(vol.spacing, (0.5, 0.6, 1.5))
+        np.testing.assert_allclose(vol.direction, d)
+        np.testing.assert_allclose(
+            vol.world_from_index([1, 2, 3]), img.TransformContinuousIndexToPhysicalPoint((1, 2, 3))
+        )
+
+
+def test_metaimage_errors(tmp_path) -> None:
+    img = sitk.GetImageFromArray(arr().transpose(2, 1, 0))
+    sitk.WriteImage(img, str(tmp_path / "v.mhd"))
+    (tmp_path / "v.raw").unlink()
+    with pytest.raises(VolumeNotFoundError, match="v.mhd: its data file v.raw does not exist"):
+        load_volume(tmp_path / "v.mhd")
+    sitk.WriteImage(sitk.GetImageFromArray(arr()[:, :, 0]), str(tmp_path / "flat.mha"))
+    with pytest.raises(NotAVolumeError, match="2-D"):
+        load_volume(tmp_path / "flat.mha")
+    vec = sitk.GetImageFromArray(np.zeros((4, 4, 4, 3), np.float32), isVector=True)
+    sitk.WriteImage(vec, str(tmp_path / "vec.mha"))
+    with pytest.raises(UnsupportedDataTypeError, match="3 values per voxel"):
+        load_volume(tmp_path / "vec.mha")
+    sitk.WriteImage(img, str(tmp_path / "t.mha"))
+    blob = (tmp_path / "t.mha").read_bytes()
+    (tmp_path / "t.mha").write_bytes(blob[:-50])
+    with pytest.raises(CorruptFileError, match="t.mha: its voxel data cannot be read"):
+        load_volume(tmp_path / "t.mha")
+
+
+# -------------------------------------------------------------------------------------------- NumPy
+def test_numpy_files(tmp_path) -> None:
+    a = arr()
+    np.save(tmp_path / "v.npy", a)
+    np.testing.assert_array_equal(load_volume(tmp_path / "v.npy").data, a)
+    np.savez_compressed(tmp_path / "z.npz", a)
+    vol = load_volume(tmp_path / "z.npz")
+    np.testing.assert_array_equal(vol.data, a)
+    assert vol.meta["npz_key"] == "arr_0" and vol.spacing == (1.0, 1.0, 1.0)
+    np.savez(tmp_path / "named.npz", volume=a)
+    np.testing.assert_array_equal(load_volume(tmp_path / "named.npz").data, a)
+    np.savez(tmp_path / "two.npz", ct=a, mask=a > 3)
+    with pytest.raises(UnsupportedFormatError, match=r"two.npz: the .npz archive holds 2 arrays \('ct', 'mask'\)"):
+        load_volume(tmp_path / "two.npz")
+    np.save(tmp_path / "b.npy", a > 40)
+    assert load_volume(tmp_path / "b.npy").data.dtype == np.uint8
+    np.save(tmp_path / "c.npy", a.astype(np.complex64))
+    with pytest.raises(UnsupportedDataTypeError, match="complex"):
+        load_volume(tmp_path / "c.npy")
+    np.save(tmp_path / "o.npy", np.array([{"a": 1}] * 8, dtype=object).reshape(2, 2, 2), allow_pickle=True)
+    with pytest.raises(UnsupportedDataTypeError, match="Python objects"):
+        load_volume(tmp_path / "o.npy")
+    np.save(tmp_path / "flat.npy", a[0])
+    with pytest.raises(NotAVolumeError, match="2-D"):
+        load_volume(tmp_path / "flat.npy")
+    np.save(tmp_path / "h.npy", a.astype(np.float16))
+    assert load_volume(tmp_path / "h.npy").data.dtype == np.float32
+    blob = (tmp_path / "v.npy").read_bytes()
+    (tmp_path / "v.npy").write_bytes(blob[:-30])
+    with pytest.raises(CorruptFileError, match="v.npy"):
+        load_volume(tmp_path / "v.npy")
+    (tmp_path / "z.npz").write_bytes((tmp_path / "z.npz").read_bytes()[:-40])
+    with pytest.raises(CorruptFileError, match="z.npz"):
+        load_volume(tmp_path / "z.npz")
