@@ -43,6 +43,19 @@ from fvr_core.volume import Volume  # noqa: E402
 
 FVR_DIR = str(ROOT / "fvr_core")
 MAX_BYTES = 64 << 20  # keep the fuzz's memory use small
+ADDRESS_SPACE = 6 << 30  # the driver's address-space limit: a runaway allocation raises MemoryError, not an OOM kill
+
+
+def limit_memory(nbytes: int = ADDRESS_SPACE) -> None:
+    """Cap this process's address space (Linux), so that a loader bug cannot take the machine's memory."""
+    try:
+        import resource
+
+        soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+        if hard == resource.RLIM_INFINITY or hard > nbytes:
+            resource.setrlimit(resource.RLIMIT_AS, (nbytes, hard))
+    except (ImportError, ValueError, OSError):
+        pass
 
 
 class LoaderBug(AssertionError):
@@ -88,7 +101,7 @@ def seeds() -> dict[str, tuple[dict[str, bytes], str]]:
     import nibabel as nib
     import SimpleITK as sitk
     from pydicom.dataset import Dataset, FileMetaDataset
-    from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
+    from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian
 
     out: dict[str, tuple[dict[str, bytes], str]] = {}
     a = _ramp()
@@ -98,7 +111,7 @@ def seeds() -> dict[str, tuple[dict[str, bytes], str]]:
         b"space directions: (1,0,0) (0,1,0) (0,0,2)\nspace origin: (1,2,3)\n"
     )
     out["nrrd_raw"] = ({"v.nrrd": hdr + b"encoding: raw\n\n" + raw}, "v.nrrd")
-    out["nrrd_gz"] = ({"v.nrrd": hdr + b"encoding: gzip\n\n" + gzip.compress(raw)}, "v.nrrd")
+    out["nrrd_gz"] = ({"v.nrrd": hdr + b"encoding: gzip\n\n" + gzip.compress(raw, mtime=0)}, "v.nrrd")
     out["nrrd_bz2"] = ({"v.nrrd": hdr + b"encoding: bzip2\n\n" + bz2.compress(raw)}, "v.nrrd")
     out["nrrd_ascii"] = (
         {"v.nrrd": hdr + b"encoding: ascii\n\n" + " ".join(map(str, a.flatten("F"))).encode()},
@@ -111,7 +124,10 @@ def seeds() -> dict[str, tuple[dict[str, bytes], str]]:
         for suffix in (".nii", ".nii.gz"):
             aff = np.array([[0.9, -0.3, 0, 1], [0.3, 0.9, 0, 2], [0, 0, 2, 3], [0, 0, 0, 1.0]])
             nib.save(nib.Nifti1Image(a, aff), d / f"v{suffix}")
-            out["nifti" + suffix] = ({f"v{suffix}": (d / f"v{suffix}").read_bytes()}, f"v{suffix}")
+            blob = bytearray((d / f"v{suffix}").read_bytes())
+            if suffix.endswith(".gz"):
+                blob[4:8] = b"\0\0\0\0"  # gzip mtime: the same bytes in every run
+            out["nifti" + suffix] = ({f"v{suffix}": bytes(blob)}, f"v{suffix}")
         img = sitk.GetImageFromArray(a.transpose(2, 1, 0))
         img.SetSpacing((0.5, 0.5, 2.0))
         sitk.WriteImage(img, str(d / "v.mha"))
@@ -125,11 +141,11 @@ def seeds() -> dict[str, tuple[dict[str, bytes], str]]:
         np.savez_compressed(buf, a)
         out["npz"] = ({"v.npz": buf.getvalue()}, "v.npz")
         files = {}
-        uid = generate_uid()
+        uid = "1.2.826.0.1.3680043.9.7777.1"  # fixed UIDs: the seeds are the same bytes in every run
         for k in range(3):
             meta = FileMetaDataset()
             meta.MediaStorageSOPClassUID = CTImageStorage
-            meta.MediaStorageSOPInstanceUID = generate_uid()
+            meta.MediaStorageSOPInstanceUID = f"{uid}.{k + 1}"
             meta.TransferSyntaxUID = ExplicitVRLittleEndian
             ds = Dataset()
             ds.file_meta = meta
@@ -298,7 +314,7 @@ def nrrd_case(draw) -> Case:
             arr = np.frombuffer(draw(st.binary(min_size=count * dt.itemsize, max_size=count * dt.itemsize)), dtype=dt)
         raw = arr.tobytes()
         if enc in ("gzip", "gz"):
-            payload = gzip.compress(raw)
+            payload = gzip.compress(raw, mtime=0)
         elif enc in ("bzip2", "bz2"):
             payload = bz2.compress(raw)
         elif enc in ("ascii", "text", "txt"):
@@ -465,7 +481,9 @@ def run_case(case: Case, base: Path) -> str:
                 if not msg or "Traceback" in msg:
                     raise LoaderBug(f"unreadable message: {msg!r}") from exc
                 outcome = type(exc).__name__
-            except Exception as exc:  # noqa: BLE001 - that is what we are looking for
+            except BaseException as exc:  # noqa: BLE001 - that is what we are looking for (MemoryError too)
+                if isinstance(exc, KeyboardInterrupt):
+                    raise
                 raise LoaderBug(f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}") from exc
             else:
                 _check_volume(vol)
@@ -490,6 +508,7 @@ def main(argv: list[str] | None = None) -> int:
         help="keep the C++ libraries' messages on stderr (silenced by default; bugs go to stdout)",
     )
     args = ap.parse_args(argv)
+    limit_memory()
     if not args.native_stderr:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 2)

@@ -1,0 +1,215 @@
+"""Dialogs: raw import (checked against the file size), turntable settings, help, and the crash dialog hook."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import sys
+import traceback
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from PySide6.QtCore import QStandardPaths, Qt
+from PySide6.QtWidgets import (
+    QApplication,
+    QComboBox,
+    QDialog,
+    QDialogButtonBox,
+    QDoubleSpinBox,
+    QFormLayout,
+    QHBoxLayout,
+    QLabel,
+    QMessageBox,
+    QSpinBox,
+    QWidget,
+)
+
+from .loading import io_module
+
+__all__ = ["RawImportDialog", "TurntableDialog", "install_excepthook", "SHORTCUTS_HELP"]
+
+RAW_DTYPES = ("uint8", "int16", "uint16", "int32", "uint32", "float32", "float64")
+
+SHORTCUTS_HELP = """<table cellspacing=4>
+<tr><td><b>Left drag</b></td><td>rotate (arcball)</td></tr>
+<tr><td><b>Right drag</b>, <b>Shift+left drag</b></td><td>roll about the viewing axis</td></tr>
+<tr><td><b>Middle drag</b></td><td>pan</td></tr>
+<tr><td><b>Wheel</b>, <b>+</b> / <b>-</b></td><td>zoom; <b>F</b> zoom to fit</td></tr>
+<tr><td><b>1</b>–<b>6</b></td><td>anterior, posterior, left, right, superior, inferior view</td></tr>
+<tr><td><b>R</b></td><td>reset the view (anterior, fitted)</td></tr>
+<tr><td><b>[</b> / <b>]</b></td><td>threshold down / up (Shift: 10x)</td></tr>
+<tr><td><b>Ctrl+1/2/3</b></td><td>keep above / below / window</td></tr>
+<tr><td><b>A</b>, <b>I</b></td><td>fit the grey window once, invert</td></tr>
+<tr><td><b>Ctrl+O</b>, <b>Ctrl+S</b>, <b>Ctrl+C</b></td><td>open, save image, copy image</td></tr>
+<tr><td><b>Esc</b></td><td>cancel loading / building</td></tr>
+</table>"""
+
+
+class RawImportDialog(QDialog):
+    """Shape, dtype, byte order, spacing and header offset of a headerless raw file, prefilled from its name.
+
+    The OK button is enabled only while the parameters account for the file size exactly.
+    """
+
+    def __init__(self, path: str, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setWindowTitle(f"Import raw data – {os.path.basename(path)}")
+        self._path = path
+        self._io = io_module()
+        try:
+            self._size = os.path.getsize(path)
+        except OSError:
+            self._size = -1
+        self.shape = [QSpinBox() for _ in range(3)]
+        for s, tip in zip(self.shape, ("i (fastest in the file)", "j", "k (slowest)")):
+            s.setRange(1, 65536)
+            s.setValue(1)
+            s.setToolTip(f"Voxels along {tip}")
+        self.dtype = QComboBox()
+        self.dtype.addItems(RAW_DTYPES)
+        self.dtype.setToolTip("Type of one voxel value")
+        self.endian = QComboBox()
+        self.endian.addItems(["little", "big"])
+        self.endian.setToolTip("Byte order of multi-byte values (PCs: little; old workstations: big)")
+        self.spacing = [QDoubleSpinBox() for _ in range(3)]
+        for s in self.spacing:
+            s.setRange(1e-4, 1e3)
+            s.setDecimals(4)
+            s.setValue(1.0)
+            s.setSuffix(" mm")
+        self.offset = QSpinBox()
+        self.offset.setRange(0, 2**31 - 1)
+        self.offset.setToolTip("Bytes to skip at the start of the file (a header)")
+        self.check_label = QLabel()
+        self.check_label.setWordWrap(True)
+        self.buttons = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel)
+        self.buttons.accepted.connect(self.accept)
+        self.buttons.rejected.connect(self.reject)
+
+        def row(widgets: list[QWidget]) -> QHBoxLayout:
+            lay = QHBoxLayout()
+            for w in widgets:
+                lay.addWidget(w)
+            return lay
+
+        form = QFormLayout(self)
+        form.addRow(QLabel(f"File size: {self._size:,} bytes" if self._size >= 0 else "File cannot be read"))
+        form.addRow("Shape (i, j, k)", row(self.shape))
+        form.addRow("Data type", self.dtype)
+        form.addRow("Byte order", self.endian)
+        form.addRow("Spacing (mm)", row(self.spacing))
+        form.addRow("Header offset (bytes)", self.offset)
+        form.addRow(self.check_label)
+        form.addRow(self.buttons)
+        self._prefill()
+        for w in (*self.shape, self.offset):
+            w.valueChanged.connect(self._check)
+        for w in self.spacing:
+            w.valueChanged.connect(self._check)
+        self.dtype.currentIndexChanged.connect(self._check)
+        self.endian.currentIndexChanged.connect(self._check)
+        self._check()
+
+    def _prefill(self) -> None:
+        if self._io is None:
+            return
+        try:
+            guess = self._io.guess_raw_params(self._path)
+        except Exception:  # noqa: BLE001 - a guess is optional
+            guess = None
+        if guess is None:
+            return
+        for s, v in zip(self.shape, guess.shape):
+            s.setValue(int(v))
+        self.dtype.setCurrentText(guess.dtype)
+        self.endian.setCurrentText(guess.endian)
+        for s, v in zip(self.spacing, guess.spacing):
+            s.setValue(float(v))
+        self.offset.setValue(int(guess.offset))
+
+    def params(self) -> Any:
+        """The RawParams the dialog shows (fvr_core.io.RawParams)."""
+        if self._io is None:
+            raise ValueError("raw import needs the file loader (fvr_core.io), which is not installed")
+        return self._io.RawParams(tuple(int(s.value()) for s in self.shape), self.dtype.currentText(),
+                                  self.endian.currentText(), tuple(float(s.value()) for s in self.spacing),
+                                  int(self.offset.value()))
+
+    def _check(self) -> None:
+        ok = False
+        try:
+            params = self.params()
+            self._io.check_raw_params(self._path, params)  # type: ignore[union-attr]
+            ok = True
+            text = f"✓ {params.describe()} matches the file size"
+        except (ValueError, TypeError, OSError) as exc:
+            text = str(exc)
+        self.check_label.setText(text)
+        self.check_label.setStyleSheet("color: #2fb344" if ok else "color: #d63939")
+        self.buttons.button(QDialogButtonBox.StandardButton.Ok).setEnabled(ok)
+
+
+class TurntableDialog(QDialog):
+    """Number of frames and speed of a turntable animation around the view's vertical axis."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setWindowTitle("Turntable animation")
+        self.frames = QSpinBox()
+        self.frames.setRange(4, 720)
+        self.frames.setValue(36)
+        self.frames.setToolTip("Frames in one full turn")
+        self.fps = QDoubleSpinBox()
+        self.fps.setRange(1.0, 50.0)
+        self.fps.setValue(12.0)
+        self.fps.setSuffix(" frames/s")
+        buttons = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel)
+        buttons.accepted.connect(self.accept)
+        buttons.rejected.connect(self.reject)
+        form = QFormLayout(self)
+        form.addRow("Frames", self.frames)
+        form.addRow("Speed", self.fps)
+        form.addRow(QLabel("Rotates about the current vertical screen axis, at final quality,\n"
+                           "with the current grey window."))
+        form.addRow(buttons)
+
+
+# ------------------------------------------------------------------------------------------ crash hook
+def _log_path() -> Path:
+    base = QStandardPaths.writableLocation(QStandardPaths.StandardLocation.AppDataLocation) or os.path.expanduser("~")
+    path = Path(base)
+    path.mkdir(parents=True, exist_ok=True)
+    return path / "fvr-errors.log"
+
+
+def install_excepthook() -> None:
+    """Show unexpected exceptions in a dialog (details expandable) and log them; never crash the app."""
+
+    def hook(etype: type[BaseException], value: BaseException, tb: TracebackType | None) -> None:
+        if issubclass(etype, KeyboardInterrupt):
+            QApplication.quit()
+            return
+        text = "".join(traceback.format_exception(etype, value, tb))
+        log = ""
+        try:
+            path = _log_path()
+            with open(path, "a", encoding="utf-8") as fh:
+                fh.write(f"--- {datetime.datetime.now().isoformat()}\n{text}\n")
+            log = f"\n\nDetails were written to {path}."
+        except OSError:
+            pass
+        app = QApplication.instance()
+        if app is None:
+            sys.__excepthook__(etype, value, tb)
+            return
+        box = QMessageBox(QMessageBox.Icon.Critical, "Unexpected error",
+                          f"Something went wrong: {value or etype.__name__}{log}\n\nThe viewer keeps running; "
+                          "if something looks wrong, reopen the volume.")
+        box.setDetailedText(text)
+        box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        box.setWindowModality(Qt.WindowModality.NonModal)
+        box.show()
+        hook.boxes = [b for b in getattr(hook, "boxes", []) if b.isVisible()] + [box]  # type: ignore[attr-defined]
+
+    sys.excepthook = hook

@@ -1,0 +1,168 @@
+"""HistogramPanel: log-scale value histogram with draggable threshold / window lines and the truncated weight."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import QVBoxLayout, QWidget
+
+from fvr_core import TransferFunction
+
+__all__ = ["HistogramPanel", "rebin_histogram"]
+
+_LO_PEN = pg.mkPen((255, 196, 0), width=2)
+_HI_PEN = pg.mkPen((0, 190, 255), width=2)
+_HOVER_PEN = pg.mkPen((255, 255, 255), width=3)
+
+
+def rebin_histogram(values: np.ndarray, counts: np.ndarray, max_bins: int = 512) -> tuple[np.ndarray, np.ndarray]:
+    """Bin edges (n + 1) and summed counts (n) with at most ``max_bins`` bins, for a step plot."""
+    values = np.asarray(values, dtype=float)
+    counts = np.asarray(counts, dtype=float)
+    n = values.size
+    if n < 2:
+        step = 1.0
+        return np.array([values[0] - 0.5, values[0] + 0.5]) if n else np.array([0.0, 1.0]), counts[:1]
+    step = values[1] - values[0]
+    group = max(1, int(np.ceil(n / max_bins)))
+    m = n // group * group
+    summed = counts[:m].reshape(-1, group).sum(axis=1)
+    if m < n:
+        summed = np.append(summed, counts[m:].sum())
+    edges = values[0] - step / 2 + step * group * np.arange(summed.size + 1)
+    edges[-1] = min(edges[-1], values[-1] + step / 2)
+    return edges, summed
+
+
+class HistogramPanel(QWidget):
+    """The volume's value histogram (log10 voxel counts) with the transfer function over it.
+
+    The amber line is the threshold tau (window: low edge), the blue line the window's high edge; both can
+    be dragged. The dashed curve is the exact weight w, the solid one the truncated w_t the spectra render.
+
+    Signals
+    -------
+    threshold_changed(float)
+        The low line is being dragged (data units).
+    threshold_change_finished(float)
+        The low line was released.
+    window_hi_changed(float)
+        The high line is being dragged.
+    window_hi_change_finished(float)
+        The high line was released.
+    """
+
+    threshold_changed = Signal(float)
+    threshold_change_finished = Signal(float)
+    window_hi_changed = Signal(float)
+    window_hi_change_finished = Signal(float)
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self._plot = pg.PlotWidget(background=(24, 24, 28))
+        self._plot.setMinimumHeight(150)
+        self._plot.setToolTip("Value histogram (log scale). Drag the amber line to change the threshold, the "
+                              "blue line for the window's upper edge; wheel zooms the value axis.")
+        item = self._plot.getPlotItem()
+        item.setMenuEnabled(False)
+        item.hideButtons()
+        item.setMouseEnabled(x=True, y=False)
+        item.showGrid(x=True, y=False, alpha=0.15)
+        item.setLabel("left", "log10 voxels")
+        item.setLabel("bottom", "value")
+        self._hist_curve = pg.PlotDataItem(stepMode="center", fillLevel=0, brush=(110, 110, 130, 160),
+                                           pen=pg.mkPen((150, 150, 170), width=1))
+        item.addItem(self._hist_curve)
+        # weights on their own 0..1 axis at the right
+        self._wbox = pg.ViewBox(enableMouse=False)
+        item.showAxis("right")
+        item.scene().addItem(self._wbox)
+        item.getAxis("right").linkToView(self._wbox)
+        item.getAxis("right").setLabel("weight")
+        self._wbox.setXLink(item)
+        self._wbox.setYRange(-0.15, 1.15, padding=0)
+        item.vb.sigResized.connect(self._sync_boxes)
+        self._exact_curve = pg.PlotDataItem(pen=pg.mkPen((230, 230, 230), width=1, style=Qt.PenStyle.DashLine))
+        self._wt_curve = pg.PlotDataItem(pen=pg.mkPen((255, 120, 60), width=2))
+        self._wbox.addItem(self._exact_curve)
+        self._wbox.addItem(self._wt_curve)
+        self._floor_line = pg.InfiniteLine(angle=90, movable=False,
+                                           pen=pg.mkPen((140, 140, 140), style=Qt.PenStyle.DotLine),
+                                           label="floor", labelOpts={"position": 0.92, "color": (160, 160, 160)})
+        self._lo_line = pg.InfiniteLine(angle=90, movable=True, pen=_LO_PEN, hoverPen=_HOVER_PEN,
+                                        label="{value:.0f}", labelOpts={"position": 0.85, "color": (255, 196, 0)})
+        self._hi_line = pg.InfiniteLine(angle=90, movable=True, pen=_HI_PEN, hoverPen=_HOVER_PEN,
+                                        label="{value:.0f}", labelOpts={"position": 0.7, "color": (0, 190, 255)})
+        for line in (self._floor_line, self._lo_line, self._hi_line):
+            item.addItem(line)
+        self._hi_line.hide()
+        self._lo_line.sigDragged.connect(lambda ln: self.threshold_changed.emit(float(ln.value())))
+        self._lo_line.sigPositionChangeFinished.connect(
+            lambda ln: self.threshold_change_finished.emit(float(ln.value())))
+        self._hi_line.sigDragged.connect(lambda ln: self.window_hi_changed.emit(float(ln.value())))
+        self._hi_line.sigPositionChangeFinished.connect(
+            lambda ln: self.window_hi_change_finished.emit(float(ln.value())))
+        self._values = np.zeros(0)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self._plot)
+
+    def _sync_boxes(self) -> None:
+        item = self._plot.getPlotItem()
+        self._wbox.setGeometry(item.vb.sceneBoundingRect())
+        self._wbox.linkedViewChanged(item.vb, self._wbox.XAxis)
+
+    # --------------------------------------------------------------------------------- model -> view
+    def set_histogram(self, values: np.ndarray, counts: np.ndarray, floor: float, units: str = "") -> None:
+        """Show a new volume's histogram (values: grid nodes, counts: voxels per node)."""
+        edges, summed = rebin_histogram(values, counts)
+        self._hist_curve.setData(edges, np.log10(1.0 + summed))
+        self._values = np.asarray(values, dtype=float)
+        lo, hi = float(values[0]), float(values[-1])
+        for line in (self._lo_line, self._hi_line):
+            line.setBounds((lo, hi))
+        self._floor_line.setValue(floor)
+        item = self._plot.getPlotItem()
+        item.setLabel("bottom", f"value ({units})" if units else "value")
+        pad = 0.02 * (hi - lo)
+        item.setXRange(lo - pad, hi + pad, padding=0)
+        item.setLimits(xMin=lo - 10 * pad, xMax=hi + 10 * pad)
+        item.enableAutoRange(axis="y")
+        self._wt_curve.setData([], [])
+
+    def set_transfer(self, transfer: TransferFunction) -> None:
+        """Move the lines and draw the exact weight (no signals are emitted)."""
+        # sigDragged / sigPositionChangeFinished fire only on mouse drags, so setValue needs no blocking
+        # (and blocking would freeze the lines' value labels)
+        self._lo_line.setValue(transfer.lo)
+        self._hi_line.setVisible(transfer.mode == "window")
+        if transfer.mode == "window" and transfer.hi is not None:
+            self._hi_line.setValue(transfer.hi)
+        if self._values.size:
+            v = self._values
+            if v.size > 2048:
+                v = np.linspace(v[0], v[-1], 2048)
+            self._exact_curve.setData(v, transfer.weight(v))
+
+    def set_effective_weight(self, values: np.ndarray, weight: np.ndarray) -> None:
+        """Draw the truncated weight w_t the current spectra give for the transfer function."""
+        values = np.asarray(values)
+        weight = np.asarray(weight)
+        if values.size > 2048:
+            idx = np.linspace(0, values.size - 1, 2048).astype(int)
+            values, weight = values[idx], weight[idx]
+        self._wt_curve.setData(values, weight)
+
+    # ---------------------------------------------------------------------------------------- tests
+    @property
+    def threshold_line(self) -> pg.InfiniteLine:
+        return self._lo_line
+
+    @property
+    def window_hi_line(self) -> pg.InfiniteLine:
+        return self._hi_line
+
+    def effective_weight_data(self) -> tuple[np.ndarray, np.ndarray]:
+        x, y = self._wt_curve.getData()
+        return (np.zeros(0), np.zeros(0)) if x is None else (x, y)

@@ -1,0 +1,160 @@
+"""The ``fvr`` command: ``fvr render ...`` runs the headless renderer, anything else opens the viewer.
+
+``fvr``                       the viewer on the built-in head phantom
+``fvr FILE``                  the viewer on a file (or a DICOM folder)
+``fvr FILE --tau 300 --view left --screenshot OUT.png --quit``
+                              open, render at final quality, save a screenshot of the whole window, exit
+
+Bad arguments end with one line on stderr and exit status 2. Qt is imported only on the viewer's path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+__all__ = ["main", "build_parser", "parse_args"]
+
+VIEWS = ("anterior", "posterior", "left", "right", "superior", "inferior")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2
+        self.exit(2, f"fvr: error: {message} (see fvr --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="fvr", description="Fourier volume rendering viewer: X-ray-like projections of CT/MR "
+                "volumes with an interactive threshold. 'fvr render --help' for the headless renderer.")
+    p.add_argument("file", nargs="?", help="volume file or DICOM folder (default: the built-in head phantom)")
+    tf = p.add_argument_group("transfer function (data units, HU for CT)")
+    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default 300 HU for CT)")
+    tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
+    tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
+    tf.add_argument("--soft", type=float, metavar="WIDTH", help="soft edge width in data units")
+    b = p.add_argument_group("spectra")
+    b.add_argument("--terms", type=int, default=8, metavar="T", help="T + 1 complex spectra (default 8)")
+    b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd)")
+    b.add_argument("--size", type=int, metavar="PIXELS", help="final image size (default: the last used, 256)")
+    b.add_argument("--no-refine", action="store_true", help="do not make settled images exact")
+    v = p.add_argument_group("view and output")
+    v.add_argument("--view", choices=VIEWS, help="patient view (default anterior)")
+    v.add_argument("--screenshot", metavar="OUT.png", help="save a screenshot of the whole window once the final "
+                   "frame is shown (replaces OUT.png)")
+    v.add_argument("--quit", action="store_true", help="exit after the final frame (and the screenshot)")
+    return p
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """Parse and check the viewer's arguments; exits with status 2 and one line on a bad argument."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.window is not None and (args.tau is not None or args.below):
+        parser.error("--window cannot be combined with --tau or --below")
+    if args.window is not None and args.window[1] < args.window[0]:
+        parser.error(f"--window LO HI needs LO <= HI, got {args.window[0]:g} {args.window[1]:g}")
+    if args.soft is not None and not args.soft >= 0:
+        parser.error(f"--soft must be >= 0, got {args.soft:g}")
+    if not 0 <= args.terms <= 63:
+        parser.error(f"--terms must be 0..63, got {args.terms}")
+    if args.size is not None and not 32 <= args.size <= 2048:
+        parser.error(f"--size must be 32..2048 pixels, got {args.size}")
+    if args.file is not None and not os.path.exists(args.file):
+        parser.error(f"{args.file} does not exist")
+    if args.screenshot is not None:
+        folder = os.path.dirname(os.path.abspath(args.screenshot))
+        if not os.path.isdir(folder):
+            parser.error(f"the folder of --screenshot, {folder}, does not exist")
+        if os.path.splitext(args.screenshot)[1].lower() not in (".png", ".jpg", ".jpeg", ".bmp"):
+            parser.error("--screenshot must end in .png (or .jpg, .bmp)")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``fvr``; ``argv`` excludes the program name."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "render":
+        from fvr_core.cli import main as render_main  # noqa: PLC0415 - no Qt on this path
+
+        return int(render_main(argv[1:]) or 0)
+    args = parse_args(argv)
+    return _run_viewer(args)
+
+
+def _run_viewer(args: argparse.Namespace) -> int:
+    from PySide6.QtCore import QTimer  # noqa: PLC0415 - Qt only for the viewer
+    from PySide6.QtWidgets import QApplication  # noqa: PLC0415
+
+    from fvr_core import named_view  # noqa: PLC0415
+
+    from .dialogs import install_excepthook  # noqa: PLC0415
+    from .main_window import MainWindow  # noqa: PLC0415
+
+    app = QApplication.instance() or QApplication([sys.argv[0]])
+    app.setOrganizationName("fvr")
+    app.setApplicationName("FVR viewer")
+    scripted = bool(args.screenshot or args.quit)
+    if not scripted:
+        install_excepthook()
+    window = MainWindow(scripted=scripted)
+    window.controls.terms.setValue(args.terms)
+    window.controls.basis.setCurrentIndex(max(0, window.controls.basis.findData(args.basis)))
+    if args.size is not None:
+        window.image_size = args.size
+    if args.no_refine:
+        window.refine_enabled = False
+        window.act_refine.setChecked(False)
+    if args.window is not None:
+        window.set_pending_state(mode="window", lo=args.window[0], hi=args.window[1], soft=args.soft,
+                                 rotation=named_view(args.view) if args.view else None)
+    else:
+        window.set_pending_state(mode="below" if args.below else ("above" if args.tau is not None else None),
+                                 lo=args.tau, soft=args.soft, rotation=named_view(args.view) if args.view else None)
+    window.show()
+    status = {"code": 0, "done": False}
+
+    if scripted:
+        def finish(code: int) -> None:
+            if not status["done"]:
+                status["done"] = True
+                status["code"] = code
+                window.close()
+                app.quit()
+
+        def on_settled(_frame: object) -> None:
+            if status["done"] or getattr(on_settled, "armed", False):
+                return
+            on_settled.armed = True  # type: ignore[attr-defined]
+            QTimer.singleShot(400, save)  # let the histogram and the error estimate catch up
+
+        def save() -> None:
+            if args.screenshot:
+                app.processEvents()
+                if not window.screenshot().save(args.screenshot):
+                    print(f"fvr: error: could not write {args.screenshot}", file=sys.stderr)
+                    finish(1)
+                    return
+                print(f"{args.screenshot}: {window.info.name if window.info else ''}, "
+                      f"{window.state.transfer.describe()}, {window._info_line()}")
+            if args.quit:
+                finish(0)
+
+        def on_error(message: str) -> None:
+            if window.frame is None or "refine" in message:
+                print(f"fvr: error: {message}", file=sys.stderr)
+                if window.frame is None:
+                    finish(1)
+
+        window.view_settled.connect(on_settled)
+        window.error_shown.connect(on_error)
+        window.service.prepare_cancelled.connect(lambda: finish(1))
+        QTimer.singleShot(15 * 60 * 1000, lambda: (print("fvr: error: timed out", file=sys.stderr), finish(1)))
+
+    QTimer.singleShot(0, lambda: window.open_path(args.file) if args.file else window.open_phantom())
+    code = app.exec()
+    return status["code"] if scripted else int(code)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

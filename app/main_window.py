@@ -1,0 +1,949 @@
+"""MainWindow: owns the view state, connects the canvas, trackball, panels and render service (all in __init__)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from PySide6.QtCore import QPoint, QSettings, Qt, QTimer, Signal
+from PySide6.QtGui import (
+    QAction,
+    QCloseEvent,
+    QDragEnterEvent,
+    QDropEvent,
+    QGuiApplication,
+    QImage,
+    QKeySequence,
+    QPainter,
+    QPixmap,
+)
+from PySide6.QtWidgets import (
+    QDockWidget,
+    QFileDialog,
+    QInputDialog,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QProgressBar,
+    QProgressDialog,
+    QPushButton,
+    QScrollArea,
+    QToolBar,
+    QWidget,
+)
+
+from fvr_core import Frame, TransferFunction, named_view
+
+from .canvas import ImageCanvas
+from .controls import ControlsPanel
+from .dialogs import SHORTCUTS_HELP, RawImportDialog, TurntableDialog
+from .export import EXPORT_FILTERS, export_frame, export_paths
+from .histogram import HistogramPanel
+from .loading import VOLUME_PATTERNS, have_io
+from .state import ViewState
+from .trackball import Trackball
+from .worker import PrepareJob, RenderService, TurntableJob, VolumeInfo, auto_window, window_to_uint8
+
+__all__ = ["MainWindow", "default_transfer", "VIEW_KEYS"]
+
+#: named views with their keyboard shortcuts
+VIEW_KEYS = (("anterior", "1"), ("posterior", "2"), ("left", "3"), ("right", "4"), ("superior", "5"),
+             ("inferior", "6"))
+SETTLE_MS = 100  # final quality this long after the last drag event
+REFINE_MS = 500  # refine the transfer function this long after the view settled
+MAX_RECENT = 10
+RAW_SUFFIXES = (".raw", ".img", ".bin", ".dat", ".vol")
+
+
+def otsu_threshold(values: np.ndarray, counts: np.ndarray) -> float:
+    """Otsu's threshold of a histogram (values, counts)."""
+    w = np.asarray(counts, dtype=float)
+    v = np.asarray(values, dtype=float)
+    total = w.sum()
+    if total <= 0:
+        return float(v[len(v) // 2])
+    c0 = np.cumsum(w)
+    m0 = np.cumsum(w * v)
+    mt = m0[-1]
+    c1 = total - c0
+    valid = (c0 > 0) & (c1 > 0)
+    between = np.zeros_like(v)
+    between[valid] = (mt * c0[valid] / total - m0[valid]) ** 2 / (c0[valid] * c1[valid])
+    return float(v[int(np.argmax(between))])
+
+
+def default_transfer(info: VolumeInfo) -> TransferFunction:
+    """300 HU for CT in HU; otherwise Otsu's threshold of the values above the floor."""
+    lo, hi = info.value_range
+    if info.units.upper() == "HU":
+        return TransferFunction.threshold(float(np.clip(300.0, lo, hi)))
+    keep = info.values > info.floor
+    tau = otsu_threshold(info.values[keep], info.hist[keep]) if keep.any() else 0.5 * (lo + hi)
+    return TransferFunction.threshold(float(np.clip(tau, lo, hi)))
+
+
+class MainWindow(QMainWindow):
+    """The viewer window. It owns the ViewState; every widget shows it and every edit goes through it.
+
+    Parameters
+    ----------
+    scripted : bool
+        Batch mode (``--screenshot``/``--quit``): a fixed size, no restored geometry and no dialogs.
+
+    Signals
+    -------
+    frame_displayed(object)
+        A Frame was handed to the canvas.
+    view_settled(object)
+        A final-quality Frame of the current state is shown and nothing more is coming (with refinement on:
+        the refined frame, or the final one if refinement is impossible).
+    volume_loaded(object)
+        VolumeInfo of a newly installed volume.
+    error_shown(str)
+        A message was shown to the user (also in the status bar).
+    """
+
+    frame_displayed = Signal(object)
+    view_settled = Signal(object)
+    volume_loaded = Signal(object)
+    error_shown = Signal(str)
+
+    def __init__(self, scripted: bool = False, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setWindowTitle("FVR viewer")
+        self.setAcceptDrops(True)
+        self._scripted = scripted
+        self._settings = QSettings()
+        self.state = ViewState(self)
+        self.service = RenderService(self)
+        self.canvas = ImageCanvas()
+        self.trackball = Trackball(self.canvas, self.state)
+        self.controls = ControlsPanel()
+        self.histogram = HistogramPanel()
+        self.info: VolumeInfo | None = None
+        self.frame: Frame | None = None
+        self.estimate: dict | None = None
+        self.last_error = ""
+        self._last_request_key: tuple[str, bytes] | None = None
+        self._keep_rotation_on_load = False
+        self._pending_state: dict | None = None  # transfer / view to apply to the next volume (launcher)
+        self._current_job: PrepareJob | None = None
+        self._volume_source: Any = None  # an in-memory source, to rebuild a volume that has no path
+        self._last_raw: Any = None
+        self._message_boxes: list[QMessageBox] = []
+        self._turntable_dialog: QProgressDialog | None = None
+        self.image_size = int(self._settings.value("render/image_size", 256))
+        self.refine_enabled = str(self._settings.value("render/refine", "true")).lower() == "true"
+
+        self.setCentralWidget(self.canvas)
+        self._build_docks()
+        self._build_status_bar()
+        self._build_actions()
+        self._settle_timer = QTimer(self, singleShot=True, interval=SETTLE_MS)
+        self._refine_timer = QTimer(self, singleShot=True, interval=REFINE_MS)
+
+        # ---- state -> views and rendering
+        self.state.rotation_changed.connect(self._on_rotation_changed)
+        self.state.rotation_change_finished.connect(self._on_rotation_change_finished)
+        self.state.transfer_changed.connect(self._on_transfer_changed)
+        self.state.transfer_change_finished.connect(self._on_transfer_change_finished)
+        self.state.display_changed.connect(self._on_display_changed)
+        self._settle_timer.timeout.connect(lambda: self._request_render("final"))
+        self._refine_timer.timeout.connect(self._on_refine_due)
+        # ---- user edits -> state
+        self.controls.transfer_changed.connect(lambda tf: self.state.set_transfer(tf, finished=False))
+        self.controls.transfer_change_finished.connect(lambda tf: self.state.set_transfer(tf, finished=True))
+        self.controls.display_edited.connect(lambda d: self.state.set_display(**d))
+        self.controls.auto_window_requested.connect(self.fit_window)
+        self.controls.rebuild_requested.connect(self._on_rebuild_requested)
+        self.histogram.threshold_changed.connect(lambda v: self._on_histogram_line(v, None, False))
+        self.histogram.threshold_change_finished.connect(lambda v: self._on_histogram_line(v, None, True))
+        self.histogram.window_hi_changed.connect(lambda v: self._on_histogram_line(None, v, False))
+        self.histogram.window_hi_change_finished.connect(lambda v: self._on_histogram_line(None, v, True))
+        self.canvas.cursor_moved.connect(self._on_cursor_moved)
+        self.canvas.gl_failed.connect(lambda msg: self.show_error("OpenGL", msg))
+        # ---- render service -> views
+        self.service.frame_ready.connect(self._on_frame_ready)
+        self.service.render_failed.connect(self._on_render_failed)
+        self.service.diagnostics_ready.connect(self._on_diagnostics_ready)
+        self.service.volume_changed.connect(self._on_volume_changed)
+        self.service.volume_released.connect(self._on_volume_released)
+        self.service.prepare_started.connect(self._on_prepare_started)
+        self.service.prepare_progress.connect(self._on_prepare_progress)
+        self.service.prepare_failed.connect(self._on_prepare_failed)
+        self.service.prepare_cancelled.connect(self._on_prepare_cancelled)
+        self.service.series_choice_needed.connect(self._on_series_choice_needed)
+        self.service.turntable_progress.connect(self._on_turntable_progress)
+        self.service.turntable_finished.connect(self._on_turntable_finished)
+        self.service.turntable_failed.connect(self._on_turntable_failed)
+
+        self.controls.set_transfer(self.state.transfer)
+        self.controls.set_display(self.state.display)
+        self._restore_window()
+        self._update_actions()
+
+    # =============================================================================== construction
+    def _build_docks(self) -> None:
+        scroll = QScrollArea()
+        scroll.setWidget(self.controls)
+        scroll.setWidgetResizable(True)
+        scroll.setMinimumWidth(330)
+        right = QDockWidget("Controls", self)
+        right.setObjectName("controls_dock")
+        right.setWidget(scroll)
+        right.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable
+                          | QDockWidget.DockWidgetFeature.DockWidgetFloatable)
+        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, right)
+        bottom = QDockWidget("Histogram and weight", self)
+        bottom.setObjectName("histogram_dock")
+        bottom.setWidget(self.histogram)
+        bottom.setFeatures(right.features())
+        self.addDockWidget(Qt.DockWidgetArea.BottomDockWidgetArea, bottom)
+        self.resizeDocks([bottom], [210], Qt.Orientation.Vertical)
+        self._docks = (right, bottom)
+
+    def _build_status_bar(self) -> None:
+        bar = self.statusBar()
+        self.cursor_label = QLabel("")
+        self.cursor_label.setMinimumWidth(380)
+        self.cursor_label.setToolTip("Pixel under the cursor: line integral and world position (LPS, mm) on the "
+                                     "image plane through the volume centre")
+        self.progress = QProgressBar()
+        self.progress.setRange(0, 1000)
+        self.progress.setMaximumWidth(220)
+        self.progress.setTextVisible(False)
+        self.progress_label = QLabel("")
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setToolTip("Stop loading / building spectra (Esc); the current view stays")
+        self.cancel_button.clicked.connect(self.cancel_prepare)
+        for w in (self.progress_label, self.progress, self.cancel_button):
+            bar.addPermanentWidget(w)
+            w.hide()
+        bar.addPermanentWidget(self.cursor_label)
+
+    def _action(self, text: str, slot: Callable[[], Any], shortcut: Any = None, tip: str = "",
+                checkable: bool = False) -> QAction:
+        act = QAction(text, self)
+        if shortcut is not None:
+            act.setShortcut(QKeySequence(shortcut))
+        if tip:
+            act.setStatusTip(tip)
+            act.setToolTip(f"{tip} ({act.shortcut().toString()})" if shortcut else tip)
+        act.setCheckable(checkable)
+        act.triggered.connect(lambda checked=False: slot())
+        self.addAction(act)
+        return act
+
+    def _build_actions(self) -> None:
+        K = QKeySequence.StandardKey
+        self.act_open = self._action("&Open…", self.open_dialog, K.Open, "Open a volume file")
+        self.act_open_dir = self._action("Open DICOM &folder…", self.open_folder_dialog, "Ctrl+Shift+O",
+                                         "Open a folder holding a DICOM series")
+        self.act_raw = self._action("Import &raw…", self.import_raw_dialog, None,
+                                    "Open a headerless raw file with a given shape and type")
+        self.act_phantom = self._action("Open sample &phantom", self.open_phantom, None,
+                                        "The built-in CT head phantom")
+        self.act_save = self._action("&Save image…", self.save_dialog, K.Save,
+                                     "Save the image as shown (PNG) or as data (16-bit TIFF, float32 .npy)")
+        self.act_copy = self._action("&Copy image", self.copy_image, K.Copy, "Copy the image as shown")
+        self.act_turntable = self._action("Export &turntable GIF…", self.turntable_dialog, None,
+                                          "An animated turn around the vertical screen axis")
+        self.act_quit = self._action("&Quit", self.close, K.Quit, "Close the viewer")
+        self.view_actions = {}
+        for name, key in VIEW_KEYS:
+            self.view_actions[name] = self._action(name.capitalize(), lambda n=name: self.set_view(n), key,
+                                                   f"Look at the patient from {name}")
+        self.act_reset = self._action("&Reset view", self.reset_view, "R", "Anterior view, zoom to fit")
+        self.act_fit = self._action("Zoom to &fit", self.canvas.zoom_to_fit, "F", "Show the whole field of view")
+        self.act_zoom_in = self._action("Zoom &in", lambda: self.canvas.zoom_by(1.25), K.ZoomIn, "Zoom in")
+        self.act_zoom_out = self._action("Zoom &out", lambda: self.canvas.zoom_by(0.8), K.ZoomOut, "Zoom out")
+        self._action("", lambda: self.canvas.zoom_by(1.25), "=")
+        self.act_invert = self._action("&Invert", lambda: self.state.set_display(invert=not self.state.display.invert),
+                                       "I", "Dense material dark, like film", checkable=True)
+        self.act_auto = self._action("&Auto window", self.fit_window, "A", "Fit the grey window to the image")
+        self.act_roll_l = self._action("Roll 90° left", lambda: self.roll(-90.0), "Ctrl+Left",
+                                       "Turn the image 90 degrees anticlockwise")
+        self.act_roll_r = self._action("Roll 90° right", lambda: self.roll(90.0), "Ctrl+Right",
+                                       "Turn the image 90 degrees clockwise")
+        self.act_refine = self._action("Refine settled images (exact)", self._toggle_refine, None,
+                                       "After the view settles, make the transfer function exact in the background",
+                                       checkable=True)
+        self.act_refine.setChecked(self.refine_enabled)
+        self.act_mode = {}
+        for i, (mode, text) in enumerate((("above", "Keep &above τ"), ("below", "Keep &below τ"),
+                                          ("window", "&Window"))):
+            self.act_mode[mode] = self._action(text, lambda m=mode: self.set_mode(m), f"Ctrl+{i + 1}",
+                                               f"Transfer function: {text.replace('&', '')}")
+        self._action("Threshold up", lambda: self.nudge_threshold(+1), "]", "Raise τ by one step")
+        self._action("Threshold down", lambda: self.nudge_threshold(-1), "[", "Lower τ by one step")
+        self._action("Threshold up more", lambda: self.nudge_threshold(+10), "Shift+]", "Raise τ by 10 steps")
+        self._action("Threshold down more", lambda: self.nudge_threshold(-10), "Shift+[", "Lower τ by 10 steps")
+        self._action("Cancel", self.cancel_prepare, "Esc", "Cancel loading")
+        self.act_help = self._action("&Mouse and keys", self.show_help, K.HelpContents, "Mouse and keyboard help")
+        self.act_about = self._action("&About", self.show_about)
+
+        menu = self.menuBar()
+        m_file = menu.addMenu("&File")
+        for a in (self.act_open, self.act_open_dir, self.act_raw, self.act_phantom):
+            m_file.addAction(a)
+        self.recent_menu = m_file.addMenu("Open &recent")
+        m_file.addSeparator()
+        for a in (self.act_save, self.act_copy, self.act_turntable):
+            m_file.addAction(a)
+        m_file.addSeparator()
+        m_file.addAction(self.act_quit)
+        m_view = menu.addMenu("&View")
+        for a in self.view_actions.values():
+            m_view.addAction(a)
+        m_view.addSeparator()
+        for a in (self.act_reset, self.act_roll_l, self.act_roll_r, self.act_fit, self.act_zoom_in,
+                  self.act_zoom_out):
+            m_view.addAction(a)
+        m_view.addSeparator()
+        for a in (self.act_invert, self.act_auto):
+            m_view.addAction(a)
+        m_view.addSeparator()
+        size_menu = m_view.addMenu("Image &resolution")
+        for size in (256, 384, 512, 768):
+            act = QAction(f"{size} × {size}", self, checkable=True)
+            act.setChecked(size == self.image_size)
+            act.triggered.connect(lambda _=False, s=size: self.set_image_size(s))
+            size_menu.addAction(act)
+        self._size_actions = size_menu.actions()
+        m_view.addAction(self.act_refine)
+        m_view.addSeparator()
+        for dock in self._docks:
+            m_view.addAction(dock.toggleViewAction())
+        m_tf = menu.addMenu("&Transfer")
+        for a in self.act_mode.values():
+            m_tf.addAction(a)
+        m_help = menu.addMenu("&Help")
+        m_help.addAction(self.act_help)
+        m_help.addAction(self.act_about)
+        self._update_recent_menu()
+
+        tb = QToolBar("Main", self)
+        tb.setObjectName("main_toolbar")
+        tb.addAction(self.act_open)
+        tb.addAction(self.act_save)
+        tb.addSeparator()
+        for name, key in VIEW_KEYS:
+            act = self.view_actions[name]
+            act.setIconText(f"{name[:3].capitalize()}")
+            tb.addAction(act)
+        tb.addAction(self.act_reset)
+        tb.addSeparator()
+        tb.addAction(self.act_fit)
+        tb.addAction(self.act_auto)
+        tb.addAction(self.act_invert)
+        self.addToolBar(Qt.ToolBarArea.TopToolBarArea, tb)
+
+    def _restore_window(self) -> None:
+        if self._scripted:
+            self.resize(1360, 860)
+            return
+        geometry = self._settings.value("window/geometry")
+        state = self._settings.value("window/state")
+        if geometry is not None:
+            self.restoreGeometry(geometry)
+        else:
+            self.resize(1360, 880)
+        if state is not None:
+            self.restoreState(state)
+
+    def _update_actions(self) -> None:
+        has = self.info is not None
+        for a in (self.act_save, self.act_copy, self.act_turntable, self.act_reset, *self.view_actions.values(),
+                  self.act_roll_l, self.act_roll_r):
+            a.setEnabled(has)
+        self.act_invert.setChecked(self.state.display.invert)
+        self.act_raw.setEnabled(have_io())
+
+    # =================================================================================== opening
+    def open_path(self, path: str, raw: Any | None = None, series_uid: str | None = None) -> None:
+        """Load a file or folder in the background (the current view stays usable)."""
+        path = os.path.abspath(os.path.expanduser(path))
+        if raw is None and series_uid is None and path.lower().endswith(RAW_SUFFIXES) and os.path.isfile(path) \
+                and not self._scripted:
+            self.import_raw_dialog(path)
+            return
+        self._keep_rotation_on_load = False
+        self._open_job(PrepareJob(path, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
+                                  image_size=self.image_size, raw=raw, series_uid=series_uid,
+                                  label=os.path.basename(path.rstrip(os.sep))))
+        self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
+
+    def open_volume(self, volume: Any, label: str = "") -> None:
+        """Show an in-memory Volume (or a callable returning one, run in the background)."""
+        self._keep_rotation_on_load = False
+        self._open_job(PrepareJob(volume, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
+                                  image_size=self.image_size, label=label or getattr(volume, "name", "volume")))
+
+    def open_phantom(self, shape: tuple[int, int, int] | None = None) -> None:
+        """Open the built-in CT head phantom (optionally at a reduced shape)."""
+        from fvr_core.phantom import head_phantom  # noqa: PLC0415
+
+        if shape is None:
+            self.open_volume(head_phantom, "sample head phantom")
+        else:
+            extent = np.array([192.0, 192.0, 210.0])
+            spacing = tuple(float(s) for s in extent / np.asarray(shape))
+            self.open_volume(lambda: head_phantom(shape, spacing), "sample head phantom")
+
+    def _basis_choice(self) -> str:
+        return str(self.controls.basis.currentData())
+
+    def _spectra_choice(self) -> int:
+        return int(self.controls.terms.value()) + 1
+
+    def _open_job(self, job: PrepareJob) -> None:
+        self.service.open(job)
+
+    def open_dialog(self) -> None:
+        patterns = " ".join(VOLUME_PATTERNS)
+        path, _ = QFileDialog.getOpenFileName(self, "Open volume", self._last_folder(),
+                                              f"Volumes ({patterns});;All files (*)")
+        if path:
+            self.open_path(path)
+
+    def open_folder_dialog(self) -> None:
+        path = QFileDialog.getExistingDirectory(self, "Open DICOM folder", self._last_folder())
+        if path:
+            self.open_path(path)
+
+    def import_raw_dialog(self, path: str | None = None) -> None:
+        if not have_io():
+            self.show_error("Import raw", "Raw import needs the file loader (fvr_core.io), which is not installed.")
+            return
+        if path is None:
+            path, _ = QFileDialog.getOpenFileName(self, "Import raw volume", self._last_folder(), "All files (*)")
+            if not path:
+                return
+        dialog = RawImportDialog(path, self)
+        if dialog.exec() == RawImportDialog.DialogCode.Accepted:
+            self.open_path(path, raw=dialog.params())
+
+    def _last_folder(self) -> str:
+        return str(self._settings.value("files/last_folder", os.path.expanduser("~")))
+
+    def _add_recent(self, path: str) -> None:
+        recent = [p for p in self._recent() if p != path]
+        recent.insert(0, path)
+        self._settings.setValue("files/recent", json.dumps(recent[:MAX_RECENT]))
+        self._update_recent_menu()
+
+    def _recent(self) -> list[str]:
+        try:
+            value = json.loads(str(self._settings.value("files/recent", "[]")))
+            return [str(p) for p in value] if isinstance(value, list) else []
+        except ValueError:
+            return []
+
+    def _update_recent_menu(self) -> None:
+        self.recent_menu.clear()
+        recent = self._recent()
+        for i, path in enumerate(recent):
+            act = self.recent_menu.addAction(f"&{(i + 1) % 10} {os.path.basename(path.rstrip(os.sep))}")
+            act.setStatusTip(path)
+            act.triggered.connect(lambda _=False, p=path: self.open_path(p))
+        if recent:
+            self.recent_menu.addSeparator()
+            self.recent_menu.addAction("Clear list", lambda: (self._settings.setValue("files/recent", "[]"),
+                                                              self._update_recent_menu()))
+        self.recent_menu.setEnabled(bool(recent))
+
+    def cancel_prepare(self) -> None:
+        """Cancel loading or building spectra (the renderer's cancel callback sees the flag)."""
+        if self.service.preparing is not None:
+            self.service.cancel_prepare()
+            self.progress_label.setText("cancelling…")
+
+    def _on_rebuild_requested(self, basis: str, n_spectra: int) -> None:
+        if self.info is None:
+            return
+        source = self.info.path
+        if source is None and self._volume_source is not None:
+            source = self._volume_source
+        if source is None:
+            self.show_error("Rebuild spectra", "This volume cannot be reloaded; open it again.")
+            return
+        self._keep_rotation_on_load = True
+        self.service.open(PrepareJob(source, basis=basis, n_spectra=n_spectra, image_size=self.image_size,
+                                     raw=self._last_raw, label=self.info.name))
+
+    # ---- service: preparation
+    def _on_prepare_started(self, job: PrepareJob) -> None:
+        self._current_job = job
+        self.progress.setValue(0)
+        self.progress_label.setText(f"{job.label}: starting")
+        for w in (self.progress_label, self.progress, self.cancel_button):
+            w.show()
+        if self.frame is None:
+            self.canvas.set_placeholder(f"Opening {job.label}…")
+        self.statusBar().showMessage(f"Opening {job.label} in the background…", 4000)
+
+    def _on_prepare_progress(self, fraction: float, message: str) -> None:
+        self.progress.setValue(int(1000 * fraction))
+        self.progress_label.setText(message)
+        if self.frame is None:
+            self.canvas.set_placeholder(f"{message}… {100 * fraction:.0f} %")
+
+    def _hide_progress(self) -> None:
+        for w in (self.progress_label, self.progress, self.cancel_button):
+            w.hide()
+        if self.frame is None:
+            self.canvas.set_placeholder("Open a volume (Ctrl+O) or drop a file here")
+
+    def _on_prepare_failed(self, message: str) -> None:
+        self._hide_progress()
+        self.show_error("Cannot open the volume", message)
+
+    def _on_prepare_cancelled(self) -> None:
+        self._hide_progress()
+        self.statusBar().showMessage("Cancelled; the current view is unchanged.", 5000)
+
+    def _on_series_choice_needed(self, job: PrepareJob, exc: Any) -> None:
+        self._hide_progress()
+        series = [s for s in getattr(exc, "series", []) if not getattr(s, "problem", "")] or \
+            list(getattr(exc, "series", []))
+        if not series or self._scripted:
+            self.show_error("Several DICOM series", str(exc))
+            return
+        labels = [getattr(s, "label", str(s)) for s in series]
+        label, ok = QInputDialog.getItem(self, "Choose a DICOM series", "The folder holds several series:",
+                                         labels, 0, False)
+        if ok:
+            self.open_path(str(job.source), series_uid=series[labels.index(label)].uid)
+
+    def _on_volume_changed(self, info: VolumeInfo) -> None:
+        self._hide_progress()
+        job = self._current_job
+        self._volume_source = job.source if job is not None and not isinstance(job.source, str) else None
+        self._last_raw = job.raw if job is not None else None
+        same_volume = self._keep_rotation_on_load and self.info is not None
+        self.info = info
+        self.estimate = None
+        self.controls.set_volume(info)
+        self.controls.set_error(None)
+        self.histogram.set_histogram(info.values, info.hist, info.floor, info.units)
+        if info.path:
+            self._add_recent(info.path)
+        tf = self.state.transfer if same_volume else self._initial_transfer(info)
+        pending = self._pending_state or {}
+        self._pending_state = None
+        if any(k in pending for k in ("mode", "lo", "hi", "soft")):
+            mode = pending.get("mode", tf.mode)
+            lo = float(pending.get("lo", tf.lo))
+            hi = pending.get("hi", tf.hi if tf.hi is not None else info.value_range[1])
+            tf = TransferFunction(mode, lo, float(hi) if mode == "window" else None, float(pending.get("soft", tf.soft)))
+        if not same_volume:
+            # the field of view is the volume's diagonal (no view ever clips); fit the largest side instead
+            extent = max(n * s for n, s in zip(info.shape, info.spacing))
+            self.canvas.set_fit_zoom(min(1.6, info.field_of_view / max(extent, 1e-9)))
+            self.canvas.zoom_to_fit()
+            self.state.set_display(auto_window=True)  # auto window/level on load
+        self.state.set_transfer(tf, finished=False)
+        self.controls.set_transfer(tf)
+        self.histogram.set_transfer(tf)
+        rotation = pending.get("rotation")
+        if rotation is None:
+            rotation = self.state.rotation if same_volume else named_view("anterior")
+        self._last_request_key = None
+        self.state.set_rotation(rotation, finished=True)  # renders final
+        self.setWindowTitle(f"{info.name} – FVR viewer")
+        self.canvas.set_info_text(self._info_line())
+        self._update_actions()
+        self.statusBar().showMessage(
+            f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "
+            f"{info.basis_description}, built in {info.preprocess_seconds:.1f} s", 8000)
+        self.volume_loaded.emit(info)
+
+    def _initial_transfer(self, info: VolumeInfo) -> TransferFunction:
+        """The transfer function last used for this kind of data, if it fits the value range; else a default."""
+        raw = None if self._scripted else self._settings.value(f"transfer/{info.kind}")
+        if raw:
+            try:
+                d = json.loads(str(raw))
+                tf = TransferFunction(d["mode"], float(d["lo"]), None if d.get("hi") is None else float(d["hi"]),
+                                      float(d.get("soft", 0.0)))
+                lo, hi = info.value_range
+                if lo <= tf.lo <= hi and (tf.hi is None or tf.hi <= hi):
+                    return tf
+            except (ValueError, KeyError, TypeError):
+                pass
+        return default_transfer(info)
+
+    def _on_volume_released(self) -> None:
+        self.info = None
+        self.frame = None
+        self.canvas.set_frame(None)
+        self.canvas.set_placeholder("Making room for the new volume…")
+        self.controls.set_volume(None)
+        self._update_actions()
+
+    # ================================================================================= rendering
+    def _request_render(self, quality: str) -> None:
+        if self.info is None:
+            return
+        self._refine_timer.stop()
+        req = self.state.to_request(quality, self.image_size if quality == "final" else self.image_size)
+        self._last_request_key = (quality, np.round(req.rotation, 12).tobytes())
+        self.service.request(req)
+
+    def _final_view_cached(self) -> bool:
+        """True if the last request was final quality at the current rotation: a new transfer only reweights."""
+        return self._last_request_key == ("final", np.round(self.state.rotation, 12).tobytes())
+
+    def _on_rotation_changed(self, _rotation: np.ndarray) -> None:
+        self._request_render("preview")
+        self._settle_timer.start()
+
+    def _on_rotation_change_finished(self, _rotation: np.ndarray) -> None:
+        self._settle_timer.stop()
+        self._request_render("final")
+
+    def _on_transfer_changed(self, tf: TransferFunction) -> None:
+        self.controls.set_transfer(tf)
+        self.histogram.set_transfer(tf)
+        self.canvas.set_info_text(self._info_line())
+        if self._final_view_cached():
+            self._request_render("final")  # same view: a reweight, about a millisecond
+        else:
+            self._request_render("preview")
+            self._settle_timer.start()
+
+    def _on_transfer_change_finished(self, tf: TransferFunction) -> None:
+        self._on_transfer_changed(tf)
+        self._settle_timer.stop()
+        if not self._final_view_cached():
+            self._request_render("final")
+        if self.info is not None and not self._scripted:
+            self._settings.setValue(f"transfer/{self.info.kind}", json.dumps(tf.to_dict()))
+
+    def _on_histogram_line(self, lo: float | None, hi: float | None, finished: bool) -> None:
+        tf = self.state.transfer
+        new_lo = tf.lo if lo is None else lo
+        new_hi = tf.hi if hi is None else hi
+        if tf.mode == "window" and new_hi is not None and new_hi < new_lo:
+            new_lo, new_hi = (new_hi, new_lo) if lo is None else (new_lo, new_lo)
+        self.state.set_transfer(TransferFunction(tf.mode, new_lo, new_hi if tf.mode == "window" else None, tf.soft),
+                                finished=finished)
+
+    def _on_frame_ready(self, frame: Frame) -> None:
+        self.frame = frame
+        if self.state.display.auto_window:
+            self.state.set_display(window=auto_window(frame.image))
+        self.canvas.set_frame(frame)
+        self.frame_displayed.emit(frame)
+        if self._matches_state(frame) and frame.quality == "final" and self.service.idle:
+            refined = self.service.is_refined(frame)
+            if self.refine_enabled and not refined and self.info is not None:
+                self._refine_timer.start()
+            else:
+                if refined:
+                    self.statusBar().showMessage("Exact image for this transfer function (refined)", 4000)
+                self.view_settled.emit(frame)
+            self.canvas.set_info_text(self._info_line())
+
+    def _matches_state(self, frame: Frame) -> bool:
+        return frame.transfer == self.state.transfer and np.allclose(frame.geometry.rotation, self.state.rotation,
+                                                                     atol=1e-9)
+
+    def _on_refine_due(self) -> None:
+        if self.info is None or not self.service.idle or self.trackball.dragging:
+            return
+        if self.service.refine(self.state.to_request("final", self.image_size)):
+            self._last_request_key = None  # refinement invalidates the renderer's cached view images
+            self.statusBar().showMessage("Refining: making this transfer function exact…")
+
+    def _on_render_failed(self, request_id: int, message: str) -> None:
+        if message.startswith("could not refine"):
+            self.refine_enabled = False
+            self.act_refine.setChecked(False)
+            if self.frame is not None:
+                self.view_settled.emit(self.frame)
+        self.show_error("Rendering failed", message)
+
+    def _on_diagnostics_ready(self, diag: dict) -> None:
+        if "effective_weight" in diag and diag.get("transfer") == self.state.transfer:
+            values, wt = diag["effective_weight"]
+            self.histogram.set_effective_weight(values, wt)
+        if "image_relative_error" in diag:
+            self.estimate = {k: diag[k] for k in ("image_relative_error", "paper_bound", "refined") if k in diag}
+            self.controls.set_error(self.estimate)
+            self.canvas.set_info_text(self._info_line())
+        if "error" in diag:
+            self.statusBar().showMessage(f"error estimate unavailable: {diag['error']}", 5000)
+
+    def _info_line(self) -> str:
+        if self.info is None:
+            return ""
+        tf = self.state.transfer
+        units = f" {self.info.units}" if self.info.units else ""
+        text = f"{self.info.name} · {tf.describe()}{units}"
+        if self.estimate and self.frame is not None and self.service.is_refined(self.frame) \
+                and self.frame.transfer == tf:
+            text += " · exact"
+        elif self.estimate and "image_relative_error" in self.estimate and math.isfinite(
+                self.estimate["image_relative_error"]):
+            text += f" · error ≈ {100 * self.estimate['image_relative_error']:.1f} %"
+        return text
+
+    def _on_display_changed(self, display: Any) -> None:
+        self.canvas.set_window(*display.window)
+        self.canvas.set_invert(display.invert)
+        self.controls.set_display(display)
+        self.act_invert.setChecked(display.invert)
+
+    def _on_cursor_moved(self, info: dict | None) -> None:
+        if info is None or self.info is None:
+            self.cursor_label.setText("")
+            return
+        x, y, z = info["world"]
+        units = f"{self.info.units}·mm" if self.info.units else "value·mm"
+        self.cursor_label.setText(f"pixel ({info['row']}, {info['col']})  {info['value']:.4g} {units}   "
+                                  f"LPS ({x:.1f}, {y:.1f}, {z:.1f}) mm")
+
+    # ============================================================================== view commands
+    def set_view(self, name: str) -> None:
+        """One of the six patient views."""
+        self.state.set_rotation(named_view(name), finished=True)
+        self.statusBar().showMessage(f"{name.capitalize()} view", 2000)
+
+    def reset_view(self) -> None:
+        self.canvas.zoom_to_fit()
+        self.set_view("anterior")
+
+    def roll(self, degrees: float) -> None:
+        """Turn the image in its plane (clockwise for positive degrees)."""
+        from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix  # noqa: PLC0415
+
+        r = self.state.rotation
+        turn = quaternion_to_matrix(axis_angle_quaternion(r[:, 2], math.radians(degrees)))
+        self.state.set_rotation(turn @ r, finished=True)
+
+    def set_mode(self, mode: str) -> None:
+        tf = self.state.transfer
+        hi = tf.hi
+        if mode == "window" and (hi is None or hi < tf.lo) and self.info is not None:
+            hi = self.info.value_range[1]
+        self.state.set_transfer(TransferFunction(mode, tf.lo, hi if mode == "window" else None, tf.soft))
+
+    def set_threshold(self, tau: float, finished: bool = True) -> None:
+        tf = self.state.transfer
+        hi = tf.hi if tf.mode == "window" else None
+        if hi is not None and tau > hi:
+            hi = tau
+        self.state.set_transfer(TransferFunction(tf.mode, float(tau), hi, tf.soft), finished=finished)
+
+    def nudge_threshold(self, steps: int) -> None:
+        if self.info is None:
+            return
+        lo, hi = self.info.value_range
+        step = max(1.0, (hi - lo) / 400.0) if self.info.units else (hi - lo) / 400.0
+        self.set_threshold(float(np.clip(self.state.transfer.lo + steps * step, lo, hi)))
+
+    def fit_window(self) -> None:
+        """Fit the grey window to the current frame once (and stop following frames)."""
+        if self.frame is not None:
+            self.state.set_display(window=auto_window(self.frame.image), auto_window=False)
+
+    def set_image_size(self, size: int) -> None:
+        """Final-quality image size in pixels (previews render half of it)."""
+        self.image_size = int(size)
+        self._settings.setValue("render/image_size", self.image_size)
+        for act in self._size_actions:
+            act.setChecked(act.text().startswith(f"{size} "))
+        self._last_request_key = None
+        self._request_render("final")
+
+    def _toggle_refine(self) -> None:
+        self.refine_enabled = self.act_refine.isChecked()
+        self._settings.setValue("render/refine", "true" if self.refine_enabled else "false")
+        if self.refine_enabled and self.frame is not None:
+            self._refine_timer.start()
+
+    def set_pending_state(self, mode: str | None = None, lo: float | None = None, hi: float | None = None,
+                          soft: float | None = None, rotation: np.ndarray | None = None) -> None:
+        """Transfer-function fields and/or a rotation for the next volume installed (the command line);
+        fields not given keep the volume's default."""
+        d: dict = {k: v for k, v in (("mode", mode), ("lo", lo), ("hi", hi), ("soft", soft)) if v is not None}
+        if rotation is not None:
+            d["rotation"] = np.asarray(rotation, dtype=float)
+        self._pending_state = d or None
+
+    # ================================================================================== exporting
+    def screenshot(self) -> QPixmap:
+        """The whole window as shown, including the GL canvas and its annotations."""
+        pixmap = self.grab()
+        painter = QPainter(pixmap)
+        try:
+            painter.drawImage(self.canvas.mapTo(self, QPoint(0, 0)), self.canvas.grabFramebuffer())
+        finally:
+            painter.end()
+        return pixmap
+
+    def windowed_image(self) -> np.ndarray | None:
+        """The current frame as 8-bit grey levels, windowed and inverted as shown."""
+        if self.frame is None:
+            return None
+        d = self.state.display
+        return window_to_uint8(self.frame.image, d.window, d.invert)
+
+    def export_image(self, path: str, overwrite: bool = False) -> bool:
+        """Write the current frame (type from the extension) and ``path.json``; asks before replacing files."""
+        if self.frame is None or self.info is None:
+            self.show_error("Save image", "There is no image to save yet.")
+            return False
+        existing = [p for p in export_paths(path) if p.exists()]
+        if existing and not overwrite and not self._confirm_overwrite(existing):
+            self.statusBar().showMessage("Not saved: the files exist.", 5000)
+            return False
+        try:
+            written = export_frame(path, self.frame, self.info, self.state.display, self.estimate)
+        except (OSError, ValueError) as exc:
+            self.show_error("Save image", f"Could not save {os.path.basename(path)}: {exc}")
+            return False
+        self._settings.setValue("files/last_export_folder", str(Path(path).parent))
+        self.statusBar().showMessage(f"Saved {written[0]} and {written[1].name}", 6000)
+        return True
+
+    def _confirm_overwrite(self, paths: list[Path]) -> bool:
+        names = "\n".join(str(p) for p in paths)
+        answer = QMessageBox.question(self, "Replace files?", f"These files exist:\n{names}\n\nReplace them?",
+                                      QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+                                      QMessageBox.StandardButton.No)
+        return answer == QMessageBox.StandardButton.Yes
+
+    def save_dialog(self) -> None:
+        if self.frame is None or self.info is None:
+            return
+        folder = str(self._settings.value("files/last_export_folder", self._last_folder()))
+        stem = Path(self.info.name).name.split(".")[0] or "fvr"
+        suggestion = os.path.join(folder, f"{stem}_{self.state.transfer.mode}_{self.state.transfer.lo:g}.png")
+        path, chosen = QFileDialog.getSaveFileName(self, "Save image", suggestion, ";;".join(EXPORT_FILTERS))
+        if not path:
+            return
+        ext = EXPORT_FILTERS.get(chosen, ".png")
+        if Path(path).suffix.lower() not in (".png", ".tif", ".tiff", ".npy"):
+            path += ext
+        # the dialog has confirmed replacing the image; ask separately only about an existing sidecar
+        side = export_paths(path)[1]
+        if side.exists() and not Path(path).exists() and not self._confirm_overwrite([side]):
+            return
+        self.export_image(path, overwrite=True)
+
+    def copy_image(self) -> None:
+        image = self.windowed_image()
+        if image is None:
+            return
+        rows, cols = image.shape
+        qimage = QImage(np.ascontiguousarray(image).data, cols, rows, cols, QImage.Format.Format_Grayscale8).copy()
+        QGuiApplication.clipboard().setImage(qimage)
+        self.statusBar().showMessage("Image copied to the clipboard", 3000)
+
+    def turntable_dialog(self) -> None:
+        if self.frame is None or self.info is None:
+            return
+        dialog = TurntableDialog(self)
+        if dialog.exec() != TurntableDialog.DialogCode.Accepted:
+            return
+        folder = str(self._settings.value("files/last_export_folder", self._last_folder()))
+        path, _ = QFileDialog.getSaveFileName(self, "Save turntable", os.path.join(folder, "turntable.gif"),
+                                              "Animated GIF (*.gif)")
+        if not path:
+            return
+        if not path.lower().endswith(".gif"):
+            path += ".gif"
+        self.export_turntable(path, int(dialog.frames.value()), float(dialog.fps.value()))
+
+    def export_turntable(self, path: str, n_frames: int = 36, fps: float = 12.0) -> None:
+        """Render a turntable GIF in the background, with a progress dialog that can cancel it."""
+        job = TurntableJob(path, self.state.rotation, self.state.transfer, n_frames, fps,
+                           None if self.state.display.auto_window else self.state.display.window,
+                           self.state.display.invert, self.image_size)
+        dialog = QProgressDialog("Rendering the turntable…", "Cancel", 0, n_frames, self)
+        dialog.setWindowTitle("Turntable")
+        dialog.setWindowModality(Qt.WindowModality.WindowModal)
+        dialog.setMinimumDuration(0)
+        dialog.canceled.connect(self.service.cancel_turntable)
+        dialog.show()
+        self._turntable_dialog = dialog
+        self.service.render_turntable(job)
+
+    def _on_turntable_progress(self, done: int, total: int) -> None:
+        if self._turntable_dialog is not None:
+            self._turntable_dialog.setValue(done)
+
+    def _close_turntable_dialog(self) -> None:
+        if self._turntable_dialog is not None:
+            self._turntable_dialog.canceled.disconnect()
+            self._turntable_dialog.close()
+            self._turntable_dialog = None
+        self._last_request_key = None  # the turntable replaced the renderer's cached view
+        self._request_render("final")
+
+    def _on_turntable_finished(self, path: str) -> None:
+        self._close_turntable_dialog()
+        self.statusBar().showMessage(f"Saved the turntable to {path}", 6000)
+
+    def _on_turntable_failed(self, message: str) -> None:
+        self._close_turntable_dialog()
+        if message == "cancelled":
+            self.statusBar().showMessage("Turntable cancelled", 4000)
+        else:
+            self.show_error("Turntable", message)
+
+    # ============================================================================ messages, help
+    def show_error(self, title: str, message: str) -> None:
+        """Show a message without blocking (a window-modal box in the GUI, stderr in scripted mode)."""
+        self.last_error = message
+        self.statusBar().showMessage(message, 10000)
+        self.error_shown.emit(message)
+        if self._scripted:
+            return
+        box = QMessageBox(QMessageBox.Icon.Warning, title, message, QMessageBox.StandardButton.Ok, self)
+        box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        box.finished.connect(lambda _=0, b=box: self._message_boxes.remove(b) if b in self._message_boxes else None)
+        self._message_boxes.append(box)
+        box.open()
+
+    def show_help(self) -> None:
+        box = QMessageBox(QMessageBox.Icon.Information, "Mouse and keys", SHORTCUTS_HELP,
+                          QMessageBox.StandardButton.Ok, self)
+        box.setTextFormat(Qt.TextFormat.RichText)
+        box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        box.open()
+
+    def show_about(self) -> None:
+        QMessageBox.about(self, "About FVR viewer",
+                          "Fourier volume rendering: X-ray-like projections of CT and MR volumes with an "
+                          "interactive threshold transfer function.\n\nImage values are line integrals of the "
+                          "classified volume (value − floor)·w(value) in value·mm.")
+
+    # ============================================================================ drag and drop
+    def dragEnterEvent(self, event: QDragEnterEvent) -> None:  # noqa: N802 - Qt override
+        if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
+            event.acceptProposedAction()
+        else:
+            event.ignore()
+
+    def dropEvent(self, event: QDropEvent) -> None:  # noqa: N802 - Qt override
+        paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+        if paths:
+            event.acceptProposedAction()
+            self.open_path(paths[0])
+
+    # ================================================================================== closing
+    def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 - Qt override
+        if not self._scripted:
+            self._settings.setValue("window/geometry", self.saveGeometry())
+            self._settings.setValue("window/state", self.saveState())
+        self._settle_timer.stop()
+        self._refine_timer.stop()
+        self.service.shutdown()
+        super().closeEvent(event)

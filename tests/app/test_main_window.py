@@ -1,0 +1,365 @@
+"""The real window with a real renderer: opening, slider drags, rotation, modes and terms, export, cancel, errors."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QEvent, QMimeData, QPoint, QPointF, Qt, QUrl
+from PySide6.QtGui import QDropEvent, QMouseEvent
+from PySide6.QtWidgets import QApplication, QStyle, QStyleOptionSlider, QWidget
+
+from fvr_core import TransferFunction, named_view
+
+pytestmark = pytest.mark.gui
+
+L, M, N = Qt.MouseButton.LeftButton, Qt.MouseButton.MiddleButton, Qt.MouseButton.NoButton
+
+
+def send_mouse(widget: QWidget, kind: QEvent.Type, pos: QPoint, button: Qt.MouseButton,
+               buttons: Qt.MouseButton, modifiers=Qt.KeyboardModifier.NoModifier) -> None:
+    """Deliver a real mouse event (event filters included) at widget position ``pos``."""
+    ev = QMouseEvent(kind, QPointF(pos), QPointF(widget.mapToGlobal(pos)), button, buttons, modifiers)
+    QApplication.sendEvent(widget, ev)
+
+
+def drag(qtbot, widget: QWidget, points: list[QPoint], button=L, modifiers=Qt.KeyboardModifier.NoModifier,
+         wait_ms: int = 20) -> None:
+    """Press at points[0], move through the others (waiting between events), release at the last."""
+    send_mouse(widget, QEvent.Type.MouseButtonPress, points[0], button, button, modifiers)
+    for p in points[1:]:
+        qtbot.wait(wait_ms)
+        send_mouse(widget, QEvent.Type.MouseMove, p, N, button, modifiers)
+    qtbot.wait(wait_ms)
+    send_mouse(widget, QEvent.Type.MouseButtonRelease, points[-1], button, N, modifiers)
+
+
+def slider_handle_centre(slider) -> QPoint:
+    opt = QStyleOptionSlider()
+    slider.initStyleOption(opt)
+    rect = slider.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt, QStyle.SubControl.SC_SliderHandle,
+                                         slider)
+    return rect.center()
+
+
+def settle(qtbot, win, timeout: int = 30_000) -> None:
+    """Wait for the final frame of the current state."""
+    if win.frame is not None and win.service.idle and win._matches_state(win.frame) \
+            and win.frame.quality == "final" and not win._settle_timer.isActive():
+        return
+    qtbot.waitSignal(win.view_settled, timeout=timeout).wait()
+
+
+def set_and_settle(qtbot, win, tf: TransferFunction):
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        win.state.set_transfer(tf)
+    return win.frame
+
+
+# ------------------------------------------------------------------------------------------------ opening
+def test_open_file_shows_the_volume(window, qtbot, phantom_nrrd, open_and_wait) -> None:
+    frame = open_and_wait(window, path=phantom_nrrd)
+    info = window.info
+    assert info is not None and info.name == "phantom_small.nrrd" and info.shape == (48, 48, 42)
+    assert info.units == "HU"
+    assert frame.quality == "final" and frame.image.shape == (128, 128)
+    assert frame.transfer == TransferFunction.threshold(300.0)  # CT default
+    np.testing.assert_allclose(frame.geometry.rotation, named_view("anterior"))
+    assert window.controls.threshold.value() == pytest.approx(300.0)
+    assert window.histogram.threshold_line.value() == pytest.approx(300.0)
+    qtbot.waitUntil(lambda: window.estimate is not None, timeout=5000)  # diagnostics follow the frame
+    assert 0 <= window.estimate["image_relative_error"] < 1
+    assert "phantom_small.nrrd" in window.windowTitle()
+    assert str(phantom_nrrd) in window._recent()
+    qtbot.waitUntil(lambda: window.canvas.frames_painted >= 1, timeout=5000)
+    x, y = window.histogram.effective_weight_data()
+    assert x.size > 10 and np.nanmax(y) > 0.5  # w_t drawn over the histogram
+    # auto window/level on load: the window spans the image
+    lo, hi = window.state.display.window
+    assert lo <= 0 < hi <= frame.image.max() * 1.01
+
+
+@pytest.mark.skipif(not os.path.exists("/work/shared/data/nrrd_tests/BallBinary30x30x30.nrrd"),
+                    reason="shared test data (/work/shared/data/nrrd_tests) is not available")
+def test_open_real_nrrd_file(window, qtbot, open_and_wait) -> None:
+    frame = open_and_wait(window, path="/work/shared/data/nrrd_tests/BallBinary30x30x30.nrrd")
+    assert window.info.shape == (30, 30, 30)
+    assert frame.image.max() > 0
+
+
+def test_drop_a_file_opens_it(window, qtbot, phantom_nrrd) -> None:
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(phantom_nrrd))])
+    ev = QDropEvent(QPointF(200, 200), Qt.DropAction.CopyAction, mime, L, Qt.KeyboardModifier.NoModifier)
+    with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
+        window.dropEvent(ev)
+    assert window.info.name == "phantom_small.nrrd"
+
+
+# ------------------------------------------------------------------------------------------- transfer
+def test_slider_drag_energy_falls_as_tau_rises(loaded, qtbot, frame_energy) -> None:
+    win = loaded
+    set_and_settle(qtbot, win, TransferFunction.threshold(-600.0))
+    slider = win.controls.threshold.slider
+    shown = []
+    win.frame_displayed.connect(shown.append)
+    changed = []
+    win.state.transfer_changed.connect(changed.append)
+    start = slider_handle_centre(slider)
+    end_x = slider.width() - 4
+    points = [QPoint(int(x), start.y()) for x in np.linspace(start.x(), end_x, 15)]
+    drag(qtbot, slider, points, wait_ms=30)
+    settle(qtbot, win)
+    assert len(changed) >= 5  # the drag went through the 'changed' (not finished) path
+    assert win.state.transfer.lo > 1500  # dragged to the high end
+    # UI and model agree
+    assert win.controls.threshold.value() == pytest.approx(win.state.transfer.lo)
+    assert win.histogram.threshold_line.value() == pytest.approx(win.state.transfer.lo)
+    finals = sorted((f.transfer.lo, frame_energy(f)) for f in shown if f.quality == "final")
+    assert len(finals) >= 3
+    taus, energies = np.array(finals).T
+    assert np.all(np.diff(energies) <= 0.02 * energies[0])  # energy falls as tau rises
+    assert energies[-1] < 0.3 * energies[0]
+
+
+def test_model_to_ui_and_keys(loaded, qtbot) -> None:
+    win = loaded
+    win.set_threshold(500.0)
+    settle(qtbot, win)
+    assert win.controls.threshold.value() == pytest.approx(500.0)
+    assert win.controls.threshold.slider.value() > 0
+    assert win.histogram.threshold_line.value() == pytest.approx(500.0)
+    win.nudge_threshold(+10)
+    assert win.state.transfer.lo > 500.0
+    win.set_view("left")
+    np.testing.assert_allclose(win.state.rotation, named_view("left"))
+    settle(qtbot, win)
+    assert win.canvas.frame.geometry.rotation[:, 2] == pytest.approx(named_view("left")[:, 2])
+
+
+def test_histogram_line_drag_changes_threshold(loaded, qtbot) -> None:
+    win = loaded
+    line = win.histogram.threshold_line
+    with qtbot.waitSignal(win.state.transfer_change_finished, timeout=5000):
+        line.setValue(800.0)
+        line.sigPositionChangeFinished.emit(line)  # what a released drag emits
+    assert win.state.transfer.lo == pytest.approx(800.0)
+    assert win.controls.threshold.value() == pytest.approx(800.0)
+
+
+def test_change_mode(loaded, qtbot, frame_energy) -> None:
+    win = loaded
+    above = frame_energy(set_and_settle(qtbot, win, TransferFunction.threshold(300.0)))
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        win.controls.mode.setCurrentIndex(win.controls.mode.findData("below"))
+    assert win.state.transfer.mode == "below" and win.frame.transfer.mode == "below"
+    below = frame_energy(win.frame)
+    everything = frame_energy(set_and_settle(qtbot, win, TransferFunction.threshold(win.info.value_range[0])))
+    assert above + below == pytest.approx(everything, rel=0.05)  # the two halves add up
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        win.controls.mode.setCurrentIndex(win.controls.mode.findData("window"))
+    tf = win.state.transfer
+    assert tf.mode == "window" and tf.hi is not None and tf.hi >= tf.lo
+    assert win.controls.window_hi.isVisibleTo(win.controls) and win.histogram.window_hi_line.isVisible()
+    assert win.frame.transfer == tf
+
+
+def test_change_terms_rebuilds_in_background(loaded, qtbot) -> None:
+    win = loaded
+    rotation = named_view("left")
+    win.state.set_rotation(rotation)
+    settle(qtbot, win)
+    win.controls.terms.setValue(4)
+    win.controls.basis.setCurrentIndex(win.controls.basis.findData("fourier"))
+    assert win.controls.rebuild.isEnabled()
+    shown_while_building = []
+
+    def on_frame(frame) -> None:
+        if win.service.preparing is not None:
+            shown_while_building.append(frame)
+
+    win.frame_displayed.connect(on_frame)
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        win.controls.rebuild.click()
+        assert win.service.preparing is not None
+        for tau in (200.0, 400.0, 600.0):  # the current view stays usable meanwhile
+            win.set_threshold(tau)
+            qtbot.wait(30)
+    settle(qtbot, win)
+    assert win.info.n_spectra == 5 and win.info.basis == "fourier"
+    assert not win.controls.rebuild.isEnabled()
+    np.testing.assert_allclose(win.state.rotation, rotation)  # the same volume keeps its view
+    assert win.state.transfer.lo == pytest.approx(600.0)
+    assert win.estimate["paper_bound"] > 0.1  # t = 4: the paper's bound is 13.5 %
+    if not shown_while_building:
+        pytest.skip("the rebuild finished before a frame could be shown (machine too fast to observe)")
+
+
+# ------------------------------------------------------------------------------------------- rotation
+def test_drag_to_rotate_and_back(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    r0 = win.state.rotation
+    image0 = win.frame.image.copy()
+    canvas = win.canvas
+    c = canvas.rect().center()
+    shown = []
+    win.frame_displayed.connect(shown.append)
+    # press, go right and back again without releasing
+    send_mouse(canvas, QEvent.Type.MouseButtonPress, c, L, L)
+    out = [QPoint(c.x() + dx, c.y() + dx // 4) for dx in range(0, 181, 20)]
+    for p in out[1:] + out[::-1]:
+        qtbot.wait(25)
+        send_mouse(canvas, QEvent.Type.MouseMove, p, N, L)
+        if p == out[-1]:
+            qtbot.wait(150)
+            r_far = win.state.rotation
+    send_mouse(canvas, QEvent.Type.MouseButtonRelease, c, L, N)
+    settle(qtbot, win)
+    angle = np.degrees(np.arccos(np.clip((np.trace(r_far.T @ r0) - 1) / 2, -1, 1)))
+    assert angle > 30  # the drag did rotate
+    assert any(f.quality == "preview" for f in shown)  # previews while dragging
+    np.testing.assert_allclose(win.state.rotation, r0, atol=1e-9)
+    assert win.frame.quality == "final"
+    np.testing.assert_allclose(win.frame.image, image0, rtol=1e-4, atol=1e-4 * float(np.abs(image0).max()))
+
+
+def test_roll_keeps_the_viewing_direction(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    r0 = win.state.rotation
+    c = win.canvas.rect().center()
+    pts = [QPoint(c.x() + 120, c.y()), QPoint(c.x() + 100, c.y() + 60), QPoint(c.x(), c.y() + 120)]
+    drag(qtbot, win.canvas, pts, button=Qt.MouseButton.RightButton)
+    r1 = win.state.rotation
+    np.testing.assert_allclose(r1[:, 2], r0[:, 2], atol=1e-9)
+    assert abs(float(r1[:, 0] @ r0[:, 0])) < 0.2  # a quarter turn in the image plane
+    settle(qtbot, win)
+    assert win.frame.quality == "final"
+
+
+def test_zoom_pan_and_cursor(loaded, qtbot) -> None:
+    win = loaded
+    canvas = win.canvas
+    z0 = canvas.zoom
+    canvas.zoom_by(2.0)
+    qtbot.waitUntil(lambda: not canvas._zoom_timer.isActive(), timeout=3000)
+    assert canvas.zoom == pytest.approx(2 * z0) and canvas._zoom == pytest.approx(2 * z0)
+    c = canvas.rect().center()
+    drag(qtbot, canvas, [c, QPoint(c.x() + 50, c.y() + 30)], button=M)
+    assert canvas.pan == pytest.approx((50.0, 30.0))
+    np.testing.assert_allclose(win.state.rotation, named_view("anterior"))  # panning does not rotate
+    win.act_fit.trigger()
+    assert canvas.zoom == pytest.approx(z0) and canvas.pan == (0.0, 0.0)
+    send_mouse(canvas, QEvent.Type.MouseMove, c, N, N)
+    text = win.cursor_label.text()
+    assert "LPS" in text and "mm" in text
+
+
+# ------------------------------------------------------------------------------------------- exporting
+@pytest.mark.parametrize("ext", [".png", ".tif", ".npy"])
+def test_export_with_sidecar_and_no_silent_overwrite(loaded, qtbot, tmp_path, monkeypatch, ext) -> None:
+    win = loaded
+    settle(qtbot, win)
+    out = tmp_path / f"view{ext}"
+    assert win.export_image(str(out))
+    side = tmp_path / f"view{ext}.json"
+    assert out.is_file() and side.is_file()
+    record = json.loads(side.read_text())
+    assert record["geometry"] == win.frame.geometry.to_dict()
+    assert record["value_floor"] == pytest.approx(win.info.floor)
+    assert record["transfer_function"] == win.frame.transfer.to_dict()
+    assert record["basis"] == "svd" and record["complex_spectra"] == 9
+    assert 0 <= record["error_estimates"]["image_relative_error"] < 1
+    assert "paper_bound" in record["error_estimates"] and "total_ms" in record["timings_ms"]
+    if ext == ".npy":
+        np.testing.assert_array_equal(np.load(out), win.frame.image)
+    elif ext == ".tif":
+        import tifffile
+
+        data = tifffile.imread(out)
+        assert data.dtype == np.uint16 and data.shape == win.frame.image.shape
+    else:
+        from PIL import Image
+
+        assert Image.open(out).size == win.frame.image.shape[::-1]
+    # a second export to the same name asks first; declining leaves the files alone
+    before = (out.stat().st_mtime_ns, side.read_text())
+    asked = []
+    monkeypatch.setattr(win, "_confirm_overwrite", lambda paths: asked.append(paths) or False)
+    win.set_threshold(900.0)
+    settle(qtbot, win)
+    assert not win.export_image(str(out))
+    assert asked and (out.stat().st_mtime_ns, side.read_text()) == before
+    monkeypatch.setattr(win, "_confirm_overwrite", lambda paths: True)
+    assert win.export_image(str(out))
+    assert json.loads(side.read_text())["transfer_function"]["lo"] == pytest.approx(900.0)
+
+
+def test_turntable_gif(loaded, qtbot, tmp_path) -> None:
+    import imageio.v3 as iio
+
+    win = loaded
+    settle(qtbot, win)
+    out = tmp_path / "turn.gif"
+    with qtbot.waitSignal(win.service.turntable_finished, timeout=60_000):
+        win.export_turntable(str(out), n_frames=6, fps=10)
+    frames = iio.imread(out, index=None)
+    assert frames.shape[0] == 6 and frames.shape[1:3] == (128, 128)
+    assert not np.array_equal(frames[0], frames[1])  # it turns
+    settle(qtbot, win)  # interaction resumes
+
+
+def test_copy_to_clipboard(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    win.copy_image()
+    image = QApplication.clipboard().image()
+    assert (image.width(), image.height()) == win.frame.image.shape[::-1]
+
+
+# ------------------------------------------------------------------------------------- cancel, errors
+def test_cancel_preprocessing_keeps_the_current_view(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    old = win.info
+    progress = []
+    win.service.prepare_progress.connect(lambda f, m: progress.append((f, m)))
+    win.open_phantom()  # full size: seconds of preprocessing
+    qtbot.waitUntil(lambda: any(f > 0.12 for f, _ in progress), timeout=60_000)
+    assert win.cancel_button.isVisible()
+    with qtbot.waitSignal(win.service.prepare_cancelled, timeout=15_000):
+        qtbot.mouseClick(win.cancel_button, L)
+    assert win.info is old and not win.cancel_button.isVisible()
+    win.set_threshold(700.0)  # still usable
+    settle(qtbot, win)
+    assert win.frame.transfer.lo == pytest.approx(700.0)
+
+
+def test_bad_file_shows_a_message_and_the_window_lives_on(loaded, qtbot, tmp_path) -> None:
+    win = loaded
+    bad = tmp_path / "broken.nrrd"
+    bad.write_bytes(b"NRRD0004\ntype: short\ndimension: 3\nsizes: 10 10 10\nencoding: raw\n\n" + b"\0" * 100)
+    with qtbot.waitSignal(win.error_shown, timeout=30_000) as blocker:
+        win.open_path(str(bad))
+    assert "broken.nrrd" in blocker.args[0]
+    assert win._message_boxes and win._message_boxes[-1].isVisible()
+    assert win.isVisible() and win.info is not None and win.info.name == "sample head phantom"
+    for box in list(win._message_boxes):
+        box.close()
+    win.set_threshold(450.0)
+    settle(qtbot, win)
+    assert win.frame.transfer.lo == pytest.approx(450.0)
+
+
+def test_refinement_makes_the_settled_image_exact(loaded, qtbot) -> None:
+    win = loaded
+    win.refine_enabled = True
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        win.set_threshold(250.0)
+    assert win.service.is_refined(win.frame)
+    qtbot.waitUntil(lambda: bool(win.estimate and win.estimate.get("refined")), timeout=5000)
+    assert win.estimate["image_relative_error"] < 1e-3
+    assert "exact" in win._info_line()

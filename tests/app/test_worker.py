@@ -1,0 +1,138 @@
+"""RenderService / RenderWorker with a real renderer: latest wins, stale frames dropped, failures, cancel."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fvr_core import RenderRequest, TransferFunction, named_view
+
+pytestmark = pytest.mark.gui  # queued signals need a running Qt event loop (qtbot)
+
+
+@pytest.fixture()
+def service(qtbot, qapp):
+    from app.worker import RenderService
+
+    svc = RenderService()
+    yield svc
+    svc.shutdown()
+
+
+def install(qtbot, service, volume, **kwargs):
+    from app.worker import PrepareJob
+
+    with qtbot.waitSignal(service.volume_changed, timeout=60_000) as blocker:
+        service.open(PrepareJob(volume, image_size=64, **kwargs))
+    return blocker.args[0]
+
+
+def test_requests_are_coalesced_latest_wins(qtbot, service, small_phantom) -> None:
+    info = install(qtbot, service, small_phantom)
+    assert info.shape == small_phantom.shape and info.n_spectra == 9
+    frames = []
+    service.frame_ready.connect(frames.append)
+    requests = [RenderRequest(named_view("anterior"), TransferFunction.threshold(float(tau)), "final")
+                for tau in np.linspace(-500, 1500, 30)]
+    for req in requests:  # a burst faster than any render: one goes, the rest overwrite one slot
+        service.request(req)
+    qtbot.waitUntil(lambda: service.idle and frames and frames[-1].request_id == requests[-1].id, timeout=30_000)
+    assert service.sent_ids == [requests[0].id, requests[-1].id]
+    assert [f.request_id for f in frames] == [requests[0].id, requests[-1].id]
+    assert frames[-1].transfer == requests[-1].transfer
+
+
+def test_diagnostics_follow_final_frames(qtbot, service, small_phantom) -> None:
+    install(qtbot, service, small_phantom)
+    with qtbot.waitSignal(service.diagnostics_ready, timeout=30_000) as blocker:
+        service.request(RenderRequest(named_view("left"), TransferFunction.threshold(300.0), "final"))
+    diag = blocker.args[0]
+    values, wt = diag["effective_weight"]
+    assert values.shape == wt.shape and values.size > 100
+    assert 0 <= diag["image_relative_error"] < 0.2 and diag["paper_bound"] > 0
+
+
+def test_stale_frames_of_an_old_volume_are_dropped(qtbot, service, small_phantom) -> None:
+    from app.worker import PrepareJob
+    from fvr_core.phantom import head_phantom
+
+    install(qtbot, service, small_phantom)
+    shown, failed = [], []
+    service.frame_ready.connect(shown.append)
+    service.render_failed.connect(lambda rid, msg: failed.append(rid))
+    # a slow request keeps the render thread busy while the next volume is built ...
+    slow = RenderRequest(named_view("anterior"), TransferFunction.threshold(300.0), "final", 1024)
+    service.request(slow)
+    tiny = head_phantom((24, 24, 24), (8.0, 8.0, 8.75))
+    with qtbot.waitSignal(service._prepare_worker.prepared, timeout=60_000):
+        service.open(PrepareJob(tiny, image_size=64))
+    # ... so its installation waits in the render thread's queue behind `slow`; this request is sent after
+    # `slow` finishes and is rendered after the installation, with the state of the old volume: stale
+    old_state = RenderRequest(named_view("left"), TransferFunction.threshold(100.0), "final")
+    service.request(old_state)
+    with qtbot.waitSignal(service.volume_changed, timeout=60_000):
+        pass
+    qtbot.waitUntil(lambda: service.idle and service.stale_dropped == 1, timeout=30_000)
+    assert [f.request_id for f in shown] == [slow.id]  # the old volume's frame, shown before the switch
+    assert service.info.shape == (24, 24, 24)
+    fresh = RenderRequest(named_view("left"), TransferFunction.threshold(100.0), "final")
+    with qtbot.waitSignal(service.frame_ready, timeout=30_000) as blocker:
+        service.request(fresh)
+    assert blocker.args[0].request_id == fresh.id and not failed
+
+
+def test_a_failed_request_releases_the_slot(qtbot, service, small_phantom) -> None:
+    install(qtbot, service, small_phantom)
+    bad = RenderRequest(named_view("anterior"), TransferFunction.threshold(0.0), "final", 4)  # too small
+    good = RenderRequest(named_view("anterior"), TransferFunction.threshold(0.0), "final")
+    with qtbot.waitSignal(service.render_failed, timeout=30_000) as blocker:
+        service.request(bad)
+        service.request(good)  # waits behind the bad one
+    assert blocker.args[0] == bad.id and "image_size" in blocker.args[1]
+    qtbot.waitUntil(lambda: service.idle, timeout=30_000)
+    assert service.sent_ids[-2:] == [bad.id, good.id]
+
+
+def test_cancel_preparation(qtbot, service, small_phantom) -> None:
+    from app.worker import PrepareJob
+    from fvr_core.phantom import head_phantom
+
+    install(qtbot, service, small_phantom)
+    progress = []
+    service.prepare_progress.connect(lambda f, m: progress.append(f))
+    job = PrepareJob(lambda: head_phantom(), label="big phantom")
+    service.open(job)
+    qtbot.waitUntil(lambda: any(f > 0.12 for f in progress), timeout=60_000)  # building spectra now
+    with qtbot.waitSignal(service.prepare_cancelled, timeout=15_000):
+        service.cancel_prepare()
+    assert job.cancel.is_set() and service.preparing is None
+    assert service.info.shape == small_phantom.shape  # the old spectra are still in use
+    with qtbot.waitSignal(service.frame_ready, timeout=30_000):
+        service.request(RenderRequest(named_view("anterior"), TransferFunction.threshold(0.0), "final"))
+
+
+def test_failed_preparation_reports_a_message(qtbot, service, tmp_path) -> None:
+    from app.worker import PrepareJob
+
+    with qtbot.waitSignal(service.prepare_failed, timeout=30_000) as blocker:
+        service.open(PrepareJob(str(tmp_path / "missing.nrrd")))
+    assert "missing.nrrd" in blocker.args[0]
+
+
+def test_refinement_yields_to_new_requests(qtbot, service) -> None:
+    from fvr_core.phantom import head_phantom
+
+    install(qtbot, service, head_phantom((96, 96, 84), (2.0, 2.0, 2.5)))
+    tf = TransferFunction.threshold(400.0)
+    cancelled = []
+    service.refine_cancelled.connect(lambda: cancelled.append(True))
+    assert service.refine(RenderRequest(named_view("anterior"), tf, "final"))
+    assert service.refining
+    nxt = RenderRequest(named_view("anterior"), TransferFunction.threshold(500.0), "final")
+    with qtbot.waitSignal(service.frame_ready, timeout=30_000) as blocker:
+        service.request(nxt)  # interrupts the refinement (or follows it if it was already done)
+    assert blocker.args[0].request_id == nxt.id
+    ref = RenderRequest(named_view("anterior"), tf, "final")
+    with qtbot.waitSignal(service.frame_ready, timeout=60_000) as blocker:
+        assert service.refine(ref)
+    assert blocker.args[0].request_id == ref.id and service.is_refined(blocker.args[0])
