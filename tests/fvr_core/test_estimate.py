@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import data_file
+from fvr_testdata import data_file
 from fvr_core import FourierRenderer, TransferFunction, Volume, named_view, paper_bound
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
 

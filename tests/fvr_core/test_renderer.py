@@ -47,7 +47,7 @@ def test_axis_view_equals_direct_sum(shape, dtype, basis):
 
 
 def test_real_volume_axis_view(request):
-    from conftest import data_file
+    from fvr_testdata import data_file
     import nibabel as nib
 
     path = data_file("open_scivis/engine.nii.gz")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -19,10 +20,39 @@ _spec.loader.exec_module(fuzz)
 COMMON = dict(deadline=None, database=None, suppress_health_check=list(HealthCheck), derandomize=True)
 
 
+def _vm_bytes() -> int | None:
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    return None
+
+
 @pytest.fixture(scope="module")
-def base(tmp_path_factory) -> Path:
+def base(tmp_path_factory) -> Iterator[Path]:
+    """Seeds built once; the address space is capped (current + 4 GiB) so a runaway allocation fails the test
+    with MemoryError instead of exhausting the machine."""
     fuzz.seeds()
-    return tmp_path_factory.mktemp("fuzz")
+    old = None
+    try:
+        import resource
+
+        vm = _vm_bytes()
+        old = resource.getrlimit(resource.RLIMIT_AS)
+        if vm is not None and (old[1] == resource.RLIM_INFINITY or old[1] > vm + (4 << 30)):
+            resource.setrlimit(resource.RLIMIT_AS, (vm + (4 << 30), old[1]))
+        else:
+            old = None
+    except (ImportError, ValueError, OSError):
+        old = None
+    yield tmp_path_factory.mktemp("fuzz")
+    if old is not None:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, old)
 
 
 def _run(case, base: Path) -> None:
