@@ -14,7 +14,7 @@ import math
 import numpy as np
 from OpenGL import GL
 from PySide6.QtCore import QPointF, QRectF, Qt, QTimer, Signal
-from PySide6.QtGui import QColor, QFont, QMouseEvent, QPainter, QPainterPath, QPen, QWheelEvent
+from PySide6.QtGui import QColor, QFont, QMouseEvent, QPainter, QPen, QWheelEvent
 from PySide6.QtOpenGLWidgets import QOpenGLWidget
 from PySide6.QtWidgets import QWidget
 
@@ -127,6 +127,7 @@ class ImageCanvas(QOpenGLWidget):
         self._zoom_timer.setInterval(16)
         self._zoom_timer.timeout.connect(self._on_zoom_tick)
         self.frames_painted = 0  # distinct frames that reached the screen (benchmarks)
+        self._fonts: dict[tuple[int, bool], QFont] = {}
 
     # ------------------------------------------------------------------------------------ public API
     @property
@@ -333,10 +334,14 @@ class ImageCanvas(QOpenGLWidget):
     # -------------------------------------------------------------------------------------- overlay
     def _text(self, painter: QPainter, x: float, y: float, text: str, align: Qt.AlignmentFlag,
               size: int = 11, bold: bool = False, colour: QColor | None = None) -> None:
-        """Outlined text anchored at (x, y) with the given alignment, readable on any grey level."""
-        font = QFont(self.font())
-        font.setPointSize(size)
-        font.setBold(bold)
+        """Shadowed text anchored at (x, y) with the given alignment, readable on any grey level."""
+        key = (size, bold)
+        font = self._fonts.get(key)
+        if font is None:
+            font = QFont(self.font())
+            font.setPointSize(size)
+            font.setBold(bold)
+            self._fonts[key] = font
         painter.setFont(font)
         fm = painter.fontMetrics()
         tw, th = fm.horizontalAdvance(text), fm.height()
@@ -348,12 +353,11 @@ class ImageCanvas(QOpenGLWidget):
             y += fm.ascent() - th / 2
         elif align & Qt.AlignmentFlag.AlignTop:
             y += fm.ascent()
-        path = QPainterPath()
-        path.addText(QPointF(x, y), font, text)
-        painter.setPen(QPen(QColor(0, 0, 0, 200), 3.0))
-        painter.setBrush(Qt.BrushStyle.NoBrush)
-        painter.drawPath(path)
-        painter.fillPath(path, colour or QColor(255, 214, 90))
+        # two plain drawText calls: a path outline costs ~10x more on a software GL stack
+        painter.setPen(QColor(0, 0, 0, 220))
+        painter.drawText(QPointF(x + 1.2, y + 1.2), text)
+        painter.setPen(colour or QColor(255, 214, 90))
+        painter.drawText(QPointF(x, y), text)
 
     def _draw_overlay(self, painter: QPainter, frame: Frame | None) -> None:
         w, h = self.width(), self.height()

@@ -6,6 +6,7 @@ import math
 from contextlib import contextmanager
 from typing import Iterator
 
+import numpy as np
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
     QCheckBox,
@@ -359,11 +360,14 @@ class ControlsPanel(QWidget):
         with signals_blocked(self.auto_window, self.invert, self.level, self.width):
             self.auto_window.setChecked(display.auto_window)
             self.invert.setChecked(display.invert)
-            span = max(abs(display.width), 1.0)
+            span = max(abs(display.width), 1e-6)
             decimals = 1 if span >= 10 else 4
             for w in (self.level, self.width):
-                w.setDecimals(decimals)
-                w.setSingleStep(span / 50.0)
+                if w.decimals() != decimals:  # a new decimals count relayouts the panel: only on change
+                    w.setDecimals(decimals)
+                step = float(10.0 ** np.floor(np.log10(span / 20.0)))
+                if w.singleStep() != step:
+                    w.setSingleStep(step)
             self.level.setValue(display.level)
             self.width.setValue(display.width)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from fvr_core import TransferFunction
@@ -40,6 +40,7 @@ class HistogramPanel(QWidget):
 
     The amber line is the threshold tau (window: low edge), the blue line the window's high edge; both can
     be dragged. The dashed curve is the exact weight w, the solid one the truncated w_t the spectra render.
+    Updates from the state are applied at most about 30 times a second (a drag sends more).
 
     Signals
     -------
@@ -104,6 +105,10 @@ class HistogramPanel(QWidget):
         self._hi_line.sigPositionChangeFinished.connect(
             lambda ln: self.window_hi_change_finished.emit(float(ln.value())))
         self._values = np.zeros(0)
+        self._pending_transfer: TransferFunction | None = None
+        self._pending_weight: tuple[np.ndarray, np.ndarray] | None = None
+        self._apply_timer = QTimer(self, singleShot=True, interval=33)
+        self._apply_timer.timeout.connect(self._apply_pending)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self._plot)
@@ -130,9 +135,36 @@ class HistogramPanel(QWidget):
         item.setLimits(xMin=lo - 10 * pad, xMax=hi + 10 * pad)
         item.enableAutoRange(axis="y")
         self._wt_curve.setData([], [])
+        self._pending_weight = None
 
     def set_transfer(self, transfer: TransferFunction) -> None:
-        """Move the lines and draw the exact weight (no signals are emitted)."""
+        """Move the lines and draw the exact weight (no signals are emitted; applied within ~33 ms)."""
+        self._pending_transfer = transfer
+        self._schedule()
+
+    def set_effective_weight(self, values: np.ndarray, weight: np.ndarray) -> None:
+        """Draw the truncated weight w_t the current spectra give for the transfer function (within ~33 ms)."""
+        self._pending_weight = (np.asarray(values), np.asarray(weight))
+        self._schedule()
+
+    def _schedule(self) -> None:
+        if not self._apply_timer.isActive():
+            self._apply_timer.start()
+
+    def flush(self) -> None:
+        """Apply pending updates now."""
+        self._apply_timer.stop()
+        self._apply_pending()
+
+    def _apply_pending(self) -> None:
+        transfer, self._pending_transfer = self._pending_transfer, None
+        weight, self._pending_weight = self._pending_weight, None
+        if transfer is not None:
+            self._show_transfer(transfer)
+        if weight is not None:
+            self._show_weight(*weight)
+
+    def _show_transfer(self, transfer: TransferFunction) -> None:
         # sigDragged / sigPositionChangeFinished fire only on mouse drags, so setValue needs no blocking
         # (and blocking would freeze the lines' value labels)
         self._lo_line.setValue(transfer.lo)
@@ -145,8 +177,7 @@ class HistogramPanel(QWidget):
                 v = np.linspace(v[0], v[-1], 2048)
             self._exact_curve.setData(v, transfer.weight(v))
 
-    def set_effective_weight(self, values: np.ndarray, weight: np.ndarray) -> None:
-        """Draw the truncated weight w_t the current spectra give for the transfer function."""
+    def _show_weight(self, values: np.ndarray, weight: np.ndarray) -> None:
         values = np.asarray(values)
         weight = np.asarray(weight)
         if values.size > 2048:
@@ -157,12 +188,15 @@ class HistogramPanel(QWidget):
     # ---------------------------------------------------------------------------------------- tests
     @property
     def threshold_line(self) -> pg.InfiniteLine:
+        self.flush()
         return self._lo_line
 
     @property
     def window_hi_line(self) -> pg.InfiniteLine:
+        self.flush()
         return self._hi_line
 
     def effective_weight_data(self) -> tuple[np.ndarray, np.ndarray]:
+        self.flush()
         x, y = self._wt_curve.getData()
         return (np.zeros(0), np.zeros(0)) if x is None else (x, y)

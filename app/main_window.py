@@ -217,6 +217,7 @@ class MainWindow(QMainWindow):
         self.progress.setMaximumWidth(220)
         self.progress.setTextVisible(False)
         self.progress_label = QLabel("")
+        self.progress_label.setFixedWidth(240)  # a label that changes width would relayout the whole window
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setToolTip("Stop loading / building spectra (Esc); the current view stays")
         self.cancel_button.clicked.connect(self.cancel_prepare)
@@ -375,7 +376,8 @@ class MainWindow(QMainWindow):
         self._open_job(PrepareJob(path, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
                                   image_size=self.image_size, raw=raw, series_uid=series_uid,
                                   label=os.path.basename(path.rstrip(os.sep))))
-        self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
+        if not self._scripted:
+            self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
 
     def open_volume(self, volume: Any, label: str = "") -> None:
         """Show an in-memory Volume (or a callable returning one, run in the background)."""
@@ -431,6 +433,8 @@ class MainWindow(QMainWindow):
         return str(self._settings.value("files/last_folder", os.path.expanduser("~")))
 
     def _add_recent(self, path: str) -> None:
+        if self._scripted:
+            return
         recent = [p for p in self._recent() if p != path]
         recent.insert(0, path)
         self._settings.setValue("files/recent", json.dumps(recent[:MAX_RECENT]))
@@ -487,8 +491,12 @@ class MainWindow(QMainWindow):
         self.statusBar().showMessage(f"Opening {job.label} in the background…", 4000)
 
     def _on_prepare_progress(self, fraction: float, message: str) -> None:
-        self.progress.setValue(int(1000 * fraction))
-        self.progress_label.setText(message)
+        value = int(1000 * fraction)
+        if abs(value - self.progress.value()) >= 5 or value >= 1000:
+            self.progress.setValue(value)
+        text = self.progress_label.fontMetrics().elidedText(message, Qt.TextElideMode.ElideRight, 236)
+        if text != self.progress_label.text():
+            self.progress_label.setText(text)
         if self.frame is None:
             self.canvas.set_placeholder(f"{message}… {100 * fraction:.0f} %")
 

@@ -499,53 +499,41 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
         else:
             lines.append(row(label, cells))
 
-    lines.append(row("volume shape", ["x".join(map(str, results[n]["shape"])) for n in names]))
-    lines.append(row("padded spectra shape", ["x".join(map(str, results[n]["padded_shape"])) for n in names]))
+    def cells(fn) -> list[str]:
+        return [fn(results[n]) for n in names]
+
+    phase_keys = ("basis_s", "fill_s", "fft_s", "rest_s")
+    lines.append(row("volume shape", cells(lambda r: "x".join(map(str, r["shape"])))))
     metric("spectra size (GiB)", "spectra_gib", 2)
     metric("preprocess, constructor wall (s)", "preprocess_s", 2)
     metric("  of which spectra (preprocess_seconds)", "spectra_s", 2)
-    phase_keys = ("basis_s", "fill_s", "fft_s", "rest_s")
-    lines.append(row("  basis/alloc+fill/fft/rest (s)", [
-        "/".join(_fmt(results[n].get("preprocess_phases", {}).get(k), 1) for k in phase_keys) for n in names]))
+    lines.append(row("  basis/alloc+fill/fft/rest (s)", cells(
+        lambda r: "/".join(_fmt(r.get("preprocess_phases", {}).get(k), 1) for k in phase_keys))))
     metric("peak RSS after preprocessing (GiB)", "peak_rss_gib", 2)
     metric("  RSS before preprocessing (GiB)", "rss_before_gib", 2)
-    lines.append("")
     metric("FVR new view, preview (ms)", "fvr_view_preview_ms")
-    lines.append(row("  points/slice/fft/weight (ms)", [_parts(results[n].get("fvr_preview_parts")) for n in names]))
-    metric("  p90 (ms)", "fvr_view_preview_p90_ms")
+    lines.append(row("  points/slice/fft/weight (ms)", cells(lambda r: _parts(r.get("fvr_preview_parts")))))
     metric("FVR new view, final (ms)", "fvr_view_final_ms")
-    lines.append(row("  points/slice/fft/weight (ms)", [_parts(results[n].get("fvr_final_parts")) for n in names]))
-    metric("  p90 (ms)", "fvr_view_final_p90_ms")
+    lines.append(row("  points/slice/fft/weight (ms)", cells(lambda r: _parts(r.get("fvr_final_parts")))))
     metric("FVR TF change, final (ms)", "fvr_tf_ms", 2)
     metric("  p90 (ms)", "fvr_tf_p90_ms", 2)
-    metric("  of which weight_ms", "fvr_tf_weight_ms", 2)
-    lines.append("")
     metric("scipy new view (ms)", "scipy_view_ms")
     metric("scipy TF change (ms)", "scipy_tf_ms")
     metric("VTK new view (ms)", "vtk_view_ms")
     metric("VTK TF change (ms)", "vtk_tf_ms")
     metric("VTK first render / setup (s)", "vtk_setup_s", 2)
-    lines.append("")
     metric("scipy/FVR new view (final)", "ratio_scipy_view")
     metric("scipy/FVR TF change", "ratio_scipy_tf")
     metric("VTK/FVR new view (FVR preview)", "ratio_vtk_view", 2)
     metric("VTK/FVR new view (FVR final)", "ratio_vtk_view_final", 2)
     metric("VTK/FVR TF change", "ratio_vtk_tf")
-    lines.append("")
-    metric("FVR vs scipy rel L2, views (median)", "agree_view_rel_l2", 3)
-    metric("FVR vs scipy rel L2, views (max)", "agree_view_rel_l2_max", 3)
-    metric("FVR vs scipy rel L2, thresholds", "agree_tf_rel_l2", 3)
+    metric("FVR vs scipy rel L2 (median of views)", "agree_view_rel_l2", 3)
     metric("FVR vs scipy pre-classified rel L2", "agree_preclassified_rel_l2", 3)
     metric("FVR own error estimate (median)", "fvr_error_estimate", 3)
     metric("VTK vs FVR image correlation", "vtk_fvr_correlation", 3)
-    lines.append(row("reference threshold tau", [_fmt(results[n].get("tau_ref"), 1) for n in names]))
-    lines.append(row("pixel size (mm) / scipy steps per ray",
-                     [f"{_fmt(results[n].get('pixel_size_mm'), 2)}/{results[n].get('scipy_steps', '-')}"
-                      for n in names]))
+    lines.append(row("tau / pixel mm / scipy steps per ray", cells(
+        lambda r: f"{_fmt(r.get('tau_ref'), 0)}/{_fmt(r.get('pixel_size_mm'), 2)}/{r.get('scipy_steps', '-')}")))
     metric("CPU used by other processes (cores)", "others_cores", 2)
-    lines.append(row("load average before -> after",
-                     [f"{results[n]['load_before'].split()[0]}->{results[n].get('load_after', '?').split()[0]}"
-                      for n in names]))
     busy = [results[n].get("others_cores") for n in names]
     busy = [b for b in busy if b is not None and np.isfinite(b)]
     if busy and max(busy) > 0.25:

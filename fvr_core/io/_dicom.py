@@ -25,6 +25,7 @@ from ._errors import (
     InvalidSelectionError,
     MultipleSeriesError,
     NotAVolumeError,
+    SizeMismatchError,
     UnsupportedDataTypeError,
     UnsupportedFormatError,
 )
@@ -289,7 +290,7 @@ def _problem(imgs: list[_Image]) -> str:
     if len(imgs) == 1:
         return "" if imgs[0].frames > 1 else "a single 2-D image"
     if any(im.frames > 1 for im in imgs):
-        return "several multi-frame files"
+        return "multi-frame files together with other images"
     if len({(im.rows, im.cols) for im in imgs}) > 1:
         return "images of different sizes"
     iops = [im.iop for im in imgs if im.iop is not None]
@@ -565,6 +566,8 @@ def plan_series(imgs: list[_Image], name: str, where: Path, task: Task) -> ReadP
             where,
         )
     stored = _stored_dtype(first, name, first.path)
+    for im in imgs:
+        _check_pixel_bytes(im, name)
     for im in imgs[1:]:
         if _stored_dtype(im, name, im.path) != stored:
             raise InconsistentSeriesError(f"{name}: its images store pixels of different types; not one volume", where)
@@ -771,10 +774,50 @@ def _fg(ds, seq: str, attr: str, frame: int):
     return ds.get(attr)
 
 
+_UNCOMPRESSED = {"1.2.840.10008.1.2", "1.2.840.10008.1.2.1", "1.2.840.10008.1.2.2"}
+
+
+def _check_pixel_bytes(im: _Image, name: str) -> None:
+    """Refuse headers whose Rows x Columns x NumberOfFrames cannot fit in the file (damaged or truncated)."""
+    try:
+        size = im.path.stat().st_size
+    except OSError:
+        return
+    bits = max(im.bits_allocated, 1)
+    need = im.rows * im.cols * im.frames * im.samples * bits // 8
+    if im.transfer_syntax in _UNCOMPRESSED and need > size:
+        raise SizeMismatchError(
+            f"{name}: {im.path.name} declares {im.frames} frame(s) of {im.cols}x{im.rows} {bits}-bit pixels "
+            f"({fmt_int(need)} bytes) but the file has only {fmt_int(size)} bytes; it is truncated or its header is "
+            "damaged",
+            im.path,
+            expected=need,
+            actual=size,
+        )
+    if im.frames > size:
+        raise CorruptFileError(
+            f"{name}: {im.path.name} declares {fmt_int(im.frames)} frames, more than its {fmt_int(size)} bytes can "
+            "hold; its NumberOfFrames is damaged",
+            im.path,
+        )
+
+
 def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
     ds = im.ds
     n = im.frames
     stored = _stored_dtype(im, name, im.path)
+    _check_pixel_bytes(im, name)
+    try:
+        per_frame = ds.get("PerFrameFunctionalGroupsSequence")
+        n_items = None if per_frame is None else len(per_frame)
+    except Exception:  # noqa: BLE001 - a damaged sequence
+        n_items = None
+    if n_items not in (None, 0, n):
+        raise CorruptFileError(
+            f"{name}: declares {n} frames but describes {n_items} in its per-frame functional groups; the file is "
+            "damaged",
+            im.path,
+        )
     notes: list[str] = []
     warns: list[str] = []
     iop = _vec(_fg(ds, "PlaneOrientationSequence", "ImageOrientationPatient", 0) or [], 6)

@@ -16,7 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from ._common import Selection, Task, fmt_int
-from ._errors import CorruptFileError, SizeMismatchError, UnsupportedFormatError, VolumeNotFoundError
+from ._errors import (
+    CorruptFileError,
+    SizeMismatchError,
+    UnsupportedFormatError,
+    VolumeLoadError,
+    VolumeNotFoundError,
+)
 
 _CHUNK = 1 << 22  # bytes read per step
 
@@ -245,6 +251,58 @@ def _decompressor(kind: str):
     return zlib.decompressobj(zlib.MAX_WBITS | 32) if kind == "gzip" else bz2.BZ2Decompressor()
 
 
+class _Truncated(Exception):
+    """The compressed stream ended before its end-of-stream marker."""
+
+
+_OUT = 1 << 22  # most decompressed bytes produced per step (bounds memory on decompression bombs)
+_PAD = b"\0 \t\r\n"
+
+
+def _inflate(fh, kind: str):
+    """Yield the decompressed bytes of ``fh`` (gzip/zlib or bzip2, concatenated members allowed) in chunks of
+    at most ``_OUT`` bytes. Raises :class:`_Truncated` when the data end inside a member."""
+    dec = _decompressor(kind)
+    buf = b""
+    while True:
+        if dec is None:  # a member ended: what follows is padding or another member
+            if not buf:
+                buf = fh.read(1 << 20)
+                if not buf:
+                    return
+            if not buf.strip(_PAD):
+                buf = b""
+                continue
+            dec = _decompressor(kind)
+        if kind == "gzip":
+            if not buf:
+                buf = fh.read(1 << 20)
+                if not buf:
+                    out = dec.flush()
+                    if out:
+                        yield out
+                    if not dec.eof:
+                        raise _Truncated
+                    return
+            out = dec.decompress(buf, _OUT)
+            buf = dec.unconsumed_tail
+        else:
+            if dec.needs_input:
+                if not buf:
+                    buf = fh.read(1 << 20)
+                    if not buf:
+                        raise _Truncated
+                out = dec.decompress(buf, _OUT)
+                buf = b""
+            else:
+                out = dec.decompress(b"", _OUT)
+        if out:
+            yield out
+        if dec.eof:
+            buf = dec.unused_data + buf
+            dec = None
+
+
 def _read_compressed(src: DataSource, sink: PlaneSink, task: Task, done: int, total: int) -> None:
     kind = src.encoding
     what = "gzip" if kind == "gzip" else "bzip2"
@@ -259,31 +317,10 @@ def _read_compressed(src: DataSource, sink: PlaneSink, task: Task, done: int, to
         fh.seek(min(src.offset, size))
         _skip_lines(fh, src.line_skip, src)
         start = fh.tell()
-        dec = _decompressor(kind)
-        while True:
-            task.check()
-            data = fh.read(1 << 20)
-            if not data:
-                break
-            while data:
-                if dec is None:  # a compressed member ended: what follows is padding or another member
-                    if not data.strip(b"\0 \t\r\n"):
-                        break
-                    dec = _decompressor(kind)
-                try:
-                    out = dec.decompress(data)
-                except (zlib.error, OSError, ValueError, EOFError) as exc:
-                    raise CorruptFileError(
-                        f"{src.label}: its {what} data are damaged ({exc}); the file is corrupt or its "
-                        "'encoding' field is wrong",
-                        src.path,
-                    ) from None
-                data = b""
-                if dec.eof:
-                    data = dec.unused_data
-                    dec = None
-                if not out:
-                    continue
+        truncated = False
+        try:
+            for out in _inflate(fh, kind):
+                task.check()
                 if to_skip:
                     cut = min(to_skip, len(out))
                     out = out[cut:]
@@ -307,9 +344,19 @@ def _read_compressed(src: DataSource, sink: PlaneSink, task: Task, done: int, to
                             actual=produced,
                         )
                     sink.feed(out)
-            frac = (fh.tell() - start) / max(size - start, 1)
-            task.report((done + frac * src.nbytes) / total, f"Decompressing {src.path.name}")
-        if dec is not None:
+                frac = (fh.tell() - start) / max(size - start, 1)
+                task.report((done + frac * src.nbytes) / total, f"Decompressing {src.path.name}")
+        except _Truncated:
+            truncated = True
+        except (zlib.error, OSError, ValueError, EOFError) as exc:
+            if isinstance(exc, VolumeLoadError):  # our own (size, cancel) errors pass through
+                raise
+            raise CorruptFileError(
+                f"{src.label}: its {what} data are damaged ({exc}); the file is corrupt or its "
+                "'encoding' field is wrong",
+                src.path,
+            ) from None
+        if truncated:
             raise CorruptFileError(
                 f"{src.label}: its {what} data end early (only {fmt_int(produced)} of {fmt_int(src.nbytes)} bytes "
                 "could be decompressed); the file is truncated (an interrupted download or copy?)",

@@ -1,0 +1,256 @@
+#!/usr/bin/env python
+"""Responsiveness of the viewer: the real MainWindow, real mouse events, the real renderer in its thread.
+
+    xvfb-run -a -s "-screen 0 1600x1000x24" python benchmarks/bench_gui.py [--volume PATH] [--seconds 5]
+
+Loads the 256^3 bonsai CT (../shared/data/open_scivis/bonsai.nii.gz) with 9 complex spectra, then sends
+5 s of slider drags at 60 mouse events/s (a handle swept back and forth) and 5 s of trackball drags (a
+circle on the image). It reports:
+
+* the GUI thread's longest stall: a 5 ms QTimer heartbeat measures the gaps between its ticks;
+* displayed frames per second (distinct frames painted by the canvas) during each kind of drag;
+* the time from the last event (the mouse release) to the painted final-quality frame of that state.
+
+Targets: stall <= 50 ms, >= 20 fps slider, >= 15 fps rotation, final frame <= 150 ms after the last event.
+``--smoke`` runs a second of each on the small head phantom (for the test suite).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_VOLUME = ROOT.parent / "shared" / "data" / "open_scivis" / "bonsai.nii.gz"
+TARGETS = {"stall_ms": 50.0, "slider_fps": 20.0, "rotation_fps": 15.0, "final_latency_ms": 150.0}
+
+
+def load(path: Path):
+    """The volume via fvr_core.io (nibabel directly if the loader is missing)."""
+    try:
+        from fvr_core.io import load_volume
+    except ImportError:
+        import nibabel as nib
+
+        from fvr_core import Volume
+
+        img = nib.load(str(path))
+        return Volume(np.asarray(img.dataobj), tuple(float(z) for z in img.header.get_zooms()[:3]), name=path.name)
+    return load_volume(str(path))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--volume", type=Path, default=DEFAULT_VOLUME)
+    p.add_argument("--seconds", type=float, default=5.0, help="length of each drag phase")
+    p.add_argument("--rate", type=float, default=60.0, help="mouse events per second")
+    p.add_argument("--terms", type=int, default=8, help="t (t + 1 complex spectra; default 8 -> 9)")
+    p.add_argument("--size", type=int, default=256, help="final image size")
+    p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
+    p.add_argument("--json", type=Path, help="also write the results here")
+    args = p.parse_args(argv)
+    os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
+
+    from PySide6.QtCore import QCoreApplication, QElapsedTimer, QEvent, QPoint, QPointF, QSettings, Qt, QTimer
+    from PySide6.QtGui import QMouseEvent
+    from PySide6.QtWidgets import QApplication, QStyle, QStyleOptionSlider
+
+    sys.path.insert(0, str(ROOT))
+    from app.main_window import MainWindow
+
+    app = QApplication.instance() or QApplication([sys.argv[0]])
+    app.setOrganizationName("fvr-bench")
+    QSettings.setDefaultFormat(QSettings.Format.IniFormat)
+    QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope, "/tmp/fvr-bench-settings")
+    if args.smoke:
+        from fvr_core.phantom import head_phantom
+
+        volume, args.seconds = head_phantom((64, 64, 56), (3.0, 3.0, 3.75)), min(args.seconds, 1.0)
+    else:
+        if not args.volume.exists():
+            print(f"bench_gui: {args.volume} is missing (the shared data folder)", file=sys.stderr)
+            return 2
+        volume = load(args.volume)
+
+    win = MainWindow(scripted=True)
+    win.image_size = args.size
+    win.controls.terms.setValue(args.terms)
+    win.show()
+
+    def wait_for(predicate, timeout_s: float) -> bool:
+        t_end = time.perf_counter() + timeout_s
+        while not predicate():
+            if time.perf_counter() > t_end:
+                return False
+            app.processEvents()
+            time.sleep(0.002)
+        return True
+
+    settled = []
+    win.view_settled.connect(settled.append)
+    t0 = time.perf_counter()
+    win.open_volume(volume, getattr(volume, "name", "volume"))
+    if not wait_for(lambda: settled, 600):
+        print("bench_gui: the volume did not load", file=sys.stderr)
+        return 1
+    load_s = time.perf_counter() - t0
+    info = win.info
+
+    # ---- instruments: heartbeat gaps, painted frames
+    gaps: list[float] = []
+    last_beat = [time.perf_counter()]
+
+    def beat() -> None:
+        now = time.perf_counter()
+        gaps.append(now - last_beat[0])
+        last_beat[0] = now
+
+    heartbeat = QTimer()
+    heartbeat.setTimerType(Qt.TimerType.PreciseTimer)
+    heartbeat.setInterval(5)
+    heartbeat.timeout.connect(beat)
+    painted: list[tuple[float, object]] = []
+    win.canvas.frame_shown.connect(lambda f: painted.append((time.perf_counter(), f)))
+
+    def send(widget, kind, pos: QPoint, button, buttons) -> None:
+        ev = QMouseEvent(kind, QPointF(pos), QPointF(widget.mapToGlobal(pos)), button, buttons,
+                         Qt.KeyboardModifier.NoModifier)
+        QApplication.sendEvent(widget, ev)
+
+    def run_drag(widget, path_fn, seconds: float) -> tuple[float, float]:
+        """Press, move along path_fn(t in [0, 1]) at args.rate events/s, release; returns (start, release time)."""
+        L, N = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
+        n_events = int(seconds * args.rate)
+        state = {"i": 0, "done": False, "release": 0.0}
+        send(widget, QEvent.Type.MouseButtonPress, path_fn(0.0), L, L)
+        start = time.perf_counter()
+
+        def tick() -> None:
+            state["i"] += 1
+            i = state["i"]
+            if i < n_events:
+                send(widget, QEvent.Type.MouseMove, path_fn(i / n_events), N, L)
+            else:
+                timer.stop()
+                send(widget, QEvent.Type.MouseButtonRelease, path_fn(1.0), L, N)
+                state["release"] = time.perf_counter()
+                state["done"] = True
+
+        timer = QTimer()
+        timer.setTimerType(Qt.TimerType.PreciseTimer)
+        timer.setInterval(int(round(1000.0 / args.rate)))
+        timer.timeout.connect(tick)
+        timer.start()
+        wait_for(lambda: state["done"], seconds + 30)
+        return start, state["release"]
+
+    def final_latency(release: float) -> float:
+        """ms from the release to the painted final frame of the state at release."""
+        transfer, rotation = win.state.transfer, win.state.rotation
+
+        def found():
+            for t, f in painted:
+                if t >= release and f.quality == "final" and f.transfer == transfer \
+                        and np.allclose(f.geometry.rotation, rotation, atol=1e-9):
+                    return t
+            return None
+
+        wait_for(lambda: found() is not None, 30)
+        t = found()
+        return math.inf if t is None else 1e3 * (t - release)
+
+    def fps(start: float, end: float) -> float:
+        return sum(1 for t, _ in painted if start <= t <= end) / max(end - start, 1e-9)
+
+    results: dict = {"volume": info.name, "shape": list(info.shape), "complex_spectra": info.n_spectra,
+                     "image_size": args.size, "load_and_build_s": round(load_s, 1),
+                     "platform": QCoreApplication.instance().platformName()}
+    heartbeat.start()
+    wait_for(lambda: False, 0.3)
+
+    # ---- slider drags: sweep the threshold handle back and forth across the slider
+    slider = win.controls.threshold.slider
+    lo, hi = info.value_range
+    win.set_threshold(lo + 0.2 * (hi - lo))
+    wait_for(lambda: win.service.idle, 30)
+    opt = QStyleOptionSlider()
+    slider.initStyleOption(opt)
+    handle = slider.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt, QStyle.SubControl.SC_SliderHandle,
+                                           slider)
+    x0, y0, width = handle.center().x(), handle.center().y(), slider.width()
+    span = 0.6 * width
+
+    def slider_path(t: float) -> QPoint:
+        return QPoint(int(x0 + span * 0.5 * (1 - math.cos(2 * math.pi * 2 * t))), y0)  # two round trips
+
+    gaps.clear()
+    painted.clear()
+    s0, s1 = run_drag(slider, slider_path, args.seconds)
+    results["slider_fps"] = round(fps(s0, s1), 1)
+    results["slider_final_latency_ms"] = round(final_latency(s1), 1)
+    results["slider_events"] = int(args.seconds * args.rate)
+    stall_slider = max(gaps) * 1e3 if gaps else math.nan
+    wait_for(lambda: False, 0.3)
+
+    # ---- trackball drags: a circle of radius 150 px around the image centre
+    canvas = win.canvas
+    c = canvas.rect().center()
+
+    def circle(t: float) -> QPoint:
+        a = 2 * math.pi * 1.5 * t
+        return QPoint(int(c.x() + 150 * math.sin(a)), int(c.y() - 150 * (1 - math.cos(a)) * 0.5))
+
+    gaps.clear()
+    painted.clear()
+    r0, r1 = run_drag(canvas, circle, args.seconds)
+    results["rotation_fps"] = round(fps(r0, r1), 1)
+    results["rotation_final_latency_ms"] = round(final_latency(r1), 1)
+    stall_rotation = max(gaps) * 1e3 if gaps else math.nan
+    heartbeat.stop()
+    previews = [f for _, f in painted if f.quality == "preview"]
+    if previews:
+        results["preview_render_ms_median"] = round(float(np.median([f.timings["total_ms"] for f in previews])), 1)
+    results["stall_ms"] = round(max(stall_slider, stall_rotation), 1)
+    results["stall_ms_slider"] = round(stall_slider, 1)
+    results["stall_ms_rotation"] = round(stall_rotation, 1)
+    results["heartbeat_interval_ms"] = 5
+    win.close()
+
+    checks = {
+        "stall_ms": results["stall_ms"] <= TARGETS["stall_ms"],
+        "slider_fps": results["slider_fps"] >= TARGETS["slider_fps"],
+        "rotation_fps": results["rotation_fps"] >= TARGETS["rotation_fps"],
+        "final_latency_ms": max(results["slider_final_latency_ms"], results["rotation_final_latency_ms"])
+        <= TARGETS["final_latency_ms"],
+    }
+    results["pass"] = checks
+    print(f"bench_gui: {info.name} {info.shape[0]}x{info.shape[1]}x{info.shape[2]}, {info.n_spectra} spectra, "
+          f"{args.size}^2 final, built in {load_s:.1f} s ({results['platform']})")
+    rows = [
+        ("GUI longest stall (ms)", results["stall_ms"], f"<= {TARGETS['stall_ms']:g}", checks["stall_ms"]),
+        ("slider drag fps", results["slider_fps"], f">= {TARGETS['slider_fps']:g}", checks["slider_fps"]),
+        ("rotation drag fps", results["rotation_fps"], f">= {TARGETS['rotation_fps']:g}", checks["rotation_fps"]),
+        ("final after slider (ms)", results["slider_final_latency_ms"], f"<= {TARGETS['final_latency_ms']:g}",
+         results["slider_final_latency_ms"] <= TARGETS["final_latency_ms"]),
+        ("final after rotation (ms)", results["rotation_final_latency_ms"], f"<= {TARGETS['final_latency_ms']:g}",
+         results["rotation_final_latency_ms"] <= TARGETS["final_latency_ms"]),
+    ]
+    for name, value, target, ok in rows:
+        print(f"  {name:28s} {value:8.1f}   target {target:8s} {'PASS' if ok else 'FAIL'}")
+    if "preview_render_ms_median" in results:
+        print(f"  (preview render median {results['preview_render_ms_median']} ms; stall slider "
+              f"{results['stall_ms_slider']} ms, rotation {results['stall_ms_rotation']} ms)")
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

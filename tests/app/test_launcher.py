@@ -1,0 +1,70 @@
+"""The fvr command: argument errors (one line, exit 2), `fvr render` without Qt, scripted screenshots."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.launcher import main, parse_args
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--tau", "abc"], "invalid float value"),
+    (["--window", "500", "100"], "LO <= HI"),
+    (["--window", "0", "1", "--tau", "3"], "cannot be combined"),
+    (["--terms", "99"], "--terms"),
+    (["--view", "sideways"], "invalid choice"),
+    (["/no/such/file.nrrd"], "does not exist"),
+    (["--screenshot", "/no/such/folder/out.png"], "does not exist"),
+    (["--screenshot", "out.gif"], "must end in .png"),
+])
+def test_bad_arguments_one_line_exit_2(argv, match, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fvr: error:") and match in err
+
+
+def test_good_arguments() -> None:
+    args = parse_args(["--tau", "300", "--view", "left", "--terms", "4", "--basis", "fourier", "--quit"])
+    assert args.tau == 300 and args.view == "left" and args.terms == 4 and args.quit and args.file is None
+
+
+def _env(tmp_path: Path) -> dict:
+    env = dict(os.environ)
+    env["XDG_CONFIG_HOME"] = str(tmp_path / "config")  # never touch the user's settings
+    env["PYTHONPATH"] = str(ROOT)
+    return env
+
+
+def test_fvr_render_dispatches_without_qt(tmp_path, phantom_nrrd) -> None:
+    out = tmp_path / "render.png"
+    code = ("import sys; from app.launcher import main; rc = main(['render', sys.argv[1], '-o', sys.argv[2], "
+            "'--size', '64', '--terms', '4']); print('QT' if 'PySide6' in sys.modules else 'NOQT'); sys.exit(rc)")
+    res = subprocess.run([sys.executable, "-c", code, str(phantom_nrrd), str(out)], capture_output=True, text=True,
+                         env=_env(tmp_path), timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().endswith("NOQT")
+    assert out.is_file() and (tmp_path / "render.png.json").is_file()
+
+
+@pytest.mark.gui
+def test_scripted_screenshot(tmp_path, phantom_nrrd) -> None:
+    out = tmp_path / "shot.png"
+    res = subprocess.run([sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--tau", "300", "--view", "left",
+                          "--size", "96", "--no-refine", "--screenshot", str(out), "--quit"],
+                         capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert "Traceback" not in res.stderr
+    from PIL import Image
+
+    image = Image.open(out)
+    assert image.size == (1360, 860)
+    assert image.convert("L").getextrema()[1] > 100  # something bright was drawn
