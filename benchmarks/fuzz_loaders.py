@@ -457,6 +457,9 @@ def _check_volume(vol: Volume) -> None:
         raise LoaderBug("constant volume returned")
 
 
+LAST_CASE: Path | None = None  # when set, each input is described there before it is loaded (native crashes)
+
+
 def run_case(case: Case, base: Path) -> str:
     """Write ``case`` into a fresh folder under ``base`` and load it: 'volume' or the error class name.
 
@@ -472,6 +475,8 @@ def run_case(case: Case, base: Path) -> str:
             p.parent.mkdir(parents=True, exist_ok=True)
             p.write_bytes(blob)
         target = str(work / case.target) if case.target != "." else str(work)
+        if LAST_CASE is not None:
+            LAST_CASE.write_text(case.describe() + "\n" + repr(case.files)[:20000] + "\n")
         with warnings.catch_warnings(record=True) as rec:
             warnings.simplefilter("always")
             try:
@@ -503,11 +508,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=1.0, help="how long to fuzz (default 1)")
     ap.add_argument("--batch", type=int, default=200, help="examples per Hypothesis run")
     ap.add_argument(
+        "--last-case",
+        default=os.path.join(tempfile.gettempdir(), "fvr_fuzz_last_case.txt"),
+        help="file that always describes the input being loaded (to find native crashes)",
+    )
+    ap.add_argument(
         "--native-stderr",
         action="store_true",
         help="keep the C++ libraries' messages on stderr (silenced by default; bugs go to stdout)",
     )
     args = ap.parse_args(argv)
+    global LAST_CASE
+    LAST_CASE = Path(args.last_case) if args.last_case else None
     limit_memory()
     if not args.native_stderr:
         devnull = os.open(os.devnull, os.O_WRONLY)

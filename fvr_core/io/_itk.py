@@ -77,6 +77,77 @@ def _meta_header(path: Path) -> dict[str, str]:
     return out
 
 
+_MET_TYPES = {
+    "MET_CHAR", "MET_UCHAR", "MET_SHORT", "MET_USHORT", "MET_INT", "MET_UINT", "MET_LONG", "MET_ULONG",
+    "MET_LONG_LONG", "MET_ULONG_LONG", "MET_FLOAT", "MET_DOUBLE", "MET_CHAR_ARRAY", "MET_UCHAR_ARRAY",
+    "MET_SHORT_ARRAY", "MET_USHORT_ARRAY", "MET_INT_ARRAY", "MET_UINT_ARRAY", "MET_LONG_ARRAY",
+    "MET_ULONG_ARRAY", "MET_LONG_LONG_ARRAY", "MET_ULONG_LONG_ARRAY", "MET_FLOAT_ARRAY", "MET_DOUBLE_ARRAY",
+}  # fmt: skip
+
+
+def _validate_header(header: dict[str, str], name: str, path: Path) -> None:
+    """Check the header's structure before SimpleITK sees it.
+
+    MetaIO (inside SimpleITK) corrupts its heap and aborts the whole process on some damaged headers (e.g.
+    ``NDims`` above 10), so every count and list length is checked here first.
+    """
+    h = {k.lower(): v for k, v in header.items()}
+
+    def bad(key: str, why: str) -> CorruptFileError:
+        return CorruptFileError(
+            f"{name}: its MetaImage header field '{key} = {h.get(key.lower(), '')[:60]}' is invalid ({why}); the "
+            "header is damaged",
+            path,
+        )
+
+    def numbers(key: str, count: int, kind=float) -> None:
+        if key.lower() not in h:
+            return
+        toks = h[key.lower()].split()
+        if len(toks) != count:
+            raise bad(key, f"{count} numbers expected, {len(toks)} found")
+        try:
+            vals = [kind(t) for t in toks]
+        except ValueError:
+            raise bad(key, "not numbers") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise bad(key, "not finite")
+
+    if "ndims" not in h:
+        raise CorruptFileError(f"{name}: its MetaImage header has no NDims; the header is damaged", path)
+    try:
+        nd = int(h["ndims"])
+    except ValueError:
+        raise bad("NDims", "not a whole number") from None
+    if not 1 <= nd <= 5:
+        if nd > 5:
+            raise NotAVolumeError(
+                f"{name}: the MetaImage has {nd} dimensions (NDims = {nd}), so it is not a 3-D volume; open a 3-D scan",
+                path,
+            )
+        raise bad("NDims", "must be at least 1")
+    if "dimsize" not in h:
+        raise CorruptFileError(f"{name}: its MetaImage header has no DimSize; the header is damaged", path)
+    numbers("DimSize", nd, int)
+    if any(int(t) < 1 for t in h["dimsize"].split()):
+        raise bad("DimSize", "sizes must be at least 1")
+    for key in ("ElementSpacing", "ElementSize", "Offset", "Position", "Origin", "CenterOfRotation"):
+        numbers(key, nd)
+    for key in ("TransformMatrix", "Rotation", "Orientation"):
+        numbers(key, nd * nd)
+    for key in ("ElementNumberOfChannels", "HeaderSize"):
+        if key.lower() in h:
+            try:
+                v = int(h[key.lower()])
+            except ValueError:
+                raise bad(key, "not a whole number") from None
+            if v < (1 if key == "ElementNumberOfChannels" else -1) or v > (1 << 40):
+                raise bad(key, "out of range")
+    et = h.get("elementtype", "").strip()
+    if et not in _MET_TYPES:
+        raise bad("ElementType", "unknown element type")
+
+
 def plan_metaimage(path: Path, name: str) -> ReadPlan:
     """Read the header of a MetaImage file and plan the read of its voxels."""
     import SimpleITK as sitk
@@ -86,6 +157,7 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
         raise CorruptFileError(
             f"{name}: has no MetaImage header (NDims = ..., DimSize = ...); not a MetaImage file", path
         )
+    _validate_header(header, name, path)
     data_file = header.get("ElementDataFile", "")
     if any(ord(c) < 32 for c in data_file):
         raise CorruptFileError(f"{name}: its ElementDataFile name contains control characters; fix the header", path)

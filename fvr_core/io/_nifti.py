@@ -92,6 +92,10 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
     inter = 0.0 if inter is None or not np.isfinite(inter) else float(inter)
     scaled = not (slope == 1.0 and inter == 0.0)
     int_scaled = scaled and base.kind in "iu" and float(slope).is_integer() and float(inter).is_integer()
+    if int_scaled:  # an integer rescale stays integer when every stored value maps into int32
+        info, i32 = np.iinfo(base), np.iinfo(np.int32)
+        ends = (info.min * slope + inter, info.max * slope + inter)
+        int_scaled = i32.min <= min(ends) and max(ends) <= i32.max
     if not scaled:
         out_dtype = base
     elif int_scaled:
@@ -155,7 +159,8 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
                 raise _wrap_read_error(exc, name, path) from None
             if int_scaled:
                 block = np.rint(block)
-            out[:, :, c0 : c0 + len(kk)] = block.reshape(out.shape[0], out.shape[1], len(kk))
+            with np.errstate(over="ignore", invalid="ignore"):  # overflow to Inf is handled by the Inf rule
+                out[:, :, c0 : c0 + len(kk)] = block.reshape(out.shape[0], out.shape[1], len(kk))
         if int_scaled and out.size:
             lo, hi = out.min(), out.max()
             if lo >= np.iinfo(np.int16).min and hi <= np.iinfo(np.int16).max:

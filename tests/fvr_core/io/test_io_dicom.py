@@ -321,3 +321,19 @@ def test_enhanced_multiframe_frames_sorted_by_position(tmp_path) -> None:
     ds.save_as(tmp_path / "short.dcm", enforce_file_format=True)
     with pytest.raises(CorruptFileError, match="short.dcm"):
         load_volume(tmp_path / "short.dcm")
+
+
+def test_absurd_number_of_frames_is_refused_quickly(tmp_path) -> None:
+    """Found by the fuzz: NumberOfFrames damaged to 10^8 made per-frame loops take all memory."""
+    import time
+
+    import pydicom
+
+    write_slice(tmp_path / "x.dcm", pixels(0), ORIGIN, series=generate_uid())
+    ds = pydicom.dcmread(tmp_path / "x.dcm")
+    ds.NumberOfFrames = 100_000_000
+    ds.save_as(tmp_path / "x.dcm")
+    t0 = time.perf_counter()
+    with pytest.raises(CorruptFileError, match="100000000 frame"):
+        load_volume(tmp_path / "x.dcm")
+    assert time.perf_counter() - t0 < 5

@@ -201,3 +201,29 @@ def test_numpy_files(tmp_path) -> None:
     (tmp_path / "z.npz").write_bytes((tmp_path / "z.npz").read_bytes()[:-40])
     with pytest.raises(CorruptFileError, match="z.npz"):
         load_volume(tmp_path / "z.npz")
+
+
+def test_metaimage_damaged_header_is_refused_before_simpleitk(tmp_path) -> None:
+    """Found by the fuzz: MetaIO corrupts its heap and aborts the process on NDims > 10."""
+    img = sitk.GetImageFromArray(arr().transpose(2, 1, 0))
+    sitk.WriteImage(img, str(tmp_path / "v.mha"))
+    blob = (tmp_path / "v.mha").read_bytes()
+    (tmp_path / "d.mha").write_bytes(blob.replace(b"NDims = 3", b"NDims =83"))
+    with pytest.raises(NotAVolumeError, match="83 dimensions"):
+        load_volume(tmp_path / "d.mha")
+    (tmp_path / "e.mha").write_bytes(blob.replace(b"DimSize = 6 5 4", b"DimSize = 6 5"))
+    with pytest.raises(CorruptFileError, match="DimSize"):
+        load_volume(tmp_path / "e.mha")
+    (tmp_path / "f.mha").write_bytes(blob.replace(b"MET_SHORT", b"MET_SHOR"))
+    with pytest.raises(CorruptFileError, match="ElementType"):
+        load_volume(tmp_path / "f.mha")
+
+
+def test_nifti_huge_integer_slope_becomes_float(tmp_path) -> None:
+    """Found by the fuzz: an integral slope too large for int32 must not overflow a cast."""
+    img = nib.Nifti1Image(arr(), np.eye(4))
+    img.header.set_slope_inter(1e6, 0)
+    nib.save(img, tmp_path / "s.nii")
+    vol = load_volume(tmp_path / "s.nii")
+    assert vol.data.dtype == np.float32
+    np.testing.assert_allclose(vol.data, arr() * 1e6)
