@@ -174,11 +174,27 @@ class ImageCanvas(QOpenGLWidget):
         """The zoom that 'zoom to fit' restores (the main window fits the volume, not the field of view)."""
         self._fit_zoom = float(np.clip(zoom, 0.1, 40.0))
 
+    def set_fit_region(self, centre_mm: tuple[float, float], extent_mm: tuple[float, float],
+                       field_of_view: float) -> None:
+        """What 'zoom to fit' shows: a region of the image (centre offset right/down and size, in mm)."""
+        self._fit_region = (centre_mm, extent_mm, float(field_of_view))
+
     def zoom_to_fit(self) -> None:
-        """Reset zoom and pan to the fitted view."""
+        """Zoom and pan so the fit region (or the whole field of view) fills the widget."""
         self._zoom_timer.stop()
-        self._zoom = self._target_zoom = self._fit_zoom
-        self._pan = QPointF(0.0, 0.0)
+        region = getattr(self, "_fit_region", None)
+        side = self.FIT_FRACTION * max(1, min(self.width(), self.height()))
+        if region is None:
+            self._zoom = self._target_zoom = self._fit_zoom
+            self._pan = QPointF(0.0, 0.0)
+        else:
+            (cu, cv), (eu, ev), fov = region
+            w, h = max(1, self.width()), max(1, self.height())
+            px_per_mm = min(w / max(eu * 1.06, 1e-6), h / max(ev * 1.06, 1e-6))
+            zoom = float(np.clip(px_per_mm * fov / side, 0.1, 40.0))
+            self._zoom = self._target_zoom = zoom
+            scale = zoom * side / fov  # screen pixels per mm
+            self._pan = QPointF(-cu * scale, -cv * scale)
         self.update()
 
     def zoom_by(self, factor: float, anchor: QPointF | None = None) -> None:
@@ -271,7 +287,8 @@ class ImageCanvas(QOpenGLWidget):
         image = np.ascontiguousarray(frame.image, dtype=np.float32)
         rows, cols = image.shape
         GL.glBindTexture(GL.GL_TEXTURE_2D, self._texture)
-        GL.glPixelStorei(GL.GL_UNPACK_ALIGNMENT, 1)
+        GL.glPixelStorei(GL.GL_UNPACK_ALIGNMENT, 4)  # float rows are 4-byte aligned; QPainter's glyph cache
+        # also relies on the default of 4, so never leave another value behind
         if self._tex_shape != (rows, cols):
             GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_R32F, cols, rows, 0, GL.GL_RED, GL.GL_FLOAT, image)
             self._tex_shape = (rows, cols)
@@ -379,8 +396,8 @@ class ImageCanvas(QOpenGLWidget):
                    16, True)
         self._text(painter, min(w - margin, rect.right() - margin), cy, labels["right"],
                    A.AlignRight | A.AlignVCenter, 16, True)
-        self._text(painter, cx, max(margin, rect.top() + margin), labels["top"], A.AlignHCenter | A.AlignTop,
-                   16, True)
+        top = max(margin + (22 if self._info_text else 0), rect.top() + margin)  # below the info line
+        self._text(painter, cx, top, labels["top"], A.AlignHCenter | A.AlignTop, 16, True)
         self._text(painter, cx, min(h - margin, rect.bottom() - margin), labels["bottom"],
                    A.AlignHCenter | A.AlignBottom, 16, True)
         # scale bar, bottom left
@@ -438,7 +455,8 @@ class ImageCanvas(QOpenGLWidget):
         if self._pan_start is not None:
             self._pan = pos - self._pan_start
             self.update()
-        self._report_cursor(pos)
+        if event.buttons() == Qt.MouseButton.NoButton:
+            self._report_cursor(pos)  # not while dragging: a status-bar repaint per move costs a window flush
         super().mouseMoveEvent(event)
 
     def mouseReleaseEvent(self, event: QMouseEvent) -> None:  # noqa: N802 - Qt override

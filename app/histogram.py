@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtWidgets import QGraphicsItem, QVBoxLayout, QWidget
 
 from fvr_core import TransferFunction
 
@@ -22,8 +22,7 @@ def rebin_histogram(values: np.ndarray, counts: np.ndarray, max_bins: int = 512)
     counts = np.asarray(counts, dtype=float)
     n = values.size
     if n < 2:
-        step = 1.0
-        return np.array([values[0] - 0.5, values[0] + 0.5]) if n else np.array([0.0, 1.0]), counts[:1]
+        return (np.array([values[0] - 0.5, values[0] + 0.5]) if n else np.array([0.0, 1.0])), counts[:1]
     step = values[1] - values[0]
     group = max(1, int(np.ceil(n / max_bins)))
     m = n // group * group
@@ -40,7 +39,8 @@ class HistogramPanel(QWidget):
 
     The amber line is the threshold tau (window: low edge), the blue line the window's high edge; both can
     be dragged. The dashed curve is the exact weight w, the solid one the truncated w_t the spectra render.
-    Updates from the state are applied at most about 30 times a second (a drag sends more).
+    Updates from the state are applied within 100 ms, or at once by :meth:`flush` (the main window flushes
+    together with a new frame, so both repaint in one window update).
 
     Signals
     -------
@@ -75,6 +75,8 @@ class HistogramPanel(QWidget):
         self._hist_curve = pg.PlotDataItem(stepMode="center", fillLevel=0, brush=(110, 110, 130, 160),
                                            pen=pg.mkPen((150, 150, 170), width=1))
         item.addItem(self._hist_curve)
+        # the filled histogram changes only with the volume: cache its rendering (a line drag then repaints cheaply)
+        self._hist_curve.curve.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
         # weights on their own 0..1 axis at the right
         self._wbox = pg.ViewBox(enableMouse=False)
         item.showAxis("right")
@@ -107,7 +109,7 @@ class HistogramPanel(QWidget):
         self._values = np.zeros(0)
         self._pending_transfer: TransferFunction | None = None
         self._pending_weight: tuple[np.ndarray, np.ndarray] | None = None
-        self._apply_timer = QTimer(self, singleShot=True, interval=33)
+        self._apply_timer = QTimer(self, singleShot=True, interval=100)
         self._apply_timer.timeout.connect(self._apply_pending)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -138,12 +140,12 @@ class HistogramPanel(QWidget):
         self._pending_weight = None
 
     def set_transfer(self, transfer: TransferFunction) -> None:
-        """Move the lines and draw the exact weight (no signals are emitted; applied within ~33 ms)."""
+        """Move the lines and draw the exact weight (no signals are emitted; applied within 100 ms)."""
         self._pending_transfer = transfer
         self._schedule()
 
     def set_effective_weight(self, values: np.ndarray, weight: np.ndarray) -> None:
-        """Draw the truncated weight w_t the current spectra give for the transfer function (within ~33 ms)."""
+        """Draw the truncated weight w_t the current spectra give for the transfer function (within 100 ms)."""
         self._pending_weight = (np.asarray(values), np.asarray(weight))
         self._schedule()
 
@@ -172,16 +174,26 @@ class HistogramPanel(QWidget):
         if transfer.mode == "window" and transfer.hi is not None:
             self._hi_line.setValue(transfer.hi)
         if self._values.size:
-            v = self._values
-            if v.size > 2048:
-                v = np.linspace(v[0], v[-1], 2048)
-            self._exact_curve.setData(v, transfer.weight(v))
+            self._exact_curve.setData(*self._exact_points(transfer))
+
+    def _exact_points(self, transfer: TransferFunction) -> tuple[np.ndarray, np.ndarray]:
+        """Few points that draw w exactly: the ends, and each edge (two points for a hard step)."""
+        v0, v1 = float(self._values[0]), float(self._values[-1])
+        edges = [transfer.lo] + ([transfer.hi] if transfer.mode == "window" and transfer.hi is not None else [])
+        xs = [v0, v1]
+        for e in edges:
+            if transfer.soft > 0:
+                xs.extend(np.linspace(e - transfer.soft / 2, e + transfer.soft / 2, 24))
+            else:
+                xs.extend([e, np.nextafter(e, -np.inf)])
+        x = np.clip(np.unique(np.asarray(xs, dtype=float)), v0, v1)
+        return x, transfer.weight(x)
 
     def _show_weight(self, values: np.ndarray, weight: np.ndarray) -> None:
         values = np.asarray(values)
         weight = np.asarray(weight)
-        if values.size > 2048:
-            idx = np.linspace(0, values.size - 1, 2048).astype(int)
+        if values.size > 640:  # about one point per two screen pixels
+            idx = np.linspace(0, values.size - 1, 640).astype(int)
             values, weight = values[idx], weight[idx]
         self._wt_curve.setData(values, weight)
 

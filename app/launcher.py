@@ -95,7 +95,15 @@ def _run_viewer(args: argparse.Namespace) -> int:
     app.setOrganizationName("fvr")
     app.setApplicationName("FVR viewer")
     scripted = bool(args.screenshot or args.quit)
-    if not scripted:
+    status = {"code": 0, "done": False}
+    if scripted:
+        def batch_hook(etype, value, tb) -> None:  # one line and exit status 1, no traceback
+            print(f"fvr: error: {value or etype.__name__}", file=sys.stderr)
+            status["code"], status["done"] = 1, True
+            app.exit(1)
+
+        sys.excepthook = batch_hook
+    else:
         install_excepthook()
     window = MainWindow(scripted=scripted)
     window.controls.terms.setValue(args.terms)
@@ -112,7 +120,6 @@ def _run_viewer(args: argparse.Namespace) -> int:
         window.set_pending_state(mode="below" if args.below else ("above" if args.tau is not None else None),
                                  lo=args.tau, soft=args.soft, rotation=named_view(args.view) if args.view else None)
     window.show()
-    status = {"code": 0, "done": False}
 
     if scripted:
         def finish(code: int) -> None:
@@ -135,8 +142,7 @@ def _run_viewer(args: argparse.Namespace) -> int:
                     print(f"fvr: error: could not write {args.screenshot}", file=sys.stderr)
                     finish(1)
                     return
-                print(f"{args.screenshot}: {window.info.name if window.info else ''}, "
-                      f"{window.state.transfer.describe()}, {window._info_line()}")
+                print(f"{args.screenshot}: {window._info_line()}")
             if args.quit:
                 finish(0)
 
@@ -153,6 +159,8 @@ def _run_viewer(args: argparse.Namespace) -> int:
 
     QTimer.singleShot(0, lambda: window.open_path(args.file) if args.file else window.open_phantom())
     code = app.exec()
+    if window.isVisible():
+        window.close()  # stops the worker threads before the interpreter exits
     return status["code"] if scripted else int(code)
 
 

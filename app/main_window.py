@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -55,6 +56,8 @@ VIEW_KEYS = (("anterior", "1"), ("posterior", "2"), ("left", "3"), ("right", "4"
              ("inferior", "6"))
 SETTLE_MS = 100  # final quality this long after the last drag event
 REFINE_MS = 500  # refine the transfer function this long after the view settled
+PANEL_MS = 100  # side panels follow frames at most this often
+ESTIMATE_MS = 150  # error estimates during a drag at most this often
 MAX_RECENT = 10
 RAW_SUFFIXES = (".raw", ".img", ".bin", ".dat", ".vol")
 
@@ -136,8 +139,9 @@ class MainWindow(QMainWindow):
         self._last_raw: Any = None
         self._message_boxes: list[QMessageBox] = []
         self._turntable_dialog: QProgressDialog | None = None
-        self.image_size = int(self._settings.value("render/image_size", 256))
-        self.refine_enabled = str(self._settings.value("render/refine", "true")).lower() == "true"
+        # batch runs are reproducible: they ignore the remembered resolution and refinement choice
+        self.image_size = 256 if scripted else int(self._settings.value("render/image_size", 256))
+        self.refine_enabled = scripted or str(self._settings.value("render/refine", "true")).lower() == "true"
 
         self.setCentralWidget(self.canvas)
         self._build_docks()
@@ -145,6 +149,14 @@ class MainWindow(QMainWindow):
         self._build_actions()
         self._settle_timer = QTimer(self, singleShot=True, interval=SETTLE_MS)
         self._refine_timer = QTimer(self, singleShot=True, interval=REFINE_MS)
+        # side panels (histogram weight, error estimate, window numbers) repaint together with a frame, at most
+        # every PANEL_MS, so one window flush serves them all (each flush is costly with software OpenGL)
+        self._panel_timer = QTimer(self, singleShot=True, interval=PANEL_MS)
+        self._panel_timer.timeout.connect(self._refresh_panels)
+        self._panels_refreshed_at = 0.0
+        self._pending_weight: tuple[np.ndarray, np.ndarray] | None = None
+        self._panels_dirty = False
+        self._last_estimate_request = 0.0
 
         # ---- state -> views and rendering
         self.state.rotation_changed.connect(self._on_rotation_changed)
@@ -177,6 +189,7 @@ class MainWindow(QMainWindow):
         self.service.prepare_failed.connect(self._on_prepare_failed)
         self.service.prepare_cancelled.connect(self._on_prepare_cancelled)
         self.service.series_choice_needed.connect(self._on_series_choice_needed)
+        self.service.raw_params_needed.connect(self._on_raw_params_needed)
         self.service.turntable_progress.connect(self._on_turntable_progress)
         self.service.turntable_finished.connect(self._on_turntable_finished)
         self.service.turntable_failed.connect(self._on_turntable_failed)
@@ -259,7 +272,7 @@ class MainWindow(QMainWindow):
             self.view_actions[name] = self._action(name.capitalize(), lambda n=name: self.set_view(n), key,
                                                    f"Look at the patient from {name}")
         self.act_reset = self._action("&Reset view", self.reset_view, "R", "Anterior view, zoom to fit")
-        self.act_fit = self._action("Zoom to &fit", self.canvas.zoom_to_fit, "F", "Show the whole field of view")
+        self.act_fit = self._action("Zoom to &fit", self.zoom_to_fit, "F", "Fit the object to the view")
         self.act_zoom_in = self._action("Zoom &in", lambda: self.canvas.zoom_by(1.25), K.ZoomIn, "Zoom in")
         self.act_zoom_out = self._action("Zoom &out", lambda: self.canvas.zoom_by(0.8), K.ZoomOut, "Zoom out")
         self._action("", lambda: self.canvas.zoom_by(1.25), "=")
@@ -527,6 +540,14 @@ class MainWindow(QMainWindow):
         if ok:
             self.open_path(str(job.source), series_uid=series[labels.index(label)].uid)
 
+    def _on_raw_params_needed(self, job: PrepareJob, exc: Any) -> None:
+        self._hide_progress()
+        if self._scripted or job.path is None or not os.path.isfile(job.path):
+            self.show_error("Headerless file", str(exc))
+            return
+        self.statusBar().showMessage(str(exc), 8000)
+        self.import_raw_dialog(job.path)
+
     def _on_volume_changed(self, info: VolumeInfo) -> None:
         self._hide_progress()
         job = self._current_job
@@ -552,7 +573,6 @@ class MainWindow(QMainWindow):
             # the field of view is the volume's diagonal (no view ever clips); fit the largest side instead
             extent = max(n * s for n, s in zip(info.shape, info.spacing))
             self.canvas.set_fit_zoom(min(1.6, info.field_of_view / max(extent, 1e-9)))
-            self.canvas.zoom_to_fit()
             self.state.set_display(auto_window=True)  # auto window/level on load
         self.state.set_transfer(tf, finished=False)
         self.controls.set_transfer(tf)
@@ -562,12 +582,16 @@ class MainWindow(QMainWindow):
             rotation = self.state.rotation if same_volume else named_view("anterior")
         self._last_request_key = None
         self.state.set_rotation(rotation, finished=True)  # renders final
+        if not same_volume:
+            self.zoom_to_fit()  # the object, not the air around it
         self.setWindowTitle(f"{info.name} – FVR viewer")
         self.canvas.set_info_text(self._info_line())
         self._update_actions()
         self.statusBar().showMessage(
             f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "
             f"{info.basis_description}, built in {info.preprocess_seconds:.1f} s", 8000)
+        if info.warnings:
+            self.show_error("Opened with warnings", "\n".join(info.warnings))
         self.volume_loaded.emit(info)
 
     def _initial_transfer(self, info: VolumeInfo) -> TransferFunction:
@@ -594,13 +618,19 @@ class MainWindow(QMainWindow):
         self._update_actions()
 
     # ================================================================================= rendering
-    def _request_render(self, quality: str) -> None:
+    def _request_render(self, quality: str, dragging: bool = False) -> None:
+        """Ask for a frame of the current state; during a drag the error estimate is refreshed at most every
+        ESTIMATE_MS (it costs the render thread a few ms per frame)."""
         if self.info is None:
             return
         self._refine_timer.stop()
-        req = self.state.to_request(quality, self.image_size if quality == "final" else self.image_size)
+        req = self.state.to_request(quality, self.image_size)
         self._last_request_key = (quality, np.round(req.rotation, 12).tobytes())
-        self.service.request(req)
+        now = time.perf_counter()
+        estimate = not dragging or now - self._last_estimate_request >= ESTIMATE_MS / 1000.0
+        if estimate and quality == "final":
+            self._last_estimate_request = now
+        self.service.request(req, estimate=estimate)
 
     def _final_view_cached(self) -> bool:
         """True if the last request was final quality at the current rotation: a new transfer only reweights."""
@@ -614,21 +644,21 @@ class MainWindow(QMainWindow):
         self._settle_timer.stop()
         self._request_render("final")
 
-    def _on_transfer_changed(self, tf: TransferFunction) -> None:
+    def _on_transfer_changed(self, tf: TransferFunction, finished: bool = False) -> None:
         self.controls.set_transfer(tf)
         self.histogram.set_transfer(tf)
-        self.canvas.set_info_text(self._info_line())
+        self._mark_panels_dirty()  # the info line follows with the next frame
         if self._final_view_cached():
-            self._request_render("final")  # same view: a reweight, about a millisecond
+            self._request_render("final", dragging=not finished)  # same view: a reweight, about a millisecond
+        elif finished:
+            self._settle_timer.stop()
+            self._request_render("final")
         else:
             self._request_render("preview")
             self._settle_timer.start()
 
     def _on_transfer_change_finished(self, tf: TransferFunction) -> None:
-        self._on_transfer_changed(tf)
-        self._settle_timer.stop()
-        if not self._final_view_cached():
-            self._request_render("final")
+        self._on_transfer_changed(tf, finished=True)
         if self.info is not None and not self._scripted:
             self._settings.setValue(f"transfer/{self.info.kind}", json.dumps(tf.to_dict()))
 
@@ -646,6 +676,8 @@ class MainWindow(QMainWindow):
         if self.state.display.auto_window:
             self.state.set_display(window=auto_window(frame.image))
         self.canvas.set_frame(frame)
+        if self._panels_dirty or self._pending_weight is not None:
+            self._refresh_panels(force=False)  # in the same window flush as the frame
         self.frame_displayed.emit(frame)
         if self._matches_state(frame) and frame.quality == "final" and self.service.idle:
             refined = self.service.is_refined(frame)
@@ -664,8 +696,10 @@ class MainWindow(QMainWindow):
     def _on_refine_due(self) -> None:
         if self.info is None or not self.service.idle or self.trackball.dragging:
             return
-        if self.service.refine(self.state.to_request("final", self.image_size)):
-            self._last_request_key = None  # refinement invalidates the renderer's cached view images
+        req = self.state.to_request("final", self.image_size)
+        if self.service.refine(req):
+            # the worker renders this view at final quality after refining, so it is cached again
+            self._last_request_key = ("final", np.round(req.rotation, 12).tobytes())
             self.statusBar().showMessage("Refining: making this transfer function exact…")
 
     def _on_render_failed(self, request_id: int, message: str) -> None:
@@ -678,14 +712,35 @@ class MainWindow(QMainWindow):
 
     def _on_diagnostics_ready(self, diag: dict) -> None:
         if "effective_weight" in diag and diag.get("transfer") == self.state.transfer:
-            values, wt = diag["effective_weight"]
-            self.histogram.set_effective_weight(values, wt)
+            self._pending_weight = diag["effective_weight"]
+            self._mark_panels_dirty()
         if "image_relative_error" in diag:
             self.estimate = {k: diag[k] for k in ("image_relative_error", "paper_bound", "refined") if k in diag}
-            self.controls.set_error(self.estimate)
-            self.canvas.set_info_text(self._info_line())
+            self._mark_panels_dirty()
         if "error" in diag:
             self.statusBar().showMessage(f"error estimate unavailable: {diag['error']}", 5000)
+
+    def _mark_panels_dirty(self) -> None:
+        self._panels_dirty = True
+        if not self._panel_timer.isActive():
+            self._panel_timer.start()
+
+    def _refresh_panels(self, force: bool = True) -> None:
+        """Apply the pending side-panel updates (called with a frame, or by the panel timer)."""
+        now = time.perf_counter()
+        if not force and now - self._panels_refreshed_at < PANEL_MS / 1000.0:
+            return
+        self._panel_timer.stop()
+        self._panels_refreshed_at = now
+        if self._pending_weight is not None:
+            self.histogram.set_effective_weight(*self._pending_weight)
+            self._pending_weight = None
+        self.histogram.flush()
+        if self._panels_dirty:
+            self._panels_dirty = False
+            self.controls.set_error(self.estimate)
+            self.controls.set_display(self.state.display)
+            self.canvas.set_info_text(self._info_line())
 
     def _info_line(self) -> str:
         if self.info is None:
@@ -704,8 +759,8 @@ class MainWindow(QMainWindow):
     def _on_display_changed(self, display: Any) -> None:
         self.canvas.set_window(*display.window)
         self.canvas.set_invert(display.invert)
-        self.controls.set_display(display)
         self.act_invert.setChecked(display.invert)
+        self._mark_panels_dirty()  # the auto window changes with every frame: the numbers follow lazily
 
     def _on_cursor_moved(self, info: dict | None) -> None:
         if info is None or self.info is None:
@@ -723,8 +778,19 @@ class MainWindow(QMainWindow):
         self.statusBar().showMessage(f"{name.capitalize()} view", 2000)
 
     def reset_view(self) -> None:
-        self.canvas.zoom_to_fit()
         self.set_view("anterior")
+        self.zoom_to_fit()
+
+    def zoom_to_fit(self) -> None:
+        """Zoom and pan so the object (its box, as seen in the current view) fills the image area."""
+        info = self.info
+        if info is not None and info.content is not None and info.center is not None:
+            r = self.state.rotation
+            rel = info.content - info.center
+            u, v = rel @ r[:, 0], rel @ r[:, 1]
+            self.canvas.set_fit_region((0.5 * (u.max() + u.min()), 0.5 * (v.max() + v.min())),
+                                       (u.max() - u.min(), v.max() - v.min()), info.field_of_view)
+        self.canvas.zoom_to_fit()
 
     def roll(self, degrees: float) -> None:
         """Turn the image in its plane (clockwise for positive degrees)."""

@@ -14,6 +14,7 @@ import math
 import os
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -32,7 +33,7 @@ from fvr_core import (
 )
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
-from .loading import load_volume, volume_kind
+from .loading import content_corners, load_volume, volume_kind
 
 __all__ = ["VolumeInfo", "PrepareJob", "TurntableJob", "RenderWorker", "PrepareWorker", "RenderService",
            "window_to_uint8"]
@@ -64,6 +65,9 @@ class VolumeInfo:
     load_seconds: float
     preprocess_seconds: float
     job_id: int = 0
+    warnings: tuple[str, ...] = ()  # what the loader repaired or assumed
+    content: np.ndarray | None = None  # (8, 3) world corners of the box holding the object (not the air)
+    center: np.ndarray | None = None  # world position of the volume centre (the image centre)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,6 +134,32 @@ def auto_window(image: np.ndarray) -> tuple[float, float]:
     return lo, hi
 
 
+BACKGROUND_NICE = 5
+
+
+def lower_thread_priority(nice: int = BACKGROUND_NICE) -> None:
+    """Give the calling (worker) thread a lower CPU priority than the GUI thread (Linux: per-thread nice).
+
+    Threads it starts later (numba's pool, FFTW's threads) inherit it. Where unsupported this does nothing.
+    """
+    try:
+        tid = threading.get_native_id()
+        if os.getpriority(os.PRIO_PROCESS, tid) < nice:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+    except (AttributeError, OSError, PermissionError):
+        pass
+
+
+def render_threads() -> int | None:
+    """Threads for rendering from $FVR_RENDER_THREADS (None: the renderer's default, all cores).
+
+    On a machine with very few cores, fewer render threads leave the GUI thread a core (shorter stalls) at the
+    price of slower frames; measured on 2 cores, all cores gave the better balance, hence the default.
+    """
+    env = os.environ.get("FVR_RENDER_THREADS", "")
+    return int(env) if env.isdigit() and int(env) > 0 else None
+
+
 def _available_bytes() -> int:
     try:
         with open("/proc/meminfo") as fh:
@@ -144,6 +174,9 @@ def _available_bytes() -> int:
 # ================================================================================== render thread
 class RenderWorker(QObject):
     """Owns the FourierRenderer and renders requests in its own thread. No exception leaves a slot.
+
+    Its thread runs at a lower CPU priority than the GUI thread; ``threads`` (default: the renderer's, all
+    cores) sets the numba and FFTW threads used for rendering.
 
     Signals
     -------
@@ -178,19 +211,21 @@ class RenderWorker(QObject):
     turntable_failed = Signal(str)
     refine_cancelled = Signal(int)
 
-    def __init__(self) -> None:
+    def __init__(self, threads: int | None = None) -> None:
         super().__init__()
+        self._threads = threads
+        self._threads_set = False
         self._renderer: FourierRenderer | None = None
-        self._last_weight_key: tuple | None = None
-        self._last_estimate_key: tuple | None = None
 
-    @Slot(object)
-    def render(self, request: RenderRequest) -> None:
-        """Render one request and emit frame_ready or failed, then the diagnostics."""
+    @Slot(object, bool)
+    def render(self, request: RenderRequest, estimate: bool = True) -> None:
+        """Render one request and emit frame_ready or failed, then the diagnostics (the error estimate only
+        for final frames with ``estimate``)."""
         renderer = self._renderer
         if renderer is None:
             self.failed.emit(request.id, "no volume is loaded yet")
             return
+        self._limit_threads()
         try:
             frame = renderer.render_request(request)
         except Exception as exc:  # noqa: BLE001 - reported to the GUI, never raised out of a slot
@@ -198,20 +233,13 @@ class RenderWorker(QObject):
             return
         self.frame_ready.emit(frame)
         try:
-            diag: dict = {}
-            weight_key = (id(renderer), request.transfer, renderer.refined_transfer == request.transfer)
-            if weight_key != self._last_weight_key:
-                values, wt = renderer.effective_weight(request.transfer)
-                diag["effective_weight"] = (np.array(values), np.array(wt))
-                self._last_weight_key = weight_key
-            est_key = (id(renderer), request.transfer, np.asarray(request.rotation).round(9).tobytes(),
-                       renderer.refined_transfer == request.transfer)
-            if request.quality == "final" and est_key != self._last_estimate_key:
+            # no caching across requests here: the GUI may drop a request's diagnostics as stale, and then the
+            # next request needs its own (the weight costs ~0.1 ms, the estimate a few ms per final frame)
+            values, wt = renderer.effective_weight(request.transfer)
+            diag: dict = {"effective_weight": (np.array(values), np.array(wt)), "transfer": request.transfer}
+            if request.quality == "final" and estimate:
                 diag.update(renderer.error_estimate(request.rotation, request.transfer))
-                self._last_estimate_key = est_key
-            if diag:
-                diag["transfer"] = request.transfer
-                self.diagnostics_ready.emit(request.id, diag)
+            self.diagnostics_ready.emit(request.id, diag)
         except Exception as exc:  # noqa: BLE001
             self.diagnostics_ready.emit(request.id, {"error": _message(exc)})
 
@@ -226,6 +254,7 @@ class RenderWorker(QObject):
         if renderer is None:
             self.failed.emit(request.id, "no volume is loaded yet")
             return
+        self._limit_threads()
         if renderer.refined_transfer != request.transfer:
             try:
                 renderer.refine(request.transfer, cancel=interrupt.is_set)
@@ -240,11 +269,27 @@ class RenderWorker(QObject):
             return
         self.render(request)
 
+    def _limit_threads(self) -> None:
+        """Once, in the render thread: a lower priority than the GUI, and $FVR_RENDER_THREADS if set."""
+        if self._threads_set:
+            return
+        self._threads_set = True
+        lower_thread_priority()
+        if not self._threads:
+            return
+        try:
+            import numba  # noqa: PLC0415
+
+            numba.set_num_threads(max(1, min(self._threads, numba.config.NUMBA_NUM_THREADS)))
+        except (ImportError, ValueError):
+            pass
+
     @Slot(int, object, object)
     def install(self, job_id: int, renderer: FourierRenderer, info: VolumeInfo) -> None:
         """Use new spectra from now on (the old ones are freed)."""
+        if self._threads:
+            renderer.threads = self._threads  # FFT threads of rendering and refinement
         self._renderer = renderer
-        self._last_weight_key = self._last_estimate_key = None
         gc.collect()
         self.installed.emit(job_id, info)
 
@@ -303,6 +348,8 @@ class PrepareWorker(QObject):
         Job id; the user cancelled.
     series_choice_needed(int, object)
         Job id and the loader's exception: a DICOM folder holds several series; ask which.
+    raw_params_needed(int, object)
+        Job id and the loader's RawParamsRequiredError: a headerless file; ask for its layout.
     release_requested(object)
         A threading.Event: the current renderer must be dropped to fit the new spectra (RenderWorker.release).
     """
@@ -312,6 +359,7 @@ class PrepareWorker(QObject):
     failed = Signal(int, str)
     cancelled = Signal(int)
     series_choice_needed = Signal(int, object)
+    raw_params_needed = Signal(int, object)
     release_requested = Signal(object)
 
     def __init__(self) -> None:
@@ -321,6 +369,7 @@ class PrepareWorker(QObject):
     @Slot(object)
     def prepare(self, job: PrepareJob) -> None:
         """Load ``job.source`` and build its spectra; emit prepared, failed or cancelled."""
+        lower_thread_priority()
         last = [0.0]
 
         def report(fraction: float, message: str) -> None:
@@ -331,7 +380,12 @@ class PrepareWorker(QObject):
 
         try:
             t0 = time.perf_counter()
-            volume = self._load(job, report)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                volume = self._load(job, report)
+            notes = [str(w.message) for w in caught]
+            meta_notes = volume.meta.get("warnings", []) if isinstance(volume.meta, dict) else []
+            notes += [str(n) for n in (meta_notes if isinstance(meta_notes, (list, tuple)) else [meta_notes])]
             load_s = time.perf_counter() - t0
             if job.cancel.is_set():
                 raise PreprocessCancelled("cancelled")
@@ -349,6 +403,8 @@ class PrepareWorker(QObject):
                 n_spectra=renderer.basis.n_spectra, image_size=renderer.image_size,
                 field_of_view=renderer.field_of_view, nbytes=renderer.nbytes, load_seconds=load_s,
                 preprocess_seconds=renderer.preprocess_seconds, job_id=job.job_id,
+                warnings=tuple(dict.fromkeys(notes)),
+                content=content_corners(volume, renderer.floor), center=np.array(volume.center),
             )
         except PreprocessCancelled:
             self.cancelled.emit(job.job_id)
@@ -358,6 +414,8 @@ class PrepareWorker(QObject):
                 self.cancelled.emit(job.job_id)
             elif type(exc).__name__ == "MultipleSeriesError":
                 self.series_choice_needed.emit(job.job_id, exc)
+            elif type(exc).__name__ == "RawParamsRequiredError":
+                self.raw_params_needed.emit(job.job_id, exc)
             else:
                 self.failed.emit(job.job_id, _message(exc))
             return
@@ -428,6 +486,8 @@ class RenderService(QObject):
         The running job was cancelled.
     series_choice_needed(object, object)
         The PrepareJob and the loader's MultipleSeriesError.
+    raw_params_needed(object, object)
+        The PrepareJob and the loader's RawParamsRequiredError.
     refine_cancelled()
         A refinement was interrupted by a newer request (it is retried when the view settles again).
     turntable_progress(int, int), turntable_finished(str), turntable_failed(str)
@@ -444,12 +504,13 @@ class RenderService(QObject):
     prepare_failed = Signal(str)
     prepare_cancelled = Signal()
     series_choice_needed = Signal(object, object)
+    raw_params_needed = Signal(object, object)
     refine_cancelled = Signal()
     turntable_progress = Signal(int, int)
     turntable_finished = Signal(str)
     turntable_failed = Signal(str)
 
-    _render_requested = Signal(object)
+    _render_requested = Signal(object, bool)
     _refine_requested = Signal(object, object)
     _prepare_requested = Signal(object)
     _turntable_requested = Signal(object)
@@ -467,6 +528,7 @@ class RenderService(QObject):
         self.info: VolumeInfo | None = None
         self._interrupt = threading.Event()
         self._refine_ids: set[int] = set()
+        self._no_estimate_ids: set[int] = set()
         self.refined_transfer: TransferFunction | None = None  # exact in the current spectra
         self.stale_dropped = 0  # frames dropped because a newer volume was installed
         self.sent_ids: list[int] = []  # ids actually sent to the worker, for tests and benchmarks
@@ -475,7 +537,7 @@ class RenderService(QObject):
         self._render_thread.setObjectName("fvr-render")
         self._prepare_thread = QThread()
         self._prepare_thread.setObjectName("fvr-prepare")
-        self._render_worker = RenderWorker()
+        self._render_worker = RenderWorker(threads=render_threads())
         self._prepare_worker = PrepareWorker()
         self._render_worker.moveToThread(self._render_thread)
         self._prepare_worker.moveToThread(self._prepare_thread)
@@ -500,6 +562,7 @@ class RenderService(QObject):
         pw.failed.connect(self._on_prepare_failed)
         pw.cancelled.connect(self._on_prepare_cancelled)
         pw.series_choice_needed.connect(self._on_series_choice_needed)
+        pw.raw_params_needed.connect(self._on_raw_params_needed)
         self._render_thread.start()
         self._prepare_thread.start()
 
@@ -513,8 +576,11 @@ class RenderService(QObject):
         """True when no render request is in flight or waiting."""
         return self._in_flight is None and self._pending is None
 
-    def request(self, request: RenderRequest) -> None:
-        """Ask for a frame; replaces any waiting request (latest wins)."""
+    def request(self, request: RenderRequest, estimate: bool = True) -> None:
+        """Ask for a frame; replaces any waiting request (latest wins). ``estimate=False`` skips the error
+        estimate of a final frame (a few ms in the render thread), e.g. for the middle of a drag."""
+        if not estimate:
+            self._no_estimate_ids.add(request.id)
         self._max_sent_id = max(self._max_sent_id, request.id)
         if self.info is None:
             self._pending = request  # rendered once a volume is installed
@@ -555,7 +621,9 @@ class RenderService(QObject):
     def _send(self, request: RenderRequest) -> None:
         self._in_flight = request
         self.sent_ids.append(request.id)
-        self._render_requested.emit(request)
+        estimate = request.id not in self._no_estimate_ids
+        self._no_estimate_ids.clear()
+        self._render_requested.emit(request, estimate)
 
     def _release_and_send_next(self) -> None:
         self._in_flight, nxt, self._pending = None, self._pending, None
@@ -648,6 +716,12 @@ class RenderService(QObject):
         job = self._job
         if self._finish_job(job_id) and job is not None:
             self.series_choice_needed.emit(job, exc)
+
+    @Slot(int, object)
+    def _on_raw_params_needed(self, job_id: int, exc: object) -> None:
+        job = self._job
+        if self._finish_job(job_id) and job is not None:
+            self.raw_params_needed.emit(job, exc)
 
     @Slot(int, object)
     def _on_installed(self, job_id: int, info: VolumeInfo) -> None:

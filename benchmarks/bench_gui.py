@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
 
-    from PySide6.QtCore import QCoreApplication, QElapsedTimer, QEvent, QPoint, QPointF, QSettings, Qt, QTimer
+    from PySide6.QtCore import QCoreApplication, QEvent, QPoint, QPointF, QSettings, Qt, QTimer
     from PySide6.QtGui import QMouseEvent
     from PySide6.QtWidgets import QApplication, QStyle, QStyleOptionSlider
 
@@ -105,12 +105,14 @@ def main(argv: list[str] | None = None) -> int:
 
     # ---- instruments: heartbeat gaps, painted frames
     gaps: list[float] = []
-    last_beat = [time.perf_counter()]
+    gap_cpu: list[float] = []  # the GUI thread's own CPU time during each gap
+    last_beat = [time.perf_counter(), time.thread_time()]
 
     def beat() -> None:
-        now = time.perf_counter()
+        now, cpu = time.perf_counter(), time.thread_time()
         gaps.append(now - last_beat[0])
-        last_beat[0] = now
+        gap_cpu.append(cpu - last_beat[1])
+        last_beat[0], last_beat[1] = now, cpu
 
     heartbeat = QTimer()
     heartbeat.setTimerType(Qt.TimerType.PreciseTimer)
@@ -191,12 +193,15 @@ def main(argv: list[str] | None = None) -> int:
         return QPoint(int(x0 + span * 0.5 * (1 - math.cos(2 * math.pi * 2 * t))), y0)  # two round trips
 
     gaps.clear()
+    gap_cpu.clear()
     painted.clear()
     s0, s1 = run_drag(slider, slider_path, args.seconds)
     results["slider_fps"] = round(fps(s0, s1), 1)
     results["slider_final_latency_ms"] = round(final_latency(s1), 1)
     results["slider_events"] = int(args.seconds * args.rate)
     stall_slider = max(gaps) * 1e3 if gaps else math.nan
+    worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
+    results["slider_worst_gaps_ms"] = [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst]
     wait_for(lambda: False, 0.3)
 
     # ---- trackball drags: a circle of radius 150 px around the image centre
@@ -208,11 +213,14 @@ def main(argv: list[str] | None = None) -> int:
         return QPoint(int(c.x() + 150 * math.sin(a)), int(c.y() - 150 * (1 - math.cos(a)) * 0.5))
 
     gaps.clear()
+    gap_cpu.clear()
     painted.clear()
     r0, r1 = run_drag(canvas, circle, args.seconds)
     results["rotation_fps"] = round(fps(r0, r1), 1)
     results["rotation_final_latency_ms"] = round(final_latency(r1), 1)
     stall_rotation = max(gaps) * 1e3 if gaps else math.nan
+    worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
+    results["rotation_worst_gaps_ms"] = [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst]
     heartbeat.stop()
     previews = [f for _, f in painted if f.quality == "preview"]
     if previews:
@@ -247,6 +255,14 @@ def main(argv: list[str] | None = None) -> int:
     if "preview_render_ms_median" in results:
         print(f"  (preview render median {results['preview_render_ms_median']} ms; stall slider "
               f"{results['stall_ms_slider']} ms, rotation {results['stall_ms_rotation']} ms)")
+    print(f"  worst heartbeat gaps [wall ms, GUI-thread CPU ms]: slider {results['slider_worst_gaps_ms']}, "
+          f"rotation {results['rotation_worst_gaps_ms']}")
+    try:
+        load1 = os.getloadavg()[0]
+        print(f"  load average {load1:.2f} on {os.cpu_count()} cores")
+        results["load_average"] = round(load1, 2)
+    except OSError:
+        pass
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0

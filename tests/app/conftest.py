@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-SHARED_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 XVFB_HINT = 'run them under Xvfb: xvfb-run -a -s "-screen 0 1600x1000x24" python -m pytest tests/app'
 
 

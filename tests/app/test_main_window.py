@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,17 +75,21 @@ def test_open_file_shows_the_volume(window, qtbot, phantom_nrrd, open_and_wait) 
     assert "phantom_small.nrrd" in window.windowTitle()
     assert str(phantom_nrrd) in window._recent()
     qtbot.waitUntil(lambda: window.canvas.frames_painted >= 1, timeout=5000)
+    qtbot.waitUntil(lambda: window.histogram.effective_weight_data()[0].size > 10, timeout=5000)
     x, y = window.histogram.effective_weight_data()
-    assert x.size > 10 and np.nanmax(y) > 0.5  # w_t drawn over the histogram
+    assert np.nanmax(y) > 0.5  # w_t drawn over the histogram
     # auto window/level on load: the window spans the image
     lo, hi = window.state.display.window
     assert lo <= 0 < hi <= frame.image.max() * 1.01
 
 
-@pytest.mark.skipif(not os.path.exists("/work/shared/data/nrrd_tests/BallBinary30x30x30.nrrd"),
-                    reason="shared test data (/work/shared/data/nrrd_tests) is not available")
+DATA = Path(os.environ.get("FVR_DATA_DIR", Path(__file__).resolve().parents[3] / "shared" / "data"))
+BALL = DATA / "nrrd_tests" / "BallBinary30x30x30.nrrd"
+
+
+@pytest.mark.skipif(not BALL.exists(), reason=f"real data not available: {BALL} is missing (set FVR_DATA_DIR)")
 def test_open_real_nrrd_file(window, qtbot, open_and_wait) -> None:
-    frame = open_and_wait(window, path="/work/shared/data/nrrd_tests/BallBinary30x30x30.nrrd")
+    frame = open_and_wait(window, path=BALL)
     assert window.info.shape == (30, 30, 30)
     assert frame.image.max() > 0
 
@@ -192,6 +197,7 @@ def test_change_terms_rebuilds_in_background(loaded, qtbot) -> None:
     assert not win.controls.rebuild.isEnabled()
     np.testing.assert_allclose(win.state.rotation, rotation)  # the same volume keeps its view
     assert win.state.transfer.lo == pytest.approx(600.0)
+    qtbot.waitUntil(lambda: win.estimate is not None, timeout=10_000)
     assert win.estimate["paper_bound"] > 0.1  # t = 4: the paper's bound is 13.5 %
     if not shown_while_building:
         pytest.skip("the rebuild finished before a frame could be shown (machine too fast to observe)")
@@ -243,16 +249,18 @@ def test_roll_keeps_the_viewing_direction(loaded, qtbot) -> None:
 def test_zoom_pan_and_cursor(loaded, qtbot) -> None:
     win = loaded
     canvas = win.canvas
-    z0 = canvas.zoom
+    z0, pan0 = canvas.zoom, canvas.pan
+    assert z0 > 1.2  # fitted to the head, not to the field of view (the volume's diagonal)
     canvas.zoom_by(2.0)
     qtbot.waitUntil(lambda: not canvas._zoom_timer.isActive(), timeout=3000)
     assert canvas.zoom == pytest.approx(2 * z0) and canvas._zoom == pytest.approx(2 * z0)
+    pan1 = canvas.pan
     c = canvas.rect().center()
     drag(qtbot, canvas, [c, QPoint(c.x() + 50, c.y() + 30)], button=M)
-    assert canvas.pan == pytest.approx((50.0, 30.0))
+    assert canvas.pan == pytest.approx((pan1[0] + 50.0, pan1[1] + 30.0))
     np.testing.assert_allclose(win.state.rotation, named_view("anterior"))  # panning does not rotate
     win.act_fit.trigger()
-    assert canvas.zoom == pytest.approx(z0) and canvas.pan == (0.0, 0.0)
+    assert canvas.zoom == pytest.approx(z0) and canvas.pan == pytest.approx(pan0)
     send_mouse(canvas, QEvent.Type.MouseMove, c, N, N)
     text = win.cursor_label.text()
     assert "LPS" in text and "mm" in text
