@@ -29,6 +29,7 @@ from fvr_core import (
     RenderRequest,
     TransferFunction,
     Volume,
+    default_memory_limit,
     memory_estimate,
 )
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
@@ -158,17 +159,6 @@ def render_threads() -> int | None:
     """
     env = os.environ.get("FVR_RENDER_THREADS", "")
     return int(env) if env.isdigit() and int(env) > 0 else None
-
-
-def _available_bytes() -> int:
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 8 << 30
 
 
 # ================================================================================== render thread
@@ -438,7 +428,7 @@ class PrepareWorker(QObject):
         if not self.has_renderer:
             return
         need = memory_estimate(volume.shape, job.n_spectra)
-        if need <= 0.85 * _available_bytes():
+        if need <= default_memory_limit():
             return
         done = threading.Event()
         self.release_requested.emit(done)

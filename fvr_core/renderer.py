@@ -31,6 +31,7 @@ import numpy as np
 import pyfftw
 
 from . import _kernels
+from ._memory import available_memory
 from ._es import es_beta, es_transform
 from ._fftsize import next_fast_even_size, next_fast_size
 from .basis import BASES, ValueBasis, ValueGrid, histogram, make_basis
@@ -48,6 +49,7 @@ __all__ = [
     "PreprocessCancelled",
     "NotEnoughMemoryError",
     "memory_estimate",
+    "default_memory_limit",
     "render_volume",
 ]
 
@@ -143,18 +145,9 @@ class Frame:
     resliced: bool = True
 
 
-def _available_bytes() -> int:
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 8 << 30
+def default_memory_limit() -> int:
+    """Bytes the spectra may use when ``max_bytes`` is not given: 85 % of available memory (8 GiB if unknown)."""
+    return int(0.85 * (available_memory() or 8 << 30))
 
 
 def padded_shape(shape: tuple[int, int, int], sigma: float) -> tuple[int, int, int]:
@@ -243,7 +236,7 @@ class FourierRenderer:
         self.padded_shape = padded_shape(volume.shape, self.sigma)
         m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
         need = memory_estimate(volume.shape, m, self.sigma)
-        limit = int(0.85 * _available_bytes()) if max_bytes is None else int(max_bytes)
+        limit = default_memory_limit() if max_bytes is None else int(max_bytes)
         if need > limit:
             fewer = max(1, int(m * limit / need))
             raise NotEnoughMemoryError(

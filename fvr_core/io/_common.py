@@ -4,13 +4,14 @@ limits, value checks (non-finite, constant) and the CT/HU heuristic."""
 from __future__ import annotations
 
 import math
-import os
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .._memory import available_memory
 
 from ..volume import Volume
 from ._errors import (
@@ -213,21 +214,6 @@ class ReadPlan:
 
     def needed_bytes(self, sel: Selection) -> int:
         return int(sel.n_out * np.dtype(self.dtype).itemsize + int(self.extra_bytes(sel)))
-
-
-def available_memory() -> int | None:
-    """Bytes of memory available now (``MemAvailable`` of /proc/meminfo), or None when unknown."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def default_max_bytes() -> int | None:
