@@ -11,7 +11,7 @@ import math
 import numba as nb
 import numpy as np
 
-_cache: dict[int, object] = {}
+_cache: dict[int, tuple] = {}
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True)
@@ -56,56 +56,109 @@ def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                     out[oi, oj, ok, m] = a * lut[idx, m] + b * lut[idx + 1, m]
 
 
-def gather_kernel(width: int):
-    """The slice-gather kernel specialised (unrolled) for an ES kernel of ``width`` taps per axis."""
-    if width in _cache:
-        return _cache[width]
+def _make_kernels(width: int):
+    """The slice kernels specialised (unrolled) for an ES kernel of ``width`` taps per axis."""
     w = int(width)
     half = w / 2.0
+    inv_half = 1.0 / half
+
+    @nb.njit(inline="always", fastmath=True)
+    def tap_sum(spec, gx, gy, gz, beta, wx, wy, wz, ix, iy, iz, acc):  # pragma: no cover - compiled
+        """acc[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spec[tap, m]."""
+        px, py, pz, m_count = spec.shape
+        lx = int(math.floor(gx - half)) + 1
+        ly = int(math.floor(gy - half)) + 1
+        lz = int(math.floor(gz - half)) + 1
+        for t in range(w):
+            z = (gx - (lx + t)) * inv_half
+            wx[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
+            z = (gy - (ly + t)) * inv_half
+            wy[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
+            z = (gz - (lz + t)) * inv_half
+            wz[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
+            # wrapped (periodic) tap indices, once per axis rather than once per tap
+            ix[t] = (lx + t) % px
+            iy[t] = (ly + t) % py
+            iz[t] = (lz + t) % pz
+        for m in range(m_count):
+            acc[m] = 0.0
+        for a in range(w):
+            for b in range(w):
+                wab = wx[a] * wy[b]
+                for cc in range(w):
+                    wt = np.float32(wab * wz[cc])
+                    for m in range(m_count):
+                        acc[m] += wt * spec[ix[a], iy[b], iz[cc], m]
 
     @nb.njit(parallel=True, fastmath=True, cache=True)
     def gather(spec, coords, factors, beta, out):  # pragma: no cover - compiled
         """out[m, p] = factors[p] * sum_taps phi * spec[tap, m] at grid coordinates coords[p] (3 floats)."""
-        px, py, pz, m_count = spec.shape
+        m_count = spec.shape[3]
         n = coords.shape[0]
-        inv_half = 1.0 / half
         n_chunks = (n + 255) // 256
         for c in nb.prange(n_chunks):
             wx = np.empty(w)
             wy = np.empty(w)
             wz = np.empty(w)
+            ix = np.empty(w, dtype=np.int64)
+            iy = np.empty(w, dtype=np.int64)
+            iz = np.empty(w, dtype=np.int64)
             acc = np.empty(m_count, dtype=np.complex64)
             for p in range(c * 256, min(n, (c + 1) * 256)):
-                gx = coords[p, 0]
-                gy = coords[p, 1]
-                gz = coords[p, 2]
-                lx = int(math.floor(gx - half)) + 1
-                ly = int(math.floor(gy - half)) + 1
-                lz = int(math.floor(gz - half)) + 1
-                for t in range(w):
-                    z = (gx - (lx + t)) * inv_half
-                    wx[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
-                    z = (gy - (ly + t)) * inv_half
-                    wy[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
-                    z = (gz - (lz + t)) * inv_half
-                    wz[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
-                for m in range(m_count):
-                    acc[m] = 0.0
-                for a in range(w):
-                    ix = (lx + a) % px
-                    for b in range(w):
-                        iy = (ly + b) % py
-                        wab = wx[a] * wy[b]
-                        for cc in range(w):
-                            iz = (lz + cc) % pz
-                            wt = np.float32(wab * wz[cc])
-                            for m in range(m_count):
-                                acc[m] += wt * spec[ix, iy, iz, m]
+                tap_sum(spec, coords[p, 0], coords[p, 1], coords[p, 2], beta, wx, wy, wz, ix, iy, iz, acc)
                 f = factors[p]
                 for m in range(m_count):
                     out[m, p] = acc[m] * f
-    _cache[width] = gather
-    return gather
+
+    @nb.njit(parallel=True, fastmath=True, cache=True)
+    def slice_view(spec, fr, fc, kr, kc, row_phase, col_phase, shift, scale, beta, out):  # pragma: no cover
+        """The central slice of a view, in FFT order, straight into ``out`` (M, rows, cols) complex64.
+
+        Pixel (r, c) has world frequency fr[r] * down + fc[c] * right; kr and kc are those axes in index
+        frequency (cycles per index). Samples outside the volume's Nyquist cube are zero. Each sample is
+        multiplied by scale * exp(-2 pi i (kappa . shift + row_phase[r] + col_phase[c])).
+        """
+        px, py, pz, m_count = spec.shape
+        rows = fr.shape[0]
+        cols = fc.shape[0]
+        for r in nb.prange(rows):
+            wx = np.empty(w)
+            wy = np.empty(w)
+            wz = np.empty(w)
+            ix = np.empty(w, dtype=np.int64)
+            iy = np.empty(w, dtype=np.int64)
+            iz = np.empty(w, dtype=np.int64)
+            acc = np.empty(m_count, dtype=np.complex64)
+            for c in range(cols):
+                k0 = fr[r] * kr[0] + fc[c] * kc[0]
+                k1 = fr[r] * kr[1] + fc[c] * kc[1]
+                k2 = fr[r] * kr[2] + fc[c] * kc[2]
+                lim = 0.5 + 1e-9
+                if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim:
+                    for m in range(m_count):
+                        out[m, r, c] = 0.0
+                    continue
+                tap_sum(spec, k0 * px, k1 * py, k2 * pz, beta, wx, wy, wz, ix, iy, iz, acc)
+                ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r] + col_phase[c])
+                f = np.complex64(scale * complex(math.cos(ph), math.sin(ph)))
+                for m in range(m_count):
+                    out[m, r, c] = acc[m] * f
+
+    return gather, slice_view
+
+
+def gather_kernel(width: int):
+    """Point-list gather (any in-band points): ``gather(spec, coords, factors, beta, out)``."""
+    if width not in _cache:
+        _cache[width] = _make_kernels(width)
+    return _cache[width][0]
+
+
+def slice_kernel(width: int):
+    """Whole-view slice kernel: ``slice_view(spec, fr, fc, kr, kc, row_phase, col_phase, shift, scale, beta, out)``."""
+    if width not in _cache:
+        _cache[width] = _make_kernels(width)
+    return _cache[width][1]
 
 
 @nb.njit(fastmath=True, cache=True)

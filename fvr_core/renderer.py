@@ -384,8 +384,8 @@ class FourierRenderer:
         c = self.volume.center if centre is None else np.asarray(centre, dtype=float).reshape(3)
         return ImageGeometry(check_rotation(rotation), c, float(pixel_size), (size, size))
 
-    def _slice_points(self, geo: ImageGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """In-band slice sample indices, their padded-grid coordinates and complex factors."""
+    def _slice_args(self, geo: ImageGeometry) -> tuple:
+        """Per-row and per-column inputs of the slice kernel for this geometry (all O(rows + cols))."""
         rows, cols = geo.shape
         a = self.volume.index_to_world  # index step -> world mm
         fr = np.fft.fftfreq(rows, d=geo.pixel_size)  # cycles / mm along down
@@ -393,22 +393,13 @@ class FourierRenderer:
         # world frequency xi = fc * right + fr * down; index frequency kappa = A^T xi (cycles / index)
         kr = a.T @ geo.down
         kc = a.T @ geo.right
-        kappa = fr[:, None, None] * kr[None, None, :] + fc[None, :, None] * kc[None, None, :]
-        kappa = kappa.reshape(-1, 3)
-        inband = np.all(np.abs(kappa) <= 0.5 + 1e-9, axis=1)
-        idx = np.nonzero(inband)[0]
-        kappa = kappa[idx]
-        n = np.asarray(self.volume.shape)
-        n_c = self.volume.index_from_world(geo.centre)
-        shift = (n // 2) - n_c  # padded placement offset relative to the image centre
-        ir, ic = np.divmod(idx, cols)
-        fr_i = np.fft.fftfreq(rows)[ir] * rows
-        fc_i = np.fft.fftfreq(cols)[ic] * cols
-        phase = -2.0 * np.pi * (kappa @ shift + fr_i * (rows - 1) / (2.0 * rows) + fc_i * (cols - 1) / (2.0 * cols))
+        # the padded grid holds index n at (n - n // 2); the image centre is at index n_c; pixel centres sit
+        # at (p - (size - 1) / 2) pixels from it
+        shift = (np.asarray(self.volume.shape) // 2) - self.volume.index_from_world(geo.centre)
+        row_phase = np.fft.fftfreq(rows) * (rows - 1) / 2.0
+        col_phase = np.fft.fftfreq(cols) * (cols - 1) / 2.0
         scale = self.volume.voxel_volume / geo.pixel_size**2
-        factors = (scale * np.exp(1j * phase)).astype(np.complex64)
-        coords = kappa * np.asarray(self.padded_shape)[None, :]
-        return idx, np.ascontiguousarray(coords), factors
+        return fr, fc, kr, kc, row_phase, col_phase, shift.astype(np.float64), float(scale)
 
     def _ifft_plan(self, shape: tuple[int, int]) -> tuple[np.ndarray, pyfftw.FFTW]:
         key = (self.basis.n_spectra, *shape)
@@ -421,22 +412,17 @@ class FourierRenderer:
 
     def _slice(self, geo: ImageGeometry) -> tuple[np.ndarray, dict]:
         t0 = time.perf_counter()
-        idx, coords, factors = self._slice_points(geo)
+        args = self._slice_args(geo)
         t1 = time.perf_counter()
-        m = self.basis.n_spectra
         buf, plan = self._ifft_plan(geo.shape)
-        flat = buf.reshape(m, -1)
-        gathered = np.empty((m, idx.size), dtype=np.complex64)
         with _kernel_lock:
             # dynamic chunks: a busy core then slows the gather instead of stalling it (measured under load:
             # median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
-            old = numba.set_parallel_chunksize(4)
+            old = numba.set_parallel_chunksize(2)
             try:
-                _kernels.gather_kernel(self.kernel_width)(self.spectra, coords, factors, self.beta, gathered)
+                _kernels.slice_kernel(self.kernel_width)(self.spectra, *args, self.beta, buf)
             finally:
                 numba.set_parallel_chunksize(old)
-        flat[:] = 0
-        flat[:, idx] = gathered
         t2 = time.perf_counter()
         plan()
         t3 = time.perf_counter()
