@@ -56,9 +56,7 @@ def exact_projection(volume: Volume, geometry: ImageGeometry, values: np.ndarray
     volume along the rays with trilinear interpolation (step = smallest spacing / 2).
     """
     rows, cols = geometry.shape
-    r, c = np.indices((rows, cols))
-    pix = (geometry.pixel00 + c[..., None] * geometry.pixel_size * geometry.right
-           + r[..., None] * geometry.pixel_size * geometry.down)
+    pix = geometry.pixel_centres()
     d = geometry.view_direction
     axis = _axis_of(volume, d)
     if axis is not None:

@@ -115,9 +115,16 @@ class ImageGeometry:
         return (self.centre - (cols - 1) / 2.0 * self.pixel_size * self.right
                 - (rows - 1) / 2.0 * self.pixel_size * self.down)
 
-    def world_of_pixel(self, row: float, col: float) -> np.ndarray:
-        """World position (on the image plane) of a pixel position."""
+    def world_of_pixel(self, row: float | np.ndarray, col: float | np.ndarray) -> np.ndarray:
+        """World position (on the image plane) of pixel positions; arrays give (..., 3)."""
+        row = np.asarray(row, dtype=float)[..., None]
+        col = np.asarray(col, dtype=float)[..., None]
         return self.pixel00 + col * self.pixel_size * self.right + row * self.pixel_size * self.down
+
+    def pixel_centres(self) -> np.ndarray:
+        """(rows, cols, 3) world positions of every pixel centre."""
+        r, c = np.indices(self.shape)
+        return self.world_of_pixel(r, c)
 
     def to_dict(self) -> dict:
         return {

@@ -100,8 +100,7 @@ def test_gaussian_phantom_matches_analytic_projection(seed):
         rot = view_from_angles(rng.uniform(-180, 180), rng.uniform(-80, 80))
         frame = r.render(rot, TransferFunction("above", -1.0), image_size=96)
         geo = frame.geometry
-        rows, cols = np.indices(geo.shape)
-        pix = geo.pixel00 + cols[..., None] * geo.pixel_size * geo.right + rows[..., None] * geo.pixel_size * geo.down
+        pix = geo.pixel_centres()
         ref = np.zeros(geo.shape)
         d = geo.view_direction
         for a, mu, s in blobs:
