@@ -221,7 +221,6 @@ class RenderWorker(QObject):
         except Exception as exc:  # noqa: BLE001 - reported to the GUI, never raised out of a slot
             self.failed.emit(request.id, _message(exc))
             return
-        self.frame_ready.emit(frame)
         try:
             # no caching across requests here: the GUI may drop a request's diagnostics as stale, and then the
             # next request needs its own (the weight costs ~0.1 ms, the estimate a few ms per final frame)
@@ -229,9 +228,12 @@ class RenderWorker(QObject):
             diag: dict = {"effective_weight": (np.array(values), np.array(wt)), "transfer": request.transfer}
             if request.quality == "final" and estimate:
                 diag.update(renderer.error_estimate(request.rotation, request.transfer))
-            self.diagnostics_ready.emit(request.id, diag)
         except Exception as exc:  # noqa: BLE001
-            self.diagnostics_ready.emit(request.id, {"error": _message(exc)})
+            diag = {"error": _message(exc)}
+        # diagnostics first: queued signals keep their order, so when a final frame arrives (and the view
+        # settles, and may be exported) its own error estimate is already in the window, never the last one's
+        self.diagnostics_ready.emit(request.id, diag)
+        self.frame_ready.emit(frame)
 
     @Slot(object, object)
     def refine(self, request: RenderRequest, interrupt: threading.Event) -> None:
