@@ -63,7 +63,7 @@ def _make_kernels(width: int):
     inv_half = 1.0 / half
 
     @nb.njit(inline="always", fastmath=True)
-    def tap_sum(spec, gx, gy, gz, beta, wx, wy, wz, ix, iy, iz, acc):  # pragma: no cover - compiled
+    def tap_sum(spec, gx, gy, gz, beta, wx, wy, wz, acc):  # pragma: no cover - compiled
         """acc[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spec[tap, m]."""
         px, py, pz, m_count = spec.shape
         lx = int(math.floor(gx - half)) + 1
@@ -76,19 +76,20 @@ def _make_kernels(width: int):
             wy[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
             z = (gz - (lz + t)) * inv_half
             wz[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
-            # wrapped (periodic) tap indices, once per axis rather than once per tap
-            ix[t] = (lx + t) % px
-            iy[t] = (ly + t) % py
-            iz[t] = (lz + t) % pz
         for m in range(m_count):
             acc[m] = 0.0
+        # wrapped indices computed in the loops: precomputing them into small index arrays measured 1.7x
+        # slower (119 against 68 ms per 256^2 view at 256^3 x 9 spectra)
         for a in range(w):
+            ix = (lx + a) % px
             for b in range(w):
+                iy = (ly + b) % py
                 wab = wx[a] * wy[b]
                 for cc in range(w):
+                    iz = (lz + cc) % pz
                     wt = np.float32(wab * wz[cc])
                     for m in range(m_count):
-                        acc[m] += wt * spec[ix[a], iy[b], iz[cc], m]
+                        acc[m] += wt * spec[ix, iy, iz, m]
 
     @nb.njit(parallel=True, fastmath=True, cache=True)
     def gather(spec, coords, factors, beta, out):  # pragma: no cover - compiled
@@ -100,12 +101,9 @@ def _make_kernels(width: int):
             wx = np.empty(w)
             wy = np.empty(w)
             wz = np.empty(w)
-            ix = np.empty(w, dtype=np.int64)
-            iy = np.empty(w, dtype=np.int64)
-            iz = np.empty(w, dtype=np.int64)
             acc = np.empty(m_count, dtype=np.complex64)
             for p in range(c * 256, min(n, (c + 1) * 256)):
-                tap_sum(spec, coords[p, 0], coords[p, 1], coords[p, 2], beta, wx, wy, wz, ix, iy, iz, acc)
+                tap_sum(spec, coords[p, 0], coords[p, 1], coords[p, 2], beta, wx, wy, wz, acc)
                 f = factors[p]
                 for m in range(m_count):
                     out[m, p] = acc[m] * f
@@ -125,9 +123,6 @@ def _make_kernels(width: int):
             wx = np.empty(w)
             wy = np.empty(w)
             wz = np.empty(w)
-            ix = np.empty(w, dtype=np.int64)
-            iy = np.empty(w, dtype=np.int64)
-            iz = np.empty(w, dtype=np.int64)
             acc = np.empty(m_count, dtype=np.complex64)
             for c in range(cols):
                 k0 = fr[r] * kr[0] + fc[c] * kc[0]
@@ -138,7 +133,7 @@ def _make_kernels(width: int):
                     for m in range(m_count):
                         out[m, r, c] = 0.0
                     continue
-                tap_sum(spec, k0 * px, k1 * py, k2 * pz, beta, wx, wy, wz, ix, iy, iz, acc)
+                tap_sum(spec, k0 * px, k1 * py, k2 * pz, beta, wx, wy, wz, acc)
                 ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r] + col_phase[c])
                 f = np.complex64(scale * complex(math.cos(ph), math.sin(ph)))
                 for m in range(m_count):
