@@ -190,6 +190,7 @@ class MainWindow(QMainWindow):
         self.service.prepare_cancelled.connect(self._on_prepare_cancelled)
         self.service.series_choice_needed.connect(self._on_series_choice_needed)
         self.service.raw_params_needed.connect(self._on_raw_params_needed)
+        self.service.too_large.connect(self._on_too_large)
         self.service.turntable_progress.connect(self._on_turntable_progress)
         self.service.turntable_finished.connect(self._on_turntable_finished)
         self.service.turntable_failed.connect(self._on_turntable_failed)
@@ -378,7 +379,8 @@ class MainWindow(QMainWindow):
         self.act_raw.setEnabled(have_io())
 
     # =================================================================================== opening
-    def open_path(self, path: str, raw: Any | None = None, series_uid: str | None = None) -> None:
+    def open_path(self, path: str, raw: Any | None = None, series_uid: str | None = None,
+                  downsample: int = 1) -> None:
         """Load a file or folder in the background (the current view stays usable)."""
         path = os.path.abspath(os.path.expanduser(path))
         if raw is None and series_uid is None and path.lower().endswith(RAW_SUFFIXES) and os.path.isfile(path) \
@@ -388,7 +390,7 @@ class MainWindow(QMainWindow):
         self._keep_rotation_on_load = False
         self._open_job(PrepareJob(path, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
                                   image_size=self.image_size, raw=raw, series_uid=series_uid,
-                                  label=os.path.basename(path.rstrip(os.sep))))
+                                  downsample=downsample, label=os.path.basename(path.rstrip(os.sep))))
         if not self._scripted:
             self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
 
@@ -539,6 +541,20 @@ class MainWindow(QMainWindow):
                                          labels, 0, False)
         if ok:
             self.open_path(str(job.source), series_uid=series[labels.index(label)].uid)
+
+    def _on_too_large(self, job: PrepareJob, exc: Any) -> None:
+        """The volume or its spectra would not fit: offer to open it downsampled (every k-th voxel per axis)."""
+        self._hide_progress()
+        factor = job.downsample * max(2, int(getattr(exc, "suggested_downsample", 2) or 2))
+        if self._scripted:
+            self.show_error("Not enough memory", str(exc))
+            return
+        answer = QMessageBox.question(
+            self, "Not enough memory",
+            f"{exc}\n\nOpen it downsampled by {factor} along each axis (every {factor}th voxel)?",
+            QMessageBox.Yes | QMessageBox.No, QMessageBox.Yes)
+        if answer == QMessageBox.Yes:
+            self.open_path(str(job.source), raw=job.raw, series_uid=job.series_uid, downsample=factor)
 
     def _on_raw_params_needed(self, job: PrepareJob, exc: Any) -> None:
         self._hide_progress()

@@ -85,6 +85,7 @@ class PrepareJob:
     image_size: int = 256
     raw: Any | None = None
     series_uid: str | None = None
+    downsample: int = 1
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))
@@ -342,6 +343,8 @@ class PrepareWorker(QObject):
         Job id and the loader's exception: a DICOM folder holds several series; ask which.
     raw_params_needed(int, object)
         Job id and the loader's RawParamsRequiredError: a headerless file; ask for its layout.
+    too_large(int, object)
+        The volume or its spectra would not fit in memory (job id, the exception): offer to downsample.
     release_requested(object)
         A threading.Event: the current renderer must be dropped to fit the new spectra (RenderWorker.release).
     """
@@ -352,6 +355,7 @@ class PrepareWorker(QObject):
     cancelled = Signal(int)
     series_choice_needed = Signal(int, object)
     raw_params_needed = Signal(int, object)
+    too_large = Signal(int, object)
     release_requested = Signal(object)
 
     def __init__(self) -> None:
@@ -408,6 +412,8 @@ class PrepareWorker(QObject):
                 self.series_choice_needed.emit(job.job_id, exc)
             elif type(exc).__name__ == "RawParamsRequiredError":
                 self.raw_params_needed.emit(job.job_id, exc)
+            elif type(exc).__name__ in ("VolumeTooLargeError", "NotEnoughMemoryError") and job.path:
+                self.too_large.emit(job.job_id, exc)
             else:
                 self.failed.emit(job.job_id, _message(exc))
             return
@@ -423,7 +429,8 @@ class PrepareWorker(QObject):
             return src()
         report(0.0, f"reading {os.path.basename(str(src).rstrip(os.sep))}")
         return load_volume(str(src), raw=job.raw, series_uid=job.series_uid,
-                           progress=lambda f, m: report(0.1 * f, m), cancel=job.cancel.is_set)
+                           progress=lambda f, m: report(0.1 * f, m), cancel=job.cancel.is_set,
+                           downsample=job.downsample)
 
     def _make_room(self, job: PrepareJob, volume: Volume) -> None:
         """If the new spectra do not fit next to the current ones, ask the render worker to drop them."""
@@ -479,6 +486,8 @@ class RenderService(QObject):
     series_choice_needed(object, object)
         The PrepareJob and the loader's MultipleSeriesError.
     raw_params_needed(object, object)
+    too_large(object, object)
+        (PrepareJob, exception): the volume or its spectra would not fit; the window offers to downsample.
         The PrepareJob and the loader's RawParamsRequiredError.
     refine_cancelled()
         A refinement was interrupted by a newer request (it is retried when the view settles again).
@@ -497,6 +506,7 @@ class RenderService(QObject):
     prepare_cancelled = Signal()
     series_choice_needed = Signal(object, object)
     raw_params_needed = Signal(object, object)
+    too_large = Signal(object, object)
     refine_cancelled = Signal()
     turntable_progress = Signal(int, int)
     turntable_finished = Signal(str)
@@ -555,6 +565,7 @@ class RenderService(QObject):
         pw.cancelled.connect(self._on_prepare_cancelled)
         pw.series_choice_needed.connect(self._on_series_choice_needed)
         pw.raw_params_needed.connect(self._on_raw_params_needed)
+        pw.too_large.connect(self._on_too_large)
         self._render_thread.start()
         self._prepare_thread.start()
 
@@ -703,17 +714,23 @@ class RenderService(QObject):
         if self._finish_job(job_id) and not replaced:
             self.prepare_cancelled.emit()
 
-    @Slot(int, object)
-    def _on_series_choice_needed(self, job_id: int, exc: object) -> None:
+    def _relay(self, signal: Signal, job_id: int, exc: object) -> None:
+        """Finish the job and hand it, with the exception that needs the user, to the window."""
         job = self._job
         if self._finish_job(job_id) and job is not None:
-            self.series_choice_needed.emit(job, exc)
+            signal.emit(job, exc)
+
+    @Slot(int, object)
+    def _on_series_choice_needed(self, job_id: int, exc: object) -> None:
+        self._relay(self.series_choice_needed, job_id, exc)
 
     @Slot(int, object)
     def _on_raw_params_needed(self, job_id: int, exc: object) -> None:
-        job = self._job
-        if self._finish_job(job_id) and job is not None:
-            self.raw_params_needed.emit(job, exc)
+        self._relay(self.raw_params_needed, job_id, exc)
+
+    @Slot(int, object)
+    def _on_too_large(self, job_id: int, exc: object) -> None:
+        self._relay(self.too_large, job_id, exc)
 
     @Slot(int, object)
     def _on_installed(self, job_id: int, info: VolumeInfo) -> None:

@@ -371,3 +371,28 @@ def test_refinement_makes_the_settled_image_exact(loaded, qtbot) -> None:
     qtbot.waitUntil(lambda: bool(win.estimate and win.estimate.get("refined")), timeout=5000)
     assert win.estimate["image_relative_error"] < 1e-3
     assert "exact" in win._info_line()
+
+
+def test_too_large_volume_offers_to_downsample(window, qtbot, phantom_nrrd, monkeypatch) -> None:
+    """Spectra that would not fit: the window asks, and on Yes opens the file downsampled instead of failing."""
+    import fvr_core.renderer as renderer_module
+    from PySide6.QtWidgets import QMessageBox
+
+    asked = []
+
+    def answer(parent, title, text, *args, **kwargs):
+        asked.append(text)
+        return QMessageBox.Yes
+
+    monkeypatch.setattr(QMessageBox, "question", staticmethod(answer))
+    import nrrd
+
+    shape = nrrd.read_header(str(phantom_nrrd))["sizes"]
+    # only the half-resolution spectra fit: a real limit, checked by the real renderer
+    limit = renderer_module.memory_estimate(tuple(int(n) for n in shape), 9) // 2
+    monkeypatch.setattr(renderer_module, "default_memory_limit", lambda: limit)
+    with qtbot.waitSignal(window.view_settled, timeout=120_000):
+        window.open_path(str(phantom_nrrd))
+    assert asked and "downsampled by 2" in asked[0] and "GiB" in asked[0]
+    assert tuple(window.info.shape) == tuple(-(-int(n) // 2) for n in shape)
+    assert window.frame is not None and np.isfinite(window.frame.image).all()
