@@ -4,23 +4,32 @@ The frame's float32 line integrals are uploaded unchanged (GL_R32F); window/leve
 the fragment shader, so changing the window or showing a frame costs no per-pixel work on the CPU.
 Annotations (orientation letters from the frame's rotation, a scale bar in mm, an info line) are drawn with
 QPainter over the GL image.
+
+The canvas is a QOpenGLWindow that the main window embeds with ``QWidget.createWindowContainer``, not a
+QOpenGLWidget: a QOpenGLWidget makes Qt composite the whole top-level window through OpenGL on every frame
+(17-20 ms of GUI-thread time per frame with software OpenGL, measured by benchmarks/bench_gui.py), while a
+window of its own repaints only itself. The window never takes keyboard focus, so the main window's shortcuts
+and keyboard navigation keep working; files dropped on it are passed on (``files_dropped``).
 """
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import math
+import weakref
 
 import numpy as np
 from OpenGL import GL
-from PySide6.QtCore import QPointF, QRectF, Qt, QTimer, Signal
-from PySide6.QtGui import QColor, QFont, QMouseEvent, QPainter, QPen, QWheelEvent
-from PySide6.QtOpenGLWidgets import QOpenGLWidget
+from PySide6.QtCore import QEvent, QPointF, QRect, QRectF, Qt, QTimer, Signal
+from PySide6.QtGui import QColor, QFont, QGuiApplication, QImage, QMouseEvent, QPainter, QPen, QWheelEvent
+from PySide6.QtOpenGL import QOpenGLWindow
 from PySide6.QtWidgets import QWidget
+from shiboken6 import Shiboken
 
 from fvr_core import Frame
 
-__all__ = ["ImageCanvas", "orientation_labels", "nice_scale_length"]
+__all__ = ["ImageCanvas", "embed_canvas", "orientation_labels", "nice_scale_length"]
 
 _VERTEX = """
 #version 330 core
@@ -75,9 +84,32 @@ def nice_scale_length(mm_per_pixel: float, target_pixels: float) -> float:
     return base
 
 
-class ImageCanvas(QOpenGLWidget):
+_containers: weakref.WeakSet[QWidget] = weakref.WeakSet()
+
+
+def embed_canvas(canvas: ImageCanvas, parent: QWidget) -> QWidget:
+    """The widget that shows ``canvas`` inside ``parent`` (it never takes keyboard focus; accepts drops)."""
+    container = QWidget.createWindowContainer(canvas, parent)
+    container.setMinimumSize(320, 320)
+    container.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+    container.setAcceptDrops(True)
+    _containers.add(container)
+    return container
+
+
+@atexit.register
+def _destroy_containers() -> None:
+    """At interpreter exit PySide deletes every Python-owned QObject in no particular order; a canvas deleted
+    before its container leaves the container a dangling window (a segfault in ~QApplication). Delete the
+    containers first: each deletes its canvas. Registered after PySide's own exit hook, so it runs before it."""
+    for container in list(_containers):
+        if Shiboken.isValid(container):
+            Shiboken.delete(container)
+
+
+class ImageCanvas(QOpenGLWindow):
     """Shows Frames; wheel zooms smoothly about the cursor, middle drag pans. Left/right drags belong to the
-    Trackball, which the main window installs on this widget.
+    Trackball, which the main window installs on this window.
 
     Signals
     -------
@@ -88,20 +120,20 @@ class ImageCanvas(QOpenGLWidget):
         A Frame has been painted for the first time (its texture is on screen).
     gl_failed(str)
         OpenGL could not be initialised (message for the user).
+    files_dropped(list)
+        Local files were dropped on the canvas (their paths).
     """
 
     cursor_moved = Signal(object)
     frame_shown = Signal(object)
     gl_failed = Signal(str)
+    files_dropped = Signal(list)
 
     FIT_FRACTION = 0.94
 
-    def __init__(self, parent: QWidget | None = None) -> None:
-        super().__init__(parent)
-        self.setMinimumSize(320, 320)
-        self.setMouseTracking(True)
-        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
-        self.setToolTip("")
+    def __init__(self) -> None:
+        super().__init__()
+        self.setFlag(Qt.WindowType.WindowDoesNotAcceptFocus, True)
         self._frame: Frame | None = None
         self._uploaded: Frame | None = None
         self._announced: Frame | None = None
@@ -205,6 +237,10 @@ class ImageCanvas(QOpenGLWidget):
             self._zoom_timer.start()
 
     # -------------------------------------------------------------------------------- geometry helpers
+    def rect(self) -> QRect:
+        """The canvas in its own coordinates (logical pixels), as QWidget.rect()."""
+        return QRect(0, 0, self.width(), self.height())
+
     def image_rect(self) -> QRectF:
         """The image's square on screen (logical pixels)."""
         side = self._zoom * self.FIT_FRACTION * min(self.width(), self.height())
@@ -302,6 +338,23 @@ class ImageCanvas(QOpenGLWidget):
         return 1.0 - g if self._invert else g
 
     def paintGL(self) -> None:  # noqa: N802 - Qt override
+        frame = self._render()
+        if frame is not None and frame is not self._announced:
+            self._announced = frame
+            self.frames_painted += 1
+            self.frame_shown.emit(frame)
+
+    def grab_image(self) -> QImage:
+        """The canvas as shown (image and annotations), painted afresh into the back buffer and read back."""
+        if self.context() is None or not self.isExposed():
+            return QImage()
+        self.makeCurrent()
+        self._render()
+        image = self.grabFramebuffer()
+        self.doneCurrent()
+        return image
+
+    def _render(self) -> Frame | None:
         frame = self._frame
         bg = self._background_grey() if frame is not None else 0.08
         GL.glClearColor(bg, bg, bg, 1.0)
@@ -317,13 +370,10 @@ class ImageCanvas(QOpenGLWidget):
             self._draw_overlay(painter, frame)
         finally:
             painter.end()
-        if frame is not None and frame is not self._announced:
-            self._announced = frame
-            self.frames_painted += 1
-            self.frame_shown.emit(frame)
+        return frame
 
     def _draw_quad(self) -> None:
-        dpr = self.devicePixelRatioF()
+        dpr = self.devicePixelRatio()
         w, h = max(1, self.width()), max(1, self.height())
         GL.glViewport(0, 0, int(w * dpr), int(h * dpr))
         rect = self.image_rect()
@@ -355,7 +405,7 @@ class ImageCanvas(QOpenGLWidget):
         key = (size, bold)
         font = self._fonts.get(key)
         if font is None:
-            font = QFont(self.font())
+            font = QFont(QGuiApplication.font())
             font.setPointSize(size)
             font.setBold(bold)
             self._fonts[key] = font
@@ -467,9 +517,23 @@ class ImageCanvas(QOpenGLWidget):
             return
         super().mouseReleaseEvent(event)
 
-    def leaveEvent(self, event) -> None:  # noqa: N802 - Qt override
-        self.cursor_moved.emit(None)
-        super().leaveEvent(event)
+    def event(self, event: QEvent) -> bool:
+        et = event.type()
+        if et == QEvent.Type.Leave:
+            self.cursor_moved.emit(None)
+        elif et in (QEvent.Type.DragEnter, QEvent.Type.DragMove):
+            if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
+                event.acceptProposedAction()
+            else:
+                event.ignore()
+            return True
+        elif et == QEvent.Type.Drop:
+            paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+            if paths:
+                event.acceptProposedAction()
+                self.files_dropped.emit(paths)
+            return True
+        return super().event(event)
 
     def _report_cursor(self, pos: QPointF) -> None:
         rc = self.pixel_at(pos.x(), pos.y())

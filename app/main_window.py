@@ -39,7 +39,7 @@ from PySide6.QtWidgets import (
 
 from fvr_core import Frame, TransferFunction, named_view
 
-from .canvas import ImageCanvas
+from .canvas import ImageCanvas, embed_canvas
 from .controls import ControlsPanel
 from .dialogs import SHORTCUTS_HELP, RawImportDialog, TurntableDialog
 from .export import EXPORT_FILTERS, export_frame, export_paths
@@ -143,7 +143,9 @@ class MainWindow(QMainWindow):
         self.image_size = 256 if scripted else int(self._settings.value("render/image_size", 256))
         self.refine_enabled = scripted or str(self._settings.value("render/refine", "true")).lower() == "true"
 
-        self.setCentralWidget(self.canvas)
+        # the GL canvas is a window of its own inside a container widget (see canvas.py for why)
+        self.canvas_container = embed_canvas(self.canvas, self)
+        self.setCentralWidget(self.canvas_container)
         self._build_docks()
         self._build_status_bar()
         self._build_actions()
@@ -178,6 +180,7 @@ class MainWindow(QMainWindow):
         self.histogram.window_hi_change_finished.connect(lambda v: self._on_histogram_line(None, v, True))
         self.canvas.cursor_moved.connect(self._on_cursor_moved)
         self.canvas.gl_failed.connect(lambda msg: self.show_error("OpenGL", msg))
+        self.canvas.files_dropped.connect(lambda paths: self.open_path(paths[0]))
         # ---- render service -> views
         self.service.frame_ready.connect(self._on_frame_ready)
         self.service.render_failed.connect(self._on_render_failed)
@@ -872,7 +875,7 @@ class MainWindow(QMainWindow):
         pixmap = self.grab()
         painter = QPainter(pixmap)
         try:
-            painter.drawImage(self.canvas.mapTo(self, QPoint(0, 0)), self.canvas.grabFramebuffer())
+            painter.drawImage(self.canvas_container.mapTo(self, QPoint(0, 0)), self.canvas.grab_image())
         finally:
             painter.end()
         return pixmap

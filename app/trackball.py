@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 from PySide6.QtCore import QEvent, QObject, QPointF, Qt, Signal
-from PySide6.QtGui import QMouseEvent
+from PySide6.QtGui import QMouseEvent, QWindow
 from PySide6.QtWidgets import QWidget
 
 from fvr_core.views import axis_angle_quaternion, matrix_to_quaternion, quaternion_multiply, quaternion_to_matrix
@@ -62,7 +62,7 @@ def apply_camera_rotation(rotation: np.ndarray, q_camera: np.ndarray) -> np.ndar
 
 
 class Trackball(QObject):
-    """Mouse rotation for a widget (installed as its event filter); writes into a ViewState.
+    """Mouse rotation for a widget or window (installed as its event filter); writes into a ViewState.
 
     Signals
     -------
@@ -75,7 +75,7 @@ class Trackball(QObject):
     drag_started = Signal()
     drag_finished = Signal()
 
-    def __init__(self, widget: QWidget, state: ViewState) -> None:
+    def __init__(self, widget: QWidget | QWindow, state: ViewState) -> None:
         super().__init__(widget)
         self._widget = widget
         self._state = state

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PySide6.QtCore import QEvent, QMimeData, QPoint, QPointF, Qt, QUrl
-from PySide6.QtGui import QDropEvent, QMouseEvent
+from PySide6.QtGui import QDragEnterEvent, QDropEvent, QGuiApplication, QMouseEvent
+from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication, QStyle, QStyleOptionSlider, QWidget
 
 from fvr_core import TransferFunction, named_view
@@ -95,12 +96,38 @@ def test_open_real_nrrd_file(window, qtbot, open_and_wait) -> None:
 
 
 def test_drop_a_file_opens_it(window, qtbot, phantom_nrrd) -> None:
+    """A file dropped on the image (the GL canvas is a window of its own) reaches the main window."""
     mime = QMimeData()
     mime.setUrls([QUrl.fromLocalFile(str(phantom_nrrd))])
-    ev = QDropEvent(QPointF(200, 200), Qt.DropAction.CopyAction, mime, L, Qt.KeyboardModifier.NoModifier)
+    copy, none = Qt.DropAction.CopyAction, Qt.KeyboardModifier.NoModifier
+    enter = QDragEnterEvent(QPointF(200, 200), copy, mime, L, none)
+    QApplication.sendEvent(window.canvas, enter)
+    assert enter.isAccepted()
+    ev = QDropEvent(QPointF(200, 200), copy, mime, L, none)
     with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
-        window.dropEvent(ev)
+        QApplication.sendEvent(window.canvas, ev)
     assert window.info.name == "phantom_small.nrrd"
+    text = QMimeData()
+    text.setText("not a file")
+    enter = QDragEnterEvent(QPointF(200, 200), copy, text, L, none)
+    QApplication.sendEvent(window.canvas, enter)
+    assert not enter.isAccepted()
+
+
+def test_clicking_the_image_keeps_the_shortcuts(loaded, qtbot) -> None:
+    """A click on the canvas goes through the window system; keyboard focus stays in the main window, so the
+    view shortcuts still work."""
+    win = loaded
+    settle(qtbot, win)
+    win.activateWindow()
+    qtbot.waitUntil(win.isActiveWindow, timeout=5000)
+    c = win.canvas.rect().center()
+    QTest.mouseClick(win.canvas, L, Qt.KeyboardModifier.NoModifier, c)
+    qtbot.wait(50)
+    assert QGuiApplication.focusWindow() is win.windowHandle()
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        QTest.keyClick(win, Qt.Key.Key_3)  # left view
+    np.testing.assert_allclose(win.state.rotation, named_view("left"))
 
 
 # ------------------------------------------------------------------------------------------- transfer
