@@ -49,7 +49,8 @@ SHORTCUTS_HELP = """<table cellspacing=4>
 class RawImportDialog(QDialog):
     """Shape, dtype, byte order, spacing and header offset of a headerless raw file, prefilled from its name.
 
-    The OK button is enabled only while the parameters account for the file size exactly.
+    The OK button is enabled only while the parameters account for the file size exactly, or for the sizes of
+    the numbered slice files that start with it (``CThead.1`` ... ``CThead.113``), which are then read together.
     """
 
     def __init__(self, path: str, parent: QWidget | None = None) -> None:
@@ -140,9 +141,14 @@ class RawImportDialog(QDialog):
         ok = False
         try:
             params = self.params()
-            self._io.check_raw_params(self._path, params)  # type: ignore[union-attr]
+            files = self._io.raw_files(self._path, params)  # type: ignore[union-attr]
+            self._io.check_raw_params(files, params)  # type: ignore[union-attr]
             ok = True
-            text = f"✓ {params.describe()} matches the file size"
+            if len(files) == 1:
+                text = f"✓ {params.describe()} matches the file size"
+            else:
+                text = (f"✓ {params.describe()} matches {len(files)} slice files, {files[0].name} to "
+                        f"{files[-1].name}")
         except (ValueError, TypeError, OSError) as exc:
             text = str(exc)
         self.check_label.setText(text)

@@ -36,13 +36,14 @@ from ._errors import (
     VolumeTooLargeError,
 )
 from ._loader import load_volume
-from ._raw import RawParams, check_raw_params, guess_raw_params
+from ._raw import RawParams, check_raw_params, guess_raw_params, raw_files
 
 __all__ = [
     "load_volume",
     "RawParams",
     "guess_raw_params",
     "check_raw_params",
+    "raw_files",
     "list_dicom_series",
     "DicomSeriesInfo",
     "default_display",

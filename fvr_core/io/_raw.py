@@ -15,7 +15,7 @@ from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, modality_fro
 from ._errors import CorruptFileError, SizeMismatchError, VolumeNotFoundError
 from ._stream import DataSource, read_sources
 
-__all__ = ["RawParams", "guess_raw_params", "check_raw_params"]
+__all__ = ["RawParams", "guess_raw_params", "check_raw_params", "raw_files"]
 
 RAW_DTYPES = ("uint8", "int16", "uint16", "int32", "uint32", "float32", "float64")
 
@@ -287,6 +287,12 @@ def check_raw_params(path_or_paths: str | os.PathLike | Sequence[str | os.PathLi
                 expected=expected,
                 actual=size,
             )
+
+
+def raw_files(path: str | os.PathLike, params: RawParams) -> list[Path]:
+    """The files :func:`load_volume` reads for one raw ``path`` and ``params``: ``[path]``, or the numbered slice
+    files starting at ``path`` (``CThead.1``, ``CThead.2``, ...) when it holds only a part of the shape."""
+    return expand_single(Path(path), params)
 
 
 def expand_single(path: Path, params: RawParams) -> list[Path]:

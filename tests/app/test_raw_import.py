@@ -1,0 +1,75 @@
+"""The raw-import dialog: prefilled from the name, checked against the file size (or the slice files), and
+opening what it describes through the main window."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QTimer
+from PySide6.QtWidgets import QApplication, QDialogButtonBox
+
+from app.dialogs import RawImportDialog
+from tests.fvr_testdata import data_file
+
+pytestmark = pytest.mark.gui
+
+OK = QDialogButtonBox.StandardButton.Ok
+
+
+def test_prefilled_from_the_name_and_checked_against_the_size(qtbot, tmp_path) -> None:
+    data = (np.arange(6 * 5 * 4, dtype="<u2") * 7).reshape(4, 5, 6)  # k, j, i: i fastest in the file
+    path = tmp_path / "scan_6x5x4_uint16.raw"
+    data.tofile(path)
+    dialog = RawImportDialog(str(path))
+    qtbot.addWidget(dialog)
+    assert [s.value() for s in dialog.shape] == [6, 5, 4]
+    assert dialog.dtype.currentText() == "uint16" and dialog.endian.currentText() == "little"
+    assert dialog.buttons.button(OK).isEnabled() and "matches the file size" in dialog.check_label.text()
+    dialog.shape[2].setValue(5)  # one slice more than the file holds
+    assert not dialog.buttons.button(OK).isEnabled()
+    text = dialog.check_label.text()
+    assert "300 bytes expected" in text and "240 bytes" in text  # names what was expected and what is there
+    dialog.shape[2].setValue(4)
+    dialog.offset.setValue(16)
+    assert not dialog.buttons.button(OK).isEnabled()
+
+
+def test_unknown_name_starts_unchecked(qtbot, tmp_path) -> None:
+    path = tmp_path / "volume.bin"
+    path.write_bytes(b"\0" * 1000)
+    dialog = RawImportDialog(str(path))
+    qtbot.addWidget(dialog)
+    assert not dialog.buttons.button(OK).isEnabled()  # 1x1x1 uint8 does not account for 1000 bytes
+    for s, v in zip(dialog.shape, (10, 10, 10)):
+        s.setValue(v)
+    assert dialog.buttons.button(OK).isEnabled()
+
+
+def test_slice_files_open_as_one_volume(window, qtbot) -> None:
+    """Stanford CThead: 113 headerless big-endian slice files. Describing the whole stack on the first file
+    checks every slice file and opens them together."""
+    first = data_file("stanford_CThead/CThead.1")
+    seen: dict = {}
+
+    def fill() -> None:
+        dialog = next(w for w in QApplication.topLevelWidgets() if isinstance(w, RawImportDialog) and w.isVisible())
+        for s, v in zip(dialog.shape, (256, 256, 113)):
+            s.setValue(v)
+        dialog.dtype.setCurrentText("uint16")
+        dialog.spacing[2].setValue(2.0)
+        seen["little"] = (dialog.buttons.button(OK).isEnabled(), dialog.check_label.text())
+        dialog.endian.setCurrentText("big")
+        seen["big"] = (dialog.buttons.button(OK).isEnabled(), dialog.check_label.text())
+        dialog.buttons.button(OK).click()
+
+    QTimer.singleShot(200, fill)
+    with qtbot.waitSignal(window.volume_loaded, timeout=120_000):
+        window.import_raw_dialog(str(first))
+    ok, text = seen["big"]
+    assert ok and "113 slice files" in text and "CThead.113" in text
+    assert seen["little"][0]  # the sizes fit either way; the byte order is the user's call
+    info = window.info
+    assert info.shape == (256, 256, 113)
+    np.testing.assert_allclose(info.spacing, (1.0, 1.0, 2.0))
+    lo, hi = info.value_range
+    assert lo >= 0 and hi <= 3272  # big-endian values; read as little-endian the maximum would be 65291
