@@ -31,7 +31,7 @@ import numpy as np
 import pyfftw
 
 from . import _kernels
-from ._memory import available_memory
+from ._memory import available_memory, fresh_zeros
 from ._es import es_beta, es_transform
 from ._fftsize import next_fast_even_size, next_fast_size
 from .basis import BASES, ValueBasis, ValueGrid, histogram, make_basis
@@ -326,7 +326,7 @@ class FourierRenderer:
             progress(0.5 + 0.5 * min(1.0, (j0 + jchunk) / p1))
 
     def _build_spectra(self) -> np.ndarray:
-        spectra = pyfftw.zeros_aligned((*self.padded_shape, self.basis.n_spectra), dtype=np.complex64)
+        spectra = fresh_zeros((*self.padded_shape, self.basis.n_spectra), np.complex64)
         self._fill(spectra, self.basis.functions, lambda f: self._progress(0.05 + 0.35 * f, "building basis volumes"),
                    self._check_cancel)
         self._fft3(spectra, lambda f: self._progress(0.4 + 0.6 * f, "transforming"), self._check_cancel)
@@ -360,7 +360,7 @@ class FourierRenderer:
         slot = basis.free_slot
         residual = transfer.weight(self.grid.values) - basis.effective_weight(basis.coefficients(transfer))
         lut = (basis.functions[:, slot] + 1j * residual)[:, None]
-        tmp = pyfftw.zeros_aligned((*self.padded_shape, 1), dtype=np.complex64)
+        tmp = fresh_zeros((*self.padded_shape, 1), np.complex64)
         self._fill(tmp, lut, lambda f: report(0.3 * f, "refining: residual volume"), check)
         self._fft3(tmp, lambda f: report(0.3 + 0.6 * f, "refining: transform"), check)
         with self._lock:
