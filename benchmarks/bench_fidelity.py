@@ -2,11 +2,11 @@
 
 For each volume, basis (at equal memory: 9 complex spectra) and threshold, front (anterior) and side (left)
 views are rendered at voxel resolution and compared with the direct sum of the exactly classified volume:
-``drag`` is the basis alone (what the viewer shows while the threshold moves), ``settled`` after
-``FourierRenderer.refine`` (what it shows once the threshold rests), ``estimate`` the engine's own estimate
-of the drag error.
+``drag`` is what the viewer shows while the threshold moves (the basis, with exact edges for the SVD basis
+unless --no-exact-edges), ``settled`` after ``FourierRenderer.refine`` (what it shows once the threshold
+rests), ``estimate`` the engine's own estimate of the drag error.
 
-    python benchmarks/bench_fidelity.py [--volumes ...] [--bases svd fourier]
+    python benchmarks/bench_fidelity.py [--volumes ...] [--bases svd fourier] [--band-budget N]
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from fvr_core import FourierRenderer, TransferFunction, named_view
+from fvr_core.bands import DEFAULT_BAND_BUDGET
 from fvr_core.io import load_volume
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
 
@@ -41,7 +42,8 @@ def thresholds(vol, spec) -> list[float]:
     return [lo + f / 255.0 * (hi - lo) for f in spec]
 
 
-def run(names: list[str], bases: list[str], n_spectra: int) -> list[tuple]:
+def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = True,
+        band_budget: int = DEFAULT_BAND_BUDGET) -> list[tuple]:
     rows = []
     for name in names:
         rel, spec = VOLUMES[name]
@@ -52,7 +54,8 @@ def run(names: list[str], bases: list[str], n_spectra: int) -> list[tuple]:
         vol = load_volume(path)
         for basis in bases:
             t0 = time.perf_counter()
-            r = FourierRenderer(vol, basis=basis, n_spectra=n_spectra)
+            r = FourierRenderer(vol, basis=basis, n_spectra=n_spectra, exact_edges=exact_edges,
+                                band_budget=band_budget)
             prep = time.perf_counter() - t0
             for tau in thresholds(vol, spec):
                 tf = TransferFunction.threshold(tau)
@@ -83,7 +86,7 @@ def run(names: list[str], bases: list[str], n_spectra: int) -> list[tuple]:
 
 
 def summary(rows: list[tuple]) -> None:
-    print("\nmax error over front+side views, 9 complex spectra (drag = basis alone / settled = refined)")
+    print("\nmax error over front+side views, 9 complex spectra (drag = while the threshold moves / settled = refined)")
     keys = sorted({(r[0], r[1]) for r in rows}, key=lambda k: (list(VOLUMES).index(k[0]), k[1]))
     for vol, basis in keys:
         sel = [r for r in rows if r[0] == vol and r[1] == basis]
@@ -107,8 +110,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--volumes", nargs="+", default=list(VOLUMES), choices=list(VOLUMES))
     p.add_argument("--bases", nargs="+", default=["svd", "fourier"], choices=["svd", "fourier"])
     p.add_argument("--spectra", type=int, default=9)
+    p.add_argument("--no-exact-edges", action="store_true", help="the SVD basis alone while dragging")
+    p.add_argument("--band-budget", type=int, default=DEFAULT_BAND_BUDGET, help="voxels corrected per edge")
     args = p.parse_args(argv)
-    summary(run(args.volumes, args.bases, args.spectra))
+    print(f"# exact edges: {'off' if args.no_exact_edges else f'on, at most {args.band_budget} voxels per edge'}")
+    summary(run(args.volumes, args.bases, args.spectra, not args.no_exact_edges, args.band_budget))
     return 0
 
 

@@ -171,3 +171,154 @@ def weighted_sum(images, gamma, out):  # pragma: no cover - compiled
                 z = images[m, r, c]
                 s += gamma[m].real * z.real - gamma[m].imag * z.imag
             out[r, c] = s
+
+
+# ------------------------------------------------------------------------------------------ exact bands
+@nb.njit(cache=True)
+def _bin_of(v, grid_start, grid_inv_step, n_bins):  # pragma: no cover - compiled
+    b = int(math.floor((v - grid_start) * grid_inv_step))
+    if b < 0:
+        return 0
+    if b > n_bins - 1:
+        return n_bins - 1
+    return b
+
+
+@nb.njit(cache=True)
+def count_bins(data, grid_start, grid_inv_step, floor, counts):  # pragma: no cover - compiled
+    """counts[b] += 1 for every voxel above the floor, b its value-grid bin."""
+    ni, nj, nk = data.shape
+    n_bins = counts.shape[0]
+    for i in range(ni):
+        for j in range(nj):
+            for k in range(nk):
+                v = np.float64(data[i, j, k])
+                if v - floor > 0.0:
+                    counts[_bin_of(v, grid_start, grid_inv_step, n_bins)] += 1
+
+
+@nb.njit(cache=True)
+def bucket_voxels(data, grid_start, grid_inv_step, floor, cursor, ijk, values):  # pragma: no cover - compiled
+    """Counting sort of the voxels above the floor by bin: cursor starts at each bin's offset."""
+    ni, nj, nk = data.shape
+    n_bins = cursor.shape[0]
+    for i in range(ni):
+        for j in range(nj):
+            for k in range(nk):
+                v = np.float64(data[i, j, k])
+                if v - floor > 0.0:
+                    b = _bin_of(v, grid_start, grid_inv_step, n_bins)
+                    p = cursor[b]
+                    cursor[b] = p + 1
+                    ijk[p, 0] = i
+                    ijk[p, 1] = j
+                    ijk[p, 2] = k
+                    values[p] = v
+
+
+@nb.njit(inline="always")
+def _ramp(v, edge, soft):  # pragma: no cover - compiled
+    if soft <= 0.0:
+        return 1.0 if v >= edge else 0.0
+    z = (v - (edge - 0.5 * soft)) / soft
+    if z <= 0.0:
+        return 0.0
+    if z >= 1.0:
+        return 1.0
+    return 0.5 - 0.5 * math.cos(math.pi * z)
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True)
+def splat_residual(ijk, values, i0, i1, per_bin, wt_table, grid_start, grid_inv_step, floor, mode, lo, hi,
+                   soft, col_map, row_map, scale, scratch):  # pragma: no cover - compiled
+    """scratch[thread] += scale * x (w(v) - w_t(v)) bilinearly at (row_map, col_map) . (i, j, k, 1), voxels i0..i1.
+
+    w is the exact transfer function (mode 0 above, 1 below, 2 window; TransferFunction.weight), w_t the
+    table interpolated as fill_basis_volumes interpolates the basis functions. ``per_bin`` (one value per
+    bin, integer data), when not empty, holds scale * x (w - w_t) per bin and replaces that evaluation.
+    ``scratch`` is (threads, rows, cols) float64, one image per thread (dynamic chunks, no atomics).
+    """
+    nr, nc = scratch.shape[1], scratch.shape[2]
+    n_grid = wt_table.shape[0]
+    use_table = per_bin.shape[0] > 0
+    cm0, cm1, cm2, cm3 = col_map[0], col_map[1], col_map[2], col_map[3] + 16384.0
+    rm0, rm1, rm2, rm3 = row_map[0], row_map[1], row_map[2], row_map[3] + 16384.0
+    n_chunks = 16
+    total = i1 - i0
+    for chunk in nb.prange(n_chunks):
+        out = scratch[nb.get_thread_id()]
+        for p in range(i0 + total * chunk // n_chunks, i0 + total * (chunk + 1) // n_chunks):
+            v = np.float64(values[p])
+            if use_table:
+                b = int((v - grid_start) * grid_inv_step + 0.5)
+                if b < 0:
+                    b = 0
+                if b > per_bin.shape[0] - 1:
+                    b = per_bin.shape[0] - 1
+                r = per_bin[b]
+            else:
+                x = v - floor
+                if mode == 0:
+                    w = _ramp(v, lo, soft)
+                elif mode == 1:
+                    w = 1.0 - _ramp(v, lo, soft)
+                elif soft > 0.0:
+                    w = _ramp(v, lo, soft) * (1.0 - _ramp(v, hi, soft))
+                else:
+                    w = 1.0 if (v >= lo and v <= hi) else 0.0
+                pos = (v - grid_start) * grid_inv_step
+                if pos < 0.0:
+                    pos = 0.0
+                idx = int(pos)
+                if idx > n_grid - 2:
+                    idx = n_grid - 2
+                f = pos - idx
+                if f > 1.0:
+                    f = 1.0
+                r = scale * x * (w - (wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f))
+            if r == 0.0:
+                continue
+            fi = np.float64(ijk[p, 0])
+            fj = np.float64(ijk[p, 1])
+            fk = np.float64(ijk[p, 2])
+            c = cm0 * fi + cm1 * fj + cm2 * fk + cm3  # + 16384: int() truncates like floor for the image
+            rr = rm0 * fi + rm1 * fj + rm2 * fk + rm3
+            if c < 16383.0 or rr < 16383.0:
+                continue  # more than a pixel off the image's top or left
+            ci = int(c)
+            ri = int(rr)
+            fc = c - ci
+            fr = rr - ri
+            ci -= 16384
+            ri -= 16384
+            if ri >= 0 and ci >= 0 and ri < nr - 1 and ci < nc - 1:  # the usual case: all four inside
+                a = r * (1.0 - fr)
+                bb = r * fr
+                out[ri, ci] += a * (1.0 - fc)
+                out[ri, ci + 1] += a * fc
+                out[ri + 1, ci] += bb * (1.0 - fc)
+                out[ri + 1, ci + 1] += bb * fc
+            else:
+                for dr in range(2):
+                    y = ri + dr
+                    if y < 0 or y >= nr:
+                        continue
+                    wy = fr if dr == 1 else 1.0 - fr
+                    for dc in range(2):
+                        xx = ci + dc
+                        if xx < 0 or xx >= nc:
+                            continue
+                        wx = fc if dc == 1 else 1.0 - fc
+                        out[y, xx] += r * wy * wx
+
+
+@nb.njit(fastmath=True, cache=True)
+def add_scratch(scratch, out):  # pragma: no cover - compiled
+    """out += sum over threads of scratch (float64 images) ."""
+    t_count, nr, nc = scratch.shape
+    for r in range(nr):
+        for c in range(nc):
+            s = 0.0
+            for t in range(t_count):
+                s += scratch[t, r, c]
+            out[r, c] += s

@@ -13,7 +13,9 @@ Bases:
   [1/2, 1) returns to w(floor) by a raised cosine, leaving tau as the only sharp edge.
 * ``svd`` -- data-adaptive: the top right singular vectors of the histogram-weighted threshold matrix
   M[tau, v] = H(v - tau) x(v) sqrt(h(v)) (FOURIER_TF.md section 6), 2M - 1 real functions packed in pairs;
-  coefficients are the histogram-weighted least-squares fit.
+  coefficients are the histogram-weighted least-squares fit. With exact edges (``fvr_core.bands``, the
+  renderer's default) the family and the fits are thresholds smoothed across each edge's band, and the
+  voxels in the bands are corrected exactly in the spatial domain.
 
 Every basis leaves the imaginary part of one spectrum (``free_slot``) unused: the renderer's refinement puts
 the residual x (w - w_t) of the settled transfer function there, which makes that image exact.
@@ -24,10 +26,14 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .transfer import TransferFunction
+
+if TYPE_CHECKING:
+    from .bands import EdgeBands
 
 __all__ = ["ValueGrid", "ValueBasis", "FourierBasis", "SVDBasis", "BASES", "make_basis", "histogram"]
 
@@ -100,6 +106,8 @@ class ValueBasis(ABC):
 
     #: index of the spectrum whose imaginary part no basis function uses: the refinement slot
     free_slot: int = 0
+    #: exact edges the renderer corrects in the spatial domain (None: the basis alone)
+    bands: EdgeBands | None = None
 
     @property
     def n_spectra(self) -> int:
@@ -190,13 +198,18 @@ class SVDBasis(ValueBasis):
         M complex spectra holding 2M - 1 real value functions (the last imaginary part is the free slot).
     n_thresholds : int, optional
         Thresholds sampled across the value range to build the matrix.
+    bands : EdgeBands, optional
+        Exact edges (see :mod:`fvr_core.bands`): the family is built from thresholds smoothed across their
+        bands, and transfer functions are fitted smoothed the same way; the renderer corrects the voxels in
+        the bands exactly. Without, hard thresholds.
     """
 
     name = "svd"
 
     def __init__(self, grid: ValueGrid, floor: float, hist: np.ndarray, n_spectra: int = 9,
-                 n_thresholds: int = 768) -> None:
+                 n_thresholds: int = 768, bands: EdgeBands | None = None) -> None:
         super().__init__(grid, floor)
+        self.bands = bands
         if n_spectra < 1:
             raise ValueError(f"n_spectra must be >= 1, got {n_spectra}")
         hist = np.asarray(hist, dtype=float)
@@ -209,7 +222,8 @@ class SVDBasis(ValueBasis):
         self._sqrt_w = x * np.sqrt(h)  # x sqrt(h): the least-squares metric
         lo = max(self.floor, v[0])
         taus = np.linspace(lo, v[-1], n_thresholds)
-        mat = (v[None, :] >= taus[:, None]) * self._sqrt_w[None, :]
+        steps = bands.smoothed_steps(taus) if bands is not None else (v[None, :] >= taus[:, None])
+        mat = steps * self._sqrt_w[None, :]
         r = 2 * n_spectra - 1
         # the constant weight (no classification) is kept exactly: psi_0 is w = 1 in the metric, and the
         # remaining functions are the top singular vectors of the threshold matrix with psi_0 projected out
@@ -235,23 +249,29 @@ class SVDBasis(ValueBasis):
         return self._functions
 
     def coefficients(self, tf: TransferFunction) -> np.ndarray:
-        a = self._psi.T @ (self._sqrt_w * tf.weight(self.grid.values))  # coefficients of psi / sqrt_w
+        target = self.bands.smoothed_weight(tf) if self.bands is not None else tf.weight(self.grid.values)
+        a = self._psi.T @ (self._sqrt_w * target)  # coefficients of psi / sqrt_w
         a = np.concatenate([a * self._scale, [0.0]])  # of the scaled functions; the free slot gets 0
         return a[0::2] - 1j * a[1::2]
 
     def describe(self) -> str:
-        return f"svd ({2 * self.n_spectra - 1} real functions in {self.n_spectra} complex spectra)"
+        edges = ", exact edges" if self.bands is not None else ""
+        return f"svd ({2 * self.n_spectra - 1} real functions in {self.n_spectra} complex spectra{edges})"
 
 
 BASES = ("svd", "fourier")
 
 
 def make_basis(name: str, data: np.ndarray, floor: float, n_spectra: int = 9,
-               grid: ValueGrid | None = None, hist: np.ndarray | None = None) -> ValueBasis:
-    """Build a basis by name with ``n_spectra`` complex spectra (the Fourier basis gets t = n_spectra - 1)."""
+               grid: ValueGrid | None = None, hist: np.ndarray | None = None,
+               bands: EdgeBands | None = None) -> ValueBasis:
+    """Build a basis by name with ``n_spectra`` complex spectra (the Fourier basis gets t = n_spectra - 1).
+
+    ``bands`` (exact edges) apply to the SVD basis; the Fourier basis stays the paper's series.
+    """
     grid = ValueGrid.for_data(data) if grid is None else grid
     if name == "fourier":
         return FourierBasis(grid, floor, t=n_spectra - 1)
     if name == "svd":
-        return SVDBasis(grid, floor, histogram(data, grid) if hist is None else hist, n_spectra)
+        return SVDBasis(grid, floor, histogram(data, grid) if hist is None else hist, n_spectra, bands=bands)
     raise ValueError(f"unknown basis {name!r}; choose one of {', '.join(BASES)}")

@@ -53,6 +53,8 @@ class ErrorEstimator:
         self._pos = basis.grid.position(self._v)
         self._idx = np.floor(self._pos).astype(np.int64)
         self._frac = self._pos - self._idx
+        grid = basis.grid  # value bins as fvr_core.bands groups voxels
+        self._bin = np.clip(np.floor((self._v - grid.start) / grid.step), 0, grid.n - 1).astype(np.int64)
         self._rot_key: bytes | None = None
         self._bins: np.ndarray | None = None
         self._n_bins = 0
@@ -69,16 +71,21 @@ class ErrorEstimator:
             self._rot_key = key
         return self._bins, self._n_bins  # type: ignore[return-value]
 
-    def estimate(self, rotation: np.ndarray, transfer: TransferFunction, weight_grid: np.ndarray) -> float:
+    def estimate(self, rotation: np.ndarray, transfer: TransferFunction, weight_grid: np.ndarray,
+                 exact_bins: list[tuple[int, int]] = ()) -> float:
         """Relative L2 error ||P(g - g_t)|| / ||P(g)|| of the projection along ``rotation``'s view direction.
 
-        ``weight_grid`` is the weight the image applies (w_t) at the basis grid's nodes. Returns 0.0 when
-        nothing is kept and nothing leaks, and ``inf`` when nothing is kept but some leaks.
+        ``weight_grid`` is the weight the image applies (w_t) at the basis grid's nodes; voxels in the value
+        bins ``exact_bins`` (inclusive runs) are rendered exactly. Returns 0.0 when nothing is kept and
+        nothing leaks, and ``inf`` when nothing is kept but some leaks.
         """
         bins, n = self._splat_bins(rotation)
         wt_grid = np.asarray(weight_grid, dtype=float)
         wt = wt_grid[self._idx] * (1.0 - self._frac) + wt_grid[np.minimum(self._idx + 1, wt_grid.size - 1)] * self._frac
         w = transfer.weight(self._v)
+        for a, b in exact_bins:
+            exact = (self._bin >= a) & (self._bin <= b)
+            wt[exact] = w[exact]
         exact = np.bincount(bins, weights=self._x * w, minlength=n)
         diff = np.bincount(bins, weights=self._x * (w - wt), minlength=n)
         num = float(np.sqrt(np.dot(diff, diff)))

@@ -32,6 +32,7 @@ import pyfftw
 
 from . import _kernels
 from ._memory import available_memory, fresh_zeros
+from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
 from ._es import es_beta, es_transform
 from ._fftsize import next_fast_even_size, next_fast_size
 from .basis import BASES, ValueBasis, ValueGrid, histogram, make_basis
@@ -60,6 +61,9 @@ QUALITIES = {"preview": 0.5, "final": 1.0}
 DEFAULT_SIGMA = 1.3
 DEFAULT_WIDTH = 6
 DEFAULT_IMAGE_SIZE = 256
+
+#: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
+BAND_MIN_GAIN = 0.02
 
 _request_ids = itertools.count(1)
 _kernel_lock = threading.Lock()  # numba's workqueue threading layer must not be entered concurrently
@@ -198,6 +202,13 @@ class FourierRenderer:
         Refuse (NotEnoughMemoryError) if the spectra need more; default: 85 % of available memory.
     threads : int, optional
         FFT threads; default all cores.
+    exact_edges : bool, optional
+        With the SVD basis (default True): render the voxels near each transfer-function edge exactly, in
+        the spatial domain, and fit the basis to the transfer function smoothed across those bands
+        (:mod:`fvr_core.bands`). Costs 10 bytes per voxel and about a millisecond per 10^5 band voxels
+        per frame; the Fourier basis never uses it.
+    band_budget : int, optional
+        Most voxels corrected per edge.
 
     Notes
     -----
@@ -210,7 +221,8 @@ class FourierRenderer:
                  image_size: int = DEFAULT_IMAGE_SIZE,
                  progress: Callable[[float, str], None] | None = None,
                  cancel: Callable[[], bool] | None = None, max_bytes: int | None = None,
-                 threads: int | None = None) -> None:
+                 threads: int | None = None, exact_edges: bool = True,
+                 band_budget: int = DEFAULT_BAND_BUDGET) -> None:
         if not isinstance(volume, Volume):
             raise TypeError(f"`volume` must be a fvr_core.Volume, got {type(volume).__name__}")
         if not (1 <= int(n_spectra) <= 64):
@@ -242,7 +254,9 @@ class FourierRenderer:
             raise ValueError(f"the floor {self.floor:g} is at or above the largest value {vmax:g}; lower it")
         self.padded_shape = padded_shape(volume.shape, self.sigma)
         m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
-        need = memory_estimate(volume.shape, m, self.sigma)
+        use_bands = bool(exact_edges) and basis == "svd"
+        need = memory_estimate(volume.shape, m, self.sigma) + (
+            VoxelBuckets.bytes_needed(data.size) if use_bands else 0)
         limit = default_memory_limit() if max_bytes is None else int(max_bytes)
         if need > limit:
             fewer = max(1, int(m * limit / need))
@@ -255,12 +269,21 @@ class FourierRenderer:
         self._progress(0.0, "analysing values")
         self.grid = ValueGrid.for_data(data, vmin, vmax)
         self.hist = histogram(data, self.grid)
+        self._buckets: VoxelBuckets | None = None
+        self._integer_grid = data.dtype.kind in "iub" and self.grid.step == 1.0 and float(self.grid.start).is_integer()
+        bands = None
+        if use_bands:
+            self._progress(0.01, "grouping voxels by value")
+            self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
+            bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
         if isinstance(basis, str):
             if basis not in BASES:
                 raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")
-            self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist)
+            self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist, bands=bands)
         else:
             self.basis = basis
+            if basis.bands is not None:
+                self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
         self._lock = threading.Lock()
         self._view_key: tuple | None = None
         self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view
@@ -371,8 +394,8 @@ class FourierRenderer:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the spectra."""
-        return int(self.spectra.nbytes)
+        """Bytes held by the spectra (and the voxels grouped for exact edges)."""
+        return int(self.spectra.nbytes) + (self._buckets.nbytes if self._buckets is not None else 0)
 
     # --------------------------------------------------------------------------------------- rendering
     def geometry(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
@@ -487,9 +510,50 @@ class FourierRenderer:
             out = np.empty(geo.shape, dtype=np.float32)
             with _kernel_lock:
                 _kernels.weighted_sum(images, gamma.astype(np.complex128), out)
-        t2 = time.perf_counter()
-        timings = dict(timings, weight_ms=1e3 * (t2 - t1), total_ms=1e3 * (t2 - t0))
+            t2 = time.perf_counter()
+            band_voxels = self._correct_edges(out, geo, transfer, gamma)
+        t3 = time.perf_counter()
+        timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels,
+                       total_ms=1e3 * (t3 - t0))
         return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced)
+
+    def exact_bins(self, transfer: TransferFunction) -> list[tuple[int, int]]:
+        """Inclusive runs of value-grid bins whose voxels the image of ``transfer`` gets exactly in the
+        spatial domain (none once ``transfer`` is refined, or without exact edges)."""
+        bands = self.basis.bands
+        if self._buckets is None or bands is None or (self._refined is not None and transfer == self._refined):
+            return []
+        runs = bands.corrected_bins(transfer)
+        if not runs:
+            return []
+        # worth it? the residual the bands hold, against the classified mass (both per bin, from the counts):
+        # below BAND_MIN_GAIN the correction changes the image by about 1 % or less (bonsai: 0.5-1.4 %, the
+        # error without 0.6-1.2 %; CTs at bone thresholds: 25-99 %, the error 10-26 % without, 1.5-2.3 % with)
+        v = self.grid.values
+        x = np.maximum(v - self.floor, 0.0) * self._buckets.counts
+        w = transfer.weight(v)
+        mass = float(np.dot(x, w))
+        wt = self.basis.effective_weight(self.basis.coefficients(transfer))
+        mask = bands.corrected_mask(transfer)
+        held = float(np.dot(x[mask], np.abs(w[mask] - wt[mask])))
+        return runs if held > BAND_MIN_GAIN * mass else []
+
+    def _correct_edges(self, out: np.ndarray, geo: ImageGeometry, transfer: TransferFunction,
+                       gamma: np.ndarray) -> int:
+        """Add the exact residual of the band voxels to ``out``; returns how many voxels were splatted."""
+        runs = self.exact_bins(transfer)
+        if not runs:
+            return 0
+        wt_table = np.real(self.basis.functions @ gamma)  # the weight the basis image applies, per grid node
+        a = self.volume.index_to_world
+        origin = self.volume.world_from_index(np.zeros(3))
+        p00 = geo.pixel00
+        col_map = np.append(a.T @ geo.right, (origin - p00) @ geo.right) / geo.pixel_size
+        row_map = np.append(a.T @ geo.down, (origin - p00) @ geo.down) / geo.pixel_size
+        scale = self.volume.voxel_volume / geo.pixel_size**2
+        with _kernel_lock:
+            return self._buckets.splat(runs, transfer, wt_table, self.grid.start, self.grid.step,  # type: ignore[union-attr]
+                                       self.floor, col_map, row_map, scale, out, exact_bins=self._integer_grid)
 
     def render_request(self, request: RenderRequest) -> Frame:
         """Render a :class:`RenderRequest` (the worker's entry point)."""
@@ -500,15 +564,21 @@ class FourierRenderer:
     def effective_weight(self, transfer: TransferFunction) -> tuple[np.ndarray, np.ndarray]:
         """(values, w_t(values)): the weight the image applies for ``transfer``, for plotting.
 
-        The basis's truncated weight, or the exact weight once ``transfer`` is refined.
+        The basis's truncated weight, exact in the bands of exact edges; everywhere exact once ``transfer`` is
+        refined.
         """
+        v = self.grid.values
         if self._refined is not None and transfer == self._refined:
-            return self.grid.values, transfer.weight(self.grid.values)
-        return self.grid.values, self.basis.effective_weight(self.basis.coefficients(transfer))
+            return v, transfer.weight(v)
+        wt = self.basis.effective_weight(self.basis.coefficients(transfer))
+        for a, b in self.exact_bins(transfer):
+            wt[a: b + 1] = transfer.weight(v[a: b + 1])
+        return v, wt
 
     def error_estimate(self, rotation: np.ndarray, transfer: TransferFunction) -> dict:
         """Estimated relative L2 error of the image for this view and transfer function, and the paper's bound."""
-        est = self.estimator.estimate(check_rotation(rotation), transfer, self.effective_weight(transfer)[1])
+        est = self.estimator.estimate(check_rotation(rotation), transfer, self.effective_weight(transfer)[1],
+                                      self.exact_bins(transfer))
         return {"image_relative_error": est, "paper_bound": paper_bound(self.basis.n_spectra - 1),
                 "refined": bool(self._refined is not None and transfer == self._refined)}
 

@@ -12,10 +12,19 @@ from fvr_core import _kernels
 from fvr_core.renderer import NotEnoughMemoryError, PreprocessCancelled
 
 
+def _applied_weight(r: FourierRenderer, frame, data: np.ndarray) -> np.ndarray:
+    """Per voxel, the weight the frame applies: the basis's w_t, and the exact w for voxels in exact bands."""
+    wt = r.grid.interpolate(r.basis.effective_weight(frame.coefficients), data)
+    bins = np.clip(np.floor((data - r.grid.start) / r.grid.step), 0, r.grid.n - 1)
+    for a, b in r.exact_bins(frame.transfer):
+        exact = (bins >= a) & (bins <= b)
+        wt[exact] = frame.transfer.weight(data[exact])
+    return wt
+
+
 def _direct_anterior(r: FourierRenderer, frame, data: np.ndarray, spacing_j: float) -> np.ndarray:
-    """The anterior view (rays along +j) of x * w_t placed on the frame's pixel grid."""
-    wt = r.basis.effective_weight(frame.coefficients)
-    g = np.maximum(data.astype(float) - r.floor, 0.0) * r.grid.interpolate(wt, data)
+    """The anterior view (rays along +j) of x * (the weight the frame applies) on the frame's pixel grid."""
+    g = np.maximum(data.astype(float) - r.floor, 0.0) * _applied_weight(r, frame, data)
     proj = g.sum(axis=1) * spacing_j  # (i, k)
     rows, cols = frame.image.shape
     ni, nk = proj.shape
@@ -31,12 +40,14 @@ def _direct_anterior(r: FourierRenderer, frame, data: np.ndarray, spacing_j: flo
 
 @pytest.mark.parametrize("shape", [(24, 20, 16), (23, 19, 17)])
 @pytest.mark.parametrize("dtype", [np.float32, np.int16, np.uint8])
-@pytest.mark.parametrize("basis", ["svd", "fourier"])
-def test_axis_view_equals_direct_sum(shape, dtype, basis):
+@pytest.mark.parametrize("basis,band_budget", [("svd", 1500), ("svd", 0), ("fourier", 0)])
+def test_axis_view_equals_direct_sum(shape, dtype, basis, band_budget):
+    """Exact edges with a budget below the voxel count (some bands corrected, some edges too crowded), with no
+    band at all, and the Fourier basis (never banded)."""
     rng = np.random.default_rng(1)
     data = (rng.random(shape) * 200).astype(dtype)
     vol = Volume(data, spacing=(1.0, 2.0, 1.0))
-    r = FourierRenderer(vol, basis=basis, n_spectra=4)
+    r = FourierRenderer(vol, basis=basis, n_spectra=4, band_budget=band_budget)
     size = 40 if shape[0] % 2 == 0 else 41  # keeps pixel and voxel centres aligned
     for tf in (TransferFunction("above", 50.0), TransferFunction("below", 120.0, soft=10.0),
                TransferFunction("window", 40.0, 150.0)):
@@ -44,6 +55,9 @@ def test_axis_view_equals_direct_sum(shape, dtype, basis):
         ref = _direct_anterior(r, frame, data, 2.0)
         err = np.linalg.norm(frame.image - ref) / np.linalg.norm(ref)
         assert err < 1e-3, (tf, err)
+        assert (frame.timings["band_voxels"] > 0) == bool(r.exact_bins(tf))
+        if basis == "svd" and band_budget > 0 and tf.mode == "above":
+            assert 0 < frame.timings["band_voxels"] <= band_budget
 
 
 def test_real_volume_axis_view(request):
@@ -198,8 +212,8 @@ def test_refine_makes_the_settled_transfer_function_exact():
     rng = np.random.default_rng(7)
     data = (rng.random((24, 20, 16)) * 300).astype(np.int16)
     vol = Volume(data, spacing=(1.0, 2.0, 1.0))
-    for basis in ("svd", "fourier"):
-        r = FourierRenderer(vol, basis=basis, n_spectra=3)
+    for basis, edges in (("svd", False), ("svd", True), ("fourier", False)):
+        r = FourierRenderer(vol, basis=basis, n_spectra=3, exact_edges=edges, band_budget=500)
         tf = TransferFunction.threshold(150.0)
         rot = named_view("anterior")
         exact = np.maximum(data - r.floor, 0) * tf.weight(data)

@@ -1,0 +1,254 @@
+"""Exact edges: the voxels whose values lie near a transfer function's edge are rendered in the spatial domain.
+
+A rank-limited value basis cannot follow a hard step: with 17 functions over a CT's 4000 HU it smears the
+step over a few hundred HU and rings across the whole range, and along long rays through soft tissue the
+small leaks add up (13.8 % image error at 700 HU on example_ct). Here the work is split:
+
+* the basis represents the transfer function smoothed across each edge by a Gaussian of width ``s``
+  (a smooth family: 17 functions follow it closely everywhere), and
+* the voxels in the band of values ``edge +- K s`` around each edge (few, because ``s`` is chosen per edge so
+  that the band holds at most ``budget`` voxels) are corrected exactly: their residual
+  ``x (w - w_t)`` is splatted onto the image along the view (``VoxelBuckets.splat``).
+
+The bands depend only on the edge positions and the value histogram, so the basis can be built for them
+once. Voxels are grouped by value-grid bin (``ValueGrid``: bin ``n`` holds values in
+``[start + n step, start + (n + 1) step)``), so a band is a contiguous run of bins and of grouped voxels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.special import erf
+
+from . import _kernels
+from .transfer import TransferFunction
+
+__all__ = ["EdgeBands", "VoxelBuckets", "DEFAULT_BAND_BUDGET"]
+
+#: voxels corrected exactly per edge (about a millisecond of splatting per 10^5 voxels on one core)
+DEFAULT_BAND_BUDGET = 250_000
+#: a band spans K widths of the smoothing Gaussian either side of the edge (its tail there is 0.13 %)
+K = 3.0
+#: the widest smoothing, as a fraction of the value range (about 200 HU on a CT of 4400 HU)
+S_MAX_FRACTION = 0.05
+
+
+@dataclass(frozen=True)
+class Edge:
+    """One edge of a transfer function: a ramp from 0 to 1 (``sign`` +1) or 1 to 0 (-1) centred on ``centre``.
+
+    ``width`` is the ramp's width (``soft``; 0 for a step), ``s`` the Gaussian smoothing the basis sees and
+    ``bins`` the inclusive run of value bins corrected exactly (None when the band would exceed the budget).
+    """
+
+    centre: float
+    width: float
+    sign: float
+    inclusive_high: bool  # a hard window edge at hi keeps v == hi
+    s: float
+    bins: tuple[int, int] | None
+
+
+class EdgeBands:
+    """Where each edge is smoothed for the basis and corrected exactly, chosen from the value histogram.
+
+    Parameters
+    ----------
+    values : (n,) ndarray
+        Value-grid nodes (``ValueGrid.values``, uniform).
+    counts : (n,) ndarray
+        Voxels per bin that carry weight (values above the floor), as grouped by :class:`VoxelBuckets`.
+    budget : int
+        Most voxels in one edge's band.
+    s_max : float
+        Widest smoothing in data units.
+    """
+
+    def __init__(self, values: np.ndarray, counts: np.ndarray, budget: int = DEFAULT_BAND_BUDGET,
+                 s_max: float | None = None) -> None:
+        self.values = np.asarray(values, dtype=float)
+        self.start = float(self.values[0])
+        self.step = float(self.values[1] - self.values[0]) if self.values.size > 1 else 1.0
+        self.n = self.values.size
+        self.budget = int(budget)
+        span = float(self.values[-1] - self.values[0])
+        self.s_max = S_MAX_FRACTION * span if s_max is None else float(s_max)
+        self._cum = np.concatenate([[0], np.cumsum(np.asarray(counts, dtype=np.int64))])
+
+    # -------------------------------------------------------------------------------------- the rule
+    def _bin(self, v: float) -> int:
+        return int(min(max(math.floor((v - self.start) / self.step), 0), self.n - 1))
+
+    def band_bins(self, lo: float, hi: float) -> tuple[int, int]:
+        """Inclusive run of bins covering values ``lo..hi``."""
+        return self._bin(lo), self._bin(hi)
+
+    def count(self, bins: tuple[int, int]) -> int:
+        return int(self._cum[bins[1] + 1] - self._cum[bins[0]])
+
+    def smoothing(self, centre: float, width: float = 0.0) -> tuple[float, tuple[int, int] | None]:
+        """(s, bins) for an edge: the widest s <= s_max whose band holds at most ``budget`` voxels."""
+        half = 0.5 * width
+
+        def bins(s: float) -> tuple[int, int]:
+            return self.band_bins(centre - half - K * s, centre + half + K * s)
+
+        if self.count(bins(0.0)) > self.budget:
+            return 0.0, None
+        if self.count(bins(self.s_max)) <= self.budget:
+            return self.s_max, bins(self.s_max)
+        lo, hi = 0.0, self.s_max
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if self.count(bins(mid)) <= self.budget:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo < 0.25 * self.step:
+                break
+        return lo, bins(lo)
+
+    def edges(self, tf: TransferFunction) -> tuple[float, list[Edge]]:
+        """(constant, edges) with ``w(v) = constant + sum sign * ramp(v)``."""
+
+        def edge(centre: float, sign: float, inclusive_high: bool = False) -> Edge:
+            s, bins = self.smoothing(centre, tf.soft)
+            return Edge(centre, tf.soft, sign, inclusive_high, s, bins)
+
+        if tf.mode == "above":
+            return 0.0, [edge(tf.lo, 1.0)]
+        if tf.mode == "below":
+            return 1.0, [edge(tf.lo, -1.0)]
+        assert tf.hi is not None
+        return 0.0, [edge(tf.lo, 1.0), edge(tf.hi, -1.0, inclusive_high=tf.soft <= 0)]
+
+    def corrected_bins(self, tf: TransferFunction) -> list[tuple[int, int]]:
+        """The merged inclusive bin runs whose voxels the image gets exactly for ``tf``."""
+        runs = sorted(e.bins for e in self.edges(tf)[1] if e.bins is not None)
+        merged: list[tuple[int, int]] = []
+        for a, b in runs:
+            if merged and a <= merged[-1][1] + 1:
+                merged[-1] = (merged[-1][0], max(b, merged[-1][1]))
+            else:
+                merged.append((a, b))
+        return merged
+
+    def corrected_mask(self, tf: TransferFunction) -> np.ndarray:
+        """(n,) bool: the bins (grid nodes) corrected exactly for ``tf``."""
+        mask = np.zeros(self.n, dtype=bool)
+        for a, b in self.corrected_bins(tf):
+            mask[a: b + 1] = True
+        return mask
+
+    # ------------------------------------------------------------------------------ what the basis fits
+    def smoothed_weight(self, tf: TransferFunction, v: np.ndarray | None = None) -> np.ndarray:
+        """w with each edge smoothed by its Gaussian (equal to w outside the bands, to 0.13 %)."""
+        v = self.values if v is None else np.asarray(v, dtype=float)
+        const, edges = self.edges(tf)
+        out = np.full(v.shape, const, dtype=float)
+        for e in edges:
+            out += e.sign * smoothed_ramp(v, e.centre, e.width, e.s, high=e.inclusive_high)
+        return out
+
+    def smoothed_steps(self, taus: np.ndarray) -> np.ndarray:
+        """(len(taus), n) smoothed hard steps at ``taus``: the family the SVD basis is built from."""
+        return np.stack([smoothed_ramp(self.values, t, 0.0, self.smoothing(t)[0]) for t in taus])
+
+
+def smoothed_ramp(v: np.ndarray, centre: float, width: float, s: float, high: bool = False) -> np.ndarray:
+    """A 0-to-1 ramp at ``centre`` (a step, or a raised cosine of ``width``) convolved with a Gaussian of ``s``.
+
+    ``high`` marks a hard step that includes ``v == centre`` on the low side (a window's upper edge).
+    """
+    v = np.asarray(v, dtype=float)
+    if width <= 0:
+        if s <= 0:
+            return (v > centre).astype(float) if high else (v >= centre).astype(float)
+        return 0.5 * (1.0 + erf((v - centre) / (s * math.sqrt(2.0))))
+    z = np.clip((v - (centre - width / 2.0)) / width, 0.0, 1.0)
+    ramp = 0.5 - 0.5 * np.cos(np.pi * z)
+    if s <= 0 or v.size < 2:
+        return ramp
+    # numerical convolution on the (uniform) grid, the ends held at 0 and 1
+    step = float(v[1] - v[0])
+    half = int(math.ceil(4.0 * s / step))
+    if half < 1:
+        return ramp
+    t = np.arange(-half, half + 1) * step
+    kernel = np.exp(-0.5 * (t / s) ** 2)
+    kernel /= kernel.sum()
+    padded = np.concatenate([np.full(half, ramp[0]), ramp, np.full(half, ramp[-1])])
+    return np.convolve(padded, kernel, mode="valid")
+
+
+class VoxelBuckets:
+    """The voxels above the floor grouped by value bin, with their indices, for splatting bands of values.
+
+    Memory: 10 bytes per voxel (three uint16 indices and a float32 value).
+    """
+
+    def __init__(self, data: np.ndarray, grid_start: float, grid_step: float, n_bins: int, floor: float) -> None:
+        if max(data.shape) > 65535:
+            raise ValueError(f"volume dimensions above 65535 are not supported (got {data.shape})")
+        counts = np.zeros(n_bins, dtype=np.int64)
+        _kernels.count_bins(data, grid_start, 1.0 / grid_step, floor, counts)
+        self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        total = int(self.offsets[-1])
+        self.ijk = np.empty((total, 3), dtype=np.uint16)
+        self.values = np.empty(total, dtype=np.float32)
+        _kernels.bucket_voxels(data, grid_start, 1.0 / grid_step, floor, self.offsets[:-1].copy(), self.ijk,
+                               self.values)
+        self.counts = counts
+        self._scratch: np.ndarray | None = None  # per-thread float64 images of the splat
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.ijk.nbytes + self.values.nbytes + self.offsets.nbytes)
+
+    @staticmethod
+    def bytes_needed(n_voxels: int) -> int:
+        return 10 * int(n_voxels)
+
+    def count(self, runs: list[tuple[int, int]]) -> int:
+        return int(sum(self.offsets[b + 1] - self.offsets[a] for a, b in runs))
+
+    def splat(self, runs: list[tuple[int, int]], tf: TransferFunction, wt_table: np.ndarray,
+              grid_start: float, grid_step: float, floor: float, col_of_ijk: np.ndarray, row_of_ijk: np.ndarray,
+              scale: float, out: np.ndarray, exact_bins: bool = False) -> int:
+        """Add ``scale * x (w - w_t)`` of the voxels in ``runs`` to ``out`` (rows, cols) at their projections.
+
+        ``col_of_ijk`` / ``row_of_ijk`` are (4,) affine maps from (i, j, k, 1) to fractional pixel positions;
+        splats are bilinear. ``exact_bins``: every bin holds one value (integer data on an integer grid), so
+        the residual is evaluated once per bin. Returns the number of voxels splatted.
+        """
+        mode = {"above": 0, "below": 1, "window": 2}[tf.mode]
+        hi = float(tf.hi) if tf.hi is not None else 0.0
+        if exact_bins:
+            v = grid_start + grid_step * np.arange(wt_table.size)
+            per_bin = scale * np.maximum(v - floor, 0.0) * (tf.weight(v) - wt_table)
+        else:
+            per_bin = np.zeros(0)
+        threads = numba.get_num_threads()
+        if self._scratch is None or self._scratch.shape != (threads, *out.shape):
+            self._scratch = np.zeros((threads, *out.shape))
+        else:
+            self._scratch[...] = 0.0
+        n = 0
+        old = numba.set_parallel_chunksize(1)
+        try:
+            for a, b in runs:
+                i0, i1 = int(self.offsets[a]), int(self.offsets[b + 1])
+                if i1 > i0:
+                    _kernels.splat_residual(self.ijk, self.values, i0, i1, per_bin, wt_table, grid_start,
+                                            1.0 / grid_step, floor, mode, float(tf.lo), hi, float(tf.soft),
+                                            col_of_ijk, row_of_ijk, float(scale), self._scratch)
+                    n += i1 - i0
+        finally:
+            numba.set_parallel_chunksize(old)
+        if n:
+            _kernels.add_scratch(self._scratch, out)
+        return n

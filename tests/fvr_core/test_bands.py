@@ -1,0 +1,134 @@
+"""Exact edges: the band rule, the spatial splat against a numpy brute force, and the fidelity they buy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fvr_core import FourierRenderer, TransferFunction, Volume, named_view, view_from_angles
+from fvr_core.bands import K, EdgeBands, VoxelBuckets, smoothed_ramp
+from fvr_core.basis import ValueGrid
+from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
+
+
+def _bands(counts: np.ndarray, budget: int) -> EdgeBands:
+    return EdgeBands(np.arange(counts.size, dtype=float), counts, budget, s_max=30.0)
+
+
+def test_band_holds_at_most_the_budget_and_widens_where_values_are_rare() -> None:
+    counts = np.full(1000, 10)
+    counts[400:450] = 5000  # a dense peak (soft tissue)
+    bands = _bands(counts, budget=12_000)
+    s_rare, bins_rare = bands.smoothing(800.0)
+    s_dense, bins_dense = bands.smoothing(425.5)
+    assert s_rare == pytest.approx(30.0)  # 181 bins x 10 voxels fit: the widest smoothing
+    assert bins_rare == (710, 890)
+    assert bands.count(bins_rare) <= 12_000
+    # inside the peak only the edge's own bin of 5000 fits (three would be 15000)
+    assert s_dense < 0.2 and bins_dense == (425, 425), (s_dense, bins_dense)
+    assert bands.count(bins_dense) <= 12_000
+    assert _bands(counts, budget=1000).smoothing(425.0) == (0.0, None)  # one bin alone exceeds the budget
+
+
+def test_smoothed_weight_equals_the_transfer_function_outside_the_bands() -> None:
+    counts = np.full(1000, 10)
+    bands = _bands(counts, budget=100_000)
+    v = bands.values
+    for tf in (TransferFunction.threshold(300.0), TransferFunction("below", 300.0, soft=40.0),
+               TransferFunction("window", 200.0, 600.0)):
+        ws = bands.smoothed_weight(tf)
+        inside = bands.corrected_mask(tf)
+        assert inside.any()
+        np.testing.assert_allclose(ws[~inside], tf.weight(v)[~inside], atol=2e-3)
+    assert bands.corrected_bins(TransferFunction("window", 200.0, 600.0)) == [(110, 290), (510, 690)]
+    # a window narrower than its bands: one merged run
+    assert bands.corrected_bins(TransferFunction("window", 300.0, 320.0)) == [(210, 410)]
+
+
+def test_smoothed_ramp_is_the_gaussian_convolution() -> None:
+    v = np.linspace(-100, 100, 2001)
+    s = 7.0
+    hard = smoothed_ramp(v, 0.0, 0.0, s)
+    soft_tiny = smoothed_ramp(v, 0.0, 1e-6, s)  # the numerical path with a ramp of no width
+    np.testing.assert_allclose(soft_tiny, hard, atol=2e-3)
+    assert hard[np.searchsorted(v, K * s)] > 0.998 and hard[np.searchsorted(v, -K * s)] < 0.002
+
+
+def test_buckets_group_voxels_by_bin_and_skip_the_floor() -> None:
+    rng = np.random.default_rng(0)
+    data = rng.integers(-5, 20, size=(7, 6, 5)).astype(np.int16)
+    grid = ValueGrid.for_data(data)
+    b = VoxelBuckets(data, grid.start, grid.step, grid.n, floor=0.0)
+    kept = data > 0
+    assert b.values.size == kept.sum() and b.counts.sum() == kept.sum()
+    for n in range(grid.n):
+        sl = slice(b.offsets[n], b.offsets[n + 1])
+        assert np.all(b.values[sl] == grid.start + n)  # an integer grid: one value per bin
+        i, j, k = b.ijk[sl].T.astype(int)
+        np.testing.assert_array_equal(data[i, j, k], b.values[sl])
+
+
+def _numpy_splat(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarray) -> np.ndarray:
+    """Brute force: every voxel in the exact bins, its residual x (w - w_t), bilinear at its world position."""
+    vol = r.volume
+    data = vol.data.astype(float)
+    bins = np.clip(np.floor((data - r.grid.start) / r.grid.step), 0, r.grid.n - 1)
+    keep = np.zeros(data.shape, bool)
+    for a, b in r.exact_bins(tf):
+        keep |= (bins >= a) & (bins <= b)
+    keep &= data > r.floor
+    ijk = np.argwhere(keep)
+    v = data[keep]
+    wt = r.grid.interpolate(np.real(r.basis.functions @ coeffs), v)
+    res = (v - r.floor) * (tf.weight(v) - wt) * vol.voxel_volume / geo.pixel_size**2
+    rel = vol.world_from_index(ijk) - geo.pixel00
+    col = rel @ geo.right / geo.pixel_size
+    row = rel @ geo.down / geo.pixel_size
+    out = np.zeros(geo.shape)
+    c0, r0 = np.floor(col).astype(int), np.floor(row).astype(int)
+    fc, fr = col - c0, row - r0
+    for dr, dc, wgt in ((0, 0, (1 - fr) * (1 - fc)), (0, 1, (1 - fr) * fc), (1, 0, fr * (1 - fc)), (1, 1, fr * fc)):
+        rr, cc = r0 + dr, c0 + dc
+        ok = (rr >= 0) & (rr < geo.shape[0]) & (cc >= 0) & (cc < geo.shape[1])
+        np.add.at(out, (rr[ok], cc[ok]), (res * wgt)[ok])
+    return out
+
+
+def test_splat_matches_a_numpy_brute_force_at_oblique_views() -> None:
+    rng = np.random.default_rng(4)
+    data = (rng.random((22, 18, 15)) * 400 - 50).astype(np.float32)
+    direction = view_from_angles(20.0, 35.0)  # an oblique, anisotropic grid
+    vol = Volume(data, spacing=(0.8, 1.1, 2.0), origin=(5.0, -3.0, 7.0), direction=direction)
+    r = FourierRenderer(vol, n_spectra=3, band_budget=900, image_size=48)
+    for tf in (TransferFunction.threshold(150.0), TransferFunction("window", 60.0, 250.0, soft=15.0)):
+        assert r.exact_bins(tf)
+        for rot in (view_from_angles(33.0, -12.0), named_view("left")):
+            geo = r.geometry(rot)
+            coeffs = r.coefficients(tf)
+            out = np.zeros(geo.shape, np.float32)
+            n = r._correct_edges(out, geo, tf, coeffs)
+            assert n > 0
+            ref = _numpy_splat(r, geo, tf, coeffs)
+            np.testing.assert_allclose(out, ref, rtol=0, atol=1e-5 * np.abs(ref).max())
+            assert np.abs(ref).max() > 0
+
+
+def test_exact_edges_bring_a_bone_threshold_within_five_percent() -> None:
+    """example_ct (3 mm CT) at 700 HU, front view: the basis alone errs by more than 10 %, exact edges stay
+    within the issue's 5 %."""
+    from fvr_core.io import load_volume
+    from fvr_testdata import data_file
+
+    vol = load_volume(data_file("totalsegmentator/example_ct.nii.gz"))
+    tf = TransferFunction.threshold(700.0)
+    rot = named_view("anterior")
+    errors = {}
+    for edges in (False, True):
+        r = FourierRenderer(vol, exact_edges=edges)
+        geo = aligned_geometry(vol, rot)
+        frame = r.render(rot, tf, pixel_size=geo.pixel_size, image_size=geo.shape[0], centre=geo.centre)
+        ref = exact_projection(vol, frame.geometry, classified(vol, tf, r.floor))
+        errors[edges] = relative_error(frame.image, ref)
+        estimate = r.error_estimate(rot, tf)["image_relative_error"]
+        assert errors[edges] / 3 <= estimate <= 3 * errors[edges]
+    assert errors[False] > 0.10 and errors[True] < 0.05, errors
