@@ -314,7 +314,7 @@ class ControlsPanel(QWidget):
             return
         m = int(self.terms.value()) + 1
         basis = str(self.basis.currentData())
-        need = memory_estimate(info.shape, m)
+        need = memory_estimate(info.shape, m, exact_edges=basis == "svd")
         self.memory_label.setText(f"needs {need / 2**30:.2f} GiB")
         self.rebuild.setEnabled(m != info.n_spectra or basis != info.basis)
 

@@ -436,7 +436,7 @@ class PrepareWorker(QObject):
         """If the new spectra do not fit next to the current ones, ask the render worker to drop them."""
         if not self.has_renderer:
             return
-        need = memory_estimate(volume.shape, job.n_spectra)
+        need = memory_estimate(volume.shape, job.n_spectra, exact_edges=job.basis == "svd")
         if need <= default_memory_limit():
             return
         done = threading.Event()

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy.signal import fftconvolve
 from scipy.special import erf
 
 from . import _kernels
@@ -182,7 +183,7 @@ def smoothed_ramp(v: np.ndarray, centre: float, width: float, s: float, high: bo
     kernel = np.exp(-0.5 * (t / s) ** 2)
     kernel /= kernel.sum()
     padded = np.concatenate([np.full(half, ramp[0]), ramp, np.full(half, ramp[-1])])
-    return np.convolve(padded, kernel, mode="valid")
+    return fftconvolve(padded, kernel, mode="valid")  # 0.2 ms where np.convolve takes 5 (s = 200 HU)
 
 
 class VoxelBuckets:

@@ -243,16 +243,24 @@ class SVDBasis(ValueBasis):
         self._functions = paired[:, 0::2] + 1j * paired[:, 1::2]
         self.free_slot = n_spectra - 1
         self.singular_values = sv[:r]
+        self._recent: dict[TransferFunction, np.ndarray] = {}
 
     @property
     def functions(self) -> np.ndarray:
         return self._functions
 
     def coefficients(self, tf: TransferFunction) -> np.ndarray:
+        cached = self._recent.get(tf)
+        if cached is not None:
+            return cached.copy()
         target = self.bands.smoothed_weight(tf) if self.bands is not None else tf.weight(self.grid.values)
         a = self._psi.T @ (self._sqrt_w * target)  # coefficients of psi / sqrt_w
         a = np.concatenate([a * self._scale, [0.0]])  # of the scaled functions; the free slot gets 0
-        return a[0::2] - 1j * a[1::2]
+        gamma = a[0::2] - 1j * a[1::2]
+        # a frame asks several times (image, plotted weight, estimate); keep the last few
+        self._recent = dict(list(self._recent.items())[-7:])
+        self._recent[tf] = gamma
+        return gamma.copy()
 
     def describe(self) -> str:
         edges = ", exact edges" if self.bands is not None else ""

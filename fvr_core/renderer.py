@@ -166,10 +166,13 @@ def padded_shape(shape: tuple[int, int, int], sigma: float) -> tuple[int, int, i
     return tuple(next_fast_size(int(np.ceil(sigma * n))) for n in shape)  # type: ignore[return-value]
 
 
-def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA) -> int:
-    """Bytes the spectra of a volume of ``shape`` need: (sigma N)^3 x M complex64 values."""
+def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA,
+                    exact_edges: bool = False) -> int:
+    """Bytes the spectra of a volume of ``shape`` need: (sigma N)^3 x M complex64 values, plus the voxels
+    grouped by value (10 bytes each) with ``exact_edges`` (the SVD basis's default)."""
     p = padded_shape(shape, sigma)
-    return int(np.prod(p, dtype=np.int64)) * n_spectra * 8
+    groups = VoxelBuckets.bytes_needed(int(np.prod(shape, dtype=np.int64))) if exact_edges else 0
+    return int(np.prod(p, dtype=np.int64)) * n_spectra * 8 + groups
 
 
 def _gib(n: float) -> str:
@@ -255,16 +258,15 @@ class FourierRenderer:
         self.padded_shape = padded_shape(volume.shape, self.sigma)
         m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
         use_bands = bool(exact_edges) and basis == "svd"
-        need = memory_estimate(volume.shape, m, self.sigma) + (
-            VoxelBuckets.bytes_needed(data.size) if use_bands else 0)
+        need = memory_estimate(volume.shape, m, self.sigma, use_bands)
         limit = default_memory_limit() if max_bytes is None else int(max_bytes)
         if need > limit:
             fewer = max(1, int(m * limit / need))
             raise NotEnoughMemoryError(
                 f"{volume.name or 'this volume'} {volume.shape}: {m} spectra of {self.padded_shape} need "
                 f"{_gib(need)} but only {_gib(limit)} can be used; use fewer terms (at most {fewer}, "
-                f"{_gib(memory_estimate(volume.shape, fewer, self.sigma))}) or downsample the volume by 2 "
-                f"({_gib(memory_estimate(tuple(-(-n // 2) for n in volume.shape), m, self.sigma))})"
+                f"{_gib(memory_estimate(volume.shape, fewer, self.sigma, use_bands))}) or downsample the volume "
+                f"by 2 ({_gib(memory_estimate(tuple(-(-n // 2) for n in volume.shape), m, self.sigma, use_bands))})"
             )
         self._progress(0.0, "analysing values")
         self.grid = ValueGrid.for_data(data, vmin, vmax)
