@@ -157,20 +157,28 @@ def slice_kernel(width: int):
 
 
 @nb.njit(fastmath=True, cache=True)
-def weighted_sum(images, gamma, out):  # pragma: no cover - compiled
-    """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32).
+def weighted_sum(images, gamma, out, acc):  # pragma: no cover - compiled
+    """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32), accumulated in ``acc`` (float64 scratch).
 
-    Serial on purpose: it is well under a millisecond, and a parallel region on a busy machine waits for
-    its slowest (descheduled) thread (measured: median 0.3 ms but 90th percentile 13 ms under load).
+    One image at a time, so the inner loop streams and vectorises: 0.20 ms for 9 x 256^2 against 0.54 ms
+    summing over m per pixel. Serial on purpose: a parallel region on a busy machine waits for its slowest
+    (descheduled) thread (measured: median 0.3 ms but 90th percentile 13 ms under load).
     """
     m_count, nr, nc = images.shape
     for r in range(nr):
         for c in range(nc):
-            s = 0.0
-            for m in range(m_count):
-                z = images[m, r, c]
-                s += gamma[m].real * z.real - gamma[m].imag * z.imag
-            out[r, c] = s
+            acc[r, c] = 0.0
+    for m in range(m_count):
+        gr = gamma[m].real
+        gi = gamma[m].imag
+        im = images[m]
+        for r in range(nr):
+            for c in range(nc):
+                z = im[r, c]
+                acc[r, c] += gr * z.real - gi * z.imag
+    for r in range(nr):
+        for c in range(nc):
+            out[r, c] = acc[r, c]
 
 
 # ------------------------------------------------------------------------------------------ exact bands
@@ -228,88 +236,103 @@ def _ramp(v, edge, soft):  # pragma: no cover - compiled
     return 0.5 - 0.5 * math.cos(math.pi * z)
 
 
+@nb.njit(inline="always")
+def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3):  # pragma: no cover - compiled
+    """Bilinear splat of r at voxel p's pixel position (maps carry +16384 so int() floors)."""
+    nr, nc = out.shape
+    fi = np.float64(ijk[p, 0])
+    fj = np.float64(ijk[p, 1])
+    fk = np.float64(ijk[p, 2])
+    c = cm0 * fi + cm1 * fj + cm2 * fk + cm3
+    rr = rm0 * fi + rm1 * fj + rm2 * fk + rm3
+    if c < 16383.0 or rr < 16383.0:
+        return  # more than a pixel off the image's top or left
+    ci = int(c)
+    ri = int(rr)
+    fc = c - ci
+    fr = rr - ri
+    ci -= 16384
+    ri -= 16384
+    if ri >= 0 and ci >= 0 and ri < nr - 1 and ci < nc - 1:  # the usual case: all four inside
+        a = r * (1.0 - fr)
+        b = r * fr
+        out[ri, ci] += a * (1.0 - fc)
+        out[ri, ci + 1] += a * fc
+        out[ri + 1, ci] += b * (1.0 - fc)
+        out[ri + 1, ci + 1] += b * fc
+        return
+    for dr in range(2):
+        y = ri + dr
+        if y < 0 or y >= nr:
+            continue
+        wy = fr if dr == 1 else 1.0 - fr
+        for dc in range(2):
+            x = ci + dc
+            if x < 0 or x >= nc:
+                continue
+            wx = fc if dc == 1 else 1.0 - fc
+            out[y, x] += r * wy * wx
+
+
 @nb.njit(parallel=True, fastmath=True, cache=True)
-def splat_residual(ijk, values, i0, i1, per_bin, wt_table, grid_start, grid_inv_step, floor, mode, lo, hi,
-                   soft, col_map, row_map, scale, scratch):  # pragma: no cover - compiled
-    """scratch[thread] += scale * x (w(v) - w_t(v)) bilinearly at (row_map, col_map) . (i, j, k, 1), voxels i0..i1.
+def splat_residual(ijk, values, offsets, b0, b1, per_bin, wt_table, grid_start, grid_inv_step, floor, mode, lo,
+                   hi, soft, col_map, row_map, scale, scratch):  # pragma: no cover - compiled
+    """scratch[thread] += scale * x (w(v) - w_t(v)) bilinearly at (row_map, col_map) . (i, j, k, 1) for the
+    voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
 
     w is the exact transfer function (mode 0 above, 1 below, 2 window; TransferFunction.weight), w_t the
     table interpolated as fill_basis_volumes interpolates the basis functions. ``per_bin`` (one value per
     bin, integer data), when not empty, holds scale * x (w - w_t) per bin and replaces that evaluation.
-    ``scratch`` is (threads, rows, cols) float64, one image per thread (dynamic chunks, no atomics).
+    ``scratch`` is (threads, rows, cols) float64, one image per thread.
     """
-    nr, nc = scratch.shape[1], scratch.shape[2]
     n_grid = wt_table.shape[0]
     use_table = per_bin.shape[0] > 0
     cm0, cm1, cm2, cm3 = col_map[0], col_map[1], col_map[2], col_map[3] + 16384.0
     rm0, rm1, rm2, rm3 = row_map[0], row_map[1], row_map[2], row_map[3] + 16384.0
+    i0 = offsets[b0]
+    total = offsets[b1 + 1] - i0
     n_chunks = 16
-    total = i1 - i0
     for chunk in nb.prange(n_chunks):
         out = scratch[nb.get_thread_id()]
-        for p in range(i0 + total * chunk // n_chunks, i0 + total * (chunk + 1) // n_chunks):
-            v = np.float64(values[p])
-            if use_table:
-                b = int((v - grid_start) * grid_inv_step + 0.5)
-                if b < 0:
-                    b = 0
-                if b > per_bin.shape[0] - 1:
-                    b = per_bin.shape[0] - 1
+        p0 = i0 + total * chunk // n_chunks
+        p1 = i0 + total * (chunk + 1) // n_chunks
+        if p1 <= p0:
+            continue
+        if use_table:  # walk the bins: one residual per bin, no value read
+            b = np.searchsorted(offsets, p0, side="right") - 1
+            p = p0
+            while p < p1:
+                stop = min(offsets[b + 1], p1)
                 r = per_bin[b]
+                if r != 0.0:
+                    for q in range(p, stop):
+                        _splat_one(out, ijk, q, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
+                p = stop
+                b += 1
+            continue
+        for p in range(p0, p1):
+            v = np.float64(values[p])
+            x = v - floor
+            if mode == 0:
+                w = _ramp(v, lo, soft)
+            elif mode == 1:
+                w = 1.0 - _ramp(v, lo, soft)
+            elif soft > 0.0:
+                w = _ramp(v, lo, soft) * (1.0 - _ramp(v, hi, soft))
             else:
-                x = v - floor
-                if mode == 0:
-                    w = _ramp(v, lo, soft)
-                elif mode == 1:
-                    w = 1.0 - _ramp(v, lo, soft)
-                elif soft > 0.0:
-                    w = _ramp(v, lo, soft) * (1.0 - _ramp(v, hi, soft))
-                else:
-                    w = 1.0 if (v >= lo and v <= hi) else 0.0
-                pos = (v - grid_start) * grid_inv_step
-                if pos < 0.0:
-                    pos = 0.0
-                idx = int(pos)
-                if idx > n_grid - 2:
-                    idx = n_grid - 2
-                f = pos - idx
-                if f > 1.0:
-                    f = 1.0
-                r = scale * x * (w - (wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f))
-            if r == 0.0:
-                continue
-            fi = np.float64(ijk[p, 0])
-            fj = np.float64(ijk[p, 1])
-            fk = np.float64(ijk[p, 2])
-            c = cm0 * fi + cm1 * fj + cm2 * fk + cm3  # + 16384: int() truncates like floor for the image
-            rr = rm0 * fi + rm1 * fj + rm2 * fk + rm3
-            if c < 16383.0 or rr < 16383.0:
-                continue  # more than a pixel off the image's top or left
-            ci = int(c)
-            ri = int(rr)
-            fc = c - ci
-            fr = rr - ri
-            ci -= 16384
-            ri -= 16384
-            if ri >= 0 and ci >= 0 and ri < nr - 1 and ci < nc - 1:  # the usual case: all four inside
-                a = r * (1.0 - fr)
-                bb = r * fr
-                out[ri, ci] += a * (1.0 - fc)
-                out[ri, ci + 1] += a * fc
-                out[ri + 1, ci] += bb * (1.0 - fc)
-                out[ri + 1, ci + 1] += bb * fc
-            else:
-                for dr in range(2):
-                    y = ri + dr
-                    if y < 0 or y >= nr:
-                        continue
-                    wy = fr if dr == 1 else 1.0 - fr
-                    for dc in range(2):
-                        xx = ci + dc
-                        if xx < 0 or xx >= nc:
-                            continue
-                        wx = fc if dc == 1 else 1.0 - fc
-                        out[y, xx] += r * wy * wx
+                w = 1.0 if (v >= lo and v <= hi) else 0.0
+            pos = (v - grid_start) * grid_inv_step
+            if pos < 0.0:
+                pos = 0.0
+            idx = int(pos)
+            if idx > n_grid - 2:
+                idx = n_grid - 2
+            f = pos - idx
+            if f > 1.0:
+                f = 1.0
+            r = scale * x * (w - (wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f))
+            if r != 0.0:
+                _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
 
 
 @nb.njit(fastmath=True, cache=True)

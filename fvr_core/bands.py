@@ -79,6 +79,7 @@ class EdgeBands:
         span = float(self.values[-1] - self.values[0])
         self.s_max = S_MAX_FRACTION * span if s_max is None else float(s_max)
         self._cum = np.concatenate([[0], np.cumsum(np.asarray(counts, dtype=np.int64))])
+        self._recent: dict[TransferFunction, tuple[float, list[Edge]]] = {}
 
     # -------------------------------------------------------------------------------------- the rule
     def _bin(self, v: float) -> int:
@@ -114,7 +115,16 @@ class EdgeBands:
         return lo, bins(lo)
 
     def edges(self, tf: TransferFunction) -> tuple[float, list[Edge]]:
-        """(constant, edges) with ``w(v) = constant + sum sign * ramp(v)``."""
+        """(constant, edges) with ``w(v) = constant + sum sign * ramp(v)`` (the last few are remembered: a
+        frame asks several times)."""
+        found = self._recent.get(tf)
+        if found is None:
+            found = self._edges(tf)
+            self._recent = dict(list(self._recent.items())[-7:])
+            self._recent[tf] = found
+        return found
+
+    def _edges(self, tf: TransferFunction) -> tuple[float, list[Edge]]:
 
         def edge(centre: float, sign: float, inclusive_high: bool = False) -> Edge:
             s, bins = self.smoothing(centre, tf.soft)
@@ -239,17 +249,13 @@ class VoxelBuckets:
         else:
             self._scratch[...] = 0.0
         n = 0
-        old = numba.set_parallel_chunksize(1)
-        try:
-            for a, b in runs:
-                i0, i1 = int(self.offsets[a]), int(self.offsets[b + 1])
-                if i1 > i0:
-                    _kernels.splat_residual(self.ijk, self.values, i0, i1, per_bin, wt_table, grid_start,
-                                            1.0 / grid_step, floor, mode, float(tf.lo), hi, float(tf.soft),
-                                            col_of_ijk, row_of_ijk, float(scale), self._scratch)
-                    n += i1 - i0
-        finally:
-            numba.set_parallel_chunksize(old)
+        for a, b in runs:
+            count = int(self.offsets[b + 1] - self.offsets[a])
+            if count:
+                _kernels.splat_residual(self.ijk, self.values, self.offsets, a, b, per_bin, wt_table, grid_start,
+                                        1.0 / grid_step, floor, mode, float(tf.lo), hi, float(tf.soft),
+                                        col_of_ijk, row_of_ijk, float(scale), self._scratch)
+                n += count
         if n:
             _kernels.add_scratch(self._scratch, out)
         return n

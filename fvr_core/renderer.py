@@ -292,6 +292,7 @@ class FourierRenderer:
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
         self._refined: TransferFunction | None = None
+        self._acc: np.ndarray | None = None  # float64 scratch of the weighted sum (current image size)
         t0 = time.perf_counter()
         self.spectra = self._build_spectra()
         self.preprocess_seconds = time.perf_counter() - t0
@@ -511,7 +512,9 @@ class FourierRenderer:
             t1 = time.perf_counter()
             out = np.empty(geo.shape, dtype=np.float32)
             with _kernel_lock:
-                _kernels.weighted_sum(images, gamma.astype(np.complex128), out)
+                if self._acc is None or self._acc.shape != geo.shape:
+                    self._acc = np.empty(geo.shape, dtype=np.float64)
+                _kernels.weighted_sum(images, gamma.astype(np.complex128), out, self._acc)
             t2 = time.perf_counter()
             band_voxels = self._correct_edges(out, geo, transfer, gamma)
         t3 = time.perf_counter()
