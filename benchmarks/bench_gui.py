@@ -18,10 +18,12 @@ Targets: stall <= 50 ms, >= 20 fps slider, >= 15 fps rotation, final frame <= 15
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -55,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", type=int, default=256, help="final image size")
     p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
     p.add_argument("--json", type=Path, help="also write the results here")
+    p.add_argument("--sample-stacks", action="store_true",
+                   help="sample the GUI thread's Python stack and name what ran in the longest gap")
     args = p.parse_args(argv)
     os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
 
@@ -112,8 +116,46 @@ def main(argv: list[str] | None = None) -> int:
         now, cpu = time.perf_counter(), time.thread_time()
         gaps.append(now - last_beat[0])
         gap_cpu.append(cpu - last_beat[1])
+        beat_times.append(now)
         last_beat[0], last_beat[1] = now, cpu
 
+    # garbage collections during the drags (a full collection of the app's objects stalls whichever thread
+    # triggers it, and the others wait for the GIL)
+    gc_pauses: list[tuple[float, int, str]] = []
+    gc_start: dict[str, float] = {}
+
+    def on_gc(phase: str, info: dict) -> None:
+        if phase == "start":
+            gc_start["t"] = time.perf_counter()
+        elif "t" in gc_start:
+            gc_pauses.append((time.perf_counter() - gc_start.pop("t"), int(info.get("generation", -1)),
+                              threading.current_thread().name))
+
+    gc.callbacks.append(on_gc)
+    # a sampler of the GUI thread's Python stack, to name what ran during the longest gaps
+    samples: list[tuple[float, str]] = []
+    sampling = threading.Event()
+    main_id = threading.main_thread().ident
+
+    def sample() -> None:
+        import traceback
+
+        while not sampling.wait(0.002):
+            frame = sys._current_frames().get(main_id)
+            if frame is not None:
+                stack = traceback.extract_stack(frame)[-6:]
+                samples.append((time.perf_counter(), " < ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}"
+                                                                for f in reversed(stack))))
+
+    if args.sample_stacks:  # off by default: the sampler's own GIL use lengthens the gaps it explains
+        threading.Thread(target=sample, name="stack-sampler", daemon=True).start()
+    beat_times: list[float] = []
+    worst_windows: list[tuple[float, float, float]] = []  # (gap, start, end) of each phase's longest gap
+
+    def remember_worst_gap() -> None:
+        if gaps and len(beat_times) == len(gaps):
+            i = int(np.argmax(gaps))
+            worst_windows.append((gaps[i], beat_times[i] - gaps[i], beat_times[i]))
     heartbeat = QTimer()
     heartbeat.setTimerType(Qt.TimerType.PreciseTimer)
     heartbeat.setInterval(5)
@@ -193,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         return QPoint(int(x0 + span * 0.5 * (1 - math.cos(2 * math.pi * 2 * t))), y0)  # two round trips
 
     gaps.clear()
+    beat_times.clear()
     gap_cpu.clear()
     painted.clear()
     s0, s1 = run_drag(slider, slider_path, args.seconds)
@@ -212,7 +255,9 @@ def main(argv: list[str] | None = None) -> int:
         a = 2 * math.pi * 1.5 * t
         return QPoint(int(c.x() + 150 * math.sin(a)), int(c.y() - 150 * (1 - math.cos(a)) * 0.5))
 
+    remember_worst_gap()
     gaps.clear()
+    beat_times.clear()
     gap_cpu.clear()
     painted.clear()
     r0, r1 = run_drag(canvas, circle, args.seconds)
@@ -257,6 +302,23 @@ def main(argv: list[str] | None = None) -> int:
               f"{results['stall_ms_slider']} ms, rotation {results['stall_ms_rotation']} ms)")
     print(f"  worst heartbeat gaps [wall ms, GUI-thread CPU ms]: slider {results['slider_worst_gaps_ms']}, "
           f"rotation {results['rotation_worst_gaps_ms']}")
+    gc.callbacks.remove(on_gc)
+    sampling.set()
+    remember_worst_gap()
+    if worst_windows and max(worst_windows)[0] > 0.03:  # name what the GUI thread did in the longest gap
+        from collections import Counter
+
+        gap, t0, t1 = max(worst_windows)
+        seen = Counter(st for t, st in samples if t0 <= t <= t1)
+        print(f"  GUI thread during the longest gap ({1e3 * gap:.1f} ms), most sampled stacks:")
+        for st, n in seen.most_common(3):
+            print(f"    {n} x {st}")
+    if gc_pauses:
+        worst = max(gc_pauses)
+        results["gc_collections"] = len(gc_pauses)
+        results["gc_longest_ms"] = round(1e3 * worst[0], 1)
+        print(f"  garbage collections during the run: {len(gc_pauses)}, longest {1e3 * worst[0]:.1f} ms "
+              f"(generation {worst[1]}, {worst[2]} thread)")
     try:
         load1 = os.getloadavg()[0]
         print(f"  load average {load1:.2f} on {os.cpu_count()} cores")

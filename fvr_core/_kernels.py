@@ -1,7 +1,10 @@
 """Numba kernels for the hot loops: filling the padded basis volumes and gathering slices from the spectra.
 
-Private: callers validate their arguments (see ``renderer.py``). Spectra are laid out as (X, Y, Z, M)
-complex64, so one kernel tap reads the M values of all spectra from one or two cache lines.
+Private: callers validate their arguments (see ``renderer.py``). Every kernel releases the GIL (``nogil``):
+the renderer runs them on the viewer's worker thread, and a kernel holding the GIL for the 50 ms of a final
+slice froze the GUI thread for as long. Kernels are still entered one at a time (``renderer._kernel_lock``).
+Spectra are laid out as (X, Y, Z, M) complex64, so one kernel tap reads the M values of all spectra from one
+or two cache lines.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import numpy as np
 _cache: dict[int, tuple] = {}
 
 
-@nb.njit(parallel=True, fastmath=True, cache=True)
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
 def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                        corr_i, corr_j, corr_k, centre):  # pragma: no cover - compiled
     """out[(i - c_i) % Pi, (j - c_j) % Pj, (k - c_k) % Pk, m] = x(v) c_m(v) * corr_i corr_j corr_k.
@@ -91,7 +94,7 @@ def _make_kernels(width: int):
                     for m in range(m_count):
                         acc[m] += wt * spec[ix, iy, iz, m]
 
-    @nb.njit(parallel=True, fastmath=True, cache=True)
+    @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
     def gather(spec, coords, factors, beta, out):  # pragma: no cover - compiled
         """out[m, p] = factors[p] * sum_taps phi * spec[tap, m] at grid coordinates coords[p] (3 floats)."""
         m_count = spec.shape[3]
@@ -108,7 +111,7 @@ def _make_kernels(width: int):
                 for m in range(m_count):
                     out[m, p] = acc[m] * f
 
-    @nb.njit(parallel=True, fastmath=True, cache=True)
+    @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
     def slice_view(spec, fr, fc, kr, kc, row_phase, col_phase, shift, scale, beta, out):  # pragma: no cover
         """The central slice of a view, in FFT order, straight into ``out`` (M, rows, cols) complex64.
 
@@ -156,7 +159,7 @@ def slice_kernel(width: int):
     return _cache[width][1]
 
 
-@nb.njit(fastmath=True, cache=True)
+@nb.njit(fastmath=True, cache=True, nogil=True)
 def weighted_sum(images, gamma, out, acc):  # pragma: no cover - compiled
     """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32), accumulated in ``acc`` (float64 scratch).
 
@@ -192,7 +195,7 @@ def _bin_of(v, grid_start, grid_inv_step, n_bins):  # pragma: no cover - compile
     return b
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def count_bins(data, grid_start, grid_inv_step, floor, counts):  # pragma: no cover - compiled
     """counts[b] += 1 for every voxel above the floor, b its value-grid bin."""
     ni, nj, nk = data.shape
@@ -205,7 +208,7 @@ def count_bins(data, grid_start, grid_inv_step, floor, counts):  # pragma: no co
                     counts[_bin_of(v, grid_start, grid_inv_step, n_bins)] += 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def bucket_voxels(data, grid_start, grid_inv_step, floor, cursor, ijk, values):  # pragma: no cover - compiled
     """Counting sort of the voxels above the floor by bin: cursor starts at each bin's offset."""
     ni, nj, nk = data.shape
@@ -274,7 +277,7 @@ def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3):  # pragm
             out[y, x] += r * wy * wx
 
 
-@nb.njit(parallel=True, fastmath=True, cache=True)
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
 def splat_residual(ijk, values, offsets, b0, b1, per_bin, wt_table, grid_start, grid_inv_step, floor, mode, lo,
                    hi, soft, col_map, row_map, scale, scratch):  # pragma: no cover - compiled
     """scratch[thread] += scale * x (w(v) - w_t(v)) bilinearly at (row_map, col_map) . (i, j, k, 1) for the
@@ -335,7 +338,7 @@ def splat_residual(ijk, values, offsets, b0, b1, per_bin, wt_table, grid_start, 
                 _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
 
 
-@nb.njit(fastmath=True, cache=True)
+@nb.njit(fastmath=True, cache=True, nogil=True)
 def add_scratch(scratch, out):  # pragma: no cover - compiled
     """out += sum over threads of scratch (float64 images) ."""
     t_count, nr, nc = scratch.shape
