@@ -423,3 +423,30 @@ def test_too_large_volume_offers_to_downsample(window, qtbot, phantom_nrrd, monk
     assert asked and "downsampled by 2" in asked[0] and "GiB" in asked[0]
     assert tuple(window.info.shape) == tuple(-(-int(n) // 2) for n in shape)
     assert window.frame is not None and np.isfinite(window.frame.image).all()
+
+
+# ------------------------------------------------------------------------------------------- settings
+def test_settings_persist_between_runs(window, qtbot, phantom_nrrd, open_and_wait) -> None:
+    """The last transfer function for this kind of data, the last folder and the window layout come back
+    in the next session (a new MainWindow on the same settings)."""
+    from app.main_window import MainWindow
+
+    open_and_wait(window, path=phantom_nrrd)
+    tf = TransferFunction("window", 150.0, 900.0, soft=20.0)
+    with qtbot.waitSignal(window.view_settled, timeout=30_000):
+        window.state.set_transfer(tf, finished=True)
+    window.resize(1111, 777)
+    qtbot.wait(50)
+    window.close()  # saves the layout
+
+    again = MainWindow()
+    qtbot.addWidget(again)
+    again.image_size, again.refine_enabled = 128, False
+    again.show()
+    qtbot.waitExposed(again)
+    assert (again.width(), again.height()) == (1111, 777)
+    assert again._last_folder() == str(phantom_nrrd.parent)
+    assert str(phantom_nrrd) in again._recent()
+    open_and_wait(again, path=phantom_nrrd)
+    assert again.state.transfer == tf and again.frame.transfer == tf
+    again.close()
