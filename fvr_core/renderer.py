@@ -438,8 +438,10 @@ class FourierRenderer:
         key = (self.basis.n_spectra, *shape)
         if key not in self._fft_plans:
             buf = pyfftw.empty_aligned(key, dtype=np.complex64)
+            # measured once per image size (0.13 s at 9 x 256^2, bounded at 0.5 s; later sizes reuse FFTW's
+            # wisdom), then 1.6 ms per view instead of 4.2 ms with FFTW_ESTIMATE on 2 cores
             plan = pyfftw.FFTW(buf, buf, axes=(1, 2), direction="FFTW_BACKWARD", threads=self.threads,
-                               flags=("FFTW_ESTIMATE",))
+                               flags=("FFTW_MEASURE",), planning_timelimit=0.5)
             self._fft_plans = {key: (buf, plan)}  # keep one size: the current view's
         return self._fft_plans[key]
 
