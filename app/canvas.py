@@ -160,6 +160,7 @@ class ImageCanvas(QOpenGLWindow):
         self._zoom_timer.timeout.connect(self._on_zoom_tick)
         self.frames_painted = 0  # distinct frames that reached the screen (benchmarks)
         self._fonts: dict[tuple[int, bool], QFont] = {}
+        self._glyphs_warm = False
 
     # ------------------------------------------------------------------------------------ public API
     @property
@@ -318,6 +319,7 @@ class ImageCanvas(QOpenGLWindow):
         GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
         self._tex_shape = None
         self._uploaded = None
+        self._glyphs_warm = False
 
     def _upload(self, frame: Frame) -> None:
         image = np.ascontiguousarray(frame.image, dtype=np.float32)
@@ -400,7 +402,8 @@ class ImageCanvas(QOpenGLWindow):
 
     # -------------------------------------------------------------------------------------- overlay
     def _text(self, painter: QPainter, x: float, y: float, text: str, align: Qt.AlignmentFlag,
-              size: int = 11, bold: bool = False, colour: QColor | None = None) -> None:
+              size: int = 11, bold: bool = False, colour: QColor | None = None,
+              shadow: QColor | None = None) -> None:
         """Shadowed text anchored at (x, y) with the given alignment, readable on any grey level."""
         key = (size, bold)
         font = self._fonts.get(key)
@@ -421,12 +424,28 @@ class ImageCanvas(QOpenGLWindow):
         elif align & Qt.AlignmentFlag.AlignTop:
             y += fm.ascent()
         # two plain drawText calls: a path outline costs ~10x more on a software GL stack
-        painter.setPen(QColor(0, 0, 0, 220))
+        painter.setPen(shadow or QColor(0, 0, 0, 220))
         painter.drawText(QPointF(x + 1.2, y + 1.2), text)
         painter.setPen(colour or QColor(255, 214, 90))
         painter.drawText(QPointF(x, y), text)
 
+    #: every character the overlay draws, per font it uses (letters, digits, the info line's text)
+    _GLYPHS = "ALPRSI 0123456789.,-+=<>≥≤·%[]()/:µmm abcdefghijklmnopqrstuvwxyz ABCDEFGHIJKLMNOPQRSTUVWXYZ_"
+
+    def _warm_glyphs(self, painter: QPainter) -> None:
+        """Rasterise every glyph of every overlay font once, invisibly (in the clear colour), before the first
+        frame: a glyph first drawn in the middle of a drag (a new orientation letter, '[preview]') grows the
+        GL paint engine's glyph cache on the GUI thread, tens of milliseconds with software OpenGL."""
+        bg = self._background_grey() if self._frame is not None else 0.08
+        colour = QColor.fromRgbF(bg, bg, bg)
+        for size, bold in ((16, True), (10, False), (11, False), (13, False)):
+            self._text(painter, 4, 4, self._GLYPHS, Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, size,
+                       bold, colour=colour, shadow=colour)
+        self._glyphs_warm = True
+
     def _draw_overlay(self, painter: QPainter, frame: Frame | None) -> None:
+        if not self._glyphs_warm:
+            self._warm_glyphs(painter)
         w, h = self.width(), self.height()
         if not self._gl_ok and self._gl_error:
             self._text(painter, w / 2, h / 2, self._gl_error, Qt.AlignmentFlag.AlignCenter, 11,

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
     p.add_argument("--json", type=Path, help="also write the results here")
     p.add_argument("--sample-stacks", action="store_true",
-                   help="sample the GUI thread's Python stack and name what ran in the longest gap")
+                   help="sample the threads' Python stacks and name what ran in the longest gap")
     args = p.parse_args(argv)
     os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
 
@@ -140,12 +140,16 @@ def main(argv: list[str] | None = None) -> int:
     def sample() -> None:
         import traceback
 
+        me = threading.get_ident()
         while not sampling.wait(0.002):
-            frame = sys._current_frames().get(main_id)
-            if frame is not None:
-                stack = traceback.extract_stack(frame)[-6:]
-                samples.append((time.perf_counter(), " < ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}"
-                                                                for f in reversed(stack))))
+            now = time.perf_counter()
+            for ident, frame in sys._current_frames().items():
+                if ident == me:
+                    continue
+                stack = traceback.extract_stack(frame)[-5:]
+                who = "GUI" if ident == main_id else "other"
+                samples.append((now, f"[{who}] " + " < ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}"
+                                                             for f in reversed(stack))))
 
     if args.sample_stacks:  # off by default: the sampler's own GIL use lengthens the gaps it explains
         threading.Thread(target=sample, name="stack-sampler", daemon=True).start()
@@ -310,8 +314,8 @@ def main(argv: list[str] | None = None) -> int:
 
         gap, t0, t1 = max(worst_windows)
         seen = Counter(st for t, st in samples if t0 <= t <= t1)
-        print(f"  GUI thread during the longest gap ({1e3 * gap:.1f} ms), most sampled stacks:")
-        for st, n in seen.most_common(3):
+        print(f"  threads during the longest gap ({1e3 * gap:.1f} ms), most sampled stacks:")
+        for st, n in seen.most_common(6):
             print(f"    {n} x {st}")
     if gc_pauses:
         worst = max(gc_pauses)

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.signal import fftconvolve
 from scipy.special import erf
 
 from . import _kernels
@@ -193,7 +192,17 @@ def smoothed_ramp(v: np.ndarray, centre: float, width: float, s: float, high: bo
     kernel = np.exp(-0.5 * (t / s) ** 2)
     kernel /= kernel.sum()
     padded = np.concatenate([np.full(half, ramp[0]), ramp, np.full(half, ramp[-1])])
-    return fftconvolve(padded, kernel, mode="valid")  # 0.2 ms where np.convolve takes 5 (s = 200 HU)
+    return _convolve_valid(padded, kernel)
+
+
+def _convolve_valid(a: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """np.convolve(a, k, 'valid') by FFT: 0.2 ms where np.convolve takes 5 (s = 200 HU on a 1 HU grid).
+
+    (scipy.signal.fftconvolve does the same, but importing scipy.signal costs 2 s at start-up.)"""
+    n = a.size + k.size - 1
+    size = 1 << (n - 1).bit_length()
+    full = np.fft.irfft(np.fft.rfft(a, size) * np.fft.rfft(k, size), size)[:n]
+    return full[k.size - 1: a.size]
 
 
 class VoxelBuckets:

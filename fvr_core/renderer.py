@@ -297,6 +297,9 @@ class FourierRenderer:
         self.spectra = self._build_spectra()
         self.preprocess_seconds = time.perf_counter() - t0
         self.estimator = ErrorEstimator(volume, self.floor, self.basis)
+        self._progress(0.99, "planning image transforms")
+        for quality in QUALITIES:  # measured now, not in the middle of the user's first drag
+            self._ifft_plan(self.geometry(np.eye(3), quality).shape)
         self._progress(1.0, "ready")
 
     # ------------------------------------------------------------------------------------ preprocessing
@@ -355,7 +358,7 @@ class FourierRenderer:
         spectra = fresh_zeros((*self.padded_shape, self.basis.n_spectra), np.complex64)
         self._fill(spectra, self.basis.functions, lambda f: self._progress(0.05 + 0.35 * f, "building basis volumes"),
                    self._check_cancel)
-        self._fft3(spectra, lambda f: self._progress(0.4 + 0.6 * f, "transforming"), self._check_cancel)
+        self._fft3(spectra, lambda f: self._progress(0.4 + 0.58 * f, "transforming"), self._check_cancel)
         return spectra
 
     # ------------------------------------------------------------------------------------- refinement
@@ -442,7 +445,9 @@ class FourierRenderer:
             # wisdom), then 1.6 ms per view instead of 4.2 ms with FFTW_ESTIMATE on 2 cores
             plan = pyfftw.FFTW(buf, buf, axes=(1, 2), direction="FFTW_BACKWARD", threads=self.threads,
                                flags=("FFTW_MEASURE",), planning_timelimit=0.5)
-            self._fft_plans = {key: (buf, plan)}  # keep one size: the current view's
+            # keep the last few sizes (preview and final alternate while the user drags)
+            self._fft_plans = dict(list(self._fft_plans.items())[-3:])
+            self._fft_plans[key] = (buf, plan)
         return self._fft_plans[key]
 
     def _slice(self, geo: ImageGeometry) -> tuple[np.ndarray, dict]:
