@@ -74,9 +74,11 @@ def test_real_volume_axis_view(request):
     assert np.linalg.norm(frame.image - ref) / np.linalg.norm(ref) < 1e-3
 
 
-def test_slice_interpolation_matches_exact_dft():
-    """Final-quality slice samples are within 1e-3 (relative L2) of the exact DFT at random in-band points."""
-    rng = np.random.default_rng(0)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_slice_interpolation_matches_exact_dft(seed):
+    """Final-quality slice samples are within 1e-3 (relative L2) of the exact DFT at random in-band points
+    (white noise: the flattest spectrum, the hardest case for the interpolation)."""
+    rng = np.random.default_rng(seed)
     shape = (32, 30, 28)
     data = rng.random(shape).astype(np.float32)
     r = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0)
