@@ -59,10 +59,6 @@ def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                     out[oi, oj, ok, m] = a * lut[idx, m] + b * lut[idx + 1, m]
 
 
-#: kernel taps lighter than this (the peak tap weighs 1) are skipped in the slice gathers
-TAP_FLOOR = 1e-5
-
-
 def _make_kernels(width: int):
     """The slice kernels specialised (unrolled) for an ES kernel of ``width`` taps per axis."""
     w = int(width)
@@ -87,28 +83,16 @@ def _make_kernels(width: int):
             acc[m] = 0.0
         # wrapped indices computed in the loops: precomputing them into small index arrays measured 1.7x
         # slower (119 against 68 ms per 256^2 view at 256^3 x 9 spectra)
-        # taps whose weight is below TAP_FLOOR (of the peak 1) are skipped: the corners of the w^3 cube, 15 % of
-        # the taps at 6 taps / sigma 1.3, carrying 8e-6 of the kernel's weight (slice error against the exact
-        # DFT unchanged: 6.5e-4 / 5.1e-4 / 8.9e-4 on three random volumes; a floor of 1e-4 would skip 29 % but
-        # reach 1.7e-3). Measured about 10 % faster per view.
-        wzmax = 0.0
-        for t in range(w):
-            wzmax = max(wzmax, wz[t])
         for a in range(w):
             ix = (lx + a) % px
             for b in range(w):
-                wab = wx[a] * wy[b]
-                if wab * wzmax < TAP_FLOOR:
-                    continue
                 iy = (ly + b) % py
+                wab = wx[a] * wy[b]
                 for cc in range(w):
-                    wt = wab * wz[cc]
-                    if wt < TAP_FLOOR:
-                        continue
                     iz = (lz + cc) % pz
-                    wt32 = np.float32(wt)
+                    wt = np.float32(wab * wz[cc])
                     for m in range(m_count):
-                        acc[m] += wt32 * spec[ix, iy, iz, m]
+                        acc[m] += wt * spec[ix, iy, iz, m]
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
     def gather(spec, coords, factors, beta, out):  # pragma: no cover - compiled
