@@ -430,7 +430,7 @@ class ImageCanvas(QOpenGLWindow):
         painter.drawText(QPointF(x, y), text)
 
     #: every character the overlay draws, per font it uses (letters, digits, the info line's text)
-    _GLYPHS = "ALPRSI 0123456789.,-+=<>≥≤·%[]()/:µmm abcdefghijklmnopqrstuvwxyz ABCDEFGHIJKLMNOPQRSTUVWXYZ_"
+    _GLYPHS = "0123456789 .,-+=<>≥≤·%[]()/:_ abcdefghijklmnopqrstuvwxyz ABCDEFGHIJKLMNOPQRSTUVWXYZ"
 
     def _warm_glyphs(self, painter: QPainter) -> None:
         """Rasterise every glyph of every overlay font once, invisibly (in the clear colour), before the first

@@ -293,6 +293,7 @@ class FourierRenderer:
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
         self._refined: TransferFunction | None = None
         self._acc: np.ndarray | None = None  # float64 scratch of the weighted sum (current image size)
+        self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
         t0 = time.perf_counter()
         self.spectra = self._build_spectra()
         self.preprocess_seconds = time.perf_counter() - t0
@@ -535,6 +536,14 @@ class FourierRenderer:
         bands = self.basis.bands
         if self._buckets is None or bands is None or (self._refined is not None and transfer == self._refined):
             return []
+        found = self._exact_runs.get(transfer)  # a frame asks three times (image, plotted weight, estimate)
+        if found is None:
+            found = self._worthwhile_runs(transfer, bands)
+            self._exact_runs = dict(list(self._exact_runs.items())[-7:])
+            self._exact_runs[transfer] = found
+        return list(found)
+
+    def _worthwhile_runs(self, transfer: TransferFunction, bands: EdgeBands) -> list[tuple[int, int]]:
         runs = bands.corrected_bins(transfer)
         if not runs:
             return []
@@ -556,7 +565,7 @@ class FourierRenderer:
         runs = self.exact_bins(transfer)
         if not runs:
             return 0
-        wt_table = np.real(self.basis.functions @ gamma)  # the weight the basis image applies, per grid node
+        wt_table = self.basis.effective_weight(gamma)  # the weight the basis image applies, per grid node
         a = self.volume.index_to_world
         origin = self.volume.world_from_index(np.zeros(3))
         p00 = geo.pixel00
