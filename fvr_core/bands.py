@@ -25,6 +25,7 @@ import numpy as np
 from scipy.special import erf
 
 from . import _kernels
+from ._recent import remember
 from .transfer import TransferFunction
 
 __all__ = ["EdgeBands", "VoxelBuckets", "DEFAULT_BAND_BUDGET"]
@@ -119,8 +120,7 @@ class EdgeBands:
         found = self._recent.get(tf)
         if found is None:
             found = self._edges(tf)
-            self._recent = dict(list(self._recent.items())[-7:])
-            self._recent[tf] = found
+            self._recent = remember(self._recent, tf, found)
         return found
 
     def _edges(self, tf: TransferFunction) -> tuple[float, list[Edge]]:

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .transfer import TransferFunction
+from ._recent import remember
 
 if TYPE_CHECKING:
     from .bands import EdgeBands
@@ -258,8 +259,7 @@ class SVDBasis(ValueBasis):
         a = np.concatenate([a * self._scale, [0.0]])  # of the scaled functions; the free slot gets 0
         gamma = a[0::2] - 1j * a[1::2]
         # a frame asks several times (image, plotted weight, estimate); keep the last few
-        self._recent = dict(list(self._recent.items())[-7:])
-        self._recent[tf] = gamma
+        self._recent = remember(self._recent, tf, gamma)
         return gamma.copy()
 
     def describe(self) -> str:

@@ -32,6 +32,7 @@ import pyfftw
 
 from . import _kernels
 from ._memory import available_memory, fresh_zeros
+from ._recent import remember
 from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
 from ._es import es_beta, es_transform
 from ._fftsize import next_fast_even_size, next_fast_size
@@ -447,8 +448,7 @@ class FourierRenderer:
             plan = pyfftw.FFTW(buf, buf, axes=(1, 2), direction="FFTW_BACKWARD", threads=self.threads,
                                flags=("FFTW_MEASURE",), planning_timelimit=0.5)
             # keep the last few sizes (preview and final alternate while the user drags)
-            self._fft_plans = dict(list(self._fft_plans.items())[-3:])
-            self._fft_plans[key] = (buf, plan)
+            self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=4)
         return self._fft_plans[key]
 
     def _slice(self, geo: ImageGeometry) -> tuple[np.ndarray, dict]:
@@ -539,8 +539,7 @@ class FourierRenderer:
         found = self._exact_runs.get(transfer)  # a frame asks three times (image, plotted weight, estimate)
         if found is None:
             found = self._worthwhile_runs(transfer, bands)
-            self._exact_runs = dict(list(self._exact_runs.items())[-7:])
-            self._exact_runs[transfer] = found
+            self._exact_runs = remember(self._exact_runs, transfer, found)
         return list(found)
 
     def _worthwhile_runs(self, transfer: TransferFunction, bands: EdgeBands) -> list[tuple[int, int]]:
