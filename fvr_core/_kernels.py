@@ -17,6 +17,22 @@ import numpy as np
 _cache: dict[int, tuple] = {}
 
 
+@nb.njit(inline="always")
+def _grid_cell(v, grid_start, grid_inv_step, n_grid):  # pragma: no cover - compiled
+    """(idx, f): value v lies a fraction f from grid node idx to idx + 1 (clipped to the grid). The one rule
+    by which the basis volumes and the exact-edge residuals interpolate value tables."""
+    pos = (v - grid_start) * grid_inv_step
+    if pos < 0.0:
+        pos = 0.0
+    idx = int(pos)
+    if idx > n_grid - 2:
+        idx = n_grid - 2
+    f = pos - idx
+    if f > 1.0:
+        f = 1.0
+    return idx, f
+
+
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
 def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                        corr_i, corr_j, corr_k, centre):  # pragma: no cover - compiled
@@ -43,15 +59,7 @@ def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                     for m in range(m_count):
                         out[oi, oj, ok, m] = 0.0
                     continue
-                pos = (v - grid_start) * grid_inv_step
-                if pos < 0.0:
-                    pos = 0.0
-                idx = int(pos)
-                if idx > n_grid - 2:
-                    idx = n_grid - 2
-                f = pos - idx
-                if f > 1.0:
-                    f = 1.0
+                idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
                 s = x * cij * corr_k[k]
                 a = s * (1.0 - f)
                 b = s * f
@@ -324,15 +332,7 @@ def splat_residual(ijk, values, offsets, b0, b1, per_bin, wt_table, grid_start, 
                 w = _ramp(v, lo, soft) * (1.0 - _ramp(v, hi, soft))
             else:
                 w = 1.0 if (v >= lo and v <= hi) else 0.0
-            pos = (v - grid_start) * grid_inv_step
-            if pos < 0.0:
-                pos = 0.0
-            idx = int(pos)
-            if idx > n_grid - 2:
-                idx = n_grid - 2
-            f = pos - idx
-            if f > 1.0:
-                f = 1.0
+            idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
             r = scale * x * (w - (wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f))
             if r != 0.0:
                 _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
