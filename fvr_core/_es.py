@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -35,3 +36,23 @@ def es_transform(nu: np.ndarray, width: int, beta: float, n_quad: int = 200) -> 
     phi = es_kernel(z, width, beta)
     nu = np.asarray(nu, dtype=float)
     return (wq * phi * np.cos(2.0 * np.pi * np.multiply.outer(nu, z))).sum(axis=-1)
+
+
+@functools.lru_cache(maxsize=16)
+def es_horner(beta: float, tol: float = 1e-9) -> np.ndarray:
+    """Coefficients (highest power first) of a polynomial P with |P(q) - exp(beta (q - 1))| <= ``tol`` on
+    [0, 1], so that phi(z) = P(sqrt(1 - (2z/w)^2)) costs a square root and a few multiply-adds, which
+    vectorise, instead of an exponential, which does not (the slice kernel's tap weights).
+
+    The lowest degree that reaches ``tol`` on a fine grid (17-20 for beta 9-14), from a Chebyshev fit.
+    """
+    q = np.linspace(0.0, 1.0, 4001)
+    f = np.exp(beta * (q - 1.0))
+    for degree in range(6, 40):
+        fit = np.polynomial.chebyshev.Chebyshev.fit(q, f, degree, domain=[0.0, 1.0])
+        coef = fit.convert(kind=np.polynomial.Polynomial, domain=[0.0, 1.0], window=[0.0, 1.0]).coef
+        if np.abs(np.polynomial.polynomial.polyval(q, coef) - f).max() <= 0.5 * tol:  # margin between nodes
+            out = np.ascontiguousarray(coef[::-1], dtype=np.float64)
+            out.setflags(write=False)  # shared by the cache
+            return out
+    raise ValueError(f"no polynomial of degree < 40 fits the ES kernel for beta = {beta} to {tol}")

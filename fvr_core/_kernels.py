@@ -14,7 +14,9 @@ import math
 import numba as nb
 import numpy as np
 
-_cache: dict[int, tuple] = {}
+from ._es import es_horner
+
+_cache: dict[tuple[int, int], tuple] = {}
 
 
 @nb.njit(inline="always")
@@ -67,104 +69,192 @@ def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                     out[oi, oj, ok, m] = a * lut[idx, m] + b * lut[idx + 1, m]
 
 
-def _make_kernels(width: int):
-    """The slice kernels specialised (unrolled) for an ES kernel of ``width`` taps per axis."""
+def _make_kernels(width: int, m_count: int):
+    """The slice kernels specialised for an ES kernel of ``width`` taps per axis and ``m_count`` spectra.
+
+    Both constants are compiled in, so the loop over one z run of taps (``width`` x ``m_count`` complex
+    values, contiguous in memory) has a fixed length and vectorises.
+    """
     w = int(width)
+    n2 = 2 * int(m_count)  # floats per grid cell
+    run = w * n2  # floats in one z run of taps
     half = w / 2.0
     inv_half = 1.0 / half
 
     @nb.njit(inline="always", fastmath=True)
-    def tap_sum(spec, gx, gy, gz, beta, wx, wy, wz, acc):  # pragma: no cover - compiled
-        """acc[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spec[tap, m]."""
-        px, py, pz, m_count = spec.shape
+    def tap_sum(sf, px, py, pz, gx, gy, gz, coef, zq, ww, iys, acc, res):  # pragma: no cover - compiled
+        """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spec[tap, m].
+
+        ``sf`` is the spectra as flat float32 (re, im interleaved); zq, ww (3w float64), iys (w int64) and
+        acc (w * 2M float32) are scratch. phi(z) = P(sqrt(1 - (2z/w)^2)) with P's coefficients ``coef``
+        (_es.es_horner). The sum runs as acc[t, :] = sum_(a, b) phi_x(a) phi_y(b) spec[a, b, z_t, :] over
+        whole z runs, three runs per pass, then res = sum_t phi_z(t) acc[t, :]: one multiply-add per tap and
+        value. Measured at 256^3 x 9 spectra, 256^2 samples: 20 ms per view against 47 ms for the earlier
+        tap-by-tap loop (which also evaluated 3w exponentials per sample: 5 ms of it).
+        """
         lx = int(math.floor(gx - half)) + 1
         ly = int(math.floor(gy - half)) + 1
         lz = int(math.floor(gz - half)) + 1
+        fx = gx - lx
+        fy = gy - ly
+        fz = gz - lz
         for t in range(w):
-            z = (gx - (lx + t)) * inv_half
-            wx[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
-            z = (gy - (ly + t)) * inv_half
-            wy[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
-            z = (gz - (lz + t)) * inv_half
-            wz[t] = math.exp(beta * (math.sqrt(max(1.0 - z * z, 0.0)) - 1.0))
-        for m in range(m_count):
-            acc[m] = 0.0
-        # wrapped indices computed in the loops: precomputing them into small index arrays measured 1.7x
-        # slower (119 against 68 ms per 256^2 view at 256^3 x 9 spectra)
+            zq[t] = (fx - t) * inv_half
+            zq[w + t] = (fy - t) * inv_half
+            zq[2 * w + t] = (fz - t) * inv_half
+        for i in range(3 * w):
+            zq[i] = math.sqrt(max(1.0 - zq[i] * zq[i], 0.0))
+            ww[i] = coef[0]
+        for k in range(1, coef.shape[0]):
+            ck = coef[k]
+            for i in range(3 * w):
+                ww[i] = ww[i] * zq[i] + ck
+        for i in range(3 * w):
+            if zq[i] <= 0.0:  # a tap on the support's edge (|z| = w / 2): phi is 0 there, as in es_kernel
+                ww[i] = 0.0
+        # wrapped indices by compare-and-add (a modulo per tap row cost more than the multiply-adds)
+        for b in range(w):
+            iy = ly + b
+            if iy < 0:
+                iy += py
+            elif iy >= py:
+                iy -= py
+            iys[b] = iy
+        lz = lz + pz if lz < 0 else lz
+        for j in range(run):
+            acc[j] = 0.0
         for a in range(w):
-            ix = (lx + a) % px
-            for b in range(w):
-                iy = (ly + b) % py
-                wab = wx[a] * wy[b]
-                for cc in range(w):
-                    iz = (lz + cc) % pz
-                    wt = np.float32(wab * wz[cc])
-                    for m in range(m_count):
-                        acc[m] += wt * spec[ix, iy, iz, m]
+            ix = lx + a
+            if ix < 0:
+                ix += px
+            elif ix >= px:
+                ix -= px
+            wa = ww[a]
+            if lz + w <= pz:  # the z run is contiguous (all but the few samples whose taps wrap in z)
+                b = 0
+                while b + 3 <= w:
+                    w0 = np.float32(wa * ww[w + b])
+                    w1 = np.float32(wa * ww[w + b + 1])
+                    w2 = np.float32(wa * ww[w + b + 2])
+                    o0 = ((ix * py + iys[b]) * pz + lz) * n2
+                    o1 = ((ix * py + iys[b + 1]) * pz + lz) * n2
+                    o2 = ((ix * py + iys[b + 2]) * pz + lz) * n2
+                    r0 = sf[o0:o0 + run]
+                    r1 = sf[o1:o1 + run]
+                    r2 = sf[o2:o2 + run]
+                    for j in range(run):
+                        acc[j] += w0 * r0[j] + w1 * r1[j] + w2 * r2[j]
+                    b += 3
+                while b < w:
+                    w0 = np.float32(wa * ww[w + b])
+                    o0 = ((ix * py + iys[b]) * pz + lz) * n2
+                    r0 = sf[o0:o0 + run]
+                    for j in range(run):
+                        acc[j] += w0 * r0[j]
+                    b += 1
+            else:
+                for b in range(w):
+                    w0 = np.float32(wa * ww[w + b])
+                    col = (ix * py + iys[b]) * pz
+                    for t in range(w):
+                        iz = lz + t
+                        if iz >= pz:
+                            iz -= pz
+                        o0 = (col + iz) * n2
+                        r0 = sf[o0:o0 + n2]
+                        for j in range(n2):
+                            acc[t * n2 + j] += w0 * r0[j]
+        for m in range(n2 // 2):
+            re = np.float32(0.0)
+            im = np.float32(0.0)
+            for t in range(w):
+                wz = np.float32(ww[2 * w + t])
+                re += wz * acc[t * n2 + 2 * m]
+                im += wz * acc[t * n2 + 2 * m + 1]
+            res[m] = complex(re, im)
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def gather(spec, coords, factors, beta, out):  # pragma: no cover - compiled
+    def gather(sf, px, py, pz, coords, factors, coef, out):  # pragma: no cover - compiled
         """out[m, p] = factors[p] * sum_taps phi * spec[tap, m] at grid coordinates coords[p] (3 floats)."""
-        m_count = spec.shape[3]
         n = coords.shape[0]
         n_chunks = (n + 255) // 256
         for c in nb.prange(n_chunks):
-            wx = np.empty(w)
-            wy = np.empty(w)
-            wz = np.empty(w)
-            acc = np.empty(m_count, dtype=np.complex64)
+            zq = np.empty(3 * w)
+            ww = np.empty(3 * w)
+            iys = np.empty(w, dtype=np.int64)
+            acc = np.empty(run, dtype=np.float32)
+            res = np.empty(n2 // 2, dtype=np.complex64)
             for p in range(c * 256, min(n, (c + 1) * 256)):
-                tap_sum(spec, coords[p, 0], coords[p, 1], coords[p, 2], beta, wx, wy, wz, acc)
+                tap_sum(sf, px, py, pz, coords[p, 0], coords[p, 1], coords[p, 2], coef, zq, ww, iys, acc, res)
                 f = factors[p]
-                for m in range(m_count):
-                    out[m, p] = acc[m] * f
+                for m in range(n2 // 2):
+                    out[m, p] = res[m] * f
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def slice_view(spec, fr, fc, kr, kc, row_phase, col_phase, shift, scale, beta, out):  # pragma: no cover
+    def slice_view(sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale, coef, out):  # pragma: no cover
         """The central slice of a view, in FFT order, straight into ``out`` (M, rows, cols) complex64.
 
         Pixel (r, c) has world frequency fr[r] * down + fc[c] * right; kr and kc are those axes in index
         frequency (cycles per index). Samples outside the volume's Nyquist cube are zero. Each sample is
         multiplied by scale * exp(-2 pi i (kappa . shift + row_phase[r] + col_phase[c])).
         """
-        px, py, pz, m_count = spec.shape
         rows = fr.shape[0]
         cols = fc.shape[0]
         for r in nb.prange(rows):
-            wx = np.empty(w)
-            wy = np.empty(w)
-            wz = np.empty(w)
-            acc = np.empty(m_count, dtype=np.complex64)
+            zq = np.empty(3 * w)
+            ww = np.empty(3 * w)
+            iys = np.empty(w, dtype=np.int64)
+            acc = np.empty(run, dtype=np.float32)
+            res = np.empty(n2 // 2, dtype=np.complex64)
             for c in range(cols):
                 k0 = fr[r] * kr[0] + fc[c] * kc[0]
                 k1 = fr[r] * kr[1] + fc[c] * kc[1]
                 k2 = fr[r] * kr[2] + fc[c] * kc[2]
                 lim = 0.5 + 1e-9
                 if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim:
-                    for m in range(m_count):
+                    for m in range(n2 // 2):
                         out[m, r, c] = 0.0
                     continue
-                tap_sum(spec, k0 * px, k1 * py, k2 * pz, beta, wx, wy, wz, acc)
+                tap_sum(sf, px, py, pz, k0 * px, k1 * py, k2 * pz, coef, zq, ww, iys, acc, res)
                 ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r] + col_phase[c])
                 f = np.complex64(scale * complex(math.cos(ph), math.sin(ph)))
-                for m in range(m_count):
-                    out[m, r, c] = acc[m] * f
+                for m in range(n2 // 2):
+                    out[m, r, c] = res[m] * f
 
     return gather, slice_view
 
 
-def gather_kernel(width: int):
-    """Point-list gather (any in-band points): ``gather(spec, coords, factors, beta, out)``."""
-    if width not in _cache:
-        _cache[width] = _make_kernels(width)
-    return _cache[width][0]
+def _flat(spec: np.ndarray) -> tuple:
+    """(flat float32 view, px, py, pz) of (X, Y, Z, M) complex64 spectra, without a copy."""
+    if spec.dtype != np.complex64 or spec.ndim != 4 or not spec.flags.c_contiguous:
+        raise ValueError("spectra must be a C-contiguous (X, Y, Z, M) complex64 array")
+    px, py, pz, _ = spec.shape
+    return spec.reshape(-1).view(np.float32), px, py, pz
 
 
-def slice_kernel(width: int):
-    """Whole-view slice kernel: ``slice_view(spec, fr, fc, kr, kc, row_phase, col_phase, shift, scale, beta, out)``."""
-    if width not in _cache:
-        _cache[width] = _make_kernels(width)
-    return _cache[width][1]
+def _kernels_for(width: int, m_count: int) -> tuple:
+    key = (int(width), int(m_count))
+    if key not in _cache:
+        _cache[key] = _make_kernels(*key)
+    return _cache[key]
+
+
+def gather(spec: np.ndarray, width: int, beta: float, coords: np.ndarray, factors: np.ndarray,
+           out: np.ndarray) -> None:
+    """out[m, p] = factors[p] * (ES-kernel interpolation of spectrum m at grid coordinates coords[p]).
+
+    Points must lie within the grid's half-period (|coords| <= P / 2 per axis), as slice samples do.
+    """
+    sf, px, py, pz = _flat(spec)
+    _kernels_for(width, spec.shape[3])[0](sf, px, py, pz, coords, factors, es_horner(float(beta)), out)
+
+
+def slice_view(spec: np.ndarray, width: int, beta: float, fr, fc, kr, kc, row_phase, col_phase, shift, scale,
+               out: np.ndarray) -> None:
+    """The central slice of a view into ``out`` (M, rows, cols) complex64: see the compiled ``slice_view``."""
+    sf, px, py, pz = _flat(spec)
+    _kernels_for(width, spec.shape[3])[1](sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale,
+                                          es_horner(float(beta)), out)
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)

@@ -461,25 +461,29 @@ class FourierRenderer:
             # median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
             old = numba.set_parallel_chunksize(2)
             try:
-                _kernels.slice_kernel(self.kernel_width)(self.spectra, *args, self.beta, buf)
+                _kernels.slice_view(self.spectra, self.kernel_width, self.beta, *args, buf)
             finally:
                 numba.set_parallel_chunksize(old)
         t2 = time.perf_counter()
         plan()
         t3 = time.perf_counter()
-        return buf.copy(), {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1), "fft_ms": 1e3 * (t3 - t2)}
+        # the plan's own buffer is the view's images until the next view of this size overwrites it (a copy of
+        # 9 x 256^2 values cost 1.5 ms per view)
+        return buf, {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1), "fft_ms": 1e3 * (t3 - t2)}
 
     def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                     pixel_size: float | None = None, centre: np.ndarray | None = None
                     ) -> tuple[np.ndarray, ImageGeometry]:
-        """The M complex images P_m of a view (computed, or the cached ones of the current view)."""
+        """A copy of the M complex images P_m of a view (computed, or the cached ones of the current view)."""
         with self._lock:
-            return self._view_images(self.geometry(rotation, quality, image_size, pixel_size, centre))[:2]
+            images, geo = self._view_images(self.geometry(rotation, quality, image_size, pixel_size, centre))[:2]
+            return images.copy(), geo
 
     def _view_images(self, geo: ImageGeometry) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
         key = (geo.rotation.round(12).tobytes(), geo.centre.round(9).tobytes(), geo.pixel_size, geo.shape)
         if key == self._view_key and self._images is not None:
             return self._images, self._view_geometry, {}, False  # type: ignore[return-value]
+        self._view_key = None  # the slice overwrites the buffer of the last view of this size
         images, timings = self._slice(geo)
         self._view_key, self._images, self._view_geometry = key, images, geo
         return images, geo, timings, True

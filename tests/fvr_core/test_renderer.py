@@ -84,8 +84,8 @@ def test_slice_interpolation_matches_exact_dft(seed):
     r = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0)
     kappa = rng.uniform(-0.5, 0.5, (400, 3))
     out = np.empty((1, 400), np.complex64)
-    _kernels.gather_kernel(r.kernel_width)(r.spectra, kappa * np.asarray(r.padded_shape),
-                                           np.ones(400, np.complex64), r.beta, out)
+    _kernels.gather(r.spectra, r.kernel_width, r.beta, kappa * np.asarray(r.padded_shape),
+                    np.ones(400, np.complex64), out)
     n = np.indices(shape).reshape(3, -1).T - np.asarray(shape) // 2
     exact = np.exp(-2j * np.pi * (kappa @ n.T)) @ data.ravel().astype(float)
     assert np.linalg.norm(out[0] - exact) / np.linalg.norm(exact) < 1e-3

@@ -1,0 +1,60 @@
+"""The ES kernel's fast tap weights and the slice gather against a brute-force tap sum."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fvr_core import _kernels
+from fvr_core._es import es_beta, es_horner, es_kernel
+
+
+@pytest.mark.parametrize("width", [4, 6, 8])
+@pytest.mark.parametrize("sigma", [1.25, 1.3, 2.0])
+def test_horner_weights_match_the_kernel(width, sigma):
+    """phi(z) = P(sqrt(1 - (2z/w)^2)) within 1e-9 of the exact ES kernel over its whole support."""
+    beta = es_beta(width, sigma)
+    coef = es_horner(beta)
+    z = np.random.default_rng(0).uniform(-width / 2, width / 2, 20000)
+    q = np.sqrt(np.maximum(1.0 - (2.0 * z / width) ** 2, 0.0))
+    approx = np.polyval(coef, q)
+    assert np.abs(approx - es_kernel(z, width, beta)).max() <= 1e-9
+
+
+def _brute_force(spec: np.ndarray, width: int, beta: float, g: np.ndarray) -> np.ndarray:
+    """sum over the width^3 taps around grid point g of phi(g - tap) * spec[tap mod P] (float64)."""
+    p = np.asarray(spec.shape[:3])
+    low = np.floor(g - width / 2.0).astype(int) + 1
+    taps = [low[ax] + np.arange(width) for ax in range(3)]
+    wts = [es_kernel(g[ax] - taps[ax], width, beta) for ax in range(3)]
+    block = spec[np.ix_(taps[0] % p[0], taps[1] % p[1], taps[2] % p[2])].astype(np.complex128)
+    return np.einsum("a,b,c,abcm->m", *wts, block)
+
+
+@pytest.mark.parametrize("width", [4, 5, 6])
+def test_gather_equals_brute_force_tap_sum(width):
+    """Random points, and points whose taps wrap around the grid in z (the kernel's slow path), in x and y,
+    and at the half-period edge."""
+    rng = np.random.default_rng(width)
+    shape = (20, 18, 22, 3)
+    spec = (rng.normal(size=shape) + 1j * rng.normal(size=shape)).astype(np.complex64)
+    p = np.asarray(shape[:3], dtype=float)
+    beta = es_beta(width, 1.3)
+    pts = [rng.uniform(-0.5, 0.5, 3) * p for _ in range(60)]
+    pts += [np.array([3.3, -2.1, z]) for z in (-1.7, -0.2, 0.0, 0.4, 2.2)]  # z taps wrap
+    pts += [np.array([x, y, 5.5]) for x, y in ((-0.3, 7.1), (0.6, -0.8), (-9.9, 8.9))]  # x / y taps wrap
+    pts += [p / 2, -p / 2]
+    coords = np.array(pts)
+    out = np.empty((shape[3], len(pts)), np.complex64)
+    factors = np.exp(1j * rng.uniform(0, 2 * np.pi, len(pts))).astype(np.complex64)
+    _kernels.gather(spec, width, beta, coords, factors, out)
+    ref = np.array([_brute_force(spec, width, beta, g) for g in pts]).T * factors
+    err = np.abs(out - ref).max() / np.abs(ref).max()
+    assert err < 1e-5, err
+
+
+def test_gather_refuses_spectra_it_would_copy():
+    spec = np.zeros((8, 8, 8, 2), np.complex64)[:, :, ::2]
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _kernels.gather(spec, 4, es_beta(4, 1.3), np.zeros((1, 3)), np.ones(1, np.complex64),
+                        np.empty((2, 1), np.complex64))
