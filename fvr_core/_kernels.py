@@ -69,112 +69,118 @@ def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                     out[oi, oj, ok, m] = a * lut[idx, m] + b * lut[idx + 1, m]
 
 
-def _make_kernels(width: int, m_count: int):
-    """The slice kernels specialised for an ES kernel of ``width`` taps per axis and ``m_count`` spectra.
+@nb.njit(inline="always", fastmath=True)
+def _tap_sum(sf, px, py, pz, gx, gy, gz, w, n2, coef, zq, ww, iys, acc, res):  # pragma: no cover
+    """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spec[tap, m].
 
-    Both constants are compiled in, so the loop over one z run of taps (``width`` x ``m_count`` complex
-    values, contiguous in memory) has a fixed length and vectorises.
+    Inlined into the kernels of ``_make_kernels``, where ``w`` (taps per axis), ``n2`` (floats per grid
+    cell: 2M) and ``coef`` are compile-time constants, so the loops below have fixed lengths and vectorise.
+
+    ``sf`` is the spectra as flat float32 (re, im interleaved); zq, ww (3w float64), iys (w int64) and
+    acc (w * 2M float32) are scratch. phi(z) = P(sqrt(1 - (2z/w)^2)) with P's coefficients ``coef``
+    (_es.es_horner). The sum runs as acc[t, :] = sum_(a, b) phi_x(a) phi_y(b) spec[a, b, z_t, :] over
+    whole z runs, three runs per pass, then res = sum_t phi_z(t) acc[t, :]: one multiply-add per tap and
+    value. Measured at 256^3 x 9 spectra, 256^2 samples: 20 ms per view against 47 ms for the earlier
+    tap-by-tap loop (which also evaluated 3w exponentials per sample: 5 ms of it).
     """
-    w = int(width)
-    n2 = 2 * int(m_count)  # floats per grid cell
     run = w * n2  # floats in one z run of taps
     half = w / 2.0
     inv_half = 1.0 / half
-
-    @nb.njit(inline="always", fastmath=True)
-    def tap_sum(sf, px, py, pz, gx, gy, gz, coef, zq, ww, iys, acc, res):  # pragma: no cover - compiled
-        """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spec[tap, m].
-
-        ``sf`` is the spectra as flat float32 (re, im interleaved); zq, ww (3w float64), iys (w int64) and
-        acc (w * 2M float32) are scratch. phi(z) = P(sqrt(1 - (2z/w)^2)) with P's coefficients ``coef``
-        (_es.es_horner). The sum runs as acc[t, :] = sum_(a, b) phi_x(a) phi_y(b) spec[a, b, z_t, :] over
-        whole z runs, three runs per pass, then res = sum_t phi_z(t) acc[t, :]: one multiply-add per tap and
-        value. Measured at 256^3 x 9 spectra, 256^2 samples: 20 ms per view against 47 ms for the earlier
-        tap-by-tap loop (which also evaluated 3w exponentials per sample: 5 ms of it).
-        """
-        lx = int(math.floor(gx - half)) + 1
-        ly = int(math.floor(gy - half)) + 1
-        lz = int(math.floor(gz - half)) + 1
-        fx = gx - lx
-        fy = gy - ly
-        fz = gz - lz
-        for t in range(w):
-            zq[t] = (fx - t) * inv_half
-            zq[w + t] = (fy - t) * inv_half
-            zq[2 * w + t] = (fz - t) * inv_half
-        for i in range(3 * w):
-            zq[i] = math.sqrt(max(1.0 - zq[i] * zq[i], 0.0))
-            ww[i] = coef[0]
+    lx = int(math.floor(gx - half)) + 1
+    ly = int(math.floor(gy - half)) + 1
+    lz = int(math.floor(gz - half)) + 1
+    fx = gx - lx
+    fy = gy - ly
+    fz = gz - lz
+    for t in range(w):
+        zq[t] = (fx - t) * inv_half
+        zq[w + t] = (fy - t) * inv_half
+        zq[2 * w + t] = (fz - t) * inv_half
+    for i in range(3 * w):
+        q = math.sqrt(max(1.0 - zq[i] * zq[i], 0.0))
+        zq[i] = q
+        p = coef[0]
         for k in range(1, coef.shape[0]):
-            ck = coef[k]
-            for i in range(3 * w):
-                ww[i] = ww[i] * zq[i] + ck
-        for i in range(3 * w):
-            if zq[i] <= 0.0:  # a tap on the support's edge (|z| = w / 2): phi is 0 there, as in es_kernel
-                ww[i] = 0.0
-        # wrapped indices by compare-and-add (a modulo per tap row cost more than the multiply-adds)
-        for b in range(w):
-            iy = ly + b
-            if iy < 0:
-                iy += py
-            elif iy >= py:
-                iy -= py
-            iys[b] = iy
-        lz = lz + pz if lz < 0 else lz
-        for j in range(run):
-            acc[j] = 0.0
-        for a in range(w):
-            ix = lx + a
-            if ix < 0:
-                ix += px
-            elif ix >= px:
-                ix -= px
-            wa = ww[a]
-            if lz + w <= pz:  # the z run is contiguous (all but the few samples whose taps wrap in z)
-                b = 0
-                while b + 3 <= w:
-                    w0 = np.float32(wa * ww[w + b])
-                    w1 = np.float32(wa * ww[w + b + 1])
-                    w2 = np.float32(wa * ww[w + b + 2])
-                    o0 = ((ix * py + iys[b]) * pz + lz) * n2
-                    o1 = ((ix * py + iys[b + 1]) * pz + lz) * n2
-                    o2 = ((ix * py + iys[b + 2]) * pz + lz) * n2
-                    r0 = sf[o0:o0 + run]
-                    r1 = sf[o1:o1 + run]
-                    r2 = sf[o2:o2 + run]
-                    for j in range(run):
-                        acc[j] += w0 * r0[j] + w1 * r1[j] + w2 * r2[j]
-                    b += 3
-                while b < w:
-                    w0 = np.float32(wa * ww[w + b])
-                    o0 = ((ix * py + iys[b]) * pz + lz) * n2
-                    r0 = sf[o0:o0 + run]
-                    for j in range(run):
-                        acc[j] += w0 * r0[j]
-                    b += 1
-            else:
-                for b in range(w):
-                    w0 = np.float32(wa * ww[w + b])
-                    col = (ix * py + iys[b]) * pz
-                    for t in range(w):
-                        iz = lz + t
-                        if iz >= pz:
-                            iz -= pz
-                        o0 = (col + iz) * n2
-                        r0 = sf[o0:o0 + n2]
-                        for j in range(n2):
-                            acc[t * n2 + j] += w0 * r0[j]
-        for m in range(n2 // 2):
-            re = np.float32(0.0)
-            im = np.float32(0.0)
-            for t in range(w):
-                wz = np.float32(ww[2 * w + t])
-                re += wz * acc[t * n2 + 2 * m]
-                im += wz * acc[t * n2 + 2 * m + 1]
-            res[m] = complex(re, im)
+            p = p * q + coef[k]
+        ww[i] = p
+    for i in range(3 * w):
+        if zq[i] <= 0.0:  # a tap on the support's edge (|z| = w / 2): phi is 0 there, as in es_kernel
+            ww[i] = 0.0
+    # wrapped indices by compare-and-add (a modulo per tap row cost more than the multiply-adds)
+    for b in range(w):
+        iy = ly + b
+        if iy < 0:
+            iy += py
+        elif iy >= py:
+            iy -= py
+        iys[b] = iy
+    lz = lz + pz if lz < 0 else lz
+    for j in range(run):
+        acc[j] = 0.0
+    for a in range(w):
+        ix = lx + a
+        if ix < 0:
+            ix += px
+        elif ix >= px:
+            ix -= px
+        wa = ww[a]
+        if lz + w <= pz:  # the z run is contiguous (all but the few samples whose taps wrap in z)
+            b = 0
+            while b + 3 <= w:
+                w0 = np.float32(wa * ww[w + b])
+                w1 = np.float32(wa * ww[w + b + 1])
+                w2 = np.float32(wa * ww[w + b + 2])
+                o0 = ((ix * py + iys[b]) * pz + lz) * n2
+                o1 = ((ix * py + iys[b + 1]) * pz + lz) * n2
+                o2 = ((ix * py + iys[b + 2]) * pz + lz) * n2
+                r0 = sf[o0:o0 + run]
+                r1 = sf[o1:o1 + run]
+                r2 = sf[o2:o2 + run]
+                for j in range(run):
+                    acc[j] += w0 * r0[j] + w1 * r1[j] + w2 * r2[j]
+                b += 3
+            while b < w:
+                w0 = np.float32(wa * ww[w + b])
+                o0 = ((ix * py + iys[b]) * pz + lz) * n2
+                r0 = sf[o0:o0 + run]
+                for j in range(run):
+                    acc[j] += w0 * r0[j]
+                b += 1
+        else:
+            for b in range(w):
+                w0 = np.float32(wa * ww[w + b])
+                col = (ix * py + iys[b]) * pz
+                for t in range(w):
+                    iz = lz + t
+                    if iz >= pz:
+                        iz -= pz
+                    o0 = (col + iz) * n2
+                    r0 = sf[o0:o0 + n2]
+                    for j in range(n2):
+                        acc[t * n2 + j] += w0 * r0[j]
+    for m in range(n2 // 2):
+        re = np.float32(0.0)
+        im = np.float32(0.0)
+        for t in range(w):
+            wz = np.float32(ww[2 * w + t])
+            re += wz * acc[t * n2 + 2 * m]
+            im += wz * acc[t * n2 + 2 * m + 1]
+        res[m] = complex(re, im)
+
+
+def _make_kernels(width: int, m_count: int, beta: float):
+    """The slice kernels for an ES kernel of ``width`` taps per axis (shape ``beta``) and ``m_count`` spectra.
+
+    The three are compiled in (the closure holds only numbers and the weight polynomial's coefficients, so
+    numba's on-disk cache finds the kernels again in the next process).
+    """
+    w = int(width)
+    n2 = 2 * int(m_count)  # floats per grid cell
+    run = w * n2
+    coef = es_horner(beta)  # constant in the compiled code: the Horner loop unrolls (1.2 ms per view)
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def gather(sf, px, py, pz, coords, factors, coef, out):  # pragma: no cover - compiled
+    def gather(sf, px, py, pz, coords, factors, out):  # pragma: no cover - compiled
         """out[m, p] = factors[p] * sum_taps phi * spec[tap, m] at grid coordinates coords[p] (3 floats)."""
         n = coords.shape[0]
         n_chunks = (n + 255) // 256
@@ -185,13 +191,14 @@ def _make_kernels(width: int, m_count: int):
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
             for p in range(c * 256, min(n, (c + 1) * 256)):
-                tap_sum(sf, px, py, pz, coords[p, 0], coords[p, 1], coords[p, 2], coef, zq, ww, iys, acc, res)
+                _tap_sum(sf, px, py, pz, coords[p, 0], coords[p, 1], coords[p, 2], w, n2, coef, zq, ww, iys, acc,
+                         res)
                 f = factors[p]
                 for m in range(n2 // 2):
                     out[m, p] = res[m] * f
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def slice_view(sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale, coef, out):  # pragma: no cover
+    def slice_view(sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale, out):  # pragma: no cover
         """The central slice of a view, in FFT order, straight into ``out`` (M, rows, cols) complex64.
 
         Pixel (r, c) has world frequency fr[r] * down + fc[c] * right; kr and kc are those axes in index
@@ -215,7 +222,7 @@ def _make_kernels(width: int, m_count: int):
                     for m in range(n2 // 2):
                         out[m, r, c] = 0.0
                     continue
-                tap_sum(sf, px, py, pz, k0 * px, k1 * py, k2 * pz, coef, zq, ww, iys, acc, res)
+                _tap_sum(sf, px, py, pz, k0 * px, k1 * py, k2 * pz, w, n2, coef, zq, ww, iys, acc, res)
                 ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r] + col_phase[c])
                 f = np.complex64(scale * complex(math.cos(ph), math.sin(ph)))
                 for m in range(n2 // 2):
@@ -232,8 +239,8 @@ def _flat(spec: np.ndarray) -> tuple:
     return spec.reshape(-1).view(np.float32), px, py, pz
 
 
-def _kernels_for(width: int, m_count: int) -> tuple:
-    key = (int(width), int(m_count))
+def _kernels_for(width: int, m_count: int, beta: float) -> tuple:
+    key = (int(width), int(m_count), float(beta))
     if key not in _cache:
         _cache[key] = _make_kernels(*key)
     return _cache[key]
@@ -246,15 +253,15 @@ def gather(spec: np.ndarray, width: int, beta: float, coords: np.ndarray, factor
     Points must lie within the grid's half-period (|coords| <= P / 2 per axis), as slice samples do.
     """
     sf, px, py, pz = _flat(spec)
-    _kernels_for(width, spec.shape[3])[0](sf, px, py, pz, coords, factors, es_horner(float(beta)), out)
+    _kernels_for(width, spec.shape[3], beta)[0](sf, px, py, pz, coords, factors, out)
 
 
 def slice_view(spec: np.ndarray, width: int, beta: float, fr, fc, kr, kc, row_phase, col_phase, shift, scale,
                out: np.ndarray) -> None:
     """The central slice of a view into ``out`` (M, rows, cols) complex64: see the compiled ``slice_view``."""
     sf, px, py, pz = _flat(spec)
-    _kernels_for(width, spec.shape[3])[1](sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale,
-                                          es_horner(float(beta)), out)
+    _kernels_for(width, spec.shape[3], beta)[1](sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale,
+                                                out)
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)
