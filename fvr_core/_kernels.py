@@ -3,8 +3,9 @@
 Private: callers validate their arguments (see ``renderer.py``). Every kernel releases the GIL (``nogil``):
 the renderer runs them on the viewer's worker thread, and a kernel holding the GIL for the 50 ms of a final
 slice froze the GUI thread for as long. Kernels are still entered one at a time (``renderer._kernel_lock``).
-Spectra are laid out as (X, Y, Z, M) complex64, so one kernel tap reads the M values of all spectra from one
-or two cache lines.
+Spectra are laid out as (X, Y, Z, M) complex64, so one z run of kernel taps reads the M values of all
+spectra from consecutive cache lines; index frequency (kx, ky, kz) is stored at (kx mod X, ky mod Y,
+(kz + Z / 2) mod Z), Z even (centred along z, so z runs wrap around only at the Nyquist edge).
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def _tap_sum(sf, px, py, pz, gx, gy, gz, w, n2, coef, zq, ww, iys, acc, res):  #
     Inlined into the kernels of ``_make_kernels``, where ``w`` (taps per axis), ``n2`` (floats per grid
     cell: 2M) and ``coef`` are compile-time constants, so the loops below have fixed lengths and vectorise.
 
-    ``sf`` is the spectra as flat float32 (re, im interleaved); zq, ww (3w float64), iys (w int64) and
+    ``sf`` is the spectra as flat float32 (re, im interleaved), index frequency (kx, ky, kz) at
+    (kx mod px, ky mod py, (kz + pz / 2) mod pz); zq, ww (3w float64), iys (w int64) and
     acc (w * 2M float32) are scratch. phi(z) = P(sqrt(1 - (2z/w)^2)) with P's coefficients ``coef``
     (_es.es_horner). The sum runs as acc[t, :] = sum_(a, b) phi_x(a) phi_y(b) spec[a, b, z_t, :] over
     whole z runs, three runs per pass, then res = sum_t phi_z(t) acc[t, :]: one multiply-add per tap and
@@ -114,7 +116,11 @@ def _tap_sum(sf, px, py, pz, gx, gy, gz, w, n2, coef, zq, ww, iys, acc, res):  #
         elif iy >= py:
             iy -= py
         iys[b] = iy
-    lz = lz + pz if lz < 0 else lz
+    lz += pz // 2  # the spectra are centred along z (renderer: index kz is stored at kz + Pz / 2)
+    if lz < 0:
+        lz += pz
+    elif lz >= pz:
+        lz -= pz
     for j in range(run):
         acc[j] = 0.0
     for a in range(w):
@@ -233,8 +239,8 @@ def _make_kernels(width: int, m_count: int, beta: float):
 
 def _flat(spec: np.ndarray) -> tuple:
     """(flat float32 view, px, py, pz) of (X, Y, Z, M) complex64 spectra, without a copy."""
-    if spec.dtype != np.complex64 or spec.ndim != 4 or not spec.flags.c_contiguous:
-        raise ValueError("spectra must be a C-contiguous (X, Y, Z, M) complex64 array")
+    if spec.dtype != np.complex64 or spec.ndim != 4 or not spec.flags.c_contiguous or spec.shape[2] % 2:
+        raise ValueError("spectra must be a C-contiguous (X, Y, Z, M) complex64 array with Z even")
     px, py, pz, _ = spec.shape
     return spec.reshape(-1).view(np.float32), px, py, pz
 

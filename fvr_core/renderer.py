@@ -5,7 +5,8 @@ How a frame is computed (FOURIER_TF.md sections 2-4):
 1. Preprocessing (once): for each complex basis function c_m, the basis volume x(v) c_m(v) is divided by the
    ES kernel's transform per axis (separable pre-compensation), placed centred in a zero-padded grid
    (oversampling ``sigma``), and 3-D FFT'd by pyFFTW on all cores. The M spectra live interleaved in one
-   (Px, Py, Pz, M) complex64 array, so a kernel tap reads all M values at once.
+   (Px, Py, Pz, M) complex64 array, so a kernel tap reads all M values at once; index frequency (kx, ky, kz)
+   is stored at (kx mod Px, ky mod Py, (kz + Pz / 2) mod Pz) (centred along z, Pz even).
 2. New view: the spectra are sampled on the central slice perpendicular to the view (a type-2 NUFFT
    interpolation with the ES kernel), phase-shifted to the image centre, and inverse 2-D FFT'd: this gives
    the M complex images P_m of the view, which are kept.
@@ -163,8 +164,10 @@ def default_memory_limit() -> int:
 
 
 def padded_shape(shape: tuple[int, int, int], sigma: float) -> tuple[int, int, int]:
-    """Zero-padded grid for oversampling ``sigma``: FFT-friendly sizes >= sigma * n per axis."""
-    return tuple(next_fast_size(int(np.ceil(sigma * n))) for n in shape)  # type: ignore[return-value]
+    """Zero-padded grid for oversampling ``sigma``: FFT-friendly sizes >= sigma * n per axis, the last one
+    even (the spectra are stored centred along it, see ``FourierRenderer._correction``)."""
+    px, py, pz = (int(np.ceil(sigma * n)) for n in shape)
+    return next_fast_size(px), next_fast_size(py), next_fast_even_size(pz)
 
 
 def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA,
@@ -310,13 +313,20 @@ class FourierRenderer:
             raise PreprocessCancelled("preprocessing was cancelled")
 
     def _correction(self) -> list[np.ndarray]:
-        """Per-axis pre-compensation 1 / phi_hat for the voxel positions relative to the padded centre."""
+        """Per-axis pre-compensation 1 / phi_hat for the voxel positions relative to the padded centre.
+
+        Along the last axis it also carries (-1)^index, which moves the spectra's zero frequency to the middle
+        of that axis (storage index Pz / 2 + kz): a slice's kernel taps then wrap around only at the Nyquist
+        edge instead of around kz = 0, where every sample of a view along that axis has them (the slow path
+        of ``_kernels._tap_sum``: a superior view sliced in 62 ms against 17-25 ms for other views).
+        """
         n = np.asarray(self.volume.shape)
         p = np.asarray(self.padded_shape)
         out = []
         for ax in range(3):
             idx = np.arange(n[ax]) - n[ax] // 2
             out.append((1.0 / es_transform(idx / p[ax], self.kernel_width, self.beta)).astype(np.float64))
+        out[2] *= np.where(idx % 2 == 0, 1.0, -1.0)
         return out
 
     def _fill(self, out: np.ndarray, lut: np.ndarray, progress: Callable[[float], None],

@@ -22,12 +22,13 @@ def test_horner_weights_match_the_kernel(width, sigma):
 
 
 def _brute_force(spec: np.ndarray, width: int, beta: float, g: np.ndarray) -> np.ndarray:
-    """sum over the width^3 taps around grid point g of phi(g - tap) * spec[tap mod P] (float64)."""
+    """sum over the width^3 taps around grid point g of phi(g - tap) * spec[tap] (float64), frequency
+    (kx, ky, kz) stored at (kx mod Px, ky mod Py, (kz + Pz / 2) mod Pz)."""
     p = np.asarray(spec.shape[:3])
     low = np.floor(g - width / 2.0).astype(int) + 1
     taps = [low[ax] + np.arange(width) for ax in range(3)]
     wts = [es_kernel(g[ax] - taps[ax], width, beta) for ax in range(3)]
-    block = spec[np.ix_(taps[0] % p[0], taps[1] % p[1], taps[2] % p[2])].astype(np.complex128)
+    block = spec[np.ix_(taps[0] % p[0], taps[1] % p[1], (taps[2] + p[2] // 2) % p[2])].astype(np.complex128)
     return np.einsum("a,b,c,abcm->m", *wts, block)
 
 
@@ -41,7 +42,7 @@ def test_gather_equals_brute_force_tap_sum(width):
     p = np.asarray(shape[:3], dtype=float)
     beta = es_beta(width, 1.3)
     pts = [rng.uniform(-0.5, 0.5, 3) * p for _ in range(60)]
-    pts += [np.array([3.3, -2.1, z]) for z in (-1.7, -0.2, 0.0, 0.4, 2.2)]  # z taps wrap
+    pts += [np.array([3.3, -2.1, z]) for z in (-11.0, -9.8, 9.6, 10.9, 0.0)]  # z taps wrap (Nyquist edge)
     pts += [np.array([x, y, 5.5]) for x, y in ((-0.3, 7.1), (0.6, -0.8), (-9.9, 8.9))]  # x / y taps wrap
     pts += [p / 2, -p / 2]
     coords = np.array(pts)
@@ -53,8 +54,9 @@ def test_gather_equals_brute_force_tap_sum(width):
     assert err < 1e-5, err
 
 
-def test_gather_refuses_spectra_it_would_copy():
-    spec = np.zeros((8, 8, 8, 2), np.complex64)[:, :, ::2]
-    with pytest.raises(ValueError, match="C-contiguous"):
+@pytest.mark.parametrize("spec", [np.zeros((8, 8, 16, 2), np.complex64)[:, :, ::2],  # would be copied
+                                  np.zeros((8, 8, 7, 2), np.complex64)])  # odd Z: no centre
+def test_gather_refuses_spectra_in_another_layout(spec):
+    with pytest.raises(ValueError, match="C-contiguous .* Z even"):
         _kernels.gather(spec, 4, es_beta(4, 1.3), np.zeros((1, 3)), np.ones(1, np.complex64),
                         np.empty((2, 1), np.complex64))
