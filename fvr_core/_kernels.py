@@ -14,6 +14,9 @@ import math
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 from ._es import es_horner
 
@@ -70,6 +73,59 @@ def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                     out[oi, oj, ok, m] = a * lut[idx, m] + b * lut[idx + 1, m]
 
 
+@intrinsic
+def _prefetch(typingctx, arr, idx):  # pragma: no cover - compiled
+    """Ask the CPU to fetch the cache line of arr[idx] (1-D, idx in bounds) into all cache levels."""
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
+        builder.call(fn, [ptr, i32(0), i32(3), i32(1)])  # read, keep in all levels, data
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@nb.njit(inline="always")
+def _wrap(i, n):  # pragma: no cover - compiled
+    """i mod n for -n <= i < 2n, by compare-and-add (a modulo per tap row cost more than the multiply-adds)."""
+    if i < 0:
+        return i + n
+    if i >= n:
+        return i - n
+    return i
+
+
+@nb.njit(inline="always")
+def _first_tap(g, half):  # pragma: no cover - compiled
+    """Grid index (unwrapped) of the first of the w taps around coordinate g."""
+    return int(math.floor(g - half)) + 1
+
+
+@nb.njit(inline="always")
+def _prefetch_taps(sf, px, py, pz, gx, gy, gz, w, n2):  # pragma: no cover - compiled
+    """Prefetch the w^2 z runs of taps around grid point (gx, gy, gz), the next sample of a slice: its
+    cache misses then overlap this sample's arithmetic (final slice 20.3 -> 17.4 ms at 256^3 x 9)."""
+    half = w / 2.0
+    run = w * n2
+    lz = _wrap(_first_tap(gz, half) + pz // 2, pz)
+    if lz + w > pz:
+        return
+    lx = _first_tap(gx, half)
+    ly = _first_tap(gy, half)
+    for a in range(w):
+        ix = _wrap(lx + a, px)
+        for b in range(w):
+            o = ((ix * py + _wrap(ly + b, py)) * pz + lz) * n2
+            for e in range(0, run + 15, 16):  # every 64-byte line of the run
+                _prefetch(sf, o + min(e, run - 1))
+
+
 @nb.njit(inline="always", fastmath=True)
 def _tap_sum(sf, px, py, pz, gx, gy, gz, w, n2, coef, zq, ww, iys, acc, res):  # pragma: no cover
     """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spec[tap, m].
@@ -88,9 +144,9 @@ def _tap_sum(sf, px, py, pz, gx, gy, gz, w, n2, coef, zq, ww, iys, acc, res):  #
     run = w * n2  # floats in one z run of taps
     half = w / 2.0
     inv_half = 1.0 / half
-    lx = int(math.floor(gx - half)) + 1
-    ly = int(math.floor(gy - half)) + 1
-    lz = int(math.floor(gz - half)) + 1
+    lx = _first_tap(gx, half)
+    ly = _first_tap(gy, half)
+    lz = _first_tap(gz, half)
     fx = gx - lx
     fy = gy - ly
     fz = gz - lz
@@ -108,27 +164,13 @@ def _tap_sum(sf, px, py, pz, gx, gy, gz, w, n2, coef, zq, ww, iys, acc, res):  #
     for i in range(3 * w):
         if zq[i] <= 0.0:  # a tap on the support's edge (|z| = w / 2): phi is 0 there, as in es_kernel
             ww[i] = 0.0
-    # wrapped indices by compare-and-add (a modulo per tap row cost more than the multiply-adds)
     for b in range(w):
-        iy = ly + b
-        if iy < 0:
-            iy += py
-        elif iy >= py:
-            iy -= py
-        iys[b] = iy
-    lz += pz // 2  # the spectra are centred along z (renderer: index kz is stored at kz + Pz / 2)
-    if lz < 0:
-        lz += pz
-    elif lz >= pz:
-        lz -= pz
+        iys[b] = _wrap(ly + b, py)
+    lz = _wrap(lz + pz // 2, pz)  # the spectra are centred along z (index kz is stored at kz + Pz / 2)
     for j in range(run):
         acc[j] = 0.0
     for a in range(w):
-        ix = lx + a
-        if ix < 0:
-            ix += px
-        elif ix >= px:
-            ix -= px
+        ix = _wrap(lx + a, px)
         wa = ww[a]
         if lz + w <= pz:  # the z run is contiguous (all but the few samples whose taps wrap in z)
             b = 0
@@ -157,10 +199,7 @@ def _tap_sum(sf, px, py, pz, gx, gy, gz, w, n2, coef, zq, ww, iys, acc, res):  #
                 w0 = np.float32(wa * ww[w + b])
                 col = (ix * py + iys[b]) * pz
                 for t in range(w):
-                    iz = lz + t
-                    if iz >= pz:
-                        iz -= pz
-                    o0 = (col + iz) * n2
+                    o0 = (col + _wrap(lz + t, pz)) * n2
                     r0 = sf[o0:o0 + n2]
                     for j in range(n2):
                         acc[t * n2 + j] += w0 * r0[j]
@@ -219,11 +258,17 @@ def _make_kernels(width: int, m_count: int, beta: float):
             iys = np.empty(w, dtype=np.int64)
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
+            lim = 0.5 + 1e-9
             for c in range(cols):
+                if c + 1 < cols:
+                    q0 = fr[r] * kr[0] + fc[c + 1] * kc[0]
+                    q1 = fr[r] * kr[1] + fc[c + 1] * kc[1]
+                    q2 = fr[r] * kr[2] + fc[c + 1] * kc[2]
+                    if abs(q0) <= lim and abs(q1) <= lim and abs(q2) <= lim:
+                        _prefetch_taps(sf, px, py, pz, q0 * px, q1 * py, q2 * pz, w, n2)
                 k0 = fr[r] * kr[0] + fc[c] * kc[0]
                 k1 = fr[r] * kr[1] + fc[c] * kc[1]
                 k2 = fr[r] * kr[2] + fc[c] * kc[2]
-                lim = 0.5 + 1e-9
                 if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim:
                     for m in range(n2 // 2):
                         out[m, r, c] = 0.0
