@@ -243,8 +243,10 @@ def _make_kernels(width: int, m_count: int, beta: float):
                     out[m, p] = res[m] * f
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def slice_view(sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale, out):  # pragma: no cover
-        """The central slice of a view, in FFT order, straight into ``out`` (M, rows, cols) complex64.
+    def slice_view(sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale, gamma, out,
+                   mixed):  # pragma: no cover - compiled
+        """The central slice of a view, in FFT order, straight into ``out`` (M, rows, cols) complex64, and
+        ``mixed[r, c] = sum_m gamma[m] out[m, r, c]`` (the weighted slice of the view's first frame).
 
         Pixel (r, c) has world frequency fr[r] * down + fc[c] * right; kr and kc are those axes in index
         frequency (cycles per index). Samples outside the volume's Nyquist cube are zero. Each sample is
@@ -272,12 +274,17 @@ def _make_kernels(width: int, m_count: int, beta: float):
                 if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim:
                     for m in range(n2 // 2):
                         out[m, r, c] = 0.0
+                    mixed[r, c] = 0.0
                     continue
                 _tap_sum(sf, px, py, pz, k0 * px, k1 * py, k2 * pz, w, n2, coef, zq, ww, iys, acc, res)
                 ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r] + col_phase[c])
                 f = np.complex64(scale * complex(math.cos(ph), math.sin(ph)))
+                mix = 0j
                 for m in range(n2 // 2):
-                    out[m, r, c] = res[m] * f
+                    v = res[m] * f
+                    out[m, r, c] = v
+                    mix += gamma[m] * v
+                mixed[r, c] = mix
 
     return gather, slice_view
 
@@ -308,11 +315,12 @@ def gather(spec: np.ndarray, width: int, beta: float, coords: np.ndarray, factor
 
 
 def slice_view(spec: np.ndarray, width: int, beta: float, fr, fc, kr, kc, row_phase, col_phase, shift, scale,
-               out: np.ndarray) -> None:
-    """The central slice of a view into ``out`` (M, rows, cols) complex64: see the compiled ``slice_view``."""
+               gamma: np.ndarray, out: np.ndarray, mixed: np.ndarray) -> None:
+    """The central slice of a view into ``out`` (M, rows, cols) complex64 and its sum weighted by ``gamma``
+    (M complex128) into ``mixed`` (rows, cols) complex64: see the compiled ``slice_view``."""
     sf, px, py, pz = _flat(spec)
     _kernels_for(width, spec.shape[3], beta)[1](sf, px, py, pz, fr, fc, kr, kc, row_phase, col_phase, shift, scale,
-                                                out)
+                                                gamma, out, mixed)
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)

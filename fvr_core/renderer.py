@@ -8,10 +8,13 @@ How a frame is computed (FOURIER_TF.md sections 2-4):
    (Px, Py, Pz, M) complex64 array, so a kernel tap reads all M values at once; index frequency (kx, ky, kz)
    is stored at (kx mod Px, ky mod Py, (kz + Pz / 2) mod Pz) (centred along z, Pz even).
 2. New view: the spectra are sampled on the central slice perpendicular to the view (a type-2 NUFFT
-   interpolation with the ES kernel), phase-shifted to the image centre, and inverse 2-D FFT'd: this gives
-   the M complex images P_m of the view, which are kept.
-3. Transfer-function change: the coefficients gamma_m of the new w are computed (a few hundred
-   multiply-adds) and the image is ``Re(sum_m gamma_m P_m)``: no slicing and no FFT.
+   interpolation with the ES kernel) and phase-shifted to the image centre: the M slices S_m, which are
+   kept, and their sum weighted by the frame's gamma_m (below), whose one inverse 2-D FFT is the view's
+   first frame.
+3. Transfer-function change at the same view: the coefficients gamma_m of the new w are computed (a few
+   hundred multiply-adds) and the image is ``Re(sum_m gamma_m P_m)`` with the M complex images
+   P_m = IFFT(S_m) of the view, transformed (in place of the slices) when the view's second frame needs
+   them: no slicing, and after that no FFT.
 
 Image values are line integrals of the classified volume (value - floor) * w(value) with path length in mm.
 The image plane passes through ``centre`` (default: the volume centre); pixel (r, c) lies at
@@ -292,11 +295,12 @@ class FourierRenderer:
                 self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
         self._lock = threading.Lock()
         self._view_key: tuple | None = None
-        self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view
+        self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view: S_m or P_m
+        self._transformed = False  # whether self._images holds the images P_m (else the slices S_m)
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
         self._refined: TransferFunction | None = None
-        self._acc: np.ndarray | None = None  # float64 scratch of the weighted sum (current image size)
+        self._acc: dict[tuple[int, int], np.ndarray] = {}  # scratch of the weighted sum, by image shape
         self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
         t0 = time.perf_counter()
         self.spectra = self._build_spectra()
@@ -304,7 +308,9 @@ class FourierRenderer:
         self.estimator = ErrorEstimator(volume, self.floor, self.basis)
         self._progress(0.99, "planning image transforms")
         for quality in QUALITIES:  # measured now, not in the middle of the user's first drag
-            self._ifft_plan(self.geometry(np.eye(3), quality).shape)
+            shape = self.geometry(np.eye(3), quality).shape
+            self._ifft_plan(shape, self.basis.n_spectra)
+            self._ifft_plan(shape, 1)
         self._progress(1.0, "ready")
 
     # ------------------------------------------------------------------------------------ preprocessing
@@ -449,54 +455,75 @@ class FourierRenderer:
         scale = self.volume.voxel_volume / geo.pixel_size**2
         return fr, fc, kr, kc, row_phase, col_phase, shift.astype(np.float64), float(scale)
 
-    def _ifft_plan(self, shape: tuple[int, int]) -> tuple[np.ndarray, pyfftw.FFTW]:
-        key = (self.basis.n_spectra, *shape)
+    def _ifft_plan(self, shape: tuple[int, int], count: int) -> tuple[np.ndarray, pyfftw.FFTW]:
+        """An in-place inverse 2-D FFT of ``count`` images of ``shape`` and its buffer (count, rows, cols)."""
+        key = (count, *shape)
         if key not in self._fft_plans:
             buf = pyfftw.empty_aligned(key, dtype=np.complex64)
             # measured once per image size (0.13 s at 9 x 256^2, bounded at 0.5 s; later sizes reuse FFTW's
             # wisdom), then 1.6 ms per view instead of 4.2 ms with FFTW_ESTIMATE on 2 cores
             plan = pyfftw.FFTW(buf, buf, axes=(1, 2), direction="FFTW_BACKWARD", threads=self.threads,
                                flags=("FFTW_MEASURE",), planning_timelimit=0.5)
-            # keep the last few sizes (preview and final alternate while the user drags)
-            self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=4)
+            # keep the last few (preview and final alternate while the user drags; M images and one each)
+            self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
 
-    def _slice(self, geo: ImageGeometry) -> tuple[np.ndarray, dict]:
+    def _slice(self, geo: ImageGeometry, gamma: np.ndarray, mixed: np.ndarray) -> tuple[np.ndarray, dict]:
+        """The view's M slices (in the M-image plan's buffer) and, into ``mixed``, their sum weighted by gamma."""
         t0 = time.perf_counter()
         args = self._slice_args(geo)
         t1 = time.perf_counter()
-        buf, plan = self._ifft_plan(geo.shape)
+        buf, _ = self._ifft_plan(geo.shape, self.basis.n_spectra)
         with _kernel_lock:
             # dynamic chunks: a busy core then slows the gather instead of stalling it (measured under load:
             # median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
             old = numba.set_parallel_chunksize(2)
             try:
-                _kernels.slice_view(self.spectra, self.kernel_width, self.beta, *args, buf)
+                _kernels.slice_view(self.spectra, self.kernel_width, self.beta, *args, gamma, buf, mixed)
             finally:
                 numba.set_parallel_chunksize(old)
         t2 = time.perf_counter()
-        plan()
-        t3 = time.perf_counter()
-        # the plan's own buffer is the view's images until the next view of this size overwrites it (a copy of
-        # 9 x 256^2 values cost 1.5 ms per view)
-        return buf, {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1), "fft_ms": 1e3 * (t3 - t2)}
+        # the plan's own buffer holds the view's slices (then images) until the next view of this size
+        # overwrites it (a copy of 9 x 256^2 values cost 1.5 ms per view)
+        return buf, {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1)}
 
     def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                     pixel_size: float | None = None, centre: np.ndarray | None = None
                     ) -> tuple[np.ndarray, ImageGeometry]:
         """A copy of the M complex images P_m of a view (computed, or the cached ones of the current view)."""
         with self._lock:
-            images, geo = self._view_images(self.geometry(rotation, quality, image_size, pixel_size, centre))[:2]
-            return images.copy(), geo
+            geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+            geo = self._view_images(geo, np.zeros(self.basis.n_spectra, np.complex128))[1]
+            self._transform_view()
+            return self._images.copy(), geo  # type: ignore[union-attr]
 
-    def _view_images(self, geo: ImageGeometry) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
+    def _view_images(self, geo: ImageGeometry, gamma: np.ndarray) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
+        """(slices or images of the view, its geometry, timings, resliced). A new view is sliced, and its
+        slices' sum weighted by ``gamma`` lands in the one-image plan's buffer, ready for its inverse FFT."""
         key = (geo.rotation.round(12).tobytes(), geo.centre.round(9).tobytes(), geo.pixel_size, geo.shape)
         if key == self._view_key and self._images is not None:
             return self._images, self._view_geometry, {}, False  # type: ignore[return-value]
         self._view_key = None  # the slice overwrites the buffer of the last view of this size
-        images, timings = self._slice(geo)
-        self._view_key, self._images, self._view_geometry = key, images, geo
+        images, timings = self._slice(geo, gamma, self._ifft_plan(geo.shape, 1)[0][0])
+        self._view_key, self._images, self._view_geometry, self._transformed = key, images, geo, False
         return images, geo, timings, True
+
+    def _scratch(self, shape: tuple[int, int]) -> np.ndarray:
+        """float64 scratch of the weighted sum (kept for the last few image shapes)."""
+        if shape not in self._acc:
+            self._acc = remember(self._acc, shape, np.empty(shape, dtype=np.float64), keep=4)
+        return self._acc[shape]
+
+    def _transform_view(self) -> float:
+        """Turn the current view's slices S_m into its images P_m (in place, once); returns the ms it took."""
+        if self._transformed or self._images is None:
+            return 0.0
+        t0 = time.perf_counter()
+        buf, plan = self._ifft_plan(self._images.shape[1:], self._images.shape[0])
+        assert buf is self._images, "the view's slices live in the plan's buffer"
+        plan()
+        self._transformed = True
+        return 1e3 * (time.perf_counter() - t0)
 
     def coefficients(self, transfer: TransferFunction) -> np.ndarray:
         """The coefficients gamma_m of a transfer function (with the refinement slot when it is refined)."""
@@ -530,13 +557,18 @@ class FourierRenderer:
         gamma = self.coefficients(transfer)
         geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
         with self._lock:
-            images, geo, timings, resliced = self._view_images(geo)
+            images, geo, timings, resliced = self._view_images(geo, gamma)
             t1 = time.perf_counter()
             out = np.empty(geo.shape, dtype=np.float32)
             with _kernel_lock:
-                if self._acc is None or self._acc.shape != geo.shape:
-                    self._acc = np.empty(geo.shape, dtype=np.float64)
-                _kernels.weighted_sum(images, gamma.astype(np.complex128), out, self._acc)
+                if resliced:  # the view's first frame: one inverse FFT of the weighted slice (0.4 ms, not 2)
+                    one, plan = self._ifft_plan(geo.shape, 1)
+                    plan()
+                    np.copyto(out, one[0].real)
+                    timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
+                else:  # another frame of this view: the images P_m (transformed once), then a weighted sum
+                    timings = {"fft_ms": self._transform_view()}
+                    _kernels.weighted_sum(images, gamma, out, self._scratch(geo.shape))
             t2 = time.perf_counter()
             band_voxels = self._correct_edges(out, geo, transfer, gamma)
         t3 = time.perf_counter()

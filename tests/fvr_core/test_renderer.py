@@ -139,6 +139,26 @@ def test_transfer_change_reuses_view():
     assert f3.resliced
 
 
+@pytest.mark.parametrize("band_budget", [0, 3000])
+def test_first_frame_of_a_view_equals_its_later_frames(band_budget):
+    """A view's first frame is one FFT of the weighted slices, later ones weight the images P_m."""
+    data = np.random.default_rng(5).random((20, 18, 22)).astype(np.float32)
+    r = FourierRenderer(Volume(data), n_spectra=4, band_budget=band_budget)
+    rot = view_from_angles(35, -20)
+    tau = TransferFunction.threshold(0.4)
+    first = r.render(rot, tau)
+    r.render(rot, TransferFunction.threshold(0.7))
+    again = r.render(rot, tau)
+    assert first.resliced and not again.resliced
+    assert np.abs(again.image - first.image).max() < 1e-5 * np.abs(first.image).max()
+    assert "fft_ms" in first.timings and "fft_ms" in again.timings
+    assert (first.timings["band_voxels"] > 0) == (band_budget > 0)
+    if band_budget == 0:
+        images, _ = r.view_images(rot)
+        by_hand = np.real(np.tensordot(r.coefficients(tau), images, axes=1))
+        assert np.abs(by_hand - first.image).max() < 1e-5 * np.abs(first.image).max()
+
+
 def test_preview_is_half_size_and_resolution_independent_values():
     data = np.random.default_rng(4).random((24, 24, 24)).astype(np.float32)
     r = FourierRenderer(Volume(data, spacing=(0.5, 0.5, 0.5)), basis="fourier", n_spectra=1, image_size=64)
