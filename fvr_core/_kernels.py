@@ -73,6 +73,11 @@ def fill_basis_volumes(data, i0, i1, out, lut, grid_start, grid_inv_step, floor,
                     out[oi, oj, ok, m] = a * lut[idx, m] + b * lut[idx + 1, m]
 
 
+# the intrinsic's name carries its pointer type: "p0i8" for the typed i8* llvmlite writes (LLVM 14 requires
+# it; LLVM 22 upgrades it), "p0" where llvmlite writes opaque pointers
+_PREFETCH = "llvm.prefetch.p0" if str(ir.IntType(8).as_pointer()) == "ptr" else "llvm.prefetch.p0i8"
+
+
 @intrinsic
 def _prefetch(typingctx, arr, idx):  # pragma: no cover - compiled
     """Ask the CPU to fetch the cache line of arr[idx] (1-D, idx in bounds) into all cache levels."""
@@ -83,7 +88,7 @@ def _prefetch(typingctx, arr, idx):  # pragma: no cover - compiled
         i8p = ir.IntType(8).as_pointer()
         i32 = ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        fn = cgutils.get_or_insert_function(builder.module, fnty, _PREFETCH)
         ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
         builder.call(fn, [ptr, i32(0), i32(3), i32(1)])  # read, keep in all levels, data
         return context.get_dummy_value()
