@@ -20,7 +20,7 @@ from numba.extending import intrinsic
 
 from ._es import es_horner
 
-_cache: dict[tuple[int, int], tuple] = {}
+_cache: dict[tuple[int, int, float], tuple] = {}
 
 
 @nb.njit(inline="always")
@@ -266,16 +266,17 @@ def _make_kernels(width: int, m_count: int, beta: float):
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
             lim = 0.5 + 1e-9
+            q0 = fr[r] * kr[0] + fc[0] * kc[0]  # index frequency of the next sample
+            q1 = fr[r] * kr[1] + fc[0] * kc[1]
+            q2 = fr[r] * kr[2] + fc[0] * kc[2]
             for c in range(cols):
+                k0, k1, k2 = q0, q1, q2
                 if c + 1 < cols:
                     q0 = fr[r] * kr[0] + fc[c + 1] * kc[0]
                     q1 = fr[r] * kr[1] + fc[c + 1] * kc[1]
                     q2 = fr[r] * kr[2] + fc[c + 1] * kc[2]
                     if abs(q0) <= lim and abs(q1) <= lim and abs(q2) <= lim:
                         _prefetch_taps(sf, px, py, pz, q0 * px, q1 * py, q2 * pz, w, n2)
-                k0 = fr[r] * kr[0] + fc[c] * kc[0]
-                k1 = fr[r] * kr[1] + fc[c] * kc[1]
-                k2 = fr[r] * kr[2] + fc[c] * kc[2]
                 if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim:
                     for m in range(n2 // 2):
                         out[m, r, c] = 0.0

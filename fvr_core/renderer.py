@@ -297,6 +297,7 @@ class FourierRenderer:
         self._view_key: tuple | None = None
         self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view: S_m or P_m
         self._transformed = False  # whether self._images holds the images P_m (else the slices S_m)
+        self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
         self._refined: TransferFunction | None = None
@@ -332,7 +333,8 @@ class FourierRenderer:
         for ax in range(3):
             idx = np.arange(n[ax]) - n[ax] // 2
             out.append((1.0 / es_transform(idx / p[ax], self.kernel_width, self.beta)).astype(np.float64))
-        out[2] *= np.where(idx % 2 == 0, 1.0, -1.0)
+        k = np.arange(n[2]) - n[2] // 2  # padded index mod 2 (Pz is even)
+        out[2] *= np.where(k % 2 == 0, 1.0, -1.0)
         return out
 
     def _fill(self, out: np.ndarray, lut: np.ndarray, progress: Callable[[float], None],
@@ -468,12 +470,14 @@ class FourierRenderer:
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
 
-    def _slice(self, geo: ImageGeometry, gamma: np.ndarray, mixed: np.ndarray) -> tuple[np.ndarray, dict]:
-        """The view's M slices (in the M-image plan's buffer) and, into ``mixed``, their sum weighted by gamma."""
+    def _slice(self, geo: ImageGeometry, gamma: np.ndarray, mixed: np.ndarray
+               ) -> tuple[np.ndarray, pyfftw.FFTW, dict]:
+        """The view's M slices (in the M-image plan's buffer; the plan turns them into the images P_m) and,
+        into ``mixed``, their sum weighted by gamma."""
         t0 = time.perf_counter()
         args = self._slice_args(geo)
         t1 = time.perf_counter()
-        buf, _ = self._ifft_plan(geo.shape, self.basis.n_spectra)
+        buf, plan = self._ifft_plan(geo.shape, self.basis.n_spectra)
         with _kernel_lock:
             # dynamic chunks: a busy core then slows the gather instead of stalling it (measured under load:
             # median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
@@ -485,7 +489,7 @@ class FourierRenderer:
         t2 = time.perf_counter()
         # the plan's own buffer holds the view's slices (then images) until the next view of this size
         # overwrites it (a copy of 9 x 256^2 values cost 1.5 ms per view)
-        return buf, {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1)}
+        return buf, plan, {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1)}
 
     def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                     pixel_size: float | None = None, centre: np.ndarray | None = None
@@ -504,7 +508,7 @@ class FourierRenderer:
         if key == self._view_key and self._images is not None:
             return self._images, self._view_geometry, {}, False  # type: ignore[return-value]
         self._view_key = None  # the slice overwrites the buffer of the last view of this size
-        images, timings = self._slice(geo, gamma, self._ifft_plan(geo.shape, 1)[0][0])
+        images, self._view_plan, timings = self._slice(geo, gamma, self._ifft_plan(geo.shape, 1)[0][0])
         self._view_key, self._images, self._view_geometry, self._transformed = key, images, geo, False
         return images, geo, timings, True
 
@@ -516,12 +520,10 @@ class FourierRenderer:
 
     def _transform_view(self) -> float:
         """Turn the current view's slices S_m into its images P_m (in place, once); returns the ms it took."""
-        if self._transformed or self._images is None:
+        if self._transformed or self._view_plan is None:
             return 0.0
         t0 = time.perf_counter()
-        buf, plan = self._ifft_plan(self._images.shape[1:], self._images.shape[0])
-        assert buf is self._images, "the view's slices live in the plan's buffer"
-        plan()
+        self._view_plan()  # in place on self._images, the plan's buffer
         self._transformed = True
         return 1e3 * (time.perf_counter() - t0)
 
