@@ -26,6 +26,7 @@ from scipy.special import erf
 
 from . import _kernels
 from ._recent import remember
+from .basis import ValueGrid
 from .transfer import TransferFunction
 
 __all__ = ["EdgeBands", "VoxelBuckets", "DEFAULT_BAND_BUDGET"]
@@ -75,6 +76,7 @@ class EdgeBands:
         self.start = float(self.values[0])
         self.step = float(self.values[1] - self.values[0]) if self.values.size > 1 else 1.0
         self.n = self.values.size
+        self._grid = ValueGrid(self.start, self.step, self.n)
         self.budget = int(budget)
         span = float(self.values[-1] - self.values[0])
         self.s_max = S_MAX_FRACTION * span if s_max is None else float(s_max)
@@ -83,7 +85,7 @@ class EdgeBands:
 
     # -------------------------------------------------------------------------------------- the rule
     def _bin(self, v: float) -> int:
-        return int(min(max(math.floor((v - self.start) / self.step), 0), self.n - 1))
+        return int(self._grid.bin(v))
 
     def band_bins(self, lo: float, hi: float) -> tuple[int, int]:
         """Inclusive run of bins covering values ``lo..hi``."""

@@ -68,6 +68,12 @@ class ValueGrid:
     def values(self) -> np.ndarray:
         return self.start + self.step * np.arange(self.n)
 
+    def bin(self, v: np.ndarray) -> np.ndarray:
+        """Value bin of values: floor((v - start) / step) clipped to 0..n-1, the bins by which exact edges
+        group voxels (the same rule as the compiled ``_kernels._bin_of``)."""
+        b = np.floor((np.asarray(v, dtype=float) - self.start) / self.step)
+        return np.clip(b, 0, self.n - 1).astype(np.int64)
+
     def position(self, v: np.ndarray) -> np.ndarray:
         """Fractional grid position of values (clipped to the grid)."""
         return np.clip((np.asarray(v, dtype=float) - self.start) / self.step, 0.0, self.n - 1.000001)

@@ -53,8 +53,7 @@ class ErrorEstimator:
         self._pos = basis.grid.position(self._v)
         self._idx = np.floor(self._pos).astype(np.int64)
         self._frac = self._pos - self._idx
-        grid = basis.grid  # value bins as fvr_core.bands groups voxels
-        self._bin = np.clip(np.floor((self._v - grid.start) / grid.step), 0, grid.n - 1).astype(np.int64)
+        self._bin = basis.grid.bin(self._v)  # value bins as fvr_core.bands groups voxels
         self._rot_key: bytes | None = None
         self._bins: np.ndarray | None = None
         self._n_bins = 0

@@ -15,7 +15,7 @@ from fvr_core.renderer import NotEnoughMemoryError, PreprocessCancelled
 def _applied_weight(r: FourierRenderer, frame, data: np.ndarray) -> np.ndarray:
     """Per voxel, the weight the frame applies: the basis's w_t, and the exact w for voxels in exact bands."""
     wt = r.grid.interpolate(r.basis.effective_weight(frame.coefficients), data)
-    bins = np.clip(np.floor((data - r.grid.start) / r.grid.step), 0, r.grid.n - 1)
+    bins = r.grid.bin(data)
     for a, b in r.exact_bins(frame.transfer):
         exact = (bins >= a) & (bins <= b)
         wt[exact] = frame.transfer.weight(data[exact])
