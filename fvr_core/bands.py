@@ -85,7 +85,7 @@ class EdgeBands:
 
     # -------------------------------------------------------------------------------------- the rule
     def _bin(self, v: float) -> int:
-        return int(self._grid.bin(v))
+        return self._grid.bin(float(v))  # type: ignore[return-value]
 
     def band_bins(self, lo: float, hi: float) -> tuple[int, int]:
         """Inclusive run of bins covering values ``lo..hi``."""

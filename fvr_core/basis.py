@@ -68,9 +68,12 @@ class ValueGrid:
     def values(self) -> np.ndarray:
         return self.start + self.step * np.arange(self.n)
 
-    def bin(self, v: np.ndarray) -> np.ndarray:
+    def bin(self, v: float | np.ndarray) -> int | np.ndarray:
         """Value bin of values: floor((v - start) / step) clipped to 0..n-1, the bins by which exact edges
-        group voxels (the same rule as the compiled ``_kernels._bin_of``)."""
+        group voxels (the same rule as the compiled ``_kernels._bin_of``). A float gives an int (the edge
+        search asks ~20 times per transfer function: math, not numpy, there)."""
+        if isinstance(v, (int, float)):
+            return int(min(max(math.floor((v - self.start) / self.step), 0), self.n - 1))
         b = np.floor((np.asarray(v, dtype=float) - self.start) / self.step)
         return np.clip(b, 0, self.n - 1).astype(np.int64)
 
