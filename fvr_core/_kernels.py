@@ -330,28 +330,33 @@ def slice_view(spec: np.ndarray, width: int, beta: float, fr, fc, kr, kc, row_ph
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)
-def weighted_sum(images, gamma, out, acc):  # pragma: no cover - compiled
-    """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32), accumulated in ``acc`` (float64 scratch).
+def weighted_sum(images, gamma, out):  # pragma: no cover - compiled
+    """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32).
 
-    One image at a time, so the inner loop streams and vectorises: 0.20 ms for 9 x 256^2 against 0.54 ms
-    summing over m per pixel. Serial on purpose: a parallel region on a busy machine waits for its slowest
+    Row by row: the row's sum stays in L1 while the M image rows stream past (0.13-0.17 ms for 9 x 256^2
+    against 0.20-0.23 ms summing whole images into a float64 image, and 0.54 ms summing over m per pixel).
+    float32 sums: 2 M rounding errors of the largest term at most, the order of the error the float32 FFT
+    already left in each image. Serial on purpose: a parallel region on a busy machine waits for its slowest
     (descheduled) thread (measured: median 0.3 ms but 90th percentile 13 ms under load).
     """
     m_count, nr, nc = images.shape
-    for r in range(nr):
-        for c in range(nc):
-            acc[r, c] = 0.0
+    g = np.empty((m_count, 2), dtype=np.float32)
     for m in range(m_count):
-        gr = gamma[m].real
-        gi = gamma[m].imag
-        im = images[m]
-        for r in range(nr):
-            for c in range(nc):
-                z = im[r, c]
-                acc[r, c] += gr * z.real - gi * z.imag
+        g[m, 0] = gamma[m].real
+        g[m, 1] = gamma[m].imag
+    acc = np.empty(nc, dtype=np.float32)
     for r in range(nr):
         for c in range(nc):
-            out[r, c] = acc[r, c]
+            acc[c] = 0.0
+        for m in range(m_count):
+            gr = g[m, 0]
+            gi = g[m, 1]
+            row = images[m, r]
+            for c in range(nc):
+                z = row[c]
+                acc[c] += gr * z.real - gi * z.imag
+        for c in range(nc):
+            out[r, c] = acc[c]
 
 
 # ------------------------------------------------------------------------------------------ exact bands

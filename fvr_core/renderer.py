@@ -301,7 +301,6 @@ class FourierRenderer:
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
         self._refined: TransferFunction | None = None
-        self._acc: dict[tuple[int, int], np.ndarray] = {}  # scratch of the weighted sum, by image shape
         self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
         t0 = time.perf_counter()
         self.spectra = self._build_spectra()
@@ -512,12 +511,6 @@ class FourierRenderer:
         self._view_key, self._images, self._view_geometry, self._transformed = key, images, geo, False
         return images, geo, timings, True
 
-    def _scratch(self, shape: tuple[int, int]) -> np.ndarray:
-        """float64 scratch of the weighted sum (kept for the last few image shapes)."""
-        if shape not in self._acc:
-            self._acc = remember(self._acc, shape, np.empty(shape, dtype=np.float64), keep=4)
-        return self._acc[shape]
-
     def _transform_view(self) -> float:
         """Turn the current view's slices S_m into its images P_m (in place, once); returns the ms it took."""
         if self._transformed or self._view_plan is None:
@@ -570,7 +563,7 @@ class FourierRenderer:
                     timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
                 else:  # another frame of this view: the images P_m (transformed once), then a weighted sum
                     timings = {"fft_ms": self._transform_view()}
-                    _kernels.weighted_sum(images, gamma, out, self._scratch(geo.shape))
+                    _kernels.weighted_sum(images, gamma, out)
             t2 = time.perf_counter()
             band_voxels = self._correct_edges(out, geo, transfer, gamma)
         t3 = time.perf_counter()

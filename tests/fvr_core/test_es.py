@@ -60,3 +60,19 @@ def test_gather_refuses_spectra_in_another_layout(spec):
     with pytest.raises(ValueError, match="C-contiguous .* Z even"):
         _kernels.gather(spec, 4, es_beta(4, 1.3), np.zeros((1, 3)), np.ones(1, np.complex64),
                         np.empty((2, 1), np.complex64))
+
+
+def test_weighted_sum_equals_the_real_part_of_the_weighted_images():
+    """Non-square images, terms of mixed size and sign that cancel: float32 sums stay within a few rounding
+    errors of the largest term (the images themselves carry that much from their float32 FFT)."""
+    rng = np.random.default_rng(11)
+    shape = (7, 33, 50)
+    images = ((rng.normal(size=shape) + 1j * rng.normal(size=shape)) * np.logspace(0, 3, 7)[:, None, None])
+    images = images.astype(np.complex64)
+    gamma = rng.normal(size=7) + 1j * rng.normal(size=7)
+    out = np.full(shape[1:], np.nan, np.float32)
+    _kernels.weighted_sum(images, gamma, out)
+    ref = np.real(np.tensordot(gamma, images.astype(np.complex128), axes=1))
+    largest = np.abs(gamma[:, None, None] * images).max()
+    assert np.abs(out - ref).max() < 2 * 14 * np.finfo(np.float32).eps * largest
+    assert np.abs(ref).max() > 10 * 2 * 14 * np.finfo(np.float32).eps * largest  # the bound means something
