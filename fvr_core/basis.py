@@ -128,9 +128,10 @@ class ValueBasis(ABC):
     def coefficients(self, tf: TransferFunction) -> np.ndarray:
         """(M,) complex128 gamma_m such that w(v) ~ Re(sum_m gamma_m c_m(v))."""
 
-    def effective_weight(self, coeffs: np.ndarray) -> np.ndarray:
-        """(n_grid,) float64: the truncated weight w_t(v) at the grid nodes for these coefficients."""
-        return np.real(self.functions @ np.asarray(coeffs))
+    def effective_weight(self, coeffs: np.ndarray, nodes: slice = slice(None)) -> np.ndarray:
+        """(n_grid,) float64: the truncated weight w_t(v) at the grid nodes (or those of ``nodes``) for
+        these coefficients."""
+        return np.real(self.functions[nodes] @ np.asarray(coeffs))
 
     def describe(self) -> str:
         return f"{self.name} ({self.n_spectra} complex spectra)"

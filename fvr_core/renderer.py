@@ -105,6 +105,12 @@ class ImageGeometry:
     pixel_size: float
     shape: tuple[int, int]  # (rows, cols)
 
+    def __post_init__(self) -> None:  # frames of a view share their geometry: its arrays are read-only copies
+        for name in ("rotation", "centre"):
+            a = np.array(getattr(self, name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
     @property
     def right(self) -> np.ndarray:
         return self.rotation[:, 0]
@@ -279,12 +285,14 @@ class FourierRenderer:
         self.grid = ValueGrid.for_data(data, vmin, vmax)
         self.hist = histogram(data, self.grid)
         self._buckets: VoxelBuckets | None = None
+        self._bin_mass: np.ndarray | None = None  # (x = value - floor) times voxels, per bin (exact edges)
         self._integer_grid = data.dtype.kind in "iub" and self.grid.step == 1.0 and float(self.grid.start).is_integer()
         bands = None
         if use_bands:
             self._progress(0.01, "grouping voxels by value")
             self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
             bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
+            self._bin_mass = np.maximum(self.grid.values - self.floor, 0.0) * self._buckets.counts
         if isinstance(basis, str):
             if basis not in BASES:
                 raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")
@@ -302,6 +310,7 @@ class FourierRenderer:
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
         self._refined: TransferFunction | None = None
         self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
+        self._geometries: dict[tuple, ImageGeometry] = {}  # recent geometry answers (a drag keeps its view)
         t0 = time.perf_counter()
         self.spectra = self._build_spectra()
         self.preprocess_seconds = time.perf_counter() - t0
@@ -426,6 +435,18 @@ class FourierRenderer:
     def geometry(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                  pixel_size: float | None = None, centre: np.ndarray | None = None) -> ImageGeometry:
         """The image geometry a render with these arguments produces."""
+        r = np.asarray(rotation, dtype=float)
+        c = None if centre is None else np.asarray(centre, dtype=float)
+        key = (r.tobytes(), r.shape, quality, self.image_size if image_size is None else image_size, pixel_size,
+               self.field_of_view, None if c is None else c.tobytes())
+        geo = self._geometries.get(key)
+        if geo is None:  # checking the rotation (an SVD) costs more than a threshold change's weighted sum
+            geo = self._geometry(r, quality, image_size, pixel_size, c)
+            self._geometries = remember(self._geometries, key, geo)
+        return geo
+
+    def _geometry(self, rotation: np.ndarray, quality: str, image_size: int | None, pixel_size: float | None,
+                  centre: np.ndarray | None) -> ImageGeometry:
         if quality not in QUALITIES:
             raise ValueError(f"`quality` must be one of {tuple(QUALITIES)}, got {quality!r}")
         size = self.image_size if image_size is None else int(image_size)
@@ -588,15 +609,19 @@ class FourierRenderer:
         if not runs:
             return []
         # worth it? the residual the bands hold, against the classified mass (both per bin, from the counts):
-        # below BAND_MIN_GAIN the correction changes the image by about 1 % or less (bonsai: 0.5-1.4 %, the
-        # error without 0.6-1.2 %; CTs at bone thresholds: 25-99 %, the error 10-26 % without, 1.5-2.3 % with)
+        # below BAND_MIN_GAIN the correction changes the image by about 1 % or less. Measured (front and side,
+        # thresholds 10 apart on bonsai and 150 HU apart on CTs): where the bands held 2.1-6.8 % (bonsai 90-160)
+        # the error was 0.8-2.1 % without them and 0.2-0.5 % with; held 7-99 % (CTs at 100-1150 HU): 2-34 %
+        # without, 0.7-3.7 % with; below 2 % held, the basis alone was within 0.4-2.4 %
+        x = self._bin_mass
+        assert x is not None  # exact edges group the voxels
         v = self.grid.values
-        x = np.maximum(v - self.floor, 0.0) * self._buckets.counts
-        w = transfer.weight(v)
-        mass = float(np.dot(x, w))
-        wt = self.basis.effective_weight(self.basis.coefficients(transfer))
-        mask = bands.corrected_mask(transfer)
-        held = float(np.dot(x[mask], np.abs(w[mask] - wt[mask])))
+        mass = float(np.dot(x, transfer.weight(v)))
+        gamma = self.basis.coefficients(transfer)
+        held = 0.0
+        for a, b in runs:
+            wt = self.basis.effective_weight(gamma, slice(a, b + 1))
+            held += float(np.dot(x[a: b + 1], np.abs(transfer.weight(v[a: b + 1]) - wt)))
         return runs if held > BAND_MIN_GAIN * mass else []
 
     def _correct_edges(self, out: np.ndarray, geo: ImageGeometry, transfer: TransferFunction,

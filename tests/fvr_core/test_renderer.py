@@ -139,6 +139,23 @@ def test_transfer_change_reuses_view():
     assert f3.resliced
 
 
+def test_geometry_is_remembered_but_follows_every_argument():
+    """A drag asks for the same view's geometry every frame; the remembered answer must not go stale."""
+    r = FourierRenderer(Volume(np.random.default_rng(2).random((16, 12, 10)).astype(np.float32)), n_spectra=2)
+    rot = view_from_angles(30, 15)
+    g = r.geometry(rot)
+    assert r.geometry(rot.copy()) is g
+    with pytest.raises(ValueError):  # frames share it: its arrays are read-only
+        g.rotation[0, 0] = 2.0
+    rot[0, 0] += 0.5  # the caller's array changed in place: no longer the remembered view (nor a rotation)
+    with pytest.raises(ValueError, match="orthonormal"):
+        r.geometry(rot)
+    assert r.geometry(view_from_angles(30, 15), "preview").shape[0] < g.shape[0]
+    r.image_size = 2 * r.image_size
+    assert r.geometry(view_from_angles(30, 15)).shape[0] == 2 * g.shape[0]
+    assert r.geometry(view_from_angles(30, 15), centre=g.centre + 1.0).centre[0] == g.centre[0] + 1.0
+
+
 @pytest.mark.parametrize("band_budget", [0, 3000])
 def test_first_frame_of_a_view_equals_its_later_frames(band_budget):
     """A view's first frame is one FFT of the weighted slices, later ones weight the images P_m."""
