@@ -405,6 +405,11 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
     walls, tf_frames = bench_fvr_tf(renderer, rot_final[-1], taus, image_size)
     res.update(fvr_tf_ms=median(walls), fvr_tf_p90_ms=p90(walls), fvr_tf_all_ms=walls,
                fvr_tf_weight_ms=median(f.timings.get("weight_ms", np.nan) for f in tf_frames))
+    # the frames whose thresholds put exact edges to work (voxels splatted) against those the basis serves alone
+    banded = [f.timings.get("band_voxels", 0) > 0 for f in tf_frames]
+    res.update(fvr_tf_plain_ms=median(w for w, b in zip(walls, banded) if not b),
+               fvr_tf_bands_ms=median(w for w, b in zip(walls, banded) if b),
+               fvr_tf_band_frames=int(sum(banded)), fvr_tf_frames=len(banded))
 
     if scipy:
         # the renderer's last view is rot_final[-1] (the TF-change view); scipy ends on the same view
@@ -429,6 +434,8 @@ def add_ratios(res: dict) -> None:
 
     res["ratio_scipy_view"] = ratio("scipy_view_ms", "fvr_view_final_ms")
     res["ratio_scipy_tf"] = ratio("scipy_tf_ms", "fvr_tf_ms")
+    res["ratio_scipy_tf_plain"] = ratio("scipy_tf_ms", "fvr_tf_plain_ms")
+    res["ratio_scipy_tf_bands"] = ratio("scipy_tf_ms", "fvr_tf_bands_ms")
     res["ratio_vtk_view"] = ratio("vtk_view_ms", "fvr_view_preview_ms")
     res["ratio_vtk_view_final"] = ratio("vtk_view_ms", "fvr_view_final_ms")
     res["ratio_vtk_tf"] = ratio("vtk_tf_ms", "fvr_tf_ms")
@@ -517,6 +524,10 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     lines.append(row("  points/slice/fft/weight (ms)", cells(lambda r: _parts(r.get("fvr_final_parts")))))
     metric("FVR TF change, final (ms)", "fvr_tf_ms", 2)
     metric("  p90 (ms)", "fvr_tf_p90_ms", 2)
+    lines.append(row("  basis alone / with exact edges (ms)", cells(
+        lambda r: f"{_fmt(r.get('fvr_tf_plain_ms'), 2)} / {_fmt(r.get('fvr_tf_bands_ms'), 2)}")))
+    lines.append(row("  frames with exact edges", cells(
+        lambda r: f"{r.get('fvr_tf_band_frames', '-')} of {r.get('fvr_tf_frames', '-')}")))
     metric("scipy new view (ms)", "scipy_view_ms")
     metric("scipy TF change (ms)", "scipy_tf_ms")
     metric("VTK new view (ms)", "vtk_view_ms")
@@ -524,6 +535,8 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     metric("VTK first render / setup (s)", "vtk_setup_s", 2)
     metric("scipy/FVR new view (final)", "ratio_scipy_view")
     metric("scipy/FVR TF change", "ratio_scipy_tf")
+    lines.append(row("  basis alone / with exact edges", cells(
+        lambda r: f"{_fmt(r.get('ratio_scipy_tf_plain'), 0)} / {_fmt(r.get('ratio_scipy_tf_bands'), 0)}")))
     metric("VTK/FVR new view (FVR preview)", "ratio_vtk_view", 2)
     metric("VTK/FVR new view (FVR final)", "ratio_vtk_view_final", 2)
     metric("VTK/FVR TF change", "ratio_vtk_tf")
