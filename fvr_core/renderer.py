@@ -292,7 +292,6 @@ class FourierRenderer:
             self._progress(0.01, "grouping voxels by value")
             self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
             bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
-            self._bin_mass = np.maximum(self.grid.values - self.floor, 0.0) * self._buckets.counts
         if isinstance(basis, str):
             if basis not in BASES:
                 raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")
@@ -301,6 +300,8 @@ class FourierRenderer:
             self.basis = basis
             if basis.bands is not None:
                 self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
+        if self._buckets is not None:
+            self._bin_mass = np.maximum(self.grid.values - self.floor, 0.0) * self._buckets.counts
         self._lock = threading.Lock()
         self._view_key: tuple | None = None
         self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view: S_m or P_m

@@ -247,6 +247,18 @@ def test_render_from_background_thread_while_reading():
     assert len({id(f.image) for f in frames}) == 6  # every frame owns its image
 
 
+def test_a_prebuilt_basis_with_exact_edges_renders_them():
+    """A basis built by the caller (with its own exact edges) gets the same band correction as a named one."""
+    data = (np.random.default_rng(8).random((20, 18, 16)) * 300).astype(np.int16)
+    named = FourierRenderer(Volume(data), n_spectra=3, band_budget=800)
+    given = FourierRenderer(Volume(data), basis=named.basis, n_spectra=3, band_budget=800)
+    tf = TransferFunction.threshold(150.0)
+    a = named.render(named_view("anterior"), tf)
+    b = given.render(named_view("anterior"), tf)
+    assert b.timings["band_voxels"] == a.timings["band_voxels"] > 0
+    assert np.abs(b.image - a.image).max() <= 1e-6 * np.abs(a.image).max()
+
+
 def test_refine_makes_the_settled_transfer_function_exact():
     rng = np.random.default_rng(7)
     data = (rng.random((24, 20, 16)) * 300).astype(np.int16)
