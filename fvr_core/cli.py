@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import re
 import sys
 import time
+import warnings
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -18,6 +23,11 @@ __all__ = ["main", "build_parser", "write_image", "sidecar"]
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        # argparse takes "-1e3" and "-inf" for options ("expected one argument"); numbers they are
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf(inity)?$", re.I)
+
     def error(self, message: str) -> None:  # one line, exit 2
         self.exit(2, f"fvr render: error: {message} (see fvr render --help)\n")
 
@@ -36,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
     tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
     tf.add_argument("--soft", type=float, default=0.0, metavar="WIDTH", help="edge width (soft threshold), data units")
-    tf.add_argument("--floor", type=float, help="value mapped to zero weight (default -1024 for CT in HU, else the minimum)")
+    tf.add_argument("--floor", type=float,
+                    help="value mapped to zero weight (default -1024 for CT in HU, or the data minimum if lower; "
+                         "else the minimum)")
     b = p.add_argument_group("basis")
     b.add_argument("--terms", type=int, default=8, metavar="T",
                    help="t: the volume is expanded over T+1 complex spectra (Fourier terms 0..T); default 8")
@@ -49,6 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="3x3 matrix row by row; columns: world directions of image right, down and the view direction")
     v.add_argument("--quality", choices=("preview", "final"), default="final")
     v.add_argument("--size", type=int, default=512, metavar="PIXELS", help="final image size (square, default 512)")
+    s = p.add_argument_group("which part of the file")
+    s.add_argument("--series", metavar="UID", help="the DICOM series to open when a folder or DICOMDIR holds several")
+    s.add_argument("--crop", nargs=6, type=int, metavar=("I0", "I1", "J0", "J1", "K0", "K1"),
+                   help="keep voxels I0 <= i < I1, J0 <= j < J1, K0 <= k < K1 (index ranges of the file)")
+    s.add_argument("--downsample", type=int, default=1, metavar="N", help="keep every N-th voxel along each axis")
     r = p.add_argument_group("headerless raw files")
     r.add_argument("--raw-shape", nargs=3, type=int, metavar=("X", "Y", "Z"))
     r.add_argument("--raw-dtype", choices=("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"))
@@ -64,7 +81,8 @@ def _rotation(args: argparse.Namespace) -> np.ndarray:
     if len(chosen) > 1:
         raise UsageError(f"give only one of {', '.join(chosen)}")
     if args.rotation is not None:
-        return check_rotation(np.asarray(args.rotation, dtype=float).reshape(3, 3))
+        # typed to 3 decimals (0.707) a rotation is off by ~1e-3; it is re-orthonormalised anyway
+        return check_rotation(np.asarray(args.rotation, dtype=float).reshape(3, 3), atol=3e-3)
     if args.azimuth is not None or args.elevation is not None:
         return view_from_angles(args.azimuth or 0.0, args.elevation or 0.0)
     return named_view(args.view or "anterior")
@@ -88,9 +106,32 @@ def _load(args: argparse.Namespace):
     if args.raw_shape is not None or args.raw_dtype is not None:
         if args.raw_shape is None or args.raw_dtype is None:
             raise UsageError("a raw file needs both --raw-shape and --raw-dtype")
+        if min(args.raw_shape) < 1:
+            raise UsageError(f"--raw-shape must be three positive voxel counts, got {' '.join(map(str, args.raw_shape))}")
+        if not all(math.isfinite(x) and x > 0 for x in args.raw_spacing):
+            raise UsageError(f"--raw-spacing must be three positive voxel sizes in mm, got "
+                             f"{' '.join(f'{x:g}' for x in args.raw_spacing)}")
+        if args.raw_offset < 0:
+            raise UsageError(f"--raw-offset must be 0 or more bytes, got {args.raw_offset}")
         raw = fio.RawParams(tuple(args.raw_shape), args.raw_dtype, args.raw_endian, tuple(args.raw_spacing),
                             args.raw_offset)
-    return fio.load_volume(args.volume, raw=raw)
+    crop = None
+    if args.crop is not None:
+        c = args.crop
+        if any(c[2 * a] < 0 or c[2 * a + 1] <= c[2 * a] for a in range(3)):
+            raise UsageError(f"--crop needs 0 <= I0 < I1, 0 <= J0 < J1, 0 <= K0 < K1, got {' '.join(map(str, c))}")
+        crop = ((c[0], c[1]), (c[2], c[3]), (c[4], c[5]))
+    if args.downsample < 1:
+        raise UsageError(f"--downsample must be 1 or more, got {args.downsample}")
+    with warnings.catch_warnings(record=True) as caught:  # printed as one line each, not with source lines
+        warnings.simplefilter("always", fio.VolumeLoadWarning)
+        volume = fio.load_volume(args.volume, raw=raw, series_uid=args.series, crop=crop, downsample=args.downsample)
+    for w in caught:
+        if issubclass(w.category, fio.VolumeLoadWarning):
+            print(f"fvr render: warning: {str(w.message).replace(chr(10), ' ')}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return volume
 
 
 def display_window(image: np.ndarray) -> tuple[float, float]:
@@ -117,10 +158,13 @@ def write_image(path: Path, image: np.ndarray, window: tuple[float, float]) -> d
     if ext in (".tif", ".tiff"):
         import tifffile
 
-        top = max(float(image.max()), 1e-30)
-        u16 = np.clip(image / top * 65535.0 + 0.5, 0, 65535).astype(np.uint16)
+        # an offset keeps the small negative ringing of Fourier images (clipped, value = pixel * scale would
+        # not hold there)
+        offset = min(float(image.min()), 0.0)
+        scale = max(float(image.max()) - offset, 1e-30) / 65535.0
+        u16 = np.clip((image - offset) / scale + 0.5, 0, 65535).astype(np.uint16)
         tifffile.imwrite(path, u16)
-        return {"encoding": "16-bit, value = pixel * scale", "scale": top / 65535.0}
+        return {"encoding": "16-bit, value = offset + pixel * scale", "scale": scale, "offset": offset}
     raise UsageError(f"unknown output type {ext!r}: use .png, .tif/.tiff or .npy")
 
 
@@ -143,22 +187,54 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
     }
 
 
+def _finite_or_none(x: float) -> float | None:
+    """JSON has no Infinity or NaN: such estimates are written as null."""
+    return float(x) if math.isfinite(x) else None
+
+
+def _check_targets(out: Path, side: Path, overwrite: bool, given: str) -> None:
+    """Refuse before any work what could not be written (so no image is left without its sidecar)."""
+    if out.name in ("", ".", "..") or not out.suffix:
+        raise UsageError(f"-o needs an image file name ending in .png, .tif/.tiff or .npy, got {given!r}")
+    if out.suffix.lower() not in (".png", ".tif", ".tiff", ".npy"):
+        raise UsageError(f"unknown output type {out.suffix!r}: use .png, .tif/.tiff or .npy")
+    for p in (out, side):
+        if p.is_dir():
+            raise UsageError(f"{p} is a folder; choose another output file name")
+        if p.exists() and not overwrite:
+            raise UsageError(f"{p} exists; pass --overwrite to replace it")
+    if not out.parent.is_dir():
+        raise UsageError(f"the output folder {out.parent} does not exist")
+    if not os.access(out.parent, os.W_OK):
+        raise UsageError(f"the output folder {out.parent} is not writable; choose another")
+
+
+def _write_both(out: Path, side: Path, image: np.ndarray,
+                record: Callable[[dict], dict]) -> None:
+    """Write the image and its sidecar next to each other, then move both into place (all or nothing)."""
+    tmp_img = out.with_name(f".{out.stem}.partial{out.suffix}")
+    tmp_side = side.with_name(f".{side.name}.partial")
+    try:
+        encoding = write_image(tmp_img, image, display_window(image))
+        tmp_side.write_text(json.dumps(record(encoding), indent=2, allow_nan=False))
+        os.replace(tmp_img, out)
+        os.replace(tmp_side, side)
+    finally:
+        for t in (tmp_img, tmp_side):
+            t.unlink(missing_ok=True)
+
+
 def run(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     out = Path(args.output)
-    side = out.with_name(out.name + ".json")
-    if out.suffix.lower() not in (".png", ".tif", ".tiff", ".npy"):
-        raise UsageError(f"unknown output type {out.suffix!r}: use .png, .tif/.tiff or .npy")
-    if not args.overwrite:
-        for p in (out, side):
-            if p.exists():
-                raise UsageError(f"{p} exists; pass --overwrite to replace it")
-    if not out.parent.exists():
-        raise UsageError(f"the output folder {out.parent} does not exist")
+    side = out.with_name(out.name + ".json") if out.name else Path(".json")
+    _check_targets(out, side, args.overwrite, args.output)
     if args.terms < 0 or args.terms > 63:
         raise UsageError(f"--terms must be 0..63, got {args.terms}")
     if args.size < 16 or args.size > 4096:
         raise UsageError(f"--size must be 16..4096 pixels, got {args.size}")
+    if args.floor is not None and not math.isfinite(args.floor):
+        raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
     t0 = time.perf_counter()
     volume = _load(args)
@@ -167,19 +243,38 @@ def run(argv: list[str]) -> int:
     renderer = FourierRenderer(volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor,
                                image_size=args.size)
     t2 = time.perf_counter()
+    kept = _kept_fraction(renderer, tf)
+    if kept == 0.0:
+        lo, hi = renderer.value_range
+        unit = f" {volume.units}" if volume.units else ""
+        print(f"fvr render: warning: {tf.describe()} keeps no voxel (values {lo:g}..{hi:g}{unit} above the floor "
+              f"{renderer.floor:g}): the image is black; choose a threshold or window inside that range",
+              file=sys.stderr)
     if args.quality == "final":
         renderer.refine(tf)  # the residual of this transfer function: the image becomes exact
     frame = renderer.render(rotation, tf, args.quality)
     errors = renderer.error_estimate(rotation, tf)
     t3 = time.perf_counter()
-    encoding = write_image(out, frame.image, display_window(frame.image))
     timings = {"load": 1e3 * (t1 - t0), "preprocess": 1e3 * (t2 - t1), "render": 1e3 * (t3 - t2),
                **{f"render_{k}": v for k, v in frame.timings.items()}}
-    side.write_text(json.dumps(sidecar(frame, renderer, volume, errors, timings, encoding), indent=2))
+    json_errors = {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in errors.items()}
+    if kept == 0.0:  # a relative error against an empty reference is undefined (0/0 or x/0)
+        errors["image_relative_error"] = json_errors["image_relative_error"] = None
+        json_errors["note"] = "the transfer function keeps no voxel: there is no image to be relative to"
+    _write_both(out, side, frame.image,
+                lambda enc: sidecar(frame, renderer, volume, json_errors, timings, enc))
+    err = errors["image_relative_error"]
+    err_text = f"{100 * err:.1f} %" if err is not None and math.isfinite(err) else "undefined (nothing kept)"
     print(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
-          f"estimated image error {100 * errors['image_relative_error']:.1f} % "
-          f"(paper bound {100 * errors['paper_bound']:.1f} %)")
+          f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)")
     return 0
+
+
+def _kept_fraction(renderer: FourierRenderer, tf: TransferFunction) -> float:
+    """Fraction of the classified mass (value - floor, over the histogram) that ``tf`` keeps."""
+    x = np.maximum(renderer.grid.values - renderer.floor, 0.0) * renderer.hist
+    total = float(x.sum())
+    return float(np.dot(x, tf.weight(renderer.grid.values))) / total if total > 0 else 0.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -198,6 +293,13 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError, NotEnoughMemoryError, OSError, MemoryError) as exc:
         msg = str(exc).replace("\n", " ") or type(exc).__name__
         print(f"fvr render: error: {msg}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug, not the user's input: still one line (FVR_DEBUG=1 shows the traceback)
+        if os.environ.get("FVR_DEBUG"):
+            raise
+        msg = str(exc).replace("\n", " ") or "no message"
+        print(f"fvr render: error: could not render ({type(exc).__name__}: {msg}); this is a bug, please report "
+              "it with the command (FVR_DEBUG=1 shows the details)", file=sys.stderr)
         return 2
 
 

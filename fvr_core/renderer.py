@@ -67,6 +67,9 @@ DEFAULT_SIGMA = 1.3
 DEFAULT_WIDTH = 6
 DEFAULT_IMAGE_SIZE = 256
 
+#: largest |value| accepted: the float32 spectra sum up to ~1e8 voxels of it without overflowing (3.4e38)
+MAX_ABS_VALUE = 1e29
+
 #: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
 BAND_MIN_GAIN = 0.02
 
@@ -265,6 +268,11 @@ class FourierRenderer:
         if vmax <= vmin:
             raise ValueError(f"{volume.name or 'the volume'} is constant (all values {vmin:g}): nothing to render")
         self.value_range = (vmin, vmax)
+        if max(abs(vmin), abs(vmax)) > MAX_ABS_VALUE:
+            raise ValueError(f"{volume.name or 'the volume'} has values up to {max(abs(vmin), abs(vmax)):.3g}, beyond "
+                             f"the {MAX_ABS_VALUE:g} the float32 spectra can sum; rescale the data (e.g. to HU or 0..1)")
+        if floor is not None and not np.isfinite(floor):
+            raise ValueError(f"the floor must be a finite value in the data's units, got {floor}")
         self.floor = default_floor(volume.units, vmin) if floor is None else float(floor)
         if self.floor >= vmax:
             raise ValueError(f"the floor {self.floor:g} is at or above the largest value {vmax:g}; lower it")

@@ -66,8 +66,10 @@ def view_from_angles(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
 def check_rotation(r: np.ndarray, *, atol: float = 1e-4) -> np.ndarray:
     """Validate a 3x3 rotation (orthonormal, det +1) and return it re-orthonormalised as float64."""
     r = np.asarray(r, dtype=float)
-    if r.shape != (3, 3) or not np.all(np.isfinite(r)):
-        raise ValueError(f"a view rotation must be a finite 3x3 matrix, got shape {r.shape}")
+    if r.shape != (3, 3):
+        raise ValueError(f"a view rotation must be a 3x3 matrix, got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("the view rotation contains NaN or infinite numbers; give 9 finite numbers")
     if not np.allclose(r.T @ r, np.eye(3), atol=atol):
         raise ValueError("the view rotation is not orthonormal: its columns must be unit vectors at right angles")
     if np.linalg.det(r) < 0:

@@ -18,7 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Volume"]
+__all__ = ["Volume", "MIN_SPACING_MM", "MAX_SPACING_MM"]
+
+#: voxel sizes outside this range (1 nm .. 1 km) are header errors, not scans
+MIN_SPACING_MM = 1e-6
+MAX_SPACING_MM = 1e6
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +72,11 @@ class Volume:
         spacing = tuple(float(s) for s in np.asarray(self.spacing, dtype=float).reshape(-1))
         if len(spacing) != 3 or not all(np.isfinite(s) and s > 0 for s in spacing):
             raise ValueError(f"`spacing` must be 3 finite positive numbers in mm, got {self.spacing}")
+        if not all(MIN_SPACING_MM <= s <= MAX_SPACING_MM for s in spacing):
+            raise ValueError(
+                f"voxel spacing {', '.join(f'{s:g}' for s in spacing)} mm is outside {MIN_SPACING_MM:g}.."
+                f"{MAX_SPACING_MM:g} mm (1 nm to 1 km): the file's spacing or units are wrong; give the right spacing"
+            )
         origin = tuple(float(s) for s in np.asarray(self.origin, dtype=float).reshape(-1))
         if len(origin) != 3 or not all(np.isfinite(s) for s in origin):
             raise ValueError(f"`origin` must be 3 finite numbers in mm, got {self.origin}")

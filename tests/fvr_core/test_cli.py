@@ -83,3 +83,104 @@ def test_bad_file_one_line_exit_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "broken.nrrd" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "o.png").exists()
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--floor", "nan"], "--floor must be a finite value"),
+    (["--rotation", "nan", "0", "0", "0", "1", "0", "0", "0", "1"], "NaN or infinite"),
+    (["--tau", "-inf"], "finite number"),
+    (["--crop", "10", "5", "0", "26", "0", "22"], "--crop needs"),
+    (["--downsample", "0"], "--downsample must be 1 or more"),
+    (["--raw-shape", "4", "0", "4", "--raw-dtype", "uint8"], "--raw-shape must be three positive"),
+    (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-spacing", "1", "0", "1"], "--raw-spacing"),
+    (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-offset", "-3"], "--raw-offset"),
+])
+def test_more_bad_arguments_name_the_option(small_nrrd, tmp_path, args, msg, capsys):
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.png"), "--size", "32", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and msg in err[0], err
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_negative_numbers_in_exponent_form_are_values(small_nrrd, tmp_path, capsys):
+    # argparse alone reads "-1e3" as an option ("expected one argument")
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
+                 "--floor", "-1.1e3", "--tau", "-5e2"]) == 0
+    side = json.loads((tmp_path / "x.npy.json").read_text())
+    assert side["value_floor"] == -1100.0 and side["transfer_function"]["lo"] == -500.0
+
+
+def test_rotation_typed_to_three_decimals_is_accepted(small_nrrd, tmp_path, capsys):
+    r = ["0.707", "0", "0.707", "0", "1", "0", "-0.707", "0", "0.707"]
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2", "--rotation", *r]) == 0
+    geo = json.loads((tmp_path / "x.npy.json").read_text())["geometry"]
+    assert np.allclose(geo["view_direction"], [np.sqrt(0.5), 0, np.sqrt(0.5)], atol=1e-9)  # re-orthonormalised
+    # a matrix that is not a rotation is still refused
+    assert main([str(small_nrrd), "-o", str(tmp_path / "y.npy"), "--rotation", "1", "0", "0", "0", "1", "0",
+                 "0", "0.9", "1"]) == 2
+
+
+def test_output_targets_checked_before_rendering(small_nrrd, tmp_path, capsys):
+    (tmp_path / "a.png.json").mkdir()  # the sidecar's name is taken by a folder
+    assert main([str(small_nrrd), "-o", str(tmp_path / "a.png"), "--size", "32", "--overwrite"]) == 2
+    assert "a.png.json is a folder" in capsys.readouterr().err
+    assert not (tmp_path / "a.png").exists()  # no image without its sidecar
+    (tmp_path / "b.png").mkdir()
+    assert main([str(small_nrrd), "-o", str(tmp_path / "b.png"), "--size", "32", "--overwrite"]) == 2
+    assert "b.png is a folder" in capsys.readouterr().err
+    assert main([str(small_nrrd), "-o", "", "--size", "32"]) == 2
+    assert "-o needs an image file name" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png.json", "b.png", "vol.nrrd"]  # no partial files
+
+
+def test_nothing_kept_warns_and_writes_valid_json(small_nrrd, tmp_path, capsys):
+    out = tmp_path / "x.png"
+    assert main([str(small_nrrd), "-o", str(out), "--size", "32", "--terms", "2", "--tau", "5000"]) == 0
+    captured = capsys.readouterr()
+    assert "keeps no voxel" in captured.err and "undefined" in captured.out
+    side = json.loads((tmp_path / "x.png.json").read_text())  # strict JSON: no Infinity / NaN
+    assert side["error_estimates"]["image_relative_error"] is None and "keeps no voxel" in side["error_estimates"]["note"]
+
+
+def test_tiff_keeps_negative_values(small_nrrd, tmp_path, capsys):
+    import tifffile
+
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
+                 "--quality", "preview", "--tau", "1000"]) == 0
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.tif"), "--size", "32", "--terms", "2",
+                 "--quality", "preview", "--tau", "1000"]) == 0
+    img = np.load(tmp_path / "x.npy")
+    assert img.min() < 0  # preview ringing of a hard threshold
+    enc = json.loads((tmp_path / "x.tif.json").read_text())["file_encoding"]
+    back = enc["offset"] + enc["scale"] * tifffile.imread(tmp_path / "x.tif").astype(float)
+    assert np.abs(back - img).max() <= enc["scale"]  # value = offset + pixel * scale, to one step
+
+
+def test_crop_and_downsample_reach_the_loader(small_nrrd, tmp_path, capsys):
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
+                 "--crop", "4", "24", "0", "26", "2", "20", "--downsample", "2"]) == 0
+    vol = json.loads((tmp_path / "x.npy.json").read_text())["volume"]
+    assert vol["shape"] == [10, 13, 9] and vol["spacing_mm"] == [2.0, 2.0, 4.0]
+
+
+def test_load_warnings_are_one_line_each(tmp_path, capsys):
+    data = np.zeros((8, 8, 8), np.float32)
+    data[2:6, 2:6, 2:6] = 200
+    data[0, 0, 0] = np.nan  # replaced by the smallest value, with a VolumeLoadWarning
+    path = tmp_path / "withnan.npy"
+    np.save(path, data)
+    assert main([str(path), "-o", str(tmp_path / "x.png"), "--size", "32", "--terms", "2"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and all(line.startswith("fvr render: warning: ") for line in err), err
+
+
+def test_unexpected_errors_are_one_line(small_nrrd, tmp_path, capsys, monkeypatch):
+    import fvr_core.cli as cli
+
+    def broken(*a, **k):  # a bug deep inside (not bad input): still no traceback for the user
+        raise IndexError("boolean index did not match")
+
+    monkeypatch.setattr(cli, "FourierRenderer", broken)
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.png"), "--size", "32"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "IndexError" in err[0] and "bug" in err[0]

@@ -210,6 +210,7 @@ def test_cancel_and_progress():
 
 @pytest.mark.parametrize("bad, match", [
     (dict(n_spectra=0), "n_spectra"), (dict(sigma=0.5), "sigma"), (dict(kernel_width=1), "kernel_width"),
+    (dict(floor=float("nan")), "floor must be a finite"),
 ])
 def test_bad_arguments(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -223,6 +224,17 @@ def test_constant_and_nan_volumes_refused():
     d[1, 1, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         FourierRenderer(Volume(d))
+    # values the float32 spectra cannot sum (a float64 file of garbage): refused, not NaN images
+    with pytest.raises(ValueError, match=r"values up to 1.1e\+303, beyond .* rescale"):
+        FourierRenderer(Volume(1e303 + np.random.rand(8, 8, 8) * 1e302))
+
+
+@pytest.mark.parametrize("spacing", [(1.0, 1e-30, 1.0), (1e300, 1.0, 1.0), (1.0, 1.0, 2e6)])
+def test_absurd_spacing_refused(spacing):
+    # a header error (1e-30 mm) once ended in an IndexError deep in the error estimate
+    with pytest.raises(ValueError, match=r"outside 1e-06..1e\+06 mm .* give the right spacing"):
+        Volume(np.random.rand(4, 4, 4), spacing=spacing)
+    Volume(np.random.rand(4, 4, 4), spacing=(1e-6, 1e6, 1.0))  # microscopy to geology still open
 
 
 def test_render_from_background_thread_while_reading():

@@ -47,6 +47,10 @@ def test_named_views_are_patient_directions():
         named_view("front")
     with pytest.raises(ValueError, match="reflection"):
         check_rotation(np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        check_rotation(np.where(np.eye(3) > 0, np.nan, 0.0))
+    with pytest.raises(ValueError, match="3x3 matrix, got shape"):
+        check_rotation(np.eye(2))
 
 
 def test_quaternions_round_trip():
