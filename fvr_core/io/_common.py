@@ -44,6 +44,22 @@ def fmt_shape(shape: Sequence[int]) -> str:
     return "x".join(str(int(s)) for s in shape)
 
 
+def ordinal(n: int) -> str:
+    """``2`` -> ``'2nd'``, ``3`` -> ``'3rd'``, ``11`` -> ``'11th'``."""
+    n = int(n)
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
+#: How to load a part of a volume, in Python and on the command line (for messages).
+CROP_HINT = "crop=((i0, i1), (j0, j1), (k0, k1)) in Python, --crop I0 I1 J0 J1 K0 K1 with fvr render"
+
+
+def downsample_hint(n: int) -> str:
+    """How to load every n-th voxel, in Python and on the command line (for messages)."""
+    return f"downsample={n} in Python, --downsample {n} with fvr render"
+
+
 def fmt_gib(n: float) -> str:
     """Bytes as GiB with 2 decimals (3 significant digits for small values)."""
     g = n / GiB
@@ -240,11 +256,11 @@ def check_memory(plan: ReadPlan, sel: Selection, max_bytes: int | None, crop: tu
     if suggestion is not None:
         s2 = Selection(sel.start, sel.stop, tuple(s * suggestion for s in sel.step))  # type: ignore[arg-type]
         fix = (
-            f"open it with downsample={suggestion} (every {suggestion}th voxel along each axis, "
-            f"needs {fmt_gib(plan.needed_bytes(s2))}) or crop a smaller region"
+            f"load every {ordinal(suggestion)} voxel along each axis ({downsample_hint(suggestion)}; needs "
+            f"{fmt_gib(plan.needed_bytes(s2))}) or a part of it ({CROP_HINT})"
         )
     else:
-        fix = "crop a smaller region (crop=((i0, i1), (j0, j1), (k0, k1)))"
+        fix = f"load a smaller part of it ({CROP_HINT})"
     raise VolumeTooLargeError(
         f"{plan.name}: the volume ({what}) needs {fmt_gib(needed)} of memory to load but only "
         f"{fmt_gib(max_bytes)} are available; {fix}",

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 import os
+import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +31,7 @@ from ._errors import (
     UnsupportedDataTypeError,
     UnsupportedFormatError,
 )
+from ._quiet import native_stderr
 
 __all__ = ["DicomSeriesInfo", "list_dicom_series"]
 
@@ -108,7 +111,38 @@ class _Image:
     ds: object = field(repr=False, default=None)
 
 
+@dataclass(frozen=True)
+class _Unreadable:
+    """A file that looks like DICOM (Part 10 marker or a DICOM file name) but cannot be parsed, and why."""
+
+    path: Path
+    reason: str
+
+
+_DICOM_EXT = (".dcm", ".dicom", ".ima")
+_NO_MARKER = "it has no 'DICM' marker at byte 128, so its start is damaged or it is not a DICOM file"
+
+
+class _BadValue(ValueError):
+    """A header value that cannot be right (its text is the whole reason)."""
+
+
 # ----------------------------------------------------------------------------------------------- headers
+def _reason(exc: BaseException) -> str:
+    """A short reason for a pydicom exception (a bad element length named by its tag and keyword)."""
+    if isinstance(exc, _BadValue):
+        return str(exc)
+    text = " ".join(str(exc).split())
+    m = re.search(r"length (\d+).*?parse \(([0-9A-Fa-f]{4}),([0-9A-Fa-f]{4})\) according to VR '(\w+)'", text)
+    if m:
+        from pydicom.datadict import keyword_for_tag
+
+        kw = keyword_for_tag(int(m[2] + m[3], 16))
+        return f"its element ({m[2]},{m[3]}){' ' + kw if kw else ''} has an invalid length ({m[1]} bytes, VR {m[4]})"
+    text = re.split(r"\s*(?:To replace this error|Use force=True)", text)[0].strip()
+    return f"{type(exc).__name__}: {text}"[:200] if text else type(exc).__name__
+
+
 def _num(v, default=None, cast=float):
     try:
         if v is None or v == "":
@@ -150,29 +184,31 @@ def _dcmread(path: Path, *, force: bool, pixels: bool = False):
     return pydicom.dcmread(str(path), stop_before_pixels=not pixels, force=force, defer_size="2 MB")
 
 
-def _header(path: Path, *, strict: bool) -> _Image | str | None:
+def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
     """Parse a file's DICOM header.
 
-    Returns an :class:`_Image`, ``'dicomdir'``, ``'noimage'`` (DICOM without pixels), or None (not DICOM).
-    With ``strict`` a file that looks like DICOM but cannot be parsed raises :class:`CorruptFileError`.
+    Returns an :class:`_Image`, ``'dicomdir'``, ``'noimage'`` (DICOM without pixels), an :class:`_Unreadable`
+    (a file that looks like DICOM but cannot be parsed), or None (not DICOM). With ``strict`` a Part 10 file
+    that cannot be parsed raises :class:`CorruptFileError`.
     """
     from pydicom.errors import InvalidDicomError
 
     head = _head(path)
     part10 = len(head) == 132 and head[128:132] == b"DICM"
+    dicom_name = path.name.lower().endswith(_DICOM_EXT)
     if not part10 and head[:2] not in _BARE_STARTS:
-        return None  # neither Part 10 nor a bare (ACR-NEMA style) data set: not DICOM
+        # neither Part 10 nor a bare (ACR-NEMA style) data set: not DICOM, or a DICOM file with a damaged start
+        return _Unreadable(path, _NO_MARKER) if dicom_name and head else None
     try:
         ds = _dcmread(path, force=not part10)
     except InvalidDicomError:
-        return None
+        return _Unreadable(path, _NO_MARKER) if dicom_name else None
     except Exception as exc:  # noqa: BLE001 - pydicom raises many types on damaged or non-DICOM files
         if part10 and strict:
             raise CorruptFileError(
-                f"{path.name}: its DICOM header cannot be read ({type(exc).__name__}: {exc}); the file is damaged",
-                path,
+                f"{path.name}: its DICOM header cannot be read ({_reason(exc)}); the file is damaged", path
             ) from None
-        return None
+        return _Unreadable(path, _reason(exc)) if part10 or dicom_name else None
     try:
         meta = getattr(ds, "file_meta", None)
         msop = str(getattr(meta, "MediaStorageSOPClassUID", "") or "")
@@ -182,6 +218,10 @@ def _header(path: Path, *, strict: bool) -> _Image | str | None:
             return None  # force-read garbage
         rows = _num(ds.get("Rows"), None, int)
         cols = _num(ds.get("Columns"), None, int)
+        for key, n in (("Rows", rows), ("Columns", cols)):
+            v = ds.get(key)
+            if part10 and v not in (None, "") and not (n and n > 0):
+                raise _BadValue(f"its {key} value {str(v)[:40]} is not a positive whole number")
         if not rows or not cols:
             return "noimage"
         if not part10 and "PixelData" not in ds and "FloatPixelData" not in ds and ds.get("BitsAllocated") is None:
@@ -224,11 +264,9 @@ def _header(path: Path, *, strict: bool) -> _Image | str | None:
     except Exception as exc:  # noqa: BLE001 - a damaged value of any element
         if part10 and strict:
             raise CorruptFileError(
-                f"{path.name}: its DICOM header holds invalid values ({type(exc).__name__}: {exc}); "
-                "the file is damaged",
-                path,
+                f"{path.name}: its DICOM header holds invalid values ({_reason(exc)}); the file is damaged", path
             ) from None
-        return None
+        return _Unreadable(path, _reason(exc)) if part10 or dicom_name else None
     return img
 
 
@@ -257,25 +295,42 @@ class _Scan:
     n_noimage: int
     n_dicomdir: int
     other: list[Path]
+    unreadable: list[_Unreadable] = field(default_factory=list)
+
+    def suspects(self, imgs: Sequence[_Image]) -> list[_Unreadable]:
+        """Files not taken for DICOM whose size equals that of an image of ``imgs`` (slices with a damaged start?)."""
+        sizes = {_size(im.path) for im in imgs}
+        return [_Unreadable(p, _NO_MARKER) for p in self.other if _size(p) in sizes]
 
 
 def _scan_files(files: list[Path], task: Task | None, *, strict: bool = False) -> _Scan:
     images: list[_Image] = []
     n_noimage = n_dir = 0
     other: list[Path] = []
+    unreadable: list[_Unreadable] = []
     for n, p in enumerate(files):
         if task is not None and n % 8 == 0:
             task.report(n / max(len(files), 1), f"Scanning DICOM files ({n} of {len(files)})")
         h = _header(p, strict=strict)
         if isinstance(h, _Image):
             images.append(h)
+        elif isinstance(h, _Unreadable):
+            unreadable.append(h)
         elif h == "noimage":
             n_noimage += 1
         elif h == "dicomdir":
             n_dir += 1
         else:
             other.append(p)
-    return _Scan(images, len(files), n_noimage, n_dir, other)
+    return _Scan(images, len(files), n_noimage, n_dir, other, unreadable)
+
+
+def _unreadable_text(files: Sequence[_Unreadable]) -> str:
+    """``'a.dcm could not be read (why)'`` or ``'3 files could not be read (a.dcm: why; ...)'``."""
+    if len(files) == 1:
+        return f"{files[0].path.name} could not be read ({files[0].reason})"
+    listed = "; ".join(f"{u.path.name}: {u.reason}" for u in files[:4]) + ("; ..." if len(files) > 4 else "")
+    return f"{len(files)} files could not be read ({listed})"
 
 
 def _group(images: list[_Image], where: str) -> dict[str, list[_Image]]:
@@ -377,6 +432,12 @@ def plan_dicom_files(
     task.stage(0.15, 1.0)
     groups = _group(scan.images, where.name)
     if not groups:
+        if scan.unreadable:
+            raise CorruptFileError(
+                f"{name}: holds no readable DICOM image: {_unreadable_text(scan.unreadable)}; replace the damaged "
+                "files with intact copies",
+                scan.unreadable[0].path,
+            )
         if scan.n_noimage:
             raise NotAVolumeError(
                 f"{name}: holds {scan.n_noimage} DICOM file(s) but none is an image (no rows, columns or pixel data: "
@@ -413,10 +474,11 @@ def plan_dicom_files(
     else:
         usable = [s for s in infos if not s.problem]
         if len(usable) > 1:
-            listed = "; ".join(s.label for s in usable[:8]) + (" ..." if len(usable) > 8 else "")
+            listed = "; ".join(f"{s.label} UID {s.uid}" for s in usable[:8]) + (" ..." if len(usable) > 8 else "")
+            uid = usable[0].uid
             raise MultipleSeriesError(
-                f"{name}: holds {len(usable)} DICOM series that could be volumes: {listed}; choose one "
-                "(series_uid) to open",
+                f"{name}: holds {len(usable)} DICOM series that could be volumes: {listed}; choose one by its UID, "
+                f"e.g. series_uid='{uid}' in Python, --series {uid} with fvr render",
                 where,
                 series=infos,
             )
@@ -432,7 +494,7 @@ def plan_dicom_files(
                 where,
             )
     imgs = groups[uid]
-    plan = plan_series(imgs, name, where, task)
+    plan = plan_series(imgs, name, where, task, skipped=scan.unreadable, suspects=scan.suspects(imgs))
     others = [s.label for s in infos if s.uid != uid]
     if others:
         plan.meta["other_series"] = others
@@ -450,6 +512,12 @@ def plan_dicom_file(path: Path, name: str, series_uid: str | None, task: Task) -
         raise NotAVolumeError(
             f"{name}: is a DICOM file without an image (no rows, columns or pixel data); open an image series", path
         )
+    if isinstance(h, _Unreadable):
+        raise UnsupportedFormatError(
+            f"{name}: is not a DICOM file pydicom can read ({h.reason}); replace it with an intact copy, or open "
+            "the folder of its series",
+            path,
+        )
     if not isinstance(h, _Image):
         raise UnsupportedFormatError(f"{name}: is not a DICOM file pydicom can read", path)
     if h.frames > 1:
@@ -462,7 +530,10 @@ def plan_dicom_file(path: Path, name: str, series_uid: str | None, task: Task) -
     task.stage(0.15, 1.0)
     same = [im for im in sib.images if im.series_uid == h.series_uid and h.series_uid]
     if same:
-        plan = plan_series([h] + same, path.parent.name, path.parent, task)
+        imgs = [h] + same
+        plan = plan_series(
+            imgs, path.parent.name, path.parent, task, skipped=sib.unreadable, suspects=sib.suspects(imgs)
+        )
         plan.meta["opened_from_file"] = str(path)
         return plan
     raise NotAVolumeError(
@@ -547,15 +618,48 @@ def _gdcm_available() -> bool:
         return False
 
 
-def plan_series(imgs: list[_Image], name: str, where: Path, task: Task) -> ReadPlan:
-    """Check a series' geometry and plan reading its pixels."""
+def _row_col(iop: np.ndarray | None, name: str, notes: list[str], warns: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Unit row and column directions from ImageOrientationPatient; L and P (axial) when it is missing or zero."""
+    axial = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    if iop is None:
+        notes.append("no ImageOrientationPatient: axes L, P, S assumed")
+        return axial
+    nr, nc = float(np.linalg.norm(iop[:3])), float(np.linalg.norm(iop[3:]))
+    if nr < 1e-6 or nc < 1e-6:
+        values = "\\".join(f"{v:g}" for v in iop)
+        warns.append(
+            f"{name}: its ImageOrientationPatient ({values}) is invalid (a direction of length 0); an axial "
+            "orientation (rows along L, columns along P) was assumed, so the volume may be shown rotated: fix the "
+            "header's ImageOrientationPatient"
+        )
+        notes.append("invalid ImageOrientationPatient: axes L, P, S assumed")
+        return axial
+    return iop[:3] / nr, iop[3:] / nc
+
+
+def plan_series(
+    imgs: list[_Image],
+    name: str,
+    where: Path,
+    task: Task,
+    *,
+    skipped: Sequence[_Unreadable] = (),
+    suspects: Sequence[_Unreadable] = (),
+) -> ReadPlan:
+    """Check a series' geometry and plan reading its pixels.
+
+    ``skipped``: files next to the series that look like DICOM but could not be read (named in the errors a
+    missing slice causes, else in a warning); ``suspects``: other unreadable files of a slice's size (named in
+    those errors only).
+    """
     first = imgs[0]
     if len(imgs) == 1 and first.frames > 1:
         return _plan_multiframe(first, name, task)
     if len(imgs) == 1:
+        lost = f" ({_unreadable_text([*skipped, *suspects])})" if skipped or suspects else ""
         raise NotAVolumeError(
-            f"{name}: its series holds a single 2-D image ({first.cols}x{first.rows}), not a volume; open a series "
-            "with several slices",
+            f"{name}: its series holds a single 2-D image ({first.cols}x{first.rows}){lost}, not a volume; open a "
+            "series with several slices",
             first.path,
         )
     prob = _problem(imgs)
@@ -573,12 +677,7 @@ def plan_series(imgs: list[_Image], name: str, where: Path, task: Task) -> ReadP
             raise InconsistentSeriesError(f"{name}: its images store pixels of different types; not one volume", where)
     notes: list[str] = []
     warns: list[str] = []
-    iop = first.iop
-    if iop is None:
-        row, col = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
-        notes.append("no ImageOrientationPatient: axes L, P, S assumed")
-    else:
-        row, col = iop[:3] / np.linalg.norm(iop[:3]), iop[3:] / np.linalg.norm(iop[3:])
+    row, col = _row_col(first.iop, name, notes, warns)
     normal = np.cross(row, col)
     if np.linalg.norm(normal) < 1e-6:
         raise CorruptFileError(
@@ -604,10 +703,19 @@ def plan_series(imgs: list[_Image], name: str, where: Path, task: Task) -> ReadP
         dk = float(np.linalg.norm(step))
         dev = np.linalg.norm(pos - (pos[0] + np.arange(len(imgs))[:, None] * step), axis=1)
         if np.max(dev) > max(0.05, 0.1 * dk):
+            irregular = f"gaps from {np.min(gaps):.3g} to {np.max(gaps):.3g} mm between {len(imgs)} slices"
+            lost = [*skipped, *suspects]
+            if lost:
+                one = len(lost) == 1
+                raise InconsistentSeriesError(
+                    f"{name}: {_unreadable_text(lost)}, and without {'it' if one else 'them'} the slice spacing is "
+                    f"irregular ({irregular}); replace {'it with an intact copy' if one else 'them with intact copies'}"
+                    " (or remove the file if it is not a slice of this series)",
+                    lost[0].path,
+                )
             raise InconsistentSeriesError(
-                f"{name}: its slice spacing is irregular (gaps from {np.min(gaps):.3g} to {np.max(gaps):.3g} mm "
-                f"between {len(imgs)} slices: missing slices or several stacks?), so the slices do not form a "
-                "regular volume; open a complete series",
+                f"{name}: its slice spacing is irregular ({irregular}: missing slices or several stacks?), so the "
+                "slices do not form a regular volume; open a complete series",
                 where,
             )
         kdir = step / dk
@@ -633,6 +741,11 @@ def plan_series(imgs: list[_Image], name: str, where: Path, task: Task) -> ReadP
         sj, si = first.pixel_spacing
     axes = np.stack([row * si, col * sj, kdir * dk], axis=1)
     spacing, direction = geometry_from_axes(name, axes, where)
+    if skipped:
+        warns.append(
+            f"{name}: {_unreadable_text(skipped)} and {'was' if len(skipped) == 1 else 'were'} left out; the volume "
+            f"holds the other {len(imgs)} slices: replace the damaged file(s) with intact copies (or remove them)"
+        )
     slopes = [im.slope for im in imgs]
     inters = [im.intercept for im in imgs]
     out_dtype = _out_dtype(stored, slopes, inters)
@@ -689,7 +802,8 @@ def _decode(
             r = sitk.ImageFileReader()
             r.SetImageIO("GDCMImageIO")
             r.SetFileName(str(path))
-            arr = sitk.GetArrayFromImage(r.Execute())
+            with native_stderr():  # GDCM's warnings would reach the terminal
+                arr = sitk.GetArrayFromImage(r.Execute())
         except RuntimeError as exc:
             from ._itk import itk_reason
 
@@ -827,10 +941,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
     inters = [_num(_fg(ds, "PixelValueTransformationSequence", "RescaleIntercept", f), 0.0) for f in range(n)]
     rtype = str(_fg(ds, "PixelValueTransformationSequence", "RescaleType", 0) or "").upper()
     has_rescale = _fg(ds, "PixelValueTransformationSequence", "RescaleIntercept", 0) is not None
-    if iop is None:
-        row, col = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
-    else:
-        row, col = iop[:3] / np.linalg.norm(iop[:3]), iop[3:] / np.linalg.norm(iop[3:])
+    row, col = _row_col(iop, name, notes, warns)
     normal = np.cross(row, col)
     if np.linalg.norm(normal) < 1e-6:
         raise CorruptFileError(
@@ -869,8 +980,6 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
         warns.append(
             f"{name}: its frames have no ImagePositionPatient; frames kept in file order, {dk:g} mm apart, origin 0"
         )
-    if iop is None:
-        notes.append("no ImageOrientationPatient: axes L, P, S assumed")
     if ps is None:
         si = sj = 1.0
         warns.append(f"{name}: it has no PixelSpacing; 1 mm pixels assumed")

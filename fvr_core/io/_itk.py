@@ -17,6 +17,7 @@ from ._common import (
     Selection,
     Task,
     check_min_size,
+    fmt_int,
     fmt_shape,
     geometry_from_axes,
     modality_from_text,
@@ -26,9 +27,12 @@ from ._errors import (
     CorruptFileError,
     LoadCancelled,
     NotAVolumeError,
+    SizeMismatchError,
     UnsupportedDataTypeError,
+    VolumeLoadError,
     VolumeNotFoundError,
 )
+from ._quiet import Captured, native_stderr
 
 _SCALAR = {
     "sitkUInt8": "u1",
@@ -51,11 +55,47 @@ def itk_reason(exc: BaseException) -> str:
     pieces = []
     for p in parts:
         p = re.sub(r"^\w+\(0x[0-9a-f]+\):\s*", "", p.strip())
-        if p and p not in pieces:
+        if p and p not in pieces and p != "Success":  # "Success": strerror(0), no system error behind it
             pieces.append(p)
     reason = "; ".join(pieces) if pieces else text.strip().splitlines()[-1] if text.strip() else type(exc).__name__
-    reason = re.sub(r"/[^\s:]+/", "", reason)  # drop folder names
+    reason = re.sub(r"(?:[^\s:]*/)+([^\s/]+)", r"\1", reason)  # drop folder names
     return reason[:300]
+
+
+def _native_problem(
+    cap: Captured, name: str, path: Path, header: dict[str, str], shape: tuple[int, ...]
+) -> VolumeLoadError | None:
+    """The error that MetaIO's messages on stderr (captured in ``cap``) stand for, or None."""
+    h = {k.lower(): v for k, v in header.items()}
+    data_file = h.get("elementdatafile", "")
+    what = f"{fmt_shape(shape)} {h.get('elementtype', '').strip()}"
+    if "Uncompress failed" in cap.text:
+        return CorruptFileError(
+            f"{name}: its compressed voxel data could not be decompressed (the header says CompressedData = "
+            f"{h.get('compresseddata', 'True')}, but the data are not valid zlib data); fix the header "
+            "(CompressedData = False for uncompressed data) or the file",
+            path,
+        )
+    m = re.search(r"ideal\s*=\s*(\d+)\s*:\s*actual\s*=\s*(\d+)", cap.text)
+    if m:
+        ideal, actual = int(m.group(1)), int(m.group(2))
+        where = "its voxel data" if data_file.upper() in ("", "LOCAL") else f"its data file {Path(data_file).name}"
+        skip = h.get("headersize", "").strip()
+        skipped = f", after skipping HeaderSize = {skip} bytes" if skip not in ("", "0", "-1") else ""
+        return SizeMismatchError(
+            f"{name}: {where} holds {fmt_int(actual)} of the {fmt_int(ideal)} bytes the header describes "
+            f"({what}{skipped}); the data are truncated or the header (DimSize, ElementType, HeaderSize) is wrong",
+            path,
+            expected=ideal,
+            actual=actual,
+        )
+    return None
+
+
+def _native_note(cap: Captured) -> str:
+    """The captured messages as one short line (for an error's reason or a warning)."""
+    text = "; ".join(re.sub(r"\s+", " ", ln) for ln in cap.lines[:3])
+    return text[:300]
 
 
 def _meta_header(path: Path) -> dict[str, str]:
@@ -172,12 +212,19 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
     reader = sitk.ImageFileReader()
     reader.SetFileName(str(path))
     reader.SetImageIO("MetaImageIO")
+    warns: list[str] = []
     try:
-        reader.ReadImageInformation()
+        with native_stderr() as cap:
+            reader.ReadImageInformation()
     except RuntimeError as exc:
+        note = _native_note(cap)
         raise CorruptFileError(
-            f"{name}: its MetaImage header cannot be read ({itk_reason(exc)}); fix the header", path
+            f"{name}: its MetaImage header cannot be read ({itk_reason(exc)}{'; ' + note if note else ''}); fix "
+            "the header",
+            path,
         ) from None
+    if cap.lines:
+        warns.append(f"{name}: the MetaImage reader reported a problem with its header ({_native_note(cap)})")
     dim = int(reader.GetDimension())
     size = [int(s) for s in reader.GetSize()]
     ncomp = int(reader.GetNumberOfComponents())
@@ -207,8 +254,13 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
     origin = np.asarray(reader.GetOrigin(), float)[:3]
     dmat = np.asarray(reader.GetDirection(), float).reshape(dim, dim)[:3, :3]
     if not np.all(np.isfinite(spacing)) or np.any(spacing <= 0):
+        key = next((k for k in ("ElementSpacing", "ElementSize") if k.lower() in map(str.lower, header)), "")
+        field = f"its {key} = " if key else "its spacing "
         raise CorruptFileError(
-            f"{name}: its ElementSpacing {tuple(spacing)} must be positive numbers; fix the header", path
+            f"{name}: {field}{' '.join(f'{float(v):g}' for v in spacing)} holds a spacing that is not a positive "
+            f"number (axis {'ijk'[int(np.argmin(np.where(np.isfinite(spacing), spacing, -1)))]}); fix the header: "
+            "every spacing must be above 0 (in mm)",
+            path,
         )
     spacing, direction = geometry_from_axes(name, dmat * spacing[None, :], path)
     keys: dict[str, str] = {}
@@ -245,17 +297,27 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
         r.AddCommand(sitk.sitkProgressEvent, on_progress)
         task.check()
         try:
-            img = r.Execute()
+            with native_stderr() as cap:
+                img = r.Execute()
         except RuntimeError as exc:
             if state["cancelled"]:
                 raise LoadCancelled(f"{name}: loading was cancelled", path) from None
+            problem = _native_problem(cap, name, path, header, size)
+            if problem is not None:
+                raise problem from None
+            note = _native_note(cap)
             raise CorruptFileError(
-                f"{name}: its voxel data cannot be read ({itk_reason(exc)}); the file (or its data file) is "
-                "truncated or damaged",
+                f"{name}: its voxel data cannot be read ({itk_reason(exc)}{'; ' + note if note else ''}); the file "
+                "(or its data file) is truncated or damaged",
                 path,
             ) from None
         if state["cancelled"]:
             raise LoadCancelled(f"{name}: loading was cancelled", path)
+        problem = _native_problem(cap, name, path, header, size)
+        if problem is not None:
+            raise problem
+        if cap.lines:
+            warns.append(f"{name}: the MetaImage reader reported a problem with its data ({_native_note(cap)})")
         arr = sitk.GetArrayViewFromImage(img)
         arr = arr.reshape(arr.shape[arr.ndim - 3 :]) if arr.ndim > 3 else arr
         ijk = arr.transpose(2, 1, 0)
@@ -278,5 +340,6 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
         ct_hint=hint == "CT" or modality == "CT",
         format="MetaImage",
         meta={"format": "MetaImage", "metaimage_header": header, "itk_metadata": keys},
+        warnings=warns,
         extra_bytes=lambda sel: math.prod(b - a for a, b in zip(sel.start, sel.stop)) * dtype.itemsize,
     )

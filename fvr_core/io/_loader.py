@@ -12,10 +12,12 @@ import numpy as np
 
 from ..volume import Volume
 from ._common import (
+    CROP_HINT,
     ReadPlan,
     Task,
     check_memory,
     default_max_bytes,
+    downsample_hint,
     finalize,
     fmt_int,
     make_selection,
@@ -314,7 +316,8 @@ def load_volume(
         data = plan.read(sel, task)
     except MemoryError:
         raise VolumeTooLargeError(
-            f"{plan.name}: ran out of memory while reading; open it with downsample=2 or crop a smaller region",
+            f"{plan.name}: ran out of memory while reading; load every 2nd voxel along each axis "
+            f"({downsample_hint(2)}) or a part of it ({CROP_HINT})",
             plan.path,
             needed_bytes=plan.needed_bytes(sel),
             available_bytes=limit or 0,

@@ -25,6 +25,7 @@ from ._common import (
     volume_dtype,
 )
 from ._errors import CorruptFileError, NotAVolumeError, SizeMismatchError, UnsupportedFormatError
+from ._quiet import nibabel_log
 
 _RAS_TO_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
 _UNIT_MM = {"meter": 1000.0, "mm": 1.0, "micron": 1e-3, "unknown": 1.0}
@@ -47,32 +48,43 @@ def _wrap_read_error(exc: BaseException, name: str, path: Path) -> Exception:
     )
 
 
+def _n_nonfinite(a: np.ndarray) -> int:
+    return 0 if a.dtype.kind in "iub" else int(a.size - np.count_nonzero(np.isfinite(a)))
+
+
 def plan_nifti(path: Path, name: str) -> ReadPlan:
     """Read the header of a NIfTI (or Analyze) image and plan the read of its voxels."""
     import nibabel as nib
     from nibabel.filebasedimages import ImageFileError
 
-    try:
-        img = nib.load(str(path), keep_file_open=True)
-    except ImageFileError as exc:
-        raise UnsupportedFormatError(f"{name}: is not a NIfTI image nibabel can read ({exc})", path) from None
-    except FileNotFoundError as exc:
-        raise CorruptFileError(
-            f"{name}: a file of the image is missing ({exc.filename}); put it next to {name}", path
-        ) from None
-    except (
-        Exception
-    ) as exc:  # noqa: BLE001 - nibabel raises many types (HeaderDataError, struct.error...) on bad headers
-        raise CorruptFileError(
-            f"{name}: its NIfTI header cannot be read ({type(exc).__name__}: {exc}); the file is damaged or truncated",
-            path,
-        ) from None
-    try:
-        shape = tuple(int(s) for s in img.shape)
-        hdr = img.header
-        file_dtype = np.dtype(img.get_data_dtype())
-    except Exception as exc:  # noqa: BLE001 - damaged header fields
-        raise CorruptFileError(f"{name}: its NIfTI header is invalid ({type(exc).__name__}: {exc})", path) from None
+    # nibabel logs its header checks to stderr; a failed check is in the exception, a repair becomes a warning
+    with nibabel_log() as log:
+        try:
+            img = nib.load(str(path), keep_file_open=True)
+        except ImageFileError as exc:
+            raise UnsupportedFormatError(f"{name}: is not a NIfTI image nibabel can read ({exc})", path) from None
+        except FileNotFoundError as exc:
+            raise CorruptFileError(
+                f"{name}: a file of the image is missing ({exc.filename}); put it next to {name}", path
+            ) from None
+        except Exception as exc:  # noqa: BLE001 - nibabel raises many types (HeaderDataError, struct.error...)
+            raise CorruptFileError(
+                f"{name}: its NIfTI header cannot be read ({type(exc).__name__}: {exc}); the file is damaged or "
+                "truncated",
+                path,
+            ) from None
+        try:
+            shape = tuple(int(s) for s in img.shape)
+            hdr = img.header
+            file_dtype = np.dtype(img.get_data_dtype())
+        except Exception as exc:  # noqa: BLE001 - damaged header fields
+            raise CorruptFileError(
+                f"{name}: its NIfTI header is invalid ({type(exc).__name__}: {exc})", path
+            ) from None
+    warns = [
+        f"{name}: its NIfTI header is damaged and was repaired while reading ({line}); re-save the file to fix it"
+        for line in dict.fromkeys(log.lines)
+    ]
     if len(shape) < 3:
         squeeze_to_3d(name, shape, path, what="NIfTI")  # raises: 1-D or 2-D
     if len(shape) > 3 and any(s > 1 for s in shape[3:]):
@@ -142,6 +154,14 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
         "scl_slope_inter": (slope, inter),
     }
 
+    def overflow() -> CorruptFileError:
+        return CorruptFileError(
+            f"{name}: its scaling (scl_slope = {slope:g}, scl_inter = {inter:g}) maps the stored values beyond "
+            "the range of 32-bit floats (they overflow to infinity); the header's scaling is wrong: fix "
+            "scl_slope/scl_inter (scl_slope = 0 means no scaling)",
+            path,
+        )
+
     def read(sel: Selection, task: Task) -> np.ndarray:
         isl, jsl, _ = sel.slices()
         ks = sel.axis_indices(2)
@@ -159,8 +179,11 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
                 raise _wrap_read_error(exc, name, path) from None
             if int_scaled:
                 block = np.rint(block)
-            with np.errstate(over="ignore", invalid="ignore"):  # overflow to Inf is handled by the Inf rule
-                out[:, :, c0 : c0 + len(kk)] = block.reshape(out.shape[0], out.shape[1], len(kk))
+            chunk = out[:, :, c0 : c0 + len(kk)]
+            with np.errstate(over="ignore", invalid="ignore"):  # stored Inf/NaN are handled by the Inf rule
+                chunk[...] = block.reshape(chunk.shape)
+            if scaled and chunk.dtype.kind == "f" and _n_nonfinite(chunk) > _n_nonfinite(block):
+                raise overflow()  # finite stored values made infinite by the scaling
         if int_scaled and out.size:
             lo, hi = out.min(), out.max()
             if lo >= np.iinfo(np.int16).min and hi <= np.iinfo(np.int16).max:
@@ -185,5 +208,6 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
         ct_hint=hint == "CT",
         format="NIfTI",
         meta=meta,
+        warnings=warns,
         extra_bytes=extra,
     )

@@ -10,6 +10,7 @@ and it mistakes a ``byte skip:= -1`` key/value pair for the ``byte skip`` field.
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from ._stream import ENCODINGS, DataSource, read_sources
 
 _MAX_HEADER = 8 << 20
 _MAX_FILES = 1 << 20
+_VERSIONS = range(1, 6)  # NRRD0001 .. NRRD0005, the versions teem (and pynrrd) define
 
 _TYPES = {
     **dict.fromkeys(["signed char", "int8", "int8_t"], "i1"),
@@ -203,6 +205,13 @@ def read_header(path: Path, name: str) -> NrrdHeader:
     hdr.magic = lines[0][0].strip()
     if not hdr.magic[4:].isdigit():
         raise CorruptFileError(f"{name}: bad NRRD magic line {hdr.magic[:20]!r}", path)
+    if int(hdr.magic[4:]) not in _VERSIONS:
+        raise UnsupportedFormatError(
+            f"{name}: its magic line {hdr.magic[:20]!r} names NRRD format version {int(hdr.magic[4:])}, which is not "
+            f"supported (only NRRD000{_VERSIONS[0]} to NRRD000{_VERSIONS[-1]} are); fix the first line (e.g. "
+            "NRRD0005) if the file is otherwise a standard NRRD, or re-save it with 3D Slicer or unu",
+            path,
+        )
     in_list = False
     for line, _ in lines[1:]:
         if in_list:
@@ -304,6 +313,21 @@ def _data_files(hdr: NrrdHeader, name: str, path: Path) -> tuple[list[Path], int
     return [Path(n) if Path(n).is_absolute() else base / n for n in names], subdim
 
 
+def _check_directions(raw: str, dirs: np.ndarray, name: str, path: Path) -> None:
+    """Refuse a 'space directions' vector holding nan or inf (pynrrd parses it, like 'none', into NaNs)."""
+    tokens = re.findall(r"\([^)]*\)|\bnone\b", raw, flags=re.IGNORECASE)
+    if len(tokens) != len(dirs):
+        return
+    for a, tok in enumerate(tokens):
+        if tok.lower() != "none" and not np.all(np.isfinite(dirs[a])):
+            raise CorruptFileError(
+                f"{name}: its header field 'space directions: {raw[:120]}' holds values that are not finite numbers "
+                f"(axis {a + 1}: {tok}); fix the header: give each spatial axis a vector of finite numbers, e.g. "
+                "(1,0,0), and 'none' only to non-spatial axes",
+                path,
+            )
+
+
 def plan_nrrd(path: Path, name: str) -> ReadPlan:
     """Read the header of an NRRD file and plan the read of its voxels."""
     hdr = read_header(path, name)
@@ -394,6 +418,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
             raise NotAVolumeError(
                 f"{name}: lies in a {dirs.shape[1]}-D space, so it is not a 3-D volume; open a 3-D scan", path
             )
+        _check_directions(hdr.raw.get("space directions", ""), dirs, name, path)
     kinds = [str(k).lower() for k in f.get("kinds", [])] if isinstance(f.get("kinds"), list) else []
     if kinds and len(kinds) != dim:
         raise CorruptFileError(f"{name}: 'kinds' lists {len(kinds)} entries for {dim} axes; they must agree", path)
@@ -427,6 +452,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
 
     # --------------------------------------------------------------------------------------- geometry
     notes: list[str] = []
+    warns: list[str] = []
     units = f.get("space units")
     unit_scale = np.ones(3)
     if isinstance(units, list) and units:
@@ -451,7 +477,12 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
             for c, a in enumerate(keep):
                 v = float(sp[a])
                 if not math.isfinite(v) or v == 0:
-                    notes.append(f"spacing of axis {a + 1} missing; 1 mm assumed")
+                    why = "is 0" if v == 0 else f"is not a finite number ({v:g})"
+                    notes.append(f"spacing of axis {a + 1} {why}; 1 mm assumed")
+                    warns.append(
+                        f"{name}: its header field 'spacings: {hdr.raw.get('spacings', '')[:80]}' gives axis {a + 1} "
+                        f"a spacing that {why}; 1 mm was assumed for that axis: fix the header's spacings"
+                    )
                     v = 1.0
                 spacing[c] = abs(v)
                 if v < 0:
@@ -555,5 +586,6 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
         ct_hint=hint == "CT",
         format="NRRD",
         meta=meta,
+        warnings=warns,
         extra_bytes=extra,
     )

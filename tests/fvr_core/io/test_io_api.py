@@ -114,8 +114,53 @@ def test_too_large_for_memory(tmp_path) -> None:
     assert e.needed_bytes > 30_000 == e.available_bytes
     v = load_volume(p, max_bytes=30_000, downsample=e.suggested_downsample)  # following the advice works
     assert v.data.nbytes <= 30_000
-    with pytest.raises(VolumeTooLargeError, match="crop a smaller region"):
+    with pytest.raises(VolumeTooLargeError, match="load a smaller part of it") as ei:
         load_volume(p, max_bytes=10)
+    assert str(ei.value).endswith(
+        "(crop=((i0, i1), (j0, j1), (k0, k1)) in Python, --crop I0 I1 J0 J1 K0 K1 with fvr render)"
+    )
+
+
+def test_too_large_message_serves_python_and_the_command_line(tmp_path) -> None:
+    """Review: the advice named the Python arguments only ("crop a smaller region (crop=((i0, i1), ...))")."""
+    p, _ = nrrd_file(tmp_path)
+    with pytest.raises(VolumeTooLargeError) as ei:
+        load_volume(p, max_bytes=30_000)
+    n = ei.value.suggested_downsample
+    assert n == 2
+    msg = str(ei.value)
+    assert "; load every 2nd voxel along each axis (downsample=2 in Python, --downsample 2 with fvr render; " in msg
+    assert msg.endswith(
+        ") or a part of it (crop=((i0, i1), (j0, j1), (k0, k1)) in Python, --crop I0 I1 J0 J1 K0 K1 with fvr render)"
+    )
+    assert "\n" not in msg
+
+
+def test_out_of_memory_while_reading(tmp_path, monkeypatch) -> None:
+    import fvr_core.io._nrrd as nrrd_mod
+
+    def no_memory(*args, **kwargs):
+        raise MemoryError
+
+    p, _ = nrrd_file(tmp_path)
+    monkeypatch.setattr(nrrd_mod, "read_sources", no_memory)
+    with pytest.raises(VolumeTooLargeError) as ei:
+        load_volume(p)
+    assert str(ei.value) == (
+        "ramp.nrrd: ran out of memory while reading; load every 2nd voxel along each axis (downsample=2 in Python, "
+        "--downsample 2 with fvr render) or a part of it (crop=((i0, i1), (j0, j1), (k0, k1)) in Python, "
+        "--crop I0 I1 J0 J1 K0 K1 with fvr render)"
+    )
+
+
+@pytest.mark.parametrize(
+    ("n", "text"),
+    [(1, "1st"), (2, "2nd"), (3, "3rd"), (4, "4th"), (11, "11th"), (12, "12th"), (13, "13th"), (22, "22nd")],
+)
+def test_ordinal(n, text) -> None:
+    from fvr_core.io._common import ordinal
+
+    assert ordinal(n) == text
 
 
 def test_default_memory_limit_is_a_fraction_of_meminfo(monkeypatch, tmp_path) -> None:

@@ -16,6 +16,7 @@ from fvr_core.io import (
     MultipleSeriesError,
     NotAVolumeError,
     UnsupportedFormatError,
+    VolumeLoadWarning,
     list_dicom_series,
     load_volume,
 )
@@ -157,7 +158,8 @@ def test_several_series_need_a_choice(tmp_path) -> None:
         load_volume(tmp_path / "study")
     msg = str(ei.value)
     assert msg.startswith("study: holds 2 DICOM series") and "'Body 3mm'" in msg and "'Lung 1mm'" in msg
-    assert "choose one" in msg
+    assert f"UID {a}" in msg and f"UID {b}" in msg and "\n" not in msg
+    assert msg.endswith(f"choose one by its UID, e.g. series_uid='{a}' in Python, --series {a} with fvr render")
     assert {s.uid for s in ei.value.series} == {s.uid for s in infos}
     assert load_volume(tmp_path / "study", series_uid=b).shape == (COLS, ROWS, 4)
     assert load_volume(tmp_path / "study", series_uid=a).shape == (COLS, ROWS, 3)
@@ -201,8 +203,6 @@ def test_mixed_sizes_are_refused(tmp_path) -> None:
 
 
 def test_missing_geometry_is_assumed_with_a_warning(tmp_path) -> None:
-    from fvr_core.io import VolumeLoadWarning
-
     write_series(tmp_path / "s", n=3, positions=[None] * 3, ps=None)
     with pytest.warns(VolumeLoadWarning) as rec:
         vol = load_volume(tmp_path / "s")
@@ -337,3 +337,89 @@ def test_absurd_number_of_frames_is_refused_quickly(tmp_path) -> None:
     with pytest.raises(CorruptFileError, match="100000000 frame"):
         load_volume(tmp_path / "x.dcm")
     assert time.perf_counter() - t0 < 5
+
+
+def damage_magic(path) -> None:
+    blob = bytearray(path.read_bytes())
+    blob[128:132] = b"XXXX"
+    path.write_bytes(bytes(blob))
+
+
+def damage_rows_length(path, length: bytes = b"\x03\x00") -> None:
+    """Give the Rows element (0028,0010) US another length (odd: 3 bytes), as a flipped bit would."""
+    blob = path.read_bytes()
+    tag = b"\x28\x00\x10\x00US\x02\x00"
+    assert blob.count(tag) == 1
+    path.write_bytes(blob.replace(tag, b"\x28\x00\x10\x00US" + length))
+
+
+@pytest.mark.parametrize(
+    ("damage", "reason"),
+    [
+        (damage_magic, "it has no 'DICM' marker at byte 128"),
+        (damage_rows_length, "its element (0028,0010) Rows has an invalid length (3 bytes, VR US)"),
+        (lambda p: damage_rows_length(p, b"\xff\xff"), "its Rows value [6, 40, 17, "),  # swallows the rest
+    ],
+)
+@pytest.mark.parametrize("suffix", ["", ".dcm"])
+def test_a_damaged_slice_is_named(tmp_path, damage, reason, suffix) -> None:
+    """Review: the damaged file was dropped silently and the error blamed "irregular" slice spacing."""
+    folder = tmp_path / "s"
+    write_series(folder, n=5)
+    if suffix:
+        for f in sorted(folder.iterdir()):
+            f.rename(f.with_suffix(suffix))
+    damage(folder / f"IM0002{suffix}")
+    with pytest.raises(InconsistentSeriesError) as ei:
+        load_volume(folder)
+    msg = str(ei.value)
+    assert msg.startswith(f"s: IM0002{suffix} could not be read ({reason}")
+    assert "without it the slice spacing is irregular (gaps from 2.5 to 5 mm between 4 slices)" in msg
+    assert "replace it with an intact copy" in msg and "\n" not in msg
+    assert ei.value.path == folder / f"IM0002{suffix}"
+    with pytest.raises(InconsistentSeriesError, match=f"IM0002{suffix} could not be read"):
+        load_volume(folder / f"IM0001{suffix}")  # one slice opens its series
+
+
+def test_a_damaged_end_slice_is_left_out_with_a_warning(tmp_path) -> None:
+    folder = tmp_path / "s"
+    write_series(folder, n=5)
+    damage_rows_length(folder / "IM0004")  # the last slice: the other four are regular
+    with pytest.warns(VolumeLoadWarning, match="s: IM0004 could not be read .* left out; the volume holds the other 4"):
+        vol = load_volume(folder)
+    assert vol.shape == (COLS, ROWS, 4)
+
+
+def test_a_folder_of_damaged_files_names_them(tmp_path) -> None:
+    folder = tmp_path / "s"
+    write_series(folder, n=3)
+    for f in folder.iterdir():
+        damage_rows_length(f)
+    with pytest.raises(CorruptFileError, match=r"s: holds no readable DICOM image: 3 files could not be read \(IM0000"):
+        load_volume(folder)
+
+
+def test_a_stray_file_of_another_size_is_not_blamed(tmp_path) -> None:
+    folder = tmp_path / "g"
+    pos = [ORIGIN + NORMAL * z for z in (0, 2, 4, 8)]  # a missing slice
+    write_series(folder, n=4, positions=pos)
+    (folder / "notes.txt").write_text("scanned on Monday")
+    with pytest.raises(InconsistentSeriesError, match="g: its slice spacing is irregular"):
+        load_volume(folder)
+
+
+def test_zero_orientation_is_a_warning(tmp_path, capfd) -> None:
+    """Review: ImageOrientationPatient of all zeros gave a numpy RuntimeWarning (and a misleading error)."""
+    positions = [np.array([0.0, 0.0, 2.5 * k]) for k in range(3)]
+    write_series(tmp_path / "s", n=3, iop=np.zeros(6), positions=positions)
+    with pytest.warns(VolumeLoadWarning) as rec:
+        vol = load_volume(tmp_path / "s")
+    texts = [str(w.message) for w in rec]
+    assert texts == [
+        "s: its ImageOrientationPatient (0\\0\\0\\0\\0\\0) is invalid (a direction of length 0); an axial "
+        "orientation (rows along L, columns along P) was assumed, so the volume may be shown rotated: fix the "
+        "header's ImageOrientationPatient"
+    ]
+    np.testing.assert_allclose(vol.direction, np.eye(3))
+    np.testing.assert_allclose(vol.spacing, (PS[1], PS[0], 2.5), rtol=1e-6)
+    assert capfd.readouterr().err == ""

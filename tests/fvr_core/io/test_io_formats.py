@@ -13,6 +13,7 @@ from fvr_core.io import (
     CorruptFileError,
     EmptyVolumeError,
     NotAVolumeError,
+    SizeMismatchError,
     UnsupportedDataTypeError,
     UnsupportedFormatError,
     VolumeLoadWarning,
@@ -163,7 +164,7 @@ def test_metaimage_errors(tmp_path) -> None:
     sitk.WriteImage(img, str(tmp_path / "t.mha"))
     blob = (tmp_path / "t.mha").read_bytes()
     (tmp_path / "t.mha").write_bytes(blob[:-50])
-    with pytest.raises(CorruptFileError, match="t.mha: its voxel data cannot be read"):
+    with pytest.raises(SizeMismatchError, match="t.mha: its voxel data holds 190 of the 240 bytes"):
         load_volume(tmp_path / "t.mha")
 
 
@@ -227,3 +228,182 @@ def test_nifti_huge_integer_slope_becomes_float(tmp_path) -> None:
     vol = load_volume(tmp_path / "s.nii")
     assert vol.data.dtype == np.float32
     np.testing.assert_allclose(vol.data, arr() * 1e6)
+
+
+# ------------------------------------------------------------------- third-party messages, damaged headers
+def write_mhd(tmp_path, name="v.mhd", *extra: str) -> tuple:
+    """A 6x5x4 MET_SHORT .mhd with a .raw data file; ``extra`` header lines go before ElementDataFile."""
+    a = arr()
+    raw = tmp_path / (name[:-4] + ".raw")
+    raw.write_bytes(a.astype("<i2").tobytes(order="F"))
+    lines = ["ObjectType = Image", "NDims = 3", "DimSize = 6 5 4", "ElementSpacing = 4 4 4", "ElementType = MET_SHORT"]
+    lines += ["ElementByteOrderMSB = False", *extra, f"ElementDataFile = {raw.name}"]
+    p = tmp_path / name
+    p.write_text("\n".join(lines) + "\n")
+    return p, raw, a
+
+
+def test_metaimage_helper_file_loads(tmp_path) -> None:
+    p, _, a = write_mhd(tmp_path)
+    vol = load_volume(p)
+    np.testing.assert_array_equal(vol.data, a)
+    assert vol.spacing == (4.0, 4.0, 4.0) and "warnings" not in vol.meta
+
+
+def test_metaimage_zero_spacing_prints_plain_numbers(tmp_path) -> None:
+    """Review: "its ElementSpacing (np.float64(4.0), np.float64(0.0), np.float64(4.0)) must be positive"."""
+    p, _, _ = write_mhd(tmp_path, "v.mhd")
+    p.write_text(p.read_text().replace("ElementSpacing = 4 4 4", "ElementSpacing = 4 0 4"))
+    with pytest.raises(CorruptFileError) as ei:
+        load_volume(p)
+    msg = str(ei.value)
+    assert msg.startswith("v.mhd: its ElementSpacing = 4 0 4 holds a spacing that is not a positive number (axis j)")
+    assert "fix the header" in msg and "np.float64" not in msg
+
+
+def test_metaimage_truncated_data_file(tmp_path, capfd) -> None:
+    """Review: MetaIO printed "M_ReadElementsData: data not read completely" and the error ended "; Success"."""
+    p, raw, _ = write_mhd(tmp_path)
+    raw.write_bytes(raw.read_bytes()[:100])
+    with pytest.raises(SizeMismatchError) as ei:
+        load_volume(p)
+    msg = str(ei.value)
+    assert msg == (
+        "v.mhd: its data file v.raw holds 100 of the 240 bytes the header describes (6x5x4 MET_SHORT); the data are "
+        "truncated or the header (DimSize, ElementType, HeaderSize) is wrong"
+    )
+    assert (ei.value.expected, ei.value.actual) == (240, 100)
+    assert capfd.readouterr().err == ""
+
+
+def test_metaimage_header_size_beyond_the_data(tmp_path, capfd) -> None:
+    p, _, _ = write_mhd(tmp_path, "v.mhd", "HeaderSize = 100000000")
+    with pytest.raises(SizeMismatchError) as ei:
+        load_volume(p)
+    msg = str(ei.value)
+    assert msg.startswith("v.mhd: its data file v.raw holds 0 of the 240 bytes")
+    assert "after skipping HeaderSize = 100000000 bytes" in msg and "Success" not in msg
+    assert capfd.readouterr().err == ""
+
+
+def test_metaimage_compressed_flag_on_raw_data(tmp_path, capfd) -> None:
+    """Review: ITK printed "Uncompress failed", then "all voxels have the same value"."""
+    p, _, _ = write_mhd(tmp_path, "v.mhd", "CompressedData = True")
+    with pytest.raises(CorruptFileError) as ei:
+        load_volume(p)
+    msg = str(ei.value)
+    assert msg.startswith("v.mhd: its compressed voxel data could not be decompressed (the header says CompressedData")
+    assert "fix the header" in msg and "same value" not in msg
+    assert capfd.readouterr().err == ""
+
+
+def test_metaimage_compressed_data_still_load(tmp_path, capfd) -> None:
+    img = sitk.GetImageFromArray(arr().transpose(2, 1, 0))
+    sitk.WriteImage(img, str(tmp_path / "z.mha"), useCompression=True)
+    assert b"CompressedData = True" in (tmp_path / "z.mha").read_bytes()
+    np.testing.assert_array_equal(load_volume(tmp_path / "z.mha").data, arr())
+    assert capfd.readouterr().err == ""
+
+
+def test_stderr_works_again_after_a_captured_read(tmp_path, capfd) -> None:
+    import os
+
+    p, raw, _ = write_mhd(tmp_path)
+    raw.write_bytes(b"")
+    with pytest.raises(SizeMismatchError):
+        load_volume(p)
+    os.write(2, b"still here\n")
+    assert capfd.readouterr().err == "still here\n"
+
+
+def test_concurrent_captured_reads_restore_stderr(tmp_path, capfd) -> None:
+    """Two threads capturing fd 2 must not leave it pointing at one's temporary file: here thread B starts its
+    capture while A is inside and ends after A (unserialised, B would restore fd 2 to A's file)."""
+    import os
+    import threading
+    import time
+
+    from fvr_core.io._quiet import native_stderr
+
+    a_in, a_out = threading.Event(), threading.Event()
+    seen: dict[str, str] = {}
+
+    def a() -> None:
+        with native_stderr() as cap:
+            os.write(2, b"one\n")
+            a_in.set()
+            time.sleep(0.2)  # B tries to start its capture meanwhile
+        a_out.set()
+        seen["a"] = cap.text
+
+    def b() -> None:
+        a_in.wait(5)
+        with native_stderr() as cap:
+            os.write(2, b"two\n")
+            a_out.wait(5)  # end after A
+        seen["b"] = cap.text
+
+    threads = [threading.Thread(target=a), threading.Thread(target=b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert seen == {"a": "one\n", "b": "two\n"}  # each block caught its own text only
+    os.write(2, b"still here\n")
+    assert capfd.readouterr().err == "still here\n"
+
+
+def _patched_nifti(tmp_path, offset: int, value: bytes, name="v.nii"):
+    p = tmp_path / name
+    nib.save(nib.Nifti1Image(arr(), np.eye(4)), p)
+    blob = bytearray(p.read_bytes())
+    blob[offset : offset + len(value)] = value
+    p.write_bytes(bytes(blob))
+    return p
+
+
+def nibabel_records(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.name.startswith("nibabel")]
+
+
+def test_nifti_header_repair_is_a_warning_not_a_log_line(tmp_path, capfd, caplog) -> None:
+    """Review: nibabel's logger printed "sizeof_hdr should be 348" on the terminal."""
+    p = _patched_nifti(tmp_path, 0, (349).to_bytes(4, "little"))  # sizeof_hdr
+    with pytest.warns(VolumeLoadWarning) as rec:
+        vol = load_volume(p)
+    np.testing.assert_array_equal(vol.data, arr())
+    texts = [str(w.message) for w in rec if issubclass(w.category, VolumeLoadWarning)]
+    want = "v.nii: its NIfTI header is damaged and was repaired while reading (sizeof_hdr"
+    assert any(t.startswith(want) for t in texts)
+    assert vol.meta["warnings"] == texts
+    assert capfd.readouterr().err == "" and nibabel_records(caplog) == []
+
+
+def test_nifti_unknown_data_code_is_not_logged(tmp_path, capfd, caplog) -> None:
+    p = _patched_nifti(tmp_path, 70, (1234).to_bytes(2, "little"))  # datatype
+    with pytest.raises(CorruptFileError, match="v.nii: its NIfTI header cannot be read .*data code 1234 not recogn"):
+        load_volume(p)
+    assert capfd.readouterr().err == "" and nibabel_records(caplog) == []
+
+
+def test_nifti_scaling_that_overflows(tmp_path) -> None:
+    """Review: scl_slope = 1e38 gave "all 120 voxels have the same value (0)"."""
+    img = nib.Nifti1Image(arr(), np.eye(4))
+    img.header.set_slope_inter(1e38, 0)
+    nib.save(img, tmp_path / "s.nii")
+    with pytest.raises(CorruptFileError) as ei:
+        load_volume(tmp_path / "s.nii")
+    msg = str(ei.value)
+    assert msg.startswith("s.nii: its scaling (scl_slope = 1e+38, scl_inter = 0) maps the stored values beyond")
+    assert "the header's scaling is wrong" in msg and "same value" not in msg
+
+
+def test_nifti_float_data_with_nan_and_a_scaling_keep_the_nan_rule(tmp_path) -> None:
+    a = arr(dtype=np.float32)
+    a[0, 0, 0] = np.nan
+    img = nib.Nifti1Image(a, np.eye(4))
+    img.header.set_slope_inter(2.0, 1.0)
+    nib.save(img, tmp_path / "f.nii")
+    with pytest.warns(VolumeLoadWarning, match="1 NaN"):
+        vol = load_volume(tmp_path / "f.nii")
+    np.testing.assert_allclose(vol.data[1:], a[1:] * 2 + 1)

@@ -15,6 +15,7 @@ from fvr_core.io import (
     SizeMismatchError,
     UnsupportedDataTypeError,
     UnsupportedFormatError,
+    VolumeLoadWarning,
     VolumeNotFoundError,
     load_volume,
 )
@@ -169,7 +170,8 @@ def test_spacings_without_directions(tmp_path) -> None:
     a = arr()
     p = tmp_path / "sp.nrrd"
     p.write_bytes(header("spacings: 0.5 -2 nan") + b"\n" + payload(a))
-    vol = load_volume(p)
+    with pytest.warns(VolumeLoadWarning, match="axis 3 a spacing that is not a finite number"):
+        vol = load_volume(p)
     assert vol.spacing == (0.5, 2.0, 1.0)
     np.testing.assert_allclose(vol.direction, np.diag([1, -1, 1]))
 
@@ -323,3 +325,64 @@ def test_nan_values_are_replaced_with_a_warning(tmp_path) -> None:
     finite = a[np.isfinite(a)]
     assert vol.data[0, 0, 0] == finite.min() and vol.data[1, 0, 0] == finite.max()
     assert vol.meta["nonfinite_replaced"] == 2
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
+def test_space_directions_that_are_not_finite(tmp_path, bad) -> None:
+    """Review: (0,nan,0) was taken for a 'none' (non-spatial) axis: "axis 2 ... holds 5 values per voxel"."""
+    p = tmp_path / "dir.nrrd"
+    field = f"space directions: (1,0,0) (0,{bad},0) (0,0,1)"
+    p.write_bytes(header("space: LPS", field) + b"\n" + payload(arr()))
+    with pytest.raises(CorruptFileError) as ei:
+        load_volume(p)
+    msg = str(ei.value)
+    assert msg.startswith(f"dir.nrrd: its header field '{field}' holds values that are not finite numbers")
+    assert f"(axis 2: (0,{bad},0))" in msg and "fix the header" in msg
+    assert "values per voxel" not in msg and "\n" not in msg
+
+
+def test_space_directions_none_is_still_a_component_axis(tmp_path) -> None:
+    p = tmp_path / "vec.nrrd"
+    p.write_bytes(
+        header("space: LPS", "space directions: none (1,0,0) (0,1,0) (0,0,1)", sizes=(2, 5, 4, 3))
+        + b"\n"
+        + payload(np.zeros((2, 5, 4, 3), np.int16))
+    )
+    with pytest.raises(NotAVolumeError, match="axis 1 .* holds 2 values per voxel"):
+        load_volume(p)
+
+
+@pytest.mark.parametrize("magic", ["NRRD0009", "NRRD0006", "NRRD0000"])
+def test_unsupported_nrrd_version(tmp_path, magic) -> None:
+    """Review: NRRD0009 gave "the header field 'dimension: 3' cannot be parsed (...Unsupported NRRD file version)"."""
+    p = tmp_path / "v.nrrd"
+    p.write_bytes(header().replace(b"NRRD0004", magic.encode()) + b"\n" + payload(arr()))
+    with pytest.raises(UnsupportedFormatError) as ei:
+        load_volume(p)
+    msg = str(ei.value)
+    assert msg.startswith(f"v.nrrd: its magic line '{magic}' names NRRD format version {int(magic[4:])}")
+    assert "not supported (only NRRD0001 to NRRD0005 are)" in msg and "cannot be parsed" not in msg
+
+
+def test_every_supported_nrrd_version_loads(tmp_path) -> None:
+    for v in range(1, 6):
+        p = tmp_path / f"v{v}.nrrd"
+        p.write_bytes(header().replace(b"NRRD0004", f"NRRD000{v}".encode()) + b"\n" + payload(arr()))
+        np.testing.assert_array_equal(load_volume(p).data, arr())
+
+
+@pytest.mark.parametrize(("spacings", "why"), [("1 0 1", "is 0"), ("1 nan 1", "is not a finite number (nan)")])
+def test_invalid_spacing_is_replaced_with_a_warning(tmp_path, spacings, why) -> None:
+    """Review: 'spacings: 1 0 1' was silently replaced by 1 mm (only noted in meta)."""
+    p = tmp_path / "sp.nrrd"
+    p.write_bytes(header("space: LPS", f"spacings: {spacings}", "kinds: domain domain domain") + b"\n" + payload(arr()))
+    with pytest.warns(VolumeLoadWarning) as rec:
+        vol = load_volume(p)
+    texts = [str(w.message) for w in rec if issubclass(w.category, VolumeLoadWarning)]
+    want = (
+        f"sp.nrrd: its header field 'spacings: {spacings}' gives axis 2 a spacing that {why}; 1 mm was assumed "
+        "for that axis: fix the header's spacings"
+    )
+    assert texts == [want]
+    assert vol.meta["warnings"] == [want]
+    assert vol.spacing == (1.0, 1.0, 1.0)
