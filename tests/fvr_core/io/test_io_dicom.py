@@ -423,3 +423,19 @@ def test_zero_orientation_is_a_warning(tmp_path, capfd) -> None:
     np.testing.assert_allclose(vol.direction, np.eye(3))
     np.testing.assert_allclose(vol.spacing, (PS[1], PS[0], 2.5), rtol=1e-6)
     assert capfd.readouterr().err == ""
+
+
+def test_fvr_render_opens_the_chosen_series(tmp_path, capsys) -> None:
+    """The multiple-series message names `--series UID`; the command line must honour it."""
+    import json
+
+    from fvr_core.cli import main
+
+    write_series(tmp_path / "study" / "a", n=3, description="Body 3mm", number=2)
+    b = write_series(tmp_path / "study" / "b", n=4, description="Lung 1mm", number=3)
+    out = tmp_path / "x.npy"
+    assert main([str(tmp_path / "study"), "-o", str(out), "--size", "32", "--terms", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "holds 2 DICOM series" in err and "--series" in err and err.count("\n") == 1
+    assert main([str(tmp_path / "study"), "-o", str(out), "--size", "32", "--terms", "2", "--series", b]) == 0
+    assert json.loads((tmp_path / "x.npy.json").read_text())["volume"]["shape"] == [COLS, ROWS, 4]
