@@ -379,8 +379,12 @@ class ControlsPanel(QWidget):
             self.bound_label.setText("paper bound: –")
             return
         err = float(estimate["image_relative_error"])
-        colour = error_colour(err)
-        self.error_dot.setStyleSheet(f"background: {colour}; border-radius: 7px;")
-        text = "∞ (nothing kept)" if not math.isfinite(err) else f"{100 * err:.2f} %"
-        self.error_label.setText(f"image error ≈ <b style='color:{colour}'>{text}</b>")
+        if estimate.get("kept_fraction") == 0.0 or math.isnan(err):  # the exact image is empty: no relative error
+            self.error_dot.setStyleSheet("background: #777; border-radius: 7px;")
+            self.error_label.setText("image error: – (nothing kept)")
+        else:
+            colour = error_colour(err)
+            self.error_dot.setStyleSheet(f"background: {colour}; border-radius: 7px;")
+            text = "∞" if not math.isfinite(err) else f"{100 * err:.2f} %"
+            self.error_label.setText(f"image error ≈ <b style='color:{colour}'>{text}</b>")
         self.bound_label.setText(f"paper bound (hard step): {100 * float(estimate['paper_bound']):.1f} %")

@@ -37,14 +37,14 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from fvr_core import Frame, TransferFunction, named_view
+from fvr_core import Frame, TransferFunction, kept_fraction, named_view
 
 from .canvas import ImageCanvas, embed_canvas
 from .controls import ControlsPanel
 from .dialogs import SHORTCUTS_HELP, RawImportDialog, TurntableDialog
-from .export import EXPORT_FILTERS, export_frame, export_paths
+from .export import EXPORT_FILTERS, EXPORT_SUFFIXES, export_frame, export_paths, settle_extension, target_problem
 from .histogram import HistogramPanel
-from .loading import VOLUME_PATTERNS, have_io
+from .loading import VOLUME_PATTERNS, have_io, io_module
 from .state import ViewState
 from .trackball import Trackball
 from .worker import PrepareJob, RenderService, TurntableJob, VolumeInfo, auto_window, window_to_uint8
@@ -60,6 +60,13 @@ PANEL_MS = 100  # side panels follow frames at most this often
 ESTIMATE_MS = 150  # error estimates during a drag at most this often
 MAX_RECENT = 10
 RAW_SUFFIXES = (".raw", ".img", ".bin", ".dat", ".vol")
+
+
+def ordinal(n: int) -> str:
+    """``2`` -> ``'2nd'``, ``3`` -> ``'3rd'``, ``11`` -> ``'11th'`` (as the loader's messages write it)."""
+    n = int(n)
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
 
 
 def otsu_threshold(values: np.ndarray, counts: np.ndarray) -> float:
@@ -279,7 +286,10 @@ class MainWindow(QMainWindow):
         self.act_fit = self._action("Zoom to &fit", self.zoom_to_fit, "F", "Fit the object to the view")
         self.act_zoom_in = self._action("Zoom &in", lambda: self.canvas.zoom_by(1.25), K.ZoomIn, "Zoom in")
         self.act_zoom_out = self._action("Zoom &out", lambda: self.canvas.zoom_by(0.8), K.ZoomOut, "Zoom out")
-        self._action("", lambda: self.canvas.zoom_by(1.25), "=")
+        # plain + and - (the keypad's too: Qt retries a keypad key without KeypadModifier) and = (+ unshifted)
+        # as the help says; a focused line edit or spin box takes printable keys first (ShortcutOverride)
+        self.act_zoom_in.setShortcuts([*QKeySequence.keyBindings(K.ZoomIn), QKeySequence("+"), QKeySequence("=")])
+        self.act_zoom_out.setShortcuts([*QKeySequence.keyBindings(K.ZoomOut), QKeySequence("-")])
         self.act_invert = self._action("&Invert", lambda: self.state.set_display(invert=not self.state.display.invert),
                                        "I", "Dense material dark, like film", checkable=True)
         self.act_auto = self._action("&Auto window", self.fit_window, "A", "Fit the grey window to the image")
@@ -690,9 +700,15 @@ class MainWindow(QMainWindow):
         self.state.set_transfer(TransferFunction(tf.mode, new_lo, new_hi if tf.mode == "window" else None, tf.soft),
                                 finished=finished)
 
+    def keeps_nothing(self, transfer: TransferFunction) -> bool:
+        """Whether ``transfer`` keeps no voxel of the current volume (its exact image is empty)."""
+        return self.info is not None and kept_fraction(self.info.values, self.info.hist, self.info.floor,
+                                                       transfer) == 0.0
+
     def _on_frame_ready(self, frame: Frame) -> None:
         self.frame = frame
-        if self.state.display.auto_window:
+        # an image that keeps nothing is pure truncation leak: fitting the window to it would show ringing as data
+        if self.state.display.auto_window and not self.keeps_nothing(frame.transfer):
             self.state.set_display(window=auto_window(frame.image))
         self.canvas.set_frame(frame)
         if self._panels_dirty or self._pending_weight is not None:
@@ -734,7 +750,8 @@ class MainWindow(QMainWindow):
             self._pending_weight = diag["effective_weight"]
             self._mark_panels_dirty()
         if "image_relative_error" in diag:
-            self.estimate = {k: diag[k] for k in ("image_relative_error", "paper_bound", "refined") if k in diag}
+            self.estimate = {k: diag[k] for k in ("image_relative_error", "paper_bound", "refined", "kept_fraction")
+                             if k in diag}
             self._mark_panels_dirty()
         if "error" in diag:
             self.statusBar().showMessage(f"error estimate unavailable: {diag['error']}", 5000)
@@ -767,6 +784,9 @@ class MainWindow(QMainWindow):
         tf = self.state.transfer
         units = f" {self.info.units}" if self.info.units else ""
         text = f"{self.info.name} · {tf.describe()}{units}"
+        if self.keeps_nothing(tf):
+            lo, hi = self.info.value_range
+            return text + f" · nothing kept: the values span {lo:g}..{hi:g}{units}"
         if self.estimate and self.frame is not None and self.service.is_refined(self.frame) \
                 and self.frame.transfer == tf:
             text += " · exact"

@@ -25,13 +25,14 @@ from .renderer import (
     memory_estimate,
     render_volume,
 )
-from .transfer import TransferFunction, default_floor, paper_bound
+from .transfer import TransferFunction, default_floor, kept_fraction, paper_bound
 from .views import NAMED_VIEWS, named_view, view_from_angles
 from .volume import Volume
 
 __all__ = [
     "available_memory", "BASES", "FourierBasis", "SVDBasis", "ValueBasis", "ValueGrid", "make_basis", "ErrorEstimator",
     "QUALITIES", "FourierRenderer", "Frame", "ImageGeometry", "NotEnoughMemoryError", "PreprocessCancelled",
-    "RenderRequest", "default_memory_limit", "memory_estimate", "render_volume", "TransferFunction", "default_floor", "paper_bound",
+    "RenderRequest", "default_memory_limit", "memory_estimate", "render_volume", "TransferFunction", "default_floor",
+    "paper_bound", "kept_fraction",
     "NAMED_VIEWS", "named_view", "view_from_angles", "Volume",
 ]

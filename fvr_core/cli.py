@@ -243,7 +243,7 @@ def run(argv: list[str]) -> int:
     renderer = FourierRenderer(volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor,
                                image_size=args.size)
     t2 = time.perf_counter()
-    kept = _kept_fraction(renderer, tf)
+    kept = renderer.kept_fraction(tf)
     if kept == 0.0:
         lo, hi = renderer.value_range
         unit = f" {volume.units}" if volume.units else ""
@@ -258,23 +258,15 @@ def run(argv: list[str]) -> int:
     timings = {"load": 1e3 * (t1 - t0), "preprocess": 1e3 * (t2 - t1), "render": 1e3 * (t3 - t2),
                **{f"render_{k}": v for k, v in frame.timings.items()}}
     json_errors = {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in errors.items()}
-    if kept == 0.0:  # a relative error against an empty reference is undefined (0/0 or x/0)
-        errors["image_relative_error"] = json_errors["image_relative_error"] = None
+    if kept == 0.0:  # a relative error against an empty reference is undefined (NaN)
         json_errors["note"] = "the transfer function keeps no voxel: there is no image to be relative to"
     _write_both(out, side, frame.image,
                 lambda enc: sidecar(frame, renderer, volume, json_errors, timings, enc))
     err = errors["image_relative_error"]
-    err_text = f"{100 * err:.1f} %" if err is not None and math.isfinite(err) else "undefined (nothing kept)"
+    err_text = f"{100 * err:.1f} %" if math.isfinite(err) else "undefined (nothing kept)"
     print(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
           f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)")
     return 0
-
-
-def _kept_fraction(renderer: FourierRenderer, tf: TransferFunction) -> float:
-    """Fraction of the classified mass (value - floor, over the histogram) that ``tf`` keeps."""
-    x = np.maximum(renderer.grid.values - renderer.floor, 0.0) * renderer.hist
-    total = float(x.sum())
-    return float(np.dot(x, tf.weight(renderer.grid.values))) / total if total > 0 else 0.0
 
 
 def main(argv: list[str] | None = None) -> int:

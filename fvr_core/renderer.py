@@ -24,6 +24,7 @@ The image plane passes through ``centre`` (default: the volume centre); pixel (r
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import threading
 import time
@@ -42,7 +43,7 @@ from ._es import es_beta, es_transform
 from ._fftsize import next_fast_even_size, next_fast_size
 from .basis import BASES, ValueBasis, ValueGrid, histogram, make_basis
 from .estimate import ErrorEstimator
-from .transfer import TransferFunction, default_floor, paper_bound
+from .transfer import TransferFunction, default_floor, kept_fraction, paper_bound
 from .views import check_rotation
 from .volume import Volume
 
@@ -175,10 +176,15 @@ def default_memory_limit() -> int:
     return int(0.85 * (available_memory() or 8 << 30))
 
 
+#: shortest padded axis: a slice sample's kernel taps (up to 8) must fit in one period (a volume of 2 or 3
+#: slices padded to 4 made the slice read outside the spectra: garbage images or a crash)
+MIN_PADDED = 16
+
+
 def padded_shape(shape: tuple[int, int, int], sigma: float) -> tuple[int, int, int]:
-    """Zero-padded grid for oversampling ``sigma``: FFT-friendly sizes >= sigma * n per axis, the last one
-    even (the spectra are stored centred along it, see ``FourierRenderer._correction``)."""
-    px, py, pz = (int(np.ceil(sigma * n)) for n in shape)
+    """Zero-padded grid for oversampling ``sigma``: FFT-friendly sizes >= sigma * n (and >= ``MIN_PADDED``)
+    per axis, the last one even (the spectra are stored centred along it, see ``FourierRenderer._correction``)."""
+    px, py, pz = (max(int(np.ceil(sigma * n)), MIN_PADDED) for n in shape)
     return next_fast_size(px), next_fast_size(py), next_fast_even_size(pz)
 
 
@@ -670,12 +676,18 @@ class FourierRenderer:
             wt[a: b + 1] = transfer.weight(v[a: b + 1])
         return v, wt
 
+    def kept_fraction(self, transfer: TransferFunction) -> float:
+        """Fraction of the classified mass that ``transfer`` keeps (0.0: nothing, the exact image is empty)."""
+        return kept_fraction(self.grid.values, self.hist, self.floor, transfer)
+
     def error_estimate(self, rotation: np.ndarray, transfer: TransferFunction) -> dict:
-        """Estimated relative L2 error of the image for this view and transfer function, and the paper's bound."""
-        est = self.estimator.estimate(check_rotation(rotation), transfer, self.effective_weight(transfer)[1],
-                                      self.exact_bins(transfer))
+        """Estimated relative L2 error of the image for this view and transfer function, the paper's bound, and
+        the fraction of the classified mass kept. Where nothing is kept the relative error is undefined: NaN."""
+        kept = self.kept_fraction(transfer)
+        est = math.nan if kept == 0.0 else self.estimator.estimate(
+            check_rotation(rotation), transfer, self.effective_weight(transfer)[1], self.exact_bins(transfer))
         return {"image_relative_error": est, "paper_bound": paper_bound(self.basis.n_spectra - 1),
-                "refined": bool(self._refined is not None and transfer == self._refined)}
+                "refined": bool(self._refined is not None and transfer == self._refined), "kept_fraction": kept}
 
 
 def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:

@@ -12,7 +12,7 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["TransferFunction", "Mode", "default_floor", "paper_bound"]
+__all__ = ["TransferFunction", "Mode", "default_floor", "paper_bound", "kept_fraction"]
 
 Mode = Literal["above", "below", "window"]
 _MODES = ("above", "below", "window")
@@ -99,6 +99,16 @@ def default_floor(units: str, vmin: float) -> float:
     if units.upper() == "HU":
         return min(CT_FLOOR_HU, vmin)
     return float(vmin)
+
+
+def kept_fraction(values: np.ndarray, counts: np.ndarray, floor: float, transfer: TransferFunction) -> float:
+    """Fraction of the classified mass ``sum x * count`` (x = value - floor) that ``transfer`` keeps, from a
+    value histogram (``values`` its nodes, ``counts`` voxels per node); 0.0 when it keeps nothing (the image's
+    relative error is then undefined) or when there is no mass at all."""
+    v = np.asarray(values, dtype=float)
+    mass = np.maximum(v - float(floor), 0.0) * np.asarray(counts, dtype=float)
+    total = float(mass.sum())
+    return float(np.dot(mass, transfer.weight(v))) / total if total > 0 else 0.0
 
 
 def paper_bound(t: int) -> float:

@@ -198,6 +198,26 @@ def test_change_mode(loaded, qtbot, frame_energy) -> None:
     assert win.frame.transfer == tf
 
 
+def test_a_transfer_function_that_keeps_nothing_says_so(loaded, qtbot) -> None:
+    """Keep below the minimum, or an empty window: the exact image is empty. The panel must not show a green
+    0.00 % (or a number at all), the image line says why, and the auto window is not stretched over the leak."""
+    win = loaded
+    set_and_settle(qtbot, win, TransferFunction.threshold(300.0))
+    window_before = win.state.display.window
+    lo, hi = win.info.value_range
+    for tf in (TransferFunction("below", lo), TransferFunction("window", hi + 10.0, hi + 10.0)):
+        set_and_settle(qtbot, win, tf)
+        qtbot.waitUntil(lambda: win.estimate is not None and win.estimate.get("kept_fraction") == 0.0, timeout=10_000)
+        win._refresh_panels()
+        assert "nothing kept" in win.controls.error_label.text() and "%" not in win.controls.error_label.text()
+        assert "nothing kept" in win._info_line()
+        assert win.state.display.window == window_before  # not fitted to the truncation leak
+    set_and_settle(qtbot, win, TransferFunction.threshold(300.0))
+    qtbot.waitUntil(lambda: win.estimate is not None and win.estimate.get("kept_fraction", 0) > 0, timeout=10_000)
+    win._refresh_panels()
+    assert "%" in win.controls.error_label.text() and "nothing kept" not in win._info_line()
+
+
 def test_change_terms_rebuilds_in_background(loaded, qtbot) -> None:
     win = loaded
     rotation = named_view("left")

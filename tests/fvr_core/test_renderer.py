@@ -38,12 +38,13 @@ def _direct_anterior(r: FourierRenderer, frame, data: np.ndarray, spacing_j: flo
     return out
 
 
-@pytest.mark.parametrize("shape", [(24, 20, 16), (23, 19, 17)])
+@pytest.mark.parametrize("shape", [(24, 20, 16), (23, 19, 17), (24, 20, 2), (23, 3, 17)])
 @pytest.mark.parametrize("dtype", [np.float32, np.int16, np.uint8])
 @pytest.mark.parametrize("basis,band_budget", [("svd", 1500), ("svd", 0), ("fourier", 0)])
 def test_axis_view_equals_direct_sum(shape, dtype, basis, band_budget):
     """Exact edges with a budget below the voxel count (some bands corrected, some edges too crowded), with no
-    band at all, and the Fourier basis (never banded)."""
+    band at all, and the Fourier basis (never banded). Thin volumes (2 or 3 slices: a padded axis shorter than
+    the kernel once made the slice read outside the spectra) too."""
     rng = np.random.default_rng(1)
     data = (rng.random(shape) * 200).astype(dtype)
     vol = Volume(data, spacing=(1.0, 2.0, 1.0))
@@ -74,12 +75,11 @@ def test_real_volume_axis_view(request):
     assert np.linalg.norm(frame.image - ref) / np.linalg.norm(ref) < 1e-3
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_slice_interpolation_matches_exact_dft(seed):
+@pytest.mark.parametrize("seed, shape", [(0, (32, 30, 28)), (1, (32, 30, 28)), (2, (32, 30, 28)), (3, (16, 3, 2))])
+def test_slice_interpolation_matches_exact_dft(seed, shape):
     """Final-quality slice samples are within 1e-3 (relative L2) of the exact DFT at random in-band points
-    (white noise: the flattest spectrum, the hardest case for the interpolation)."""
+    (white noise: the flattest spectrum, the hardest case for the interpolation), also for a thin volume."""
     rng = np.random.default_rng(seed)
-    shape = (32, 30, 28)
     data = rng.random(shape).astype(np.float32)
     r = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0)
     kappa = rng.uniform(-0.5, 0.5, (400, 3))
@@ -309,3 +309,21 @@ def test_refine_cancel_keeps_previous_state():
     with pytest.raises(PreprocessCancelled):
         r.refine(TransferFunction.threshold(0.5), cancel=lambda: True)
     assert r.refined_transfer is None and np.array_equal(before, r.spectra)
+
+
+def test_nothing_kept_has_no_relative_error():
+    """A threshold above every value (or an empty window) keeps nothing: the exact image is empty and the
+    relative error undefined (NaN), not a reassuring 0 % or a leak-sized infinity."""
+    data = np.zeros((12, 12, 12), np.int16)
+    data[3:9, 3:9, 3:9] = 100
+    data[5:7, 5:7, 5:7] = 200
+    r = FourierRenderer(Volume(data), n_spectra=3, floor=0.0)
+    rot = named_view("anterior")
+    for tf, kept in ((TransferFunction.threshold(150.0), 8 * 200 / (8 * 200 + 208 * 100)),
+                     (TransferFunction.threshold(500.0), 0.0),
+                     (TransferFunction("window", 150.0, 150.0), 0.0),
+                     (TransferFunction("below", 50.0), 0.0)):
+        assert r.kept_fraction(tf) == pytest.approx(kept)
+        est = r.error_estimate(rot, tf)
+        assert est["kept_fraction"] == pytest.approx(kept)
+        assert np.isnan(est["image_relative_error"]) == (kept == 0.0)
