@@ -253,10 +253,11 @@ def check_memory(plan: ReadPlan, sel: Selection, max_bytes: int | None, crop: tu
             suggestion = f
             break
     what = f"{fmt_shape(sel.out_shape)} {np.dtype(plan.dtype).name}"
-    if suggestion is not None:
+    if suggestion is not None:  # a multiple of the step asked for; the message names the step to ask for
         s2 = Selection(sel.start, sel.stop, tuple(s * suggestion for s in sel.step))  # type: ignore[arg-type]
+        total = max(s2.step)
         fix = (
-            f"load every {ordinal(suggestion)} voxel along each axis ({downsample_hint(suggestion)}; needs "
+            f"load every {ordinal(total)} voxel along each axis ({downsample_hint(total)}; needs "
             f"{fmt_gib(plan.needed_bytes(s2))}) or a part of it ({CROP_HINT})"
         )
     else:

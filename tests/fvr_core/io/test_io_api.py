@@ -268,3 +268,17 @@ def test_hu_heuristic_on_load(tmp_path) -> None:
     assert "heuristic" in vol.meta["units_from"]
     np.save(tmp_path / "pos.npy", (a + 1024).astype(np.int16))
     assert load_volume(tmp_path / "pos.npy").units == ""
+
+
+def test_too_large_when_already_downsampled_names_the_total_step(tmp_path) -> None:
+    """Opened with downsample=2 and still too large: the advice names the step to ask for (every 4th), while
+    ``suggested_downsample`` stays the multiple of the step asked for (2), as the viewer uses it."""
+    p, _ = nrrd_file(tmp_path)
+    need2 = load_volume(p, downsample=2).data.nbytes
+    with pytest.raises(VolumeTooLargeError) as ei:
+        load_volume(p, max_bytes=need2 // 4, downsample=2)
+    e = ei.value
+    assert e.suggested_downsample is not None
+    total = 2 * e.suggested_downsample
+    assert f"downsample={total} in Python, --downsample {total} with fvr render" in str(e)
+    load_volume(p, max_bytes=need2 // 4, downsample=total)  # following the advice works
