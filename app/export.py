@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +16,8 @@ from fvr_core import Frame
 from .state import DisplaySettings
 from .worker import VolumeInfo, window_to_uint8
 
-__all__ = ["EXPORT_FILTERS", "sidecar_path", "export_paths", "export_frame", "sidecar_record"]
+__all__ = ["EXPORT_FILTERS", "EXPORT_SUFFIXES", "sidecar_path", "export_paths", "export_frame", "sidecar_record",
+           "settle_extension", "target_problem"]
 
 #: file-dialog filters and the extension each writes
 EXPORT_FILTERS = {
@@ -21,6 +25,58 @@ EXPORT_FILTERS = {
     "16-bit TIFF data (*.tif *.tiff)": ".tif",
     "float32 NumPy data (*.npy)": ".npy",
 }
+#: the extensions an image export writes
+EXPORT_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
+
+#: extensions of other image, document and data formats: a typed name ending in one of these is refused with a
+#: message (it is not silently given a second extension, as in ``a.jpg.png``); any other ending (``scan_v1.5``)
+#: is part of the name and gets the chosen type's extension appended
+FOREIGN_SUFFIXES = frozenset((
+    ".jpg", ".jpeg", ".jpe", ".jfif", ".jp2", ".j2k", ".bmp", ".dib", ".gif", ".png", ".apng", ".tif", ".tiff",
+    ".webp", ".tga", ".ppm", ".pgm", ".pbm", ".pnm", ".exr", ".hdr", ".ico", ".heic", ".heif", ".avif", ".svg",
+    ".pdf", ".eps", ".ps", ".mp4", ".avi", ".mov", ".mkv", ".webm", ".npy", ".npz", ".mat", ".csv", ".txt",
+    ".json", ".raw", ".nrrd", ".nhdr", ".nii", ".gz", ".mha", ".mhd", ".dcm",
+))
+
+
+def settle_extension(path: str, allowed: Sequence[str], default: str) -> str:
+    """The file a save dialog's answer ``path`` is written to: ``path`` itself when it ends in one of the
+    ``allowed`` extensions (any case), else ``path + default`` (the chosen filter's extension).
+
+    Raises ValueError (a message for the user) when ``path`` ends in the extension of another format, e.g.
+    ``a.jpg`` where only PNG, TIFF and .npy are written.
+    """
+    suffix = Path(path).suffix.lower()
+    if suffix in {a.lower() for a in allowed}:
+        return path
+    if suffix in FOREIGN_SUFFIXES:
+        offered = allowed[0] if len(allowed) == 1 else f"{', '.join(allowed[:-1])} or {allowed[-1]}"
+        raise ValueError(f"{Path(path).name}: {suffix} files are not written here (nothing was saved); give a "
+                         f"name ending in {offered}, or no extension to get the type chosen in the dialog")
+    return path + default
+
+
+def target_problem(path: str | Path) -> str | None:
+    """Why ``path`` cannot be written (a lower-case message naming the folder and the fix), or None.
+
+    Tries to create (and removes) a temporary file in the folder: permission bits alone do not tell (root may
+    write almost anywhere by the bits, yet not into /proc or a read-only mount).
+    """
+    p = Path(path)
+    folder = p.parent
+    if not folder.is_dir():
+        return f"the folder {folder} does not exist; choose an existing folder (or create it first)"
+    if p.is_dir():
+        return f"{p} is a folder; choose a file name"
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".fvr-write-test-"):
+            pass
+    except OSError as exc:
+        return (f"the folder {folder} is not writable (creating a file there failed: {exc.strerror or exc}); "
+                "choose a folder you can write to")
+    if p.exists() and not os.access(p, os.W_OK):
+        return f"{p} exists and is read-only; choose another name or make it writable"
+    return None
 
 
 def sidecar_path(path: str | Path) -> Path:

@@ -396,8 +396,7 @@ class MainWindow(QMainWindow):
                   downsample: int = 1) -> None:
         """Load a file or folder in the background (the current view stays usable)."""
         path = os.path.abspath(os.path.expanduser(path))
-        if raw is None and series_uid is None and path.lower().endswith(RAW_SUFFIXES) and os.path.isfile(path) \
-                and not self._scripted:
+        if raw is None and series_uid is None and not self._scripted and self._raw_dialog_first(path):
             self.import_raw_dialog(path)
             return
         self._keep_rotation_on_load = False
@@ -406,6 +405,33 @@ class MainWindow(QMainWindow):
                                   downsample=downsample, label=os.path.basename(path.rstrip(os.sep))))
         if not self._scripted:
             self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
+
+    @staticmethod
+    def _raw_dialog_first(path: str) -> bool:
+        """Whether opening ``path`` shows the raw dialog at once instead of asking the loader first.
+
+        Only for a raw-named file that is empty (the dialog says so), whose name gives its layout (the dialog
+        shows the guess to confirm), or an ``.img`` without an Analyze ``.hdr`` beside it (the loader would take
+        it for NIfTI). Every other file goes to the loader, which knows when a file is the data file of a header
+        next to it (``HeadMRVolume.raw`` beside ``HeadMRVolume.mhd``: it says to open that) and asks for raw
+        parameters (then the dialog opens) only for a real headerless file.
+        """
+        low = path.lower()
+        if not low.endswith(RAW_SUFFIXES) or not os.path.isfile(path):
+            return False
+        try:
+            if os.path.getsize(path) == 0:
+                return True
+        except OSError:
+            return False
+        if low.endswith(".img"):
+            stem = os.path.splitext(path)[0]
+            return not any(os.path.exists(stem + ext) for ext in (".hdr", ".HDR"))
+        io = io_module()
+        try:
+            return io is not None and io.guess_raw_params(path) is not None
+        except Exception:  # noqa: BLE001 - a guess is optional
+            return False
 
     def open_volume(self, volume: Any, label: str = "") -> None:
         """Show an in-memory Volume (or a callable returning one, run in the background)."""
@@ -453,6 +479,14 @@ class MainWindow(QMainWindow):
             path, _ = QFileDialog.getOpenFileName(self, "Import raw volume", self._last_folder(), "All files (*)")
             if not path:
                 return
+        try:
+            empty = os.path.getsize(path) == 0
+        except OSError:
+            empty = False
+        if empty:
+            self.show_error("Import raw", f"{os.path.basename(path)}: the file is empty (0 bytes); there is no "
+                                          "volume in it to import")
+            return
         dialog = RawImportDialog(path, self)
         if dialog.exec() == RawImportDialog.DialogCode.Accepted:
             self.open_path(path, raw=dialog.params())
@@ -556,15 +590,22 @@ class MainWindow(QMainWindow):
             self.open_path(str(job.source), series_uid=series[labels.index(label)].uid)
 
     def _on_too_large(self, job: PrepareJob, exc: Any) -> None:
-        """The volume or its spectra would not fit: offer to open it downsampled (every k-th voxel per axis)."""
+        """The volume or its spectra would not fit: offer to open it downsampled (every k-th voxel per axis).
+
+        The loader's ``suggested_downsample`` (None: no factor up to 16 fits, only a crop helps; then there is
+        nothing to offer) and the renderer's "downsample by 2" count from what this job loaded, i.e. they multiply
+        ``job.downsample``; the question names the resulting step in the file, as the loader's message does.
+        """
         self._hide_progress()
-        factor = job.downsample * max(2, int(getattr(exc, "suggested_downsample", 2) or 2))
-        if self._scripted:
+        relative = getattr(exc, "suggested_downsample", 2)  # the renderer's NotEnoughMemoryError: halve again
+        if self._scripted or relative is None:
             self.show_error("Not enough memory", str(exc))
             return
+        relative = max(2, int(relative))
+        factor = job.downsample * relative
         answer = QMessageBox.question(
             self, "Not enough memory",
-            f"{exc}\n\nOpen it downsampled by {factor} along each axis (every {factor}th voxel)?",
+            f"{exc}\n\nOpen it downsampled by {factor} along each axis (every {ordinal(factor)} voxel)?",
             QMessageBox.Yes | QMessageBox.No, QMessageBox.Yes)
         if answer == QMessageBox.Yes:
             self.open_path(str(job.source), raw=job.raw, series_uid=job.series_uid, downsample=factor)
@@ -573,6 +614,9 @@ class MainWindow(QMainWindow):
         self._hide_progress()
         if self._scripted or job.path is None or not os.path.isfile(job.path):
             self.show_error("Headerless file", str(exc))
+            return
+        if "is the data file of" in str(exc):  # fvr_core.io: a header beside it describes it; open that instead
+            self.show_error("Open the header instead", str(exc))
             return
         self.statusBar().showMessage(str(exc), 8000)
         self.import_raw_dialog(job.path)
@@ -941,14 +985,19 @@ class MainWindow(QMainWindow):
         path, chosen = QFileDialog.getSaveFileName(self, "Save image", suggestion, ";;".join(EXPORT_FILTERS))
         if not path:
             return
-        ext = EXPORT_FILTERS.get(chosen, ".png")
-        if Path(path).suffix.lower() not in (".png", ".tif", ".tiff", ".npy"):
-            path += ext
-        # the dialog has confirmed replacing the image; ask separately only about an existing sidecar
-        side = export_paths(path)[1]
-        if side.exists() and not Path(path).exists() and not self._confirm_overwrite([side]):
+        try:
+            final = settle_extension(path, EXPORT_SUFFIXES, EXPORT_FILTERS.get(chosen, ".png"))
+        except ValueError as exc:  # e.g. a.jpg: not offered (and never silently a.jpg.png)
+            self.show_error("Save image", str(exc))
             return
-        self.export_image(path, overwrite=True)
+        # the dialog asked about replacing the very name it returned (if that existed), and the image's sidecar
+        # goes with it; any other existing file (the name with the extension added, a lone sidecar) is asked here
+        confirmed = final == path and Path(final).exists()
+        existing = [] if confirmed else [p for p in export_paths(final) if p.exists()]
+        if existing and not self._confirm_overwrite(existing):
+            self.statusBar().showMessage("Not saved: the files exist.", 5000)
+            return
+        self.export_image(final, overwrite=True)
 
     def copy_image(self) -> None:
         image = self.windowed_image()
@@ -970,12 +1019,24 @@ class MainWindow(QMainWindow):
                                               "Animated GIF (*.gif)")
         if not path:
             return
-        if not path.lower().endswith(".gif"):
-            path += ".gif"
-        self.export_turntable(path, int(dialog.frames.value()), float(dialog.fps.value()))
+        try:
+            final = settle_extension(path, (".gif",), ".gif")
+        except ValueError as exc:
+            self.show_error("Turntable", str(exc))
+            return
+        # the dialog confirmed only the name it returned; 'movie' typed over an existing movie.gif is asked here
+        if final != path and Path(final).exists() and not self._confirm_overwrite([Path(final)]):
+            self.statusBar().showMessage("Not saved: the file exists.", 5000)
+            return
+        self.export_turntable(final, int(dialog.frames.value()), float(dialog.fps.value()))
 
     def export_turntable(self, path: str, n_frames: int = 36, fps: float = 12.0) -> None:
-        """Render a turntable GIF in the background, with a progress dialog that can cancel it."""
+        """Render a turntable GIF in the background, with a progress dialog that can cancel it (after checking
+        that the file can be written: no frame is rendered for a target that would fail)."""
+        problem = target_problem(path)
+        if problem is not None:
+            self.show_error("Turntable", f"Cannot save the turntable: {problem}")
+            return
         job = TurntableJob(path, self.state.rotation, self.state.transfer, n_frames, fps,
                            None if self.state.display.auto_window else self.state.display.window,
                            self.state.display.invert, self.image_size)

@@ -317,8 +317,15 @@ class RenderWorker(QObject):
                     window = auto_window(frame.image)
                 images.append(window_to_uint8(frame.image, window, job.invert))
                 self.turntable_progress.emit(k + 1, job.n_frames)
-            iio.imwrite(job.path, np.stack(images), extension=".gif", duration=int(round(1000.0 / job.fps)),
-                        loop=0)
+            # encode in memory, then write with a plain file: imageio writing to the path itself leaves a plugin
+            # whose __del__ retries the open after a failure ('Exception ignored in: PluginV3.__del__' on stderr)
+            data = iio.imwrite("<bytes>", np.stack(images), extension=".gif",
+                               duration=int(round(1000.0 / job.fps)), loop=0)
+            with open(job.path, "wb") as fh:
+                fh.write(data)
+        except OSError as exc:
+            self.turntable_failed.emit(f"could not write the animation to {job.path}: {exc.strerror or exc}")
+            return
         except Exception as exc:  # noqa: BLE001
             self.turntable_failed.emit(f"could not write the animation: {_message(exc)}")
             return
