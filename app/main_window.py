@@ -38,6 +38,7 @@ from PySide6.QtWidgets import (
 )
 
 from fvr_core import Frame, TransferFunction, kept_fraction, named_view
+from fvr_core._text import ordinal  # the loader's messages use the same words
 
 from .canvas import ImageCanvas, embed_canvas
 from .controls import ControlsPanel
@@ -60,13 +61,6 @@ PANEL_MS = 100  # side panels follow frames at most this often
 ESTIMATE_MS = 150  # error estimates during a drag at most this often
 MAX_RECENT = 10
 RAW_SUFFIXES = (".raw", ".img", ".bin", ".dat", ".vol")
-
-
-def ordinal(n: int) -> str:
-    """``2`` -> ``'2nd'``, ``3`` -> ``'3rd'``, ``11`` -> ``'11th'`` (as the loader's messages write it)."""
-    n = int(n)
-    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
-    return f"{n}{suffix}"
 
 
 def otsu_threshold(values: np.ndarray, counts: np.ndarray) -> float:

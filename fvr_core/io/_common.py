@@ -14,6 +14,7 @@ import numpy as np
 from .._memory import available_memory
 
 from ..volume import Volume
+from .._text import ordinal
 from ._errors import (
     CorruptFileError,
     EmptyVolumeError,
@@ -42,13 +43,6 @@ def fmt_int(n: int) -> str:
 def fmt_shape(shape: Sequence[int]) -> str:
     """``(103, 94, 161)`` -> ``'103x94x161'``."""
     return "x".join(str(int(s)) for s in shape)
-
-
-def ordinal(n: int) -> str:
-    """``2`` -> ``'2nd'``, ``3`` -> ``'3rd'``, ``11`` -> ``'11th'``."""
-    n = int(n)
-    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
-    return f"{n}{suffix}"
 
 
 #: How to load a part of a volume, in Python and on the command line (for messages).

@@ -158,7 +158,7 @@ def test_out_of_memory_while_reading(tmp_path, monkeypatch) -> None:
     [(1, "1st"), (2, "2nd"), (3, "3rd"), (4, "4th"), (11, "11th"), (12, "12th"), (13, "13th"), (22, "22nd")],
 )
 def test_ordinal(n, text) -> None:
-    from fvr_core.io._common import ordinal
+    from fvr_core._text import ordinal
 
     assert ordinal(n) == text
 
