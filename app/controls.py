@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import re
 from contextlib import contextmanager
 from typing import Iterator
 
 import numpy as np
 from PySide6.QtCore import Qt, Signal
+from PySide6.QtGui import QValidator
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -29,7 +31,7 @@ from fvr_core import BASES, TransferFunction, memory_estimate
 from .state import DisplaySettings
 from .worker import VolumeInfo
 
-__all__ = ["ControlsPanel", "error_colour", "ValueSlider"]
+__all__ = ["ControlsPanel", "NumberSpinBox", "error_colour", "ValueSlider"]
 
 GREEN, AMBER, RED = "#2fb344", "#f0a020", "#d63939"
 _MODES = (("above", "Keep above τ  (value ≥ τ)"), ("below", "Keep below τ  (value < τ)"),
@@ -41,6 +43,79 @@ def error_colour(relative_error: float) -> str:
     if not math.isfinite(relative_error) or relative_error >= 0.15:
         return RED
     return GREEN if relative_error < 0.05 else AMBER
+
+
+_PARTIAL_NUMBER = re.compile(r"[+-]?(\d*\.?\d*)?([eE][+-]?)?")  # what typing a number passes through
+
+
+class NumberSpinBox(QDoubleSpinBox):
+    """A QDoubleSpinBox that takes what a user types: exponents (``1e3``) and values outside its range, which
+    are clamped to the range on Enter with a message, instead of silently dropped keystrokes ("3000" typed
+    into a box that ends at 2000 otherwise shows 300).
+
+    Signals
+    -------
+    clamped(str)
+        A typed value was outside the range and was replaced by the nearest end (a message for the user).
+    """
+
+    clamped = Signal(str)
+
+    def __init__(self, name: str, range_name: str | None = None, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.name = name  # what the value is, for the message ("τ", "window width")
+        self.range_name = range_name  # what the range is ("the volume's values"); None: not named
+        self.setKeyboardTracking(False)
+        self._typed: float | None = None
+        self.editingFinished.connect(self._report_clamp)
+
+    def _number_text(self, text: str) -> str:
+        suffix, prefix = self.suffix().strip(), self.prefix().strip()
+        t = text.strip()
+        if suffix and t.endswith(suffix):
+            t = t[: len(t) - len(suffix)]
+        if prefix and t.startswith(prefix):
+            t = t[len(prefix):]
+        return t.strip()
+
+    def _parse(self, text: str) -> float | None:
+        t = self._number_text(text)
+        try:
+            v = float(t)
+        except ValueError:
+            v, ok = self.locale().toDouble(t)  # a decimal comma where the locale writes one
+            if not ok:
+                return None
+        return v if math.isfinite(v) else None
+
+    def validate(self, text: str, pos: int) -> tuple[QValidator.State, str, int]:  # noqa: D102 - Qt override
+        if self._parse(text) is not None:
+            return QValidator.State.Acceptable, text, pos
+        if _PARTIAL_NUMBER.fullmatch(self._number_text(text)):
+            return QValidator.State.Intermediate, text, pos  # "", "-", "1e": on the way to a number
+        return QValidator.State.Invalid, text, pos
+
+    def valueFromText(self, text: str) -> float:  # noqa: N802 - Qt override
+        v = self._parse(text)
+        if v is None:
+            return self.value()
+        self._typed = v
+        return min(max(round(v, self.decimals()), self.minimum()), self.maximum())
+
+    def _report_clamp(self) -> None:
+        typed, self._typed = self._typed, None
+        if typed is None or self.minimum() <= round(typed, self.decimals()) <= self.maximum():
+            return
+        unit = self.suffix()
+        above = typed > self.maximum()
+        end = self.maximum() if above else self.minimum()
+        if self.range_name is None:
+            where = f"the {'largest' if above else 'smallest'} value allowed"
+        else:
+            where = (f"{self.range_name} ({self.textFromValue(self.minimum())}–"
+                     f"{self.textFromValue(self.maximum())}{unit})")
+        self.clamped.emit(f"{typed:g}{unit} is {'above' if above else 'below'} {where}: {self.name} set to "
+                          f"{self.textFromValue(end)}{unit}")
 
 
 @contextmanager
@@ -70,13 +145,12 @@ class ValueSlider(QWidget):
 
     STEPS = 4000
 
-    def __init__(self, tooltip: str, parent: QWidget | None = None) -> None:
+    def __init__(self, tooltip: str, name: str, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.slider = QSlider(Qt.Orientation.Horizontal)
         self.slider.setRange(0, self.STEPS)
         self.slider.setToolTip(tooltip)
-        self.spin = QDoubleSpinBox()
-        self.spin.setKeyboardTracking(False)
+        self.spin = NumberSpinBox(name, "the volume's values")
         self.spin.setToolTip(tooltip)
         self.spin.setMinimumWidth(96)
         self.spin.setAccelerated(True)
@@ -142,6 +216,8 @@ class ControlsPanel(QWidget):
         A dict of DisplaySettings fields the user changed (window, auto_window, invert).
     auto_window_requested()
         Fit the window to the current frame once.
+    notice(str)
+        A message for the status bar (a typed value was out of range and was clamped).
     """
 
     transfer_changed = Signal(object)
@@ -149,6 +225,7 @@ class ControlsPanel(QWidget):
     rebuild_requested = Signal(str, int)
     display_edited = Signal(object)
     auto_window_requested = Signal()
+    notice = Signal(str)
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -163,10 +240,9 @@ class ControlsPanel(QWidget):
         self.mode.setToolTip("Which values are rendered: above the threshold τ (the paper's mode), below "
                              "it, or inside a window [lo, hi]  (Ctrl+1/2/3)")
         self.threshold = ValueSlider("Threshold τ in data units: voxels at or above it are rendered "
-                                     "(Up/Down, PgUp/PgDn on the slider)")
-        self.window_hi = ValueSlider("Upper edge of the value window in data units")
-        self.soft = QDoubleSpinBox()
-        self.soft.setKeyboardTracking(False)
+                                     "(Up/Down, PgUp/PgDn on the slider)", "τ")
+        self.window_hi = ValueSlider("Upper edge of the value window in data units", "the window's upper edge")
+        self.soft = NumberSpinBox("the soft edge", "the widths the volume's value range allows")
         self.soft.setToolTip("Width of a soft (raised-cosine) edge in data units; 0 is a hard step. A soft "
                              "edge needs fewer terms for the same accuracy.")
         self._hi_label = QLabel("hi")
@@ -230,13 +306,12 @@ class ControlsPanel(QWidget):
         self.auto_window.setToolTip("Fit the grey-level window to every frame (A fits once)")
         self.invert = QCheckBox("Invert")
         self.invert.setToolTip("Dense material dark, like X-ray film (I)")
-        self.level = QDoubleSpinBox()
-        self.width = QDoubleSpinBox()
+        self.level = NumberSpinBox("the level")
+        self.width = NumberSpinBox("the window width")  # positive: its minimum is one step of its decimals
         for w, tip in ((self.level, "Window level (centre) in image units: value × mm"),
                        (self.width, "Window width in image units: value × mm")):
-            w.setKeyboardTracking(False)
-            w.setRange(-1e12, 1e12)
             w.setDecimals(1)
+            w.setRange(0.1 if w is self.width else -1e12, 1e12)
             w.setToolTip(tip)
         self.fit_button = QPushButton("Fit")
         self.fit_button.setToolTip("Fit the window to the current image once (A)")
@@ -271,6 +346,8 @@ class ControlsPanel(QWidget):
         self.level.valueChanged.connect(self._on_window_edited)
         self.width.valueChanged.connect(self._on_window_edited)
         self.fit_button.clicked.connect(self.auto_window_requested)
+        for box in (self.threshold.spin, self.window_hi.spin, self.soft, self.level, self.width):
+            box.clamped.connect(self.notice)
         self._update_mode_widgets("above")
         self.set_volume(None)
 
@@ -365,6 +442,8 @@ class ControlsPanel(QWidget):
             for w in (self.level, self.width):
                 if w.decimals() != decimals:  # a new decimals count relayouts the panel: only on change
                     w.setDecimals(decimals)
+                    if w is self.width:
+                        w.setMinimum(10.0 ** -decimals)
                 step = float(10.0 ** np.floor(np.log10(span / 20.0)))
                 if w.singleStep() != step:
                     w.setSingleStep(step)

@@ -47,7 +47,7 @@ from .export import EXPORT_FILTERS, EXPORT_SUFFIXES, export_frame, export_paths,
 from .histogram import HistogramPanel
 from .loading import VOLUME_PATTERNS, have_io, io_module
 from .state import ViewState
-from .trackball import Trackball
+from .trackball import Trackball, WindowLevelDrag
 from .worker import PrepareJob, RenderService, TurntableJob, VolumeInfo, auto_window, window_to_uint8
 
 __all__ = ["MainWindow", "default_transfer", "VIEW_KEYS"]
@@ -126,6 +126,7 @@ class MainWindow(QMainWindow):
         self.service = RenderService(self)
         self.canvas = ImageCanvas()
         self.trackball = Trackball(self.canvas, self.state)
+        self.window_level = WindowLevelDrag(self.canvas, self.state)  # after the trackball: it sees Ctrl+left first
         self.controls = ControlsPanel()
         self.histogram = HistogramPanel()
         self.info: VolumeInfo | None = None
@@ -174,6 +175,7 @@ class MainWindow(QMainWindow):
         self.controls.transfer_change_finished.connect(lambda tf: self.state.set_transfer(tf, finished=True))
         self.controls.display_edited.connect(lambda d: self.state.set_display(**d))
         self.controls.auto_window_requested.connect(self.fit_window)
+        self.controls.notice.connect(lambda message: self.statusBar().showMessage(message, 8000))
         self.controls.rebuild_requested.connect(self._on_rebuild_requested)
         self.histogram.threshold_changed.connect(lambda v: self._on_histogram_line(v, None, False))
         self.histogram.threshold_change_finished.connect(lambda v: self._on_histogram_line(v, None, True))

@@ -1,7 +1,8 @@
-"""Arcball trackball (quaternions): left drag rotates, right drag or Shift+left drag rolls about the view axis.
+"""Mouse drags that write into the ViewState: the arcball trackball (quaternions; left drag rotates, right drag
+or Shift+left drag rolls about the view axis) and the window/level drag (Ctrl+left drag).
 
-The trackball reads and writes the main window's ViewState; it keeps no rotation of its own beyond the
-drag's starting point, so every drag is computed from where it began (no drift).
+Both read and write the main window's ViewState and keep nothing of their own beyond the drag's starting
+point, so every drag is computed from where it began (no drift).
 
 Camera coordinates are the columns of the view rotation R: x = image right, y = image down, z = into the
 screen. A world point p has camera coordinates c = R^T p; rotating the object by Q in camera coordinates
@@ -21,7 +22,7 @@ from fvr_core.views import axis_angle_quaternion, matrix_to_quaternion, quaterni
 
 from .state import ViewState
 
-__all__ = ["Trackball", "arcball_point", "drag_rotation", "roll_rotation"]
+__all__ = ["Trackball", "WindowLevelDrag", "arcball_point", "drag_rotation", "roll_rotation", "window_after_drag"]
 
 
 def arcball_point(x: float, y: float, width: float, height: float) -> np.ndarray:
@@ -140,3 +141,72 @@ class Trackball(QObject):
         self._mode = None
         self._state.set_rotation(rotation, finished=True)
         self.drag_finished.emit()
+
+
+def window_after_drag(window: tuple[float, float], dx: float, dy: float, size: float) -> tuple[float, float]:
+    """The display window (lo, hi) after a window/level drag of (dx, dy) pixels (y down) on a widget whose
+    smaller side is ``size`` pixels.
+
+    Right widens the window and left narrows it, by a factor e^2 per widget size (so it stays positive);
+    down raises the level (a darker image) and up lowers it, by the starting width per widget size.
+    """
+    lo, hi = window
+    width = max(hi - lo, 1e-12)
+    size = max(float(size), 1.0)
+    level = 0.5 * (lo + hi) + width * dy / size
+    width *= math.exp(2.0 * dx / size)
+    return level - 0.5 * width, level + 0.5 * width
+
+
+class WindowLevelDrag(QObject):
+    """Ctrl+left drag sets the display window (level and width), as in other medical viewers; installed as
+    the widget's event filter after the Trackball, so it sees a Ctrl+left press first.
+
+    Signals
+    -------
+    drag_finished()
+        The drag ended.
+    """
+
+    drag_finished = Signal()
+
+    def __init__(self, widget: QWidget | QWindow, state: ViewState) -> None:
+        super().__init__(widget)
+        self._widget = widget
+        self._state = state
+        self._start: tuple[QPointF, tuple[float, float]] | None = None
+        self.enabled = True
+        widget.installEventFilter(self)
+
+    @property
+    def dragging(self) -> bool:
+        return self._start is not None
+
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+        et = event.type()
+        if et == QEvent.Type.MouseButtonPress:
+            ev: QMouseEvent = event  # type: ignore[assignment]
+            if (self.enabled and self._start is None and ev.button() == Qt.MouseButton.LeftButton
+                    and ev.modifiers() & Qt.KeyboardModifier.ControlModifier):
+                self._start = (ev.position(), self._state.display.window)
+                self._widget.setCursor(Qt.CursorShape.SizeAllCursor)
+                return True
+            return False
+        if self._start is None:
+            return False
+        if et == QEvent.Type.MouseMove:
+            self._apply(event)  # type: ignore[arg-type]
+            return True
+        if et == QEvent.Type.MouseButtonRelease and event.button() == Qt.MouseButton.LeftButton:  # type: ignore[attr-defined]
+            self._apply(event)  # type: ignore[arg-type]
+            self._start = None
+            self._widget.unsetCursor()
+            self.drag_finished.emit()
+            return True
+        return et == QEvent.Type.MouseButtonRelease
+
+    def _apply(self, event: QMouseEvent) -> None:
+        pos0, window0 = self._start  # type: ignore[misc]
+        d = event.position() - pos0
+        size = min(self._widget.width(), self._widget.height())
+        self._state.set_display(window=window_after_drag(window0, d.x(), d.y(), size), auto_window=False)

@@ -250,6 +250,67 @@ def test_change_terms_rebuilds_in_background(loaded, qtbot) -> None:
         pytest.skip("the rebuild finished before a frame could be shown (machine too fast to observe)")
 
 
+def type_into(qtbot, box, text: str) -> None:
+    """Select a spin box's text, type ``text`` key by key and press Enter, as a user does."""
+    box.setFocus()
+    box.lineEdit().selectAll()
+    QTest.keyClicks(box, text)
+    QTest.keyClick(box, Qt.Key.Key_Return)
+
+
+def test_typed_thresholds_out_of_range_are_clamped_with_a_message(loaded, qtbot) -> None:
+    """Typing 99999 into the tau box used to drop the keystrokes past the range (it showed 9999 -> 999...)
+    without a word; now the value is clamped to the volume's range and the status bar says so. Exponents work."""
+    win = loaded
+    settle(qtbot, win)
+    lo, hi = win.info.value_range
+    box = win.controls.threshold.spin
+    type_into(qtbot, box, "99999")
+    assert win.state.transfer.lo == pytest.approx(hi)
+    message = win.statusBar().currentMessage()
+    assert "99999" in message and "above the volume's values" in message and f"τ set to {hi:g}" in message
+    type_into(qtbot, box, "1e2")
+    assert win.state.transfer.lo == pytest.approx(100.0)
+    type_into(qtbot, box, "-1e6")
+    assert win.state.transfer.lo == pytest.approx(lo)
+    assert "below the volume's values" in win.statusBar().currentMessage()
+    type_into(qtbot, box, "x")  # not a number: the keystroke is refused, the value stays
+    assert win.state.transfer.lo == pytest.approx(lo)
+    settle(qtbot, win)
+
+
+def test_window_width_stays_positive(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    type_into(qtbot, win.controls.width, "-5")
+    width = win.state.display.width
+    assert 0 < width <= 0.1 + 1e-9 and not win.state.display.auto_window
+    assert "below the smallest value allowed: the window width set to" in win.statusBar().currentMessage()
+
+
+def test_ctrl_drag_sets_window_and_level_without_rotating(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    canvas = win.canvas
+    r0, (lo0, hi0) = win.state.rotation, win.state.display.window
+    size = min(canvas.width(), canvas.height())
+    c = canvas.rect().center()
+    ctrl = Qt.KeyboardModifier.ControlModifier
+    drag(qtbot, canvas, [c, QPoint(c.x() + 50, c.y()), QPoint(c.x() + 100, c.y())], modifiers=ctrl)
+    lo1, hi1 = win.state.display.window
+    assert hi1 - lo1 == pytest.approx((hi0 - lo0) * np.exp(200 / size), rel=1e-6)
+    assert (lo1 + hi1) / 2 == pytest.approx((lo0 + hi0) / 2, abs=1e-6 * (hi0 - lo0))
+    assert not win.state.display.auto_window
+    drag(qtbot, canvas, [c, QPoint(c.x(), c.y() + 60)], modifiers=ctrl)
+    lo2, hi2 = win.state.display.window
+    assert (lo2 + hi2) / 2 == pytest.approx((lo1 + hi1) / 2 + (hi1 - lo1) * 60 / size, rel=1e-6)
+    np.testing.assert_array_equal(win.state.rotation, r0)  # the trackball did not see the drags
+    qtbot.waitUntil(lambda: win.controls.width.value() == pytest.approx(hi2 - lo2, rel=1e-3), timeout=2000)
+    drag(qtbot, canvas, [c, QPoint(c.x() + 80, c.y())])  # without Ctrl the left drag still rotates
+    settle(qtbot, win)
+    assert not np.allclose(win.state.rotation, r0)
+
+
 # ------------------------------------------------------------------------------------------- rotation
 def test_drag_to_rotate_and_back(loaded, qtbot) -> None:
     win = loaded

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.canvas import nice_scale_length, orientation_labels
-from app.trackball import apply_camera_rotation, arcball_point, drag_rotation, roll_rotation
+from app.trackball import apply_camera_rotation, arcball_point, drag_rotation, roll_rotation, window_after_drag
 from fvr_core import named_view
 from fvr_core.views import quaternion_to_matrix
 
@@ -59,3 +59,14 @@ def test_nice_scale_length() -> None:
     assert nice_scale_length(0.5, 120) == 50.0
     assert nice_scale_length(0.37, 100) == 20.0
     assert nice_scale_length(0.0, 100) == 0.0
+
+
+def test_window_level_drag_widens_right_and_raises_the_level_down() -> None:
+    lo, hi = window_after_drag((0.0, 10.0), 400, 0, 400)  # a whole widget to the right: width x e^2
+    assert hi - lo == pytest.approx(10.0 * math.e ** 2) and (lo + hi) / 2 == pytest.approx(5.0)
+    lo, hi = window_after_drag((0.0, 10.0), -200, 0, 400)  # half to the left: width / e
+    assert hi - lo == pytest.approx(10.0 / math.e)
+    lo, hi = window_after_drag((0.0, 10.0), 0, 100, 400)  # a quarter down: level + width / 4
+    assert (lo + hi) / 2 == pytest.approx(7.5) and hi - lo == pytest.approx(10.0)
+    lo, hi = window_after_drag((0.0, 10.0), -4000, -4000, 400)  # far left and up: narrow but positive
+    assert hi > lo and (lo + hi) / 2 == pytest.approx(-95.0)
