@@ -2,6 +2,7 @@
 
 ``fvr``                       the viewer on the built-in head phantom
 ``fvr FILE``                  the viewer on a file (or a DICOM folder)
+``fvr FILE --spacing 1 1 2``  ... with the voxel size in mm along i, j, k (for .npy/.npz, or a wrong header)
 ``fvr FILE --tau 300 --view left --screenshot OUT.png --quit``
                               open, render at final quality, save a screenshot of the whole window, exit
 
@@ -38,6 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd)")
     b.add_argument("--size", type=int, metavar="PIXELS", help="final image size (default: the last used, 256)")
     b.add_argument("--no-refine", action="store_true", help="do not make settled images exact")
+    g = p.add_argument_group("voxel spacing")
+    g.add_argument("--spacing", nargs=3, type=float, metavar=("SI", "SJ", "SK"),
+                   help="voxel size in mm along the file's i, j, k axes, replacing the file's own (needed for "
+                        ".npy/.npz, which store none: 1 mm is assumed, with a warning)")
     v = p.add_argument_group("view and output")
     v.add_argument("--view", choices=VIEWS, help="patient view (default anterior)")
     v.add_argument("--screenshot", metavar="OUT.png", help="save a screenshot of the whole window once the final "
@@ -62,6 +67,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         parser.error(f"--size must be 32..2048 pixels, got {args.size}")
     if args.file is not None and not os.path.exists(args.file):
         parser.error(f"{args.file} does not exist")
+    if args.spacing is not None:
+        from fvr_core.cli import spacing_option  # noqa: PLC0415 - the loader's check; no Qt
+
+        if args.file is None:
+            parser.error("--spacing needs a FILE (the built-in phantom has its own spacing)")
+        try:
+            args.spacing = spacing_option("--spacing", args.spacing)
+        except ValueError as exc:
+            parser.error(str(exc))
     if args.screenshot is not None:
         folder = os.path.dirname(os.path.abspath(args.screenshot))
         if not os.path.isdir(folder):
@@ -157,7 +171,8 @@ def _run_viewer(args: argparse.Namespace) -> int:
         window.service.prepare_cancelled.connect(lambda: finish(1))
         QTimer.singleShot(15 * 60 * 1000, lambda: (print("fvr: error: timed out", file=sys.stderr), finish(1)))
 
-    QTimer.singleShot(0, lambda: window.open_path(args.file) if args.file else window.open_phantom())
+    given = {} if args.spacing is None else {"spacing": args.spacing}  # MainWindow.open_path(spacing=...)
+    QTimer.singleShot(0, lambda: window.open_path(args.file, **given) if args.file else window.open_phantom())
     code = app.exec()
     if window.isVisible():
         window.close()  # stops the worker threads before the interpreter exits

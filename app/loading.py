@@ -61,15 +61,17 @@ def content_corners(volume: Volume, floor: float) -> np.ndarray:
 
 def load_volume(path: str, raw: Any | None = None, series_uid: str | None = None,
                 progress: Callable[[float, str], None] | None = None,
-                cancel: Callable[[], bool] | None = None, downsample: int = 1) -> Volume:
+                cancel: Callable[[], bool] | None = None, downsample: int = 1,
+                spacing: tuple[float, float, float] | None = None) -> Volume:
     """Read a volume file or DICOM folder (world LPS, mm). Raises LoadError or the loader's own ValueError."""
     if not os.path.exists(path):
         raise LoadError(f"{path} does not exist")
     io = io_module()
     if io is not None:
         return io.load_volume(path, raw=raw, series_uid=series_uid, progress=progress, cancel=cancel,
-                              downsample=downsample)
-    return _fallback_load(path)
+                              downsample=downsample, spacing=spacing)
+    volume = _fallback_load(path)
+    return volume if spacing is None else volume.replace(spacing=spacing)
 
 
 # ------------------------------------------------------------------------------------------- fallback

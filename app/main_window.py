@@ -139,6 +139,7 @@ class MainWindow(QMainWindow):
         self._current_job: PrepareJob | None = None
         self._volume_source: Any = None  # an in-memory source, to rebuild a volume that has no path
         self._last_raw: Any = None
+        self._last_spacing: tuple[float, float, float] | None = None
         self._message_boxes: list[QMessageBox] = []
         self._turntable_dialog: QProgressDialog | None = None
         # batch runs are reproducible: they ignore the remembered resolution and refinement choice
@@ -389,7 +390,7 @@ class MainWindow(QMainWindow):
 
     # =================================================================================== opening
     def open_path(self, path: str, raw: Any | None = None, series_uid: str | None = None,
-                  downsample: int = 1) -> None:
+                  downsample: int = 1, spacing: tuple[float, float, float] | None = None) -> None:
         """Load a file or folder in the background (the current view stays usable)."""
         path = os.path.abspath(os.path.expanduser(path))
         if raw is None and series_uid is None and not self._scripted and self._raw_dialog_first(path):
@@ -398,7 +399,7 @@ class MainWindow(QMainWindow):
         self._keep_rotation_on_load = False
         self._open_job(PrepareJob(path, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
                                   image_size=self.image_size, raw=raw, series_uid=series_uid,
-                                  downsample=downsample, label=os.path.basename(path.rstrip(os.sep))))
+                                  downsample=downsample, spacing=spacing, label=os.path.basename(path.rstrip(os.sep))))
         if not self._scripted:
             self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
 
@@ -535,7 +536,7 @@ class MainWindow(QMainWindow):
             return
         self._keep_rotation_on_load = True
         self.service.open(PrepareJob(source, basis=basis, n_spectra=n_spectra, image_size=self.image_size,
-                                     raw=self._last_raw, label=self.info.name))
+                                     raw=self._last_raw, spacing=self._last_spacing, label=self.info.name))
 
     # ---- service: preparation
     def _on_prepare_started(self, job: PrepareJob) -> None:
@@ -583,7 +584,7 @@ class MainWindow(QMainWindow):
         label, ok = QInputDialog.getItem(self, "Choose a DICOM series", "The folder holds several series:",
                                          labels, 0, False)
         if ok:
-            self.open_path(str(job.source), series_uid=series[labels.index(label)].uid)
+            self.open_path(str(job.source), series_uid=series[labels.index(label)].uid, spacing=job.spacing)
 
     def _on_too_large(self, job: PrepareJob, exc: Any) -> None:
         """The volume or its spectra would not fit: offer to open it downsampled (every k-th voxel per axis).
@@ -604,7 +605,8 @@ class MainWindow(QMainWindow):
             f"{exc}\n\nOpen it downsampled by {factor} along each axis (every {ordinal(factor)} voxel)?",
             QMessageBox.Yes | QMessageBox.No, QMessageBox.Yes)
         if answer == QMessageBox.Yes:
-            self.open_path(str(job.source), raw=job.raw, series_uid=job.series_uid, downsample=factor)
+            self.open_path(str(job.source), raw=job.raw, series_uid=job.series_uid, downsample=factor,
+                           spacing=job.spacing)
 
     def _on_raw_params_needed(self, job: PrepareJob, exc: Any) -> None:
         self._hide_progress()
@@ -622,6 +624,7 @@ class MainWindow(QMainWindow):
         job = self._current_job
         self._volume_source = job.source if job is not None and not isinstance(job.source, str) else None
         self._last_raw = job.raw if job is not None else None
+        self._last_spacing = job.spacing if job is not None else None
         same_volume = self._keep_rotation_on_load and self.info is not None
         self.info = info
         self.estimate = None

@@ -86,6 +86,7 @@ class PrepareJob:
     raw: Any | None = None
     series_uid: str | None = None
     downsample: int = 1
+    spacing: tuple[float, float, float] | None = None  # the caller's voxel size (mm, i j k), replacing the file's
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))
@@ -437,7 +438,7 @@ class PrepareWorker(QObject):
         report(0.0, f"reading {os.path.basename(str(src).rstrip(os.sep))}")
         return load_volume(str(src), raw=job.raw, series_uid=job.series_uid,
                            progress=lambda f, m: report(0.1 * f, m), cancel=job.cancel.is_set,
-                           downsample=job.downsample)
+                           downsample=job.downsample, spacing=job.spacing)
 
     def _make_room(self, job: PrepareJob, volume: Volume) -> None:
         """If the new spectra do not fit next to the current ones, ask the render worker to drop them."""

@@ -19,7 +19,7 @@ from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCa
 from .transfer import TransferFunction
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
 
-__all__ = ["main", "build_parser", "write_image", "sidecar"]
+__all__ = ["main", "build_parser", "write_image", "sidecar", "spacing_option"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -66,11 +66,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--crop", nargs=6, type=int, metavar=("I0", "I1", "J0", "J1", "K0", "K1"),
                    help="keep voxels I0 <= i < I1, J0 <= j < J1, K0 <= k < K1 (index ranges of the file)")
     s.add_argument("--downsample", type=int, default=1, metavar="N", help="keep every N-th voxel along each axis")
+    g = p.add_argument_group("voxel spacing")
+    g.add_argument("--spacing", nargs=3, type=float, metavar=("SI", "SJ", "SK"),
+                   help="voxel size in mm along the file's i, j, k axes, replacing the file's own (needed for "
+                        ".npy/.npz, which store none: 1 mm is assumed, with a warning); before --downsample, which "
+                        "multiplies it; direction and origin stay the file's")
     r = p.add_argument_group("headerless raw files")
     r.add_argument("--raw-shape", nargs=3, type=int, metavar=("X", "Y", "Z"))
     r.add_argument("--raw-dtype", choices=("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"))
     r.add_argument("--raw-endian", choices=("little", "big"), default="little")
-    r.add_argument("--raw-spacing", nargs=3, type=float, metavar=("SX", "SY", "SZ"), default=(1.0, 1.0, 1.0))
+    r.add_argument("--raw-spacing", nargs=3, type=float, metavar=("SX", "SY", "SZ"),
+                   help="voxel size in mm (default 1 1 1); or give --spacing, not both")
     r.add_argument("--raw-offset", type=int, default=0, metavar="BYTES")
     return p
 
@@ -99,22 +105,42 @@ def _transfer(args: argparse.Namespace, units: str, vrange: tuple[float, float])
     return TransferFunction("below" if args.below else "above", tau, None, args.soft)
 
 
+def spacing_option(option: str, values: list[float]) -> tuple[float, float, float]:
+    """The voxel size given by ``option`` (``--spacing``, ``--raw-spacing``), checked as the loader checks it.
+
+    Raises :class:`UsageError` (one line naming the option) when it is not three positive voxel sizes in mm
+    within the range a volume accepts. Also used by the viewer's command line (``app.launcher``).
+    """
+    from .io._common import parse_spacing  # the loader's own check (the loader is imported only when needed)
+
+    try:
+        return parse_spacing(values)
+    except (TypeError, ValueError) as exc:
+        given = " ".join(f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in values)
+        raise UsageError(f"{option} must be three positive voxel sizes in mm, got {given} ({exc})") from None
+
+
 def _load(args: argparse.Namespace):
     from . import io as fio  # the loader package
 
+    if args.spacing is not None and args.raw_spacing is not None:
+        raise UsageError("give the voxel size once: --spacing or --raw-spacing, not both")
+    spacing = None if args.spacing is None else spacing_option("--spacing", args.spacing)
     raw = None
     if args.raw_shape is not None or args.raw_dtype is not None:
         if args.raw_shape is None or args.raw_dtype is None:
             raise UsageError("a raw file needs both --raw-shape and --raw-dtype")
         if min(args.raw_shape) < 1:
             raise UsageError(f"--raw-shape must be three positive voxel counts, got {' '.join(map(str, args.raw_shape))}")
-        if not all(math.isfinite(x) and x > 0 for x in args.raw_spacing):
-            raise UsageError(f"--raw-spacing must be three positive voxel sizes in mm, got "
-                             f"{' '.join(f'{x:g}' for x in args.raw_spacing)}")
+        raw_spacing = (1.0, 1.0, 1.0)
+        if args.raw_spacing is not None:
+            raw_spacing = spacing_option("--raw-spacing", args.raw_spacing)
         if args.raw_offset < 0:
             raise UsageError(f"--raw-offset must be 0 or more bytes, got {args.raw_offset}")
-        raw = fio.RawParams(tuple(args.raw_shape), args.raw_dtype, args.raw_endian, tuple(args.raw_spacing),
-                            args.raw_offset)
+        raw = fio.RawParams(tuple(args.raw_shape), args.raw_dtype, args.raw_endian, raw_spacing, args.raw_offset)
+    elif args.raw_spacing is not None:
+        raise UsageError("--raw-spacing is for headerless raw files (with --raw-shape and --raw-dtype); use "
+                         "--spacing to give the voxel size of any other file")
     crop = None
     if args.crop is not None:
         c = args.crop
@@ -125,7 +151,8 @@ def _load(args: argparse.Namespace):
         raise UsageError(f"--downsample must be 1 or more, got {args.downsample}")
     with warnings.catch_warnings(record=True) as caught:  # printed as one line each, not with source lines
         warnings.simplefilter("always", fio.VolumeLoadWarning)
-        volume = fio.load_volume(args.volume, raw=raw, series_uid=args.series, crop=crop, downsample=args.downsample)
+        volume = fio.load_volume(args.volume, raw=raw, series_uid=args.series, crop=crop, downsample=args.downsample,
+                                 spacing=spacing)
     for w in caught:
         if issubclass(w.category, fio.VolumeLoadWarning):
             print(f"fvr render: warning: {str(w.message).replace(chr(10), ' ')}", file=sys.stderr)

@@ -10,6 +10,8 @@ Conventions (also see the readers' docstrings)
 * Integer data keep their dtype; DICOM rescale slope/intercept are applied (int16 while the values fit).
 * Units ``"HU"``/modality ``"CT"``: from DICOM (Modality CT with a rescale), NRRD ``sample units``/``key:=value``
   hints, NIfTI descriptions, MetaImage ``Modality``; else by the heuristic of :func:`looks_like_hu`.
+* Spacing: the file's, or the caller's ``spacing=(si, sj, sk)`` (mm along i, j, k) in its place. NumPy files
+  store none: 1 mm isotropic with a :class:`VolumeLoadWarning` unless ``spacing`` is given.
 * Non-finite values: NaN and -Inf become the smallest finite value, +Inf the largest, with a
   :class:`VolumeLoadWarning` (the text is also in ``volume.meta["warnings"]``). A volume of a single value is
   refused (:class:`EmptyVolumeError`).

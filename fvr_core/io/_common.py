@@ -4,6 +4,7 @@ limits, value checks (non-finite, constant) and the CT/HU heuristic."""
 from __future__ import annotations
 
 import math
+import numbers
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -13,7 +14,7 @@ import numpy as np
 
 from .._memory import available_memory
 
-from ..volume import Volume
+from ..volume import MAX_SPACING_MM, MIN_SPACING_MM, Volume
 from .._text import ordinal
 from ._errors import (
     CorruptFileError,
@@ -52,6 +53,10 @@ CROP_HINT = "crop=((i0, i1), (j0, j1), (k0, k1)) in Python, --crop I0 I1 J0 J1 K
 def downsample_hint(n: int) -> str:
     """How to load every n-th voxel, in Python and on the command line (for messages)."""
     return f"downsample={n} in Python, --downsample {n} with fvr render"
+
+
+#: How to give the voxel spacing, in Python and on the command line (for messages).
+SPACING_HINT = "load_volume(path, spacing=(si, sj, sk)) in Python, --spacing SI SJ SK on the command line"
 
 
 def fmt_gib(n: float) -> str:
@@ -104,6 +109,48 @@ def normalize_downsample(downsample: object) -> tuple[int, int, int]:
             raise ValueError(f"`downsample` must be >= 1, got {downsample!r}")
         out.append(int(v))
     return tuple(out)  # type: ignore[return-value]
+
+
+def parse_spacing(spacing: object) -> tuple[float, float, float]:
+    """Three voxel sizes in mm from a sequence of three numbers, each finite and within the range a
+    :class:`~fvr_core.volume.Volume` accepts (``MIN_SPACING_MM`` .. ``MAX_SPACING_MM``).
+
+    The one check of a spacing that a user gives (``load_volume(spacing=...)``, ``RawParams.spacing``,
+    ``--spacing``, ``--raw-spacing``). Raises TypeError (not a sequence of numbers) or ValueError (not three,
+    not finite, not positive, out of range) whose message is only the reason (``'0 is not positive'``): the
+    caller names its argument and the fix.
+    """
+    if isinstance(spacing, (str, bytes)) or not isinstance(spacing, (Sequence, np.ndarray)):
+        raise TypeError("it is not a sequence of three numbers")
+    vals = list(spacing)
+    if len(vals) != 3:
+        raise ValueError(f"it has {len(vals)} number{'' if len(vals) == 1 else 's'}, not 3")
+    out = []
+    for v in vals:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+            raise TypeError(f"{v!r} is not a number")
+        f = float(v)
+        if not math.isfinite(f):
+            raise ValueError(f"{f:g} is not a finite number")
+        if f <= 0:
+            raise ValueError(f"{f:g} is not positive")
+        if not MIN_SPACING_MM <= f <= MAX_SPACING_MM:
+            raise ValueError(f"{f:g} mm is outside {MIN_SPACING_MM:g}..{MAX_SPACING_MM:g} mm (1 nm to 1 km)")
+        out.append(f)
+    return tuple(out)  # type: ignore[return-value]
+
+
+def normalize_spacing(spacing: object) -> tuple[float, float, float] | None:
+    """Validate ``spacing`` (None, or three voxel sizes in mm along i, j, k) at the public entry point."""
+    if spacing is None:
+        return None
+    try:
+        return parse_spacing(spacing)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(
+            f"`spacing` must be three voxel sizes in mm along the array's i, j, k axes, like "
+            f"spacing=(0.5, 0.5, 2.0); got {spacing!r}: {exc}"
+        ) from None
 
 
 def normalize_crop(crop: object) -> tuple[tuple[int, int] | None, ...] | None:
@@ -202,7 +249,9 @@ class ReadPlan:
     ``units_known`` means the file states its value units (DICOM), so the HU heuristic is not used.
     ``extra_bytes(selection)`` estimates the transient memory the read needs beyond its output (full-size
     temporary copies; streaming buffers of a few MiB are not counted).
-    Geometry is in LPS millimetres for the full-resolution grid.
+    Geometry is in LPS millimetres for the full-resolution grid. ``spacing_in_file`` is False when the file
+    stores no spacing (``spacing`` is then assumed); ``spacing_warnings`` are warnings about ``spacing`` (assumed,
+    repaired, contradicted), dropped when the caller gives the spacing (:func:`use_given_spacing`).
     """
 
     path: Path
@@ -220,10 +269,25 @@ class ReadPlan:
     format: str = ""
     meta: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    spacing_in_file: bool = True
+    spacing_warnings: list[str] = field(default_factory=list)
     extra_bytes: Callable[[Selection], int] = field(default=lambda sel: 0)
 
     def needed_bytes(self, sel: Selection) -> int:
         return int(sel.n_out * np.dtype(self.dtype).itemsize + int(self.extra_bytes(sel)))
+
+
+def use_given_spacing(plan: ReadPlan, spacing: tuple[float, float, float]) -> None:
+    """Replace the spacing of ``plan`` (full resolution, i, j, k) by the caller's; direction and origin stay.
+
+    The file's warnings about its spacing no longer apply and are dropped; ``meta`` records where the spacing
+    came from (``spacing_from``) and what the file said (``file_spacing``, None when it stores none).
+    """
+    file_spacing = tuple(float(s) for s in plan.spacing) if plan.spacing_in_file else None
+    plan.spacing = np.asarray(spacing, dtype=float)
+    plan.spacing_warnings = []
+    plan.meta["spacing_from"] = "given by the caller (spacing=...), not the file"
+    plan.meta["file_spacing"] = file_spacing
 
 
 def default_max_bytes() -> int | None:
@@ -427,7 +491,7 @@ def finalize(plan: ReadPlan, sel: Selection, data: np.ndarray, path: Path | None
     """Check the values, decide units/modality and build the :class:`Volume` for ``sel`` of ``plan``."""
     name = plan.name
     meta = dict(plan.meta)
-    warns = list(plan.warnings)
+    warns = list(plan.warnings) + list(plan.spacing_warnings)
     data = replace_nonfinite(data, name, warns, meta, path)
     lo, hi = value_range(data)
     if lo == hi:

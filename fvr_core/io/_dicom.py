@@ -677,6 +677,7 @@ def plan_series(
             raise InconsistentSeriesError(f"{name}: its images store pixels of different types; not one volume", where)
     notes: list[str] = []
     warns: list[str] = []
+    spacing_warns: list[str] = []  # dropped when the caller gives the spacing
     row, col = _row_col(first.iop, name, notes, warns)
     normal = np.cross(row, col)
     if np.linalg.norm(normal) < 1e-6:
@@ -736,7 +737,7 @@ def plan_series(
         )
     if first.pixel_spacing is None:
         si = sj = 1.0
-        warns.append(f"{name}: its images have no PixelSpacing; 1 mm pixels assumed")
+        spacing_warns.append(f"{name}: its images have no PixelSpacing; 1 mm pixels assumed")
     else:
         sj, si = first.pixel_spacing
     axes = np.stack([row * si, col * sj, kdir * dk], axis=1)
@@ -787,6 +788,7 @@ def plan_series(
             "photometric": first.photometric,
         },
         warnings=warns,
+        spacing_warnings=spacing_warns,
         extra_bytes=lambda sel: 0,  # slice by slice
     )
 
@@ -934,6 +936,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
         )
     notes: list[str] = []
     warns: list[str] = []
+    spacing_warns: list[str] = []  # dropped when the caller gives the spacing
     iop = _vec(_fg(ds, "PlaneOrientationSequence", "ImageOrientationPatient", 0) or [], 6)
     ps = _vec(_fg(ds, "PixelMeasuresSequence", "PixelSpacing", 0) or [], 2)
     positions = [_vec(_fg(ds, "PlanePositionSequence", "ImagePositionPatient", f) or [], 3) for f in range(n)]
@@ -982,7 +985,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
         )
     if ps is None:
         si = sj = 1.0
-        warns.append(f"{name}: it has no PixelSpacing; 1 mm pixels assumed")
+        spacing_warns.append(f"{name}: it has no PixelSpacing; 1 mm pixels assumed")
     else:
         sj, si = float(ps[0]), float(ps[1])
     spacing, direction = geometry_from_axes(name, np.stack([row * si, col * sj, kdir * dk], axis=1), im.path)
@@ -1051,5 +1054,6 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
             "geometry_notes": notes,
         },
         warnings=warns,
+        spacing_warnings=spacing_warns,
         extra_bytes=lambda sel: 0,  # frame by frame
     )

@@ -23,6 +23,8 @@ from ._common import (
     make_selection,
     normalize_crop,
     normalize_downsample,
+    normalize_spacing,
+    use_given_spacing,
 )
 from ._dicom import plan_dicom_file, plan_dicom_files, scan_folder_files, sniff
 from ._errors import (
@@ -234,6 +236,7 @@ def load_volume(
     max_bytes: int | None = None,
     downsample: int | tuple[int, int, int] = 1,
     crop: tuple | None = None,
+    spacing: tuple[float, float, float] | None = None,
 ) -> Volume:
     """Load a 3-D volume from a file, a folder (DICOM series, or raw slices with ``raw``) or a list of files.
 
@@ -249,6 +252,7 @@ def load_volume(
     raw : RawParams, optional
         Read the file(s) as headerless raw data with these parameters. For slices in separate files, give the
         shape of the whole stack and pass all files (list, glob, folder) or only the first (numbered) one.
+        ``spacing``, when given, replaces ``raw.spacing``.
     series_uid : str, optional
         Which DICOM series to open when the folder holds several (see :func:`list_dicom_series`).
     progress : callable(fraction, message), optional
@@ -262,6 +266,13 @@ def load_volume(
         Keep every n-th voxel along each axis (spacing multiplied by n).
     crop : ((i0, i1), (j0, j1), (k0, k1)), optional
         Half-open index ranges (of the full-resolution volume) to keep; None for a whole axis.
+    spacing : (float, float, float), optional
+        Voxel size in mm along the array's i, j, k axes (the order of ``Volume.data``), replacing the file's
+        (or ``raw.spacing``): for files that store none (NumPy ``.npy``/``.npz``, which otherwise load with
+        1 mm and a warning) or a wrong one. It is the full-resolution spacing: ``downsample`` multiplies it.
+        The file's direction and origin are kept; the file's warnings about its spacing are dropped, and
+        ``meta["spacing_from"]`` and ``meta["file_spacing"]`` (None when the file stores none) record it.
+        Each value must be finite and within 1e-6..1e6 mm.
 
     Returns
     -------
@@ -293,6 +304,7 @@ def load_volume(
             raise ValueError(f"`max_bytes` must be positive, got {max_bytes}")
     step = normalize_downsample(downsample)
     crop_n = normalize_crop(crop)
+    spacing_n = normalize_spacing(spacing)
     target = _expand_paths(path)
 
     first = target[0] if isinstance(target, list) else target
@@ -307,6 +319,8 @@ def load_volume(
         plan = _plan_folder(target, raw, series_uid, task)
     else:
         plan = _plan_file(target, raw, series_uid, task)
+    if spacing_n is not None:
+        use_given_spacing(plan, spacing_n)
     sel = make_selection(plan.name, plan.shape, crop_n, step, plan.path)
     limit = int(max_bytes) if max_bytes is not None else default_max_bytes()
     check_memory(plan, sel, limit, crop_n)

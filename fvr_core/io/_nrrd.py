@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ._common import (
+    SPACING_HINT,
     ReadPlan,
     Selection,
     Task,
@@ -328,6 +329,33 @@ def _check_directions(raw: str, dirs: np.ndarray, name: str, path: Path) -> None
             )
 
 
+def _spacings_disagreement(
+    hdr: NrrdHeader, dirs: np.ndarray, keep: list[int], spacing: np.ndarray, name: str
+) -> str:
+    """The warning when 'spacings' (ignored: 'space directions' give the geometry) disagree with the lengths of
+    the direction vectors by more than 1e-3 (relative) on a spatial axis, else ``''``. NaN spacings (what teem
+    writes beside space directions) say nothing and are skipped."""
+    sp = hdr.fields.get("spacings")
+    if sp is None:
+        return ""
+    sp = np.asarray(sp, dtype=float).reshape(-1)
+    if sp.size != dirs.shape[0]:
+        return ""
+    lengths = np.linalg.norm(dirs[keep][:, :3], axis=1)  # in the file's units, like 'spacings'
+    given = np.abs(sp[keep])
+    bad = np.isfinite(given) & (np.abs(given - lengths) > 1e-3 * lengths)
+    if not np.any(bad):
+        return ""
+    which = [str(keep[c] + 1) for c in np.nonzero(bad)[0]]
+    axes = f"axis {which[0]}" if len(which) == 1 else f"axes {', '.join(which)}"
+    return (
+        f"{name}: its header field 'spacings: {hdr.raw.get('spacings', '')[:80]}' disagrees with the lengths of its "
+        f"'space directions' ({' '.join(f'{v:g}' for v in lengths)}) on {axes}; the space directions were "
+        f"used (voxel size {' x '.join(f'{v:g}' for v in spacing)} mm): remove 'spacings' or make them agree, or "
+        f"give the spacing with {SPACING_HINT}"
+    )
+
+
 def plan_nrrd(path: Path, name: str) -> ReadPlan:
     """Read the header of an NRRD file and plan the read of its voxels."""
     hdr = read_header(path, name)
@@ -463,9 +491,15 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
             else:
                 unit_scale[c] = s
     sign = np.asarray(flip if flip is not None else (1, 1, 1), float)
+    spacing_warns: list[str] = []
+    spacing_in_file = True
     if dirs is not None:
         axes = np.stack([dirs[a][:3] for a in keep], axis=1) * (sign * unit_scale)[:, None]
         spacing, direction = geometry_from_axes(name, axes, path)
+        disagree = _spacings_disagreement(hdr, dirs, keep, spacing, name)
+        if disagree:
+            notes.append("'spacings' disagree with the lengths of 'space directions'; the directions were used")
+            spacing_warns.append(disagree)
     else:
         sp = f.get("spacings")
         spacing = np.ones(3)
@@ -479,7 +513,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
                 if not math.isfinite(v) or v == 0:
                     why = "is 0" if v == 0 else f"is not a finite number ({v:g})"
                     notes.append(f"spacing of axis {a + 1} {why}; 1 mm assumed")
-                    warns.append(
+                    spacing_warns.append(
                         f"{name}: its header field 'spacings: {hdr.raw.get('spacings', '')[:80]}' gives axis {a + 1} "
                         f"a spacing that {why}; 1 mm was assumed for that axis: fix the header's spacings"
                     )
@@ -489,6 +523,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
                     direction[:, c] = -direction[:, c]
         else:
             notes.append("no spacing in the header; 1 mm assumed")
+            spacing_in_file = False
         if flip is None and not space:
             notes.append("no 'space' field: index axes taken as the patient's L, P, S axes")
     origin = np.zeros(3)
@@ -587,5 +622,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
         format="NRRD",
         meta=meta,
         warnings=warns,
+        spacing_in_file=spacing_in_file,
+        spacing_warnings=spacing_warns,
         extra_bytes=extra,
     )

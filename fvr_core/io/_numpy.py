@@ -1,4 +1,7 @@
-"""NumPy ``.npy`` and ``.npz`` files: one 3-D array whose axes are taken as (i, j, k), spacing 1 mm."""
+"""NumPy ``.npy`` and ``.npz`` files: one 3-D array whose axes are taken as (i, j, k).
+
+The files store no geometry: origin 0 and axes L, P, S are assumed, and 1 mm isotropic spacing with a warning
+unless the caller gives the spacing (``load_volume(path, spacing=...)``, ``--spacing``)."""
 
 from __future__ import annotations
 
@@ -7,7 +10,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import ReadPlan, Selection, Task, check_min_size, modality_from_text, squeeze_to_3d, volume_dtype
+from ._common import (
+    SPACING_HINT,
+    ReadPlan,
+    Selection,
+    Task,
+    check_min_size,
+    modality_from_text,
+    squeeze_to_3d,
+    volume_dtype,
+)
 from ._errors import CorruptFileError, SizeMismatchError, UnsupportedDataTypeError, UnsupportedFormatError
 
 
@@ -132,7 +144,12 @@ def plan_numpy(path: Path, name: str) -> ReadPlan:
         meta={
             "format": fmt,
             "npz_key": key,
-            "geometry_notes": ["NumPy array: spacing 1 mm, origin 0, axes L, P, S assumed"],
+            "geometry_notes": ["NumPy array: origin 0, axes L, P, S assumed"],
         },
+        spacing_in_file=False,
+        spacing_warnings=[
+            f"{name}: 1 mm isotropic voxel spacing was assumed because a {fmt.split()[-1]} file stores none; give the "
+            f"real spacing (mm along i, j, k) with {SPACING_HINT}"
+        ],
         extra_bytes=lambda sel: full,
     )

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, modality_from_text, volume_dtype
+from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, modality_from_text, parse_spacing, volume_dtype
 from ._errors import CorruptFileError, SizeMismatchError, VolumeNotFoundError
 from ._stream import DataSource, read_sources
 
@@ -33,7 +33,8 @@ class RawParams:
     endian : {'little', 'big'}
         Byte order of multi-byte values.
     spacing : (float, float, float)
-        Voxel size in mm along i, j, k.
+        Voxel size in mm along i, j, k (finite, 1e-6..1e6 mm). ``load_volume(..., spacing=...)``, when given,
+        replaces it.
     offset : int
         Bytes to skip at the start of the file (a header), or of each file when the slices are separate files.
 
@@ -42,8 +43,8 @@ class RawParams:
     TypeError
         When ``shape`` is not three integers or ``dtype`` is not one of the names above.
     ValueError
-        When a size is below 1, ``endian`` is neither 'little' nor 'big', a spacing is not positive, or
-        ``offset`` is negative.
+        When a size is below 1, ``endian`` is neither 'little' nor 'big', ``spacing`` is not three positive
+        finite voxel sizes within 1e-6..1e6 mm, or ``offset`` is negative.
     """
 
     shape: tuple[int, int, int]
@@ -68,11 +69,11 @@ class RawParams:
         if self.endian not in ("little", "big"):
             raise ValueError(f"RawParams.endian must be 'little' or 'big', got {self.endian!r}")
         try:
-            sp = tuple(float(s) for s in self.spacing)
-        except (TypeError, ValueError):
-            raise TypeError(f"RawParams.spacing must be three numbers, got {self.spacing!r}") from None
-        if len(sp) != 3 or not all(math.isfinite(s) and s > 0 for s in sp):
-            raise ValueError(f"RawParams.spacing must be three positive numbers (mm), got {self.spacing!r}")
+            sp = parse_spacing(self.spacing)
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(
+                f"RawParams.spacing must be three voxel sizes in mm along i, j, k, got {self.spacing!r}: {exc}"
+            ) from None
         object.__setattr__(self, "spacing", sp)
         if isinstance(self.offset, bool) or not isinstance(self.offset, (int, np.integer)):
             raise TypeError(f"RawParams.offset must be an integer, got {self.offset!r}")

@@ -94,6 +94,16 @@ def test_bad_file_one_line_exit_2(tmp_path):
     (["--raw-shape", "4", "0", "4", "--raw-dtype", "uint8"], "--raw-shape must be three positive"),
     (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-spacing", "1", "0", "1"], "--raw-spacing"),
     (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-offset", "-3"], "--raw-offset"),
+    (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-spacing", "1", "1", "1e9"],
+     "--raw-spacing must be three positive voxel sizes in mm, got 1 1 1e+09 (1e+09 mm is outside 1e-06..1e+06 mm"),
+    (["--spacing", "0", "1", "1"], "--spacing must be three positive voxel sizes in mm, got 0 1 1 (0 is not positive)"),
+    (["--spacing", "1", "-2", "1"], "--spacing must be three positive voxel sizes in mm, got 1 -2 1 (-2 is not positive)"),
+    (["--spacing", "1", "1", "nan"], "--spacing must be three positive voxel sizes in mm, got 1 1 nan (nan is not a finite"),
+    (["--spacing", "1", "1", "1e7"], "--spacing must be three positive voxel sizes in mm, got 1 1 1e+07 (1e+07 mm is outside"),
+    (["--spacing", "1", "1"], "argument --spacing: expected 3 arguments"),
+    (["--spacing", "1", "1", "x"], "argument --spacing: invalid float value: 'x'"),
+    (["--spacing", "1", "1", "2", "--raw-spacing", "1", "1", "2"], "give the voxel size once: --spacing or --raw-spacing"),
+    (["--raw-spacing", "1", "1", "2"], "--raw-spacing is for headerless raw files"),
 ])
 def test_more_bad_arguments_name_the_option(small_nrrd, tmp_path, args, msg, capsys):
     assert main([str(small_nrrd), "-o", str(tmp_path / "x.png"), "--size", "32", *args]) == 2
@@ -184,3 +194,51 @@ def test_unexpected_errors_are_one_line(small_nrrd, tmp_path, capsys, monkeypatc
     assert main([str(small_nrrd), "-o", str(tmp_path / "x.png"), "--size", "32"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "IndexError" in err[0] and "bug" in err[0]
+
+
+@pytest.fixture()
+def small_npy(tmp_path):
+    data = np.zeros((12, 10, 8), np.int16)
+    data[3:9, 2:8, 2:6] = 200
+    path = tmp_path / "x.npy"
+    np.save(path, data)
+    return path
+
+
+def test_spacing_reaches_the_loader_and_the_sidecar(small_npy, tmp_path, capsys):
+    out = tmp_path / "out.png"
+    assert main([str(small_npy), "-o", str(out), "--size", "32", "--terms", "2", "--spacing", "1", "1", "2"]) == 0
+    assert out.is_file()
+    vol = json.loads((tmp_path / "out.png.json").read_text())["volume"]
+    assert vol["spacing_mm"] == [1.0, 1.0, 2.0] and vol["shape"] == [12, 10, 8]
+    assert "warning" not in capsys.readouterr().err  # the spacing is given: nothing assumed
+
+
+def test_numpy_file_without_spacing_warns_how_to_give_it(small_npy, tmp_path, capsys):
+    assert main([str(small_npy), "-o", str(tmp_path / "out.png"), "--size", "32", "--terms", "2"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "fvr render: warning: x.npy: 1 mm isotropic voxel spacing was assumed because a .npy file stores none; give "
+        "the real spacing (mm along i, j, k) with load_volume(path, spacing=(si, sj, sk)) in Python, --spacing SI SJ "
+        "SK on the command line"
+    ]
+    assert json.loads((tmp_path / "out.png.json").read_text())["volume"]["spacing_mm"] == [1.0, 1.0, 1.0]
+
+
+def test_spacing_replaces_the_files_before_downsampling(small_nrrd, tmp_path, capsys):
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
+                 "--spacing", "0.5", "0.5", "3", "--downsample", "2"]) == 0  # the file says 1 1 2
+    vol = json.loads((tmp_path / "x.npy.json").read_text())["volume"]
+    assert vol["shape"] == [15, 13, 11] and vol["spacing_mm"] == [1.0, 1.0, 6.0]
+
+
+def test_spacing_replaces_a_guessed_raw_files(tmp_path, capsys):
+    """A raw file whose name gives its layout takes --spacing (--raw-spacing needs --raw-shape/--raw-dtype)."""
+    data = np.zeros((10, 9, 8), np.uint8)
+    data[2:8, 2:7, 2:6] = 200
+    path = tmp_path / "scan_10x9x8_uint8.raw"
+    path.write_bytes(data.tobytes(order="F"))
+    assert main([str(path), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
+                 "--spacing", "0.5", "0.5", "1.5"]) == 0
+    assert json.loads((tmp_path / "x.npy.json").read_text())["volume"]["spacing_mm"] == [0.5, 0.5, 1.5]
+

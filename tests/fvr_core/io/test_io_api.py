@@ -84,7 +84,7 @@ def test_crop_and_downsample_on_other_readers(tmp_path) -> None:
     (tmp_path / "r.raw").write_bytes(a.astype("<i4").tobytes(order="F"))
     for p, kw in [
         (tmp_path / "r.nii.gz", {}),
-        (tmp_path / "r.npy", {}),
+        (tmp_path / "r.npy", {"spacing": (1, 1, 1)}),  # a .npy stores no spacing: without it, a warning
         (tmp_path / "r.raw", {"raw": RawParams(SHAPE, "int32")}),
     ]:
         v = load_volume(p, crop=((1, 40), None, (4, 20)), downsample=3, **kw)
@@ -263,11 +263,11 @@ def test_hu_heuristic_and_display() -> None:
 def test_hu_heuristic_on_load(tmp_path) -> None:
     a = (ramp() % 4000 - 1024).astype(np.int16)
     np.save(tmp_path / "scan.npy", a)
-    vol = load_volume(tmp_path / "scan.npy")
+    vol = load_volume(tmp_path / "scan.npy", spacing=(1, 1, 1))
     assert (vol.units, vol.modality) == ("HU", "CT")
     assert "heuristic" in vol.meta["units_from"]
     np.save(tmp_path / "pos.npy", (a + 1024).astype(np.int16))
-    assert load_volume(tmp_path / "pos.npy").units == ""
+    assert load_volume(tmp_path / "pos.npy", spacing=(1, 1, 1)).units == ""
 
 
 def test_too_large_when_already_downsampled_names_the_total_step(tmp_path) -> None:

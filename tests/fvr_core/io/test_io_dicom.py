@@ -211,6 +211,12 @@ def test_missing_geometry_is_assumed_with_a_warning(tmp_path) -> None:
     assert vol.spacing == (1.0, 1.0, 1.0)
     # ordered by InstanceNumber (written as n - k)
     np.testing.assert_array_equal(vol.data[:, :, 0], pixels(2).astype(int).T - 1024)
+    # a given spacing: nothing about the pixel size is assumed any more, the slice order still is
+    with pytest.warns(VolumeLoadWarning) as rec:
+        vol = load_volume(tmp_path / "s", spacing=(0.5, 0.5, 3))
+    texts = " | ".join(str(w.message) for w in rec)
+    assert "no ImagePositionPatient" in texts and "no PixelSpacing" not in texts
+    assert vol.spacing == (0.5, 0.5, 3.0)
 
 
 def test_undecodable_transfer_syntax(tmp_path, monkeypatch) -> None:

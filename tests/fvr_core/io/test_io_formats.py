@@ -169,6 +169,7 @@ def test_metaimage_errors(tmp_path) -> None:
 
 
 # -------------------------------------------------------------------------------------------- NumPy
+@pytest.mark.filterwarnings("ignore:.*voxel spacing was assumed:fvr_core.io.VolumeLoadWarning")  # test_io_spacing
 def test_numpy_files(tmp_path) -> None:
     a = arr()
     np.save(tmp_path / "v.npy", a)

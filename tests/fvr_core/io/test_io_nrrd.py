@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bz2
 import gzip
+import warnings
 
 import nrrd
 import numpy as np
@@ -386,3 +387,51 @@ def test_invalid_spacing_is_replaced_with_a_warning(tmp_path, spacings, why) -> 
     assert texts == [want]
     assert vol.meta["warnings"] == [want]
     assert vol.spacing == (1.0, 1.0, 1.0)
+
+
+def _disagreement_file(tmp_path, spacings: str, directions="(1,0,0) (0,1,0) (0,0,2)", name="both.nrrd"):
+    p = tmp_path / name
+    p.write_bytes(
+        header("space: LPS", f"space directions: {directions}", f"spacings: {spacings}") + b"\n" + payload(arr())
+    )
+    return p
+
+
+def test_spacings_that_disagree_with_the_space_directions_warn(tmp_path) -> None:
+    """Review: a header with both 'space directions' and 'spacings' used the directions silently."""
+    p = _disagreement_file(tmp_path, "1 1 2.5")
+    with pytest.warns(VolumeLoadWarning) as rec:
+        vol = load_volume(p)
+    texts = [str(w.message) for w in rec if issubclass(w.category, VolumeLoadWarning)]
+    want = (
+        "both.nrrd: its header field 'spacings: 1 1 2.5' disagrees with the lengths of its 'space directions' "
+        "(1 1 2) on axis 3; the space directions were used (voxel size 1 x 1 x 2 mm): remove 'spacings' or make "
+        "them agree, or give the spacing with load_volume(path, spacing=(si, sj, sk)) in Python, --spacing SI SJ "
+        "SK on the command line"
+    )
+    assert texts == [want] and vol.meta["warnings"] == [want]
+    assert vol.spacing == (1.0, 1.0, 2.0)
+    assert any("disagree" in n for n in vol.meta["geometry_notes"])
+    # several disagreeing axes are named together; the sign of a spacing does not count
+    p = _disagreement_file(tmp_path, "3 1 -5", directions="(0,-2,0) (1,0,0) (0,0,2)", name="two.nrrd")
+    with pytest.warns(VolumeLoadWarning, match=r"\(2 1 2\) on axes 1, 3; the space directions were used"):
+        load_volume(p)
+
+
+@pytest.mark.parametrize("spacings", ["1 1 2", "1 1 -2", "1.0005 1 2.0019", "nan nan nan", "nan 1 2"])
+def test_spacings_that_agree_or_say_nothing_do_not_warn(tmp_path, spacings) -> None:
+    """Within 1e-3 (relative) they agree; NaN (what teem writes beside space directions) says nothing."""
+    p = _disagreement_file(tmp_path, spacings)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", VolumeLoadWarning)
+        vol = load_volume(p)
+    assert vol.spacing == (1.0, 1.0, 2.0) and "warnings" not in vol.meta
+
+
+def test_spacings_disagreement_is_moot_with_a_given_spacing(tmp_path) -> None:
+    p = _disagreement_file(tmp_path, "1 1 2.5")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", VolumeLoadWarning)
+        vol = load_volume(p, spacing=(1, 1, 2.5))
+    assert vol.spacing == (1.0, 1.0, 2.5) and "warnings" not in vol.meta
+    assert vol.meta["file_spacing"] == (1.0, 1.0, 2.0)

@@ -139,7 +139,7 @@ CASES = [
     ok("open_scivis/engine.nii.gz", (256, 256, 128), "uint8", (1, 1, 1), LPS_FROM_RAS, origin=(127, 127, -64)),
     ok("open_scivis/bonsai.nii.gz", (256, 256, 256), "uint8", (1, 1, 1), LPS_FROM_RAS, origin=(127, 127, -128)),
     ok("open_scivis/tooth_103x94x161_uint8.raw", (103, 94, 161), "uint8", (1, 1, 1)),
-    ok("misc_ct/stent.npz", (256, 128, 128), "int16", (1, 1, 1), vrange=(0, 2000)),
+    ok("misc_ct/stent.npz", (256, 128, 128), "int16", (1, 1, 1), vrange=(0, 2000), warns=True),  # no spacing stored
     err("misc_ct/dicom_file01.dcm", NotAVolumeError, "single 2-D DICOM image", "512x512"),
     ok(
         "misc_ct/CT_pitch.nii.gz",
