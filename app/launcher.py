@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
                 "volumes with an interactive threshold. 'fvr render --help' for the headless renderer.")
     p.add_argument("file", nargs="?", help="volume file or DICOM folder (default: the built-in head phantom)")
     tf = p.add_argument_group("transfer function (data units, HU for CT)")
-    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default 300 HU for CT)")
+    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default 300 HU for CT, else Otsu's threshold)")
     tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
     tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
     tf.add_argument("--soft", type=float, metavar="WIDTH", help="soft edge width in data units")

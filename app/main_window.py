@@ -37,7 +37,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from fvr_core import Frame, TransferFunction, kept_fraction, named_view
+from fvr_core import Frame, TransferFunction, default_threshold, kept_fraction, named_view
 from fvr_core._text import ordinal  # the loader's messages use the same words
 
 from .canvas import ImageCanvas, embed_canvas
@@ -63,31 +63,9 @@ MAX_RECENT = 10
 RAW_SUFFIXES = (".raw", ".img", ".bin", ".dat", ".vol")
 
 
-def otsu_threshold(values: np.ndarray, counts: np.ndarray) -> float:
-    """Otsu's threshold of a histogram (values, counts)."""
-    w = np.asarray(counts, dtype=float)
-    v = np.asarray(values, dtype=float)
-    total = w.sum()
-    if total <= 0:
-        return float(v[len(v) // 2])
-    c0 = np.cumsum(w)
-    m0 = np.cumsum(w * v)
-    mt = m0[-1]
-    c1 = total - c0
-    valid = (c0 > 0) & (c1 > 0)
-    between = np.zeros_like(v)
-    between[valid] = (mt * c0[valid] / total - m0[valid]) ** 2 / (c0[valid] * c1[valid])
-    return float(v[int(np.argmax(between))])
-
-
 def default_transfer(info: VolumeInfo) -> TransferFunction:
-    """300 HU for CT in HU; otherwise Otsu's threshold of the values above the floor."""
-    lo, hi = info.value_range
-    if info.units.upper() == "HU":
-        return TransferFunction.threshold(float(np.clip(300.0, lo, hi)))
-    keep = info.values > info.floor
-    tau = otsu_threshold(info.values[keep], info.hist[keep]) if keep.any() else 0.5 * (lo + hi)
-    return TransferFunction.threshold(float(np.clip(tau, lo, hi)))
+    """The transfer function a volume opens with: ``fvr_core.default_threshold`` (as ``fvr render``)."""
+    return TransferFunction.threshold(default_threshold(info.values, info.hist, info.floor, info.units))
 
 
 class MainWindow(QMainWindow):

@@ -25,7 +25,7 @@ from .renderer import (
     memory_estimate,
     render_volume,
 )
-from .transfer import TransferFunction, default_floor, kept_fraction, paper_bound
+from .transfer import TransferFunction, default_floor, default_threshold, kept_fraction, paper_bound
 from .views import NAMED_VIEWS, named_view, view_from_angles
 from .volume import Volume
 
@@ -33,6 +33,6 @@ __all__ = [
     "available_memory", "BASES", "FourierBasis", "SVDBasis", "ValueBasis", "ValueGrid", "make_basis", "ErrorEstimator",
     "QUALITIES", "FourierRenderer", "Frame", "ImageGeometry", "NotEnoughMemoryError", "PreprocessCancelled",
     "RenderRequest", "default_memory_limit", "memory_estimate", "render_volume", "TransferFunction", "default_floor",
-    "paper_bound", "kept_fraction",
+    "paper_bound", "kept_fraction", "default_threshold",
     "NAMED_VIEWS", "named_view", "view_from_angles", "Volume",
 ]

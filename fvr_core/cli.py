@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
-from .transfer import TransferFunction
+from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
 
 __all__ = ["main", "build_parser", "write_image", "sidecar", "spacing_option"]
@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output image: .png (8-bit), .tif/.tiff (16-bit), .npy (float32)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT and OUT.json if they exist")
     tf = p.add_argument_group("transfer function (values in the data's units, HU for CT)")
-    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else the middle of the range)")
+    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else "
+                    "Otsu's threshold, as the viewer)")
     tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
     tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
     tf.add_argument("--soft", type=float, default=0.0, metavar="WIDTH", help="edge width (soft threshold), data units")
@@ -94,14 +95,18 @@ def _rotation(args: argparse.Namespace) -> np.ndarray:
     return named_view(args.view or "anterior")
 
 
-def _transfer(args: argparse.Namespace, units: str, vrange: tuple[float, float]) -> TransferFunction:
+def _transfer(args: argparse.Namespace, renderer: FourierRenderer | None = None) -> TransferFunction | None:
+    """The transfer function the options ask for; without --tau or --window the volume's default threshold
+    (from ``renderer``'s histogram; None while there is no renderer yet: the options are only checked)."""
     if args.window is not None:
         if args.tau is not None or args.below:
             raise UsageError("--window cannot be combined with --tau or --below")
         return TransferFunction("window", args.window[0], args.window[1], args.soft)
     tau = args.tau
     if tau is None:
-        tau = 300.0 if units.upper() == "HU" else 0.5 * (vrange[0] + vrange[1])
+        if renderer is None:
+            return None
+        tau = default_threshold(renderer.grid.values, renderer.hist, renderer.floor, renderer.volume.units)
     return TransferFunction("below" if args.below else "above", tau, None, args.soft)
 
 
@@ -263,12 +268,14 @@ def run(argv: list[str]) -> int:
     if args.floor is not None and not math.isfinite(args.floor):
         raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
+    _transfer(args)  # bad combinations before any work
     t0 = time.perf_counter()
     volume = _load(args)
     t1 = time.perf_counter()
-    tf = _transfer(args, volume.units, volume.value_range())
     renderer = FourierRenderer(volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor,
                                image_size=args.size)
+    tf = _transfer(args, renderer)
+    assert tf is not None
     t2 = time.perf_counter()
     kept = renderer.kept_fraction(tf)
     if kept == 0.0:

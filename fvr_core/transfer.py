@@ -12,7 +12,8 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["TransferFunction", "Mode", "default_floor", "paper_bound", "kept_fraction"]
+__all__ = ["TransferFunction", "Mode", "default_floor", "default_threshold", "otsu_threshold", "paper_bound",
+           "kept_fraction"]
 
 Mode = Literal["above", "below", "window"]
 _MODES = ("above", "below", "window")
@@ -99,6 +100,37 @@ def default_floor(units: str, vmin: float) -> float:
     if units.upper() == "HU":
         return min(CT_FLOOR_HU, vmin)
     return float(vmin)
+
+
+def otsu_threshold(values: np.ndarray, counts: np.ndarray) -> float:
+    """Otsu's threshold of a histogram (``values`` its nodes, ``counts`` per node): the node that maximises the
+    between-class variance of the values below and at-or-above it."""
+    w = np.asarray(counts, dtype=float)
+    v = np.asarray(values, dtype=float)
+    total = w.sum()
+    if total <= 0:
+        return float(v[len(v) // 2])
+    c0 = np.cumsum(w)
+    m0 = np.cumsum(w * v)
+    mt = m0[-1]
+    c1 = total - c0
+    valid = (c0 > 0) & (c1 > 0)
+    between = np.zeros_like(v)
+    between[valid] = (mt * c0[valid] / total - m0[valid]) ** 2 / (c0[valid] * c1[valid])
+    return float(v[int(np.argmax(between))])
+
+
+def default_threshold(values: np.ndarray, counts: np.ndarray, floor: float, units: str) -> float:
+    """The threshold tau a volume opens with (the viewer and ``fvr render`` alike): 300 HU for CT in HU (bone);
+    otherwise Otsu's threshold of the values above the floor (the object against its background), within the
+    value range of the histogram ``values``/``counts``."""
+    v = np.asarray(values, dtype=float)
+    lo, hi = float(v[0]), float(v[-1])
+    if units.upper() == "HU":
+        return float(np.clip(300.0, lo, hi))
+    keep = v > floor
+    tau = otsu_threshold(v[keep], np.asarray(counts)[keep]) if keep.any() else 0.5 * (lo + hi)
+    return float(np.clip(tau, lo, hi))
 
 
 def kept_fraction(values: np.ndarray, counts: np.ndarray, floor: float, transfer: TransferFunction) -> float:

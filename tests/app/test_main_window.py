@@ -311,6 +311,23 @@ def test_ctrl_drag_sets_window_and_level_without_rotating(loaded, qtbot) -> None
     assert not np.allclose(win.state.rotation, r0)
 
 
+def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path, open_and_wait) -> None:
+    from fvr_core import default_threshold
+
+    data = np.full((24, 24, 24), 10, np.uint8)
+    data[6:18, 6:18, 6:18] = 60
+    data[10:14, 10:14, 10:14] = 250
+    path = tmp_path / "obj.nrrd"
+    import nrrd
+
+    nrrd.write(str(path), data, {"space": "left-posterior-superior", "space directions": np.eye(3),
+                                 "space origin": [0.0, 0.0, 0.0]})
+    open_and_wait(window, path=path)
+    info = window.info
+    assert window.state.transfer.lo == default_threshold(info.values, info.hist, info.floor, info.units)
+    assert 10 < window.state.transfer.lo <= 60
+
+
 # ------------------------------------------------------------------------------------------- rotation
 def test_drag_to_rotate_and_back(loaded, qtbot) -> None:
     win = loaded

@@ -242,3 +242,22 @@ def test_spacing_replaces_a_guessed_raw_files(tmp_path, capsys):
                  "--spacing", "0.5", "0.5", "1.5"]) == 0
     assert json.loads((tmp_path / "x.npy.json").read_text())["volume"]["spacing_mm"] == [0.5, 0.5, 1.5]
 
+
+def test_default_threshold_is_the_viewers(tmp_path, capsys):
+    """Without --tau, fvr render used the middle of the value range while the viewer opened the same file at
+    Otsu's threshold: two different images of one file by default. Both now use fvr_core.default_threshold."""
+    data = np.full((24, 24, 24), 10, np.uint8)
+    data[6:18, 6:18, 6:18] = 60  # object
+    data[10:14, 10:14, 10:14] = 250  # a small dense core: the middle of the range (130) would miss the object
+    path = tmp_path / "obj.npy"
+    np.save(path, data)
+    out = tmp_path / "o.npy"
+    assert main([str(path), "-o", str(out), "--spacing", "1", "1", "1", "--size", "32", "--terms", "3"]) == 0
+    tau = json.loads((tmp_path / "o.npy.json").read_text())["transfer_function"]["lo"]
+    assert 10 < tau <= 60
+
+    from fvr_core import FourierRenderer, default_threshold
+    from fvr_core.io import load_volume
+
+    r = FourierRenderer(load_volume(path, spacing=(1, 1, 1)), n_spectra=4, image_size=32)
+    assert default_threshold(r.grid.values, r.hist, r.floor, r.volume.units) == tau
