@@ -159,6 +159,7 @@ class ImageCanvas(QOpenGLWindow):
         self._zoom_timer.setInterval(16)
         self._zoom_timer.timeout.connect(self._on_zoom_tick)
         self.frames_painted = 0  # distinct frames that reached the screen (benchmarks)
+        self.paints = 0  # paintGL calls (tests: a resize repaints)
         self._fonts: dict[tuple[int, bool], QFont] = {}
         self._glyphs_warm = False
 
@@ -339,7 +340,11 @@ class ImageCanvas(QOpenGLWindow):
         g = float(np.clip((0.0 - lo) / max(hi - lo, 1e-12), 0.0, 1.0))
         return 1.0 - g if self._invert else g
 
+    def resizeGL(self, w: int, h: int) -> None:  # noqa: N802 - Qt override
+        self.update()  # a window manager sends an expose after a resize; without one (Xvfb, some VNC) none comes
+
     def paintGL(self) -> None:  # noqa: N802 - Qt override
+        self.paints += 1
         frame = self._render()
         if frame is not None and frame is not self._announced:
             self._announced = frame

@@ -41,9 +41,13 @@ SHORTCUTS_HELP = """<table cellspacing=4>
 <tr><td><b>R</b></td><td>reset the view (anterior, fitted)</td></tr>
 <tr><td><b>[</b> / <b>]</b></td><td>threshold down / up (Shift: 10x)</td></tr>
 <tr><td><b>Ctrl+1/2/3</b></td><td>keep above / below / window</td></tr>
-<tr><td><b>A</b>, <b>I</b></td><td>fit the grey window once, invert</td></tr>
-<tr><td><b>Ctrl+O</b>, <b>Ctrl+S</b>, <b>Ctrl+C</b></td><td>open, save image, copy image</td></tr>
+<tr><td><b>A</b>, <b>I</b></td><td>fit the grey window once (then it stays), invert</td></tr>
+<tr><td><b>Ctrl+Left</b> / <b>Ctrl+Right</b></td><td>roll 90° left / right</td></tr>
+<tr><td><b>Ctrl+O</b>, <b>Ctrl+Shift+O</b></td><td>open a file, open a DICOM folder</td></tr>
+<tr><td><b>Ctrl+S</b>, <b>Ctrl+C</b></td><td>save image, copy image</td></tr>
 <tr><td><b>Esc</b></td><td>cancel loading / building</td></tr>
+<tr><td><b>F1</b>, <b>Ctrl+Q</b></td><td>this help, quit</td></tr>
+<tr><td colspan=2>Typed values outside a box's range are set to the nearest end (the status bar says so).</td></tr>
 </table>"""
 
 

@@ -133,8 +133,8 @@ class HistogramPanel(QWidget):
         item = self._plot.getPlotItem()
         item.setLabel("bottom", f"value ({units})" if units else "value")
         pad = 0.02 * (hi - lo)
+        item.setLimits(xMin=lo - 10 * pad, xMax=hi + 10 * pad)  # first: the last volume's limits clamp the range
         item.setXRange(lo - pad, hi + pad, padding=0)
-        item.setLimits(xMin=lo - 10 * pad, xMax=hi + 10 * pad)
         item.enableAutoRange(axis="y")
         self._wt_curve.setData([], [])
         self._pending_weight = None

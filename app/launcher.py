@@ -111,10 +111,10 @@ def _run_viewer(args: argparse.Namespace) -> int:
     scripted = bool(args.screenshot or args.quit)
     status = {"code": 0, "done": False}
     if scripted:
-        def batch_hook(etype, value, tb) -> None:  # one line and exit status 1, no traceback
+        def batch_hook(etype, value, tb) -> None:  # one line and exit status 2, no traceback
             print(f"fvr: error: {value or etype.__name__}", file=sys.stderr)
-            status["code"], status["done"] = 1, True
-            app.exit(1)
+            status["code"], status["done"] = 2, True
+            app.exit(2)
 
         sys.excepthook = batch_hook
     else:
@@ -154,7 +154,7 @@ def _run_viewer(args: argparse.Namespace) -> int:
                 app.processEvents()
                 if not window.screenshot().save(args.screenshot):
                     print(f"fvr: error: could not write {args.screenshot}", file=sys.stderr)
-                    finish(1)
+                    finish(2)
                     return
                 print(f"{args.screenshot}: {window._info_line()}")
             if args.quit:
@@ -164,10 +164,15 @@ def _run_viewer(args: argparse.Namespace) -> int:
             if window.frame is None or "refine" in message:
                 print(f"fvr: error: {message}", file=sys.stderr)
                 if window.frame is None:
-                    finish(1)
+                    finish(2)  # a bad file, as fvr render: one line, exit status 2
+
+        def on_warning(message: str) -> None:
+            for line in message.splitlines():
+                print(f"fvr: warning: {line}", file=sys.stderr)
 
         window.view_settled.connect(on_settled)
         window.error_shown.connect(on_error)
+        window.warning_shown.connect(on_warning)
         window.service.prepare_cancelled.connect(lambda: finish(1))
         QTimer.singleShot(15 * 60 * 1000, lambda: (print("fvr: error: timed out", file=sys.stderr), finish(1)))
 

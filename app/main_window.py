@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-from PySide6.QtCore import QPoint, QSettings, Qt, QTimer, Signal
+from PySide6.QtCore import QEvent, QObject, QPoint, QSettings, Qt, QTimer, Signal
 from PySide6.QtGui import (
     QAction,
     QCloseEvent,
@@ -23,6 +23,7 @@ from PySide6.QtGui import (
     QPixmap,
 )
 from PySide6.QtWidgets import (
+    QApplication,
     QDockWidget,
     QFileDialog,
     QInputDialog,
@@ -86,13 +87,16 @@ class MainWindow(QMainWindow):
     volume_loaded(object)
         VolumeInfo of a newly installed volume.
     error_shown(str)
-        A message was shown to the user (also in the status bar).
+        An error message was shown to the user (also in the status bar).
+    warning_shown(str)
+        A warning was shown (the volume opened, but the loader repaired or assumed something).
     """
 
     frame_displayed = Signal(object)
     view_settled = Signal(object)
     volume_loaded = Signal(object)
     error_shown = Signal(str)
+    warning_shown = Signal(str)
 
     def __init__(self, scripted: bool = False, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -105,6 +109,7 @@ class MainWindow(QMainWindow):
         self.canvas = ImageCanvas()
         self.trackball = Trackball(self.canvas, self.state)
         self.window_level = WindowLevelDrag(self.canvas, self.state)  # after the trackball: it sees Ctrl+left first
+        self.canvas.installEventFilter(self)  # last: a press on the image first ends typing in a side-panel box
         self.controls = ControlsPanel()
         self.histogram = HistogramPanel()
         self.info: VolumeInfo | None = None
@@ -641,7 +646,7 @@ class MainWindow(QMainWindow):
             f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "
             f"{info.basis_description}, built in {info.preprocess_seconds:.1f} s", 8000)
         if info.warnings:
-            self.show_error("Opened with warnings", "\n".join(info.warnings))
+            self.show_error("Opened with warnings", "\n".join(info.warnings), warning=True)
         self.volume_loaded.emit(info)
 
     def _initial_transfer(self, info: VolumeInfo) -> TransferFunction:
@@ -712,10 +717,14 @@ class MainWindow(QMainWindow):
         if self.info is not None and not self._scripted:
             self._settings.setValue(f"transfer/{self.info.kind}", json.dumps(tf.to_dict()))
 
+    def _snap(self, value: float) -> float:
+        """A threshold from the mouse or a key, rounded to a whole number on integer data (whole HU)."""
+        return float(round(value)) if self.info is not None and self.info.integer_values else float(value)
+
     def _on_histogram_line(self, lo: float | None, hi: float | None, finished: bool) -> None:
         tf = self.state.transfer
-        new_lo = tf.lo if lo is None else lo
-        new_hi = tf.hi if hi is None else hi
+        new_lo = tf.lo if lo is None else self._snap(lo)
+        new_hi = tf.hi if hi is None else self._snap(hi)
         if tf.mode == "window" and new_hi is not None and new_hi < new_lo:
             new_lo, new_hi = (new_hi, new_lo) if lo is None else (new_lo, new_lo)
         self.state.set_transfer(TransferFunction(tf.mode, new_lo, new_hi if tf.mode == "window" else None, tf.soft),
@@ -878,8 +887,8 @@ class MainWindow(QMainWindow):
         if self.info is None:
             return
         lo, hi = self.info.value_range
-        step = max(1.0, (hi - lo) / 400.0) if self.info.units else (hi - lo) / 400.0
-        self.set_threshold(float(np.clip(self.state.transfer.lo + steps * step, lo, hi)))
+        step = max(1.0, (hi - lo) / 400.0) if self.info.units or self.info.integer_values else (hi - lo) / 400.0
+        self.set_threshold(float(np.clip(self._snap(self.state.transfer.lo + steps * step), lo, hi)))
 
     def fit_window(self) -> None:
         """Fit the grey window to the current frame once (and stop following frames)."""
@@ -1050,14 +1059,19 @@ class MainWindow(QMainWindow):
             self.show_error("Turntable", message)
 
     # ============================================================================ messages, help
-    def show_error(self, title: str, message: str) -> None:
-        """Show a message without blocking (a window-modal box in the GUI, stderr in scripted mode)."""
-        self.last_error = message
+    def show_error(self, title: str, message: str, warning: bool = False) -> None:
+        """Show a message without blocking (a window-modal box in the GUI; in scripted mode the launcher
+        prints it). ``warning``: the work went on (a volume opened with warnings), not an error."""
         self.statusBar().showMessage(message, 10000)
-        self.error_shown.emit(message)
+        if warning:
+            self.warning_shown.emit(message)
+        else:
+            self.last_error = message
+            self.error_shown.emit(message)
         if self._scripted:
             return
-        box = QMessageBox(QMessageBox.Icon.Warning, title, message, QMessageBox.StandardButton.Ok, self)
+        icon = QMessageBox.Icon.Information if warning else QMessageBox.Icon.Warning
+        box = QMessageBox(icon, title, message, QMessageBox.StandardButton.Ok, self)
         box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
         box.finished.connect(lambda _=0, b=box: self._message_boxes.remove(b) if b in self._message_boxes else None)
         self._message_boxes.append(box)
@@ -1090,6 +1104,16 @@ class MainWindow(QMainWindow):
             self.open_path(paths[0])
 
     # ================================================================================== closing
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+        """A press on the image ends an edit in a side-panel box, as a click elsewhere does in any form: the
+        typed value is applied (the image takes no keyboard focus, so the box would keep it and the next view
+        key would type into it)."""
+        if obj is self.canvas and event.type() == QEvent.Type.MouseButtonPress:
+            focused = QApplication.focusWidget()
+            if focused is not None and focused.window() is self:
+                focused.clearFocus()
+        return False
+
     def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 - Qt override
         if not self._scripted:
             self._settings.setValue("window/geometry", self.saveGeometry())

@@ -70,6 +70,13 @@ class VolumeInfo:
     content: np.ndarray | None = None  # (8, 3) world corners of the box holding the object (not the air)
     center: np.ndarray | None = None  # world position of the volume centre (the image centre)
 
+    @property
+    def integer_values(self) -> bool:
+        """Whether the values are whole numbers on a unit grid (integer data such as CT in HU): thresholds
+        set with the mouse or keys are then whole numbers too."""
+        step = float(self.values[1] - self.values[0]) if len(self.values) > 1 else 1.0
+        return all(abs(v - round(v)) < 1e-9 for v in (step, float(self.value_range[0])))
+
 
 @dataclass(frozen=True, eq=False)
 class PrepareJob:

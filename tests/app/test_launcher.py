@@ -68,3 +68,48 @@ def test_scripted_screenshot(tmp_path, phantom_nrrd) -> None:
     image = Image.open(out)
     assert image.size == (1360, 860)
     assert image.convert("L").getextrema()[1] > 100  # something bright was drawn
+
+
+@pytest.mark.gui
+def test_scripted_screenshot_of_a_file_with_warnings_and_given_spacing(tmp_path) -> None:
+    """A .npy file opens with a spacing warning: batch mode printed it as an error and exited 1 without a
+    screenshot. Now the warning is one line and the screenshot is taken; --spacing reaches the loader."""
+    import numpy as np
+
+    vol = tmp_path / "box.npy"
+    data = np.zeros((24, 24, 24), np.float32)
+    data[6:18, 6:18, 6:18] = 100.0
+    np.save(vol, data)
+    out = tmp_path / "shot.png"
+    cmd = [sys.executable, "-m", "app.launcher", str(vol), "--size", "64", "--no-refine", "--screenshot", str(out),
+           "--quit"]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert out.is_file()
+    assert res.stderr.count("fvr: warning:") == 1 and "--spacing SI SJ SK" in res.stderr and "error" not in res.stderr
+    res = subprocess.run(cmd + ["--spacing", "1", "1", "2.5"], capture_output=True, text=True, env=_env(tmp_path),
+                         timeout=300, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert "warning" not in res.stderr
+
+
+@pytest.mark.gui
+def test_scripted_bad_file_exits_2_with_one_line(tmp_path) -> None:
+    bad = tmp_path / "notes.nrrd"
+    bad.write_text("not a volume\n")
+    res = subprocess.run([sys.executable, "-m", "app.launcher", str(bad), "--screenshot", str(tmp_path / "x.png"),
+                          "--quit"], capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT)
+    assert res.returncode == 2, res.stderr
+    lines = [line for line in res.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("fvr: error: ") and "notes.nrrd" in lines[0]
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_spacing_needs_three_positive_numbers(capsys, tmp_path) -> None:
+    vol = tmp_path / "some.npy"
+    vol.write_bytes(b"")
+    with pytest.raises(SystemExit) as exc:
+        main([str(vol), "--spacing", "0", "1", "1"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--spacing" in err

@@ -311,6 +311,68 @@ def test_ctrl_drag_sets_window_and_level_without_rotating(loaded, qtbot) -> None
     assert not np.allclose(win.state.rotation, r0)
 
 
+def test_resizing_the_window_repaints_the_image(loaded, qtbot) -> None:
+    """Without a window manager (Xvfb) a resize brought no expose event: the image kept its old size in a
+    corner of a black canvas until something else repainted it."""
+    win = loaded
+    settle(qtbot, win)
+    for size in ((800, 600), (1400, 900)):
+        qtbot.wait(100)
+        before = win.canvas.paints
+        win.resize(*size)
+        qtbot.waitUntil(lambda: win.canvas.paints > before and win.canvas.width() > 0, timeout=3000)
+        image = win.canvas.grab_image()
+        assert (image.width(), image.height()) == (win.canvas.width() * win.canvas.devicePixelRatio(),
+                                                   win.canvas.height() * win.canvas.devicePixelRatio())
+
+
+def test_a_click_on_the_image_applies_a_typed_threshold(loaded, qtbot) -> None:
+    """Typing 150 into the tau box and clicking the image used to leave the box focused and the value unapplied
+    (the next view key typed into it)."""
+    win = loaded
+    settle(qtbot, win)
+    win.activateWindow()
+    qtbot.waitUntil(win.isActiveWindow, timeout=5000)
+    box = win.controls.threshold.spin
+    box.setFocus()
+    assert box.hasFocus()
+    box.lineEdit().selectAll()
+    QTest.keyClicks(box, "150")
+    assert win.state.transfer.lo != 150.0
+    c = win.canvas.rect().center()
+    send_mouse(win.canvas, QEvent.Type.MouseButtonPress, c, L, L)
+    send_mouse(win.canvas, QEvent.Type.MouseButtonRelease, c, L, N)
+    assert win.state.transfer.lo == 150.0
+    assert not box.hasFocus()
+    settle(qtbot, win)
+
+
+def test_mouse_and_key_thresholds_are_whole_numbers_on_integer_data(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    assert win.info.integer_values
+    win._on_histogram_line(132.798, None, True)
+    assert win.state.transfer.lo == 133.0
+    win.nudge_threshold(+1)
+    assert float(win.state.transfer.lo).is_integer() and win.state.transfer.lo > 133.0
+    settle(qtbot, win)
+
+
+def test_the_histogram_spans_each_new_volume(loaded, qtbot, open_and_wait) -> None:
+    """A volume with a wider value range than the last one showed only the last one's range (the old zoom
+    limits clamped the new view range)."""
+    from fvr_core import Volume
+
+    win = loaded
+    settle(qtbot, win)
+    rng = np.random.default_rng(3)
+    wide = Volume(rng.uniform(0, 20000, (24, 24, 24)).astype(np.float32), spacing=(2.0, 2.0, 2.0), name="wide")
+    open_and_wait(win, wide)
+    x0, x1 = win.histogram._plot.getPlotItem().viewRange()[0]
+    lo, hi = win.info.value_range
+    assert x0 <= lo and x1 >= hi and hi > 19000
+
+
 def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path, open_and_wait) -> None:
     from fvr_core import default_threshold
 
