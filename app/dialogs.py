@@ -29,8 +29,6 @@ from .loading import io_module
 
 __all__ = ["RawImportDialog", "TurntableDialog", "install_excepthook", "SHORTCUTS_HELP"]
 
-RAW_DTYPES = ("uint8", "int16", "uint16", "int32", "uint32", "float32", "float64")
-
 SHORTCUTS_HELP = """<table cellspacing=4>
 <tr><td><b>Left drag</b></td><td>rotate (arcball)</td></tr>
 <tr><td><b>Right drag</b>, <b>Shift+left drag</b></td><td>roll about the viewing axis</td></tr>
@@ -73,7 +71,7 @@ class RawImportDialog(QDialog):
             s.setValue(1)
             s.setToolTip(f"Voxels along {tip}")
         self.dtype = QComboBox()
-        self.dtype.addItems(RAW_DTYPES)
+        self.dtype.addItems(getattr(io_module(), "RAW_DTYPES", ("uint8",)))  # the loader's list
         self.dtype.setToolTip("Type of one voxel value")
         self.endian = QComboBox()
         self.endian.addItems(["little", "big"])

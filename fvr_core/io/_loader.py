@@ -13,6 +13,7 @@ import numpy as np
 from ..volume import Volume
 from ._common import (
     CROP_HINT,
+    SPACING_HINT,
     ReadPlan,
     Task,
     check_memory,
@@ -123,6 +124,13 @@ def _expand_paths(path: object) -> list[Path] | Path:
 
 def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     name = p.name
+    try:
+        empty = p.stat().st_size == 0
+    except OSError:
+        empty = False  # the reader says why it cannot read it
+    if empty:
+        raise CorruptFileError(f"{name}: the file is empty (0 bytes); there is no volume in it (a download or copy "
+                               "that did not finish?)", p)
     if raw is not None:
         files = expand_single(p, raw)
         return plan_raw(files, raw, name if len(files) == 1 else f"{p.parent.name}/{name} (+{len(files) - 1} slices)")
@@ -149,6 +157,11 @@ def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Tas
     if guess is not None:
         plan = plan_raw([p], guess, name)
         plan.meta["raw_params_guessed_from_name"] = True
+        if "spacing" not in parse_name(p.name):
+            plan.spacing_in_file = False
+            plan.spacing_warnings.append(
+                f"{name}: the layout was read from the file name, which gives no voxel size: 1 mm isotropic spacing "
+                f"was assumed; give the real spacing with {SPACING_HINT}")
         return plan
     # no reader claims it: perhaps a raw file described by a header next to it
     hint = parse_name(p.name)

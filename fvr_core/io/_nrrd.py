@@ -524,6 +524,8 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
         else:
             notes.append("no spacing in the header; 1 mm assumed")
             spacing_in_file = False
+            spacing_warns.append(f"{name}: its header has neither 'space directions' nor 'spacings': 1 mm isotropic "
+                                 f"voxel spacing was assumed; give the real spacing with {SPACING_HINT}")
         if flip is None and not space:
             notes.append("no 'space' field: index axes taken as the patient's L, P, S axes")
     origin = np.zeros(3)

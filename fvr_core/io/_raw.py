@@ -17,7 +17,7 @@ from ._stream import DataSource, read_sources
 
 __all__ = ["RawParams", "guess_raw_params", "check_raw_params", "raw_files"]
 
-RAW_DTYPES = ("uint8", "int16", "uint16", "int32", "uint32", "float32", "float64")
+RAW_DTYPES = ("uint8", "int8", "int16", "uint16", "int32", "uint32", "float32", "float64")
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ class RawParams:
     shape : (int, int, int)
         Voxels along i, j, k; i varies fastest in the file (``x`` fastest, as in ``tooth_103x94x161``).
     dtype : str
-        One of ``'uint8', 'int16', 'uint16', 'int32', 'uint32', 'float32', 'float64'``.
+        One of ``'uint8', 'int8', 'int16', 'uint16', 'int32', 'uint32', 'float32', 'float64'``.
     endian : {'little', 'big'}
         Byte order of multi-byte values.
     spacing : (float, float, float)
@@ -104,6 +104,9 @@ _DTYPE_WORDS = {
     "ubyte": "uint8",
     "byte": "uint8",
     "8bit": "uint8",
+    "int8": "int8",
+    "i8": "int8",
+    "sint8": "int8",
     "int16": "int16",
     "i16": "int16",
     "short": "int16",

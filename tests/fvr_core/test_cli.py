@@ -261,3 +261,16 @@ def test_default_threshold_is_the_viewers(tmp_path, capsys):
 
     r = FourierRenderer(load_volume(path, spacing=(1, 1, 1)), n_spectra=4, image_size=32)
     assert default_threshold(r.grid.values, r.hist, r.floor, r.volume.units) == tau
+
+
+def test_int8_raw_files_render(tmp_path, capsys):
+    """--raw-dtype offered int8, but the loader refused it with an error naming RawParams.dtype."""
+    data = np.zeros((20, 18, 16), np.int8)
+    data[5:15, 4:14, 4:12] = 100
+    data[8:12, 7:11, 6:10] = -50
+    path = tmp_path / "signed.raw"
+    path.write_bytes(data.tobytes(order="F"))
+    out = tmp_path / "s.npy"
+    assert main([str(path), "-o", str(out), "--raw-shape", "20", "18", "16", "--raw-dtype", "int8", "--tau", "50",
+                 "--size", "32", "--terms", "3"]) == 0
+    assert np.load(out).max() > 0

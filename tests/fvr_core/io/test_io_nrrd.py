@@ -21,6 +21,9 @@ from fvr_core.io import (
     load_volume,
 )
 
+# these files store no voxel size on purpose: the 1 mm warning is tested in test_io_spacing.py
+pytestmark = pytest.mark.filterwarnings("ignore:.*1 mm isotropic:fvr_core.io.VolumeLoadWarning")
+
 SHAPE = (5, 4, 3)
 
 

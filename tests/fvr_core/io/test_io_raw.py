@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fvr_core.io import (
+    RAW_DTYPES,
     RawParams,
     RawParamsRequiredError,
     SizeMismatchError,
@@ -15,7 +16,14 @@ from fvr_core.io import (
     load_volume,
 )
 
-DTYPES = ["uint8", "int16", "uint16", "int32", "uint32", "float32", "float64"]
+# these files store no voxel size on purpose: the 1 mm warning is tested in test_io_spacing.py
+pytestmark = pytest.mark.filterwarnings("ignore:.*1 mm isotropic:fvr_core.io.VolumeLoadWarning")
+
+DTYPES = list(RAW_DTYPES)  # every type the loader offers (int8 was offered by fvr render but refused)
+
+
+def test_the_raw_types_include_signed_bytes() -> None:
+    assert set(RAW_DTYPES) == {"uint8", "int8", "int16", "uint16", "int32", "uint32", "float32", "float64"}
 
 
 def volume(shape=(5, 4, 3), dtype="int16", seed=0) -> np.ndarray:

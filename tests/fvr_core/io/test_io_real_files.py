@@ -138,7 +138,7 @@ CASES = [
     ),
     ok("open_scivis/engine.nii.gz", (256, 256, 128), "uint8", (1, 1, 1), LPS_FROM_RAS, origin=(127, 127, -64)),
     ok("open_scivis/bonsai.nii.gz", (256, 256, 256), "uint8", (1, 1, 1), LPS_FROM_RAS, origin=(127, 127, -128)),
-    ok("open_scivis/tooth_103x94x161_uint8.raw", (103, 94, 161), "uint8", (1, 1, 1)),
+    ok("open_scivis/tooth_103x94x161_uint8.raw", (103, 94, 161), "uint8", (1, 1, 1), warns=True),  # 1 mm, warned
     ok("misc_ct/stent.npz", (256, 128, 128), "int16", (1, 1, 1), vrange=(0, 2000), warns=True),  # no spacing stored
     err("misc_ct/dicom_file01.dcm", NotAVolumeError, "single 2-D DICOM image", "512x512"),
     ok(
@@ -152,7 +152,7 @@ CASES = [
     # ------------------------------------------------------------------------------------------ NRRD
     ok("nrrd_tests/BallBinary30x30x30.nrrd", (30, 30, 30), "int16", (1, 1, 1), **BALL),
     ok("nrrd_tests/BallBinary30x30x30.nhdr", (30, 30, 30), "int16", (1, 1, 1), **BALL),
-    ok("nrrd_tests/BallBinary30x30x30.raw", (30, 30, 30), "int16", (1, 1, 1), vrange=(0, 257)),  # name guess
+    ok("nrrd_tests/BallBinary30x30x30.raw", (30, 30, 30), "int16", (1, 1, 1), vrange=(0, 257), warns=True),  # guess, 1 mm warned
     ok("nrrd_tests/BallBinary30x30x30.nii.gz", (30, 30, 30), "int16", (1, 1, 1), I3, **BALL),
     ok("nrrd_tests/BallBinary30x30x30_bz2.nrrd", (30, 30, 30), "int16", (1, 1, 1), **BALL),
     ok("nrrd_tests/BallBinary30x30x30_gz.nrrd", (30, 30, 30), "int16", (1, 1, 1), **BALL),

@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from fvr_core.io import RawParams, VolumeLoadWarning, load_volume
+from fvr_core.io import CorruptFileError, RawParams, VolumeLoadWarning, load_volume
 
 SHAPE = (6, 5, 4)
 # an oblique, negative direction (columns: world directions of i, j, k) and voxel sizes 0.7, 0.8, 2.5 mm
@@ -179,3 +179,34 @@ def test_raw_params_spacing_has_the_same_check() -> None:
     with pytest.raises(TypeError, match="RawParams.spacing .*it is not a sequence"):
         RawParams(SHAPE, "int16", spacing="111")  # was read as (1, 1, 1)
     assert RawParams(SHAPE, "int16", spacing=np.array([0.5, 1, 2])).spacing == (0.5, 1.0, 2.0)
+
+
+def test_files_without_any_spacing_warn(tmp_path):
+    """A NRRD with neither spacings nor space directions, and a raw file whose name gives the layout but no
+    voxel size, were given 1 mm silently."""
+    import nrrd
+
+    arr = np.arange(4 * 5 * 6, dtype=np.int16).reshape(4, 5, 6)
+    p = tmp_path / "bare.nrrd"
+    nrrd.write(str(p), arr)
+    with pytest.warns(VolumeLoadWarning, match="neither 'space directions' nor 'spacings': 1 mm"):
+        vol = load_volume(p)
+    assert vol.spacing == (1.0, 1.0, 1.0)
+    assert load_volume(p, spacing=(0.5, 0.5, 2.0)).spacing == (0.5, 0.5, 2.0)  # given: no warning (filterwarnings)
+    raw = tmp_path / "thing_4x5x6_int16.raw"
+    raw.write_bytes(arr.tobytes(order="F"))
+    with pytest.warns(VolumeLoadWarning, match="file name, which gives no voxel size"):
+        load_volume(raw)
+    named = tmp_path / "thing_4x5x6_int16_0.5x0.5x2mm.raw"
+    named.write_bytes(arr.tobytes(order="F"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_volume(named).spacing == (0.5, 0.5, 2.0)
+
+
+def test_an_empty_file_says_so(tmp_path):
+    for name in ("zero.nrrd", "zero.nii.gz", "zero.mha", "zero.npy", "zero.dcm"):
+        p = tmp_path / name
+        p.write_bytes(b"")
+        with pytest.raises(CorruptFileError, match=r"the file is empty \(0 bytes\)"):
+            load_volume(p)
