@@ -120,9 +120,7 @@ class MainWindow(QMainWindow):
         self._keep_rotation_on_load = False
         self._pending_state: dict | None = None  # transfer / view to apply to the next volume (launcher)
         self._current_job: PrepareJob | None = None
-        self._volume_source: Any = None  # an in-memory source, to rebuild a volume that has no path
-        self._last_raw: Any = None
-        self._last_spacing: tuple[float, float, float] | None = None
+        self._loaded_job: PrepareJob | None = None  # the load of the volume shown: a rebuild repeats it
         self._message_boxes: list[QMessageBox] = []
         self._turntable_dialog: QProgressDialog | None = None
         # batch runs are reproducible: they ignore the remembered resolution and refinement choice
@@ -511,15 +509,14 @@ class MainWindow(QMainWindow):
     def _on_rebuild_requested(self, basis: str, n_spectra: int) -> None:
         if self.info is None:
             return
-        source = self.info.path
-        if source is None and self._volume_source is not None:
-            source = self._volume_source
-        if source is None:
+        job = self._loaded_job
+        if job is None or job.source is None:
             self.show_error("Rebuild spectra", "This volume cannot be reloaded; open it again.")
             return
         self._keep_rotation_on_load = True
-        self.service.open(PrepareJob(source, basis=basis, n_spectra=n_spectra, image_size=self.image_size,
-                                     raw=self._last_raw, spacing=self._last_spacing, label=self.info.name))
+        # the same file, raw layout, series, downsample and spacing: only the spectra change
+        self.service.open(job.again(basis=basis, n_spectra=n_spectra, image_size=self.image_size,
+                                    label=job.label or self.info.name))
 
     # ---- service: preparation
     def _on_prepare_started(self, job: PrepareJob) -> None:
@@ -604,10 +601,7 @@ class MainWindow(QMainWindow):
 
     def _on_volume_changed(self, info: VolumeInfo) -> None:
         self._hide_progress()
-        job = self._current_job
-        self._volume_source = job.source if job is not None and not isinstance(job.source, str) else None
-        self._last_raw = job.raw if job is not None else None
-        self._last_spacing = job.spacing if job is not None else None
+        self._loaded_job = self._current_job
         same_volume = self._keep_rotation_on_load and self.info is not None
         self.info = info
         self.estimate = None

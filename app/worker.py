@@ -15,7 +15,7 @@ import os
 import threading
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Callable
 
 import numpy as np
@@ -97,6 +97,12 @@ class PrepareJob:
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))
+
+    def again(self, **changes: Any) -> "PrepareJob":
+        """The same load (source, raw layout, series, downsample, spacing) as a new job, with ``changes`` (e.g.
+        other spectra settings): a new job id and cancel flag."""
+        keep = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("cancel", "job_id")}
+        return PrepareJob(**{**keep, **changes})
 
     @property
     def path(self) -> str | None:

@@ -250,6 +250,22 @@ def test_change_terms_rebuilds_in_background(loaded, qtbot) -> None:
         pytest.skip("the rebuild finished before a frame could be shown (machine too fast to observe)")
 
 
+def test_rebuild_repeats_the_load_it_replaces(window, qtbot, phantom_nrrd, open_and_wait) -> None:
+    """A volume opened downsampled (the too-large question's answer) was rebuilt from the full file: the
+    rebuild now repeats the load (downsample, raw layout, series, spacing) with only the spectra changed."""
+    win = window
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        win.open_path(str(phantom_nrrd), downsample=2, spacing=(8.0, 8.0, 10.0))
+    shape, spacing = win.info.shape, win.info.spacing
+    assert shape == (24, 24, 21) and spacing == pytest.approx((16.0, 16.0, 20.0))
+    win.controls.terms.setValue(5)
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        win.controls.rebuild.click()
+    assert win.info.n_spectra == 6
+    assert win.info.shape == shape and win.info.spacing == pytest.approx(spacing)
+    settle(qtbot, win)
+
+
 def type_into(qtbot, box, text: str) -> None:
     """Select a spin box's text, type ``text`` key by key and press Enter, as a user does."""
     box.setFocus()
