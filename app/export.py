@@ -127,6 +127,7 @@ def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, est
         "t": info.n_spectra - 1,
         "complex_spectra": info.n_spectra,
         "quality": frame.quality,
+        "antialias": frame.antialiased,
         "error_estimates": {k: (v if isinstance(v, bool) or math.isfinite(v) else None)
                             for k, v in (estimate or {}).items() if isinstance(v, (int, float, bool))},
         "image_values": "line integrals of (value - floor) * w(value) along the view, in value x mm",

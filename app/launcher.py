@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd)")
     b.add_argument("--size", type=int, metavar="PIXELS", help="final image size (default: the last used, 256)")
     b.add_argument("--no-refine", action="store_true", help="do not make settled images exact")
+    b.add_argument("--antialias", action="store_true", help="suppress ringing at sharp edges (a little softer)")
     g = p.add_argument_group("voxel spacing")
     g.add_argument("--spacing", nargs=3, type=float, metavar=("SI", "SJ", "SK"),
                    help="voxel size in mm along the file's i, j, k axes, replacing the file's own (needed for "
@@ -127,6 +128,9 @@ def _run_viewer(args: argparse.Namespace) -> int:
     if args.no_refine:
         window.refine_enabled = False
         window.act_refine.setChecked(False)
+    if args.antialias:
+        window.antialias = True
+        window.act_antialias.setChecked(True)
     if args.window is not None:
         window.set_pending_state(mode="window", lo=args.window[0], hi=args.window[1], soft=args.soft,
                                  rotation=named_view(args.view) if args.view else None)

@@ -126,6 +126,7 @@ class MainWindow(QMainWindow):
         # batch runs are reproducible: they ignore the remembered resolution and refinement choice
         self.image_size = 256 if scripted else int(self._settings.value("render/image_size", 256))
         self.refine_enabled = scripted or str(self._settings.value("render/refine", "true")).lower() == "true"
+        self.antialias = not scripted and str(self._settings.value("render/antialias", "false")).lower() == "true"
 
         # the GL canvas is a window of its own inside a container widget (see canvas.py for why)
         self.canvas_container = embed_canvas(self.canvas, self)
@@ -279,6 +280,11 @@ class MainWindow(QMainWindow):
                                        "After the view settles, make the transfer function exact in the background",
                                        checkable=True)
         self.act_refine.setChecked(self.refine_enabled)
+        self.act_antialias = self._action("Suppress &ringing", lambda: self.set_antialias(self.act_antialias.isChecked()),
+                                          None, "Taper the image's spectrum so sharp edges do not ring (halos, "
+                                          "negative values beside thin structures); a little softer",
+                                          checkable=True)
+        self.act_antialias.setChecked(self.antialias)
         self.act_mode = {}
         for i, (mode, text) in enumerate((("above", "Keep &above τ"), ("below", "Keep &below τ"),
                                           ("window", "&Window"))):
@@ -321,6 +327,7 @@ class MainWindow(QMainWindow):
             size_menu.addAction(act)
         self._size_actions = size_menu.actions()
         m_view.addAction(self.act_refine)
+        m_view.addAction(self.act_antialias)
         m_view.addSeparator()
         for dock in self._docks:
             m_view.addAction(dock.toggleViewAction())
@@ -673,7 +680,7 @@ class MainWindow(QMainWindow):
         if self.info is None:
             return
         self._refine_timer.stop()
-        req = self.state.to_request(quality, self.image_size)
+        req = self.state.to_request(quality, self.image_size, self.antialias)
         self._last_request_key = (quality, np.round(req.rotation, 12).tobytes())
         now = time.perf_counter()
         estimate = not dragging or now - self._last_estimate_request >= ESTIMATE_MS / 1000.0
@@ -749,13 +756,13 @@ class MainWindow(QMainWindow):
             self.canvas.set_info_text(self._info_line())
 
     def _matches_state(self, frame: Frame) -> bool:
-        return frame.transfer == self.state.transfer and np.allclose(frame.geometry.rotation, self.state.rotation,
-                                                                     atol=1e-9)
+        return frame.transfer == self.state.transfer and frame.antialiased == self.antialias and np.allclose(
+            frame.geometry.rotation, self.state.rotation, atol=1e-9)
 
     def _on_refine_due(self) -> None:
         if self.info is None or not self.service.idle or self.trackball.dragging:
             return
-        req = self.state.to_request("final", self.image_size)
+        req = self.state.to_request("final", self.image_size, self.antialias)
         if self.service.refine(req):
             # the worker renders this view at final quality after refining, so it is cached again
             self._last_request_key = ("final", np.round(req.rotation, 12).tobytes())
@@ -898,6 +905,14 @@ class MainWindow(QMainWindow):
         self._last_request_key = None
         self._request_render("final")
 
+    def set_antialias(self, on: bool) -> None:
+        """Suppress ringing (fvr_core.antialias) in the frames from now on; the current view is drawn again."""
+        self.antialias = bool(on)
+        self.act_antialias.setChecked(self.antialias)
+        if not self._scripted:
+            self._settings.setValue("render/antialias", "true" if self.antialias else "false")
+        self._request_render("final")
+
     def _toggle_refine(self) -> None:
         self.refine_enabled = self.act_refine.isChecked()
         self._settings.setValue("render/refine", "true" if self.refine_enabled else "false")
@@ -1019,7 +1034,7 @@ class MainWindow(QMainWindow):
             return
         job = TurntableJob(path, self.state.rotation, self.state.transfer, n_frames, fps,
                            None if self.state.display.auto_window else self.state.display.window,
-                           self.state.display.invert, self.image_size)
+                           self.state.display.invert, self.image_size, self.antialias)
         dialog = QProgressDialog("Rendering the turntable…", "Cancel", 0, n_frames, self)
         dialog.setWindowTitle("Turntable")
         dialog.setWindowModality(Qt.WindowModality.WindowModal)

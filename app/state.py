@@ -118,6 +118,7 @@ class ViewState(QObject):
             self.display_changed.emit(new)
 
     # ------------------------------------------------------------------------------------------- request
-    def to_request(self, quality: str = "final", image_size: int | None = None) -> RenderRequest:
+    def to_request(self, quality: str = "final", image_size: int | None = None,
+                   antialias: bool = False) -> RenderRequest:
         """A RenderRequest capturing the current rotation and transfer function."""
-        return RenderRequest(self.rotation, self._transfer, quality, image_size)
+        return RenderRequest(self.rotation, self._transfer, quality, image_size, antialias)

@@ -121,6 +121,7 @@ class TurntableJob:
     window: tuple[float, float] | None = None  # None: one auto window for all frames
     invert: bool = False
     image_size: int | None = None
+    antialias: bool = False
     cancel: threading.Event = field(default_factory=threading.Event)
 
 
@@ -326,7 +327,8 @@ class RenderWorker(QObject):
                     self.turntable_failed.emit("cancelled")
                     return
                 turn = quaternion_to_matrix(axis_angle_quaternion(axis, 2.0 * math.pi * k / job.n_frames))
-                frame = renderer.render(turn @ job.rotation, job.transfer, "final", job.image_size)
+                frame = renderer.render(turn @ job.rotation, job.transfer, "final", job.image_size,
+                                        antialias=job.antialias)
                 if window is None:
                     window = auto_window(frame.image)
                 images.append(window_to_uint8(frame.image, window, job.invert))

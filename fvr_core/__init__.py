@@ -12,6 +12,7 @@ _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .basis import BASES, FourierBasis, SVDBasis, ValueBasis, ValueGrid, make_basis
 from ._memory import available_memory
+from .antialias import antialias
 from .estimate import ErrorEstimator
 from .renderer import (
     QUALITIES,
@@ -33,6 +34,6 @@ __all__ = [
     "available_memory", "BASES", "FourierBasis", "SVDBasis", "ValueBasis", "ValueGrid", "make_basis", "ErrorEstimator",
     "QUALITIES", "FourierRenderer", "Frame", "ImageGeometry", "NotEnoughMemoryError", "PreprocessCancelled",
     "RenderRequest", "default_memory_limit", "memory_estimate", "render_volume", "TransferFunction", "default_floor",
-    "paper_bound", "kept_fraction", "default_threshold",
+    "paper_bound", "kept_fraction", "default_threshold", "antialias",
     "NAMED_VIEWS", "named_view", "view_from_angles", "Volume",
 ]

@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="3x3 matrix row by row; columns: world directions of image right, down and the view direction")
     v.add_argument("--quality", choices=("preview", "final"), default="final")
     v.add_argument("--size", type=int, default=512, metavar="PIXELS", help="final image size (square, default 512)")
+    v.add_argument("--antialias", action="store_true",
+                   help="suppress ringing at edges sharper than a pixel (a little softer image; fvr_core.antialias)")
     s = p.add_argument_group("which part of the file")
     s.add_argument("--series", metavar="UID", help="the DICOM series to open when a folder or DICOMDIR holds several")
     s.add_argument("--crop", nargs=6, type=int, metavar=("I0", "I1", "J0", "J1", "K0", "K1"),
@@ -212,6 +214,7 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
         "t": renderer.basis.n_spectra - 1,
         "complex_spectra": renderer.basis.n_spectra,
         "quality": frame.quality,
+        "antialias": frame.antialiased,
         "error_estimates": errors,
         "image_values": "line integrals of (value - floor) * w(value) along the view, in value x mm",
         "file_encoding": encoding,
@@ -286,7 +289,7 @@ def run(argv: list[str]) -> int:
               file=sys.stderr)
     if args.quality == "final":
         renderer.refine(tf)  # the residual of this transfer function: the image becomes exact
-    frame = renderer.render(rotation, tf, args.quality)
+    frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
     errors = renderer.error_estimate(rotation, tf)
     t3 = time.perf_counter()
     timings = {"load": 1e3 * (t1 - t0), "preprocess": 1e3 * (t2 - t1), "render": 1e3 * (t3 - t2),

@@ -36,6 +36,7 @@ import numpy as np
 import pyfftw
 
 from . import _kernels
+from .antialias import antialias as antialias_image
 from ._memory import available_memory, fresh_zeros
 from ._recent import remember
 from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
@@ -94,6 +95,7 @@ class RenderRequest:
     transfer: TransferFunction
     quality: str = "final"
     image_size: int | None = None
+    antialias: bool = False  # suppress ringing (fvr_core.antialias)
     id: int = field(default_factory=lambda: next(_request_ids))
 
 
@@ -169,6 +171,7 @@ class Frame:
     timings: dict
     request_id: int | None = None
     resliced: bool = True
+    antialiased: bool = False  # the image went through fvr_core.antialias
 
 
 def default_memory_limit() -> int:
@@ -567,7 +570,7 @@ class FourierRenderer:
 
     def render(self, rotation: np.ndarray, transfer: TransferFunction, quality: str = "final",
                image_size: int | None = None, pixel_size: float | None = None,
-               centre: np.ndarray | None = None, request_id: int | None = None) -> Frame:
+               centre: np.ndarray | None = None, request_id: int | None = None, antialias: bool = False) -> Frame:
         """Render one frame: a new view slices and FFTs; the same view with another ``transfer`` only reweights.
 
         Parameters
@@ -583,6 +586,9 @@ class FourierRenderer:
             Pixel size in mm; overrides the size rule (then ``image_size`` is taken as is).
         centre : (3,) array_like, optional
             World point at the image centre; default the volume centre.
+        antialias : bool
+            Taper the finished image's spectrum to suppress ringing at sharp edges (:mod:`fvr_core.antialias`;
+            a little softer, about 1 ms at 256^2).
         """
         t0 = time.perf_counter()
         gamma = self.coefficients(transfer)
@@ -603,9 +609,12 @@ class FourierRenderer:
             t2 = time.perf_counter()
             band_voxels = self._correct_edges(out, geo, transfer, gamma)
         t3 = time.perf_counter()
-        timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels,
-                       total_ms=1e3 * (t3 - t0))
-        return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced)
+        timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
+        if antialias:
+            out = antialias_image(out)
+            timings["antialias_ms"] = 1e3 * (time.perf_counter() - t3)
+        timings["total_ms"] = 1e3 * (time.perf_counter() - t0)
+        return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced, bool(antialias))
 
     def exact_bins(self, transfer: TransferFunction) -> list[tuple[int, int]]:
         """Inclusive runs of value-grid bins whose voxels the image of ``transfer`` gets exactly in the
@@ -659,7 +668,7 @@ class FourierRenderer:
     def render_request(self, request: RenderRequest) -> Frame:
         """Render a :class:`RenderRequest` (the worker's entry point)."""
         return self.render(request.rotation, request.transfer, request.quality, request.image_size,
-                           request_id=request.id)
+                           request_id=request.id, antialias=request.antialias)
 
     # ------------------------------------------------------------------------------------ diagnostics
     def effective_weight(self, transfer: TransferFunction) -> tuple[np.ndarray, np.ndarray]:

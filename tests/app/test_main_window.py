@@ -406,6 +406,27 @@ def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path
     assert 10 < window.state.transfer.lo <= 60
 
 
+def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_path, monkeypatch) -> None:
+    from fvr_core import antialias
+
+    win = loaded
+    settle(qtbot, win)
+    plain = win.frame
+    assert not plain.antialiased
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        win.act_antialias.trigger()
+    smooth = win.frame
+    assert win.antialias and smooth.antialiased and smooth.transfer == plain.transfer
+    np.testing.assert_allclose(smooth.image, antialias(plain.image), atol=2e-3 * float(np.abs(plain.image).max()))
+    assert win._settings.value("render/antialias") == "true"
+    out = tmp_path / "smooth.npy"
+    assert win.export_image(str(out))
+    assert json.loads((tmp_path / "smooth.npy.json").read_text())["antialias"] is True
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        win.act_antialias.trigger()
+    assert not win.frame.antialiased
+
+
 # ------------------------------------------------------------------------------------------- rotation
 def test_drag_to_rotate_and_back(loaded, qtbot) -> None:
     win = loaded

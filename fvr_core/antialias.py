@@ -1,0 +1,54 @@
+"""Ringing suppression for FVR images: a Gaussian taper of the image's own spectrum.
+
+An FVR image is the projection band-limited to its pixel grid: its slice of the spectra ends sharply at the
+image's Nyquist frequency. Where the volume has edges sharper than a pixel the image rings: a step overshoots
+by about 9 %, a structure thinner than a pixel gets side lobes of -22 % of its peak, and line integrals go
+negative outside the object. Multiplying the image's spectrum by ``exp(-(f / (sigma f_N))^2 / 2)`` (f_N the
+image's Nyquist frequency, per axis) trades a little resolution for almost no ringing: step overshoot 0.8 %,
+side lobes -5.6 %, point-spread FWHM 1.44 pixels instead of 1.19 (``sigma = 0.6``, measured on a fine 1-D grid).
+
+Measured on refined default views (front and side, 256 px) against the exact projection at the pixel centres:
+the Visible Human DICOM slab (8 slices of 1 mm under 2.83 mm pixels) went from -12.6 % to -1.5 % negative
+lobes; ct_cropped (300 HU) from 4.6-5.7 % to 3.1-4.1 % error, its negatives from -3.8..-6.8 % to -0.8..-1.2 %;
+but bonsai (70, fine branches the pixels resolve) from 2.3-2.4 % to 4.7-5.0 %. So it is an option, off by
+default: ``FourierRenderer.render(..., antialias=True)``, ``fvr render --antialias``, the viewer's View menu.
+
+The filter is applied to the finished image (after any exact-edge correction), so it treats every part of the
+image alike; it keeps the image's sum (the DC term) exactly. The field of view (the volume's diagonal) leaves
+room around the object, so the periodic convolution does not wrap the object onto itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ANTIALIAS_SIGMA", "antialias"]
+
+#: width of the Gaussian taper, as a fraction of the image's Nyquist frequency
+ANTIALIAS_SIGMA = 0.6
+
+
+def _taper(n: int, sigma: float, real: bool = False) -> np.ndarray:
+    f = np.fft.rfftfreq(n) if real else np.fft.fftfreq(n)
+    u = 2.0 * np.abs(f)  # 1 at the Nyquist frequency
+    return np.exp(-0.5 * (u / sigma) ** 2)
+
+
+def antialias(image: np.ndarray, sigma: float = ANTIALIAS_SIGMA) -> np.ndarray:
+    """The image with its spectrum tapered by a Gaussian of ``sigma`` x Nyquist per axis (float32, same shape).
+
+    Parameters
+    ----------
+    image : (rows, cols) array_like
+        An FVR image (line integrals on its pixel grid).
+    sigma : float
+        Taper width as a fraction of the Nyquist frequency, 0.2..4 (larger: sharper, more ringing).
+    """
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim != 2 or min(img.shape) < 2:
+        raise ValueError(f"`image` must be a 2-D image of at least 2 x 2 pixels, got shape {img.shape}")
+    if not (0.2 <= float(sigma) <= 4.0):
+        raise ValueError(f"`sigma` must be between 0.2 and 4 (fraction of the Nyquist frequency), got {sigma}")
+    rows, cols = img.shape
+    window = _taper(rows, sigma)[:, None] * _taper(cols, sigma, real=True)[None, :]
+    return np.fft.irfft2(np.fft.rfft2(img) * window, s=img.shape).astype(np.float32)
