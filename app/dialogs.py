@@ -118,8 +118,8 @@ class RawImportDialog(QDialog):
     def _prefill(self) -> None:
         if self._io is None:
             return
-        try:
-            guess = self._io.guess_raw_params(self._path)
+        try:  # from the name (tooth_103x94x161_uint8.raw), else numbered square slices (CThead.1 ...)
+            guess = self._io.guess_raw_params(self._path) or self._io.guess_slice_params(self._path)
         except Exception:  # noqa: BLE001 - a guess is optional
             guess = None
         if guess is None:

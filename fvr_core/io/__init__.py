@@ -38,13 +38,14 @@ from ._errors import (
     VolumeTooLargeError,
 )
 from ._loader import load_volume
-from ._raw import RAW_DTYPES, RawParams, check_raw_params, guess_raw_params, raw_files
+from ._raw import RAW_DTYPES, RawParams, check_raw_params, guess_raw_params, guess_slice_params, raw_files
 
 __all__ = [
     "load_volume",
     "RawParams",
     "RAW_DTYPES",
     "guess_raw_params",
+    "guess_slice_params",
     "check_raw_params",
     "raw_files",
     "list_dicom_series",

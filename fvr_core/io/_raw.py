@@ -315,6 +315,38 @@ def expand_single(path: Path, params: RawParams) -> list[Path]:
     return [path]
 
 
+# -------------------------------------------------------------------------------------------- byte order
+def _roughness(values: np.ndarray) -> float:
+    """Mean step between neighbours along the first axis over the values' spread: ~1.1 for noise, far less for
+    an image (inf when the values are not finite, as byte-swapped floats often are not)."""
+    with np.errstate(all="ignore"):  # byte-swapped floats: NaN, inf, overflow
+        v = values.astype(np.float64)
+        if not np.all(np.isfinite(v)) or np.abs(v).max(initial=0.0) > 1e30:
+            return math.inf
+        spread = float(v.std())
+        if spread == 0.0:
+            return 0.0
+        return float(np.abs(np.diff(v, axis=0)).mean()) / spread
+
+
+def swapped_byte_order(values: np.ndarray, factor: float = 4.0) -> float | None:
+    """How much smoother ``values`` (a slice or a few, as read) are with their bytes swapped: the ratio of the
+    roughness as read to that swapped when it exceeds ``factor`` (the data were read in the wrong byte order),
+    else None. Data that are noise either way, or 1-byte values, give None."""
+    if values.dtype.itemsize < 2 or values.size < 64 or values.dtype.kind not in "iuf":
+        return None
+    as_read = _roughness(values)
+    swapped = _roughness(values.byteswap())
+    if swapped == 0.0 or not math.isfinite(swapped):
+        return None
+    ratio = as_read / swapped
+    return ratio if ratio > factor else None
+
+
+def _other(endian: str) -> str:
+    return "big" if endian == "little" else "little"
+
+
 def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
     """Plan the read of headerless raw data from one or several files."""
     check_raw_params(paths, params)
@@ -323,9 +355,19 @@ def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
     sources = [DataSource(p, "raw", per, params.offset, 0, 0, label(p)) for p in paths]
     out_dtype = volume_dtype(np.dtype(params.dtype), name, paths[0])
     file_dtype = params.numpy_dtype
+    warns: list[str] = []
 
     def read(sel: Selection, task: Task) -> np.ndarray:
-        return read_sources(sources, params.shape, file_dtype, sel, out_dtype, task, name)
+        data = read_sources(sources, params.shape, file_dtype, sel, out_dtype, task, name)
+        mid = data[:, :, data.shape[2] // 2]
+        ratio = swapped_byte_order(np.ascontiguousarray(mid))
+        if ratio is not None:
+            other = _other(params.endian)
+            warns.append(
+                f"{name}: the values look byte-swapped: neighbouring voxels differ {ratio:.0f}x less when read as "
+                f"{other}-endian than as {params.endian}-endian (as asked); if the image is noise, open it again "
+                f"with byte order {other} (--raw-endian {other})")
+        return data
 
     hint = modality_from_text(name)
     return ReadPlan(
@@ -344,5 +386,42 @@ def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
             "data_files": [str(p) for p in paths] if len(paths) <= 16 else [str(paths[0]), "...", str(paths[-1])],
             "geometry_notes": ["headerless raw: origin 0 and axes along L, P, S assumed"],
         },
+        warnings=warns,
         extra_bytes=lambda sel: 0,  # streamed
     )
+
+
+def guess_slice_params(path: str | os.PathLike) -> RawParams | None:
+    """Guess :class:`RawParams` for the first of numbered slice files (``CThead.1``, ``CThead.2``, ...) whose
+    name gives no layout: square slices of 16, 8 or 32 bits (the file size tells which), as many as there are
+    numbered files of the same size, and the byte order that makes a slice look like an image. None when the
+    file is not numbered or its size is not a square slice. Spacing 1 mm: the files do not store it."""
+    p = Path(path)
+    m = _NUM_RE.match(p.name)
+    try:
+        size = p.stat().st_size
+    except OSError:
+        return None
+    if not m or size <= 0:
+        return None
+    for itemsize, dtype in ((2, "int16"), (1, "uint8"), (4, "float32")):
+        r = int(round(math.sqrt(size / itemsize)))
+        if r > 1 and r * r * itemsize == size:
+            break
+    else:
+        return None
+    prefix, num, suffix = m.groups()
+    width = len(num) if num.startswith("0") else 0
+    files = []
+    for i in range(int(num), int(num) + 100_000):
+        cand = p.with_name(f"{prefix}{i:0{width}d}{suffix}" if width else f"{prefix}{i}{suffix}")
+        if not cand.is_file() or cand.stat().st_size != size:
+            break
+        files.append(cand)
+    endian = "little"
+    if itemsize > 1:
+        middle = np.fromfile(files[len(files) // 2], dtype=np.dtype(dtype).newbyteorder("<")).reshape(r, r, order="F")
+        if swapped_byte_order(middle) is not None:
+            endian = "big"
+    return RawParams((r, r, len(files)), dtype, endian, (1.0, 1.0, 1.0), 0)
+

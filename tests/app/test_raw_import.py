@@ -53,6 +53,9 @@ def test_slice_files_open_as_one_volume(window, qtbot) -> None:
 
     def fill() -> None:
         dialog = next(w for w in QApplication.topLevelWidgets() if isinstance(w, RawImportDialog) and w.isVisible())
+        # prefilled from the slice size, the numbered files and the smoother byte order (was 1 x 1 x 1 uint8)
+        seen["prefill"] = (tuple(s.value() for s in dialog.shape), dialog.dtype.currentText(),
+                           dialog.endian.currentText(), dialog.buttons.button(OK).isEnabled())
         for s, v in zip(dialog.shape, (256, 256, 113)):
             s.setValue(v)
         dialog.dtype.setCurrentText("uint16")
@@ -65,6 +68,7 @@ def test_slice_files_open_as_one_volume(window, qtbot) -> None:
     QTimer.singleShot(200, fill)
     with qtbot.waitSignal(window.volume_loaded, timeout=120_000):
         window.import_raw_dialog(str(first))
+    assert seen["prefill"] == ((256, 256, 113), "int16", "big", True)
     ok, text = seen["big"]
     assert ok and "113 slice files" in text and "CThead.113" in text
     assert seen["little"][0]  # the sizes fit either way; the byte order is the user's call

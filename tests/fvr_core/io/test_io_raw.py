@@ -11,8 +11,10 @@ from fvr_core.io import (
     RawParamsRequiredError,
     SizeMismatchError,
     VolumeNotFoundError,
+    VolumeLoadWarning,
     check_raw_params,
     guess_raw_params,
+    guess_slice_params,
     load_volume,
 )
 
@@ -211,3 +213,33 @@ def test_raw_params_is_frozen() -> None:
     with pytest.raises(AttributeError):
         p.dtype = "uint8"  # type: ignore[misc]
     assert p.nbytes == 48
+
+
+def test_a_plausible_wrong_byte_order_warns(tmp_path) -> None:
+    """Raw data read in the wrong byte order loaded silently as noise; smooth data and noise do not warn."""
+    import warnings
+
+    z, y, x = np.mgrid[0:24, 0:20, 0:16]
+    smooth = (1000 + 40 * x + 25 * y + 10 * z).astype(np.int16).transpose(2, 1, 0)  # (i, j, k) = (16, 20, 24)
+    p = tmp_path / "smooth.raw"
+    write_raw(p, smooth, "big")
+    with pytest.warns(VolumeLoadWarning, match="look byte-swapped.*--raw-endian big"):
+        load_volume(p, raw=RawParams(smooth.shape, "int16", "little"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(load_volume(p, raw=RawParams(smooth.shape, "int16", "big")).data, smooth)
+        noise = np.random.default_rng(1).integers(-3000, 3000, (16, 20, 24)).astype(np.int16)
+        q = tmp_path / "noise.raw"
+        write_raw(q, noise)
+        load_volume(q, raw=RawParams(noise.shape, "int16", "little"))
+
+
+def test_numbered_square_slices_are_guessed(tmp_path) -> None:
+    arr = (np.arange(32 * 32 * 5).reshape(32, 32, 5, order="F") % 700).astype(np.int16)
+    for k in range(5):
+        (tmp_path / f"slice{k + 1:03d}.img").write_bytes(arr[:, :, k].astype("<i2").tobytes(order="F"))
+    guess = guess_slice_params(tmp_path / "slice001.img")
+    assert guess is not None and (guess.shape, guess.dtype, guess.endian) == ((32, 32, 5), "int16", "little")
+    np.testing.assert_array_equal(load_volume(tmp_path / "slice001.img", raw=guess).data, arr)
+    (tmp_path / "notes.txt").write_bytes(b"x" * 100)  # not numbered: no guess
+    assert guess_slice_params(tmp_path / "notes.txt") is None

@@ -24,6 +24,7 @@ from fvr_core.io import (
     VolumeLoadError,
     VolumeLoadWarning,
     default_display,
+    guess_slice_params,
     list_dicom_series,
     load_volume,
 )
@@ -326,8 +327,17 @@ def test_every_file_is_in_the_table() -> None:
 def test_cthead_big_endian_values() -> None:
     vol, _, _ = load_case(CASES[2])
     assert vol.value_range() == (0.0, 3272.0)
-    little = load_volume(DATA / "stanford_CThead", raw=RawParams((256, 256, 113), "uint16", "little", (1, 1, 2)))
+    with pytest.warns(VolumeLoadWarning, match=r"look byte-swapped: .* read as big-endian .*--raw-endian big"):
+        little = load_volume(DATA / "stanford_CThead", raw=RawParams((256, 256, 113), "uint16", "little", (1, 1, 2)))
     assert little.value_range()[1] == 65291.0  # README: read as little-endian the values are garbage
+
+
+def test_cthead_first_slice_guesses_its_layout_and_byte_order() -> None:
+    """The raw dialog of CThead.1 opened at 1x1x1 uint8 although the file size says 256x256 16-bit slices."""
+    guess = guess_slice_params(DATA / "stanford_CThead" / "CThead.1")
+    assert guess is not None and (guess.shape, guess.dtype, guess.endian) == ((256, 256, 113), "int16", "big")
+    vol = load_volume(DATA / "stanford_CThead" / "CThead.1", raw=guess)
+    assert vol.value_range() == (0.0, 3272.0)
 
 
 def test_cthead_first_file_and_glob_give_the_same_volume() -> None:
