@@ -292,8 +292,12 @@ class MainWindow(QMainWindow):
                                                f"Transfer function: {text.replace('&', '')}")
         self._action("Threshold up", lambda: self.nudge_threshold(+1), "]", "Raise τ by one step")
         self._action("Threshold down", lambda: self.nudge_threshold(-1), "[", "Lower τ by one step")
-        self._action("Threshold up more", lambda: self.nudge_threshold(+10), "Shift+]", "Raise τ by 10 steps")
-        self._action("Threshold down more", lambda: self.nudge_threshold(-10), "Shift+[", "Lower τ by 10 steps")
+        more_up = self._action("Threshold up more", lambda: self.nudge_threshold(+10), "Shift+]", "Raise τ by 10 steps")
+        more_down = self._action("Threshold down more", lambda: self.nudge_threshold(-10), "Shift+[",
+                                 "Lower τ by 10 steps")
+        # on a US keyboard Shift+] arrives as '}' (Shift+BraceRight), which "Shift+]" does not match
+        more_up.setShortcuts([QKeySequence("Shift+]"), QKeySequence("}"), QKeySequence("Shift+}")])
+        more_down.setShortcuts([QKeySequence("Shift+["), QKeySequence("{"), QKeySequence("Shift+{")])
         self._action("Cancel", self.cancel_prepare, "Esc", "Cancel loading")
         self.act_help = self._action("&Mouse and keys", self.show_help, K.HelpContents, "Mouse and keyboard help")
         self.act_about = self._action("&About", self.show_about)

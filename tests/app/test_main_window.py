@@ -427,6 +427,20 @@ def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_
     assert not win.frame.antialiased
 
 
+def test_shift_bracket_steps_ten_as_a_us_keyboard_sends_it(loaded, qtbot) -> None:
+    win = loaded
+    settle(qtbot, win)
+    win.activateWindow()
+    qtbot.waitUntil(win.isActiveWindow, timeout=5000)
+    win.set_threshold(300.0)
+    settle(qtbot, win)
+    QTest.keyClick(win, Qt.Key.Key_BraceRight, Qt.KeyboardModifier.ShiftModifier)  # what Shift+] sends
+    up = win.state.transfer.lo
+    QTest.keyClick(win, Qt.Key.Key_BraceLeft, Qt.KeyboardModifier.ShiftModifier)
+    assert up > 300.0 + 5 and win.state.transfer.lo == pytest.approx(300.0)
+    settle(qtbot, win)
+
+
 # ------------------------------------------------------------------------------------------- rotation
 def test_drag_to_rotate_and_back(loaded, qtbot) -> None:
     win = loaded
