@@ -299,8 +299,10 @@ class FourierRenderer:
                 f"by 2 ({_gib(memory_estimate(tuple(-(-n // 2) for n in volume.shape), m, self.sigma, use_bands))})"
             )
         self._progress(0.0, "analysing values")
+        self._check_cancel()  # between the phases too: each takes seconds on a 512^2 x 234 CT
         self.grid = ValueGrid.for_data(data, vmin, vmax)
         self.hist = histogram(data, self.grid)
+        self._check_cancel()
         self._buckets: VoxelBuckets | None = None
         self._bin_mass: np.ndarray | None = None  # (x = value - floor) times voxels, per bin (exact edges)
         self._integer_grid = data.dtype.kind in "iub" and self.grid.step == 1.0 and float(self.grid.start).is_integer()
@@ -309,6 +311,7 @@ class FourierRenderer:
             self._progress(0.01, "grouping voxels by value")
             self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
             bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
+            self._check_cancel()
         if isinstance(basis, str):
             if basis not in BASES:
                 raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")

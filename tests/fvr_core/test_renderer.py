@@ -208,6 +208,16 @@ def test_cancel_and_progress():
     assert seen[-1] == 1.0 and all(b >= a for a, b in zip(seen, seen[1:]))
 
 
+def test_cancel_is_seen_before_the_value_analysis_and_the_voxel_grouping():
+    """A cancel during the first phases (seconds each on a large CT) used to wait for the first FFT block."""
+    data = np.random.default_rng(6).random((30, 30, 30)).astype(np.float32)
+    for phase in ("analysing values", "grouping voxels by value"):
+        seen: list[str] = []
+        with pytest.raises(PreprocessCancelled):
+            FourierRenderer(Volume(data), progress=lambda f, m: seen.append(m), cancel=lambda: phase in seen)
+        assert seen[-1] == phase  # stopped in that phase: nothing after it was reported
+
+
 @pytest.mark.parametrize("bad, match", [
     (dict(n_spectra=0), "n_spectra"), (dict(sigma=0.5), "sigma"), (dict(kernel_width=1), "kernel_width"),
     (dict(floor=float("nan")), "floor must be a finite"),
