@@ -494,6 +494,10 @@ def plan_dicom_files(
                 where,
             )
     imgs = groups[uid]
+    if len(infos) > 1:  # say which series of the folder this is (title, messages, recent files)
+        chosen = next(s for s in infos if s.uid == uid)
+        label = chosen.description.strip() or (f"series {chosen.number}" if chosen.number is not None else uid)
+        name = f"{name} · {label}"
     plan = plan_series(imgs, name, where, task, skipped=scan.unreadable, suspects=scan.suspects(imgs))
     others = [s.label for s in infos if s.uid != uid]
     if others:

@@ -445,3 +445,12 @@ def test_fvr_render_opens_the_chosen_series(tmp_path, capsys) -> None:
     assert "holds 2 DICOM series" in err and "--series" in err and err.count("\n") == 1
     assert main([str(tmp_path / "study"), "-o", str(out), "--size", "32", "--terms", "2", "--series", b]) == 0
     assert json.loads((tmp_path / "x.npy.json").read_text())["volume"]["shape"] == [COLS, ROWS, 4]
+
+
+def test_a_series_chosen_from_a_folder_is_named_by_its_description():
+    """The title and recent files showed only the folder's name, not which of its series was open."""
+    from tests.fvr_testdata import data_file
+
+    folder = data_file("dicom_small/dicomdirtests")
+    uid = next(s.uid for s in list_dicom_series(folder) if s.description.startswith("SmartScore"))
+    assert load_volume(folder, series_uid=uid).name == "dicomdirtests · SmartScore - Gated 0.5 sec"
