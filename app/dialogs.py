@@ -132,6 +132,11 @@ class RawImportDialog(QDialog):
             s.setValue(float(v))
         self.offset.setValue(int(guess.offset))
 
+    def set_spacing(self, spacing: tuple[float, float, float]) -> None:
+        """Fill the voxel size (mm, i j k), e.g. from the command line's --spacing."""
+        for box, v in zip(self.spacing, spacing):
+            box.setValue(float(v))
+
     def params(self) -> Any:
         """The RawParams the dialog shows (fvr_core.io.RawParams)."""
         if self._io is None:

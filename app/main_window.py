@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -18,6 +19,7 @@ from PySide6.QtGui import (
     QDropEvent,
     QGuiApplication,
     QImage,
+    QKeyEvent,
     QKeySequence,
     QPainter,
     QPixmap,
@@ -39,6 +41,7 @@ from PySide6.QtWidgets import (
 )
 
 from fvr_core import Frame, TransferFunction, default_threshold, kept_fraction, named_view
+from fvr_core._recent import remember
 from fvr_core._text import ordinal  # the loader's messages use the same words
 
 from .canvas import ImageCanvas, embed_canvas
@@ -121,6 +124,7 @@ class MainWindow(QMainWindow):
         self._pending_state: dict | None = None  # transfer / view to apply to the next volume (launcher)
         self._current_job: PrepareJob | None = None
         self._loaded_job: PrepareJob | None = None  # the load of the volume shown: a rebuild repeats it
+        self._started_jobs: dict[int, PrepareJob] = {}
         self._message_boxes: list[QMessageBox] = []
         self._turntable_dialog: QProgressDialog | None = None
         # batch runs are reproducible: they ignore the remembered resolution and refinement choice
@@ -295,9 +299,9 @@ class MainWindow(QMainWindow):
         more_up = self._action("Threshold up more", lambda: self.nudge_threshold(+10), "Shift+]", "Raise τ by 10 steps")
         more_down = self._action("Threshold down more", lambda: self.nudge_threshold(-10), "Shift+[",
                                  "Lower τ by 10 steps")
-        # on a US keyboard Shift+] arrives as '}' (Shift+BraceRight), which "Shift+]" does not match
-        more_up.setShortcuts([QKeySequence("Shift+]"), QKeySequence("}"), QKeySequence("Shift+}")])
-        more_down.setShortcuts([QKeySequence("Shift+["), QKeySequence("{"), QKeySequence("Shift+{")])
+        # a key press whose only reading is '{' / '}' (no Shift+[ candidate) reaches keyPressEvent: see there.
+        # Not as extra shortcuts: where Qt offers both readings of one press, two matches would be ambiguous
+        self._more_threshold_actions = (more_down, more_up)
         self._action("Cancel", self.cancel_prepare, "Esc", "Cancel loading")
         self.act_help = self._action("&Mouse and keys", self.show_help, K.HelpContents, "Mouse and keyboard help")
         self.act_about = self._action("&About", self.show_about)
@@ -386,7 +390,7 @@ class MainWindow(QMainWindow):
         """Load a file or folder in the background (the current view stays usable)."""
         path = os.path.abspath(os.path.expanduser(path))
         if raw is None and series_uid is None and not self._scripted and self._raw_dialog_first(path):
-            self.import_raw_dialog(path)
+            self.import_raw_dialog(path, spacing)
             return
         self._keep_rotation_on_load = False
         self._open_job(PrepareJob(path, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
@@ -460,7 +464,9 @@ class MainWindow(QMainWindow):
         if path:
             self.open_path(path)
 
-    def import_raw_dialog(self, path: str | None = None) -> None:
+    def import_raw_dialog(self, path: str | None = None, spacing: tuple[float, float, float] | None = None) -> None:
+        """Ask for a headerless file's layout (prefilled from its name and size; ``spacing``, when given, fills
+        the voxel size) and open it."""
         if not have_io():
             self.show_error("Import raw", "Raw import needs the file loader (fvr_core.io), which is not installed.")
             return
@@ -477,6 +483,8 @@ class MainWindow(QMainWindow):
                                           "volume in it to import")
             return
         dialog = RawImportDialog(path, self)
+        if spacing is not None:
+            dialog.set_spacing(spacing)
         if dialog.exec() == RawImportDialog.DialogCode.Accepted:
             self.open_path(path, raw=dialog.params())
 
@@ -532,6 +540,8 @@ class MainWindow(QMainWindow):
     # ---- service: preparation
     def _on_prepare_started(self, job: PrepareJob) -> None:
         self._current_job = job
+        # the job a finished volume came from (by its VolumeInfo.job_id: the next job may have started already)
+        self._started_jobs = remember(self._started_jobs, job.job_id, job, keep=4)
         self.progress.setValue(0)
         self.progress_label.setText(f"{job.label}: starting")
         for w in (self.progress_label, self.progress, self.cancel_button):
@@ -608,11 +618,11 @@ class MainWindow(QMainWindow):
             self.show_error("Open the header instead", str(exc))
             return
         self.statusBar().showMessage(str(exc), 8000)
-        self.import_raw_dialog(job.path)
+        self.import_raw_dialog(job.path, job.spacing)
 
     def _on_volume_changed(self, info: VolumeInfo) -> None:
         self._hide_progress()
-        self._loaded_job = self._current_job
+        self._loaded_job = self._started_jobs.get(info.job_id, self._current_job)
         same_volume = self._keep_rotation_on_load and self.info is not None
         self.info = info
         self.estimate = None
@@ -979,7 +989,10 @@ class MainWindow(QMainWindow):
         if self.frame is None or self.info is None:
             return
         folder = str(self._settings.value("files/last_export_folder", self._last_folder()))
-        stem = Path(self.info.name).name.split(".")[0] or "fvr"
+        # "dicomdirtests · SmartScore - Gated 0.5 sec" -> "dicomdirtests_SmartScore_-_Gated_0_5_sec"
+        bare = re.sub(r"\.(nii\.gz|[A-Za-z]{2,5})$", "", Path(self.info.name).name)  # head.nii.gz -> head
+        stem = re.sub(r"[^\w\-]+", "_", bare).strip("_")
+        stem = stem or "fvr"
         suggestion = os.path.join(folder, f"{stem}_{self.state.transfer.mode}_{self.state.transfer.lo:g}.png")
         path, chosen = QFileDialog.getSaveFileName(self, "Save image", suggestion, ";;".join(EXPORT_FILTERS))
         if not path:
@@ -1117,6 +1130,15 @@ class MainWindow(QMainWindow):
             self.open_path(paths[0])
 
     # ================================================================================== closing
+    def keyPressEvent(self, event: QKeyEvent) -> None:  # noqa: N802 - Qt override
+        # keyboards (or platforms) where Shift+] reaches Qt only as '}' do not match the "Shift+]" shortcut
+        braces = {Qt.Key.Key_BraceLeft: 0, Qt.Key.Key_BraceRight: 1}
+        if event.key() in braces and self.info is not None:
+            self._more_threshold_actions[braces[Qt.Key(event.key())]].trigger()
+            event.accept()
+            return
+        super().keyPressEvent(event)
+
     def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
         """A press on the image ends an edit in a side-panel box, as a click elsewhere does in any form: the
         typed value is applied (the image takes no keyboard focus, so the box would keep it and the next view

@@ -185,8 +185,10 @@ class WindowLevelDrag(QObject):
     def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
         et = event.type()
         if et == QEvent.Type.MouseButtonPress:
+            if self._start is not None:
+                return True  # another button during the drag: neither it nor its release goes to the trackball
             ev: QMouseEvent = event  # type: ignore[assignment]
-            if (self.enabled and self._start is None and ev.button() == Qt.MouseButton.LeftButton
+            if (self.enabled and ev.button() == Qt.MouseButton.LeftButton
                     and ev.modifiers() & Qt.KeyboardModifier.ControlModifier):
                 self._start = (ev.position(), self._state.display.window)
                 self._widget.setCursor(Qt.CursorShape.SizeAllCursor)

@@ -322,6 +322,14 @@ def test_ctrl_drag_sets_window_and_level_without_rotating(loaded, qtbot) -> None
     assert (lo2 + hi2) / 2 == pytest.approx((lo1 + hi1) / 2 + (hi1 - lo1) * 60 / size, rel=1e-6)
     np.testing.assert_array_equal(win.state.rotation, r0)  # the trackball did not see the drags
     qtbot.waitUntil(lambda: win.controls.width.value() == pytest.approx(hi2 - lo2, rel=1e-3), timeout=2000)
+    # a right click in the middle of a window/level drag is not half given to the trackball (it would roll on
+    # every later mouse move, its release having been taken)
+    send_mouse(canvas, QEvent.Type.MouseButtonPress, c, L, L, ctrl)
+    send_mouse(canvas, QEvent.Type.MouseButtonPress, c, Qt.MouseButton.RightButton, L | Qt.MouseButton.RightButton)
+    send_mouse(canvas, QEvent.Type.MouseButtonRelease, c, Qt.MouseButton.RightButton, L)
+    send_mouse(canvas, QEvent.Type.MouseButtonRelease, c, L, N, ctrl)
+    assert not win.trackball.dragging and not win.window_level.dragging
+    np.testing.assert_array_equal(win.state.rotation, r0)
     drag(qtbot, canvas, [c, QPoint(c.x() + 80, c.y())])  # without Ctrl the left drag still rotates
     settle(qtbot, win)
     assert not np.allclose(win.state.rotation, r0)
@@ -393,8 +401,8 @@ def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path
     from fvr_core import default_threshold
 
     data = np.full((24, 24, 24), 10, np.uint8)
-    data[6:18, 6:18, 6:18] = 60
-    data[10:14, 10:14, 10:14] = 250
+    data[6:18, 6:18, 6:18] = 100
+    data[10:14, 10:14, 10:14] = 120
     path = tmp_path / "obj.nrrd"
     import nrrd
 
@@ -403,7 +411,7 @@ def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path
     open_and_wait(window, path=path)
     info = window.info
     assert window.state.transfer.lo == default_threshold(info.values, info.hist, info.floor, info.units)
-    assert 10 < window.state.transfer.lo <= 60
+    assert 100 < window.state.transfer.lo <= 120
 
 
 def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_path, monkeypatch) -> None:

@@ -77,3 +77,22 @@ def test_slice_files_open_as_one_volume(window, qtbot) -> None:
     np.testing.assert_allclose(info.spacing, (1.0, 1.0, 2.0))
     lo, hi = info.value_range
     assert lo >= 0 and hi <= 3272  # big-endian values; read as little-endian the maximum would be 65291
+
+
+def test_a_given_spacing_fills_the_raw_dialog(window, qtbot, tmp_path) -> None:
+    """fvr scan.raw --spacing 0.5 0.5 2 opened the raw dialog at 1 mm and dropped the spacing."""
+    data = (np.arange(12 * 10 * 8, dtype="<u2") % 300).reshape(8, 10, 12)
+    path = tmp_path / "scan_12x10x8_uint16.raw"
+    data.tofile(path)
+    seen = {}
+
+    def accept() -> None:
+        dialog = next(w for w in QApplication.topLevelWidgets() if isinstance(w, RawImportDialog) and w.isVisible())
+        seen["spacing"] = tuple(s.value() for s in dialog.spacing)
+        dialog.buttons.button(OK).click()
+
+    QTimer.singleShot(200, accept)
+    with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
+        window.open_path(str(path), spacing=(0.5, 0.5, 2.0))
+    assert seen["spacing"] == (0.5, 0.5, 2.0)
+    np.testing.assert_allclose(window.info.spacing, (0.5, 0.5, 2.0))
