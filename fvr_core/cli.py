@@ -142,6 +142,7 @@ def _load(args: argparse.Namespace):
         raw_spacing = (1.0, 1.0, 1.0)
         if args.raw_spacing is not None:
             raw_spacing = spacing_option("--raw-spacing", args.raw_spacing)
+
         if args.raw_offset < 0:
             raise UsageError(f"--raw-offset must be 0 or more bytes, got {args.raw_offset}")
         raw = fio.RawParams(tuple(args.raw_shape), args.raw_dtype, args.raw_endian, raw_spacing, args.raw_offset)
@@ -165,6 +166,9 @@ def _load(args: argparse.Namespace):
             print(f"fvr render: warning: {str(w.message).replace(chr(10), ' ')}", file=sys.stderr)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if raw is not None and args.raw_spacing is None and spacing is None:  # raw data store no voxel size
+        print("fvr render: warning: no --raw-spacing: 1 mm isotropic voxel spacing was assumed for the raw data; "
+              "give the real one with --raw-spacing SX SY SZ", file=sys.stderr)
     return volume
 
 

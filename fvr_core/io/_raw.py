@@ -321,8 +321,11 @@ def _roughness(values: np.ndarray) -> float:
     an image (inf when the values are not finite, as byte-swapped floats often are not)."""
     with np.errstate(all="ignore"):  # byte-swapped floats: NaN, inf, overflow
         v = values.astype(np.float64)
-        if not np.all(np.isfinite(v)) or np.abs(v).max(initial=0.0) > 1e30:
-            return math.inf
+        bad = ~np.isfinite(v) | (np.abs(v) > 1e30)
+        if bad.mean() > 0.5:
+            return math.inf  # mostly not numbers: what swapped floats look like
+        if bad.any():  # a few NaN (e.g. outside the field of view) in data read right: leave them out
+            v = np.where(bad, np.median(v[~bad]), v)
         spread = float(v.std())
         if spread == 0.0:
             return 0.0
@@ -339,7 +342,7 @@ def swapped_byte_order(values: np.ndarray, factor: float = 4.0) -> float | None:
     swapped = _roughness(values.byteswap())
     if swapped == 0.0 or not math.isfinite(swapped):
         return None
-    ratio = as_read / swapped
+    ratio = min(as_read / swapped, 1e6)  # as read all NaN: "a million times" rather than inf
     return ratio if ratio > factor else None
 
 
@@ -363,10 +366,11 @@ def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
         ratio = swapped_byte_order(np.ascontiguousarray(mid))
         if ratio is not None:
             other = _other(params.endian)
-            warns.append(
-                f"{name}: the values look byte-swapped: neighbouring voxels differ {ratio:.0f}x less when read as "
-                f"{other}-endian than as {params.endian}-endian (as asked); if the image is noise, open it again "
-                f"with byte order {other} (--raw-endian {other})")
+            why = (f"neighbouring voxels differ {ratio:.0f}x less when read as {other}-endian than as "
+                   f"{params.endian}-endian (as asked)" if ratio < 1e6 else
+                   f"as {params.endian}-endian (as asked) they are mostly NaN or infinite, as {other}-endian numbers")
+            warns.append(f"{name}: the values look byte-swapped: {why}; if the image is noise, open it again with "
+                         f"byte order {other} (--raw-endian {other})")
         return data
 
     hint = modality_from_text(name)
@@ -395,7 +399,7 @@ def guess_slice_params(path: str | os.PathLike) -> RawParams | None:
     """Guess :class:`RawParams` for the first of numbered slice files (``CThead.1``, ``CThead.2``, ...) whose
     name gives no layout: square slices of 16, 8 or 32 bits (the file size tells which), as many as there are
     numbered files of the same size, and the byte order that makes a slice look like an image. None when the
-    file is not numbered or its size is not a square slice. Spacing 1 mm: the files do not store it."""
+    file is not the first of at least two numbered files or its size is not a square slice. Spacing 1 mm: the files do not store it."""
     p = Path(path)
     m = _NUM_RE.match(p.name)
     try:
@@ -418,6 +422,8 @@ def guess_slice_params(path: str | os.PathLike) -> RawParams | None:
         if not cand.is_file() or cand.stat().st_size != size:
             break
         files.append(cand)
+    if len(files) < 2:
+        return None  # one file: a digit in its name (head256.raw) does not make it a slice series
     endian = "little"
     if itemsize > 1:
         middle = np.fromfile(files[len(files) // 2], dtype=np.dtype(dtype).newbyteorder("<")).reshape(r, r, order="F")

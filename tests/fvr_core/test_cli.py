@@ -247,14 +247,14 @@ def test_default_threshold_is_the_viewers(tmp_path, capsys):
     """Without --tau, fvr render used the middle of the value range while the viewer opened the same file at
     Otsu's threshold: two different images of one file by default. Both now use fvr_core.default_threshold."""
     data = np.full((24, 24, 24), 10, np.uint8)
-    data[6:18, 6:18, 6:18] = 60  # object
-    data[10:14, 10:14, 10:14] = 250  # a small dense core: the middle of the range (130) would miss the object
+    data[6:18, 6:18, 6:18] = 100  # object
+    data[10:14, 10:14, 10:14] = 120  # a small denser core: Otsu splits it from the object, mid-range (65) not
     path = tmp_path / "obj.npy"
     np.save(path, data)
     out = tmp_path / "o.npy"
     assert main([str(path), "-o", str(out), "--spacing", "1", "1", "1", "--size", "32", "--terms", "3"]) == 0
     tau = json.loads((tmp_path / "o.npy.json").read_text())["transfer_function"]["lo"]
-    assert 10 < tau <= 60
+    assert 100 < tau <= 120
 
     from fvr_core import FourierRenderer, default_threshold
     from fvr_core.io import load_volume
@@ -274,3 +274,16 @@ def test_int8_raw_files_render(tmp_path, capsys):
     assert main([str(path), "-o", str(out), "--raw-shape", "20", "18", "16", "--raw-dtype", "int8", "--tau", "50",
                  "--size", "32", "--terms", "3"]) == 0
     assert np.load(out).max() > 0
+
+
+def test_raw_data_without_a_spacing_warn(tmp_path, capsys):
+    data = np.zeros((12, 10, 8), np.uint8)
+    data[3:9, 3:7, 2:6] = 200
+    path = tmp_path / "blob.bin"
+    path.write_bytes(data.tobytes(order="F"))
+    args = [str(path), "-o", str(tmp_path / "b.npy"), "--raw-shape", "12", "10", "8", "--raw-dtype", "uint8",
+            "--tau", "100", "--size", "32", "--terms", "2", "--overwrite"]
+    assert main(args) == 0
+    assert "no --raw-spacing: 1 mm isotropic voxel spacing was assumed" in capsys.readouterr().err
+    assert main(args + ["--raw-spacing", "1", "1", "2"]) == 0
+    assert "warning" not in capsys.readouterr().err

@@ -243,3 +243,25 @@ def test_numbered_square_slices_are_guessed(tmp_path) -> None:
     np.testing.assert_array_equal(load_volume(tmp_path / "slice001.img", raw=guess).data, arr)
     (tmp_path / "notes.txt").write_bytes(b"x" * 100)  # not numbered: no guess
     assert guess_slice_params(tmp_path / "notes.txt") is None
+
+
+def test_no_byte_order_warning_for_right_float_data_with_a_few_nan(tmp_path) -> None:
+    import warnings
+
+    z, y, x = np.mgrid[0:12, 0:20, 0:16]
+    data = (-1024.0 + 30 * x + 20 * y).astype(np.float32).transpose(2, 1, 0).copy()
+    data[:2, :, :] = np.nan  # outside the field of view
+    p = tmp_path / "ct.raw"
+    write_raw(p, data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", VolumeLoadWarning)
+        warnings.filterwarnings("ignore", message=".*NaN")  # the loader's own note about replaced NaN values
+        load_volume(p, raw=RawParams(data.shape, "float32", "little"))
+    with pytest.warns(VolumeLoadWarning, match="look byte-swapped"):
+        load_volume(p, raw=RawParams(data.shape, "float32", "big"))
+
+
+def test_a_digit_in_a_single_files_name_is_not_a_slice_series(tmp_path) -> None:
+    p = tmp_path / "head256.raw"
+    p.write_bytes(bytes(256 * 256))  # a square number of bytes, one file
+    assert guess_slice_params(p) is None
