@@ -103,8 +103,8 @@ def default_floor(units: str, vmin: float) -> float:
 
 
 def otsu_threshold(values: np.ndarray, counts: np.ndarray) -> float:
-    """Otsu's threshold of a histogram (``values`` its nodes, ``counts`` per node): the node that maximises the
-    between-class variance of the values below and at-or-above it."""
+    """Otsu's threshold of a histogram (``values`` its nodes, ``counts`` per node): the first node of the upper
+    class of the split that maximises the between-class variance, so ``value >= threshold`` keeps that class."""
     w = np.asarray(counts, dtype=float)
     v = np.asarray(values, dtype=float)
     total = w.sum()
@@ -117,7 +117,7 @@ def otsu_threshold(values: np.ndarray, counts: np.ndarray) -> float:
     valid = (c0 > 0) & (c1 > 0)
     between = np.zeros_like(v)
     between[valid] = (mt * c0[valid] / total - m0[valid]) ** 2 / (c0[valid] * c1[valid])
-    return float(v[int(np.argmax(between))])
+    return float(v[int(np.argmax(between)) + 1])  # c0 counts node i in the lower class
 
 
 def default_threshold(values: np.ndarray, counts: np.ndarray, floor: float, units: str) -> float:

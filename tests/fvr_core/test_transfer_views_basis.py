@@ -104,3 +104,14 @@ def test_svd_beats_fourier_in_the_volume_metric_on_skewed_histograms():
         w = tf.weight(g.values)
         errs[basis.name] = np.sqrt((h * x**2 * (w - wt) ** 2).sum() / (h * x**2 * w**2).sum())
     assert errs["svd"] < errs["fourier"]
+
+
+def test_otsu_threshold_keeps_exactly_the_upper_class():
+    """Two value groups: 'value >= tau' must keep the upper group and nothing of the lower one (tau was the top
+    node of the lower group, which 'keep at or above' then kept too)."""
+    from fvr_core.transfer import otsu_threshold
+
+    values = np.arange(10.0)
+    counts = np.array([0, 50, 60, 40, 0, 0, 0, 5, 8, 4], float)
+    tau = otsu_threshold(values, counts)
+    assert 3.0 < tau <= 7.0  # was 3.0, the top of the lower group
