@@ -189,6 +189,7 @@ class WindowLevelDrag(QObject):
                 return True  # another button during the drag: neither it nor its release goes to the trackball
             ev: QMouseEvent = event  # type: ignore[assignment]
             if (self.enabled and ev.button() == Qt.MouseButton.LeftButton
+                    and ev.buttons() == Qt.MouseButton.LeftButton  # not in the middle of another button's drag
                     and ev.modifiers() & Qt.KeyboardModifier.ControlModifier):
                 self._start = (ev.position(), self._state.display.window)
                 self._widget.setCursor(Qt.CursorShape.SizeAllCursor)

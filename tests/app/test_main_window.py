@@ -330,6 +330,16 @@ def test_ctrl_drag_sets_window_and_level_without_rotating(loaded, qtbot) -> None
     send_mouse(canvas, QEvent.Type.MouseButtonRelease, c, L, N, ctrl)
     assert not win.trackball.dragging and not win.window_level.dragging
     np.testing.assert_array_equal(win.state.rotation, r0)
+    # and the other way round: Ctrl+left in the middle of a right-button roll does not start a window drag
+    R = Qt.MouseButton.RightButton
+    send_mouse(canvas, QEvent.Type.MouseButtonPress, c, R, R)
+    send_mouse(canvas, QEvent.Type.MouseButtonPress, c, L, L | R, ctrl)
+    assert not win.window_level.dragging
+    send_mouse(canvas, QEvent.Type.MouseButtonRelease, c, L, R, ctrl)
+    send_mouse(canvas, QEvent.Type.MouseButtonRelease, c, R, N)
+    assert not win.trackball.dragging and not win.window_level.dragging
+    settle(qtbot, win)
+    r0 = win.state.rotation
     drag(qtbot, canvas, [c, QPoint(c.x() + 80, c.y())])  # without Ctrl the left drag still rotates
     settle(qtbot, win)
     assert not np.allclose(win.state.rotation, r0)
