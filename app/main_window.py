@@ -491,28 +491,73 @@ class MainWindow(QMainWindow):
     def _last_folder(self) -> str:
         return str(self._settings.value("files/last_folder", os.path.expanduser("~")))
 
-    def _add_recent(self, path: str) -> None:
-        if self._scripted:
+    def _add_recent(self, job: PrepareJob | None, info: VolumeInfo) -> None:
+        """Remember how the volume shown was opened (path, and the raw layout, series, downsample and spacing
+        it took), so Open recent reopens it the same way without asking again."""
+        if self._scripted or not info.path:
             return
-        recent = [p for p in self._recent() if p != path]
-        recent.insert(0, path)
+        entry: dict[str, Any] = {"path": info.path, "label": info.name}
+        if job is not None and isinstance(job.source, str):
+            entry["path"] = job.source
+            if job.raw is not None:
+                r = job.raw
+                entry["raw"] = {"shape": list(r.shape), "dtype": r.dtype, "endian": r.endian,
+                                "spacing": list(r.spacing), "offset": r.offset}
+            if job.series_uid:
+                entry["series_uid"] = job.series_uid
+            if job.downsample != 1:
+                entry["downsample"] = job.downsample
+            if job.spacing is not None:
+                entry["spacing"] = list(job.spacing)
+        recent = [e for e in self._recent_entries() if (e["path"], e.get("series_uid")) !=
+                  (entry["path"], entry.get("series_uid"))]
+        recent.insert(0, entry)
         self._settings.setValue("files/recent", json.dumps(recent[:MAX_RECENT]))
         self._update_recent_menu()
 
-    def _recent(self) -> list[str]:
+    def _recent_entries(self) -> list[dict]:
+        """The remembered opens, newest first (entries of older versions, plain paths, are read too)."""
         try:
             value = json.loads(str(self._settings.value("files/recent", "[]")))
-            return [str(p) for p in value] if isinstance(value, list) else []
         except ValueError:
             return []
+        if not isinstance(value, list):
+            return []
+        out = []
+        for e in value:
+            if isinstance(e, str):
+                out.append({"path": e})
+            elif isinstance(e, dict) and isinstance(e.get("path"), str):
+                out.append(e)
+        return out
+
+    def _recent(self) -> list[str]:
+        return [e["path"] for e in self._recent_entries()]
+
+    def _open_recent(self, entry: dict) -> None:
+        raw = None
+        try:
+            if "raw" in entry and have_io():
+                raw = io_module().RawParams(tuple(entry["raw"]["shape"]), entry["raw"]["dtype"],
+                                            entry["raw"]["endian"], tuple(entry["raw"]["spacing"]),
+                                            int(entry["raw"]["offset"]))
+            spacing = tuple(float(v) for v in entry["spacing"]) if "spacing" in entry else None
+            downsample = int(entry.get("downsample", 1))
+        except (KeyError, TypeError, ValueError) as exc:  # a damaged settings file: open it as new
+            self.statusBar().showMessage(f"The remembered settings of {entry['path']} are unusable ({exc}); "
+                                         "opening it afresh", 8000)
+            raw, spacing, downsample = None, None, 1
+        self.open_path(entry["path"], raw=raw, series_uid=entry.get("series_uid"), downsample=downsample,
+                       spacing=spacing)  # type: ignore[arg-type]
 
     def _update_recent_menu(self) -> None:
         self.recent_menu.clear()
-        recent = self._recent()
-        for i, path in enumerate(recent):
-            act = self.recent_menu.addAction(f"&{(i + 1) % 10} {os.path.basename(path.rstrip(os.sep))}")
-            act.setStatusTip(path)
-            act.triggered.connect(lambda _=False, p=path: self.open_path(p))
+        recent = self._recent_entries()
+        for i, entry in enumerate(recent):
+            label = entry.get("label") or os.path.basename(entry["path"].rstrip(os.sep))
+            act = self.recent_menu.addAction(f"&{(i + 1) % 10} {label}")
+            act.setStatusTip(entry["path"])
+            act.triggered.connect(lambda _=False, e=entry: self._open_recent(e))
         if recent:
             self.recent_menu.addSeparator()
             self.recent_menu.addAction("Clear list", lambda: (self._settings.setValue("files/recent", "[]"),
@@ -629,8 +674,7 @@ class MainWindow(QMainWindow):
         self.controls.set_volume(info)
         self.controls.set_error(None)
         self.histogram.set_histogram(info.values, info.hist, info.floor, info.units)
-        if info.path:
-            self._add_recent(info.path)
+        self._add_recent(self._loaded_job, info)
         tf = self.state.transfer if same_volume else self._initial_transfer(info)
         pending = self._pending_state or {}
         self._pending_state = None

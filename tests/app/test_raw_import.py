@@ -96,3 +96,25 @@ def test_a_given_spacing_fills_the_raw_dialog(window, qtbot, tmp_path) -> None:
         window.open_path(str(path), spacing=(0.5, 0.5, 2.0))
     assert seen["spacing"] == (0.5, 0.5, 2.0)
     np.testing.assert_allclose(window.info.spacing, (0.5, 0.5, 2.0))
+
+
+def test_open_recent_reopens_a_raw_file_with_its_layout(window, qtbot, tmp_path) -> None:
+    """Open recent asked for a raw file's layout again (and reopened a folder's series through the chooser):
+    the recent entry now remembers how the volume was opened."""
+    from fvr_core.io import RawParams
+
+    data = (np.arange(12 * 10 * 8, dtype="<u2") % 300).reshape(8, 10, 12)
+    path = tmp_path / "scan.bin"
+    data.tofile(path)
+    params = RawParams((12, 10, 8), "uint16", "little", (0.5, 0.5, 2.0))
+    with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
+        window.open_path(str(path), raw=params, downsample=2)
+    shape, spacing = window.info.shape, window.info.spacing
+    entry = window._recent_entries()[0]
+    assert entry["path"] == str(path) and entry["raw"]["dtype"] == "uint16" and entry["downsample"] == 2
+    with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
+        window.open_phantom((24, 24, 20))
+    action = next(a for a in window.recent_menu.actions() if a.statusTip() == str(path))
+    with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
+        action.trigger()  # no raw dialog: it would block this test until its timeout
+    assert window.info.shape == shape and window.info.spacing == pytest.approx(spacing)
