@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import re
 from collections.abc import Sequence
@@ -32,6 +31,7 @@ from ._errors import (
     UnsupportedFormatError,
 )
 from ._quiet import native_stderr
+from ._raw import square_slice
 
 __all__ = ["DicomSeriesInfo", "list_dicom_series"]
 
@@ -560,12 +560,8 @@ def _size(p: Path) -> int:
 
 
 def _square_hint(size: int) -> str:
-    for b, t in ((2, "16-bit"), (1, "8-bit"), (4, "32-bit")):
-        n = size / b
-        r = int(round(math.sqrt(n)))
-        if r > 1 and r * r == n:
-            return f", e.g. {r}x{r} {t} per slice"
-    return ""
+    square = square_slice(size)
+    return "" if square is None else f", e.g. {square[0]}x{square[0]} {8 * square[1]}-bit per slice"
 
 
 # ------------------------------------------------------------------------------------------- geometry

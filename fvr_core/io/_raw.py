@@ -8,6 +8,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -217,21 +218,34 @@ def natural_key(p: Path) -> list:
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
 
 
-def sibling_series(first: Path, count: int) -> list[Path] | None:
-    """``count`` files numbered like ``first`` (``CThead.1``, ``CThead.2``, ...), starting at ``first``."""
+def _numbered(first: Path) -> tuple[int, Callable[[int], Path]] | None:
+    """(number of ``first``, the path numbered i like it: ``CThead.1`` -> ``CThead.i``, ``s001`` -> ``s00i``)."""
     m = _NUM_RE.match(first.name)
     if not m:
         return None
     prefix, num, suffix = m.groups()
-    start = int(num)
     width = len(num) if num.startswith("0") else 0
-    out = []
-    for i in range(start, start + count):
-        cand = first.with_name(f"{prefix}{i:0{width}d}{suffix}" if width else f"{prefix}{i}{suffix}")
-        if not cand.is_file():
-            return None
-        out.append(cand)
-    return out
+    return int(num), lambda i: first.with_name(f"{prefix}{i:0{width}d}{suffix}" if width else f"{prefix}{i}{suffix}")
+
+
+def sibling_series(first: Path, count: int) -> list[Path] | None:
+    """``count`` files numbered like ``first`` (``CThead.1``, ``CThead.2``, ...), starting at ``first``."""
+    numbered = _numbered(first)
+    if numbered is None:
+        return None
+    start, name = numbered
+    out = [name(i) for i in range(start, start + count)]
+    return out if all(c.is_file() for c in out) else None
+
+
+def square_slice(size: int) -> tuple[int, int] | None:
+    """(side, bytes per value) when ``size`` bytes are one square slice of 16, 8 or 32-bit values (tried in that
+    order: CT slices are mostly 16-bit), else None."""
+    for itemsize in (2, 1, 4):
+        r = int(round(math.sqrt(size / itemsize)))
+        if r > 1 and r * r * itemsize == size:
+            return r, itemsize
+    return None
 
 
 def _size(p: Path) -> int:
@@ -399,26 +413,23 @@ def guess_slice_params(path: str | os.PathLike) -> RawParams | None:
     """Guess :class:`RawParams` for the first of numbered slice files (``CThead.1``, ``CThead.2``, ...) whose
     name gives no layout: square slices of 16, 8 or 32 bits (the file size tells which), as many as there are
     numbered files of the same size, and the byte order that makes a slice look like an image. None when the
-    file is not the first of at least two numbered files or its size is not a square slice. Spacing 1 mm: the files do not store it."""
+    file is not the first of at least two numbered files or its size is not a square slice. Spacing 1 mm: the
+    files do not store it."""
     p = Path(path)
-    m = _NUM_RE.match(p.name)
+    numbered = _numbered(p)
     try:
         size = p.stat().st_size
     except OSError:
         return None
-    if not m or size <= 0:
+    square = square_slice(size) if numbered is not None else None
+    if square is None:
         return None
-    for itemsize, dtype in ((2, "int16"), (1, "uint8"), (4, "float32")):
-        r = int(round(math.sqrt(size / itemsize)))
-        if r > 1 and r * r * itemsize == size:
-            break
-    else:
-        return None
-    prefix, num, suffix = m.groups()
-    width = len(num) if num.startswith("0") else 0
+    r, itemsize = square
+    dtype = {2: "int16", 1: "uint8", 4: "float32"}[itemsize]
+    start, name = numbered  # type: ignore[misc]
     files = []
-    for i in range(int(num), int(num) + 100_000):
-        cand = p.with_name(f"{prefix}{i:0{width}d}{suffix}" if width else f"{prefix}{i}{suffix}")
+    for i in range(start, start + 100_000):
+        cand = name(i)
         if not cand.is_file() or cand.stat().st_size != size:
             break
         files.append(cand)
