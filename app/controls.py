@@ -154,7 +154,7 @@ class ValueSlider(QWidget):
         self.spin.setToolTip(tooltip)
         self.spin.setMinimumWidth(96)
         self.spin.setAccelerated(True)
-        self._lo, self._step, self._integer = 0.0, 1.0, False
+        self._lo, self._step = 0.0, 1.0
         layout = QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.slider, 1)
@@ -167,7 +167,7 @@ class ValueSlider(QWidget):
         """Value range; integer data gets unit steps where the range allows."""
         span = max(hi - lo, 1e-9)
         steps = int(round(span)) if integer and span <= self.STEPS else self.STEPS
-        self._lo, self._step, self._integer = lo, span / max(steps, 1), integer
+        self._lo, self._step = lo, span / max(steps, 1)
         decimals = 0 if integer or span >= 200 else max(1, min(6, int(2 - math.floor(math.log10(span / 100)))))
         with signals_blocked(self.slider, self.spin):
             self.slider.setRange(0, max(steps, 1))
@@ -187,9 +187,7 @@ class ValueSlider(QWidget):
             self.slider.setValue(int(round((value - self._lo) / self._step)))
 
     def _on_slider_value_changed(self, position: int) -> None:
-        value = self._lo + position * self._step
-        if self._integer:  # a range wider than the slider's steps: still whole numbers (HU)
-            value = float(round(value))
+        value = self._lo + position * self._step  # the spin box rounds it to its decimals (0 on integer data)
         with signals_blocked(self.spin):
             self.spin.setValue(value)
         if self.slider.isSliderDown():
