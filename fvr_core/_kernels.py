@@ -414,6 +414,102 @@ def _ramp(v, edge, soft):  # pragma: no cover - compiled
     return 0.5 - 0.5 * math.cos(math.pi * z)
 
 
+#: TransferFunction.mode as the compiled kernels take it
+MODES = {"above": 0, "below": 1, "window": 2}
+
+
+@nb.njit(inline="always")
+def _tf_weight(v, mode, lo, hi, soft):  # pragma: no cover - compiled
+    """TransferFunction.weight at one value (mode 0 above, 1 below, 2 window)."""
+    if mode == 0:
+        return _ramp(v, lo, soft)
+    if mode == 1:
+        return 1.0 - _ramp(v, lo, soft)
+    if soft > 0.0:
+        return _ramp(v, lo, soft) * (1.0 - _ramp(v, hi, soft))
+    return 1.0 if (v >= lo and v <= hi) else 0.0
+
+
+# --------------------------------------------------------------------- exact edges: the per-threshold rule
+# A threshold change runs these right after the weighted sum has streamed the view's images through the
+# caches; the numpy and Python they replace cost ~60 us there (10-20 us when warm), these a few.
+
+@nb.njit(inline="always")
+def _node_bin(v, start, step, top):  # pragma: no cover - compiled
+    """ValueGrid.bin for one value: floor((v - start) / step) clipped to 0..top."""
+    return min(max(math.floor((v - start) / step), 0), top)
+
+
+@nb.njit(cache=True, nogil=True)
+def edge_smoothing(cum, start, step, top, budget, s_max, low_edge, high_edge, k):  # pragma: no cover
+    """EdgeBands.smoothing: the widest s <= s_max (to a quarter of a bin, by bisection) whose band of bins
+    covering ``low_edge - k s .. high_edge + k s`` holds at most ``budget`` voxels (``cum``: cumulative
+    counts, cum[b] voxels below bin b). Returns (s, first bin, last bin); first -1: one bin exceeds it."""
+    a = _node_bin(low_edge, start, step, top)
+    b = _node_bin(high_edge, start, step, top)
+    if cum[b + 1] - cum[a] > budget:
+        return 0.0, -1, -1
+    lo = 0.0
+    hi = s_max
+    a = _node_bin(low_edge - k * hi, start, step, top)
+    b = _node_bin(high_edge + k * hi, start, step, top)
+    if cum[b + 1] - cum[a] > budget:
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            a = _node_bin(low_edge - k * mid, start, step, top)
+            b = _node_bin(high_edge + k * mid, start, step, top)
+            if cum[b + 1] - cum[a] <= budget:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo < 0.25 * step:
+                break
+    else:
+        lo = hi
+    return lo, _node_bin(low_edge - k * lo, start, step, top), _node_bin(high_edge + k * lo, start, step, top)
+
+
+@nb.njit(cache=True, nogil=True)
+def smoothed_hard_weight(values, const, edges, out):  # pragma: no cover - compiled
+    """out = const + sum over edges (rows: centre c, sign g, width s, high h) of g * (the step at c convolved
+    with a Gaussian of width s) at values: 0.5 (1 + erf((v - c) / (s sqrt 2))), or the hard step where s = 0
+    (h = 1: v == c counts as below). Beyond 6 / sqrt(2) widths erf is +-1 in float64: only values within
+    that are evaluated."""
+    for n in range(values.shape[0]):
+        out[n] = const
+    root2 = math.sqrt(2.0)
+    for e in range(edges.shape[0]):
+        c = edges[e, 0]
+        g = edges[e, 1]
+        s = edges[e, 2]
+        high = edges[e, 3] != 0.0
+        reach = 6.0 * root2 * s
+        for n in range(values.shape[0]):
+            v = values[n]
+            if s > 0.0 and abs(v - c) < reach:
+                out[n] += g * 0.5 * (1.0 + math.erf((v - c) / (s * root2)))
+            elif v > c or (v == c and not high):
+                out[n] += g
+
+
+@nb.njit(cache=True, nogil=True)
+def band_gain(x, values, functions, gamma, runs, mode, lo, hi, soft):  # pragma: no cover - compiled
+    """(held, mass): sum over the bins of ``runs`` ((R, 2) inclusive) of x |w - w_t|, and sum of x w over all
+    bins, with w the transfer function and w_t = Re(functions @ gamma) the weight the basis applies."""
+    mass = 0.0
+    for n in range(values.shape[0]):
+        if x[n] != 0.0:
+            mass += x[n] * _tf_weight(values[n], mode, lo, hi, soft)
+    held = 0.0
+    for r in range(runs.shape[0]):
+        for n in range(runs[r, 0], runs[r, 1] + 1):
+            wt = 0.0
+            for m in range(gamma.shape[0]):
+                wt += functions[n, m].real * gamma[m].real - functions[n, m].imag * gamma[m].imag
+            held += x[n] * abs(_tf_weight(values[n], mode, lo, hi, soft) - wt)
+    return held, mass
+
+
 @nb.njit(inline="always")
 def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3):  # pragma: no cover - compiled
     """Bilinear splat of r at voxel p's pixel position (maps carry +16384 so int() floors)."""
@@ -491,14 +587,7 @@ def splat_residual(ijk, values, offsets, b0, b1, per_bin, wt_table, grid_start, 
         for p in range(p0, p1):
             v = np.float64(values[p])
             x = v - floor
-            if mode == 0:
-                w = _ramp(v, lo, soft)
-            elif mode == 1:
-                w = 1.0 - _ramp(v, lo, soft)
-            elif soft > 0.0:
-                w = _ramp(v, lo, soft) * (1.0 - _ramp(v, hi, soft))
-            else:
-                w = 1.0 if (v >= lo and v <= hi) else 0.0
+            w = _tf_weight(v, mode, lo, hi, soft)
             idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
             r = scale * x * (w - (wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f))
             if r != 0.0:

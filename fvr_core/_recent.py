@@ -13,7 +13,9 @@ __all__ = ["remember"]
 def remember(cache: dict[K, V], key: K, value: V, keep: int = 8) -> dict[K, V]:
     """A new dict with the last ``keep - 1`` entries of ``cache`` and ``key: value`` (replaced whole, so a
     reader on another thread never sees it half updated)."""
-    kept = list(cache.items())[-(keep - 1):] if keep > 1 else []
-    out = dict(kept)
+    out = dict(cache) if keep > 1 else {}
+    out.pop(key, None)  # a remembered key moves to the end
     out[key] = value
+    while len(out) > keep:
+        del out[next(iter(out))]  # the oldest
     return out

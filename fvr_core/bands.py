@@ -18,11 +18,10 @@ once. Voxels are grouped by value-grid bin (``ValueGrid``: bin ``n`` holds value
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
-from scipy.special import erf
 
 from . import _kernels
 from ._recent import remember
@@ -39,12 +38,13 @@ K = 3.0
 S_MAX_FRACTION = 0.05
 
 
-@dataclass(frozen=True)
-class Edge:
+class Edge(NamedTuple):
     """One edge of a transfer function: a ramp from 0 to 1 (``sign`` +1) or 1 to 0 (-1) centred on ``centre``.
 
     ``width`` is the ramp's width (``soft``; 0 for a step), ``s`` the Gaussian smoothing the basis sees and
     ``bins`` the inclusive run of value bins corrected exactly (None when the band would exceed the budget).
+    (A tuple, not a frozen dataclass: every threshold change makes one or two, and a tuple is made in a
+    tenth of the time.)
     """
 
     centre: float
@@ -95,33 +95,27 @@ class EdgeBands:
         return int(self._cum[bins[1] + 1] - self._cum[bins[0]])
 
     def smoothing(self, centre: float, width: float = 0.0) -> tuple[float, tuple[int, int] | None]:
-        """(s, bins) for an edge: the widest s <= s_max whose band holds at most ``budget`` voxels."""
-        half = 0.5 * width
-
-        def bins(s: float) -> tuple[int, int]:
-            return self.band_bins(centre - half - K * s, centre + half + K * s)
-
-        if self.count(bins(0.0)) > self.budget:
-            return 0.0, None
-        if self.count(bins(self.s_max)) <= self.budget:
-            return self.s_max, bins(self.s_max)
-        lo, hi = 0.0, self.s_max
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            if self.count(bins(mid)) <= self.budget:
-                lo = mid
-            else:
-                hi = mid
-            if hi - lo < 0.25 * self.step:
-                break
-        return lo, bins(lo)
+        """(s, bins) for an edge: the widest s <= s_max whose band holds at most ``budget`` voxels (to a quarter
+        of a bin; compiled: every threshold change asks once per edge)."""
+        s, first, last = _kernels.edge_smoothing(self._cum, self.start, self.step, self.n - 1, self.budget,
+                                                 self.s_max, centre - 0.5 * width, centre + 0.5 * width, K)
+        return (0.0, None) if first < 0 else (s, (first, last))
 
     def edges(self, tf: TransferFunction) -> tuple[float, list[Edge]]:
         """(constant, edges) with ``w(v) = constant + sum sign * ramp(v)`` (the last few are remembered: a
         frame asks several times)."""
+        return self._edges_packed(tf)[:2]
+
+    def _edges_packed(self, tf: TransferFunction) -> tuple[float, list[Edge], tuple | None]:
+        """edges(tf) and, when every edge is a hard step, the arguments of ``_kernels.smoothed_hard_weight``."""
         found = self._recent.get(tf)
         if found is None:
-            found = self._edges(tf)
+            const, edges = self._edges(tf)
+            packed = None
+            if all(e.width <= 0 for e in edges):
+                packed = (float(const), np.array([[e.centre, e.sign, e.s, e.inclusive_high] for e in edges],
+                                                 dtype=float))
+            found = (const, edges, packed)
             self._recent = remember(self._recent, tf, found)
         return found
 
@@ -160,7 +154,11 @@ class EdgeBands:
     def smoothed_weight(self, tf: TransferFunction, v: np.ndarray | None = None) -> np.ndarray:
         """w with each edge smoothed by its Gaussian (equal to w outside the bands, to 0.13 %)."""
         v = self.values if v is None else np.asarray(v, dtype=float)
-        const, edges = self.edges(tf)
+        const, edges, packed = self._edges_packed(tf)
+        if packed is not None:  # hard edges (the slider's threshold): compiled, one pass
+            out = np.empty(v.shape)
+            _kernels.smoothed_hard_weight(np.ascontiguousarray(v).reshape(-1), *packed, out.reshape(-1))
+            return out
         out = np.full(v.shape, const, dtype=float)
         for e in edges:
             out += e.sign * smoothed_ramp(v, e.centre, e.width, e.s, high=e.inclusive_high)
@@ -178,9 +176,10 @@ def smoothed_ramp(v: np.ndarray, centre: float, width: float, s: float, high: bo
     """
     v = np.asarray(v, dtype=float)
     if width <= 0:
-        if s <= 0:
-            return (v > centre).astype(float) if high else (v >= centre).astype(float)
-        return 0.5 * (1.0 + erf((v - centre) / (s * math.sqrt(2.0))))
+        out = np.empty(v.shape)
+        edge = np.array([[float(centre), 1.0, float(s), float(bool(high))]])
+        _kernels.smoothed_hard_weight(np.ascontiguousarray(v).reshape(-1), 0.0, edge, out.reshape(-1))
+        return out
     z = np.clip((v - (centre - width / 2.0)) / width, 0.0, 1.0)
     ramp = 0.5 - 0.5 * np.cos(np.pi * z)
     if s <= 0 or v.size < 2:
@@ -247,7 +246,7 @@ class VoxelBuckets:
         splats are bilinear. ``exact_bins``: every bin holds one value (integer data on an integer grid), so
         the residual is evaluated once per bin. Returns the number of voxels splatted.
         """
-        mode = {"above": 0, "below": 1, "window": 2}[tf.mode]
+        mode = _kernels.MODES[tf.mode]
         hi = float(tf.hi) if tf.hi is not None else 0.0
         if exact_bins:
             v = grid_start + grid_step * np.arange(wt_table.size)

@@ -243,17 +243,21 @@ class SVDBasis(ValueBasis):
         psi = np.column_stack([psi0, vt[: r - 1].T])  # (n_grid, r) orthonormal columns
         if psi.shape[1] < r:
             psi = np.pad(psi, ((0, 0), (0, r - psi.shape[1])))
-        self._psi = psi
         safe = np.where(self._sqrt_w > 0, self._sqrt_w, np.inf)
         real = psi / safe[:, None]  # b_j(v); 0 at and below the floor (where x = 0)
         # scale each function to unit max so spectra share a dynamic range
         scale = np.maximum(np.abs(real).max(axis=0), 1e-300)
         self._real = real / scale
-        self._scale = scale
         paired = np.concatenate([self._real, np.zeros((grid.n, 1))], axis=1)
         self._functions = paired[:, 0::2] + 1j * paired[:, 1::2]
         self.free_slot = n_spectra - 1
         self.singular_values = sv[:r]
+        # the fit as one real (2M, n_grid) matrix whose product with a target weight, viewed as complex, is gamma:
+        # a = the coefficients of the scaled functions (of psi / sqrt_w, times scale), paired as
+        # gamma_m = a_2m - i a_2m+1 (so Re(gamma_m c_m) = a_2m Re c_m + a_2m+1 Im c_m); the free slot gets 0
+        fit = np.concatenate([(psi * (scale[None, :] * self._sqrt_w[:, None])).T, np.zeros((1, grid.n))])
+        fit[1::2] *= -1.0
+        self._fit = np.ascontiguousarray(fit)
         self._recent: dict[TransferFunction, np.ndarray] = {}
 
     @property
@@ -265,9 +269,7 @@ class SVDBasis(ValueBasis):
         if cached is not None:
             return cached.copy()
         target = self.bands.smoothed_weight(tf) if self.bands is not None else tf.weight(self.grid.values)
-        a = self._psi.T @ (self._sqrt_w * target)  # coefficients of psi / sqrt_w
-        a = np.concatenate([a * self._scale, [0.0]])  # of the scaled functions; the free slot gets 0
-        gamma = a[0::2] - 1j * a[1::2]
+        gamma = (self._fit @ target).view(np.complex128)
         # a frame asks several times (image, plotted weight, estimate); keep the last few
         self._recent = remember(self._recent, tf, gamma)
         return gamma.copy()

@@ -110,12 +110,16 @@ class ImageGeometry:
     centre: np.ndarray
     pixel_size: float
     shape: tuple[int, int]  # (rows, cols)
+    #: which view this is, to the rounding that tells views apart (the renderer keeps one view's images)
+    view_key: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:  # frames of a view share their geometry: its arrays are read-only copies
         for name in ("rotation", "centre"):
             a = np.array(getattr(self, name), dtype=float)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+        object.__setattr__(self, "view_key", (self.rotation.round(12).tobytes(), self.centre.round(9).tobytes(),
+                                              float(self.pixel_size), tuple(self.shape)))
 
     @property
     def right(self) -> np.ndarray:
@@ -301,6 +305,7 @@ class FourierRenderer:
         self._progress(0.0, "analysing values")
         self._check_cancel()  # between the phases too: each takes seconds on a 512^2 x 234 CT
         self.grid = ValueGrid.for_data(data, vmin, vmax)
+        self._values = self.grid.values  # the grid's nodes, computed once (a threshold change reads them)
         self.hist = histogram(data, self.grid)
         self._check_cancel()
         self._buckets: VoxelBuckets | None = None
@@ -545,7 +550,7 @@ class FourierRenderer:
     def _view_images(self, geo: ImageGeometry, gamma: np.ndarray) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
         """(slices or images of the view, its geometry, timings, resliced). A new view is sliced, and its
         slices' sum weighted by ``gamma`` lands in the one-image plan's buffer, ready for its inverse FFT."""
-        key = (geo.rotation.round(12).tobytes(), geo.centre.round(9).tobytes(), geo.pixel_size, geo.shape)
+        key = geo.view_key
         if key == self._view_key and self._images is not None:
             return self._images, self._view_geometry, {}, False  # type: ignore[return-value]
         self._view_key = None  # the slice overwrites the buffer of the last view of this size
@@ -566,7 +571,7 @@ class FourierRenderer:
         """The coefficients gamma_m of a transfer function (with the refinement slot when it is refined)."""
         if not isinstance(transfer, TransferFunction):
             raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
-        gamma = self.basis.coefficients(transfer).astype(np.complex128)
+        gamma = np.asarray(self.basis.coefficients(transfer), dtype=np.complex128)  # the basis's own copy
         if self._refined is not None and transfer == self._refined:
             gamma[self.basis.free_slot] += -1j  # Re(-i P) = Im(P): the residual's projection
         return gamma
@@ -595,6 +600,7 @@ class FourierRenderer:
         """
         t0 = time.perf_counter()
         gamma = self.coefficients(transfer)
+        runs = self.exact_bins(transfer)  # decided before the weighted sum streams the images through the caches
         geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
         with self._lock:
             images, geo, timings, resliced = self._view_images(geo, gamma)
@@ -610,7 +616,7 @@ class FourierRenderer:
                     timings = {"fft_ms": self._transform_view()}
                     _kernels.weighted_sum(images, gamma, out)
             t2 = time.perf_counter()
-            band_voxels = self._correct_edges(out, geo, transfer, gamma)
+            band_voxels = self._correct_edges(out, geo, transfer, gamma, runs)
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         if antialias:
@@ -640,21 +646,18 @@ class FourierRenderer:
         # thresholds 10 apart on bonsai and 150 HU apart on CTs): where the bands held 2.1-6.8 % (bonsai 90-160)
         # the error was 0.8-2.1 % without them and 0.2-0.5 % with; held 7-99 % (CTs at 100-1150 HU): 2-34 %
         # without, 0.7-3.7 % with; below 2 % held, the basis alone was within 0.4-2.4 %
-        x = self._bin_mass
-        assert x is not None  # exact edges group the voxels
-        v = self.grid.values
-        mass = float(np.dot(x, transfer.weight(v)))
-        gamma = self.basis.coefficients(transfer)
-        held = 0.0
-        for a, b in runs:
-            wt = self.basis.effective_weight(gamma, slice(a, b + 1))
-            held += float(np.dot(x[a: b + 1], np.abs(transfer.weight(v[a: b + 1]) - wt)))
+        assert self._bin_mass is not None  # exact edges group the voxels
+        held, mass = _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
+                                        self.basis.coefficients(transfer), np.array(runs, dtype=np.int64),
+                                        _kernels.MODES[transfer.mode], float(transfer.lo),
+                                        float(transfer.hi) if transfer.hi is not None else 0.0, float(transfer.soft))
         return runs if held > BAND_MIN_GAIN * mass else []
 
     def _correct_edges(self, out: np.ndarray, geo: ImageGeometry, transfer: TransferFunction,
-                       gamma: np.ndarray) -> int:
-        """Add the exact residual of the band voxels to ``out``; returns how many voxels were splatted."""
-        runs = self.exact_bins(transfer)
+                       gamma: np.ndarray, runs: list[tuple[int, int]] | None = None) -> int:
+        """Add the exact residual of the band voxels (``runs``, default ``exact_bins(transfer)``) to ``out``;
+        returns how many voxels were splatted."""
+        runs = self.exact_bins(transfer) if runs is None else runs
         if not runs:
             return 0
         wt_table = self.basis.effective_weight(gamma)  # the weight the basis image applies, per grid node

@@ -132,3 +132,41 @@ def test_exact_edges_bring_a_bone_threshold_within_five_percent() -> None:
         estimate = r.error_estimate(rot, tf)["image_relative_error"]
         assert errors[edges] / 3 <= estimate <= 3 * errors[edges]
     assert errors[False] > 0.10 and errors[True] < 0.05, errors
+
+
+def test_smoothing_is_the_widest_width_that_fits_the_budget() -> None:
+    """Against a scan of every width on a fine grid: the bisection's answer fits, and a quarter bin wider
+    would not (or it is s_max)."""
+    rng = np.random.default_rng(2)
+    counts = rng.integers(0, 400, 600)
+    counts[250:270] = 6000
+    bands = _bands(counts, budget=20_000)
+    for centre in rng.uniform(-10, 610, 200):
+        width = float(rng.choice([0.0, 0.0, 12.0]))
+        s, bins = bands.smoothing(float(centre), width)
+        lo, hi = centre - width / 2, centre + width / 2
+        if bins is None:
+            assert bands.count(bands.band_bins(lo, hi)) > 20_000
+            continue
+        assert bins == bands.band_bins(lo - K * s, hi + K * s) and bands.count(bins) <= 20_000
+        wider = s + 0.25 * bands.step  # the count only grows with the width
+        assert s == bands.s_max or bands.count(bands.band_bins(lo - K * wider, hi + K * wider)) > 20_000
+
+
+def test_smoothed_hard_edges_are_the_erf_steps() -> None:
+    from scipy.special import erf
+
+    counts = np.full(1000, 10)
+    bands = _bands(counts, budget=100_000)
+    v = bands.values
+    for tf in (TransferFunction.threshold(300.2), TransferFunction("below", 300.0),
+               TransferFunction("window", 200.0, 600.0)):
+        const, edges = bands.edges(tf)
+        ref = np.full(v.shape, const)
+        for e in edges:
+            ref += e.sign * 0.5 * (1.0 + erf((v - e.centre) / (e.s * np.sqrt(2.0))))
+        np.testing.assert_allclose(bands.smoothed_weight(tf), ref, rtol=0, atol=1e-15)
+    # no smoothing: the hard step, v == centre kept (above) or not (a window's top edge)
+    np.testing.assert_array_equal(smoothed_ramp(v, 300.0, 0.0, 0.0), (v >= 300.0).astype(float))
+    np.testing.assert_array_equal(smoothed_ramp(v, 300.0, 0.0, 0.0, high=True), (v > 300.0).astype(float))
+

@@ -337,3 +337,16 @@ def test_nothing_kept_has_no_relative_error():
         est = r.error_estimate(rot, tf)
         assert est["kept_fraction"] == pytest.approx(kept)
         assert np.isnan(est["image_relative_error"]) == (kept == 0.0)
+
+
+def test_remember_keeps_the_most_recent_answers():
+    from fvr_core._recent import remember
+
+    cache: dict = {}
+    for k in range(12):
+        cache = remember(cache, k, str(k), keep=4)
+    assert list(cache) == [8, 9, 10, 11]
+    again = remember(cache, 9, "nine", keep=4)  # asked again: the newest, its value replaced
+    assert list(again) == [8, 10, 11, 9] and again[9] == "nine"
+    assert list(cache) == [8, 9, 10, 11]  # a new dict: a reader of the old one never sees it change
+    assert remember(again, 12, "12", keep=1) == {12: "12"}
