@@ -21,6 +21,7 @@ import numpy as np
 
 from fvr_core import FourierRenderer, TransferFunction, named_view
 from fvr_core.bands import DEFAULT_BAND_BUDGET
+from fvr_core.renderer import BAND_MIN_GAIN
 from fvr_core.io import load_volume
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
 
@@ -43,7 +44,7 @@ def thresholds(vol, spec) -> list[float]:
 
 
 def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = True,
-        band_budget: int = DEFAULT_BAND_BUDGET) -> list[tuple]:
+        band_budget: int = DEFAULT_BAND_BUDGET, band_min_gain: float = BAND_MIN_GAIN) -> list[tuple]:
     rows = []
     for name in names:
         rel, spec = VOLUMES[name]
@@ -55,7 +56,7 @@ def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = 
         for basis in bases:
             t0 = time.perf_counter()
             r = FourierRenderer(vol, basis=basis, n_spectra=n_spectra, exact_edges=exact_edges,
-                                band_budget=band_budget)
+                                band_budget=band_budget, band_min_gain=band_min_gain)
             prep = time.perf_counter() - t0
             for tau in thresholds(vol, spec):
                 tf = TransferFunction.threshold(tau)
@@ -67,7 +68,8 @@ def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = 
                     kw = dict(pixel_size=geo.pixel_size, image_size=geo.shape[0], centre=geo.centre)
                     drag = r.render(rot, tf, **kw)
                     ref = exact_projection(vol, drag.geometry, cls)
-                    res[view] = [relative_error(drag.image, ref), r.error_estimate(rot, tf)["image_relative_error"], ref]
+                    res[view] = [relative_error(drag.image, ref), r.error_estimate(rot, tf)["image_relative_error"],
+                                 ref, drag.timings["band_voxels"] > 0]
                 t1 = time.perf_counter()
                 r.refine(tf)
                 refine_s = time.perf_counter() - t1
@@ -75,11 +77,12 @@ def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = 
                     rot = named_view(view)
                     geo = aligned_geometry(vol, rot)
                     settled = r.render(rot, tf, pixel_size=geo.pixel_size, image_size=geo.shape[0], centre=geo.centre)
-                    err_drag, est, ref = res[view]
-                    row = (name, basis, view, tau, err_drag, relative_error(settled.image, ref), est, prep, refine_s)
+                    err_drag, est, ref, banded = res[view]
+                    row = (name, basis, view, tau, err_drag, relative_error(settled.image, ref), est, prep, refine_s,
+                           "on " if banded else "off")
                     rows.append(row)
-                    print("%-11s %-8s %-9s %8.1f  drag %.4f  settled %.5f  estimate %.4f  (prep %.1fs, refine %.2fs)"
-                          % row, flush=True)
+                    print("%-11s %-8s %-9s %8.1f  drag %.4f  settled %.5f  estimate %.4f  (prep %.1fs, refine %.2fs, "
+                          "edges %s)" % row, flush=True)
             del r
             gc.collect()
     return rows
@@ -112,9 +115,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--spectra", type=int, default=9)
     p.add_argument("--no-exact-edges", action="store_true", help="the SVD basis alone while dragging")
     p.add_argument("--band-budget", type=int, default=DEFAULT_BAND_BUDGET, help="voxels corrected per edge")
+    p.add_argument("--band-min-gain", type=float, default=BAND_MIN_GAIN,
+                   help=f"correct the bands only where they hold this share of the classified mass ({BAND_MIN_GAIN})")
     args = p.parse_args(argv)
-    print(f"# exact edges: {'off' if args.no_exact_edges else f'on, at most {args.band_budget} voxels per edge'}")
-    summary(run(args.volumes, args.bases, args.spectra, not args.no_exact_edges, args.band_budget))
+    edges = (f"at most {args.band_budget} voxels per edge, where the bands hold more than {args.band_min_gain:g} "
+             "of the classified mass")
+    print(f"# exact edges: {'off' if args.no_exact_edges else edges}")
+    summary(run(args.volumes, args.bases, args.spectra, not args.no_exact_edges, args.band_budget,
+                args.band_min_gain))
     return 0
 
 

@@ -73,7 +73,8 @@ DEFAULT_IMAGE_SIZE = 256
 MAX_ABS_VALUE = 1e29
 
 #: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
-BAND_MIN_GAIN = 0.02
+#: (the measurements behind it: FourierRenderer._worthwhile_runs)
+BAND_MIN_GAIN = 0.07
 
 _request_ids = itertools.count(1)
 _kernel_lock = threading.Lock()  # numba's workqueue threading layer must not be entered concurrently
@@ -241,6 +242,9 @@ class FourierRenderer:
         per frame; the Fourier basis never uses it.
     band_budget : int, optional
         Most voxels corrected per edge.
+    band_min_gain : float, optional
+        Correct the bands only where the residual they hold exceeds this fraction of the classified mass
+        (default :data:`BAND_MIN_GAIN`); 0 corrects them always.
 
     Notes
     -----
@@ -254,7 +258,7 @@ class FourierRenderer:
                  progress: Callable[[float, str], None] | None = None,
                  cancel: Callable[[], bool] | None = None, max_bytes: int | None = None,
                  threads: int | None = None, exact_edges: bool = True,
-                 band_budget: int = DEFAULT_BAND_BUDGET) -> None:
+                 band_budget: int = DEFAULT_BAND_BUDGET, band_min_gain: float = BAND_MIN_GAIN) -> None:
         if not isinstance(volume, Volume):
             raise TypeError(f"`volume` must be a fvr_core.Volume, got {type(volume).__name__}")
         if not (1 <= int(n_spectra) <= 64):
@@ -265,6 +269,9 @@ class FourierRenderer:
             raise ValueError(f"`kernel_width` must be 2..8 taps, got {kernel_width}")
         if int(image_size) < 8:
             raise ValueError(f"`image_size` must be at least 8 pixels, got {image_size}")
+        if not (math.isfinite(band_min_gain) and band_min_gain >= 0):
+            raise ValueError(f"`band_min_gain` must be a fraction >= 0, got {band_min_gain}")
+        self.band_min_gain = float(band_min_gain)
         data = volume.data
         if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
             raise ValueError(f"{volume.name or 'the volume'} contains NaN or Inf values; replace them before rendering")
@@ -641,17 +648,18 @@ class FourierRenderer:
         runs = bands.corrected_bins(transfer)
         if not runs:
             return []
-        # worth it? the residual the bands hold, against the classified mass (both per bin, from the counts):
-        # below BAND_MIN_GAIN the correction changes the image by about 1 % or less. Measured (front and side,
-        # thresholds 10 apart on bonsai and 150 HU apart on CTs): where the bands held 2.1-6.8 % (bonsai 90-160)
-        # the error was 0.8-2.1 % without them and 0.2-0.5 % with; held 7-99 % (CTs at 100-1150 HU): 2-34 %
-        # without, 0.7-3.7 % with; below 2 % held, the basis alone was within 0.4-2.4 %
+        # worth it? the residual the bands hold against the classified mass (both per bin, from the counts).
+        # Measured at voxel resolution, front and side (the benchmark's 40 thresholds on bonsai and engine, CTs
+        # every 200 HU from -300 to 1100): where the bands held under 7 %, the basis alone was within 0.5-2.5 %
+        # (exact edges: 0.2-1.3 %); where they held 7-99 % (CTs at 100 HU and up, engine above 140), 2.3-30 %
+        # without them and 0.8-3.4 % with. At 7 % a dragged frame stays within the worst error the bands
+        # leave elsewhere, and a threshold change below it is the weighted sum alone (0.2 ms at 256^2, not 2)
         assert self._bin_mass is not None  # exact edges group the voxels
         held, mass = _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
                                         self.basis.coefficients(transfer), np.array(runs, dtype=np.int64),
                                         _kernels.MODES[transfer.mode], float(transfer.lo),
                                         float(transfer.hi) if transfer.hi is not None else 0.0, float(transfer.soft))
-        return runs if held > BAND_MIN_GAIN * mass else []
+        return runs if held > self.band_min_gain * mass else []
 
     def _correct_edges(self, out: np.ndarray, geo: ImageGeometry, transfer: TransferFunction,
                        gamma: np.ndarray, runs: list[tuple[int, int]] | None = None) -> int:

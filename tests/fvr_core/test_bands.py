@@ -99,7 +99,7 @@ def test_splat_matches_a_numpy_brute_force_at_oblique_views() -> None:
     data = (rng.random((22, 18, 15)) * 400 - 50).astype(np.float32)
     direction = view_from_angles(20.0, 35.0)  # an oblique, anisotropic grid
     vol = Volume(data, spacing=(0.8, 1.1, 2.0), origin=(5.0, -3.0, 7.0), direction=direction)
-    r = FourierRenderer(vol, n_spectra=3, band_budget=900, image_size=48)
+    r = FourierRenderer(vol, n_spectra=3, band_budget=900, image_size=48, band_min_gain=0.0)
     for tf in (TransferFunction.threshold(150.0), TransferFunction("window", 60.0, 250.0, soft=15.0)):
         assert r.exact_bins(tf)
         for rot in (view_from_angles(33.0, -12.0), named_view("left")):
@@ -170,3 +170,28 @@ def test_smoothed_hard_edges_are_the_erf_steps() -> None:
     np.testing.assert_array_equal(smoothed_ramp(v, 300.0, 0.0, 0.0), (v >= 300.0).astype(float))
     np.testing.assert_array_equal(smoothed_ramp(v, 300.0, 0.0, 0.0, high=True), (v > 300.0).astype(float))
 
+
+def test_bands_are_corrected_only_where_they_hold_enough_of_the_mass() -> None:
+    """The rule: exact edges engage when the residual x |w - w_t| in their bands exceeds band_min_gain of the
+    classified mass x w (computed here with numpy from the renderer's own bins and fit)."""
+    data = (np.random.default_rng(3).random((20, 18, 16)) * 300).astype(np.int16)
+    vol = Volume(data)
+    probe = FourierRenderer(vol, n_spectra=3, band_budget=800, band_min_gain=0.0)
+    v = probe.grid.values
+    counts = probe._buckets.counts
+    x = np.maximum(v - probe.floor, 0.0) * counts
+    for tf in (TransferFunction.threshold(150.0), TransferFunction("window", 60.0, 250.0, soft=15.0),
+               TransferFunction("below", 90.0)):
+        runs = probe.exact_bins(tf)
+        assert runs
+        wt = np.real(probe.basis.functions @ probe.basis.coefficients(tf))
+        held = sum(np.dot(x[a: b + 1], np.abs(tf.weight(v[a: b + 1]) - wt[a: b + 1])) for a, b in runs)
+        share = held / np.dot(x, tf.weight(v))
+        assert 0 < share < 1
+        below = FourierRenderer(vol, basis=probe.basis, n_spectra=3, band_budget=800, band_min_gain=0.9 * share)
+        above = FourierRenderer(vol, basis=probe.basis, n_spectra=3, band_budget=800, band_min_gain=1.1 * share)
+        assert below.exact_bins(tf) == runs and above.exact_bins(tf) == []
+        frame = above.render(named_view("anterior"), tf)
+        assert frame.timings["band_voxels"] == 0
+    with pytest.raises(ValueError, match="band_min_gain"):
+        FourierRenderer(vol, n_spectra=3, band_min_gain=-0.1)

@@ -48,7 +48,8 @@ def test_axis_view_equals_direct_sum(shape, dtype, basis, band_budget):
     rng = np.random.default_rng(1)
     data = (rng.random(shape) * 200).astype(dtype)
     vol = Volume(data, spacing=(1.0, 2.0, 1.0))
-    r = FourierRenderer(vol, basis=basis, n_spectra=4, band_budget=band_budget)
+    # band_min_gain 0: the bands are corrected wherever there are any (the rule itself: test_bands.py)
+    r = FourierRenderer(vol, basis=basis, n_spectra=4, band_budget=band_budget, band_min_gain=0.0)
     size = 40 if shape[0] % 2 == 0 else 41  # keeps pixel and voxel centres aligned
     for tf in (TransferFunction("above", 50.0), TransferFunction("below", 120.0, soft=10.0),
                TransferFunction("window", 40.0, 150.0)):
@@ -160,7 +161,7 @@ def test_geometry_is_remembered_but_follows_every_argument():
 def test_first_frame_of_a_view_equals_its_later_frames(band_budget):
     """A view's first frame is one FFT of the weighted slices, later ones weight the images P_m."""
     data = np.random.default_rng(5).random((20, 18, 22)).astype(np.float32)
-    r = FourierRenderer(Volume(data), n_spectra=4, band_budget=band_budget)
+    r = FourierRenderer(Volume(data), n_spectra=4, band_budget=band_budget, band_min_gain=0.0)
     rot = view_from_angles(35, -20)
     tau = TransferFunction.threshold(0.4)
     first = r.render(rot, tau)
@@ -272,8 +273,8 @@ def test_render_from_background_thread_while_reading():
 def test_a_prebuilt_basis_with_exact_edges_renders_them():
     """A basis built by the caller (with its own exact edges) gets the same band correction as a named one."""
     data = (np.random.default_rng(8).random((20, 18, 16)) * 300).astype(np.int16)
-    named = FourierRenderer(Volume(data), n_spectra=3, band_budget=800)
-    given = FourierRenderer(Volume(data), basis=named.basis, n_spectra=3, band_budget=800)
+    named = FourierRenderer(Volume(data), n_spectra=3, band_budget=800, band_min_gain=0.0)
+    given = FourierRenderer(Volume(data), basis=named.basis, n_spectra=3, band_budget=800, band_min_gain=0.0)
     tf = TransferFunction.threshold(150.0)
     a = named.render(named_view("anterior"), tf)
     b = given.render(named_view("anterior"), tf)
