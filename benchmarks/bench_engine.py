@@ -14,6 +14,7 @@ the speed ratios and PASS/FAIL against the targets. See benchmarks/README.md for
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import os
@@ -254,7 +255,13 @@ def bench_fvr_views(renderer: FourierRenderer, rotations: list[np.ndarray], tran
 
 def bench_fvr_tf(renderer: FourierRenderer, rotation: np.ndarray, taus: list[float],
                  image_size: int) -> tuple[list[float], list]:
-    """Wall ms of each transfer-function change on an already sliced view, and the frames."""
+    """Wall ms of each transfer-function change on an already sliced view, and the frames.
+
+    Like the viewer, which shows a frame and drops the one before, the loop lets each frame go once the next
+    is rendered; what it keeps for the scipy comparison is a copy made outside the timing. (Holding on to
+    the frames themselves would make every frame's image fresh memory from the kernel: 64 page faults,
+    +75 us on a 256^2 image, about a third of a threshold change.)
+    """
     walls, frames = [], []
     renderer.render(rotation, TransferFunction.threshold(taus[0]), quality="final", image_size=image_size)
     for tau in taus:
@@ -263,7 +270,8 @@ def bench_fvr_tf(renderer: FourierRenderer, rotation: np.ndarray, taus: list[flo
         frame = renderer.render(rotation, tf, quality="final", image_size=image_size)
         walls.append(_ms(t0))
         assert not frame.resliced, "the same rotation must not reslice"
-        frames.append(frame)
+        frames.append(dataclasses.replace(frame, image=frame.image.copy()))
+        del frame
     return walls, frames
 
 
