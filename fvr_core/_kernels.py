@@ -436,8 +436,14 @@ def _tf_weight(v, mode, lo, hi, soft):  # pragma: no cover - compiled
 
 @nb.njit(inline="always")
 def _node_bin(v, start, step, top):  # pragma: no cover - compiled
-    """ValueGrid.bin for one value: floor((v - start) / step) clipped to 0..top."""
-    return min(max(math.floor((v - start) / step), 0), top)
+    """ValueGrid.bin for one value: floor((v - start) / step) clipped to 0..top (clipped as a float first:
+    a value far off the grid, 1e20, would overflow the integer)."""
+    f = (v - start) / step
+    if f <= 0.0:
+        return 0
+    if f >= top:
+        return top
+    return int(math.floor(f))
 
 
 @nb.njit(cache=True, nogil=True)
@@ -473,8 +479,8 @@ def edge_smoothing(cum, start, step, top, budget, s_max, low_edge, high_edge, k)
 def smoothed_hard_weight(values, const, edges, out):  # pragma: no cover - compiled
     """out = const + sum over edges (rows: centre c, sign g, width s, high h) of g * (the step at c convolved
     with a Gaussian of width s) at values: 0.5 (1 + erf((v - c) / (s sqrt 2))), or the hard step where s = 0
-    (h = 1: v == c counts as below). Beyond 6 / sqrt(2) widths erf is +-1 in float64: only values within
-    that are evaluated."""
+    (h = 1: v == c counts as below). erf is +-1 in float64 beyond |v - c| = 6 sqrt(2) s (|z| >= 6): only
+    values within that are evaluated."""
     for n in range(values.shape[0]):
         out[n] = const
     root2 = math.sqrt(2.0)

@@ -16,6 +16,6 @@ def remember(cache: dict[K, V], key: K, value: V, keep: int = 8) -> dict[K, V]:
     out = dict(cache) if keep > 1 else {}
     out.pop(key, None)  # a remembered key moves to the end
     out[key] = value
-    while len(out) > keep:
+    while len(out) > max(keep, 1):
         del out[next(iter(out))]  # the oldest
     return out

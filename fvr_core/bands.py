@@ -81,7 +81,7 @@ class EdgeBands:
         span = float(self.values[-1] - self.values[0])
         self.s_max = S_MAX_FRACTION * span if s_max is None else float(s_max)
         self._cum = np.concatenate([[0], np.cumsum(np.asarray(counts, dtype=np.int64))])
-        self._recent: dict[TransferFunction, tuple[float, list[Edge]]] = {}
+        self._recent: dict[TransferFunction, tuple[float, list[Edge], tuple | None]] = {}  # see _edges_packed
 
     # -------------------------------------------------------------------------------------- the rule
     def _bin(self, v: float) -> int:
@@ -179,7 +179,7 @@ def smoothed_ramp(v: np.ndarray, centre: float, width: float, s: float, high: bo
         out = np.empty(v.shape)
         edge = np.array([[float(centre), 1.0, float(s), float(bool(high))]])
         _kernels.smoothed_hard_weight(np.ascontiguousarray(v).reshape(-1), 0.0, edge, out.reshape(-1))
-        return out
+        return out if out.ndim else out[()]
     z = np.clip((v - (centre - width / 2.0)) / width, 0.0, 1.0)
     ramp = 0.5 - 0.5 * np.cos(np.pi * z)
     if s <= 0 or v.size < 2:

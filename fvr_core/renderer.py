@@ -353,6 +353,10 @@ class FourierRenderer:
             shape = self.geometry(np.eye(3), quality).shape
             self._ifft_plan(shape, self.basis.n_spectra)
             self._ifft_plan(shape, 1)
+        if self._bin_mass is not None:  # compiled now too (1.3 s the first time on a machine, then cached on disk)
+            _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
+                               np.zeros(self.basis.n_spectra, np.complex128), np.zeros((0, 2), np.int64), 0, 0.0,
+                               0.0, 0.0)
         self._progress(1.0, "ready")
 
     # ------------------------------------------------------------------------------------ preprocessing
@@ -578,7 +582,7 @@ class FourierRenderer:
         """The coefficients gamma_m of a transfer function (with the refinement slot when it is refined)."""
         if not isinstance(transfer, TransferFunction):
             raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
-        gamma = np.asarray(self.basis.coefficients(transfer), dtype=np.complex128)  # the basis's own copy
+        gamma = np.array(self.basis.coefficients(transfer), dtype=np.complex128)  # ours: refinement adds to it
         if self._refined is not None and transfer == self._refined:
             gamma[self.basis.free_slot] += -1j  # Re(-i P) = Im(P): the residual's projection
         return gamma

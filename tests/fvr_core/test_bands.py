@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fvr_core import FourierRenderer, TransferFunction, Volume, named_view, view_from_angles
+from fvr_core import FourierRenderer, TransferFunction, Volume, _kernels, named_view, view_from_angles
 from fvr_core.bands import K, EdgeBands, VoxelBuckets, smoothed_ramp
 from fvr_core.basis import ValueGrid
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
@@ -151,6 +151,10 @@ def test_smoothing_is_the_widest_width_that_fits_the_budget() -> None:
         assert bins == bands.band_bins(lo - K * s, hi + K * s) and bands.count(bins) <= 20_000
         wider = s + 0.25 * bands.step  # the count only grows with the width
         assert s == bands.s_max or bands.count(bands.band_bins(lo - K * wider, hi + K * wider)) > 20_000
+    # far off the grid (the bin index once overflowed the integer): the end bins, as ValueGrid.bin says
+    top = bands.n - 1
+    assert bands.smoothing(1e20)[1] == (top, top) == bands.band_bins(1e20, 1e20)
+    assert bands.smoothing(-1e20)[1] == (0, 0) == bands.band_bins(-1e20, -1e20)
 
 
 def test_smoothed_hard_edges_are_the_erf_steps() -> None:
@@ -181,13 +185,18 @@ def test_bands_are_corrected_only_where_they_hold_enough_of_the_mass() -> None:
     counts = probe._buckets.counts
     x = np.maximum(v - probe.floor, 0.0) * counts
     for tf in (TransferFunction.threshold(150.0), TransferFunction("window", 60.0, 250.0, soft=15.0),
-               TransferFunction("below", 90.0)):
+               TransferFunction("below", 90.0), TransferFunction("window", 100.0, 201.0)):  # v == hi is kept
         runs = probe.exact_bins(tf)
         assert runs
         wt = np.real(probe.basis.functions @ probe.basis.coefficients(tf))
         held = sum(np.dot(x[a: b + 1], np.abs(tf.weight(v[a: b + 1]) - wt[a: b + 1])) for a, b in runs)
-        share = held / np.dot(x, tf.weight(v))
+        mass = np.dot(x, tf.weight(v))
+        share = held / mass
         assert 0 < share < 1
+        compiled = _kernels.band_gain(x, v, probe.basis.functions, probe.basis.coefficients(tf),
+                                      np.array(runs, dtype=np.int64), _kernels.MODES[tf.mode], tf.lo,
+                                      tf.hi if tf.hi is not None else 0.0, tf.soft)
+        np.testing.assert_allclose(compiled, (held, mass), rtol=1e-12)
         below = FourierRenderer(vol, basis=probe.basis, n_spectra=3, band_budget=800, band_min_gain=0.9 * share)
         above = FourierRenderer(vol, basis=probe.basis, n_spectra=3, band_budget=800, band_min_gain=1.1 * share)
         assert below.exact_bins(tf) == runs and above.exact_bins(tf) == []
