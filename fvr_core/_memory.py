@@ -1,41 +1,114 @@
-"""How much memory the machine has free now, and big zeroed arrays in fresh pages."""
+"""How much memory this process may use, and big zeroed arrays that cost nothing until written."""
 
 from __future__ import annotations
 
 import math
 import mmap
 import os
+import resource
 
 import numpy as np
 
-__all__ = ["available_memory", "fresh_zeros"]
+__all__ = ["available_memory", "total_memory", "fresh_zeros"]
 
 
-def available_memory() -> int | None:
-    """Bytes of memory available now (``MemAvailable`` of /proc/meminfo), or None when unknown."""
+def _meminfo(key: str) -> int | None:
     try:
         with open("/proc/meminfo", encoding="ascii") as fh:
             for line in fh:
-                if line.startswith("MemAvailable:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) * 1024
     except (OSError, ValueError, IndexError):
         pass
+    return None
+
+
+def _read_int(path: str) -> int | None:
     try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+        with open(path, encoding="ascii") as fh:
+            text = fh.read().strip()
+    except OSError:
+        return None
+    if not text or text == "max":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        return None
+    return value if 0 < value < (1 << 60) else None  # cgroup v1 writes a huge number for "no limit"
+
+
+def _cgroup_room() -> tuple[int | None, int | None]:
+    """(limit, limit - usage) of this process's memory cgroup (v2, else v1), each None when unlimited."""
+    rel = ""
+    try:
+        with open("/proc/self/cgroup", encoding="ascii") as fh:
+            for line in fh:
+                parts = line.strip().split(":", 2)
+                if len(parts) == 3 and (parts[0] == "0" or "memory" in parts[1].split(",")):
+                    rel = parts[2]
+                    if parts[0] == "0":
+                        break
+    except OSError:
+        return None, None
+    for root, limit_name, usage_name in (("/sys/fs/cgroup", "memory.max", "memory.current"),
+                                         ("/sys/fs/cgroup/memory", "memory.limit_in_bytes",
+                                          "memory.usage_in_bytes")):
+        base = os.path.join(root, rel.lstrip("/"))
+        limit = _read_int(os.path.join(base, limit_name))
+        if limit is None:
+            continue
+        usage = _read_int(os.path.join(base, usage_name)) or 0
+        return limit, max(0, limit - usage)
+    return None, None
+
+
+def _address_space_room() -> int | None:
+    """Bytes of address space left under RLIMIT_AS (None when unlimited)."""
+    try:
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
     except (ValueError, OSError, AttributeError):
         return None
+    if soft in (resource.RLIM_INFINITY, -1) or soft <= 0:
+        return None
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmSize:"):
+                    return max(0, soft - int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    return soft
+
+
+def available_memory() -> int | None:
+    """Bytes this process can still allocate now: the machine's ``MemAvailable``, its memory cgroup's room
+    (v2 or v1) and its address-space limit (RLIMIT_AS), whichever is least; None when unknown."""
+    figures = [_meminfo("MemAvailable"), _cgroup_room()[1], _address_space_room()]
+    if figures[0] is None:
+        try:
+            figures[0] = int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            pass
+    known = [f for f in figures if f is not None]
+    return min(known) if known else None
+
+
+def total_memory() -> int | None:
+    """The machine's physical memory (``MemTotal``), or its memory cgroup's limit when that is smaller."""
+    figures = [_meminfo("MemTotal"), _cgroup_room()[0]]
+    known = [f for f in figures if f is not None]
+    return min(known) if known else None
 
 
 def fresh_zeros(shape: tuple[int, ...], dtype: np.dtype | type) -> np.ndarray:
-    """A zero-filled, page-aligned C-ordered array in its own anonymous memory map, without huge pages.
+    """A zero-filled, page-aligned C-ordered array in its own anonymous memory map.
 
-    For the spectra (gigabytes). numpy asks for transparent huge pages for large arrays; where the kernel's
-    THP defrag policy is ``madvise`` (a common default) their first touch can stall in memory compaction.
-    Here the mapping opts out, then all its pages are faulted in at once, writing (left to the FFT, a first
-    read maps the shared zero page and each write faults again). Measured on this machine for 2.5 GB:
-    np.zeros + touch 4.0-8.1 s with huge pages, 0.9-1.05 s without; this function's way 0.6 s (once 3.1 s);
-    bonsai preprocessing 9.4 s the first time in a process with numpy's allocation against 3.5-4.7 s. The
-    slice kernel is as fast without huge pages (55-59 ms per final view). Other platforms get ``np.zeros``.
+    For the spectra (gigabytes): no page is touched here, so this returns at once and holds the GIL for no
+    time; pages are mapped (zeroed by the kernel) where the builders first write them, in compiled code that
+    has released the GIL. Maps of 64 MiB and more ask for transparent huge pages (fewer page faults, and the
+    slice kernel's scattered taps miss the TLB less; measured on this machine: 2 GiB written in 0.4-2.3 s with
+    huge pages against 0.7-4.5 s without). Other platforms get ``np.zeros``.
     """
     dt = np.dtype(dtype)
     count = math.prod(shape)
@@ -45,16 +118,10 @@ def fresh_zeros(shape: tuple[int, ...], dtype: np.dtype | type) -> np.ndarray:
     if nbytes == 0 or private is None or anonymous is None:
         return np.zeros(shape, dtype=dt)
     buf = mmap.mmap(-1, nbytes, flags=private | anonymous)
-    if hasattr(mmap, "MADV_NOHUGEPAGE"):
+    advice = getattr(mmap, "MADV_HUGEPAGE", None) if nbytes >= 64 << 20 else None
+    if advice is not None:
         try:
-            buf.madvise(mmap.MADV_NOHUGEPAGE)
+            buf.madvise(advice)
         except OSError:
-            pass  # a kernel without THP: nothing to opt out of
-    try:
-        buf.madvise(_MADV_POPULATE_WRITE)
-    except (OSError, ValueError):  # before Linux 5.14: touch one byte per page
-        np.frombuffer(buf, dtype=np.uint8)[::mmap.PAGESIZE] = 0
+            pass  # a kernel without transparent huge pages
     return np.frombuffer(buf, dtype=dt, count=count).reshape(shape)
-
-
-_MADV_POPULATE_WRITE = getattr(mmap, "MADV_POPULATE_WRITE", 23)  # Linux 5.14 (the constant is not in Python 3.11)

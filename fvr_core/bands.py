@@ -18,7 +18,7 @@ once. Voxels are grouped by value-grid bin (``ValueGrid``: bin ``n`` holds value
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numba
 import numpy as np
@@ -209,20 +209,40 @@ def _convolve_valid(a: np.ndarray, k: np.ndarray) -> np.ndarray:
 class VoxelBuckets:
     """The voxels above the floor grouped by value bin, with their indices, for splatting bands of values.
 
-    Memory: 10 bytes per voxel (three uint16 indices and a float32 value).
+    Memory: 6 bytes per voxel (three uint16 indices), and 4 more for its float32 value unless
+    ``keep_values`` is False (integer data on an integer grid: a voxel's bin is its value).
+
+    ``counts`` (voxels above the floor per bin, e.g. from ``fvr_core.scan``) saves a pass over the data; the
+    grouping runs slab by slab, reporting ``progress`` and raising ``fvr_core.scan.Cancelled`` when
+    ``cancel()`` becomes True.
     """
 
-    def __init__(self, data: np.ndarray, grid_start: float, grid_step: float, n_bins: int, floor: float) -> None:
+    def __init__(self, data: np.ndarray, grid_start: float, grid_step: float, n_bins: int, floor: float,
+                 counts: np.ndarray | None = None, keep_values: bool = True,
+                 progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None) -> None:
+        from . import _scan  # noqa: PLC0415 - the kernels of the volume scan
+        from .scan import Cancelled, memory_order  # noqa: PLC0415
+
         if max(data.shape) > 65535:
             raise ValueError(f"volume dimensions above 65535 are not supported (got {data.shape})")
-        counts = np.zeros(n_bins, dtype=np.int64)
-        _kernels.count_bins(data, grid_start, 1.0 / grid_step, floor, counts)
+        if counts is None:
+            counts = np.zeros(n_bins, dtype=np.int64)
+            _kernels.count_bins(data, grid_start, 1.0 / grid_step, floor, counts)
+        counts = np.asarray(counts, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         total = int(self.offsets[-1])
         self.ijk = np.empty((total, 3), dtype=np.uint16)
-        self.values = np.empty(total, dtype=np.float32)
-        _kernels.bucket_voxels(data, grid_start, 1.0 / grid_step, floor, self.offsets[:-1].copy(), self.ijk,
-                               self.values)
+        self.values = np.empty(total if keep_values else 0, dtype=np.float32)
+        view, perm = memory_order(data)
+        cursor = self.offsets[:-1].copy()
+        per = max(1, (4 << 20) // max(1, view.shape[1] * view.shape[2]))
+        for a0 in range(0, view.shape[0], per):
+            if cancel is not None and cancel():
+                raise Cancelled("cancelled")
+            _scan.bucket_voxels(view, a0, min(view.shape[0], a0 + per), np.asarray(perm, np.int64), grid_start,
+                                1.0 / grid_step, floor, cursor, self.ijk, self.values)
+            if progress is not None:
+                progress(min(1.0, (a0 + per) / view.shape[0]))
         self.counts = counts
         self._scratch: np.ndarray | None = None  # per-thread float64 images of the splat
 
@@ -231,8 +251,8 @@ class VoxelBuckets:
         return int(self.ijk.nbytes + self.values.nbytes + self.offsets.nbytes)
 
     @staticmethod
-    def bytes_needed(n_voxels: int) -> int:
-        return 10 * int(n_voxels)
+    def bytes_needed(n_voxels: int, value_bytes: int = 4) -> int:
+        return (6 + int(value_bytes)) * int(n_voxels)
 
     def count(self, runs: list[tuple[int, int]]) -> int:
         return int(sum(self.offsets[b + 1] - self.offsets[a] for a, b in runs))

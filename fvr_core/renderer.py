@@ -1,20 +1,23 @@
 """FourierRenderer: pre-transformed basis spectra (built once) and cheap per-view / per-threshold rendering.
 
-How a frame is computed (FOURIER_TF.md sections 2-4):
+How a frame is computed (``fvr_core.spectra`` holds the spectra; ``docs/method.md`` the mathematics):
 
-1. Preprocessing (once): for each complex basis function c_m, the basis volume x(v) c_m(v) is divided by the
-   ES kernel's transform per axis (separable pre-compensation), placed centred in a zero-padded grid
-   (oversampling ``sigma``), and 3-D FFT'd by pyFFTW on all cores. The M spectra live interleaved in one
-   (Px, Py, Pz, M) complex64 array, so a kernel tap reads all M values at once; index frequency (kx, ky, kz)
-   is stored at (kx mod Px, ky mod Py, (kz + Pz / 2) mod Pz) (centred along z, Pz even).
+1. Preprocessing (once): the volume is scanned (``fvr_core.scan``) and cut to the box of its voxels above the
+   floor (the others weigh nothing in any image). For each complex basis function c_m, the basis volume
+   x(v) c_m(v) of that box is pre-compensated for the ES kernel, zero-padded (oversampling ``sigma``) and
+   3-D Fourier transformed; the M spectra are stored as int16 with a step per column (``storage='int16'``,
+   half of float32) in the columns of ``spectra.ColumnLayout``.
 2. New view: the spectra are sampled on the central slice perpendicular to the view (a type-2 NUFFT
    interpolation with the ES kernel) and phase-shifted to the image centre: the M slices S_m, which are
-   kept, and their sum weighted by the frame's gamma_m (below), whose one inverse 2-D FFT is the view's
-   first frame.
+   kept, and their sum weighted by the frame's gamma_m, whose one inverse 2-D FFT is the view's first frame.
 3. Transfer-function change at the same view: the coefficients gamma_m of the new w are computed (a few
    hundred multiply-adds) and the image is ``Re(sum_m gamma_m P_m)`` with the M complex images
    P_m = IFFT(S_m) of the view, transformed (in place of the slices) when the view's second frame needs
    them: no slicing, and after that no FFT.
+4. Refinement (:meth:`FourierRenderer.refine`): once a transfer function rests, the spectrum of its exactly
+   classified volume x(v) w(v) is built (one real 3-D FFT, a ``spectra.HalfSpectrum``). Every view of that
+   transfer function is then exact up to the slice interpolation, and its slices read one spectrum instead
+   of M: a new view costs a fraction of step 2.
 
 Image values are line integrals of the classified volume (value - floor) * w(value) with path length in mm.
 The image plane passes through ``centre`` (default: the volume centre); pixel (r, c) lies at
@@ -36,14 +39,17 @@ import numpy as np
 import pyfftw
 
 from . import _kernels
-from .antialias import antialias as antialias_image
-from ._memory import available_memory, fresh_zeros
-from ._recent import remember
-from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
-from ._es import es_beta, es_transform
+from . import spectra as _sp
+from ._es import es_beta
 from ._fftsize import next_fast_even_size, next_fast_size
-from .basis import BASES, ValueBasis, ValueGrid, histogram, make_basis
+from ._memory import available_memory, total_memory
+from ._recent import remember
+from .antialias import antialias as antialias_image
+from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
+from .basis import BASES, ValueBasis, make_basis
 from .estimate import ErrorEstimator
+from .scan import Cancelled as _ScanCancelled
+from .scan import scan_volume
 from .transfer import TransferFunction, default_floor, kept_fraction, paper_bound
 from .views import check_rotation
 from .volume import Volume
@@ -57,6 +63,8 @@ __all__ = [
     "PreprocessCancelled",
     "NotEnoughMemoryError",
     "memory_estimate",
+    "MemoryPlan",
+    "plan_memory",
     "default_memory_limit",
     "render_volume",
 ]
@@ -65,9 +73,12 @@ __all__ = [
 #: ``final`` renders the full size. Both use the kernel the spectra were pre-compensated for.
 QUALITIES = {"preview": 0.5, "final": 1.0}
 
-DEFAULT_SIGMA = 1.3
+#: oversampling of the padded grid: at 1.35 the int16 spectra's slices stay within 6.4e-4 of the exact DFT
+#: (white noise, the hardest case; float32: 4.5e-4) where 1.3 reached 1.02e-3 (tests/fvr_core/test_spectra.py)
+DEFAULT_SIGMA = 1.35
 DEFAULT_WIDTH = 6
 DEFAULT_IMAGE_SIZE = 256
+DEFAULT_STORAGE = "int16"
 
 #: largest |value| accepted: the float32 spectra sum up to ~1e8 voxels of it without overflowing (3.4e38)
 MAX_ABS_VALUE = 1e29
@@ -77,7 +88,7 @@ MAX_ABS_VALUE = 1e29
 BAND_MIN_GAIN = 0.07
 
 _request_ids = itertools.count(1)
-_kernel_lock = threading.Lock()  # numba's workqueue threading layer must not be entered concurrently
+_kernel_lock = _sp.kernel_lock  # numba's workqueue threading layer must not be entered concurrently
 
 
 class PreprocessCancelled(Exception):
@@ -180,29 +191,86 @@ class Frame:
 
 
 def default_memory_limit() -> int:
-    """Bytes the spectra may use when ``max_bytes`` is not given: 85 % of available memory (8 GiB if unknown)."""
-    return int(0.85 * (available_memory() or 8 << 30))
+    """Bytes the renderer may use when ``max_bytes`` is not given: 45 % of the machine's memory (so that a
+    viewer, the other programs of a clinical workstation and the page cache keep the rest), and never more
+    than 85 % of what is available now; 8 GiB if unknown."""
+    total = total_memory()
+    avail = available_memory()
+    limits = [int(0.45 * total)] if total else []
+    if avail:
+        limits.append(int(0.85 * avail))
+    return min(limits) if limits else 8 << 30
 
 
-#: shortest padded axis: a slice sample's kernel taps (up to 8) must fit in one period (a volume of 2 or 3
-#: slices padded to 4 made the slice read outside the spectra: garbage images or a crash)
+#: shortest padded axis: a slice sample's kernel taps (up to 8) must fit in one period
 MIN_PADDED = 16
 
 
 def padded_shape(shape: tuple[int, int, int], sigma: float) -> tuple[int, int, int]:
     """Zero-padded grid for oversampling ``sigma``: FFT-friendly sizes >= sigma * n (and >= ``MIN_PADDED``)
-    per axis, the last one even (the spectra are stored centred along it, see ``FourierRenderer._correction``)."""
-    px, py, pz = (max(int(np.ceil(sigma * n)), MIN_PADDED) for n in shape)
-    return next_fast_size(px), next_fast_size(py), next_fast_even_size(pz)
+    per axis."""
+    return tuple(next_fast_size(max(int(np.ceil(sigma * n)), MIN_PADDED)) for n in shape)  # type: ignore[return-value]
+
+
+#: band radii (cycles per voxel) tried when the whole Nyquist cube does not fit: the Nyquist sphere and a
+#: little more (about 56-94 % of the cube's cells); below 1/2 the image would lose the data's resolution
+BAND_CHOICES = (0.75, 0.7, 0.65, 0.6, 0.55, 0.5)
+
+
+@dataclass(frozen=True)
+class MemoryPlan:
+    """How the spectra of a volume would be stored and what they cost (bytes).
+
+    ``peak`` counts the spectra, the voxels grouped for exact edges and the largest transient (the x-transformed
+    lines while building, or the refinement's exact spectrum); the volume itself and the program are extra.
+    """
+
+    box_shape: tuple[int, int, int]
+    grid: tuple[int, int, int]
+    n_spectra: int
+    storage: str
+    band: float
+    spectra: int
+    building: int
+    exact: int
+    groups: int
+
+    @property
+    def peak(self) -> int:
+        return self.spectra + self.groups + max(self.building, self.exact)
+
+    def describe(self) -> str:
+        band = "" if not math.isfinite(self.band) else f", band-limited to |k| <= {self.band:g} / voxel"
+        return f"{self.n_spectra} spectra of {self.grid} ({self.storage}{band}): {_gib(self.peak)}"
+
+
+def _blocks_bytes(q: int, box: tuple[int, int, int]) -> int:
+    return -(-q // 8) * 8 * box[1] * box[2] * 8
+
+
+def plan_memory(box_shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA,
+                width: int = DEFAULT_WIDTH, storage: str = DEFAULT_STORAGE, band: float = math.inf,
+                grouped_voxels: int = 0, value_bytes: int = 0) -> MemoryPlan:
+    """The :class:`MemoryPlan` of a box of voxels (``grouped_voxels`` of them grouped for exact edges, with
+    ``value_bytes`` each for their values: 0 on an integer grid, 4 otherwise)."""
+    grid = padded_shape(box_shape, sigma)
+    cells = _sp.ColumnLayout.make(grid, width, band).n_cells
+    half_cells = _sp.ColumnLayout.make(grid, width, band, half=True).n_cells
+    item = 2 if storage == "int16" else 4
+    spectra = cells * 2 * n_spectra * item
+    building = _blocks_bytes(grid[0], box_shape)
+    exact = half_cells * 8  # its x-transformed lines live inside it while it is built (spectra.py)
+    groups = VoxelBuckets.bytes_needed(grouped_voxels, value_bytes)
+    return MemoryPlan(tuple(box_shape), grid, int(n_spectra), storage, float(band), int(spectra), int(building),
+                      int(exact), int(groups))
 
 
 def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA,
-                    exact_edges: bool = False) -> int:
-    """Bytes the spectra of a volume of ``shape`` need: (sigma N)^3 x M complex64 values, plus the voxels
-    grouped by value (10 bytes each) with ``exact_edges`` (the SVD basis's default)."""
-    p = padded_shape(shape, sigma)
-    groups = VoxelBuckets.bytes_needed(int(np.prod(shape, dtype=np.int64))) if exact_edges else 0
-    return int(np.prod(p, dtype=np.int64)) * n_spectra * 8 + groups
+                    exact_edges: bool = False, storage: str = DEFAULT_STORAGE) -> int:
+    """Peak bytes of the renderer for a box of ``shape`` voxels (see :class:`MemoryPlan`; with ``exact_edges``
+    every voxel is counted as grouped, a bound)."""
+    voxels = int(np.prod(shape, dtype=np.int64)) if exact_edges else 0
+    return plan_memory(tuple(shape), n_spectra, sigma, DEFAULT_WIDTH, storage, math.inf, voxels, 4).peak
 
 
 def _gib(n: float) -> str:
@@ -224,27 +292,35 @@ class FourierRenderer:
     sigma : float, optional
         Oversampling factor of the padded spectra.
     kernel_width : int, optional
-        ES kernel taps per axis; 6 at sigma 1.3 keeps slice interpolation within 1e-3 of the exact DFT.
+        ES kernel taps per axis; 6 at sigma 1.35 keeps slice interpolation within 1e-3 of the exact DFT.
     image_size : int, optional
         Default image size in pixels (square) at final quality; the field of view is the volume's
         diagonal, so no rotation ever wraps the projection around.
     progress : callable(fraction, message), optional
     cancel : callable() -> bool, optional
-        Polled between chunks; returning True raises :class:`PreprocessCancelled`.
+        Polled between chunks (every few tens of milliseconds); returning True raises
+        :class:`PreprocessCancelled`.
     max_bytes : int, optional
-        Refuse (NotEnoughMemoryError) if the spectra need more; default: 85 % of available memory.
+        Memory the renderer may use (default :func:`default_memory_limit`). When the whole Nyquist cube does
+        not fit, the spectra are band-limited to the largest sphere that does (``band``); when even the
+        Nyquist sphere does not fit, :class:`NotEnoughMemoryError` names choices that do.
     threads : int, optional
         FFT threads; default all cores.
     exact_edges : bool, optional
         With the SVD basis (default True): render the voxels near each transfer-function edge exactly, in
         the spatial domain, and fit the basis to the transfer function smoothed across those bands
-        (:mod:`fvr_core.bands`). Costs 10 bytes per voxel and about a millisecond per 10^5 band voxels
-        per frame; the Fourier basis never uses it.
+        (:mod:`fvr_core.bands`). Costs 6 bytes per voxel (10 for non-integer data) and about a millisecond
+        per 10^5 band voxels per frame; the Fourier basis never uses it.
     band_budget : int, optional
         Most voxels corrected per edge.
     band_min_gain : float, optional
         Correct the bands only where the residual they hold exceeds this fraction of the classified mass
         (default :data:`BAND_MIN_GAIN`); 0 corrects them always.
+    storage : {'int16', 'float32'}, optional
+        How the M spectra's values are stored (``fvr_core.spectra``); int16 needs half the memory.
+    band : float, optional
+        Keep only frequencies |kappa| <= band (cycles per voxel) of the spectra; default: the whole Nyquist
+        cube when it fits ``max_bytes``, else the largest of :data:`BAND_CHOICES` that does.
 
     Notes
     -----
@@ -258,7 +334,9 @@ class FourierRenderer:
                  progress: Callable[[float, str], None] | None = None,
                  cancel: Callable[[], bool] | None = None, max_bytes: int | None = None,
                  threads: int | None = None, exact_edges: bool = True,
-                 band_budget: int = DEFAULT_BAND_BUDGET, band_min_gain: float = BAND_MIN_GAIN) -> None:
+                 band_budget: int = DEFAULT_BAND_BUDGET, band_min_gain: float = BAND_MIN_GAIN,
+                 storage: str = DEFAULT_STORAGE, band: float | None = None) -> None:
+        t_start = time.perf_counter()
         if not isinstance(volume, Volume):
             raise TypeError(f"`volume` must be a fvr_core.Volume, got {type(volume).__name__}")
         if not (1 <= int(n_spectra) <= 64):
@@ -271,10 +349,13 @@ class FourierRenderer:
             raise ValueError(f"`image_size` must be at least 8 pixels, got {image_size}")
         if not (math.isfinite(band_min_gain) and band_min_gain >= 0):
             raise ValueError(f"`band_min_gain` must be a fraction >= 0, got {band_min_gain}")
+        if storage not in _sp.STORAGES:
+            raise ValueError(f"`storage` must be one of {_sp.STORAGES}, got {storage!r}")
+        if band is not None and not (band > 0):
+            raise ValueError(f"`band` must be a positive frequency in cycles per voxel (0.5: Nyquist), got {band}")
+        if floor is not None and not np.isfinite(floor):
+            raise ValueError(f"the floor must be a finite value in the data's units, got {floor}")
         self.band_min_gain = float(band_min_gain)
-        data = volume.data
-        if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
-            raise ValueError(f"{volume.name or 'the volume'} contains NaN or Inf values; replace them before rendering")
         self.volume = volume
         self.threads = threads or os.cpu_count() or 1
         self._progress = progress or (lambda f, m: None)
@@ -284,56 +365,75 @@ class FourierRenderer:
         self.beta = es_beta(self.kernel_width, self.sigma)
         self.image_size = int(image_size)
         self.field_of_view = volume.diagonal  # mm; the projection of the box never exceeds it
-        vmin, vmax = volume.value_range()
+        self.storage = storage
+        name = volume.name or "the volume"
+        data = volume.data
+
+        # ---- the values: one scan (range, histogram, box above the floor, voxels per bin)
+        self._progress(0.0, "analysing values")
+        def floor_rule(vmin: float) -> float:
+            return default_floor(volume.units, vmin) if floor is None else float(floor)
+        try:
+            found = scan_volume(data, floor_rule, lambda f: self._progress(0.04 * f, "analysing values"),
+                                self._cancel)
+        except _ScanCancelled:
+            raise PreprocessCancelled("preprocessing was cancelled") from None
+        if found.nonfinite:
+            raise ValueError(f"{name} contains NaN or Inf values; replace them before rendering")
+        vmin, vmax = found.vmin, found.vmax
         if vmax <= vmin:
-            raise ValueError(f"{volume.name or 'the volume'} is constant (all values {vmin:g}): nothing to render")
-        self.value_range = (vmin, vmax)
+            raise ValueError(f"{name} is constant (all values {vmin:g}): nothing to render")
         if max(abs(vmin), abs(vmax)) > MAX_ABS_VALUE:
-            raise ValueError(f"{volume.name or 'the volume'} has values up to {max(abs(vmin), abs(vmax)):.3g}, beyond "
+            raise ValueError(f"{name} has values up to {max(abs(vmin), abs(vmax)):.3g}, beyond "
                              f"the {MAX_ABS_VALUE:g} the float32 spectra can sum; rescale the data (e.g. to HU or 0..1)")
-        if floor is not None and not np.isfinite(floor):
-            raise ValueError(f"the floor must be a finite value in the data's units, got {floor}")
-        self.floor = default_floor(volume.units, vmin) if floor is None else float(floor)
+        self.value_range = (vmin, vmax)
+        self.floor = found.floor
         if self.floor >= vmax:
             raise ValueError(f"the floor {self.floor:g} is at or above the largest value {vmax:g}; lower it")
-        self.padded_shape = padded_shape(volume.shape, self.sigma)
-        m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
-        use_bands = bool(exact_edges) and basis == "svd"
-        need = memory_estimate(volume.shape, m, self.sigma, use_bands)
-        limit = default_memory_limit() if max_bytes is None else int(max_bytes)
-        if need > limit:
-            fewer = max(1, int(m * limit / need))
-            raise NotEnoughMemoryError(
-                f"{volume.name or 'this volume'} {volume.shape}: {m} spectra of {self.padded_shape} need "
-                f"{_gib(need)} but only {_gib(limit)} can be used; use fewer terms (at most {fewer}, "
-                f"{_gib(memory_estimate(volume.shape, fewer, self.sigma, use_bands))}) or downsample the volume "
-                f"by 2 ({_gib(memory_estimate(tuple(-(-n // 2) for n in volume.shape), m, self.sigma, use_bands))})"
-            )
-        self._progress(0.0, "analysing values")
-        self._check_cancel()  # between the phases too: each takes seconds on a 512^2 x 234 CT
-        self.grid = ValueGrid.for_data(data, vmin, vmax)
+        self.grid = found.grid
         self._values = self.grid.values  # the grid's nodes, computed once (a threshold change reads them)
-        self.hist = histogram(data, self.grid)
-        self._check_cancel()
+        self.hist = found.hist
+        self._integer_grid = data.dtype.kind in "iub" and self.grid.step == 1.0 and float(self.grid.start).is_integer()
+        self.box_lo, self.box_shape = found.box_lo, found.box_shape
+
+        # ---- memory: the whole Nyquist cube if it fits, else the largest sphere that does
+        m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
+        use_bands = bool(exact_edges) and (basis == "svd" or (not isinstance(basis, str) and basis.bands is not None))
+        grouped = found.above_floor if use_bands else 0
+        value_bytes = 0 if self._integer_grid else 4
+        limit = default_memory_limit() if max_bytes is None else int(max_bytes)
+        self.memory_plan = self._choose_plan(m, storage, band, grouped, value_bytes, limit, name)
+        self.padded_shape = self.memory_plan.grid
+
+        # ---- exact edges: the voxels grouped by value
         self._buckets: VoxelBuckets | None = None
         self._bin_mass: np.ndarray | None = None  # (x = value - floor) times voxels, per bin (exact edges)
-        self._integer_grid = data.dtype.kind in "iub" and self.grid.step == 1.0 and float(self.grid.start).is_integer()
         bands = None
         if use_bands:
-            self._progress(0.01, "grouping voxels by value")
-            self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
-            bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
-            self._check_cancel()
+            self._progress(0.04, "grouping voxels by value")
+            try:
+                self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor,
+                                             counts=found.counts, keep_values=not self._integer_grid,
+                                             progress=lambda f: self._progress(0.04 + 0.04 * f,
+                                                                               "grouping voxels by value"),
+                                             cancel=self._cancel)
+            except _ScanCancelled:
+                raise PreprocessCancelled("preprocessing was cancelled") from None
+            if isinstance(basis, str):
+                bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
+        self._check_cancel()
+        self._progress(0.08, "fitting the value basis")
         if isinstance(basis, str):
             if basis not in BASES:
                 raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")
             self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist, bands=bands)
         else:
             self.basis = basis
-            if basis.bands is not None:
-                self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor)
         if self._buckets is not None:
             self._bin_mass = np.maximum(self.grid.values - self.floor, 0.0) * self._buckets.counts
+        self._check_cancel()
+
+        # ---- the spectra
         self._lock = threading.Lock()
         self._view_key: tuple | None = None
         self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view: S_m or P_m
@@ -342,13 +442,24 @@ class FourierRenderer:
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
         self._refined: TransferFunction | None = None
+        self._exact: _sp.HalfSpectrum | None = None  # the refined transfer function's own spectrum
         self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
         self._geometries: dict[tuple, ImageGeometry] = {}  # recent geometry answers (a drag keeps its view)
+        self._box = _sp.VolumeBox.make(data, self.box_lo, self.box_shape, self.padded_shape, self.kernel_width,
+                                       self.beta)
+        self._layout = _sp.ColumnLayout.make(self.padded_shape, self.kernel_width, self.memory_plan.band)
         t0 = time.perf_counter()
-        self.spectra = self._build_spectra()
+        try:
+            self.spectra = _sp.build_spectra(
+                self._box, self.basis.functions, self.grid.start, self.grid.step, self.floor, self._layout,
+                storage, self.beta, self.threads, lambda f, msg: self._progress(0.1 + 0.86 * f, "transforming"),
+                self._cancel)
+        except _sp.Cancelled:
+            raise PreprocessCancelled("preprocessing was cancelled") from None
         self.preprocess_seconds = time.perf_counter() - t0
+        self._progress(0.96, "preparing the error estimate")
         self.estimator = ErrorEstimator(volume, self.floor, self.basis)
-        self._progress(0.99, "planning image transforms")
+        self._progress(0.98, "planning image transforms")
         for quality in QUALITIES:  # measured now, not in the middle of the user's first drag
             shape = self.geometry(np.eye(3), quality).shape
             self._ifft_plan(shape, self.basis.n_spectra)
@@ -357,6 +468,7 @@ class FourierRenderer:
             _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
                                np.zeros(self.basis.n_spectra, np.complex128), np.zeros((0, 2), np.int64), 0, 0.0,
                                0.0, 0.0)
+        self.build_seconds = time.perf_counter() - t_start
         self._progress(1.0, "ready")
 
     # ------------------------------------------------------------------------------------ preprocessing
@@ -364,67 +476,58 @@ class FourierRenderer:
         if self._cancel():
             raise PreprocessCancelled("preprocessing was cancelled")
 
-    def _correction(self) -> list[np.ndarray]:
-        """Per-axis pre-compensation 1 / phi_hat for the voxel positions relative to the padded centre.
+    def _choose_plan(self, m: int, storage: str, band: float | None, grouped: int, value_bytes: int, limit: int,
+                     name: str) -> MemoryPlan:
+        """The plan with the most of the spectrum that fits ``limit``; else NotEnoughMemoryError with choices."""
+        box = self.box_shape
+        args = (self.sigma, self.kernel_width, storage)
+        if band is not None:
+            plan = plan_memory(box, m, *args, float(band), grouped, value_bytes)
+            if plan.peak > limit:
+                raise NotEnoughMemoryError(self._advice(plan, limit, name, m, storage, grouped, value_bytes))
+            return plan
+        full = plan_memory(box, m, *args, math.inf, grouped, value_bytes)
+        if full.peak <= limit:
+            return full
+        for r in BAND_CHOICES:
+            plan = plan_memory(box, m, *args, r, grouped, value_bytes)
+            if plan.peak <= limit:
+                return plan
+        raise NotEnoughMemoryError(self._advice(full, limit, name, m, storage, grouped, value_bytes))
 
-        Along the last axis it also carries (-1)^index, which moves the spectra's zero frequency to the middle
-        of that axis (storage index Pz / 2 + kz): a slice's kernel taps then wrap around only at the Nyquist
-        edge instead of around kz = 0, where every sample of a view along that axis has them (the slow path
-        of ``_kernels._tap_sum``: a superior view sliced in 62 ms against 17-25 ms for other views).
-        """
-        n = np.asarray(self.volume.shape)
-        p = np.asarray(self.padded_shape)
-        out = []
-        for ax in range(3):
-            idx = np.arange(n[ax]) - n[ax] // 2
-            out.append((1.0 / es_transform(idx / p[ax], self.kernel_width, self.beta)).astype(np.float64))
-        k = np.arange(n[2]) - n[2] // 2  # padded index mod 2 (Pz is even)
-        out[2] *= np.where(k % 2 == 0, 1.0, -1.0)
-        return out
+    def _advice(self, plan: MemoryPlan, limit: int, name: str, m: int, storage: str, grouped: int,
+                value_bytes: int) -> str:
+        """The message of a volume that does not fit: what it needs and choices that fit, each with its figure."""
+        box = self.box_shape
+        args = (self.sigma, self.kernel_width, storage)
+        smallest = BAND_CHOICES[-1]
+        choices = []
+        fewer = [k for k in range(m - 1, 0, -1) if plan_memory(box, k, *args, smallest, grouped, value_bytes).peak <= limit]
+        if fewer:
+            k = fewer[0]
+            choices.append(f"fewer terms (--terms {k - 1}: {k} spectra, "
+                           f"{_gib(plan_memory(box, k, *args, smallest, grouped, value_bytes).peak)})")
+        for factor in (2, 3, 4):
+            small = tuple(-(-n // factor) for n in box)
+            need = plan_memory(small, m, *args, math.inf, grouped // factor**3, value_bytes).peak
+            if need <= limit:
+                choices.append(f"downsample by {factor} ({_gib(need)})")
+                break
+        if grouped:
+            need = plan_memory(box, m, *args, smallest, 0, 0).peak
+            if need <= limit:
+                choices.append(f"no exact edges ({_gib(need)})")
+        shape = self.volume.shape
+        cropped = "" if tuple(box) == tuple(shape) else f" (the box of its voxels above the floor, {tuple(box)})"
+        options = "; ".join(choices) if choices else "a smaller crop of the volume (--crop) or a machine with more memory"
+        return (f"{name} {shape}{cropped} needs {_gib(plan_memory(box, m, *args, smallest, grouped, value_bytes).peak)} "
+                f"for {m} spectra even band-limited to the Nyquist sphere, but only {_gib(limit)} can be used; "
+                f"choose {options}")
 
-    def _fill(self, out: np.ndarray, lut: np.ndarray, progress: Callable[[float], None],
-              cancel: Callable[[], None]) -> None:
-        """Fill ``out[..., :lut.shape[1]]`` with the pre-compensated basis volumes, centred in the padded grid."""
-        n0 = self.volume.shape[0]
-        corr = self._correction()
-        centre = (np.asarray(self.volume.shape) // 2).astype(np.int64)
-        chunk = max(1, n0 // 32)
-        for i0 in range(0, n0, chunk):
-            cancel()
-            with _kernel_lock:
-                _kernels.fill_basis_volumes(self.volume.data, i0, min(i0 + chunk, n0), out,
-                                            np.ascontiguousarray(lut.astype(np.complex64)),
-                                            self.grid.start, 1.0 / self.grid.step, self.floor,
-                                            corr[0], corr[1], corr[2], centre)
-            progress(min(1.0, (i0 + chunk) / n0))
-
-    def _fft3(self, arr: np.ndarray, progress: Callable[[float], None], cancel: Callable[[], None]) -> None:
-        """In-place 3-D FFT over the first three axes, in chunks (progress, cancel), skipping all-zero i-slabs."""
-        n0 = self.volume.shape[0]
-        p0, p1 = self.padded_shape[0], self.padded_shape[1]
-        c0 = n0 // 2
-        chunk = max(1, n0 // 32)
-        occupied = [(p0 - c0, p0), (0, n0 - c0)]  # where the (wrapped) volume lies along i
-        slabs = [(a, min(a + chunk, b)) for a0, b in occupied for a in range(a0, b, chunk)]
-        flags = ("FFTW_ESTIMATE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED")
-        for s, (a, b) in enumerate(slabs):
-            cancel()
-            sub = arr[a:b]
-            pyfftw.FFTW(sub, sub, axes=(1, 2), threads=self.threads, flags=flags)()
-            progress(0.5 * (s + 1) / len(slabs))
-        jchunk = max(1, p1 // 16)
-        for j0 in range(0, p1, jchunk):
-            cancel()
-            sub = arr[:, j0:j0 + jchunk]
-            pyfftw.FFTW(sub, sub, axes=(0,), threads=self.threads, flags=flags)()
-            progress(0.5 + 0.5 * min(1.0, (j0 + jchunk) / p1))
-
-    def _build_spectra(self) -> np.ndarray:
-        spectra = fresh_zeros((*self.padded_shape, self.basis.n_spectra), np.complex64)
-        self._fill(spectra, self.basis.functions, lambda f: self._progress(0.05 + 0.35 * f, "building basis volumes"),
-                   self._check_cancel)
-        self._fft3(spectra, lambda f: self._progress(0.4 + 0.58 * f, "transforming"), self._check_cancel)
-        return spectra
+    @property
+    def band_limit(self) -> float:
+        """The largest |kappa| (cycles per voxel) the images show; ``inf``: the whole Nyquist cube."""
+        return self.memory_plan.band
 
     # ------------------------------------------------------------------------------------- refinement
     @property
@@ -434,39 +537,47 @@ class FourierRenderer:
 
     def refine(self, transfer: TransferFunction, progress: Callable[[float, str], None] | None = None,
                cancel: Callable[[], bool] | None = None) -> None:
-        """Make ``transfer``'s images exact: put its residual x (w - w_t) in the basis's free imaginary slot.
+        """Make ``transfer``'s images exact: build the spectrum of its exactly classified volume x(v) w(v).
 
-        Costs one basis-volume fill and one 3-D FFT (about a second at 256^3) and a temporary spectrum of
-        memory; afterwards every view of ``transfer`` equals the exact threshold projection up to the slice
-        interpolation error, while other transfer functions render from the basis alone, as before. Raises
-        :class:`PreprocessCancelled` (leaving the previous refinement in place) when ``cancel()`` is True.
+        One fill and one real 3-D FFT (about a second on a 512 x 512 x 234 CT) and half a complex spectrum of
+        memory; afterwards every view of ``transfer`` equals the exact projection up to the slice
+        interpolation error and costs a slice of one spectrum instead of M, while other transfer functions
+        render from the basis as before. Raises :class:`PreprocessCancelled` when ``cancel()`` is True (the
+        previous refinement is then gone too: its memory was reused).
         """
         if not isinstance(transfer, TransferFunction):
             raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
         report = progress or (lambda f, m: None)
         stop = cancel or (lambda: False)
-
-        def check() -> None:
-            if stop():
-                raise PreprocessCancelled("refinement was cancelled")
-
-        basis = self.basis
-        slot = basis.free_slot
-        residual = transfer.weight(self.grid.values) - basis.effective_weight(basis.coefficients(transfer))
-        lut = (basis.functions[:, slot] + 1j * residual)[:, None]
-        tmp = fresh_zeros((*self.padded_shape, 1), np.complex64)
-        self._fill(tmp, lut, lambda f: report(0.3 * f, "refining: residual volume"), check)
-        self._fft3(tmp, lambda f: report(0.3 + 0.6 * f, "refining: transform"), check)
+        layout = self._half_layout()
+        with self._lock:  # the old exact spectrum's memory is reused: it stops being valid now
+            cells = self._exact.cells if self._exact is not None else None
+            self._exact = None
+            self._refined = None
+        mode = _kernels.MODES[transfer.mode]
+        args = (mode, float(transfer.lo), float(transfer.hi) if transfer.hi is not None else 0.0, float(transfer.soft))
+        try:
+            spectrum = _sp.build_half_spectrum(self._box, args, self.floor, layout, self.beta, self.threads,
+                                               lambda f, msg: report(0.98 * f, "refining: " + msg), stop, cells)
+        except _sp.Cancelled:
+            raise PreprocessCancelled("refinement was cancelled") from None
         with self._lock:
-            self.spectra[..., slot] = tmp[..., 0]
+            self._exact = spectrum
             self._refined = transfer
-            self._view_key = None  # the cached view images used the old slot
         report(1.0, "refined")
+
+    def _half_layout(self) -> _sp.ColumnLayout:
+        layout = getattr(self, "_half", None)
+        if layout is None:
+            layout = self._half = _sp.ColumnLayout.make(self.padded_shape, self.kernel_width, self.memory_plan.band,
+                                                        half=True)
+        return layout
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the spectra (and the voxels grouped for exact edges)."""
-        return int(self.spectra.nbytes) + (self._buckets.nbytes if self._buckets is not None else 0)
+        """Bytes held by the spectra (and the voxels grouped for exact edges, and a refinement's spectrum)."""
+        exact = self._exact.nbytes if self._exact is not None else 0
+        return int(self.spectra.nbytes) + exact + (self._buckets.nbytes if self._buckets is not None else 0)
 
     # --------------------------------------------------------------------------------------- rendering
     def geometry(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
@@ -506,9 +617,10 @@ class FourierRenderer:
         # world frequency xi = fc * right + fr * down; index frequency kappa = A^T xi (cycles / index)
         kr = a.T @ geo.down
         kc = a.T @ geo.right
-        # the padded grid holds index n at (n - n // 2); the image centre is at index n_c; pixel centres sit
-        # at (p - (size - 1) / 2) pixels from it
-        shift = (np.asarray(self.volume.shape) // 2) - self.volume.index_from_world(geo.centre)
+        # the spectra's phase origin is the box's voxel box_lo + box_shape // 2; the image centre is at index
+        # n_c; pixel centres sit at (p - (size - 1) / 2) pixels from it
+        origin = np.asarray(self.box_lo) + np.asarray(self.box_shape) // 2
+        shift = origin - self.volume.index_from_world(geo.centre)
         row_phase = np.fft.fftfreq(rows) * (rows - 1) / 2.0
         col_phase = np.fft.fftfreq(cols) * (cols - 1) / 2.0
         scale = self.volume.voxel_volume / geo.pixel_size**2
@@ -527,26 +639,23 @@ class FourierRenderer:
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
 
-    def _slice(self, geo: ImageGeometry, gamma: np.ndarray, mixed: np.ndarray
-               ) -> tuple[np.ndarray, pyfftw.FFTW, dict]:
-        """The view's M slices (in the M-image plan's buffer; the plan turns them into the images P_m) and,
-        into ``mixed``, their sum weighted by gamma."""
+    def _slice(self, spectra: _sp.Spectra, geo: ImageGeometry, gamma: np.ndarray, out: np.ndarray,
+               mixed: np.ndarray) -> dict:
+        """Slice ``spectra`` on the view's plane into ``out`` (M, rows, cols) and the gamma-weighted sum into
+        ``mixed``; returns the timings."""
         t0 = time.perf_counter()
         args = self._slice_args(geo)
         t1 = time.perf_counter()
-        buf, plan = self._ifft_plan(geo.shape, self.basis.n_spectra)
         with _kernel_lock:
             # dynamic chunks: a busy core then slows the gather instead of stalling it (measured under load:
             # median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
             old = numba.set_parallel_chunksize(2)
             try:
-                _kernels.slice_view(self.spectra, self.kernel_width, self.beta, *args, gamma, buf, mixed)
+                spectra.slice(*args, gamma, out, mixed)
             finally:
                 numba.set_parallel_chunksize(old)
         t2 = time.perf_counter()
-        # the plan's own buffer holds the view's slices (then images) until the next view of this size
-        # overwrites it (a copy of 9 x 256^2 values cost 1.5 ms per view)
-        return buf, plan, {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1)}
+        return {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1)}
 
     def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                     pixel_size: float | None = None, centre: np.ndarray | None = None
@@ -558,6 +667,18 @@ class FourierRenderer:
             self._transform_view()
             return self._images.copy(), geo  # type: ignore[union-attr]
 
+    def prepare_view(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
+                     pixel_size: float | None = None, centre: np.ndarray | None = None) -> bool:
+        """Compute the M images of a view ahead of its first transfer-function change (a refined frame of a
+        new view reads only the exact spectrum); True if work was done."""
+        with self._lock:
+            geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+            if geo.view_key == self._view_key and self._images is not None:
+                return False
+            self._view_images(geo, np.zeros(self.basis.n_spectra, np.complex128))
+            self._transform_view()
+            return True
+
     def _view_images(self, geo: ImageGeometry, gamma: np.ndarray) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
         """(slices or images of the view, its geometry, timings, resliced). A new view is sliced, and its
         slices' sum weighted by ``gamma`` lands in the one-image plan's buffer, ready for its inverse FFT."""
@@ -565,9 +686,11 @@ class FourierRenderer:
         if key == self._view_key and self._images is not None:
             return self._images, self._view_geometry, {}, False  # type: ignore[return-value]
         self._view_key = None  # the slice overwrites the buffer of the last view of this size
-        images, self._view_plan, timings = self._slice(geo, gamma, self._ifft_plan(geo.shape, 1)[0][0])
-        self._view_key, self._images, self._view_geometry, self._transformed = key, images, geo, False
-        return images, geo, timings, True
+        buf, plan = self._ifft_plan(geo.shape, self.basis.n_spectra)
+        timings = self._slice(self.spectra, geo, gamma, buf, self._ifft_plan(geo.shape, 1)[0][0])
+        self._view_key, self._images, self._view_plan, self._view_geometry = key, buf, plan, geo
+        self._transformed = False
+        return buf, geo, timings, True
 
     def _transform_view(self) -> float:
         """Turn the current view's slices S_m into its images P_m (in place, once); returns the ms it took."""
@@ -579,18 +702,16 @@ class FourierRenderer:
         return 1e3 * (time.perf_counter() - t0)
 
     def coefficients(self, transfer: TransferFunction) -> np.ndarray:
-        """The coefficients gamma_m of a transfer function (with the refinement slot when it is refined)."""
+        """The coefficients gamma_m of a transfer function in the value basis."""
         if not isinstance(transfer, TransferFunction):
             raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
-        gamma = np.array(self.basis.coefficients(transfer), dtype=np.complex128)  # ours: refinement adds to it
-        if self._refined is not None and transfer == self._refined:
-            gamma[self.basis.free_slot] += -1j  # Re(-i P) = Im(P): the residual's projection
-        return gamma
+        return np.array(self.basis.coefficients(transfer), dtype=np.complex128)
 
     def render(self, rotation: np.ndarray, transfer: TransferFunction, quality: str = "final",
                image_size: int | None = None, pixel_size: float | None = None,
                centre: np.ndarray | None = None, request_id: int | None = None, antialias: bool = False) -> Frame:
-        """Render one frame: a new view slices and FFTs; the same view with another ``transfer`` only reweights.
+        """Render one frame: a new view slices and FFTs; the same view with another ``transfer`` only reweights;
+        the refined transfer function slices its own exact spectrum.
 
         Parameters
         ----------
@@ -614,20 +735,31 @@ class FourierRenderer:
         runs = self.exact_bins(transfer)  # decided before the weighted sum streams the images through the caches
         geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
         with self._lock:
-            images, geo, timings, resliced = self._view_images(geo, gamma)
-            t1 = time.perf_counter()
+            exact = self._exact if (self._refined is not None and transfer == self._refined) else None
             out = np.empty(geo.shape, dtype=np.float32)
-            with _kernel_lock:
-                if resliced:  # the view's first frame: one inverse FFT of the weighted slice (0.4 ms, not 2)
-                    one, plan = self._ifft_plan(geo.shape, 1)
+            if exact is not None:  # the refined transfer function: one spectrum, exact
+                one, plan = self._ifft_plan(geo.shape, 1)
+                timings = self._slice(exact, geo, np.ones(1, np.complex128), one, one[0])
+                t1 = time.perf_counter()
+                with _kernel_lock:
                     plan()
                     np.copyto(out, one[0].real)
-                    timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
-                else:  # another frame of this view: the images P_m (transformed once), then a weighted sum
-                    timings = {"fft_ms": self._transform_view()}
-                    _kernels.weighted_sum(images, gamma, out)
+                timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
+                resliced = True
+            else:
+                images, geo, timings, resliced = self._view_images(geo, gamma)
+                t1 = time.perf_counter()
+                with _kernel_lock:
+                    if resliced:  # the view's first frame: one inverse FFT of the weighted slice
+                        one, plan = self._ifft_plan(geo.shape, 1)
+                        plan()
+                        np.copyto(out, one[0].real)
+                        timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
+                    else:  # another frame of this view: the images P_m (transformed once), then a weighted sum
+                        timings = {"fft_ms": self._transform_view()}
+                        _kernels.weighted_sum(images, gamma, out)
             t2 = time.perf_counter()
-            band_voxels = self._correct_edges(out, geo, transfer, gamma, runs)
+            band_voxels = self._correct_edges(out, geo, transfer, gamma, runs) if exact is None else 0
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         if antialias:

@@ -7,6 +7,7 @@ import pytest
 
 from fvr_core import _kernels
 from fvr_core._es import es_beta, es_horner, es_kernel
+from fvr_core.spectra import spectra_from_grid
 
 
 @pytest.mark.parametrize("width", [4, 6, 8])
@@ -22,44 +23,52 @@ def test_horner_weights_match_the_kernel(width, sigma):
 
 
 def _brute_force(spec: np.ndarray, width: int, beta: float, g: np.ndarray) -> np.ndarray:
-    """sum over the width^3 taps around grid point g of phi(g - tap) * spec[tap] (float64), frequency
-    (kx, ky, kz) stored at (kx mod Px, ky mod Py, (kz + Pz / 2) mod Pz)."""
+    """sum over the width^3 taps around grid point g of phi(g - tap) * spec[tap mod P] (float64)."""
     p = np.asarray(spec.shape[:3])
     low = np.floor(g - width / 2.0).astype(int) + 1
     taps = [low[ax] + np.arange(width) for ax in range(3)]
     wts = [es_kernel(g[ax] - taps[ax], width, beta) for ax in range(3)]
-    block = spec[np.ix_(taps[0] % p[0], taps[1] % p[1], (taps[2] + p[2] // 2) % p[2])].astype(np.complex128)
+    block = spec[np.ix_(taps[0] % p[0], taps[1] % p[1], taps[2] % p[2])].astype(np.complex128)
     return np.einsum("a,b,c,abcm->m", *wts, block)
 
 
+@pytest.mark.parametrize("storage", ["float32", "int16"])
 @pytest.mark.parametrize("width", [4, 5, 6])
-def test_gather_equals_brute_force_tap_sum(width):
-    """Random points, and points whose taps wrap around the grid in z (the kernel's slow path), in x and y,
-    and at the half-period edge."""
+@pytest.mark.parametrize("shape", [(20, 18, 22, 3), (21, 17, 19, 2)])
+def test_gather_equals_brute_force_tap_sum(width, storage, shape):
+    """Random points, and points whose taps wrap around the grid in z, in x and y, and at the half-period edge,
+    on even and odd grids; int16 cells within their quantisation step."""
     rng = np.random.default_rng(width)
-    shape = (20, 18, 22, 3)
     spec = (rng.normal(size=shape) + 1j * rng.normal(size=shape)).astype(np.complex64)
     p = np.asarray(shape[:3], dtype=float)
     beta = es_beta(width, 1.3)
     pts = [rng.uniform(-0.5, 0.5, 3) * p for _ in range(60)]
-    pts += [np.array([3.3, -2.1, z]) for z in (-11.0, -9.8, 9.6, 10.9, 0.0)]  # z taps wrap (Nyquist edge)
-    pts += [np.array([x, y, 5.5]) for x, y in ((-0.3, 7.1), (0.6, -0.8), (-9.9, 8.9))]  # x / y taps wrap
+    pts += [np.array([3.3, -2.1, z]) for z in (-p[2] / 2, -9.8, 9.6, p[2] / 2 - 0.1, 0.0)]  # z taps wrap
+    pts += [np.array([x, y, 5.5]) for x, y in ((-0.3, 7.1), (0.6, -0.8), (-p[0] / 2 + 0.1, p[1] / 2 - 0.1))]
     pts += [p / 2, -p / 2]
-    coords = np.array(pts)
-    out = np.empty((shape[3], len(pts)), np.complex64)
-    factors = np.exp(1j * rng.uniform(0, 2 * np.pi, len(pts))).astype(np.complex64)
-    _kernels.gather(spec, width, beta, coords, factors, out)
-    ref = np.array([_brute_force(spec, width, beta, g) for g in pts]).T * factors
+    kappa = np.array(pts) / p
+    out = spectra_from_grid(spec, width, beta, storage).gather(kappa)
+    ref = np.array([_brute_force(spec, width, beta, g) for g in pts]).T
     err = np.abs(out - ref).max() / np.abs(ref).max()
-    assert err < 1e-5, err
+    assert err < (1e-5 if storage == "float32" else 2e-4), err
 
 
-@pytest.mark.parametrize("spec", [np.zeros((8, 8, 16, 2), np.complex64)[:, :, ::2],  # would be copied
-                                  np.zeros((8, 8, 7, 2), np.complex64)])  # odd Z: no centre
-def test_gather_refuses_spectra_in_another_layout(spec):
-    with pytest.raises(ValueError, match="C-contiguous .* Z even"):
-        _kernels.gather(spec, 4, es_beta(4, 1.3), np.zeros((1, 3)), np.ones(1, np.complex64),
-                        np.empty((2, 1), np.complex64))
+def test_half_spectrum_of_a_real_volume_equals_its_full_spectrum():
+    """The Hermitian half (gx >= 0 stored, gx < 0 read as the conjugate at -g) samples like the full one."""
+    from fvr_core.spectra import ColumnLayout, VolumeBox, build_half_spectrum, build_spectra
+
+    rng = np.random.default_rng(2)
+    for shape in ((20, 17, 14), (19, 16, 15)):
+        data = rng.random(shape).astype(np.float32)
+        grid = tuple(int(n * 1.4) + 1 for n in shape)
+        beta = es_beta(6, 1.4)
+        box = VolumeBox.make(data, (0, 0, 0), shape, grid, 6, beta)
+        full = build_spectra(box, np.ones((4, 1), np.complex64), 0.0, 1.0, -1.0, ColumnLayout.make(grid, 6),
+                             "float32", beta)
+        half = build_half_spectrum(box, (0, -1.0, 0.0, 0.0), -1.0, ColumnLayout.make(grid, 6, half=True), beta)
+        kappa = rng.uniform(-0.5, 0.5, (300, 3))
+        a, b = full.gather(kappa), half.gather(kappa)
+        assert np.abs(a - b).max() <= 1e-5 * np.abs(a).max()
 
 
 def test_weighted_sum_equals_the_real_part_of_the_weighted_images():

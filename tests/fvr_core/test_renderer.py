@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -76,20 +77,44 @@ def test_real_volume_axis_view(request):
     assert np.linalg.norm(frame.image - ref) / np.linalg.norm(ref) < 1e-3
 
 
-@pytest.mark.parametrize("seed, shape", [(0, (32, 30, 28)), (1, (32, 30, 28)), (2, (32, 30, 28)), (3, (16, 3, 2))])
-def test_slice_interpolation_matches_exact_dft(seed, shape):
+@pytest.mark.parametrize("storage", ["int16", "float32"])
+@pytest.mark.parametrize("seed, shape", [(0, (32, 30, 28)), (1, (32, 30, 28)), (2, (32, 30, 28)), (3, (16, 3, 2)),
+                                         (4, (17, 19, 23))])
+def test_slice_interpolation_matches_exact_dft(seed, shape, storage):
     """Final-quality slice samples are within 1e-3 (relative L2) of the exact DFT at random in-band points
-    (white noise: the flattest spectrum, the hardest case for the interpolation), also for a thin volume."""
+    (white noise: the flattest spectrum, the hardest case for the interpolation), also for thin and odd-sized
+    volumes, in every storage of the M spectra and in a refined transfer function's exact spectrum."""
     rng = np.random.default_rng(seed)
     data = rng.random(shape).astype(np.float32)
-    r = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0)
+    r = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0, storage=storage)
+    assert r.box_shape == shape and math.isinf(r.band_limit)  # white noise: every voxel above the floor
     kappa = rng.uniform(-0.5, 0.5, (400, 3))
-    out = np.empty((1, 400), np.complex64)
-    _kernels.gather(r.spectra, r.kernel_width, r.beta, kappa * np.asarray(r.padded_shape),
-                    np.ones(400, np.complex64), out)
     n = np.indices(shape).reshape(3, -1).T - np.asarray(shape) // 2
     exact = np.exp(-2j * np.pi * (kappa @ n.T)) @ data.ravel().astype(float)
-    assert np.linalg.norm(out[0] - exact) / np.linalg.norm(exact) < 1e-3
+    got = r.spectra.gather(kappa)[0]
+    assert np.linalg.norm(got - exact) / np.linalg.norm(exact) < 1e-3
+    r.refine(TransferFunction("above", 0.5))
+    classified = (data * (data >= 0.5)).ravel().astype(float)
+    exact = np.exp(-2j * np.pi * (kappa @ n.T)) @ classified
+    got = r._exact.gather(kappa)[0]
+    assert np.linalg.norm(got - exact) / np.linalg.norm(exact) < 1e-3
+
+
+@pytest.mark.parametrize("band", [0.5, 0.6])
+def test_band_limited_spectra_match_exact_dft_inside_the_band(band):
+    """Spectra kept only in a sphere (the memory fallback) are exact inside it and zero outside."""
+    rng = np.random.default_rng(11)
+    data = rng.random((30, 26, 22)).astype(np.float32)
+    r = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0, band=band)
+    assert r.band_limit == band
+    kappa = rng.normal(size=(400, 3))
+    kappa *= band * rng.uniform(0, 1, (400, 1)) ** (1 / 3) / np.linalg.norm(kappa, axis=1, keepdims=True)
+    kappa = kappa[np.all(np.abs(kappa) <= 0.5, axis=1)]
+    n = np.indices(data.shape).reshape(3, -1).T - np.asarray(data.shape) // 2
+    exact = np.exp(-2j * np.pi * (kappa @ n.T)) @ data.ravel().astype(float)
+    assert np.linalg.norm(r.spectra.gather(kappa)[0] - exact) / np.linalg.norm(exact) < 1e-3
+    full = FourierRenderer(Volume(data), basis="fourier", n_spectra=1, floor=0.0)
+    assert r.spectra.layout.n_cells < full.spectra.layout.n_cells
 
 
 def _gaussians(rng, n, centre, radius):
@@ -192,11 +217,31 @@ def test_preview_is_half_size_and_resolution_independent_values():
     assert abs(tot_f - (data - r.floor).sum() * 0.125) / expected < 1e-3
 
 
-def test_memory_check_refuses_with_advice():
-    data = np.zeros((40, 40, 40), np.float32)
-    data[0, 0, 0] = 1
-    with pytest.raises(NotEnoughMemoryError, match=r"need .* GiB .* use fewer terms .* downsample"):
-        FourierRenderer(Volume(data, name="big"), n_spectra=9, max_bytes=1000)
+def test_memory_check_refuses_with_advice_that_fits():
+    """Too little memory even for the Nyquist sphere: the message names choices that fit, each with its size."""
+    from fvr_core.renderer import plan_memory
+
+    data = np.random.default_rng(2).random((40, 40, 40)).astype(np.float32)
+    sphere9 = plan_memory((40, 40, 40), 9, band=0.5).peak
+    sphere3 = plan_memory((40, 40, 40), 3, band=0.5).peak
+    limit = (sphere9 + sphere3) // 2
+    with pytest.raises(NotEnoughMemoryError, match=r"needs .* GiB .* choose fewer terms \(--terms \d: \d spectra, "
+                                                   r".* GiB\); downsample by 2 \(.* GiB\)") as info:
+        FourierRenderer(Volume(data, name="big"), basis="fourier", n_spectra=9, max_bytes=limit)
+    k = int(str(info.value).split("spectra,")[0].split(": ")[-1])
+    r = FourierRenderer(Volume(data), basis="fourier", n_spectra=k, max_bytes=limit)  # the advice fits
+    assert r.memory_plan.peak <= limit
+
+
+def test_a_volume_too_large_for_the_cube_gets_the_largest_sphere_that_fits():
+    from fvr_core.renderer import BAND_CHOICES, plan_memory
+
+    data = np.random.default_rng(3).random((40, 36, 30)).astype(np.float32)
+    full = plan_memory(data.shape, 2, band=math.inf).peak
+    r = FourierRenderer(Volume(data), basis="fourier", n_spectra=2, max_bytes=full - 1)
+    assert r.band_limit in BAND_CHOICES and r.memory_plan.peak <= full - 1
+    frame = r.render(view_from_angles(20, 10), TransferFunction("above", -1.0))
+    assert np.isfinite(frame.image).all()
 
 
 def test_cancel_and_progress():
@@ -316,10 +361,14 @@ def test_refine_makes_the_settled_transfer_function_exact():
 def test_refine_cancel_keeps_previous_state():
     data = np.random.default_rng(8).random((20, 20, 20)).astype(np.float32)
     r = FourierRenderer(Volume(data), n_spectra=2)
-    before = r.spectra.copy()
+    before = r.spectra.cells.copy()
+    tf = TransferFunction.threshold(0.5)
+    first = r.render(named_view("left"), tf)
     with pytest.raises(PreprocessCancelled):
-        r.refine(TransferFunction.threshold(0.5), cancel=lambda: True)
-    assert r.refined_transfer is None and np.array_equal(before, r.spectra)
+        r.refine(tf, cancel=lambda: True)
+    assert r.refined_transfer is None and np.array_equal(before, r.spectra.cells)
+    again = r.render(named_view("left"), tf).image  # the basis image, as before
+    assert np.abs(again - first.image).max() <= 1e-5 * np.abs(first.image).max()
 
 
 def test_nothing_kept_has_no_relative_error():

@@ -1,0 +1,467 @@
+"""Numba kernels of the spectra store (``fvr_core.spectra``): building the columns and slicing them.
+
+Private: ``spectra.py`` validates and lays out the arrays. Every kernel releases the GIL (``nogil``).
+
+Storage (see ``spectra.ColumnLayout``): the spectrum at integer grid frequency (gx, gy, gz) lives in the
+column of (gx, gy), a contiguous run of cells over gz in [zlo, zhi] (the period's copies included, so a
+kernel's run of taps along z never wraps). ``base[ix, iy]`` is the cell index of gz = 0 in the column of
+gx = ix - hx, gy = iy - hy (an extended table: x and y wrap by pointing at the same column). A cell holds
+the M spectra's values, real and imaginary parts interleaved: ``2 M`` int16 (scaled by the column's
+``scale[ix, iy]`` and the spectrum's ``m_scale[m]``) or float32.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ._es import es_horner
+from ._kernels import _grid_cell, _tf_weight
+
+#: image samples per side of a tile: a tile's kernel taps fit in a core's L2 cache
+TILE = 16
+
+
+# ------------------------------------------------------------------------------------------ building
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def fill_lines(data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, corr_y, corr_z, cx,
+               out):  # pragma: no cover - compiled
+    """out[j - j0, k, (i - cx) % P] = x(v) lut(v) corr_x[i] corr_y[j] corr_z[k] for v = data[lo + (i, j, k)],
+    j0 <= j < j1: the lines along x of one basis volume, zero-padded to P = out.shape[2] (complex64)."""
+    nx = corr_x.shape[0]
+    nz = corr_z.shape[0]
+    p = out.shape[2]
+    n_grid = lut.shape[0]
+    for line in nb.prange((j1 - j0) * nz):
+        jj = line // nz
+        k = line - jj * nz
+        j = j0 + jj
+        row = out[jj, k]
+        for q in range(p):
+            row[q] = 0.0
+        cjk = corr_y[j] * corr_z[k]
+        for i in range(nx):
+            v = np.float64(data[lo[0] + i, lo[1] + j, lo[2] + k])
+            x = v - floor
+            if x <= 0.0:
+                continue
+            idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
+            s = x * corr_x[i] * cjk
+            q = i - cx
+            if q < 0:
+                q += p
+            row[q] = np.complex64(s * (1.0 - f) * lut[idx] + s * f * lut[idx + 1])
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def fill_lines_exact(data, lo, j0, j1, mode, tlo, thi, soft, floor, corr_x, corr_y, corr_z, cx,
+                     out):  # pragma: no cover - compiled
+    """out[j - j0, k, (i - cx) % P] = x(v) w(v) corr_x[i] corr_y[j] corr_z[k] (float32, zero-padded): the
+    exactly classified volume, w the transfer function evaluated at each voxel's own value."""
+    nx = corr_x.shape[0]
+    nz = corr_z.shape[0]
+    p = out.shape[2]
+    for line in nb.prange((j1 - j0) * nz):
+        jj = line // nz
+        k = line - jj * nz
+        j = j0 + jj
+        row = out[jj, k]
+        for q in range(p):
+            row[q] = 0.0
+        cjk = corr_y[j] * corr_z[k]
+        for i in range(nx):
+            v = np.float64(data[lo[0] + i, lo[1] + j, lo[2] + k])
+            x = v - floor
+            if x <= 0.0:
+                continue
+            w = _tf_weight(v, mode, tlo, thi, soft)
+            if w == 0.0:
+                continue
+            q = i - cx
+            if q < 0:
+                q += p
+            row[q] = np.float32(x * w * corr_x[i] * cjk)
+
+
+#: x frequencies per block of the x-transformed lines (one 64-byte cache line of complex64 values)
+BLOCK = 8
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def scatter_blocks(slab, line0, blocks):  # pragma: no cover - compiled
+    """blocks[q // BLOCK, line0 + l, q % BLOCK] = slab[l, q] for the slab's transformed lines (n, Q): each block
+    of BLOCK x frequencies then holds every line's values contiguously (the plane pass reads it in order)."""
+    n, q_all = slab.shape
+    for qb in nb.prange(blocks.shape[0]):
+        q0 = qb * BLOCK
+        nq = min(BLOCK, q_all - q0)
+        dst = blocks[qb]
+        for line in range(n):
+            src = slab[line]
+            row = dst[line0 + line]
+            for t in range(nq):
+                row[t] = src[q0 + t]
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def gather_planes(blocks, qb, nq, ny, nz, cy, cz, out):  # pragma: no cover - compiled
+    """out[b] = the (y, z) plane of x frequency index qb * BLOCK + b (b < nq), from block qb of the
+    x-transformed lines (lines in (j, k) order), zero-padded and wrapped to out's (Py, Pz)."""
+    py = out.shape[1]
+    pz = out.shape[2]
+    src = blocks[qb]
+    for a in nb.prange(py):
+        j = a + cy if a < py - cy else a - (py - cy)  # the data row that lands on row a, if any
+        if j < 0 or j >= ny:
+            for b in range(nq):
+                for c in range(pz):
+                    out[b, a, c] = 0.0
+            continue
+        for b in range(nq):
+            for c in range(nz - cz, pz - cz):  # padding between the wrapped data
+                out[b, a, c] = 0.0
+        l0 = j * nz
+        for k in range(nz):
+            c = k - cz
+            if c < 0:
+                c += pz
+            line = src[l0 + k]
+            for b in range(nq):
+                out[b, a, c] = line[b]
+
+
+@nb.njit(inline="always")
+def _fold(g, p):  # pragma: no cover - compiled
+    """g mod p in 0..p-1."""
+    r = g % p
+    return r + p if r < 0 else r
+
+
+@nb.njit(inline="always")
+def _i16(v):  # pragma: no cover - compiled
+    """v rounded to the nearest integer (halves away from zero), as int16 (|v| <= 32767.5)."""
+    return np.int16(v + np.float32(0.5) if v >= 0 else v - np.float32(0.5))
+
+
+@nb.njit(inline="always")
+def _column(row, zlo, zlen, pz, tmp):  # pragma: no cover - compiled
+    """tmp[q] = row[(zlo + q) mod pz] for q < zlen, copied in contiguous segments (vectorised)."""
+    q = 0
+    z = _fold(zlo, pz)
+    while q < zlen:
+        n = min(zlen - q, pz - z)
+        for t in range(n):
+            tmp[q + t] = row[z + t]
+        q += n
+        z = 0
+
+
+@nb.njit(inline="always")
+def _column_mirrored(row, zlo, zlen, pz, tmp):  # pragma: no cover - compiled
+    """tmp[q] = conj row[(-(zlo + q)) mod pz] for q < zlen."""
+    for q in range(zlen):
+        tmp[q] = row[_fold(-(zlo + q), pz)].conjugate()
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def store_columns_i16(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo, col_zlen, col_start, m, n_m,
+                      store, scales):  # pragma: no cover - compiled
+    """Quantise the columns of the transformed planes (planes[b] holds x frequency index q0 + b) as int16.
+
+    The columns fed by plane q are ids plane_first[q] .. plane_first[q] + plane_count[q] - 1, each with its y
+    frequency col_gy[c] and z range col_zlo[c] .. + col_zlen[c] - 1 (copies of the period included). Values go
+    to spectrum m's part of the column's region, which holds the spectra one after the other while building
+    (``store`` int16: the region starts at cell col_start[c] and holds n_m runs of col_zlen[c] (re, im) pairs);
+    scales[c, m] is the column's step (max |value| / 32767).
+    """
+    py = planes.shape[1]
+    pz = planes.shape[2]
+    c_first = plane_first[q0]
+    c_end = plane_first[q0 + nq - 1] + plane_count[q0 + nq - 1]
+    longest = 0
+    for c in range(c_first, c_end):
+        longest = max(longest, col_zlen[c])
+    n_chunks = min(c_end - c_first, 32)
+    for chunk in nb.prange(n_chunks):
+        tmp = np.empty(longest, dtype=np.complex64)
+        for c in range(c_first + (c_end - c_first) * chunk // n_chunks,
+                       c_first + (c_end - c_first) * (chunk + 1) // n_chunks):
+            b = 0
+            while plane_first[q0 + b] + plane_count[q0 + b] <= c:
+                b += 1
+            zlen = col_zlen[c]
+            _column(planes[b, _fold(col_gy[c], py)], col_zlo[c], zlen, pz, tmp)
+            flat = tmp[:zlen].view(np.float32)
+            peak = np.float32(0.0)
+            for q in range(2 * zlen):
+                peak = max(peak, abs(flat[q]))
+            step = np.float64(peak) / 32767.0 if peak > 0.0 else 1.0
+            scales[c, m] = step
+            inv = np.float32(1.0 / step)
+            o = 2 * (col_start[c] * n_m + m * zlen)
+            dst = store[o:o + 2 * zlen]
+            for q in range(2 * zlen):
+                dst[q] = _i16(flat[q] * inv)
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def store_columns_f32(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo, col_zlen, col_start, col_mirror,
+                      m, n_m, store):  # pragma: no cover - compiled
+    """As store_columns_i16 for float32 values (no scales). A column with col_mirror[c] (a Hermitian
+    half-spectrum's columns at negative x frequencies) gets S(g) = conj S(-g) of a real volume: the conjugate
+    of its plane's column at -gy, read at -gz."""
+    py = planes.shape[1]
+    pz = planes.shape[2]
+    c_first = plane_first[q0]
+    c_end = plane_first[q0 + nq - 1] + plane_count[q0 + nq - 1]
+    longest = 0
+    for c in range(c_first, c_end):
+        longest = max(longest, col_zlen[c])
+    n_chunks = min(c_end - c_first, 32)
+    for chunk in nb.prange(n_chunks):
+        tmp = np.empty(longest, dtype=np.complex64)
+        for c in range(c_first + (c_end - c_first) * chunk // n_chunks,
+                       c_first + (c_end - c_first) * (chunk + 1) // n_chunks):
+            b = 0
+            while plane_first[q0 + b] + plane_count[q0 + b] <= c:
+                b += 1
+            zlen = col_zlen[c]
+            if col_mirror[c]:
+                _column_mirrored(planes[b, _fold(-col_gy[c], py)], col_zlo[c], zlen, pz, tmp)
+            else:
+                _column(planes[b, _fold(col_gy[c], py)], col_zlo[c], zlen, pz, tmp)
+            o = 2 * (col_start[c] * n_m + m * zlen)
+            dst = store[o:o + 2 * zlen]
+            flat = tmp[:zlen].view(np.float32)
+            for q in range(2 * zlen):
+                dst[q] = flat[q]
+
+
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def interleave_i16(store, col_start, col_zlen, n_m, scales, m_scale, c0, c1, col_scale):  # pragma: no cover
+    """Columns c0..c1-1 from spectrum-by-spectrum runs to cells of all spectra (in place), requantised to one
+    step per column, col_scale[c] = max_m scales[c, m] / m_scale[m] (the spectra normalised by m_scale)."""
+    longest = 0
+    for c in range(c0, c1):
+        longest = max(longest, col_zlen[c])
+    n_chunks = min(c1 - c0, 64)
+    for chunk in nb.prange(n_chunks):
+        tmp = np.empty(2 * longest * n_m, dtype=np.int16)
+        for c in range(c0 + (c1 - c0) * chunk // n_chunks, c0 + (c1 - c0) * (chunk + 1) // n_chunks):
+            zlen = col_zlen[c]
+            step = 0.0
+            for m in range(n_m):
+                step = max(step, scales[c, m] / m_scale[m])
+            if step <= 0.0:
+                step = 1.0
+            col_scale[c] = step
+            o = 2 * col_start[c] * n_m
+            for m in range(n_m):
+                ratio = np.float32(scales[c, m] / (m_scale[m] * step))
+                src = store[o + 2 * m * zlen: o + 2 * (m + 1) * zlen]
+                if ratio == np.float32(1.0):
+                    for q in range(zlen):
+                        tmp[2 * (q * n_m + m)] = src[2 * q]
+                        tmp[2 * (q * n_m + m) + 1] = src[2 * q + 1]
+                else:
+                    for q in range(zlen):
+                        tmp[2 * (q * n_m + m)] = _i16(np.float32(src[2 * q]) * ratio)
+                        tmp[2 * (q * n_m + m) + 1] = _i16(np.float32(src[2 * q + 1]) * ratio)
+            dst = store[o:o + 2 * zlen * n_m]
+            for q in range(2 * zlen * n_m):
+                dst[q] = tmp[q]
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def interleave_f32(store, col_start, col_zlen, n_m, c0, c1):  # pragma: no cover - compiled
+    """Columns c0..c1-1 from spectrum-by-spectrum runs to cells of all spectra (float32, in place)."""
+    longest = 0
+    for c in range(c0, c1):
+        longest = max(longest, col_zlen[c])
+    n_chunks = min(c1 - c0, 64)
+    for chunk in nb.prange(n_chunks):
+        tmp = np.empty(2 * longest * n_m, dtype=np.float32)
+        for c in range(c0 + (c1 - c0) * chunk // n_chunks, c0 + (c1 - c0) * (chunk + 1) // n_chunks):
+            zlen = col_zlen[c]
+            o = 2 * col_start[c] * n_m
+            for m in range(n_m):
+                src = store[o + 2 * m * zlen: o + 2 * (m + 1) * zlen]
+                for q in range(zlen):
+                    tmp[2 * (q * n_m + m)] = src[2 * q]
+                    tmp[2 * (q * n_m + m) + 1] = src[2 * q + 1]
+            dst = store[o:o + 2 * zlen * n_m]
+            for q in range(2 * zlen * n_m):
+                dst[q] = tmp[q]
+
+
+# ------------------------------------------------------------------------------------------- slicing
+def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: bool):
+    """Compiled gather and slice kernels for ``width`` taps per axis, ``m_count`` spectra per cell and ES shape
+    ``beta``; ``quantised``: int16 cells with a step per column; ``half``: a Hermitian half-spectrum (one real
+    volume; samples with gx < 0 are read at -g and conjugated).
+
+    Closures over numbers only, so numba's on-disk cache finds them again in the next process.
+    """
+    w = int(width)
+    n2 = 2 * int(m_count)
+    run = w * n2
+    coef = es_horner(beta)  # constant in the compiled code: the Horner loop unrolls
+    quant = bool(quantised)
+    fold = bool(half)
+
+    @nb.njit(inline="always", fastmath=True)
+    def tap_sum(st, base, scale, hx, hy, gx, gy, gz, zq, ww, acc, res):  # pragma: no cover - compiled
+        """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spectrum m (see module doc)."""
+        half_w = w / 2.0
+        inv_half = 1.0 / half_w
+        lx = int(math.floor(gx - half_w)) + 1
+        ly = int(math.floor(gy - half_w)) + 1
+        lz = int(math.floor(gz - half_w)) + 1
+        fx = gx - lx
+        fy = gy - ly
+        fz = gz - lz
+        for t in range(w):
+            zq[t] = (fx - t) * inv_half
+            zq[w + t] = (fy - t) * inv_half
+            zq[2 * w + t] = (fz - t) * inv_half
+        for i in range(3 * w):
+            q = math.sqrt(max(1.0 - zq[i] * zq[i], 0.0))
+            p = coef[0]
+            for k in range(1, coef.shape[0]):
+                p = p * q + coef[k]
+            ww[i] = p if q > 0.0 else 0.0  # phi is 0 on the support's edge
+        for j in range(run):
+            acc[j] = 0.0
+        ix0 = lx + hx
+        iy0 = ly + hy
+        for a in range(w):
+            ix = ix0 + a
+            wa = ww[a]
+            b = 0
+            while b + 3 <= w:
+                if quant:
+                    w0 = np.float32(wa * ww[w + b] * scale[ix, iy0 + b])
+                    w1 = np.float32(wa * ww[w + b + 1] * scale[ix, iy0 + b + 1])
+                    w2 = np.float32(wa * ww[w + b + 2] * scale[ix, iy0 + b + 2])
+                else:
+                    w0 = np.float32(wa * ww[w + b])
+                    w1 = np.float32(wa * ww[w + b + 1])
+                    w2 = np.float32(wa * ww[w + b + 2])
+                o0 = (base[ix, iy0 + b] + lz) * n2
+                o1 = (base[ix, iy0 + b + 1] + lz) * n2
+                o2 = (base[ix, iy0 + b + 2] + lz) * n2
+                r0 = st[o0:o0 + run]
+                r1 = st[o1:o1 + run]
+                r2 = st[o2:o2 + run]
+                for j in range(run):
+                    acc[j] += w0 * np.float32(r0[j]) + w1 * np.float32(r1[j]) + w2 * np.float32(r2[j])
+                b += 3
+            while b < w:
+                if quant:
+                    w0 = np.float32(wa * ww[w + b] * scale[ix, iy0 + b])
+                else:
+                    w0 = np.float32(wa * ww[w + b])
+                o0 = (base[ix, iy0 + b] + lz) * n2
+                r0 = st[o0:o0 + run]
+                for j in range(run):
+                    acc[j] += w0 * np.float32(r0[j])
+                b += 1
+        for m in range(n2 // 2):
+            re = np.float32(0.0)
+            im = np.float32(0.0)
+            for t in range(w):
+                wz = np.float32(ww[2 * w + t])
+                re += wz * acc[t * n2 + 2 * m]
+                im += wz * acc[t * n2 + 2 * m + 1]
+            res[m] = complex(re, im)
+
+    @nb.njit(inline="always", fastmath=True)
+    def sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, zq, ww, acc, res):  # pragma: no cover
+        """res = the spectra at index frequency (k0, k1, k2) (cycles per index)."""
+        if fold and k0 < 0.0:  # a real volume: S(-k) = conj S(k)
+            tap_sum(st, base, scale, hx, hy, -k0 * px, -k1 * py, -k2 * pz, zq, ww, acc, res)
+            for m in range(n2 // 2):
+                res[m] = res[m].conjugate()
+        else:
+            tap_sum(st, base, scale, hx, hy, k0 * px, k1 * py, k2 * pz, zq, ww, acc, res)
+
+    @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+    def gather(st, base, scale, m_scale, hx, hy, px, py, pz, kappa, out):  # pragma: no cover - compiled
+        """out[m, p] = spectrum m at index frequency kappa[p] (within the stored band)."""
+        n = kappa.shape[0]
+        for c in nb.prange((n + 255) // 256):
+            zq = np.empty(3 * w)
+            ww = np.empty(3 * w)
+            acc = np.empty(run, dtype=np.float32)
+            res = np.empty(n2 // 2, dtype=np.complex64)
+            for p in range(c * 256, min(n, (c + 1) * 256)):
+                sample(st, base, scale, hx, hy, px, py, pz, kappa[p, 0], kappa[p, 1], kappa[p, 2], zq, ww, acc, res)
+                for m in range(n2 // 2):
+                    out[m, p] = res[m] * m_scale[m]
+
+    @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+    def slice_view(st, base, scale, m_scale, hx, hy, px, py, pz, r2max, fr, fc, kr, kc, row_phase, col_phase,
+                   shift, factor, gamma, out, mixed):  # pragma: no cover - compiled
+        """The central slice of a view, in FFT order, into ``out`` (M, rows, cols) complex64, and
+        ``mixed[r, c] = sum_m gamma[m] out[m, r, c]``.
+
+        Pixel (r, c) has world frequency fr[r] * down + fc[c] * right; kr and kc are those axes in index
+        frequency (cycles per index). Samples outside the volume's Nyquist cube or beyond the stored band
+        (|kappa|^2 > r2max) are zero. Each sample is multiplied by
+        factor * exp(-2 pi i (kappa . shift + row_phase[r] + col_phase[c])). Samples run in tiles of TILE^2
+        neighbouring frequencies (their taps share cache lines), tiles in parallel.
+        """
+        rows = fr.shape[0]
+        cols = fc.shape[0]
+        tiles_c = (cols + TILE - 1) // TILE
+        n_tiles = ((rows + TILE - 1) // TILE) * tiles_c
+        lim = 0.5 + 1e-9
+        for tile in nb.prange(n_tiles):
+            zq = np.empty(3 * w)
+            ww = np.empty(3 * w)
+            acc = np.empty(run, dtype=np.float32)
+            res = np.empty(n2 // 2, dtype=np.complex64)
+            a0 = (tile // tiles_c) * TILE
+            b0 = (tile % tiles_c) * TILE
+            for rf in range(a0, min(rows, a0 + TILE)):
+                r = rf - rows // 2  # frequency order within the tile, FFT order in the arrays
+                if r < 0:
+                    r += rows
+                for cf in range(b0, min(cols, b0 + TILE)):
+                    c = cf - cols // 2
+                    if c < 0:
+                        c += cols
+                    k0 = fr[r] * kr[0] + fc[c] * kc[0]
+                    k1 = fr[r] * kr[1] + fc[c] * kc[1]
+                    k2 = fr[r] * kr[2] + fc[c] * kc[2]
+                    if (abs(k0) > lim or abs(k1) > lim or abs(k2) > lim
+                            or k0 * k0 + k1 * k1 + k2 * k2 > r2max):
+                        for m in range(n2 // 2):
+                            out[m, r, c] = 0.0
+                        mixed[r, c] = 0.0
+                        continue
+                    sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, zq, ww, acc, res)
+                    ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r]
+                                           + col_phase[c])
+                    f = complex(factor * math.cos(ph), factor * math.sin(ph))
+                    mix = 0j
+                    for m in range(n2 // 2):
+                        v = np.complex64(res[m] * (f * m_scale[m]))
+                        out[m, r, c] = v
+                        mix += gamma[m] * v
+                    mixed[r, c] = mix
+
+    return gather, slice_view
+
+
+_cache: dict[tuple, tuple] = {}
+
+
+def slicers(width: int, m_count: int, beta: float, quantised: bool, half: bool) -> tuple:
+    """(gather, slice_view) compiled for these parameters (made once per process)."""
+    key = (int(width), int(m_count), float(beta), bool(quantised), bool(half))
+    if key not in _cache:
+        _cache[key] = make_slicers(*key)
+    return _cache[key]
