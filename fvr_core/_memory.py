@@ -105,10 +105,11 @@ def fresh_zeros(shape: tuple[int, ...], dtype: np.dtype | type) -> np.ndarray:
     """A zero-filled, page-aligned C-ordered array in its own anonymous memory map.
 
     For the spectra (gigabytes): no page is touched here, so this returns at once and holds the GIL for no
-    time; pages are mapped (zeroed by the kernel) where the builders first write them, in compiled code that
-    has released the GIL. Maps of 64 MiB and more ask for transparent huge pages (fewer page faults, and the
-    slice kernel's scattered taps miss the TLB less; measured on this machine: 2 GiB written in 0.4-2.3 s with
-    huge pages against 0.7-4.5 s without). Other platforms get ``np.zeros``.
+    time (a populating ``madvise`` held it for seconds: the viewer froze while a CT's spectra were allocated);
+    pages are mapped, zeroed by the kernel, where the builders first write them, in compiled code that has
+    released the GIL. The map opts out of transparent huge pages: measured here, 4 GiB first written in
+    0.9 s with 4 KiB pages, 1.2-3.9 s with huge pages (their zeroing and compaction), and the slice kernel is
+    no faster with them. Other platforms get ``np.zeros``.
     """
     dt = np.dtype(dtype)
     count = math.prod(shape)
@@ -118,10 +119,10 @@ def fresh_zeros(shape: tuple[int, ...], dtype: np.dtype | type) -> np.ndarray:
     if nbytes == 0 or private is None or anonymous is None:
         return np.zeros(shape, dtype=dt)
     buf = mmap.mmap(-1, nbytes, flags=private | anonymous)
-    advice = getattr(mmap, "MADV_HUGEPAGE", None) if nbytes >= 64 << 20 else None
+    advice = getattr(mmap, "MADV_NOHUGEPAGE", None)
     if advice is not None:
         try:
             buf.madvise(advice)
         except OSError:
-            pass  # a kernel without transparent huge pages
+            pass  # a kernel without transparent huge pages: nothing to opt out of
     return np.frombuffer(buf, dtype=dt, count=count).reshape(shape)

@@ -17,7 +17,6 @@ import math
 import numba as nb
 import numpy as np
 
-from ._es import es_horner
 from ._kernels import _grid_cell, _tf_weight
 
 #: image samples per side of a tile: a tile's kernel taps fit in a core's L2 cache
@@ -25,11 +24,22 @@ TILE = 16
 
 
 # ------------------------------------------------------------------------------------------ building
+@nb.njit(parallel=True, cache=True, nogil=True)
+def touch_pages(buf, start, stop, page):  # pragma: no cover - compiled
+    """Write a zero into every ``page``-th byte of buf[start:stop] (uint8), mapping fresh pages in parallel
+    and without the GIL: 2.6 s for the head's 4.3 GB here, where the builders' own first writes cost 4.8 s."""
+    for p in nb.prange((stop - start + page - 1) // page):
+        buf[start + p * page] = 0
+
+
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def fill_lines(data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, corr_y, corr_z, cx,
+def fill_lines(data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, corr_y, corr_z, cx, exact,
                out):  # pragma: no cover - compiled
     """out[j - j0, k, (i - cx) % P] = x(v) lut(v) corr_x[i] corr_y[j] corr_z[k] for v = data[lo + (i, j, k)],
-    j0 <= j < j1: the lines along x of one basis volume, zero-padded to P = out.shape[2] (complex64)."""
+    j0 <= j < j1: the lines along x of one basis volume, zero-padded to P = out.shape[2] (complex64).
+
+    ``exact``: the values are the grid's nodes (integer data on an integer grid), so lut is read, not
+    interpolated; ``lut`` holds x(v) lut(v) then (see ``spectra.build_spectra``)."""
     nx = corr_x.shape[0]
     nz = corr_z.shape[0]
     p = out.shape[2]
@@ -39,19 +49,24 @@ def fill_lines(data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, 
         k = line - jj * nz
         j = j0 + jj
         row = out[jj, k]
-        for q in range(p):
+        for q in range(nx - cx, p - cx):  # the padding between the wrapped data
             row[q] = 0.0
         cjk = corr_y[j] * corr_z[k]
+        src = data[lo[0]:lo[0] + nx, lo[1] + j, lo[2] + k]
         for i in range(nx):
-            v = np.float64(data[lo[0] + i, lo[1] + j, lo[2] + k])
-            x = v - floor
-            if x <= 0.0:
-                continue
-            idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
-            s = x * corr_x[i] * cjk
             q = i - cx
             if q < 0:
                 q += p
+            v = np.float64(src[i])
+            if exact:
+                row[q] = lut[int(v - grid_start)] * np.float32(corr_x[i] * cjk)
+                continue
+            x = v - floor
+            if x <= 0.0:
+                row[q] = 0.0
+                continue
+            idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
+            s = x * corr_x[i] * cjk
             row[q] = np.complex64(s * (1.0 - f) * lut[idx] + s * f * lut[idx + 1])
 
 
@@ -141,8 +156,9 @@ def _fold(g, p):  # pragma: no cover - compiled
 
 @nb.njit(inline="always")
 def _i16(v):  # pragma: no cover - compiled
-    """v rounded to the nearest integer (halves away from zero), as int16 (|v| <= 32767.5)."""
-    return np.int16(v + np.float32(0.5) if v >= 0 else v - np.float32(0.5))
+    """v rounded to the nearest integer (halves away from zero), as int16 (|v| <= 32767.5); branch-free, so
+    the loops around it vectorise."""
+    return np.int16(v + math.copysign(np.float32(0.5), v))
 
 
 @nb.njit(inline="always")
@@ -297,113 +313,153 @@ def interleave_f32(store, col_start, col_zlen, n_m, c0, c1):  # pragma: no cover
 
 
 # ------------------------------------------------------------------------------------------- slicing
-def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: bool):
-    """Compiled gather and slice kernels for ``width`` taps per axis, ``m_count`` spectra per cell and ES shape
-    ``beta``; ``quantised``: int16 cells with a step per column; ``half``: a Hermitian half-spectrum (one real
-    volume; samples with gx < 0 are read at -g and conjugated).
+#: rows of the tap-weight table per grid cell: linear interpolation between them is within 1.4e-8 of the ES
+#: kernel at 6 taps, 4.5e-7 next to the support's edge (tests/fvr_core/test_es.py), far below the slice error
+TABLE_ROWS = 4096
 
-    Closures over numbers only, so numba's on-disk cache finds them again in the next process.
+
+def weight_table(width: int, beta: float, rows: int = TABLE_ROWS) -> np.ndarray:
+    """(rows + 1, width) float64: row q holds the kernel at the taps of a sample ``q / rows`` of a cell past the
+    first tap's nearest position, phi(q / rows + width / 2 - 1 - t) for t < width (``_weights`` reads it)."""
+    from ._es import es_kernel  # noqa: PLC0415
+
+    u = np.arange(rows + 1)[:, None] / rows
+    t = np.arange(width)[None, :]
+    # the kernel drops from exp(-beta) to 0 at the support's edge: the edge rows hold the value just inside, so
+    # interpolation next to the edge is right (``_weights`` zeroes the one tap exactly on it, at u = 0)
+    edge = width / 2.0 * (1.0 - 1e-12)
+    return np.ascontiguousarray(es_kernel(np.clip(u + width / 2.0 - 1.0 - t, -edge, edge), width, beta))
+
+
+@nb.njit(inline="always", fastmath=True)
+def _weights(u, table, w, ww, o):  # pragma: no cover - compiled
+    """ww[o + t] = phi at tap t for a sample u in [0, 1) cells past the first tap's nearest position: a row of
+    the weight table, interpolated (a few multiply-adds instead of w square roots and polynomials)."""
+    rows = table.shape[0] - 1
+    x = u * rows
+    q = int(x)
+    if q >= rows:
+        q = rows - 1
+    elif q < 0:
+        q = 0
+    f = x - q
+    a = table[q]
+    b = table[q + 1]
+    for t in range(w):
+        ww[o + t] = a[t] + f * (b[t] - a[t])
+    if x == 0.0:  # the last tap sits exactly on the support's edge, where the kernel is 0
+        ww[o + w - 1] = 0.0
+
+
+@nb.njit(inline="always", fastmath=True)
+def _tap_sum(st, base, scale, hx, hy, gx, gy, gz, w, n2, table, quant, ww, acc, res):  # pragma: no cover
+    """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spectrum m (see module doc).
+
+    Inlined into the kernels of ``make_slicers``, where ``w`` (taps per axis), ``n2`` (values per cell: 2M)
+    and ``quant`` are compile-time constants, so the loops have fixed lengths and vectorise; ``table`` is the
+    tap-weight table (``weight_table``). The sum runs as acc[t, :] = sum_(a, b) phi_x(a) phi_y(b) cell[a, b,
+    z_t, :] over whole z runs of cells, three columns per pass, then res = sum_t phi_z(t) acc[t, :]: one
+    multiply-add per tap and value.
+    """
+    run = w * n2
+    half_w = w / 2.0
+    lx = int(math.floor(gx - half_w)) + 1
+    ly = int(math.floor(gy - half_w)) + 1
+    lz = int(math.floor(gz - half_w)) + 1
+    _weights(gx - lx - (half_w - 1.0), table, w, ww, 0)
+    _weights(gy - ly - (half_w - 1.0), table, w, ww, w)
+    _weights(gz - lz - (half_w - 1.0), table, w, ww, 2 * w)
+    for j in range(run):
+        acc[j] = 0.0
+    ix0 = lx + hx
+    iy0 = ly + hy
+    for a in range(w):
+        ix = ix0 + a
+        wa = ww[a]
+        b = 0
+        while b + 3 <= w:
+            if quant:
+                w0 = np.float32(wa * ww[w + b] * scale[ix, iy0 + b])
+                w1 = np.float32(wa * ww[w + b + 1] * scale[ix, iy0 + b + 1])
+                w2 = np.float32(wa * ww[w + b + 2] * scale[ix, iy0 + b + 2])
+            else:
+                w0 = np.float32(wa * ww[w + b])
+                w1 = np.float32(wa * ww[w + b + 1])
+                w2 = np.float32(wa * ww[w + b + 2])
+            o0 = (base[ix, iy0 + b] + lz) * n2
+            o1 = (base[ix, iy0 + b + 1] + lz) * n2
+            o2 = (base[ix, iy0 + b + 2] + lz) * n2
+            r0 = st[o0:o0 + run]
+            r1 = st[o1:o1 + run]
+            r2 = st[o2:o2 + run]
+            for j in range(run):
+                acc[j] += w0 * np.float32(r0[j]) + w1 * np.float32(r1[j]) + w2 * np.float32(r2[j])
+            b += 3
+        while b < w:
+            if quant:
+                w0 = np.float32(wa * ww[w + b] * scale[ix, iy0 + b])
+            else:
+                w0 = np.float32(wa * ww[w + b])
+            o0 = (base[ix, iy0 + b] + lz) * n2
+            r0 = st[o0:o0 + run]
+            for j in range(run):
+                acc[j] += w0 * np.float32(r0[j])
+            b += 1
+    for m in range(n2 // 2):
+        re = np.float32(0.0)
+        im = np.float32(0.0)
+        for t in range(w):
+            wz = np.float32(ww[2 * w + t])
+            re += wz * acc[t * n2 + 2 * m]
+            im += wz * acc[t * n2 + 2 * m + 1]
+        res[m] = complex(re, im)
+
+
+@nb.njit(inline="always", fastmath=True)
+def _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc,
+            res):  # pragma: no cover - compiled
+    """res = the spectra at index frequency (k0, k1, k2) (cycles per index); ``fold``: a Hermitian half,
+    samples with k0 < 0 read at -k and conjugated (S(-k) = conj S(k) of a real volume)."""
+    if fold and k0 < 0.0:
+        _tap_sum(st, base, scale, hx, hy, -k0 * px, -k1 * py, -k2 * pz, w, n2, table, quant, ww, acc, res)
+        for m in range(n2 // 2):
+            res[m] = res[m].conjugate()
+    else:
+        _tap_sum(st, base, scale, hx, hy, k0 * px, k1 * py, k2 * pz, w, n2, table, quant, ww, acc, res)
+
+
+def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: bool):
+    """Compiled gather and slice kernels for ``width`` taps per axis and ``m_count`` spectra per cell (``beta``
+    only names them: the kernel's shape comes in the weight table); ``quantised``: int16 cells with a step per
+    column; ``half``: a Hermitian half-spectrum (one real volume; samples with gx < 0 are read at -g and
+    conjugated).
+
+    The closures hold only numbers and call only module-level functions, so numba's on-disk cache finds the
+    compiled kernels again in the next process (a closure calling another closure was compiled afresh: 10 s).
     """
     w = int(width)
     n2 = 2 * int(m_count)
     run = w * n2
-    coef = es_horner(beta)  # constant in the compiled code: the Horner loop unrolls
     quant = bool(quantised)
     fold = bool(half)
 
-    @nb.njit(inline="always", fastmath=True)
-    def tap_sum(st, base, scale, hx, hy, gx, gy, gz, zq, ww, acc, res):  # pragma: no cover - compiled
-        """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spectrum m (see module doc)."""
-        half_w = w / 2.0
-        inv_half = 1.0 / half_w
-        lx = int(math.floor(gx - half_w)) + 1
-        ly = int(math.floor(gy - half_w)) + 1
-        lz = int(math.floor(gz - half_w)) + 1
-        fx = gx - lx
-        fy = gy - ly
-        fz = gz - lz
-        for t in range(w):
-            zq[t] = (fx - t) * inv_half
-            zq[w + t] = (fy - t) * inv_half
-            zq[2 * w + t] = (fz - t) * inv_half
-        for i in range(3 * w):
-            q = math.sqrt(max(1.0 - zq[i] * zq[i], 0.0))
-            p = coef[0]
-            for k in range(1, coef.shape[0]):
-                p = p * q + coef[k]
-            ww[i] = p if q > 0.0 else 0.0  # phi is 0 on the support's edge
-        for j in range(run):
-            acc[j] = 0.0
-        ix0 = lx + hx
-        iy0 = ly + hy
-        for a in range(w):
-            ix = ix0 + a
-            wa = ww[a]
-            b = 0
-            while b + 3 <= w:
-                if quant:
-                    w0 = np.float32(wa * ww[w + b] * scale[ix, iy0 + b])
-                    w1 = np.float32(wa * ww[w + b + 1] * scale[ix, iy0 + b + 1])
-                    w2 = np.float32(wa * ww[w + b + 2] * scale[ix, iy0 + b + 2])
-                else:
-                    w0 = np.float32(wa * ww[w + b])
-                    w1 = np.float32(wa * ww[w + b + 1])
-                    w2 = np.float32(wa * ww[w + b + 2])
-                o0 = (base[ix, iy0 + b] + lz) * n2
-                o1 = (base[ix, iy0 + b + 1] + lz) * n2
-                o2 = (base[ix, iy0 + b + 2] + lz) * n2
-                r0 = st[o0:o0 + run]
-                r1 = st[o1:o1 + run]
-                r2 = st[o2:o2 + run]
-                for j in range(run):
-                    acc[j] += w0 * np.float32(r0[j]) + w1 * np.float32(r1[j]) + w2 * np.float32(r2[j])
-                b += 3
-            while b < w:
-                if quant:
-                    w0 = np.float32(wa * ww[w + b] * scale[ix, iy0 + b])
-                else:
-                    w0 = np.float32(wa * ww[w + b])
-                o0 = (base[ix, iy0 + b] + lz) * n2
-                r0 = st[o0:o0 + run]
-                for j in range(run):
-                    acc[j] += w0 * np.float32(r0[j])
-                b += 1
-        for m in range(n2 // 2):
-            re = np.float32(0.0)
-            im = np.float32(0.0)
-            for t in range(w):
-                wz = np.float32(ww[2 * w + t])
-                re += wz * acc[t * n2 + 2 * m]
-                im += wz * acc[t * n2 + 2 * m + 1]
-            res[m] = complex(re, im)
-
-    @nb.njit(inline="always", fastmath=True)
-    def sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, zq, ww, acc, res):  # pragma: no cover
-        """res = the spectra at index frequency (k0, k1, k2) (cycles per index)."""
-        if fold and k0 < 0.0:  # a real volume: S(-k) = conj S(k)
-            tap_sum(st, base, scale, hx, hy, -k0 * px, -k1 * py, -k2 * pz, zq, ww, acc, res)
-            for m in range(n2 // 2):
-                res[m] = res[m].conjugate()
-        else:
-            tap_sum(st, base, scale, hx, hy, k0 * px, k1 * py, k2 * pz, zq, ww, acc, res)
-
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def gather(st, base, scale, m_scale, hx, hy, px, py, pz, kappa, out):  # pragma: no cover - compiled
+    def gather(st, base, scale, m_scale, hx, hy, px, py, pz, table, kappa, out):  # pragma: no cover - compiled
         """out[m, p] = spectrum m at index frequency kappa[p] (within the stored band)."""
         n = kappa.shape[0]
         for c in nb.prange((n + 255) // 256):
-            zq = np.empty(3 * w)
             ww = np.empty(3 * w)
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
             for p in range(c * 256, min(n, (c + 1) * 256)):
-                sample(st, base, scale, hx, hy, px, py, pz, kappa[p, 0], kappa[p, 1], kappa[p, 2], zq, ww, acc, res)
+                _sample(st, base, scale, hx, hy, px, py, pz, kappa[p, 0], kappa[p, 1], kappa[p, 2], w, n2, table,
+                        quant, fold, ww, acc, res)
                 for m in range(n2 // 2):
                     out[m, p] = res[m] * m_scale[m]
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def slice_view(st, base, scale, m_scale, hx, hy, px, py, pz, r2max, fr, fc, kr, kc, row_phase, col_phase,
-                   shift, factor, gamma, out, mixed):  # pragma: no cover - compiled
+    def slice_view(st, base, scale, m_scale, hx, hy, px, py, pz, table, r2max, fr, fc, kr, kc, row_phase,
+                   col_phase, shift, factor, gamma, out, mixed):  # pragma: no cover - compiled
         """The central slice of a view, in FFT order, into ``out`` (M, rows, cols) complex64, and
         ``mixed[r, c] = sum_m gamma[m] out[m, r, c]``.
 
@@ -419,7 +475,6 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         n_tiles = ((rows + TILE - 1) // TILE) * tiles_c
         lim = 0.5 + 1e-9
         for tile in nb.prange(n_tiles):
-            zq = np.empty(3 * w)
             ww = np.empty(3 * w)
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
@@ -442,7 +497,8 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                             out[m, r, c] = 0.0
                         mixed[r, c] = 0.0
                         continue
-                    sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, zq, ww, acc, res)
+                    _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc,
+                            res)
                     ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r]
                                            + col_phase[c])
                     f = complex(factor * math.cos(ph), factor * math.sin(ph))

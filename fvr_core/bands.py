@@ -246,6 +246,17 @@ class VoxelBuckets:
         self.counts = counts
         self._scratch: np.ndarray | None = None  # per-thread float64 images of the splat
 
+    @classmethod
+    def from_arrays(cls, offsets: np.ndarray, ijk: np.ndarray, values: np.ndarray) -> "VoxelBuckets":
+        """Buckets made earlier (the disk cache): ``offsets`` (n_bins + 1), ``ijk`` (n, 3) uint16, ``values``."""
+        self = cls.__new__(cls)
+        self.offsets = np.asarray(offsets, dtype=np.int64)
+        self.ijk = np.asarray(ijk)
+        self.values = np.asarray(values)
+        self.counts = np.diff(self.offsets)
+        self._scratch = None
+        return self
+
     @property
     def nbytes(self) -> int:
         return int(self.ijk.nbytes + self.values.nbytes + self.offsets.nbytes)

@@ -239,8 +239,8 @@ class SVDBasis(ValueBasis):
         # the constant weight (no classification) is kept exactly: psi_0 is w = 1 in the metric, and the
         # remaining functions are the top singular vectors of the threshold matrix with psi_0 projected out
         psi0 = self._sqrt_w / max(np.linalg.norm(self._sqrt_w), 1e-300)
-        _, sv, vt = np.linalg.svd(mat - np.outer(mat @ psi0, psi0), full_matrices=False)
-        psi = np.column_stack([psi0, vt[: r - 1].T])  # (n_grid, r) orthonormal columns
+        sv, vt = _top_right_singular(mat - np.outer(mat @ psi0, psi0), r - 1)
+        psi = np.column_stack([psi0, vt.T])  # (n_grid, r) orthonormal columns
         if psi.shape[1] < r:
             psi = np.pad(psi, ((0, 0), (0, r - psi.shape[1])))
         safe = np.where(self._sqrt_w > 0, self._sqrt_w, np.inf)
@@ -264,6 +264,27 @@ class SVDBasis(ValueBasis):
     def functions(self) -> np.ndarray:
         return self._functions
 
+    def state(self) -> dict[str, np.ndarray]:
+        """The arrays that define this basis (for the disk cache; see :meth:`from_state`)."""
+        return {"real": self._real, "sqrt_w": self._sqrt_w, "fit": self._fit, "singular_values": self.singular_values}
+
+    @classmethod
+    def from_state(cls, grid: ValueGrid, floor: float, state: dict[str, np.ndarray],
+                   bands: EdgeBands | None = None) -> "SVDBasis":
+        """The basis :meth:`state` described, without the SVD."""
+        self = cls.__new__(cls)
+        ValueBasis.__init__(self, grid, floor)
+        self.bands = bands
+        self._sqrt_w = np.array(state["sqrt_w"], dtype=float)
+        self._real = np.array(state["real"], dtype=float)
+        paired = np.concatenate([self._real, np.zeros((grid.n, 1))], axis=1)
+        self._functions = paired[:, 0::2] + 1j * paired[:, 1::2]
+        self.free_slot = self._functions.shape[1] - 1
+        self.singular_values = np.array(state["singular_values"], dtype=float)
+        self._fit = np.ascontiguousarray(state["fit"], dtype=float)
+        self._recent = {}
+        return self
+
     def coefficients(self, tf: TransferFunction) -> np.ndarray:
         cached = self._recent.get(tf)
         if cached is not None:
@@ -277,6 +298,24 @@ class SVDBasis(ValueBasis):
     def describe(self) -> str:
         edges = ", exact edges" if self.bands is not None else ""
         return f"svd ({2 * self.n_spectra - 1} real functions in {self.n_spectra} complex spectra{edges})"
+
+
+def _top_right_singular(mat: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(singular values, (k, n) right singular vectors) of ``mat`` (t, n), the k largest, from the eigenvectors of
+    the t x t Gram matrix: 0.15 s instead of 1.5 s for a CT's 768 x 4089 threshold matrix (only the leading
+    vectors are needed, far above the Gram matrix's rounding; tests/fvr_core/test_transfer_views_basis.py)."""
+    gram = mat @ mat.T
+    w, u = np.linalg.eigh(gram)
+    order = np.argsort(w)[::-1][:k]
+    sv = np.sqrt(np.maximum(w[order], 0.0))
+    keep = sv > sv[0] * 1e-7 if sv.size else sv.astype(bool)
+    vt = np.zeros((k, mat.shape[1]))
+    if keep.any():
+        vt[keep] = (u[:, order[keep]].T @ mat) / sv[keep, None]
+        # re-orthonormalise (a QR of k vectors removes the little the Gram route loses)
+        q, rr = np.linalg.qr(vt[keep].T)
+        vt[keep] = (q * np.sign(np.diag(rr))[None, :]).T
+    return sv, vt
 
 
 BASES = ("svd", "fourier")

@@ -39,6 +39,7 @@ import numpy as np
 import pyfftw
 
 from . import _kernels
+from . import cache as _cache
 from . import spectra as _sp
 from ._es import es_beta
 from ._fftsize import next_fast_even_size, next_fast_size
@@ -46,7 +47,7 @@ from ._memory import available_memory, total_memory
 from ._recent import remember
 from .antialias import antialias as antialias_image
 from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
-from .basis import BASES, ValueBasis, make_basis
+from .basis import BASES, SVDBasis, ValueBasis, ValueGrid, make_basis
 from .estimate import ErrorEstimator
 from .scan import Cancelled as _ScanCancelled
 from .scan import scan_volume
@@ -321,6 +322,9 @@ class FourierRenderer:
     band : float, optional
         Keep only frequencies |kappa| <= band (cycles per voxel) of the spectra; default: the whole Nyquist
         cube when it fits ``max_bytes``, else the largest of :data:`BAND_CHOICES` that does.
+    cache : fvr_core.cache.SpectraCache, optional
+        Where built spectra are kept between runs (``fvr_core.cache.default_cache()`` in the viewer and
+        ``fvr render``): a volume opened again with the same parameters skips preprocessing. None: no cache.
 
     Notes
     -----
@@ -335,7 +339,8 @@ class FourierRenderer:
                  cancel: Callable[[], bool] | None = None, max_bytes: int | None = None,
                  threads: int | None = None, exact_edges: bool = True,
                  band_budget: int = DEFAULT_BAND_BUDGET, band_min_gain: float = BAND_MIN_GAIN,
-                 storage: str = DEFAULT_STORAGE, band: float | None = None) -> None:
+                 storage: str = DEFAULT_STORAGE, band: float | None = None,
+                 cache: "_cache.SpectraCache | None" = None) -> None:
         t_start = time.perf_counter()
         if not isinstance(volume, Volume):
             raise TypeError(f"`volume` must be a fvr_core.Volume, got {type(volume).__name__}")
@@ -369,6 +374,61 @@ class FourierRenderer:
         name = volume.name or "the volume"
         data = volume.data
 
+        self._lock = threading.Lock()
+        self._view_key: tuple | None = None
+        self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view: S_m or P_m
+        self._transformed = False  # whether self._images holds the images P_m (else the slices S_m)
+        self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
+        self._view_geometry: ImageGeometry | None = None
+        self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
+        self._refined: TransferFunction | None = None
+        self._exact: _sp.HalfSpectrum | None = None  # the refined transfer function's own spectrum
+        self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
+        self._geometries: dict[tuple, ImageGeometry] = {}  # recent geometry answers (a drag keeps its view)
+        self._buckets: VoxelBuckets | None = None
+        self._bin_mass: np.ndarray | None = None  # (x = value - floor) times voxels, per bin (exact edges)
+        self.from_cache = False
+        self.cache_key: str | None = None
+        m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
+        limit = default_memory_limit() if max_bytes is None else int(max_bytes)
+        use_bands = bool(exact_edges) and (basis == "svd" or (not isinstance(basis, str) and basis.bands is not None))
+        if isinstance(basis, str) and basis not in BASES:
+            raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")
+        _cache.load_wisdom()
+        t0 = time.perf_counter()
+        entry = None
+        if cache is not None and isinstance(basis, str):
+            self._progress(0.0, "looking for cached spectra")
+            self.cache_key = cache.key(_cache.volume_hash(data), {
+                "basis": basis, "n_spectra": m, "floor": floor, "units": volume.units, "sigma": self.sigma,
+                "width": self.kernel_width, "storage": storage, "band": band, "exact_edges": use_bands,
+                "band_budget": int(band_budget)})
+            entry = cache.load(self.cache_key)
+            if entry is not None and not self._restore(entry, limit, band, band_budget, name):
+                entry = None
+        if entry is None:
+            self._build(volume, basis, m, floor, storage, band, use_bands, band_budget, limit, name)
+            if cache is not None and self.cache_key is not None:
+                self._save(cache)
+        self.preprocess_seconds = time.perf_counter() - t0
+        self._progress(0.96, "preparing the error estimate")
+        self.estimator = ErrorEstimator(volume, self.floor, self.basis)
+        self._progress(0.98, "planning image transforms")
+        for quality in QUALITIES:  # measured now, not in the middle of the user's first drag
+            shape = self.geometry(np.eye(3), quality).shape
+            self._ifft_plan(shape, self.basis.n_spectra)
+            self._ifft_plan(shape, 1)
+        if self._bin_mass is not None:  # compiled now too (1.3 s the first time on a machine, then cached on disk)
+            _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
+                               np.zeros(self.basis.n_spectra, np.complex128), np.zeros((0, 2), np.int64), 0, 0.0,
+                               0.0, 0.0)
+        self.build_seconds = time.perf_counter() - t_start
+        self._progress(1.0, "ready")
+
+    def _build(self, volume: Volume, basis: str | ValueBasis, m: int, floor: float | None, storage: str,
+               band: float | None, use_bands: bool, band_budget: int, limit: int, name: str) -> None:
+        """Preprocessing from the data: scan, memory plan, exact edges, basis, spectra."""
+        data = volume.data
         # ---- the values: one scan (range, histogram, box above the floor, voxels per bin)
         self._progress(0.0, "analysing values")
         def floor_rule(vmin: float) -> float:
@@ -397,17 +457,12 @@ class FourierRenderer:
         self.box_lo, self.box_shape = found.box_lo, found.box_shape
 
         # ---- memory: the whole Nyquist cube if it fits, else the largest sphere that does
-        m = int(n_spectra) if isinstance(basis, str) else basis.n_spectra
-        use_bands = bool(exact_edges) and (basis == "svd" or (not isinstance(basis, str) and basis.bands is not None))
         grouped = found.above_floor if use_bands else 0
         value_bytes = 0 if self._integer_grid else 4
-        limit = default_memory_limit() if max_bytes is None else int(max_bytes)
         self.memory_plan = self._choose_plan(m, storage, band, grouped, value_bytes, limit, name)
         self.padded_shape = self.memory_plan.grid
 
         # ---- exact edges: the voxels grouped by value
-        self._buckets: VoxelBuckets | None = None
-        self._bin_mass: np.ndarray | None = None  # (x = value - floor) times voxels, per bin (exact edges)
         bands = None
         if use_bands:
             self._progress(0.04, "grouping voxels by value")
@@ -424,8 +479,6 @@ class FourierRenderer:
         self._check_cancel()
         self._progress(0.08, "fitting the value basis")
         if isinstance(basis, str):
-            if basis not in BASES:
-                raise ValueError(f"unknown basis {basis!r}; choose one of {', '.join(BASES)}")
             self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist, bands=bands)
         else:
             self.basis = basis
@@ -434,42 +487,83 @@ class FourierRenderer:
         self._check_cancel()
 
         # ---- the spectra
-        self._lock = threading.Lock()
-        self._view_key: tuple | None = None
-        self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view: S_m or P_m
-        self._transformed = False  # whether self._images holds the images P_m (else the slices S_m)
-        self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
-        self._view_geometry: ImageGeometry | None = None
-        self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
-        self._refined: TransferFunction | None = None
-        self._exact: _sp.HalfSpectrum | None = None  # the refined transfer function's own spectrum
-        self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
-        self._geometries: dict[tuple, ImageGeometry] = {}  # recent geometry answers (a drag keeps its view)
         self._box = _sp.VolumeBox.make(data, self.box_lo, self.box_shape, self.padded_shape, self.kernel_width,
                                        self.beta)
         self._layout = _sp.ColumnLayout.make(self.padded_shape, self.kernel_width, self.memory_plan.band)
-        t0 = time.perf_counter()
         try:
             self.spectra = _sp.build_spectra(
                 self._box, self.basis.functions, self.grid.start, self.grid.step, self.floor, self._layout,
-                storage, self.beta, self.threads, lambda f, msg: self._progress(0.1 + 0.86 * f, "transforming"),
+                storage, self.beta, self.threads, lambda f, msg: self._progress(0.1 + 0.86 * f, msg),
                 self._cancel)
         except _sp.Cancelled:
             raise PreprocessCancelled("preprocessing was cancelled") from None
-        self.preprocess_seconds = time.perf_counter() - t0
-        self._progress(0.96, "preparing the error estimate")
-        self.estimator = ErrorEstimator(volume, self.floor, self.basis)
-        self._progress(0.98, "planning image transforms")
-        for quality in QUALITIES:  # measured now, not in the middle of the user's first drag
-            shape = self.geometry(np.eye(3), quality).shape
-            self._ifft_plan(shape, self.basis.n_spectra)
-            self._ifft_plan(shape, 1)
-        if self._bin_mass is not None:  # compiled now too (1.3 s the first time on a machine, then cached on disk)
-            _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
-                               np.zeros(self.basis.n_spectra, np.complex128), np.zeros((0, 2), np.int64), 0, 0.0,
-                               0.0, 0.0)
-        self.build_seconds = time.perf_counter() - t_start
-        self._progress(1.0, "ready")
+        _cache.save_wisdom()  # the FFT plans measured for these sizes: free next time
+
+    # ------------------------------------------------------------------------------------------ the cache
+    def _save(self, cache: "_cache.SpectraCache") -> None:
+        """Write what the build made to the disk cache, in the background."""
+        assert self.cache_key is not None
+        plan = self.memory_plan
+        meta = {"scan": {"vmin": self.value_range[0], "vmax": self.value_range[1], "floor": self.floor,
+                         "grid": [self.grid.start, self.grid.step, self.grid.n], "box_lo": list(self.box_lo),
+                         "box_shape": list(self.box_shape), "integer_grid": self._integer_grid},
+                "plan": {"grid": list(plan.grid), "n_spectra": plan.n_spectra, "storage": plan.storage,
+                         "band": None if math.isinf(plan.band) else plan.band, "spectra": plan.spectra,
+                         "building": plan.building, "exact": plan.exact, "groups": plan.groups},
+                "basis": self.basis.name, "volume": self.volume.name}
+        arrays = {"hist": self.hist, "cells": self.spectra.cells, "col_step": self.spectra.col_step,
+                  "m_scale": self.spectra.m_scale}
+        if isinstance(self.basis, SVDBasis):
+            arrays.update({f"basis_{k}": v for k, v in self.basis.state().items()})
+        if self._buckets is not None:
+            arrays.update(buckets_offsets=self._buckets.offsets, buckets_ijk=self._buckets.ijk,
+                          buckets_values=self._buckets.values)
+        cache.save(self.cache_key, meta, arrays, mapped=("cells", "buckets_ijk", "buckets_values"))
+
+    def _restore(self, entry: "_cache.CacheEntry", limit: int, band: float | None, band_budget: int,
+                 name: str) -> bool:
+        """Take a cache entry's build; False (a rebuild) when it does not fit ``limit`` or a better one would."""
+        meta, arr = entry.meta, entry.arrays
+        pl = meta["plan"]
+        plan = MemoryPlan(tuple(meta["scan"]["box_shape"]), tuple(pl["grid"]), int(pl["n_spectra"]), pl["storage"],
+                          math.inf if pl["band"] is None else float(pl["band"]), int(pl["spectra"]),
+                          int(pl["building"]), int(pl["exact"]), int(pl["groups"]))
+        if plan.peak > limit:
+            return False
+        if band is None and math.isfinite(plan.band):  # band-limited for memory then: the full cube may fit now
+            full = plan_memory(plan.box_shape, plan.n_spectra, self.sigma, self.kernel_width, plan.storage, math.inf)
+            if full.peak + plan.groups <= limit:
+                return False
+        sc = meta["scan"]
+        self.value_range = (float(sc["vmin"]), float(sc["vmax"]))
+        self.floor = float(sc["floor"])
+        self.grid = ValueGrid(float(sc["grid"][0]), float(sc["grid"][1]), int(sc["grid"][2]))
+        self._values = self.grid.values
+        self.hist = np.array(arr["hist"])
+        self._integer_grid = bool(sc["integer_grid"])
+        self.box_lo, self.box_shape = tuple(sc["box_lo"]), tuple(sc["box_shape"])
+        self.memory_plan = plan
+        self.padded_shape = plan.grid
+        bands = None
+        if "buckets_offsets" in arr:
+            self._buckets = VoxelBuckets.from_arrays(arr["buckets_offsets"], arr["buckets_ijk"], arr["buckets_values"])
+            bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
+            self._bin_mass = np.maximum(self.grid.values - self.floor, 0.0) * self._buckets.counts
+        if meta["basis"] == "svd":
+            state = {k[len("basis_"):]: v for k, v in arr.items() if k.startswith("basis_")}
+            self.basis = SVDBasis.from_state(self.grid, self.floor, state, bands)
+        else:
+            self.basis = make_basis(meta["basis"], self.volume.data, self.floor, plan.n_spectra, grid=self.grid,
+                                    hist=self.hist)
+        self._box = _sp.VolumeBox.make(self.volume.data, self.box_lo, self.box_shape, self.padded_shape,
+                                       self.kernel_width, self.beta)
+        self._layout = _sp.ColumnLayout.make(self.padded_shape, self.kernel_width, plan.band)
+        self.spectra = _sp.Spectra(self._layout, plan.n_spectra, plan.storage, self.beta, arr["cells"],
+                                   np.asarray(arr["col_step"]) if plan.storage == "int16" else None,
+                                   np.asarray(arr["m_scale"]))
+        self.from_cache = True
+        self._progress(0.9, "cached spectra loaded")
+        return True
 
     # ------------------------------------------------------------------------------------ preprocessing
     def _check_cancel(self) -> None:
@@ -635,6 +729,7 @@ class FourierRenderer:
             # wisdom), then 1.6 ms per view instead of 4.2 ms with FFTW_ESTIMATE on 2 cores
             plan = pyfftw.FFTW(buf, buf, axes=(1, 2), direction="FFTW_BACKWARD", threads=self.threads,
                                flags=("FFTW_MEASURE",), planning_timelimit=0.5)
+            _cache.save_wisdom()  # measured once per machine and size
             # keep the last few (preview and final alternate while the user drags; M images and one each)
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]

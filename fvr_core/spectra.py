@@ -208,9 +208,11 @@ class Spectra:
         self.width = layout.width
         self.beta = float(beta)
         self.cells = cells
-        self._step_table = (layout.column_table(col_step.astype(np.float32)) if col_step is not None
-                            else np.ones(layout.base.shape, np.float32))
+        self.col_step = (np.asarray(col_step, dtype=np.float64) if col_step is not None
+                         else np.ones(layout.n_columns, np.float64))
+        self._step_table = layout.column_table(self.col_step.astype(np.float32))
         self.m_scale = np.ascontiguousarray(m_scale, dtype=np.float32)
+        self._table = _sk.weight_table(layout.width, self.beta)
         self._gather, self._slice = _sk.slicers(layout.width, self.n_spectra, self.beta, storage == "int16",
                                                 layout.half)
 
@@ -233,7 +235,7 @@ class Spectra:
         px, py, pz = self.layout.grid
         with kernel_lock:
             self._gather(self.cells, self.layout.base, self._step_table, self.m_scale, self.layout.hx,
-                         self.layout.hy, px, py, pz, kappa, out)
+                         self.layout.hy, px, py, pz, self._table, kappa, out)
         return out
 
     def slice(self, fr: np.ndarray, fc: np.ndarray, kr: np.ndarray, kc: np.ndarray, row_phase: np.ndarray,
@@ -243,7 +245,7 @@ class Spectra:
         (see ``_spectra_kernels.make_slicers``)."""
         px, py, pz = self.layout.grid
         self._slice(self.cells, self.layout.base, self._step_table, self.m_scale, self.layout.hx, self.layout.hy,
-                    px, py, pz, self._r2(), fr, fc, kr, kc, row_phase, col_phase, shift, float(factor),
+                    px, py, pz, self._table, self._r2(), fr, fc, kr, kc, row_phase, col_phase, shift, float(factor),
                     np.ascontiguousarray(gamma, np.complex128), out, mixed)
 
 
@@ -318,6 +320,20 @@ class _Planner:
                                flags=("FFTW_MEASURE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED"))
             self._plans[key] = plan
         return plan
+
+
+def _map_pages(arr: np.ndarray, cancel: Callable[[], bool], report: Callable[[float], None] | None = None) -> None:
+    """Map the pages of a fresh array before the builders write it (see ``_spectra_kernels.touch_pages``), in
+    chunks of 256 MiB so a cancel is seen."""
+    flat = arr.reshape(-1).view(np.uint8)
+    chunk = 256 << 20
+    for a in range(0, flat.size, chunk):
+        if cancel():
+            raise Cancelled("cancelled")
+        with kernel_lock:
+            _sk.touch_pages(flat, a, min(flat.size, a + chunk), 4096)
+        if report is not None:
+            report(min(1.0, (a + chunk) / flat.size))
 
 
 def _slab_size(nz: int, px: int, itemsize: int) -> int:
@@ -407,14 +423,22 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
     m_peak = np.zeros(n_m, np.float64)
     planner = _Planner(threads or os.cpu_count() or 1)
     lines = _blocks(box, px)
+    units = n_m + 0.6  # mapping the memory costs about a third of a spectrum, interleaving as much
+    _map_pages(cells, stop, lambda f: report(0.3 * f / units, "allocating memory"))
+    _map_pages(lines, stop)
     luts = np.ascontiguousarray(luts, dtype=np.complex64)
     inv_step = 1.0 / grid_step
     cx = nx // 2
+    # integer data on an integer grid: a voxel's value is a node, so its basis value x(v) c_m(v) is a table
+    # entry (no interpolation, no floor test)
+    exact = box.data.dtype.kind in "iub" and grid_step == 1.0 and float(grid_start).is_integer()
+    nodes = grid_start + grid_step * np.arange(luts.shape[0])
+    weight = np.maximum(nodes - floor, 0.0).astype(np.float32)
     for m in range(n_m):
-        lut = np.ascontiguousarray(luts[:, m])
+        lut = np.ascontiguousarray(luts[:, m] * weight if exact else luts[:, m], dtype=np.complex64)
 
         def fill(j0: int, j1: int, out: np.ndarray, lut: np.ndarray = lut) -> None:
-            _sk.fill_lines(box.data, box.lo, j0, j1, lut, grid_start, inv_step, floor, *box.corr, cx, out)
+            _sk.fill_lines(box.data, box.lo, j0, j1, lut, grid_start, inv_step, floor, *box.corr, cx, exact, out)
 
         def store(planes: np.ndarray, q0: int, n: int, m: int = m) -> None:
             if storage == "int16":
@@ -425,8 +449,7 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
                                       layout.col_zlo, layout.col_zlen, layout.col_start, layout.col_mirror, m,
                                       n_m, cells)
 
-        units = n_m + 0.3  # the interleaving at the end costs about a third of a spectrum
-        lo_f = m / units
+        lo_f = (m + 0.3) / units
         span = 1.0 / units
         _x_lines(box, fill, lines, False, planner, lambda f: report(lo_f + span * 0.35 * f, "transforming"), stop)
         _planes(box, layout, lines, store, planner, lambda f: report(lo_f + span * (0.35 + 0.65 * f),
@@ -436,7 +459,7 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
     del lines
     # one step per column, each spectrum normalised by its own peak; the cells interleaved
     chunk = max(1, layout.n_columns // 32)
-    done = n_m / (n_m + 0.3)
+    done = (n_m + 0.3) / units
 
     def report_interleave(c1: int) -> None:
         report(done + (1.0 - done) * c1 / layout.n_columns, "transforming")

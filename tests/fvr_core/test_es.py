@@ -85,3 +85,23 @@ def test_weighted_sum_equals_the_real_part_of_the_weighted_images():
     largest = np.abs(gamma[:, None, None] * images).max()
     assert np.abs(out - ref).max() < 2 * 14 * np.finfo(np.float32).eps * largest
     assert np.abs(ref).max() > 10 * 2 * 14 * np.finfo(np.float32).eps * largest  # the bound means something
+
+
+@pytest.mark.parametrize("width", [4, 5, 6, 7])
+def test_weight_table_matches_the_kernel(width):
+    """The slicers' tap weights (a table row per 1/4096 cell, interpolated) within 1e-6 of the ES kernel, and
+    within 5 % of exp(-beta) in the last two rows before the support's edge, where the kernel falls like a
+    square root (4.5e-7 at 6 taps)."""
+    from fvr_core._spectra_kernels import TABLE_ROWS, weight_table
+
+    beta = es_beta(width, 1.35)
+    table = weight_table(width, beta)
+    edge = np.linspace(1e-9, 2 / TABLE_ROWS, 500)
+    u = np.concatenate([np.random.default_rng(width).random(50000), edge, 1 - edge])
+    x = u * TABLE_ROWS
+    q = np.minimum(x.astype(int), TABLE_ROWS - 1)
+    approx = table[q] + (x - q)[:, None] * (table[q + 1] - table[q])
+    err = np.abs(approx - es_kernel(u[:, None] + width / 2 - 1 - np.arange(width)[None, :], width, beta))
+    inner = (u > 2 / TABLE_ROWS) & (u < 1 - 2 / TABLE_ROWS)
+    assert err[inner].max() <= 1e-6
+    assert err.max() <= 0.05 * np.exp(-beta)
