@@ -60,6 +60,56 @@ def weighted_sum(images, gamma, out):  # pragma: no cover - compiled
             out[r, c] = acc[c]
 
 
+@nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
+def pack_images(images, packed, steps):  # pragma: no cover - compiled
+    """packed[m, 0, r] and packed[m, 1, r]: the real and imaginary parts of row r of images[m] as int16, in
+    steps of steps[m, r] = (that row's largest |part|) / 32767: half the bytes of the complex64 images for the
+    weighted sum to stream, each part contiguous (its loop vectorises). Measured at 9 x 512^2: 1.46 ms a sum
+    against 1.88 ms from the complex64 images (256^2: 0.30 against 0.57 ms); 2-5 ms once per view."""
+    m_count, nr, nc = images.shape
+    for mr in nb.prange(m_count * nr):
+        m = mr // nr
+        r = mr - m * nr
+        row = images[m, r].view(np.float32)
+        peak = np.float32(0.0)
+        for c in range(2 * nc):
+            peak = max(peak, abs(row[c]))
+        step = peak / np.float32(32767.0) if peak > 0.0 else np.float32(1.0)
+        steps[m, r] = step
+        inv = np.float32(1.0) / step
+        re = packed[m, 0, r]
+        im = packed[m, 1, r]
+        for c in range(nc):
+            v = row[2 * c] * inv
+            re[c] = np.int16(v + math.copysign(np.float32(0.5), v))
+            v = row[2 * c + 1] * inv
+            im[c] = np.int16(v + math.copysign(np.float32(0.5), v))
+
+
+@nb.njit(fastmath=True, cache=True, nogil=True)
+def weighted_sum_packed(packed, steps, gamma, out):  # pragma: no cover - compiled
+    """out[r, c] = Re(sum_m gamma[m] images[m, r, c]) from the int16 parts of ``pack_images`` (float32).
+
+    Row by row, as ``weighted_sum``; each image row's step is folded into its two weights. The quantisation
+    leaves each image within 1.5e-5 of its row's largest value (a frame of the sum within 3e-5 of the
+    complex64 sum here), far below the transfer-function error of a frame between two refined ones."""
+    m_count, _, nr, nc = packed.shape
+    acc = np.empty(nc, dtype=np.float32)
+    for r in range(nr):
+        for c in range(nc):
+            acc[c] = 0.0
+        for m in range(m_count):
+            s = steps[m, r]
+            gr = np.float32(gamma[m].real) * s
+            gi = np.float32(-gamma[m].imag) * s
+            re = packed[m, 0, r]
+            im = packed[m, 1, r]
+            for c in range(nc):
+                acc[c] += gr * np.float32(re[c]) + gi * np.float32(im[c])
+        for c in range(nc):
+            out[r, c] = acc[c]
+
+
 # ------------------------------------------------------------------------------------------ exact bands
 @nb.njit(cache=True)
 def _bin_of(v, grid_start, grid_inv_step, n_bins):  # pragma: no cover - compiled

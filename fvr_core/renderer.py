@@ -378,6 +378,8 @@ class FourierRenderer:
         self._view_key: tuple | None = None
         self._images: np.ndarray | None = None  # (M, rows, cols) complex64 of the current view: S_m or P_m
         self._transformed = False  # whether self._images holds the images P_m (else the slices S_m)
+        self._packed: np.ndarray | None = None  # (M, 2, rows, cols) int16: the images P_m, for the weighted sum
+        self._packed_steps: np.ndarray | None = None  # (M, rows) their steps
         self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
@@ -788,11 +790,17 @@ class FourierRenderer:
         return buf, geo, timings, True
 
     def _transform_view(self) -> float:
-        """Turn the current view's slices S_m into its images P_m (in place, once); returns the ms it took."""
-        if self._transformed or self._view_plan is None:
+        """Turn the current view's slices S_m into its images P_m (in place, once) and pack them as int16 for
+        the weighted sum (``_kernels.pack_images``); returns the ms it took."""
+        if self._transformed or self._view_plan is None or self._images is None:
             return 0.0
         t0 = time.perf_counter()
         self._view_plan()  # in place on self._images, the plan's buffer
+        m, rows, cols = self._images.shape
+        if self._packed is None or self._packed.shape != (m, 2, rows, cols):
+            self._packed = np.empty((m, 2, rows, cols), np.int16)
+            self._packed_steps = np.empty((m, rows), np.float32)
+        _kernels.pack_images(self._images, self._packed, self._packed_steps)
         self._transformed = True
         return 1e3 * (time.perf_counter() - t0)
 
@@ -852,7 +860,7 @@ class FourierRenderer:
                         timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
                     else:  # another frame of this view: the images P_m (transformed once), then a weighted sum
                         timings = {"fft_ms": self._transform_view()}
-                        _kernels.weighted_sum(images, gamma, out)
+                        _kernels.weighted_sum_packed(self._packed, self._packed_steps, gamma, out)
             t2 = time.perf_counter()
             band_voxels = self._correct_edges(out, geo, transfer, gamma, runs) if exact is None else 0
         t3 = time.perf_counter()

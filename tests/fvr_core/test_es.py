@@ -105,3 +105,23 @@ def test_weight_table_matches_the_kernel(width):
     inner = (u > 2 / TABLE_ROWS) & (u < 1 - 2 / TABLE_ROWS)
     assert err[inner].max() <= 1e-6
     assert err.max() <= 0.05 * np.exp(-beta)
+
+
+def test_packed_weighted_sum_is_within_half_a_step_of_each_image_row():
+    """The int16 images of a view (real and imaginary parts, a step per image row) weighted like the complex64
+    ones: each pixel within sum_m |gamma_m| step_m,row / 2 per part (plus float32 rounding) of the exact sum."""
+    rng = np.random.default_rng(12)
+    shape = (7, 33, 50)
+    images = ((rng.normal(size=shape) + 1j * rng.normal(size=shape)) * np.logspace(0, 3, 7)[:, None, None])
+    images = images.astype(np.complex64)
+    gamma = rng.normal(size=7) + 1j * rng.normal(size=7)
+    packed = np.empty((7, 2, 33, 50), np.int16)
+    steps = np.empty((7, 33), np.float32)
+    _kernels.pack_images(images, packed, steps)
+    out = np.full(shape[1:], np.nan, np.float32)
+    _kernels.weighted_sum_packed(packed, steps, gamma, out)
+    ref = np.real(np.tensordot(gamma, images.astype(np.complex128), axes=1))
+    step_bound = 0.5 * ((np.abs(gamma.real) + np.abs(gamma.imag))[:, None] * steps).sum(axis=0)[:, None]
+    largest = np.abs(gamma[:, None, None] * images).max()
+    assert np.all(np.abs(out - ref) <= step_bound + 2 * 14 * np.finfo(np.float32).eps * largest)
+    assert np.abs(steps * 32767 - np.abs(images.view(np.float32)).reshape(7, 33, 100).max(axis=2)).max() <= 1e-3 * np.abs(images).max()

@@ -193,7 +193,12 @@ def test_first_frame_of_a_view_equals_its_later_frames(band_budget):
     r.render(rot, TransferFunction.threshold(0.7))
     again = r.render(rot, tau)
     assert first.resliced and not again.resliced
-    assert np.abs(again.image - first.image).max() < 1e-5 * np.abs(first.image).max()
+    # later frames weight the images packed as int16 (``_kernels.pack_images``): within half a step of each
+    # image row, weighted by |gamma|, plus float32 rounding
+    g = np.abs(tau_gamma := r.coefficients(tau))
+    bound = 0.5 * np.sqrt(2) * (g[:, None] * r._packed_steps).sum(axis=0)[:, None] + 1e-5 * np.abs(first.image).max()
+    assert np.all(np.abs(again.image - first.image) <= bound)
+    assert bound.max() < 1e-3 * np.abs(first.image).max() and tau_gamma.shape == (4,)
     assert "fft_ms" in first.timings and "fft_ms" in again.timings
     assert (first.timings["band_voxels"] > 0) == (band_budget > 0)
     if band_budget == 0:
