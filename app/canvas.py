@@ -122,12 +122,15 @@ class ImageCanvas(QOpenGLWindow):
         OpenGL could not be initialised (message for the user).
     files_dropped(list)
         Local files were dropped on the canvas (their paths).
+    zoom_finished()
+        A zoom (wheel, keys or fit) has come to rest: the image's size on screen changed.
     """
 
     cursor_moved = Signal(object)
     frame_shown = Signal(object)
     gl_failed = Signal(str)
     files_dropped = Signal(list)
+    zoom_finished = Signal()
 
     FIT_FRACTION = 0.94
 
@@ -262,6 +265,10 @@ class ImageCanvas(QOpenGLWindow):
         if -0.5 <= col < cols - 0.5 and -0.5 <= row < rows - 0.5:
             return row, col
         return None
+
+    def image_side_device_pixels(self) -> float:
+        """The image square's side on screen in device pixels (the display's pixels at the current zoom)."""
+        return float(self.image_rect().width() * self.devicePixelRatio())
 
     def mm_per_screen_pixel(self) -> float | None:
         frame = self._frame
@@ -506,6 +513,7 @@ class ImageCanvas(QOpenGLWindow):
         if abs(step) < 1e-3:
             factor = self._target_zoom / self._zoom
             self._zoom_timer.stop()
+            QTimer.singleShot(0, self.zoom_finished.emit)  # after this tick has applied the zoom
         else:
             factor = math.exp(0.4 * step)
         cx = self.width() / 2.0 + self._pan.x()

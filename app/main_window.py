@@ -43,6 +43,7 @@ from PySide6.QtWidgets import (
 from fvr_core import Frame, TransferFunction, default_threshold, kept_fraction, named_view
 from fvr_core._recent import remember
 from fvr_core._text import ordinal  # the loader's messages use the same words
+from fvr_core.renderer import MemoryChoice
 
 from .canvas import ImageCanvas, embed_canvas
 from .controls import ControlsPanel
@@ -128,7 +129,8 @@ class MainWindow(QMainWindow):
         self._message_boxes: list[QMessageBox] = []
         self._turntable_dialog: QProgressDialog | None = None
         # batch runs are reproducible: they ignore the remembered resolution and refinement choice
-        self.image_size = 256 if scripted else int(self._settings.value("render/image_size", 256))
+        # 0: "auto", the data's resolution up to the screen's (see render_size); batch runs keep 256 pixels
+        self.image_size = 256 if scripted else int(self._settings.value("render/image_size", 0))
         self.refine_enabled = scripted or str(self._settings.value("render/refine", "true")).lower() == "true"
         self.antialias = not scripted and str(self._settings.value("render/antialias", "false")).lower() == "true"
 
@@ -171,6 +173,7 @@ class MainWindow(QMainWindow):
         self.canvas.cursor_moved.connect(self._on_cursor_moved)
         self.canvas.gl_failed.connect(lambda msg: self.show_error("OpenGL", msg))
         self.canvas.files_dropped.connect(lambda paths: self.open_path(paths[0]))
+        self.canvas.zoom_finished.connect(self._on_zoom_finished)
         # ---- render service -> views
         self.service.frame_ready.connect(self._on_frame_ready)
         self.service.render_failed.connect(self._on_render_failed)
@@ -328,8 +331,10 @@ class MainWindow(QMainWindow):
             m_view.addAction(a)
         m_view.addSeparator()
         size_menu = m_view.addMenu("Image &resolution")
-        for size in (256, 384, 512, 768):
-            act = QAction(f"{size} × {size}", self, checkable=True)
+        for size in (0, 256, 384, 512, 768):
+            label = "Auto: the data's resolution, up to the screen's" if size == 0 else f"{size} × {size}"
+            act = QAction(label, self, checkable=True)
+            act.setData(size)
             act.setChecked(size == self.image_size)
             act.triggered.connect(lambda _=False, s=size: self.set_image_size(s))
             size_menu.addAction(act)
@@ -394,7 +399,7 @@ class MainWindow(QMainWindow):
             return
         self._keep_rotation_on_load = False
         self._open_job(PrepareJob(path, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
-                                  image_size=self.image_size, raw=raw, series_uid=series_uid,
+                                  image_size=self.image_size or 256, raw=raw, series_uid=series_uid,
                                   downsample=downsample, spacing=spacing, label=os.path.basename(path.rstrip(os.sep))))
         if not self._scripted:
             self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
@@ -430,7 +435,7 @@ class MainWindow(QMainWindow):
         """Show an in-memory Volume (or a callable returning one, run in the background)."""
         self._keep_rotation_on_load = False
         self._open_job(PrepareJob(volume, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
-                                  image_size=self.image_size, label=label or getattr(volume, "name", "volume")))
+                                  image_size=self.image_size or 256, label=label or getattr(volume, "name", "volume")))
 
     def open_phantom(self, shape: tuple[int, int, int] | None = None) -> None:
         """Open the built-in CT head phantom (optionally at a reduced shape)."""
@@ -579,7 +584,7 @@ class MainWindow(QMainWindow):
             return
         self._keep_rotation_on_load = True
         # the same file, raw layout, series, downsample and spacing: only the spectra change
-        self.service.open(job.again(basis=basis, n_spectra=n_spectra, image_size=self.image_size,
+        self.service.open(job.again(basis=basis, n_spectra=n_spectra, image_size=self.image_size or 256,
                                     label=job.label or self.info.name))
 
     # ---- service: preparation
@@ -633,26 +638,41 @@ class MainWindow(QMainWindow):
             self.open_path(str(job.source), series_uid=series[labels.index(label)].uid, spacing=job.spacing)
 
     def _on_too_large(self, job: PrepareJob, exc: Any) -> None:
-        """The volume or its spectra would not fit: offer to open it downsampled (every k-th voxel per axis).
+        """The volume or its spectra would not fit: offer the choices that do, as buttons.
 
-        The loader's ``suggested_downsample`` (None: no factor up to 16 fits, only a crop helps; then there is
-        nothing to offer) and the renderer's "downsample by 2" count from what this job loaded, i.e. they multiply
-        ``job.downsample``; the question names the resulting step in the file, as the loader's message does.
+        The renderer's NotEnoughMemoryError lists them (fewer spectra, a downsample factor, no exact edges,
+        each with its size); the loader's VolumeTooLargeError names a downsample factor
+        (``suggested_downsample``, None when only a crop helps). Factors count from what this job loaded, so
+        they multiply ``job.downsample``.
         """
         self._hide_progress()
-        relative = getattr(exc, "suggested_downsample", 2)  # the renderer's NotEnoughMemoryError: halve again
-        if self._scripted or relative is None:
+        choices = list(getattr(exc, "choices", ()))
+        if not choices and getattr(exc, "suggested_downsample", None):
+            relative = max(2, int(exc.suggested_downsample))
+            factor = job.downsample * relative
+            choices = [MemoryChoice(f"downsample by {factor} (every {ordinal(factor)} voxel)",
+                                    {"downsample": relative}, 0)]
+        if self._scripted or not choices:
             self.show_error("Not enough memory", str(exc))
             return
-        relative = max(2, int(relative))
-        factor = job.downsample * relative
-        answer = QMessageBox.question(
-            self, "Not enough memory",
-            f"{exc}\n\nOpen it downsampled by {factor} along each axis (every {ordinal(factor)} voxel)?",
-            QMessageBox.Yes | QMessageBox.No, QMessageBox.Yes)
-        if answer == QMessageBox.Yes:
-            self.open_path(str(job.source), raw=job.raw, series_uid=job.series_uid, downsample=factor,
-                           spacing=job.spacing)
+        box = QMessageBox(QMessageBox.Warning, "Not enough memory", f"{exc}\n\nOpen it with one of these changes?",
+                          QMessageBox.Cancel, self)
+        box.setObjectName("memory_choices")
+        buttons = {box.addButton(c.label[0].upper() + c.label[1:], QMessageBox.AcceptRole): c for c in choices}
+        box.setDefaultButton(next(iter(buttons)))
+        box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        box.buttonClicked.connect(lambda button: self._on_memory_choice(job, buttons.get(button)))
+        box.open()  # window-modal, without a nested event loop: rendering and the tests go on
+
+    def _on_memory_choice(self, job: PrepareJob, chosen: MemoryChoice | None) -> None:
+        if chosen is None:
+            return
+        changes = dict(chosen.changes)
+        if "downsample" in changes:
+            self.open_path(str(job.source), raw=job.raw, series_uid=job.series_uid,
+                           downsample=job.downsample * int(changes["downsample"]), spacing=job.spacing)
+        else:
+            self.service.open(job.again(**changes))
 
     def _on_raw_params_needed(self, job: PrepareJob, exc: Any) -> None:
         self._hide_progress()
@@ -738,7 +758,7 @@ class MainWindow(QMainWindow):
         if self.info is None:
             return
         self._refine_timer.stop()
-        req = self.state.to_request(quality, self.image_size, self.antialias)
+        req = self.state.to_request(quality, self.render_size(), self.antialias)
         self._last_request_key = (quality, np.round(req.rotation, 12).tobytes())
         now = time.perf_counter()
         estimate = not dragging or now - self._last_estimate_request >= ESTIMATE_MS / 1000.0
@@ -820,7 +840,7 @@ class MainWindow(QMainWindow):
     def _on_refine_due(self) -> None:
         if self.info is None or not self.service.idle or self.trackball.dragging:
             return
-        req = self.state.to_request("final", self.image_size, self.antialias)
+        req = self.state.to_request("final", self.render_size(), self.antialias)
         if self.service.refine(req):
             # the worker renders this view at final quality after refining, so it is cached again
             self._last_request_key = ("final", np.round(req.rotation, 12).tobytes())
@@ -955,13 +975,31 @@ class MainWindow(QMainWindow):
             self.state.set_display(window=auto_window(self.frame.image), auto_window=False)
 
     def set_image_size(self, size: int) -> None:
-        """Final-quality image size in pixels (previews render half of it)."""
+        """Final-quality image size in pixels, or 0 for auto (see :meth:`render_size`); previews render half."""
         self.image_size = int(size)
         self._settings.setValue("render/image_size", self.image_size)
         for act in self._size_actions:
-            act.setChecked(act.text().startswith(f"{size} "))
+            act.setChecked(act.data() == self.image_size)
         self._last_request_key = None
         self._request_render("final")
+
+    def render_size(self) -> int:
+        """The final image's size in pixels: the chosen one, or (auto) the data's resolution over the field of
+        view (pixels as fine as the finest voxel spacing) but no finer than the screen shows the image at the
+        current zoom, 128..1536 pixels."""
+        if self.image_size > 0 or self.info is None:
+            return self.image_size or 256
+        data = self.info.field_of_view / max(min(self.info.spacing), 1e-9)
+        screen = self.canvas.image_side_device_pixels()
+        size = int(np.clip(min(data, screen if screen > 0 else data), 128, 1536))
+        return size + size % 2
+
+    def _on_zoom_finished(self) -> None:
+        """Auto resolution follows the zoom: a new final frame when the size it asks for changed."""
+        if self.image_size == 0 and self.frame is not None and self.info is not None:
+            if self.frame.quality == "final" and self.frame.geometry.shape[0] != self.render_size():
+                self._last_request_key = None
+                self._request_render("final")
 
     def set_antialias(self, on: bool) -> None:
         """Suppress ringing (fvr_core.antialias) in the frames from now on; the current view is drawn again."""
@@ -1095,7 +1133,7 @@ class MainWindow(QMainWindow):
             return
         job = TurntableJob(path, self.state.rotation, self.state.transfer, n_frames, fps,
                            None if self.state.display.auto_window else self.state.display.window,
-                           self.state.display.invert, self.image_size, self.antialias)
+                           self.state.display.invert, self.render_size(), self.antialias)
         dialog = QProgressDialog("Rendering the turntable…", "Cancel", 0, n_frames, self)
         dialog.setWindowTitle("Turntable")
         dialog.setWindowModality(Qt.WindowModality.WindowModal)

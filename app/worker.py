@@ -32,6 +32,7 @@ from fvr_core import (
     default_memory_limit,
     memory_estimate,
 )
+from fvr_core.cache import default_cache
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
 from .loading import content_corners, load_volume, volume_kind
@@ -94,6 +95,7 @@ class PrepareJob:
     series_uid: str | None = None
     downsample: int = 1
     spacing: tuple[float, float, float] | None = None  # the caller's voxel size (mm, i j k), replacing the file's
+    exact_edges: bool = True  # the SVD basis's exact edges (off only to fit memory)
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))
@@ -276,6 +278,12 @@ class RenderWorker(QObject):
             self.refine_cancelled.emit(request.id)  # refined, but a newer request is waiting: serve it first
             return
         self.render(request)
+        # the refined frame sliced only its exact spectrum: make the view's M images now, while the user looks,
+        # so that the first threshold change here only reweights (stopped at once by any newer request)
+        try:
+            renderer.prepare_view(request.rotation, request.quality, request.image_size, interrupt=interrupt.is_set)
+        except Exception:  # noqa: BLE001 - a preparation ahead of time may fail silently: the frame is shown
+            pass
 
     def _limit_threads(self) -> None:
         """Once, in the render thread: a lower priority than the GUI, and $FVR_RENDER_THREADS if set."""
@@ -412,6 +420,7 @@ class PrepareWorker(QObject):
             renderer = FourierRenderer(
                 volume, basis=job.basis, n_spectra=job.n_spectra, image_size=job.image_size,
                 progress=lambda f, m: report(0.1 + 0.9 * f, m), cancel=job.cancel.is_set,
+                exact_edges=job.exact_edges, cache=default_cache(),
             )
             info = VolumeInfo(
                 name=volume.name or (os.path.basename(job.path) if job.path else "volume"),
@@ -611,12 +620,12 @@ class RenderService(QObject):
         if self.info is None:
             self._pending = request  # rendered once a volume is installed
             return
+        # a refinement, or the view preparation that follows one, must not hold up interaction: both poll this
+        self._interrupt.set()
         if self._in_flight is None:
             self._send(request)
         else:
             self._pending = request
-            if self._in_flight.id in self._refine_ids:
-                self._interrupt.set()  # a refinement must not hold up interaction
 
     def refine(self, request: RenderRequest) -> bool:
         """When idle, make ``request.transfer`` exact in the background and render ``request``; True if sent."""

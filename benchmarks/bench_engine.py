@@ -1,14 +1,18 @@
 #!/usr/bin/env python
 """Performance benchmark of the FVR engine against a spatial-domain (scipy) and a VTK CPU ray-cast renderer.
 
-    python benchmarks/bench_engine.py [--volumes engine bonsai head] [--repeats N] [--image-size 256]
+    python benchmarks/bench_engine.py [--volumes bonsai head ct600] [--repeats N] [--image-size N]
 
 Each volume runs in a fresh subprocess (so its peak RSS is that volume's own), which loads the volume,
-builds the FourierRenderer (timed; VmHWM read right after), then times, at the same final image size:
-FVR new views (preview and final, distinct random rotations), FVR transfer-function changes (same view,
-new thresholds), the scipy baseline on the very same image grids (Frame.geometry), and VTK's
-vtkFixedPointVolumeRayCastMapper (additive blend, offscreen). The parent prints one table with the medians,
-the speed ratios and PASS/FAIL against the targets. See benchmarks/README.md for the columns.
+builds the FourierRenderer with an empty disk cache (the first open; timed, VmHWM read right after), then
+reopens it from the cache in another fresh process (imports, load and the first image, timed), then times,
+at the same final image size (256 for the 256^3 volumes, 512 for the CTs unless ``--image-size``): FVR new
+views of a transfer function not yet refined (the M spectra) and of a refined one (its exact spectrum, what
+the viewer shows once a threshold rests), transfer-function changes at a fixed view, the scipy baseline on
+the same image grids (Frame.geometry), and VTK's vtkFixedPointVolumeRayCastMapper (additive blend,
+offscreen). ``ct600`` is made from the head (mirrored copies stacked along z to 702 slices, written to a
+temporary NRRD and read back): a clinical-length CT. The parent prints one table with the medians, the
+speed ratios and PASS/FAIL against the targets. See benchmarks/README.md for the rows.
 """
 
 from __future__ import annotations
@@ -46,21 +50,26 @@ VOLUMES: dict[str, tuple[str | None, str, str]] = {
     "engine": ("open_scivis/engine.nii.gz", "", "GE engine CT, 256x256x128 uint8"),
     "bonsai": ("open_scivis/bonsai.nii.gz", "", "bonsai CT, 256^3 uint8"),
     "head": ("visible_human_female_head_512x512x234_HU.nrrd", "HU", "Visible Human female head CT, 512x512x234 HU"),
+    "ct600": ("visible_human_female_head_512x512x234_HU.nrrd", "HU",
+              "clinical-length CT made from the head: 512x512x702 HU (3 mirrored copies along z)"),
     "synthetic": (None, "", "synthetic 40x36x30 blobs, anisotropic spacing (smoke test)"),
 }
-DEFAULT_VOLUMES = ("engine", "bonsai", "head")
+DEFAULT_VOLUMES = ("bonsai", "head", "ct600")
+#: the final image size per volume when --image-size is not given
+IMAGE_SIZES = {"head": 512, "ct600": 512}
 
-#: (result key, comparison, limit, unit, volume it applies to, description)
+#: (result key, comparison, limit, unit, volume it applies to, description): issue 13's table
 TARGETS = [
-    ("preprocess_s", "<=", 10.0, "s", "bonsai", "preprocessing"),
-    ("fvr_view_preview_ms", "<=", 25.0, "ms", "bonsai", "new view, preview"),
-    ("fvr_view_final_ms", "<=", 60.0, "ms", "bonsai", "new view, final"),
-    ("fvr_tf_ms", "<=", 5.0, "ms", "bonsai", "TF change"),
-    ("ratio_scipy_view", ">=", 20.0, "x", "bonsai", "vs scipy, new view"),
-    ("ratio_scipy_tf", ">=", 200.0, "x", "bonsai", "vs scipy, TF change"),
-    ("ratio_vtk_view", ">", 1.0, "x", "bonsai", "vs VTK, new view (FVR preview)"),
-    ("ratio_vtk_tf", ">=", 10.0, "x", "bonsai", "vs VTK, TF change"),
-    ("peak_rss_gib", "<=", 12.0, "GiB", "head", "peak memory"),
+    ("peak_rss_gib", "<=", 5.0, "GiB", "head", "peak memory"),
+    ("peak_rss_gib", "<=", 12.0, "GiB", "ct600", "peak memory"),
+    ("preprocess_s", "<=", 15.0, "s", "head", "preprocessing (first open)"),
+    ("reopen_s", "<=", 3.0, "s", "head", "reopen to first image (cache)"),
+    ("fvr_view_final_exact_ms", "<=", 60.0, "ms", "head", "new view, final (refined)"),
+    ("ratio_vtk_view_final_exact", ">=", 3.0, "x", "head", "vs VTK, new view final"),
+    ("fvr_tf_ms", "<=", 1.0, "ms", "head", "TF change"),
+    ("preprocess_s", "<=", 4.0, "s", "bonsai", "preprocessing"),
+    ("fvr_view_final_exact_ms", "<=", 15.0, "ms", "bonsai", "new view, final (refined)"),
+    ("fvr_tf_ms", "<=", 0.3, "ms", "bonsai", "TF change"),
 ]
 
 
@@ -107,13 +116,51 @@ def _volume_from_nrrd(path: Path) -> Volume:
                   name=path.name)
 
 
-def load_volume(name: str, data_dir: Path | None = None) -> tuple[Volume, str]:
-    """(Volume, loader used) for a benchmark volume name; ``synthetic`` needs no data."""
+def clinical_length_ct(head: Volume, folder: Path, slices: int = 600) -> Path:
+    """A NRRD of at least ``slices`` slices made from the head: copies stacked along z, every other one
+    mirrored (so anatomy meets anatomy at the seams), 1 mm; written raw to ``folder`` (nothing is kept)."""
+    import nrrd
+
+    data = np.asarray(head.data)
+    copies, k = [], 0
+    while sum(c.shape[2] for c in copies) < slices:
+        copies.append(data if k % 2 == 0 else data[:, :, ::-1])
+        k += 1
+    stacked = np.asfortranarray(np.concatenate(copies, axis=2))
+    path = folder / f"ct_{stacked.shape[0]}x{stacked.shape[1]}x{stacked.shape[2]}_HU.nrrd"
+    header = {"space": "left-posterior-superior", "space directions": np.diag(head.spacing).tolist(),
+              "space origin": list(head.origin), "encoding": "raw", "kinds": ["domain"] * 3}
+    nrrd.write(str(path), stacked, header, index_order="F")
+    return path
+
+
+def load_volume(name: str, data_dir: Path | None = None, scratch: Path | None = None) -> tuple[Volume, str]:
+    """(Volume, loader used) for a benchmark volume name; ``synthetic`` needs no data; ``ct600`` is written to
+    ``scratch`` (a temporary folder) from the head and read back from there."""
     if name not in VOLUMES:
         raise SystemExit(f"unknown volume {name!r}; choose from {', '.join(VOLUMES)}")
     rel, units, _ = VOLUMES[name]
-    if rel is None:
+    if rel is None and scratch is None:
         return synthetic_volume(), "synthetic"
+    if rel is None:  # written and read back, so that the reopen reads the very same file
+        import nrrd
+
+        from fvr_core.io import load_volume as project_loader
+
+        vol = synthetic_volume()
+        path = scratch / "synthetic.nrrd"
+        nrrd.write(str(path), np.asfortranarray(vol.data), {
+            "space": "left-posterior-superior", "space directions": np.diag(vol.spacing).tolist(),
+            "space origin": list(vol.origin), "encoding": "raw", "kinds": ["domain"] * 3}, index_order="F")
+        return project_loader(path), f"fvr_core.io.load_volume ({path.name})"
+    if name == "ct600":
+        from fvr_core.io import load_volume as project_loader
+
+        head, _ = load_volume("head", data_dir)
+        made = clinical_length_ct(head, scratch or Path(tempfile.mkdtemp()))
+        del head
+        vol = project_loader(made)
+        return (vol if vol.units else vol.replace(units="HU")), f"fvr_core.io.load_volume ({made.name})"
     path = Path(data_dir or DATA_DIR) / rel
     if not path.exists():
         raise SystemExit(f"{path} not found: set FVR_DATA_DIR to the shared data folder")
@@ -340,29 +387,73 @@ def bench_vtk(volume: Volume, image_size: int, fov: float, floor: float, rotatio
     return res
 
 
-def preprocess_phases(stamps: list[tuple[float, str]], t_start: float, t_end: float,
-                      spectra_s: float) -> dict:
-    """Split the constructor's wall time using its progress messages (best effort; NaN if they change).
+#: preprocessing phases as the constructor reports them (message prefix -> short column name)
+PHASES = (("analysing values", "scan"), ("grouping voxels", "group"), ("fitting the value basis", "basis"),
+          ("allocating memory", "alloc"), ("transforming", "fft"), ("preparing the error", "rest"),
+          ("planning image", "rest"), ("ready", "rest"))
 
-    basis: value grid, histogram and basis (before the spectra); fill: allocating and filling the padded basis
-    volumes; fft: the 3-D FFTs; rest: error estimator and the remainder.
-    """
-    out = dict.fromkeys(("basis_s", "fill_s", "fft_s", "rest_s"), float("nan"))
-    build = [t for t, m in stamps if m.startswith("building")]
-    fft = [t for t, m in stamps if m.startswith("transforming")]
-    if not build or not fft:
-        return out
-    spec_end = fft[-1]
-    spec_start = spec_end - spectra_s
-    out.update(basis_s=spec_start - t_start, fill_s=build[-1] - spec_start, fft_s=spec_end - build[-1],
-               rest_s=t_end - spec_end)
+
+def preprocess_phases(stamps: list[tuple[float, str]], t_start: float, t_end: float) -> dict:
+    """Seconds per preprocessing phase from the constructor's progress messages (each message's time runs
+    until the next message of another phase)."""
+    out = {f"{name}_s": 0.0 for _, name in PHASES}
+    marks = []
+    for t, msg in stamps:
+        name = next((n for prefix, n in PHASES if msg.startswith(prefix)), "rest")
+        if not marks or marks[-1][1] != name:
+            marks.append((t, name))
+    for (t, name), nxt in zip(marks, [m[0] for m in marks[1:]] + [t_end]):
+        out[f"{name}_s"] += nxt - t
+    if marks:
+        out["scan_s"] += marks[0][0] - t_start
     return out
+
+
+#: the second open, in a fresh interpreter: imports, load, renderer from the cache, the first final image
+REOPEN_SCRIPT = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import numpy as np
+from fvr_core import FourierRenderer, TransferFunction
+from fvr_core.cache import SpectraCache
+from fvr_core.io import load_volume
+t1 = time.perf_counter()
+path, cache_dir, size, tau = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+vol = load_volume(path)
+t2 = time.perf_counter()
+r = FourierRenderer(vol, image_size=size, cache=SpectraCache(cache_dir))
+t3 = time.perf_counter()
+frame = r.render(np.eye(3), TransferFunction.threshold(tau), quality="final")
+t4 = time.perf_counter()
+print(json.dumps({"imports_s": t1 - t0, "load_s": t2 - t1, "renderer_s": t3 - t2, "first_image_s": t4 - t3,
+                  "in_process_s": t4 - t0, "from_cache": r.from_cache, "image_sum": float(frame.image.sum())}))
+"""
+
+
+def bench_reopen(path: Path, cache_dir: Path, image_size: int, tau: float) -> dict:
+    """Open ``path`` again in a fresh process with the cache filled by the first open (its file is still in
+    the page cache, as after a recent first open); the wall time includes the interpreter's start."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", REOPEN_SCRIPT, str(path), str(cache_dir), str(image_size),
+                           repr(tau)], cwd=str(ROOT), capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        return {"reopen_error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    return {"reopen_s": wall, "reopen_parts": got, "reopen_from_cache": bool(got["from_cache"])}
 
 
 def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_size: int = 256,
                repeats: int = 7, tf_repeats: int = 40, preprocess_repeats: int = 1, seed: int = 0,
-               scipy: bool = True, vtk: bool = True, warm_up: bool = True) -> dict:
-    """All measurements for one volume (call it in a fresh process for a meaningful peak RSS)."""
+               scipy: bool = True, vtk: bool = True, warm_up: bool = True, source: Path | None = None,
+               scratch: Path | None = None) -> dict:
+    """All measurements for one volume (call it in a fresh process for a meaningful peak RSS).
+
+    With ``source`` (the file the volume was read from) and ``scratch`` (a temporary folder), the first open
+    fills a disk cache in ``scratch`` and a fresh process then reopens ``source`` from it.
+    """
+    from fvr_core.cache import SpectraCache
+
     res: dict = {"name": volume.name, "shape": list(volume.shape), "dtype": str(volume.data.dtype),
                  "spacing": list(volume.spacing), "basis": basis, "n_spectra": n_spectra,
                  "image_size": image_size, "repeats": repeats, "tf_repeats": tf_repeats,
@@ -372,28 +463,37 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
         warm_up_kernels(basis, n_spectra, volume.data)
     gc.collect()
     mem0 = memory_status()
+    cache_dir = Path(scratch) / "cache" if scratch is not None else None
+    cache = SpectraCache(cache_dir) if cache_dir is not None else None
     stamps: list[tuple[float, str]] = []
     t0 = time.perf_counter()
-    renderer = FourierRenderer(volume, basis=basis, n_spectra=n_spectra, image_size=image_size,
+    renderer = FourierRenderer(volume, basis=basis, n_spectra=n_spectra, image_size=image_size, cache=cache,
                                progress=lambda f, msg: stamps.append((time.perf_counter(), str(msg))))
     wall = time.perf_counter() - t0
     mem1 = memory_status()
-    res["preprocess_phases"] = preprocess_phases(stamps, t0, t0 + wall, renderer.preprocess_seconds)
-    times, spectra_times = [wall], [renderer.preprocess_seconds]
+    res["preprocess_phases"] = preprocess_phases(stamps, t0, t0 + wall)
+    times = [wall]
     for _ in range(max(0, preprocess_repeats - 1)):
         del renderer
         gc.collect()
         t0 = time.perf_counter()
         renderer = FourierRenderer(volume, basis=basis, n_spectra=n_spectra, image_size=image_size)
         times.append(time.perf_counter() - t0)
-        spectra_times.append(renderer.preprocess_seconds)
-    res.update(preprocess_s=median(times), preprocess_all_s=times, spectra_s=median(spectra_times),
-               rss_before_gib=mem0["VmRSS"], peak_rss_gib=mem1["VmHWM"], spectra_gib=renderer.nbytes / 2**30,
-               padded_shape=list(renderer.padded_shape), floor=renderer.floor,
+    if cache is not None:
+        t0 = time.perf_counter()
+        cache.wait()  # the entry is written in the background; the reopen needs it whole
+        res["cache_write_wait_s"] = time.perf_counter() - t0
+    res.update(preprocess_s=median(times), preprocess_all_s=times, peak_rss_build_gib=mem1["VmHWM"],
+               rss_before_gib=mem0["VmRSS"], spectra_gib=renderer.spectra.nbytes / 2**30,
+               held_gib=renderer.nbytes / 2**30, padded_shape=list(renderer.padded_shape),
+               box_shape=list(renderer.box_shape), storage=renderer.storage,
+               band_limit=renderer.band_limit, floor=renderer.floor,
                value_range=list(renderer.value_range), field_of_view_mm=renderer.field_of_view,
                basis_terms=renderer.basis.n_spectra)
 
     tau_ref = reference_threshold(renderer.value_range)
+    if volume.units == "HU":
+        tau_ref = 300.0  # bone, where the issue's figures are taken
     tf_ref = TransferFunction.threshold(tau_ref)
     taus = threshold_values(renderer.value_range, tf_repeats, seed + 1)
     rot_preview = random_rotations(repeats, seed + 2)
@@ -418,15 +518,30 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
     res.update(fvr_tf_plain_ms=median(w for w, b in zip(walls, banded) if not b),
                fvr_tf_bands_ms=median(w for w, b in zip(walls, banded) if b),
                fvr_tf_band_frames=int(sum(banded)), fvr_tf_frames=len(banded))
+    # the settled image: the resting threshold refined (its own exact spectrum), then new views of it
+    t0 = time.perf_counter()
+    renderer.refine(tf_ref)
+    res["refine_s"] = time.perf_counter() - t0
+    walls, parts, exact_frames = bench_fvr_views(renderer, rot_final, tf_ref, "final", image_size)
+    res.update(fvr_view_final_exact_ms=median(walls), fvr_view_final_exact_p90_ms=p90(walls),
+               fvr_view_final_exact_all_ms=walls, fvr_final_exact_parts=parts,
+               exact_vs_basis_rel_l2=median(relative_l2(e.image, f.image)
+                                            for e, f in zip(exact_frames, final_frames)))
+    res["peak_rss_gib"] = memory_status()["VmHWM"]  # the FVR phase: build, views, TF changes, refinement
+    floor = renderer.floor
+    del renderer, frames
+    gc.collect()
+    if source is not None and cache_dir is not None:
+        res.update(bench_reopen(source, cache_dir, image_size, tau_ref))
 
     if scipy:
-        # the renderer's last view is rot_final[-1] (the TF-change view); scipy ends on the same view
-        res.update(bench_scipy(volume, renderer.floor, final_frames, tf_ref, taus, tf_frames))
-    del tf_frames, frames
+        # the renderer's last M-path view is rot_final[-1] (the TF-change view); scipy ends on the same view
+        res.update(bench_scipy(volume, floor, exact_frames, tf_ref, taus, tf_frames))
+    del tf_frames
     if vtk:
         try:
-            res.update(bench_vtk(volume, image_size, renderer.field_of_view, renderer.floor, rot_final,
-                                 tau_ref, taus[: max(5, tf_repeats // 2)], final_frames[-1].image))
+            res.update(bench_vtk(volume, image_size, res["field_of_view_mm"], floor, rot_final,
+                                 tau_ref, taus[: max(5, tf_repeats // 2)], exact_frames[-1].image))
         except Exception as exc:  # report, do not lose the other numbers
             res["vtk_error"] = f"{type(exc).__name__}: {exc}"
     res["load_after"] = load_average()
@@ -446,6 +561,7 @@ def add_ratios(res: dict) -> None:
     res["ratio_scipy_tf_bands"] = ratio("scipy_tf_ms", "fvr_tf_bands_ms")
     res["ratio_vtk_view"] = ratio("vtk_view_ms", "fvr_view_preview_ms")
     res["ratio_vtk_view_final"] = ratio("vtk_view_ms", "fvr_view_final_ms")
+    res["ratio_vtk_view_final_exact"] = ratio("vtk_view_ms", "fvr_view_final_exact_ms")
     res["ratio_vtk_tf"] = ratio("vtk_tf_ms", "fvr_tf_ms")
 
 
@@ -489,8 +605,9 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
 
     lines = []
     preview = "x".join(map(str, next(iter(results.values())).get("preview_shape", ["?"])))
+    sizes = ", ".join(f"{n} {results[n].get('image_size')}" for n in names)
     lines.append(f"FVR engine benchmark: basis {meta['basis']}, {meta['n_spectra']} complex spectra, final image "
-                 f"{meta['image_size']}x{meta['image_size']} (preview {preview}); "
+                 f"({sizes}) (preview of the first {preview}); "
                  f"medians of {meta['repeats']} views / {meta['tf_repeats']} thresholds")
     lines.append(f"host: {meta['host']}; VTK offscreen: {meta.get('vtk', 'not run')}")
     lines.append("")
@@ -500,36 +617,47 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     def g(key):
         return [results[n].get(key) for n in names]
 
-    target_map = {t[0]: t for t in TARGETS}
-
     def metric(label: str, key: str, nd: int = 1, values=None) -> None:
         vals = g(key) if values is None else values
         cells = [_fmt(v, nd) for v in vals]
-        if key in target_map:
-            _, op, limit, unit, where, _ = target_map[key]
-            tgt = f"{op} {limit:g} {unit} @{where}"
-            verdict = _check(results[where].get(key), op, limit) if where in results else "n/a"
-            others = ", ".join(f"{n} {_check(results[n].get(key), op, limit)}" for n in names if n != where)
-            lines.append(row(label, cells, tgt, verdict, others))
-        else:
+        mine = [t for t in TARGETS if t[0] == key]
+        if not mine:
             lines.append(row(label, cells))
+            return
+        tgt = "; ".join(f"{op} {limit:g} {unit} @{where}" for _, op, limit, unit, where, _ in mine)
+        verdict = " ".join(_check(results[where].get(key), op, limit) if where in results else "n/a"
+                           for _, op, limit, unit, where, _ in mine)
+        _, op, limit, _, _, _ = mine[0]
+        targeted = {t[4] for t in mine}
+        others = ", ".join(f"{n} {_check(results[n].get(key), op, limit)}" for n in names if n not in targeted)
+        lines.append(row(label, cells, tgt, verdict, others))
 
     def cells(fn) -> list[str]:
         return [fn(results[n]) for n in names]
 
-    phase_keys = ("basis_s", "fill_s", "fft_s", "rest_s")
+    phase_names = [name for name in dict.fromkeys(n for _, n in PHASES)]
     lines.append(row("volume shape", cells(lambda r: "x".join(map(str, r["shape"])))))
-    metric("spectra size (GiB)", "spectra_gib", 2)
-    metric("preprocess, constructor wall (s)", "preprocess_s", 2)
-    metric("  of which spectra (preprocess_seconds)", "spectra_s", 2)
-    lines.append(row("  basis/alloc+fill/fft/rest (s)", cells(
-        lambda r: "/".join(_fmt(r.get("preprocess_phases", {}).get(k), 1) for k in phase_keys))))
-    metric("peak RSS after preprocessing (GiB)", "peak_rss_gib", 2)
+    lines.append(row("occupied box / padded grid", cells(
+        lambda r: f"{'x'.join(map(str, r.get('box_shape', [])))}/{r.get('padded_shape', ['?'])[0]}")))
+    metric("spectra size, int16 (GiB)", "spectra_gib", 2)
+    metric("preprocess, first open (s)", "preprocess_s", 2)
+    lines.append(row("  " + "/".join(phase_names) + " (s)", cells(
+        lambda r: "/".join(_fmt(r.get("preprocess_phases", {}).get(f"{k}_s"), 1) for k in phase_names))))
+    metric("  cache write after it, waited (s)", "cache_write_wait_s", 2)
+    metric("reopen to first image, fresh process (s)", "reopen_s", 2)
+    lines.append(row("  imports/load/renderer/image (s)", cells(lambda r: "/".join(
+        _fmt(r.get("reopen_parts", {}).get(k), 2) for k in ("imports_s", "load_s", "renderer_s", "first_image_s")))))
+    metric("peak RSS, FVR phase (GiB)", "peak_rss_gib", 2)
+    metric("  peak RSS after preprocessing (GiB)", "peak_rss_build_gib", 2)
     metric("  RSS before preprocessing (GiB)", "rss_before_gib", 2)
     metric("FVR new view, preview (ms)", "fvr_view_preview_ms")
     lines.append(row("  points/slice/fft/weight (ms)", cells(lambda r: _parts(r.get("fvr_preview_parts")))))
-    metric("FVR new view, final (ms)", "fvr_view_final_ms")
+    metric("FVR new view, final, basis (ms)", "fvr_view_final_ms")
     lines.append(row("  points/slice/fft/weight (ms)", cells(lambda r: _parts(r.get("fvr_final_parts")))))
+    metric("refine the resting threshold (s)", "refine_s", 2)
+    metric("FVR new view, final, refined (ms)", "fvr_view_final_exact_ms")
+    metric("  p90 (ms)", "fvr_view_final_exact_p90_ms")
+    lines.append(row("  points/slice/fft/weight (ms)", cells(lambda r: _parts(r.get("fvr_final_exact_parts")))))
     metric("FVR TF change, final (ms)", "fvr_tf_ms", 2)
     metric("  p90 (ms)", "fvr_tf_p90_ms", 2)
     lines.append(row("  basis alone / with exact edges (ms)", cells(
@@ -541,15 +669,14 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     metric("VTK new view (ms)", "vtk_view_ms")
     metric("VTK TF change (ms)", "vtk_tf_ms")
     metric("VTK first render / setup (s)", "vtk_setup_s", 2)
-    metric("scipy/FVR new view (final)", "ratio_scipy_view")
+    metric("scipy/FVR new view (refined)", "ratio_scipy_view")
     metric("scipy/FVR TF change", "ratio_scipy_tf")
-    lines.append(row("  basis alone / with exact edges", cells(
-        lambda r: f"{_fmt(r.get('ratio_scipy_tf_plain'), 0)} / {_fmt(r.get('ratio_scipy_tf_bands'), 0)}")))
     metric("VTK/FVR new view (FVR preview)", "ratio_vtk_view", 2)
-    metric("VTK/FVR new view (FVR final)", "ratio_vtk_view_final", 2)
+    metric("VTK/FVR new view (FVR final, basis)", "ratio_vtk_view_final", 2)
+    metric("VTK/FVR new view (FVR final, refined)", "ratio_vtk_view_final_exact", 2)
     metric("VTK/FVR TF change", "ratio_vtk_tf")
-    metric("FVR vs scipy rel L2 (median of views)", "agree_view_rel_l2", 3)
-    metric("FVR vs scipy pre-classified rel L2", "agree_preclassified_rel_l2", 3)
+    metric("refined vs scipy rel L2 (median of views)", "agree_view_rel_l2", 3)
+    metric("basis vs refined rel L2 (median of views)", "exact_vs_basis_rel_l2", 3)
     metric("FVR own error estimate (median)", "fvr_error_estimate", 3)
     metric("VTK vs FVR image correlation", "vtk_fvr_correlation", 3)
     lines.append(row("tau / pixel mm / scipy steps per ray", cells(
@@ -563,6 +690,10 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     for n in names:
         if "vtk_error" in results[n]:
             lines.append(f"VTK failed on {n}: {results[n]['vtk_error']}")
+        if "reopen_error" in results[n]:
+            lines.append(f"reopen failed on {n}: {results[n]['reopen_error']}")
+        elif "reopen_from_cache" in results[n] and not results[n]["reopen_from_cache"]:
+            lines.append(f"WARNING: the reopen of {n} did not use the cache (it rebuilt)")
     return "\n".join(lines)
 
 
@@ -583,12 +714,28 @@ def host_text() -> str:
 
 
 # -------------------------------------------------------------------------------------------------- main
+def source_path(name: str, data_dir: Path | None, scratch: Path) -> Path | None:
+    """The file a benchmark volume is read from (None for the synthetic one)."""
+    rel = VOLUMES[name][0]
+    if rel is None:
+        return scratch / "synthetic.nrrd"
+    if name == "ct600":
+        made = sorted(scratch.glob("ct_*_HU.nrrd"))
+        return made[0] if made else None
+    return Path(data_dir or DATA_DIR) / rel
+
+
 def _worker(args: argparse.Namespace) -> int:
-    volume, how = load_volume(args.worker, args.data_dir)
-    res = run_volume(volume, basis=args.basis, n_spectra=args.n_spectra, image_size=args.image_size,
-                     repeats=args.repeats, tf_repeats=args.tf_repeats,
-                     preprocess_repeats=args.preprocess_repeats, seed=args.seed,
-                     scipy=not args.no_scipy, vtk=not args.no_vtk)
+    with tempfile.TemporaryDirectory(prefix="fvr-bench-") as tmp:
+        scratch = Path(tmp)
+        volume, how = load_volume(args.worker, args.data_dir, scratch)
+        size = args.image_size or IMAGE_SIZES.get(args.worker, 256)
+        scipy = not args.no_scipy and (args.worker != "ct600" or args.scipy_ct600)
+        res = run_volume(volume, basis=args.basis, n_spectra=args.n_spectra, image_size=size,
+                         repeats=args.repeats, tf_repeats=args.tf_repeats,
+                         preprocess_repeats=args.preprocess_repeats, seed=args.seed,
+                         scipy=scipy, vtk=not args.no_vtk, source=source_path(args.worker, args.data_dir, scratch),
+                         scratch=scratch)
     res["loader"] = how
     Path(args.json).write_text(json.dumps(res, default=float))
     return 0
@@ -598,17 +745,20 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--volumes", nargs="+", default=list(DEFAULT_VOLUMES), choices=list(VOLUMES),
-                   help="volumes to run, each in its own subprocess (default: engine bonsai head)")
+                   help="volumes to run, each in its own subprocess (default: bonsai head ct600)")
     p.add_argument("--repeats", type=int, default=7, help="distinct random rotations per new-view median (7)")
     p.add_argument("--tf-repeats", type=int, default=40, help="thresholds per TF-change median (40)")
     p.add_argument("--preprocess-repeats", type=int, default=1, help="preprocessing runs per volume (1)")
-    p.add_argument("--image-size", type=int, default=256, help="final image size in pixels (256)")
+    p.add_argument("--image-size", type=int, default=0,
+                   help="final image size in pixels (default 0: 512 for the CTs, 256 for the others)")
     p.add_argument("--basis", choices=["svd", "fourier"], default="svd")
     p.add_argument("--n-spectra", type=int, default=9, help="complex spectra M (9; fourier: t = M - 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--data-dir", type=Path, default=None, help=f"shared data folder (default {DATA_DIR})")
     p.add_argument("--no-scipy", action="store_true", help="skip the scipy baseline")
     p.add_argument("--no-vtk", action="store_true", help="skip the VTK baseline")
+    p.add_argument("--scipy-ct600", action="store_true",
+                   help="also run the scipy baseline on ct600 (minutes: it is skipped by default)")
     p.add_argument("--json-out", type=Path, default=None, help="also write all results to this JSON file")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     p.add_argument("--json", default=None, help=argparse.SUPPRESS)
@@ -632,6 +782,8 @@ def main(argv=None) -> int:
         forwarded.append("--no-scipy")
     if args.no_vtk:
         forwarded.append("--no-vtk")
+    if args.scipy_ct600:
+        forwarded.append("--scipy-ct600")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.volumes:
             out = Path(tmp) / f"{name}.json"

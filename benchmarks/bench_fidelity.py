@@ -17,7 +17,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from fvr_core import FourierRenderer, TransferFunction, named_view
 from fvr_core.bands import DEFAULT_BAND_BUDGET

@@ -3,16 +3,20 @@
 
     xvfb-run -a -s "-screen 0 1600x1000x24" python benchmarks/bench_gui.py [--volume PATH] [--seconds 5]
 
-Loads the 256^3 bonsai CT (../shared/data/open_scivis/bonsai.nii.gz) with 9 complex spectra, then sends
-5 s of slider drags at 60 mouse events/s (a handle swept back and forth) and 5 s of trackball drags (a
-circle on the image). It reports:
+Loads a volume (default the 256^3 bonsai CT; ``--volume`` the Visible Human head or any file) with 9
+complex spectra, then sends slider drags at 60 mouse events/s (a handle swept back and forth) and trackball
+drags (a circle on the image), each ``--seconds`` long, in these phases:
 
-* the GUI thread's longest stall: a 5 ms QTimer heartbeat measures the gaps between its ticks;
-* displayed frames per second (distinct frames painted by the canvas) during each kind of drag;
-* the time from the last event (the mouse release) to the painted final-quality frame of that state.
+* ``idle``: nothing else runs;
+* ``refining``: the drag starts while the background refinement of the last threshold runs (it must yield);
+* ``rebuilding``: while new spectra (other terms) are built in the background (``--no-rebuild`` skips it);
+* ``turntable``: a turntable export runs (no drag: the render thread is busy; only the stall counts).
 
-Targets: stall <= 50 ms, >= 20 fps slider, >= 15 fps rotation, final frame <= 150 ms after the last event.
-``--smoke`` runs a second of each on the small head phantom (for the test suite).
+It reports per phase the GUI thread's longest stall (a 5 ms QTimer heartbeat measures the gaps between its
+ticks), displayed frames per second (distinct frames painted) and the time from the release to the painted
+final-quality frame of that state. Targets: stall <= 50 ms in every phase, >= 20 fps slider and >= 15 fps
+rotation (idle), final frame <= 150 ms after the last event (idle). ``--size 0`` renders at the viewer's
+automatic resolution. ``--smoke`` runs short phases on the small head phantom (for the test suite).
 """
 
 from __future__ import annotations
@@ -54,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=5.0, help="length of each drag phase")
     p.add_argument("--rate", type=float, default=60.0, help="mouse events per second")
     p.add_argument("--terms", type=int, default=8, help="t (t + 1 complex spectra; default 8 -> 9)")
-    p.add_argument("--size", type=int, default=256, help="final image size")
+    p.add_argument("--size", type=int, default=256, help="final image size (0: the viewer's automatic one)")
+    p.add_argument("--no-rebuild", action="store_true", help="skip the phases during a rebuild of the spectra")
+    p.add_argument("--turntable-frames", type=int, default=12, help="frames of the turntable phase")
     p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
     p.add_argument("--json", type=Path, help="also write the results here")
     p.add_argument("--sample-stacks", action="store_true",
@@ -223,11 +229,58 @@ def main(argv: list[str] | None = None) -> int:
     heartbeat.start()
     wait_for(lambda: False, 0.3)
 
-    # ---- slider drags: sweep the threshold handle back and forth across the slider
+    # ---- the drags: sweep the threshold handle back and forth; a circle of radius 150 px on the image
     slider = win.controls.threshold.slider
     lo, hi = info.value_range
+    canvas = win.canvas
+    c = canvas.rect().center()
+
+    def slider_path(t: float) -> QPoint:
+        return QPoint(int(x0 + span * 0.5 * (1 - math.cos(2 * math.pi * 2 * t))), y0)  # two round trips
+
+    def circle(t: float) -> QPoint:
+        a = 2 * math.pi * 1.5 * t
+        return QPoint(int(c.x() + 150 * math.sin(a)), int(c.y() - 150 * (1 - math.cos(a)) * 0.5))
+
+    def reset_instruments() -> None:
+        remember_worst_gap()
+        gaps.clear()
+        beat_times.clear()
+        gap_cpu.clear()
+        painted.clear()
+
+    def measure(name: str, kind: str) -> None:
+        """One drag of ``kind`` ('slider' or 'rotation'), recorded under ``name``."""
+        reset_instruments()
+        widget, path = (slider, slider_path) if kind == "slider" else (canvas, circle)
+        t0_, t1_ = run_drag(widget, path, args.seconds)
+        stall = max(gaps) * 1e3 if gaps else math.nan
+        worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
+        phases[name] = {"fps": round(fps(t0_, t1_), 1), "final_latency_ms": round(final_latency(t1_), 1),
+                        "stall_ms": round(stall, 1),
+                        "worst_gaps_ms": [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst]}
+        previews = [f for _, f in painted if f.quality == "preview"]
+        if previews:
+            phases[name]["preview_render_ms_median"] = round(float(np.median([f.timings["total_ms"]
+                                                                               for f in previews])), 1)
+        wait_for(lambda: False, 0.3)
+
+    def settle() -> None:
+        wait_for(lambda: win.service.idle and win.service.preparing is None, 120)
+        wait_for(lambda: False, 0.2)
+
+    def start_refinement(tau: float) -> bool:
+        """A new threshold, let go: the viewer refines it after REFINE_MS; True once the refinement runs."""
+        win.set_threshold(tau)
+        return wait_for(lambda: win.service.refining, 10)
+
+    phases: dict[str, dict] = {}
+    results: dict = {"volume": info.name, "shape": list(info.shape), "complex_spectra": info.n_spectra,
+                     "image_size": args.size, "load_and_build_s": round(load_s, 1),
+                     "platform": QCoreApplication.instance().platformName(), "phases": phases}
+    heartbeat.start()
     win.set_threshold(lo + 0.2 * (hi - lo))
-    wait_for(lambda: win.service.idle, 30)
+    settle()
     opt = QStyleOptionSlider()
     slider.initStyleOption(opt)
     handle = slider.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt, QStyle.SubControl.SC_SliderHandle,
@@ -235,51 +288,45 @@ def main(argv: list[str] | None = None) -> int:
     x0, y0, width = handle.center().x(), handle.center().y(), slider.width()
     span = 0.6 * width
 
-    def slider_path(t: float) -> QPoint:
-        return QPoint(int(x0 + span * 0.5 * (1 - math.cos(2 * math.pi * 2 * t))), y0)  # two round trips
+    measure("slider (idle)", "slider")
+    settle()
+    measure("rotation (idle)", "rotation")
+    for kind in ("slider", "rotation"):
+        settle()
+        ran = start_refinement(lo + (0.25 if kind == "slider" else 0.35) * (hi - lo))
+        measure(f"{kind} while refining", kind)
+        phases[f"{kind} while refining"]["refinement_was_running"] = ran
+    if not args.no_rebuild:
+        for kind in ("slider", "rotation"):
+            settle()
+            terms = win.controls.terms.value()
+            win.controls.terms.setValue(terms - 1 if kind == "slider" else terms + 1)
+            win.controls.rebuild.click()
+            ran = wait_for(lambda: win.service.preparing is not None, 10)
+            measure(f"{kind} while rebuilding", kind)
+            phases[f"{kind} while rebuilding"]["rebuild_was_running"] = ran and win.service.preparing is not None
+    settle()
+    reset_instruments()
+    import tempfile
 
-    gaps.clear()
-    beat_times.clear()
-    gap_cpu.clear()
-    painted.clear()
-    s0, s1 = run_drag(slider, slider_path, args.seconds)
-    results["slider_fps"] = round(fps(s0, s1), 1)
-    results["slider_final_latency_ms"] = round(final_latency(s1), 1)
-    results["slider_events"] = int(args.seconds * args.rate)
-    stall_slider = max(gaps) * 1e3 if gaps else math.nan
-    worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
-    results["slider_worst_gaps_ms"] = [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst]
-    wait_for(lambda: False, 0.3)
-
-    # ---- trackball drags: a circle of radius 150 px around the image centre
-    canvas = win.canvas
-    c = canvas.rect().center()
-
-    def circle(t: float) -> QPoint:
-        a = 2 * math.pi * 1.5 * t
-        return QPoint(int(c.x() + 150 * math.sin(a)), int(c.y() - 150 * (1 - math.cos(a)) * 0.5))
-
-    remember_worst_gap()
-    gaps.clear()
-    beat_times.clear()
-    gap_cpu.clear()
-    painted.clear()
-    r0, r1 = run_drag(canvas, circle, args.seconds)
-    results["rotation_fps"] = round(fps(r0, r1), 1)
-    results["rotation_final_latency_ms"] = round(final_latency(r1), 1)
-    stall_rotation = max(gaps) * 1e3 if gaps else math.nan
-    worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
-    results["rotation_worst_gaps_ms"] = [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst]
+    out_dir = Path(tempfile.mkdtemp(prefix="fvr-bench-gui-"))
+    done: list[str] = []
+    win.service.turntable_finished.connect(done.append)
+    win.service.turntable_failed.connect(done.append)
+    t_start = time.perf_counter()
+    win.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
+    wait_for(lambda: bool(done), 600)
+    phases["turntable"] = {"stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
+                           "seconds": round(time.perf_counter() - t_start, 1), "result": str(done[0] if done else "")}
     heartbeat.stop()
-    previews = [f for _, f in painted if f.quality == "preview"]
-    if previews:
-        results["preview_render_ms_median"] = round(float(np.median([f.timings["total_ms"] for f in previews])), 1)
-    results["stall_ms"] = round(max(stall_slider, stall_rotation), 1)
-    results["stall_ms_slider"] = round(stall_slider, 1)
-    results["stall_ms_rotation"] = round(stall_rotation, 1)
-    results["heartbeat_interval_ms"] = 5
     win.close()
 
+    idle_s, idle_r = phases["slider (idle)"], phases["rotation (idle)"]
+    results["stall_ms"] = max(ph["stall_ms"] for ph in phases.values())
+    results["slider_fps"] = idle_s["fps"]
+    results["rotation_fps"] = idle_r["fps"]
+    results["slider_final_latency_ms"] = idle_s["final_latency_ms"]
+    results["rotation_final_latency_ms"] = idle_r["final_latency_ms"]
     checks = {
         "stall_ms": results["stall_ms"] <= TARGETS["stall_ms"],
         "slider_fps": results["slider_fps"] >= TARGETS["slider_fps"],
@@ -288,24 +335,29 @@ def main(argv: list[str] | None = None) -> int:
         <= TARGETS["final_latency_ms"],
     }
     results["pass"] = checks
+    size = "automatic" if args.size == 0 else f"{args.size}^2"
     print(f"bench_gui: {info.name} {info.shape[0]}x{info.shape[1]}x{info.shape[2]}, {info.n_spectra} spectra, "
-          f"{args.size}^2 final, built in {load_s:.1f} s ({results['platform']})")
+          f"{size} final, built in {load_s:.1f} s ({results['platform']})")
+    print(f"  {'phase':26s} {'stall ms':>9s} {'fps':>6s} {'final ms':>9s}  worst gaps [wall ms, GUI-thread CPU ms]")
+    for name, ph in phases.items():
+        fps_s = f"{ph['fps']:6.1f}" if "fps" in ph else f"{'-':>6s}"
+        fin = f"{ph['final_latency_ms']:9.1f}" if "final_latency_ms" in ph else f"{'-':>9s}"
+        extra = ph.get("worst_gaps_ms", f"({ph.get('seconds', '')} s, {Path(str(ph.get('result', ''))).name})")
+        flags = "" if ph.get("refinement_was_running", True) and ph.get("rebuild_was_running", True) else \
+            "  (the background work had ended before the drag)"
+        print(f"  {name:26s} {ph['stall_ms']:9.1f} {fps_s} {fin}  {extra}{flags}")
     rows = [
-        ("GUI longest stall (ms)", results["stall_ms"], f"<= {TARGETS['stall_ms']:g}", checks["stall_ms"]),
-        ("slider drag fps", results["slider_fps"], f">= {TARGETS['slider_fps']:g}", checks["slider_fps"]),
-        ("rotation drag fps", results["rotation_fps"], f">= {TARGETS['rotation_fps']:g}", checks["rotation_fps"]),
+        ("GUI longest stall, every phase (ms)", results["stall_ms"], f"<= {TARGETS['stall_ms']:g}", checks["stall_ms"]),
+        ("slider drag fps (idle)", results["slider_fps"], f">= {TARGETS['slider_fps']:g}", checks["slider_fps"]),
+        ("rotation drag fps (idle)", results["rotation_fps"], f">= {TARGETS['rotation_fps']:g}",
+         checks["rotation_fps"]),
         ("final after slider (ms)", results["slider_final_latency_ms"], f"<= {TARGETS['final_latency_ms']:g}",
          results["slider_final_latency_ms"] <= TARGETS["final_latency_ms"]),
         ("final after rotation (ms)", results["rotation_final_latency_ms"], f"<= {TARGETS['final_latency_ms']:g}",
          results["rotation_final_latency_ms"] <= TARGETS["final_latency_ms"]),
     ]
     for name, value, target, ok in rows:
-        print(f"  {name:28s} {value:8.1f}   target {target:8s} {'PASS' if ok else 'FAIL'}")
-    if "preview_render_ms_median" in results:
-        print(f"  (preview render median {results['preview_render_ms_median']} ms; stall slider "
-              f"{results['stall_ms_slider']} ms, rotation {results['stall_ms_rotation']} ms)")
-    print(f"  worst heartbeat gaps [wall ms, GUI-thread CPU ms]: slider {results['slider_worst_gaps_ms']}, "
-          f"rotation {results['rotation_worst_gaps_ms']}")
+        print(f"  {name:36s} {value:8.1f}   target {target:8s} {'PASS' if ok else 'FAIL'}")
     gc.callbacks.remove(on_gc)
     sampling.set()
     remember_worst_gap()

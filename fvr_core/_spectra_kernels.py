@@ -459,7 +459,7 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
     def slice_view(st, base, scale, m_scale, hx, hy, px, py, pz, table, r2max, fr, fc, kr, kc, row_phase,
-                   col_phase, shift, factor, gamma, out, mixed):  # pragma: no cover - compiled
+                   col_phase, shift, factor, gamma, tile0, tile1, out, mixed):  # pragma: no cover - compiled
         """The central slice of a view, in FFT order, into ``out`` (M, rows, cols) complex64, and
         ``mixed[r, c] = sum_m gamma[m] out[m, r, c]``.
 
@@ -467,14 +467,14 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         frequency (cycles per index). Samples outside the volume's Nyquist cube or beyond the stored band
         (|kappa|^2 > r2max) are zero. Each sample is multiplied by
         factor * exp(-2 pi i (kappa . shift + row_phase[r] + col_phase[c])). Samples run in tiles of TILE^2
-        neighbouring frequencies (their taps share cache lines), tiles in parallel.
+        neighbouring frequencies (their taps share cache lines), tiles in parallel; only tiles tile0..tile1-1
+        (of ``n_tiles``: a slice can be made in parts, each short enough to be interrupted between them).
         """
         rows = fr.shape[0]
         cols = fc.shape[0]
         tiles_c = (cols + TILE - 1) // TILE
-        n_tiles = ((rows + TILE - 1) // TILE) * tiles_c
         lim = 0.5 + 1e-9
-        for tile in nb.prange(n_tiles):
+        for tile in nb.prange(tile0, tile1):
             ww = np.empty(3 * w)
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
@@ -513,6 +513,11 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
 
 
 _cache: dict[tuple, tuple] = {}
+
+
+def n_tiles(rows: int, cols: int) -> int:
+    """Tiles of a slice of rows x cols samples (the slicers' unit of work)."""
+    return ((rows + TILE - 1) // TILE) * ((cols + TILE - 1) // TILE)
 
 
 def slicers(width: int, m_count: int, beta: float, quantised: bool, half: bool) -> tuple:

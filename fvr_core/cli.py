@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from .cache import default_cache
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
 from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
@@ -217,6 +218,8 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
         "basis": renderer.basis.name,
         "t": renderer.basis.n_spectra - 1,
         "complex_spectra": renderer.basis.n_spectra,
+        "spectra": {"storage": renderer.storage, "padded_grid": list(renderer.padded_shape),
+                    "band_limit": _finite_or_none(renderer.band_limit), "from_cache": renderer.from_cache},
         "quality": frame.quality,
         "antialias": frame.antialiased,
         "error_estimates": errors,
@@ -279,8 +282,9 @@ def run(argv: list[str]) -> int:
     t0 = time.perf_counter()
     volume = _load(args)
     t1 = time.perf_counter()
+    cache = default_cache()  # a second render of the same file skips preprocessing
     renderer = FourierRenderer(volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor,
-                               image_size=args.size)
+                               image_size=args.size, cache=cache)
     tf = _transfer(args, renderer)
     assert tf is not None
     t2 = time.perf_counter()
@@ -307,6 +311,7 @@ def run(argv: list[str]) -> int:
     err_text = f"{100 * err:.1f} %" if math.isfinite(err) else "undefined (nothing kept)"
     print(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
           f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)")
+    cache.wait()  # the cache entry is written in the background: let it finish before the process ends
     return 0
 
 

@@ -42,6 +42,7 @@ from . import _kernels
 from . import cache as _cache
 from . import spectra as _sp
 from ._es import es_beta
+from ._spectra_kernels import n_tiles as _n_tiles
 from ._fftsize import next_fast_even_size, next_fast_size
 from ._memory import available_memory, total_memory
 from ._recent import remember
@@ -63,6 +64,7 @@ __all__ = [
     "QUALITIES",
     "PreprocessCancelled",
     "NotEnoughMemoryError",
+    "MemoryChoice",
     "memory_estimate",
     "MemoryPlan",
     "plan_memory",
@@ -75,7 +77,7 @@ __all__ = [
 QUALITIES = {"preview": 0.5, "final": 1.0}
 
 #: oversampling of the padded grid: at 1.35 the int16 spectra's slices stay within 6.4e-4 of the exact DFT
-#: (white noise, the hardest case; float32: 4.5e-4) where 1.3 reached 1.02e-3 (tests/fvr_core/test_spectra.py)
+#: (white noise, the hardest case; float32: 4.5e-4) where 1.3 reached 1.02e-3 (tests/fvr_core/test_renderer.py)
 DEFAULT_SIGMA = 1.35
 DEFAULT_WIDTH = 6
 DEFAULT_IMAGE_SIZE = 256
@@ -96,8 +98,24 @@ class PreprocessCancelled(Exception):
     """Raised inside preprocessing when the ``cancel`` callback returned True."""
 
 
+@dataclass(frozen=True)
+class MemoryChoice:
+    """A way to make a volume fit: ``label`` for a person ("fewer terms (--terms 4: 5 spectra, 2.1 GiB)"),
+    ``changes`` for a program: renderer arguments (``n_spectra``, ``exact_edges``) or ``downsample`` (a load
+    option), and ``nbytes`` it would need."""
+
+    label: str
+    changes: dict
+    nbytes: int
+
+
 class NotEnoughMemoryError(RuntimeError):
-    """The spectra would not fit in the memory available; the message says how much and what to change."""
+    """The spectra would not fit in the memory available; the message says how much and what to change, and
+    ``choices`` lists the changes that fit (:class:`MemoryChoice`, empty when none does)."""
+
+    def __init__(self, message: str, choices: tuple[MemoryChoice, ...] = ()) -> None:
+        super().__init__(message)
+        self.choices = tuple(choices)
 
 
 @dataclass(frozen=True)
@@ -580,7 +598,7 @@ class FourierRenderer:
         if band is not None:
             plan = plan_memory(box, m, *args, float(band), grouped, value_bytes)
             if plan.peak > limit:
-                raise NotEnoughMemoryError(self._advice(plan, limit, name, m, storage, grouped, value_bytes))
+                raise NotEnoughMemoryError(*self._advice(plan, limit, name, m, storage, grouped, value_bytes))
             return plan
         full = plan_memory(box, m, *args, math.inf, grouped, value_bytes)
         if full.peak <= limit:
@@ -589,36 +607,40 @@ class FourierRenderer:
             plan = plan_memory(box, m, *args, r, grouped, value_bytes)
             if plan.peak <= limit:
                 return plan
-        raise NotEnoughMemoryError(self._advice(full, limit, name, m, storage, grouped, value_bytes))
+        raise NotEnoughMemoryError(*self._advice(full, limit, name, m, storage, grouped, value_bytes))
 
     def _advice(self, plan: MemoryPlan, limit: int, name: str, m: int, storage: str, grouped: int,
-                value_bytes: int) -> str:
-        """The message of a volume that does not fit: what it needs and choices that fit, each with its figure."""
+                value_bytes: int) -> tuple[str, tuple[MemoryChoice, ...]]:
+        """What a volume that does not fit needs, and choices that fit, each with its figure."""
         box = self.box_shape
         args = (self.sigma, self.kernel_width, storage)
         smallest = BAND_CHOICES[-1]
+
+        def need(shape: tuple[int, int, int], k: int, voxels: int) -> int:
+            return plan_memory(shape, k, *args, smallest, voxels, value_bytes).peak
+
         choices = []
-        fewer = [k for k in range(m - 1, 0, -1) if plan_memory(box, k, *args, smallest, grouped, value_bytes).peak <= limit]
+        fewer = [k for k in range(m - 1, 0, -1) if need(box, k, grouped) <= limit]
         if fewer:
             k = fewer[0]
-            choices.append(f"fewer terms (--terms {k - 1}: {k} spectra, "
-                           f"{_gib(plan_memory(box, k, *args, smallest, grouped, value_bytes).peak)})")
+            choices.append(MemoryChoice(f"fewer terms (--terms {k - 1}: {k} spectra, {_gib(need(box, k, grouped))})",
+                                        {"n_spectra": k}, need(box, k, grouped)))
         for factor in (2, 3, 4):
             small = tuple(-(-n // factor) for n in box)
-            need = plan_memory(small, m, *args, math.inf, grouped // factor**3, value_bytes).peak
-            if need <= limit:
-                choices.append(f"downsample by {factor} ({_gib(need)})")
+            full = plan_memory(small, m, *args, math.inf, grouped // factor**3, value_bytes).peak
+            if full <= limit:
+                choices.append(MemoryChoice(f"downsample by {factor} ({_gib(full)})", {"downsample": factor}, full))
                 break
-        if grouped:
-            need = plan_memory(box, m, *args, smallest, 0, 0).peak
-            if need <= limit:
-                choices.append(f"no exact edges ({_gib(need)})")
+        if grouped and need(box, m, 0) <= limit:
+            choices.append(MemoryChoice(f"no exact edges ({_gib(need(box, m, 0))})", {"exact_edges": False},
+                                        need(box, m, 0)))
         shape = self.volume.shape
         cropped = "" if tuple(box) == tuple(shape) else f" (the box of its voxels above the floor, {tuple(box)})"
-        options = "; ".join(choices) if choices else "a smaller crop of the volume (--crop) or a machine with more memory"
-        return (f"{name} {shape}{cropped} needs {_gib(plan_memory(box, m, *args, smallest, grouped, value_bytes).peak)} "
-                f"for {m} spectra even band-limited to the Nyquist sphere, but only {_gib(limit)} can be used; "
-                f"choose {options}")
+        options = ("; ".join(c.label for c in choices) if choices
+                   else "a smaller crop of the volume (--crop) or a machine with more memory")
+        message = (f"{name} {shape}{cropped} needs {_gib(need(box, m, grouped))} for {m} spectra even band-limited "
+                   f"to the Nyquist sphere, but only {_gib(limit)} can be used; choose {options}")
+        return message, tuple(choices)
 
     @property
     def band_limit(self) -> float:
@@ -737,22 +759,34 @@ class FourierRenderer:
         return self._fft_plans[key]
 
     def _slice(self, spectra: _sp.Spectra, geo: ImageGeometry, gamma: np.ndarray, out: np.ndarray,
-               mixed: np.ndarray) -> dict:
+               mixed: np.ndarray, interrupt: Callable[[], bool] | None = None) -> dict:
         """Slice ``spectra`` on the view's plane into ``out`` (M, rows, cols) and the gamma-weighted sum into
-        ``mixed``; returns the timings."""
+        ``mixed``; returns the timings. With ``interrupt``, the slice runs in parts of about 20 ms and stops
+        (``timings['interrupted']``) as soon as ``interrupt()`` is True between them."""
         t0 = time.perf_counter()
         args = self._slice_args(geo)
         t1 = time.perf_counter()
-        with _kernel_lock:
-            # dynamic chunks: a busy core then slows the gather instead of stalling it (measured under load:
-            # median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
-            old = numba.set_parallel_chunksize(2)
-            try:
-                spectra.slice(*args, gamma, out, mixed)
-            finally:
-                numba.set_parallel_chunksize(old)
+        total = _n_tiles(*geo.shape)
+        parts = [(0, total)] if interrupt is None else [
+            (a, min(total, a + max(8, total // 16))) for a in range(0, total, max(8, total // 16))]
+        stopped = False
+        for part in parts:
+            if interrupt is not None and interrupt():
+                stopped = True
+                break
+            with _kernel_lock:
+                # dynamic chunks: a busy core then slows the gather instead of stalling it (measured under
+                # load: median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
+                old = numba.set_parallel_chunksize(2)
+                try:
+                    spectra.slice(*args, gamma, out, mixed, tiles=part)
+                finally:
+                    numba.set_parallel_chunksize(old)
         t2 = time.perf_counter()
-        return {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1)}
+        timings = {"points_ms": 1e3 * (t1 - t0), "slice_ms": 1e3 * (t2 - t1)}
+        if stopped:
+            timings["interrupted"] = True
+        return timings
 
     def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                     pixel_size: float | None = None, centre: np.ndarray | None = None
@@ -765,18 +799,25 @@ class FourierRenderer:
             return self._images.copy(), geo  # type: ignore[union-attr]
 
     def prepare_view(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
-                     pixel_size: float | None = None, centre: np.ndarray | None = None) -> bool:
+                     pixel_size: float | None = None, centre: np.ndarray | None = None,
+                     interrupt: Callable[[], bool] | None = None) -> bool:
         """Compute the M images of a view ahead of its first transfer-function change (a refined frame of a
-        new view reads only the exact spectrum); True if work was done."""
+        new view reads only the exact spectrum). ``interrupt`` is polled every 20 ms or so; True if the images
+        are ready (now or already), False if interrupted (nothing is kept)."""
         with self._lock:
             geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
             if geo.view_key == self._view_key and self._images is not None:
+                self._transform_view()
+                return True
+            timings = self._view_images(geo, np.zeros(self.basis.n_spectra, np.complex128), interrupt)[2]
+            if timings.get("interrupted"):
+                self._view_key = None
                 return False
-            self._view_images(geo, np.zeros(self.basis.n_spectra, np.complex128))
             self._transform_view()
             return True
 
-    def _view_images(self, geo: ImageGeometry, gamma: np.ndarray) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
+    def _view_images(self, geo: ImageGeometry, gamma: np.ndarray, interrupt: Callable[[], bool] | None = None
+                     ) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
         """(slices or images of the view, its geometry, timings, resliced). A new view is sliced, and its
         slices' sum weighted by ``gamma`` lands in the one-image plan's buffer, ready for its inverse FFT."""
         key = geo.view_key
@@ -784,7 +825,7 @@ class FourierRenderer:
             return self._images, self._view_geometry, {}, False  # type: ignore[return-value]
         self._view_key = None  # the slice overwrites the buffer of the last view of this size
         buf, plan = self._ifft_plan(geo.shape, self.basis.n_spectra)
-        timings = self._slice(self.spectra, geo, gamma, buf, self._ifft_plan(geo.shape, 1)[0][0])
+        timings = self._slice(self.spectra, geo, gamma, buf, self._ifft_plan(geo.shape, 1)[0][0], interrupt)
         self._view_key, self._images, self._view_plan, self._view_geometry = key, buf, plan, geo
         self._transformed = False
         return buf, geo, timings, True

@@ -18,7 +18,7 @@ Storage (:class:`Spectra`):
 * ``'int16'`` (default): each value is a 16-bit integer times a step shared by the column's cells (the
   largest value of the column over all spectra, each spectrum normalised by its own largest value). Half
   the memory of float32; the slice error against the exact DFT stays below 1e-3 at the default oversampling
-  even for white noise (the flattest spectrum), see ``tests/fvr_core/test_spectra.py``.
+  even for white noise (the flattest spectrum), see ``tests/fvr_core/test_renderer.py``.
 * ``'float32'``: complex64 values, exact to float rounding.
 
 :class:`HalfSpectrum` is one *real* volume's spectrum (the exactly classified volume of a settled transfer
@@ -37,7 +37,6 @@ from __future__ import annotations
 import math
 import os
 import threading
-import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -240,13 +239,14 @@ class Spectra:
 
     def slice(self, fr: np.ndarray, fc: np.ndarray, kr: np.ndarray, kc: np.ndarray, row_phase: np.ndarray,
               col_phase: np.ndarray, shift: np.ndarray, factor: float, gamma: np.ndarray, out: np.ndarray,
-              mixed: np.ndarray) -> None:
+              mixed: np.ndarray, tiles: tuple[int, int] | None = None) -> None:
         """A view's central slice into ``out`` (M, rows, cols) and its gamma-weighted sum into ``mixed``
-        (see ``_spectra_kernels.make_slicers``)."""
+        (see ``_spectra_kernels.make_slicers``); ``tiles``: only that range of its tiles."""
         px, py, pz = self.layout.grid
+        t0, t1 = tiles if tiles is not None else (0, _sk.n_tiles(fr.shape[0], fc.shape[0]))
         self._slice(self.cells, self.layout.base, self._step_table, self.m_scale, self.layout.hx, self.layout.hy,
                     px, py, pz, self._table, self._r2(), fr, fc, kr, kc, row_phase, col_phase, shift, float(factor),
-                    np.ascontiguousarray(gamma, np.complex128), out, mixed)
+                    np.ascontiguousarray(gamma, np.complex128), int(t0), int(t1), out, mixed)
 
 
 def spectra_from_grid(grid_values: np.ndarray, width: int, beta: float, storage: str = "int16",
@@ -303,10 +303,16 @@ class VolumeBox:
                    corr)  # type: ignore[arg-type]
 
 
+#: most seconds FFTW may spend measuring plans for one array shape
+PLAN_SECONDS = 0.4
+
+
 class _Planner:
     """pyFFTW plans for the builders, made once per array shape with FFTW_MEASURE (1.5-1.75x faster than
     ESTIMATE for the head's 600 x 320 planes and 600-point lines; planning takes about 0.5 s per shape, once per
-    machine: FFTW's wisdom is kept, see ``fvr_core.cache``). Planning overwrites the arrays: plan first."""
+    machine: FFTW's wisdom is kept, see ``fvr_core.cache``). Planning overwrites the arrays: plan first.
+    Planning is capped at :data:`PLAN_SECONDS` per shape, so progress and cancel keep their one-second rhythm
+    on a loaded machine without wisdom (FFTW then keeps the best plan it measured in that time)."""
 
     def __init__(self, threads: int) -> None:
         self.threads = max(1, int(threads))
@@ -317,7 +323,8 @@ class _Planner:
         plan = self._plans.get(key)
         if plan is None:
             plan = pyfftw.FFTW(a, b, axes=axes, threads=self.threads,
-                               flags=("FFTW_MEASURE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED"))
+                               flags=("FFTW_MEASURE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED"),
+                               planning_timelimit=PLAN_SECONDS)
             self._plans[key] = plan
         return plan
 

@@ -629,28 +629,28 @@ def test_refinement_makes_the_settled_image_exact(loaded, qtbot) -> None:
     assert "exact" in win._info_line()
 
 
-def test_too_large_volume_offers_to_downsample(window, qtbot, phantom_nrrd, monkeypatch) -> None:
-    """Spectra that would not fit: the window asks, and on Yes opens the file downsampled instead of failing."""
+def test_too_large_volume_offers_choices_that_fit(window, qtbot, phantom_nrrd, monkeypatch) -> None:
+    """Spectra that would not fit: the window offers the renderer's choices as buttons, each with its size; a
+    click on "Downsample by 2" opens the file downsampled instead of failing."""
     import fvr_core.renderer as renderer_module
+    from PySide6.QtCore import Qt
     from PySide6.QtWidgets import QMessageBox
 
-    asked = []
-
-    def answer(parent, title, text, *args, **kwargs):
-        asked.append(text)
-        return QMessageBox.Yes
-
-    monkeypatch.setattr(QMessageBox, "question", staticmethod(answer))
     import nrrd
 
-    shape = nrrd.read_header(str(phantom_nrrd))["sizes"]
-    # only the half-resolution spectra fit: a real limit, checked by the real renderer
-    limit = renderer_module.memory_estimate(tuple(int(n) for n in shape), 9) // 2
+    shape = tuple(int(n) for n in nrrd.read_header(str(phantom_nrrd))["sizes"])
+    # the full-resolution spectra do not fit, even band-limited; the half-resolution ones do
+    limit = renderer_module.plan_memory(shape, 9, band=0.5).peak * 3 // 4
     monkeypatch.setattr(renderer_module, "default_memory_limit", lambda: limit)
+    window.open_path(str(phantom_nrrd))
+    qtbot.waitUntil(lambda: window.findChild(QMessageBox, "memory_choices") is not None, timeout=120_000)
+    box = window.findChild(QMessageBox, "memory_choices")
+    labels = [b.text() for b in box.buttons()]
+    assert any(t.startswith("Downsample by 2 (") and "GiB" in t for t in labels), labels
+    button = next(b for b in box.buttons() if b.text().startswith("Downsample by 2"))
     with qtbot.waitSignal(window.view_settled, timeout=120_000):
-        window.open_path(str(phantom_nrrd))
-    assert asked and "downsampled by 2" in asked[0] and "GiB" in asked[0]
-    assert tuple(window.info.shape) == tuple(-(-int(n) // 2) for n in shape)
+        qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
+    assert tuple(window.info.shape) == tuple(-(-n // 2) for n in shape)
     assert window.frame is not None and np.isfinite(window.frame.image).all()
 
 

@@ -244,31 +244,33 @@ def test_too_large_without_a_suggestion_only_shows_the_error(window, qtbot, tmp_
 
 def test_too_large_question_names_the_step_the_loader_names(window, qtbot, phantom_nrrd, monkeypatch) -> None:
     """suggested_downsample multiplies the step of the job; the question names the resulting step of the file,
-    as the loader's message does, in English ordinals (every 2nd, every 6th)."""
+    as the loader's message does, in English ordinals (every 2nd, every 6th), on its button."""
     import fvr_core.io._loader as loader
 
-    asked: list[str] = []
-    answer = [NO]
-    monkeypatch.setattr(QMessageBox, "question",
-                        staticmethod(lambda p, t, text, *a, **k: asked.append(text) or answer[0]))
+    def the_box() -> QMessageBox | None:
+        return window.findChild(QMessageBox, "memory_choices")
+
     # the 48x48x42 int16 phantom: 193,536 bytes; every 2nd voxel 24,192; every 4th 3,168; every 6th 896
     monkeypatch.setattr(loader, "default_max_bytes", lambda: 1000)
     window.open_path(str(phantom_nrrd), downsample=2)  # already every 2nd voxel: 3 more is every 6th
-    qtbot.waitUntil(lambda: bool(asked), timeout=30_000)
-    text = asked[0]
-    message, question = text.split("\n\n")
-    assert "every 6th voxel" in message and "downsample=6" in message
-    assert "downsampled by 6" in question and "every 6th voxel" in question
-    assert window.service.preparing is None and window.info is None  # No: nothing opened
+    qtbot.waitUntil(lambda: the_box() is not None, timeout=30_000)
+    box = the_box()
+    assert "every 6th voxel" in box.text() and "downsample=6" in box.text()
+    labels = [b.text() for b in box.buttons()]
+    assert any("Downsample by 6" in t and "every 6th voxel" in t for t in labels), labels
+    qtbot.mouseClick(box.button(QMessageBox.Cancel), Qt.MouseButton.LeftButton)  # No: nothing opened
+    qtbot.waitUntil(lambda: the_box() is None, timeout=5_000)
+    assert window.service.preparing is None and window.info is None
 
-    asked.clear()
-    answer[0] = YES
     monkeypatch.setattr(loader, "default_max_bytes", lambda: 30_000)
+    window.open_path(str(phantom_nrrd))
+    qtbot.waitUntil(lambda: the_box() is not None, timeout=30_000)
+    box = the_box()
+    assert "every 2nd voxel" in box.text()
+    button = next(b for b in box.buttons() if "Downsample by 2" in b.text())
+    assert "every 2nd voxel" in button.text() and "2th" not in button.text()
     with qtbot.waitSignal(window.view_settled, timeout=120_000):
-        window.open_path(str(phantom_nrrd))
-    message, question = asked[0].split("\n\n")
-    assert "every 2nd voxel" in message
-    assert "downsampled by 2" in question and "every 2nd voxel" in question and "2th" not in question
+        qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
     assert tuple(window.info.shape) == (24, 24, 21)
 
 

@@ -44,12 +44,18 @@ def blob():
     return Volume(np.round(data).astype(np.int16), spacing=(1.0, 1.25, 0.8), origin=(-12.0, 4.0, 30.0), name="blob")
 
 
-def test_run_volume_and_table(bench):
-    res = bench.run_volume(bench.synthetic_volume(), image_size=32, repeats=2, tf_repeats=3, vtk=False)
-    for key in ("preprocess_s", "spectra_s", "peak_rss_gib", "fvr_view_preview_ms", "fvr_view_final_ms",
-                "fvr_tf_ms", "scipy_view_ms", "scipy_tf_ms", "ratio_scipy_view", "ratio_scipy_tf",
-                "agree_view_rel_l2", "agree_preclassified_rel_l2"):
+def test_run_volume_and_table(bench, tmp_path):
+    vol, _ = bench.load_volume("synthetic", scratch=tmp_path)
+    res = bench.run_volume(vol, image_size=32, repeats=2, tf_repeats=3, vtk=False,
+                           source=bench.source_path("synthetic", None, tmp_path), scratch=tmp_path)
+    for key in ("preprocess_s", "peak_rss_gib", "fvr_view_preview_ms", "fvr_view_final_ms",
+                "fvr_view_final_exact_ms", "refine_s", "reopen_s", "fvr_tf_ms", "scipy_view_ms", "scipy_tf_ms",
+                "ratio_scipy_view", "ratio_scipy_tf", "agree_view_rel_l2", "agree_preclassified_rel_l2"):
         assert np.isfinite(res[key]) and res[key] > 0, key
+    assert res["reopen_from_cache"], "the second open must come from the cache the first one wrote"
+    assert res["agree_view_rel_l2"] < 0.1  # the refined image is the projection scipy integrates
+    phases = res["preprocess_phases"]
+    assert sum(phases.values()) == pytest.approx(res["preprocess_s"], rel=0.05)
     assert res["final_shape"] == [32, 32] and res["preview_shape"] == [16, 16]
     assert res["peak_rss_gib"] >= res["rss_before_gib"] > 0
     assert set(res["fvr_final_parts"]) >= {"points_ms", "slice_ms", "fft_ms", "weight_ms"}
@@ -57,6 +63,7 @@ def test_run_volume_and_table(bench):
     table = bench.format_table({"synthetic": res}, {"basis": "svd", "n_spectra": 9, "image_size": 32,
                                                     "repeats": 2, "tf_repeats": 3, "host": "test"})
     assert "synthetic" in table and "scipy/FVR TF change" in table and "n/a" in table
+    assert "reopen to first image" in table
 
 
 def test_scipy_baseline_is_the_fvr_projection(bench, blob):

@@ -287,3 +287,20 @@ def test_raw_data_without_a_spacing_warn(tmp_path, capsys):
     assert "no --raw-spacing: 1 mm isotropic voxel spacing was assumed" in capsys.readouterr().err
     assert main(args + ["--raw-spacing", "1", "1", "2"]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_a_second_render_of_a_file_comes_from_the_cache_and_matches(tmp_path, capsys):
+    import nrrd
+
+    data = np.full((24, 22, 20), -1000, np.int16)
+    data[5:19, 4:18, 3:17] = 200 + np.random.default_rng(77).integers(0, 900, (14, 14, 14))
+    path = tmp_path / "cached.nrrd"
+    nrrd.write(str(path), data, {"space": "left-posterior-superior", "space directions": np.eye(3)})
+    sides, images = [], []
+    for name in ("first.npy", "second.npy"):
+        assert main([str(path), "-o", str(tmp_path / name), "--tau", "500", "--size", "48"]) == 0
+        sides.append(json.loads((tmp_path / f"{name}.json").read_text()))
+        images.append(np.load(tmp_path / name))
+    assert [s["spectra"]["from_cache"] for s in sides] == [False, True]
+    assert sides[1]["spectra"]["storage"] == "int16"
+    np.testing.assert_allclose(images[1], images[0], rtol=0, atol=1e-6 * images[0].max())

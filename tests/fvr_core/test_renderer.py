@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from fvr_core import FourierRenderer, TransferFunction, Volume, named_view, view_from_angles
-from fvr_core import _kernels
 from fvr_core.renderer import NotEnoughMemoryError, PreprocessCancelled
 
 
@@ -98,6 +97,30 @@ def test_slice_interpolation_matches_exact_dft(seed, shape, storage):
     exact = np.exp(-2j * np.pi * (kappa @ n.T)) @ classified
     got = r._exact.gather(kappa)[0]
     assert np.linalg.norm(got - exact) / np.linalg.norm(exact) < 1e-3
+
+
+@pytest.mark.parametrize("storage", ["int16", "float32"])
+def test_every_one_of_the_m_spectra_matches_its_exact_dft(storage):
+    """With M = 9 SVD spectra of very different size sharing each column's int16 step, each spectrum on its
+    own stays within 1e-3 (relative L2) of the exact DFT of its basis volume x(v) c_m(v)."""
+    rng = np.random.default_rng(5)
+    shape = (26, 24, 20)
+    ii, jj, kk = np.meshgrid(*(np.linspace(-1, 1, n) for n in shape), indexing="ij")
+    blob = 900 * np.exp(-((ii - 0.2) ** 2 + jj**2 + (kk + 0.1) ** 2) / 0.2) + rng.normal(0, 40, shape)
+    data = np.clip(np.round(blob), 0, 1200).astype(np.int16)
+    r = FourierRenderer(Volume(data), n_spectra=9, floor=-1.0, storage=storage, exact_edges=False)
+    assert r.box_shape == shape
+    idx = np.rint((data.astype(float) - r.grid.start) / r.grid.step).astype(int)
+    x = np.maximum(data.astype(float) - r.floor, 0.0)
+    kappa = rng.uniform(-0.5, 0.5, (300, 3))
+    n = np.indices(shape).reshape(3, -1).T - np.asarray(shape) // 2
+    dft = np.exp(-2j * np.pi * (kappa @ n.T))
+    got = r.spectra.gather(kappa)
+    errors = []
+    for m in range(9):
+        exact = dft @ (x * r.basis.functions[idx, m]).ravel()
+        errors.append(np.linalg.norm(got[m] - exact) / np.linalg.norm(exact))
+    assert max(errors) < 1e-3, np.round(errors, 6)
 
 
 @pytest.mark.parametrize("band", [0.5, 0.6])
@@ -405,3 +428,44 @@ def test_remember_keeps_the_most_recent_answers():
     assert list(again) == [8, 10, 11, 9] and again[9] == "nine"
     assert list(cache) == [8, 9, 10, 11]  # a new dict: a reader of the old one never sees it change
     assert remember(again, 12, "12", keep=1) == {12: "12"}
+
+
+def test_a_refined_view_is_exact_and_its_images_can_be_prepared_ahead():
+    """A refined transfer function slices its own exact spectrum (the M images are not made); prepare_view
+    makes them ahead, so the next threshold only reweights; an interrupted preparation keeps nothing."""
+    data = (np.random.default_rng(9).random((22, 20, 18)) * 300).astype(np.int16)
+    r = FourierRenderer(Volume(data), n_spectra=3)
+    tf, other = TransferFunction.threshold(120.0), TransferFunction.threshold(200.0)
+    r.refine(tf)
+    rot = view_from_angles(25, -15)
+    r.render(rot, tf)
+    assert r.render(rot, other).resliced  # the exact frame made no images of the view
+    rot2 = view_from_angles(60, 5)
+    r.render(rot2, tf)
+    assert not r.prepare_view(rot2, interrupt=lambda: True)
+    assert r.render(rot2, other).resliced
+    rot3 = view_from_angles(-40, 30)
+    r.render(rot3, tf)
+    assert r.prepare_view(rot3, interrupt=lambda: False)
+    frame = r.render(rot3, other)
+    assert not frame.resliced
+    fresh = FourierRenderer(Volume(data), n_spectra=3).render(rot3, other)
+    assert np.abs(frame.image - fresh.image).max() < 1e-3 * np.abs(fresh.image).max()
+
+
+def test_memory_choices_are_structured_and_each_fits():
+    """The viewer offers the error's choices as buttons: each names its change and fits the limit."""
+    from fvr_core.renderer import plan_memory
+
+    data = (np.random.default_rng(4).random((48, 44, 40)) * 1000).astype(np.int16)
+    limit = (plan_memory((48, 44, 40), 9, band=0.5, grouped_voxels=data.size).peak
+             + plan_memory((48, 44, 40), 2, band=0.5).peak) // 2
+    with pytest.raises(NotEnoughMemoryError) as info:
+        FourierRenderer(Volume(data), n_spectra=9, max_bytes=limit)
+    choices = info.value.choices
+    assert {"n_spectra", "downsample"} <= {k for c in choices for k in c.changes}
+    for c in choices:
+        assert c.nbytes <= limit and c.label in str(info.value)
+        if "n_spectra" in c.changes or "exact_edges" in c.changes:
+            FourierRenderer(Volume(data), n_spectra=c.changes.get("n_spectra", 9), max_bytes=limit,
+                            exact_edges=c.changes.get("exact_edges", True))
