@@ -601,7 +601,7 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
 
     def row(label: str, cells: list[str], target: str = "", verdict: str = "", others: str = "") -> str:
         return (f"{label:<{w0}}" + "".join(f"{c:>{wv}}" for c in cells)
-                + (f"  {target:<22}{verdict:<8}{others}" if target else ""))
+                + (f"  {target:<24}{verdict:<8}{others}" if target else ""))
 
     lines = []
     preview = "x".join(map(str, next(iter(results.values())).get("preview_shape", ["?"])))
@@ -620,17 +620,17 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     def metric(label: str, key: str, nd: int = 1, values=None) -> None:
         vals = g(key) if values is None else values
         cells = [_fmt(v, nd) for v in vals]
-        mine = [t for t in TARGETS if t[0] == key]
+        mine = [t for t in TARGETS if t[0] == key and t[4] in results] or [t for t in TARGETS if t[0] == key][:1]
         if not mine:
             lines.append(row(label, cells))
             return
-        tgt = "; ".join(f"{op} {limit:g} {unit} @{where}" for _, op, limit, unit, where, _ in mine)
-        verdict = " ".join(_check(results[where].get(key), op, limit) if where in results else "n/a"
-                           for _, op, limit, unit, where, _ in mine)
-        _, op, limit, _, _, _ = mine[0]
         targeted = {t[4] for t in mine}
-        others = ", ".join(f"{n} {_check(results[n].get(key), op, limit)}" for n in names if n not in targeted)
-        lines.append(row(label, cells, tgt, verdict, others))
+        for i, (_, op, limit, unit, where, _) in enumerate(mine):  # one line per target of a volume run
+            verdict = _check(results[where].get(key), op, limit) if where in results else "n/a"
+            others = "" if i else ", ".join(f"{n} {_check(results[n].get(key), op, limit)}" for n in names
+                                            if n not in targeted)
+            lines.append(row(label if i == 0 else "", cells if i == 0 else [""] * len(cells),
+                             f"{op} {limit:g} {unit} @{where}", verdict, others))
 
     def cells(fn) -> list[str]:
         return [fn(results[n]) for n in names]

@@ -86,18 +86,19 @@ def pack_images(images, packed, steps):  # pragma: no cover - compiled
             im[c] = np.int16(v + math.copysign(np.float32(0.5), v))
 
 
-@nb.njit(fastmath=True, cache=True, nogil=True)
+@nb.njit(fastmath=True, cache=True, nogil=True, parallel=True)
 def weighted_sum_packed(packed, steps, gamma, out):  # pragma: no cover - compiled
     """out[r, c] = Re(sum_m gamma[m] images[m, r, c]) from the int16 parts of ``pack_images`` (float32).
 
-    Row by row, as ``weighted_sum``; each image row's step is folded into its two weights. The quantisation
-    leaves each image within 1.5e-5 of its row's largest value (a frame of the sum within 3e-5 of the
-    complex64 sum here), far below the transfer-function error of a frame between two refined ones."""
+    Rows in parallel, each accumulated in its (cached) output row; each image row's step is folded into its
+    two weights. The quantisation leaves each image within 1.5e-5 of its row's largest value (a frame of the
+    sum within 3e-5 of the complex64 sum here), far below the transfer-function error of a frame between two
+    refined ones. Measured at 9 x 512^2 on 2 cores: 0.32 ms against 0.44-0.82 ms in one thread."""
     m_count, _, nr, nc = packed.shape
-    acc = np.empty(nc, dtype=np.float32)
-    for r in range(nr):
+    for r in nb.prange(nr):
+        o = out[r]
         for c in range(nc):
-            acc[c] = 0.0
+            o[c] = 0.0
         for m in range(m_count):
             s = steps[m, r]
             gr = np.float32(gamma[m].real) * s
@@ -105,9 +106,7 @@ def weighted_sum_packed(packed, steps, gamma, out):  # pragma: no cover - compil
             re = packed[m, 0, r]
             im = packed[m, 1, r]
             for c in range(nc):
-                acc[c] += gr * np.float32(re[c]) + gi * np.float32(im[c])
-        for c in range(nc):
-            out[r, c] = acc[c]
+                o[c] += gr * np.float32(re[c]) + gi * np.float32(im[c])
 
 
 # ------------------------------------------------------------------------------------------ exact bands

@@ -474,6 +474,19 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         cols = fc.shape[0]
         tiles_c = (cols + TILE - 1) // TILE
         lim = 0.5 + 1e-9
+        # the phase is separable: kappa . shift = fr[r] (kr . shift) + fc[c] (kc . shift), so each sample's
+        # factor is a product of a row's and a column's (rows + cols sines instead of rows x cols: 8 % of a
+        # 512^2 slice of the refined spectrum)
+        sr = kr[0] * shift[0] + kr[1] * shift[1] + kr[2] * shift[2]
+        sc = kc[0] * shift[0] + kc[1] * shift[1] + kc[2] * shift[2]
+        erow = np.empty(rows, dtype=np.complex128)
+        ecol = np.empty(cols, dtype=np.complex128)
+        for r in range(rows):
+            ph = -2.0 * math.pi * (fr[r] * sr + row_phase[r])
+            erow[r] = complex(factor * math.cos(ph), factor * math.sin(ph))
+        for c in range(cols):
+            ph = -2.0 * math.pi * (fc[c] * sc + col_phase[c])
+            ecol[c] = complex(math.cos(ph), math.sin(ph))
         for tile in nb.prange(tile0, tile1):
             ww = np.empty(3 * w)
             acc = np.empty(run, dtype=np.float32)
@@ -499,9 +512,7 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                         continue
                     _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc,
                             res)
-                    ph = -2.0 * math.pi * (k0 * shift[0] + k1 * shift[1] + k2 * shift[2] + row_phase[r]
-                                           + col_phase[c])
-                    f = complex(factor * math.cos(ph), factor * math.sin(ph))
+                    f = erow[r] * ecol[c]
                     mix = 0j
                     for m in range(n2 // 2):
                         v = np.complex64(res[m] * (f * m_scale[m]))
