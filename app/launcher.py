@@ -37,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     b = p.add_argument_group("spectra")
     b.add_argument("--terms", type=int, default=8, metavar="T", help="T + 1 complex spectra (default 8)")
     b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd)")
-    b.add_argument("--size", type=int, metavar="PIXELS", help="final image size (default: the last used, 256)")
+    b.add_argument("--size", type=int, metavar="PIXELS", help="final image size; 0: automatic, the data's resolution up to the screen's "
+                   "(default: the last used; automatic at first, 256 with --screenshot/--quit)")
     b.add_argument("--no-refine", action="store_true", help="do not make settled images exact")
     b.add_argument("--antialias", action="store_true", help="suppress ringing at sharp edges (a little softer)")
     g = p.add_argument_group("voxel spacing")
@@ -64,8 +65,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         parser.error(f"--soft must be >= 0, got {args.soft:g}")
     if not 0 <= args.terms <= 63:
         parser.error(f"--terms must be 0..63, got {args.terms}")
-    if args.size is not None and not 32 <= args.size <= 2048:
-        parser.error(f"--size must be 32..2048 pixels, got {args.size}")
+    if args.size is not None and args.size != 0 and not 32 <= args.size <= 2048:
+        parser.error(f"--size must be 32..2048 pixels, or 0 for automatic, got {args.size}")
     if args.file is not None and not os.path.exists(args.file):
         parser.error(f"{args.file} does not exist")
     if args.spacing is not None:

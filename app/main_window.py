@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -71,6 +72,21 @@ RAW_SUFFIXES = (".raw", ".img", ".bin", ".dat", ".vol")
 def default_transfer(info: VolumeInfo) -> TransferFunction:
     """The transfer function a volume opens with: ``fvr_core.default_threshold`` (as ``fvr render``)."""
     return TransferFunction.threshold(default_threshold(info.values, info.hist, info.floor, info.units))
+
+
+_frozen = False
+
+
+def _freeze_startup_objects() -> None:
+    """Once per process: the start-up's objects (imports of numba, VTK, Qt: hundreds of thousands) are never
+    garbage, but every full collection walks them, 0.35-0.4 s holding the GIL on a worker thread while the head
+    was prepared (a frozen GUI). Moved to the permanent generation (``gc.freeze``) after a collection, they are
+    skipped; what is made later is collected as before."""
+    global _frozen
+    if not _frozen:
+        _frozen = True
+        gc.collect()
+        gc.freeze()
 
 
 class MainWindow(QMainWindow):
@@ -195,6 +211,7 @@ class MainWindow(QMainWindow):
         self.controls.set_display(self.state.display)
         self._restore_window()
         self._update_actions()
+        _freeze_startup_objects()
 
     # =============================================================================== construction
     def _build_docks(self) -> None:

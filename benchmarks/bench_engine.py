@@ -301,13 +301,14 @@ def bench_fvr_views(renderer: FourierRenderer, rotations: list[np.ndarray], tran
 
 
 def bench_fvr_tf(renderer: FourierRenderer, rotation: np.ndarray, taus: list[float],
-                 image_size: int) -> tuple[list[float], list]:
-    """Wall ms of each transfer-function change on an already sliced view, and the frames.
+                 image_size: int, keep: int = 10) -> tuple[list[float], list]:
+    """Wall ms of each transfer-function change on an already sliced view, and the first ``keep`` frames.
 
     Like the viewer, which shows a frame and drops the one before, the loop lets each frame go once the next
     is rendered; what it keeps for the scipy comparison is a copy made outside the timing. (Holding on to
     the frames themselves would make every frame's image fresh memory from the kernel: 64 page faults,
-    +75 us on a 256^2 image, about a third of a threshold change.)
+    +75 us on a 256^2 image, about a third of a threshold change.) Only ``keep`` copies are kept: 40 of them
+    at 512^2 would add 40 MB of the benchmark's own to the peak memory it reports.
     """
     walls, frames = [], []
     renderer.render(rotation, TransferFunction.threshold(taus[0]), quality="final", image_size=image_size)
@@ -317,7 +318,10 @@ def bench_fvr_tf(renderer: FourierRenderer, rotation: np.ndarray, taus: list[flo
         frame = renderer.render(rotation, tf, quality="final", image_size=image_size)
         walls.append(_ms(t0))
         assert not frame.resliced, "the same rotation must not reslice"
-        frames.append(dataclasses.replace(frame, image=frame.image.copy()))
+        if len(frames) < keep:
+            frames.append(dataclasses.replace(frame, image=frame.image.copy()))
+        else:  # only what the band statistics below need
+            frames.append(dataclasses.replace(frame, image=np.zeros((1, 1), np.float32)))
         del frame
     return walls, frames
 
@@ -343,7 +347,7 @@ def bench_scipy(volume: Volume, floor: float, final_frames: list, transfer: Tran
         last = final_frames[-1]
         res["agree_preclassified_rel_l2"] = relative_l2(last.image, sp.render_preclassified(last.geometry, transfer))
         walls, errs = [], []
-        for tau, frame in zip(taus, tf_frames):
+        for tau, frame in [(t, f) for t, f in zip(taus, tf_frames) if f.image.shape == final_frames[0].image.shape]:
             t0 = time.perf_counter()
             img = sp.classify_sum(TransferFunction.threshold(tau))
             walls.append(_ms(t0))
