@@ -63,10 +63,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--turntable-frames", type=int, default=12, help="frames of the turntable phase")
     p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
     p.add_argument("--json", type=Path, help="also write the results here")
+    p.add_argument("--keep-cache", action="store_true",
+                   help="use the user's spectra cache (default: an empty temporary one, so every build is real)")
     p.add_argument("--sample-stacks", action="store_true",
                    help="sample the threads' Python stacks and name what ran in the longest gap")
     args = p.parse_args(argv)
     os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
+    import shutil
+    import tempfile
+
+    scratch_cache = None
+    if not args.keep_cache:  # before fvr_core is imported: its default cache reads this once
+        scratch_cache = tempfile.mkdtemp(prefix="fvr-bench-gui-cache-")
+        os.environ["FVR_CACHE_DIR"] = scratch_cache
 
     from PySide6.QtCore import QCoreApplication, QEvent, QPoint, QPointF, QSettings, Qt, QTimer
     from PySide6.QtGui import QMouseEvent
@@ -307,8 +316,6 @@ def main(argv: list[str] | None = None) -> int:
             phases[f"{kind} while rebuilding"]["rebuild_was_running"] = ran and win.service.preparing is not None
     settle()
     reset_instruments()
-    import tempfile
-
     out_dir = Path(tempfile.mkdtemp(prefix="fvr-bench-gui-"))
     done: list[str] = []
     win.service.turntable_finished.connect(done.append)
@@ -383,6 +390,8 @@ def main(argv: list[str] | None = None) -> int:
         pass
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
+    if scratch_cache is not None:
+        shutil.rmtree(scratch_cache, ignore_errors=True)
     return 0
 
 

@@ -273,8 +273,8 @@ def plan_memory(box_shape: tuple[int, int, int], n_spectra: int, sigma: float = 
     """The :class:`MemoryPlan` of a box of voxels (``grouped_voxels`` of them grouped for exact edges, with
     ``value_bytes`` each for their values: 0 on an integer grid, 4 otherwise)."""
     grid = padded_shape(box_shape, sigma)
-    cells = _sp.ColumnLayout.make(grid, width, band).n_cells
-    half_cells = _sp.ColumnLayout.make(grid, width, band, half=True).n_cells
+    cells = _sp.ColumnLayout.count_cells(grid, width, band)
+    half_cells = _sp.ColumnLayout.count_cells(grid, width, band, half=True)
     item = 2 if storage == "int16" else 4
     spectra = cells * 2 * n_spectra * item
     building = _blocks_bytes(grid[0], box_shape)

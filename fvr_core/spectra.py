@@ -34,6 +34,7 @@ slabs of lines and blocks of planes (each well under a second on a 512 x 512 x 2
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import threading
@@ -101,13 +102,12 @@ class ColumnLayout:
     hy: int
     n_cells: int
 
-    @classmethod
-    def make(cls, grid: tuple[int, int, int], width: int, band: float = math.inf, half: bool = False
-             ) -> "ColumnLayout":
+    @staticmethod
+    def _extents(grid: tuple[int, int, int], width: int, band: float, half: bool) -> tuple:
+        """The columns' x and y frequencies, source planes, mirrors, which are kept, and their z ranges."""
         px, py, pz = (int(n) for n in grid)
         h = int(width) // 2 + 1  # taps reach |g| <= P/2 + width/2 around samples with |g| <= P/2
         r2 = min(float(band), 1.0) ** 2  # |kappa| <= sqrt(3) / 2 in the cube: 1 keeps it all
-        n_planes = px // 2 + 1 if half else px
         gy_f = np.arange(-(py // 2), (py - 1) // 2 + 1)
         if half:
             gx_s = np.arange(-h, px // 2 + h + 1)
@@ -130,6 +130,27 @@ class ColumnLayout:
             zext = np.where(keep, np.ceil(np.sqrt(np.maximum(rem, 0.0)) * pz), 0).astype(np.int64)
         zlo = np.maximum(-zext - h, z_full_lo)
         zhi = np.minimum(zext + h, z_full_hi)
+        return h, gx_s, gy_f, plane, mirror, keep, zlo, zhi
+
+    @staticmethod
+    @functools.lru_cache(maxsize=64)
+    def count_cells(grid: tuple[int, int, int], width: int, band: float = math.inf, half: bool = False) -> int:
+        """The ``n_cells`` of :meth:`make` without making the layout (for memory plans, which the GUI asks for
+        as the user edits the spectra's settings: ``make`` took 0.1 s of the GUI thread on a CT's grid)."""
+        px, py, pz = (int(n) for n in grid)
+        h = int(width) // 2 + 1
+        if min(float(band), 1.0) ** 2 >= 0.75:  # the whole cube: every column, every z (see _extents)
+            nx = px // 2 + 2 * h + 1 if half else px
+            return nx * py * (2 * (pz // 2) + 2 * h + 1)
+        _, _, _, _, _, keep, zlo, zhi = ColumnLayout._extents((px, py, pz), int(width), float(band), bool(half))
+        return int((zhi - zlo + 1)[keep].sum())
+
+    @classmethod
+    def make(cls, grid: tuple[int, int, int], width: int, band: float = math.inf, half: bool = False
+             ) -> "ColumnLayout":
+        px, py, pz = (int(n) for n in grid)
+        n_planes = px // 2 + 1 if half else px
+        h, gx_s, gy_f, plane, mirror, keep, zlo, zhi = cls._extents((px, py, pz), width, band, half)
         gxg, gyg = np.meshgrid(gx_s, gy_f, indexing="ij")
         order = np.argsort(np.broadcast_to(plane[:, None], keep.shape)[keep], kind="stable")
         col_gx = gxg[keep][order].astype(np.int64)
@@ -331,9 +352,10 @@ class _Planner:
 
 def _map_pages(arr: np.ndarray, cancel: Callable[[], bool], report: Callable[[float], None] | None = None) -> None:
     """Map the pages of a fresh array before the builders write it (see ``_spectra_kernels.touch_pages``), in
-    chunks of 256 MiB so a cancel is seen."""
+    chunks of 16 MiB: the kernel lock is held for each (20-40 ms here), so a render waits at most that long
+    (256 MiB chunks held it for 0.35-0.6 s: threshold changes during a rebuild took as long)."""
     flat = arr.reshape(-1).view(np.uint8)
-    chunk = 256 << 20
+    chunk = 16 << 20
     for a in range(0, flat.size, chunk):
         if cancel():
             raise Cancelled("cancelled")
