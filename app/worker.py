@@ -154,6 +154,10 @@ def auto_window(image: np.ndarray) -> tuple[float, float]:
 
 
 BACKGROUND_NICE = 5
+#: the preparation thread (loading, building spectra) runs lower still: when it and the render thread both
+#: want the 2 cores, frames get about 90 % of them (CFS weights of nice 5 and 15), so the view stays live
+#: while a volume is built or rebuilt
+PREPARE_NICE = 15
 
 
 def lower_thread_priority(nice: int = BACKGROUND_NICE) -> None:
@@ -396,7 +400,7 @@ class PrepareWorker(QObject):
     @Slot(object)
     def prepare(self, job: PrepareJob) -> None:
         """Load ``job.source`` and build its spectra; emit prepared, failed or cancelled."""
-        lower_thread_priority()
+        lower_thread_priority(PREPARE_NICE)
         last = [0.0]
 
         def report(fraction: float, message: str) -> None:

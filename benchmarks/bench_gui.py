@@ -83,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
 
     sys.path.insert(0, str(ROOT))
     from app.main_window import MainWindow
+    from fvr_core.cache import default_cache
 
     app = QApplication.instance() or QApplication([sys.argv[0]])
     app.setOrganizationName("fvr-bench")
@@ -244,8 +245,20 @@ def main(argv: list[str] | None = None) -> int:
     canvas = win.canvas
     c = canvas.rect().center()
 
-    def slider_path(t: float) -> QPoint:
-        return QPoint(int(x0 + span * 0.5 * (1 - math.cos(2 * math.pi * 2 * t))), y0)  # two round trips
+    hand: dict[str, int] = {}
+
+    def grab_handle() -> None:
+        """Where the slider's handle is now: each slider drag starts on it (a press beside it would only
+        page-step the slider, and the drag would move nothing)."""
+        opt = QStyleOptionSlider()
+        slider.initStyleOption(opt)
+        rect = slider.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt,
+                                             QStyle.SubControl.SC_SliderHandle, slider)
+        hand.update(x0=rect.center().x(), y0=rect.center().y())
+        hand["span"] = int(0.6 * min(slider.width() - hand["x0"], slider.width()))  # to the right, inside
+
+    def slider_path(t: float) -> QPoint:  # two round trips from the handle
+        return QPoint(int(hand["x0"] + hand["span"] * 0.5 * (1 - math.cos(2 * math.pi * 2 * t))), hand["y0"])
 
     def circle(t: float) -> QPoint:
         a = 2 * math.pi * 1.5 * t
@@ -261,6 +274,8 @@ def main(argv: list[str] | None = None) -> int:
     def measure(name: str, kind: str) -> None:
         """One drag of ``kind`` ('slider' or 'rotation'), recorded under ``name``."""
         reset_instruments()
+        if kind == "slider":
+            grab_handle()
         widget, path = (slider, slider_path) if kind == "slider" else (canvas, circle)
         t0_, t1_ = run_drag(widget, path, args.seconds)
         stall = max(gaps) * 1e3 if gaps else math.nan
@@ -276,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def settle() -> None:
         wait_for(lambda: win.service.idle and win.service.preparing is None, 120)
+        default_cache().wait(120)  # a first build's cache entry is written in the background: let it finish
         wait_for(lambda: False, 0.2)
 
     def start_refinement(tau: float) -> bool:
@@ -290,13 +306,6 @@ def main(argv: list[str] | None = None) -> int:
     heartbeat.start()
     win.set_threshold(lo + 0.2 * (hi - lo))
     settle()
-    opt = QStyleOptionSlider()
-    slider.initStyleOption(opt)
-    handle = slider.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt, QStyle.SubControl.SC_SliderHandle,
-                                           slider)
-    x0, y0, width = handle.center().x(), handle.center().y(), slider.width()
-    span = 0.6 * width
-
     measure("slider (idle)", "slider")
     settle()
     measure("rotation (idle)", "rotation")
@@ -309,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         for kind in ("slider", "rotation"):
             settle()
             terms = win.controls.terms.value()
-            win.controls.terms.setValue(terms - 1 if kind == "slider" else terms + 1)
+            win.controls.terms.setValue(terms - 1)  # one fewer each time: never a volume in the cache
             win.controls.rebuild.click()
             ran = wait_for(lambda: win.service.preparing is not None, 10)
             measure(f"{kind} while rebuilding", kind)
