@@ -71,6 +71,16 @@ class TransferFunction:
         """The paper's threshold: keep values at or above ``tau``."""
         return cls("above", float(tau), None, float(soft))
 
+    @classmethod
+    def below(cls, tau: float, soft: float = 0.0) -> "TransferFunction":
+        """Keep values below ``tau``."""
+        return cls("below", float(tau), None, float(soft))
+
+    @classmethod
+    def window(cls, lo: float, hi: float, soft: float = 0.0) -> "TransferFunction":
+        """Keep values with ``lo <= value <= hi`` (reversed edges are refused with a ValueError)."""
+        return cls("window", float(lo), float(hi), float(soft))
+
     def weight(self, v: np.ndarray) -> np.ndarray:
         """The exact weight w(v) in [0, 1] (float64)."""
         if self.mode == "above":

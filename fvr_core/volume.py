@@ -67,6 +67,12 @@ class Volume:
             )
         if data.dtype.kind not in "iuf" or data.dtype.itemsize > 8:
             raise TypeError(f"volume values must be real integers or floats, got dtype {data.dtype}")
+        # one input contract for the compiled kernels: native byte order, and no float16 (numba has no kernels
+        # for it); both are converted here, once, keeping the memory order
+        if not data.dtype.isnative:
+            data = data.astype(data.dtype.newbyteorder("="), order="K")
+        if data.dtype == np.float16:
+            data = data.astype(np.float32, order="K")
         if min(data.shape) < 2:
             raise ValueError(f"a volume needs at least 2 voxels along each axis, got shape {data.shape}")
         spacing = tuple(float(s) for s in np.asarray(self.spacing, dtype=float).reshape(-1))

@@ -1,0 +1,45 @@
+"""Issue 15, items 6 and 11 (part): Volume normalises byte order and float16; TransferFunction's constructors
+refuse reversed windows with a ValueError instead of an AttributeError."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fvr_core import FourierRenderer, TransferFunction, Volume, named_view
+
+
+def _blob() -> np.ndarray:
+    rng = np.random.default_rng(4)
+    ii, jj, kk = np.meshgrid(*(np.linspace(-1, 1, n) for n in (20, 18, 16)), indexing="ij")
+    return np.round(400 * np.exp(-(ii**2 + jj**2 + kk**2) / 0.2) + rng.normal(0, 5, ii.shape)).astype(np.int16)
+
+
+def _image(data: np.ndarray) -> np.ndarray:
+    r = FourierRenderer(Volume(data), image_size=24, cache=None)
+    return r.render(named_view("anterior"), TransferFunction.threshold(100.0)).image
+
+
+def test_a_big_endian_volume_renders_as_the_native_one():
+    data = _blob()
+    swapped = data.astype(">i2")
+    vol = Volume(swapped)
+    assert vol.data.dtype.isnative and vol.data.dtype == np.int16
+    np.testing.assert_array_equal(vol.data, data)
+    np.testing.assert_array_equal(_image(swapped), _image(data))
+
+
+def test_a_float16_volume_is_read_as_float32():
+    data = _blob().astype(np.float16)
+    vol = Volume(data)
+    assert vol.data.dtype == np.float32
+    image = _image(data)
+    assert np.isfinite(image).all()
+    np.testing.assert_allclose(image, _image(data.astype(np.float32)), rtol=0, atol=1e-6 * np.abs(image).max())
+
+
+def test_transfer_function_constructors():
+    assert TransferFunction.window(1, 5) == TransferFunction("window", 1.0, 5.0)
+    assert TransferFunction.below(3, soft=2) == TransferFunction("below", 3.0, None, 2.0)
+    with pytest.raises(ValueError, match="reversed"):
+        TransferFunction.window(5, 1)
