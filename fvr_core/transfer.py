@@ -138,9 +138,15 @@ def default_threshold(values: np.ndarray, counts: np.ndarray, floor: float, unit
     lo, hi = float(v[0]), float(v[-1])
     if units.upper() == "HU":
         return float(np.clip(300.0, lo, hi))
-    keep = v > floor
-    tau = otsu_threshold(v[keep], np.asarray(counts)[keep]) if keep.any() else 0.5 * (lo + hi)
-    return float(np.clip(tau, lo, hi))
+    c = np.asarray(counts)
+    keep = (v > floor) & (c > 0)
+    if not keep.any():
+        return float(0.5 * (lo + hi))
+    present = v[keep]
+    # one value above the floor (a 0/1 mask, values {5, 6}): Otsu has nothing to split, keep that value; and
+    # never a threshold above the largest value present, which would keep no voxel (a black image)
+    tau = otsu_threshold(present, c[keep]) if present.size > 1 else float(present[0])
+    return float(np.clip(tau, present[0], present[-1]))
 
 
 def kept_fraction(values: np.ndarray, counts: np.ndarray, floor: float, transfer: TransferFunction) -> float:

@@ -43,3 +43,18 @@ def test_transfer_function_constructors():
     assert TransferFunction.below(3, soft=2) == TransferFunction("below", 3.0, None, 2.0)
     with pytest.raises(ValueError, match="reversed"):
         TransferFunction.window(5, 1)
+
+
+@pytest.mark.parametrize("values", [(0, 1), (5, 6), (0, 7)])
+def test_a_two_valued_volume_opens_with_a_threshold_that_keeps_its_object(values):
+    """Issue 15 item 7: Otsu over the single node above the floor returned a threshold above every value."""
+    from fvr_core.transfer import default_threshold
+
+    data = np.full((12, 10, 8), values[0], np.int16)
+    data[3:9, 2:8, 2:6] = values[1]
+    r = FourierRenderer(Volume(data), image_size=16, cache=None)
+    tau = default_threshold(r.grid.values, r.hist, r.floor, "")
+    assert tau == values[1]
+    tf = TransferFunction.threshold(tau)
+    assert r.kept_fraction(tf) == pytest.approx(1.0)
+    assert r.render(named_view("anterior"), tf).image.max() > 0
