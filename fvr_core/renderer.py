@@ -292,6 +292,17 @@ def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = 
     return plan_memory(tuple(shape), n_spectra, sigma, DEFAULT_WIDTH, storage, math.inf, voxels, 4).peak
 
 
+def _world_point(p: object, name: str) -> np.ndarray:
+    """A finite world point (3,) in mm, or a ValueError that names the argument."""
+    try:
+        c = np.asarray(p, dtype=float).reshape(3)
+    except (TypeError, ValueError):
+        raise ValueError(f"`{name}` must be 3 numbers (a world point in mm), got {p!r}") from None
+    if not np.isfinite(c).all():
+        raise ValueError(f"`{name}` must be a finite world point in mm, got {tuple(float(x) for x in c)}")
+    return c
+
+
 def _gib(n: float) -> str:
     return f"{n / 2**30:.1f} GiB"
 
@@ -702,7 +713,7 @@ class FourierRenderer:
                  pixel_size: float | None = None, centre: np.ndarray | None = None) -> ImageGeometry:
         """The image geometry a render with these arguments produces."""
         r = np.asarray(rotation, dtype=float)
-        c = None if centre is None else np.asarray(centre, dtype=float)
+        c = None if centre is None else _world_point(centre, "centre")
         key = (r.tobytes(), r.shape, quality, self.image_size if image_size is None else image_size, pixel_size,
                self.field_of_view, None if c is None else c.tobytes())
         geo = self._geometries.get(key)
@@ -723,7 +734,7 @@ class FourierRenderer:
             pixel_size = self.field_of_view / size
         elif not (np.isfinite(pixel_size) and pixel_size > 0):
             raise ValueError(f"`pixel_size` must be a positive number of mm, got {pixel_size}")
-        c = self.volume.center if centre is None else np.asarray(centre, dtype=float).reshape(3)
+        c = self.volume.center if centre is None else centre
         return ImageGeometry(check_rotation(rotation), c, float(pixel_size), (size, size))
 
     def _slice_args(self, geo: ImageGeometry) -> tuple:

@@ -58,3 +58,11 @@ def test_a_two_valued_volume_opens_with_a_threshold_that_keeps_its_object(values
     tf = TransferFunction.threshold(tau)
     assert r.kept_fraction(tf) == pytest.approx(1.0)
     assert r.render(named_view("anterior"), tf).image.max() > 0
+
+
+@pytest.mark.parametrize("centre", [(np.nan, 0.0, 0.0), (0.0, np.inf, 0.0), (1.0, 2.0), "here"])
+def test_a_centre_that_is_not_a_finite_point_is_refused(centre):
+    """Issue 15 item 8 (part): ``centre=(nan, 0, 0)`` returned an all-NaN image."""
+    r = FourierRenderer(Volume(_blob()), image_size=16, cache=None)
+    with pytest.raises(ValueError, match="`centre` must be"):
+        r.render(np.eye(3), TransferFunction.threshold(100.0), centre=centre)
