@@ -37,8 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     b = p.add_argument_group("spectra")
     b.add_argument("--terms", type=int, default=8, metavar="T", help="T + 1 complex spectra (default 8)")
     b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd)")
-    b.add_argument("--size", type=int, metavar="PIXELS", help="final image size; 0: automatic, the data's resolution up to the screen's "
-                   "(default: the last used; automatic at first, 256 with --screenshot/--quit)")
+    b.add_argument("--size", type=int, metavar="PIXELS",
+                   help="final image size; 0: automatic, the data's resolution up to the screen's "
+                        "(default: the last used; automatic at first, 256 with --screenshot/--quit)")
     b.add_argument("--no-refine", action="store_true", help="do not make settled images exact")
     b.add_argument("--antialias", action="store_true", help="suppress ringing at sharp edges (a little softer)")
     g = p.add_argument_group("voxel spacing")

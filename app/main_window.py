@@ -416,7 +416,7 @@ class MainWindow(QMainWindow):
             return
         self._keep_rotation_on_load = False
         self._open_job(PrepareJob(path, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
-                                  image_size=self.image_size or 256, raw=raw, series_uid=series_uid,
+                                  image_size=self._build_size(), raw=raw, series_uid=series_uid,
                                   downsample=downsample, spacing=spacing, label=os.path.basename(path.rstrip(os.sep))))
         if not self._scripted:
             self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
@@ -452,7 +452,7 @@ class MainWindow(QMainWindow):
         """Show an in-memory Volume (or a callable returning one, run in the background)."""
         self._keep_rotation_on_load = False
         self._open_job(PrepareJob(volume, basis=self._basis_choice(), n_spectra=self._spectra_choice(),
-                                  image_size=self.image_size or 256, label=label or getattr(volume, "name", "volume")))
+                                  image_size=self._build_size(), label=label or getattr(volume, "name", "volume")))
 
     def open_phantom(self, shape: tuple[int, int, int] | None = None) -> None:
         """Open the built-in CT head phantom (optionally at a reduced shape)."""
@@ -601,7 +601,7 @@ class MainWindow(QMainWindow):
             return
         self._keep_rotation_on_load = True
         # the same file, raw layout, series, downsample and spacing: only the spectra change
-        self.service.open(job.again(basis=basis, n_spectra=n_spectra, image_size=self.image_size or 256,
+        self.service.open(job.again(basis=basis, n_spectra=n_spectra, image_size=self._build_size(),
                                     label=job.label or self.info.name))
 
     # ---- service: preparation
@@ -1000,12 +1000,17 @@ class MainWindow(QMainWindow):
         self._last_request_key = None
         self._request_render("final")
 
+    def _build_size(self) -> int:
+        """The image size a new renderer is made for (its default and planned FFTs): the chosen size, or 256
+        under auto (frames then ask for their own size, see :meth:`render_size`)."""
+        return self.image_size or 256
+
     def render_size(self) -> int:
         """The final image's size in pixels: the chosen one, or (auto) the data's resolution over the field of
         view (pixels as fine as the finest voxel spacing) but no finer than the screen shows the image at the
         current zoom, 128..1536 pixels."""
         if self.image_size > 0 or self.info is None:
-            return self.image_size or 256
+            return self._build_size()
         data = self.info.field_of_view / max(min(self.info.spacing), 1e-9)
         screen = self.canvas.image_side_device_pixels()
         size = int(np.clip(min(data, screen if screen > 0 else data), 128, 1536))

@@ -116,22 +116,26 @@ def _volume_from_nrrd(path: Path) -> Volume:
                   name=path.name)
 
 
+def write_nrrd(path: Path, data: np.ndarray, like: Volume) -> Path:
+    """``data`` as a raw NRRD with ``like``'s spacing and origin (LPS, axis-aligned), index order i, j, k."""
+    import nrrd
+
+    header = {"space": "left-posterior-superior", "space directions": np.diag(like.spacing).tolist(),
+              "space origin": list(like.origin), "encoding": "raw", "kinds": ["domain"] * 3}
+    nrrd.write(str(path), np.asfortranarray(data), header, index_order="F")
+    return path
+
+
 def clinical_length_ct(head: Volume, folder: Path, slices: int = 600) -> Path:
     """A NRRD of at least ``slices`` slices made from the head: copies stacked along z, every other one
     mirrored (so anatomy meets anatomy at the seams), 1 mm; written raw to ``folder`` (nothing is kept)."""
-    import nrrd
-
     data = np.asarray(head.data)
     copies, k = [], 0
     while sum(c.shape[2] for c in copies) < slices:
         copies.append(data if k % 2 == 0 else data[:, :, ::-1])
         k += 1
-    stacked = np.asfortranarray(np.concatenate(copies, axis=2))
-    path = folder / f"ct_{stacked.shape[0]}x{stacked.shape[1]}x{stacked.shape[2]}_HU.nrrd"
-    header = {"space": "left-posterior-superior", "space directions": np.diag(head.spacing).tolist(),
-              "space origin": list(head.origin), "encoding": "raw", "kinds": ["domain"] * 3}
-    nrrd.write(str(path), stacked, header, index_order="F")
-    return path
+    stacked = np.concatenate(copies, axis=2)
+    return write_nrrd(folder / f"ct_{stacked.shape[0]}x{stacked.shape[1]}x{stacked.shape[2]}_HU.nrrd", stacked, head)
 
 
 def load_volume(name: str, data_dir: Path | None = None, scratch: Path | None = None) -> tuple[Volume, str]:
@@ -143,15 +147,10 @@ def load_volume(name: str, data_dir: Path | None = None, scratch: Path | None = 
     if rel is None and scratch is None:
         return synthetic_volume(), "synthetic"
     if rel is None:  # written and read back, so that the reopen reads the very same file
-        import nrrd
-
         from fvr_core.io import load_volume as project_loader
 
         vol = synthetic_volume()
-        path = scratch / "synthetic.nrrd"
-        nrrd.write(str(path), np.asfortranarray(vol.data), {
-            "space": "left-posterior-superior", "space directions": np.diag(vol.spacing).tolist(),
-            "space origin": list(vol.origin), "encoding": "raw", "kinds": ["domain"] * 3}, index_order="F")
+        path = write_nrrd(scratch / "synthetic.nrrd", vol.data, vol)
         return project_loader(path), f"fvr_core.io.load_volume ({path.name})"
     if name == "ct600":
         from fvr_core.io import load_volume as project_loader

@@ -634,17 +634,18 @@ class FourierRenderer:
         fewer = [k for k in range(m - 1, 0, -1) if need(box, k, grouped) <= limit]
         if fewer:
             k = fewer[0]
-            choices.append(MemoryChoice(f"fewer terms (--terms {k - 1}: {k} spectra, {_gib(need(box, k, grouped))})",
-                                        {"n_spectra": k}, need(box, k, grouped)))
+            nbytes = need(box, k, grouped)
+            choices.append(MemoryChoice(f"fewer terms (--terms {k - 1}: {k} spectra, {_gib(nbytes)})",
+                                        {"n_spectra": k}, nbytes))
         for factor in (2, 3, 4):
             small = tuple(-(-n // factor) for n in box)
             full = plan_memory(small, m, *args, math.inf, grouped // factor**3, value_bytes).peak
             if full <= limit:
                 choices.append(MemoryChoice(f"downsample by {factor} ({_gib(full)})", {"downsample": factor}, full))
                 break
-        if grouped and need(box, m, 0) <= limit:
-            choices.append(MemoryChoice(f"no exact edges ({_gib(need(box, m, 0))})", {"exact_edges": False},
-                                        need(box, m, 0)))
+        plain = need(box, m, 0) if grouped else 0
+        if grouped and plain <= limit:
+            choices.append(MemoryChoice(f"no exact edges ({_gib(plain)})", {"exact_edges": False}, plain))
         shape = self.volume.shape
         cropped = "" if tuple(box) == tuple(shape) else f" (the box of its voxels above the floor, {tuple(box)})"
         options = ("; ".join(c.label for c in choices) if choices
@@ -778,8 +779,8 @@ class FourierRenderer:
         args = self._slice_args(geo)
         t1 = time.perf_counter()
         total = _n_tiles(*geo.shape)
-        parts = [(0, total)] if interrupt is None else [
-            (a, min(total, a + max(8, total // 16))) for a in range(0, total, max(8, total // 16))]
+        step = total if interrupt is None else max(8, total // 16)
+        parts = [(a, min(total, a + step)) for a in range(0, total, step)]
         stopped = False
         for part in parts:
             if interrupt is not None and interrupt():
