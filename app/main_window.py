@@ -696,7 +696,7 @@ class MainWindow(QMainWindow):
         if self._scripted or job.path is None or not os.path.isfile(job.path):
             self.show_error("Headerless file", str(exc))
             return
-        if "is the data file of" in str(exc):  # fvr_core.io: a header beside it describes it; open that instead
+        if getattr(exc, "header", None) is not None:  # a header beside the file describes it: open that instead
             self.show_error("Open the header instead", str(exc))
             return
         self.statusBar().showMessage(str(exc), 8000)

@@ -110,11 +110,16 @@ class RawParamsRequiredError(VolumeLoadError):
     ----------
     hint : dict
         What could be told from the name and size (may be empty); a GUI can prefill its raw dialog with it.
+    header : Path or None
+        A header beside the file that describes it (``.mhd``, ``.nhdr``, ``.hdr``): open that instead of asking
+        for a raw layout.
     """
 
-    def __init__(self, message: str, path: str | Path | None = None, *, hint: dict | None = None) -> None:
+    def __init__(self, message: str, path: str | Path | None = None, *, hint: dict | None = None,
+                 header: str | Path | None = None) -> None:
         super().__init__(message, path)
         self.hint = dict(hint or {})
+        self.header = Path(header) if header is not None else None
 
 
 class MultipleSeriesError(VolumeLoadError):

@@ -180,6 +180,7 @@ def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Tas
             f"{name}: is the data file of {headers[0].name} (a header-less file); open {headers[0].name} instead",
             p,
             hint=hint,
+            header=headers[0],
         )
     if "shape" in hint:
         shp = hint["shape"]

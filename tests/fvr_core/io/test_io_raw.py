@@ -177,6 +177,11 @@ def test_raw_without_params_asks_for_them(tmp_path) -> None:
     with pytest.raises(RawParamsRequiredError, match="give the raw parameters") as ei:
         load_volume(p)
     assert ei.value.hint["file_bytes"] == 1000
+    assert ei.value.header is None
+    (tmp_path / "scan.mhd").write_text("NDims = 3\n")
+    with pytest.raises(RawParamsRequiredError, match="is the data file of scan.mhd") as ei:
+        load_volume(p)
+    assert ei.value.header == tmp_path / "scan.mhd"  # typed: the GUI opens the header, no message matching
     q = tmp_path / "vol_10x10x10_uint8.raw"
     q.write_bytes(b"\0" * 999)
     with pytest.raises(RawParamsRequiredError, match="name suggests 10x10x10 voxels"):
