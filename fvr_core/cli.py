@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import re
@@ -11,16 +10,16 @@ import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from .cache import default_cache
+from .display import IMAGE_SUFFIXES, OutputExistsError, check_targets, json_number, publish_image
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
 from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
 
-__all__ = ["main", "build_parser", "write_image", "sidecar", "spacing_option"]
+__all__ = ["main", "build_parser", "sidecar", "spacing_option"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -107,7 +106,8 @@ def _transfer(args: argparse.Namespace, renderer: FourierRenderer | None = None)
         return TransferFunction("window", args.window[0], args.window[1], args.soft)
     tau = args.tau
     if tau is None:
-        if renderer is None:
+        if renderer is None:  # only checking: the edge width and the mode with a stand-in threshold
+            TransferFunction("below" if args.below else "above", 0.0, None, args.soft)
             return None
         tau = default_threshold(renderer.grid.values, renderer.hist, renderer.floor, renderer.volume.units)
     return TransferFunction("below" if args.below else "above", tau, None, args.soft)
@@ -162,6 +162,10 @@ def _load(args: argparse.Namespace):
         warnings.simplefilter("always", fio.VolumeLoadWarning)
         volume = fio.load_volume(args.volume, raw=raw, series_uid=args.series, crop=crop, downsample=args.downsample,
                                  spacing=spacing)
+    fmt = str(volume.meta.get("format", "")) if isinstance(volume.meta, dict) else ""
+    if args.series is not None and not fmt.startswith("DICOM"):
+        raise UsageError(f"--series chooses a DICOM series, but {Path(args.volume).name} is {fmt or 'not DICOM'} "
+                         "and holds one volume; drop --series")
     for w in caught:
         if issubclass(w.category, fio.VolumeLoadWarning):
             print(f"fvr render: warning: {str(w.message).replace(chr(10), ' ')}", file=sys.stderr)
@@ -171,40 +175,6 @@ def _load(args: argparse.Namespace):
         print("fvr render: warning: no --raw-spacing: 1 mm isotropic voxel spacing was assumed for the raw data; "
               "give the real one with --raw-spacing SX SY SZ", file=sys.stderr)
     return volume
-
-
-def display_window(image: np.ndarray) -> tuple[float, float]:
-    """Default display window of a line-integral image: 0 to its 99.8th percentile (never empty)."""
-    hi = float(np.percentile(image, 99.8)) if image.size else 1.0
-    if not np.isfinite(hi) or hi <= 0:
-        hi = float(np.max(image)) if image.size and np.max(image) > 0 else 1.0
-    return 0.0, hi
-
-
-def write_image(path: Path, image: np.ndarray, window: tuple[float, float]) -> dict:
-    """Write ``image`` by extension; returns how values map to the file's numbers (for the sidecar)."""
-    ext = path.suffix.lower()
-    lo, hi = window
-    if ext == ".npy":
-        np.save(path, image.astype(np.float32))
-        return {"encoding": "float32 line integrals (value x mm)"}
-    if ext == ".png":
-        from PIL import Image
-
-        u8 = np.clip((image - lo) / (hi - lo) * 255.0 + 0.5, 0, 255).astype(np.uint8)
-        Image.fromarray(u8).save(path)
-        return {"encoding": "8-bit windowed", "window": [lo, hi]}
-    if ext in (".tif", ".tiff"):
-        import tifffile
-
-        # an offset keeps the small negative ringing of Fourier images (clipped, value = pixel * scale would
-        # not hold there)
-        offset = min(float(image.min()), 0.0)
-        scale = max(float(image.max()) - offset, 1e-30) / 65535.0
-        u16 = np.clip((image - offset) / scale + 0.5, 0, 65535).astype(np.uint16)
-        tifffile.imwrite(path, u16)
-        return {"encoding": "16-bit, value = offset + pixel * scale", "scale": scale, "offset": offset}
-    raise UsageError(f"unknown output type {ext!r}: use .png, .tif/.tiff or .npy")
 
 
 def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timings: dict, encoding: dict) -> dict:
@@ -219,7 +189,7 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
         "t": renderer.basis.n_spectra - 1,
         "complex_spectra": renderer.basis.n_spectra,
         "spectra": {"storage": renderer.storage, "padded_grid": list(renderer.padded_shape),
-                    "band_limit": _finite_or_none(renderer.band_limit), "from_cache": renderer.from_cache},
+                    "band_limit": json_number(renderer.band_limit), "from_cache": renderer.from_cache},
         "quality": frame.quality,
         "antialias": frame.antialiased,
         "error_estimates": errors,
@@ -229,41 +199,27 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
     }
 
 
-def _finite_or_none(x: float) -> float | None:
-    """JSON has no Infinity or NaN: such estimates are written as null."""
-    return float(x) if math.isfinite(x) else None
-
-
 def _check_targets(out: Path, side: Path, overwrite: bool, given: str) -> None:
     """Refuse before any work what could not be written (so no image is left without its sidecar)."""
     if out.name in ("", ".", "..") or not out.suffix:
         raise UsageError(f"-o needs an image file name ending in .png, .tif/.tiff or .npy, got {given!r}")
-    if out.suffix.lower() not in (".png", ".tif", ".tiff", ".npy"):
+    if out.suffix.lower() not in IMAGE_SUFFIXES:
         raise UsageError(f"unknown output type {out.suffix!r}: use .png, .tif/.tiff or .npy")
-    for p in (out, side):
-        if p.is_dir():
-            raise UsageError(f"{p} is a folder; choose another output file name")
-        if p.exists() and not overwrite:
-            raise UsageError(f"{p} exists; pass --overwrite to replace it")
-    if not out.parent.is_dir():
-        raise UsageError(f"the output folder {out.parent} does not exist")
-    if not os.access(out.parent, os.W_OK):
-        raise UsageError(f"the output folder {out.parent} is not writable; choose another")
-
-
-def _write_both(out: Path, side: Path, image: np.ndarray,
-                record: Callable[[dict], dict]) -> None:
-    """Write the image and its sidecar next to each other, then move both into place (all or nothing)."""
-    tmp_img = out.with_name(f".{out.stem}.partial{out.suffix}")
-    tmp_side = side.with_name(f".{side.name}.partial")
     try:
-        encoding = write_image(tmp_img, image, display_window(image))
-        tmp_side.write_text(json.dumps(record(encoding), indent=2, allow_nan=False))
-        os.replace(tmp_img, out)
-        os.replace(tmp_side, side)
-    finally:
-        for t in (tmp_img, tmp_side):
-            t.unlink(missing_ok=True)
+        check_targets([out, side], overwrite)
+    except OutputExistsError as exc:
+        raise UsageError(str(exc).replace("(or confirm) ", "")) from None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _say(text: str) -> None:
+    """The result line on stdout; the files are written by then, so a closed or full stdout does not make
+    the run a failure."""
+    try:
+        print(text, flush=True)
+    except OSError:
+        pass
 
 
 def run(argv: list[str]) -> int:
@@ -278,7 +234,7 @@ def run(argv: list[str]) -> int:
     if args.floor is not None and not math.isfinite(args.floor):
         raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
-    _transfer(args)  # bad combinations before any work
+    _transfer(args)  # bad combinations and values before any work
     t0 = time.perf_counter()
     volume = _load(args)
     t1 = time.perf_counter()
@@ -302,15 +258,15 @@ def run(argv: list[str]) -> int:
     t3 = time.perf_counter()
     timings = {"load": 1e3 * (t1 - t0), "preprocess": 1e3 * (t2 - t1), "render": 1e3 * (t3 - t2),
                **{f"render_{k}": v for k, v in frame.timings.items()}}
-    json_errors = {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in errors.items()}
+    json_errors = {k: (json_number(v) if isinstance(v, float) else v) for k, v in errors.items()}
     if kept == 0.0:  # a relative error against an empty reference is undefined (NaN)
         json_errors["note"] = "the transfer function keeps no voxel: there is no image to be relative to"
-    _write_both(out, side, frame.image,
-                lambda enc: sidecar(frame, renderer, volume, json_errors, timings, enc))
+    publish_image(out, frame.image, lambda enc: sidecar(frame, renderer, volume, json_errors, timings, enc),
+                  pixel_size_mm=frame.geometry.pixel_size, overwrite=args.overwrite)
     err = errors["image_relative_error"]
     err_text = f"{100 * err:.1f} %" if math.isfinite(err) else "undefined (nothing kept)"
-    print(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
-          f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)")
+    _say(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
+         f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)")
     cache.wait()  # the cache entry is written in the background: let it finish before the process ends
     return 0
 
