@@ -304,3 +304,37 @@ def test_a_second_render_of_a_file_comes_from_the_cache_and_matches(tmp_path, ca
     assert [s["spectra"]["from_cache"] for s in sides] == [False, True]
     assert sides[1]["spectra"]["storage"] == "int16"
     np.testing.assert_allclose(images[1], images[0], rtol=0, atol=1e-6 * images[0].max())
+
+
+def test_soft_and_outputs_are_checked_before_loading(tmp_path, capsys, monkeypatch):
+    """Issue 15 item 10: a bad --soft or an unwritable output fails at once, not after load and preprocessing."""
+    import fvr_core.io as fio
+
+    def no_loading(*a, **k):
+        raise AssertionError("the volume was loaded before the arguments were checked")
+
+    monkeypatch.setattr(fio, "load_volume", no_loading)
+    vol = tmp_path / "missing.nrrd"  # never opened: the checks come first
+    assert main([str(vol), "-o", str(tmp_path / "x.png"), "--soft", "-5"]) == 2
+    assert "soft" in capsys.readouterr().err
+    assert main([str(vol), "-o", str(tmp_path / "no" / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "the output folder" in err and "does not exist" in err
+
+
+def test_series_on_a_file_that_is_not_dicom_is_refused(small_nrrd, tmp_path, capsys):
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.png"), "--size", "32", "--series", "1.2.3"]) == 2
+    err = capsys.readouterr().err
+    assert "--series chooses a DICOM series" in err and "NRRD" in err and "drop --series" in err
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_a_closed_stdout_does_not_fail_a_finished_render(small_nrrd, tmp_path):
+    """`fvr render ... > /dev/full`: the files are written, so the exit status is 0."""
+    out = tmp_path / "x.npy"
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "fvr_core.cli", str(small_nrrd), "-o", str(out), "--size", "32",
+                               "--terms", "2"], stdout=full, stderr=subprocess.PIPE, text=True,
+                              env={**__import__("os").environ, "FVR_CACHE": "off"})
+    assert proc.returncode == 0, proc.stderr
+    assert out.exists() and (tmp_path / "x.npy.json").exists()
