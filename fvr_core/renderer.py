@@ -85,6 +85,13 @@ DEFAULT_STORAGE = "int16"
 
 #: largest |value| accepted: the float32 spectra sum up to ~1e8 voxels of it without overflowing (3.4e38)
 MAX_ABS_VALUE = 1e29
+#: largest sum of classified values (value - floor over the box's voxels, times the pixel scale in an image)
+#: the float32 spectra and images hold with a margin for the kernel weights and the FFT (float32 max 3.4e38;
+#: a 60^3 volume of 9e28 in 1 m voxels at 512^2 reaches 4.7e38 and gave an Inf image)
+MAX_SUM = 1e37
+#: smallest spread of classified values (largest value - floor) float32 spectra resolve: below it, products
+#: with the kernel weights and the int16 scales underflow (float32 normals start at 1.2e-38)
+MIN_SPREAD = 1e-20
 
 #: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
 #: (the measurements behind it: FourierRenderer._worthwhile_runs)
@@ -486,6 +493,7 @@ class FourierRenderer:
         self.hist = found.hist
         self._integer_grid = data.dtype.kind in "iub" and self.grid.step == 1.0 and float(self.grid.start).is_integer()
         self.box_lo, self.box_shape = found.box_lo, found.box_shape
+        self._check_magnitude(name)
 
         # ---- memory: the whole Nyquist cube if it fits, else the largest sphere that does
         grouped = found.above_floor if use_bands else 0
@@ -573,6 +581,7 @@ class FourierRenderer:
         self.hist = np.array(arr["hist"])
         self._integer_grid = bool(sc["integer_grid"])
         self.box_lo, self.box_shape = tuple(sc["box_lo"]), tuple(sc["box_shape"])
+        self._check_magnitude(name)
         self.memory_plan = plan
         self.padded_shape = plan.grid
         bands = None
@@ -597,6 +606,23 @@ class FourierRenderer:
         return True
 
     # ------------------------------------------------------------------------------------ preprocessing
+    @property
+    def classified_peak(self) -> float:
+        """The largest classified value, largest value - floor (the transfer weight is at most 1)."""
+        return float(self.value_range[1] - self.floor)
+
+    def _check_magnitude(self, name: str) -> None:
+        """Refuse values whose sums the float32 spectra cannot hold or resolve, with the numbers and a fix."""
+        peak = self.classified_peak
+        voxels = float(np.prod(self.box_shape, dtype=np.float64))
+        if peak * voxels > MAX_SUM:
+            raise ValueError(f"{name}: values up to {self.value_range[1]:g} over the floor {self.floor:g}, summed "
+                             f"over {voxels:.3g} voxels, reach {peak * voxels:.3g}, beyond the {MAX_SUM:g} the "
+                             "float32 spectra hold; raise the floor or rescale the data (e.g. to HU or 0..1)")
+        if peak < MIN_SPREAD:
+            raise ValueError(f"{name}: values reach only {peak:.3g} above the floor {self.floor:g}, too small for "
+                             "the float32 spectra (the image would be all zero); rescale the data (e.g. to 0..1)")
+
     def _check_cancel(self) -> None:
         if self._cancel():
             raise PreprocessCancelled("preprocessing was cancelled")
@@ -735,6 +761,13 @@ class FourierRenderer:
             pixel_size = self.field_of_view / size
         elif not (np.isfinite(pixel_size) and pixel_size > 0):
             raise ValueError(f"`pixel_size` must be a positive number of mm, got {pixel_size}")
+        scale = self.volume.voxel_volume / float(pixel_size) ** 2  # classified value x voxel -> pixel
+        top = self.classified_peak * float(np.prod(self.box_shape, dtype=np.float64)) * scale
+        if not top <= MAX_SUM:
+            raise ValueError(f"a {size}x{size} image with {float(pixel_size):g} mm pixels, of voxels of "
+                             f"{self.volume.voxel_volume:.3g} mm^3 and values up to {self.classified_peak:.3g} over the "
+                             f"floor, has line integrals up to {top:.3g}, beyond float32 images; use fewer or larger "
+                             "pixels (`image_size`, `pixel_size`) or rescale the data")
         c = self.volume.center if centre is None else centre
         return ImageGeometry(check_rotation(rotation), c, float(pixel_size), (size, size))
 
@@ -921,6 +954,9 @@ class FourierRenderer:
         if antialias:
             out = antialias_image(out)
             timings["antialias_ms"] = 1e3 * (time.perf_counter() - t3)
+        if not math.isfinite(float(out.sum())):  # any NaN or Inf reaches the sum (about 30 us at 512^2)
+            raise FloatingPointError(f"the image of {transfer.describe()} has non-finite pixels (NaN or Inf); this "
+                                     "is a bug (please report it with the volume's value range and the view)")
         timings["total_ms"] = 1e3 * (time.perf_counter() - t0)
         return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced, bool(antialias))
 

@@ -66,3 +66,61 @@ def test_a_centre_that_is_not_a_finite_point_is_refused(centre):
     r = FourierRenderer(Volume(_blob()), image_size=16, cache=None)
     with pytest.raises(ValueError, match="`centre` must be"):
         r.render(np.eye(3), TransferFunction.threshold(100.0), centre=centre)
+
+
+def _smooth(shape=(20, 18, 16)) -> np.ndarray:
+    ii, jj, kk = np.meshgrid(*(np.linspace(-1, 1, n) for n in shape), indexing="ij")
+    return np.exp(-(ii**2 + jj**2 + kk**2) / 0.2)
+
+
+def test_a_floor_far_below_the_data_is_refused_with_the_numbers():
+    """Issue 15 item 4: ``floor=-1e36`` wrote an all-NaN image with "estimated image error 0.0 %"."""
+    with pytest.raises(ValueError, match=r"over the floor -1e\+36.*beyond the 1e\+37 .*raise the floor or rescale"):
+        FourierRenderer(Volume(_smooth().astype(np.float32)), floor=-1e36, cache=None)
+
+
+def test_huge_values_with_huge_voxels_are_refused_before_rendering():
+    """Issue 15 item 4: values of 9e28 with 1 m voxels gave an Inf image; the guard now counts the voxel volume
+    and the pixel size, not only the values."""
+    data = (9e28 * _smooth((60, 60, 60))).astype(np.float32)
+    volume = Volume(data, spacing=(1000.0, 1000.0, 1000.0))
+    with pytest.raises(ValueError, match="mm pixels, of voxels of 1e\\+09 mm\\^3.*beyond float32 images"):
+        FourierRenderer(volume, image_size=512, cache=None)
+    r = FourierRenderer(volume, image_size=32, cache=None)
+    assert np.isfinite(r.render(named_view("anterior"), TransferFunction.threshold(1e28)).image).all()
+    with pytest.raises(ValueError, match="beyond float32 images; use fewer or larger pixels"):
+        r.render(named_view("anterior"), TransferFunction.threshold(1e28), image_size=512)
+    # the same values in 1 mm voxels render, finite
+    r = FourierRenderer(Volume((1e25 * _smooth()).astype(np.float32)), image_size=24, cache=None)
+    image = r.render(named_view("anterior"), TransferFunction.threshold(1e24)).image
+    assert np.isfinite(image).all() and image.max() > 0
+    with pytest.raises(ValueError, match="use fewer or larger pixels"):  # tiny pixels: a huge pixel scale
+        r.render(named_view("anterior"), TransferFunction.threshold(1e24), pixel_size=1e-7, image_size=24)
+
+
+def test_values_too_small_for_float32_are_refused_not_rendered_black():
+    """Issue 15 item 11: float64 data near 1e-300 rendered all zero without a word."""
+    with pytest.raises(ValueError, match="too small for the float32 spectra.*rescale"):
+        FourierRenderer(Volume(1e-300 * _smooth()), cache=None)
+    # small but representable values render like the scaled-up ones
+    small = FourierRenderer(Volume(1e-12 * _smooth()), image_size=24, cache=None)
+    big = FourierRenderer(Volume(_smooth()), image_size=24, cache=None)
+    a = small.render(named_view("anterior"), TransferFunction.threshold(0.3e-12)).image
+    b = big.render(named_view("anterior"), TransferFunction.threshold(0.3)).image
+    assert a.max() > 0
+    np.testing.assert_allclose(a * 1e12, b, rtol=0, atol=1e-3 * b.max())
+
+
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")  # pyFFTW's normalisation of the Inf slice
+def test_a_non_finite_image_is_never_returned(monkeypatch):
+    """The last line of defence behind the magnitude guards: with the guard lifted, the overflowing render of
+    the test above raises instead of returning an Inf image."""
+    import fvr_core.renderer as renderer_module
+
+    monkeypatch.setattr(renderer_module, "MAX_SUM", 1e60)
+    data = (9e28 * _smooth((60, 60, 60))).astype(np.float32)
+    r = FourierRenderer(Volume(data, spacing=(1000.0, 1000.0, 1000.0)), image_size=512, cache=None)
+    tf = TransferFunction.threshold(1e28)
+    r.refine(tf)
+    with pytest.raises(FloatingPointError, match="non-finite pixels"):
+        r.render(named_view("anterior"), tf)
