@@ -423,6 +423,7 @@ class FourierRenderer:
         self._exact: _sp.HalfSpectrum | None = None  # the refined transfer function's own spectrum
         self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
         self._geometries: dict[tuple, ImageGeometry] = {}  # recent geometry answers (a drag keeps its view)
+        self._covers: dict[tuple, ImageGeometry] = {}  # the working geometry each recent one is rendered on
         self._buckets: VoxelBuckets | None = None
         self._bin_mass: np.ndarray | None = None  # (x = value - floor) times voxels, per bin (exact edges)
         self.from_cache = False
@@ -771,6 +772,42 @@ class FourierRenderer:
         c = self.volume.center if centre is None else centre
         return ImageGeometry(check_rotation(rotation), c, float(pixel_size), (size, size))
 
+    #: largest working image (pixels per side) a zoomed or off-centre view may need to be free of wrap-around
+    MAX_WORK_SIZE = 8192
+
+    def working_geometry(self, geo: ImageGeometry) -> ImageGeometry:
+        """The geometry ``geo`` is rendered on: ``geo`` itself when its field of view holds the whole projection
+        of the voxels above the floor, else a larger image with the same pixels and centre, cropped afterwards.
+
+        A Fourier image is periodic over its field of view: a projection wider than the field (small pixels, or
+        a centre away from the volume) would wrap around into the image. The default geometry (the volume's
+        diagonal around its centre) always holds it.
+        """
+        cover = self._covers.get(geo.view_key)
+        if cover is not None:
+            return cover
+        lo = np.asarray(self.box_lo, dtype=float)
+        hi = lo + np.asarray(self.box_shape, dtype=float) - 1.0
+        corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
+        offsets = self.volume.world_from_index(corners) - geo.centre  # (8, 3) mm
+        reach = max(np.abs(offsets @ geo.right).max(), np.abs(offsets @ geo.down).max())  # mm from the centre
+        rows, cols = geo.shape
+        need = int(math.ceil(2.0 * reach / geo.pixel_size)) + 1  # pixels per side that hold the projection
+        if need <= min(rows, cols):
+            cover = geo
+        else:
+            size = next_fast_even_size(need)
+            if rows % 2 or cols % 2:  # same parity as the image: it is the working image's centred crop
+                size += 1
+            if size > self.MAX_WORK_SIZE:
+                raise ValueError(f"an image of {cols}x{rows} pixels of {geo.pixel_size:g} mm around "
+                                 f"{np.round(geo.centre, 1).tolist()} mm sees a projection {2 * reach:.4g} mm wide; "
+                                 f"without wrap-around that needs a working image of {size} pixels, more than "
+                                 f"{self.MAX_WORK_SIZE}: use larger pixels or a centre nearer the volume")
+            cover = ImageGeometry(geo.rotation, geo.centre, geo.pixel_size, (max(size, rows), max(size, cols)))
+        self._covers = remember(self._covers, geo.view_key, cover)
+        return cover
+
     def _slice_args(self, geo: ImageGeometry) -> tuple:
         """Per-row and per-column inputs of the slice kernel for this geometry (all O(rows + cols))."""
         rows, cols = geo.shape
@@ -836,9 +873,10 @@ class FourierRenderer:
     def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                     pixel_size: float | None = None, centre: np.ndarray | None = None
                     ) -> tuple[np.ndarray, ImageGeometry]:
-        """A copy of the M complex images P_m of a view (computed, or the cached ones of the current view)."""
+        """A copy of the M complex images P_m of a view (computed, or the cached ones of the current view), and
+        their geometry (the working geometry: larger than asked where the field must hold the projection)."""
         with self._lock:
-            geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+            geo = self.working_geometry(self.geometry(rotation, quality, image_size, pixel_size, centre))
             geo = self._view_images(geo, np.zeros(self.basis.n_spectra, np.complex128))[1]
             self._transform_view()
             return self._images.copy(), geo  # type: ignore[union-attr]
@@ -850,7 +888,7 @@ class FourierRenderer:
         new view reads only the exact spectrum). ``interrupt`` is polled every 20 ms or so; True if the images
         are ready (now or already), False if interrupted (nothing is kept)."""
         with self._lock:
-            geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+            geo = self.working_geometry(self.geometry(rotation, quality, image_size, pixel_size, centre))
             if geo.view_key == self._view_key and self._images is not None:
                 self._transform_view()
                 return True
@@ -923,12 +961,13 @@ class FourierRenderer:
         gamma = self.coefficients(transfer)
         runs = self.exact_bins(transfer)  # decided before the weighted sum streams the images through the caches
         geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+        work = self.working_geometry(geo)  # geo itself, unless a larger image must hold the whole projection
         with self._lock:
             exact = self._exact if (self._refined is not None and transfer == self._refined) else None
-            out = np.empty(geo.shape, dtype=np.float32)
+            out = np.empty(work.shape, dtype=np.float32)
             if exact is not None:  # the refined transfer function: one spectrum, exact
-                one, plan = self._ifft_plan(geo.shape, 1)
-                timings = self._slice(exact, geo, np.ones(1, np.complex128), one, one[0])
+                one, plan = self._ifft_plan(work.shape, 1)
+                timings = self._slice(exact, work, np.ones(1, np.complex128), one, one[0])
                 t1 = time.perf_counter()
                 with _kernel_lock:
                     plan()
@@ -936,11 +975,11 @@ class FourierRenderer:
                 timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
                 resliced = True
             else:
-                images, geo, timings, resliced = self._view_images(geo, gamma)
+                images, work, timings, resliced = self._view_images(work, gamma)
                 t1 = time.perf_counter()
                 with _kernel_lock:
                     if resliced:  # the view's first frame: one inverse FFT of the weighted slice
-                        one, plan = self._ifft_plan(geo.shape, 1)
+                        one, plan = self._ifft_plan(work.shape, 1)
                         plan()
                         np.copyto(out, one[0].real)
                         timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
@@ -948,12 +987,15 @@ class FourierRenderer:
                         timings = {"fft_ms": self._transform_view()}
                         _kernels.weighted_sum_packed(self._packed, self._packed_steps, gamma, out)
             t2 = time.perf_counter()
-            band_voxels = self._correct_edges(out, geo, transfer, gamma, runs) if exact is None else 0
+            band_voxels = self._correct_edges(out, work, transfer, gamma, runs) if exact is None else 0
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         if antialias:
             out = antialias_image(out)
             timings["antialias_ms"] = 1e3 * (time.perf_counter() - t3)
+        if work.shape != geo.shape:  # the requested image is the working image's centred crop
+            r0, c0 = (work.shape[0] - geo.shape[0]) // 2, (work.shape[1] - geo.shape[1]) // 2
+            out = np.ascontiguousarray(out[r0: r0 + geo.shape[0], c0: c0 + geo.shape[1]])
         if not math.isfinite(float(out.sum())):  # any NaN or Inf reaches the sum (about 30 us at 512^2)
             raise FloatingPointError(f"the image of {transfer.describe()} has non-finite pixels (NaN or Inf); this "
                                      "is a bug (please report it with the volume's value range and the view)")

@@ -124,3 +124,31 @@ def test_a_non_finite_image_is_never_returned(monkeypatch):
     r.refine(tf)
     with pytest.raises(FloatingPointError, match="non-finite pixels"):
         r.render(named_view("anterior"), tf)
+
+
+@pytest.mark.parametrize("case", ["zoomed", "off-centre", "oblique zoomed"])
+def test_zoomed_or_off_centre_images_do_not_wrap_around(case):
+    """Issue 15 item 8: small pixels or a centre away from the volume wrapped the projection into the image.
+    The image now equals the exact spatial-domain projection on its own pixel grid as closely as at the default
+    geometry (0.56-0.64 % here, the reference's pixel-centre sampling); before, 19-37 %."""
+    from fvr_core.reference import classified, exact_projection, relative_error
+    from fvr_core.views import view_from_angles
+
+    vol = Volume((1000 * _smooth((32, 30, 28))).astype(np.float32), spacing=(1.0, 1.2, 1.1))
+    r = FourierRenderer(vol, image_size=64, cache=None)
+    tf = TransferFunction.threshold(-1e9)  # keeps everything: a smooth classified volume, exact to the slice
+    rotation = named_view("anterior") if case != "oblique zoomed" else view_from_angles(30.0, 20.0)
+    default = r.geometry(rotation, "final")
+    pixel = default.pixel_size / (3.0 if "zoomed" in case else 1.0)
+    centre = vol.center + (np.array([15.0, 0.0, 12.0]) if case == "off-centre" else 0.0)
+    frame = r.render(rotation, tf, pixel_size=pixel, image_size=48, centre=centre)
+    assert frame.image.shape == (48, 48) and frame.geometry.pixel_size == pytest.approx(pixel)
+    reference = exact_projection(vol, frame.geometry, classified(vol, tf, r.floor))
+    assert relative_error(frame.image, reference) < 1e-2
+
+
+def test_a_centre_far_outside_the_volume_is_refused_not_wrapped():
+    r = FourierRenderer(Volume(_blob()), image_size=16, cache=None)
+    with pytest.raises(ValueError, match="without wrap-around that needs a working image of .* use larger pixels "
+                                         "or a centre nearer the volume"):
+        r.render(np.eye(3), TransferFunction.threshold(100.0), centre=(1e6, 0.0, 0.0))
