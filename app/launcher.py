@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 __all__ = ["main", "build_parser", "parse_args"]
@@ -92,21 +93,46 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fvr``; ``argv`` excludes the program name."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "render":
-        from fvr_core.cli import main as render_main  # noqa: PLC0415 - no Qt on this path
-
+        try:
+            from fvr_core.cli import main as render_main  # noqa: PLC0415 - no Qt on this path
+        except (ImportError, OSError, MemoryError) as exc:
+            return _startup_failed(exc)
         return int(render_main(argv[1:]) or 0)
     args = parse_args(argv)
     return _run_viewer(args)
 
 
+def _startup_failed(exc: BaseException) -> int:
+    """One line and exit status 2 when the libraries cannot be loaded (for example under ``ulimit -v``: numba,
+    FFTW and Qt map far more address space than they use), instead of a screen of traceback."""
+    import resource  # noqa: PLC0415
+
+    detail = (str(exc).splitlines() or [type(exc).__name__])[0].split(". ")[0][:200]
+    try:
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    except (ValueError, OSError):
+        soft = resource.RLIM_INFINITY
+    if soft not in (resource.RLIM_INFINITY, -1):
+        print(f"fvr: error: could not load the program's libraries within the address-space limit of "
+              f"{soft / 2**20:.0f} MiB (ulimit -v): they need at least 1 GiB of address space, and rendering a "
+              f"clinical CT several GiB; raise the limit ({type(exc).__name__}: {detail})", file=sys.stderr)
+    else:
+        print(f"fvr: error: could not load the program's libraries ({type(exc).__name__}: {detail}); reinstall "
+              "the package (see the README)", file=sys.stderr)
+    return 2
+
+
 def _run_viewer(args: argparse.Namespace) -> int:
-    from PySide6.QtCore import QTimer  # noqa: PLC0415 - Qt only for the viewer
-    from PySide6.QtWidgets import QApplication  # noqa: PLC0415
+    try:
+        from PySide6.QtCore import QTimer  # noqa: PLC0415 - Qt only for the viewer
+        from PySide6.QtWidgets import QApplication  # noqa: PLC0415
 
-    from fvr_core import named_view  # noqa: PLC0415
+        from fvr_core import named_view  # noqa: PLC0415
 
-    from .dialogs import install_excepthook  # noqa: PLC0415
-    from .main_window import MainWindow  # noqa: PLC0415
+        from .dialogs import install_excepthook  # noqa: PLC0415
+        from .main_window import MainWindow  # noqa: PLC0415
+    except (ImportError, OSError, MemoryError) as exc:
+        return _startup_failed(exc)
 
     app = QApplication.instance() or QApplication([sys.argv[0]])
     app.setOrganizationName("fvr")
@@ -115,7 +141,12 @@ def _run_viewer(args: argparse.Namespace) -> int:
     status = {"code": 0, "done": False}
     if scripted:
         def batch_hook(etype, value, tb) -> None:  # one line and exit status 2, no traceback
-            print(f"fvr: error: {value or etype.__name__}", file=sys.stderr)
+            if issubclass(etype, KeyboardInterrupt):
+                print("fvr: interrupted", file=sys.stderr)
+                status["code"], status["done"] = 130, True
+                app.exit(130)
+                return
+            print(f"fvr: error: {str(value) or etype.__name__}", file=sys.stderr)
             status["code"], status["done"] = 2, True
             app.exit(2)
 
@@ -180,6 +211,16 @@ def _run_viewer(args: argparse.Namespace) -> int:
         window.error_shown.connect(on_error)
         window.warning_shown.connect(on_warning)
         window.service.prepare_cancelled.connect(lambda: finish(1))
+
+        def on_interrupt(*_args: object) -> None:  # Ctrl-C: as fvr render, one line and exit status 130
+            if not status["done"]:
+                print("fvr: interrupted", file=sys.stderr)
+                finish(130)
+
+        signal.signal(signal.SIGINT, on_interrupt)
+        tick = QTimer(window)  # Python runs signal handlers only between its own bytecodes: visit it often
+        tick.timeout.connect(lambda: None)
+        tick.start(200)
         QTimer.singleShot(15 * 60 * 1000, lambda: (print("fvr: error: timed out", file=sys.stderr), finish(1)))
 
     given = {} if args.spacing is None else {"spacing": args.spacing}  # MainWindow.open_path(spacing=...)

@@ -9,7 +9,7 @@ import resource
 
 import numpy as np
 
-__all__ = ["available_memory", "total_memory", "fresh_zeros"]
+__all__ = ["available_memory", "total_memory", "fresh_zeros", "out_of_memory_message"]
 
 
 def _meminfo(key: str) -> int | None:
@@ -92,6 +92,28 @@ def available_memory() -> int | None:
             pass
     known = [f for f in figures if f is not None]
     return min(known) if known else None
+
+
+def out_of_memory_message(what: str = "rendering") -> str:
+    """A one-line message for an allocation that failed while ``what``, naming the limit that was hit and
+    what to change (the bare "[Errno 12] Cannot allocate memory" names neither)."""
+    limits = []
+    soft = None
+    try:
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    except (ValueError, OSError, AttributeError):
+        pass
+    if soft not in (None, resource.RLIM_INFINITY, -1) and soft > 0:
+        limits.append(f"the address-space limit (ulimit -v) of {soft / 2**30:.2f} GiB")
+    cg = _cgroup_room()[0]
+    if cg is not None:
+        limits.append(f"the memory cgroup's limit of {cg / 2**30:.2f} GiB")
+    free = _meminfo("MemAvailable")
+    if free is not None:
+        limits.append(f"{free / 2**30:.1f} GiB of free memory")
+    where = f" (this process has {', '.join(limits)})" if limits else ""
+    return (f"out of memory while {what}{where}; use a smaller volume (--downsample 2, a crop), fewer spectra "
+            "(--terms) or a smaller image (--size), or raise the limit")
 
 
 def total_memory() -> int | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import re
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._memory import out_of_memory_message
 from .cache import default_cache
 from .display import IMAGE_SUFFIXES, OutputExistsError, check_targets, json_number, publish_image
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
@@ -284,7 +286,16 @@ def main(argv: list[str] | None = None) -> int:
     except PreprocessCancelled as exc:
         print(f"fvr render: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, TypeError, NotEnoughMemoryError, OSError, MemoryError) as exc:
+    except MemoryError:
+        print(f"fvr render: error: {out_of_memory_message()}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if exc.errno == errno.ENOMEM:  # "[Errno 12] Cannot allocate memory" from a memory map or a thread
+            print(f"fvr render: error: {out_of_memory_message()}", file=sys.stderr)
+            return 2
+        print(f"fvr render: error: {str(exc).replace(chr(10), ' ') or type(exc).__name__}", file=sys.stderr)
+        return 2
+    except (ValueError, TypeError, NotEnoughMemoryError) as exc:
         msg = str(exc).replace("\n", " ") or type(exc).__name__
         print(f"fvr render: error: {msg}", file=sys.stderr)
         return 2

@@ -113,3 +113,40 @@ def test_spacing_needs_three_positive_numbers(capsys, tmp_path) -> None:
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--spacing" in err
+
+
+def _limit_address_space(nbytes: int):
+    import resource
+
+    def apply() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (nbytes, nbytes))
+    return apply
+
+
+@pytest.mark.parametrize("argv", [["render", "vol.nrrd", "-o", "x.png"], ["vol.nrrd", "--quit"]])
+def test_too_little_address_space_is_one_line_not_a_traceback(tmp_path, argv) -> None:
+    """Issue 15 item 5: under `prlimit --as=300M` the imports failed with a 24-line traceback and exit 1."""
+    (tmp_path / "vol.nrrd").write_bytes(b"")
+    res = subprocess.run([sys.executable, "-m", "app.launcher", *argv], capture_output=True, text=True,
+                         env=_env(tmp_path), timeout=120, cwd=tmp_path, preexec_fn=_limit_address_space(300 * 2**20))
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr
+    assert "address-space limit of 300 MiB (ulimit -v)" in lines[0] and "raise the limit" in lines[0]
+
+
+@pytest.mark.gui
+def test_ctrl_c_in_batch_mode_says_interrupted(tmp_path, phantom_nrrd) -> None:
+    """Issue 15 item 10: Ctrl-C in the viewer's batch mode printed an empty "fvr: error: " and exit status 2."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--quit"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(tmp_path), cwd=ROOT)
+    time.sleep(4.0)  # the window is up and the volume is being prepared
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the interrupt arrived")
+    assert proc.returncode == 130, err
+    assert "fvr: interrupted" in err and "fvr: error: \n" not in err + "\n" and "Traceback" not in err
