@@ -2,7 +2,31 @@
 
 from __future__ import annotations
 
-__all__ = ["ordinal"]
+import contextlib
+import sys
+import warnings
+from collections.abc import Iterator
+
+__all__ = ["ordinal", "one_line_warnings"]
+
+
+@contextlib.contextmanager
+def one_line_warnings(program: str) -> Iterator[None]:
+    """Show every Python warning raised inside as one line on stderr, ``PROGRAM: warning: message``, without
+    the file, line and source line Python adds (a command-line user cannot act on those)."""
+    previous = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001 - the hook's
+        text = " ".join(str(message).split()) or category.__name__
+        try:
+            print(f"{program}: warning: {text}", file=file or sys.stderr)
+        except OSError:
+            pass  # a closed stderr: nowhere to tell
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
 
 
 def ordinal(n: int) -> str:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ._memory import out_of_memory_message
+from ._text import one_line_warnings
 from .cache import default_cache
 from .display import IMAGE_SUFFIXES, OutputExistsError, check_targets, json_number, publish_image
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
@@ -168,11 +169,8 @@ def _load(args: argparse.Namespace):
     if args.series is not None and not fmt.startswith("DICOM"):
         raise UsageError(f"--series chooses a DICOM series, but {Path(args.volume).name} is {fmt or 'not DICOM'} "
                          "and holds one volume; drop --series")
-    for w in caught:
-        if issubclass(w.category, fio.VolumeLoadWarning):
-            print(f"fvr render: warning: {str(w.message).replace(chr(10), ' ')}", file=sys.stderr)
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for w in caught:  # one line each (run() shows every other warning that way too)
+        warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     if raw is not None and args.raw_spacing is None and spacing is None:  # raw data store no voxel size
         print("fvr render: warning: no --raw-spacing: 1 mm isotropic voxel spacing was assumed for the raw data; "
               "give the real one with --raw-spacing SX SY SZ", file=sys.stderr)
@@ -277,7 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fvr render``; ``argv`` excludes the program name and the word ``render``."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        return run(argv)
+        with one_line_warnings("fvr render"):
+            return run(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2), already printed
         return int(exc.code or 0)
     except KeyboardInterrupt:

@@ -338,3 +338,23 @@ def test_a_closed_stdout_does_not_fail_a_finished_render(small_nrrd, tmp_path):
                               env={**__import__("os").environ, "FVR_CACHE": "off"})
     assert proc.returncode == 0, proc.stderr
     assert out.exists() and (tmp_path / "x.npy.json").exists()
+
+
+def test_every_python_warning_is_one_line(small_nrrd, tmp_path, capsys, monkeypatch):
+    """Issue 15 item 11: warnings other than the loader's reached stderr with file, line and source line."""
+    import warnings
+
+    import fvr_core.cli as cli
+
+    real = cli.FourierRenderer
+
+    def warning_renderer(*args, **kwargs):
+        warnings.warn("overflow encountered\n  in multiply", RuntimeWarning, stacklevel=1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cli, "FourierRenderer", warning_renderer)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["fvr render: warning: overflow encountered in multiply"], err
