@@ -180,7 +180,8 @@ def smoothed_ramp(v: np.ndarray, centre: float, width: float, s: float, high: bo
         edge = np.array([[float(centre), 1.0, float(s), float(bool(high))]])
         _kernels.smoothed_hard_weight(np.ascontiguousarray(v).reshape(-1), 0.0, edge, out.reshape(-1))
         return out if out.ndim else out[()]
-    z = np.clip((v - (centre - width / 2.0)) / width, 0.0, 1.0)
+    with np.errstate(over="ignore"):  # a width of a few ulps: the ramp is a step (inf clips to 1)
+        z = np.clip((v - (centre - width / 2.0)) / width, 0.0, 1.0)
     ramp = 0.5 - 0.5 * np.cos(np.pi * z)
     if s <= 0 or v.size < 2:
         return ramp

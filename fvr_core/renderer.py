@@ -64,6 +64,7 @@ __all__ = [
     "QUALITIES",
     "PreprocessCancelled",
     "NotEnoughMemoryError",
+    "View",
     "MemoryChoice",
     "memory_estimate",
     "MemoryPlan",
@@ -299,6 +300,24 @@ def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = 
     return plan_memory(tuple(shape), n_spectra, sigma, DEFAULT_WIDTH, storage, math.inf, voxels, 4).peak
 
 
+def _whole_number(value: object, name: str, unit: str) -> int:
+    """An integer argument (a whole float is accepted), or a TypeError that names it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"`{name}` must be a whole number of {unit}, got {value!r}")
+    if not (math.isfinite(value) and float(value).is_integer()):
+        raise ValueError(f"`{name}` must be a whole number of {unit}, got {value!r}")
+    return int(value)
+
+
+def _positive_number(value: object, name: str, unit: str) -> float:
+    """A finite positive float argument, or an error that names it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"`{name}` must be a positive number of {unit}, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"`{name}` must be a positive number of {unit}, got {value!r}")
+    return float(value)
+
+
 def _world_point(p: object, name: str) -> np.ndarray:
     """A finite world point (3,) in mm, or a ValueError that names the argument."""
     try:
@@ -308,6 +327,41 @@ def _world_point(p: object, name: str) -> np.ndarray:
     if not np.isfinite(c).all():
         raise ValueError(f"`{name}` must be a finite world point in mm, got {tuple(float(x) for x in c)}")
     return c
+
+
+@dataclass(frozen=True)
+class View:
+    """One view of a :class:`FourierRenderer` (from ``renderer.view(rotation, ...)``): the geometry is fixed,
+    the spectra are sliced once, and each transfer function is rendered on it by a weighted sum.
+
+    The renderer keeps the slices of one view at a time: rendering another view (through any View or
+    ``renderer.render``) and coming back slices again. Frames of a view share its ``geometry``.
+    """
+
+    renderer: "FourierRenderer"
+    geometry: ImageGeometry
+    quality: str = "final"
+
+    @property
+    def key(self) -> tuple:
+        """What tells views apart (rotation, centre, pixel size, shape), for callers that remember views."""
+        return self.geometry.view_key
+
+    def prepare(self, interrupt: Callable[[], bool] | None = None) -> bool:
+        """Slice the spectra for this view now (ahead of its first threshold change); ``interrupt`` is polled
+        every 20 ms or so. True when the view's images are ready, False if interrupted."""
+        return self.renderer._prepare_on(self.geometry, interrupt)
+
+    @property
+    def prepared(self) -> bool:
+        """Whether a transfer-function change on this view is only a weighted sum now."""
+        r = self.renderer
+        return r._images is not None and r._view_key == r.working_geometry(self.geometry).view_key
+
+    def render(self, transfer: TransferFunction, antialias: bool = False, request_id: int | None = None) -> Frame:
+        """The frame of ``transfer`` on this view (exact when ``transfer`` is the renderer's refined one)."""
+        return self.renderer._render_on(self.geometry, transfer, self.quality, request_id, antialias,
+                                        time.perf_counter())
 
 
 def _gib(n: float) -> str:
@@ -380,22 +434,37 @@ class FourierRenderer:
         t_start = time.perf_counter()
         if not isinstance(volume, Volume):
             raise TypeError(f"`volume` must be a fvr_core.Volume, got {type(volume).__name__}")
-        if not (1 <= int(n_spectra) <= 64):
+        n_spectra = _whole_number(n_spectra, "n_spectra", "spectra")
+        if not (1 <= n_spectra <= 64):
             raise ValueError(f"`n_spectra` must be between 1 and 64, got {n_spectra}")
+        sigma = _positive_number(sigma, "sigma", "(oversampling factor)")
         if not (1.0 <= sigma <= 3.0):
             raise ValueError(f"`sigma` (oversampling) must be between 1 and 3, got {sigma}")
-        if int(kernel_width) not in range(2, 9):
+        kernel_width = _whole_number(kernel_width, "kernel_width", "taps")
+        if kernel_width not in range(2, 9):
             raise ValueError(f"`kernel_width` must be 2..8 taps, got {kernel_width}")
-        if int(image_size) < 8:
-            raise ValueError(f"`image_size` must be at least 8 pixels, got {image_size}")
-        if not (math.isfinite(band_min_gain) and band_min_gain >= 0):
-            raise ValueError(f"`band_min_gain` must be a fraction >= 0, got {band_min_gain}")
+        image_size = _whole_number(image_size, "image_size", "pixels")
+        if not 8 <= image_size <= 8192:
+            raise ValueError(f"`image_size` must be 8..8192 pixels, got {image_size}")
+        if isinstance(band_min_gain, (bool, str)) or not (isinstance(band_min_gain, (int, float, np.number))
+                                                          and math.isfinite(band_min_gain) and band_min_gain >= 0):
+            raise ValueError(f"`band_min_gain` must be a fraction >= 0, got {band_min_gain!r}")
         if storage not in _sp.STORAGES:
             raise ValueError(f"`storage` must be one of {_sp.STORAGES}, got {storage!r}")
-        if band is not None and not (band > 0):
-            raise ValueError(f"`band` must be a positive frequency in cycles per voxel (0.5: Nyquist), got {band}")
-        if floor is not None and not np.isfinite(floor):
-            raise ValueError(f"the floor must be a finite value in the data's units, got {floor}")
+        if band is not None:
+            band = _positive_number(band, "band", "cycles per voxel (0.5: Nyquist)")
+        if floor is not None:
+            if isinstance(floor, (bool, np.bool_)) or not isinstance(floor, (int, float, np.integer, np.floating)):
+                raise TypeError(f"the `floor` must be a number in the data's units, got {floor!r}")
+            if not math.isfinite(floor):
+                raise ValueError(f"the floor must be a finite value in the data's units, got {floor}")
+            floor = float(floor)
+        if max_bytes is not None:
+            max_bytes = _whole_number(max_bytes, "max_bytes", "bytes")
+        if threads is not None:
+            threads = _whole_number(threads, "threads", "threads")
+            if threads < 1:
+                raise ValueError(f"`threads` must be 1 or more, got {threads}")
         self.band_min_gain = float(band_min_gain)
         self.volume = volume
         self.threads = threads or os.cpu_count() or 1
@@ -740,7 +809,15 @@ class FourierRenderer:
     def geometry(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
                  pixel_size: float | None = None, centre: np.ndarray | None = None) -> ImageGeometry:
         """The image geometry a render with these arguments produces."""
-        r = np.asarray(rotation, dtype=float)
+        try:
+            r = np.asarray(rotation, dtype=float)
+        except (TypeError, ValueError):
+            r = check_rotation(rotation)  # raises the message that names `rotation`
+        image_size = None if image_size is None else _whole_number(image_size, "image_size", "pixels")
+        if pixel_size is not None:
+            pixel_size = _positive_number(pixel_size, "pixel_size", "mm")
+        if not isinstance(quality, str) or quality not in QUALITIES:
+            raise ValueError(f"`quality` must be one of {tuple(QUALITIES)}, got {quality!r}")
         c = None if centre is None else _world_point(centre, "centre")
         key = (r.tobytes(), r.shape, quality, self.image_size if image_size is None else image_size, pixel_size,
                self.field_of_view, None if c is None else c.tobytes())
@@ -887,8 +964,11 @@ class FourierRenderer:
         """Compute the M images of a view ahead of its first transfer-function change (a refined frame of a
         new view reads only the exact spectrum). ``interrupt`` is polled every 20 ms or so; True if the images
         are ready (now or already), False if interrupted (nothing is kept)."""
+        return self._prepare_on(self.geometry(rotation, quality, image_size, pixel_size, centre), interrupt)
+
+    def _prepare_on(self, geo: ImageGeometry, interrupt: Callable[[], bool] | None = None) -> bool:
         with self._lock:
-            geo = self.working_geometry(self.geometry(rotation, quality, image_size, pixel_size, centre))
+            geo = self.working_geometry(geo)
             if geo.view_key == self._view_key and self._images is not None:
                 self._transform_view()
                 return True
@@ -958,9 +1038,24 @@ class FourierRenderer:
             a little softer, about 1 ms at 256^2).
         """
         t0 = time.perf_counter()
+        geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+        return self._render_on(geo, transfer, quality, request_id, antialias, t0)
+
+    def view(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
+             pixel_size: float | None = None, centre: np.ndarray | None = None) -> "View":
+        """The per-view step: a :class:`View` with this geometry. Its first render (or ``prepare()``) slices the
+        spectra; every further transfer function on it is a weighted sum of its M images.
+
+        >>> view = renderer.view(named_view("left"))        # doctest: +SKIP
+        >>> frame = view.render(TransferFunction.threshold(300))  # doctest: +SKIP
+        """
+        geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
+        return View(self, geo, quality)
+
+    def _render_on(self, geo: ImageGeometry, transfer: TransferFunction, quality: str, request_id: int | None,
+                   antialias: bool, t0: float) -> Frame:
         gamma = self.coefficients(transfer)
         runs = self.exact_bins(transfer)  # decided before the weighted sum streams the images through the caches
-        geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
         work = self.working_geometry(geo)  # geo itself, unless a larger image must hold the whole projection
         with self._lock:
             exact = self._exact if (self._refined is not None and transfer == self._refined) else None

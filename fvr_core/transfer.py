@@ -27,7 +27,8 @@ def _smooth_step(v: np.ndarray, edge: float, soft: float) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     if soft <= 0:
         return (v >= edge).astype(float)
-    z = np.clip((v - (edge - soft / 2.0)) / soft, 0.0, 1.0)
+    with np.errstate(over="ignore"):  # a width of a few ulps: a step (inf clips to 0 or 1)
+        z = np.clip((v - (edge - soft / 2.0)) / soft, 0.0, 1.0)
     return 0.5 - 0.5 * np.cos(np.pi * z)
 
 
@@ -156,7 +157,8 @@ def kept_fraction(values: np.ndarray, counts: np.ndarray, floor: float, transfer
     v = np.asarray(values, dtype=float)
     mass = np.maximum(v - float(floor), 0.0) * np.asarray(counts, dtype=float)
     total = float(mass.sum())
-    return float(np.dot(mass, transfer.weight(v))) / total if total > 0 else 0.0
+    # rounding in the sum can give 1 + 2e-16 for a transfer function that keeps everything
+    return min(1.0, max(0.0, float(np.dot(mass, transfer.weight(v))) / total)) if total > 0 else 0.0
 
 
 def paper_bound(t: int) -> float:

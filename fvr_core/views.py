@@ -65,7 +65,12 @@ def view_from_angles(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
 
 def check_rotation(r: np.ndarray, *, atol: float = 1e-4) -> np.ndarray:
     """Validate a 3x3 rotation (orthonormal, det +1) and return it re-orthonormalised as float64."""
-    r = np.asarray(r, dtype=float)
+    try:
+        r = np.asarray(r, dtype=float)
+    except (TypeError, ValueError):
+        text = " ".join(repr(r).split())
+        raise ValueError(f"the view `rotation` must be a 3x3 matrix of numbers, got {text[:80]}; for a named view "
+                         "use fvr_core.named_view(name)") from None
     if r.shape != (3, 3):
         raise ValueError(f"a view rotation must be a 3x3 matrix, got shape {r.shape}")
     if not np.all(np.isfinite(r)):

@@ -23,6 +23,8 @@ __all__ = ["Volume", "MIN_SPACING_MM", "MAX_SPACING_MM"]
 #: voxel sizes outside this range (1 nm .. 1 km) are header errors, not scans
 MIN_SPACING_MM = 1e-6
 MAX_SPACING_MM = 1e6
+#: largest |origin| accepted (10 km): beyond it world positions lose the precision of a small voxel
+MAX_ORIGIN_MM = 1e7
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +67,8 @@ class Volume:
                 f"a volume must be 3-D, got {data.ndim}-D data of shape {data.shape}; "
                 "open a 3-D scan (a single slice or a time series is not a volume)"
             )
+        if data.dtype.kind == "b":  # a mask: 0 and 1
+            data = data.astype(np.uint8)
         if data.dtype.kind not in "iuf" or data.dtype.itemsize > 8:
             raise TypeError(f"volume values must be real integers or floats, got dtype {data.dtype}")
         # one input contract for the compiled kernels: native byte order, and no float16 (numba has no kernels
@@ -75,20 +79,26 @@ class Volume:
             data = data.astype(np.float32, order="K")
         if min(data.shape) < 2:
             raise ValueError(f"a volume needs at least 2 voxels along each axis, got shape {data.shape}")
-        spacing = tuple(float(s) for s in np.asarray(self.spacing, dtype=float).reshape(-1))
+        spacing = _numbers(self.spacing, "spacing", "3 finite positive numbers in mm")
         if len(spacing) != 3 or not all(np.isfinite(s) and s > 0 for s in spacing):
-            raise ValueError(f"`spacing` must be 3 finite positive numbers in mm, got {self.spacing}")
+            raise ValueError(f"`spacing` must be 3 finite positive numbers in mm, got {_short(self.spacing)}")
         if not all(MIN_SPACING_MM <= s <= MAX_SPACING_MM for s in spacing):
             raise ValueError(
                 f"voxel spacing {', '.join(f'{s:g}' for s in spacing)} mm is outside {MIN_SPACING_MM:g}.."
                 f"{MAX_SPACING_MM:g} mm (1 nm to 1 km): the file's spacing or units are wrong; give the right spacing"
             )
-        origin = tuple(float(s) for s in np.asarray(self.origin, dtype=float).reshape(-1))
+        origin = _numbers(self.origin, "origin", "3 finite numbers in mm")
         if len(origin) != 3 or not all(np.isfinite(s) for s in origin):
-            raise ValueError(f"`origin` must be 3 finite numbers in mm, got {self.origin}")
-        direction = np.array(self.direction, dtype=float)
+            raise ValueError(f"`origin` must be 3 finite numbers in mm, got {_short(self.origin)}")
+        if max(abs(s) for s in origin) > MAX_ORIGIN_MM:
+            raise ValueError(f"`origin` {_short(self.origin)} mm is more than {MAX_ORIGIN_MM:g} mm (10 km) from the "
+                             "scanner's origin: the file's origin or units are wrong (world positions that far "
+                             "lose the precision of a voxel); give the right origin")
+        direction = np.array(_numbers(self.direction, "direction", "a finite 3x3 matrix"), dtype=float)
+        if direction.size == 9:
+            direction = direction.reshape(3, 3)
         if direction.shape != (3, 3) or not np.all(np.isfinite(direction)):
-            raise ValueError(f"`direction` must be a finite 3x3 matrix, got {self.direction!r}")
+            raise ValueError(f"`direction` must be a finite 3x3 matrix, got {_short(self.direction)}")
         norms = np.linalg.norm(direction, axis=0)
         if np.any(norms < 1e-9):
             raise ValueError("`direction` has a zero column; each column is an index axis's world direction")
@@ -157,3 +167,18 @@ class Volume:
             f"Volume(name={self.name!r}, shape={self.shape}, dtype={self.data.dtype}, "
             f"spacing={self.spacing}, origin={self.origin}, units={self.units!r}, modality={self.modality!r})"
         )
+
+
+def _short(value: object) -> str:
+    """A one-line description of an argument for a message (arrays as nested lists, long ones cut)."""
+    text = repr(np.asarray(value).tolist()) if isinstance(value, np.ndarray) else repr(value)
+    text = " ".join(text.split())
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def _numbers(value: object, name: str, what: str) -> tuple[float, ...]:
+    """``value`` as a flat tuple of floats, or a ValueError that names the argument and what it must be."""
+    try:
+        return tuple(float(x) for x in np.asarray(value, dtype=float).reshape(-1))
+    except (TypeError, ValueError):
+        raise ValueError(f"`{name}` must be {what}, got {_short(value)}") from None
