@@ -12,7 +12,8 @@ from .renderer import ImageGeometry
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["classified", "exact_projection", "aligned_geometry", "relative_error"]
+__all__ = ["classified", "exact_projection", "aligned_geometry", "relative_error", "gaussian_blobs",
+           "gaussian_blobs_projection"]
 
 
 def classified(volume: Volume, transfer: TransferFunction, floor: float) -> np.ndarray:
@@ -81,3 +82,37 @@ def relative_error(image: np.ndarray, reference: np.ndarray) -> float:
     """Relative L2 error ||image - reference|| / ||reference||."""
     den = float(np.linalg.norm(reference))
     return float(np.linalg.norm(image - reference)) / den if den > 0 else float(np.linalg.norm(image))
+
+
+def gaussian_blobs(shape: tuple[int, int, int], blobs: list[tuple[float, tuple[float, float, float], float]]
+                   ) -> np.ndarray:
+    """Samples on a grid of ``shape`` of a sum of Gaussians ``(amplitude, centre_index (i, j, k), sigma_voxels)``,
+    each isotropic in index space (so anisotropic in the world where the spacing is)."""
+    ijk = np.stack(np.meshgrid(*(np.arange(n, dtype=float) for n in shape), indexing="ij"), axis=-1)
+    out = np.zeros(tuple(shape))
+    for amplitude, centre, sigma in blobs:
+        out += amplitude * np.exp(-np.sum((ijk - np.asarray(centre)) ** 2, axis=-1) / (2.0 * sigma**2))
+    return out
+
+
+def gaussian_blobs_projection(volume: Volume, blobs: list[tuple[float, tuple[float, float, float], float]],
+                              geometry: ImageGeometry) -> np.ndarray:
+    """The exact line integrals (value x mm) of :func:`gaussian_blobs` on ``geometry``'s pixel centres, in closed
+    form: a Gaussian of world covariance S along direction d through p integrates to
+    a sqrt(2 pi / q) exp(-(r.S^-1.r - (d.S^-1.r)^2 / q) / 2), with r = p - mean and q = d.S^-1.d.
+
+    Independent of the sampling, the Fourier slice and the reference's interpolation: an oracle for smooth
+    volumes (blobs of sigma >= 1.5 voxels lose under 1e-6 of their energy to the grid's Nyquist limit).
+    """
+    a = volume.index_to_world  # index step -> world mm
+    d = geometry.view_direction
+    p = geometry.pixel_centres().reshape(-1, 3)
+    out = np.zeros(p.shape[0])
+    for amplitude, centre, sigma in blobs:
+        mean = volume.world_from_index(np.asarray(centre, dtype=float))
+        s_inv = np.linalg.inv(sigma**2 * a @ a.T)
+        r = p - mean
+        q = float(d @ s_inv @ d)
+        sr = r @ s_inv
+        out += amplitude * np.sqrt(2.0 * np.pi / q) * np.exp(-0.5 * (np.einsum("ij,ij->i", sr, r) - (sr @ d) ** 2 / q))
+    return out.reshape(geometry.shape)
