@@ -469,3 +469,25 @@ def test_memory_choices_are_structured_and_each_fits():
         if "n_spectra" in c.changes or "exact_edges" in c.changes:
             FourierRenderer(Volume(data), n_spectra=c.changes.get("n_spectra", 9), max_bytes=limit,
                             exact_edges=c.changes.get("exact_edges", True))
+
+
+def test_the_view_step_is_visible_and_renders_as_render() -> None:
+    """Issue 16: build (FourierRenderer), set a view (renderer.view), render a transfer function (view.render)."""
+    from fvr_core import View
+
+    rng = np.random.default_rng(3)
+    data = np.zeros((20, 18, 16), np.int16)
+    data[5:15, 4:14, 3:13] = 200 + rng.integers(0, 100, (10, 10, 10))
+    r = FourierRenderer(Volume(data), n_spectra=4, image_size=32, cache=None)
+    rotation = view_from_angles(25.0, 10.0)
+    view = r.view(rotation)
+    assert isinstance(view, View) and view.geometry == r.geometry(rotation) and not view.prepared
+    assert view.prepare() and view.prepared
+    a = view.render(TransferFunction.threshold(150.0))
+    b = view.render(TransferFunction.threshold(250.0))
+    assert not a.resliced and not b.resliced  # prepared: each transfer function is a weighted sum
+    assert a.geometry is view.geometry
+    np.testing.assert_array_equal(b.image, r.render(rotation, TransferFunction.threshold(250.0)).image)
+    other = r.view(named_view("left"))
+    other.render(TransferFunction.threshold(150.0))
+    assert not view.prepared and other.prepared  # the renderer keeps one view's slices
