@@ -60,6 +60,8 @@ def histogram_box_counts(view, a0, a1, start, inv_step, n_grid, floor, hist, cou
             row = view[a, b]
             for c in range(nc):
                 v = np.float64(row[c])
+                if not math.isfinite(v):  # counted by value_range; int(NaN) would index anywhere
+                    continue
                 pos = (v - start) * inv_step
                 if pos < 0.0:
                     pos = 0.0

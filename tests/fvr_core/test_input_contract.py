@@ -152,3 +152,18 @@ def test_a_centre_far_outside_the_volume_is_refused_not_wrapped():
     with pytest.raises(ValueError, match="without wrap-around that needs a working image of .* use larger pixels "
                                          "or a centre nearer the volume"):
         r.render(np.eye(3), TransferFunction.threshold(100.0), centre=(1e6, 0.0, 0.0))
+
+
+def test_nan_among_huge_values_is_refused_without_corrupting_memory():
+    """Found by benchmarks/fuzz_api.py: the histogram pass indexed its bins with int(NaN) and wrote anywhere
+    ("double free or corruption", the process aborted). Run in a child process: a regression aborts it."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np; from fvr_core import FourierRenderer, Volume\n"
+            "d = (np.random.default_rng(0).random((9, 9, 2)) * 1e29).astype('>f4'); d[3, 4, 1] = np.nan\n"
+            "try:\n    FourierRenderer(Volume(d), n_spectra=2, image_size=58, cache=None)\n"
+            "except ValueError as e:\n    print('refused:', e)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "refused:" in res.stdout and "NaN or Inf" in res.stdout
