@@ -154,16 +154,29 @@ def test_a_centre_far_outside_the_volume_is_refused_not_wrapped():
         r.render(np.eye(3), TransferFunction.threshold(100.0), centre=(1e6, 0.0, 0.0))
 
 
-def test_nan_among_huge_values_is_refused_without_corrupting_memory():
+def test_nan_voxels_are_refused_without_corrupting_memory():
     """Found by benchmarks/fuzz_api.py: the histogram pass indexed its bins with int(NaN) and wrote anywhere
-    ("double free or corruption", the process aborted). Run in a child process: a regression aborts it."""
+    ("double free or corruption": the process aborted within 300 such volumes, before the renderer could refuse
+    them). Run in a child process, so that a regression fails the test instead of killing the run."""
     import subprocess
     import sys
 
-    code = ("import numpy as np; from fvr_core import FourierRenderer, Volume\n"
-            "d = (np.random.default_rng(0).random((9, 9, 2)) * 1e29).astype('>f4'); d[3, 4, 1] = np.nan\n"
-            "try:\n    FourierRenderer(Volume(d), n_spectra=2, image_size=58, cache=None)\n"
-            "except ValueError as e:\n    print('refused:', e)\n")
+    code = """
+import numpy as np
+from fvr_core import FourierRenderer, Volume
+from fvr_core.scan import scan_volume
+rng = np.random.default_rng(0)
+for k in range(300):
+    shape = tuple(rng.integers(2, 14, 3))
+    d = (rng.random(shape) * 10.0 ** rng.integers(0, 30)).astype(np.float32)
+    d.flat[rng.integers(0, d.size)] = np.nan
+    s = scan_volume(d, lambda v: v)
+    assert s.nonfinite == 1 and abs(s.hist.sum() - (d.size - 1)) < 1e-6 * d.size, k  # NaN in no bin
+try:
+    FourierRenderer(Volume(d), n_spectra=2, image_size=32, cache=None)
+except ValueError as e:
+    print("refused:", e)
+"""
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "refused:" in res.stdout and "NaN or Inf" in res.stdout
