@@ -243,8 +243,12 @@ class SVDBasis(ValueBasis):
         psi = np.column_stack([psi0, vt.T])  # (n_grid, r) orthonormal columns
         if psi.shape[1] < r:
             psi = np.pad(psi, ((0, 0), (0, r - psi.shape[1])))
-        safe = np.where(self._sqrt_w > 0, self._sqrt_w, np.inf)
-        real = psi / safe[:, None]  # b_j(v); 0 at and below the floor (where x = 0)
+        # b_j(v) = psi_j / (x sqrt h); 0 at and below the floor (where x = 0), and also where x is under 1e-6 of
+        # its range: there psi_j's rounding (1e-16) over a vanishing x is unbounded (a floor just below the data
+        # minimum, x = 1e-24 at the first node, made one node's b_j 1e20 times the rest and the image 9x off)
+        # while the voxels' classified values x w are negligible
+        safe = np.where(x > 1e-6 * max(float(x.max()), 1e-300), self._sqrt_w, np.inf)
+        real = psi / safe[:, None]
         # scale each function to unit max so spectra share a dynamic range
         scale = np.maximum(np.abs(real).max(axis=0), 1e-300)
         self._real = real / scale

@@ -41,7 +41,8 @@ __all__ = ["SpectraCache", "CacheEntry", "default_cache", "volume_hash", "CACHE_
            "save_wisdom"]
 
 #: bump when the entries' layout or meaning changes: older entries then miss (and are evicted in time)
-CACHE_VERSION = 1
+#: 2: the SVD basis leaves out nodes within 1e-6 of the floor (a floor just below the data broke it)
+CACHE_VERSION = 2
 _DEFAULT_LIMIT_GB = 20.0
 _CHUNK = 64 << 20  # bytes per write or hash step: the GIL is released inside each
 
