@@ -157,7 +157,8 @@ class EdgeBands:
         const, edges, packed = self._edges_packed(tf)
         if packed is not None:  # hard edges (the slider's threshold): compiled, one pass
             out = np.empty(v.shape)
-            _kernels.smoothed_hard_weight(np.ascontiguousarray(v).reshape(-1), *packed, out.reshape(-1))
+            _kernels.smoothed_hard_weight(np.ascontiguousarray(v).reshape(-1), *packed,  # type: ignore[call-arg]
+                                          out.reshape(-1))
             return out
         out = np.full(v.shape, const, dtype=float)
         for e in edges:

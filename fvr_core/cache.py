@@ -65,7 +65,7 @@ def volume_hash(data: np.ndarray) -> str:
     flat = data.reshape(-1, order="F" if data.flags.f_contiguous and not data.flags.c_contiguous else "C")
     if not (flat.flags.c_contiguous or flat.flags.f_contiguous):
         flat = np.ascontiguousarray(flat)
-    raw = memoryview(flat).cast("B")
+    raw = memoryview(flat).cast("B")  # type: ignore[arg-type]  # ndarray is a buffer
     for a in range(0, raw.nbytes, _CHUNK):
         h.update(raw[a: a + _CHUNK])
     return h.hexdigest()
@@ -88,7 +88,7 @@ def _file_hash(path: Path) -> str:
 
 def _array_hash(a: np.ndarray) -> str:
     h = xxhash.xxh3_128()
-    raw = memoryview(np.ascontiguousarray(a)).cast("B")
+    raw = memoryview(np.ascontiguousarray(a)).cast("B")  # type: ignore[arg-type]  # ndarray is a buffer
     for i in range(0, raw.nbytes, _CHUNK):
         h.update(raw[i: i + _CHUNK])
     return h.hexdigest()
@@ -231,7 +231,7 @@ class SpectraCache:
             for name, a in arrays.items():
                 fname = f"{name}.bin"
                 flat = np.ascontiguousarray(a).reshape(-1)
-                raw = memoryview(flat).cast("B") if flat.nbytes else memoryview(b"")
+                raw = memoryview(flat).cast("B") if flat.nbytes else memoryview(b"")  # type: ignore[arg-type]
                 h = xxhash.xxh3_128()
                 with open(tmp / fname, "wb") as fh:
                     for i in range(0, raw.nbytes, _CHUNK):

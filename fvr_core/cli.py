@@ -11,6 +11,7 @@ import sys
 import time
 import warnings
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -31,7 +32,7 @@ class _Parser(argparse.ArgumentParser):
         # argparse takes "-1e3" and "-inf" for options ("expected one argument"); numbers they are
         self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf(inity)?$", re.I)
 
-    def error(self, message: str) -> None:  # one line, exit 2
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
         self.exit(2, f"fvr render: error: {message} (see fvr render --help)\n")
 
 

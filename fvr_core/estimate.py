@@ -9,6 +9,8 @@ This costs a few milliseconds per transfer-function change (the splat indices ar
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import math
 
 import numpy as np
@@ -71,7 +73,7 @@ class ErrorEstimator:
         return self._bins, self._n_bins  # type: ignore[return-value]
 
     def estimate(self, rotation: np.ndarray, transfer: TransferFunction, weight_grid: np.ndarray,
-                 exact_bins: list[tuple[int, int]] = ()) -> float:
+                 exact_bins: Sequence[tuple[int, int]] = ()) -> float:
         """Relative L2 error ||P(g - g_t)|| / ||P(g)|| of the projection along ``rotation``'s view direction.
 
         ``weight_grid`` is the weight the image applies (w_t) at the basis grid's nodes; voxels in the value
@@ -83,8 +85,8 @@ class ErrorEstimator:
         wt = wt_grid[self._idx] * (1.0 - self._frac) + wt_grid[np.minimum(self._idx + 1, wt_grid.size - 1)] * self._frac
         w = transfer.weight(self._v)
         for a, b in exact_bins:
-            exact = (self._bin >= a) & (self._bin <= b)
-            wt[exact] = w[exact]
+            inside = (self._bin >= a) & (self._bin <= b)
+            wt[inside] = w[inside]
         exact = np.bincount(bins, weights=self._x * w, minlength=n)
         diff = np.bincount(bins, weights=self._x * (w - wt), minlength=n)
         num = float(np.sqrt(np.dot(diff, diff)))

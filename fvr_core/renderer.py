@@ -288,7 +288,7 @@ def plan_memory(box_shape: tuple[int, int, int], n_spectra: int, sigma: float = 
     building = _blocks_bytes(grid[0], box_shape)
     exact = half_cells * 8  # its x-transformed lines live inside it while it is built (spectra.py)
     groups = VoxelBuckets.bytes_needed(grouped_voxels, value_bytes)
-    return MemoryPlan(tuple(box_shape), grid, int(n_spectra), storage, float(band), int(spectra), int(building),
+    return MemoryPlan((int(box_shape[0]), int(box_shape[1]), int(box_shape[2])), grid, int(n_spectra), storage, float(band), int(spectra), int(building),
                       int(exact), int(groups))
 
 
@@ -297,7 +297,7 @@ def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = 
     """Peak bytes of the renderer for a box of ``shape`` voxels (see :class:`MemoryPlan`; with ``exact_edges``
     every voxel is counted as grouped, a bound)."""
     voxels = int(np.prod(shape, dtype=np.int64)) if exact_edges else 0
-    return plan_memory(tuple(shape), n_spectra, sigma, DEFAULT_WIDTH, storage, math.inf, voxels, 4).peak
+    return plan_memory((int(shape[0]), int(shape[1]), int(shape[2])), n_spectra, sigma, DEFAULT_WIDTH, storage, math.inf, voxels, 4).peak
 
 
 def _whole_number(value: object, name: str, unit: str) -> int:
@@ -734,7 +734,7 @@ class FourierRenderer:
             choices.append(MemoryChoice(f"fewer terms (--terms {k - 1}: {k} spectra, {_gib(nbytes)})",
                                         {"n_spectra": k}, nbytes))
         for factor in (2, 3, 4):
-            small = tuple(-(-n // factor) for n in box)
+            small = (-(-box[0] // factor), -(-box[1] // factor), -(-box[2] // factor))
             full = plan_memory(small, m, *args, math.inf, grouped // factor**3, value_bytes).peak
             if full <= limit:
                 choices.append(MemoryChoice(f"downsample by {factor} ({_gib(full)})", {"downsample": factor}, full))
@@ -938,7 +938,7 @@ class FourierRenderer:
                 # load: median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
                 old = numba.set_parallel_chunksize(2)
                 try:
-                    spectra.slice(*args, gamma, out, mixed, tiles=part)
+                    spectra.slice(*args, gamma, out, mixed, tiles=part)  # type: ignore[call-arg, misc]
                 finally:
                     numba.set_parallel_chunksize(old)
         t2 = time.perf_counter()

@@ -110,6 +110,6 @@ def scan_volume(data: np.ndarray, floor: float | Callable[[float], float],
         for a in range(3):
             lo_v[perm[a]] = int(mins[a])
             sh_v[perm[a]] = int(maxs[a] - mins[a] + 1)
-        box_lo, box_shape = tuple(lo_v), tuple(sh_v)
+        box_lo, box_shape = (lo_v[0], lo_v[1], lo_v[2]), (sh_v[0], sh_v[1], sh_v[2])
     return VolumeScan(vmin, vmax, int(bad.sum()), the_floor, grid, hist.sum(axis=0)[: grid.n], counts.sum(axis=0),
                       box_lo, box_shape)  # type: ignore[arg-type]

@@ -320,8 +320,8 @@ class VolumeBox:
     def make(cls, data: np.ndarray, lo: tuple[int, int, int], shape: tuple[int, int, int],
              grid: tuple[int, int, int], width: int, beta: float) -> "VolumeBox":
         corr = tuple(precompensation(n, p, width, beta) for n, p in zip(shape, grid))
-        return cls(data, np.asarray(lo, np.int64), tuple(int(n) for n in shape), tuple(int(p) for p in grid),
-                   corr)  # type: ignore[arg-type]
+        return cls(data, np.asarray(lo, np.int64), (int(shape[0]), int(shape[1]), int(shape[2])),
+                   (int(grid[0]), int(grid[1]), int(grid[2])), corr)  # type: ignore[arg-type]
 
 
 #: most seconds FFTW may spend measuring plans for one array shape
