@@ -27,6 +27,7 @@ from ._errors import (
     InvalidSelectionError,
     LoadCancelled,
     MultipleSeriesError,
+    NotARegularFileError,
     NotAVolumeError,
     RawParamsRequiredError,
     SizeMismatchError,
@@ -35,6 +36,7 @@ from ._errors import (
     VolumeLoadError,
     VolumeLoadWarning,
     VolumeNotFoundError,
+    VolumePermissionError,
     VolumeTooLargeError,
 )
 from ._loader import load_volume
@@ -67,6 +69,8 @@ __all__ = [
     "VolumeTooLargeError",
     "InvalidSelectionError",
     "VolumeNotFoundError",
+    "NotARegularFileError",
+    "VolumePermissionError",
     "LoadCancelled",
     "VolumeLoadWarning",
 ]

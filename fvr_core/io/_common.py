@@ -3,9 +3,12 @@ limits, value checks (non-finite, constant) and the CT/HU heuristic."""
 
 from __future__ import annotations
 
+import errno
 import math
 import numbers
+import os
 import re
+import stat
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,8 +24,11 @@ from ._errors import (
     EmptyVolumeError,
     InvalidSelectionError,
     LoadCancelled,
+    NotARegularFileError,
     NotAVolumeError,
     UnsupportedDataTypeError,
+    VolumeNotFoundError,
+    VolumePermissionError,
     VolumeTooLargeError,
 )
 
@@ -63,6 +69,191 @@ def fmt_gib(n: float) -> str:
     """Bytes as GiB with 2 decimals (3 significant digits for small values)."""
     g = n / GiB
     return f"{g:.2f} GiB" if g >= 0.1 else f"{g:.3g} GiB"
+
+
+# ------------------------------------------------------------------------------------- only regular files
+def file_kind(mode: int) -> str:
+    """What a file of ``st_mode`` is, in words: ``'a regular file'``, ``'a named pipe (FIFO)'``, ..."""
+    if stat.S_ISREG(mode):
+        return "a regular file"
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a named pipe (FIFO)"
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def special_kind(path: Path) -> str:
+    """``''`` when ``path`` is a regular file, a folder or missing; else what it is (``'a named pipe (FIFO)'``).
+
+    For folder scans: an entry that is neither a file nor a folder is skipped (and named), never opened."""
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return ""
+    return "" if stat.S_ISREG(mode) or stat.S_ISDIR(mode) else file_kind(mode)
+
+
+def permission_denied(path: Path, label: str = "", *, folder: bool = False) -> VolumePermissionError:
+    """The one message for a file (or folder) that exists but may not be read."""
+    what = "folder" if folder else "file"
+    fix = "r-x" if folder else "read"
+    return VolumePermissionError(
+        f"{label or path.name}: the {what} {path} cannot be read (permission denied); give your user {fix} "
+        f"permission on it (e.g. chmod a+{'rx' if folder else 'r'}) or copy it somewhere you can read",
+        path,
+    )
+
+
+def _refuse_special(path: Path, mode: int, label: str, what: str) -> NotARegularFileError:
+    kind = file_kind(mode)
+    why = "" if stat.S_ISDIR(mode) else " (reading it could block for ever or never end)"
+    return NotARegularFileError(
+        f"{label or path.name}: {path} is {kind}, not a regular file, so it is not opened{why}; {what}",
+        path,
+        kind=kind,
+    )
+
+
+#: The fix said when a path to open is not a regular file.
+COPY_FIX = "copy the data into a regular file and open that"
+
+
+def open_regular(path: Path, label: str = "", *, what: str = COPY_FIX):
+    """Open ``path`` for binary reading, only when it is a regular file; the one place of that rule.
+
+    The file is opened without blocking (``O_NONBLOCK``: opening a named pipe would wait for a writer) and
+    checked with ``fstat`` on the open descriptor, so a FIFO, device or socket is never read. Raises
+    :class:`VolumeNotFoundError` (missing), :class:`VolumePermissionError` (may not be read),
+    :class:`NotARegularFileError` (a FIFO, device, socket or folder) or :class:`CorruptFileError` (another
+    error of the operating system); each names ``label`` (default: the file name) and ``path``. ``what`` is
+    the fix said when the path is not a regular file.
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        st = os.stat(path)  # a device could act on open (a tape rewinds): look before opening
+        if not stat.S_ISREG(st.st_mode):
+            raise _refuse_special(path, st.st_mode, label, what)
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise VolumeNotFoundError(f"{label or path.name}: the file {path} does not exist", path) from None
+    except PermissionError:
+        raise permission_denied(path, label) from None
+    except NotARegularFileError:
+        raise
+    except (OSError, ValueError) as exc:  # ValueError: a NUL character in the name
+        if isinstance(exc, OSError) and exc.errno == errno.ELOOP:
+            reason = "a loop of symbolic links"
+        else:
+            reason = getattr(exc, "strerror", None) or str(exc)
+        raise CorruptFileError(f"{label or path.name}: the file {path} cannot be opened ({reason})", path) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):  # replaced between stat and open
+            raise _refuse_special(path, st.st_mode, label, what)
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def check_regular_file(path: Path, label: str = "", *, what: str = COPY_FIX) -> int:
+    """Check that ``path`` is a regular file that may be read, before a library (nibabel, SimpleITK, pydicom,
+    NumPy) opens it by name; returns its size in bytes. Raises like :func:`open_regular`."""
+    with open_regular(path, label, what=what) as fh:
+        return os.fstat(fh.fileno()).st_size
+
+
+@dataclass
+class FolderListing:
+    """The regular files of a folder scan, and the entries skipped without being opened (``'name (why)'``)."""
+
+    files: list[Path]
+    skipped: list[str] = field(default_factory=list)
+
+    def reason(self) -> str:
+        """What was skipped and why, in words ('' when nothing was)."""
+        if not self.skipped:
+            return ""
+        n = len(self.skipped)
+        listed = ", ".join(self.skipped[:4]) + (", ..." if n > 4 else "")
+        return (
+            f"{n} entr{'y was' if n == 1 else 'ies were'} skipped without being opened because "
+            f"{'it is not a regular file' if n == 1 else 'they are not regular files'} or cannot be read: {listed}"
+        )
+
+    def note(self, name: str) -> str:
+        """A one-line warning naming the skipped entries ('' when none)."""
+        return f"{name}: {self.reason()}" if self.skipped else ""
+
+
+def list_folder(folder: Path, *, recursive: bool, label: str = "", limit: int = 100_000) -> FolderListing:
+    """The regular files in ``folder`` (sub-folders too with ``recursive``), hidden names skipped, sorted.
+
+    Nothing is opened: named pipes, devices, sockets and broken links are skipped and named in
+    ``skipped``, as are sub-folders that may not be read. A ``folder`` that may not be read raises
+    :class:`VolumePermissionError`.
+    """
+    try:
+        with os.scandir(folder):
+            pass
+    except PermissionError:
+        raise permission_denied(folder, label, folder=True) from None
+    except FileNotFoundError:
+        raise VolumeNotFoundError(f"{label or folder.name}: the folder {folder} does not exist", folder) from None
+    except OSError as exc:
+        raise CorruptFileError(
+            f"{label or folder.name}: the folder {folder} cannot be read ({exc.strerror or exc})", folder
+        ) from None
+    out = FolderListing([])
+
+    def entry(p: Path) -> None:
+        try:
+            mode = os.stat(p).st_mode
+        except PermissionError:
+            out.skipped.append(f"{p.relative_to(folder)} (permission denied)")
+            return
+        except (OSError, ValueError):
+            out.skipped.append(f"{p.relative_to(folder)} (a broken link or an unreadable entry)")
+            return
+        if stat.S_ISREG(mode):
+            out.files.append(p)
+        elif not stat.S_ISDIR(mode):
+            out.skipped.append(f"{p.relative_to(folder)} ({file_kind(mode)})")
+
+    def walk_error(exc: OSError) -> None:
+        where = Path(exc.filename) if exc.filename else folder
+        why = "permission denied" if isinstance(exc, PermissionError) else (exc.strerror or str(exc))
+        try:
+            rel = where.relative_to(folder)
+        except ValueError:
+            rel = where
+        out.skipped.append(f"{rel}{os.sep} (a folder that cannot be read: {why})")
+
+    if recursive:
+        for root, dirs, files in os.walk(folder, onerror=walk_error):
+            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+            for f in sorted(files):
+                if not f.startswith("."):
+                    entry(Path(root) / f)
+            if len(out.files) > limit:
+                break
+    else:
+        with os.scandir(folder) as it:
+            names = sorted(e.name for e in it if not e.name.startswith("."))
+        for f in names:
+            p = folder / f
+            if not p.is_dir():
+                entry(p)
+    return out
 
 
 # ------------------------------------------------------------------------------------------------ selection

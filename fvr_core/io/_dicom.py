@@ -19,16 +19,28 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, geometry_from_axes
+from ._common import (
+    FolderListing,
+    ReadPlan,
+    Selection,
+    Task,
+    fmt_int,
+    fmt_shape,
+    geometry_from_axes,
+    list_folder,
+    open_regular,
+)
 from ._errors import (
     CorruptFileError,
     InconsistentSeriesError,
     InvalidSelectionError,
     MultipleSeriesError,
+    NotARegularFileError,
     NotAVolumeError,
     SizeMismatchError,
     UnsupportedDataTypeError,
     UnsupportedFormatError,
+    VolumePermissionError,
 )
 from ._quiet import native_stderr
 from ._raw import square_slice
@@ -161,11 +173,24 @@ def _vec(v, n):
 
 
 def _head(path: Path) -> bytes:
+    """The first 132 bytes of ``path`` (b'' when it cannot be read; never opens a FIFO or device)."""
     try:
-        with open(path, "rb") as fh:
-            return fh.read(132)
+        return _head_or_raise(path)
     except (OSError, ValueError):
         return b""
+
+
+def _head_or_raise(path: Path) -> bytes:
+    """The first 132 bytes of a regular file; raises the loaders' errors (permission denied, not a file, ...)."""
+    try:
+        with open_regular(path, what="give the folder of the series, or one of its DICOM files") as fh:
+            return fh.read(132)
+    except VolumePermissionError:
+        raise
+    except NotARegularFileError:
+        raise
+    except OSError as exc:  # a read error (EIO, ...)
+        raise CorruptFileError(f"{path.name}: cannot be read ({exc.strerror or exc})", path) from None
 
 
 def sniff(path: Path) -> bool:
@@ -193,7 +218,16 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
     """
     from pydicom.errors import InvalidDicomError
 
-    head = _head(path)
+    try:
+        head = _head_or_raise(path)
+    except VolumePermissionError:
+        if strict:
+            raise
+        return _Unreadable(path, "permission denied: give your user read permission on it")
+    except (NotARegularFileError, CorruptFileError) as exc:
+        if strict:
+            raise
+        return _Unreadable(path, str(exc).split(": ", 1)[-1])
     part10 = len(head) == 132 and head[128:132] == b"DICM"
     dicom_name = path.name.lower().endswith(_DICOM_EXT)
     if not part10 and head[:2] not in _BARE_STARTS:
@@ -270,21 +304,14 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
     return img
 
 
-def _walk(folder: Path, recursive: bool) -> list[Path]:
-    out: list[Path] = []
-    if recursive:
-        for root, dirs, files in os.walk(folder):
-            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-            out.extend(Path(root) / f for f in sorted(files) if not f.startswith("."))
-            if len(out) > _MAX_SCAN:
-                break
-    else:
-        out = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
-    return out
+def _walk(folder: Path, recursive: bool) -> FolderListing:
+    """The regular files in ``folder``; FIFOs, devices, sockets and unreadable folders are skipped and named."""
+    return list_folder(folder, recursive=recursive, limit=_MAX_SCAN)
 
 
-def scan_folder_files(folder: Path) -> list[Path]:
-    """The files under ``folder`` (recursively, hidden ones skipped), in sorted order."""
+def scan_folder_files(folder: Path) -> FolderListing:
+    """The regular files under ``folder`` (recursively, hidden ones skipped) in sorted order, and the entries
+    skipped without being opened."""
     return _walk(folder, True)
 
 
@@ -417,16 +444,27 @@ def list_dicom_series(folder: str | os.PathLike) -> list[DicomSeriesInfo]:
         from ._errors import VolumeNotFoundError
 
         raise VolumeNotFoundError(f"{p.name}: the folder {p} does not exist", p)
-    files = dicomdir_files(p) if p.is_file() else _walk(p, True)
+    files = dicomdir_files(p) if p.is_file() else _walk(p, True).files
     scan = _scan_files(files, None)
     return _sort_infos([_info(uid, imgs) for uid, imgs in _group(scan.images, p.name).items()])
 
 
 # ------------------------------------------------------------------------------------------- choosing
 def plan_dicom_files(
-    files: list[Path], where: Path, name: str, series_uid: str | None, task: Task, *, from_dicomdir: bool = False
+    files: list[Path] | FolderListing,
+    where: Path,
+    name: str,
+    series_uid: str | None,
+    task: Task,
+    *,
+    from_dicomdir: bool = False,
 ) -> ReadPlan:
-    """Plan the read of the series ``series_uid`` (or the only volume-like one) among ``files``."""
+    """Plan the read of the series ``series_uid`` (or the only volume-like one) among ``files`` (a list, or a
+    folder listing whose skipped entries are named in the error or a warning)."""
+    skipped_note = skipped_reason = ""
+    if isinstance(files, FolderListing):
+        skipped_note, skipped_reason = files.note(name), files.reason()
+        files = files.files
     task.stage(0.0, 0.15)
     scan = _scan_files(files, task)
     task.stage(0.15, 1.0)
@@ -449,6 +487,8 @@ def plan_dicom_files(
             if from_dicomdir
             else f"holds no DICOM images ({fmt_int(scan.n_files)} files looked at)"
         )
+        if skipped_reason:
+            what += f"; {skipped_reason}"
         hint = ""
         vols = [p for p in scan.other if _known_volume_name(p.name)]
         if vols:
@@ -499,6 +539,8 @@ def plan_dicom_files(
         label = chosen.description.strip() or (f"series {chosen.number}" if chosen.number is not None else uid)
         name = f"{name} · {label}"
     plan = plan_series(imgs, name, where, task, skipped=scan.unreadable, suspects=scan.suspects(imgs))
+    if skipped_note:
+        plan.warnings.append(skipped_note)
     others = [s.label for s in infos if s.uid != uid]
     if others:
         plan.meta["other_series"] = others
@@ -530,7 +572,8 @@ def plan_dicom_file(path: Path, name: str, series_uid: str | None, task: Task) -
         return plan_series([h], name, path, task)
     # a single slice: open its series when the other slices are next to it
     task.stage(0.0, 0.15)
-    sib = _scan_files([p for p in _walk(path.parent, False) if p != path], task)
+    listing = _walk(path.parent, False)
+    sib = _scan_files([p for p in listing.files if p != path], task)
     task.stage(0.15, 1.0)
     same = [im for im in sib.images if im.series_uid == h.series_uid and h.series_uid]
     if same:
@@ -538,6 +581,8 @@ def plan_dicom_file(path: Path, name: str, series_uid: str | None, task: Task) -
         plan = plan_series(
             imgs, path.parent.name, path.parent, task, skipped=sib.unreadable, suspects=sib.suspects(imgs)
         )
+        if listing.skipped:
+            plan.warnings.append(listing.note(path.parent.name))
         plan.meta["opened_from_file"] = str(path)
         return plan
     raise NotAVolumeError(

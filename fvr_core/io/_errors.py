@@ -28,6 +28,8 @@ __all__ = [
     "VolumeTooLargeError",
     "InvalidSelectionError",
     "VolumeNotFoundError",
+    "NotARegularFileError",
+    "VolumePermissionError",
     "LoadCancelled",
     "VolumeLoadWarning",
 ]
@@ -61,6 +63,31 @@ class VolumeNotFoundError(VolumeLoadError, FileNotFoundError):
 
     def __str__(self) -> str:
         return self.message
+
+
+class VolumePermissionError(VolumeLoadError, PermissionError):
+    """The file or folder (or a data file named by a header) exists but may not be read (its permissions)."""
+
+    def __init__(self, message: str, path: str | Path | None = None) -> None:
+        VolumeLoadError.__init__(self, message, path)
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class NotARegularFileError(VolumeLoadError):
+    """The path names a named pipe (FIFO), a device or a socket, not a file: reading it could block for ever
+    or never end, so it is not opened.
+
+    Attributes
+    ----------
+    kind : str
+        What the path is, e.g. ``'a named pipe (FIFO)'``.
+    """
+
+    def __init__(self, message: str, path: str | Path | None = None, *, kind: str = "") -> None:
+        super().__init__(message, path)
+        self.kind = kind
 
 
 class UnsupportedFormatError(VolumeLoadError):

@@ -17,10 +17,12 @@ from ._common import (
     Selection,
     Task,
     check_min_size,
+    check_regular_file,
     fmt_int,
     fmt_shape,
     geometry_from_axes,
     modality_from_text,
+    open_regular,
     squeeze_to_3d,
 )
 from ._errors import (
@@ -98,14 +100,19 @@ def _native_note(cap: Captured) -> str:
     return text[:300]
 
 
+def _read_start(path: Path) -> bytes:
+    """The first 64 KiB of a header (only of a regular file: never a FIFO or a device)."""
+    with open_regular(path) as fh:
+        try:
+            return fh.read(65536)
+        except OSError as exc:
+            raise CorruptFileError(f"{path.name}: cannot be read ({exc.strerror or exc})", path) from None
+
+
 def _meta_header(path: Path) -> dict[str, str]:
     """``key = value`` lines of a MetaImage header (up to ElementDataFile)."""
     out: dict[str, str] = {}
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(65536)
-    except OSError as exc:
-        raise CorruptFileError(f"{path.name}: cannot be read ({exc.strerror or exc})", path) from None
+    head = _read_start(path)
     for raw in head.split(b"\n"):
         line = raw.decode("latin-1").strip()
         if "=" not in line:
@@ -115,6 +122,28 @@ def _meta_header(path: Path) -> dict[str, str]:
         if k.strip() == "ElementDataFile":
             break
     return out
+
+
+def _data_file_names(path: Path, data_file: str) -> list[str]:
+    """The data files a MetaImage header names: one file, ``LIST`` (names on the following lines) or a
+    pattern ``name%03d.raw min max step``; [] for LOCAL data or a form not understood (ITK then says why)."""
+    toks = data_file.split()
+    if not toks or toks[0].upper() == "LOCAL":
+        return []
+    if toks[0].upper() == "LIST":
+        lines = _read_start(path).split(b"\n")
+        at = next((n for n, ln in enumerate(lines) if ln.strip().startswith(b"ElementDataFile")), None)
+        if at is None:
+            return []
+        return [ln.decode("latin-1").strip() for ln in lines[at + 1 :] if ln.strip()][:100_000]
+    if "%" in toks[0]:
+        try:
+            lo, hi, step = (int(t) for t in toks[1:4])
+            ids = range(lo, hi + 1, step) if step > 0 else range(lo, hi - 1, step)
+            return [toks[0] % i for i in ids[:100_000]]
+        except (TypeError, ValueError, OverflowError):
+            return []
+    return [data_file]
 
 
 _MET_TYPES = {
@@ -201,14 +230,16 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
     data_file = header.get("ElementDataFile", "")
     if any(ord(c) < 32 for c in data_file):
         raise CorruptFileError(f"{name}: its ElementDataFile name contains control characters; fix the header", path)
-    if data_file and data_file.upper() not in ("LOCAL", "LIST") and "%" not in data_file:
-        p = Path(data_file)
+    for df in _data_file_names(path, data_file):
+        p = Path(df)
         p = p if p.is_absolute() else path.parent / p
-        if not p.exists():
+        try:  # a FIFO would block SimpleITK for ever; a file that may not be read says so
+            check_regular_file(p, f"{name}: data file {p.name}", what=f"point ElementDataFile of {name} at a file")
+        except VolumeNotFoundError:
             raise VolumeNotFoundError(
-                f"{name}: its data file {data_file} does not exist; put it next to {name} (or fix ElementDataFile)",
+                f"{name}: its data file {df} does not exist; put it next to {name} (or fix ElementDataFile)",
                 p,
-            )
+            ) from None
     reader = sitk.ImageFileReader()
     reader.SetFileName(str(path))
     reader.SetImageIO("MetaImageIO")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob as _glob
 import os
+import stat
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -17,14 +18,17 @@ from ._common import (
     ReadPlan,
     Task,
     check_memory,
+    check_regular_file,
     default_max_bytes,
     downsample_hint,
     finalize,
     fmt_int,
+    list_folder,
     make_selection,
     normalize_crop,
     normalize_downsample,
     normalize_spacing,
+    open_regular,
     use_given_spacing,
 )
 from ._dicom import plan_dicom_file, plan_dicom_files, scan_folder_files, sniff
@@ -32,9 +36,9 @@ from ._errors import (
     CorruptFileError,
     RawParamsRequiredError,
     UnsupportedFormatError,
-    VolumeLoadError,
     VolumeLoadWarning,
     VolumeNotFoundError,
+    VolumePermissionError,
     VolumeTooLargeError,
 )
 from ._itk import plan_metaimage
@@ -54,17 +58,11 @@ def _lower_name(p: Path) -> str:
 
 
 def _read_head(p: Path, n: int = 352) -> bytes:
-    try:
-        with open(p, "rb") as fh:
+    with open_regular(p) as fh:
+        try:
             return fh.read(n)
-    except IsADirectoryError:
-        return b""
-    except PermissionError:
-        raise VolumeLoadError(
-            f"{p.name}: cannot be read (permission denied); check the file's permissions", p
-        ) from None
-    except OSError as exc:
-        raise VolumeLoadError(f"{p.name}: cannot be read ({exc.strerror or exc})", p) from None
+        except OSError as exc:
+            raise CorruptFileError(f"{p.name}: cannot be read ({exc.strerror or exc})", p) from None
 
 
 def _is_nifti_magic(head: bytes) -> bool:
@@ -95,14 +93,42 @@ def _utf8_prefix(b: bytes) -> bool:
         return False
 
 
+def _refuse_blank(s: str, what: str = "") -> None:
+    """An empty (or blank) path would open the current folder: refuse it."""
+    if not s.strip():
+        raise ValueError(
+            f"`path`{what} is {'empty' if not s else 'blank (only spaces)'} ({s!r}); give a file, a folder, a list of "
+            "files or a glob pattern (use '.' for the current folder)"
+        )
+
+
+def _stat_target(p: Path) -> os.stat_result:
+    """``os.stat(p)``, with "does not exist" and "permission denied" as the loaders' errors."""
+    try:
+        return os.stat(p)
+    except (FileNotFoundError, NotADirectoryError):
+        raise VolumeNotFoundError(f"{p.name}: the file or folder {p} does not exist", p) from None
+    except PermissionError:
+        raise VolumePermissionError(
+            f"{p.name or p}: {p} cannot be reached (permission denied on a folder above it); give your user r-x "
+            "permission on the folders of its path (e.g. chmod a+rx FOLDER) or copy it somewhere you can read",
+            p,
+        ) from None
+    except (OSError, ValueError) as exc:  # ELOOP, ENAMETOOLONG, a NUL character
+        raise VolumeNotFoundError(
+            f"{p.name or p}: the path {p} cannot be used ({getattr(exc, 'strerror', None) or exc})", p
+        ) from None
+
+
 def _expand_paths(path: object) -> list[Path] | Path:
     """A single Path, or the list of files of a list/tuple or a glob pattern."""
     if isinstance(path, (str, os.PathLike)):
         s = os.fspath(path)
         if isinstance(s, bytes):
             raise TypeError("`path` must be a str or os.PathLike giving text, not bytes")
+        _refuse_blank(s)
         p = Path(s).expanduser()
-        if not p.exists() and any(c in s for c in "*?["):
+        if not os.path.exists(p) and any(c in s for c in "*?["):
             matches = sorted((Path(m) for m in _glob.glob(os.path.expanduser(s))), key=natural_key)
             matches = [m for m in matches if m.is_file()]
             if not matches:
@@ -117,6 +143,9 @@ def _expand_paths(path: object) -> list[Path] | Path:
         for it in items:
             if not isinstance(it, (str, os.PathLike)):
                 raise TypeError(f"`path` list items must be str or os.PathLike, got {type(it).__name__}")
+            if isinstance(os.fspath(it), bytes):
+                raise TypeError("`path` list items must be str or os.PathLike giving text, not bytes")
+            _refuse_blank(os.fspath(it), " list item")
             out.append(Path(os.fspath(it)).expanduser())
         return out if len(out) > 1 else out[0]
     raise TypeError(f"`path` must be a str, os.PathLike or a list of them, got {type(path).__name__}")
@@ -124,10 +153,8 @@ def _expand_paths(path: object) -> list[Path] | Path:
 
 def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     name = p.name
-    try:
-        empty = p.stat().st_size == 0
-    except OSError:
-        empty = False  # the reader says why it cannot read it
+    # a FIFO, device or socket is never opened; a file that may not be read says so
+    empty = check_regular_file(p) == 0
     if empty:
         raise CorruptFileError(f"{name}: the file is empty (0 bytes); there is no volume in it (a download or copy "
                                "that did not finish?)", p)
@@ -214,10 +241,10 @@ def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Tas
 
 def _plan_files(files: list[Path], raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     for f in files:
-        if not f.exists():
-            raise VolumeNotFoundError(f"{f.name}: the file {f} does not exist", f)
-        if f.is_dir():
+        st = _stat_target(f)
+        if stat.S_ISDIR(st.st_mode):
             raise UnsupportedFormatError(f"{f.name}: is a folder; give a list of files, or the folder alone", f)
+        check_regular_file(f, what="give a list of regular files")
     name = f"{files[0].name} .. {files[-1].name} ({len(files)} files)"
     if raw is None:
         if sniff(files[0]) or files[0].suffix.lower() in (".dcm", ".dicom", ".ima"):
@@ -233,10 +260,15 @@ def _plan_files(files: list[Path], raw: RawParams | None, series_uid: str | None
 
 def _plan_folder(p: Path, raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     if raw is not None:
-        files = sorted((f for f in p.iterdir() if f.is_file() and not f.name.startswith(".")), key=natural_key)
+        listing = list_folder(p, recursive=False)
+        files = sorted(listing.files, key=natural_key)
         if not files:
-            raise VolumeNotFoundError(f"{p.name}: the folder holds no files", p)
-        return plan_raw(files, raw, f"{p.name} ({len(files)} files)")
+            skipped = f"; {listing.reason()}" if listing.skipped else ""
+            raise VolumeNotFoundError(f"{p.name}: the folder holds no files{skipped}", p)
+        plan = plan_raw(files, raw, f"{p.name} ({len(files)} files)")
+        if listing.skipped:
+            plan.warnings.append(listing.note(plan.name))
+        return plan
     return plan_dicom_files(scan_folder_files(p), p, p.name, series_uid, task)
 
 
@@ -327,9 +359,7 @@ def load_volume(
     # ------------------------------------------------------------------------------------------- plan
     if isinstance(target, list):
         plan = _plan_files(target, raw, series_uid, task)
-    elif not target.exists():
-        raise VolumeNotFoundError(f"{target.name}: the file or folder {target} does not exist", target)
-    elif target.is_dir():
+    elif stat.S_ISDIR(_stat_target(target).st_mode):
         plan = _plan_folder(target, raw, series_uid, task)
     else:
         plan = _plan_file(target, raw, series_uid, task)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import os
 import zlib
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from ._common import (
     Selection,
     Task,
     check_min_size,
+    check_regular_file,
     fmt_shape,
     geometry_from_axes,
     modality_from_text,
@@ -52,10 +54,24 @@ def _n_nonfinite(a: np.ndarray) -> int:
     return 0 if a.dtype.kind in "iub" else int(a.size - np.count_nonzero(np.isfinite(a)))
 
 
+def _companions(path: Path) -> list[Path]:
+    """The other file of a ``.hdr``/``.img`` pair (either case), when it is there."""
+    low = path.name.lower()
+    for a, b in ((".hdr.gz", ".img.gz"), (".img.gz", ".hdr.gz"), (".hdr", ".img"), (".img", ".hdr")):
+        if low.endswith(a):
+            stem = path.name[: -len(a)]
+            return [c for c in (path.with_name(stem + b), path.with_name(stem + b.upper())) if os.path.lexists(c)]
+    return []
+
+
 def plan_nifti(path: Path, name: str) -> ReadPlan:
     """Read the header of a NIfTI (or Analyze) image and plan the read of its voxels."""
     import nibabel as nib
     from nibabel.filebasedimages import ImageFileError
+
+    check_regular_file(path, name)  # nibabel opens by name: never a FIFO or a device
+    for other in _companions(path):
+        check_regular_file(other, f"{name}: its paired file {other.name}")
 
     # nibabel logs its header checks to stderr; a failed check is in the exception, a repair becomes a warning
     with nibabel_log() as log:

@@ -17,6 +17,7 @@ from ._common import (
     Task,
     check_min_size,
     modality_from_text,
+    open_regular,
     squeeze_to_3d,
     volume_dtype,
 )
@@ -95,8 +96,11 @@ def _load_npz(path: Path, name: str, key: str) -> np.ndarray:
 
 def plan_numpy(path: Path, name: str) -> ReadPlan:
     """Plan the read of a .npy (memory-mapped) or .npz (single array) file."""
-    with open(path, "rb") as fh:
-        magic = fh.read(6)
+    with open_regular(path) as fh:  # never a FIFO or a device
+        try:
+            magic = fh.read(6)
+        except OSError as exc:
+            raise CorruptFileError(f"{name}: cannot be read ({exc.strerror or exc})", path) from None
     arr = None
     if magic.startswith(b"PK"):
         key, shape, file_dtype = _npz_member(path, name)

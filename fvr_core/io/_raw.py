@@ -12,8 +12,18 @@ from typing import Callable
 
 import numpy as np
 
-from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, modality_from_text, parse_spacing, volume_dtype
-from ._errors import CorruptFileError, SizeMismatchError, VolumeNotFoundError
+from ._common import (
+    ReadPlan,
+    Selection,
+    Task,
+    check_regular_file,
+    fmt_int,
+    fmt_shape,
+    modality_from_text,
+    parse_spacing,
+    volume_dtype,
+)
+from ._errors import SizeMismatchError
 from ._stream import DataSource, read_sources
 
 __all__ = ["RawParams", "guess_raw_params", "check_raw_params", "raw_files"]
@@ -249,12 +259,8 @@ def square_slice(size: int) -> tuple[int, int] | None:
 
 
 def _size(p: Path) -> int:
-    try:
-        return p.stat().st_size
-    except FileNotFoundError:
-        raise VolumeNotFoundError(f"{p.name}: the file {p} does not exist", p) from None
-    except OSError as exc:
-        raise CorruptFileError(f"{p.name}: cannot be read ({exc.strerror or exc})", p) from None
+    """The size of a raw file; refuses FIFOs, devices and sockets, and says "permission denied"."""
+    return check_regular_file(p)
 
 
 def check_raw_params(path_or_paths: str | os.PathLike | Sequence[str | os.PathLike], params: RawParams) -> None:

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import Selection, Task, fmt_int
+from ._common import Selection, Task, fmt_int, open_regular
 from ._errors import (
     CorruptFileError,
+    NotARegularFileError,
     SizeMismatchError,
     UnsupportedFormatError,
     VolumeLoadError,
@@ -141,24 +142,22 @@ class PlaneSink:
 
 
 def _open(src: DataSource):
+    """Open a data file, only when it is a regular file (a FIFO named by a header would block for ever)."""
+    label = src.label or src.path.name
     try:
-        return open(src.path, "rb")
-    except FileNotFoundError:
+        return open_regular(
+            src.path, label, what="name the data file itself in the header (copy the data into a file first)"
+        )
+    except VolumeNotFoundError:
         raise VolumeNotFoundError(
-            f"{src.label or src.path.name}: the file {src.path} does not exist; put the data file next to its header "
+            f"{label}: the file {src.path} does not exist; put the data file next to its header "
             "(or fix the file name in the header)",
             src.path,
         ) from None
-    except IsADirectoryError:
-        raise CorruptFileError(
-            f"{src.label or src.path.name}: {src.path} is a folder, not a data file", src.path
-        ) from None
-    except (OSError, ValueError) as exc:  # ValueError: a NUL character in the name
-        raise CorruptFileError(
-            f"{src.label or src.path.name}: the data file cannot be opened ({getattr(exc, 'strerror', None) or exc}); "
-            "check its name in the header and the file's permissions",
-            src.path,
-        ) from None
+    except NotARegularFileError as exc:
+        if exc.kind == "a folder":
+            raise CorruptFileError(f"{label}: {src.path} is a folder, not a data file", src.path) from None
+        raise
 
 
 def _skip_lines(fh, n: int, src: DataSource) -> None:

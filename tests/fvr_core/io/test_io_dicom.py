@@ -454,3 +454,21 @@ def test_a_series_chosen_from_a_folder_is_named_by_its_description():
     folder = data_file("dicom_small/dicomdirtests")
     uid = next(s.uid for s in list_dicom_series(folder) if s.description.startswith("SmartScore"))
     assert load_volume(folder, series_uid=uid).name == "dicomdirtests · SmartScore - Gated 0.5 sec"
+
+
+@pytest.mark.timeout(20)
+def test_a_fifo_in_a_series_folder_is_skipped_and_named(tmp_path) -> None:
+    import os
+
+    write_series(tmp_path / "s", n=4)
+    os.mkfifo(tmp_path / "s" / "IM9999")  # the folder scan used to open it and block for ever
+    (tmp_path / "s" / "sub").mkdir()
+    os.mkfifo(tmp_path / "s" / "sub" / "pipe.dcm")
+    with pytest.warns(VolumeLoadWarning, match=r"2 entries were skipped.*IM9999 \(a named pipe \(FIFO\)\)"):
+        vol = load_volume(tmp_path / "s")
+    assert vol.shape == (COLS, ROWS, 4)
+    with pytest.warns(VolumeLoadWarning, match=r"IM9999 \(a named pipe \(FIFO\)\)"):
+        vol = load_volume(tmp_path / "s" / "IM0000")  # one slice opens its series: the same scan of its folder
+    assert vol.shape == (COLS, ROWS, 4)
+    series = list_dicom_series(tmp_path / "s")
+    assert [s.n_slices for s in series] == [4]
