@@ -880,13 +880,56 @@ def _decode(
     return arr, False
 
 
-def _store(out: np.ndarray, kk: int, plane: np.ndarray, slope: float, inter: float, rescaled: bool) -> np.ndarray:
+_I64 = np.iinfo(np.int64)
+
+
+def _max_value() -> float:
+    """The largest magnitude of a value the renderer accepts (its value guard); 32-bit float range without it."""
+    try:
+        from ..renderer import MAX_ABS_VALUE
+
+        return float(MAX_ABS_VALUE)
+    except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover - the guard moved
+        return float(np.finfo(np.float32).max)
+
+
+def _rescale(plane: np.ndarray, slope: float, inter: float, name: str, path: Path) -> np.ndarray:
+    """``plane * slope + intercept``: exactly in int64 when whole-number tags map the plane's actual range
+    into int64, else in float64; refuses results that are not finite or beyond the renderer's value guard."""
+    if plane.size == 0:
+        return plane
+    lo, hi = plane.min(), plane.max()
+    whole = plane.dtype.kind in "iu" and float(slope).is_integer() and float(inter).is_integer()
+    if whole:
+        s, b = int(slope), int(inter)
+        ends = (int(lo) * s + b, int(hi) * s + b)  # Python integers: exact, they cannot wrap
+        if _I64.min <= s <= _I64.max and _I64.min <= b <= _I64.max and _I64.min <= min(ends) and max(ends) <= _I64.max:
+            return plane.astype(np.int64) * np.int64(s) + np.int64(b)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ends_f = (float(lo) * slope + inter, float(hi) * slope + inter)
+        limit = _max_value()
+        finite = all(np.isfinite(ends_f))
+        if not finite or max(abs(e) for e in ends_f) > limit:
+            into = (
+                f"{min(ends_f):.3g}..{max(ends_f):.3g}, beyond the +-{limit:.3g} the renderer accepts"
+                if finite
+                else "values that are not finite numbers"
+            )
+            raise CorruptFileError(
+                f"{name}: {path.name} has RescaleSlope {slope:g} and RescaleIntercept {inter:g}, which turn its stored "
+                f"values {lo}..{hi} into {into}; the rescale tags are damaged: fix RescaleSlope (0028,1053) and "
+                "RescaleIntercept (0028,1052)",
+                path,
+            )
+        return plane.astype(np.float64) * slope + inter
+
+
+def _store(
+    out: np.ndarray, kk: int, plane: np.ndarray, slope: float, inter: float, rescaled: bool, name: str, path: Path
+) -> np.ndarray:
     """Put rescaled ``plane`` (i, j) into ``out[:, :, kk]``; widens ``out`` when the values do not fit."""
     if not rescaled and (slope != 1 or inter != 0):
-        if out.dtype.kind == "f":
-            vals = plane.astype(np.float64) * slope + inter
-        else:
-            vals = plane.astype(np.int64) * int(slope) + int(inter)
+        vals = _rescale(plane, slope, inter, name, path)
     else:
         vals = plane
     if out.dtype.kind in "iu" and vals.size:
@@ -911,7 +954,7 @@ def _read_slices(
         arr, rescaled = _decode(im.path, decoders[im.transfer_syntax], name, im.transfer_syntax, im.rows, im.cols)
         if arr.ndim != 2 or arr.shape != (im.rows, im.cols):
             raise CorruptFileError(f"{name}: {im.path.name} has {arr.shape} pixels, not {im.rows}x{im.cols}", im.path)
-        out = _store(out, kk, arr[jsl, isl].T, im.slope, im.intercept, rescaled)
+        out = _store(out, kk, arr[jsl, isl].T, im.slope, im.intercept, rescaled, name, im.path)
     task.report(1.0, f"Read {len(ks)} slices")
     return out
 
@@ -1071,7 +1114,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
                     ) from None
             if arr.shape != (im.rows, im.cols):
                 raise CorruptFileError(f"{name}: a frame has {arr.shape} pixels, not {im.rows}x{im.cols}", im.path)
-            out = _store(out, kk, arr[jsl, isl].T, slopes[f], inters[f], rescaled)
+            out = _store(out, kk, arr[jsl, isl].T, slopes[f], inters[f], rescaled, name, im.path)
         task.report(1.0, f"Read {len(frames)} frames")
         return out
 

@@ -472,3 +472,52 @@ def test_a_fifo_in_a_series_folder_is_skipped_and_named(tmp_path) -> None:
     assert vol.shape == (COLS, ROWS, 4)
     series = list_dicom_series(tmp_path / "s")
     assert [s.n_slices for s in series] == [4]
+
+
+def write_big_series(folder, slope, intercept, n=3):
+    """A series whose every slice (the first too) holds stored values 1000.. (so a rescale by 1E16 leaves int64)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    series = generate_uid()
+    for k in range(n):
+        write_slice(folder / f"IM{k:04d}", pixels(k) + 1000, ORIGIN + NORMAL * 2.0 * k, series=series, instance=k + 1,
+                    slope=slope, intercept=intercept)
+
+
+@pytest.mark.parametrize("slope,intercept", [("1E16", "0"), ("-1E16", "7"), ("1E17", "1E20"), ("3", "-9E18")])
+def test_whole_number_rescale_beyond_int64_is_computed_in_float64(tmp_path, slope, intercept) -> None:
+    # 1000 * 1E16 does not fit int64: it used to wrap silently to negative values
+    write_big_series(tmp_path / "s", slope, intercept)
+    vol = load_volume(tmp_path / "s")
+    assert vol.data.dtype == np.float64
+    for k in range(3):
+        want = (pixels(k).astype(np.float64) + 1000) * float(slope) + float(intercept)
+        np.testing.assert_allclose(vol.data[:, :, k], want.T, rtol=1e-12)
+
+
+def test_whole_number_rescale_that_fits_stays_an_exact_integer(tmp_path) -> None:
+    write_big_series(tmp_path / "s", "1000000", "-5")  # up to 3.5e9: int64 arithmetic, stored as float64 exactly
+    vol = load_volume(tmp_path / "s")
+    want = (pixels(2).astype(np.int64) + 1000) * 1_000_000 - 5
+    assert np.array_equal(vol.data[:, :, 2], want.T)
+
+
+@pytest.mark.parametrize("slope,intercept,shown", [("1e35", "0", "RescaleSlope 1e+35"),
+                                                   ("1", "1E30", "RescaleIntercept 1e+30"),
+                                                   ("1E300", "-1E300", "RescaleSlope 1e+300"),
+                                                   ("2.5e37", "0.5", "RescaleSlope 2.5e+37")])
+def test_rescale_beyond_what_the_renderer_accepts_is_refused_naming_the_tags(tmp_path, slope, intercept,
+                                                                              shown) -> None:
+    # these used to end in "OverflowError: Python int too large to convert to C long"
+    write_big_series(tmp_path / "s", slope, intercept)
+    with pytest.raises(CorruptFileError) as exc:
+        load_volume(tmp_path / "s")
+    text = str(exc.value)
+    assert shown in text and "IM0000" in text and "RescaleSlope (0028,1053)" in text and "\n" not in text
+
+
+def test_an_intercept_that_swamps_the_values_is_an_empty_volume_not_an_overflow(tmp_path) -> None:
+    from fvr_core.io import EmptyVolumeError
+
+    write_big_series(tmp_path / "s", "1", "1E20")  # float64 cannot tell 1e20 + 1000 from 1e20 + 3507
+    with pytest.raises(EmptyVolumeError, match=r"same value \(1e\+20\)"):
+        load_volume(tmp_path / "s")
