@@ -172,6 +172,24 @@ def check_regular_file(path: Path, label: str = "", *, what: str = COPY_FIX) -> 
         return os.fstat(fh.fileno()).st_size
 
 
+def stat_path(p: Path) -> os.stat_result:
+    """``os.stat(p)``, with "does not exist" and "permission denied" as the loaders' errors."""
+    try:
+        return os.stat(p)
+    except (FileNotFoundError, NotADirectoryError):
+        raise VolumeNotFoundError(f"{p.name}: the file or folder {p} does not exist", p) from None
+    except PermissionError:
+        raise VolumePermissionError(
+            f"{p.name or p}: {p} cannot be reached (permission denied on a folder above it); give your user r-x "
+            "permission on the folders of its path (e.g. chmod a+rx FOLDER) or copy it somewhere you can read",
+            p,
+        ) from None
+    except (OSError, ValueError) as exc:  # ELOOP, ENAMETOOLONG, a NUL character
+        raise VolumeNotFoundError(
+            f"{p.name or p}: the path {p} cannot be used ({getattr(exc, 'strerror', None) or exc})", p
+        ) from None
+
+
 @dataclass
 class FolderListing:
     """The regular files of a folder scan, and the entries skipped without being opened (``'name (why)'``)."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,11 +25,13 @@ from ._common import (
     ReadPlan,
     Selection,
     Task,
+    check_regular_file,
     fmt_int,
     fmt_shape,
     geometry_from_axes,
     list_folder,
     open_regular,
+    stat_path,
 )
 from ._errors import (
     CorruptFileError,
@@ -140,6 +143,24 @@ class _BadValue(ValueError):
 
 
 # ----------------------------------------------------------------------------------------------- headers
+_GARBAGE = (
+    "what follows its 'DICM' marker is not DICOM data (no file meta information, SOP class, modality or image size)"
+)
+#: Elements every real DICOM data set (image or not) has at least one of.
+_IDENTITY = ("SOPClassUID", "SOPInstanceUID", "Modality", "StudyInstanceUID", "SeriesInstanceUID", "Rows")
+
+
+def _garbage(ds, meta) -> bool:
+    """True when a Part 10 file parsed into nothing DICOM-like: no transfer syntax in its file meta information
+    and none of the elements every data set has (a valid preamble and marker in front of damaged bytes)."""
+    try:
+        if meta is not None and "TransferSyntaxUID" in meta:
+            return False
+        return not any(k in ds for k in _IDENTITY)
+    except Exception:  # noqa: BLE001 - a damaged data set
+        return True
+
+
 def _reason(exc: BaseException) -> str:
     """A short reason for a pydicom exception (a bad element length named by its tag and keyword)."""
     if isinstance(exc, _BadValue):
@@ -257,6 +278,11 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
             if part10 and v not in (None, "") and not (n and n > 0):
                 raise _BadValue(f"its {key} value {str(v)[:40]} is not a positive whole number")
         if not rows or not cols:
+            if part10 and _garbage(ds, meta):
+                if strict:
+                    raise CorruptFileError(f"{path.name}: {_GARBAGE}; the file is damaged: replace it with an intact "
+                                           "copy", path)
+                return _Unreadable(path, _GARBAGE)
             return "noimage"
         if not part10 and "PixelData" not in ds and "FloatPixelData" not in ds and ds.get("BitsAllocated") is None:
             return None
@@ -295,6 +321,8 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
             float_pixels="FloatPixelData" in ds or "DoubleFloatPixelData" in ds,
             ds=ds if frames > 1 else None,
         )
+    except CorruptFileError:
+        raise
     except Exception as exc:  # noqa: BLE001 - a damaged value of any element
         if part10 and strict:
             raise CorruptFileError(
@@ -440,11 +468,12 @@ def list_dicom_series(folder: str | os.PathLike) -> list[DicomSeriesInfo]:
         Sorted by SeriesNumber; empty when there are no DICOM images.
     """
     p = Path(folder)
-    if not p.exists():
-        from ._errors import VolumeNotFoundError
-
-        raise VolumeNotFoundError(f"{p.name}: the folder {p} does not exist", p)
-    files = dicomdir_files(p) if p.is_file() else _walk(p, True).files
+    if not str(folder).strip():
+        raise ValueError(f"`folder` is empty ({str(folder)!r}); give a folder or a DICOMDIR file ('.' for the current one)")
+    is_dir = stat.S_ISDIR(stat_path(p).st_mode)
+    if not is_dir:
+        check_regular_file(p, what="give a folder or a DICOMDIR file")
+    files = _walk(p, True).files if is_dir else dicomdir_files(p)
     scan = _scan_files(files, None)
     return _sort_infos([_info(uid, imgs) for uid, imgs in _group(scan.images, p.name).items()])
 

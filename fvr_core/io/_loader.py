@@ -29,6 +29,7 @@ from ._common import (
     normalize_downsample,
     normalize_spacing,
     open_regular,
+    stat_path,
     use_given_spacing,
 )
 from ._dicom import plan_dicom_file, plan_dicom_files, scan_folder_files, sniff
@@ -38,7 +39,6 @@ from ._errors import (
     UnsupportedFormatError,
     VolumeLoadWarning,
     VolumeNotFoundError,
-    VolumePermissionError,
     VolumeTooLargeError,
 )
 from ._itk import plan_metaimage
@@ -100,24 +100,6 @@ def _refuse_blank(s: str, what: str = "") -> None:
             f"`path`{what} is {'empty' if not s else 'blank (only spaces)'} ({s!r}); give a file, a folder, a list of "
             "files or a glob pattern (use '.' for the current folder)"
         )
-
-
-def _stat_target(p: Path) -> os.stat_result:
-    """``os.stat(p)``, with "does not exist" and "permission denied" as the loaders' errors."""
-    try:
-        return os.stat(p)
-    except (FileNotFoundError, NotADirectoryError):
-        raise VolumeNotFoundError(f"{p.name}: the file or folder {p} does not exist", p) from None
-    except PermissionError:
-        raise VolumePermissionError(
-            f"{p.name or p}: {p} cannot be reached (permission denied on a folder above it); give your user r-x "
-            "permission on the folders of its path (e.g. chmod a+rx FOLDER) or copy it somewhere you can read",
-            p,
-        ) from None
-    except (OSError, ValueError) as exc:  # ELOOP, ENAMETOOLONG, a NUL character
-        raise VolumeNotFoundError(
-            f"{p.name or p}: the path {p} cannot be used ({getattr(exc, 'strerror', None) or exc})", p
-        ) from None
 
 
 def _expand_paths(path: object) -> list[Path] | Path:
@@ -241,7 +223,7 @@ def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Tas
 
 def _plan_files(files: list[Path], raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     for f in files:
-        st = _stat_target(f)
+        st = stat_path(f)
         if stat.S_ISDIR(st.st_mode):
             raise UnsupportedFormatError(f"{f.name}: is a folder; give a list of files, or the folder alone", f)
         check_regular_file(f, what="give a list of regular files")
@@ -331,9 +313,12 @@ def load_volume(
         (a ValueError) or one of its subclasses for every file that cannot be opened: UnsupportedFormatError,
         CorruptFileError, SizeMismatchError, NotAVolumeError, EmptyVolumeError, RawParamsRequiredError,
         MultipleSeriesError, InconsistentSeriesError, VolumeTooLargeError, InvalidSelectionError,
-        VolumeNotFoundError; LoadCancelled when cancelled.
+        VolumeNotFoundError, VolumePermissionError (a file or folder that may not be read), NotARegularFileError
+        (a named pipe, device or socket: never opened); LoadCancelled when cancelled.
     TypeError
         For arguments of the wrong type.
+    ValueError
+        For an empty (or blank) ``path``: it would mean the current folder; give ``'.'`` for that.
     """
     # ------------------------------------------------------------------------------- validate arguments
     if raw is not None and not isinstance(raw, RawParams):
@@ -359,7 +344,7 @@ def load_volume(
     # ------------------------------------------------------------------------------------------- plan
     if isinstance(target, list):
         plan = _plan_files(target, raw, series_uid, task)
-    elif stat.S_ISDIR(_stat_target(target).st_mode):
+    elif stat.S_ISDIR(stat_path(target).st_mode):
         plan = _plan_folder(target, raw, series_uid, task)
     else:
         plan = _plan_file(target, raw, series_uid, task)

@@ -20,6 +20,7 @@ from ._common import (
     Task,
     check_min_size,
     check_regular_file,
+    permission_denied,
     fmt_shape,
     geometry_from_axes,
     modality_from_text,
@@ -79,6 +80,9 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
             img = nib.load(str(path), keep_file_open=True)
         except ImageFileError as exc:
             raise UnsupportedFormatError(f"{name}: is not a NIfTI image nibabel can read ({exc})", path) from None
+        except PermissionError as exc:  # a file of the pair that may not be read
+            where = Path(exc.filename or path)
+            raise permission_denied(where, name if where == path else f"{name}: its paired file {where.name}") from None
         except FileNotFoundError as exc:
             raise CorruptFileError(
                 f"{name}: a file of the image is missing ({exc.filename}); put it next to {name}", path

@@ -27,6 +27,7 @@ from ._common import (
     fmt_shape,
     geometry_from_axes,
     modality_from_text,
+    open_regular,
     squeeze_to_3d,
     volume_dtype,
 )
@@ -172,12 +173,12 @@ def _parse_value(field: str, value: str, magic: str, name: str, path: Path):
 
 def read_header(path: Path, name: str) -> NrrdHeader:
     """Split the header of ``path`` into fields and key/value pairs and find where attached data start."""
-    try:
-        with open(path, "rb") as fh:
+    with open_regular(path, name) as fh:  # never a FIFO or a device; "permission denied" says so
+        try:
             head = fh.read(_MAX_HEADER)
             at_eof = not fh.read(1)
-    except OSError as exc:
-        raise CorruptFileError(f"{name}: cannot be read ({exc.strerror or exc})", path) from None
+        except OSError as exc:
+            raise CorruptFileError(f"{name}: cannot be read ({exc.strerror or exc})", path) from None
     if not is_nrrd(head):
         raise CorruptFileError(f"{name}: does not start with an NRRD magic line (NRRD000x); not an NRRD file", path)
     hdr = NrrdHeader()

@@ -521,3 +521,45 @@ def test_an_intercept_that_swamps_the_values_is_an_empty_volume_not_an_overflow(
     write_big_series(tmp_path / "s", "1", "1E20")  # float64 cannot tell 1e20 + 1000 from 1e20 + 3507
     with pytest.raises(EmptyVolumeError, match=r"same value \(1e\+20\)"):
         load_volume(tmp_path / "s")
+
+
+GARBAGE_BODIES = {
+    "random": bytes(np.random.default_rng(3).integers(0, 256, 600, dtype=np.uint8)),
+    "zeros": bytes(600),
+    "text": b"not a dicom body " * 30,
+}
+
+
+@pytest.mark.parametrize("body", list(GARBAGE_BODIES), ids=list(GARBAGE_BODIES))
+def test_a_valid_preamble_with_a_garbage_body_is_named(tmp_path, body) -> None:
+    garbage = b"\0" * 128 + b"DICM" + GARBAGE_BODIES[body]
+    # opened directly: named as damaged, not "a DICOM file without an image"
+    (tmp_path / "one.dcm").write_bytes(garbage)
+    with pytest.raises(CorruptFileError, match=r"^one\.dcm: what follows its 'DICM' marker is not DICOM data"):
+        load_volume(tmp_path / "one.dcm")
+    # a middle slice of a series: the spacing error names it (it used to be counted as a non-image file)
+    write_series(tmp_path / "s", n=5)
+    (tmp_path / "s" / "IM0002").write_bytes(garbage)
+    with pytest.raises(InconsistentSeriesError, match=r"IM0002 could not be read \(what follows its 'DICM' marker"):
+        load_volume(tmp_path / "s")
+    # the last slice: left out with a warning that names it (it used to vanish without a word)
+    (tmp_path / "s" / "IM0002").unlink()
+    write_series(tmp_path / "e", n=4)
+    last = max((tmp_path / "e").iterdir(), key=lambda p: load_volume_position(p))
+    last.write_bytes(garbage)
+    with pytest.warns(VolumeLoadWarning, match=rf"{last.name} could not be read \(what follows its 'DICM' marker"):
+        vol = load_volume(tmp_path / "e")
+    assert vol.shape[2] == 3
+    # a folder of such files: every one named
+    (tmp_path / "g").mkdir()
+    for n in ("a", "b"):
+        (tmp_path / "g" / n).write_bytes(garbage)
+    with pytest.raises(CorruptFileError, match=r"2 files could not be read \(a: what follows its 'DICM' marker"):
+        load_volume(tmp_path / "g")
+
+
+def load_volume_position(p) -> float:
+    import pydicom
+
+    ds = pydicom.dcmread(p, stop_before_pixels=True)
+    return float(np.asarray(ds.ImagePositionPatient, float) @ NORMAL)
