@@ -2,9 +2,12 @@
 
 It generates NRRD headers with random fields, sizes, encodings, skips and garbage; headerless raw files with
 random parameters (shape, dtype, offset against the file size) and raw names to guess from; and truncated or
-corrupted copies of small valid NRRD, NIfTI, MetaImage, NumPy and DICOM files. Each input is written to a fresh
-temporary folder and loaded. The only acceptable outcomes are a ``Volume`` or a ``VolumeLoadError`` (of any
-subclass); anything else (another exception, a warning raised from fvr_core other than VolumeLoadWarning, a
+corrupted copies of small valid NRRD, NIfTI, MetaImage, NumPy and DICOM files; and hostile paths: named pipes
+(FIFOs), sockets and devices as the file, its data file or an entry of a scanned folder, files and folders that
+may not be read, empty and blank paths. Each input is written to a fresh temporary folder and loaded (with a
+time limit: a load that blocks is a bug). The only acceptable outcomes are a ``Volume`` or a ``VolumeLoadError`` (of any
+subclass), a ValueError for an empty path, and for the hostile paths the error class that names the problem
+(NotARegularFileError, VolumePermissionError); anything else (another exception, a warning raised from fvr_core other than VolumeLoadWarning, a
 Volume that breaks its invariants) is a bug and the offending input is printed.
 
 Usage::
@@ -21,7 +24,10 @@ import bz2
 import gzip
 import io
 import os
+import errno
 import shutil
+import signal
+import socket
 import sys
 import tempfile
 import time
@@ -39,10 +45,12 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from fvr_core.io import RawParams, VolumeLoadError, VolumeLoadWarning, load_volume  # noqa: E402
+from fvr_core.io import NotARegularFileError, VolumePermissionError  # noqa: E402,F401
 from fvr_core.volume import Volume  # noqa: E402
 
 FVR_DIR = str(ROOT / "fvr_core")
 MAX_BYTES = 64 << 20  # keep the fuzz's memory use small
+CASE_SECONDS = 60  # a load that takes longer is taken to block (a FIFO opened, an endless read)
 ADDRESS_SPACE = 6 << 30  # the driver's address-space limit: a runaway allocation raises MemoryError, not an OOM kill
 
 
@@ -71,9 +79,17 @@ class Case:
     target: str
     kwargs: dict = field(default_factory=dict)
     note: str = ""
+    #: relative path -> 'fifo', 'socket' (made instead of a file) or 'noread' (a file or folder that may not be read)
+    special: dict[str, str] = field(default_factory=dict)
+    #: error class names (or 'volume') the load must end in; empty: any VolumeLoadError or a Volume
+    expect: tuple[str, ...] = ()
+    #: text a VolumeLoadWarning must hold when the load gives a Volume (a skipped entry named)
+    expect_warning: str = ""
 
     def describe(self) -> str:
         lines = [f"kind={self.kind} target={self.target!r} kwargs={self.kwargs!r} {self.note}"]
+        if self.special:
+            lines.append(f"  special: {self.special!r} expect: {self.expect!r} {self.expect_warning!r}")
         for name, blob in self.files.items():
             if name.endswith((".nrrd", ".nhdr")):
                 head = blob.split(b"\n\n", 1)[0][:1500]
@@ -439,8 +455,64 @@ def corrupt_case(draw) -> Case:
     return Case("corrupt-" + name, files, target, kwargs, f"{victim}: {' '.join(ops)}")
 
 
+# ------------------------------------------------------------------------------ hostile paths and file kinds
+_FILE_SEEDS = ["nrrd_raw", "nrrd_gz", "nhdr", "raw_named", "nifti.nii", "nifti.nii.gz", "mha", "mhd", "npy", "npz"]
+_DATA_FILES = {"nhdr": "v.raw", "mhd": "w.raw"}  # seeds whose header names a data file
+
+
+@st.composite
+def special_case(draw) -> Case:
+    """A seed whose target, data file or a folder entry is a FIFO, a socket or may not be read; a device; an
+    empty or blank path."""
+    what = draw(
+        st.sampled_from(
+            ["target", "data", "extra", "slice", "folder", "device", "empty", "nested"]
+        )
+    )
+    how = draw(st.sampled_from(["fifo", "fifo", "socket", "noread"]))
+    kwargs = {"max_bytes": MAX_BYTES}
+    if what == "empty":
+        target = draw(st.sampled_from(["", " ", "  \t", "\n"]))
+        return Case("special-empty", {"x.nrrd": seeds()["nrrd_raw"][0]["v.nrrd"]}, target, kwargs,
+                    expect=("ValueError",))
+    if what == "device":
+        dev = draw(st.sampled_from(["/dev/null", "/dev/zero", "/dev/urandom", "/dev/full"]))
+        return Case("special-device", {}, dev, kwargs, expect=("NotARegularFileError",))
+    if what in ("slice", "folder", "nested"):
+        files, target = seeds()["dicom"]
+        files = dict(files)
+        if what == "slice":  # one slice of the series (the scan must not open a FIFO; unreadable: named)
+            victim = draw(st.sampled_from(sorted(files)))
+            del files[victim]
+            return Case(f"special-dicom-slice-{how}", files, target, kwargs, special={victim: how})
+        if what == "nested":  # an extra entry in a sub-folder of the series folder
+            extra = "dcm/sub/" + draw(st.sampled_from(["x.dcm", "pipe", "DICOMDIR"]))
+            files["dcm/sub/keep.txt"] = b"notes"
+            return Case(f"special-dicom-nested-{how}", files, target, kwargs, special={extra: how},
+                        expect=("volume",), expect_warning=extra.split("/")[-1])
+        # the series folder itself may not be read
+        return Case("special-dicom-folder-noread", files, target, kwargs, special={"dcm": "noread"},
+                    expect=("VolumePermissionError",))
+    seed = draw(st.sampled_from(_FILE_SEEDS))
+    files, target = seeds()[seed]
+    files = dict(files)
+    if what == "data" and seed in _DATA_FILES:
+        victim = _DATA_FILES[seed]
+        del files[victim]
+        want = "VolumePermissionError" if how == "noread" else "NotARegularFileError"
+        return Case(f"special-data-{seed}-{how}", files, target, kwargs, special={victim: how}, expect=(want,))
+    if what == "extra":  # an entry beside the file: never looked at when the file is opened by name
+        extra = draw(st.sampled_from(["x.dcm", "pipe", target + ".bak"]))
+        return Case(f"special-extra-{seed}-{how}", files, target, kwargs, special={extra: how}, expect=("volume",))
+    del files[target]
+    if seed == "raw_named" and draw(st.booleans()):
+        kwargs["raw"] = RawParams((6, 5, 4), "int16")
+    want = "VolumePermissionError" if how == "noread" else "NotARegularFileError"
+    return Case(f"special-target-{seed}-{how}", files, target, kwargs, special={target: how}, expect=(want,))
+
+
 def all_cases():
-    return st.one_of(nrrd_case(), raw_case(), corrupt_case())
+    return st.one_of(nrrd_case(), raw_case(), corrupt_case(), special_case())
 
 
 # --------------------------------------------------------------------------------------------- running
@@ -469,15 +541,22 @@ def run_case(case: Case, base: Path) -> str:
         For any other outcome.
     """
     work = Path(tempfile.mkdtemp(dir=base))
+    sockets: list[socket.socket] = []
     try:
         for rel, blob in case.files.items():
             p = work / rel
             p.parent.mkdir(parents=True, exist_ok=True)
             p.write_bytes(blob)
-        target = str(work / case.target) if case.target != "." else str(work)
+        denied = _make_special(case, work, sockets)
+        if case.target in (".",):
+            target = str(work)
+        elif os.path.isabs(case.target) or not case.target.strip():
+            target = case.target
+        else:
+            target = str(work / case.target)
         if LAST_CASE is not None:
             LAST_CASE.write_text(case.describe() + "\n" + repr(case.files)[:20000] + "\n")
-        with warnings.catch_warnings(record=True) as rec:
+        with warnings.catch_warnings(record=True) as rec, _deny_reads(denied), _time_limit(CASE_SECONDS):
             warnings.simplefilter("always")
             try:
                 vol = load_volume(target, **case.kwargs)
@@ -486,10 +565,14 @@ def run_case(case: Case, base: Path) -> str:
                 if not msg or "Traceback" in msg:
                     raise LoaderBug(f"unreadable message: {msg!r}") from exc
                 outcome = type(exc).__name__
+            except _Hung:
+                raise LoaderBug(f"the load did not end within {CASE_SECONDS} s (it blocks)") from None
             except BaseException as exc:  # noqa: BLE001 - that is what we are looking for (MemoryError too)
                 if isinstance(exc, KeyboardInterrupt):
                     raise
-                raise LoaderBug(f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}") from exc
+                if not (type(exc) is ValueError and "ValueError" in case.expect and "`path`" in str(exc)):
+                    raise LoaderBug(f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}") from exc
+                outcome = "ValueError"  # an empty path: refused before anything is opened
             else:
                 _check_volume(vol)
                 outcome = "volume"
@@ -498,9 +581,105 @@ def run_case(case: Case, base: Path) -> str:
                 continue
             if str(w.filename).startswith(FVR_DIR):
                 raise LoaderBug(f"warning from fvr_core: {w.category.__name__}: {w.message} ({w.filename}:{w.lineno})")
+        if case.expect and outcome not in case.expect:
+            raise LoaderBug(f"ended in {outcome}, not {' or '.join(case.expect)} (for {case.special or case.target!r})")
+        if case.expect_warning and outcome == "volume":
+            texts = [str(w.message) for w in rec if issubclass(w.category, VolumeLoadWarning)]
+            if not any(case.expect_warning in t for t in texts):
+                raise LoaderBug(f"no warning names the skipped entry {case.expect_warning!r}: {texts}")
         return outcome
     finally:
+        for sk in sockets:
+            sk.close()
+        for dirpath, _dirs, _files in os.walk(work):
+            os.chmod(dirpath, 0o755)
         shutil.rmtree(work, ignore_errors=True)
+
+
+class _Hung(BaseException):
+    """Raised by the alarm of :func:`_time_limit` (a BaseException: no loader catches it as an error)."""
+
+
+class _time_limit:
+    """Raise :class:`_Hung` in the main thread after ``seconds`` (no limit where SIGALRM does not exist)."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+        self.old = None
+
+    def __enter__(self):
+        if hasattr(signal, "setitimer") and threading_is_main():
+            def on_alarm(signum, frame):
+                raise _Hung()
+
+            self.old = signal.signal(signal.SIGALRM, on_alarm)
+            signal.setitimer(signal.ITIMER_REAL, self.seconds)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.old is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, self.old)
+
+
+def threading_is_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _make_special(case: Case, work: Path, sockets: list) -> set[str]:
+    """Create the case's FIFOs and sockets; make its 'noread' paths unreadable. Returns the paths whose reads
+    must be refused by :func:`_deny_reads` (root reads every file whatever its mode)."""
+    denied: set[str] = set()
+    for rel, how in case.special.items():
+        p = work / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if how == "fifo":
+            os.mkfifo(p)
+        elif how == "socket":
+            sk = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            sk.bind(str(p))
+            sockets.append(sk)
+        elif how == "noread":
+            if not p.exists():
+                p.write_bytes(case.files.get(rel, b"\0" * 64) or b"\0" * 64)
+            os.chmod(p, 0)
+            denied.add(os.fspath(p))
+    return denied
+
+
+class _deny_reads:
+    """While active, ``os.open`` and ``os.scandir`` of the ``denied`` paths raise EACCES, as they do for a user
+    without permission: needed when the fuzzer runs as root, which chmod 000 does not stop."""
+
+    def __init__(self, denied: set[str]) -> None:
+        self.denied = denied
+        self.saved: tuple | None = None
+
+    def __enter__(self):
+        if not self.denied or (hasattr(os, "geteuid") and os.geteuid() != 0):
+            return self  # not root: chmod 000 does it
+        real_open, real_scandir = os.open, os.scandir
+        denied = self.denied
+
+        def fake_open(path, flags, *a, **k):
+            if isinstance(path, (str, os.PathLike)) and os.fspath(path) in denied:
+                raise PermissionError(errno.EACCES, "Permission denied", os.fspath(path))
+            return real_open(path, flags, *a, **k)
+
+        def fake_scandir(path="."):
+            if isinstance(path, (str, os.PathLike)) and os.fspath(path) in denied:
+                raise PermissionError(errno.EACCES, "Permission denied", os.fspath(path))
+            return real_scandir(path)
+
+        self.saved = (real_open, real_scandir)
+        os.open, os.scandir = fake_open, fake_scandir
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.saved is not None:
+            os.open, os.scandir = self.saved
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,5 @@
-"""Short, bounded version of benchmarks/fuzz_loaders.py: random NRRD headers, raw parameters and damaged files
+"""Short, bounded version of benchmarks/fuzz_loaders.py: random NRRD headers, raw parameters, damaged files and
+hostile paths (FIFOs, sockets, devices, unreadable files, empty paths)
 must give a Volume or a VolumeLoadError, nothing else (about 30 s)."""
 
 from __future__ import annotations
@@ -77,4 +78,12 @@ def test_fuzz_raw_params(base, case) -> None:
 @settings(max_examples=1500, **COMMON)
 @given(case=fuzz.corrupt_case())
 def test_fuzz_damaged_files(base, case) -> None:
+    _run(case, base)
+
+
+@pytest.mark.timeout(600)
+@settings(max_examples=300, **COMMON)
+@given(case=fuzz.special_case())
+def test_fuzz_special_paths(base, case) -> None:
+    # FIFOs, sockets, devices, unreadable files and folders, empty paths: the named error, never a hang
     _run(case, base)
