@@ -268,9 +268,7 @@ def list_folder(folder: Path, *, recursive: bool, label: str = "", limit: int = 
         with os.scandir(folder) as it:
             names = sorted(e.name for e in it if not e.name.startswith("."))
         for f in names:
-            p = folder / f
-            if not p.is_dir():
-                entry(p)
+            entry(folder / f)  # folders are left out; stat errors are named, not raised
     return out
 
 

@@ -29,12 +29,14 @@ from ._common import (
     normalize_downsample,
     normalize_spacing,
     open_regular,
+    special_kind,
     stat_path,
     use_given_spacing,
 )
 from ._dicom import plan_dicom_file, plan_dicom_files, scan_folder_files, sniff
 from ._errors import (
     CorruptFileError,
+    NotARegularFileError,
     RawParamsRequiredError,
     UnsupportedFormatError,
     VolumeLoadWarning,
@@ -111,8 +113,23 @@ def _expand_paths(path: object) -> list[Path] | Path:
         _refuse_blank(s)
         p = Path(s).expanduser()
         if not os.path.exists(p) and any(c in s for c in "*?["):
-            matches = sorted((Path(m) for m in _glob.glob(os.path.expanduser(s))), key=natural_key)
-            matches = [m for m in matches if m.is_file()]
+            found = sorted((Path(m) for m in _glob.glob(os.path.expanduser(s))), key=natural_key)
+            matches = [m for m in found if os.path.isfile(m)]
+            odd = [f"{m.name} ({special_kind(m)})" for m in found if special_kind(m)]
+            if odd:  # FIFOs, devices, sockets: never opened, but named
+                listed = ", ".join(odd[:4]) + (", ..." if len(odd) > 4 else "")
+                if not matches:
+                    raise NotARegularFileError(
+                        f"{p.name}: the pattern {s} matches no regular file, only {listed}; these are not opened",
+                        p,
+                        kind="",
+                    )
+                warnings.warn(
+                    f"{p.name}: {len(odd)} match(es) of the pattern {s} are not regular files and were left out: "
+                    f"{listed}",
+                    VolumeLoadWarning,
+                    stacklevel=3,
+                )
             if not matches:
                 raise VolumeNotFoundError(f"{p.name}: no file matches the pattern {s}; check the pattern", p)
             return matches if len(matches) > 1 else matches[0]

@@ -188,17 +188,30 @@ def read_sources(
     done = 0
     for src in sources:
         enc = src.encoding
-        if enc == "raw":
-            _read_raw(src, sink, task, done, total)
-        elif enc in ("gzip", "bzip2"):
-            _read_compressed(src, sink, task, done, total)
-        elif enc in ("ascii", "hex"):
-            _read_text(src, sink, np.dtype(file_dtype), task)
-        else:  # validated by the callers
-            raise UnsupportedFormatError(f"{src.label}: encoding {enc!r} is not supported", src.path)
+        try:
+            if enc == "raw":
+                _read_raw(src, sink, task, done, total)
+            elif enc in ("gzip", "bzip2"):
+                _read_compressed(src, sink, task, done, total)
+            elif enc in ("ascii", "hex"):
+                _read_text(src, sink, np.dtype(file_dtype), task)
+            else:  # validated by the callers
+                raise UnsupportedFormatError(f"{src.label}: encoding {enc!r} is not supported", src.path)
+        except OSError as exc:  # a read that failed (EIO on a bad disk or share): not a damaged file
+            if isinstance(exc, VolumeLoadError):
+                raise
+            raise _read_failed(src, exc) from None
         done += src.nbytes
         task.report(done / total, f"Reading {name}")
     return sink.finish(name, sources[0].path if sources else None)
+
+
+def _read_failed(src: DataSource, exc: OSError) -> CorruptFileError:
+    return CorruptFileError(
+        f"{src.label}: reading {src.path} failed ({exc.strerror or exc}); the disk or network share it is on "
+        "reported an error: check it, or copy the file elsewhere and open the copy",
+        src.path,
+    )
 
 
 def _read_raw(src: DataSource, sink: PlaneSink, task: Task, done: int, total: int) -> None:
@@ -350,6 +363,8 @@ def _read_compressed(src: DataSource, sink: PlaneSink, task: Task, done: int, to
         except (zlib.error, OSError, ValueError, EOFError) as exc:
             if isinstance(exc, VolumeLoadError):  # our own (size, cancel) errors pass through
                 raise
+            if isinstance(exc, OSError) and exc.errno is not None:  # the read failed (EIO), not the data
+                raise _read_failed(src, exc) from None
             raise CorruptFileError(
                 f"{src.label}: its {what} data are damaged ({exc}); the file is corrupt or its "
                 "'encoding' field is wrong",

@@ -120,7 +120,7 @@ def as_nobody():
         r = subprocess.run(
             ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups", sys.executable, "-c", _CHILD,
              str(REPO), json.dumps(cases)],
-            capture_output=True, text=True, timeout=240, env=env,
+            capture_output=True, text=True, timeout=240, env=env, check=False,
         )
         if r.returncode != 0 or not r.stdout.strip():
             pytest.fail(f"the child process as nobody failed: {r.stderr[-2000:]}")

@@ -182,3 +182,55 @@ def test_empty_path_refused_before_any_folder_is_scanned(tmp_path, monkeypatch) 
         warnings.simplefilter("error")
         with pytest.raises(ValueError, match="empty"):
             load_volume("")
+
+
+@pytest.mark.timeout(20)
+def test_a_glob_names_the_fifos_it_leaves_out(tmp_path) -> None:
+    vol = ramp((4, 5, 6))
+    for k in range(2):
+        (tmp_path / f"s.{k + 1}").write_bytes(vol[:, :, 3 * k : 3 * k + 3].tobytes(order="F"))
+    fifo(tmp_path / "s.3")
+    with pytest.warns(VolumeLoadWarning, match=r"s\.3 \(a named pipe \(FIFO\)\)"):
+        got = load_volume(str(tmp_path / "s.*"), raw=RawParams((4, 5, 6), "uint8"))
+    np.testing.assert_array_equal(got.data, vol)
+    with pytest.raises(NotARegularFileError, match=r"matches no regular file, only p\.1 \(a named pipe \(FIFO\)\)"):
+        fifo(tmp_path / "p.1")
+        load_volume(str(tmp_path / "p.*"), raw=RawParams((4, 5, 6), "uint8"))
+
+
+@pytest.mark.parametrize("encoding", ["raw", "gzip", "bzip2", "ascii"])
+def test_a_failing_read_is_named_as_a_read_error_not_damage(tmp_path, monkeypatch, encoding) -> None:
+    import bz2
+    import errno
+    import gzip
+
+    import fvr_core.io._stream as stream
+
+    raw = ramp().tobytes(order="F")
+    data = {"raw": raw, "gzip": gzip.compress(raw), "bzip2": bz2.compress(raw),
+            "ascii": " ".join(map(str, ramp().flatten("F"))).encode()}[encoding]
+    (tmp_path / "d.bin").write_bytes(data)
+    (tmp_path / "h.nhdr").write_text(NHDR.format("d.bin").replace("encoding: raw", f"encoding: {encoding}"))
+    real = stream.open_regular
+
+    class Failing:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __getattr__(self, name):
+            return getattr(self.fh, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def read(self, *a):
+            raise OSError(errno.EIO, "Input/output error")
+
+        readline = readinto = read
+
+    monkeypatch.setattr(stream, "open_regular", lambda *a, **k: Failing(real(*a, **k)))
+    with pytest.raises(ValueError, match=r"^h\.nhdr: data file d\.bin: reading .*d\.bin failed \(Input/output error\)"):
+        load_volume(tmp_path / "h.nhdr")
