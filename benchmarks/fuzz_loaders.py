@@ -1,14 +1,15 @@
 """Fuzz driver for ``fvr_core.io.load_volume`` (Hypothesis).
 
 It generates NRRD headers with random fields, sizes, encodings, skips and garbage; headerless raw files with
-random parameters (shape, dtype, offset against the file size) and raw names to guess from; and truncated or
+random parameters (shape, dtype, offset against the file size) and raw names to guess from; truncated or
 corrupted copies of small valid NRRD, NIfTI, MetaImage, NumPy and DICOM files; and hostile paths: named pipes
 (FIFOs), sockets and devices as the file, its data file or an entry of a scanned folder, files and folders that
-may not be read, empty and blank paths. Each input is written to a fresh temporary folder and loaded (with a
-time limit: a load that blocks is a bug). The only acceptable outcomes are a ``Volume`` or a ``VolumeLoadError`` (of any
-subclass), a ValueError for an empty path, and for the hostile paths the error class that names the problem
-(NotARegularFileError, VolumePermissionError); anything else (another exception, a warning raised from fvr_core other than VolumeLoadWarning, a
-Volume that breaks its invariants) is a bug and the offending input is printed.
+may not be read, empty and blank paths. Each input is written to a fresh temporary folder and loaded, with a
+time limit (a load that blocks is a bug). The only acceptable outcomes are a ``Volume`` or a
+``VolumeLoadError`` (of any subclass), a ValueError for an empty path, and for the hostile paths the error
+class that names the problem (NotARegularFileError, VolumePermissionError); anything else (another exception,
+a warning raised from fvr_core other than VolumeLoadWarning, a Volume that breaks its invariants, a load that
+blocks) is a bug and the offending input is printed.
 
 Usage::
 

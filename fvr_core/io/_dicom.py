@@ -469,7 +469,9 @@ def list_dicom_series(folder: str | os.PathLike) -> list[DicomSeriesInfo]:
     """
     p = Path(folder)
     if not str(folder).strip():
-        raise ValueError(f"`folder` is empty ({str(folder)!r}); give a folder or a DICOMDIR file ('.' for the current one)")
+        raise ValueError(
+            f"`folder` is empty ({str(folder)!r}); give a folder or a DICOMDIR file ('.' for the current one)"
+        )
     is_dir = stat.S_ISDIR(stat_path(p).st_mode)
     if not is_dir:
         check_regular_file(p, what="give a folder or a DICOMDIR file")

@@ -563,3 +563,52 @@ def load_volume_position(p) -> float:
 
     ds = pydicom.dcmread(p, stop_before_pixels=True)
     return float(np.asarray(ds.ImagePositionPatient, float) @ NORMAL)
+
+
+def write_multiframe(path, slope, intercept, n=3):
+    from pydicom.uid import EnhancedCTImageStorage
+
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = EnhancedCTImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID = EnhancedCTImageStorage
+    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds.Modality = "CT"
+    ds.SeriesInstanceUID = generate_uid()
+    ds.NumberOfFrames = n
+    ds.Rows, ds.Columns = ROWS, COLS
+    ds.SamplesPerPixel = 1
+    ds.PhotometricInterpretation = "MONOCHROME2"
+    ds.BitsAllocated = ds.BitsStored = 16
+    ds.HighBit = 15
+    ds.PixelRepresentation = 0
+    shared, po, pm, pv = Dataset(), Dataset(), Dataset(), Dataset()
+    po.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+    pm.PixelSpacing = [0.7, 0.5]
+    pv.RescaleSlope, pv.RescaleIntercept = slope, intercept
+    shared.PlaneOrientationSequence = [po]
+    shared.PixelMeasuresSequence = [pm]
+    shared.PixelValueTransformationSequence = [pv]
+    ds.SharedFunctionalGroupsSequence = [shared]
+    per = []
+    for f in range(n):
+        item, pp = Dataset(), Dataset()
+        pp.ImagePositionPatient = [0.0, 0.0, 2.0 * f]
+        item.PlanePositionSequence = [pp]
+        per.append(item)
+    ds.PerFrameFunctionalGroupsSequence = per
+    ds.PixelData = np.stack([pixels(k) + 1000 for k in range(n)]).tobytes()
+    ds.save_as(path, enforce_file_format=True)
+
+
+def test_multiframe_rescale_beyond_int64_and_beyond_the_guard(tmp_path) -> None:
+    write_multiframe(tmp_path / "big.dcm", "1E16", "0")
+    vol = load_volume(tmp_path / "big.dcm")
+    assert vol.data.dtype == np.float64
+    np.testing.assert_allclose(vol.data[:, :, 0], (pixels(0).T.astype(np.float64) + 1000) * 1e16, rtol=1e-12)
+    write_multiframe(tmp_path / "huge.dcm", "1e35", "0")
+    with pytest.raises(CorruptFileError, match=r"huge\.dcm has RescaleSlope 1e\+35"):
+        load_volume(tmp_path / "huge.dcm")
