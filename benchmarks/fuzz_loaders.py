@@ -467,7 +467,7 @@ def special_case(draw) -> Case:
     empty or blank path."""
     what = draw(
         st.sampled_from(
-            ["target", "data", "extra", "slice", "folder", "device", "empty", "nested"]
+            ["target", "data", "extra", "slice", "folder", "device", "empty", "nested", "glob"]
         )
     )
     how = draw(st.sampled_from(["fifo", "fifo", "socket", "noread"]))
@@ -479,6 +479,13 @@ def special_case(draw) -> Case:
     if what == "device":
         dev = draw(st.sampled_from(["/dev/null", "/dev/zero", "/dev/urandom", "/dev/full"]))
         return Case("special-device", {}, dev, kwargs, expect=("NotARegularFileError",))
+    if what == "glob":  # raw slices matched by a pattern, one match a FIFO or socket: left out and named
+        raw = seeds()["raw_named"][0]["ct_6x5x4_int16.raw"]
+        files = {"s.1": raw[:120], "s.2": raw[120:]}
+        kwargs["raw"] = RawParams((6, 5, 4), "int16")
+        how = "socket" if how == "socket" else "fifo"
+        return Case(f"special-glob-{how}", files, "s.*", kwargs, special={"s.3": how}, expect=("volume",),
+                    expect_warning="s.3")
     if what in ("slice", "folder", "nested"):
         files, target = seeds()["dicom"]
         files = dict(files)

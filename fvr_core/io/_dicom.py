@@ -31,6 +31,7 @@ from ._common import (
     geometry_from_axes,
     list_folder,
     open_regular,
+    special_kind,
     stat_path,
 )
 from ._errors import (
@@ -428,8 +429,9 @@ def _sort_infos(infos: list[DicomSeriesInfo]) -> list[DicomSeriesInfo]:
     return sorted(infos, key=lambda s: (s.number is None, s.number or 0, s.description, s.uid))
 
 
-def dicomdir_files(path: Path) -> list[Path]:
-    """Files referenced by the image records of a DICOMDIR."""
+def dicomdir_files(path: Path) -> FolderListing:
+    """Regular files referenced by the image records of a DICOMDIR; referenced FIFOs, devices and sockets are
+    skipped (never opened) and named."""
     try:
         ds = _dcmread(path, force=True, pixels=True)
         records = ds.DirectoryRecordSequence
@@ -439,7 +441,7 @@ def dicomdir_files(path: Path) -> list[Path]:
             "series instead",
             path,
         ) from None
-    out: list[Path] = []
+    out = FolderListing([])
     for rec in records:
         ref = rec.get("ReferencedFileID")
         if not ref:
@@ -448,7 +450,9 @@ def dicomdir_files(path: Path) -> list[Path]:
         try:
             p = path.parent.joinpath(*[str(x) for x in parts])
             if p.is_file():
-                out.append(p)
+                out.files.append(p)
+            elif special_kind(p):
+                out.skipped.append(f"{p.relative_to(path.parent)} ({special_kind(p)})")
         except (ValueError, OSError):  # a damaged record (NUL characters, absurd names)
             continue
     return out
@@ -475,7 +479,7 @@ def list_dicom_series(folder: str | os.PathLike) -> list[DicomSeriesInfo]:
     is_dir = stat.S_ISDIR(stat_path(p).st_mode)
     if not is_dir:
         check_regular_file(p, what="give a folder or a DICOMDIR file")
-    files = _walk(p, True).files if is_dir else dicomdir_files(p)
+    files = (_walk(p, True) if is_dir else dicomdir_files(p)).files
     scan = _scan_files(files, None)
     return _sort_infos([_info(uid, imgs) for uid, imgs in _group(scan.images, p.name).items()])
 

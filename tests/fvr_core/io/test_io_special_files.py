@@ -234,3 +234,28 @@ def test_a_failing_read_is_named_as_a_read_error_not_damage(tmp_path, monkeypatc
     monkeypatch.setattr(stream, "open_regular", lambda *a, **k: Failing(real(*a, **k)))
     with pytest.raises(ValueError, match=r"^h\.nhdr: data file d\.bin: reading .*d\.bin failed \(Input/output error\)"):
         load_volume(tmp_path / "h.nhdr")
+
+
+@pytest.mark.timeout(60)
+def test_dicomdir_records_naming_fifos_are_skipped_and_named(tmp_path) -> None:
+    import shutil
+
+    from fvr_io_testdata import data
+
+    src = data("dicom_small/dicomdirtests")
+    shutil.copytree(src, tmp_path / "d")
+    images = [p for p in (tmp_path / "d").rglob("*") if p.is_file() and p.parent != tmp_path / "d"]
+    assert images
+    for p in images:  # every image file (those the DICOMDIR lists among them) becomes a FIFO
+        p.unlink()
+        os.mkfifo(p)
+    with pytest.raises(ValueError, match=r"lists no image files; \d+ entries were skipped .*\(a named pipe \(FIFO\)\)"):
+        load_volume(tmp_path / "d" / "DICOMDIR")
+
+
+def test_list_dicom_series_refuses_an_empty_folder_name(tmp_path, monkeypatch) -> None:
+    from fvr_core.io import list_dicom_series
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=r"`folder` is empty"):
+        list_dicom_series("")
