@@ -104,8 +104,9 @@ def _refuse_blank(s: str, what: str = "") -> None:
         )
 
 
-def _expand_paths(path: object) -> list[Path] | Path:
-    """A single Path, or the list of files of a list/tuple or a glob pattern."""
+def _expand_paths(path: object, notes: list[str] | None = None) -> list[Path] | Path:
+    """A single Path, or the list of files of a list/tuple or a glob pattern; warnings (matches of a pattern
+    left out) are appended to ``notes``."""
     if isinstance(path, (str, os.PathLike)):
         s = os.fspath(path)
         if isinstance(s, bytes):
@@ -120,16 +121,17 @@ def _expand_paths(path: object) -> list[Path] | Path:
                 listed = ", ".join(odd[:4]) + (", ..." if len(odd) > 4 else "")
                 if not matches:
                     raise NotARegularFileError(
-                        f"{p.name}: the pattern {s} matches no regular file, only {listed}; these are not opened",
+                        f"{p.name}: the pattern {s} matches no regular file, only {listed}, which are not opened "
+                        "(reading them could block for ever); copy the data into regular files and give those",
                         p,
                         kind="",
                     )
-                warnings.warn(
-                    f"{p.name}: {len(odd)} match(es) of the pattern {s} are not regular files and were left out: "
-                    f"{listed}",
-                    VolumeLoadWarning,
-                    stacklevel=3,
-                )
+                if notes is not None:
+                    notes.append(
+                        f"{p.name}: {len(odd)} match{'es' if len(odd) > 1 else ''} of the pattern {s} "
+                        f"{'are' if len(odd) > 1 else 'is'} not a regular file and {'were' if len(odd) > 1 else 'was'}"
+                        f" left out without being opened: {listed}"
+                    )
             if not matches:
                 raise VolumeNotFoundError(f"{p.name}: no file matches the pattern {s}; check the pattern", p)
             return matches if len(matches) > 1 else matches[0]
@@ -353,7 +355,8 @@ def load_volume(
     step = normalize_downsample(downsample)
     crop_n = normalize_crop(crop)
     spacing_n = normalize_spacing(spacing)
-    target = _expand_paths(path)
+    path_notes: list[str] = []
+    target = _expand_paths(path, path_notes)
 
     first = target[0] if isinstance(target, list) else target
     task = Task(first.name, progress, cancel, first)
@@ -365,6 +368,7 @@ def load_volume(
         plan = _plan_folder(target, raw, series_uid, task)
     else:
         plan = _plan_file(target, raw, series_uid, task)
+    plan.warnings.extend(path_notes)
     if spacing_n is not None:
         use_given_spacing(plan, spacing_n)
     sel = make_selection(plan.name, plan.shape, crop_n, step, plan.path)

@@ -193,6 +193,7 @@ def test_a_glob_names_the_fifos_it_leaves_out(tmp_path) -> None:
     with pytest.warns(VolumeLoadWarning, match=r"s\.3 \(a named pipe \(FIFO\)\)"):
         got = load_volume(str(tmp_path / "s.*"), raw=RawParams((4, 5, 6), "uint8"))
     np.testing.assert_array_equal(got.data, vol)
+    assert any("s.3 (a named pipe (FIFO))" in w for w in got.meta["warnings"])  # kept with the volume too
     with pytest.raises(NotARegularFileError, match=r"matches no regular file, only p\.1 \(a named pipe \(FIFO\)\)"):
         fifo(tmp_path / "p.1")
         load_volume(str(tmp_path / "p.*"), raw=RawParams((4, 5, 6), "uint8"))
