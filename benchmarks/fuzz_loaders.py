@@ -599,8 +599,9 @@ def run_case(case: Case, base: Path) -> str:
     finally:
         for sk in sockets:
             sk.close()
-        for dirpath, _dirs, _files in os.walk(work):
-            os.chmod(dirpath, 0o755)
+        for dirpath, dirs, _files in os.walk(work):  # top-down: a folder is opened before it is entered
+            for d in dirs:
+                os.chmod(os.path.join(dirpath, d), 0o755)
         shutil.rmtree(work, ignore_errors=True)
 
 
