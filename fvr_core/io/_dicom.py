@@ -13,22 +13,38 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ._common import ReadPlan, Selection, Task, fmt_int, fmt_shape, geometry_from_axes
+from ._common import (
+    FolderListing,
+    ReadPlan,
+    Selection,
+    Task,
+    check_regular_file,
+    fmt_int,
+    fmt_shape,
+    geometry_from_axes,
+    list_folder,
+    open_regular,
+    special_kind,
+    stat_path,
+)
 from ._errors import (
     CorruptFileError,
     InconsistentSeriesError,
     InvalidSelectionError,
     MultipleSeriesError,
+    NotARegularFileError,
     NotAVolumeError,
     SizeMismatchError,
     UnsupportedDataTypeError,
     UnsupportedFormatError,
+    VolumePermissionError,
 )
 from ._quiet import native_stderr
 from ._raw import square_slice
@@ -128,6 +144,24 @@ class _BadValue(ValueError):
 
 
 # ----------------------------------------------------------------------------------------------- headers
+_GARBAGE = (
+    "what follows its 'DICM' marker is not DICOM data (no file meta information, SOP class, modality or image size)"
+)
+#: Elements every real DICOM data set (image or not) has at least one of.
+_IDENTITY = ("SOPClassUID", "SOPInstanceUID", "Modality", "StudyInstanceUID", "SeriesInstanceUID", "Rows")
+
+
+def _garbage(ds, meta) -> bool:
+    """True when a Part 10 file parsed into nothing DICOM-like: no transfer syntax in its file meta information
+    and none of the elements every data set has (a valid preamble and marker in front of damaged bytes)."""
+    try:
+        if meta is not None and "TransferSyntaxUID" in meta:
+            return False
+        return not any(k in ds for k in _IDENTITY)
+    except Exception:  # noqa: BLE001 - a damaged data set
+        return True
+
+
 def _reason(exc: BaseException) -> str:
     """A short reason for a pydicom exception (a bad element length named by its tag and keyword)."""
     if isinstance(exc, _BadValue):
@@ -161,11 +195,24 @@ def _vec(v, n):
 
 
 def _head(path: Path) -> bytes:
+    """The first 132 bytes of ``path`` (b'' when it cannot be read; never opens a FIFO or device)."""
     try:
-        with open(path, "rb") as fh:
-            return fh.read(132)
+        return _head_or_raise(path)
     except (OSError, ValueError):
         return b""
+
+
+def _head_or_raise(path: Path) -> bytes:
+    """The first 132 bytes of a regular file; raises the loaders' errors (permission denied, not a file, ...)."""
+    try:
+        with open_regular(path, what="give the folder of the series, or one of its DICOM files") as fh:
+            return fh.read(132)
+    except VolumePermissionError:
+        raise
+    except NotARegularFileError:
+        raise
+    except OSError as exc:  # a read error (EIO, ...)
+        raise CorruptFileError(f"{path.name}: cannot be read ({exc.strerror or exc})", path) from None
 
 
 def sniff(path: Path) -> bool:
@@ -193,7 +240,16 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
     """
     from pydicom.errors import InvalidDicomError
 
-    head = _head(path)
+    try:
+        head = _head_or_raise(path)
+    except VolumePermissionError:
+        if strict:
+            raise
+        return _Unreadable(path, "permission denied: give your user read permission on it")
+    except (NotARegularFileError, CorruptFileError) as exc:
+        if strict:
+            raise
+        return _Unreadable(path, str(exc).split(": ", 1)[-1])
     part10 = len(head) == 132 and head[128:132] == b"DICM"
     dicom_name = path.name.lower().endswith(_DICOM_EXT)
     if not part10 and head[:2] not in _BARE_STARTS:
@@ -223,6 +279,11 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
             if part10 and v not in (None, "") and not (n and n > 0):
                 raise _BadValue(f"its {key} value {str(v)[:40]} is not a positive whole number")
         if not rows or not cols:
+            if part10 and _garbage(ds, meta):
+                if strict:
+                    raise CorruptFileError(f"{path.name}: {_GARBAGE}; the file is damaged: replace it with an intact "
+                                           "copy", path)
+                return _Unreadable(path, _GARBAGE)
             return "noimage"
         if not part10 and "PixelData" not in ds and "FloatPixelData" not in ds and ds.get("BitsAllocated") is None:
             return None
@@ -261,6 +322,8 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
             float_pixels="FloatPixelData" in ds or "DoubleFloatPixelData" in ds,
             ds=ds if frames > 1 else None,
         )
+    except CorruptFileError:
+        raise
     except Exception as exc:  # noqa: BLE001 - a damaged value of any element
         if part10 and strict:
             raise CorruptFileError(
@@ -270,21 +333,14 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
     return img
 
 
-def _walk(folder: Path, recursive: bool) -> list[Path]:
-    out: list[Path] = []
-    if recursive:
-        for root, dirs, files in os.walk(folder):
-            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-            out.extend(Path(root) / f for f in sorted(files) if not f.startswith("."))
-            if len(out) > _MAX_SCAN:
-                break
-    else:
-        out = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
-    return out
+def _walk(folder: Path, recursive: bool) -> FolderListing:
+    """The regular files in ``folder``; FIFOs, devices, sockets and unreadable folders are skipped and named."""
+    return list_folder(folder, recursive=recursive, limit=_MAX_SCAN)
 
 
-def scan_folder_files(folder: Path) -> list[Path]:
-    """The files under ``folder`` (recursively, hidden ones skipped), in sorted order."""
+def scan_folder_files(folder: Path) -> FolderListing:
+    """The regular files under ``folder`` (recursively, hidden ones skipped) in sorted order, and the entries
+    skipped without being opened."""
     return _walk(folder, True)
 
 
@@ -373,8 +429,9 @@ def _sort_infos(infos: list[DicomSeriesInfo]) -> list[DicomSeriesInfo]:
     return sorted(infos, key=lambda s: (s.number is None, s.number or 0, s.description, s.uid))
 
 
-def dicomdir_files(path: Path) -> list[Path]:
-    """Files referenced by the image records of a DICOMDIR."""
+def dicomdir_files(path: Path) -> FolderListing:
+    """Regular files referenced by the image records of a DICOMDIR; referenced FIFOs, devices and sockets are
+    skipped (never opened) and named."""
     try:
         ds = _dcmread(path, force=True, pixels=True)
         records = ds.DirectoryRecordSequence
@@ -384,7 +441,7 @@ def dicomdir_files(path: Path) -> list[Path]:
             "series instead",
             path,
         ) from None
-    out: list[Path] = []
+    out = FolderListing([])
     for rec in records:
         ref = rec.get("ReferencedFileID")
         if not ref:
@@ -393,7 +450,9 @@ def dicomdir_files(path: Path) -> list[Path]:
         try:
             p = path.parent.joinpath(*[str(x) for x in parts])
             if p.is_file():
-                out.append(p)
+                out.files.append(p)
+            elif special_kind(p):
+                out.skipped.append(f"{p.relative_to(path.parent)} ({special_kind(p)})")
         except (ValueError, OSError):  # a damaged record (NUL characters, absurd names)
             continue
     return out
@@ -413,20 +472,34 @@ def list_dicom_series(folder: str | os.PathLike) -> list[DicomSeriesInfo]:
         Sorted by SeriesNumber; empty when there are no DICOM images.
     """
     p = Path(folder)
-    if not p.exists():
-        from ._errors import VolumeNotFoundError
-
-        raise VolumeNotFoundError(f"{p.name}: the folder {p} does not exist", p)
-    files = dicomdir_files(p) if p.is_file() else _walk(p, True)
+    if not str(folder).strip():
+        raise ValueError(
+            f"`folder` is empty ({str(folder)!r}); give a folder or a DICOMDIR file ('.' for the current one)"
+        )
+    is_dir = stat.S_ISDIR(stat_path(p).st_mode)
+    if not is_dir:
+        check_regular_file(p, what="give a folder or a DICOMDIR file")
+    files = (_walk(p, True) if is_dir else dicomdir_files(p)).files
     scan = _scan_files(files, None)
     return _sort_infos([_info(uid, imgs) for uid, imgs in _group(scan.images, p.name).items()])
 
 
 # ------------------------------------------------------------------------------------------- choosing
 def plan_dicom_files(
-    files: list[Path], where: Path, name: str, series_uid: str | None, task: Task, *, from_dicomdir: bool = False
+    files: list[Path] | FolderListing,
+    where: Path,
+    name: str,
+    series_uid: str | None,
+    task: Task,
+    *,
+    from_dicomdir: bool = False,
 ) -> ReadPlan:
-    """Plan the read of the series ``series_uid`` (or the only volume-like one) among ``files``."""
+    """Plan the read of the series ``series_uid`` (or the only volume-like one) among ``files`` (a list, or a
+    folder listing whose skipped entries are named in the error or a warning)."""
+    skipped_note = skipped_reason = ""
+    if isinstance(files, FolderListing):
+        skipped_note, skipped_reason = files.note(name), files.reason()
+        files = files.files
     task.stage(0.0, 0.15)
     scan = _scan_files(files, task)
     task.stage(0.15, 1.0)
@@ -449,6 +522,8 @@ def plan_dicom_files(
             if from_dicomdir
             else f"holds no DICOM images ({fmt_int(scan.n_files)} files looked at)"
         )
+        if skipped_reason:
+            what += f"; {skipped_reason}"
         hint = ""
         vols = [p for p in scan.other if _known_volume_name(p.name)]
         if vols:
@@ -499,6 +574,8 @@ def plan_dicom_files(
         label = chosen.description.strip() or (f"series {chosen.number}" if chosen.number is not None else uid)
         name = f"{name} · {label}"
     plan = plan_series(imgs, name, where, task, skipped=scan.unreadable, suspects=scan.suspects(imgs))
+    if skipped_note:
+        plan.warnings.append(skipped_note)
     others = [s.label for s in infos if s.uid != uid]
     if others:
         plan.meta["other_series"] = others
@@ -530,7 +607,8 @@ def plan_dicom_file(path: Path, name: str, series_uid: str | None, task: Task) -
         return plan_series([h], name, path, task)
     # a single slice: open its series when the other slices are next to it
     task.stage(0.0, 0.15)
-    sib = _scan_files([p for p in _walk(path.parent, False) if p != path], task)
+    listing = _walk(path.parent, False)
+    sib = _scan_files([p for p in listing.files if p != path], task)
     task.stage(0.15, 1.0)
     same = [im for im in sib.images if im.series_uid == h.series_uid and h.series_uid]
     if same:
@@ -538,6 +616,8 @@ def plan_dicom_file(path: Path, name: str, series_uid: str | None, task: Task) -
         plan = plan_series(
             imgs, path.parent.name, path.parent, task, skipped=sib.unreadable, suspects=sib.suspects(imgs)
         )
+        if listing.skipped:
+            plan.warnings.append(listing.note(path.parent.name))
         plan.meta["opened_from_file"] = str(path)
         return plan
     raise NotAVolumeError(
@@ -835,13 +915,56 @@ def _decode(
     return arr, False
 
 
-def _store(out: np.ndarray, kk: int, plane: np.ndarray, slope: float, inter: float, rescaled: bool) -> np.ndarray:
+_I64 = np.iinfo(np.int64)
+
+
+def _max_value() -> float:
+    """The largest magnitude of a value the renderer accepts (its value guard); 32-bit float range without it."""
+    try:
+        from ..renderer import MAX_ABS_VALUE
+
+        return float(MAX_ABS_VALUE)
+    except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover - the guard moved
+        return float(np.finfo(np.float32).max)
+
+
+def _rescale(plane: np.ndarray, slope: float, inter: float, name: str, path: Path) -> np.ndarray:
+    """``plane * slope + intercept``: exactly in int64 when whole-number tags map the plane's actual range
+    into int64, else in float64; refuses results that are not finite or beyond the renderer's value guard."""
+    if plane.size == 0:
+        return plane
+    lo, hi = plane.min(), plane.max()
+    whole = plane.dtype.kind in "iu" and float(slope).is_integer() and float(inter).is_integer()
+    if whole:
+        s, b = int(slope), int(inter)
+        ends = (int(lo) * s + b, int(hi) * s + b)  # Python integers: exact, they cannot wrap
+        if _I64.min <= s <= _I64.max and _I64.min <= b <= _I64.max and _I64.min <= min(ends) and max(ends) <= _I64.max:
+            return plane.astype(np.int64) * np.int64(s) + np.int64(b)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ends_f = (float(lo) * slope + inter, float(hi) * slope + inter)
+        limit = _max_value()
+        finite = all(np.isfinite(ends_f))
+        if not finite or max(abs(e) for e in ends_f) > limit:
+            into = (
+                f"{min(ends_f):.3g}..{max(ends_f):.3g}, beyond the +-{limit:.3g} the renderer accepts"
+                if finite
+                else "values that are not finite numbers"
+            )
+            raise CorruptFileError(
+                f"{name}: {path.name} has RescaleSlope {slope:g} and RescaleIntercept {inter:g}, which turn its stored "
+                f"values {lo}..{hi} into {into}; the rescale tags are damaged: fix RescaleSlope (0028,1053) and "
+                "RescaleIntercept (0028,1052)",
+                path,
+            )
+        return plane.astype(np.float64) * slope + inter
+
+
+def _store(
+    out: np.ndarray, kk: int, plane: np.ndarray, slope: float, inter: float, rescaled: bool, name: str, path: Path
+) -> np.ndarray:
     """Put rescaled ``plane`` (i, j) into ``out[:, :, kk]``; widens ``out`` when the values do not fit."""
     if not rescaled and (slope != 1 or inter != 0):
-        if out.dtype.kind == "f":
-            vals = plane.astype(np.float64) * slope + inter
-        else:
-            vals = plane.astype(np.int64) * int(slope) + int(inter)
+        vals = _rescale(plane, slope, inter, name, path)
     else:
         vals = plane
     if out.dtype.kind in "iu" and vals.size:
@@ -866,7 +989,7 @@ def _read_slices(
         arr, rescaled = _decode(im.path, decoders[im.transfer_syntax], name, im.transfer_syntax, im.rows, im.cols)
         if arr.ndim != 2 or arr.shape != (im.rows, im.cols):
             raise CorruptFileError(f"{name}: {im.path.name} has {arr.shape} pixels, not {im.rows}x{im.cols}", im.path)
-        out = _store(out, kk, arr[jsl, isl].T, im.slope, im.intercept, rescaled)
+        out = _store(out, kk, arr[jsl, isl].T, im.slope, im.intercept, rescaled, name, im.path)
     task.report(1.0, f"Read {len(ks)} slices")
     return out
 
@@ -1026,7 +1149,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
                     ) from None
             if arr.shape != (im.rows, im.cols):
                 raise CorruptFileError(f"{name}: a frame has {arr.shape} pixels, not {im.rows}x{im.cols}", im.path)
-            out = _store(out, kk, arr[jsl, isl].T, slopes[f], inters[f], rescaled)
+            out = _store(out, kk, arr[jsl, isl].T, slopes[f], inters[f], rescaled, name, im.path)
         task.report(1.0, f"Read {len(frames)} frames")
         return out
 

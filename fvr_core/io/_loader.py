@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob as _glob
 import os
+import stat
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -17,22 +18,27 @@ from ._common import (
     ReadPlan,
     Task,
     check_memory,
+    check_regular_file,
     default_max_bytes,
     downsample_hint,
     finalize,
     fmt_int,
+    list_folder,
     make_selection,
     normalize_crop,
     normalize_downsample,
     normalize_spacing,
+    open_regular,
+    special_kind,
+    stat_path,
     use_given_spacing,
 )
 from ._dicom import plan_dicom_file, plan_dicom_files, scan_folder_files, sniff
 from ._errors import (
     CorruptFileError,
+    NotARegularFileError,
     RawParamsRequiredError,
     UnsupportedFormatError,
-    VolumeLoadError,
     VolumeLoadWarning,
     VolumeNotFoundError,
     VolumeTooLargeError,
@@ -54,17 +60,11 @@ def _lower_name(p: Path) -> str:
 
 
 def _read_head(p: Path, n: int = 352) -> bytes:
-    try:
-        with open(p, "rb") as fh:
+    with open_regular(p) as fh:
+        try:
             return fh.read(n)
-    except IsADirectoryError:
-        return b""
-    except PermissionError:
-        raise VolumeLoadError(
-            f"{p.name}: cannot be read (permission denied); check the file's permissions", p
-        ) from None
-    except OSError as exc:
-        raise VolumeLoadError(f"{p.name}: cannot be read ({exc.strerror or exc})", p) from None
+        except OSError as exc:
+            raise CorruptFileError(f"{p.name}: cannot be read ({exc.strerror or exc})", p) from None
 
 
 def _is_nifti_magic(head: bytes) -> bool:
@@ -95,16 +95,43 @@ def _utf8_prefix(b: bytes) -> bool:
         return False
 
 
-def _expand_paths(path: object) -> list[Path] | Path:
-    """A single Path, or the list of files of a list/tuple or a glob pattern."""
+def _refuse_blank(s: str, what: str = "") -> None:
+    """An empty (or blank) path would open the current folder: refuse it."""
+    if not s.strip():
+        raise ValueError(
+            f"`path`{what} is {'empty' if not s else 'blank (only spaces)'} ({s!r}); give a file, a folder, a list of "
+            "files or a glob pattern (use '.' for the current folder)"
+        )
+
+
+def _expand_paths(path: object, notes: list[str] | None = None) -> list[Path] | Path:
+    """A single Path, or the list of files of a list/tuple or a glob pattern; warnings (matches of a pattern
+    left out) are appended to ``notes``."""
     if isinstance(path, (str, os.PathLike)):
         s = os.fspath(path)
         if isinstance(s, bytes):
             raise TypeError("`path` must be a str or os.PathLike giving text, not bytes")
+        _refuse_blank(s)
         p = Path(s).expanduser()
-        if not p.exists() and any(c in s for c in "*?["):
-            matches = sorted((Path(m) for m in _glob.glob(os.path.expanduser(s))), key=natural_key)
-            matches = [m for m in matches if m.is_file()]
+        if not os.path.exists(p) and any(c in s for c in "*?["):
+            found = sorted((Path(m) for m in _glob.glob(os.path.expanduser(s))), key=natural_key)
+            matches = [m for m in found if os.path.isfile(m)]
+            odd = [f"{m.name} ({special_kind(m)})" for m in found if special_kind(m)]
+            if odd:  # FIFOs, devices, sockets: never opened, but named
+                listed = ", ".join(odd[:4]) + (", ..." if len(odd) > 4 else "")
+                if not matches:
+                    raise NotARegularFileError(
+                        f"{p.name}: the pattern {s} matches no regular file, only {listed}, which are not opened "
+                        "(reading them could block for ever); copy the data into regular files and give those",
+                        p,
+                        kind="",
+                    )
+                if notes is not None:
+                    notes.append(
+                        f"{p.name}: {len(odd)} match{'es' if len(odd) > 1 else ''} of the pattern {s} "
+                        f"{'are' if len(odd) > 1 else 'is'} not a regular file and {'were' if len(odd) > 1 else 'was'}"
+                        f" left out without being opened: {listed}"
+                    )
             if not matches:
                 raise VolumeNotFoundError(f"{p.name}: no file matches the pattern {s}; check the pattern", p)
             return matches if len(matches) > 1 else matches[0]
@@ -117,6 +144,9 @@ def _expand_paths(path: object) -> list[Path] | Path:
         for it in items:
             if not isinstance(it, (str, os.PathLike)):
                 raise TypeError(f"`path` list items must be str or os.PathLike, got {type(it).__name__}")
+            if isinstance(os.fspath(it), bytes):
+                raise TypeError("`path` list items must be str or os.PathLike giving text, not bytes")
+            _refuse_blank(os.fspath(it), " list item")
             out.append(Path(os.fspath(it)).expanduser())
         return out if len(out) > 1 else out[0]
     raise TypeError(f"`path` must be a str, os.PathLike or a list of them, got {type(path).__name__}")
@@ -124,10 +154,8 @@ def _expand_paths(path: object) -> list[Path] | Path:
 
 def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     name = p.name
-    try:
-        empty = p.stat().st_size == 0
-    except OSError:
-        empty = False  # the reader says why it cannot read it
+    # a FIFO, device or socket is never opened; a file that may not be read says so
+    empty = check_regular_file(p) == 0
     if empty:
         raise CorruptFileError(f"{name}: the file is empty (0 bytes); there is no volume in it (a download or copy "
                                "that did not finish?)", p)
@@ -214,10 +242,10 @@ def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Tas
 
 def _plan_files(files: list[Path], raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     for f in files:
-        if not f.exists():
-            raise VolumeNotFoundError(f"{f.name}: the file {f} does not exist", f)
-        if f.is_dir():
+        st = stat_path(f)
+        if stat.S_ISDIR(st.st_mode):
             raise UnsupportedFormatError(f"{f.name}: is a folder; give a list of files, or the folder alone", f)
+        check_regular_file(f, what="give a list of regular files")
     name = f"{files[0].name} .. {files[-1].name} ({len(files)} files)"
     if raw is None:
         if sniff(files[0]) or files[0].suffix.lower() in (".dcm", ".dicom", ".ima"):
@@ -233,10 +261,15 @@ def _plan_files(files: list[Path], raw: RawParams | None, series_uid: str | None
 
 def _plan_folder(p: Path, raw: RawParams | None, series_uid: str | None, task: Task) -> ReadPlan:
     if raw is not None:
-        files = sorted((f for f in p.iterdir() if f.is_file() and not f.name.startswith(".")), key=natural_key)
+        listing = list_folder(p, recursive=False)
+        files = sorted(listing.files, key=natural_key)
         if not files:
-            raise VolumeNotFoundError(f"{p.name}: the folder holds no files", p)
-        return plan_raw(files, raw, f"{p.name} ({len(files)} files)")
+            skipped = f"; {listing.reason()}" if listing.skipped else ""
+            raise VolumeNotFoundError(f"{p.name}: the folder holds no files{skipped}", p)
+        plan = plan_raw(files, raw, f"{p.name} ({len(files)} files)")
+        if listing.skipped:
+            plan.warnings.append(listing.note(plan.name))
+        return plan
     return plan_dicom_files(scan_folder_files(p), p, p.name, series_uid, task)
 
 
@@ -299,9 +332,12 @@ def load_volume(
         (a ValueError) or one of its subclasses for every file that cannot be opened: UnsupportedFormatError,
         CorruptFileError, SizeMismatchError, NotAVolumeError, EmptyVolumeError, RawParamsRequiredError,
         MultipleSeriesError, InconsistentSeriesError, VolumeTooLargeError, InvalidSelectionError,
-        VolumeNotFoundError; LoadCancelled when cancelled.
+        VolumeNotFoundError, VolumePermissionError (a file or folder that may not be read), NotARegularFileError
+        (a named pipe, device or socket: never opened); LoadCancelled when cancelled.
     TypeError
         For arguments of the wrong type.
+    ValueError
+        For an empty (or blank) ``path``: it would mean the current folder; give ``'.'`` for that.
     """
     # ------------------------------------------------------------------------------- validate arguments
     if raw is not None and not isinstance(raw, RawParams):
@@ -319,7 +355,8 @@ def load_volume(
     step = normalize_downsample(downsample)
     crop_n = normalize_crop(crop)
     spacing_n = normalize_spacing(spacing)
-    target = _expand_paths(path)
+    path_notes: list[str] = []
+    target = _expand_paths(path, path_notes)
 
     first = target[0] if isinstance(target, list) else target
     task = Task(first.name, progress, cancel, first)
@@ -327,12 +364,11 @@ def load_volume(
     # ------------------------------------------------------------------------------------------- plan
     if isinstance(target, list):
         plan = _plan_files(target, raw, series_uid, task)
-    elif not target.exists():
-        raise VolumeNotFoundError(f"{target.name}: the file or folder {target} does not exist", target)
-    elif target.is_dir():
+    elif stat.S_ISDIR(stat_path(target).st_mode):
         plan = _plan_folder(target, raw, series_uid, task)
     else:
         plan = _plan_file(target, raw, series_uid, task)
+    plan.warnings.extend(path_notes)
     if spacing_n is not None:
         use_given_spacing(plan, spacing_n)
     sel = make_selection(plan.name, plan.shape, crop_n, step, plan.path)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import os
 import zlib
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from ._common import (
     Selection,
     Task,
     check_min_size,
+    check_regular_file,
+    permission_denied,
     fmt_shape,
     geometry_from_axes,
     modality_from_text,
@@ -52,10 +55,24 @@ def _n_nonfinite(a: np.ndarray) -> int:
     return 0 if a.dtype.kind in "iub" else int(a.size - np.count_nonzero(np.isfinite(a)))
 
 
+def _companions(path: Path) -> list[Path]:
+    """The other file of a ``.hdr``/``.img`` pair (either case), when it is there."""
+    low = path.name.lower()
+    for a, b in ((".hdr.gz", ".img.gz"), (".img.gz", ".hdr.gz"), (".hdr", ".img"), (".img", ".hdr")):
+        if low.endswith(a):
+            stem = path.name[: -len(a)]
+            return [c for c in (path.with_name(stem + b), path.with_name(stem + b.upper())) if os.path.lexists(c)]
+    return []
+
+
 def plan_nifti(path: Path, name: str) -> ReadPlan:
     """Read the header of a NIfTI (or Analyze) image and plan the read of its voxels."""
     import nibabel as nib
     from nibabel.filebasedimages import ImageFileError
+
+    check_regular_file(path, name)  # nibabel opens by name: never a FIFO or a device
+    for other in _companions(path):
+        check_regular_file(other, f"{name}: its paired file {other.name}")
 
     # nibabel logs its header checks to stderr; a failed check is in the exception, a repair becomes a warning
     with nibabel_log() as log:
@@ -63,6 +80,9 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
             img = nib.load(str(path), keep_file_open=True)
         except ImageFileError as exc:
             raise UnsupportedFormatError(f"{name}: is not a NIfTI image nibabel can read ({exc})", path) from None
+        except PermissionError as exc:  # a file of the pair that may not be read
+            where = Path(exc.filename or path)
+            raise permission_denied(where, name if where == path else f"{name}: its paired file {where.name}") from None
         except FileNotFoundError as exc:
             raise CorruptFileError(
                 f"{name}: a file of the image is missing ({exc.filename}); put it next to {name}", path

@@ -454,3 +454,161 @@ def test_a_series_chosen_from_a_folder_is_named_by_its_description():
     folder = data_file("dicom_small/dicomdirtests")
     uid = next(s.uid for s in list_dicom_series(folder) if s.description.startswith("SmartScore"))
     assert load_volume(folder, series_uid=uid).name == "dicomdirtests · SmartScore - Gated 0.5 sec"
+
+
+@pytest.mark.timeout(20)
+def test_a_fifo_in_a_series_folder_is_skipped_and_named(tmp_path) -> None:
+    import os
+
+    write_series(tmp_path / "s", n=4)
+    os.mkfifo(tmp_path / "s" / "IM9999")  # the folder scan used to open it and block for ever
+    (tmp_path / "s" / "sub").mkdir()
+    os.mkfifo(tmp_path / "s" / "sub" / "pipe.dcm")
+    with pytest.warns(VolumeLoadWarning, match=r"2 entries were skipped.*IM9999 \(a named pipe \(FIFO\)\)"):
+        vol = load_volume(tmp_path / "s")
+    assert vol.shape == (COLS, ROWS, 4)
+    with pytest.warns(VolumeLoadWarning, match=r"IM9999 \(a named pipe \(FIFO\)\)"):
+        vol = load_volume(tmp_path / "s" / "IM0000")  # one slice opens its series: the same scan of its folder
+    assert vol.shape == (COLS, ROWS, 4)
+    series = list_dicom_series(tmp_path / "s")
+    assert [s.n_slices for s in series] == [4]
+
+
+def write_big_series(folder, slope, intercept, n=3):
+    """A series whose every slice (the first too) holds stored values 1000.. (so a rescale by 1E16 leaves int64)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    series = generate_uid()
+    for k in range(n):
+        write_slice(folder / f"IM{k:04d}", pixels(k) + 1000, ORIGIN + NORMAL * 2.0 * k, series=series, instance=k + 1,
+                    slope=slope, intercept=intercept)
+
+
+@pytest.mark.parametrize("slope,intercept", [("1E16", "0"), ("-1E16", "7"), ("1E17", "1E20"), ("3", "-9E18")])
+def test_whole_number_rescale_beyond_int64_is_computed_in_float64(tmp_path, slope, intercept) -> None:
+    # 1000 * 1E16 does not fit int64: it used to wrap silently to negative values
+    write_big_series(tmp_path / "s", slope, intercept)
+    vol = load_volume(tmp_path / "s")
+    assert vol.data.dtype == np.float64
+    for k in range(3):
+        want = (pixels(k).astype(np.float64) + 1000) * float(slope) + float(intercept)
+        np.testing.assert_allclose(vol.data[:, :, k], want.T, rtol=1e-12)
+
+
+def test_whole_number_rescale_that_fits_stays_an_exact_integer(tmp_path) -> None:
+    write_big_series(tmp_path / "s", "1000000", "-5")  # up to 3.5e9: int64 arithmetic, stored as float64 exactly
+    vol = load_volume(tmp_path / "s")
+    want = (pixels(2).astype(np.int64) + 1000) * 1_000_000 - 5
+    assert np.array_equal(vol.data[:, :, 2], want.T)
+
+
+@pytest.mark.parametrize("slope,intercept,shown", [("1e35", "0", "RescaleSlope 1e+35"),
+                                                   ("1", "1E30", "RescaleIntercept 1e+30"),
+                                                   ("1E300", "-1E300", "RescaleSlope 1e+300"),
+                                                   ("2.5e37", "0.5", "RescaleSlope 2.5e+37")])
+def test_rescale_beyond_what_the_renderer_accepts_is_refused_naming_the_tags(tmp_path, slope, intercept,
+                                                                              shown) -> None:
+    # these used to end in "OverflowError: Python int too large to convert to C long"
+    write_big_series(tmp_path / "s", slope, intercept)
+    with pytest.raises(CorruptFileError) as exc:
+        load_volume(tmp_path / "s")
+    text = str(exc.value)
+    assert shown in text and "IM0000" in text and "RescaleSlope (0028,1053)" in text and "\n" not in text
+
+
+def test_an_intercept_that_swamps_the_values_is_an_empty_volume_not_an_overflow(tmp_path) -> None:
+    from fvr_core.io import EmptyVolumeError
+
+    write_big_series(tmp_path / "s", "1", "1E20")  # float64 cannot tell 1e20 + 1000 from 1e20 + 3507
+    with pytest.raises(EmptyVolumeError, match=r"same value \(1e\+20\)"):
+        load_volume(tmp_path / "s")
+
+
+GARBAGE_BODIES = {
+    "random": bytes(np.random.default_rng(3).integers(0, 256, 600, dtype=np.uint8)),
+    "zeros": bytes(600),
+    "text": b"not a dicom body " * 30,
+}
+
+
+@pytest.mark.parametrize("body", list(GARBAGE_BODIES), ids=list(GARBAGE_BODIES))
+def test_a_valid_preamble_with_a_garbage_body_is_named(tmp_path, body) -> None:
+    garbage = b"\0" * 128 + b"DICM" + GARBAGE_BODIES[body]
+    # opened directly: named as damaged, not "a DICOM file without an image"
+    (tmp_path / "one.dcm").write_bytes(garbage)
+    with pytest.raises(CorruptFileError, match=r"^one\.dcm: what follows its 'DICM' marker is not DICOM data"):
+        load_volume(tmp_path / "one.dcm")
+    # a middle slice of a series: the spacing error names it (it used to be counted as a non-image file)
+    write_series(tmp_path / "s", n=5)
+    (tmp_path / "s" / "IM0002").write_bytes(garbage)
+    with pytest.raises(InconsistentSeriesError, match=r"IM0002 could not be read \(what follows its 'DICM' marker"):
+        load_volume(tmp_path / "s")
+    # the last slice: left out with a warning that names it (it used to vanish without a word)
+    (tmp_path / "s" / "IM0002").unlink()
+    write_series(tmp_path / "e", n=4)
+    last = max((tmp_path / "e").iterdir(), key=lambda p: load_volume_position(p))
+    last.write_bytes(garbage)
+    with pytest.warns(VolumeLoadWarning, match=rf"{last.name} could not be read \(what follows its 'DICM' marker"):
+        vol = load_volume(tmp_path / "e")
+    assert vol.shape[2] == 3
+    # a folder of such files: every one named
+    (tmp_path / "g").mkdir()
+    for n in ("a", "b"):
+        (tmp_path / "g" / n).write_bytes(garbage)
+    with pytest.raises(CorruptFileError, match=r"2 files could not be read \(a: what follows its 'DICM' marker"):
+        load_volume(tmp_path / "g")
+
+
+def load_volume_position(p) -> float:
+    import pydicom
+
+    ds = pydicom.dcmread(p, stop_before_pixels=True)
+    return float(np.asarray(ds.ImagePositionPatient, float) @ NORMAL)
+
+
+def write_multiframe(path, slope, intercept, n=3):
+    from pydicom.uid import EnhancedCTImageStorage
+
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = EnhancedCTImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID = EnhancedCTImageStorage
+    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds.Modality = "CT"
+    ds.SeriesInstanceUID = generate_uid()
+    ds.NumberOfFrames = n
+    ds.Rows, ds.Columns = ROWS, COLS
+    ds.SamplesPerPixel = 1
+    ds.PhotometricInterpretation = "MONOCHROME2"
+    ds.BitsAllocated = ds.BitsStored = 16
+    ds.HighBit = 15
+    ds.PixelRepresentation = 0
+    shared, po, pm, pv = Dataset(), Dataset(), Dataset(), Dataset()
+    po.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+    pm.PixelSpacing = [0.7, 0.5]
+    pv.RescaleSlope, pv.RescaleIntercept = slope, intercept
+    shared.PlaneOrientationSequence = [po]
+    shared.PixelMeasuresSequence = [pm]
+    shared.PixelValueTransformationSequence = [pv]
+    ds.SharedFunctionalGroupsSequence = [shared]
+    per = []
+    for f in range(n):
+        item, pp = Dataset(), Dataset()
+        pp.ImagePositionPatient = [0.0, 0.0, 2.0 * f]
+        item.PlanePositionSequence = [pp]
+        per.append(item)
+    ds.PerFrameFunctionalGroupsSequence = per
+    ds.PixelData = np.stack([pixels(k) + 1000 for k in range(n)]).tobytes()
+    ds.save_as(path, enforce_file_format=True)
+
+
+def test_multiframe_rescale_beyond_int64_and_beyond_the_guard(tmp_path) -> None:
+    write_multiframe(tmp_path / "big.dcm", "1E16", "0")
+    vol = load_volume(tmp_path / "big.dcm")
+    assert vol.data.dtype == np.float64
+    np.testing.assert_allclose(vol.data[:, :, 0], (pixels(0).T.astype(np.float64) + 1000) * 1e16, rtol=1e-12)
+    write_multiframe(tmp_path / "huge.dcm", "1e35", "0")
+    with pytest.raises(CorruptFileError, match=r"huge\.dcm has RescaleSlope 1e\+35"):
+        load_volume(tmp_path / "huge.dcm")
