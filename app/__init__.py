@@ -9,12 +9,12 @@ import importlib
 from typing import Any
 
 __all__ = ["MainWindow", "ImageCanvas", "HistogramPanel", "ControlsPanel", "Trackball", "RenderWorker",
-           "RenderService", "ViewState", "main"]
+           "RenderService", "RenderScheduler", "ViewModel", "main"]
 
 _WHERE = {
     "MainWindow": "main_window", "ImageCanvas": "canvas", "HistogramPanel": "histogram",
-    "ControlsPanel": "controls", "Trackball": "trackball", "RenderWorker": "worker", "RenderService": "worker",
-    "ViewState": "state", "main": "launcher",
+    "ControlsPanel": "controls", "Trackball": "trackball", "RenderWorker": "render_worker",
+    "RenderService": "service", "RenderScheduler": "scheduler", "ViewModel": "model", "main": "launcher",
 }
 
 

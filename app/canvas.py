@@ -14,22 +14,20 @@ and keyboard navigation keep working; files dropped on it are passed on (``files
 
 from __future__ import annotations
 
-import atexit
 import ctypes
-import math
-import weakref
 
 import numpy as np
 from OpenGL import GL
-from PySide6.QtCore import QEvent, QPointF, QRect, QRectF, Qt, QTimer, Signal
-from PySide6.QtGui import QColor, QFont, QGuiApplication, QImage, QMouseEvent, QPainter, QPen, QWheelEvent
+from PySide6.QtCore import QPointF, QRect, QRectF, Qt, QTimer, Signal
+from PySide6.QtGui import QImage, QPainter
 from PySide6.QtOpenGL import QOpenGLWindow
-from PySide6.QtWidgets import QWidget
-from shiboken6 import Shiboken
 
 from fvr_core import Frame
 
-__all__ = ["ImageCanvas", "embed_canvas", "orientation_labels", "nice_scale_length"]
+from .canvas_input import CanvasInput, embed_canvas
+from .overlay import Overlay
+
+__all__ = ["ImageCanvas", "embed_canvas"]
 
 _VERTEX = """
 #version 330 core
@@ -54,60 +52,7 @@ void main() {
 }
 """
 
-_LETTERS = (("L", "R"), ("P", "A"), ("S", "I"))  # world +x, +y, +z (LPS) and their opposites
-
-
-def orientation_labels(rotation: np.ndarray) -> dict[str, str]:
-    """Patient-direction letters at the image's left, right, top and bottom edges for a view rotation.
-
-    Each label lists the world axes a screen direction leans along (components above 0.3), largest first,
-    e.g. ``'L'`` for the anterior view's right edge or ``'LA'`` for an oblique view.
-    """
-    r = np.asarray(rotation, dtype=float)
-
-    def label(d: np.ndarray) -> str:
-        order = np.argsort(-np.abs(d))
-        return "".join(_LETTERS[a][0 if d[a] > 0 else 1] for a in order if abs(d[a]) > 0.3)
-
-    return {"right": label(r[:, 0]), "left": label(-r[:, 0]), "bottom": label(r[:, 1]), "top": label(-r[:, 1])}
-
-
-def nice_scale_length(mm_per_pixel: float, target_pixels: float) -> float:
-    """A 1-2-5 x 10^n length in mm whose bar is close to ``target_pixels`` long."""
-    if not (mm_per_pixel > 0 and target_pixels > 0):
-        return 0.0
-    raw = mm_per_pixel * target_pixels
-    base = 10.0 ** math.floor(math.log10(raw))
-    for step in (5.0, 2.0, 1.0):
-        if step * base <= raw:
-            return step * base
-    return base
-
-
-_containers: weakref.WeakSet[QWidget] = weakref.WeakSet()
-
-
-def embed_canvas(canvas: ImageCanvas, parent: QWidget) -> QWidget:
-    """The widget that shows ``canvas`` inside ``parent`` (it never takes keyboard focus; accepts drops)."""
-    container = QWidget.createWindowContainer(canvas, parent)
-    container.setMinimumSize(320, 320)
-    container.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-    container.setAcceptDrops(True)
-    _containers.add(container)
-    return container
-
-
-@atexit.register
-def _destroy_containers() -> None:
-    """At interpreter exit PySide deletes every Python-owned QObject in no particular order; a canvas deleted
-    before its container leaves the container a dangling window (a segfault in ~QApplication). Delete the
-    containers first: each deletes its canvas. Registered after PySide's own exit hook, so it runs before it."""
-    for container in list(_containers):
-        if Shiboken.isValid(container):
-            Shiboken.delete(container)
-
-
-class ImageCanvas(QOpenGLWindow):
+class ImageCanvas(CanvasInput, QOpenGLWindow):
     """Shows Frames; wheel zooms smoothly about the cursor, middle drag pans. Left/right drags belong to the
     Trackball, which the main window installs on this window.
 
@@ -124,6 +69,8 @@ class ImageCanvas(QOpenGLWindow):
         Local files were dropped on the canvas (their paths).
     zoom_finished()
         A zoom (wheel, keys or fit) has come to rest: the image's size on screen changed.
+    invert_changed(bool)
+        The image is shown inverted (True) or not, from now on.
     """
 
     cursor_moved = Signal(object)
@@ -131,6 +78,7 @@ class ImageCanvas(QOpenGLWindow):
     gl_failed = Signal(str)
     files_dropped = Signal(list)
     zoom_finished = Signal()
+    invert_changed = Signal(bool)
 
     FIT_FRACTION = 0.94
 
@@ -158,13 +106,12 @@ class ImageCanvas(QOpenGLWindow):
         self._texture = 0
         self._tex_shape: tuple[int, int] | None = None
         self._uniforms: dict[str, int] = {}
+        self._overlay = Overlay()
         self._zoom_timer = QTimer(self)
         self._zoom_timer.setInterval(16)
         self._zoom_timer.timeout.connect(self._on_zoom_tick)
         self.frames_painted = 0  # distinct frames that reached the screen (benchmarks)
         self.paints = 0  # paintGL calls (tests: a resize repaints)
-        self._fonts: dict[tuple[int, bool], QFont] = {}
-        self._glyphs_warm = False
 
     # ------------------------------------------------------------------------------------ public API
     @property
@@ -193,6 +140,7 @@ class ImageCanvas(QOpenGLWindow):
     def set_invert(self, invert: bool) -> None:
         if bool(invert) != self._invert:
             self._invert = bool(invert)
+            self.invert_changed.emit(self._invert)
             self.update()
 
     def set_placeholder(self, text: str) -> None:
@@ -207,40 +155,6 @@ class ImageCanvas(QOpenGLWindow):
             self._info_text = text
             self.update()
 
-    def set_fit_zoom(self, zoom: float) -> None:
-        """The zoom that 'zoom to fit' restores (the main window fits the volume, not the field of view)."""
-        self._fit_zoom = float(np.clip(zoom, 0.1, 40.0))
-
-    def set_fit_region(self, centre_mm: tuple[float, float], extent_mm: tuple[float, float],
-                       field_of_view: float) -> None:
-        """What 'zoom to fit' shows: a region of the image (centre offset right/down and size, in mm)."""
-        self._fit_region = (centre_mm, extent_mm, float(field_of_view))
-
-    def zoom_to_fit(self) -> None:
-        """Zoom and pan so the fit region (or the whole field of view) fills the widget."""
-        self._zoom_timer.stop()
-        region = getattr(self, "_fit_region", None)
-        side = self.FIT_FRACTION * max(1, min(self.width(), self.height()))
-        if region is None:
-            self._zoom = self._target_zoom = self._fit_zoom
-            self._pan = QPointF(0.0, 0.0)
-        else:
-            (cu, cv), (eu, ev), fov = region
-            w, h = max(1, self.width()), max(1, self.height())
-            px_per_mm = min(w / max(eu * 1.06, 1e-6), h / max(ev * 1.06, 1e-6))
-            zoom = float(np.clip(px_per_mm * fov / side, 0.1, 40.0))
-            self._zoom = self._target_zoom = zoom
-            scale = zoom * side / fov  # screen pixels per mm
-            self._pan = QPointF(-cu * scale, -cv * scale)
-        self.update()
-
-    def zoom_by(self, factor: float, anchor: QPointF | None = None) -> None:
-        """Zoom smoothly by ``factor`` keeping the screen point ``anchor`` (default: the centre) fixed."""
-        self._target_zoom = float(np.clip(self._target_zoom * factor, 0.1, 40.0))
-        self._zoom_anchor = anchor if anchor is not None else QPointF(self.width() / 2, self.height() / 2)
-        if not self._zoom_timer.isActive():
-            self._zoom_timer.start()
-
     # -------------------------------------------------------------------------------- geometry helpers
     def rect(self) -> QRect:
         """The canvas in its own coordinates (logical pixels), as QWidget.rect()."""
@@ -252,19 +166,6 @@ class ImageCanvas(QOpenGLWindow):
         cx = self.width() / 2.0 + self._pan.x()
         cy = self.height() / 2.0 + self._pan.y()
         return QRectF(cx - side / 2.0, cy - side / 2.0, side, side)
-
-    def pixel_at(self, x: float, y: float) -> tuple[float, float] | None:
-        """Fractional image pixel (row, col) under a widget position, or None if outside the frame."""
-        frame = self._frame
-        if frame is None:
-            return None
-        rect = self.image_rect()
-        rows, cols = frame.image.shape
-        col = (x - rect.left()) / rect.width() * cols - 0.5
-        row = (y - rect.top()) / rect.height() * rows - 0.5
-        if -0.5 <= col < cols - 0.5 and -0.5 <= row < rows - 0.5:
-            return row, col
-        return None
 
     def image_side_device_pixels(self) -> float:
         """The image square's side on screen in device pixels (the display's pixels at the current zoom)."""
@@ -327,7 +228,7 @@ class ImageCanvas(QOpenGLWindow):
         GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
         self._tex_shape = None
         self._uploaded = None
-        self._glyphs_warm = False
+        self._overlay.glyphs_warm = False
 
     def _upload(self, frame: Frame) -> None:
         image = np.ascontiguousarray(frame.image, dtype=np.float32)
@@ -381,7 +282,9 @@ class ImageCanvas(QOpenGLWindow):
         try:
             painter.setRenderHint(QPainter.RenderHint.Antialiasing)
             painter.setRenderHint(QPainter.RenderHint.TextAntialiasing)
-            self._draw_overlay(painter, frame)
+            self._overlay.draw(painter, self.width(), self.height(), frame, self.image_rect(), self._info_text,
+                               self._placeholder, "" if self._gl_ok else self._gl_error,
+                               self.mm_per_screen_pixel(), bg)
         finally:
             painter.end()
         return frame
@@ -412,170 +315,3 @@ class ImageCanvas(QOpenGLWindow):
         GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
         GL.glUseProgram(0)
 
-    # -------------------------------------------------------------------------------------- overlay
-    def _text(self, painter: QPainter, x: float, y: float, text: str, align: Qt.AlignmentFlag,
-              size: int = 11, bold: bool = False, colour: QColor | None = None,
-              shadow: QColor | None = None) -> None:
-        """Shadowed text anchored at (x, y) with the given alignment, readable on any grey level."""
-        key = (size, bold)
-        font = self._fonts.get(key)
-        if font is None:
-            font = QFont(QGuiApplication.font())
-            font.setPointSize(size)
-            font.setBold(bold)
-            self._fonts[key] = font
-        painter.setFont(font)
-        fm = painter.fontMetrics()
-        tw, th = fm.horizontalAdvance(text), fm.height()
-        if align & Qt.AlignmentFlag.AlignHCenter:
-            x -= tw / 2
-        elif align & Qt.AlignmentFlag.AlignRight:
-            x -= tw
-        if align & Qt.AlignmentFlag.AlignVCenter:
-            y += fm.ascent() - th / 2
-        elif align & Qt.AlignmentFlag.AlignTop:
-            y += fm.ascent()
-        # two plain drawText calls: a path outline costs ~10x more on a software GL stack
-        painter.setPen(shadow or QColor(0, 0, 0, 220))
-        painter.drawText(QPointF(x + 1.2, y + 1.2), text)
-        painter.setPen(colour or QColor(255, 214, 90))
-        painter.drawText(QPointF(x, y), text)
-
-    #: every character the overlay draws, per font it uses (letters, digits, the info line's text)
-    _GLYPHS = "0123456789 .,-+=<>≥≤·%[]()/:_ abcdefghijklmnopqrstuvwxyz ABCDEFGHIJKLMNOPQRSTUVWXYZ"
-
-    def _warm_glyphs(self, painter: QPainter) -> None:
-        """Rasterise every glyph of every overlay font once, invisibly (in the clear colour), before the first
-        frame: a glyph first drawn in the middle of a drag (a new orientation letter, '[preview]') grows the
-        GL paint engine's glyph cache on the GUI thread, tens of milliseconds with software OpenGL."""
-        bg = self._background_grey() if self._frame is not None else 0.08
-        colour = QColor.fromRgbF(bg, bg, bg)
-        for size, bold in ((16, True), (10, False), (11, False), (13, False)):
-            self._text(painter, 4, 4, self._GLYPHS, Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, size,
-                       bold, colour=colour, shadow=colour)
-        self._glyphs_warm = True
-
-    def _draw_overlay(self, painter: QPainter, frame: Frame | None) -> None:
-        if not self._glyphs_warm:
-            self._warm_glyphs(painter)
-        w, h = self.width(), self.height()
-        if not self._gl_ok and self._gl_error:
-            self._text(painter, w / 2, h / 2, self._gl_error, Qt.AlignmentFlag.AlignCenter, 11,
-                       colour=QColor(255, 120, 120))
-            return
-        if frame is None:
-            self._text(painter, w / 2, h / 2, self._placeholder, Qt.AlignmentFlag.AlignCenter, 13,
-                       colour=QColor(200, 200, 200))
-            return
-        rect = self.image_rect()
-        margin = 8.0
-        labels = orientation_labels(frame.geometry.rotation)
-        cx = float(np.clip(rect.center().x(), 30, w - 30))
-        cy = float(np.clip(rect.center().y(), 30, h - 30))
-        A = Qt.AlignmentFlag
-        self._text(painter, max(margin, rect.left() + margin), cy, labels["left"], A.AlignLeft | A.AlignVCenter,
-                   16, True)
-        self._text(painter, min(w - margin, rect.right() - margin), cy, labels["right"],
-                   A.AlignRight | A.AlignVCenter, 16, True)
-        top = max(margin + (22 if self._info_text else 0), rect.top() + margin)  # below the info line
-        self._text(painter, cx, top, labels["top"], A.AlignHCenter | A.AlignTop, 16, True)
-        self._text(painter, cx, min(h - margin, rect.bottom() - margin), labels["bottom"],
-                   A.AlignHCenter | A.AlignBottom, 16, True)
-        # scale bar, bottom left
-        mm_px = self.mm_per_screen_pixel()
-        if mm_px:
-            length_mm = nice_scale_length(mm_px, 0.2 * w)
-            bar = length_mm / mm_px
-            x0, y0 = 16.0, h - 18.0
-            painter.setPen(QPen(QColor(0, 0, 0, 200), 5.0))
-            painter.drawLine(QPointF(x0, y0), QPointF(x0 + bar, y0))
-            painter.setPen(QPen(QColor(255, 214, 90), 2.0))
-            painter.drawLine(QPointF(x0, y0), QPointF(x0 + bar, y0))
-            painter.drawLine(QPointF(x0, y0 - 5), QPointF(x0, y0 + 5))
-            painter.drawLine(QPointF(x0 + bar, y0 - 5), QPointF(x0 + bar, y0 + 5))
-            self._text(painter, x0 + bar / 2, y0 - 8, f"{length_mm:g} mm", A.AlignHCenter | A.AlignBottom, 10)
-        info = self._info_text
-        if frame.quality != "final":
-            info = f"{info}   [{frame.quality}]" if info else f"[{frame.quality}]"
-        if info:
-            self._text(painter, 10, 8, info, A.AlignLeft | A.AlignTop, 10, colour=QColor(230, 230, 230))
-
-    # --------------------------------------------------------------------------------------- events
-    def wheelEvent(self, event: QWheelEvent) -> None:  # noqa: N802 - Qt override
-        delta = event.angleDelta().y() or event.pixelDelta().y()
-        if delta:
-            self.zoom_by(2.0 ** (delta / 600.0), event.position())
-        event.accept()
-
-    def _on_zoom_tick(self) -> None:
-        anchor = self._zoom_anchor
-        step = math.log(self._target_zoom / self._zoom)
-        if abs(step) < 1e-3:
-            factor = self._target_zoom / self._zoom
-            self._zoom_timer.stop()
-            QTimer.singleShot(0, self.zoom_finished.emit)  # after this tick has applied the zoom
-        else:
-            factor = math.exp(0.4 * step)
-        cx = self.width() / 2.0 + self._pan.x()
-        cy = self.height() / 2.0 + self._pan.y()
-        new_cx = anchor.x() - (anchor.x() - cx) * factor
-        new_cy = anchor.y() - (anchor.y() - cy) * factor
-        self._zoom *= factor
-        self._pan = QPointF(new_cx - self.width() / 2.0, new_cy - self.height() / 2.0)
-        self.update()
-
-    def mousePressEvent(self, event: QMouseEvent) -> None:  # noqa: N802 - Qt override
-        if event.button() == Qt.MouseButton.MiddleButton:
-            self._pan_start = event.position() - self._pan
-            self.setCursor(Qt.CursorShape.ClosedHandCursor)
-            event.accept()
-            return
-        super().mousePressEvent(event)
-
-    def mouseMoveEvent(self, event: QMouseEvent) -> None:  # noqa: N802 - Qt override
-        pos = event.position()
-        if self._pan_start is not None:
-            self._pan = pos - self._pan_start
-            self.update()
-        if event.buttons() == Qt.MouseButton.NoButton:
-            self._report_cursor(pos)  # not while dragging: a status-bar repaint per move costs a window flush
-        super().mouseMoveEvent(event)
-
-    def mouseReleaseEvent(self, event: QMouseEvent) -> None:  # noqa: N802 - Qt override
-        if event.button() == Qt.MouseButton.MiddleButton and self._pan_start is not None:
-            self._pan_start = None
-            self.unsetCursor()
-            event.accept()
-            return
-        super().mouseReleaseEvent(event)
-
-    def event(self, event: QEvent) -> bool:
-        et = event.type()
-        if et == QEvent.Type.Leave:
-            self.cursor_moved.emit(None)
-        elif et in (QEvent.Type.DragEnter, QEvent.Type.DragMove):
-            if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
-                event.acceptProposedAction()
-            else:
-                event.ignore()
-            return True
-        elif et == QEvent.Type.Drop:
-            paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
-            if paths:
-                event.acceptProposedAction()
-                self.files_dropped.emit(paths)
-            return True
-        return super().event(event)
-
-    def _report_cursor(self, pos: QPointF) -> None:
-        rc = self.pixel_at(pos.x(), pos.y())
-        frame = self._frame
-        if rc is None or frame is None:
-            self.cursor_moved.emit(None)
-            return
-        row, col = rc
-        r, c = int(round(row)), int(round(col))
-        r = min(max(r, 0), frame.image.shape[0] - 1)
-        c = min(max(c, 0), frame.image.shape[1] - 1)
-        self.cursor_moved.emit({"row": r, "col": c, "value": float(frame.image[r, c]),
-                                "world": frame.geometry.world_of_pixel(row, col)})

@@ -1,19 +1,20 @@
-"""ControlsPanel: transfer-function controls (data units), spectra settings, error estimate and display window."""
+"""ControlsPanel: transfer-function controls (data units), spectra settings, error estimate and display window.
+
+The panel is bound to the ViewModel: edits call the model's setters, and the model's changes are shown (with
+the widgets' signals blocked) unless the widgets show them already.
+"""
 
 from __future__ import annotations
 
 import math
-import re
 from contextlib import contextmanager
 from typing import Iterator
 
 import numpy as np
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QValidator
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
-    QDoubleSpinBox,
     QFormLayout,
     QGridLayout,
     QGroupBox,
@@ -28,94 +29,14 @@ from PySide6.QtWidgets import (
 
 from fvr_core import BASES, TransferFunction, memory_estimate
 
-from .state import DisplaySettings
-from .worker import VolumeInfo
+from .jobs import VolumeInfo
+from .model import DisplaySettings, ViewModel
+from .widgets import NumberSpinBox, error_colour
 
-__all__ = ["ControlsPanel", "NumberSpinBox", "error_colour", "ValueSlider"]
+__all__ = ["ControlsPanel", "ValueSlider", "signals_blocked"]
 
-GREEN, AMBER, RED = "#2fb344", "#f0a020", "#d63939"
 _MODES = (("above", "Keep above τ  (value ≥ τ)"), ("below", "Keep below τ  (value < τ)"),
           ("window", "Window  (lo ≤ value ≤ hi)"))
-
-
-def error_colour(relative_error: float) -> str:
-    """Traffic-light colour of an image error estimate: green < 5 %, amber < 15 %, red above."""
-    if not math.isfinite(relative_error) or relative_error >= 0.15:
-        return RED
-    return GREEN if relative_error < 0.05 else AMBER
-
-
-_PARTIAL_NUMBER = re.compile(r"[+-]?(\d*\.?\d*)?([eE][+-]?)?")  # what typing a number passes through
-
-
-class NumberSpinBox(QDoubleSpinBox):
-    """A QDoubleSpinBox that takes what a user types: exponents (``1e3``) and values outside its range, which
-    are clamped to the range on Enter with a message, instead of silently dropped keystrokes ("3000" typed
-    into a box that ends at 2000 otherwise shows 300).
-
-    Signals
-    -------
-    clamped(str)
-        A typed value was outside the range and was replaced by the nearest end (a message for the user).
-    """
-
-    clamped = Signal(str)
-
-    def __init__(self, name: str, range_name: str | None = None, parent: QWidget | None = None) -> None:
-        super().__init__(parent)
-        self.name = name  # what the value is, for the message ("τ", "window width")
-        self.range_name = range_name  # what the range is ("the volume's values"); None: not named
-        self.setKeyboardTracking(False)
-        self._typed: float | None = None
-        self.editingFinished.connect(self._report_clamp)
-
-    def _number_text(self, text: str) -> str:
-        suffix, prefix = self.suffix().strip(), self.prefix().strip()
-        t = text.strip()
-        if suffix and t.endswith(suffix):
-            t = t[: len(t) - len(suffix)]
-        if prefix and t.startswith(prefix):
-            t = t[len(prefix):]
-        return t.strip()
-
-    def _parse(self, text: str) -> float | None:
-        t = self._number_text(text)
-        try:
-            v = float(t)
-        except ValueError:
-            v, ok = self.locale().toDouble(t)  # a decimal comma where the locale writes one
-            if not ok:
-                return None
-        return v if math.isfinite(v) else None
-
-    def validate(self, text: str, pos: int) -> tuple[QValidator.State, str, int]:  # noqa: D102 - Qt override
-        if self._parse(text) is not None:
-            return QValidator.State.Acceptable, text, pos
-        if _PARTIAL_NUMBER.fullmatch(self._number_text(text)):
-            return QValidator.State.Intermediate, text, pos  # "", "-", "1e": on the way to a number
-        return QValidator.State.Invalid, text, pos
-
-    def valueFromText(self, text: str) -> float:  # noqa: N802 - Qt override
-        v = self._parse(text)
-        if v is None:
-            return self.value()
-        self._typed = v
-        return min(max(round(v, self.decimals()), self.minimum()), self.maximum())
-
-    def _report_clamp(self) -> None:
-        typed, self._typed = self._typed, None
-        if typed is None or self.minimum() <= round(typed, self.decimals()) <= self.maximum():
-            return
-        unit = self.suffix()
-        above = typed > self.maximum()
-        end = self.maximum() if above else self.minimum()
-        if self.range_name is None:
-            where = f"the {'largest' if above else 'smallest'} value allowed"
-        else:
-            where = (f"{self.range_name} ({self.textFromValue(self.minimum())}–"
-                     f"{self.textFromValue(self.maximum())}{unit})")
-        self.clamped.emit(f"{typed:g}{unit} is {'above' if above else 'below'} {where}: {self.name} set to "
-                          f"{self.textFromValue(end)}{unit}")
 
 
 @contextmanager
@@ -202,33 +123,25 @@ class ValueSlider(QWidget):
 
 
 class ControlsPanel(QWidget):
-    """The side panel's controls. Shows the state; user edits leave as signals, the main window applies them.
+    """The side panel's controls, bound to a ViewModel (transfer function, display settings, the volume).
 
     Signals
     -------
-    transfer_changed(object)
-        A TransferFunction while a slider is dragged.
-    transfer_change_finished(object)
-        A TransferFunction after a release, a typed value or a mode change.
     rebuild_requested(str, int)
         Basis name and number of complex spectra (terms + 1) to build (the 'Rebuild spectra' button).
-    display_edited(object)
-        A dict of DisplaySettings fields the user changed (window, auto_window, invert).
     auto_window_requested()
         Fit the window to the current frame once.
     notice(str)
         A message for the status bar (a typed value was out of range and was clamped).
     """
 
-    transfer_changed = Signal(object)
-    transfer_change_finished = Signal(object)
     rebuild_requested = Signal(str, int)
-    display_edited = Signal(object)
     auto_window_requested = Signal()
     notice = Signal(str)
 
-    def __init__(self, parent: QWidget | None = None) -> None:
+    def __init__(self, model: ViewModel, parent: QWidget | None = None) -> None:
         super().__init__(parent)
+        self._model = model
         self._info: VolumeInfo | None = None
         self._units = ""
 
@@ -342,8 +255,8 @@ class ControlsPanel(QWidget):
             lambda: self.rebuild_requested.emit(str(self.basis.currentData()), int(self.terms.value()) + 1))
         self.terms.valueChanged.connect(self._update_rebuild)
         self.basis.currentIndexChanged.connect(self._update_rebuild)
-        self.auto_window.toggled.connect(lambda on: self.display_edited.emit({"auto_window": on}))
-        self.invert.toggled.connect(lambda on: self.display_edited.emit({"invert": on}))
+        self.auto_window.toggled.connect(lambda on: model.set_display(auto_window=on))
+        self.invert.toggled.connect(lambda on: model.set_display(invert=on))
         self.level.valueChanged.connect(self._on_window_edited)
         self.width.valueChanged.connect(self._on_window_edited)
         self.fit_button.clicked.connect(self.auto_window_requested)
@@ -351,8 +264,14 @@ class ControlsPanel(QWidget):
             box.clamped.connect(self.notice)
         self._update_mode_widgets("above")
         self.set_volume(None)
+        # ---- model -> widgets (the display numbers follow lazily, with the frames: see PanelSync)
+        model.volume_changed.connect(self.set_volume)
+        model.transfer_changed.connect(self._on_model_transfer_changed)
+        model.transfer_change_finished.connect(self._on_model_transfer_changed)
+        self.set_transfer(model.transfer)
+        self.set_display(model.display)
 
-    # ------------------------------------------------------------------------------ widget -> signals
+    # ------------------------------------------------------------------------------ widgets -> model
     def current_transfer(self) -> TransferFunction:
         """The transfer function the widgets show."""
         mode = str(self.mode.currentData())
@@ -363,15 +282,19 @@ class ControlsPanel(QWidget):
         return TransferFunction(mode, lo, hi, float(self.soft.value()))  # type: ignore[arg-type]
 
     def _emit_transfer(self, finished: bool) -> None:
-        tf = self.current_transfer()
-        (self.transfer_change_finished if finished else self.transfer_changed).emit(tf)
+        self._model.set_transfer(self.current_transfer(), finished=finished)
 
     def _on_mode_changed(self, _index: int) -> None:
         mode = str(self.mode.currentData())
         self._update_mode_widgets(mode)
-        if mode == "window" and self.window_hi.value() <= self.threshold.value() and self._info is not None:
-            self.window_hi.set_value(self._info.value_range[1])
-        self._emit_transfer(True)
+        self._model.set_mode(mode, hi=self.window_hi.value())
+
+    def _on_model_transfer_changed(self, transfer: TransferFunction) -> None:
+        mode = str(self.mode.currentData())
+        shown = (mode, self.threshold.value(), self.window_hi.value() if mode == "window" else None,
+                 float(self.soft.value()))
+        if shown != (transfer.mode, transfer.lo, transfer.hi, transfer.soft):  # not just what the widgets sent
+            self.set_transfer(transfer)
 
     def _update_mode_widgets(self, mode: str) -> None:
         window = mode == "window"
@@ -382,7 +305,7 @@ class ControlsPanel(QWidget):
     def _on_window_edited(self, _value: float) -> None:
         lo = self.level.value() - self.width.value() / 2.0
         hi = self.level.value() + self.width.value() / 2.0
-        self.display_edited.emit({"window": (lo, hi), "auto_window": False})
+        self._model.set_display(window=(lo, hi), auto_window=False)
 
     def _update_rebuild(self, *_args) -> None:
         info = self._info
@@ -396,7 +319,7 @@ class ControlsPanel(QWidget):
         self.memory_label.setText(f"needs {need / 2**30:.2f} GiB")
         self.rebuild.setEnabled(m != info.n_spectra or basis != info.basis)
 
-    # ------------------------------------------------------------------------------- state -> widgets
+    # ------------------------------------------------------------------------------- model -> widgets
     def set_volume(self, info: VolumeInfo | None) -> None:
         """Configure ranges for a new volume (None: nothing loaded)."""
         self._info = info
@@ -422,6 +345,7 @@ class ControlsPanel(QWidget):
         self.spectra_label.setText(
             f"{info.basis_description}, {info.nbytes / 2**30:.2f} GiB, built in {info.preprocess_seconds:.1f} s")
         self._update_rebuild()
+        self.set_transfer(self._model.transfer)  # the sliders' new ranges
 
     def set_transfer(self, transfer: TransferFunction) -> None:
         """Show a transfer function (no signals)."""

@@ -8,7 +8,6 @@ import sys
 import traceback
 from pathlib import Path
 from types import TracebackType
-from typing import Any
 
 from PySide6.QtCore import QStandardPaths, Qt
 from PySide6.QtWidgets import (
@@ -25,7 +24,14 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from .loading import io_module
+from fvr_core.io import (
+    RAW_DTYPES,
+    RawParams,
+    check_raw_params,
+    guess_raw_params,
+    guess_slice_params,
+    raw_files,
+)
 
 __all__ = ["RawImportDialog", "TurntableDialog", "install_excepthook", "SHORTCUTS_HELP"]
 
@@ -60,7 +66,6 @@ class RawImportDialog(QDialog):
         super().__init__(parent)
         self.setWindowTitle(f"Import raw data – {os.path.basename(path)}")
         self._path = path
-        self._io = io_module()
         try:
             self._size = os.path.getsize(path)
         except OSError:
@@ -71,7 +76,7 @@ class RawImportDialog(QDialog):
             s.setValue(1)
             s.setToolTip(f"Voxels along {tip}")
         self.dtype = QComboBox()
-        self.dtype.addItems(getattr(io_module(), "RAW_DTYPES", ("uint8",)))  # the loader's list
+        self.dtype.addItems(RAW_DTYPES)  # the loader's list
         self.dtype.setToolTip("Type of one voxel value")
         self.endian = QComboBox()
         self.endian.addItems(["little", "big"])
@@ -116,10 +121,8 @@ class RawImportDialog(QDialog):
         self._check()
 
     def _prefill(self) -> None:
-        if self._io is None:
-            return
         try:  # from the name (tooth_103x94x161_uint8.raw), else numbered square slices (CThead.1 ...)
-            guess = self._io.guess_raw_params(self._path) or self._io.guess_slice_params(self._path)
+            guess = guess_raw_params(self._path) or guess_slice_params(self._path)
         except Exception:  # noqa: BLE001 - a guess is optional
             guess = None
         if guess is None:
@@ -137,20 +140,18 @@ class RawImportDialog(QDialog):
         for box, v in zip(self.spacing, spacing):
             box.setValue(float(v))
 
-    def params(self) -> Any:
+    def params(self) -> RawParams:
         """The RawParams the dialog shows (fvr_core.io.RawParams)."""
-        if self._io is None:
-            raise ValueError("raw import needs the file loader (fvr_core.io), which is not installed")
-        return self._io.RawParams(tuple(int(s.value()) for s in self.shape), self.dtype.currentText(),
-                                  self.endian.currentText(), tuple(float(s.value()) for s in self.spacing),
-                                  int(self.offset.value()))
+        return RawParams(tuple(int(s.value()) for s in self.shape), self.dtype.currentText(),
+                         self.endian.currentText(), tuple(float(s.value()) for s in self.spacing),
+                         int(self.offset.value()))
 
     def _check(self) -> None:
         ok = False
         try:
             params = self.params()
-            files = self._io.raw_files(self._path, params)  # type: ignore[union-attr]
-            self._io.check_raw_params(files, params)  # type: ignore[union-attr]
+            files = raw_files(self._path, params)
+            check_raw_params(files, params)
             ok = True
             if len(files) == 1:
                 text = f"✓ {params.describe()} matches the file size"

@@ -13,8 +13,9 @@ import numpy as np
 
 from fvr_core import Frame
 
-from .state import DisplaySettings
-from .worker import VolumeInfo, window_to_uint8
+from .display import window_to_uint8
+from .jobs import VolumeInfo
+from .model import DisplaySettings
 
 __all__ = ["EXPORT_FILTERS", "EXPORT_SUFFIXES", "sidecar_path", "export_paths", "export_frame", "sidecar_record",
            "settle_extension", "target_problem"]

@@ -9,6 +9,9 @@ from PySide6.QtWidgets import QGraphicsItem, QVBoxLayout, QWidget
 
 from fvr_core import TransferFunction
 
+from .jobs import VolumeInfo
+from .model import ViewModel
+
 __all__ = ["HistogramPanel", "rebin_histogram"]
 
 _LO_PEN = pg.mkPen((255, 196, 0), width=2)
@@ -38,7 +41,8 @@ class HistogramPanel(QWidget):
     """The volume's value histogram (log10 voxel counts) with the transfer function over it.
 
     The amber line is the threshold tau (window: low edge), the blue line the window's high edge; both can
-    be dragged. The dashed curve is the exact weight w, the solid one the truncated w_t the spectra render.
+    be dragged; the panel is bound to a ViewModel (a drag calls its ``set_edges``, its transfer function and
+    volume are shown). The dashed curve is the exact weight w, the solid one the truncated w_t the spectra render.
     Updates from the state are applied within 100 ms, or at once by :meth:`flush` (the main window flushes
     together with a new frame, so both repaint in one window update).
 
@@ -59,7 +63,7 @@ class HistogramPanel(QWidget):
     window_hi_changed = Signal(float)
     window_hi_change_finished = Signal(float)
 
-    def __init__(self, parent: QWidget | None = None) -> None:
+    def __init__(self, model: ViewModel, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self._plot = pg.PlotWidget(background=(24, 24, 28))
         self._plot.setMinimumHeight(150)
@@ -114,6 +118,20 @@ class HistogramPanel(QWidget):
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self._plot)
+        # ---- lines -> model, model -> panel
+        self._model = model
+        self.threshold_changed.connect(lambda v: model.set_edges(v, None, False))
+        self.threshold_change_finished.connect(lambda v: model.set_edges(v, None, True))
+        self.window_hi_changed.connect(lambda v: model.set_edges(None, v, False))
+        self.window_hi_change_finished.connect(lambda v: model.set_edges(None, v, True))
+        model.volume_changed.connect(self._on_volume_changed)
+        model.transfer_changed.connect(self.set_transfer)
+        model.transfer_change_finished.connect(self.set_transfer)
+
+    def _on_volume_changed(self, info: VolumeInfo | None) -> None:
+        if info is not None:
+            self.set_histogram(info.values, info.hist, info.floor, info.units)
+            self.set_transfer(self._model.transfer)
 
     def _sync_boxes(self) -> None:
         item = self._plot.getPlotItem()
@@ -197,7 +215,7 @@ class HistogramPanel(QWidget):
             values, weight = values[idx], weight[idx]
         self._wt_curve.setData(values, weight)
 
-    # ---------------------------------------------------------------------------------------- tests
+    # ---------------------------------------------------------------------------------- items shown
     @property
     def threshold_line(self) -> pg.InfiniteLine:
         self.flush()

@@ -126,18 +126,18 @@ def _run_viewer(args: argparse.Namespace) -> int:
     window.controls.terms.setValue(args.terms)
     window.controls.basis.setCurrentIndex(max(0, window.controls.basis.findData(args.basis)))
     if args.size is not None:
-        window.image_size = args.size
+        window.scheduler.image_size = args.size
     if args.no_refine:
-        window.refine_enabled = False
+        window.scheduler.refine_enabled = False
         window.act_refine.setChecked(False)
     if args.antialias:
-        window.antialias = True
+        window.scheduler.antialias = True
         window.act_antialias.setChecked(True)
     if args.window is not None:
-        window.set_pending_state(mode="window", lo=args.window[0], hi=args.window[1], soft=args.soft,
+        window.installer.set_pending_state(mode="window", lo=args.window[0], hi=args.window[1], soft=args.soft,
                                  rotation=named_view(args.view) if args.view else None)
     else:
-        window.set_pending_state(mode="below" if args.below else ("above" if args.tau is not None else None),
+        window.installer.set_pending_state(mode="below" if args.below else ("above" if args.tau is not None else None),
                                  lo=args.tau, soft=args.soft, rotation=named_view(args.view) if args.view else None)
     window.show()
 
@@ -162,15 +162,17 @@ def _run_viewer(args: argparse.Namespace) -> int:
                     print(f"fvr: error: could not write {args.screenshot}", file=sys.stderr)
                     finish(2)
                     return
-                print(f"{args.screenshot}: {window._info_line()}")
+                print(f"{args.screenshot}: {window.panels.info_line()}")
             if args.quit:
                 finish(0)
 
         def on_error(message: str) -> None:
-            if window.frame is None or "refine" in message:
+            if window.scheduler.frame is None:
                 print(f"fvr: error: {message}", file=sys.stderr)
-                if window.frame is None:
-                    finish(2)  # a bad file, as fvr render: one line, exit status 2
+                finish(2)  # a bad file, as fvr render: one line, exit status 2
+
+        def on_refine_failed(message: str) -> None:  # the image is shown, unrefined
+            print(f"fvr: error: {message}", file=sys.stderr)
 
         def on_warning(message: str) -> None:
             for line in message.splitlines():
@@ -178,12 +180,14 @@ def _run_viewer(args: argparse.Namespace) -> int:
 
         window.view_settled.connect(on_settled)
         window.error_shown.connect(on_error)
+        window.scheduler.refine_failed.connect(on_refine_failed)
         window.warning_shown.connect(on_warning)
         window.service.prepare_cancelled.connect(lambda: finish(1))
         QTimer.singleShot(15 * 60 * 1000, lambda: (print("fvr: error: timed out", file=sys.stderr), finish(1)))
 
-    given = {} if args.spacing is None else {"spacing": args.spacing}  # MainWindow.open_path(spacing=...)
-    QTimer.singleShot(0, lambda: window.open_path(args.file, **given) if args.file else window.open_phantom())
+    given = {} if args.spacing is None else {"spacing": args.spacing}  # OpenController.open_path(spacing=...)
+    opener = window.opener
+    QTimer.singleShot(0, lambda: opener.open_path(args.file, **given) if args.file else opener.open_phantom())
     code = app.exec()
     if window.isVisible():
         window.close()  # stops the worker threads before the interpreter exits

@@ -1,7 +1,7 @@
-"""Mouse drags that write into the ViewState: the arcball trackball (quaternions; left drag rotates, right drag
+"""Mouse drags that write into the ViewModel: the arcball trackball (quaternions; left drag rotates, right drag
 or Shift+left drag rolls about the view axis) and the window/level drag (Ctrl+left drag).
 
-Both read and write the main window's ViewState and keep nothing of their own beyond the drag's starting
+Both read and write the main window's ViewModel and keep nothing of their own beyond the drag's starting
 point, so every drag is computed from where it began (no drift).
 
 Camera coordinates are the columns of the view rotation R: x = image right, y = image down, z = into the
@@ -18,9 +18,14 @@ from PySide6.QtCore import QEvent, QObject, QPointF, Qt, Signal
 from PySide6.QtGui import QMouseEvent, QWindow
 from PySide6.QtWidgets import QWidget
 
-from fvr_core.views import axis_angle_quaternion, matrix_to_quaternion, quaternion_multiply, quaternion_to_matrix
+from fvr_core.views import (
+    axis_angle_quaternion,
+    matrix_to_quaternion,
+    quaternion_multiply,
+    quaternion_to_matrix,
+)
 
-from .state import ViewState
+from .model import ViewModel
 
 __all__ = ["Trackball", "WindowLevelDrag", "arcball_point", "drag_rotation", "roll_rotation", "window_after_drag"]
 
@@ -63,7 +68,7 @@ def apply_camera_rotation(rotation: np.ndarray, q_camera: np.ndarray) -> np.ndar
 
 
 class Trackball(QObject):
-    """Mouse rotation for a widget or window (installed as its event filter); writes into a ViewState.
+    """Mouse rotation for a widget or window (installed as its event filter); writes into a ViewModel.
 
     Signals
     -------
@@ -76,7 +81,7 @@ class Trackball(QObject):
     drag_started = Signal()
     drag_finished = Signal()
 
-    def __init__(self, widget: QWidget | QWindow, state: ViewState) -> None:
+    def __init__(self, widget: QWidget | QWindow, state: ViewModel) -> None:
         super().__init__(widget)
         self._widget = widget
         self._state = state
@@ -170,7 +175,7 @@ class WindowLevelDrag(QObject):
 
     drag_finished = Signal()
 
-    def __init__(self, widget: QWidget | QWindow, state: ViewState) -> None:
+    def __init__(self, widget: QWidget | QWindow, state: ViewModel) -> None:
         super().__init__(widget)
         self._widget = widget
         self._state = state

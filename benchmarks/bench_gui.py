@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         volume = load(args.volume)
 
     win = MainWindow(scripted=True)
-    win.image_size = args.size
+    win.scheduler.image_size = args.size
     win.controls.terms.setValue(args.terms)
     win.show()
 
@@ -116,12 +116,12 @@ def main(argv: list[str] | None = None) -> int:
     settled = []
     win.view_settled.connect(settled.append)
     t0 = time.perf_counter()
-    win.open_volume(volume, getattr(volume, "name", "volume"))
+    win.opener.open_volume(volume, getattr(volume, "name", "volume"))
     if not wait_for(lambda: settled, 600):
         print("bench_gui: the volume did not load", file=sys.stderr)
         return 1
     load_s = time.perf_counter() - t0
-    info = win.info
+    info = win.state.info
 
     # ---- instruments: heartbeat gaps, painted frames
     gaps: list[float] = []
@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def start_refinement(tau: float) -> bool:
         """A new threshold, let go: the viewer refines it after REFINE_MS; True once the refinement runs."""
-        win.set_threshold(tau)
+        win.state.set_threshold(tau)
         return wait_for(lambda: win.service.refining, 10)
 
     phases: dict[str, dict] = {}
@@ -304,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
                      "image_size": args.size, "load_and_build_s": round(load_s, 1),
                      "platform": QCoreApplication.instance().platformName(), "phases": phases}
     heartbeat.start()
-    win.set_threshold(lo + 0.2 * (hi - lo))
+    win.state.set_threshold(lo + 0.2 * (hi - lo))
     settle()
     measure("slider (idle)", "slider")
     settle()
@@ -330,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     win.service.turntable_finished.connect(done.append)
     win.service.turntable_failed.connect(done.append)
     t_start = time.perf_counter()
-    win.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
+    win.exporter.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
     wait_for(lambda: bool(done), 600)
     phases["turntable"] = {"stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
                            "seconds": round(time.perf_counter() - t_start, 1), "result": str(done[0] if done else "")}

@@ -85,8 +85,8 @@ def window(qtbot, qapp, isolated_settings):
 
     QSettings().clear()  # every test starts from the defaults (no remembered transfer function)
     win = MainWindow()
-    win.image_size = 128
-    win.refine_enabled = False
+    win.scheduler.image_size = 128
+    win.scheduler.refine_enabled = False
     win.resize(1200, 800)
     qtbot.addWidget(win)
     win.show()
@@ -102,10 +102,10 @@ def open_and_wait(qtbot):
     def run(win, volume=None, path=None, timeout: int = 60_000):
         with qtbot.waitSignal(win.view_settled, timeout=timeout):
             if path is not None:
-                win.open_path(str(path))
+                win.opener.open_path(str(path))
             else:
-                win.open_volume(volume)
-        return win.frame
+                win.opener.open_volume(volume)
+        return win.scheduler.frame
 
     return run
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QEvent, QMimeData, QPoint, QPointF, Qt, QUrl
+from PySide6.QtCore import QEvent, QMimeData, QPoint, QPointF, QSettings, Qt, QUrl
 from PySide6.QtGui import QDragEnterEvent, QDropEvent, QGuiApplication, QMouseEvent
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication, QStyle, QStyleOptionSlider, QWidget
@@ -48,8 +48,7 @@ def slider_handle_centre(slider) -> QPoint:
 
 def settle(qtbot, win, timeout: int = 30_000) -> None:
     """Wait for the final frame of the current state."""
-    if win.frame is not None and win.service.idle and win._matches_state(win.frame) \
-            and win.frame.quality == "final" and not win._settle_timer.isActive():
+    if win.scheduler.is_settled():
         return
     qtbot.waitSignal(win.view_settled, timeout=timeout).wait()
 
@@ -57,13 +56,13 @@ def settle(qtbot, win, timeout: int = 30_000) -> None:
 def set_and_settle(qtbot, win, tf: TransferFunction):
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.state.set_transfer(tf)
-    return win.frame
+    return win.scheduler.frame
 
 
 # ------------------------------------------------------------------------------------------------ opening
 def test_open_file_shows_the_volume(window, qtbot, phantom_nrrd, open_and_wait) -> None:
     frame = open_and_wait(window, path=phantom_nrrd)
-    info = window.info
+    info = window.state.info
     assert info is not None and info.name == "phantom_small.nrrd" and info.shape == (48, 48, 42)
     assert info.units == "HU"
     assert frame.quality == "final" and frame.image.shape == (128, 128)
@@ -71,10 +70,10 @@ def test_open_file_shows_the_volume(window, qtbot, phantom_nrrd, open_and_wait) 
     np.testing.assert_allclose(frame.geometry.rotation, named_view("anterior"))
     assert window.controls.threshold.value() == pytest.approx(300.0)
     assert window.histogram.threshold_line.value() == pytest.approx(300.0)
-    qtbot.waitUntil(lambda: window.estimate is not None, timeout=5000)  # diagnostics follow the frame
-    assert 0 <= window.estimate["image_relative_error"] < 1
+    qtbot.waitUntil(lambda: window.panels.estimate is not None, timeout=5000)  # diagnostics follow the frame
+    assert 0 <= window.panels.estimate["image_relative_error"] < 1
     assert "phantom_small.nrrd" in window.windowTitle()
-    assert str(phantom_nrrd) in window._recent()
+    assert str(phantom_nrrd) in window.recent.paths()
     qtbot.waitUntil(lambda: window.canvas.frames_painted >= 1, timeout=5000)
     qtbot.waitUntil(lambda: window.histogram.effective_weight_data()[0].size > 10, timeout=5000)
     x, y = window.histogram.effective_weight_data()
@@ -91,7 +90,7 @@ BALL = DATA / "nrrd_tests" / "BallBinary30x30x30.nrrd"
 @pytest.mark.skipif(not BALL.exists(), reason=f"real data not available: {BALL} is missing (set FVR_DATA_DIR)")
 def test_open_real_nrrd_file(window, qtbot, open_and_wait) -> None:
     frame = open_and_wait(window, path=BALL)
-    assert window.info.shape == (30, 30, 30)
+    assert window.state.info.shape == (30, 30, 30)
     assert frame.image.max() > 0
 
 
@@ -106,7 +105,7 @@ def test_drop_a_file_opens_it(window, qtbot, phantom_nrrd) -> None:
     ev = QDropEvent(QPointF(200, 200), copy, mime, L, none)
     with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
         QApplication.sendEvent(window.canvas, ev)
-    assert window.info.name == "phantom_small.nrrd"
+    assert window.state.info.name == "phantom_small.nrrd"
     text = QMimeData()
     text.setText("not a file")
     enter = QDragEnterEvent(QPointF(200, 200), copy, text, L, none)
@@ -158,12 +157,12 @@ def test_slider_drag_energy_falls_as_tau_rises(loaded, qtbot, frame_energy) -> N
 
 def test_model_to_ui_and_keys(loaded, qtbot) -> None:
     win = loaded
-    win.set_threshold(500.0)
+    win.state.set_threshold(500.0)
     settle(qtbot, win)
     assert win.controls.threshold.value() == pytest.approx(500.0)
     assert win.controls.threshold.slider.value() > 0
     assert win.histogram.threshold_line.value() == pytest.approx(500.0)
-    win.nudge_threshold(+10)
+    win.state.nudge_threshold(+10)
     assert win.state.transfer.lo > 500.0
     win.set_view("left")
     np.testing.assert_allclose(win.state.rotation, named_view("left"))
@@ -186,16 +185,16 @@ def test_change_mode(loaded, qtbot, frame_energy) -> None:
     above = frame_energy(set_and_settle(qtbot, win, TransferFunction.threshold(300.0)))
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.controls.mode.setCurrentIndex(win.controls.mode.findData("below"))
-    assert win.state.transfer.mode == "below" and win.frame.transfer.mode == "below"
-    below = frame_energy(win.frame)
-    everything = frame_energy(set_and_settle(qtbot, win, TransferFunction.threshold(win.info.value_range[0])))
+    assert win.state.transfer.mode == "below" and win.scheduler.frame.transfer.mode == "below"
+    below = frame_energy(win.scheduler.frame)
+    everything = frame_energy(set_and_settle(qtbot, win, TransferFunction.threshold(win.state.info.value_range[0])))
     assert above + below == pytest.approx(everything, rel=0.05)  # the two halves add up
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.controls.mode.setCurrentIndex(win.controls.mode.findData("window"))
     tf = win.state.transfer
     assert tf.mode == "window" and tf.hi is not None and tf.hi >= tf.lo
     assert win.controls.window_hi.isVisibleTo(win.controls) and win.histogram.window_hi_line.isVisible()
-    assert win.frame.transfer == tf
+    assert win.scheduler.frame.transfer == tf
 
 
 def test_a_transfer_function_that_keeps_nothing_says_so(loaded, qtbot) -> None:
@@ -204,18 +203,18 @@ def test_a_transfer_function_that_keeps_nothing_says_so(loaded, qtbot) -> None:
     win = loaded
     set_and_settle(qtbot, win, TransferFunction.threshold(300.0))
     window_before = win.state.display.window
-    lo, hi = win.info.value_range
+    lo, hi = win.state.info.value_range
     for tf in (TransferFunction("below", lo), TransferFunction("window", hi + 10.0, hi + 10.0)):
         set_and_settle(qtbot, win, tf)
-        qtbot.waitUntil(lambda: win.estimate is not None and win.estimate.get("kept_fraction") == 0.0, timeout=10_000)
-        win._refresh_panels()
+        qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction") == 0.0, timeout=10_000)
+        win.panels.refresh()
         assert "nothing kept" in win.controls.error_label.text() and "%" not in win.controls.error_label.text()
-        assert "nothing kept" in win._info_line()
+        assert "nothing kept" in win.panels.info_line()
         assert win.state.display.window == window_before  # not fitted to the truncation leak
     set_and_settle(qtbot, win, TransferFunction.threshold(300.0))
-    qtbot.waitUntil(lambda: win.estimate is not None and win.estimate.get("kept_fraction", 0) > 0, timeout=10_000)
-    win._refresh_panels()
-    assert "%" in win.controls.error_label.text() and "nothing kept" not in win._info_line()
+    qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction", 0) > 0, timeout=10_000)
+    win.panels.refresh()
+    assert "%" in win.controls.error_label.text() and "nothing kept" not in win.panels.info_line()
 
 
 def test_change_terms_rebuilds_in_background(loaded, qtbot) -> None:
@@ -237,15 +236,15 @@ def test_change_terms_rebuilds_in_background(loaded, qtbot) -> None:
         win.controls.rebuild.click()
         assert win.service.preparing is not None
         for tau in (200.0, 400.0, 600.0):  # the current view stays usable meanwhile
-            win.set_threshold(tau)
+            win.state.set_threshold(tau)
             qtbot.wait(30)
     settle(qtbot, win)
-    assert win.info.n_spectra == 5 and win.info.basis == "fourier"
+    assert win.state.info.n_spectra == 5 and win.state.info.basis == "fourier"
     assert not win.controls.rebuild.isEnabled()
     np.testing.assert_allclose(win.state.rotation, rotation)  # the same volume keeps its view
     assert win.state.transfer.lo == pytest.approx(600.0)
-    qtbot.waitUntil(lambda: win.estimate is not None, timeout=10_000)
-    assert win.estimate["paper_bound"] > 0.1  # t = 4: the paper's bound is 13.5 %
+    qtbot.waitUntil(lambda: win.panels.estimate is not None, timeout=10_000)
+    assert win.panels.estimate["paper_bound"] > 0.1  # t = 4: the paper's bound is 13.5 %
     if not shown_while_building:
         pytest.skip("the rebuild finished before a frame could be shown (machine too fast to observe)")
 
@@ -255,14 +254,14 @@ def test_rebuild_repeats_the_load_it_replaces(window, qtbot, phantom_nrrd, open_
     rebuild now repeats the load (downsample, raw layout, series, spacing) with only the spectra changed."""
     win = window
     with qtbot.waitSignal(win.view_settled, timeout=60_000):
-        win.open_path(str(phantom_nrrd), downsample=2, spacing=(8.0, 8.0, 10.0))
-    shape, spacing = win.info.shape, win.info.spacing
+        win.opener.open_path(str(phantom_nrrd), downsample=2, spacing=(8.0, 8.0, 10.0))
+    shape, spacing = win.state.info.shape, win.state.info.spacing
     assert shape == (24, 24, 21) and spacing == pytest.approx((16.0, 16.0, 20.0))
     win.controls.terms.setValue(5)
     with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
         win.controls.rebuild.click()
-    assert win.info.n_spectra == 6
-    assert win.info.shape == shape and win.info.spacing == pytest.approx(spacing)
+    assert win.state.info.n_spectra == 6
+    assert win.state.info.shape == shape and win.state.info.spacing == pytest.approx(spacing)
     settle(qtbot, win)
 
 
@@ -279,7 +278,7 @@ def test_typed_thresholds_out_of_range_are_clamped_with_a_message(loaded, qtbot)
     without a word; now the value is clamped to the volume's range and the status bar says so. Exponents work."""
     win = loaded
     settle(qtbot, win)
-    lo, hi = win.info.value_range
+    lo, hi = win.state.info.value_range
     box = win.controls.threshold.spin
     type_into(qtbot, box, "99999")
     assert win.state.transfer.lo == pytest.approx(hi)
@@ -384,10 +383,14 @@ def test_a_click_on_the_image_applies_a_typed_threshold(loaded, qtbot) -> None:
 def test_mouse_and_key_thresholds_are_whole_numbers_on_integer_data(loaded, qtbot) -> None:
     win = loaded
     settle(qtbot, win)
-    assert win.info.integer_values
-    win._on_histogram_line(132.798, None, True)
+    assert win.state.info.integer_values
+    line = win.histogram.threshold_line
+    line.setValue(132.798)
+    line.sigPositionChangeFinished.emit(line)  # what a released drag of the threshold line emits
     assert win.state.transfer.lo == 133.0
-    win.nudge_threshold(+1)
+    win.activateWindow()
+    qtbot.waitUntil(win.isActiveWindow, timeout=5000)
+    QTest.keyClick(win, Qt.Key.Key_BracketRight)  # ] raises tau by one step
     assert float(win.state.transfer.lo).is_integer() and win.state.transfer.lo > 133.0
     settle(qtbot, win)
 
@@ -403,7 +406,7 @@ def test_the_histogram_spans_each_new_volume(loaded, qtbot, open_and_wait) -> No
     wide = Volume(rng.uniform(0, 20000, (24, 24, 24)).astype(np.float32), spacing=(2.0, 2.0, 2.0), name="wide")
     open_and_wait(win, wide)
     x0, x1 = win.histogram._plot.getPlotItem().viewRange()[0]
-    lo, hi = win.info.value_range
+    lo, hi = win.state.info.value_range
     assert x0 <= lo and x1 >= hi and hi > 19000
 
 
@@ -419,7 +422,7 @@ def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path
     nrrd.write(str(path), data, {"space": "left-posterior-superior", "space directions": np.eye(3),
                                  "space origin": [0.0, 0.0, 0.0]})
     open_and_wait(window, path=path)
-    info = window.info
+    info = window.state.info
     assert window.state.transfer.lo == default_threshold(info.values, info.hist, info.floor, info.units)
     assert 100 < window.state.transfer.lo <= 120
 
@@ -429,20 +432,20 @@ def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_
 
     win = loaded
     settle(qtbot, win)
-    plain = win.frame
+    plain = win.scheduler.frame
     assert not plain.antialiased
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.act_antialias.trigger()
-    smooth = win.frame
-    assert win.antialias and smooth.antialiased and smooth.transfer == plain.transfer
+    smooth = win.scheduler.frame
+    assert win.scheduler.antialias and smooth.antialiased and smooth.transfer == plain.transfer
     np.testing.assert_allclose(smooth.image, antialias(plain.image), atol=2e-3 * float(np.abs(plain.image).max()))
-    assert win._settings.value("render/antialias") == "true"
+    assert QSettings().value("render/antialias") == "true"
     out = tmp_path / "smooth.npy"
-    assert win.export_image(str(out))
+    assert win.exporter.export_image(str(out))
     assert json.loads((tmp_path / "smooth.npy.json").read_text())["antialias"] is True
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.act_antialias.trigger()
-    assert not win.frame.antialiased
+    assert not win.scheduler.frame.antialiased
 
 
 def test_shift_bracket_steps_ten_as_a_us_keyboard_sends_it(loaded, qtbot) -> None:
@@ -450,7 +453,7 @@ def test_shift_bracket_steps_ten_as_a_us_keyboard_sends_it(loaded, qtbot) -> Non
     settle(qtbot, win)
     win.activateWindow()
     qtbot.waitUntil(win.isActiveWindow, timeout=5000)
-    win.set_threshold(300.0)
+    win.state.set_threshold(300.0)
     settle(qtbot, win)
     QTest.keyClick(win, Qt.Key.Key_BraceRight, Qt.KeyboardModifier.ShiftModifier)  # what Shift+] sends
     up = win.state.transfer.lo
@@ -464,7 +467,7 @@ def test_drag_to_rotate_and_back(loaded, qtbot) -> None:
     win = loaded
     settle(qtbot, win)
     r0 = win.state.rotation
-    image0 = win.frame.image.copy()
+    image0 = win.scheduler.frame.image.copy()
     canvas = win.canvas
     c = canvas.rect().center()
     shown = []
@@ -484,8 +487,8 @@ def test_drag_to_rotate_and_back(loaded, qtbot) -> None:
     assert angle > 30  # the drag did rotate
     assert any(f.quality == "preview" for f in shown)  # previews while dragging
     np.testing.assert_allclose(win.state.rotation, r0, atol=1e-9)
-    assert win.frame.quality == "final"
-    np.testing.assert_allclose(win.frame.image, image0, rtol=1e-4, atol=1e-4 * float(np.abs(image0).max()))
+    assert win.scheduler.frame.quality == "final"
+    np.testing.assert_allclose(win.scheduler.frame.image, image0, rtol=1e-4, atol=1e-4 * float(np.abs(image0).max()))
 
 
 def test_roll_keeps_the_viewing_direction(loaded, qtbot) -> None:
@@ -499,7 +502,7 @@ def test_roll_keeps_the_viewing_direction(loaded, qtbot) -> None:
     np.testing.assert_allclose(r1[:, 2], r0[:, 2], atol=1e-9)
     assert abs(float(r1[:, 0] @ r0[:, 0])) < 0.2  # a quarter turn in the image plane
     settle(qtbot, win)
-    assert win.frame.quality == "final"
+    assert win.scheduler.frame.quality == "final"
 
 
 def test_zoom_pan_and_cursor(loaded, qtbot) -> None:
@@ -528,37 +531,37 @@ def test_export_with_sidecar_and_no_silent_overwrite(loaded, qtbot, tmp_path, mo
     win = loaded
     settle(qtbot, win)
     out = tmp_path / f"view{ext}"
-    assert win.export_image(str(out))
+    assert win.exporter.export_image(str(out))
     side = tmp_path / f"view{ext}.json"
     assert out.is_file() and side.is_file()
     record = json.loads(side.read_text())
-    assert record["geometry"] == win.frame.geometry.to_dict()
-    assert record["value_floor"] == pytest.approx(win.info.floor)
-    assert record["transfer_function"] == win.frame.transfer.to_dict()
+    assert record["geometry"] == win.scheduler.frame.geometry.to_dict()
+    assert record["value_floor"] == pytest.approx(win.state.info.floor)
+    assert record["transfer_function"] == win.scheduler.frame.transfer.to_dict()
     assert record["basis"] == "svd" and record["complex_spectra"] == 9
     assert 0 <= record["error_estimates"]["image_relative_error"] < 1
     assert "paper_bound" in record["error_estimates"] and "total_ms" in record["timings_ms"]
     if ext == ".npy":
-        np.testing.assert_array_equal(np.load(out), win.frame.image)
+        np.testing.assert_array_equal(np.load(out), win.scheduler.frame.image)
     elif ext == ".tif":
         import tifffile
 
         data = tifffile.imread(out)
-        assert data.dtype == np.uint16 and data.shape == win.frame.image.shape
+        assert data.dtype == np.uint16 and data.shape == win.scheduler.frame.image.shape
     else:
         from PIL import Image
 
-        assert Image.open(out).size == win.frame.image.shape[::-1]
+        assert Image.open(out).size == win.scheduler.frame.image.shape[::-1]
     # a second export to the same name asks first; declining leaves the files alone
     before = (out.stat().st_mtime_ns, side.read_text())
     asked = []
-    monkeypatch.setattr(win, "_confirm_overwrite", lambda paths: asked.append(paths) or False)
-    win.set_threshold(900.0)
+    monkeypatch.setattr(win.exporter, "_confirm_overwrite", lambda paths: asked.append(paths) or False)
+    win.state.set_threshold(900.0)
     settle(qtbot, win)
-    assert not win.export_image(str(out))
+    assert not win.exporter.export_image(str(out))
     assert asked and (out.stat().st_mtime_ns, side.read_text()) == before
-    monkeypatch.setattr(win, "_confirm_overwrite", lambda paths: True)
-    assert win.export_image(str(out))
+    monkeypatch.setattr(win.exporter, "_confirm_overwrite", lambda paths: True)
+    assert win.exporter.export_image(str(out))
     assert json.loads(side.read_text())["transfer_function"]["lo"] == pytest.approx(900.0)
 
 
@@ -569,7 +572,7 @@ def test_turntable_gif(loaded, qtbot, tmp_path) -> None:
     settle(qtbot, win)
     out = tmp_path / "turn.gif"
     with qtbot.waitSignal(win.service.turntable_finished, timeout=60_000):
-        win.export_turntable(str(out), n_frames=6, fps=10)
+        win.exporter.export_turntable(str(out), n_frames=6, fps=10)
     frames = iio.imread(out, index=None)
     assert frames.shape[0] == 6 and frames.shape[1:3] == (128, 128)
     assert not np.array_equal(frames[0], frames[1])  # it turns
@@ -579,27 +582,27 @@ def test_turntable_gif(loaded, qtbot, tmp_path) -> None:
 def test_copy_to_clipboard(loaded, qtbot) -> None:
     win = loaded
     settle(qtbot, win)
-    win.copy_image()
+    win.exporter.copy_image()
     image = QApplication.clipboard().image()
-    assert (image.width(), image.height()) == win.frame.image.shape[::-1]
+    assert (image.width(), image.height()) == win.scheduler.frame.image.shape[::-1]
 
 
 # ------------------------------------------------------------------------------------- cancel, errors
 def test_cancel_preprocessing_keeps_the_current_view(loaded, qtbot) -> None:
     win = loaded
     settle(qtbot, win)
-    old = win.info
+    old = win.state.info
     progress = []
     win.service.prepare_progress.connect(lambda f, m: progress.append((f, m)))
-    win.open_phantom()  # full size: seconds of preprocessing
+    win.opener.open_phantom()  # full size: seconds of preprocessing
     qtbot.waitUntil(lambda: any(f > 0.12 for f, _ in progress), timeout=60_000)
     assert win.cancel_button.isVisible()
     with qtbot.waitSignal(win.service.prepare_cancelled, timeout=15_000):
         qtbot.mouseClick(win.cancel_button, L)
-    assert win.info is old and not win.cancel_button.isVisible()
-    win.set_threshold(700.0)  # still usable
+    assert win.state.info is old and not win.cancel_button.isVisible()
+    win.state.set_threshold(700.0)  # still usable
     settle(qtbot, win)
-    assert win.frame.transfer.lo == pytest.approx(700.0)
+    assert win.scheduler.frame.transfer.lo == pytest.approx(700.0)
 
 
 def test_bad_file_shows_a_message_and_the_window_lives_on(loaded, qtbot, tmp_path) -> None:
@@ -607,26 +610,26 @@ def test_bad_file_shows_a_message_and_the_window_lives_on(loaded, qtbot, tmp_pat
     bad = tmp_path / "broken.nrrd"
     bad.write_bytes(b"NRRD0004\ntype: short\ndimension: 3\nsizes: 10 10 10\nencoding: raw\n\n" + b"\0" * 100)
     with qtbot.waitSignal(win.error_shown, timeout=30_000) as blocker:
-        win.open_path(str(bad))
+        win.opener.open_path(str(bad))
     assert "broken.nrrd" in blocker.args[0]
     assert win._message_boxes and win._message_boxes[-1].isVisible()
-    assert win.isVisible() and win.info is not None and win.info.name == "sample head phantom"
+    assert win.isVisible() and win.state.info is not None and win.state.info.name == "sample head phantom"
     for box in list(win._message_boxes):
         box.close()
-    win.set_threshold(450.0)
+    win.state.set_threshold(450.0)
     settle(qtbot, win)
-    assert win.frame.transfer.lo == pytest.approx(450.0)
+    assert win.scheduler.frame.transfer.lo == pytest.approx(450.0)
 
 
 def test_refinement_makes_the_settled_image_exact(loaded, qtbot) -> None:
     win = loaded
-    win.refine_enabled = True
+    win.scheduler.refine_enabled = True
     with qtbot.waitSignal(win.view_settled, timeout=60_000):
-        win.set_threshold(250.0)
-    assert win.service.is_refined(win.frame)
-    qtbot.waitUntil(lambda: bool(win.estimate and win.estimate.get("refined")), timeout=5000)
-    assert win.estimate["image_relative_error"] < 1e-3
-    assert "exact" in win._info_line()
+        win.state.set_threshold(250.0)
+    assert win.service.is_refined(win.scheduler.frame)
+    qtbot.waitUntil(lambda: bool(win.panels.estimate and win.panels.estimate.get("refined")), timeout=5000)
+    assert win.panels.estimate["image_relative_error"] < 1e-3
+    assert "exact" in win.panels.info_line()
 
 
 def test_too_large_volume_offers_choices_that_fit(window, qtbot, phantom_nrrd, monkeypatch) -> None:
@@ -642,7 +645,7 @@ def test_too_large_volume_offers_choices_that_fit(window, qtbot, phantom_nrrd, m
     # the full-resolution spectra do not fit, even band-limited; the half-resolution ones do
     limit = renderer_module.plan_memory(shape, 9, band=0.5).peak * 3 // 4
     monkeypatch.setattr(renderer_module, "default_memory_limit", lambda: limit)
-    window.open_path(str(phantom_nrrd))
+    window.opener.open_path(str(phantom_nrrd))
     qtbot.waitUntil(lambda: window.findChild(QMessageBox, "memory_choices") is not None, timeout=120_000)
     box = window.findChild(QMessageBox, "memory_choices")
     labels = [b.text() for b in box.buttons()]
@@ -650,8 +653,8 @@ def test_too_large_volume_offers_choices_that_fit(window, qtbot, phantom_nrrd, m
     button = next(b for b in box.buttons() if b.text().startswith("Downsample by 2"))
     with qtbot.waitSignal(window.view_settled, timeout=120_000):
         qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
-    assert tuple(window.info.shape) == tuple(-(-n // 2) for n in shape)
-    assert window.frame is not None and np.isfinite(window.frame.image).all()
+    assert tuple(window.state.info.shape) == tuple(-(-n // 2) for n in shape)
+    assert window.scheduler.frame is not None and np.isfinite(window.scheduler.frame.image).all()
 
 
 # ------------------------------------------------------------------------------------------- settings
@@ -670,12 +673,12 @@ def test_settings_persist_between_runs(window, qtbot, phantom_nrrd, open_and_wai
 
     again = MainWindow()
     qtbot.addWidget(again)
-    again.image_size, again.refine_enabled = 128, False
+    again.scheduler.image_size, again.scheduler.refine_enabled = 128, False
     again.show()
     qtbot.waitExposed(again)
     assert (again.width(), again.height()) == (1111, 777)
-    assert again._last_folder() == str(phantom_nrrd.parent)
-    assert str(phantom_nrrd) in again._recent()
+    assert again.opener.last_folder() == str(phantom_nrrd.parent)
+    assert str(phantom_nrrd) in again.recent.paths()
     open_and_wait(again, path=phantom_nrrd)
-    assert again.state.transfer == tf and again.frame.transfer == tf
+    assert again.state.transfer == tf and again.scheduler.frame.transfer == tf
     again.close()

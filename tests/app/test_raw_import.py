@@ -67,12 +67,12 @@ def test_slice_files_open_as_one_volume(window, qtbot) -> None:
 
     QTimer.singleShot(200, fill)
     with qtbot.waitSignal(window.volume_loaded, timeout=120_000):
-        window.import_raw_dialog(str(first))
+        window.opener.import_raw_dialog(str(first))
     assert seen["prefill"] == ((256, 256, 113), "int16", "big", True)
     ok, text = seen["big"]
     assert ok and "113 slice files" in text and "CThead.113" in text
     assert seen["little"][0]  # the sizes fit either way; the byte order is the user's call
-    info = window.info
+    info = window.state.info
     assert info.shape == (256, 256, 113)
     np.testing.assert_allclose(info.spacing, (1.0, 1.0, 2.0))
     lo, hi = info.value_range
@@ -93,9 +93,9 @@ def test_a_given_spacing_fills_the_raw_dialog(window, qtbot, tmp_path) -> None:
 
     QTimer.singleShot(200, accept)
     with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
-        window.open_path(str(path), spacing=(0.5, 0.5, 2.0))
+        window.opener.open_path(str(path), spacing=(0.5, 0.5, 2.0))
     assert seen["spacing"] == (0.5, 0.5, 2.0)
-    np.testing.assert_allclose(window.info.spacing, (0.5, 0.5, 2.0))
+    np.testing.assert_allclose(window.state.info.spacing, (0.5, 0.5, 2.0))
 
 
 def test_open_recent_reopens_a_raw_file_with_its_layout(window, qtbot, tmp_path) -> None:
@@ -108,13 +108,13 @@ def test_open_recent_reopens_a_raw_file_with_its_layout(window, qtbot, tmp_path)
     data.tofile(path)
     params = RawParams((12, 10, 8), "uint16", "little", (0.5, 0.5, 2.0))
     with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
-        window.open_path(str(path), raw=params, downsample=2)
-    shape, spacing = window.info.shape, window.info.spacing
-    entry = window._recent_entries()[0]
+        window.opener.open_path(str(path), raw=params, downsample=2)
+    shape, spacing = window.state.info.shape, window.state.info.spacing
+    entry = window.recent.entries()[0]
     assert entry["path"] == str(path) and entry["raw"]["dtype"] == "uint16" and entry["downsample"] == 2
     with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
-        window.open_phantom((24, 24, 20))
+        window.opener.open_phantom((24, 24, 20))
     action = next(a for a in window.recent_menu.actions() if a.statusTip() == str(path))
     with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
         action.trigger()  # no raw dialog: it would block this test until its timeout
-    assert window.info.shape == shape and window.info.spacing == pytest.approx(spacing)
+    assert window.state.info.shape == shape and window.state.info.spacing == pytest.approx(spacing)

@@ -25,8 +25,7 @@ YES, NO = QMessageBox.StandardButton.Yes, QMessageBox.StandardButton.No
 
 def settle(qtbot, win, timeout: int = 30_000) -> None:
     """Wait for the final frame of the current state."""
-    if win.frame is not None and win.service.idle and win._matches_state(win.frame) \
-            and win.frame.quality == "final" and not win._settle_timer.isActive():
+    if win.scheduler.is_settled():
         return
     qtbot.waitSignal(win.view_settled, timeout=timeout).wait()
 
@@ -99,32 +98,32 @@ def test_save_asks_before_replacing_the_file_the_extension_leads_to(loaded, qtbo
     d = Dialogs(monkeypatch)
     png, side = tmp_path / "a.png", tmp_path / "a.png.json"
     d.typed = (str(png), PNG_FILTER)
-    win.save_dialog()
+    win.exporter.save_dialog()
     assert png.is_file() and side.is_file() and not d.questions  # a new file: nothing to ask
     before = (png.read_bytes(), side.read_text())
-    win.set_threshold(900.0)
+    win.state.set_threshold(900.0)
     settle(qtbot, win)
 
     d.typed = (str(tmp_path / "a"), PNG_FILTER)
-    win.save_dialog()
+    win.exporter.save_dialog()
     assert len(d.questions) == 1
     title, text, default = d.questions[0]
     assert str(png) in text and default == NO
     assert (png.read_bytes(), side.read_text()) == before and not (tmp_path / "a").exists()
     assert "Not saved" in win.statusBar().currentMessage()
     d.answer = YES
-    win.save_dialog()
+    win.exporter.save_dialog()
     assert json.loads(side.read_text())["transfer_function"]["lo"] == pytest.approx(900.0)
 
     d.questions.clear()
     d.typed = (str(png), PNG_FILTER)  # the very name the dialog returned: it asked already
-    win.save_dialog()
+    win.exporter.save_dialog()
     assert not d.questions
 
     for typed in ("a.jpg", "a.jpg"):  # twice: no a.jpg.png appears to be replaced silently the second time
         d.typed = (str(tmp_path / typed), PNG_FILTER)
         with qtbot.waitSignal(win.error_shown, timeout=5000) as blocker:
-            win.save_dialog()
+            win.exporter.save_dialog()
         assert "a.jpg" in blocker.args[0] and ".png" in blocker.args[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "a.png.json"]
     close_boxes(win)
@@ -132,7 +131,7 @@ def test_save_asks_before_replacing_the_file_the_extension_leads_to(loaded, qtbo
     (tmp_path / "b.png.json").write_text("keep")  # only the sidecar of the new name exists
     d.answer, d.typed = NO, (str(tmp_path / "b.png"), PNG_FILTER)
     d.questions.clear()
-    win.save_dialog()
+    win.exporter.save_dialog()
     assert len(d.questions) == 1 and "b.png.json" in d.questions[0][1]
     assert not (tmp_path / "b.png").exists() and (tmp_path / "b.png.json").read_text() == "keep"
 
@@ -163,23 +162,23 @@ def test_turntable_dialog_asks_before_replacing_name_dot_gif(loaded, qtbot, tmp_
     movie.write_bytes(b"precious")
     d.typed = (str(tmp_path / "movie"), "Animated GIF (*.gif)")
     accept_turntable_dialog()
-    win.turntable_dialog()
+    win.exporter.turntable_dialog()
     assert len(d.questions) == 1 and str(movie) in d.questions[0][1] and d.questions[0][2] == NO
-    assert movie.read_bytes() == b"precious" and win._turntable_dialog is None
+    assert movie.read_bytes() == b"precious" and win.exporter.progress_dialog is None
     assert not (tmp_path / "movie").exists()
     d.answer = YES
     accept_turntable_dialog()
     with qtbot.waitSignal(win.service.turntable_finished, timeout=60_000):
-        win.turntable_dialog()
+        win.exporter.turntable_dialog()
     assert iio.imread(movie, index=None).shape[0] == 4
     settle(qtbot, win)
 
     d.typed = (str(tmp_path / "movie.png"), "Animated GIF (*.gif)")  # another format's name: refused
     accept_turntable_dialog()
     with qtbot.waitSignal(win.error_shown, timeout=5000) as blocker:
-        win.turntable_dialog()
+        win.exporter.turntable_dialog()
     assert "movie.png" in blocker.args[0] and ".gif" in blocker.args[0]
-    assert not (tmp_path / "movie.png.gif").exists() and win._turntable_dialog is None
+    assert not (tmp_path / "movie.png.gif").exists() and win.exporter.progress_dialog is None
     close_boxes(win)
 
 
@@ -192,10 +191,10 @@ def test_turntable_to_a_folder_that_cannot_be_written_fails_before_rendering(loa
     win.service.turntable_progress.connect(lambda done, total: progress.append(done))
     for target, folder in (("/proc/t.gif", "/proc"), (str(tmp_path / "missing" / "t.gif"), str(tmp_path / "missing"))):
         with qtbot.waitSignal(win.error_shown, timeout=5000) as blocker:
-            win.export_turntable(target, n_frames=4, fps=10)
+            win.exporter.export_turntable(target, n_frames=4, fps=10)
         message = blocker.args[0]
         assert f"folder {folder} " in message and "choose" in message
-        assert win._turntable_dialog is None and win.service._turntable is None
+        assert win.exporter.progress_dialog is None and win.service._turntable is None
     qtbot.wait(300)
     assert not progress  # not one frame was rendered
     close_boxes(win)
@@ -206,7 +205,7 @@ def test_turntable_to_a_folder_that_cannot_be_written_fails_before_rendering(loa
 def test_a_failing_gif_write_is_reported_without_a_stray_traceback(loaded, qtbot, monkeypatch) -> None:
     """The render worker's own write (the window checks first; a folder can still vanish meanwhile): the
     failure is a message, and no writer is left to fail again in __del__ ('Exception ignored in ...')."""
-    from app.worker import TurntableJob
+    from app.jobs import TurntableJob
 
     win = loaded
     settle(qtbot, win)
@@ -234,7 +233,7 @@ def test_too_large_without_a_suggestion_only_shows_the_error(window, qtbot, tmp_
     monkeypatch.setattr(QMessageBox, "question", staticmethod(lambda p, t, text, *a, **k: asked.append(text) or NO))
     errors: list[str] = []
     window.error_shown.connect(errors.append)
-    window.open_path(str(huge))
+    window.opener.open_path(str(huge))
     qtbot.waitUntil(lambda: bool(errors or asked), timeout=30_000)
     assert not asked
     assert "huge.nrrd" in errors[0] and "crop" in errors[0]
@@ -252,7 +251,7 @@ def test_too_large_question_names_the_step_the_loader_names(window, qtbot, phant
 
     # the 48x48x42 int16 phantom: 193,536 bytes; every 2nd voxel 24,192; every 4th 3,168; every 6th 896
     monkeypatch.setattr(loader, "default_max_bytes", lambda: 1000)
-    window.open_path(str(phantom_nrrd), downsample=2)  # already every 2nd voxel: 3 more is every 6th
+    window.opener.open_path(str(phantom_nrrd), downsample=2)  # already every 2nd voxel: 3 more is every 6th
     qtbot.waitUntil(lambda: the_box() is not None, timeout=30_000)
     box = the_box()
     assert "every 6th voxel" in box.text() and "downsample=6" in box.text()
@@ -260,10 +259,10 @@ def test_too_large_question_names_the_step_the_loader_names(window, qtbot, phant
     assert any("Downsample by 6" in t and "every 6th voxel" in t for t in labels), labels
     qtbot.mouseClick(box.button(QMessageBox.Cancel), Qt.MouseButton.LeftButton)  # No: nothing opened
     qtbot.waitUntil(lambda: the_box() is None, timeout=5_000)
-    assert window.service.preparing is None and window.info is None
+    assert window.service.preparing is None and window.state.info is None
 
     monkeypatch.setattr(loader, "default_max_bytes", lambda: 30_000)
-    window.open_path(str(phantom_nrrd))
+    window.opener.open_path(str(phantom_nrrd))
     qtbot.waitUntil(lambda: the_box() is not None, timeout=30_000)
     box = the_box()
     assert "every 2nd voxel" in box.text()
@@ -271,7 +270,7 @@ def test_too_large_question_names_the_step_the_loader_names(window, qtbot, phant
     assert "every 2nd voxel" in button.text() and "2th" not in button.text()
     with qtbot.waitSignal(window.view_settled, timeout=120_000):
         qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
-    assert tuple(window.info.shape) == (24, 24, 21)
+    assert tuple(window.state.info.shape) == (24, 24, 21)
 
 
 # --------------------------------------------------------------------- data files of a header, empty files
@@ -312,7 +311,7 @@ def open_and_wait_for_message(qtbot, win, path: Path, dialogs: RawDialogs) -> st
     win.error_shown.connect(errors.append)
     n = len(dialogs.seen)
     try:
-        win.open_path(str(path))
+        win.opener.open_path(str(path))
         qtbot.waitUntil(lambda: bool(errors) or len(dialogs.seen) > n, timeout=30_000)
     finally:
         win.error_shown.disconnect(errors.append)

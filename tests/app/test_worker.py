@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.jobs import FailureKind
 from fvr_core import RenderRequest, TransferFunction, named_view
 
 pytestmark = pytest.mark.gui  # queued signals need a running Qt event loop (qtbot)
@@ -12,7 +13,7 @@ pytestmark = pytest.mark.gui  # queued signals need a running Qt event loop (qtb
 
 @pytest.fixture()
 def service(qtbot, qapp):
-    from app.worker import RenderService
+    from app.service import RenderService
 
     svc = RenderService()
     yield svc
@@ -20,7 +21,7 @@ def service(qtbot, qapp):
 
 
 def install(qtbot, service, volume, **kwargs):
-    from app.worker import PrepareJob
+    from app.jobs import PrepareJob
 
     with qtbot.waitSignal(service.volume_changed, timeout=60_000) as blocker:
         service.open(PrepareJob(volume, image_size=64, **kwargs))
@@ -37,7 +38,6 @@ def test_requests_are_coalesced_latest_wins(qtbot, service, small_phantom) -> No
     for req in requests:  # a burst faster than any render: one goes, the rest overwrite one slot
         service.request(req)
     qtbot.waitUntil(lambda: service.idle and frames and frames[-1].request_id == requests[-1].id, timeout=30_000)
-    assert service.sent_ids == [requests[0].id, requests[-1].id]
     assert [f.request_id for f in frames] == [requests[0].id, requests[-1].id]
     assert frames[-1].transfer == requests[-1].transfer
 
@@ -53,13 +53,13 @@ def test_diagnostics_follow_final_frames(qtbot, service, small_phantom) -> None:
 
 
 def test_stale_frames_of_an_old_volume_are_dropped(qtbot, service, small_phantom) -> None:
-    from app.worker import PrepareJob
+    from app.jobs import PrepareJob
     from fvr_core.phantom import head_phantom
 
     install(qtbot, service, small_phantom)
     shown, failed = [], []
     service.frame_ready.connect(shown.append)
-    service.render_failed.connect(lambda rid, msg: failed.append(rid))
+    service.render_failed.connect(lambda rid, *_: failed.append(rid))
     # a slow request keeps the render thread busy while the next volume is built ...
     slow = RenderRequest(named_view("anterior"), TransferFunction.threshold(300.0), "final", 1024)
     service.request(slow)
@@ -85,16 +85,19 @@ def test_a_failed_request_releases_the_slot(qtbot, service, small_phantom) -> No
     install(qtbot, service, small_phantom)
     bad = RenderRequest(named_view("anterior"), TransferFunction.threshold(0.0), "final", 4)  # too small
     good = RenderRequest(named_view("anterior"), TransferFunction.threshold(0.0), "final")
+    frames = []
+    service.frame_ready.connect(frames.append)
     with qtbot.waitSignal(service.render_failed, timeout=30_000) as blocker:
         service.request(bad)
         service.request(good)  # waits behind the bad one
     assert blocker.args[0] == bad.id and "image_size" in blocker.args[1]
-    qtbot.waitUntil(lambda: service.idle, timeout=30_000)
-    assert service.sent_ids[-2:] == [bad.id, good.id]
+    assert blocker.args[2] is FailureKind.RENDER
+    qtbot.waitUntil(lambda: service.idle and bool(frames), timeout=30_000)
+    assert [f.request_id for f in frames] == [good.id]  # the waiting request went out after the failure
 
 
 def test_cancel_preparation(qtbot, service, small_phantom) -> None:
-    from app.worker import PrepareJob
+    from app.jobs import PrepareJob
     from fvr_core.phantom import head_phantom
 
     install(qtbot, service, small_phantom)
@@ -112,7 +115,7 @@ def test_cancel_preparation(qtbot, service, small_phantom) -> None:
 
 
 def test_failed_preparation_reports_a_message(qtbot, service, tmp_path) -> None:
-    from app.worker import PrepareJob
+    from app.jobs import PrepareJob
 
     with qtbot.waitSignal(service.prepare_failed, timeout=30_000) as blocker:
         service.open(PrepareJob(str(tmp_path / "missing.nrrd")))

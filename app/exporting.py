@@ -1,0 +1,191 @@
+"""ExportController: Save image, Copy image and the turntable GIF (dialogs, overwrite questions, progress)."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from PySide6.QtCore import QObject, QSettings, Qt
+from PySide6.QtGui import QGuiApplication, QImage
+from PySide6.QtWidgets import QFileDialog, QMessageBox, QProgressDialog, QWidget
+
+from .dialogs import TurntableDialog
+from .display import window_to_uint8
+from .export import (
+    EXPORT_FILTERS,
+    EXPORT_SUFFIXES,
+    export_frame,
+    export_paths,
+    settle_extension,
+    target_problem,
+)
+from .jobs import TurntableJob
+from .model import ViewModel
+from .panels import PanelSync
+from .scheduler import RenderScheduler
+from .service import RenderService
+
+__all__ = ["ExportController"]
+
+
+class ExportController(QObject):
+    """Writes what is shown: the current frame (image and JSON sidecar) or a turntable of the current view.
+
+    ``progress_dialog`` is the turntable's progress dialog while one is rendered, else None.
+    """
+
+    def __init__(self, parent_widget: QWidget, model: ViewModel, service: RenderService,
+                 scheduler: RenderScheduler, panels: PanelSync, settings: QSettings,
+                 last_folder: Callable[[], str], show_error: Callable[..., None],
+                 status: Callable[[str, int], None]) -> None:
+        super().__init__(parent_widget)
+        self._parent, self._model, self._service, self._scheduler = parent_widget, model, service, scheduler
+        self._panels, self._settings, self._last_folder = panels, settings, last_folder
+        self._show_error, self._status = show_error, status
+        self.progress_dialog: QProgressDialog | None = None
+        service.turntable_progress.connect(self._on_turntable_progress)
+        service.turntable_finished.connect(self._on_turntable_finished)
+        service.turntable_failed.connect(self._on_turntable_failed)
+        service.turntable_cancelled.connect(self._on_turntable_cancelled)
+
+    def _export_folder(self) -> str:
+        return str(self._settings.value("files/last_export_folder", self._last_folder()))
+
+    def windowed_image(self) -> np.ndarray | None:
+        """The current frame as 8-bit grey levels, windowed and inverted as shown."""
+        frame = self._scheduler.frame
+        if frame is None:
+            return None
+        d = self._model.display
+        return window_to_uint8(frame.image, d.window, d.invert)
+
+    def export_image(self, path: str, overwrite: bool = False) -> bool:
+        """Write the current frame (type from the extension) and ``path.json``; asks before replacing files."""
+        frame, info = self._scheduler.frame, self._model.info
+        if frame is None or info is None:
+            self._show_error("Save image", "There is no image to save yet.")
+            return False
+        existing = [p for p in export_paths(path) if p.exists()]
+        if existing and not overwrite and not self._confirm_overwrite(existing):
+            self._status("Not saved: the files exist.", 5000)
+            return False
+        try:
+            written = export_frame(path, frame, info, self._model.display, self._panels.estimate)
+        except (OSError, ValueError) as exc:
+            self._show_error("Save image", f"Could not save {os.path.basename(path)}: {exc}")
+            return False
+        self._settings.setValue("files/last_export_folder", str(Path(path).parent))
+        self._status(f"Saved {written[0]} and {written[1].name}", 6000)
+        return True
+
+    def _confirm_overwrite(self, paths: list[Path]) -> bool:
+        names = "\n".join(str(p) for p in paths)
+        answer = QMessageBox.question(self._parent, "Replace files?", f"These files exist:\n{names}\n\nReplace them?",
+                                      QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+                                      QMessageBox.StandardButton.No)
+        return answer == QMessageBox.StandardButton.Yes
+
+    def save_dialog(self) -> None:
+        info = self._model.info
+        if self._scheduler.frame is None or info is None:
+            return
+        # "dicomdirtests · SmartScore - Gated 0.5 sec" -> "dicomdirtests_SmartScore_-_Gated_0_5_sec"
+        bare = re.sub(r"\.(nii\.gz|[A-Za-z]{2,5})$", "", Path(info.name).name)  # head.nii.gz -> head
+        stem = re.sub(r"[^\w\-]+", "_", bare).strip("_")
+        stem = stem or "fvr"
+        tf = self._model.transfer
+        suggestion = os.path.join(self._export_folder(), f"{stem}_{tf.mode}_{tf.lo:g}.png")
+        path, chosen = QFileDialog.getSaveFileName(self._parent, "Save image", suggestion, ";;".join(EXPORT_FILTERS))
+        if not path:
+            return
+        try:
+            final = settle_extension(path, EXPORT_SUFFIXES, EXPORT_FILTERS.get(chosen, ".png"))
+        except ValueError as exc:  # e.g. a.jpg: not offered (and never silently a.jpg.png)
+            self._show_error("Save image", str(exc))
+            return
+        # the dialog asked about replacing the very name it returned (if that existed), and the image's sidecar
+        # goes with it; any other existing file (the name with the extension added, a lone sidecar) is asked here
+        confirmed = final == path and Path(final).exists()
+        existing = [] if confirmed else [p for p in export_paths(final) if p.exists()]
+        if existing and not self._confirm_overwrite(existing):
+            self._status("Not saved: the files exist.", 5000)
+            return
+        self.export_image(final, overwrite=True)
+
+    def copy_image(self) -> None:
+        image = self.windowed_image()
+        if image is None:
+            return
+        rows, cols = image.shape
+        qimage = QImage(np.ascontiguousarray(image).data, cols, rows, cols, QImage.Format.Format_Grayscale8).copy()
+        QGuiApplication.clipboard().setImage(qimage)
+        self._status("Image copied to the clipboard", 3000)
+
+    # ---------------------------------------------------------------------------------------- turntable
+    def turntable_dialog(self) -> None:
+        if self._scheduler.frame is None or self._model.info is None:
+            return
+        dialog = TurntableDialog(self._parent)
+        if dialog.exec() != TurntableDialog.DialogCode.Accepted:
+            return
+        path, _ = QFileDialog.getSaveFileName(self._parent, "Save turntable",
+                                              os.path.join(self._export_folder(), "turntable.gif"),
+                                              "Animated GIF (*.gif)")
+        if not path:
+            return
+        try:
+            final = settle_extension(path, (".gif",), ".gif")
+        except ValueError as exc:
+            self._show_error("Turntable", str(exc))
+            return
+        # the dialog confirmed only the name it returned; 'movie' typed over an existing movie.gif is asked here
+        if final != path and Path(final).exists() and not self._confirm_overwrite([Path(final)]):
+            self._status("Not saved: the file exists.", 5000)
+            return
+        self.export_turntable(final, int(dialog.frames.value()), float(dialog.fps.value()))
+
+    def export_turntable(self, path: str, n_frames: int = 36, fps: float = 12.0) -> None:
+        """Render a turntable GIF in the background, with a progress dialog that can cancel it (after checking
+        that the file can be written: no frame is rendered for a target that would fail)."""
+        problem = target_problem(path)
+        if problem is not None:
+            self._show_error("Turntable", f"Cannot save the turntable: {problem}")
+            return
+        display, scheduler = self._model.display, self._scheduler
+        job = TurntableJob(path, self._model.rotation, self._model.transfer, n_frames, fps,
+                           None if display.auto_window else display.window, display.invert,
+                           scheduler.render_size(), scheduler.antialias)
+        dialog = QProgressDialog("Rendering the turntable…", "Cancel", 0, n_frames, self._parent)
+        dialog.setWindowTitle("Turntable")
+        dialog.setWindowModality(Qt.WindowModality.WindowModal)
+        dialog.setMinimumDuration(0)
+        dialog.canceled.connect(self._service.cancel_turntable)
+        dialog.show()
+        self.progress_dialog = dialog
+        self._service.render_turntable(job)
+
+    def _on_turntable_progress(self, done: int, total: int) -> None:
+        if self.progress_dialog is not None:
+            self.progress_dialog.setValue(done)
+
+    def _close_progress(self) -> None:
+        if self.progress_dialog is not None:
+            self.progress_dialog.canceled.disconnect()
+            self.progress_dialog.close()
+            self.progress_dialog = None
+        self._scheduler.redraw()  # the turntable replaced the renderer's cached view
+
+    def _on_turntable_finished(self, path: str) -> None:
+        self._close_progress()
+        self._status(f"Saved the turntable to {path}", 6000)
+
+    def _on_turntable_failed(self, message: str) -> None:
+        self._close_progress()
+        self._show_error("Turntable", message)
+
+    def _on_turntable_cancelled(self) -> None:
+        self._close_progress()
+        self._status("Turntable cancelled", 4000)

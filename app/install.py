@@ -1,0 +1,192 @@
+"""VolumeInstaller: what happens when new spectra are in use (the model's volume, transfer function and view),
+and the progress of a load in the status bar while they are built."""
+
+from __future__ import annotations
+
+import json
+from typing import Callable
+
+import numpy as np
+from PySide6.QtCore import QObject, QSettings, Qt, Signal
+from PySide6.QtWidgets import QLabel, QProgressBar, QPushButton
+
+from fvr_core import TransferFunction, default_threshold, named_view
+
+from .canvas import ImageCanvas
+from .jobs import PrepareJob, VolumeInfo
+from .model import ViewModel
+from .panels import PanelSync
+from .recent import RecentFiles
+from .scheduler import RenderScheduler
+from .service import RenderService
+
+__all__ = ["VolumeInstaller", "PrepareProgress", "default_transfer"]
+
+
+def default_transfer(info: VolumeInfo) -> TransferFunction:
+    """The transfer function a volume opens with: ``fvr_core.default_threshold`` (as ``fvr render``)."""
+    return TransferFunction.threshold(default_threshold(info.values, info.hist, info.floor, info.units))
+
+
+class VolumeInstaller(QObject):
+    """Puts a newly built volume into the model: the transfer function last used for its kind of data (or the
+    command line's), the view (kept on a rebuild), auto window and zoom to fit.
+
+    Signals
+    -------
+    volume_loaded(object)
+        VolumeInfo of a newly installed volume (after the model, the view and the title follow it).
+    """
+
+    volume_loaded = Signal(object)
+
+    def __init__(self, model: ViewModel, service: RenderService, scheduler: RenderScheduler, panels: PanelSync,
+                 canvas: ImageCanvas, recent: RecentFiles, settings: QSettings, scripted: bool,
+                 show_error: Callable[..., None], status: Callable[[str, int], None],
+                 parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self._model, self._scheduler, self._panels, self._canvas = model, scheduler, panels, canvas
+        self._recent, self._settings, self._scripted = recent, settings, scripted
+        self._show_error, self._status = show_error, status
+        self.keep_rotation = False  # the next volume keeps the view (a rebuild of the same volume)
+        self.pending_state: dict | None = None  # transfer / view to apply to the next volume (launcher)
+        self._current_job: PrepareJob | None = None
+        self.loaded_job: PrepareJob | None = None  # the load of the volume shown: a rebuild repeats it
+        self._started_jobs: dict[int, PrepareJob] = {}
+        service.prepare_started.connect(self._on_prepare_started)
+        service.volume_changed.connect(self._on_volume_changed)
+        service.volume_released.connect(self._on_volume_released)
+        model.transfer_change_finished.connect(self._remember_transfer)
+
+    def set_pending_state(self, mode: str | None = None, lo: float | None = None, hi: float | None = None,
+                          soft: float | None = None, rotation: np.ndarray | None = None) -> None:
+        """Transfer-function fields and/or a rotation for the next volume installed (the command line);
+        fields not given keep the volume's default."""
+        d: dict = {k: v for k, v in (("mode", mode), ("lo", lo), ("hi", hi), ("soft", soft)) if v is not None}
+        if rotation is not None:
+            d["rotation"] = np.asarray(rotation, dtype=float)
+        self.pending_state = d or None
+
+    def _on_prepare_started(self, job: PrepareJob) -> None:
+        self._current_job = job
+        # the job a finished volume came from (by its VolumeInfo.job_id: the next job may have started already);
+        # the last four, replaced whole
+        self._started_jobs = {**{k: v for k, v in self._started_jobs.items() if k != job.job_id}, job.job_id: job}
+        while len(self._started_jobs) > 4:
+            del self._started_jobs[next(iter(self._started_jobs))]
+
+    def _on_volume_changed(self, info: VolumeInfo) -> None:
+        self.loaded_job = self._started_jobs.get(info.job_id, self._current_job)
+        same_volume = self.keep_rotation and self._model.info is not None
+        model = self._model
+        tf = model.transfer if same_volume else self._initial_transfer(info)
+        model.set_volume(info)  # the panels take the new ranges and histogram
+        self._recent.add(self.loaded_job, info)
+        pending = self.pending_state or {}
+        self.pending_state = None
+        if any(k in pending for k in ("mode", "lo", "hi", "soft")):
+            mode = pending.get("mode", tf.mode)
+            lo = float(pending.get("lo", tf.lo))
+            hi = pending.get("hi", tf.hi if tf.hi is not None else info.value_range[1])
+            tf = TransferFunction(mode, lo, float(hi) if mode == "window" else None, float(pending.get("soft", tf.soft)))
+        if not same_volume:
+            # the field of view is the volume's diagonal (no view ever clips); fit the largest side instead
+            extent = max(n * s for n, s in zip(info.shape, info.spacing))
+            self._canvas.set_fit_zoom(min(1.6, info.field_of_view / max(extent, 1e-9)))
+            model.set_display(auto_window=True)  # auto window/level on load
+        model.set_transfer(tf, finished=False)
+        rotation = pending.get("rotation")
+        if rotation is None:
+            rotation = model.rotation if same_volume else named_view("anterior")
+        model.set_rotation(rotation, finished=True)  # renders final
+        if not same_volume:
+            self._scheduler.zoom_to_fit()  # the object, not the air around it
+        self._canvas.set_info_text(self._panels.info_line())
+        self._status(f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "
+                     f"{info.basis_description}, built in {info.preprocess_seconds:.1f} s", 8000)
+        if info.warnings:
+            self._show_error("Opened with warnings", "\n".join(info.warnings), warning=True)
+        self.volume_loaded.emit(info)
+
+    def _initial_transfer(self, info: VolumeInfo) -> TransferFunction:
+        """The transfer function last used for this kind of data, if it fits the value range; else a default."""
+        raw = None if self._scripted else self._settings.value(f"transfer/{info.kind}")
+        if raw:
+            try:
+                d = json.loads(str(raw))
+                tf = TransferFunction(d["mode"], float(d["lo"]), None if d.get("hi") is None else float(d["hi"]),
+                                      float(d.get("soft", 0.0)))
+                lo, hi = info.value_range
+                if lo <= tf.lo <= hi and (tf.hi is None or tf.hi <= hi):
+                    return tf
+            except (ValueError, KeyError, TypeError):
+                pass
+        return default_transfer(info)
+
+    def _remember_transfer(self, tf: TransferFunction) -> None:
+        info = self._model.info
+        if info is not None and not self._scripted:
+            self._settings.setValue(f"transfer/{info.kind}", json.dumps(tf.to_dict()))
+
+    def _on_volume_released(self) -> None:
+        self._model.set_volume(None)
+        self._canvas.set_placeholder("Making room for the new volume…")
+
+
+class PrepareProgress(QObject):
+    """The status bar's progress of a load or build (label, bar, Cancel button), and its end."""
+
+    def __init__(self, service: RenderService, scheduler: RenderScheduler, canvas: ImageCanvas, label: QLabel,
+                 bar: QProgressBar, cancel_button: QPushButton, show_error: Callable[..., None],
+                 status: Callable[[str, int], None], parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self._service, self._scheduler, self._canvas = service, scheduler, canvas
+        self._label, self._bar, self._cancel_button = label, bar, cancel_button
+        self._show_error, self._status = show_error, status
+        cancel_button.clicked.connect(self.cancel)
+        service.prepare_started.connect(self._on_started)
+        service.prepare_progress.connect(self._on_progress)
+        service.prepare_failed.connect(self._on_failed)
+        service.prepare_cancelled.connect(self._on_cancelled)
+        for signal in (service.series_choice_needed, service.raw_params_needed, service.too_large):
+            signal.connect(self.hide)  # the opener asks the user what to do
+        service.volume_changed.connect(self.hide)
+
+    def cancel(self) -> None:
+        """Cancel loading or building spectra (the renderer's cancel callback sees the flag)."""
+        if self._service.preparing is not None:
+            self._service.cancel_prepare()
+            self._label.setText("cancelling…")
+
+    def _on_started(self, job: PrepareJob) -> None:
+        self._bar.setValue(0)
+        self._label.setText(f"{job.label}: starting")
+        for w in (self._label, self._bar, self._cancel_button):
+            w.show()
+        if self._scheduler.frame is None:
+            self._canvas.set_placeholder(f"Opening {job.label}…")
+        self._status(f"Opening {job.label} in the background…", 4000)
+
+    def _on_progress(self, fraction: float, message: str) -> None:
+        value = int(1000 * fraction)
+        if abs(value - self._bar.value()) >= 5 or value >= 1000:
+            self._bar.setValue(value)
+        text = self._label.fontMetrics().elidedText(message, Qt.TextElideMode.ElideRight, 236)
+        if text != self._label.text():
+            self._label.setText(text)
+        if self._scheduler.frame is None:
+            self._canvas.set_placeholder(f"{message}… {100 * fraction:.0f} %")
+
+    def hide(self, *_args: object) -> None:
+        for w in (self._label, self._bar, self._cancel_button):
+            w.hide()
+        if self._scheduler.frame is None:
+            self._canvas.set_placeholder("Open a volume (Ctrl+O) or drop a file here")
+
+    def _on_failed(self, message: str) -> None:
+        self.hide()
+        self._show_error("Cannot open the volume", message)
+
+    def _on_cancelled(self) -> None:
+        self.hide()
+        self._status("Cancelled; the current view is unchanged.", 5000)

@@ -1,0 +1,156 @@
+"""PrepareWorker: loads volumes and builds their FourierRenderers in its own thread."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import warnings
+from typing import Callable
+
+import numpy as np
+from PySide6.QtCore import QObject, Signal, Slot
+
+from fvr_core import (
+    FourierRenderer,
+    PreprocessCancelled,
+    Volume,
+    default_memory_limit,
+    memory_estimate,
+)
+from fvr_core.cache import default_cache
+from fvr_core.io import load_volume
+
+from .jobs import (
+    PREPARE_NICE,
+    PrepareJob,
+    VolumeInfo,
+    lower_thread_priority,
+    user_message,
+)
+from .loading import content_corners, volume_kind
+
+__all__ = ["PrepareWorker"]
+
+
+class PrepareWorker(QObject):
+    """Loads volumes and builds FourierRenderers in its own thread.
+
+    Signals
+    -------
+    progress(int, float, str)
+        Job id, fraction 0..1 (loading is 0..0.1), message.
+    prepared(int, object, object)
+        Job id, the new FourierRenderer, its VolumeInfo (goes to RenderWorker.install).
+    failed(int, str)
+        Job id and a user-readable message.
+    cancelled(int)
+        Job id; the user cancelled.
+    series_choice_needed(int, object)
+        Job id and the loader's exception: a DICOM folder holds several series; ask which.
+    raw_params_needed(int, object)
+        Job id and the loader's RawParamsRequiredError: a headerless file; ask for its layout.
+    too_large(int, object)
+        The volume or its spectra would not fit in memory (job id, the exception): offer to downsample.
+    release_requested(object)
+        A threading.Event: the current renderer must be dropped to fit the new spectra (RenderWorker.release).
+    """
+
+    progress = Signal(int, float, str)
+    prepared = Signal(int, object, object)
+    failed = Signal(int, str)
+    cancelled = Signal(int)
+    series_choice_needed = Signal(int, object)
+    raw_params_needed = Signal(int, object)
+    too_large = Signal(int, object)
+    release_requested = Signal(object)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.has_renderer = False  # written by the GUI thread; a hint for the memory check
+
+    @Slot(object)
+    def prepare(self, job: PrepareJob) -> None:
+        """Load ``job.source`` and build its spectra; emit prepared, failed or cancelled."""
+        lower_thread_priority(PREPARE_NICE)
+        last = [0.0]
+
+        def report(fraction: float, message: str) -> None:
+            now = time.perf_counter()
+            if now - last[0] >= 0.05 or fraction >= 1.0:
+                last[0] = now
+                self.progress.emit(job.job_id, float(fraction), message)
+
+        try:
+            t0 = time.perf_counter()
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                volume = self._load(job, report)
+            notes = [str(w.message) for w in caught]
+            meta_notes = volume.meta.get("warnings", []) if isinstance(volume.meta, dict) else []
+            notes += [str(n) for n in (meta_notes if isinstance(meta_notes, (list, tuple)) else [meta_notes])]
+            load_s = time.perf_counter() - t0
+            if job.cancel.is_set():
+                raise PreprocessCancelled("cancelled")
+            self._make_room(job, volume)
+            renderer = FourierRenderer(
+                volume, basis=job.basis, n_spectra=job.n_spectra, image_size=job.image_size,
+                progress=lambda f, m: report(0.1 + 0.9 * f, m), cancel=job.cancel.is_set,
+                exact_edges=job.exact_edges, cache=default_cache(),
+            )
+            info = VolumeInfo(
+                name=volume.name or (os.path.basename(job.path) if job.path else "volume"),
+                path=job.path, kind=volume_kind(volume), shape=volume.shape, spacing=volume.spacing,
+                units=volume.units, modality=volume.modality, value_range=renderer.value_range,
+                floor=renderer.floor, values=np.array(renderer.grid.values), hist=np.array(renderer.hist),
+                basis=job.basis, basis_description=renderer.basis.describe(),
+                n_spectra=renderer.basis.n_spectra, image_size=renderer.image_size,
+                field_of_view=renderer.field_of_view, nbytes=renderer.nbytes, load_seconds=load_s,
+                preprocess_seconds=renderer.preprocess_seconds, job_id=job.job_id,
+                warnings=tuple(dict.fromkeys(notes)),
+                content=content_corners(volume, renderer.floor), center=np.array(volume.center),
+            )
+        except PreprocessCancelled:
+            self.cancelled.emit(job.job_id)
+            return
+        except Exception as exc:  # noqa: BLE001 - every failure becomes a message
+            if job.cancel.is_set():
+                self.cancelled.emit(job.job_id)
+            elif type(exc).__name__ == "MultipleSeriesError":
+                self.series_choice_needed.emit(job.job_id, exc)
+            elif type(exc).__name__ == "RawParamsRequiredError":
+                self.raw_params_needed.emit(job.job_id, exc)
+            elif type(exc).__name__ in ("VolumeTooLargeError", "NotEnoughMemoryError") and job.path:
+                self.too_large.emit(job.job_id, exc)
+            else:
+                self.failed.emit(job.job_id, user_message(exc))
+            return
+        del volume
+        self.prepared.emit(job.job_id, renderer, info)
+
+    def _load(self, job: PrepareJob, report: Callable[[float, str], None]) -> Volume:
+        src = job.source
+        if isinstance(src, Volume):
+            return src
+        if callable(src):
+            report(0.0, f"making {job.label or 'the volume'}")
+            return src()
+        report(0.0, f"reading {os.path.basename(str(src).rstrip(os.sep))}")
+        return load_volume(str(src), raw=job.raw, series_uid=job.series_uid,
+                           progress=lambda f, m: report(0.1 * f, m), cancel=job.cancel.is_set,
+                           downsample=job.downsample, spacing=job.spacing)
+
+    def _make_room(self, job: PrepareJob, volume: Volume) -> None:
+        """If the new spectra do not fit next to the current ones, ask the render worker to drop them."""
+        if not self.has_renderer:
+            return
+        need = memory_estimate(volume.shape, job.n_spectra, exact_edges=job.basis == "svd")
+        if need <= default_memory_limit():
+            return
+        done = threading.Event()
+        self.release_requested.emit(done)
+        while not done.wait(0.05):
+            if job.cancel.is_set():
+                raise PreprocessCancelled("cancelled")
+        self.has_renderer = False
+

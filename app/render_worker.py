@@ -1,0 +1,218 @@
+"""RenderWorker: owns the FourierRenderer and renders requests, refinements and turntables in its own thread."""
+
+from __future__ import annotations
+
+import gc
+import math
+import os
+import threading
+
+import numpy as np
+from PySide6.QtCore import QObject, Signal, Slot
+
+from fvr_core import FourierRenderer, PreprocessCancelled, RenderRequest
+from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
+
+from .display import auto_window, window_to_uint8
+from .jobs import (
+    FailureKind,
+    TurntableJob,
+    VolumeInfo,
+    lower_thread_priority,
+    user_message,
+)
+
+__all__ = ["RenderWorker", "render_threads"]
+
+
+def render_threads() -> int | None:
+    """Threads for rendering from $FVR_RENDER_THREADS (None: the renderer's default, all cores).
+
+    On a machine with very few cores, fewer render threads leave the GUI thread a core (shorter stalls) at the
+    price of slower frames; measured on 2 cores, all cores gave the better balance, hence the default.
+    """
+    env = os.environ.get("FVR_RENDER_THREADS", "")
+    return int(env) if env.isdigit() and int(env) > 0 else None
+
+
+# ================================================================================== render thread
+class RenderWorker(QObject):
+    """Owns the FourierRenderer and renders requests in its own thread. No exception leaves a slot.
+
+    Its thread runs at a lower CPU priority than the GUI thread; ``threads`` (default: the renderer's, all
+    cores) sets the numba and FFTW threads used for rendering.
+
+    Signals
+    -------
+    frame_ready(object)
+        A Frame for a request (``frame.request_id`` is the request's id).
+    failed(int, str, object)
+        The request with this id could not be rendered: the message (reads well alone) and a FailureKind
+        (REFINE when the refinement of its transfer function failed).
+    diagnostics_ready(int, object)
+        For a request id: a dict with ``effective_weight`` ((values, w_t) when the transfer changed) and, for
+        final frames, ``image_relative_error`` and ``paper_bound``.
+    installed(int, object)
+        New spectra (prepare job id, VolumeInfo) are in use from now on.
+    released()
+        The renderer was dropped to make room for new spectra.
+    turntable_progress(int, int)
+        Frames done, frames in all.
+    turntable_finished(str)
+        The GIF's path.
+    turntable_failed(str)
+        Message: the turntable could not be rendered or written.
+    turntable_cancelled()
+        The user cancelled the turntable (nothing was written).
+    refine_cancelled(int)
+        The refinement for this request id was interrupted by a newer request (nothing was rendered).
+    """
+
+    frame_ready = Signal(object)
+    failed = Signal(int, str, object)
+    diagnostics_ready = Signal(int, object)
+    installed = Signal(int, object)
+    released = Signal()
+    turntable_progress = Signal(int, int)
+    turntable_finished = Signal(str)
+    turntable_failed = Signal(str)
+    turntable_cancelled = Signal()
+    refine_cancelled = Signal(int)
+
+    def __init__(self, threads: int | None = None) -> None:
+        super().__init__()
+        self._threads = threads
+        self._threads_set = False
+        self._renderer: FourierRenderer | None = None
+
+    @Slot(object, bool)
+    def render(self, request: RenderRequest, estimate: bool = True) -> None:
+        """Render one request and emit frame_ready or failed, then the diagnostics (the error estimate only
+        for final frames with ``estimate``)."""
+        renderer = self._renderer
+        if renderer is None:
+            self.failed.emit(request.id, "no volume is loaded yet", FailureKind.RENDER)
+            return
+        self._limit_threads()
+        try:
+            frame = renderer.render_request(request)
+        except Exception as exc:  # noqa: BLE001 - reported to the GUI, never raised out of a slot
+            self.failed.emit(request.id, user_message(exc), FailureKind.RENDER)
+            return
+        try:
+            # no caching across requests here: the GUI may drop a request's diagnostics as stale, and then the
+            # next request needs its own (the weight costs ~0.1 ms, the estimate a few ms per final frame)
+            values, wt = renderer.effective_weight(request.transfer)
+            diag: dict = {"effective_weight": (np.array(values), np.array(wt)), "transfer": request.transfer}
+            if request.quality == "final" and estimate:
+                diag.update(renderer.error_estimate(request.rotation, request.transfer))
+        except Exception as exc:  # noqa: BLE001
+            diag = {"error": user_message(exc)}
+        # diagnostics first: queued signals keep their order, so when a final frame arrives (and the view
+        # settles, and may be exported) its own error estimate is already in the window, never the last one's
+        self.diagnostics_ready.emit(request.id, diag)
+        self.frame_ready.emit(frame)
+
+    @Slot(object, object)
+    def refine(self, request: RenderRequest, interrupt: threading.Event) -> None:
+        """Make ``request.transfer`` exact (the renderer's refinement slot), then render ``request``.
+
+        ``interrupt`` is set by the GUI side when a newer request arrives; the refinement then stops at its
+        next chunk and refine_cancelled is emitted instead of a frame.
+        """
+        renderer = self._renderer
+        if renderer is None:
+            self.failed.emit(request.id, "no volume is loaded yet", FailureKind.RENDER)
+            return
+        self._limit_threads()
+        if renderer.refined_transfer != request.transfer:
+            try:
+                renderer.refine(request.transfer, cancel=interrupt.is_set)
+            except PreprocessCancelled:
+                self.refine_cancelled.emit(request.id)
+                return
+            except Exception as exc:  # noqa: BLE001 - e.g. MemoryError for the temporary spectrum
+                self.failed.emit(request.id, f"could not refine the image: {user_message(exc)}",
+                                 FailureKind.REFINE)
+                return
+        if interrupt.is_set():
+            self.refine_cancelled.emit(request.id)  # refined, but a newer request is waiting: serve it first
+            return
+        self.render(request)
+        # the refined frame sliced only its exact spectrum: make the view's M images now, while the user looks,
+        # so that the first threshold change here only reweights (stopped at once by any newer request)
+        try:
+            renderer.prepare_view(request.rotation, request.quality, request.image_size, interrupt=interrupt.is_set)
+        except Exception:  # noqa: BLE001 - a preparation ahead of time may fail silently: the frame is shown
+            pass
+
+    def _limit_threads(self) -> None:
+        """Once, in the render thread: a lower priority than the GUI, and $FVR_RENDER_THREADS if set."""
+        if self._threads_set:
+            return
+        self._threads_set = True
+        lower_thread_priority()
+        if not self._threads:
+            return
+        try:
+            import numba  # noqa: PLC0415
+
+            numba.set_num_threads(max(1, min(self._threads, numba.config.NUMBA_NUM_THREADS)))
+        except (ImportError, ValueError):
+            pass
+
+    @Slot(int, object, object)
+    def install(self, job_id: int, renderer: FourierRenderer, info: VolumeInfo) -> None:
+        """Use new spectra from now on (the old ones are freed)."""
+        if self._threads:
+            renderer.threads = self._threads  # FFT threads of rendering and refinement
+        self._renderer = renderer
+        gc.collect()
+        self.installed.emit(job_id, info)
+
+    @Slot(object)
+    def release(self, done: threading.Event) -> None:
+        """Drop the renderer (to free memory for a new one) and set ``done``."""
+        self._renderer = None
+        gc.collect()
+        self.released.emit()
+        done.set()
+
+    @Slot(object)
+    def render_turntable(self, job: TurntableJob) -> None:
+        """Render ``job.n_frames`` frames about the view's vertical axis and write them as a GIF."""
+        renderer = self._renderer
+        if renderer is None:
+            self.turntable_failed.emit("no volume is loaded yet")
+            return
+        try:
+            import imageio.v3 as iio  # noqa: PLC0415
+
+            axis = np.asarray(job.rotation)[:, 1]  # image 'down' in world: the vertical axis on screen
+            images = []
+            window = job.window
+            for k in range(job.n_frames):
+                if job.cancel.is_set():
+                    self.turntable_cancelled.emit()
+                    return
+                turn = quaternion_to_matrix(axis_angle_quaternion(axis, 2.0 * math.pi * k / job.n_frames))
+                frame = renderer.render(turn @ job.rotation, job.transfer, "final", job.image_size,
+                                        antialias=job.antialias)
+                if window is None:
+                    window = auto_window(frame.image)
+                images.append(window_to_uint8(frame.image, window, job.invert))
+                self.turntable_progress.emit(k + 1, job.n_frames)
+            # encode in memory, then write with a plain file: imageio writing to the path itself leaves a plugin
+            # whose __del__ retries the open after a failure ('Exception ignored in: PluginV3.__del__' on stderr)
+            data = iio.imwrite("<bytes>", np.stack(images), extension=".gif",
+                               duration=int(round(1000.0 / job.fps)), loop=0)
+            with open(job.path, "wb") as fh:
+                fh.write(data)
+        except OSError as exc:
+            self.turntable_failed.emit(f"could not write the animation to {job.path}: {exc.strerror or exc}")
+            return
+        except Exception as exc:  # noqa: BLE001
+            self.turntable_failed.emit(f"could not write the animation: {user_message(exc)}")
+            return
+        self.turntable_finished.emit(job.path)
+
