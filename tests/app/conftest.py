@@ -1,7 +1,8 @@
 """Fixtures for the GUI tests: a display check, isolated QSettings, small phantoms and a ready window.
 
-GUI tests are marked ``gui``; without a display that can create OpenGL contexts they are skipped with the
-reason. Run them under Xvfb:  xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python -m pytest tests/app
+Every test here is marked ``gui`` (by the hook below) except those of the Qt-free modules (QT_FREE), which are
+the fast tier's; without a display that can create OpenGL contexts the GUI tests are skipped with the reason.
+Run them under Xvfb:  xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python -m pytest tests/app
 """
 
 from __future__ import annotations
@@ -29,7 +30,16 @@ if os.environ.get("DISPLAY") and not os.environ.get("QT_QPA_PLATFORM"):
     os.environ["QT_QPA_PLATFORM"] = "xcb"
 
 
+HERE = Path(__file__).resolve().parent
+#: test modules of the Qt-free view model: no display, no Qt, not marked gui
+QT_FREE = frozenset({"test_model.py"})
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = Path(str(item.path)).resolve()
+        if path.parent == HERE and path.name not in QT_FREE:
+            item.add_marker(pytest.mark.gui)
     reason = display_problem()
     if reason is None:
         return
