@@ -41,6 +41,7 @@ if str(HERE) not in sys.path:
 from _baselines import SpatialRenderer, VTKRayCaster, relative_l2  # noqa: E402
 
 from fvr_core import FourierRenderer, TransferFunction, Volume  # noqa: E402
+from fvr_core.io import load_volume as project_loader  # noqa: E402
 from fvr_core.views import quaternion_to_matrix  # noqa: E402
 
 DATA_DIR = Path(os.environ.get("FVR_DATA_DIR", ROOT.parent / "shared" / "data"))
@@ -89,33 +90,6 @@ def synthetic_volume(shape: tuple[int, int, int] = (40, 36, 30), seed: int = 0) 
                   name="synthetic")
 
 
-def _volume_from_nifti(path: Path) -> Volume:
-    import nibabel as nib
-
-    img = nib.load(str(path))
-    data = np.asanyarray(img.dataobj)
-    if data.ndim == 4 and data.shape[3] == 1:
-        data = data[..., 0]
-    ras_to_lps = np.diag([-1.0, -1.0, 1.0])
-    a = ras_to_lps @ img.affine[:3, :3]
-    spacing = np.linalg.norm(a, axis=0)
-    return Volume(data, spacing=tuple(spacing), origin=tuple(ras_to_lps @ img.affine[:3, 3]),
-                  direction=a / spacing, name=path.name)
-
-
-def _volume_from_nrrd(path: Path) -> Volume:
-    import nrrd
-
-    data, header = nrrd.read(str(path))  # index order: axis 0 = i (fastest in the file)
-    sd = np.asarray(header.get("space directions", np.eye(3)), dtype=float)  # rows: world step of i, j, k
-    spacing = np.linalg.norm(sd, axis=1)
-    origin = np.asarray(header.get("space origin", np.zeros(3)), dtype=float)
-    space = str(header.get("space", "left-posterior-superior")).lower()
-    flip = np.diag([-1.0, -1.0, 1.0]) if space in ("right-anterior-superior", "ras") else np.eye(3)
-    return Volume(data, spacing=tuple(spacing), origin=tuple(flip @ origin), direction=flip @ (sd / spacing[:, None]).T,
-                  name=path.name)
-
-
 def write_nrrd(path: Path, data: np.ndarray, like: Volume) -> Path:
     """``data`` as a raw NRRD with ``like``'s spacing and origin (LPS, axis-aligned), index order i, j, k."""
     import nrrd
@@ -147,14 +121,10 @@ def load_volume(name: str, data_dir: Path | None = None, scratch: Path | None = 
     if rel is None and scratch is None:
         return synthetic_volume(), "synthetic"
     if rel is None:  # written and read back, so that the reopen reads the very same file
-        from fvr_core.io import load_volume as project_loader
-
         vol = synthetic_volume()
         path = write_nrrd(scratch / "synthetic.nrrd", vol.data, vol)
         return project_loader(path), f"fvr_core.io.load_volume ({path.name})"
     if name == "ct600":
-        from fvr_core.io import load_volume as project_loader
-
         head, _ = load_volume("head", data_dir)
         made = clinical_length_ct(head, scratch or Path(tempfile.mkdtemp()))
         del head
@@ -163,23 +133,7 @@ def load_volume(name: str, data_dir: Path | None = None, scratch: Path | None = 
     path = Path(data_dir or DATA_DIR) / rel
     if not path.exists():
         raise SystemExit(f"{path} not found: set FVR_DATA_DIR to the shared data folder")
-    vol, how = None, ""
-    try:
-        from fvr_core.io import load_volume as project_loader  # may not exist yet
-    except ImportError:
-        project_loader = None
-    if project_loader is not None:
-        try:
-            loaded = project_loader(path)
-            vol = loaded if isinstance(loaded, Volume) else getattr(loaded, "volume", None)
-            how = "fvr_core.io.load_volume"
-        except Exception as exc:  # a loader in progress must not break the benchmark
-            print(f"[bench] fvr_core.io.load_volume failed on {path.name} ({exc}); using nibabel/pynrrd",
-                  file=sys.stderr)
-            vol = None
-    if not isinstance(vol, Volume):
-        vol = _volume_from_nrrd(path) if path.suffix == ".nrrd" else _volume_from_nifti(path)
-        how = "pynrrd" if path.suffix == ".nrrd" else "nibabel"
+    vol, how = project_loader(path), "fvr_core.io.load_volume"
     if units and not vol.units:
         vol = vol.replace(units=units)
     return vol, how

@@ -38,20 +38,6 @@ DEFAULT_VOLUME = ROOT.parent / "shared" / "data" / "open_scivis" / "bonsai.nii.g
 TARGETS = {"stall_ms": 50.0, "slider_fps": 20.0, "rotation_fps": 15.0, "final_latency_ms": 150.0}
 
 
-def load(path: Path):
-    """The volume via fvr_core.io (nibabel directly if the loader is missing)."""
-    try:
-        from fvr_core.io import load_volume
-    except ImportError:
-        import nibabel as nib
-
-        from fvr_core import Volume
-
-        img = nib.load(str(path))
-        return Volume(np.asarray(img.dataobj), tuple(float(z) for z in img.header.get_zooms()[:3]), name=path.name)
-    return load_volume(str(path))
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--volume", type=Path, default=DEFAULT_VOLUME)
@@ -84,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(ROOT))
     from app.main_window import MainWindow
     from fvr_core.cache import default_cache
+    from fvr_core.io import load_volume
 
     app = QApplication.instance() or QApplication([sys.argv[0]])
     app.setOrganizationName("fvr-bench")
@@ -97,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.volume.exists():
             print(f"bench_gui: {args.volume} is missing (the shared data folder)", file=sys.stderr)
             return 2
-        volume = load(args.volume)
+        volume = load_volume(str(args.volume))
 
     win = MainWindow(scripted=True)
     win.scheduler.image_size = args.size
