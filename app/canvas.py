@@ -14,43 +14,50 @@ and keyboard navigation keep working; files dropped on it are passed on (``files
 
 from __future__ import annotations
 
-import ctypes
+import math
 
 import numpy as np
 from OpenGL import GL
-from PySide6.QtCore import QPointF, QRect, QRectF, Qt, QTimer, Signal
-from PySide6.QtGui import QImage, QPainter
+from PySide6.QtCore import QEvent, QPointF, QRect, QRectF, Qt, QTimer, Signal
+from PySide6.QtGui import QColor, QFont, QGuiApplication, QImage, QPainter, QPen
 from PySide6.QtOpenGL import QOpenGLWindow
 
 from fvr_core import Frame
 
 from .canvas_input import CanvasInput, embed_canvas
-from .overlay import Overlay
+from .gl_setup import make_gl_objects
 
-__all__ = ["ImageCanvas", "embed_canvas"]
+__all__ = ["ImageCanvas", "embed_canvas", "orientation_labels", "nice_scale_length"]
 
-_VERTEX = """
-#version 330 core
-layout(location = 0) in vec2 pos;
-layout(location = 1) in vec2 uv;
-out vec2 v_uv;
-void main() { v_uv = uv; gl_Position = vec4(pos, 0.0, 1.0); }
-"""
+_LETTERS = (("L", "R"), ("P", "A"), ("S", "I"))  # world +x, +y, +z (LPS) and their opposites
 
-_FRAGMENT = """
-#version 330 core
-in vec2 v_uv;
-out vec4 colour;
-uniform sampler2D image;
-uniform float lo;
-uniform float inv_width;
-uniform int invert;
-void main() {
-    float g = clamp((texture(image, v_uv).r - lo) * inv_width, 0.0, 1.0);
-    if (invert == 1) g = 1.0 - g;
-    colour = vec4(g, g, g, 1.0);
-}
-"""
+
+def orientation_labels(rotation: np.ndarray) -> dict[str, str]:
+    """Patient-direction letters at the image's left, right, top and bottom edges for a view rotation.
+
+    Each label lists the world axes a screen direction leans along (components above 0.3), largest first,
+    e.g. ``'L'`` for the anterior view's right edge or ``'LA'`` for an oblique view.
+    """
+    r = np.asarray(rotation, dtype=float)
+
+    def label(d: np.ndarray) -> str:
+        order = np.argsort(-np.abs(d))
+        return "".join(_LETTERS[a][0 if d[a] > 0 else 1] for a in order if abs(d[a]) > 0.3)
+
+    return {"right": label(r[:, 0]), "left": label(-r[:, 0]), "bottom": label(r[:, 1]), "top": label(-r[:, 1])}
+
+
+def nice_scale_length(mm_per_pixel: float, target_pixels: float) -> float:
+    """A 1-2-5 x 10^n length in mm whose bar is close to ``target_pixels`` long."""
+    if not (mm_per_pixel > 0 and target_pixels > 0):
+        return 0.0
+    raw = mm_per_pixel * target_pixels
+    base = 10.0 ** math.floor(math.log10(raw))
+    for step in (5.0, 2.0, 1.0):
+        if step * base <= raw:
+            return step * base
+    return base
+
 
 class ImageCanvas(CanvasInput, QOpenGLWindow):
     """Shows Frames; wheel zooms smoothly about the cursor, middle drag pans. Left/right drags belong to the
@@ -106,7 +113,8 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         self._texture = 0
         self._tex_shape: tuple[int, int] | None = None
         self._uniforms: dict[str, int] = {}
-        self._overlay = Overlay()
+        self._fonts: dict[tuple[int, bool], QFont] = {}
+        self._glyphs_warm = False
         self._zoom_timer = QTimer(self)
         self._zoom_timer.setInterval(16)
         self._zoom_timer.timeout.connect(self._on_zoom_tick)
@@ -181,54 +189,17 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
     # ------------------------------------------------------------------------------------------- GL
     def initializeGL(self) -> None:  # noqa: N802 - Qt override
         try:
-            self._init_gl()
+            gl = make_gl_objects()
+            self._program, self._uniforms, self._vao, self._vbo, self._texture = (
+                gl.program, gl.uniforms, gl.vao, gl.vbo, gl.texture)
+            self._tex_shape = None
+            self._uploaded = None
+            self._glyphs_warm = False
             self._gl_ok = True
         except Exception as exc:  # noqa: BLE001 - shown in the widget and reported once
             self._gl_ok = False
             self._gl_error = f"OpenGL 3.3 is needed to show images: {exc}"
             QTimer.singleShot(0, lambda: self.gl_failed.emit(self._gl_error))
-
-    def _init_gl(self) -> None:
-        def compile_shader(src: str, kind: int) -> int:
-            sh = GL.glCreateShader(kind)
-            GL.glShaderSource(sh, src)
-            GL.glCompileShader(sh)
-            if not GL.glGetShaderiv(sh, GL.GL_COMPILE_STATUS):
-                raise RuntimeError(GL.glGetShaderInfoLog(sh).decode(errors="replace"))
-            return sh
-
-        vs = compile_shader(_VERTEX, GL.GL_VERTEX_SHADER)
-        fs = compile_shader(_FRAGMENT, GL.GL_FRAGMENT_SHADER)
-        prog = GL.glCreateProgram()
-        GL.glAttachShader(prog, vs)
-        GL.glAttachShader(prog, fs)
-        GL.glLinkProgram(prog)
-        if not GL.glGetProgramiv(prog, GL.GL_LINK_STATUS):
-            raise RuntimeError(GL.glGetProgramInfoLog(prog).decode(errors="replace"))
-        GL.glDeleteShader(vs)
-        GL.glDeleteShader(fs)
-        self._program = prog
-        self._uniforms = {n: GL.glGetUniformLocation(prog, n) for n in ("image", "lo", "inv_width", "invert")}
-        self._vao = GL.glGenVertexArrays(1)
-        self._vbo = GL.glGenBuffers(1)
-        GL.glBindVertexArray(self._vao)
-        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self._vbo)
-        GL.glBufferData(GL.GL_ARRAY_BUFFER, 16 * 4, None, GL.GL_DYNAMIC_DRAW)
-        GL.glEnableVertexAttribArray(0)
-        GL.glVertexAttribPointer(0, 2, GL.GL_FLOAT, False, 16, ctypes.c_void_p(0))
-        GL.glEnableVertexAttribArray(1)
-        GL.glVertexAttribPointer(1, 2, GL.GL_FLOAT, False, 16, ctypes.c_void_p(8))
-        GL.glBindVertexArray(0)
-        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
-        self._texture = GL.glGenTextures(1)
-        GL.glBindTexture(GL.GL_TEXTURE_2D, self._texture)
-        for param, value in ((GL.GL_TEXTURE_MIN_FILTER, GL.GL_LINEAR), (GL.GL_TEXTURE_MAG_FILTER, GL.GL_LINEAR),
-                             (GL.GL_TEXTURE_WRAP_S, GL.GL_CLAMP_TO_EDGE), (GL.GL_TEXTURE_WRAP_T, GL.GL_CLAMP_TO_EDGE)):
-            GL.glTexParameteri(GL.GL_TEXTURE_2D, param, value)
-        GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
-        self._tex_shape = None
-        self._uploaded = None
-        self._overlay.glyphs_warm = False
 
     def _upload(self, frame: Frame) -> None:
         image = np.ascontiguousarray(frame.image, dtype=np.float32)
@@ -282,7 +253,7 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         try:
             painter.setRenderHint(QPainter.RenderHint.Antialiasing)
             painter.setRenderHint(QPainter.RenderHint.TextAntialiasing)
-            self._overlay.draw(painter, self.width(), self.height(), frame, self.image_rect(), self._info_text,
+            self._draw_overlay(painter, self.width(), self.height(), frame, self.image_rect(), self._info_text,
                                self._placeholder, "" if self._gl_ok else self._gl_error,
                                self.mm_per_screen_pixel(), bg)
         finally:
@@ -314,4 +285,110 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
         GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
         GL.glUseProgram(0)
+
+    # -------------------------------------------------------------------------------------- overlay
+    def _text(self, painter: QPainter, x: float, y: float, text: str, align: Qt.AlignmentFlag,
+              size: int = 11, bold: bool = False, colour: QColor | None = None,
+              shadow: QColor | None = None) -> None:
+        """Shadowed text anchored at (x, y) with the given alignment, readable on any grey level."""
+        key = (size, bold)
+        font = self._fonts.get(key)
+        if font is None:
+            font = QFont(QGuiApplication.font())
+            font.setPointSize(size)
+            font.setBold(bold)
+            self._fonts[key] = font
+        painter.setFont(font)
+        fm = painter.fontMetrics()
+        tw, th = fm.horizontalAdvance(text), fm.height()
+        if align & Qt.AlignmentFlag.AlignHCenter:
+            x -= tw / 2
+        elif align & Qt.AlignmentFlag.AlignRight:
+            x -= tw
+        if align & Qt.AlignmentFlag.AlignVCenter:
+            y += fm.ascent() - th / 2
+        elif align & Qt.AlignmentFlag.AlignTop:
+            y += fm.ascent()
+        # two plain drawText calls: a path outline costs ~10x more on a software GL stack
+        painter.setPen(shadow or QColor(0, 0, 0, 220))
+        painter.drawText(QPointF(x + 1.2, y + 1.2), text)
+        painter.setPen(colour or QColor(255, 214, 90))
+        painter.drawText(QPointF(x, y), text)
+
+    #: every character the overlay draws, per font it uses (letters, digits, the info line's text)
+    _GLYPHS = "0123456789 .,-+=<>≥≤·%[]()/:_ abcdefghijklmnopqrstuvwxyz ABCDEFGHIJKLMNOPQRSTUVWXYZ"
+
+    def _warm_glyphs(self, painter: QPainter, bg: float) -> None:
+        """Rasterise every glyph of every overlay font once, invisibly (in the clear colour), before the first
+        frame: a glyph first drawn in the middle of a drag (a new orientation letter, '[preview]') grows the
+        GL paint engine's glyph cache on the GUI thread, tens of milliseconds with software OpenGL."""
+        colour = QColor.fromRgbF(bg, bg, bg)
+        for size, bold in ((16, True), (10, False), (11, False), (13, False)):
+            self._text(painter, 4, 4, self._GLYPHS, Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, size,
+                       bold, colour=colour, shadow=colour)
+        self._glyphs_warm = True
+
+    def _draw_overlay(self, painter: QPainter, w: float, h: float, frame: Frame | None, rect: QRectF,
+                      info_text: str, placeholder: str, gl_error: str, mm_px: float | None, bg: float) -> None:
+        """The annotations of a canvas of w x h logical pixels showing ``frame`` in ``rect`` (or the placeholder,
+        or the OpenGL error); ``bg`` is the clear colour's grey level."""
+        if not self._glyphs_warm:
+            self._warm_glyphs(painter, bg)
+        if gl_error:
+            self._text(painter, w / 2, h / 2, gl_error, Qt.AlignmentFlag.AlignCenter, 11,
+                      colour=QColor(255, 120, 120))
+            return
+        if frame is None:
+            self._text(painter, w / 2, h / 2, placeholder, Qt.AlignmentFlag.AlignCenter, 13,
+                      colour=QColor(200, 200, 200))
+            return
+        margin = 8.0
+        labels = orientation_labels(frame.geometry.rotation)
+        cx = float(np.clip(rect.center().x(), 30, w - 30))
+        cy = float(np.clip(rect.center().y(), 30, h - 30))
+        A = Qt.AlignmentFlag
+        self._text(painter, max(margin, rect.left() + margin), cy, labels["left"], A.AlignLeft | A.AlignVCenter,
+                  16, True)
+        self._text(painter, min(w - margin, rect.right() - margin), cy, labels["right"],
+                  A.AlignRight | A.AlignVCenter, 16, True)
+        top = max(margin + (22 if info_text else 0), rect.top() + margin)  # below the info line
+        self._text(painter, cx, top, labels["top"], A.AlignHCenter | A.AlignTop, 16, True)
+        self._text(painter, cx, min(h - margin, rect.bottom() - margin), labels["bottom"],
+                  A.AlignHCenter | A.AlignBottom, 16, True)
+        # scale bar, bottom left
+        if mm_px:
+            length_mm = nice_scale_length(mm_px, 0.2 * w)
+            bar = length_mm / mm_px
+            x0, y0 = 16.0, h - 18.0
+            painter.setPen(QPen(QColor(0, 0, 0, 200), 5.0))
+            painter.drawLine(QPointF(x0, y0), QPointF(x0 + bar, y0))
+            painter.setPen(QPen(QColor(255, 214, 90), 2.0))
+            painter.drawLine(QPointF(x0, y0), QPointF(x0 + bar, y0))
+            painter.drawLine(QPointF(x0, y0 - 5), QPointF(x0, y0 + 5))
+            painter.drawLine(QPointF(x0 + bar, y0 - 5), QPointF(x0 + bar, y0 + 5))
+            self._text(painter, x0 + bar / 2, y0 - 8, f"{length_mm:g} mm", A.AlignHCenter | A.AlignBottom, 10)
+        info = info_text
+        if frame.quality != "final":
+            info = f"{info}   [{frame.quality}]" if info else f"[{frame.quality}]"
+        if info:
+            self._text(painter, 10, 8, info, A.AlignLeft | A.AlignTop, 10, colour=QColor(230, 230, 230))
+
+    # --------------------------------------------------------------------------------------- events
+    def event(self, event: QEvent) -> bool:
+        et = event.type()
+        if et == QEvent.Type.Leave:
+            self.cursor_moved.emit(None)
+        elif et in (QEvent.Type.DragEnter, QEvent.Type.DragMove):
+            if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
+                event.acceptProposedAction()
+            else:
+                event.ignore()
+            return True
+        elif et == QEvent.Type.Drop:
+            paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+            if paths:
+                event.acceptProposedAction()
+                self.files_dropped.emit(paths)
+            return True
+        return super().event(event)
 

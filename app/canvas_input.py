@@ -1,5 +1,5 @@
 """CanvasInput: what the image canvas does with the mouse and the zoom commands (wheel zoom about the cursor,
-middle-drag pan, zoom to fit, the cursor's pixel, dropped files), and its embedding in the widget tree.
+middle-drag pan, zoom to fit, the pixel under the cursor), and its embedding in the widget tree.
 
 A mixin of ImageCanvas (which holds the zoom and pan it changes), kept apart from the drawing.
 """
@@ -11,7 +11,7 @@ import math
 import weakref
 
 import numpy as np
-from PySide6.QtCore import QEvent, QPointF, Qt, QTimer
+from PySide6.QtCore import QPointF, Qt, QTimer
 from PySide6.QtGui import QMouseEvent, QWheelEvent, QWindow
 from PySide6.QtWidgets import QWidget
 from shiboken6 import Shiboken
@@ -149,24 +149,6 @@ class CanvasInput:
             event.accept()
             return
         super().mouseReleaseEvent(event)
-
-    def event(self, event: QEvent) -> bool:
-        et = event.type()
-        if et == QEvent.Type.Leave:
-            self.cursor_moved.emit(None)
-        elif et in (QEvent.Type.DragEnter, QEvent.Type.DragMove):
-            if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
-                event.acceptProposedAction()
-            else:
-                event.ignore()
-            return True
-        elif et == QEvent.Type.Drop:
-            paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
-            if paths:
-                event.acceptProposedAction()
-                self.files_dropped.emit(paths)
-            return True
-        return super().event(event)
 
     def _report_cursor(self, pos: QPointF) -> None:
         rc = self.pixel_at(pos.x(), pos.y())

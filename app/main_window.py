@@ -9,7 +9,7 @@ from __future__ import annotations
 import gc
 from typing import Any
 
-from PySide6.QtCore import QEvent, QObject, QPoint, QSettings, Qt, Signal
+from PySide6.QtCore import QPoint, QSettings, Qt, Signal
 from PySide6.QtGui import (
     QCloseEvent,
     QDragEnterEvent,
@@ -19,7 +19,6 @@ from PySide6.QtGui import (
     QPixmap,
 )
 from PySide6.QtWidgets import (
-    QApplication,
     QDockWidget,
     QLabel,
     QMainWindow,
@@ -44,7 +43,7 @@ from .panels import PanelSync
 from .recent import RecentFiles
 from .scheduler import RenderScheduler
 from .service import RenderService
-from .trackball import Trackball, WindowLevelDrag
+from .trackball import PressEndsEditing, Trackball, WindowLevelDrag
 
 __all__ = ["MainWindow"]
 
@@ -109,7 +108,7 @@ class MainWindow(QMainWindow):
         self.canvas = ImageCanvas()
         self.trackball = Trackball(self.canvas, model)
         self.window_level = WindowLevelDrag(self.canvas, model)  # after the trackball: it sees Ctrl+left first
-        self.canvas.installEventFilter(self)  # last: a press on the image first ends typing in a side-panel box
+        PressEndsEditing(self.canvas, self)  # last: a press on the image first ends typing in a side-panel box
         self.controls = ControlsPanel(model)
         self.histogram = HistogramPanel(model)
         self.panels = PanelSync(model, self.service, self.canvas, self.controls, self.histogram, self)
@@ -323,16 +322,6 @@ class MainWindow(QMainWindow):
             event.accept()
             return
         super().keyPressEvent(event)
-
-    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
-        """A press on the image ends an edit in a side-panel box, as a click elsewhere does in any form: the
-        typed value is applied (the image takes no keyboard focus, so the box would keep it and the next view
-        key would type into it)."""
-        if obj is self.canvas and event.type() == QEvent.Type.MouseButtonPress:
-            focused = QApplication.focusWidget()
-            if focused is not None and focused.window() is self:
-                focused.clearFocus()
-        return False
 
     def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 - Qt override
         if not self._scripted:

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from PySide6.QtCore import QEvent, QObject, QPointF, Qt, Signal
 from PySide6.QtGui import QMouseEvent, QWindow
-from PySide6.QtWidgets import QWidget
+from PySide6.QtWidgets import QApplication, QWidget
 
 from fvr_core.views import (
     axis_angle_quaternion,
@@ -27,7 +27,7 @@ from fvr_core.views import (
 
 from .model import ViewModel
 
-__all__ = ["Trackball", "WindowLevelDrag", "arcball_point", "drag_rotation", "roll_rotation", "window_after_drag"]
+__all__ = ["Trackball", "WindowLevelDrag", "PressEndsEditing", "arcball_point", "drag_rotation", "roll_rotation", "window_after_drag"]
 
 
 def arcball_point(x: float, y: float, width: float, height: float) -> np.ndarray:
@@ -218,3 +218,21 @@ class WindowLevelDrag(QObject):
         d = event.position() - pos0
         size = min(self._widget.width(), self._widget.height())
         self._state.set_display(window=window_after_drag(window0, d.x(), d.y(), size), auto_window=False)
+
+
+class PressEndsEditing(QObject):
+    """A press on the image ends an edit in a side-panel box of ``window``, as a click elsewhere does in any form:
+    the typed value is applied (the image takes no keyboard focus, so the box would keep it and the next view
+    key would type into it). Installed on the canvas after the drags, so it sees a press first."""
+
+    def __init__(self, widget: QWidget | QWindow, window: QWidget) -> None:
+        super().__init__(widget)
+        self._window = window
+        widget.installEventFilter(self)
+
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+        if event.type() == QEvent.Type.MouseButtonPress:
+            focused = QApplication.focusWidget()
+            if focused is not None and focused.window() is self._window:
+                focused.clearFocus()
+        return False

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from app.overlay import nice_scale_length, orientation_labels
+from app.canvas import nice_scale_length, orientation_labels
 from app.trackball import apply_camera_rotation, arcball_point, drag_rotation, roll_rotation, window_after_drag
 from fvr_core import named_view
 from fvr_core.views import quaternion_to_matrix
