@@ -88,7 +88,8 @@ class VolumeInstaller(QObject):
             mode = pending.get("mode", tf.mode)
             lo = float(pending.get("lo", tf.lo))
             hi = pending.get("hi", tf.hi if tf.hi is not None else info.value_range[1])
-            tf = TransferFunction(mode, lo, float(hi) if mode == "window" else None, float(pending.get("soft", tf.soft)))
+            tf = TransferFunction(mode, lo, float(hi) if mode == "window" else None,
+                                  float(pending.get("soft", tf.soft)))
         if not same_volume:
             # the field of view is the volume's diagonal (no view ever clips); fit the largest side instead
             extent = max(n * s for n, s in zip(info.shape, info.spacing))

@@ -27,7 +27,8 @@ from fvr_core.views import (
 
 from .model import ViewModel
 
-__all__ = ["Trackball", "WindowLevelDrag", "PressEndsEditing", "arcball_point", "drag_rotation", "roll_rotation", "window_after_drag"]
+__all__ = ["Trackball", "WindowLevelDrag", "PressEndsEditing", "arcball_point", "drag_rotation", "roll_rotation",
+           "window_after_drag"]
 
 
 def arcball_point(x: float, y: float, width: float, height: float) -> np.ndarray:

@@ -206,13 +206,15 @@ def test_a_transfer_function_that_keeps_nothing_says_so(loaded, qtbot) -> None:
     lo, hi = win.state.info.value_range
     for tf in (TransferFunction("below", lo), TransferFunction("window", hi + 10.0, hi + 10.0)):
         set_and_settle(qtbot, win, tf)
-        qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction") == 0.0, timeout=10_000)
+        qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction") == 0.0,
+                        timeout=10_000)
         win.panels.refresh()
         assert "nothing kept" in win.controls.error_label.text() and "%" not in win.controls.error_label.text()
         assert "nothing kept" in win.panels.info_line()
         assert win.state.display.window == window_before  # not fitted to the truncation leak
     set_and_settle(qtbot, win, TransferFunction.threshold(300.0))
-    qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction", 0) > 0, timeout=10_000)
+    qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction", 0) > 0,
+                    timeout=10_000)
     win.panels.refresh()
     assert "%" in win.controls.error_label.text() and "nothing kept" not in win.panels.info_line()
 
