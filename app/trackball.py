@@ -1,7 +1,7 @@
-"""Mouse drags that write into the ViewState: the arcball trackball (quaternions; left drag rotates, right drag
+"""Mouse drags that write into the ViewModel: the arcball trackball (quaternions; left drag rotates, right drag
 or Shift+left drag rolls about the view axis) and the window/level drag (Ctrl+left drag).
 
-Both read and write the main window's ViewState and keep nothing of their own beyond the drag's starting
+Both read and write the main window's ViewModel and keep nothing of their own beyond the drag's starting
 point, so every drag is computed from where it began (no drift).
 
 Camera coordinates are the columns of the view rotation R: x = image right, y = image down, z = into the
@@ -16,13 +16,19 @@ import math
 import numpy as np
 from PySide6.QtCore import QEvent, QObject, QPointF, Qt, Signal
 from PySide6.QtGui import QMouseEvent, QWindow
-from PySide6.QtWidgets import QWidget
+from PySide6.QtWidgets import QApplication, QWidget
 
-from fvr_core.views import axis_angle_quaternion, matrix_to_quaternion, quaternion_multiply, quaternion_to_matrix
+from fvr_core.views import (
+    axis_angle_quaternion,
+    matrix_to_quaternion,
+    quaternion_multiply,
+    quaternion_to_matrix,
+)
 
-from .state import ViewState
+from .model import ViewModel
 
-__all__ = ["Trackball", "WindowLevelDrag", "arcball_point", "drag_rotation", "roll_rotation", "window_after_drag"]
+__all__ = ["Trackball", "WindowLevelDrag", "PressEndsEditing", "arcball_point", "drag_rotation", "roll_rotation",
+           "window_after_drag"]
 
 
 def arcball_point(x: float, y: float, width: float, height: float) -> np.ndarray:
@@ -63,7 +69,7 @@ def apply_camera_rotation(rotation: np.ndarray, q_camera: np.ndarray) -> np.ndar
 
 
 class Trackball(QObject):
-    """Mouse rotation for a widget or window (installed as its event filter); writes into a ViewState.
+    """Mouse rotation for a widget or window (installed as its event filter); writes into a ViewModel.
 
     Signals
     -------
@@ -76,7 +82,7 @@ class Trackball(QObject):
     drag_started = Signal()
     drag_finished = Signal()
 
-    def __init__(self, widget: QWidget | QWindow, state: ViewState) -> None:
+    def __init__(self, widget: QWidget | QWindow, state: ViewModel) -> None:
         super().__init__(widget)
         self._widget = widget
         self._state = state
@@ -170,7 +176,7 @@ class WindowLevelDrag(QObject):
 
     drag_finished = Signal()
 
-    def __init__(self, widget: QWidget | QWindow, state: ViewState) -> None:
+    def __init__(self, widget: QWidget | QWindow, state: ViewModel) -> None:
         super().__init__(widget)
         self._widget = widget
         self._state = state
@@ -213,3 +219,21 @@ class WindowLevelDrag(QObject):
         d = event.position() - pos0
         size = min(self._widget.width(), self._widget.height())
         self._state.set_display(window=window_after_drag(window0, d.x(), d.y(), size), auto_window=False)
+
+
+class PressEndsEditing(QObject):
+    """A press on the image ends an edit in a side-panel box of ``window``, as a click elsewhere does in any form:
+    the typed value is applied (the image takes no keyboard focus, so the box would keep it and the next view
+    key would type into it). Installed on the canvas after the drags, so it sees a press first."""
+
+    def __init__(self, widget: QWidget | QWindow, window: QWidget) -> None:
+        super().__init__(widget)
+        self._window = window
+        widget.installEventFilter(self)
+
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+        if event.type() == QEvent.Type.MouseButtonPress:
+            focused = QApplication.focusWidget()
+            if focused is not None and focused.window() is self._window:
+                focused.clearFocus()
+        return False

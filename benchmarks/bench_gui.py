@@ -38,20 +38,6 @@ DEFAULT_VOLUME = ROOT.parent / "shared" / "data" / "open_scivis" / "bonsai.nii.g
 TARGETS = {"stall_ms": 50.0, "slider_fps": 20.0, "rotation_fps": 15.0, "final_latency_ms": 150.0}
 
 
-def load(path: Path):
-    """The volume via fvr_core.io (nibabel directly if the loader is missing)."""
-    try:
-        from fvr_core.io import load_volume
-    except ImportError:
-        import nibabel as nib
-
-        from fvr_core import Volume
-
-        img = nib.load(str(path))
-        return Volume(np.asarray(img.dataobj), tuple(float(z) for z in img.header.get_zooms()[:3]), name=path.name)
-    return load_volume(str(path))
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--volume", type=Path, default=DEFAULT_VOLUME)
@@ -84,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(ROOT))
     from app.main_window import MainWindow
     from fvr_core.cache import default_cache
+    from fvr_core.io import load_volume
 
     app = QApplication.instance() or QApplication([sys.argv[0]])
     app.setOrganizationName("fvr-bench")
@@ -97,10 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         if not args.volume.exists():
             print(f"bench_gui: {args.volume} is missing (the shared data folder)", file=sys.stderr)
             return 2
-        volume = load(args.volume)
+        volume = load_volume(str(args.volume))
 
     win = MainWindow(scripted=True)
-    win.image_size = args.size
+    win.scheduler.image_size = args.size
     win.controls.terms.setValue(args.terms)
     win.show()
 
@@ -116,12 +103,12 @@ def main(argv: list[str] | None = None) -> int:
     settled = []
     win.view_settled.connect(settled.append)
     t0 = time.perf_counter()
-    win.open_volume(volume, getattr(volume, "name", "volume"))
+    win.opener.open_volume(volume, getattr(volume, "name", "volume"))
     if not wait_for(lambda: settled, 600):
         print("bench_gui: the volume did not load", file=sys.stderr)
         return 1
     load_s = time.perf_counter() - t0
-    info = win.info
+    info = win.state.info
 
     # ---- instruments: heartbeat gaps, painted frames
     gaps: list[float] = []
@@ -296,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def start_refinement(tau: float) -> bool:
         """A new threshold, let go: the viewer refines it after REFINE_MS; True once the refinement runs."""
-        win.set_threshold(tau)
+        win.state.set_threshold(tau)
         return wait_for(lambda: win.service.refining, 10)
 
     phases: dict[str, dict] = {}
@@ -304,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
                      "image_size": args.size, "load_and_build_s": round(load_s, 1),
                      "platform": QCoreApplication.instance().platformName(), "phases": phases}
     heartbeat.start()
-    win.set_threshold(lo + 0.2 * (hi - lo))
+    win.state.set_threshold(lo + 0.2 * (hi - lo))
     settle()
     measure("slider (idle)", "slider")
     settle()
@@ -330,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     win.service.turntable_finished.connect(done.append)
     win.service.turntable_failed.connect(done.append)
     t_start = time.perf_counter()
-    win.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
+    win.exporter.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
     wait_for(lambda: bool(done), 600)
     phases["turntable"] = {"stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
                            "seconds": round(time.perf_counter() - t_start, 1), "result": str(done[0] if done else "")}

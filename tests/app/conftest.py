@@ -1,7 +1,8 @@
 """Fixtures for the GUI tests: a display check, isolated QSettings, small phantoms and a ready window.
 
-GUI tests are marked ``gui``; without a display that can create OpenGL contexts they are skipped with the
-reason. Run them under Xvfb:  xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python -m pytest tests/app
+Every test here is marked ``gui`` (by the hook below) except those of the Qt-free modules (QT_FREE), which are
+the fast tier's; without a display that can create OpenGL contexts the GUI tests are skipped with the reason.
+Run them under Xvfb:  xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python -m pytest tests/app
 """
 
 from __future__ import annotations
@@ -29,7 +30,16 @@ if os.environ.get("DISPLAY") and not os.environ.get("QT_QPA_PLATFORM"):
     os.environ["QT_QPA_PLATFORM"] = "xcb"
 
 
+HERE = Path(__file__).resolve().parent
+#: test modules of the Qt-free view model: no display, no Qt, not marked gui
+QT_FREE = frozenset({"test_model.py"})
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = Path(str(item.path)).resolve()
+        if path.parent == HERE and path.name not in QT_FREE:
+            item.add_marker(pytest.mark.gui)
     reason = display_problem()
     if reason is None:
         return
@@ -85,8 +95,8 @@ def window(qtbot, qapp, isolated_settings):
 
     QSettings().clear()  # every test starts from the defaults (no remembered transfer function)
     win = MainWindow()
-    win.image_size = 128
-    win.refine_enabled = False
+    win.scheduler.image_size = 128
+    win.scheduler.refine_enabled = False
     win.resize(1200, 800)
     qtbot.addWidget(win)
     win.show()
@@ -102,10 +112,10 @@ def open_and_wait(qtbot):
     def run(win, volume=None, path=None, timeout: int = 60_000):
         with qtbot.waitSignal(win.view_settled, timeout=timeout):
             if path is not None:
-                win.open_path(str(path))
+                win.opener.open_path(str(path))
             else:
-                win.open_volume(volume)
-        return win.frame
+                win.opener.open_volume(volume)
+        return win.scheduler.frame
 
     return run
 
