@@ -294,8 +294,8 @@ def test_real_file(case: Case) -> None:
     d = default_display(vol)
     lo, hi = d["window"]
     assert lo < hi
-    if vol.units == "HU":
-        assert d["floor"] == -1024
+    if vol.units == "HU":  # the renderer's CT floor: air, or the data minimum where it is lower (padding)
+        assert d["floor"] == min(-1024.0, vol.value_range()[0])
     else:
         assert d["floor"] == vol.value_range()[0]
 
