@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from fvr_core import Frame
+from fvr_core.display import IMAGE_SUFFIXES, publish_image, sidecar_path
 
-from .display import window_to_uint8
 from .jobs import VolumeInfo
 from .model import DisplaySettings
 
@@ -27,7 +24,7 @@ EXPORT_FILTERS = {
     "float32 NumPy data (*.npy)": ".npy",
 }
 #: the extensions an image export writes
-EXPORT_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
+EXPORT_SUFFIXES = IMAGE_SUFFIXES
 
 #: extensions of other image, document and data formats: a typed name ending in one of these is refused with a
 #: message (it is not silently given a second extension, as in ``a.jpg.png``); any other ending (``scan_v1.5``)
@@ -80,39 +77,9 @@ def target_problem(path: str | Path) -> str | None:
     return None
 
 
-def sidecar_path(path: str | Path) -> Path:
-    """The JSON sidecar of an export: ``OUT.png`` -> ``OUT.png.json`` (as ``fvr render`` writes it)."""
-    p = Path(path)
-    return p.with_name(p.name + ".json")
-
-
 def export_paths(path: str | Path) -> list[Path]:
     """Every file an export to ``path`` writes (the image and its sidecar)."""
     return [Path(path), sidecar_path(path)]
-
-
-def _write(path: Path, frame: Frame, display: DisplaySettings) -> dict:
-    ext = path.suffix.lower()
-    image = frame.image
-    if ext == ".png":
-        from PIL import Image  # noqa: PLC0415
-
-        Image.fromarray(window_to_uint8(image, display.window, display.invert)).save(path)
-        return {"encoding": "8-bit windowed, as shown", "window": list(display.window), "inverted": display.invert}
-    if ext in (".tif", ".tiff"):
-        import tifffile  # noqa: PLC0415
-
-        lo = min(0.0, float(image.min()))
-        top = max(float(image.max()) - lo, 1e-30)
-        u16 = np.clip((image - lo) / top * 65535.0 + 0.5, 0, 65535).astype(np.uint16)
-        px_cm = 10.0 / frame.geometry.pixel_size  # pixels per centimetre
-        tifffile.imwrite(path, u16, resolution=(px_cm, px_cm), resolutionunit="CENTIMETER",
-                         description=json.dumps({"value_offset": lo, "value_scale": top / 65535.0}))
-        return {"encoding": "16-bit, value = offset + pixel * scale", "offset": lo, "scale": top / 65535.0}
-    if ext == ".npy":
-        np.save(path, image.astype(np.float32))
-        return {"encoding": "float32 line integrals (value x mm)"}
-    raise ValueError(f"unknown export type {path.suffix!r}: use .png, .tif/.tiff or .npy")
 
 
 def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, estimate: dict | None,
@@ -140,11 +107,13 @@ def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, est
 
 def export_frame(path: str | Path, frame: Frame, info: VolumeInfo, display: DisplaySettings,
                  estimate: dict | None = None) -> list[Path]:
-    """Write ``frame`` to ``path`` (type from the extension) and its sidecar; overwrites (the caller asks)."""
+    """Write ``frame`` to ``path`` (type from the extension) and its sidecar, all or nothing
+    (:func:`fvr_core.display.publish_image`); replaces them (the caller asks first)."""
     path = Path(path)
     if not path.parent.is_dir():
         raise ValueError(f"the folder {path.parent} does not exist")
-    encoding = _write(path, frame, display)
-    side = sidecar_path(path)
-    side.write_text(json.dumps(sidecar_record(frame, info, display, estimate, encoding), indent=2))
-    return [path, side]
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise ValueError(f"unknown export type {path.suffix!r}: use .png, .tif/.tiff or .npy")
+    return publish_image(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc),
+                         window=display.window, invert=display.invert, pixel_size_mm=frame.geometry.pixel_size,
+                         overwrite=True)

@@ -12,8 +12,9 @@ from PySide6.QtCore import QObject, QSettings, Qt
 from PySide6.QtGui import QGuiApplication, QImage
 from PySide6.QtWidgets import QFileDialog, QMessageBox, QProgressDialog, QWidget
 
+from fvr_core.display import to_uint8 as window_to_uint8
+
 from .dialogs import TurntableDialog
-from .display import window_to_uint8
 from .export import (
     EXPORT_FILTERS,
     EXPORT_SUFFIXES,

@@ -48,19 +48,25 @@ from .trackball import PressEndsEditing, Trackball, WindowLevelDrag
 __all__ = ["MainWindow"]
 
 
-_frozen = False
+_collector = None
 
 
-def _freeze_startup_objects() -> None:
-    """Once per process: the start-up's objects (imports of numba, VTK, Qt: hundreds of thousands) are never
-    garbage, but every full collection walks them, 0.35-0.4 s holding the GIL on a worker thread while the head
-    was prepared (a frozen GUI). Moved to the permanent generation (``gc.freeze``) after a collection, they are
-    skipped; what is made later is collected as before."""
-    global _frozen
-    if not _frozen:
-        _frozen = True
+def _collect_in_gui_thread() -> None:
+    """Once per process: cyclic garbage is collected only in the GUI thread, on a timer.
+
+    A collection on a worker thread that frees a Qt object (a closed dialog, a window's plot items) deadlocks
+    PySide6: the worker holds Qt's object mutex and waits for the GIL while the GUI thread, holding the GIL,
+    deletes a widget and waits for that mutex. pyqtgraph's GarbageCollector turns automatic collection off and
+    collects on a 1 s GUI-thread timer instead. The start-up's objects (imports of numba, VTK, Qt: hundreds of
+    thousands, never garbage) go to the permanent generation (``gc.freeze``) so the full collections skip them.
+    """
+    global _collector
+    if _collector is None:
+        from pyqtgraph.util.garbage_collector import GarbageCollector  # noqa: PLC0415
+
         gc.collect()
         gc.freeze()
+        _collector = GarbageCollector(interval=1.0)
 
 
 class MainWindow(QMainWindow):
@@ -154,7 +160,7 @@ class MainWindow(QMainWindow):
         self.scheduler.refine_failed.connect(lambda _message: self.act_refine.setChecked(False))
         self._restore_window()
         self._update_actions()
-        _freeze_startup_objects()
+        _collect_in_gui_thread()
 
     # =============================================================================== construction
     def _build_docks(self) -> None:

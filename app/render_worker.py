@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import math
 import os
 import threading
@@ -11,9 +10,10 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal, Slot
 
 from fvr_core import FourierRenderer, PreprocessCancelled, RenderRequest
+from fvr_core.display import auto_window
+from fvr_core.display import to_uint8 as window_to_uint8
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
-from .display import auto_window, window_to_uint8
 from .jobs import (
     FailureKind,
     TurntableJob,
@@ -166,15 +166,13 @@ class RenderWorker(QObject):
         """Use new spectra from now on (the old ones are freed)."""
         if self._threads:
             renderer.threads = self._threads  # FFT threads of rendering and refinement
-        self._renderer = renderer
-        gc.collect()
+        self._renderer = renderer  # the old one is freed here (no reference cycles; see main_window's collector)
         self.installed.emit(job_id, info)
 
     @Slot(object)
     def release(self, done: threading.Event) -> None:
         """Drop the renderer (to free memory for a new one) and set ``done``."""
         self._renderer = None
-        gc.collect()
         self.released.emit()
         done.set()
 

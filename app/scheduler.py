@@ -13,9 +13,9 @@ import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from fvr_core import Frame, TransferFunction
+from fvr_core.display import auto_window
 
 from .canvas import ImageCanvas
-from .display import auto_window
 from .jobs import FailureKind, VolumeInfo
 from .model import ViewModel
 from .panels import PanelSync

@@ -1,4 +1,4 @@
-"""Estimate of the relative error of the image a user is looking at (FOURIER_TF.md section 7).
+"""Estimate of the relative error of the image a user is looking at (docs/method.md, "The error estimate").
 
 The truncated transfer function w_t leaks excluded tissue; along long rays through soft tissue these small
 leaks add up while the kept bone is sparse, so a figure from the value histogram alone misleads. Instead the

@@ -164,7 +164,7 @@ def kept_fraction(values: np.ndarray, counts: np.ndarray, floor: float, transfer
 def paper_bound(t: int) -> float:
     """The paper's worst-case relative residual energy R(t) = 1/3 - (2/pi^2) sum_{k<=t} 1/k^2, as a fraction of 1/3.
 
-    Returns 0.135, 0.093, 0.071, 0.049 for t = 4, 6, 8, 12 (the figures quoted in FOURIER_TF.md).
+    Returns 0.135, 0.093, 0.071, 0.049 for t = 4, 6, 8, 12 (docs/method.md, "The Fourier basis").
     """
     if t < 0:
         raise ValueError(f"t must be >= 0, got {t}")
