@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -213,13 +214,18 @@ class SVDBasis(ValueBasis):
         Exact edges (see :mod:`fvr_core.bands`): the family is built from thresholds smoothed across their
         bands, and transfer functions are fitted smoothed the same way; the renderer corrects the voxels in
         the bands exactly. Without, hard thresholds.
+    progress : callable, optional
+        Called with the fraction done (0..1) between the fit's steps (each well under a second on a CT's
+        4000-node grid); it may raise to cancel.
     """
 
     name = "svd"
 
     def __init__(self, grid: ValueGrid, floor: float, hist: np.ndarray, n_spectra: int = 9,
-                 n_thresholds: int = 768, bands: EdgeBands | None = None) -> None:
+                 n_thresholds: int = 768, bands: EdgeBands | None = None,
+                 progress: Callable[[float], None] | None = None) -> None:
         super().__init__(grid, floor)
+        tick = progress or (lambda f: None)
         self.bands = bands
         if n_spectra < 1:
             raise ValueError(f"n_spectra must be >= 1, got {n_spectra}")
@@ -234,12 +240,15 @@ class SVDBasis(ValueBasis):
         lo = max(self.floor, v[0])
         taus = np.linspace(lo, v[-1], n_thresholds)
         steps = bands.smoothed_steps(taus) if bands is not None else (v[None, :] >= taus[:, None])
+        tick(0.2)
         mat = steps * self._sqrt_w[None, :]
         r = 2 * n_spectra - 1
         # the constant weight (no classification) is kept exactly: psi_0 is w = 1 in the metric, and the
         # remaining functions are the top singular vectors of the threshold matrix with psi_0 projected out
         psi0 = self._sqrt_w / max(np.linalg.norm(self._sqrt_w), 1e-300)
-        sv, vt = _top_right_singular(mat - np.outer(mat @ psi0, psi0), r - 1)
+        mat -= np.outer(mat @ psi0, psi0)
+        tick(0.35)
+        sv, vt = _top_right_singular(mat, r - 1, tick)
         psi = np.column_stack([psi0, vt.T])  # (n_grid, r) orthonormal columns
         if psi.shape[1] < r:
             psi = np.pad(psi, ((0, 0), (0, r - psi.shape[1])))
@@ -304,12 +313,20 @@ class SVDBasis(ValueBasis):
         return f"svd ({2 * self.n_spectra - 1} real functions in {self.n_spectra} complex spectra{edges})"
 
 
-def _top_right_singular(mat: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """(singular values, (k, n) right singular vectors) of ``mat`` (t, n), the k largest, from the eigenvectors of
-    the t x t Gram matrix: 0.15 s instead of 1.5 s for a CT's 768 x 4089 threshold matrix (only the leading
-    vectors are needed, far above the Gram matrix's rounding; tests/fvr_core/test_transfer_views_basis.py)."""
+def _top_right_singular(mat: np.ndarray, k: int,
+                        tick: Callable[[float], None] = lambda f: None) -> tuple[np.ndarray, np.ndarray]:
+    """(singular values, (k, n) right singular vectors) of ``mat`` (t, n), the k largest, from the k leading
+    eigenvectors of the t x t Gram matrix: 0.15 s instead of 1.5 s for a CT's 768 x 4089 threshold matrix (only
+    the leading vectors are needed, far above the Gram matrix's rounding; tests/fvr_core/test_transfer_views_basis.py).
+    SciPy's subset eigensolver finds only those k (1.5-2x faster than all 768 with NumPy)."""
+    import scipy.linalg  # noqa: PLC0415 - SciPy's import is slow and only the SVD basis needs it
+
     gram = mat @ mat.T
-    w, u = np.linalg.eigh(gram)
+    tick(0.55)
+    t = gram.shape[0]
+    k_eig = max(1, min(k, t))
+    w, u = scipy.linalg.eigh(gram, subset_by_index=[t - k_eig, t - 1], driver="evr")
+    tick(0.85)
     order = np.argsort(w)[::-1][:k]
     sv = np.sqrt(np.maximum(w[order], 0.0))
     keep = sv > sv[0] * 1e-7 if sv.size else sv.astype(bool)
@@ -327,7 +344,7 @@ BASES = ("svd", "fourier")
 
 def make_basis(name: str, data: np.ndarray, floor: float, n_spectra: int = 9,
                grid: ValueGrid | None = None, hist: np.ndarray | None = None,
-               bands: EdgeBands | None = None) -> ValueBasis:
+               bands: EdgeBands | None = None, progress: Callable[[float], None] | None = None) -> ValueBasis:
     """Build a basis by name with ``n_spectra`` complex spectra (the Fourier basis gets t = n_spectra - 1).
 
     ``bands`` (exact edges) apply to the SVD basis; the Fourier basis stays the paper's series.
@@ -336,5 +353,6 @@ def make_basis(name: str, data: np.ndarray, floor: float, n_spectra: int = 9,
     if name == "fourier":
         return FourierBasis(grid, floor, t=n_spectra - 1)
     if name == "svd":
-        return SVDBasis(grid, floor, histogram(data, grid) if hist is None else hist, n_spectra, bands=bands)
+        return SVDBasis(grid, floor, histogram(data, grid) if hist is None else hist, n_spectra, bands=bands,
+                        progress=progress)
     raise ValueError(f"unknown basis {name!r}; choose one of {', '.join(BASES)}")

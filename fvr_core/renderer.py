@@ -588,7 +588,12 @@ class FourierRenderer:
         self._check_cancel()
         self._progress(0.08, "fitting the value basis")
         if isinstance(basis, str):
-            self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist, bands=bands)
+            def fitted(f: float) -> None:
+                self._check_cancel()
+                self._progress(0.08 + 0.02 * f, "fitting the value basis")
+
+            self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist, bands=bands,
+                                    progress=fitted)
         else:
             self.basis = basis
         if self._buckets is not None:

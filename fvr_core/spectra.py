@@ -392,6 +392,7 @@ def _x_lines(box: VolumeBox, fill: Callable[[int, int, np.ndarray], None], block
         src = buf[: j1 - j0]
         dst = out[: j1 - j0]
         plan = planner.plan("rx" if real else "cx", src, dst, (2,))  # before the fill: planning overwrites
+        report(j0 / ny)  # planning a new shape may take PLAN_SECONDS: say so before the slab's work
         with kernel_lock:
             fill(j0, j1, src)
         plan(src, dst)
@@ -417,6 +418,7 @@ def _planes(box: VolumeBox, layout: ColumnLayout, blocks: np.ndarray, store: Cal
         n = min(nb, n_q - q0)
         sub = buf[:n]
         plan = planner.plan("yz", sub, sub, (1, 2))  # before the gather: planning overwrites the array
+        report(i / len(wanted))  # planning a new shape may take PLAN_SECONDS: say so before the block's work
         with kernel_lock:
             _sk.gather_planes(blocks, qb, n, ny, nz, cy, cz, buf)
         plan(sub, sub)
@@ -453,8 +455,8 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
     planner = _Planner(threads or os.cpu_count() or 1)
     lines = _blocks(box, px)
     units = n_m + 0.6  # mapping the memory costs about a third of a spectrum, interleaving as much
-    _map_pages(cells, stop, lambda f: report(0.3 * f / units, "allocating memory"))
-    _map_pages(lines, stop)
+    _map_pages(cells, stop, lambda f: report(0.2 * f / units, "allocating memory"))
+    _map_pages(lines, stop, lambda f: report((0.2 + 0.1 * f) / units, "allocating memory"))
     luts = np.ascontiguousarray(luts, dtype=np.complex64)
     inv_step = 1.0 / grid_step
     cx = nx // 2

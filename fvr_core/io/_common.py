@@ -377,7 +377,7 @@ def normalize_crop(crop: object) -> tuple[tuple[int, int] | None, ...] | None:
         for v in (a, b):
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
                 raise TypeError(f"`crop` bounds must be integers (or None), got {crop!r}")
-        out.append((a, b))  # type: ignore[arg-type]
+        out.append((a, b))
     return tuple(out)
 
 

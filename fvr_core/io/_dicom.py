@@ -17,6 +17,7 @@ import stat
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -124,7 +125,7 @@ class _Image:
     instance: int | None
     slice_spacing: float | None
     float_pixels: bool
-    ds: object = field(repr=False, default=None)
+    ds: Any = field(repr=False, default=None)
 
 
 @dataclass(frozen=True)
@@ -785,14 +786,14 @@ def plan_series(
         dev = np.linalg.norm(pos - (pos[0] + np.arange(len(imgs))[:, None] * step), axis=1)
         if np.max(dev) > max(0.05, 0.1 * dk):
             irregular = f"gaps from {np.min(gaps):.3g} to {np.max(gaps):.3g} mm between {len(imgs)} slices"
-            lost = [*skipped, *suspects]
-            if lost:
-                one = len(lost) == 1
+            missing = [*skipped, *suspects]
+            if missing:
+                one = len(missing) == 1
                 raise InconsistentSeriesError(
-                    f"{name}: {_unreadable_text(lost)}, and without {'it' if one else 'them'} the slice spacing is "
+                    f"{name}: {_unreadable_text(missing)}, and without {'it' if one else 'them'} the slice spacing is "
                     f"irregular ({irregular}); replace {'it with an intact copy' if one else 'them with intact copies'}"
                     " (or remove the file if it is not a slice of this series)",
-                    lost[0].path,
+                    missing[0].path,
                 )
             raise InconsistentSeriesError(
                 f"{name}: its slice spacing is irregular ({irregular}: missing slices or several stacks?), so the "

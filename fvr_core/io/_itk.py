@@ -333,7 +333,7 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
         except RuntimeError as exc:
             if state["cancelled"]:
                 raise LoadCancelled(f"{name}: loading was cancelled", path) from None
-            problem = _native_problem(cap, name, path, header, size)
+            problem = _native_problem(cap, name, path, header, tuple(size))
             if problem is not None:
                 raise problem from None
             note = _native_note(cap)
@@ -344,7 +344,7 @@ def plan_metaimage(path: Path, name: str) -> ReadPlan:
             ) from None
         if state["cancelled"]:
             raise LoadCancelled(f"{name}: loading was cancelled", path)
-        problem = _native_problem(cap, name, path, header, size)
+        problem = _native_problem(cap, name, path, header, tuple(size))
         if problem is not None:
             raise problem
         if cap.lines:

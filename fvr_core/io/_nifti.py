@@ -10,6 +10,7 @@ import gzip
 import math
 import os
 import zlib
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -77,7 +78,7 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
     # nibabel logs its header checks to stderr; a failed check is in the exception, a repair becomes a warning
     with nibabel_log() as log:
         try:
-            img = nib.load(str(path), keep_file_open=True)
+            img: Any = nib.load(str(path), keep_file_open=True)  # a Nifti1/Nifti2/Analyze image
         except ImageFileError as exc:
             raise UnsupportedFormatError(f"{name}: is not a NIfTI image nibabel can read ({exc})", path) from None
         except PermissionError as exc:  # a file of the pair that may not be read

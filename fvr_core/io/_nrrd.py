@@ -362,10 +362,10 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
     hdr = read_header(path, name)
     f = hdr.fields
     dim = _int_field(hdr, "dimension", 0, name, path) if "dimension" in f else _require(hdr, "dimension", name, path)
-    sizes = np.asarray(_require(hdr, "sizes", name, path)).reshape(-1)
-    if sizes.dtype.kind not in "iu":
+    raw_sizes = np.asarray(_require(hdr, "sizes", name, path)).reshape(-1)
+    if raw_sizes.dtype.kind not in "iu":
         raise CorruptFileError(f"{name}: 'sizes' must be whole numbers, got {hdr.raw.get('sizes')!r}", path)
-    sizes = [int(s) for s in sizes]
+    sizes = [int(s) for s in raw_sizes]
     if dim < 1 or len(sizes) != dim:
         raise CorruptFileError(
             f"{name}: 'dimension: {dim}' but 'sizes' lists {len(sizes)} numbers; they must agree", path
@@ -470,7 +470,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
     keep = squeeze_to_3d(
         name, sizes, path, droppable=[not s for s in spatial], what="sizes " + " ".join(map(str, sizes))
     )
-    shape3 = tuple(sizes[a] for a in keep)
+    shape3 = (sizes[keep[0]], sizes[keep[1]], sizes[keep[2]])
     check_min_size(name, shape3, path, original=original if dim != 3 else "")
     if not all(spatial[a] for a in keep):
         raise NotAVolumeError(
@@ -587,12 +587,12 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
     # -------------------------------------------------------------------------------- modality and units
     modality = ""
     units_val = ""
-    for k, v in hdr.pairs.items():
-        lk = k.strip().lower()
-        if "modality" in lk and v.strip():
-            m = v.strip().upper()
+    for key, text in hdr.pairs.items():
+        lk = key.strip().lower()
+        if "modality" in lk and text.strip():
+            m = text.strip().upper()
             modality = "MR" if m in ("MR", "MRI") else m
-        if lk in ("units", "unit", "value units", "intensity units") and v.strip().upper() in ("HU", "HOUNSFIELD"):
+        if lk in ("units", "unit", "value units", "intensity units") and text.strip().upper() in ("HU", "HOUNSFIELD"):
             units_val = "HU"
     su = str(f.get("sample units", "")).strip().strip('"').upper()
     if su in ("HU", "HOUNSFIELD", "HOUNSFIELD UNITS"):
@@ -613,7 +613,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
     return ReadPlan(
         path=path,
         name=name,
-        shape=shape3,  # type: ignore[arg-type]
+        shape=shape3,
         dtype=out_dtype,
         read=read,
         spacing=spacing,

@@ -430,6 +430,7 @@ def _read_text(src: DataSource, sink: PlaneSink, file_dtype: np.dtype, task: Tas
         sink.feed(np.frombuffer(data, dtype=file_dtype).astype(dtype).tobytes())
         return
     tokens = text.replace(b",", b" ").split()
+    vals: np.ndarray
     if len(tokens) != n_values:
         raise SizeMismatchError(
             f"{src.label}: its ASCII data hold {fmt_int(len(tokens))} values but {fmt_int(n_values)} are needed; "
