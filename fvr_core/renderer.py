@@ -468,7 +468,14 @@ class FourierRenderer:
         self.band_min_gain = float(band_min_gain)
         self.volume = volume
         self.threads = threads or os.cpu_count() or 1
-        self._progress = progress or (lambda f, m: None)
+        report = progress or (lambda f, m: None)
+        done = [0.0]
+
+        def monotone(f: float, message: str) -> None:  # the phases' own fractions may round a hair backwards
+            done[0] = max(done[0], f)
+            report(done[0], message)
+
+        self._progress = monotone
         self._cancel = cancel or (lambda: False)
         self.sigma = float(sigma)
         self.kernel_width = int(kernel_width)
