@@ -39,7 +39,8 @@ SHORTCUTS_HELP = """<table cellspacing=4>
 <tr><td><b>Left drag</b></td><td>rotate (arcball)</td></tr>
 <tr><td><b>Right drag</b>, <b>Shift+left drag</b></td><td>roll about the viewing axis</td></tr>
 <tr><td><b>Middle drag</b></td><td>pan</td></tr>
-<tr><td><b>Ctrl+left drag</b></td><td>grey window: right / left widens / narrows, down / up raises / lowers the level</td></tr>
+<tr><td><b>Ctrl+left drag</b></td><td>grey window: right / left widens / narrows, down / up raises / lowers
+the level</td></tr>
 <tr><td><b>Wheel</b>, <b>+</b> / <b>-</b></td><td>zoom; <b>F</b> zoom to fit</td></tr>
 <tr><td><b>1</b>–<b>6</b></td><td>anterior, posterior, left, right, superior, inferior view</td></tr>
 <tr><td><b>R</b></td><td>reset the view (anterior, fitted)</td></tr>

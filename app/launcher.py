@@ -27,17 +27,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from fvr_core.cli import add_basis_options, add_transfer_options  # noqa: PLC0415 - numpy and numba: slow
+
     p = _Parser(prog="fvr", description="Fourier volume rendering viewer: X-ray-like projections of CT/MR "
                 "volumes with an interactive threshold. 'fvr render --help' for the headless renderer.")
     p.add_argument("file", nargs="?", help="volume file or DICOM folder (default: the built-in head phantom)")
-    tf = p.add_argument_group("transfer function (data units, HU for CT)")
-    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default 300 HU for CT, else Otsu's threshold)")
-    tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
-    tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
-    tf.add_argument("--soft", type=float, metavar="WIDTH", help="soft edge width in data units")
-    b = p.add_argument_group("spectra")
-    b.add_argument("--terms", type=int, default=8, metavar="T", help="T + 1 complex spectra (default 8)")
-    b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd)")
+    add_transfer_options(p, soft_default=None)  # the same options as fvr render's; no --soft: the last used
+    add_basis_options(p)
+    b = p.add_argument_group("display")
     b.add_argument("--size", type=int, metavar="PIXELS",
                    help="final image size; 0: automatic, the data's resolution up to the screen's "
                         "(default: the last used; automatic at first, 256 with --screenshot/--quit)")
@@ -57,16 +54,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     """Parse and check the viewer's arguments; exits with status 2 and one line on a bad argument."""
+    from fvr_core.cli import UsageError, check_model_options  # noqa: PLC0415
+
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.window is not None and (args.tau is not None or args.below):
-        parser.error("--window cannot be combined with --tau or --below")
-    if args.window is not None and args.window[1] < args.window[0]:
-        parser.error(f"--window LO HI needs LO <= HI, got {args.window[0]:g} {args.window[1]:g}")
-    if args.soft is not None and not args.soft >= 0:
-        parser.error(f"--soft must be >= 0, got {args.soft:g}")
-    if not 0 <= args.terms <= 63:
-        parser.error(f"--terms must be 0..63, got {args.terms}")
+    try:
+        check_model_options(args)
+    except UsageError as exc:
+        parser.error(str(exc))
     if args.size is not None and args.size != 0 and not 32 <= args.size <= 2048:
         parser.error(f"--size must be 32..2048 pixels, or 0 for automatic, got {args.size}")
     if args.file is not None and not os.path.exists(args.file):
@@ -89,15 +84,35 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return args
 
 
+#: what a library import raises when the process cannot map it (``ulimit -v``): OpenSSL's hashlib, loaded by numba,
+#: fails with MemoryError and then SystemError
+_STARTUP_ERRORS = (ImportError, OSError, MemoryError, SystemError)
+
+
+def _quiet_startup_logging() -> None:
+    """No log record reaches stderr through logging's last-resort handler while the libraries load: hashlib
+    logs a traceback for every hash it cannot load under a tight ``ulimit -v``, before the one-line error."""
+    import logging  # noqa: PLC0415
+
+    root = logging.getLogger()
+    if not root.handlers:
+        root.addHandler(logging.NullHandler())
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fvr``; ``argv`` excludes the program name."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    _quiet_startup_logging()
     if argv and argv[0] == "render":
         try:
             from fvr_core.cli import main as render_main  # noqa: PLC0415 - no Qt on this path
-        except (ImportError, OSError, MemoryError) as exc:
+        except _STARTUP_ERRORS as exc:
             return _startup_failed(exc)
         return int(render_main(argv[1:]) or 0)
+    try:
+        import fvr_core.cli  # noqa: F401, PLC0415 - the options are fvr render's
+    except _STARTUP_ERRORS as exc:
+        return _startup_failed(exc)
     args = parse_args(argv)
     return _run_viewer(args)
 
@@ -131,7 +146,7 @@ def _run_viewer(args: argparse.Namespace) -> int:
 
         from .dialogs import install_excepthook  # noqa: PLC0415
         from .main_window import MainWindow  # noqa: PLC0415
-    except (ImportError, OSError, MemoryError) as exc:
+    except _STARTUP_ERRORS as exc:
         return _startup_failed(exc)
 
     app = QApplication.instance() or QApplication([sys.argv[0]])

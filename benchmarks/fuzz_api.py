@@ -101,9 +101,11 @@ class Case:
                     what += f" values {np.nanmin(d)!r}..{np.nanmax(d)!r}"
         else:
             what = repr(d)[:80]
-        return (f"data={what} spacing={self.spacing!r} direction={np.asarray(self.direction).tolist() if isinstance(self.direction, np.ndarray) else self.direction!r} "
+        direction = self.direction.tolist() if isinstance(self.direction, np.ndarray) else self.direction
+        rotation = self.rotation.round(4).tolist() if isinstance(self.rotation, np.ndarray) else self.rotation
+        return (f"data={what} spacing={self.spacing!r} direction={direction!r} "
                 f"origin={self.origin!r} transfer={self.transfer!r} floor={self.floor!r} n_spectra={self.n_spectra!r} "
-                f"image_size={self.image_size!r} rotation={np.asarray(self.rotation).round(4).tolist() if isinstance(self.rotation, np.ndarray) else self.rotation!r} "
+                f"image_size={self.image_size!r} rotation={rotation!r} "
                 f"quality={self.quality!r} render_size={self.render_size!r} pixel_size={self.pixel_size!r} "
                 f"centre={self.centre!r} smooth={self.smooth}")
 

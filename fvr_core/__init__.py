@@ -34,7 +34,8 @@ from .volume import Volume
 __all__ = [
     "available_memory", "BASES", "FourierBasis", "SVDBasis", "ValueBasis", "ValueGrid", "make_basis", "ErrorEstimator",
     "QUALITIES", "FourierRenderer", "Frame", "ImageGeometry", "NotEnoughMemoryError", "PreprocessCancelled",
-    "RenderRequest", "View", "default_memory_limit", "memory_estimate", "render_volume", "TransferFunction", "default_floor",
+    "RenderRequest", "View", "default_memory_limit", "memory_estimate", "render_volume", "TransferFunction",
+    "default_floor",
     "paper_bound", "kept_fraction", "default_threshold", "antialias",
     "NAMED_VIEWS", "named_view", "view_from_angles", "Volume",
 ]

@@ -12,7 +12,8 @@ Bases:
   fixed (docs/method.md, "The Fourier basis"): c_k = exp(2 pi i k u), k = 0..t, so M = t + 1. The free half-period
   [1/2, 1) returns to w(floor) by a raised cosine, leaving tau as the only sharp edge.
 * ``svd`` -- data-adaptive: the top right singular vectors of the histogram-weighted threshold matrix
-  M[tau, v] = H(v - tau) x(v) sqrt(h(v)) (docs/method.md, "The histogram-weighted SVD basis"), 2M - 1 real functions packed in pairs;
+  M[tau, v] = H(v - tau) x(v) sqrt(h(v)) (docs/method.md, "The histogram-weighted SVD basis"), 2M - 1 real
+  functions packed in pairs;
   coefficients are the histogram-weighted least-squares fit. With exact edges (``fvr_core.bands``, the
   renderer's default) the family and the fits are thresholds smoothed across each edge's band, and the
   voxels in the bands are corrected exactly in the spatial domain.

@@ -40,24 +40,55 @@ class UsageError(ValueError):
     """A bad command-line combination."""
 
 
+def add_transfer_options(parser: argparse.ArgumentParser, soft_default: float | None = 0.0) -> None:
+    """The transfer-function options of ``fvr render`` and the viewer (checked by :func:`check_model_options`)."""
+    tf = parser.add_argument_group("transfer function (values in the data's units, HU for CT)")
+    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else "
+                    "Otsu's threshold)")
+    tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
+    tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
+    tf.add_argument("--soft", type=float, default=soft_default, metavar="WIDTH",
+                    help="edge width (soft threshold), data units")
+
+
+def add_basis_options(parser: argparse.ArgumentParser) -> None:
+    """The value-basis options of ``fvr render`` and the viewer."""
+    b = parser.add_argument_group("basis")
+    b.add_argument("--terms", type=int, default=8, metavar="T",
+                   help="t: the volume is expanded over T+1 complex spectra (Fourier terms 0..T); default 8")
+    b.add_argument("--basis", choices=("svd", "fourier"), default="svd",
+                   help="value basis (default svd: measured best)")
+
+
+def check_model_options(args: argparse.Namespace) -> None:
+    """Raise :class:`UsageError` (one line) for a bad transfer-function or basis option, before any work."""
+    if args.window is not None and (args.tau is not None or args.below):
+        raise UsageError("--window cannot be combined with --tau or --below")
+    if not 0 <= args.terms <= 63:
+        raise UsageError(f"--terms must be 0..63, got {args.terms}")
+    if args.window is not None and not args.window[0] <= args.window[1]:
+        raise UsageError(f"--window LO HI needs LO <= HI, got {args.window[0]:g} {args.window[1]:g} (the edges are "
+                         "reversed: swap them)")
+    soft = 0.0 if args.soft is None else args.soft
+    try:  # the transfer function's own checks (finite values, edge order, edge width), with stand-ins
+        if args.window is not None:
+            TransferFunction("window", args.window[0], args.window[1], soft)
+        else:
+            TransferFunction("below" if args.below else "above", 0.0 if args.tau is None else args.tau, None, soft)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fvr render", description="Render an X-ray-like Fourier volume rendering of a volume.")
     p.add_argument("volume", help="volume file or DICOM folder (NRRD, NIfTI, MetaImage, DICOM, raw, .npy/.npz)")
     p.add_argument("-o", "--output", required=True, help="output image: .png (8-bit), .tif/.tiff (16-bit), .npy (float32)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT and OUT.json if they exist")
-    tf = p.add_argument_group("transfer function (values in the data's units, HU for CT)")
-    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else "
-                    "Otsu's threshold, as the viewer)")
-    tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
-    tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
-    tf.add_argument("--soft", type=float, default=0.0, metavar="WIDTH", help="edge width (soft threshold), data units")
-    tf.add_argument("--floor", type=float,
-                    help="value mapped to zero weight (default -1024 for CT in HU, or the data minimum if lower; "
-                         "else the minimum)")
-    b = p.add_argument_group("basis")
-    b.add_argument("--terms", type=int, default=8, metavar="T",
-                   help="t: the volume is expanded over T+1 complex spectra (Fourier terms 0..T); default 8")
-    b.add_argument("--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd: measured best)")
+    add_transfer_options(p)
+    p.add_argument("--floor", type=float,
+                   help="value mapped to zero weight (default -1024 for CT in HU, or the data minimum if lower; "
+                        "else the minimum)")
+    add_basis_options(p)
     v = p.add_argument_group("view (patient directions)")
     v.add_argument("--view", choices=tuple(NAMED_VIEWS), help="named view (default anterior)")
     v.add_argument("--azimuth", type=float, metavar="DEG", help="turn from anterior towards the patient's left")
@@ -104,14 +135,12 @@ def _rotation(args: argparse.Namespace) -> np.ndarray:
 def _transfer(args: argparse.Namespace, renderer: FourierRenderer | None = None) -> TransferFunction | None:
     """The transfer function the options ask for; without --tau or --window the volume's default threshold
     (from ``renderer``'s histogram; None while there is no renderer yet: the options are only checked)."""
+    check_model_options(args)
     if args.window is not None:
-        if args.tau is not None or args.below:
-            raise UsageError("--window cannot be combined with --tau or --below")
         return TransferFunction("window", args.window[0], args.window[1], args.soft)
     tau = args.tau
     if tau is None:
-        if renderer is None:  # only checking: the edge width and the mode with a stand-in threshold
-            TransferFunction("below" if args.below else "above", 0.0, None, args.soft)
+        if renderer is None:  # only checking
             return None
         tau = default_threshold(renderer.grid.values, renderer.hist, renderer.floor, renderer.volume.units)
     return TransferFunction("below" if args.below else "above", tau, None, args.soft)
@@ -228,8 +257,7 @@ def run(argv: list[str]) -> int:
     out = Path(args.output)
     side = out.with_name(out.name + ".json") if out.name else Path(".json")
     _check_targets(out, side, args.overwrite, args.output)
-    if args.terms < 0 or args.terms > 63:
-        raise UsageError(f"--terms must be 0..63, got {args.terms}")
+    check_model_options(args)
     if args.size < 16 or args.size > 4096:
         raise UsageError(f"--size must be 16..4096 pixels, got {args.size}")
     if args.floor is not None and not math.isfinite(args.floor):

@@ -146,5 +146,6 @@ def head_phantom(shape: tuple[int, int, int] = (160, 160, 140),
         rng = np.random.default_rng(seed)
         out += rng.normal(0.0, noise, size=shape_t).astype(np.float32)
     data = np.clip(np.rint(out), -1024, 3071).astype(np.int16)
-    return Volume(data, spacing=spacing_t, origin=(origin[0], origin[1], origin[2]), direction=np.eye(3), units="HU", modality="CT",
+    return Volume(data, spacing=spacing_t, origin=(origin[0], origin[1], origin[2]), direction=np.eye(3), units="HU",
+                  modality="CT",
                   name="sample head phantom", meta={"source": "fvr_core.phantom.head_phantom"})

@@ -482,9 +482,10 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
 
         lo_f = (m + 0.3) / units
         span = 1.0 / units
-        _x_lines(box, fill, lines, False, planner, lambda f: report(lo_f + span * 0.35 * f, "transforming"), stop)
-        _planes(box, layout, lines, store, planner, lambda f: report(lo_f + span * (0.35 + 0.65 * f),
-                                                                      "transforming"), stop)
+        _x_lines(box, fill, lines, False, planner,
+                 lambda f, lo_f=lo_f, span=span: report(lo_f + span * 0.35 * f, "transforming"), stop)
+        _planes(box, layout, lines, store, planner,
+                lambda f, lo_f=lo_f, span=span: report(lo_f + span * (0.35 + 0.65 * f), "transforming"), stop)
         if storage == "int16":
             m_peak[m] = float(scales[:, m].max()) * 32767.0
     del lines

@@ -355,7 +355,7 @@ def test_resizing_the_window_repaints_the_image(loaded, qtbot) -> None:
         qtbot.wait(100)
         before = win.canvas.paints
         win.resize(*size)
-        qtbot.waitUntil(lambda: win.canvas.paints > before and win.canvas.width() > 0, timeout=3000)
+        qtbot.waitUntil(lambda before=before: win.canvas.paints > before and win.canvas.width() > 0, timeout=3000)
         image = win.canvas.grab_image()
         assert (image.width(), image.height()) == (win.canvas.width() * win.canvas.devicePixelRatio(),
                                                    win.canvas.height() * win.canvas.devicePixelRatio())

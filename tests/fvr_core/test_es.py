@@ -124,4 +124,5 @@ def test_packed_weighted_sum_is_within_half_a_step_of_each_image_row():
     step_bound = 0.5 * ((np.abs(gamma.real) + np.abs(gamma.imag))[:, None] * steps).sum(axis=0)[:, None]
     largest = np.abs(gamma[:, None, None] * images).max()
     assert np.all(np.abs(out - ref) <= step_bound + 2 * 14 * np.finfo(np.float32).eps * largest)
-    assert np.abs(steps * 32767 - np.abs(images.view(np.float32)).reshape(7, 33, 100).max(axis=2)).max() <= 1e-3 * np.abs(images).max()
+    peaks = np.abs(images.view(np.float32)).reshape(7, 33, 100).max(axis=2)
+    assert np.abs(steps * 32767 - peaks).max() <= 1e-3 * np.abs(images).max()

@@ -126,7 +126,7 @@ def as_nobody():
             pytest.fail(f"the child process as nobody failed: {r.stderr[-2000:]}")
         yield json.loads(r.stdout.strip().splitlines()[-1])
     finally:
-        for dirpath, dirnames, filenames in os.walk(root):
+        for dirpath, dirnames, _filenames in os.walk(root):
             os.chmod(dirpath, 0o755)
             for d in dirnames:
                 os.chmod(os.path.join(dirpath, d), 0o755)

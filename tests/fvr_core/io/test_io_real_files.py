@@ -153,7 +153,8 @@ CASES = [
     # ------------------------------------------------------------------------------------------ NRRD
     ok("nrrd_tests/BallBinary30x30x30.nrrd", (30, 30, 30), "int16", (1, 1, 1), **BALL),
     ok("nrrd_tests/BallBinary30x30x30.nhdr", (30, 30, 30), "int16", (1, 1, 1), **BALL),
-    ok("nrrd_tests/BallBinary30x30x30.raw", (30, 30, 30), "int16", (1, 1, 1), vrange=(0, 257), warns=True),  # guess, 1 mm warned
+    # the shape is guessed from the size and 1 mm spacing is assumed (with a warning)
+    ok("nrrd_tests/BallBinary30x30x30.raw", (30, 30, 30), "int16", (1, 1, 1), vrange=(0, 257), warns=True),
     ok("nrrd_tests/BallBinary30x30x30.nii.gz", (30, 30, 30), "int16", (1, 1, 1), I3, **BALL),
     ok("nrrd_tests/BallBinary30x30x30_bz2.nrrd", (30, 30, 30), "int16", (1, 1, 1), **BALL),
     ok("nrrd_tests/BallBinary30x30x30_gz.nrrd", (30, 30, 30), "int16", (1, 1, 1), **BALL),
