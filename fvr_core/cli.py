@@ -18,6 +18,7 @@ import numpy as np
 from ._memory import out_of_memory_message
 from ._text import one_line_warnings
 from .cache import default_cache
+from .dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from .display import IMAGE_SUFFIXES, OutputExistsError, check_targets, json_number, publish_image
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
 from .transfer import TransferFunction, default_threshold
@@ -43,7 +44,11 @@ class UsageError(ValueError):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fvr render", description="Render an X-ray-like Fourier volume rendering of a volume.")
     p.add_argument("volume", help="volume file or DICOM folder (NRRD, NIfTI, MetaImage, DICOM, raw, .npy/.npz)")
-    p.add_argument("-o", "--output", required=True, help="output image: .png (8-bit), .tif/.tiff (16-bit), .npy (float32)")
+    p.add_argument("-o", "--output", required=True,
+                   help="output image: .png (8-bit), .tif/.tiff (16-bit), .npy (float32), .dcm (DICOM Secondary "
+                        "Capture, 16-bit, in the source's study when the volume is DICOM)")
+    p.add_argument("--patient-name", metavar="NAME", default="",
+                   help=".dcm from a non-DICOM volume: the patient's name (default: an anonymous export)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT and OUT.json if they exist")
     tf = p.add_argument_group("transfer function (values in the data's units, HU for CT)")
     tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else "
@@ -203,9 +208,9 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
 def _check_targets(out: Path, side: Path, overwrite: bool, given: str) -> None:
     """Refuse before any work what could not be written (so no image is left without its sidecar)."""
     if out.name in ("", ".", "..") or not out.suffix:
-        raise UsageError(f"-o needs an image file name ending in .png, .tif/.tiff or .npy, got {given!r}")
-    if out.suffix.lower() not in IMAGE_SUFFIXES:
-        raise UsageError(f"unknown output type {out.suffix!r}: use .png, .tif/.tiff or .npy")
+        raise UsageError(f"-o needs an image file name ending in .png, .tif/.tiff, .npy or .dcm, got {given!r}")
+    if out.suffix.lower() not in IMAGE_SUFFIXES + DICOM_SUFFIXES:
+        raise UsageError(f"unknown output type {out.suffix!r}: use .png, .tif/.tiff, .npy or .dcm")
     try:
         check_targets([out, side], overwrite)
     except OutputExistsError as exc:
@@ -262,8 +267,19 @@ def run(argv: list[str]) -> int:
     json_errors = {k: (json_number(v) if isinstance(v, float) else v) for k, v in errors.items()}
     if kept == 0.0:  # a relative error against an empty reference is undefined (NaN)
         json_errors["note"] = "the transfer function keeps no voxel: there is no image to be relative to"
-    publish_image(out, frame.image, lambda enc: sidecar(frame, renderer, volume, json_errors, timings, enc),
-                  pixel_size_mm=frame.geometry.pixel_size, overwrite=args.overwrite)
+    def record(enc: dict) -> dict:
+        return sidecar(frame, renderer, volume, json_errors, timings, enc)
+
+    if out.suffix.lower() in DICOM_SUFFIXES:
+        identity = volume.meta.get("dicom_identity") or None
+        if identity is None and args.patient_name:
+            identity = {"PatientName": args.patient_name}
+        publish_dicom(out, frame.image, record, overwrite=args.overwrite, rotation=frame.geometry.rotation,
+                      pixel_size_mm=frame.geometry.pixel_size, identity=identity, units=volume.units,
+                      description=series_description(tf.describe() + (f" {volume.units}" if volume.units else ""),
+                                                     frame.geometry.rotation))
+    else:
+        publish_image(out, frame.image, record, pixel_size_mm=frame.geometry.pixel_size, overwrite=args.overwrite)
     err = errors["image_relative_error"]
     err_text = f"{100 * err:.1f} %" if math.isfinite(err) else "undefined (nothing kept)"
     _say(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "

@@ -125,6 +125,8 @@ class _Image:
     slice_spacing: float | None
     float_pixels: bool
     ds: object = field(repr=False, default=None)
+    #: patient, study and series identity (keyword -> text), copied into a derived series by fvr_core.dicom_out
+    identity: dict = field(repr=False, default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,29 @@ class _Unreadable:
 
 _DICOM_EXT = (".dcm", ".dicom", ".ima")
 _NO_MARKER = "it has no 'DICM' marker at byte 128, so its start is damaged or it is not a DICOM file"
+
+
+#: what a derived series (an exported rendering) copies from its source: the patient, the study, and the
+#: source series for reference; all text (person names as their DICOM strings)
+IDENTITY_KEYWORDS = (
+    "PatientName", "PatientID", "PatientBirthDate", "PatientSex", "PatientAge", "StudyInstanceUID", "StudyDate",
+    "StudyTime", "StudyID", "StudyDescription", "AccessionNumber", "ReferringPhysicianName",
+    "SeriesInstanceUID", "SeriesDescription", "SeriesNumber", "SeriesDate", "Modality", "FrameOfReferenceUID",
+    "InstitutionName", "BodyPartExamined",
+)
+
+
+def _identity(ds) -> dict:
+    """The IDENTITY_KEYWORDS present in ``ds``, as text; a damaged value is left out, not fatal."""
+    out = {}
+    for key in IDENTITY_KEYWORDS:
+        try:
+            value = ds.get(key)
+        except Exception:  # noqa: BLE001 - a damaged element must not stop the load
+            value = None
+        if value is not None and str(value).strip():
+            out[key] = str(value).strip()
+    return out
 
 
 class _BadValue(ValueError):
@@ -321,6 +346,7 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
             slice_spacing=_num(ds.get("SpacingBetweenSlices"), None) or _num(ds.get("SliceThickness"), None),
             float_pixels="FloatPixelData" in ds or "DoubleFloatPixelData" in ds,
             ds=ds if frames > 1 else None,
+            identity=_identity(ds),
         )
     except CorruptFileError:
         raise
@@ -858,6 +884,7 @@ def plan_series(
             "format": "DICOM",
             "series_description": first.description,
             "series_number": first.series_number,
+            "dicom_identity": dict(first.identity),
             "transfer_syntaxes": sorted(tss),
             "rescale": (slopes[0], inters[0]),
             "rescale_type": first.rescale_type,
@@ -1170,6 +1197,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
             "format": "DICOM multi-frame",
             "series_description": im.description,
             "series_number": im.series_number,
+            "dicom_identity": dict(im.identity),
             "series_uid": im.series_uid,
             "transfer_syntaxes": [im.transfer_syntax],
             "rescale": (slopes[0], inters[0]),
