@@ -1,4 +1,5 @@
-"""Writing frames to files: PNG as shown, 16-bit TIFF or float32 .npy data, each with a JSON sidecar (no Qt)."""
+"""Writing frames to files: PNG as shown, 16-bit TIFF or float32 .npy data, or a DICOM Secondary Capture, each
+with a JSON sidecar (no Qt)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from fvr_core import Frame
+from fvr_core.dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from fvr_core.display import IMAGE_SUFFIXES, publish_image, sidecar_path
 
 from .jobs import VolumeInfo
 from .model import DisplaySettings
 
 __all__ = ["EXPORT_FILTERS", "EXPORT_SUFFIXES", "sidecar_path", "export_paths", "export_frame", "sidecar_record",
+           "dicom_description",
            "settle_extension", "target_problem"]
 
 #: file-dialog filters and the extension each writes
@@ -22,9 +25,10 @@ EXPORT_FILTERS = {
     "PNG image as shown (*.png)": ".png",
     "16-bit TIFF data (*.tif *.tiff)": ".tif",
     "float32 NumPy data (*.npy)": ".npy",
+    "DICOM Secondary Capture, 16-bit (*.dcm)": ".dcm",
 }
 #: the extensions an image export writes
-EXPORT_SUFFIXES = IMAGE_SUFFIXES
+EXPORT_SUFFIXES = IMAGE_SUFFIXES + DICOM_SUFFIXES
 
 #: extensions of other image, document and data formats: a typed name ending in one of these is refused with a
 #: message (it is not silently given a second extension, as in ``a.jpg.png``); any other ending (``scan_v1.5``)
@@ -105,15 +109,30 @@ def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, est
     }
 
 
+def dicom_description(frame: Frame, info: VolumeInfo) -> str:
+    """The DICOM export's SeriesDescription: the transfer function (with units) and the view."""
+    units = f" {info.units}" if info.units else ""
+    return series_description(frame.transfer.describe() + units, frame.geometry.rotation)
+
+
 def export_frame(path: str | Path, frame: Frame, info: VolumeInfo, display: DisplaySettings,
-                 estimate: dict | None = None) -> list[Path]:
+                 estimate: dict | None = None, patient_name: str = "") -> list[Path]:
     """Write ``frame`` to ``path`` (type from the extension) and its sidecar, all or nothing
-    (:func:`fvr_core.display.publish_image`); replaces them (the caller asks first)."""
+    (:func:`fvr_core.display.publish_image`); replaces them (the caller asks first).
+
+    ``.dcm``: a Secondary Capture in the source's study (``info.dicom``); from a non-DICOM source one of the
+    patient ``patient_name``, or anonymous when it is empty."""
     path = Path(path)
     if not path.parent.is_dir():
         raise ValueError(f"the folder {path.parent} does not exist")
-    if path.suffix.lower() not in IMAGE_SUFFIXES:
-        raise ValueError(f"unknown export type {path.suffix!r}: use .png, .tif/.tiff or .npy")
+    if path.suffix.lower() not in EXPORT_SUFFIXES:
+        raise ValueError(f"unknown export type {path.suffix!r}: use .png, .tif/.tiff, .npy or .dcm")
+    if path.suffix.lower() in DICOM_SUFFIXES:
+        identity = info.dicom or ({"PatientName": patient_name} if patient_name.strip() else None)
+        return publish_dicom(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc),
+                             overwrite=True, rotation=frame.geometry.rotation,
+                             pixel_size_mm=frame.geometry.pixel_size, window=display.window, invert=display.invert,
+                             identity=identity, units=info.units, description=dicom_description(frame, info))
     return publish_image(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc),
                          window=display.window, invert=display.invert, pixel_size_mm=frame.geometry.pixel_size,
                          overwrite=True)

@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, Qt
 from PySide6.QtGui import QGuiApplication, QImage
-from PySide6.QtWidgets import QFileDialog, QMessageBox, QProgressDialog, QWidget
+from PySide6.QtWidgets import QFileDialog, QInputDialog, QLineEdit, QMessageBox, QProgressDialog, QWidget
 
 from fvr_core.display import to_uint8 as window_to_uint8
 
@@ -63,18 +63,33 @@ class ExportController(QObject):
         d = self._model.display
         return window_to_uint8(frame.image, d.window, d.invert)
 
-    def export_image(self, path: str, overwrite: bool = False) -> bool:
-        """Write the current frame (type from the extension) and ``path.json``; asks before replacing files."""
+    def ask_patient_name(self) -> str | None:
+        """The patient name for a DICOM export of a non-DICOM volume ('' = anonymous), or None: cancelled."""
+        text, ok = QInputDialog.getText(
+            self._parent, "DICOM export", "This volume is not from DICOM: whose images are these?\n"
+            "Patient name (Family^Given), or leave empty for an anonymous export:", QLineEdit.EchoMode.Normal, "")
+        return text.strip() if ok else None
+
+    def export_image(self, path: str, overwrite: bool = False, patient_name: str | None = None) -> bool:
+        """Write the current frame (type from the extension) and ``path.json``; asks before replacing files.
+
+        A DICOM export of a non-DICOM volume asks for the patient's name unless ``patient_name`` is given."""
         frame, info = self._scheduler.frame, self._model.info
         if frame is None or info is None:
             self._show_error("Save image", "There is no image to save yet.")
             return False
+        if path.lower().endswith(".dcm") and info.dicom is None and patient_name is None:
+            patient_name = self.ask_patient_name()
+            if patient_name is None:
+                self._status("Not saved: the DICOM export was cancelled.", 5000)
+                return False
         existing = [p for p in export_paths(path) if p.exists()]
         if existing and not overwrite and not self._confirm_overwrite(existing):
             self._status("Not saved: the files exist.", 5000)
             return False
         try:
-            written = export_frame(path, frame, info, self._model.display, self._panels.estimate)
+            written = export_frame(path, frame, info, self._model.display, self._panels.estimate,
+                                   patient_name=patient_name or "")
         except (OSError, ValueError) as exc:
             self._show_error("Save image", f"Could not save {os.path.basename(path)}: {exc}")
             return False

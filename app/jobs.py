@@ -47,6 +47,7 @@ class VolumeInfo:
     warnings: tuple[str, ...] = ()  # what the loader repaired or assumed
     content: np.ndarray | None = None  # (8, 3) world corners of the box holding the object (not the air)
     center: np.ndarray | None = None  # world position of the volume centre (the image centre)
+    dicom: dict | None = None  # a DICOM source's patient/study/series identity (keyword -> text), else None
 
     @property
     def integer_values(self) -> bool:

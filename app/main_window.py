@@ -36,6 +36,7 @@ from .controls import ControlsPanel
 from .dialogs import SHORTCUTS_HELP
 from .exporting import ExportController
 from .histogram import HistogramPanel
+from .info_panel import SourcePanel
 from .install import PrepareProgress, VolumeInstaller
 from .model import ViewModel
 from .opening import OpenController
@@ -117,6 +118,7 @@ class MainWindow(QMainWindow):
         PressEndsEditing(self.canvas, self)  # last: a press on the image first ends typing in a side-panel box
         self.controls = ControlsPanel(model)
         self.histogram = HistogramPanel(model)
+        self.source_panel = SourcePanel(model)
         self.panels = PanelSync(model, self.service, self.canvas, self.controls, self.histogram, self)
         self.scheduler = RenderScheduler(model, self.service, self.canvas, self.trackball, self.panels, self)
         # batch runs are reproducible: they ignore the remembered resolution and refinement choice
@@ -180,7 +182,14 @@ class MainWindow(QMainWindow):
         bottom.setFeatures(right.features())
         self.addDockWidget(Qt.DockWidgetArea.BottomDockWidgetArea, bottom)
         self.resizeDocks([bottom], [210], Qt.Orientation.Vertical)
-        self._docks = (right, bottom)
+        source = QDockWidget("Patient and study", self)
+        source.setObjectName("source_dock")
+        source.setWidget(self.source_panel)
+        source.setFeatures(right.features())
+        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, source)
+        self.tabifyDockWidget(right, source)
+        right.raise_()
+        self._docks = (right, bottom, source)
 
     def _build_status_bar(self) -> None:
         bar = self.statusBar()

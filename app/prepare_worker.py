@@ -109,6 +109,7 @@ class PrepareWorker(QObject):
                 preprocess_seconds=renderer.preprocess_seconds, job_id=job.job_id,
                 warnings=tuple(dict.fromkeys(notes)),
                 content=content_corners(volume, renderer.floor), center=np.array(volume.center),
+                dicom=dict(volume.meta["dicom_identity"]) if volume.meta.get("dicom_identity") else None,
             )
         except PreprocessCancelled:
             self.cancelled.emit(job.job_id)

@@ -8,20 +8,19 @@ import numpy as np
 import pydicom
 import pytest
 import SimpleITK as sitk
-from pydicom.dataset import Dataset, FileMetaDataset
-from pydicom.uid import ExplicitVRLittleEndian, generate_uid
 
 from fvr_core import named_view
 from fvr_core.cli import main
-from fvr_core.dicom_out import SOP_CLASS, orientation_letters, publish_dicom, series_description, write_dicom
+from fvr_core.dicom_out import (
+    SOP_CLASS,
+    orientation_letters,
+    publish_dicom,
+    series_description,
+    write_dicom,
+)
 from fvr_core.display import OutputExistsError
 from fvr_core.io import load_volume
-
-IDENTITY = {"PatientName": "Doe^Jane", "PatientID": "P-0042", "PatientBirthDate": "19700101", "PatientSex": "F",
-            "StudyInstanceUID": "1.2.826.0.1.3680043.8.498.1", "StudyDate": "20240131", "StudyTime": "101500",
-            "StudyID": "77", "AccessionNumber": "ACC9", "StudyDescription": "CT head",
-            "SeriesInstanceUID": "1.2.826.0.1.3680043.8.498.2", "SeriesDescription": "Head 1mm", "SeriesNumber": "3",
-            "Modality": "CT"}
+from tests.dicom_series import IDENTITY, write_ct_series
 
 
 def _image() -> np.ndarray:
@@ -86,7 +85,7 @@ def test_anonymous_and_named_exports_and_invert(tmp_path) -> None:
 
 def test_publish_dicom_is_all_or_nothing_and_never_overwrites(tmp_path) -> None:
     path = tmp_path / "x.dcm"
-    record = lambda enc: {"file_encoding": enc}  # noqa: E731
+    record = lambda enc: {"file_encoding": enc}
     publish_dicom(path, _image(), record, rotation=np.eye(3), pixel_size_mm=1.0)
     side = json.loads((tmp_path / "x.dcm.json").read_text())
     assert side["file_encoding"]["sop_class_uid"] == SOP_CLASS
@@ -100,36 +99,8 @@ def test_publish_dicom_is_all_or_nothing_and_never_overwrites(tmp_path) -> None:
     assert not (tmp_path / "y.dcm").exists()
 
 
-def _write_series(folder, shape=(20, 18, 10), spacing=(0.8, 0.8, 2.0)) -> None:
-    """A small CT series (axial slices, HU through RescaleIntercept) with IDENTITY's patient and study."""
-    rows, cols, n = shape
-    data = np.full((n, rows, cols), 0, np.uint16)  # stored 0 = -1024 HU
-    data[2:8, 4:16, 3:15] = 1024 + 40
-    data[3:7, 7:12, 6:11] = 1024 + 1400
-    for k in range(n):
-        meta = FileMetaDataset()
-        meta.MediaStorageSOPClassUID = "1.2.840.10008.5.1.4.1.1.2"
-        meta.MediaStorageSOPInstanceUID = generate_uid()
-        meta.TransferSyntaxUID = ExplicitVRLittleEndian
-        ds = Dataset()
-        ds.file_meta = meta
-        for key, value in IDENTITY.items():
-            setattr(ds, key, value)
-        ds.SOPClassUID, ds.SOPInstanceUID = meta.MediaStorageSOPClassUID, meta.MediaStorageSOPInstanceUID
-        ds.Rows, ds.Columns = rows, cols
-        ds.PixelSpacing = [spacing[1], spacing[0]]
-        ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
-        ds.ImagePositionPatient = [0.0, 0.0, k * spacing[2]]
-        ds.InstanceNumber = k + 1
-        ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
-        ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
-        ds.RescaleIntercept, ds.RescaleSlope, ds.RescaleType = -1024, 1, "HU"
-        ds.PixelData = data[k].tobytes()
-        ds.save_as(folder / f"s{k:03d}.dcm", enforce_file_format=True)
-
-
 def test_loader_keeps_the_dicom_identity(tmp_path) -> None:
-    _write_series(tmp_path)
+    write_ct_series(tmp_path)
     vol = load_volume(tmp_path)
     ident = vol.meta["dicom_identity"]
     assert ident["PatientName"] == "Doe^Jane" and ident["StudyDate"] == "20240131"
@@ -139,7 +110,7 @@ def test_loader_keeps_the_dicom_identity(tmp_path) -> None:
 def test_fvr_render_writes_dicom_in_the_source_study(tmp_path, capsys) -> None:
     series = tmp_path / "series"
     series.mkdir()
-    _write_series(series)
+    write_ct_series(series)
     out = tmp_path / "out.dcm"
     args = [str(series), "-o", str(out), "--tau", "300", "--view", "left", "--size", "48", "--terms", "3"]
     assert main(args) == 0
