@@ -44,6 +44,22 @@ def build_actions(win: Any) -> None:
     win.act_turntable = _action(win, "Export &turntable GIF…", win.exporter.turntable_dialog, None,
                                 "An animated turn around the vertical screen axis")
     win.act_quit = _action(win, "&Quit", win.close, K.Quit, "Close the viewer")
+    win.act_undo = _action(win, "&Undo", win.history.undo, K.Undo, "Undo the last transfer-function or view change")
+    win.act_redo = _action(win, "&Redo", win.history.redo, K.Redo, "Redo the change undone last")
+    # Ctrl+Shift+Z everywhere (the platform's Redo may be Ctrl+Y only), as the help says
+    redo_keys = [*QKeySequence.keyBindings(K.Redo)]
+    if QKeySequence("Ctrl+Shift+Z") not in redo_keys:
+        redo_keys.append(QKeySequence("Ctrl+Shift+Z"))
+    win.act_redo.setShortcuts(redo_keys)
+
+    def follow_history() -> None:
+        win.act_undo.setEnabled(win.history.can_undo)
+        win.act_undo.setText(f"&{win.history.undo_text()}")
+        win.act_redo.setEnabled(win.history.can_redo)
+        win.act_redo.setText(f"&{win.history.redo_text()}")
+
+    win.history.changed.connect(follow_history)
+    follow_history()
     win.view_actions = {}
     for name, key in VIEW_KEYS:
         win.view_actions[name] = _action(win, name.capitalize(), lambda n=name: win.set_view(n), key,
@@ -100,6 +116,11 @@ def build_actions(win: Any) -> None:
         m_file.addAction(a)
     m_file.addSeparator()
     m_file.addAction(win.act_quit)
+    m_edit = menu.addMenu("&Edit")
+    m_edit.addAction(win.act_undo)
+    m_edit.addAction(win.act_redo)
+    m_edit.addSeparator()
+    m_edit.addAction(win.act_copy)
     m_view = menu.addMenu("&View")
     for a in win.view_actions.values():
         m_view.addAction(a)

@@ -36,6 +36,7 @@ from .controls import ControlsPanel
 from .dialogs import SHORTCUTS_HELP
 from .exporting import ExportController
 from .histogram import HistogramPanel
+from .history import History
 from .info_panel import SourcePanel
 from .install import PrepareProgress, VolumeInstaller
 from .model import ViewModel
@@ -111,6 +112,7 @@ class MainWindow(QMainWindow):
         self._message_boxes: list[QMessageBox] = []
         status = self.statusBar().showMessage
         self.state = model = ViewModel()
+        self.history = History(model)  # undo/redo of the transfer function and the view (Edit menu)
         self.service = RenderService(self)
         self.canvas = ImageCanvas()
         self.trackball = Trackball(self.canvas, model)

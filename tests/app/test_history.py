@@ -1,0 +1,81 @@
+"""History (app.history): undo and redo of the transfer function and the view, without Qt or a display."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.history import History
+from app.model import ViewModel
+from fvr_core import TransferFunction, named_view
+from tests.app.test_model import info
+
+
+def _model_and_history() -> tuple[ViewModel, History]:
+    model = ViewModel()
+    history = History(model)
+    model.set_volume(info())
+    model.set_rotation(named_view("anterior"), finished=True)  # what the installer does after a load
+    return model, history
+
+
+def test_a_drag_is_one_step_and_undo_redo_walk_the_steps() -> None:
+    model, history = _model_and_history()
+    assert not history.can_undo and history.undo_text() == "Undo"
+    start = model.transfer
+    for tau in (310.0, 400.0, 520.0, 640.0):  # a slider drag: intermediate values, then the release
+        model.set_threshold(tau, finished=False)
+    model.set_threshold(650.0, finished=True)
+    assert history.can_undo and history.undo_text() == "Undo transfer function change"
+    model.set_view("left")
+    assert history.undo_text() == "Undo view change"
+    assert history.undo()
+    np.testing.assert_allclose(model.rotation, named_view("anterior"))
+    assert model.transfer.lo == 650.0 and history.can_redo
+    assert history.undo()
+    assert model.transfer == start and not history.can_undo
+    assert not history.undo()  # nothing more
+    assert history.redo() and model.transfer.lo == 650.0
+    assert history.redo_text() == "Redo view change"
+    assert history.redo()
+    np.testing.assert_allclose(model.rotation, named_view("left"))
+    assert not history.redo()
+
+
+def test_a_new_edit_drops_the_redo_steps_and_no_change_is_no_step() -> None:
+    model, history = _model_and_history()
+    model.set_threshold(500.0)
+    model.set_threshold(500.0)  # the same value again: no second step
+    model.set_view("anterior")  # no change
+    assert history.undo() and not history.can_undo
+    model.set_mode("below")
+    assert not history.can_redo and history.can_undo
+    changes = []
+    history.changed.connect(lambda: changes.append(1))
+    history.undo()
+    assert model.transfer.mode == "above" and changes
+
+
+def test_undo_does_not_record_and_a_new_volume_starts_a_new_history() -> None:
+    model, history = _model_and_history()
+    model.set_threshold(800.0)
+    model.roll(90.0)
+    history.undo()
+    history.undo()
+    assert not history.can_undo and history.can_redo  # the undos themselves were not recorded
+    model.set_volume(info(-500.0, 1500.0))
+    model.set_transfer(TransferFunction.threshold(200.0), finished=False)
+    model.set_rotation(named_view("anterior"), finished=True)  # the opening state: not a step
+    assert not history.can_undo and not history.can_redo
+
+
+def test_the_history_is_bounded() -> None:
+    model = ViewModel()
+    history = History(model, limit=5)
+    model.set_volume(info())
+    model.set_rotation(named_view("anterior"))
+    for tau in range(10):
+        model.set_threshold(100.0 + tau)
+    count = 0
+    while history.undo():
+        count += 1
+    assert count == 5 and model.transfer.lo == 104.0
