@@ -282,13 +282,15 @@ def test_typed_thresholds_out_of_range_are_clamped_with_a_message(loaded, qtbot)
     settle(qtbot, win)
     lo, hi = win.state.info.value_range
     box = win.controls.threshold.spin
-    type_into(qtbot, box, "99999")
-    assert win.state.transfer.lo == pytest.approx(hi)
+    type_into(qtbot, box, "99999")  # first shown clamped (see test_keys), applied by a second Enter
     message = win.statusBar().currentMessage()
-    assert "99999" in message and "above the volume's values" in message and f"τ set to {hi:g}" in message
+    assert "99999" in message and "above the volume's values" in message and f"τ shown as {hi:g}" in message
+    QTest.keyClick(box, Qt.Key.Key_Return)
+    assert win.state.transfer.lo == pytest.approx(hi)
     type_into(qtbot, box, "1e2")
     assert win.state.transfer.lo == pytest.approx(100.0)
     type_into(qtbot, box, "-1e6")
+    QTest.keyClick(box, Qt.Key.Key_Return)
     assert win.state.transfer.lo == pytest.approx(lo)
     assert "below the volume's values" in win.statusBar().currentMessage()
     type_into(qtbot, box, "x")  # not a number: the keystroke is refused, the value stays
