@@ -149,6 +149,7 @@ def build_actions(win: Any) -> None:
     m_tf = menu.addMenu("&Transfer")
     for a in win.act_mode.values():
         m_tf.addAction(a)
+    menu.addMenu(win.presets.menu)
     m_help = menu.addMenu("&Help")
     m_help.addAction(win.act_help)
     m_help.addAction(win.act_about)

@@ -42,6 +42,8 @@ from .install import PrepareProgress, VolumeInstaller
 from .model import ViewModel
 from .opening import OpenController
 from .panels import PanelSync
+from .preset_menu import PresetController
+from .presets import PresetStore
 from .recent import RecentFiles
 from .scheduler import RenderScheduler
 from .service import RenderService
@@ -136,6 +138,7 @@ class MainWindow(QMainWindow):
                                      settings, scripted, self.show_error, status)
         self.exporter = ExportController(self, model, self.service, self.scheduler, self.panels, settings,
                                          self.opener.last_folder, self.show_error, status)
+        self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled
         self.volume_loaded = self.installer.volume_loaded

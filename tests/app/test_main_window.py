@@ -301,10 +301,11 @@ def test_typed_thresholds_out_of_range_are_clamped_with_a_message(loaded, qtbot)
 def test_window_width_stays_positive(loaded, qtbot) -> None:
     win = loaded
     settle(qtbot, win)
-    type_into(qtbot, win.controls.width, "-5")
+    type_into(qtbot, win.controls.width, "-5")  # shown clamped first, applied by a second Enter
+    QTest.keyClick(win.controls.width, Qt.Key.Key_Return)
     width = win.state.display.width
     assert 0 < width <= 0.1 + 1e-9 and not win.state.display.auto_window
-    assert "below the smallest value allowed: the window width set to" in win.statusBar().currentMessage()
+    assert "below the smallest value allowed: the window width shown as" in win.statusBar().currentMessage()
 
 
 def test_ctrl_drag_sets_window_and_level_without_rotating(loaded, qtbot) -> None:
