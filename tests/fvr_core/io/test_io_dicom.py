@@ -237,6 +237,11 @@ def test_undecodable_transfer_syntax(tmp_path, monkeypatch) -> None:
             pixel_bytes=encapsulate([b"\xff\xd8not really jpeg-ls\xff\xd9"]),
         )
     monkeypatch.setattr(dicom_mod, "_gdcm_available", lambda: False)
+
+    class NoDecoder:  # pyjpegls (which highdicom brings) decodes JPEG-LS: a machine without it is what is tested
+        is_available = False
+
+    monkeypatch.setattr("pydicom.pixels.get_decoder", lambda uid: NoDecoder())
     with pytest.raises(UnsupportedFormatError, match="JPEG-LS Lossless") as ei:
         load_volume(folder)
     assert "install one" in str(ei.value)
