@@ -48,8 +48,8 @@ class Preset:
         self.transfer()  # the transfer function's own checks (mode, finite edges, hi above lo, soft >= 0)
 
     def transfer(self) -> TransferFunction:
-        return TransferFunction(self.mode, float(self.lo), None if self.mode != "window" else self.hi,
-                                float(self.soft))
+        return TransferFunction(self.mode, float(self.lo),  # type: ignore[arg-type] # checked there
+                                None if self.mode != "window" else self.hi, float(self.soft))
 
     def fits(self, units: str) -> bool:
         """Whether the preset is meant for data in ``units`` (presets without units fit any data)."""
@@ -136,7 +136,10 @@ def save_presets(path: str | Path, presets: list[Preset]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {"format": FORMAT, "version": VERSION, "presets": [asdict(p) for p in presets]}
     text = json.dumps(doc, indent=2, allow_nan=False)
-    publish([(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))], overwrite=True)
+    def write(tmp: Path) -> None:
+        tmp.write_text(text, encoding="utf-8")
+
+    publish([(path, write)], overwrite=True)
 
 
 class PresetStore:

@@ -148,8 +148,10 @@ def frame_dataset(image: np.ndarray, *, rotation: np.ndarray, pixel_size_mm: flo
     for key in ("StudyDescription", "InstitutionName", "BodyPartExamined", "PatientAge"):
         if source.get(key):
             setattr(ds, key, source[key])
-    ds.SeriesDate = ds.ContentDate = now.strftime("%Y%m%d")
-    ds.SeriesTime = ds.ContentTime = now.strftime("%H%M%S")
+    for key in ("SeriesDate", "ContentDate"):
+        setattr(ds, key, now.strftime("%Y%m%d"))
+    for key in ("SeriesTime", "ContentTime"):
+        setattr(ds, key, now.strftime("%H%M%S"))
     ds.BurnedInAnnotation = "NO"
     ds.RescaleIntercept = _ds_number(intercept)
     ds.RescaleSlope = _ds_number(slope)
