@@ -129,3 +129,19 @@ def test_fvr_render_writes_dicom_in_the_source_study(tmp_path, capsys) -> None:
     before = out.read_bytes()
     assert main(args) == 2  # never replaced without --overwrite
     assert "exists" in capsys.readouterr().err and out.read_bytes() == before
+
+
+def test_fvr_render_dicom_from_a_non_dicom_volume(tmp_path) -> None:
+    import nrrd
+
+    data = np.full((20, 18, 16), -1000, np.int16)
+    data[5:15, 4:14, 4:12] = 700
+    src = tmp_path / "v.nrrd"
+    nrrd.write(str(src), data, {"space": "left-posterior-superior", "space directions": np.eye(3),
+                                "space origin": [0.0, 0.0, 0.0]})
+    common = ["--tau", "300", "--size", "32", "--terms", "2"]
+    assert main([str(src), "-o", str(tmp_path / "anon.dcm"), *common]) == 0
+    assert main([str(src), "-o", str(tmp_path / "named.dcm"), "--patient-name", "Roe^Richard", *common]) == 0
+    anon, named = pydicom.dcmread(tmp_path / "anon.dcm"), pydicom.dcmread(tmp_path / "named.dcm")
+    assert str(anon.PatientName) == "ANONYMOUS" and str(named.PatientName) == "Roe^Richard"
+    assert anon.StudyInstanceUID != named.StudyInstanceUID and "ReferencedSeriesSequence" not in anon
