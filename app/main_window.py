@@ -36,10 +36,14 @@ from .controls import ControlsPanel
 from .dialogs import SHORTCUTS_HELP
 from .exporting import ExportController
 from .histogram import HistogramPanel
+from .history import History
+from .info_panel import SourcePanel
 from .install import PrepareProgress, VolumeInstaller
 from .model import ViewModel
 from .opening import OpenController
 from .panels import PanelSync
+from .preset_menu import PresetController
+from .presets import PresetStore
 from .recent import RecentFiles
 from .scheduler import RenderScheduler
 from .service import RenderService
@@ -110,6 +114,7 @@ class MainWindow(QMainWindow):
         self._message_boxes: list[QMessageBox] = []
         status = self.statusBar().showMessage
         self.state = model = ViewModel()
+        self.history = History(model)  # undo/redo of the transfer function and the view (Edit menu)
         self.service = RenderService(self)
         self.canvas = ImageCanvas()
         self.trackball = Trackball(self.canvas, model)
@@ -117,6 +122,7 @@ class MainWindow(QMainWindow):
         PressEndsEditing(self.canvas, self)  # last: a press on the image first ends typing in a side-panel box
         self.controls = ControlsPanel(model)
         self.histogram = HistogramPanel(model)
+        self.source_panel = SourcePanel(model)
         self.panels = PanelSync(model, self.service, self.canvas, self.controls, self.histogram, self)
         self.scheduler = RenderScheduler(model, self.service, self.canvas, self.trackball, self.panels, self)
         # batch runs are reproducible: they ignore the remembered resolution and refinement choice
@@ -132,6 +138,7 @@ class MainWindow(QMainWindow):
                                      settings, scripted, self.show_error, status)
         self.exporter = ExportController(self, model, self.service, self.scheduler, self.panels, settings,
                                          self.opener.last_folder, self.show_error, status)
+        self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled
         self.volume_loaded = self.installer.volume_loaded
@@ -180,7 +187,14 @@ class MainWindow(QMainWindow):
         bottom.setFeatures(right.features())
         self.addDockWidget(Qt.DockWidgetArea.BottomDockWidgetArea, bottom)
         self.resizeDocks([bottom], [210], Qt.Orientation.Vertical)
-        self._docks = (right, bottom)
+        source = QDockWidget("Patient and study", self)
+        source.setObjectName("source_dock")
+        source.setWidget(self.source_panel)
+        source.setFeatures(right.features())
+        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, source)
+        self.tabifyDockWidget(right, source)
+        right.raise_()
+        self._docks = (right, bottom, source)
 
     def _build_status_bar(self) -> None:
         bar = self.statusBar()
