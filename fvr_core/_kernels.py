@@ -30,6 +30,28 @@ def _grid_cell(v, grid_start, grid_inv_step, n_grid):  # pragma: no cover - comp
     return idx, f
 
 
+@nb.njit(inline="always")
+def value_bin(v, start, inv_step, n_bins):  # pragma: no cover - compiled
+    """The value-grid bin of v: floor((v - start) * inv_step) clipped to 0..n_bins - 1, clipped as a float first
+    (1e300 would overflow the integer; NaN gives 0). The one bin rule: ``ValueGrid.bin``, the histogram, the
+    voxel buckets of exact edges (``_scan``) and the edge search all use it."""
+    f = (v - start) * inv_step
+    if not f > 0.0:
+        return 0
+    if f >= n_bins - 1:
+        return n_bins - 1
+    return int(f)
+
+
+@nb.njit(cache=True, nogil=True)
+def value_bins(values, start, inv_step, n_bins):  # pragma: no cover - compiled
+    """:func:`value_bin` of each of a 1-D float64 array (int64)."""
+    out = np.empty(values.shape[0], np.int64)
+    for i in range(values.shape[0]):
+        out[i] = value_bin(values[i], start, inv_step, n_bins)
+    return out
+
+
 @nb.njit(fastmath=True, cache=True, nogil=True)
 def weighted_sum(images, gamma, out):  # pragma: no cover - compiled
     """out[r, c] = Re(sum_m gamma[m] * images[m, r, c]) (float32).
@@ -110,16 +132,6 @@ def weighted_sum_packed(packed, steps, gamma, out):  # pragma: no cover - compil
 
 
 # ------------------------------------------------------------------------------------------ exact bands
-@nb.njit(cache=True)
-def _bin_of(v, grid_start, grid_inv_step, n_bins):  # pragma: no cover - compiled
-    b = int(math.floor((v - grid_start) * grid_inv_step))
-    if b < 0:
-        return 0
-    if b > n_bins - 1:
-        return n_bins - 1
-    return b
-
-
 @nb.njit(cache=True, nogil=True)
 def count_bins(data, grid_start, grid_inv_step, floor, counts):  # pragma: no cover - compiled
     """counts[b] += 1 for every voxel above the floor, b its value-grid bin."""
@@ -130,7 +142,7 @@ def count_bins(data, grid_start, grid_inv_step, floor, counts):  # pragma: no co
             for k in range(nk):
                 v = np.float64(data[i, j, k])
                 if v - floor > 0.0:
-                    counts[_bin_of(v, grid_start, grid_inv_step, n_bins)] += 1
+                    counts[value_bin(v, grid_start, grid_inv_step, n_bins)] += 1
 
 
 @nb.njit(inline="always")
@@ -165,36 +177,26 @@ def _tf_weight(v, mode, lo, hi, soft):  # pragma: no cover - compiled
 # A threshold change runs these right after the weighted sum has streamed the view's images through the
 # caches; the numpy and Python they replace cost ~60 us there (10-20 us when warm), these a few.
 
-@nb.njit(inline="always")
-def _node_bin(v, start, step, top):  # pragma: no cover - compiled
-    """ValueGrid.bin for one value: floor((v - start) / step) clipped to 0..top (clipped as a float first:
-    a value far off the grid, 1e20, would overflow the integer)."""
-    f = (v - start) / step
-    if f <= 0.0:
-        return 0
-    if f >= top:
-        return top
-    return int(math.floor(f))
-
-
 @nb.njit(cache=True, nogil=True)
 def edge_smoothing(cum, start, step, top, budget, s_max, low_edge, high_edge, k):  # pragma: no cover
     """EdgeBands.smoothing: the widest s <= s_max (to a quarter of a bin, by bisection) whose band of bins
     covering ``low_edge - k s .. high_edge + k s`` holds at most ``budget`` voxels (``cum``: cumulative
     counts, cum[b] voxels below bin b). Returns (s, first bin, last bin); first -1: one bin exceeds it."""
-    a = _node_bin(low_edge, start, step, top)
-    b = _node_bin(high_edge, start, step, top)
+    inv = 1.0 / step
+    n_bins = top + 1
+    a = value_bin(low_edge, start, inv, n_bins)
+    b = value_bin(high_edge, start, inv, n_bins)
     if cum[b + 1] - cum[a] > budget:
         return 0.0, -1, -1
     lo = 0.0
     hi = s_max
-    a = _node_bin(low_edge - k * hi, start, step, top)
-    b = _node_bin(high_edge + k * hi, start, step, top)
+    a = value_bin(low_edge - k * hi, start, inv, n_bins)
+    b = value_bin(high_edge + k * hi, start, inv, n_bins)
     if cum[b + 1] - cum[a] > budget:
         for _ in range(40):
             mid = 0.5 * (lo + hi)
-            a = _node_bin(low_edge - k * mid, start, step, top)
-            b = _node_bin(high_edge + k * mid, start, step, top)
+            a = value_bin(low_edge - k * mid, start, inv, n_bins)
+            b = value_bin(high_edge + k * mid, start, inv, n_bins)
             if cum[b + 1] - cum[a] <= budget:
                 lo = mid
             else:
@@ -203,7 +205,7 @@ def edge_smoothing(cum, start, step, top, budget, s_max, low_edge, high_edge, k)
                 break
     else:
         lo = hi
-    return lo, _node_bin(low_edge - k * lo, start, step, top), _node_bin(high_edge + k * lo, start, step, top)
+    return lo, value_bin(low_edge - k * lo, start, inv, n_bins), value_bin(high_edge + k * lo, start, inv, n_bins)
 
 
 @nb.njit(cache=True, nogil=True)

@@ -13,6 +13,8 @@ import math
 import numba as nb
 import numpy as np
 
+from ._kernels import value_bin
+
 
 @nb.njit(parallel=True, cache=True, nogil=True)
 def value_range(view, a0, a1, lo, hi, bad):  # pragma: no cover - compiled
@@ -41,7 +43,7 @@ def value_range(view, a0, a1, lo, hi, bad):  # pragma: no cover - compiled
 def histogram_box_counts(view, a0, a1, start, inv_step, n_grid, floor, hist, counts, box):  # pragma: no cover
     """Per thread t: hist[t] += voxels per grid node (each value split linearly between its two nodes, clipped
     to the grid, as ``basis.histogram``); counts[t, bin] += voxels above the floor per value bin
-    (floor((v - start) * inv_step) clipped, as ``_kernels._bin_of``); box[t] = (min, max) over the view's
+    (``_kernels.value_bin``); box[t] = (min, max) over the view's
     three axes of the voxels above the floor (box[t, 0, :] minima, box[t, 1, :] maxima)."""
     _, nb_, nc = view.shape
     top = n_grid - 1.000001
@@ -72,8 +74,7 @@ def histogram_box_counts(view, a0, a1, start, inv_step, n_grid, floor, hist, cou
                 h[i] += 1.0 - f
                 h[i + 1] += f
                 if v - floor > 0.0:
-                    fb = (v - start) * inv_step  # clipped as a float: 1e300 would overflow the integer
-                    k = 0 if fb <= 0.0 else (n_bins - 1 if fb >= n_bins - 1 else int(math.floor(fb)))
+                    k = value_bin(v, start, inv_step, n_bins)
                     cnt[k] += 1
                     if a < amin:
                         amin = a
@@ -109,8 +110,7 @@ def bucket_voxels(view, a0, a1, perm, start, inv_step, floor, cursor, ijk, value
             for c in range(nc):
                 v = np.float64(row[c])
                 if v - floor > 0.0:
-                    fb = (v - start) * inv_step
-                    k = 0 if fb <= 0.0 else (n_bins - 1 if fb >= n_bins - 1 else int(math.floor(fb)))
+                    k = value_bin(v, start, inv_step, n_bins)
                     p = cursor[k]
                     cursor[k] = p + 1
                     ijk[p, perm[0]] = a

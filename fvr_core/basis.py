@@ -24,7 +24,6 @@ the residual x (w - w_t) of the settled transfer function there, which makes tha
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .transfer import TransferFunction
+from ._kernels import value_bin, value_bins
 from ._recent import remember
 
 if TYPE_CHECKING:
@@ -71,13 +71,13 @@ class ValueGrid:
         return self.start + self.step * np.arange(self.n)
 
     def bin(self, v: float | np.ndarray) -> int | np.ndarray:
-        """Value bin of values: floor((v - start) / step) clipped to 0..n-1, the bins by which exact edges
-        group voxels (the same rule as the compiled ``_kernels._bin_of``). A float gives an int (the edge
-        search asks ~20 times per transfer function: math, not numpy, there)."""
+        """Value bin of values, the bins by which exact edges group voxels: the compiled
+        ``_kernels.value_bin`` (floor((v - start) / step) clipped to 0..n-1). A float gives an int."""
+        inv = 1.0 / self.step
         if isinstance(v, (int, float)):
-            return int(min(max(math.floor((v - self.start) / self.step), 0), self.n - 1))
-        b = np.floor((np.asarray(v, dtype=float) - self.start) / self.step)
-        return np.clip(b, 0, self.n - 1).astype(np.int64)
+            return int(value_bin(float(v), self.start, inv, self.n))
+        return value_bins(np.ascontiguousarray(v, dtype=np.float64).reshape(-1), self.start, inv,
+                          self.n).reshape(np.shape(v))
 
     def position(self, v: np.ndarray) -> np.ndarray:
         """Fractional grid position of values (clipped to the grid)."""

@@ -365,6 +365,11 @@ def _map_pages(arr: np.ndarray, cancel: Callable[[], bool], report: Callable[[fl
             report(min(1.0, (a + chunk) / flat.size))
 
 
+def _part(report: Callable[[float, str], None], start: float, width: float, message: str) -> Callable[[float], None]:
+    """A progress callback for one part of a build: its fraction f maps to ``start + width * f`` of the whole."""
+    return lambda f: report(start + width * f, message)
+
+
 def _slab_size(nz: int, px: int, itemsize: int) -> int:
     """y rows per slab of x lines: about 4 MB (the slab stays in cache while it is scattered), at least one."""
     return max(1, int((4 << 20) // max(1, nz * px * itemsize)))
@@ -482,10 +487,9 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
 
         lo_f = (m + 0.3) / units
         span = 1.0 / units
-        _x_lines(box, fill, lines, False, planner,
-                 lambda f, lo_f=lo_f, span=span: report(lo_f + span * 0.35 * f, "transforming"), stop)
-        _planes(box, layout, lines, store, planner,
-                lambda f, lo_f=lo_f, span=span: report(lo_f + span * (0.35 + 0.65 * f), "transforming"), stop)
+        _x_lines(box, fill, lines, False, planner, _part(report, lo_f, span * 0.35, "transforming"), stop)
+        _planes(box, layout, lines, store, planner, _part(report, lo_f + span * 0.35, span * 0.65, "transforming"),
+                stop)
         if storage == "int16":
             m_peak[m] = float(scales[:, m].max()) * 32767.0
     del lines

@@ -115,3 +115,22 @@ def test_otsu_threshold_keeps_exactly_the_upper_class():
     counts = np.array([0, 50, 60, 40, 0, 0, 0, 5, 8, 4], float)
     tau = otsu_threshold(values, counts)
     assert 3.0 < tau <= 7.0  # was 3.0, the top of the lower group
+
+
+def test_one_bin_rule_for_the_grid_the_counts_and_the_edge_search():
+    """ValueGrid.bin, the compiled voxel counts and bins of values on, just off and far off the grid agree
+    (issue 16: four bin rules had drifted apart, one overflowing for values far off the grid)."""
+    from fvr_core import _kernels
+    from fvr_core.basis import ValueGrid
+
+    grid = ValueGrid(-1024.0, 0.7, 600)
+    nodes = grid.start + grid.step * np.arange(grid.n)
+    values = np.concatenate([nodes, np.nextafter(nodes, -np.inf), np.nextafter(nodes, np.inf),
+                             [-1e300, 1e300, 1e20, -2000.0, 5000.0]])
+    data = values.reshape(1, 1, -1)
+    counts = np.zeros(grid.n, np.int64)
+    _kernels.count_bins(data, grid.start, 1.0 / grid.step, -np.inf, counts)
+    bins = grid.bin(values)
+    np.testing.assert_array_equal(counts, np.bincount(bins, minlength=grid.n))
+    assert [grid.bin(float(v)) for v in values] == list(bins)
+    assert bins.min() == 0 and bins.max() == grid.n - 1 and grid.bin(1e300) == grid.n - 1
