@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import errno
 import math
 import os
@@ -21,6 +22,7 @@ from .cache import default_cache
 from .dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from .display import IMAGE_SUFFIXES, OutputExistsError, check_targets, json_number, publish_image
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
+from .shading import shade
 from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
 
@@ -104,6 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--size", type=int, default=512, metavar="PIXELS", help="final image size (square, default 512)")
     v.add_argument("--antialias", action="store_true",
                    help="suppress ringing at edges sharper than a pixel (a little softer image; fvr_core.antialias)")
+    sh = p.add_argument_group("directional shading (fvr_core.shading)")
+    sh.add_argument("--shade", type=float, metavar="DEG",
+                    help="add the projection of the gradient along a light direction in the image plane, DEG from "
+                         "the image's right towards its down (0: right, 90: down, -90: up)")
+    sh.add_argument("--relief", type=float, default=None, metavar="MM",
+                   help="with --shade: the image + MM x its derivative towards the light (default 2 pixel sizes)")
     s = p.add_argument_group("which part of the file")
     s.add_argument("--series", metavar="UID", help="the DICOM series to open when a folder or DICOMDIR holds several")
     s.add_argument("--crop", nargs=6, type=int, metavar=("I0", "I1", "J0", "J1", "K0", "K1"),
@@ -269,6 +277,11 @@ def run(argv: list[str]) -> int:
         raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
     _transfer(args)  # bad combinations and values before any work
+    if args.relief is not None and args.shade is None:
+        raise UsageError("--relief needs --shade DEG (the light direction)")
+    for name in ("shade", "relief"):
+        if getattr(args, name) is not None and not math.isfinite(getattr(args, name)):
+            raise UsageError(f"--{name} must be a finite number, got {getattr(args, name)}")
     t0 = time.perf_counter()
     volume = _load(args)
     t1 = time.perf_counter()
@@ -295,8 +308,18 @@ def run(argv: list[str]) -> int:
     json_errors = {k: (json_number(v) if isinstance(v, float) else v) for k, v in errors.items()}
     if kept == 0.0:  # a relative error against an empty reference is undefined (NaN)
         json_errors["note"] = "the transfer function keeps no voxel: there is no image to be relative to"
+    shading = None
+    if args.shade is not None:
+        relief = 2.0 * frame.geometry.pixel_size if args.relief is None else args.relief
+        frame = dataclasses.replace(frame, image=shade(frame.image, frame.geometry.pixel_size, args.shade, relief))
+        shading = {"light_angle_deg": args.shade, "relief_mm": relief,
+                   "image": "line integrals + relief_mm x their derivative along the light (fvr_core.shading)"}
+
     def record(enc: dict) -> dict:
-        return sidecar(frame, renderer, volume, json_errors, timings, enc)
+        out = sidecar(frame, renderer, volume, json_errors, timings, enc)
+        if shading is not None:
+            out["shading"] = shading
+        return out
 
     if out.suffix.lower() in DICOM_SUFFIXES:
         identity = volume.meta.get("dicom_identity") or None
