@@ -39,9 +39,11 @@ class OutputExistsError(FileExistsError):
 def auto_window(image: np.ndarray) -> tuple[float, float]:
     """The default display window (low, high) of a line-integral image.
 
-    Low is 0, or the minimum where the image dips below it (the small negative ringing of Fourier images stays
-    visible); high is the 99.8th percentile (a few bright pixels do not dim the rest). Never empty: a flat or
-    empty image gets a window of width max(1, |low|). Non-finite pixels are ignored.
+    Low is 0: line integrals of a classified volume are never negative, so what lies below 0 is ringing or
+    truncation error and must not take the contrast (a threshold keeping a few voxels showed its ringing at full
+    contrast, issue 14). High is the 99.8th percentile (a few bright pixels do not dim the rest), but at least a
+    quarter of the maximum (a small bright object is not washed out by the ringing around it). Never empty: a
+    flat or empty image gets a window of width 1. Non-finite pixels are ignored.
     """
     sample = np.asarray(image, dtype=np.float32)
     if sample.ndim == 2 and sample.size > _WINDOW_SAMPLE:
@@ -52,10 +54,10 @@ def auto_window(image: np.ndarray) -> tuple[float, float]:
     if flat.size == 0:
         return 0.0, 1.0
     k = max(0, min(flat.size - 1, int(0.998 * (flat.size - 1))))
-    hi = float(np.partition(flat, k)[k])
-    lo = min(0.0, float(flat.min()))
+    hi = max(float(np.partition(flat, k)[k]), 0.25 * float(flat.max()))
+    lo = 0.0
     if not math.isfinite(hi) or hi <= lo:
-        hi = lo + max(1.0, abs(lo))
+        hi = lo + 1.0
     return lo, hi
 
 

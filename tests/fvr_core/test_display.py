@@ -17,12 +17,18 @@ from fvr_core.display import (OutputExistsError, auto_window, check_targets, pub
                               to_uint16, write_image)
 
 
-def test_auto_window_is_zero_or_minimum_to_the_998th_percentile() -> None:
+def test_auto_window_is_zero_to_the_998th_percentile_and_ignores_ringing() -> None:
     image = np.linspace(0.0, 1000.0, 100 * 100, dtype=np.float32).reshape(100, 100)
     lo, hi = auto_window(image)
     assert lo == 0.0 and hi == pytest.approx(np.percentile(image, 99.8), rel=2e-3)
-    image[0, 0] = -5.0  # ringing below zero stays visible
-    assert auto_window(image)[0] == -5.0
+    image[0, 0] = -500.0  # negative values are ringing: they never take the contrast
+    assert auto_window(image)[0] == 0.0
+    # a sparse threshold: one small bright object in ringing of 5 % of its peak (issue 14, tau 2921 HU)
+    rng = np.random.default_rng(1)
+    sparse = (0.05 * rng.standard_normal((256, 256))).astype(np.float32)
+    sparse[128:131, 128:131] = 1.0
+    lo, hi = auto_window(sparse)
+    assert lo == 0.0 and hi >= 0.25  # the ringing stays below a fifth of the grey range
     assert auto_window(np.zeros((4, 4))) == (0.0, 1.0)  # never an empty window
     flat = np.full((4, 4), 7.0)
     lo, hi = auto_window(flat)
