@@ -428,6 +428,42 @@ def _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant
         _tap_sum(st, base, scale, hx, hy, k0 * px, k1 * py, k2 * pz, w, n2, table, quant, ww, acc, res)
 
 
+@nb.njit(inline="always", fastmath=True)
+def _nyquist_bin(st, base, scale, m_scale, hx, hy, px, py, pz, table, r2max, f_r, f_c, kr, kc, e_r, e_c, on_r,
+                 on_c, w, n2, quant, fold, ww, acc, res, sums):  # pragma: no cover - compiled
+    """sums[m] = a Nyquist bin of the slice: the mean of spectrum m's phased samples at the frequencies the bin
+    stands for, f and -f along each even axis it is the Nyquist bin of (``on_r``, ``on_c``), each with its own
+    phase (that of -f is the conjugate: the phase is odd in the frequency and ``factor`` is real).
+
+    The DFT of an even axis has one bin for -n/2 and +n/2. Sampling only -n/2 is right for a real image of a
+    Hermitian spectrum along a Nyquist row (its bins (-n/2, c) and (-n/2, -c) are the two frequencies), but not
+    in the corner bin, and not for the complex spectra that carry two real basis functions each (c = b + i b'):
+    there the real part of the image mixes b' into b's Nyquist lines. The mean over both frequencies is the
+    pixel grid's band limit with weight 1/2 on the Nyquist frequency (``fvr_core.reference``), exact for both.
+    """
+    lim = 0.5 + 1e-9
+    for m in range(n2 // 2):
+        sums[m] = 0.0
+    n_r = 2 if on_r else 1
+    n_c = 2 if on_c else 1
+    share = 1.0 / (n_r * n_c)
+    for a in range(n_r):
+        g_r = f_r if a == 0 else -f_r
+        p_r = e_r if a == 0 else e_r.conjugate()
+        for b in range(n_c):
+            g_c = f_c if b == 0 else -f_c
+            p_c = e_c if b == 0 else e_c.conjugate()
+            k0 = g_r * kr[0] + g_c * kc[0]
+            k1 = g_r * kr[1] + g_c * kc[1]
+            k2 = g_r * kr[2] + g_c * kc[2]
+            if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim or k0 * k0 + k1 * k1 + k2 * k2 > r2max:
+                continue  # outside the volume's Nyquist cube or the stored band: zero
+            _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc, res)
+            f = p_r * p_c * share
+            for m in range(n2 // 2):
+                sums[m] += res[m] * (f * m_scale[m])
+
+
 def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: bool):
     """Compiled gather and slice kernels for ``width`` taps per axis and ``m_count`` spectra per cell (``beta``
     only names them: the kernel's shape comes in the weight table); ``quantised``: int16 cells with a step per
@@ -487,10 +523,14 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         for c in range(cols):
             ph = -2.0 * math.pi * (fc[c] * sc + col_phase[c])
             ecol[c] = complex(math.cos(ph), math.sin(ph))
+        # the Nyquist bin of an even axis (FFT index n / 2, frequency -n / 2 = +n / 2 of the DFT); -1: none
+        nyq_r = rows // 2 if rows % 2 == 0 else -1
+        nyq_c = cols // 2 if cols % 2 == 0 else -1
         for tile in nb.prange(tile0, tile1):
             ww = np.empty(3 * w)
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
+            sums = np.empty(n2 // 2, dtype=np.complex128)
             a0 = (tile // tiles_c) * TILE
             b0 = (tile % tiles_c) * TILE
             for rf in range(a0, min(rows, a0 + TILE)):
@@ -501,6 +541,17 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                     c = cf - cols // 2
                     if c < 0:
                         c += cols
+                    if r == nyq_r or c == nyq_c:  # an even axis's Nyquist bin: both its frequencies
+                        _nyquist_bin(st, base, scale, m_scale, hx, hy, px, py, pz, table, r2max, fr[r], fc[c], kr,
+                                     kc, erow[r], ecol[c], r == nyq_r, c == nyq_c, w, n2, quant, fold, ww, acc, res,
+                                     sums)
+                        mix = 0j
+                        for m in range(n2 // 2):
+                            v = np.complex64(sums[m])
+                            out[m, r, c] = v
+                            mix += gamma[m] * v
+                        mixed[r, c] = mix
+                        continue
                     k0 = fr[r] * kr[0] + fc[c] * kc[0]
                     k1 = fr[r] * kr[1] + fc[c] * kc[1]
                     k2 = fr[r] * kr[2] + fc[c] * kc[2]

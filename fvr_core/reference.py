@@ -1,6 +1,16 @@
-"""Spatial-domain reference projections: the exact classified line integrals that FVR approximates.
+"""Reference projections: the exact classified line integrals that FVR approximates.
 
 Slow and simple on purpose: used by tests and the fidelity benchmark to measure the engine's error.
+
+* :func:`exact_projection`: spatial-domain line integrals (voxel columns, or trilinear resampling along rays).
+* :func:`gaussian_blobs_projection`: closed-form line integrals of a sum of Gaussians.
+* :func:`bandlimited_projection`: the projection of the band-limited voxel model (the renderer's: the voxels'
+  discrete-time Fourier transform inside the Nyquist cube), band-limited to the image's own pixel grid, by
+  exact sums (or FINUFFT) at the DFT bins of the image. What "band-limited to the pixel grid" means on an even
+  axis, whose DFT has one bin for the two Nyquist frequencies -n/2 and +n/2: both are kept with weight 1/2
+  (the ideal low-pass filter's value at its jump), so a real volume's image is real and unique. The renderer
+  meets it to the slice interpolation's error (about 1e-4); its refined images to well under 1e-3
+  (``tests/fvr_core/test_exactness.py``).
 """
 
 from __future__ import annotations
@@ -12,8 +22,16 @@ from .renderer import ImageGeometry
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["classified", "exact_projection", "aligned_geometry", "relative_error", "gaussian_blobs",
-           "gaussian_blobs_projection"]
+__all__ = [
+    "aligned_geometry",
+    "bandlimited_projection",
+    "classified",
+    "exact_projection",
+    "gaussian_blobs",
+    "gaussian_blobs_projection",
+    "relative_error",
+    "voxel_transform",
+]
 
 
 def classified(volume: Volume, transfer: TransferFunction, floor: float) -> np.ndarray:
@@ -116,3 +134,107 @@ def gaussian_blobs_projection(volume: Volume, blobs: list[tuple[float, tuple[flo
         sr = r @ s_inv
         out += amplitude * np.sqrt(2.0 * np.pi / q) * np.exp(-0.5 * (np.einsum("ij,ij->i", sr, r) - (sr @ d) ** 2 / q))
     return out.reshape(geometry.shape)
+
+
+def _axis_bins(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(bins, weights) of one image axis of ``n`` pixels: the frequency bins k of its DFT in the centred range,
+    and their weights. An even axis holds the Nyquist bin -n/2 = +n/2 (one DFT bin for two frequencies): both
+    are kept, with weight 1/2 each (module docstring); an odd axis has no Nyquist bin."""
+    if n % 2:
+        k = np.arange(-(n // 2), n // 2 + 1)
+        return k.astype(float), np.ones(n)
+    k = np.arange(-(n // 2), n // 2 + 1)
+    w = np.ones(n + 1)
+    w[0] = w[-1] = 0.5
+    return k.astype(float), w
+
+
+def bandlimited_projection(volume: Volume, geometry: ImageGeometry, values: np.ndarray,
+                           period: tuple[int, int] | None = None, method: str = "auto") -> np.ndarray:
+    """The line integrals (value x mm) of ``values`` (a classified volume) band-limited to ``geometry``'s pixel
+    grid, by exact Fourier sums over the voxels: the oracle for the renderer's slices and FFT.
+
+    The volume is the band-limited interpolant of its voxels (the model of the renderer's spectra): its
+    3-D transform is ``voxel_volume * sum_v g_v exp(-2 pi i kappa . v)`` inside the Nyquist cube
+    |kappa_i| <= 1/2 (cycles per voxel) and zero outside. By the Fourier slice theorem its projection's 2-D
+    transform is that on the plane perpendicular to the view; band-limited to the pixel grid, the image is the
+    Fourier series over the DFT bins of an image of ``period`` pixels (default ``geometry.shape``; its field of
+    view is the period) evaluated at ``geometry``'s pixel centres:
+
+        P(x) = 1 / (L_r L_c) sum_(k_r, k_c) h(k_r) h(k_c) G(k_r / L_r down + k_c / L_c right) exp(2 pi i xi . x)
+
+    with L = period x pixel size. At the Nyquist frequency of an even axis (k = -n/2, which the DFT cannot tell
+    from +n/2) both frequencies are kept with weight h = 1/2: the ideal low-pass filter that is 1 below the
+    pixel grid's Nyquist frequency, 0 above and 1/2 on it (the midpoint of its jump, where Poisson summation
+    puts it), so the image of a real volume is real and does not depend on which of the two the DFT stores.
+    An odd axis has no Nyquist bin (h = 1 for |k| <= (n - 1) / 2).
+
+    ``period``: the pixels of the periodic field (rows, cols), with the same parity as ``geometry.shape`` and
+    the same centre: the image is then the centred crop of a ``period``-sized one (what the renderer's
+    ``working_geometry`` does where the field does not hold the projection). ``method``: how the voxel sums
+    are computed (:func:`voxel_transform`).
+    """
+    rows, cols = geometry.shape
+    pr, pc = (rows, cols) if period is None else (int(period[0]), int(period[1]))
+    if (pr - rows) % 2 or (pc - cols) % 2 or pr < rows or pc < cols:
+        raise ValueError(f"`period` {period} must be at least the image {geometry.shape} with the same parity")
+    dx = geometry.pixel_size
+    kr, hr = _axis_bins(pr)
+    kc, hc = _axis_bins(pc)
+    fr = kr / (pr * dx)  # cycles per mm along down
+    fc = kc / (pc * dx)  # along right
+    a = volume.index_to_world
+    # the Nyquist cube in index frequency: kappa = A^T xi = fr * (A^T down) + fc * (A^T right)
+    ar, ac = a.T @ geometry.down, a.T @ geometry.right
+    kappa = fr[:, None, None] * ar + fc[None, :, None] * ac
+    inside = np.all(np.abs(kappa) <= 0.5 + 1e-9, axis=-1)  # the renderer's own test of the cube
+    g = np.asarray(values, dtype=np.float64)
+    # G(kappa) = sum_v g_v exp(-2 pi i kappa . (v - c)), c the index of the image centre, at the bins inside
+    spec = np.zeros((kr.size, kc.size), np.complex128)
+    spec[inside] = voxel_transform(g, kappa[inside], volume.index_from_world(geometry.centre), method)
+    spec *= volume.voxel_volume * (hr[:, None] * hc[None, :]) * inside
+    # pixel centres relative to the image centre (mm)
+    yr = (np.arange(rows) - (rows - 1) / 2.0) * dx
+    xc = (np.arange(cols) - (cols - 1) / 2.0) * dx
+    br = np.exp(2j * np.pi * np.outer(yr, fr))  # (rows, Kr)
+    bc = np.exp(2j * np.pi * np.outer(fc, xc))  # (Kc, cols)
+    image = br @ spec @ bc / (pr * dx * pc * dx)
+    return image.real
+
+
+def voxel_transform(values: np.ndarray, kappa: np.ndarray, centre: np.ndarray, method: str = "auto",
+                    chunk: int = 1 << 14) -> np.ndarray:
+    """``sum_v values[v] exp(-2 pi i kappa . (v - centre))`` over the voxels v (index coordinates) at index
+    frequencies ``kappa`` (n, 3) (cycles per voxel): the transform the renderer's spectra interpolate.
+
+    ``method``: ``'direct'`` sums over the nonzero voxels (exact to rounding; O(n x voxels)), ``'finufft'`` is
+    FINUFFT's type-2 transform to 1e-12 (the ``test`` extra installs it), ``'auto'`` takes FINUFFT when it is
+    installed and the sum would be large.
+    """
+    g = np.asarray(values, dtype=np.float64)
+    kappa = np.asarray(kappa, dtype=np.float64).reshape(-1, 3)
+    centre = np.asarray(centre, dtype=np.float64)
+    if method == "auto":
+        method = "direct" if kappa.shape[0] * np.count_nonzero(g) <= 1 << 26 else "finufft"
+        if method == "finufft":
+            try:
+                import finufft
+            except ImportError:
+                method = "direct"
+    if method == "finufft":
+        import finufft
+
+        # FINUFFT's modes are k = i - n // 2 per axis; its points x = 2 pi kappa lie in [-pi, pi] in the cube
+        x = [np.ascontiguousarray(2.0 * np.pi * kappa[:, a]) for a in range(3)]
+        out = finufft.nufft3d2(*x, g.astype(np.complex128), isign=-1, eps=1e-12)
+        offset = np.array([n // 2 for n in g.shape], dtype=np.float64) - centre
+        return out * np.exp(-2j * np.pi * (kappa @ offset))
+    if method != "direct":
+        raise ValueError(f"`method` must be 'auto', 'direct' or 'finufft', got {method!r}")
+    idx = np.flatnonzero(g)
+    out = np.zeros(kappa.shape[0], np.complex128)
+    for s in range(0, idx.size, chunk):
+        part = idx[s: s + chunk]
+        ijk = np.stack(np.unravel_index(part, g.shape), axis=-1).astype(np.float64) - centre
+        out += np.exp(-2j * np.pi * (kappa @ ijk.T)) @ g.ravel()[part]
+    return out

@@ -1,5 +1,6 @@
-"""Issue 14: images against an oracle that is exact by construction: Gaussian blobs, whose line integrals have a
-closed form (fvr_core.reference.gaussian_blobs_projection)."""
+"""Issue 14: images against oracles that are exact by construction: Gaussian blobs, whose line integrals have a
+closed form (fvr_core.reference.gaussian_blobs_projection), and the projection band-limited to the image's own
+pixel grid by exact Fourier sums over the voxels (fvr_core.reference.bandlimited_projection)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,22 @@ import numpy as np
 import pytest
 
 from fvr_core import FourierRenderer, TransferFunction, Volume, named_view
-from fvr_core.reference import gaussian_blobs, gaussian_blobs_projection, relative_error
+from fvr_core.cli import build_parser
+from fvr_core.reference import (
+    bandlimited_projection,
+    classified,
+    gaussian_blobs,
+    gaussian_blobs_projection,
+    relative_error,
+    voxel_transform,
+)
+from fvr_core.renderer import ImageGeometry
+from fvr_core.views import view_from_angles
 
 BLOBS = [(14.8, (30.0, 30.0, 30.0), 4.83), (3.0, (22.0, 35.0, 28.0), 3.0)]
+
+#: an oblique rotation (no axis of it along an index axis, no right angle to one)
+OBLIQUE = view_from_angles(37.0, -23.0)
 
 
 @pytest.fixture(scope="module")
@@ -30,3 +44,141 @@ def test_a_floor_just_below_the_data_minimum_keeps_the_image(blob_volume, floor)
     r.refine(tf)
     refined = r.render(named_view("left"), tf)
     assert relative_error(refined.image, exact) < 1e-3
+
+
+# ------------------------------------------------------------------------ the band-limited oracle itself
+def test_the_oracle_matches_the_closed_form_of_smooth_blobs() -> None:
+    """Blobs of sigma >= 3 voxels hold nothing beyond the pixel grid's Nyquist frequency at 1 mm pixels: the
+    band-limited projection equals their closed-form line integrals."""
+    blobs = [(5.0, (16.0, 15.0, 16.5), 2.5), (2.0, (14.0, 17.0, 15.0), 2.0)]
+    vol = Volume(gaussian_blobs((32, 33, 32), blobs), spacing=(1.0, 0.9, 1.1))
+    for shape in ((56, 56), (57, 55)):
+        geo = ImageGeometry(OBLIQUE, vol.center, 1.0, shape)
+        ref = bandlimited_projection(vol, geo, vol.data.astype(float))
+        assert relative_error(ref, gaussian_blobs_projection(vol, blobs, geo)) < 1e-6
+
+
+def test_the_oracle_is_real_and_unique_at_the_nyquist_frequency() -> None:
+    """On an even axis the DFT has one bin for -n/2 and +n/2: the oracle weighs both by 1/2, so the image of a
+    real volume is real and the image of a voxel at the centre of an even image (between pixels) is symmetric."""
+    data = np.zeros((9, 9, 9))
+    data[4, 4, 4] = 1.0
+    vol = Volume(data)
+    geo = ImageGeometry(np.eye(3), vol.center, 1.5, (16, 16))
+    img = bandlimited_projection(vol, geo, data)
+    # the voxel sits at the centre of an even image: between pixels, so the image is symmetric both ways
+    np.testing.assert_allclose(img, img[::-1, ::-1], atol=1e-12 * abs(img).max())
+    assert img.sum() * 1.5**2 == pytest.approx(1.0, rel=1e-9)  # the DC bin: the volume's integral
+
+
+def test_exact_sums_and_finufft_agree() -> None:
+    pytest.importorskip("finufft")
+    rng = np.random.default_rng(3)
+    g = rng.random((7, 9, 8))
+    kappa = rng.uniform(-0.5, 0.5, (300, 3))
+    centre = np.array([3.2, 4.0, 3.9])
+    a = voxel_transform(g, kappa, centre, "direct")
+    b = voxel_transform(g, kappa, centre, "finufft")
+    assert np.linalg.norm(a - b) / np.linalg.norm(a) < 1e-9
+
+
+# -------------------------------------------------------------- settled images against the band-limited oracle
+def _nyquist_volume(dtype: type = np.int16) -> Volume:
+    """A small CT-like volume with energy at the Nyquist frequency of 2 mm pixels: slabs alternating every 2
+    voxels (1 mm) along i and k (a period of 2 pixels), over noise and a bright block."""
+    rng = np.random.default_rng(14)
+    shape = (22, 20, 18)
+    i, _, k = np.indices(shape)
+    data = 200.0 * rng.random(shape) + 600.0 * (((i + 1) // 2 + (k + 1) // 2) % 2) + 900.0 * ((i > 6) & (i < 15) & (k > 5))
+    data[:, :, :2] = -1000.0  # some air at the floor
+    if np.dtype(dtype).kind == "f":
+        return Volume((data + rng.random(shape)).astype(dtype), units="HU")
+    return Volume(np.round(data).astype(dtype), units="HU")
+
+
+def _settled_error(r: FourierRenderer, vol: Volume, tf: TransferFunction, rotation: np.ndarray,
+                   image_size: int | None = None, pixel_size: float | None = None) -> tuple[float, float]:
+    """(relative L2 error of the refined frame against the band-limited oracle, the fraction of the oracle's
+    energy on the image spectrum's Nyquist row and column)."""
+    r.refine(tf)
+    frame = r.render(rotation, tf, image_size=image_size, pixel_size=pixel_size)
+    assert r.error_estimate(rotation, tf)["refined"]
+    geo = frame.geometry
+    ref = bandlimited_projection(vol, geo, classified(vol, tf, r.floor), period=r.working_geometry(geo).shape)
+    spec = np.abs(np.fft.fft2(ref)) ** 2
+    rows, cols = geo.shape
+    on_lines = (spec[rows // 2].sum() if rows % 2 == 0 else 0.0) + (spec[:, cols // 2].sum() if cols % 2 == 0 else 0.0)
+    return relative_error(frame.image, ref), float(on_lines / spec.sum())
+
+
+@pytest.fixture(scope="module")
+def nyquist_renderer() -> tuple[FourierRenderer, Volume]:
+    vol = _nyquist_volume()
+    return FourierRenderer(vol, image_size=16, cache=None), vol
+
+
+@pytest.mark.parametrize("size", [16, 17, 20, 21])
+@pytest.mark.parametrize("rotation", [named_view("anterior"), OBLIQUE], ids=["anterior", "oblique"])
+def test_settled_images_are_exact_at_the_image_nyquist_frequency(nyquist_renderer, size, rotation) -> None:
+    """The issue's stripes: the refined (settled) image sampled only -n/2 of an even axis, and in the corner
+    bin (-n/2, -n/2) that is only one of the four frequencies it stands for. Now within 1e-3 for even and odd
+    sizes (0.5-1.4e-4 measured)."""
+    r, vol = nyquist_renderer
+    tf = TransferFunction.threshold(500.0)
+    err, on_lines = _settled_error(r, vol, tf, rotation, image_size=size, pixel_size=2.0)
+    if size % 2 == 0:
+        assert on_lines > 1e-3  # the test means something: the Nyquist lines hold 0.1-7 % of the energy
+    assert err < 1e-3
+
+
+@pytest.mark.parametrize("size", [16, 17])
+@pytest.mark.parametrize("rotation", [named_view("anterior"), OBLIQUE], ids=["anterior", "oblique"])
+def test_packed_spectra_are_exact_at_the_image_nyquist_frequency(nyquist_renderer, size, rotation) -> None:
+    """Two real basis functions share one complex spectrum (c = b + i b'), and a dragged frame is the real part
+    of sum gamma_m P_m: each view image P_m must be image(x b) + i image(x b'). On an even axis's Nyquist bin the
+    slice held (B + i B')(-n/2) alone, so the real part mixed Im B' into b's Nyquist lines. Each of the 9 images
+    is now within 1e-3 of the oracle (1.4-4.5e-4 measured)."""
+    r, vol = nyquist_renderer
+    images, geo = r.view_images(rotation, image_size=size, pixel_size=2.0)
+    nodes = vol.data.astype(np.int64) - int(r.grid.start)  # integer data: each voxel's value is a grid node
+    x = np.maximum(vol.data - r.floor, 0.0)
+    for m in range(r.basis.n_spectra):
+        f = r.basis.functions[nodes, m]
+        ref = bandlimited_projection(vol, geo, x * f.real) + 1j * bandlimited_projection(vol, geo, x * f.imag)
+        assert np.linalg.norm(images[m] - ref) / np.linalg.norm(ref) < 1e-3
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_float_refinement_is_exact(dtype) -> None:
+    """The issue saw float input (an NRRD of float32 values) refined 0.6 % off: settled float images must meet
+    the same 1e-3 as integer ones, at an oblique view and an even image."""
+    vol = _nyquist_volume(dtype)
+    assert vol.data.dtype == dtype
+    r = FourierRenderer(vol, image_size=16, cache=None)
+    for tf in (TransferFunction.threshold(500.5), TransferFunction.window(100.25, 1200.0, soft=50.0)):
+        err, _ = _settled_error(r, vol, tf, OBLIQUE, image_size=20, pixel_size=1.7)
+        assert err < 1e-3
+
+
+def test_settled_images_are_exact_at_any_rotation(nyquist_renderer) -> None:
+    r, vol = nyquist_renderer
+    tf = TransferFunction.threshold(300.0)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        rot = q * np.sign(np.linalg.det(q))  # a proper rotation
+        err, _ = _settled_error(r, vol, tf, rot, image_size=18, pixel_size=1.5)
+        assert err < 1e-3
+
+
+def test_settled_images_are_exact_at_the_default_cli_geometry() -> None:
+    """``fvr render``'s geometry: a 512^2 image over the volume's diagonal (here pixels finer than the voxels,
+    so the volume's Nyquist cube ends inside the image's band)."""
+    pytest.importorskip("finufft")  # 263,000 frequencies: exact sums would take a minute
+    size = build_parser().parse_args(["in.nrrd", "-o", "out.npy"]).size
+    vol = _nyquist_volume()
+    r = FourierRenderer(vol, image_size=size, cache=None)
+    tf = TransferFunction.threshold(500.0)
+    err, _ = _settled_error(r, vol, tf, named_view("anterior"))
+    assert r.geometry(named_view("anterior")).shape == (size, size)
+    assert err < 1e-3
