@@ -226,7 +226,7 @@ def voxel_transform(values: np.ndarray, kappa: np.ndarray, centre: np.ndarray, m
 
         # FINUFFT's modes are k = i - n // 2 per axis; its points x = 2 pi kappa lie in [-pi, pi] in the cube
         x = [np.ascontiguousarray(2.0 * np.pi * kappa[:, a]) for a in range(3)]
-        out = finufft.nufft3d2(*x, g.astype(np.complex128), isign=-1, eps=1e-12)
+        out = finufft.nufft3d2(*x, np.ascontiguousarray(g, dtype=np.complex128), isign=-1, eps=1e-12)
         offset = np.array([n // 2 for n in g.shape], dtype=np.float64) - centre
         return out * np.exp(-2j * np.pi * (kappa @ offset))
     if method != "direct":
