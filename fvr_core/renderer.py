@@ -364,6 +364,14 @@ class View:
                                         time.perf_counter())
 
 
+def _check_floor(floor: float, vmin: float, name: str, units: str) -> None:
+    """Refuse a floor above the data minimum, in one line (see :class:`FourierRenderer`'s ``floor``)."""
+    if floor > vmin:
+        default = default_floor(units, vmin)
+        raise ValueError(f"the floor {floor!r} is above the smallest value {vmin!r} of {name}: every value must be at "
+                         f"or above the floor (give {vmin!r} or less, or leave it out for the default {default!r})")
+
+
 def _gib(n: float) -> str:
     return f"{n / 2**30:.1f} GiB"
 
@@ -379,7 +387,9 @@ class FourierRenderer:
     n_spectra : int, optional
         Number of complex spectra M (memory); the Fourier basis then has t = M - 1 terms.
     floor : float, optional
-        Value mapped to zero weight; default -1024 for CT in HU, the data minimum otherwise.
+        Value mapped to zero weight; default -1024 for CT in HU (or the data minimum when it is lower), the data
+        minimum otherwise. Any value at or below the data minimum is accepted (values far below it only waste
+        the value range: their images are the same); a floor above the data minimum raises ValueError.
     sigma : float, optional
         Oversampling factor of the padded spectra.
     kernel_width : int, optional
@@ -556,8 +566,7 @@ class FourierRenderer:
                              f"the {MAX_ABS_VALUE:g} the float32 spectra can sum; rescale the data (e.g. to HU or 0..1)")
         self.value_range = (vmin, vmax)
         self.floor = found.floor
-        if self.floor >= vmax:
-            raise ValueError(f"the floor {self.floor:g} is at or above the largest value {vmax:g}; lower it")
+        _check_floor(self.floor, vmin, name, volume.units)
         self.grid = found.grid
         self._values = self.grid.values  # the grid's nodes, computed once (a threshold change reads them)
         self.hist = found.hist
@@ -646,6 +655,7 @@ class FourierRenderer:
         sc = meta["scan"]
         self.value_range = (float(sc["vmin"]), float(sc["vmax"]))
         self.floor = float(sc["floor"])
+        _check_floor(self.floor, self.value_range[0], name, self.volume.units)  # an entry of an older version
         self.grid = ValueGrid(float(sc["grid"][0]), float(sc["grid"][1]), int(sc["grid"][2]))
         self._values = self.grid.values
         self.hist = np.array(arr["hist"])

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fvr_core import FourierRenderer, TransferFunction, Volume, named_view
 from fvr_core.cli import build_parser
@@ -182,3 +184,74 @@ def test_settled_images_are_exact_at_the_default_cli_geometry() -> None:
     err, _ = _settled_error(r, vol, tf, named_view("anterior"))
     assert r.geometry(named_view("anterior")).shape == (size, size)
     assert err < 1e-3
+
+
+# ------------------------------------------------------------------------------------------------ the floor
+_DTYPES = (np.uint8, np.int16, np.int32, np.float32, np.float64)
+
+
+@st.composite
+def _floor_cases(draw: st.DrawFn) -> tuple[np.ndarray, float | None, float]:
+    """(data, floor, threshold): a tiny volume of any dtype and value range, a floor at or below its minimum
+    (exactly at it, a rounding below, a little, as far again as the range, 100 ranges, or the default), and a
+    threshold inside the values or below them all."""
+    dtype = np.dtype(draw(st.sampled_from(_DTYPES)))
+    seed = draw(st.integers(0, 2**16))
+    rng = np.random.default_rng(seed)
+    i, j, k = np.indices((10, 9, 8))
+    smooth = np.exp(-((i - 4.5) ** 2 + (j - 4.0) ** 2 + (k - 3.5) ** 2) / 10.0) + 0.3 * rng.random((10, 9, 8))
+    if dtype.kind == "f":
+        span = draw(st.sampled_from([1e-3, 1.0, 14.8, 3000.0]))
+        offset = draw(st.sampled_from([0.0, 1e-24, -1024.0, 500.0]))
+        data = (offset + span * smooth).astype(dtype)
+    else:
+        info = np.iinfo(dtype)
+        span = draw(st.sampled_from([3, 200, 4000]))
+        span = min(span, int(info.max) - max(int(info.min), -2000))
+        lo = draw(st.integers(max(int(info.min), -2000), int(info.max) - span))
+        data = np.round(lo + span * smooth / smooth.max()).astype(dtype)
+    vmin, vmax = float(data.min()), float(data.max())
+    below = draw(st.sampled_from(["none", "at", "ulp", "tiny", "range", "far"]))
+    floor = {"none": None, "at": vmin, "ulp": float(np.nextafter(vmin, -np.inf)), "tiny": vmin - 1e-6 * (vmax - vmin),
+             "range": vmin - (vmax - vmin), "far": vmin - 100.0 * (vmax - vmin)}[below]
+    q = draw(st.sampled_from([None, 0.3, 0.7]))
+    tau = vmin - 1.0 - abs(vmin) if q is None else float(np.quantile(data, q))
+    return data, floor, tau
+
+
+@settings(max_examples=20, deadline=None, database=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(case=_floor_cases())
+def test_any_floor_at_or_below_the_minimum_gives_the_exact_settled_image(case) -> None:
+    """Issue 14: a floor just below the data minimum (``--floor 0`` on values from 6e-26) gave images of
+    -5400..5700 for line integrals of 0..175. Over dtypes, value ranges and floors at or below the minimum, the
+    settled image is within 1e-3 of the band-limited projection of (value - floor) w(value), and a dragged
+    frame of "keep everything" within 2 % (the basis's truncation; the old failure was 9x to 6000x)."""
+    data, floor, tau = case
+    vol = Volume(data)
+    r = FourierRenderer(vol, floor=floor, image_size=16, cache=None)
+    assert r.floor <= float(data.min())
+    everything = TransferFunction.threshold(float(data.min()) - 1.0 - abs(float(data.min())))
+    for tf in (everything, TransferFunction.threshold(tau)):
+        if r.kept_fraction(tf) == 0.0:
+            continue
+        values = classified(vol, tf, r.floor)
+        if tf == everything:
+            frame = r.render(OBLIQUE, tf, image_size=13, pixel_size=1.3)
+            geo = frame.geometry
+            ref = bandlimited_projection(vol, geo, values, period=r.working_geometry(geo).shape)
+            assert relative_error(frame.image, ref) < 2e-2
+        err, _ = _settled_error(r, vol, tf, OBLIQUE, image_size=12, pixel_size=1.3)
+        assert err < 1e-3
+
+
+@settings(max_examples=10, deadline=None, database=None, derandomize=True)
+@given(dtype=st.sampled_from(_DTYPES), above=st.sampled_from([1e-9, 0.01, 0.5]))
+def test_a_floor_above_the_minimum_is_refused_in_one_line(dtype, above) -> None:
+    data = np.round(100 * np.random.default_rng(1).random((8, 8, 8))).astype(dtype) + 7
+    vmin, vmax = float(data.min()), float(data.max())
+    floor = vmin + max(above * (vmax - vmin), abs(vmin) * 1e-6)
+    with pytest.raises(ValueError, match=r"^the floor .* is above the smallest value") as info:
+        FourierRenderer(Volume(data), floor=floor, cache=None)
+    assert "\n" not in str(info.value)
+    FourierRenderer(Volume(data), floor=vmin, cache=None)  # at the minimum: accepted
