@@ -358,3 +358,11 @@ def test_every_python_warning_is_one_line(small_nrrd, tmp_path, capsys, monkeypa
         assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2"]) == 0
     err = capsys.readouterr().err.splitlines()
     assert err == ["fvr render: warning: overflow encountered in multiply"], err
+
+
+def test_a_floor_above_the_data_minimum_is_refused_in_one_line(small_nrrd, tmp_path, capsys):
+    """Issue 14: a floor inside the value range dropped the voxels below it without a word."""
+    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--floor", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the floor 0.0 is above the smallest value -1000.0" in err[0], err
+    assert not (tmp_path / "x.npy").exists()
