@@ -245,13 +245,15 @@ def test_any_floor_at_or_below_the_minimum_gives_the_exact_settled_image(case) -
         assert err < 1e-3
 
 
-@settings(max_examples=10, deadline=None, database=None, derandomize=True)
-@given(dtype=st.sampled_from(_DTYPES), above=st.sampled_from([1e-9, 0.01, 0.5]))
-def test_a_floor_above_the_minimum_is_refused_in_one_line(dtype, above) -> None:
+@pytest.mark.parametrize("dtype", _DTYPES)
+def test_a_floor_above_the_minimum_is_refused_in_one_line(dtype) -> None:
+    """Refused right after the value scan (before any spectrum is built), for a floor a rounding above the
+    minimum as for one in the middle of the values; the minimum itself is accepted."""
     data = np.round(100 * np.random.default_rng(1).random((8, 8, 8))).astype(dtype) + 7
     vmin, vmax = float(data.min()), float(data.max())
-    floor = vmin + max(above * (vmax - vmin), abs(vmin) * 1e-6)
-    with pytest.raises(ValueError, match=r"^the floor .* is above the smallest value") as info:
-        FourierRenderer(Volume(data), floor=floor, cache=None)
-    assert "\n" not in str(info.value)
-    FourierRenderer(Volume(data), floor=vmin, cache=None)  # at the minimum: accepted
+    for above in (1e-9, 0.01, 0.5):
+        floor = vmin + max(above * (vmax - vmin), abs(vmin) * 1e-6)
+        with pytest.raises(ValueError, match=r"^the floor .* is above the smallest value") as info:
+            FourierRenderer(Volume(data), floor=floor, image_size=16, cache=None)
+        assert "\n" not in str(info.value)
+    assert FourierRenderer(Volume(data), floor=vmin, image_size=16, cache=None).floor == vmin
