@@ -123,8 +123,8 @@ def nyquist_renderer() -> tuple[FourierRenderer, Volume]:
 @pytest.mark.parametrize("rotation", [named_view("anterior"), OBLIQUE], ids=["anterior", "oblique"])
 def test_settled_images_are_exact_at_the_image_nyquist_frequency(nyquist_renderer, size, rotation) -> None:
     """The issue's stripes: the refined (settled) image sampled only -n/2 of an even axis, and in the corner
-    bin (-n/2, -n/2) that is only one of the four frequencies it stands for. Now within 1e-3 for even and odd
-    sizes (0.5-1.4e-4 measured)."""
+    bin (-n/2, -n/2) that is only one of the four frequencies it stands for: 1.1-1.4 % off on the oblique view
+    at even sizes. Now within 1e-3 for even and odd sizes (0.5-1.4e-4 measured)."""
     r, vol = nyquist_renderer
     tf = TransferFunction.threshold(500.0)
     err, on_lines = _settled_error(r, vol, tf, rotation, image_size=size, pixel_size=2.0)
