@@ -52,8 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
     tf.add_argument("--soft", type=float, default=0.0, metavar="WIDTH", help="edge width (soft threshold), data units")
     tf.add_argument("--floor", type=float,
-                    help="value mapped to zero weight, at or below the data minimum (default -1024 for CT in HU, or "
-                         "the data minimum if lower; else the minimum)")
+                    help="value mapped to zero weight (default -1024 for CT in HU, or the data minimum if lower; "
+                         "else the minimum)")
     b = p.add_argument_group("basis")
     b.add_argument("--terms", type=int, default=8, metavar="T",
                    help="t: the volume is expanded over T+1 complex spectra (Fourier terms 0..T); default 8")
