@@ -52,7 +52,12 @@ SLOW_TESTS = {
                                         "test_a_non_finite_image_is_never_returned",
                                         "test_a_centre_far_outside_the_volume_is_refused_not_wrapped"},
     "fvr_core/test_display.py": {"test_two_concurrent_renders_to_one_output"},
-    "fvr_core/test_exactness.py": {"test_a_floor_just_below_the_data_minimum_keeps_the_image"},
+    "fvr_core/test_exactness.py": {"test_a_floor_just_below_the_data_minimum_keeps_the_image",
+                                   "test_any_floor_at_or_below_the_minimum_gives_the_exact_settled_image",
+                                   "test_settled_images_are_exact_at_the_default_cli_geometry",
+                                   "test_float_refinement_is_exact",
+                                   "test_settled_images_are_exact_at_the_image_nyquist_frequency"},
+    "fvr_core/test_shading.py": {"test_shading_is_the_projection_of_the_gradient_along_the_light"},
     "fvr_core/test_bands.py": {"test_exact_edges_bring_a_bone_threshold_within_five_percent",
                                "test_splat_matches_a_numpy_brute_force_at_oblique_views",
                                "test_bands_are_corrected_only_where_they_hold_enough_of_the_mass"},
@@ -65,7 +70,9 @@ SLOW_TESTS = {
     "fvr_core/test_transfer_views_basis.py": {"test_bases_reproduce_a_constant_weight_and_approximate_steps"},
 }
 SAMPLED = {"test_axis_view_equals_direct_sum", "test_slice_interpolation_matches_exact_dft",
-           "test_every_one_of_the_m_spectra_matches_its_exact_dft"}
+           "test_every_one_of_the_m_spectra_matches_its_exact_dft",
+           "test_settled_images_are_exact_at_the_image_nyquist_frequency",
+           "test_shading_is_the_projection_of_the_gradient_along_the_light"}
 _HERE = os.path.dirname(os.path.abspath(__file__))
 
 
