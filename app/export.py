@@ -7,9 +7,10 @@ import math
 import os
 import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
-from fvr_core import Frame
+from fvr_core import Frame, ImageGeometry
 from fvr_core.dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from fvr_core.display import IMAGE_SUFFIXES, publish_image, sidecar_path
 
@@ -17,8 +18,76 @@ from .jobs import VolumeInfo
 from .model import DisplaySettings
 
 __all__ = ["EXPORT_FILTERS", "EXPORT_SUFFIXES", "sidecar_path", "export_paths", "export_frame", "sidecar_record",
-           "dicom_description",
+           "dicom_description", "ExportRegion", "visible_region", "MAX_EXPORT_SIDE",
            "settle_extension", "target_problem"]
+
+#: most pixels per side of an exported image (finer pixels are made coarser to fit, and the user is told)
+MAX_EXPORT_SIDE = 4096
+
+
+@dataclass(frozen=True)
+class ExportRegion:
+    """The part of the image plane visible on the canvas, and the pixels it is exported at.
+
+    ``offset_mm``: the region's centre from the shown frame's centre, along the image's right and down (mm);
+    ``extent_mm``: its width and height (mm); ``shape``: (rows, cols) of ``pixel_size`` mm pixels, so that the
+    exported image covers the extent to within a pixel; ``capped``: the pixels were made coarser than ``wanted``
+    (the data's or the screen's) to stay within MAX_EXPORT_SIDE pixels per side.
+    """
+
+    offset_mm: tuple[float, float]
+    extent_mm: tuple[float, float]
+    pixel_size: float
+    shape: tuple[int, int]
+    wanted: float
+    capped: bool
+
+    def geometry(self, shown: ImageGeometry) -> ImageGeometry:
+        """The export's geometry: ``shown``'s rotation, centred on the region, this shape and pixel size."""
+        centre = shown.centre + self.offset_mm[0] * shown.right + self.offset_mm[1] * shown.down
+        return ImageGeometry(shown.rotation, centre, self.pixel_size, self.shape)
+
+    def to_dict(self, shown: ImageGeometry) -> dict:
+        return {"centre_offset_mm": list(self.offset_mm), "extent_mm": list(self.extent_mm),
+                "centre_world_mm": self.geometry(shown).centre.tolist(), "rotation": shown.rotation.tolist(),
+                "pixel_size_mm": self.pixel_size, "shape_rows_cols": list(self.shape),
+                "wanted_pixel_size_mm": self.wanted, "capped_to_max_side": self.capped}
+
+
+def _even_count(length: float, pixel: float) -> int:
+    """Pixels of ``pixel`` mm covering ``length`` mm to within a pixel, even (a centred crop of the renderer's
+    working image is then exact), at least 2."""
+    return max(2, 2 * int(round(length / pixel / 2.0)))
+
+
+def visible_region(canvas_size: tuple[float, float], image_rect: tuple[float, float, float], shown: ImageGeometry,
+                   data_mm: float, device_pixel_ratio: float = 1.0, at_least_screen: bool = True,
+                   max_side: int = MAX_EXPORT_SIDE) -> ExportRegion | None:
+    """The region of ``shown`` (the frame on the canvas) that a canvas of ``canvas_size`` (w, h logical pixels)
+    shows, with the image square at ``image_rect`` (left, top, side), or None if none of it is on screen.
+
+    Pixel size: ``data_mm`` (the finest voxel spacing) or the screen's device pixels there if finer (never
+    fewer pixels than the screen shows; ``data_mm`` alone without ``at_least_screen``), made coarser when a side
+    would exceed ``max_side`` pixels."""
+    w, h = canvas_size
+    left, top, side = image_rect
+    x0, x1 = max(0.0, left), min(float(w), left + side)
+    y0, y1 = max(0.0, top), min(float(h), top + side)
+    if x1 <= x0 or y1 <= y0 or side <= 0:
+        return None
+    mm_px = shown.pixel_size * shown.shape[1] / side  # mm per logical pixel
+    offset = (((x0 + x1) / 2.0 - (left + side / 2.0)) * mm_px, ((y0 + y1) / 2.0 - (top + side / 2.0)) * mm_px)
+    extent = ((x1 - x0) * mm_px, (y1 - y0) * mm_px)
+    wanted = float(data_mm)
+    if at_least_screen:
+        wanted = min(wanted, mm_px / max(device_pixel_ratio, 1e-9))
+    pixel = wanted
+    longest = max(extent)
+    capped = longest / pixel > max_side
+    if capped:
+        pixel = longest / max_side
+    shape = (min(max_side, _even_count(extent[1], pixel)), min(max_side, _even_count(extent[0], pixel)))
+    return ExportRegion(tuple(map(float, offset)), tuple(map(float, extent)), float(pixel), shape, wanted, capped)
 
 #: file-dialog filters and the extension each writes
 EXPORT_FILTERS = {
@@ -87,9 +156,10 @@ def export_paths(path: str | Path) -> list[Path]:
 
 
 def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, estimate: dict | None,
-                   encoding: dict) -> dict:
-    """The JSON record beside every exported image (same keys as ``fvr render``'s, plus the display)."""
-    return {
+                   encoding: dict, region: dict | None = None) -> dict:
+    """The JSON record beside every exported image (same keys as ``fvr render``'s, plus the display, and with
+    ``region``, what part of the canvas's view it is and whether it is exact)."""
+    record = {
         "volume": {"name": info.name, "path": info.path, "shape": list(info.shape),
                    "spacing_mm": list(info.spacing), "units": info.units, "modality": info.modality},
         "geometry": frame.geometry.to_dict(),
@@ -105,8 +175,11 @@ def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, est
         "image_values": "line integrals of (value - floor) * w(value) along the view, in value x mm",
         "file_encoding": encoding,
         "display": {"window": list(display.window), "inverted": display.invert},
-        "timings_ms": {k: float(v) for k, v in frame.timings.items()},
+        "timings_ms": {k: float(v) for k, v in frame.timings.items() if isinstance(v, (int, float))},
     }
+    if region is not None:
+        record["region"] = region
+    return record
 
 
 def dicom_description(frame: Frame, info: VolumeInfo) -> str:
@@ -116,7 +189,7 @@ def dicom_description(frame: Frame, info: VolumeInfo) -> str:
 
 
 def export_frame(path: str | Path, frame: Frame, info: VolumeInfo, display: DisplaySettings,
-                 estimate: dict | None = None, patient_name: str = "") -> list[Path]:
+                 estimate: dict | None = None, patient_name: str = "", region: dict | None = None) -> list[Path]:
     """Write ``frame`` to ``path`` (type from the extension) and its sidecar, all or nothing
     (:func:`fvr_core.display.publish_image`); replaces them (the caller asks first).
 
@@ -129,10 +202,10 @@ def export_frame(path: str | Path, frame: Frame, info: VolumeInfo, display: Disp
         raise ValueError(f"unknown export type {path.suffix!r}: use .png, .tif/.tiff, .npy or .dcm")
     if path.suffix.lower() in DICOM_SUFFIXES:
         identity = info.dicom or ({"PatientName": patient_name} if patient_name.strip() else None)
-        return publish_dicom(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc),
+        return publish_dicom(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc, region),
                              overwrite=True, rotation=frame.geometry.rotation,
                              pixel_size_mm=frame.geometry.pixel_size, window=display.window, invert=display.invert,
                              identity=identity, units=info.units, description=dicom_description(frame, info))
-    return publish_image(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc),
+    return publish_image(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc, region),
                          window=display.window, invert=display.invert, pixel_size_mm=frame.geometry.pixel_size,
                          overwrite=True)

@@ -18,12 +18,15 @@ from .dialogs import TurntableDialog
 from .export import (
     EXPORT_FILTERS,
     EXPORT_SUFFIXES,
+    MAX_EXPORT_SIDE,
+    ExportRegion,
     export_frame,
     export_paths,
     settle_extension,
     target_problem,
+    visible_region,
 )
-from .jobs import TurntableJob
+from .jobs import ExportJob, TurntableJob
 from .model import ViewModel
 from .panels import PanelSync
 from .scheduler import RenderScheduler
@@ -33,9 +36,11 @@ __all__ = ["ExportController"]
 
 
 class ExportController(QObject):
-    """Writes what is shown: the current frame (image and JSON sidecar) or a turntable of the current view.
+    """Writes what is shown: the region of the view visible on the canvas (image and JSON sidecar), rendered
+    afresh at the data's resolution in the render thread, or a turntable of the current view.
 
-    ``progress_dialog`` is the turntable's progress dialog while one is rendered, else None.
+    ``progress_dialog`` is the turntable's or the export's progress dialog while one is rendered, else None;
+    ``last_region`` the ExportRegion of the last export started.
     """
 
     def __init__(self, parent_widget: QWidget, model: ViewModel, service: RenderService,
@@ -47,10 +52,15 @@ class ExportController(QObject):
         self._panels, self._settings, self._last_folder = panels, settings, last_folder
         self._show_error, self._status = show_error, status
         self.progress_dialog: QProgressDialog | None = None
+        self.last_region: ExportRegion | None = None
         service.turntable_progress.connect(self._on_turntable_progress)
         service.turntable_finished.connect(self._on_turntable_finished)
         service.turntable_failed.connect(self._on_turntable_failed)
         service.turntable_cancelled.connect(self._on_turntable_cancelled)
+        service.export_progress.connect(self._on_export_progress)
+        service.export_finished.connect(self._on_export_finished)
+        service.export_failed.connect(self._on_export_failed)
+        service.export_cancelled.connect(self._on_export_cancelled)
 
     def _export_folder(self) -> str:
         return str(self._settings.value("files/last_export_folder", self._last_folder()))
@@ -70,13 +80,35 @@ class ExportController(QObject):
             "Patient name (Family^Given), or leave empty for an anonymous export:", QLineEdit.EchoMode.Normal, "")
         return text.strip() if ok else None
 
-    def export_image(self, path: str, overwrite: bool = False, patient_name: str | None = None) -> bool:
-        """Write the current frame (type from the extension) and ``path.json``; asks before replacing files.
+    def visible_region(self, pixel_size: float | None = None) -> ExportRegion | None:
+        """The part of the current frame's image plane visible on the canvas and its export pixels (default:
+        the finest voxel spacing, or the screen's pixels where finer; ``pixel_size`` mm when given)."""
+        frame, info, canvas = self._scheduler.frame, self._model.info, self._scheduler.canvas
+        if frame is None or info is None:
+            return None
+        rect = canvas.image_rect()
+        data = float(pixel_size) if pixel_size else float(min(info.spacing))
+        return visible_region((canvas.width(), canvas.height()), (rect.left(), rect.top(), rect.width()),
+                              frame.geometry, data, float(canvas.devicePixelRatio()), at_least_screen=not pixel_size)
+
+    def export_image(self, path: str, overwrite: bool = False, patient_name: str | None = None,
+                     pixel_size: float | None = None) -> bool:
+        """Start writing the region visible on the canvas (type from the extension) and ``path.json``; asks
+        before replacing files. True: the export was started (in the render thread, with a progress dialog;
+        the service's ``export_finished`` says when the files are there).
 
         A DICOM export of a non-DICOM volume asks for the patient's name unless ``patient_name`` is given."""
         frame, info = self._scheduler.frame, self._model.info
         if frame is None or info is None:
             self._show_error("Save image", "There is no image to save yet.")
+            return False
+        if self._service.exporting or self.progress_dialog is not None:
+            self._status("Not saved: an export is being rendered; wait for it or cancel it.", 5000)
+            return False
+        region = self.visible_region(pixel_size)
+        if region is None:
+            self._show_error("Save image", "No part of the image is visible: zoom or pan it into view (or press "
+                                           "Fit) and save again.")
             return False
         if path.lower().endswith(".dcm") and info.dicom is None and patient_name is None:
             patient_name = self.ask_patient_name()
@@ -87,15 +119,54 @@ class ExportController(QObject):
         if existing and not overwrite and not self._confirm_overwrite(existing):
             self._status("Not saved: the files exist.", 5000)
             return False
-        try:
-            written = export_frame(path, frame, info, self._model.display, self._panels.estimate,
-                                   patient_name=patient_name or "")
-        except (OSError, ValueError) as exc:
-            self._show_error("Save image", f"Could not save {os.path.basename(path)}: {exc}")
+        problem = target_problem(path)
+        if problem is not None:
+            self._show_error("Save image", f"Could not save {os.path.basename(path)}: {problem}")
             return False
-        self._settings.setValue("files/last_export_folder", str(Path(path).parent))
-        self._status(f"Saved {written[0]} and {written[1].name}", 6000)
+        display, estimate, shown = self._model.display, self._panels.estimate, frame.geometry
+        name = patient_name or ""
+
+        def write(out, exact: bool) -> list:  # in the render thread, once the export's frame is rendered
+            record = dict(region.to_dict(shown), exact=bool(exact))
+            return export_frame(path, out, info, display, None if exact else estimate, name, record)
+
+        job = ExportJob(path, shown.rotation, region.geometry(shown).centre, region.pixel_size, region.shape,
+                        frame.transfer, write, frame.antialiased, refine=self._scheduler.refine_enabled)
+        self.last_region = region
+        rows, cols = region.shape
+        dialog = QProgressDialog(f"Rendering the export ({cols} x {rows} pixels of {region.pixel_size:.3g} mm)…",
+                                 "Cancel", 0, 100, self._parent)
+        dialog.setWindowTitle("Save image")
+        dialog.setWindowModality(Qt.WindowModality.WindowModal)
+        dialog.setMinimumDuration(0)
+        dialog.canceled.connect(self._service.cancel_export)
+        dialog.show()
+        self.progress_dialog = dialog
+        self._status("Rendering the export…", 0)
+        self._service.render_export(job)
         return True
+
+    def _on_export_progress(self, fraction: float, message: str) -> None:
+        if self.progress_dialog is not None:
+            self.progress_dialog.setValue(int(round(100 * fraction)))
+            self.progress_dialog.setLabelText(f"Rendering the export: {message}…")
+
+    def _on_export_finished(self, written: list) -> None:
+        self._close_progress()
+        self._settings.setValue("files/last_export_folder", str(Path(written[0]).parent))
+        region, note = self.last_region, ""
+        if region is not None and region.capped:
+            note = (f" (capped at {MAX_EXPORT_SIDE} pixels per side: {region.pixel_size:.3g} mm pixels instead of "
+                    f"{region.wanted:.3g} mm; zoom in to export finer)")
+        self._status(f"Saved {written[0]} and {Path(written[1]).name}{note}", 8000)
+
+    def _on_export_failed(self, message: str) -> None:
+        self._close_progress()
+        self._show_error("Save image", f"Could not save the image: {message}")
+
+    def _on_export_cancelled(self) -> None:
+        self._close_progress()
+        self._status("Not saved: the export was cancelled.", 5000)
 
     def _confirm_overwrite(self, paths: list[Path]) -> bool:
         names = "\n".join(str(p) for p in paths)

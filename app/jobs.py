@@ -7,6 +7,7 @@ import enum
 import itertools
 import os
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -14,8 +15,8 @@ import numpy as np
 
 from fvr_core import NotEnoughMemoryError, TransferFunction
 
-__all__ = ["VolumeInfo", "PrepareJob", "TurntableJob", "FailureKind", "lower_thread_priority", "user_message",
-           "BACKGROUND_NICE", "PREPARE_NICE"]
+__all__ = ["VolumeInfo", "PrepareJob", "TurntableJob", "ExportJob", "FailureKind", "lower_thread_priority",
+           "user_message", "BACKGROUND_NICE", "PREPARE_NICE"]
 
 _job_ids = itertools.count(1)
 
@@ -102,6 +103,24 @@ class TurntableJob:
     invert: bool = False
     image_size: int | None = None
     antialias: bool = False
+    cancel: threading.Event = field(default_factory=threading.Event)
+
+
+@dataclass(frozen=True, eq=False)
+class ExportJob:
+    """One image of ``transfer`` on a region of the view (rotation, world centre, pixel size, (rows, cols)),
+    made exact first when ``refine`` (the renderer's refinement), then handed to ``write(frame, exact)``, which
+    writes the files in the render thread and returns their paths."""
+
+    path: str
+    rotation: np.ndarray
+    centre: np.ndarray
+    pixel_size: float
+    shape: tuple[int, int]
+    transfer: TransferFunction
+    write: Callable[[Any, bool], list]
+    antialias: bool = False
+    refine: bool = True
     cancel: threading.Event = field(default_factory=threading.Event)
 
 

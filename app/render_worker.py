@@ -9,12 +9,13 @@ import threading
 import numpy as np
 from PySide6.QtCore import QObject, Signal, Slot
 
-from fvr_core import FourierRenderer, PreprocessCancelled, RenderRequest
+from fvr_core import FourierRenderer, ImageGeometry, PreprocessCancelled, RenderRequest, View
 from fvr_core.display import auto_window
 from fvr_core.display import to_uint8 as window_to_uint8
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
 from .jobs import (
+    ExportJob,
     FailureKind,
     TurntableJob,
     VolumeInfo,
@@ -66,6 +67,9 @@ class RenderWorker(QObject):
         The user cancelled the turntable (nothing was written).
     refine_cancelled(int)
         The refinement for this request id was interrupted by a newer request (nothing was rendered).
+    export_progress(float, str), export_finished(object, object), export_failed(str), export_cancelled()
+        An image export: refinement progress; the paths written and the renderer's refined transfer function
+        now; the message; cancelled (nothing written).
     """
 
     frame_ready = Signal(object)
@@ -78,6 +82,10 @@ class RenderWorker(QObject):
     turntable_failed = Signal(str)
     turntable_cancelled = Signal()
     refine_cancelled = Signal(int)
+    export_progress = Signal(float, str)
+    export_finished = Signal(object, object)
+    export_failed = Signal(str)
+    export_cancelled = Signal()
 
     def __init__(self, threads: int | None = None) -> None:
         super().__init__()
@@ -214,3 +222,43 @@ class RenderWorker(QObject):
             return
         self.turntable_finished.emit(job.path)
 
+
+    @Slot(object)
+    def render_export(self, job: ExportJob) -> None:
+        """Refine ``job.transfer`` (exact; if ``job.refine``), render the job's region at its pixels and write it
+        (``job.write``); when the refinement fails the image is the basis's, and ``write`` is told it is not exact."""
+        renderer = self._renderer
+        if renderer is None:
+            self.export_failed.emit("no volume is loaded yet")
+            return
+        self._limit_threads()
+        try:
+            exact = renderer.refined_transfer == job.transfer
+            if not exact and job.refine:
+                try:
+                    renderer.refine(job.transfer, progress=lambda f, m: self.export_progress.emit(0.9 * f, m),
+                                    cancel=job.cancel.is_set)
+                    exact = True
+                except PreprocessCancelled:
+                    self.export_cancelled.emit()
+                    return
+                except Exception:  # noqa: BLE001 - e.g. no memory for the exact spectrum: the basis's image
+                    exact = False
+            if job.cancel.is_set():
+                self.export_cancelled.emit()
+                return
+            self.export_progress.emit(0.9, "rendering the export")
+            rows, cols = job.shape
+            # the renderer checks the rotation and that the pixels' line integrals fit float32 images
+            square = renderer.geometry(job.rotation, "final", max(rows, cols), job.pixel_size, job.centre)
+            geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols))
+            frame = View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
+            self.export_progress.emit(0.97, "writing the export")
+            written = job.write(frame, exact)
+        except OSError as exc:
+            self.export_failed.emit(f"could not write {job.path}: {exc.strerror or exc}")
+            return
+        except Exception as exc:  # noqa: BLE001
+            self.export_failed.emit(user_message(exc))
+            return
+        self.export_finished.emit(written, renderer.refined_transfer)

@@ -83,6 +83,11 @@ class RenderScheduler(QObject):
         service.render_failed.connect(self._on_render_failed)
         canvas.zoom_finished.connect(self._on_zoom_finished)
 
+    @property
+    def canvas(self) -> ImageCanvas:
+        """The canvas the frames are shown on (its zoom and pan say what part of the image is visible)."""
+        return self._canvas
+
     # ---------------------------------------------------------------------------------------- requests
     def _request_render(self, quality: str, dragging: bool = False) -> None:
         """Ask for a frame of the current state; during a drag the error estimate is refreshed at most every

@@ -14,7 +14,7 @@ from PySide6.QtCore import QObject, QThread, Signal, Slot
 
 from fvr_core import Frame, RenderRequest, TransferFunction
 
-from .jobs import FailureKind, PrepareJob, TurntableJob, VolumeInfo
+from .jobs import ExportJob, FailureKind, PrepareJob, TurntableJob, VolumeInfo
 from .prepare_worker import PrepareWorker
 from .render_worker import RenderWorker, render_threads
 
@@ -57,6 +57,8 @@ class RenderService(QObject):
         A refinement was interrupted by a newer request (it is retried when the view settles again).
     turntable_progress(int, int), turntable_finished(str), turntable_failed(str), turntable_cancelled()
         Forwarded from RenderWorker.
+    export_progress(float, str), export_finished(object), export_failed(str), export_cancelled()
+        An image export's progress, the paths written, the failure's message, its cancellation.
     """
 
     frame_ready = Signal(object)
@@ -76,11 +78,16 @@ class RenderService(QObject):
     turntable_finished = Signal(str)
     turntable_failed = Signal(str)
     turntable_cancelled = Signal()
+    export_progress = Signal(float, str)
+    export_finished = Signal(object)
+    export_failed = Signal(str)
+    export_cancelled = Signal()
 
     _render_requested = Signal(object, bool)
     _refine_requested = Signal(object, object)
     _prepare_requested = Signal(object)
     _turntable_requested = Signal(object)
+    _export_requested = Signal(object)
 
     def __init__(self, parent: QObject | None = None) -> None:
         super().__init__(parent)
@@ -92,6 +99,7 @@ class RenderService(QObject):
         self._job: PrepareJob | None = None
         self._next_job: PrepareJob | None = None
         self._turntable: TurntableJob | None = None
+        self._export: ExportJob | None = None
         self.info: VolumeInfo | None = None
         self._interrupt = threading.Event()
         self._refine_ids: set[int] = set()
@@ -113,6 +121,11 @@ class RenderService(QObject):
         self._refine_requested.connect(rw.refine)
         rw.refine_cancelled.connect(self._on_refine_cancelled)
         self._turntable_requested.connect(rw.render_turntable)
+        self._export_requested.connect(rw.render_export)
+        rw.export_progress.connect(self.export_progress)
+        rw.export_finished.connect(self._on_export_finished)
+        rw.export_failed.connect(lambda message: self._end_export(self.export_failed, message))
+        rw.export_cancelled.connect(lambda: self._end_export(self.export_cancelled))
         self._prepare_requested.connect(pw.prepare)
         pw.prepared.connect(rw.install)  # prepare thread -> render thread, queued
         pw.release_requested.connect(rw.release)
@@ -332,11 +345,36 @@ class RenderService(QObject):
         self._turntable = None
         self.turntable_cancelled.emit()
 
+    # ------------------------------------------------------------------------------------------ export
+    @property
+    def exporting(self) -> bool:
+        return self._export is not None
+
+    def render_export(self, job: ExportJob) -> None:
+        """Render and write an export in the render thread (progress, then finished, failed or cancelled)."""
+        self._export = job
+        self._interrupt.set()  # a refinement in flight gives way (it is retried when the view settles)
+        self._export_requested.emit(job)
+
+    def cancel_export(self) -> None:
+        if self._export is not None:
+            self._export.cancel.set()
+
+    def _end_export(self, signal: Signal, *args: object) -> None:
+        self._export = None
+        signal.emit(*args)
+
+    @Slot(object, object)
+    def _on_export_finished(self, paths: list, refined: TransferFunction | None) -> None:
+        self.refined_transfer = refined  # the export refined its transfer function: frames of it are exact
+        self._end_export(self.export_finished, paths)
+
     # ---------------------------------------------------------------------------------------- shutdown
     def shutdown(self) -> None:
         """Cancel background work and stop both threads (waits for them)."""
         self.cancel_prepare()
         self.cancel_turntable()
+        self.cancel_export()
         self._interrupt.set()
         self._pending = None
         for thread in (self._prepare_thread, self._render_thread):
