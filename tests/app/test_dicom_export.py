@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from types import SimpleNamespace
+
 import numpy as np
 import pydicom
 import pytest
@@ -17,12 +20,17 @@ pytestmark = pytest.mark.gui
 DICOM_FILTER = "DICOM Secondary Capture, 16-bit (*.dcm)"
 
 
-def _save_with_ctrl_s(qtbot, win, monkeypatch, out) -> None:
-    """Press Ctrl+S in the window; the save dialog answers ``out`` with the DICOM filter."""
+def _save_with_ctrl_s(qtbot, win, monkeypatch, out, wait: bool = True) -> None:
+    """Press Ctrl+S in the window; the save dialog answers ``out`` with the DICOM filter. With ``wait``, until
+    the export (rendered in the render thread) has written its files."""
     monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (str(out), DICOM_FILTER))
     win.activateWindow()
     qtbot.waitUntil(win.isActiveWindow, timeout=5000)
-    QTest.keyClick(win, Qt.Key.Key_S, Qt.KeyboardModifier.ControlModifier)
+    if not wait:
+        QTest.keyClick(win, Qt.Key.Key_S, Qt.KeyboardModifier.ControlModifier)
+        return
+    with qtbot.waitSignal(win.service.export_finished, timeout=60_000):
+        QTest.keyClick(win, Qt.Key.Key_S, Qt.KeyboardModifier.ControlModifier)
 
 
 def _settle(qtbot, win) -> None:
@@ -42,10 +50,16 @@ def test_dicom_source_shows_its_patient_and_exports_into_its_study(window, qtbot
     assert "DICOM source" in window.source_panel.note.text()
     window.state.set_threshold(300.0)
     _settle(qtbot, window)
+    data = tmp_path / "shown.npy"  # the same region as float32, to check the DICOM's values against
+    with qtbot.waitSignal(window.service.export_finished, timeout=60_000):
+        assert window.exporter.export_image(str(data))
+    _settle(qtbot, window)
+    display = window.state.display  # what the export windows with (the redraw after it may refit the window)
     out = tmp_path / "shown.dcm"
     _save_with_ctrl_s(qtbot, window, monkeypatch, out)
     assert out.is_file() and (tmp_path / "shown.dcm.json").is_file()
-    frame, display = window.scheduler.frame, window.state.display
+    frame = SimpleNamespace(image=np.load(data), geometry=SimpleNamespace(
+        pixel_size=json.loads((tmp_path / "shown.dcm.json").read_text())["geometry"]["pixel_size_mm"]))
     ds = pydicom.dcmread(out)
     assert str(ds.PatientName) == "Doe^Jane" and ds.StudyInstanceUID == IDENTITY["StudyInstanceUID"]
     assert ds.StudyDate == "20240131" and ds.SeriesInstanceUID != IDENTITY["SeriesInstanceUID"]
@@ -73,6 +87,6 @@ def test_a_non_dicom_volume_asks_for_the_patient(loaded, qtbot, tmp_path, monkey
     _save_with_ctrl_s(qtbot, win, monkeypatch, tmp_path / "anon.dcm")
     anon = pydicom.dcmread(tmp_path / "anon.dcm")
     assert str(anon.PatientName) == "ANONYMOUS" and anon.PatientID.startswith("FVR-")
-    _save_with_ctrl_s(qtbot, win, monkeypatch, tmp_path / "cancelled.dcm")  # the question was cancelled
+    _save_with_ctrl_s(qtbot, win, monkeypatch, tmp_path / "cancelled.dcm", wait=False)  # the question: cancelled
     assert not (tmp_path / "cancelled.dcm").exists() and not answers
     assert "cancelled" in win.statusBar().currentMessage()

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
-from PySide6.QtGui import QMouseEvent, QWheelEvent
+from PySide6.QtGui import QMouseEvent, QPainter, QWheelEvent
 from PySide6.QtWidgets import QApplication
 
 from fvr_core import FourierRenderer, ImageGeometry, View
@@ -64,8 +64,12 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
     assert canvas.pan == pytest.approx((pan0[0] - 120, pan0[1] + 50))
     _settle(qtbot, win)
     SHOTS.mkdir(parents=True, exist_ok=True)
-    win.grab().save(str(SHOTS / "zoomed_window.png"))
-    canvas.grab_image().save(str(SHOTS / "zoomed_canvas.png"))
+    shot, image = win.grab(), canvas.grab_image()  # a widget grab leaves the GL window out: paint it in
+    painter = QPainter(shot)
+    painter.drawImage(win.canvas_container.mapTo(win, QPoint(0, 0)), image)
+    painter.end()
+    shot.save(str(SHOTS / "zoomed_window.png"))
+    image.save(str(SHOTS / "zoomed_canvas.png"))
 
     # what the canvas shows, worked out here from its zoom and pan
     shown = win.scheduler.frame.geometry
@@ -76,7 +80,8 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
     y0, y1 = max(0.0, rect.top()), min(float(h), rect.bottom())
     assert x1 - x0 < rect.width() and y1 - y0 < rect.height()  # zoomed in: only part of the image is visible
     width_mm, height_mm = (x1 - x0) * mm_px, (y1 - y0) * mm_px
-    top_left = shown.centre + (x0 - rect.center().x()) * mm_px * shown.right + (y0 - rect.center().y()) * mm_px * shown.down
+    top_left = (shown.centre + (x0 - rect.center().x()) * mm_px * shown.right
+                + (y0 - rect.center().y()) * mm_px * shown.down)
     centre = top_left + width_mm / 2 * shown.right + height_mm / 2 * shown.down
     data_mm = min(small_phantom.spacing)
     expected_px = min(data_mm, mm_px / canvas.devicePixelRatio())  # the data's, or the screen's where finer

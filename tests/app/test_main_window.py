@@ -53,6 +53,14 @@ def settle(qtbot, win, timeout: int = 30_000) -> None:
     qtbot.waitSignal(win.view_settled, timeout=timeout).wait()
 
 
+def export_and_wait(qtbot, win, path, **kwargs) -> bool:
+    """Save image to ``path`` and wait for the files (the export renders in the render thread)."""
+    with qtbot.waitSignal(win.service.export_finished, timeout=60_000):
+        started = win.exporter.export_image(str(path), **kwargs)
+        assert started
+    return started
+
+
 def set_and_settle(qtbot, win, tf: TransferFunction):
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.state.set_transfer(tf)
@@ -446,7 +454,7 @@ def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_
     np.testing.assert_allclose(smooth.image, antialias(plain.image), atol=2e-3 * float(np.abs(plain.image).max()))
     assert QSettings().value("render/antialias") == "true"
     out = tmp_path / "smooth.npy"
-    assert win.exporter.export_image(str(out))
+    assert export_and_wait(qtbot, win, out)
     assert json.loads((tmp_path / "smooth.npy.json").read_text())["antialias"] is True
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.act_antialias.trigger()
@@ -536,27 +544,29 @@ def test_export_with_sidecar_and_no_silent_overwrite(loaded, qtbot, tmp_path, mo
     win = loaded
     settle(qtbot, win)
     out = tmp_path / f"view{ext}"
-    assert win.exporter.export_image(str(out))
+    assert export_and_wait(qtbot, win, out)
     side = tmp_path / f"view{ext}.json"
     assert out.is_file() and side.is_file()
     record = json.loads(side.read_text())
-    assert record["geometry"] == win.scheduler.frame.geometry.to_dict()
+    region = win.exporter.last_region  # what the canvas shows (tests/app/test_export_view.py checks it)
+    assert record["geometry"] == region.geometry(win.scheduler.frame.geometry).to_dict()
+    shape = tuple(region.shape)
     assert record["value_floor"] == pytest.approx(win.state.info.floor)
     assert record["transfer_function"] == win.scheduler.frame.transfer.to_dict()
     assert record["basis"] == "svd" and record["complex_spectra"] == 9
     assert 0 <= record["error_estimates"]["image_relative_error"] < 1
     assert "paper_bound" in record["error_estimates"] and "total_ms" in record["timings_ms"]
     if ext == ".npy":
-        np.testing.assert_array_equal(np.load(out), win.scheduler.frame.image)
+        assert np.load(out).shape == shape and np.load(out).dtype == np.float32
     elif ext == ".tif":
         import tifffile
 
         data = tifffile.imread(out)
-        assert data.dtype == np.uint16 and data.shape == win.scheduler.frame.image.shape
+        assert data.dtype == np.uint16 and data.shape == shape
     else:
         from PIL import Image
 
-        assert Image.open(out).size == win.scheduler.frame.image.shape[::-1]
+        assert Image.open(out).size == shape[::-1]
     # a second export to the same name asks first; declining leaves the files alone
     before = (out.stat().st_mtime_ns, side.read_text())
     asked = []
@@ -566,7 +576,7 @@ def test_export_with_sidecar_and_no_silent_overwrite(loaded, qtbot, tmp_path, mo
     assert not win.exporter.export_image(str(out))
     assert asked and (out.stat().st_mtime_ns, side.read_text()) == before
     monkeypatch.setattr(win.exporter, "_confirm_overwrite", lambda paths: True)
-    assert win.exporter.export_image(str(out))
+    assert export_and_wait(qtbot, win, out)
     assert json.loads(side.read_text())["transfer_function"]["lo"] == pytest.approx(900.0)
 
 

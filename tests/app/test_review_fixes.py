@@ -98,7 +98,8 @@ def test_save_asks_before_replacing_the_file_the_extension_leads_to(loaded, qtbo
     d = Dialogs(monkeypatch)
     png, side = tmp_path / "a.png", tmp_path / "a.png.json"
     d.typed = (str(png), PNG_FILTER)
-    win.exporter.save_dialog()
+    with qtbot.waitSignal(win.service.export_finished, timeout=60_000):  # rendered in the render thread
+        win.exporter.save_dialog()
     assert png.is_file() and side.is_file() and not d.questions  # a new file: nothing to ask
     before = (png.read_bytes(), side.read_text())
     win.state.set_threshold(900.0)
@@ -112,12 +113,14 @@ def test_save_asks_before_replacing_the_file_the_extension_leads_to(loaded, qtbo
     assert (png.read_bytes(), side.read_text()) == before and not (tmp_path / "a").exists()
     assert "Not saved" in win.statusBar().currentMessage()
     d.answer = YES
-    win.exporter.save_dialog()
+    with qtbot.waitSignal(win.service.export_finished, timeout=60_000):
+        win.exporter.save_dialog()
     assert json.loads(side.read_text())["transfer_function"]["lo"] == pytest.approx(900.0)
 
     d.questions.clear()
     d.typed = (str(png), PNG_FILTER)  # the very name the dialog returned: it asked already
-    win.exporter.save_dialog()
+    with qtbot.waitSignal(win.service.export_finished, timeout=60_000):
+        win.exporter.save_dialog()
     assert not d.questions
 
     for typed in ("a.jpg", "a.jpg"):  # twice: no a.jpg.png appears to be replaced silently the second time
