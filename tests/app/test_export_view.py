@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtCore import QEvent, QPoint, QPointF, Qt, QTimer
 from PySide6.QtGui import QMouseEvent, QPainter, QWheelEvent
 from PySide6.QtWidgets import QApplication
 
@@ -87,10 +88,20 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
     expected_px = min(data_mm, mm_px / canvas.devicePixelRatio())  # the data's, or the screen's where finer
 
     out = tmp_path / "zoomed.npy"
+    ticks: list[float] = []
+    timer = QTimer(interval=10)
+    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
     with qtbot.waitSignal(win.service.export_finished, timeout=120_000):
         assert win.exporter.export_image(str(out))
+        t0 = time.perf_counter()
+        timer.start()
         assert win.exporter.progress_dialog is not None  # the window stays live; the export renders elsewhere
         assert "Rendering the export" in win.statusBar().currentMessage()
+    timer.stop()
+    gaps = np.diff([t0, *ticks, time.perf_counter()])
+    print(f"export took {1e3 * gaps.sum():.0f} ms; GUI thread: {len(ticks)} timer ticks, longest gap "
+          f"{1e3 * gaps.max():.0f} ms")
+    assert len(ticks) >= 3  # the GUI thread's event loop ran while the export rendered
     assert win.exporter.progress_dialog is None
     record = json.loads((tmp_path / "zoomed.npy.json").read_text())
     image = np.load(out)
@@ -140,3 +151,26 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
         assert win.exporter.export_image(str(png), overwrite=True)
     assert json.loads((SHOTS / "zoomed_export.png.json").read_text())["geometry"] == geo
     _settle(qtbot, win)
+
+
+def test_visible_region_rules() -> None:
+    """The region is the canvas's overlap with the image square; pixels: the data's or the screen's where
+    finer (or the data's alone), capped at MAX_EXPORT_SIDE per side with ``capped`` set."""
+    from app.export import MAX_EXPORT_SIDE, visible_region
+
+    shown = ImageGeometry(np.eye(3), np.array([1.0, 2.0, 3.0]), 2.0, (200, 200))  # 400 mm square
+    # the whole square inside an 800 x 600 canvas at 1 mm per screen pixel: all of it, at the data's 4 mm
+    whole = visible_region((800, 600), (200.0, 100.0, 400.0), shown, 4.0)
+    assert whole.offset_mm == (0.0, 0.0) and whole.extent_mm == (400.0, 400.0)
+    assert whole.pixel_size == 1.0 and whole.shape == (400, 400)  # the screen's 1 mm pixels are finer
+    assert visible_region((800, 600), (200.0, 100.0, 400.0), shown, 4.0, at_least_screen=False).shape == (100, 100)
+    # zoomed 4x and panned: a square of 1600 px (0.25 mm each) spanning x -1000..600 and y -500..1100: the
+    # canvas shows its x 0..600 and y 0..600, 150 mm square, centred 500 px right of the square's centre
+    part = visible_region((800, 600), (-1000.0, -500.0, 1600.0), shown, 4.0)
+    assert part.extent_mm == (150.0, 150.0) and part.offset_mm == (125.0, 0.0)
+    np.testing.assert_allclose(part.geometry(shown).centre, [1.0 + 125.0, 2.0, 3.0])
+    assert part.pixel_size == 0.25 and part.shape == (600, 600) and not part.capped
+    hidpi = visible_region((800, 600), (-1000.0, -500.0, 1600.0), shown, 0.01, device_pixel_ratio=2.0)
+    assert hidpi.capped and hidpi.wanted == 0.01 and max(hidpi.shape) == MAX_EXPORT_SIDE
+    assert hidpi.pixel_size == pytest.approx(150.0 / MAX_EXPORT_SIDE)
+    assert visible_region((800, 600), (900.0, 0.0, 400.0), shown, 4.0) is None  # nothing on screen
