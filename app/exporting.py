@@ -53,6 +53,8 @@ class ExportController(QObject):
         self._show_error, self._status = show_error, status
         self.progress_dialog: QProgressDialog | None = None
         self.last_region: ExportRegion | None = None
+        self._saved_message = ""  # shown again once the view has settled after an export (see _on_export_finished)
+        scheduler.view_settled.connect(self._repeat_saved_message)
         service.turntable_progress.connect(self._on_turntable_progress)
         service.turntable_finished.connect(self._on_turntable_finished)
         service.turntable_failed.connect(self._on_turntable_failed)
@@ -147,9 +149,10 @@ class ExportController(QObject):
         return True
 
     def _on_export_progress(self, fraction: float, message: str) -> None:
-        if self.progress_dialog is not None:
-            self.progress_dialog.setValue(int(round(100 * fraction)))
-            self.progress_dialog.setLabelText(f"Rendering the export: {message}…")
+        dialog = self.progress_dialog
+        if dialog is not None:  # a modal dialog's setValue processes events: the export may finish in there
+            dialog.setLabelText(f"Rendering the export: {message}…")
+            dialog.setValue(int(round(100 * fraction)))
 
     def _on_export_finished(self, written: list) -> None:
         self._close_progress()
@@ -158,7 +161,14 @@ class ExportController(QObject):
         if region is not None and region.capped:
             note = (f" (capped at {MAX_EXPORT_SIDE} pixels per side: {region.pixel_size:.3g} mm pixels instead of "
                     f"{region.wanted:.3g} mm; zoom in to export finer)")
-        self._status(f"Saved {written[0]} and {Path(written[1]).name}{note}", 8000)
+        self._saved_message = f"Saved {written[0]} and {Path(written[1]).name}{note}"
+        self._status(self._saved_message, 8000)
+
+    def _repeat_saved_message(self, _frame: object) -> None:
+        """The redraw after an export ends in a 'refined' notice; the saved message is what the user asked for."""
+        if self._saved_message:
+            self._status(self._saved_message, 8000)
+            self._saved_message = ""
 
     def _on_export_failed(self, message: str) -> None:
         self._close_progress()

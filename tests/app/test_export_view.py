@@ -151,6 +151,8 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
         assert win.exporter.export_image(str(png), overwrite=True)
     assert json.loads((SHOTS / "zoomed_export.png.json").read_text())["geometry"] == geo
     _settle(qtbot, win)
+    qtbot.wait(50)
+    assert win.statusBar().currentMessage().startswith(f"Saved {png}")  # not replaced by the redraw's notice
 
 
 def test_visible_region_rules() -> None:
