@@ -114,6 +114,8 @@ def build_actions(win: Any) -> None:
     m_file.addSeparator()
     for a in (win.act_save, win.act_copy, win.act_turntable):
         m_file.addAction(a)
+    win.export_resolution_menu = win.exporter.resolution_menu(m_file)
+    m_file.addMenu(win.export_resolution_menu)
     m_file.addSeparator()
     m_file.addAction(win.act_quit)
     m_edit = menu.addMenu("&Edit")

@@ -9,8 +9,8 @@ from typing import Callable
 
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, Qt
-from PySide6.QtGui import QGuiApplication, QImage
-from PySide6.QtWidgets import QFileDialog, QInputDialog, QLineEdit, QMessageBox, QProgressDialog, QWidget
+from PySide6.QtGui import QActionGroup, QGuiApplication, QImage
+from PySide6.QtWidgets import QFileDialog, QInputDialog, QLineEdit, QMenu, QMessageBox, QProgressDialog, QWidget
 
 from fvr_core.display import to_uint8 as window_to_uint8
 
@@ -32,7 +32,15 @@ from .panels import PanelSync
 from .scheduler import RenderScheduler
 from .service import RenderService
 
-__all__ = ["ExportController"]
+__all__ = ["ExportController", "EXPORT_RESOLUTIONS"]
+
+#: the pixels Save image renders at (File > Export resolution): key -> (menu text, finest voxel spacing divided
+#: by this; None: the data's resolution, or the screen's pixels where finer)
+EXPORT_RESOLUTIONS = {
+    "auto": ("Data's resolution, at least the screen's", None),
+    "data": ("Data's resolution (finest voxel spacing)", 1.0),
+    "double": ("Twice the data's resolution", 2.0),
+}
 
 
 class ExportController(QObject):
@@ -82,6 +90,32 @@ class ExportController(QObject):
             "Patient name (Family^Given), or leave empty for an anonymous export:", QLineEdit.EchoMode.Normal, "")
         return text.strip() if ok else None
 
+    @property
+    def resolution(self) -> str:
+        """The chosen key of EXPORT_RESOLUTIONS (remembered)."""
+        key = str(self._settings.value("export/resolution", "auto"))
+        return key if key in EXPORT_RESOLUTIONS else "auto"
+
+    def set_resolution(self, key: str) -> None:
+        self._settings.setValue("export/resolution", key if key in EXPORT_RESOLUTIONS else "auto")
+
+    def resolution_menu(self, parent: QWidget) -> QMenu:
+        """File > Export resolution: one checked choice of EXPORT_RESOLUTIONS."""
+        menu = QMenu("Export &resolution", parent)
+        group = QActionGroup(menu)
+        for key, (text, _) in EXPORT_RESOLUTIONS.items():
+            act = menu.addAction(text)
+            act.setCheckable(True)
+            act.setChecked(key == self.resolution)
+            act.setData(key)
+            group.addAction(act)
+            act.triggered.connect(lambda _=False, k=key: self.set_resolution(k))
+        return menu
+
+    def _chosen_pixel_size(self) -> float | None:
+        divisor, info = EXPORT_RESOLUTIONS[self.resolution][1], self._model.info
+        return None if divisor is None or info is None else float(min(info.spacing)) / divisor
+
     def visible_region(self, pixel_size: float | None = None) -> ExportRegion | None:
         """The part of the current frame's image plane visible on the canvas and its export pixels (default:
         the finest voxel spacing, or the screen's pixels where finer; ``pixel_size`` mm when given)."""
@@ -107,7 +141,7 @@ class ExportController(QObject):
         if self._service.exporting or self.progress_dialog is not None:
             self._status("Not saved: an export is being rendered; wait for it or cancel it.", 5000)
             return False
-        region = self.visible_region(pixel_size)
+        region = self.visible_region(pixel_size or self._chosen_pixel_size())
         if region is None:
             self._show_error("Save image", "No part of the image is visible: zoom or pan it into view (or press "
                                            "Fit) and save again.")

@@ -203,7 +203,7 @@ def test_cancel_the_export_from_its_progress_dialog(loaded, qtbot, tmp_path, mon
     out = tmp_path / "never.png"
     assert win.exporter.export_image(str(out))
     dialog = win.exporter.progress_dialog
-    qtbot.waitUntil(lambda: started and dialog.value() >= 9, timeout=10_000)
+    qtbot.waitUntil(lambda: bool(started) and dialog.value() >= 9, timeout=10_000)
     assert "refining" in dialog.labelText()
     button = dialog.findChild(QPushButton)
     with qtbot.waitSignal(win.service.export_cancelled, timeout=10_000):
@@ -212,4 +212,30 @@ def test_cancel_the_export_from_its_progress_dialog(loaded, qtbot, tmp_path, mon
     assert not out.exists() and not (tmp_path / "never.png.json").exists()
     assert "cancelled" in win.statusBar().currentMessage()
     monkeypatch.undo()
+    _settle(qtbot, win)
+
+
+def test_export_resolution_is_chosen_in_the_file_menu(loaded, qtbot, tmp_path) -> None:
+    """File > Export resolution (a real click on the item): the data's resolution exports the same region at the
+    finest voxel spacing, whatever the screen's pixels; the choice is remembered."""
+    from PySide6.QtCore import QSettings
+
+    win = loaded
+    _settle(qtbot, win)
+    menu = win.export_resolution_menu
+    data = next(a for a in menu.actions() if a.data() == "data")
+    assert [a.data() for a in menu.actions() if a.isChecked()] == ["auto"]
+    menu.popup(win.mapToGlobal(QPoint(100, 100)))
+    qtbot.waitExposed(menu)
+    qtbot.mouseClick(menu, Qt.MouseButton.LeftButton, pos=menu.actionGeometry(data).center())
+    assert data.isChecked() and QSettings().value("export/resolution") == "data"
+    out = tmp_path / "data.npy"
+    with qtbot.waitSignal(win.service.export_finished, timeout=60_000):
+        assert win.exporter.export_image(str(out))
+    record = json.loads((tmp_path / "data.npy.json").read_text())
+    spacing = min(win.state.info.spacing)
+    rows, cols = record["geometry"]["shape_rows_cols"]
+    width, height = record["region"]["extent_mm"]
+    assert record["geometry"]["pixel_size_mm"] == spacing and np.load(out).shape == (rows, cols)
+    assert abs(cols * spacing - width) <= spacing and abs(rows * spacing - height) <= spacing
     _settle(qtbot, win)
