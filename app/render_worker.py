@@ -9,7 +9,7 @@ import threading
 import numpy as np
 from PySide6.QtCore import QObject, Signal, Slot
 
-from fvr_core import FourierRenderer, ImageGeometry, PreprocessCancelled, RenderRequest, View
+from fvr_core import FourierRenderer, ImageGeometry, PreprocessCancelled, RenderRequest, View, available_memory
 from fvr_core.display import auto_window
 from fvr_core.display import to_uint8 as window_to_uint8
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
@@ -252,6 +252,14 @@ class RenderWorker(QObject):
             # the renderer checks the rotation and that the pixels' line integrals fit float32 images
             square = renderer.geometry(job.rotation, "final", max(rows, cols), job.pixel_size, job.centre)
             geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols))
+            work = renderer.working_geometry(geo)  # larger than geo where it must hold the whole projection
+            # an inexact image slices all M spectra: M complex images of the working size and their int16 copy
+            need = (1 if exact else 1.5 * renderer.basis.n_spectra) * 8.0 * work.shape[0] * work.shape[1]
+            room = available_memory()
+            if room is not None and need > 0.8 * room:
+                raise MemoryError(f"the export needs {need / 2**30:.1f} GiB for its {work.shape[1]} x "
+                                  f"{work.shape[0]} working image but {room / 2**30:.1f} GiB are free; choose a "
+                                  "coarser export resolution (File > Export resolution) or zoom out")
             frame = View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
             self.export_progress.emit(0.97, "writing the export")
             written = job.write(frame, exact)

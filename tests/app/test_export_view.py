@@ -239,3 +239,22 @@ def test_export_resolution_is_chosen_in_the_file_menu(loaded, qtbot, tmp_path) -
     assert record["geometry"]["pixel_size_mm"] == spacing and np.load(out).shape == (rows, cols)
     assert abs(cols * spacing - width) <= spacing and abs(rows * spacing - height) <= spacing
     _settle(qtbot, win)
+
+
+def test_an_export_too_large_for_the_memory_is_refused_with_the_way_out(loaded, qtbot, tmp_path,
+                                                                        monkeypatch) -> None:
+    """Without refinement an export slices all M spectra at its working size; when that would not fit, it fails
+    with a message naming the size and the fix, before allocating, and writes nothing."""
+    import app.render_worker as rw
+
+    win = loaded
+    _settle(qtbot, win)
+    monkeypatch.setattr(rw, "available_memory", lambda: 2**20)  # 1 MiB free
+    out = tmp_path / "big.tif"
+    with qtbot.waitSignal(win.error_shown, timeout=60_000) as blocker:
+        assert win.exporter.export_image(str(out))
+    assert "GiB" in blocker.args[0] and "Export resolution" in blocker.args[0]
+    assert not out.exists() and win.exporter.progress_dialog is None and not win.service.exporting
+    for box in list(win._message_boxes):
+        box.close()
+    _settle(qtbot, win)
