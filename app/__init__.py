@@ -8,13 +8,30 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["MainWindow", "ImageCanvas", "HistogramPanel", "ControlsPanel", "Trackball", "RenderWorker",
-           "RenderService", "RenderScheduler", "ViewModel", "main"]
+__all__ = [
+    "MainWindow",
+    "ImageCanvas",
+    "HistogramPanel",
+    "ControlsPanel",
+    "Trackball",
+    "RenderWorker",
+    "RenderService",
+    "RenderScheduler",
+    "ViewModel",
+    "main",
+]
 
 _WHERE = {
-    "MainWindow": "main_window", "ImageCanvas": "canvas", "HistogramPanel": "histogram",
-    "ControlsPanel": "controls", "Trackball": "trackball", "RenderWorker": "render_worker",
-    "RenderService": "service", "RenderScheduler": "scheduler", "ViewModel": "model", "main": "launcher",
+    "MainWindow": "main_window",
+    "ImageCanvas": "canvas",
+    "HistogramPanel": "histogram",
+    "ControlsPanel": "controls",
+    "Trackball": "trackball",
+    "RenderWorker": "render_worker",
+    "RenderService": "service",
+    "RenderScheduler": "scheduler",
+    "ViewModel": "model",
+    "main": "launcher",
 }
 
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QAction, QKeySequence
@@ -11,12 +12,12 @@ from PySide6.QtWidgets import QMainWindow, QToolBar
 __all__ = ["build_actions", "VIEW_KEYS"]
 
 #: named views with their keyboard shortcuts
-VIEW_KEYS = (("anterior", "1"), ("posterior", "2"), ("left", "3"), ("right", "4"), ("superior", "5"),
-             ("inferior", "6"))
+VIEW_KEYS = (("anterior", "1"), ("posterior", "2"), ("left", "3"), ("right", "4"), ("superior", "5"), ("inferior", "6"))
 
 
-def _action(win: QMainWindow, text: str, slot: Callable[[], Any], shortcut: Any = None, tip: str = "",
-            checkable: bool = False) -> QAction:
+def _action(
+    win: QMainWindow, text: str, slot: Callable[[], Any], shortcut: Any = None, tip: str = "", checkable: bool = False
+) -> QAction:
     act = QAction(text, win)
     if shortcut is not None:
         act.setShortcut(QKeySequence(shortcut))
@@ -28,21 +29,43 @@ def _action(win: QMainWindow, text: str, slot: Callable[[], Any], shortcut: Any 
     win.addAction(act)
     return act
 
+
 def build_actions(win: Any) -> None:
     """The window's actions (``win.act_*``), menus and toolbar; the slots are the window's parts' methods."""
     K = QKeySequence.StandardKey
     win.act_open = _action(win, "&Open…", win.opener.open_dialog, K.Open, "Open a volume file")
-    win.act_open_dir = _action(win, "Open DICOM &folder…", win.opener.open_folder_dialog, "Ctrl+Shift+O",
-                               "Open a folder holding a DICOM series")
-    win.act_raw = _action(win, "Import &raw…", win.opener.import_raw_dialog, None,
-                          "Open a headerless raw file with a given shape and type")
-    win.act_phantom = _action(win, "Open sample &phantom", win.opener.open_phantom, None,
-                              "The built-in CT head phantom")
-    win.act_save = _action(win, "&Save image…", win.exporter.save_dialog, K.Save,
-                           "Save the image as shown (PNG) or as data (16-bit TIFF, float32 .npy)")
+    win.act_open_dir = _action(
+        win,
+        "Open DICOM &folder…",
+        win.opener.open_folder_dialog,
+        "Ctrl+Shift+O",
+        "Open a folder holding a DICOM series",
+    )
+    win.act_raw = _action(
+        win,
+        "Import &raw…",
+        win.opener.import_raw_dialog,
+        None,
+        "Open a headerless raw file with a given shape and type",
+    )
+    win.act_phantom = _action(
+        win, "Open sample &phantom", win.opener.open_phantom, None, "The built-in CT head phantom"
+    )
+    win.act_save = _action(
+        win,
+        "&Save image…",
+        win.exporter.save_dialog,
+        K.Save,
+        "Save the image as shown (PNG) or as data (16-bit TIFF, float32 .npy)",
+    )
     win.act_copy = _action(win, "&Copy image", win.exporter.copy_image, K.Copy, "Copy the image as shown")
-    win.act_turntable = _action(win, "Export &turntable GIF…", win.exporter.turntable_dialog, None,
-                                "An animated turn around the vertical screen axis")
+    win.act_turntable = _action(
+        win,
+        "Export &turntable GIF…",
+        win.exporter.turntable_dialog,
+        None,
+        "An animated turn around the vertical screen axis",
+    )
     win.act_quit = _action(win, "&Quit", win.close, K.Quit, "Close the viewer")
     win.act_undo = _action(win, "&Undo", win.history.undo, K.Undo, "Undo the last transfer-function or view change")
     win.act_redo = _action(win, "&Redo", win.history.redo, K.Redo, "Redo the change undone last")
@@ -62,8 +85,9 @@ def build_actions(win: Any) -> None:
     follow_history()
     win.view_actions = {}
     for name, key in VIEW_KEYS:
-        win.view_actions[name] = _action(win, name.capitalize(), lambda n=name: win.set_view(n), key,
-                                         f"Look at the patient from {name}")
+        win.view_actions[name] = _action(
+            win, name.capitalize(), lambda n=name: win.set_view(n), key, f"Look at the patient from {name}"
+        )
     win.act_reset = _action(win, "&Reset view", win.reset_view, "R", "Anterior view, zoom to fit")
     win.act_fit = _action(win, "Zoom to &fit", win.scheduler.zoom_to_fit, "F", "Fit the object to the view")
     win.act_zoom_in = _action(win, "Zoom &in", lambda: win.canvas.zoom_by(1.25), K.ZoomIn, "Zoom in")
@@ -72,33 +96,57 @@ def build_actions(win: Any) -> None:
     # as the help says; a focused line edit or spin box takes printable keys first (ShortcutOverride)
     win.act_zoom_in.setShortcuts([*QKeySequence.keyBindings(K.ZoomIn), QKeySequence("+"), QKeySequence("=")])
     win.act_zoom_out.setShortcuts([*QKeySequence.keyBindings(K.ZoomOut), QKeySequence("-")])
-    win.act_invert = _action(win, "&Invert", lambda: win.state.set_display(invert=not win.state.display.invert),
-                             "I", "Dense material dark, like film", checkable=True)
+    win.act_invert = _action(
+        win,
+        "&Invert",
+        lambda: win.state.set_display(invert=not win.state.display.invert),
+        "I",
+        "Dense material dark, like film",
+        checkable=True,
+    )
     win.act_auto = _action(win, "&Auto window", win.scheduler.fit_window, "A", "Fit the grey window to the image")
-    win.act_roll_l = _action(win, "Roll 90° left", lambda: win.state.roll(-90.0), "Ctrl+Left",
-                             "Turn the image 90 degrees anticlockwise")
-    win.act_roll_r = _action(win, "Roll 90° right", lambda: win.state.roll(90.0), "Ctrl+Right",
-                             "Turn the image 90 degrees clockwise")
-    win.act_refine = _action(win, "Refine settled images (exact)", win._toggle_refine, None,
-                             "After the view settles, make the transfer function exact in the background",
-                             checkable=True)
+    win.act_roll_l = _action(
+        win, "Roll 90° left", lambda: win.state.roll(-90.0), "Ctrl+Left", "Turn the image 90 degrees anticlockwise"
+    )
+    win.act_roll_r = _action(
+        win, "Roll 90° right", lambda: win.state.roll(90.0), "Ctrl+Right", "Turn the image 90 degrees clockwise"
+    )
+    win.act_refine = _action(
+        win,
+        "Refine settled images (exact)",
+        win._toggle_refine,
+        None,
+        "After the view settles, make the transfer function exact in the background",
+        checkable=True,
+    )
     win.act_refine.setChecked(win.scheduler.refine_enabled)
-    win.act_antialias = _action(win, "Suppress &ringing", lambda: win.set_antialias(win.act_antialias.isChecked()),
-                                None, "Taper the image's spectrum so sharp edges do not ring (halos, "
-                                "negative values beside thin structures); a little softer",
-                                checkable=True)
+    win.act_antialias = _action(
+        win,
+        "Suppress &ringing",
+        lambda: win.set_antialias(win.act_antialias.isChecked()),
+        None,
+        "Taper the image's spectrum so sharp edges do not ring (halos, "
+        "negative values beside thin structures); a little softer",
+        checkable=True,
+    )
     win.act_antialias.setChecked(win.scheduler.antialias)
     win.act_mode = {}
-    for i, (mode, text) in enumerate((("above", "Keep &above τ"), ("below", "Keep &below τ"),
-                                      ("window", "&Window"))):
-        win.act_mode[mode] = _action(win, text, lambda m=mode: win.state.set_mode(m), f"Ctrl+{i + 1}",
-                                     f"Transfer function: {text.replace('&', '')}")
+    for i, (mode, text) in enumerate((("above", "Keep &above τ"), ("below", "Keep &below τ"), ("window", "&Window"))):
+        win.act_mode[mode] = _action(
+            win,
+            text,
+            lambda m=mode: win.state.set_mode(m),
+            f"Ctrl+{i + 1}",
+            f"Transfer function: {text.replace('&', '')}",
+        )
     _action(win, "Threshold up", lambda: win.state.nudge_threshold(+1), "]", "Raise τ by one step")
     _action(win, "Threshold down", lambda: win.state.nudge_threshold(-1), "[", "Lower τ by one step")
-    more_up = _action(win, "Threshold up more", lambda: win.state.nudge_threshold(+10), "Shift+]",
-                      "Raise τ by 10 steps")
-    more_down = _action(win, "Threshold down more", lambda: win.state.nudge_threshold(-10), "Shift+[",
-                             "Lower τ by 10 steps")
+    more_up = _action(
+        win, "Threshold up more", lambda: win.state.nudge_threshold(+10), "Shift+]", "Raise τ by 10 steps"
+    )
+    more_down = _action(
+        win, "Threshold down more", lambda: win.state.nudge_threshold(-10), "Shift+[", "Lower τ by 10 steps"
+    )
     # a key press whose only reading is '{' / '}' (no Shift+[ candidate) reaches keyPressEvent: see there.
     # Not as extra shortcuts: where Qt offers both readings of one press, two matches would be ambiguous
     win._more_threshold_actions = (more_down, more_up)
@@ -127,8 +175,7 @@ def build_actions(win: Any) -> None:
     for a in win.view_actions.values():
         m_view.addAction(a)
     m_view.addSeparator()
-    for a in (win.act_reset, win.act_roll_l, win.act_roll_r, win.act_fit, win.act_zoom_in,
-              win.act_zoom_out):
+    for a in (win.act_reset, win.act_roll_l, win.act_roll_r, win.act_fit, win.act_zoom_in, win.act_zoom_out):
         m_view.addAction(a)
     m_view.addSeparator()
     for a in (win.act_invert, win.act_auto):
@@ -161,7 +208,7 @@ def build_actions(win: Any) -> None:
     tb.addAction(win.act_open)
     tb.addAction(win.act_save)
     tb.addSeparator()
-    for name, key in VIEW_KEYS:
+    for name, _key in VIEW_KEYS:
         act = win.view_actions[name]
         act.setIconText(f"{name[:3].capitalize()}")
         tb.addAction(act)

@@ -187,16 +187,21 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         return g.pixel_size * g.shape[1] / max(self.image_rect().width(), 1e-9)
 
     # ------------------------------------------------------------------------------------------- GL
-    def initializeGL(self) -> None:  # noqa: N802 - Qt override
+    def initializeGL(self) -> None:
         try:
             gl = make_gl_objects()
             self._program, self._uniforms, self._vao, self._vbo, self._texture = (
-                gl.program, gl.uniforms, gl.vao, gl.vbo, gl.texture)
+                gl.program,
+                gl.uniforms,
+                gl.vao,
+                gl.vbo,
+                gl.texture,
+            )
             self._tex_shape = None
             self._uploaded = None
             self._glyphs_warm = False
             self._gl_ok = True
-        except Exception as exc:  # noqa: BLE001 - shown in the widget and reported once
+        except Exception as exc:
             self._gl_ok = False
             self._gl_error = f"OpenGL 3.3 is needed to show images: {exc}"
             QTimer.singleShot(0, lambda: self.gl_failed.emit(self._gl_error))
@@ -219,10 +224,10 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         g = float(np.clip((0.0 - lo) / max(hi - lo, 1e-12), 0.0, 1.0))
         return 1.0 - g if self._invert else g
 
-    def resizeGL(self, w: int, h: int) -> None:  # noqa: N802 - Qt override
+    def resizeGL(self, w: int, h: int) -> None:
         self.update()  # a window manager sends an expose after a resize; without one (Xvfb, some VNC) none comes
 
-    def paintGL(self) -> None:  # noqa: N802 - Qt override
+    def paintGL(self) -> None:
         self.paints += 1
         frame = self._render()
         if frame is not None and frame is not self._announced:
@@ -253,9 +258,18 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         try:
             painter.setRenderHint(QPainter.RenderHint.Antialiasing)
             painter.setRenderHint(QPainter.RenderHint.TextAntialiasing)
-            self._draw_overlay(painter, self.width(), self.height(), frame, self.image_rect(), self._info_text,
-                               self._placeholder, "" if self._gl_ok else self._gl_error,
-                               self.mm_per_screen_pixel(), bg)
+            self._draw_overlay(
+                painter,
+                self.width(),
+                self.height(),
+                frame,
+                self.image_rect(),
+                self._info_text,
+                self._placeholder,
+                "" if self._gl_ok else self._gl_error,
+                self.mm_per_screen_pixel(),
+                bg,
+            )
         finally:
             painter.end()
         return frame
@@ -267,8 +281,7 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         rect = self.image_rect()
         x0, x1 = 2.0 * rect.left() / w - 1.0, 2.0 * rect.right() / w - 1.0
         y0, y1 = 1.0 - 2.0 * rect.top() / h, 1.0 - 2.0 * rect.bottom() / h  # top, bottom in NDC
-        quad = np.array([x0, y0, 0.0, 0.0, x1, y0, 1.0, 0.0, x0, y1, 0.0, 1.0, x1, y1, 1.0, 1.0],
-                        dtype=np.float32)
+        quad = np.array([x0, y0, 0.0, 0.0, x1, y0, 1.0, 0.0, x0, y1, 0.0, 1.0, x1, y1, 1.0, 1.0], dtype=np.float32)
         lo, hi = self._window
         GL.glUseProgram(self._program)
         GL.glUniform1i(self._uniforms["image"], 0)
@@ -287,9 +300,18 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         GL.glUseProgram(0)
 
     # -------------------------------------------------------------------------------------- overlay
-    def _text(self, painter: QPainter, x: float, y: float, text: str, align: Qt.AlignmentFlag,
-              size: int = 11, bold: bool = False, colour: QColor | None = None,
-              shadow: QColor | None = None) -> None:
+    def _text(
+        self,
+        painter: QPainter,
+        x: float,
+        y: float,
+        text: str,
+        align: Qt.AlignmentFlag,
+        size: int = 11,
+        bold: bool = False,
+        colour: QColor | None = None,
+        shadow: QColor | None = None,
+    ) -> None:
         """Shadowed text anchored at (x, y) with the given alignment, readable on any grey level."""
         key = (size, bold)
         font = self._fonts.get(key)
@@ -324,37 +346,72 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         GL paint engine's glyph cache on the GUI thread, tens of milliseconds with software OpenGL."""
         colour = QColor.fromRgbF(bg, bg, bg)
         for size, bold in ((16, True), (10, False), (11, False), (13, False)):
-            self._text(painter, 4, 4, self._GLYPHS, Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, size,
-                       bold, colour=colour, shadow=colour)
+            self._text(
+                painter,
+                4,
+                4,
+                self._GLYPHS,
+                Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop,
+                size,
+                bold,
+                colour=colour,
+                shadow=colour,
+            )
         self._glyphs_warm = True
 
-    def _draw_overlay(self, painter: QPainter, w: float, h: float, frame: Frame | None, rect: QRectF,
-                      info_text: str, placeholder: str, gl_error: str, mm_px: float | None, bg: float) -> None:
+    def _draw_overlay(
+        self,
+        painter: QPainter,
+        w: float,
+        h: float,
+        frame: Frame | None,
+        rect: QRectF,
+        info_text: str,
+        placeholder: str,
+        gl_error: str,
+        mm_px: float | None,
+        bg: float,
+    ) -> None:
         """The annotations of a canvas of w x h logical pixels showing ``frame`` in ``rect`` (or the placeholder,
         or the OpenGL error); ``bg`` is the clear colour's grey level."""
         if not self._glyphs_warm:
             self._warm_glyphs(painter, bg)
         if gl_error:
-            self._text(painter, w / 2, h / 2, gl_error, Qt.AlignmentFlag.AlignCenter, 11,
-                      colour=QColor(255, 120, 120))
+            self._text(painter, w / 2, h / 2, gl_error, Qt.AlignmentFlag.AlignCenter, 11, colour=QColor(255, 120, 120))
             return
         if frame is None:
-            self._text(painter, w / 2, h / 2, placeholder, Qt.AlignmentFlag.AlignCenter, 13,
-                      colour=QColor(200, 200, 200))
+            self._text(
+                painter, w / 2, h / 2, placeholder, Qt.AlignmentFlag.AlignCenter, 13, colour=QColor(200, 200, 200)
+            )
             return
         margin = 8.0
         labels = orientation_labels(frame.geometry.rotation)
         cx = float(np.clip(rect.center().x(), 30, w - 30))
         cy = float(np.clip(rect.center().y(), 30, h - 30))
         A = Qt.AlignmentFlag
-        self._text(painter, max(margin, rect.left() + margin), cy, labels["left"], A.AlignLeft | A.AlignVCenter,
-                  16, True)
-        self._text(painter, min(w - margin, rect.right() - margin), cy, labels["right"],
-                  A.AlignRight | A.AlignVCenter, 16, True)
+        self._text(
+            painter, max(margin, rect.left() + margin), cy, labels["left"], A.AlignLeft | A.AlignVCenter, 16, True
+        )
+        self._text(
+            painter,
+            min(w - margin, rect.right() - margin),
+            cy,
+            labels["right"],
+            A.AlignRight | A.AlignVCenter,
+            16,
+            True,
+        )
         top = max(margin + (22 if info_text else 0), rect.top() + margin)  # below the info line
         self._text(painter, cx, top, labels["top"], A.AlignHCenter | A.AlignTop, 16, True)
-        self._text(painter, cx, min(h - margin, rect.bottom() - margin), labels["bottom"],
-                  A.AlignHCenter | A.AlignBottom, 16, True)
+        self._text(
+            painter,
+            cx,
+            min(h - margin, rect.bottom() - margin),
+            labels["bottom"],
+            A.AlignHCenter | A.AlignBottom,
+            16,
+            True,
+        )
         # scale bar, bottom left
         if mm_px:
             length_mm = nice_scale_length(mm_px, 0.2 * w)
@@ -391,4 +448,3 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
                 self.files_dropped.emit(paths)
             return True
         return super().event(event)
-

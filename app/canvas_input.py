@@ -41,7 +41,6 @@ def _destroy_containers() -> None:
             Shiboken.delete(container)
 
 
-
 class CanvasInput:
     """Zoom, pan and pointer handling of ImageCanvas (it owns ``_zoom``, ``_pan`` and the signals)."""
 
@@ -58,8 +57,9 @@ class CanvasInput:
         """The zoom that 'zoom to fit' restores (the main window fits the volume, not the field of view)."""
         self._fit_zoom = float(np.clip(zoom, 0.1, 40.0))
 
-    def set_fit_region(self, centre_mm: tuple[float, float], extent_mm: tuple[float, float],
-                       field_of_view: float) -> None:
+    def set_fit_region(
+        self, centre_mm: tuple[float, float], extent_mm: tuple[float, float], field_of_view: float
+    ) -> None:
         """What 'zoom to fit' shows: a region of the image (centre offset right/down and size, in mm)."""
         self._fit_region = (centre_mm, extent_mm, float(field_of_view))
 
@@ -102,7 +102,7 @@ class CanvasInput:
         return None
 
     # --------------------------------------------------------------------------------------- events
-    def wheelEvent(self, event: QWheelEvent) -> None:  # noqa: N802 - Qt override
+    def wheelEvent(self, event: QWheelEvent) -> None:
         delta = event.angleDelta().y() or event.pixelDelta().y()
         if delta:
             self.zoom_by(2.0 ** (delta / 600.0), event.position())
@@ -125,7 +125,7 @@ class CanvasInput:
         self._pan = QPointF(new_cx - self.width() / 2.0, new_cy - self.height() / 2.0)
         self.update()
 
-    def mousePressEvent(self, event: QMouseEvent) -> None:  # noqa: N802 - Qt override
+    def mousePressEvent(self, event: QMouseEvent) -> None:
         if event.button() == Qt.MouseButton.MiddleButton:
             self._pan_start = event.position() - self._pan
             self.setCursor(Qt.CursorShape.ClosedHandCursor)
@@ -133,7 +133,7 @@ class CanvasInput:
             return
         super().mousePressEvent(event)
 
-    def mouseMoveEvent(self, event: QMouseEvent) -> None:  # noqa: N802 - Qt override
+    def mouseMoveEvent(self, event: QMouseEvent) -> None:
         pos = event.position()
         if self._pan_start is not None:
             self._pan = pos - self._pan_start
@@ -142,7 +142,7 @@ class CanvasInput:
             self._report_cursor(pos)  # not while dragging: a status-bar repaint per move costs a window flush
         super().mouseMoveEvent(event)
 
-    def mouseReleaseEvent(self, event: QMouseEvent) -> None:  # noqa: N802 - Qt override
+    def mouseReleaseEvent(self, event: QMouseEvent) -> None:
         if event.button() == Qt.MouseButton.MiddleButton and self._pan_start is not None:
             self._pan_start = None
             self.unsetCursor()
@@ -160,5 +160,6 @@ class CanvasInput:
         r, c = int(round(row)), int(round(col))
         r = min(max(r, 0), frame.image.shape[0] - 1)
         c = min(max(c, 0), frame.image.shape[1] - 1)
-        self.cursor_moved.emit({"row": r, "col": c, "value": float(frame.image[r, c]),
-                                "world": frame.geometry.world_of_pixel(row, col)})
+        self.cursor_moved.emit(
+            {"row": r, "col": c, "value": float(frame.image[r, c]), "world": frame.geometry.world_of_pixel(row, col)}
+        )

@@ -7,8 +7,8 @@ the widgets' signals blocked) unless the widgets show them already.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Iterator
 
 import numpy as np
 from PySide6.QtCore import Qt, Signal
@@ -35,8 +35,11 @@ from .widgets import NumberSpinBox, error_colour
 
 __all__ = ["ControlsPanel", "ValueSlider", "signals_blocked"]
 
-_MODES = (("above", "Keep above τ  (value ≥ τ)"), ("below", "Keep below τ  (value < τ)"),
-          ("window", "Window  (lo ≤ value ≤ hi)"))
+_MODES = (
+    ("above", "Keep above τ  (value ≥ τ)"),
+    ("below", "Keep below τ  (value < τ)"),
+    ("window", "Window  (lo ≤ value ≤ hi)"),
+)
 
 
 @contextmanager
@@ -95,7 +98,7 @@ class ValueSlider(QWidget):
             self.slider.setPageStep(max(1, steps // 20))
             self.spin.setDecimals(decimals)
             self.spin.setRange(lo, hi)
-            self.spin.setSingleStep(max(self._step, 10 ** -decimals) if integer else span / 200)
+            self.spin.setSingleStep(max(self._step, 10**-decimals) if integer else span / 200)
             self.spin.setSuffix(f" {suffix}" if suffix else "")
 
     def value(self) -> float:
@@ -150,14 +153,19 @@ class ControlsPanel(QWidget):
         self.mode = QComboBox()
         for key, text in _MODES:
             self.mode.addItem(text, key)
-        self.mode.setToolTip("Which values are rendered: above the threshold τ (the paper's mode), below "
-                             "it, or inside a window [lo, hi]  (Ctrl+1/2/3)")
-        self.threshold = ValueSlider("Threshold τ in data units: voxels at or above it are rendered "
-                                     "(Up/Down, PgUp/PgDn on the slider)", "τ")
+        self.mode.setToolTip(
+            "Which values are rendered: above the threshold τ (the paper's mode), below "
+            "it, or inside a window [lo, hi]  (Ctrl+1/2/3)"
+        )
+        self.threshold = ValueSlider(
+            "Threshold τ in data units: voxels at or above it are rendered (Up/Down, PgUp/PgDn on the slider)", "τ"
+        )
         self.window_hi = ValueSlider("Upper edge of the value window in data units", "the window's upper edge")
         self.soft = NumberSpinBox("the soft edge", "the widths the volume's value range allows")
-        self.soft.setToolTip("Width of a soft (raised-cosine) edge in data units; 0 is a hard step. A soft "
-                             "edge needs fewer terms for the same accuracy.")
+        self.soft.setToolTip(
+            "Width of a soft (raised-cosine) edge in data units; 0 is a hard step. A soft "
+            "edge needs fewer terms for the same accuracy."
+        )
         self._hi_label = QLabel("hi")
         form = QFormLayout(tf_box)
         form.addRow("Mode", self.mode)
@@ -173,11 +181,14 @@ class ControlsPanel(QWidget):
         self.error_label = QLabel("image error: –")
         self.bound_label = QLabel("paper bound: –")
         for w in (self.error_dot, self.error_label):
-            w.setToolTip("Estimated relative L2 error of this image from truncating the transfer function to "
-                         "the basis (green < 5 %, amber < 15 %, red above). More terms or a soft edge lower it. "
-                         "It does not count the image's finite resolution (ringing) or the ringing filter.")
-        self.bound_label.setToolTip("The paper's worst-case relative residual for a hard threshold with this "
-                                    "many Fourier terms")
+            w.setToolTip(
+                "Estimated relative L2 error of this image from truncating the transfer function to "
+                "the basis (green < 5 %, amber < 15 %, red above). More terms or a soft edge lower it. "
+                "It does not count the image's finite resolution (ringing) or the ringing filter."
+            )
+        self.bound_label.setToolTip(
+            "The paper's worst-case relative residual for a hard threshold with this many Fourier terms"
+        )
         grid = QGridLayout(err_box)
         grid.addWidget(self.error_dot, 0, 0)
         grid.addWidget(self.error_label, 0, 1)
@@ -190,16 +201,20 @@ class ControlsPanel(QWidget):
         self.terms = QSpinBox()
         self.terms.setRange(0, 31)
         self.terms.setValue(8)
-        self.terms.setToolTip("Terms t: the volume is expanded over t + 1 complex spectra (memory grows "
-                              "linearly with t + 1), as in `fvr render --terms`")
+        self.terms.setToolTip(
+            "Terms t: the volume is expanded over t + 1 complex spectra (memory grows "
+            "linearly with t + 1), as in `fvr render --terms`"
+        )
         self.basis = QComboBox()
         for name in BASES:
             self.basis.addItem({"svd": "SVD (adaptive)", "fourier": "Fourier (paper)"}.get(name, name), name)
-        self.basis.setToolTip("Value basis: SVD adapts to the volume's histogram (most accurate on CT); "
-                              "Fourier is the paper's series")
+        self.basis.setToolTip(
+            "Value basis: SVD adapts to the volume's histogram (most accurate on CT); Fourier is the paper's series"
+        )
         self.rebuild = QPushButton("Rebuild spectra")
-        self.rebuild.setToolTip("Build new spectra with these settings in the background; the current view "
-                                "stays usable meanwhile")
+        self.rebuild.setToolTip(
+            "Build new spectra with these settings in the background; the current view stays usable meanwhile"
+        )
         self.memory_label = QLabel("")
         self.memory_label.setStyleSheet("color: gray")
         self.spectra_label = QLabel("")
@@ -222,8 +237,10 @@ class ControlsPanel(QWidget):
         self.invert.setToolTip("Dense material dark, like X-ray film (I)")
         self.level = NumberSpinBox("the level")
         self.width = NumberSpinBox("the window width")  # positive: its minimum is one step of its decimals
-        for w, tip in ((self.level, "Window level (centre) in image units: value × mm"),
-                       (self.width, "Window width in image units: value × mm")):
+        for w, tip in (
+            (self.level, "Window level (centre) in image units: value × mm"),
+            (self.width, "Window width in image units: value × mm"),
+        ):
             w.setDecimals(1)
             w.setRange(0.1 if w is self.width else -1e12, 1e12)
             w.setToolTip(tip)
@@ -252,7 +269,8 @@ class ControlsPanel(QWidget):
         self.window_hi.value_change_finished.connect(lambda _: self._emit_transfer(True))
         self.soft.valueChanged.connect(lambda _: self._emit_transfer(True))
         self.rebuild.clicked.connect(
-            lambda: self.rebuild_requested.emit(str(self.basis.currentData()), int(self.terms.value()) + 1))
+            lambda: self.rebuild_requested.emit(str(self.basis.currentData()), int(self.terms.value()) + 1)
+        )
         self.terms.valueChanged.connect(self._update_rebuild)
         self.basis.currentIndexChanged.connect(self._update_rebuild)
         self.auto_window.toggled.connect(lambda on: model.set_display(auto_window=on))
@@ -291,8 +309,12 @@ class ControlsPanel(QWidget):
 
     def _on_model_transfer_changed(self, transfer: TransferFunction) -> None:
         mode = str(self.mode.currentData())
-        shown = (mode, self.threshold.value(), self.window_hi.value() if mode == "window" else None,
-                 float(self.soft.value()))
+        shown = (
+            mode,
+            self.threshold.value(),
+            self.window_hi.value() if mode == "window" else None,
+            float(self.soft.value()),
+        )
         if shown != (transfer.mode, transfer.lo, transfer.hi, transfer.soft):  # not just what the widgets sent
             self.set_transfer(transfer)
 
@@ -343,7 +365,8 @@ class ControlsPanel(QWidget):
             self.terms.setValue(info.n_spectra - 1)
             self.basis.setCurrentIndex(max(0, self.basis.findData(info.basis)))
         self.spectra_label.setText(
-            f"{info.basis_description}, {info.nbytes / 2**30:.2f} GiB, built in {info.preprocess_seconds:.1f} s")
+            f"{info.basis_description}, {info.nbytes / 2**30:.2f} GiB, built in {info.preprocess_seconds:.1f} s"
+        )
         self._update_rebuild()
         self.set_transfer(self._model.transfer)  # the sliders' new ranges
 
@@ -368,7 +391,7 @@ class ControlsPanel(QWidget):
                 if w.decimals() != decimals:  # a new decimals count relayouts the panel: only on change
                     w.setDecimals(decimals)
                     if w is self.width:
-                        w.setMinimum(10.0 ** -decimals)
+                        w.setMinimum(10.0**-decimals)
                 step = float(10.0 ** np.floor(np.log10(span / 20.0)))
                 if w.singleStep() != step:
                     w.setSingleStep(step)

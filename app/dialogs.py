@@ -50,7 +50,8 @@ the level</td></tr>
 <tr><td><b>Ctrl+Left</b> / <b>Ctrl+Right</b></td><td>roll 90° left / right</td></tr>
 <tr><td><b>Ctrl+O</b>, <b>Ctrl+Shift+O</b></td><td>open a file, open a DICOM folder</td></tr>
 <tr><td><b>Ctrl+S</b>, <b>Ctrl+C</b></td><td>save image, copy image</td></tr>
-<tr><td><b>Ctrl+Z</b>, <b>Ctrl+Shift+Z</b></td><td>undo / redo a transfer-function or view change (a drag is one step)</td></tr>
+<tr><td><b>Ctrl+Z</b>, <b>Ctrl+Shift+Z</b></td><td>undo / redo a transfer-function or view change
+(a drag is one step)</td></tr>
 <tr><td><b>Esc</b></td><td>cancel loading / building; in a box: revert what was typed and go back to the image</td></tr>
 <tr><td><b>F1</b>, <b>Ctrl+Q</b></td><td>this help, quit</td></tr>
 <tr><td colspan=2>Typed values outside a box's range are set to the nearest end (the status bar says so).</td></tr>
@@ -125,7 +126,7 @@ class RawImportDialog(QDialog):
     def _prefill(self) -> None:
         try:  # from the name (tooth_103x94x161_uint8.raw), else numbered square slices (CThead.1 ...)
             guess = guess_raw_params(self._path) or guess_slice_params(self._path)
-        except Exception:  # noqa: BLE001 - a guess is optional
+        except Exception:
             guess = None
         if guess is None:
             return
@@ -144,9 +145,13 @@ class RawImportDialog(QDialog):
 
     def params(self) -> RawParams:
         """The RawParams the dialog shows (fvr_core.io.RawParams)."""
-        return RawParams(tuple(int(s.value()) for s in self.shape), self.dtype.currentText(),
-                         self.endian.currentText(), tuple(float(s.value()) for s in self.spacing),
-                         int(self.offset.value()))
+        return RawParams(
+            tuple(int(s.value()) for s in self.shape),
+            self.dtype.currentText(),
+            self.endian.currentText(),
+            tuple(float(s.value()) for s in self.spacing),
+            int(self.offset.value()),
+        )
 
     def _check(self) -> None:
         ok = False
@@ -158,8 +163,7 @@ class RawImportDialog(QDialog):
             if len(files) == 1:
                 text = f"✓ {params.describe()} matches the file size"
             else:
-                text = (f"✓ {params.describe()} matches {len(files)} slice files, {files[0].name} to "
-                        f"{files[-1].name}")
+                text = f"✓ {params.describe()} matches {len(files)} slice files, {files[0].name} to {files[-1].name}"
         except (ValueError, TypeError, OSError) as exc:
             text = str(exc)
         self.check_label.setText(text)
@@ -187,8 +191,9 @@ class TurntableDialog(QDialog):
         form = QFormLayout(self)
         form.addRow("Frames", self.frames)
         form.addRow("Speed", self.fps)
-        form.addRow(QLabel("Rotates about the current vertical screen axis, at final quality,\n"
-                           "with the current grey window."))
+        form.addRow(
+            QLabel("Rotates about the current vertical screen axis, at final quality,\nwith the current grey window.")
+        )
         form.addRow(buttons)
 
 
@@ -220,9 +225,12 @@ def install_excepthook() -> None:
         if app is None:
             sys.__excepthook__(etype, value, tb)
             return
-        box = QMessageBox(QMessageBox.Icon.Critical, "Unexpected error",
-                          f"Something went wrong: {value or etype.__name__}{log}\n\nThe viewer keeps running; "
-                          "if something looks wrong, reopen the volume.")
+        box = QMessageBox(
+            QMessageBox.Icon.Critical,
+            "Unexpected error",
+            f"Something went wrong: {value or etype.__name__}{log}\n\nThe viewer keeps running; "
+            "if something looks wrong, reopen the volume.",
+        )
         box.setDetailedText(text)
         box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
         box.setWindowModality(Qt.WindowModality.NonModal)

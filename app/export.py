@@ -17,9 +17,20 @@ from fvr_core.display import IMAGE_SUFFIXES, publish_image, sidecar_path
 from .jobs import VolumeInfo
 from .model import DisplaySettings
 
-__all__ = ["EXPORT_FILTERS", "EXPORT_SUFFIXES", "sidecar_path", "export_paths", "export_frame", "sidecar_record",
-           "dicom_description", "ExportRegion", "visible_region", "MAX_EXPORT_SIDE",
-           "settle_extension", "target_problem"]
+__all__ = [
+    "EXPORT_FILTERS",
+    "EXPORT_SUFFIXES",
+    "sidecar_path",
+    "export_paths",
+    "export_frame",
+    "sidecar_record",
+    "dicom_description",
+    "ExportRegion",
+    "visible_region",
+    "MAX_EXPORT_SIDE",
+    "settle_extension",
+    "target_problem",
+]
 
 #: most pixels per side of an exported image (finer pixels are made coarser to fit, and the user is told)
 MAX_EXPORT_SIDE = 4096
@@ -48,10 +59,16 @@ class ExportRegion:
         return ImageGeometry(shown.rotation, centre, self.pixel_size, self.shape)
 
     def to_dict(self, shown: ImageGeometry) -> dict:
-        return {"centre_offset_mm": list(self.offset_mm), "extent_mm": list(self.extent_mm),
-                "centre_world_mm": self.geometry(shown).centre.tolist(), "rotation": shown.rotation.tolist(),
-                "pixel_size_mm": self.pixel_size, "shape_rows_cols": list(self.shape),
-                "wanted_pixel_size_mm": self.wanted, "capped_to_max_side": self.capped}
+        return {
+            "centre_offset_mm": list(self.offset_mm),
+            "extent_mm": list(self.extent_mm),
+            "centre_world_mm": self.geometry(shown).centre.tolist(),
+            "rotation": shown.rotation.tolist(),
+            "pixel_size_mm": self.pixel_size,
+            "shape_rows_cols": list(self.shape),
+            "wanted_pixel_size_mm": self.wanted,
+            "capped_to_max_side": self.capped,
+        }
 
 
 def _even_count(length: float, pixel: float) -> int:
@@ -60,9 +77,15 @@ def _even_count(length: float, pixel: float) -> int:
     return max(2, 2 * int(round(length / pixel / 2.0)))
 
 
-def visible_region(canvas_size: tuple[float, float], image_rect: tuple[float, float, float], shown: ImageGeometry,
-                   data_mm: float, device_pixel_ratio: float = 1.0, at_least_screen: bool = True,
-                   max_side: int = MAX_EXPORT_SIDE) -> ExportRegion | None:
+def visible_region(
+    canvas_size: tuple[float, float],
+    image_rect: tuple[float, float, float],
+    shown: ImageGeometry,
+    data_mm: float,
+    device_pixel_ratio: float = 1.0,
+    at_least_screen: bool = True,
+    max_side: int = MAX_EXPORT_SIDE,
+) -> ExportRegion | None:
     """The region of ``shown`` (the frame on the canvas) that a canvas of ``canvas_size`` (w, h logical pixels)
     shows, with the image square at ``image_rect`` (left, top, side), or None if none of it is on screen.
 
@@ -89,6 +112,7 @@ def visible_region(canvas_size: tuple[float, float], image_rect: tuple[float, fl
     shape = (min(max_side, _even_count(extent[1], pixel)), min(max_side, _even_count(extent[0], pixel)))
     return ExportRegion(tuple(map(float, offset)), tuple(map(float, extent)), float(pixel), shape, wanted, capped)
 
+
 #: file-dialog filters and the extension each writes
 EXPORT_FILTERS = {
     "PNG image as shown (*.png)": ".png",
@@ -102,12 +126,58 @@ EXPORT_SUFFIXES = IMAGE_SUFFIXES + DICOM_SUFFIXES
 #: extensions of other image, document and data formats: a typed name ending in one of these is refused with a
 #: message (it is not silently given a second extension, as in ``a.jpg.png``); any other ending (``scan_v1.5``)
 #: is part of the name and gets the chosen type's extension appended
-FOREIGN_SUFFIXES = frozenset((
-    ".jpg", ".jpeg", ".jpe", ".jfif", ".jp2", ".j2k", ".bmp", ".dib", ".gif", ".png", ".apng", ".tif", ".tiff",
-    ".webp", ".tga", ".ppm", ".pgm", ".pbm", ".pnm", ".exr", ".hdr", ".ico", ".heic", ".heif", ".avif", ".svg",
-    ".pdf", ".eps", ".ps", ".mp4", ".avi", ".mov", ".mkv", ".webm", ".npy", ".npz", ".mat", ".csv", ".txt",
-    ".json", ".raw", ".nrrd", ".nhdr", ".nii", ".gz", ".mha", ".mhd", ".dcm",
-))
+FOREIGN_SUFFIXES = frozenset(
+    (
+        ".jpg",
+        ".jpeg",
+        ".jpe",
+        ".jfif",
+        ".jp2",
+        ".j2k",
+        ".bmp",
+        ".dib",
+        ".gif",
+        ".png",
+        ".apng",
+        ".tif",
+        ".tiff",
+        ".webp",
+        ".tga",
+        ".ppm",
+        ".pgm",
+        ".pbm",
+        ".pnm",
+        ".exr",
+        ".hdr",
+        ".ico",
+        ".heic",
+        ".heif",
+        ".avif",
+        ".svg",
+        ".pdf",
+        ".eps",
+        ".ps",
+        ".mp4",
+        ".avi",
+        ".mov",
+        ".mkv",
+        ".webm",
+        ".npy",
+        ".npz",
+        ".mat",
+        ".csv",
+        ".txt",
+        ".json",
+        ".raw",
+        ".nrrd",
+        ".nhdr",
+        ".nii",
+        ".gz",
+        ".mha",
+        ".mhd",
+        ".dcm",
+    )
+)
 
 
 def settle_extension(path: str, allowed: Sequence[str], default: str) -> str:
@@ -122,8 +192,10 @@ def settle_extension(path: str, allowed: Sequence[str], default: str) -> str:
         return path
     if suffix in FOREIGN_SUFFIXES:
         offered = allowed[0] if len(allowed) == 1 else f"{', '.join(allowed[:-1])} or {allowed[-1]}"
-        raise ValueError(f"{Path(path).name}: {suffix} files are not written here (nothing was saved); give a "
-                         f"name ending in {offered}, or no extension to get the type chosen in the dialog")
+        raise ValueError(
+            f"{Path(path).name}: {suffix} files are not written here (nothing was saved); give a "
+            f"name ending in {offered}, or no extension to get the type chosen in the dialog"
+        )
     return path + default
 
 
@@ -143,8 +215,10 @@ def target_problem(path: str | Path) -> str | None:
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".fvr-write-test-"):
             pass
     except OSError as exc:
-        return (f"the folder {folder} is not writable (creating a file there failed: {exc.strerror or exc}); "
-                "choose a folder you can write to")
+        return (
+            f"the folder {folder} is not writable (creating a file there failed: {exc.strerror or exc}); "
+            "choose a folder you can write to"
+        )
     if p.exists() and not os.access(p, os.W_OK):
         return f"{p} exists and is read-only; choose another name or make it writable"
     return None
@@ -155,13 +229,25 @@ def export_paths(path: str | Path) -> list[Path]:
     return [Path(path), sidecar_path(path)]
 
 
-def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, estimate: dict | None,
-                   encoding: dict, region: dict | None = None) -> dict:
+def sidecar_record(
+    frame: Frame,
+    info: VolumeInfo,
+    display: DisplaySettings,
+    estimate: dict | None,
+    encoding: dict,
+    region: dict | None = None,
+) -> dict:
     """The JSON record beside every exported image (same keys as ``fvr render``'s, plus the display, and with
     ``region``, what part of the canvas's view it is and whether it is exact)."""
     record = {
-        "volume": {"name": info.name, "path": info.path, "shape": list(info.shape),
-                   "spacing_mm": list(info.spacing), "units": info.units, "modality": info.modality},
+        "volume": {
+            "name": info.name,
+            "path": info.path,
+            "shape": list(info.shape),
+            "spacing_mm": list(info.spacing),
+            "units": info.units,
+            "modality": info.modality,
+        },
         "geometry": frame.geometry.to_dict(),
         "value_floor": info.floor,
         "transfer_function": frame.transfer.to_dict(),
@@ -170,8 +256,11 @@ def sidecar_record(frame: Frame, info: VolumeInfo, display: DisplaySettings, est
         "complex_spectra": info.n_spectra,
         "quality": frame.quality,
         "antialias": frame.antialiased,
-        "error_estimates": {k: (v if isinstance(v, bool) or math.isfinite(v) else None)
-                            for k, v in (estimate or {}).items() if isinstance(v, (int, float, bool))},
+        "error_estimates": {
+            k: (v if isinstance(v, bool) or math.isfinite(v) else None)
+            for k, v in (estimate or {}).items()
+            if isinstance(v, (int, float, bool))
+        },
         "image_values": "line integrals of (value - floor) * w(value) along the view, in value x mm",
         "file_encoding": encoding,
         "display": {"window": list(display.window), "inverted": display.invert},
@@ -188,8 +277,15 @@ def dicom_description(frame: Frame, info: VolumeInfo) -> str:
     return series_description(frame.transfer.describe() + units, frame.geometry.rotation)
 
 
-def export_frame(path: str | Path, frame: Frame, info: VolumeInfo, display: DisplaySettings,
-                 estimate: dict | None = None, patient_name: str = "", region: dict | None = None) -> list[Path]:
+def export_frame(
+    path: str | Path,
+    frame: Frame,
+    info: VolumeInfo,
+    display: DisplaySettings,
+    estimate: dict | None = None,
+    patient_name: str = "",
+    region: dict | None = None,
+) -> list[Path]:
     """Write ``frame`` to ``path`` (type from the extension) and its sidecar, all or nothing
     (:func:`fvr_core.display.publish_image`); replaces them (the caller asks first).
 
@@ -202,10 +298,25 @@ def export_frame(path: str | Path, frame: Frame, info: VolumeInfo, display: Disp
         raise ValueError(f"unknown export type {path.suffix!r}: use .png, .tif/.tiff, .npy or .dcm")
     if path.suffix.lower() in DICOM_SUFFIXES:
         identity = info.dicom or ({"PatientName": patient_name} if patient_name.strip() else None)
-        return publish_dicom(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc, region),
-                             overwrite=True, rotation=frame.geometry.rotation,
-                             pixel_size_mm=frame.geometry.pixel_size, window=display.window, invert=display.invert,
-                             identity=identity, units=info.units, description=dicom_description(frame, info))
-    return publish_image(path, frame.image, lambda enc: sidecar_record(frame, info, display, estimate, enc, region),
-                         window=display.window, invert=display.invert, pixel_size_mm=frame.geometry.pixel_size,
-                         overwrite=True)
+        return publish_dicom(
+            path,
+            frame.image,
+            lambda enc: sidecar_record(frame, info, display, estimate, enc, region),
+            overwrite=True,
+            rotation=frame.geometry.rotation,
+            pixel_size_mm=frame.geometry.pixel_size,
+            window=display.window,
+            invert=display.invert,
+            identity=identity,
+            units=info.units,
+            description=dicom_description(frame, info),
+        )
+    return publish_image(
+        path,
+        frame.image,
+        lambda enc: sidecar_record(frame, info, display, estimate, enc, region),
+        window=display.window,
+        invert=display.invert,
+        pixel_size_mm=frame.geometry.pixel_size,
+        overwrite=True,
+    )

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, Qt
@@ -51,10 +51,18 @@ class ExportController(QObject):
     ``last_region`` the ExportRegion of the last export started.
     """
 
-    def __init__(self, parent_widget: QWidget, model: ViewModel, service: RenderService,
-                 scheduler: RenderScheduler, panels: PanelSync, settings: QSettings,
-                 last_folder: Callable[[], str], show_error: Callable[..., None],
-                 status: Callable[[str, int], None]) -> None:
+    def __init__(
+        self,
+        parent_widget: QWidget,
+        model: ViewModel,
+        service: RenderService,
+        scheduler: RenderScheduler,
+        panels: PanelSync,
+        settings: QSettings,
+        last_folder: Callable[[], str],
+        show_error: Callable[..., None],
+        status: Callable[[str, int], None],
+    ) -> None:
         super().__init__(parent_widget)
         self._parent, self._model, self._service, self._scheduler = parent_widget, model, service, scheduler
         self._panels, self._settings, self._last_folder = panels, settings, last_folder
@@ -86,8 +94,13 @@ class ExportController(QObject):
     def ask_patient_name(self) -> str | None:
         """The patient name for a DICOM export of a non-DICOM volume ('' = anonymous), or None: cancelled."""
         text, ok = QInputDialog.getText(
-            self._parent, "DICOM export", "This volume is not from DICOM: whose images are these?\n"
-            "Patient name (Family^Given), or leave empty for an anonymous export:", QLineEdit.EchoMode.Normal, "")
+            self._parent,
+            "DICOM export",
+            "This volume is not from DICOM: whose images are these?\n"
+            "Patient name (Family^Given), or leave empty for an anonymous export:",
+            QLineEdit.EchoMode.Normal,
+            "",
+        )
         return text.strip() if ok else None
 
     @property
@@ -124,11 +137,18 @@ class ExportController(QObject):
             return None
         rect = canvas.image_rect()
         data = float(pixel_size) if pixel_size else float(min(info.spacing))
-        return visible_region((canvas.width(), canvas.height()), (rect.left(), rect.top(), rect.width()),
-                              frame.geometry, data, float(canvas.devicePixelRatio()), at_least_screen=not pixel_size)
+        return visible_region(
+            (canvas.width(), canvas.height()),
+            (rect.left(), rect.top(), rect.width()),
+            frame.geometry,
+            data,
+            float(canvas.devicePixelRatio()),
+            at_least_screen=not pixel_size,
+        )
 
-    def export_image(self, path: str, overwrite: bool = False, patient_name: str | None = None,
-                     pixel_size: float | None = None) -> bool:
+    def export_image(
+        self, path: str, overwrite: bool = False, patient_name: str | None = None, pixel_size: float | None = None
+    ) -> bool:
         """Start writing the region visible on the canvas (type from the extension) and ``path.json``; asks
         before replacing files. True: the export was started (in the render thread, with a progress dialog;
         the service's ``export_finished`` says when the files are there).
@@ -143,8 +163,9 @@ class ExportController(QObject):
             return False
         region = self.visible_region(pixel_size or self._chosen_pixel_size())
         if region is None:
-            self._show_error("Save image", "No part of the image is visible: zoom or pan it into view (or press "
-                                           "Fit) and save again.")
+            self._show_error(
+                "Save image", "No part of the image is visible: zoom or pan it into view (or press Fit) and save again."
+            )
             return False
         if path.lower().endswith(".dcm") and info.dicom is None and patient_name is None:
             patient_name = self.ask_patient_name()
@@ -166,12 +187,26 @@ class ExportController(QObject):
             record = dict(region.to_dict(shown), exact=bool(exact))
             return export_frame(path, out, info, display, None if exact else estimate, name, record)
 
-        job = ExportJob(path, shown.rotation, region.geometry(shown).centre, region.pixel_size, region.shape,
-                        frame.transfer, write, frame.antialiased, refine=self._scheduler.refine_enabled)
+        job = ExportJob(
+            path,
+            shown.rotation,
+            region.geometry(shown).centre,
+            region.pixel_size,
+            region.shape,
+            frame.transfer,
+            write,
+            frame.antialiased,
+            refine=self._scheduler.refine_enabled,
+        )
         self.last_region = region
         rows, cols = region.shape
-        dialog = QProgressDialog(f"Rendering the export ({cols} x {rows} pixels of {region.pixel_size:.3g} mm)…",
-                                 "Cancel", 0, 100, self._parent)
+        dialog = QProgressDialog(
+            f"Rendering the export ({cols} x {rows} pixels of {region.pixel_size:.3g} mm)…",
+            "Cancel",
+            0,
+            100,
+            self._parent,
+        )
         dialog.setWindowTitle("Save image")
         dialog.setWindowModality(Qt.WindowModality.WindowModal)
         dialog.setMinimumDuration(0)
@@ -193,8 +228,10 @@ class ExportController(QObject):
         self._settings.setValue("files/last_export_folder", str(Path(written[0]).parent))
         region, note = self.last_region, ""
         if region is not None and region.capped:
-            note = (f" (capped at {MAX_EXPORT_SIDE} pixels per side: {region.pixel_size:.3g} mm pixels instead of "
-                    f"{region.wanted:.3g} mm; zoom in to export finer)")
+            note = (
+                f" (capped at {MAX_EXPORT_SIDE} pixels per side: {region.pixel_size:.3g} mm pixels instead of "
+                f"{region.wanted:.3g} mm; zoom in to export finer)"
+            )
         self._saved_message = f"Saved {written[0]} and {Path(written[1]).name}{note}"
         self._status(self._saved_message, 8000)
 
@@ -214,9 +251,13 @@ class ExportController(QObject):
 
     def _confirm_overwrite(self, paths: list[Path]) -> bool:
         names = "\n".join(str(p) for p in paths)
-        answer = QMessageBox.question(self._parent, "Replace files?", f"These files exist:\n{names}\n\nReplace them?",
-                                      QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
-                                      QMessageBox.StandardButton.No)
+        answer = QMessageBox.question(
+            self._parent,
+            "Replace files?",
+            f"These files exist:\n{names}\n\nReplace them?",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.No,
+        )
         return answer == QMessageBox.StandardButton.Yes
 
     def save_dialog(self) -> None:
@@ -262,9 +303,9 @@ class ExportController(QObject):
         dialog = TurntableDialog(self._parent)
         if dialog.exec() != TurntableDialog.DialogCode.Accepted:
             return
-        path, _ = QFileDialog.getSaveFileName(self._parent, "Save turntable",
-                                              os.path.join(self._export_folder(), "turntable.gif"),
-                                              "Animated GIF (*.gif)")
+        path, _ = QFileDialog.getSaveFileName(
+            self._parent, "Save turntable", os.path.join(self._export_folder(), "turntable.gif"), "Animated GIF (*.gif)"
+        )
         if not path:
             return
         try:
@@ -286,9 +327,17 @@ class ExportController(QObject):
             self._show_error("Turntable", f"Cannot save the turntable: {problem}")
             return
         display, scheduler = self._model.display, self._scheduler
-        job = TurntableJob(path, self._model.rotation, self._model.transfer, n_frames, fps,
-                           None if display.auto_window else display.window, display.invert,
-                           scheduler.render_size(), scheduler.antialias)
+        job = TurntableJob(
+            path,
+            self._model.rotation,
+            self._model.transfer,
+            n_frames,
+            fps,
+            None if display.auto_window else display.window,
+            display.invert,
+            scheduler.render_size(),
+            scheduler.antialias,
+        )
         dialog = QProgressDialog("Rendering the turntable…", "Cancel", 0, n_frames, self._parent)
         dialog.setWindowTitle("Turntable")
         dialog.setWindowModality(Qt.WindowModality.WindowModal)

@@ -47,6 +47,7 @@ class GLObjects:
 def make_gl_objects() -> GLObjects:
     """Compile and link the program, make the quad's vertex array and buffer and the image texture (the
     context is current; raises RuntimeError with the driver's log when a shader does not compile or link)."""
+
     def compile_shader(src: str, kind: int) -> int:
         sh = GL.glCreateShader(kind)
         GL.glShaderSource(sh, src)
@@ -79,8 +80,12 @@ def make_gl_objects() -> GLObjects:
     GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
     texture = GL.glGenTextures(1)
     GL.glBindTexture(GL.GL_TEXTURE_2D, texture)
-    for param, value in ((GL.GL_TEXTURE_MIN_FILTER, GL.GL_LINEAR), (GL.GL_TEXTURE_MAG_FILTER, GL.GL_LINEAR),
-                         (GL.GL_TEXTURE_WRAP_S, GL.GL_CLAMP_TO_EDGE), (GL.GL_TEXTURE_WRAP_T, GL.GL_CLAMP_TO_EDGE)):
+    for param, value in (
+        (GL.GL_TEXTURE_MIN_FILTER, GL.GL_LINEAR),
+        (GL.GL_TEXTURE_MAG_FILTER, GL.GL_LINEAR),
+        (GL.GL_TEXTURE_WRAP_S, GL.GL_CLAMP_TO_EDGE),
+        (GL.GL_TEXTURE_WRAP_T, GL.GL_CLAMP_TO_EDGE),
+    ):
         GL.glTexParameteri(GL.GL_TEXTURE_2D, param, value)
     GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
     return GLObjects(prog, uniforms, vao, vbo, texture)

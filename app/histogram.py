@@ -67,8 +67,10 @@ class HistogramPanel(QWidget):
         super().__init__(parent)
         self._plot = pg.PlotWidget(background=(24, 24, 28))
         self._plot.setMinimumHeight(150)
-        self._plot.setToolTip("Value histogram (log scale). Drag the amber line to change the threshold, the "
-                              "blue line for the window's upper edge; wheel zooms the value axis.")
+        self._plot.setToolTip(
+            "Value histogram (log scale). Drag the amber line to change the threshold, the "
+            "blue line for the window's upper edge; wheel zooms the value axis."
+        )
         item = self._plot.getPlotItem()
         item.setMenuEnabled(False)
         item.hideButtons()
@@ -76,8 +78,9 @@ class HistogramPanel(QWidget):
         item.showGrid(x=True, y=False, alpha=0.15)
         item.setLabel("left", "log10 voxels")
         item.setLabel("bottom", "value")
-        self._hist_curve = pg.PlotDataItem(stepMode="center", fillLevel=0, brush=(110, 110, 130, 160),
-                                           pen=pg.mkPen((150, 150, 170), width=1))
+        self._hist_curve = pg.PlotDataItem(
+            stepMode="center", fillLevel=0, brush=(110, 110, 130, 160), pen=pg.mkPen((150, 150, 170), width=1)
+        )
         item.addItem(self._hist_curve)
         # the filled histogram changes only with the volume: cache its rendering (a line drag then repaints cheaply)
         self._hist_curve.curve.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
@@ -94,22 +97,40 @@ class HistogramPanel(QWidget):
         self._wt_curve = pg.PlotDataItem(pen=pg.mkPen((255, 120, 60), width=2))
         self._wbox.addItem(self._exact_curve)
         self._wbox.addItem(self._wt_curve)
-        self._floor_line = pg.InfiniteLine(angle=90, movable=False,
-                                           pen=pg.mkPen((140, 140, 140), style=Qt.PenStyle.DotLine),
-                                           label="floor", labelOpts={"position": 0.92, "color": (160, 160, 160)})
-        self._lo_line = pg.InfiniteLine(angle=90, movable=True, pen=_LO_PEN, hoverPen=_HOVER_PEN,
-                                        label="{value:.0f}", labelOpts={"position": 0.85, "color": (255, 196, 0)})
-        self._hi_line = pg.InfiniteLine(angle=90, movable=True, pen=_HI_PEN, hoverPen=_HOVER_PEN,
-                                        label="{value:.0f}", labelOpts={"position": 0.7, "color": (0, 190, 255)})
+        self._floor_line = pg.InfiniteLine(
+            angle=90,
+            movable=False,
+            pen=pg.mkPen((140, 140, 140), style=Qt.PenStyle.DotLine),
+            label="floor",
+            labelOpts={"position": 0.92, "color": (160, 160, 160)},
+        )
+        self._lo_line = pg.InfiniteLine(
+            angle=90,
+            movable=True,
+            pen=_LO_PEN,
+            hoverPen=_HOVER_PEN,
+            label="{value:.0f}",
+            labelOpts={"position": 0.85, "color": (255, 196, 0)},
+        )
+        self._hi_line = pg.InfiniteLine(
+            angle=90,
+            movable=True,
+            pen=_HI_PEN,
+            hoverPen=_HOVER_PEN,
+            label="{value:.0f}",
+            labelOpts={"position": 0.7, "color": (0, 190, 255)},
+        )
         for line in (self._floor_line, self._lo_line, self._hi_line):
             item.addItem(line)
         self._hi_line.hide()
         self._lo_line.sigDragged.connect(lambda ln: self.threshold_changed.emit(float(ln.value())))
         self._lo_line.sigPositionChangeFinished.connect(
-            lambda ln: self.threshold_change_finished.emit(float(ln.value())))
+            lambda ln: self.threshold_change_finished.emit(float(ln.value()))
+        )
         self._hi_line.sigDragged.connect(lambda ln: self.window_hi_changed.emit(float(ln.value())))
         self._hi_line.sigPositionChangeFinished.connect(
-            lambda ln: self.window_hi_change_finished.emit(float(ln.value())))
+            lambda ln: self.window_hi_change_finished.emit(float(ln.value()))
+        )
         self._values = np.zeros(0)
         self._pending_transfer: TransferFunction | None = None
         self._pending_weight: tuple[np.ndarray, np.ndarray] | None = None

@@ -85,7 +85,7 @@ class History:
         if new == self._current:
             return
         self._undo.append(self._current)
-        del self._undo[:-self.limit]
+        del self._undo[: -self.limit]
         self._redo.clear()
         self._current = new
         self.changed.emit()

@@ -11,9 +11,16 @@ from .model import ViewModel
 __all__ = ["SourcePanel", "dicom_date"]
 
 #: (label, keyword of the DICOM identity) in the order shown
-_ROWS = (("Patient", "PatientName"), ("Patient ID", "PatientID"), ("Birth date", "PatientBirthDate"),
-         ("Study date", "StudyDate"), ("Study", "StudyDescription"), ("Series", "SeriesDescription"),
-         ("Modality", "Modality"), ("Institution", "InstitutionName"))
+_ROWS = (
+    ("Patient", "PatientName"),
+    ("Patient ID", "PatientID"),
+    ("Birth date", "PatientBirthDate"),
+    ("Study date", "StudyDate"),
+    ("Study", "StudyDescription"),
+    ("Series", "SeriesDescription"),
+    ("Modality", "Modality"),
+    ("Institution", "InstitutionName"),
+)
 
 
 def dicom_date(text: str) -> str:
@@ -52,8 +59,10 @@ class SourcePanel(QWidget):
         if info is None:
             self.note.setText("No volume")
         elif info.dicom is None:
-            self.note.setText(f"{info.name}: not from DICOM (no patient or study); a DICOM export asks for a "
-                              "patient name or is anonymous")
+            self.note.setText(
+                f"{info.name}: not from DICOM (no patient or study); a DICOM export asks for a "
+                "patient name or is anonymous"
+            )
         else:
             self.note.setText("DICOM source: exports go into this study as a new series")
         for key, label in self.labels.items():

@@ -4,7 +4,7 @@ and the progress of a load in the status bar while they are built."""
 from __future__ import annotations
 
 import json
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, Qt, Signal
@@ -40,10 +40,20 @@ class VolumeInstaller(QObject):
 
     volume_loaded = Signal(object)
 
-    def __init__(self, model: ViewModel, service: RenderService, scheduler: RenderScheduler, panels: PanelSync,
-                 canvas: ImageCanvas, recent: RecentFiles, settings: QSettings, scripted: bool,
-                 show_error: Callable[..., None], status: Callable[[str, int], None],
-                 parent: QObject | None = None) -> None:
+    def __init__(
+        self,
+        model: ViewModel,
+        service: RenderService,
+        scheduler: RenderScheduler,
+        panels: PanelSync,
+        canvas: ImageCanvas,
+        recent: RecentFiles,
+        settings: QSettings,
+        scripted: bool,
+        show_error: Callable[..., None],
+        status: Callable[[str, int], None],
+        parent: QObject | None = None,
+    ) -> None:
         super().__init__(parent)
         self._model, self._scheduler, self._panels, self._canvas = model, scheduler, panels, canvas
         self._recent, self._settings, self._scripted = recent, settings, scripted
@@ -58,8 +68,14 @@ class VolumeInstaller(QObject):
         service.volume_released.connect(self._on_volume_released)
         model.transfer_change_finished.connect(self._remember_transfer)
 
-    def set_pending_state(self, mode: str | None = None, lo: float | None = None, hi: float | None = None,
-                          soft: float | None = None, rotation: np.ndarray | None = None) -> None:
+    def set_pending_state(
+        self,
+        mode: str | None = None,
+        lo: float | None = None,
+        hi: float | None = None,
+        soft: float | None = None,
+        rotation: np.ndarray | None = None,
+    ) -> None:
         """Transfer-function fields and/or a rotation for the next volume installed (the command line);
         fields not given keep the volume's default."""
         d: dict = {k: v for k, v in (("mode", mode), ("lo", lo), ("hi", hi), ("soft", soft)) if v is not None}
@@ -88,8 +104,9 @@ class VolumeInstaller(QObject):
             mode = pending.get("mode", tf.mode)
             lo = float(pending.get("lo", tf.lo))
             hi = pending.get("hi", tf.hi if tf.hi is not None else info.value_range[1])
-            tf = TransferFunction(mode, lo, float(hi) if mode == "window" else None,
-                                  float(pending.get("soft", tf.soft)))
+            tf = TransferFunction(
+                mode, lo, float(hi) if mode == "window" else None, float(pending.get("soft", tf.soft))
+            )
         if not same_volume:
             # the field of view is the volume's diagonal (no view ever clips); fit the largest side instead
             extent = max(n * s for n, s in zip(info.shape, info.spacing))
@@ -103,8 +120,11 @@ class VolumeInstaller(QObject):
         if not same_volume:
             self._scheduler.zoom_to_fit()  # the object, not the air around it
         self._canvas.set_info_text(self._panels.info_line())
-        self._status(f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "
-                     f"{info.basis_description}, built in {info.preprocess_seconds:.1f} s", 8000)
+        self._status(
+            f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "
+            f"{info.basis_description}, built in {info.preprocess_seconds:.1f} s",
+            8000,
+        )
         if info.warnings:
             self._show_error("Opened with warnings", "\n".join(info.warnings), warning=True)
         self.volume_loaded.emit(info)
@@ -115,8 +135,12 @@ class VolumeInstaller(QObject):
         if raw:
             try:
                 d = json.loads(str(raw))
-                tf = TransferFunction(d["mode"], float(d["lo"]), None if d.get("hi") is None else float(d["hi"]),
-                                      float(d.get("soft", 0.0)))
+                tf = TransferFunction(
+                    d["mode"],
+                    float(d["lo"]),
+                    None if d.get("hi") is None else float(d["hi"]),
+                    float(d.get("soft", 0.0)),
+                )
                 lo, hi = info.value_range
                 if lo <= tf.lo <= hi and (tf.hi is None or tf.hi <= hi):
                     return tf
@@ -137,9 +161,18 @@ class VolumeInstaller(QObject):
 class PrepareProgress(QObject):
     """The status bar's progress of a load or build (label, bar, Cancel button), and its end."""
 
-    def __init__(self, service: RenderService, scheduler: RenderScheduler, canvas: ImageCanvas, label: QLabel,
-                 bar: QProgressBar, cancel_button: QPushButton, show_error: Callable[..., None],
-                 status: Callable[[str, int], None], parent: QObject | None = None) -> None:
+    def __init__(
+        self,
+        service: RenderService,
+        scheduler: RenderScheduler,
+        canvas: ImageCanvas,
+        label: QLabel,
+        bar: QProgressBar,
+        cancel_button: QPushButton,
+        show_error: Callable[..., None],
+        status: Callable[[str, int], None],
+        parent: QObject | None = None,
+    ) -> None:
         super().__init__(parent)
         self._service, self._scheduler, self._canvas = service, scheduler, canvas
         self._label, self._bar, self._cancel_button = label, bar, cancel_button

@@ -15,8 +15,17 @@ import numpy as np
 
 from fvr_core import NotEnoughMemoryError, TransferFunction
 
-__all__ = ["VolumeInfo", "PrepareJob", "TurntableJob", "ExportJob", "FailureKind", "lower_thread_priority",
-           "user_message", "BACKGROUND_NICE", "PREPARE_NICE"]
+__all__ = [
+    "VolumeInfo",
+    "PrepareJob",
+    "TurntableJob",
+    "ExportJob",
+    "FailureKind",
+    "lower_thread_priority",
+    "user_message",
+    "BACKGROUND_NICE",
+    "PREPARE_NICE",
+]
 
 _job_ids = itertools.count(1)
 
@@ -79,7 +88,7 @@ class PrepareJob:
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))
 
-    def again(self, **changes: Any) -> "PrepareJob":
+    def again(self, **changes: Any) -> PrepareJob:
         """The same load (source, raw layout, series, downsample, spacing) as a new job, with ``changes`` (e.g.
         other spectra settings): a new job id and cancel flag."""
         keep = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("cancel", "job_id")}
@@ -160,4 +169,3 @@ def user_message(exc: BaseException) -> str:
     if isinstance(exc, NotEnoughMemoryError):
         return text
     return text or type(exc).__name__
-

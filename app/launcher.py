@@ -27,34 +27,49 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fvr_core.cli import add_basis_options, add_transfer_options  # noqa: PLC0415 - numpy and numba: slow
+    from fvr_core.cli import add_basis_options, add_transfer_options
 
-    p = _Parser(prog="fvr", description="Fourier volume rendering viewer: X-ray-like projections of CT/MR "
-                "volumes with an interactive threshold. 'fvr render --help' for the headless renderer.")
+    p = _Parser(
+        prog="fvr",
+        description="Fourier volume rendering viewer: X-ray-like projections of CT/MR "
+        "volumes with an interactive threshold. 'fvr render --help' for the headless renderer.",
+    )
     p.add_argument("file", nargs="?", help="volume file or DICOM folder (default: the built-in head phantom)")
     add_transfer_options(p, soft_default=None)  # the same options as fvr render's; no --soft: the last used
     add_basis_options(p)
     b = p.add_argument_group("display")
-    b.add_argument("--size", type=int, metavar="PIXELS",
-                   help="final image size; 0: automatic, the data's resolution up to the screen's "
-                        "(default: the last used; automatic at first, 256 with --screenshot/--quit)")
+    b.add_argument(
+        "--size",
+        type=int,
+        metavar="PIXELS",
+        help="final image size; 0: automatic, the data's resolution up to the screen's "
+        "(default: the last used; automatic at first, 256 with --screenshot/--quit)",
+    )
     b.add_argument("--no-refine", action="store_true", help="do not make settled images exact")
     b.add_argument("--antialias", action="store_true", help="suppress ringing at sharp edges (a little softer)")
     g = p.add_argument_group("voxel spacing")
-    g.add_argument("--spacing", nargs=3, type=float, metavar=("SI", "SJ", "SK"),
-                   help="voxel size in mm along the file's i, j, k axes, replacing the file's own (needed for "
-                        ".npy/.npz, which store none: 1 mm is assumed, with a warning)")
+    g.add_argument(
+        "--spacing",
+        nargs=3,
+        type=float,
+        metavar=("SI", "SJ", "SK"),
+        help="voxel size in mm along the file's i, j, k axes, replacing the file's own (needed for "
+        ".npy/.npz, which store none: 1 mm is assumed, with a warning)",
+    )
     v = p.add_argument_group("view and output")
     v.add_argument("--view", choices=VIEWS, help="patient view (default anterior)")
-    v.add_argument("--screenshot", metavar="OUT.png", help="save a screenshot of the whole window once the final "
-                   "frame is shown (replaces OUT.png)")
+    v.add_argument(
+        "--screenshot",
+        metavar="OUT.png",
+        help="save a screenshot of the whole window once the final frame is shown (replaces OUT.png)",
+    )
     v.add_argument("--quit", action="store_true", help="exit after the final frame (and the screenshot)")
     return p
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     """Parse and check the viewer's arguments; exits with status 2 and one line on a bad argument."""
-    from fvr_core.cli import UsageError, check_model_options  # noqa: PLC0415
+    from fvr_core.cli import UsageError, check_model_options
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -67,7 +82,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     if args.file is not None and not os.path.exists(args.file):
         parser.error(f"{args.file} does not exist")
     if args.spacing is not None:
-        from fvr_core.cli import spacing_option  # noqa: PLC0415 - the loader's check; no Qt
+        from fvr_core.cli import spacing_option
 
         if args.file is None:
             parser.error("--spacing needs a FILE (the built-in phantom has its own spacing)")
@@ -92,7 +107,7 @@ _STARTUP_ERRORS = (ImportError, OSError, MemoryError, SystemError)
 def _quiet_startup_logging() -> None:
     """No log record reaches stderr through logging's last-resort handler while the libraries load: hashlib
     logs a traceback for every hash it cannot load under a tight ``ulimit -v``, before the one-line error."""
-    import logging  # noqa: PLC0415
+    import logging
 
     root = logging.getLogger()
     if not root.handlers:
@@ -105,12 +120,12 @@ def main(argv: list[str] | None = None) -> int:
     _quiet_startup_logging()
     if argv and argv[0] == "render":
         try:
-            from fvr_core.cli import main as render_main  # noqa: PLC0415 - no Qt on this path
+            from fvr_core.cli import main as render_main
         except _STARTUP_ERRORS as exc:
             return _startup_failed(exc)
         return int(render_main(argv[1:]) or 0)
     try:
-        import fvr_core.cli  # noqa: F401, PLC0415 - the options are fvr render's
+        import fvr_core.cli  # noqa: F401 - the options are fvr render's
     except _STARTUP_ERRORS as exc:
         return _startup_failed(exc)
     args = parse_args(argv)
@@ -120,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
 def _startup_failed(exc: BaseException) -> int:
     """One line and exit status 2 when the libraries cannot be loaded (for example under ``ulimit -v``: numba,
     FFTW and Qt map far more address space than they use), instead of a screen of traceback."""
-    import resource  # noqa: PLC0415
+    import resource
 
     detail = (str(exc).splitlines() or [type(exc).__name__])[0].split(". ")[0][:200]
     try:
@@ -128,24 +143,30 @@ def _startup_failed(exc: BaseException) -> int:
     except (ValueError, OSError):
         soft = resource.RLIM_INFINITY
     if soft not in (resource.RLIM_INFINITY, -1):
-        print(f"fvr: error: could not load the program's libraries within the address-space limit of "
-              f"{soft / 2**20:.0f} MiB (ulimit -v): they need at least 1 GiB of address space, and rendering a "
-              f"clinical CT several GiB; raise the limit ({type(exc).__name__}: {detail})", file=sys.stderr)
+        print(
+            f"fvr: error: could not load the program's libraries within the address-space limit of "
+            f"{soft / 2**20:.0f} MiB (ulimit -v): they need at least 1 GiB of address space, and rendering a "
+            f"clinical CT several GiB; raise the limit ({type(exc).__name__}: {detail})",
+            file=sys.stderr,
+        )
     else:
-        print(f"fvr: error: could not load the program's libraries ({type(exc).__name__}: {detail}); reinstall "
-              "the package (see the README)", file=sys.stderr)
+        print(
+            f"fvr: error: could not load the program's libraries ({type(exc).__name__}: {detail}); reinstall "
+            "the package (see the README)",
+            file=sys.stderr,
+        )
     return 2
 
 
 def _run_viewer(args: argparse.Namespace) -> int:
     try:
-        from PySide6.QtCore import QTimer  # noqa: PLC0415 - Qt only for the viewer
-        from PySide6.QtWidgets import QApplication  # noqa: PLC0415
+        from PySide6.QtCore import QTimer
+        from PySide6.QtWidgets import QApplication
 
-        from fvr_core import named_view  # noqa: PLC0415
+        from fvr_core import named_view
 
-        from .dialogs import install_excepthook  # noqa: PLC0415
-        from .main_window import MainWindow  # noqa: PLC0415
+        from .dialogs import install_excepthook
+        from .main_window import MainWindow
     except _STARTUP_ERRORS as exc:
         return _startup_failed(exc)
 
@@ -155,6 +176,7 @@ def _run_viewer(args: argparse.Namespace) -> int:
     scripted = bool(args.screenshot or args.quit)
     status = {"code": 0, "done": False}
     if scripted:
+
         def batch_hook(etype, value, tb) -> None:  # one line and exit status 2, no traceback
             if issubclass(etype, KeyboardInterrupt):
                 print("fvr: interrupted", file=sys.stderr)
@@ -180,14 +202,24 @@ def _run_viewer(args: argparse.Namespace) -> int:
         window.scheduler.antialias = True
         window.act_antialias.setChecked(True)
     if args.window is not None:
-        window.installer.set_pending_state(mode="window", lo=args.window[0], hi=args.window[1], soft=args.soft,
-                                 rotation=named_view(args.view) if args.view else None)
+        window.installer.set_pending_state(
+            mode="window",
+            lo=args.window[0],
+            hi=args.window[1],
+            soft=args.soft,
+            rotation=named_view(args.view) if args.view else None,
+        )
     else:
-        window.installer.set_pending_state(mode="below" if args.below else ("above" if args.tau is not None else None),
-                                 lo=args.tau, soft=args.soft, rotation=named_view(args.view) if args.view else None)
+        window.installer.set_pending_state(
+            mode="below" if args.below else ("above" if args.tau is not None else None),
+            lo=args.tau,
+            soft=args.soft,
+            rotation=named_view(args.view) if args.view else None,
+        )
     window.show()
 
     if scripted:
+
         def finish(code: int) -> None:
             if not status["done"]:
                 status["done"] = True

@@ -66,7 +66,7 @@ def _collect_in_gui_thread() -> None:
     """
     global _collector
     if _collector is None:
-        from pyqtgraph.util.garbage_collector import GarbageCollector  # noqa: PLC0415
+        from pyqtgraph.util.garbage_collector import GarbageCollector
 
         gc.collect()
         gc.freeze()
@@ -132,12 +132,42 @@ class MainWindow(QMainWindow):
         self.scheduler.antialias = not scripted and str(settings.value("render/antialias", "false")).lower() == "true"
         self.recent_menu = QMenu("Open &recent", self)
         self.recent = RecentFiles(self.recent_menu, settings, scripted, status, self)
-        self.installer = VolumeInstaller(model, self.service, self.scheduler, self.panels, self.canvas, self.recent,
-                                         settings, scripted, self.show_error, status, self)
-        self.opener = OpenController(self, model, self.service, self.scheduler, self.installer, self.controls,
-                                     settings, scripted, self.show_error, status)
-        self.exporter = ExportController(self, model, self.service, self.scheduler, self.panels, settings,
-                                         self.opener.last_folder, self.show_error, status)
+        self.installer = VolumeInstaller(
+            model,
+            self.service,
+            self.scheduler,
+            self.panels,
+            self.canvas,
+            self.recent,
+            settings,
+            scripted,
+            self.show_error,
+            status,
+            self,
+        )
+        self.opener = OpenController(
+            self,
+            model,
+            self.service,
+            self.scheduler,
+            self.installer,
+            self.controls,
+            settings,
+            scripted,
+            self.show_error,
+            status,
+        )
+        self.exporter = ExportController(
+            self,
+            model,
+            self.service,
+            self.scheduler,
+            self.panels,
+            settings,
+            self.opener.last_folder,
+            self.show_error,
+            status,
+        )
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled
@@ -148,8 +178,17 @@ class MainWindow(QMainWindow):
         self.setCentralWidget(self.canvas_container)
         self._build_docks()
         self._build_status_bar()
-        self.progress = PrepareProgress(self.service, self.scheduler, self.canvas, self.progress_label,
-                                        self.progress_bar, self.cancel_button, self.show_error, status, self)
+        self.progress = PrepareProgress(
+            self.service,
+            self.scheduler,
+            self.canvas,
+            self.progress_label,
+            self.progress_bar,
+            self.cancel_button,
+            self.show_error,
+            status,
+            self,
+        )
         build_actions(self)
 
         # ---- what the window itself shows
@@ -178,8 +217,9 @@ class MainWindow(QMainWindow):
         right = QDockWidget("Controls", self)
         right.setObjectName("controls_dock")
         right.setWidget(scroll)
-        right.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable
-                          | QDockWidget.DockWidgetFeature.DockWidgetFloatable)
+        right.setFeatures(
+            QDockWidget.DockWidgetFeature.DockWidgetMovable | QDockWidget.DockWidgetFeature.DockWidgetFloatable
+        )
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, right)
         bottom = QDockWidget("Histogram and weight", self)
         bottom.setObjectName("histogram_dock")
@@ -200,8 +240,10 @@ class MainWindow(QMainWindow):
         bar = self.statusBar()
         self.cursor_label = QLabel("")
         self.cursor_label.setMinimumWidth(380)
-        self.cursor_label.setToolTip("Pixel under the cursor: line integral and world position (LPS, mm) on the "
-                                     "image plane through the volume centre")
+        self.cursor_label.setToolTip(
+            "Pixel under the cursor: line integral and world position (LPS, mm) on the "
+            "image plane through the volume centre"
+        )
         self.progress_bar = QProgressBar()
         self.progress_bar.setRange(0, 1000)
         self.progress_bar.setMaximumWidth(220)
@@ -230,8 +272,15 @@ class MainWindow(QMainWindow):
 
     def _update_actions(self) -> None:
         has = self.state.info is not None
-        for a in (self.act_save, self.act_copy, self.act_turntable, self.act_reset, *self.view_actions.values(),
-                  self.act_roll_l, self.act_roll_r):
+        for a in (
+            self.act_save,
+            self.act_copy,
+            self.act_turntable,
+            self.act_reset,
+            *self.view_actions.values(),
+            self.act_roll_l,
+            self.act_roll_r,
+        ):
             a.setEnabled(has)
         self.act_invert.setChecked(self.state.display.invert)
 
@@ -246,8 +295,9 @@ class MainWindow(QMainWindow):
             return
         x, y, z = where["world"]
         units = f"{info.units}·mm" if info.units else "value·mm"
-        self.cursor_label.setText(f"pixel ({where['row']}, {where['col']})  {where['value']:.4g} {units}   "
-                                  f"LPS ({x:.1f}, {y:.1f}, {z:.1f}) mm")
+        self.cursor_label.setText(
+            f"pixel ({where['row']}, {where['col']})  {where['value']:.4g} {units}   LPS ({x:.1f}, {y:.1f}, {z:.1f}) mm"
+        )
 
     # ====================================================================== view and render settings
     def set_view(self, name: str) -> None:
@@ -308,33 +358,37 @@ class MainWindow(QMainWindow):
         box.open()
 
     def show_help(self) -> None:
-        box = QMessageBox(QMessageBox.Icon.Information, "Mouse and keys", SHORTCUTS_HELP,
-                          QMessageBox.StandardButton.Ok, self)
+        box = QMessageBox(
+            QMessageBox.Icon.Information, "Mouse and keys", SHORTCUTS_HELP, QMessageBox.StandardButton.Ok, self
+        )
         box.setTextFormat(Qt.TextFormat.RichText)
         box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
         box.open()
 
     def show_about(self) -> None:
-        QMessageBox.about(self, "About FVR viewer",
-                          "Fourier volume rendering: X-ray-like projections of CT and MR volumes with an "
-                          "interactive threshold transfer function.\n\nImage values are line integrals of the "
-                          "classified volume (value − floor)·w(value) in value·mm.")
+        QMessageBox.about(
+            self,
+            "About FVR viewer",
+            "Fourier volume rendering: X-ray-like projections of CT and MR volumes with an "
+            "interactive threshold transfer function.\n\nImage values are line integrals of the "
+            "classified volume (value − floor)·w(value) in value·mm.",
+        )
 
     # ============================================================================ drag and drop
-    def dragEnterEvent(self, event: QDragEnterEvent) -> None:  # noqa: N802 - Qt override
+    def dragEnterEvent(self, event: QDragEnterEvent) -> None:
         if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
             event.acceptProposedAction()
         else:
             event.ignore()
 
-    def dropEvent(self, event: QDropEvent) -> None:  # noqa: N802 - Qt override
+    def dropEvent(self, event: QDropEvent) -> None:
         paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
         if paths:
             event.acceptProposedAction()
             self.opener.open_path(paths[0])
 
     # ================================================================================== closing
-    def keyPressEvent(self, event: QKeyEvent) -> None:  # noqa: N802 - Qt override
+    def keyPressEvent(self, event: QKeyEvent) -> None:
         # keyboards (or platforms) where Shift+] reaches Qt only as '}' do not match the "Shift+]" shortcut
         braces = {Qt.Key.Key_BraceLeft: 0, Qt.Key.Key_BraceRight: 1}
         if event.key() in braces and self.state.info is not None:
@@ -343,7 +397,7 @@ class MainWindow(QMainWindow):
             return
         super().keyPressEvent(event)
 
-    def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 - Qt override
+    def closeEvent(self, event: QCloseEvent) -> None:
         if not self._scripted:
             self._settings.setValue("window/geometry", self.saveGeometry())
             self._settings.setValue("window/state", self.saveState())

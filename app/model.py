@@ -156,8 +156,7 @@ class ViewModel:
         if self._info is None:
             return
         lo, hi = self._info.value_range
-        step = (max(1.0, (hi - lo) / 400.0) if self._info.units or self._info.integer_values
-                else (hi - lo) / 400.0)
+        step = max(1.0, (hi - lo) / 400.0) if self._info.units or self._info.integer_values else (hi - lo) / 400.0
         self.set_threshold(float(np.clip(self.snap(self._transfer.lo + steps * step), lo, hi)))
 
     def set_edges(self, lo: float | None, hi: float | None, finished: bool) -> None:
@@ -168,8 +167,9 @@ class ViewModel:
         new_hi = tf.hi if hi is None else self.snap(hi)
         if tf.mode == "window" and new_hi is not None and new_hi < new_lo:
             new_lo, new_hi = (new_hi, new_lo) if lo is None else (new_lo, new_lo)
-        self.set_transfer(TransferFunction(tf.mode, new_lo, new_hi if tf.mode == "window" else None, tf.soft),
-                          finished=finished)
+        self.set_transfer(
+            TransferFunction(tf.mode, new_lo, new_hi if tf.mode == "window" else None, tf.soft), finished=finished
+        )
 
     def keeps_nothing(self, transfer: TransferFunction | None = None) -> bool:
         """Whether ``transfer`` (default: the current one) keeps no voxel of the volume (an empty image)."""
@@ -197,8 +197,9 @@ class ViewModel:
             self.display_changed.emit(new)
 
     # ------------------------------------------------------------------------------------------- request
-    def to_request(self, quality: str = "final", image_size: int | None = None,
-                   antialias: bool = False) -> RenderRequest:
+    def to_request(
+        self, quality: str = "final", image_size: int | None = None, antialias: bool = False
+    ) -> RenderRequest:
         """A RenderRequest capturing the current rotation and transfer function."""
         return RenderRequest(self.rotation, self._transfer, quality, image_size, antialias)
 

@@ -4,7 +4,8 @@ load can raise (which series, the raw layout, a smaller version of a volume too 
 from __future__ import annotations
 
 import os
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, Qt
@@ -35,10 +36,19 @@ def ordinal(n: int) -> str:
 class OpenController(QObject):
     """The ways in: every one becomes a PrepareJob for the render service (the current view stays usable)."""
 
-    def __init__(self, parent_widget: QWidget, model: ViewModel, service: RenderService,
-                 scheduler: RenderScheduler, installer: VolumeInstaller, controls: ControlsPanel,
-                 settings: QSettings, scripted: bool, show_error: Callable[..., None],
-                 status: Callable[[str, int], None]) -> None:
+    def __init__(
+        self,
+        parent_widget: QWidget,
+        model: ViewModel,
+        service: RenderService,
+        scheduler: RenderScheduler,
+        installer: VolumeInstaller,
+        controls: ControlsPanel,
+        settings: QSettings,
+        scripted: bool,
+        show_error: Callable[..., None],
+        status: Callable[[str, int], None],
+    ) -> None:
         super().__init__(parent_widget)
         self._parent, self._model, self._service, self._scheduler = parent_widget, model, service, scheduler
         self._installer, self._controls, self._settings, self._scripted = installer, controls, settings, scripted
@@ -49,15 +59,29 @@ class OpenController(QObject):
         controls.rebuild_requested.connect(self.rebuild)
 
     # ------------------------------------------------------------------------------------------ opening
-    def open_path(self, path: str, raw: Any | None = None, series_uid: str | None = None,
-                  downsample: int = 1, spacing: tuple[float, float, float] | None = None) -> None:
+    def open_path(
+        self,
+        path: str,
+        raw: Any | None = None,
+        series_uid: str | None = None,
+        downsample: int = 1,
+        spacing: tuple[float, float, float] | None = None,
+    ) -> None:
         """Load a file or folder in the background (the current view stays usable)."""
         path = os.path.abspath(os.path.expanduser(path))
         if raw is None and series_uid is None and not self._scripted and self._raw_dialog_first(path):
             self.import_raw_dialog(path, spacing)
             return
-        self._open(PrepareJob(path, raw=raw, series_uid=series_uid, downsample=downsample, spacing=spacing,
-                              label=os.path.basename(path.rstrip(os.sep))))
+        self._open(
+            PrepareJob(
+                path,
+                raw=raw,
+                series_uid=series_uid,
+                downsample=downsample,
+                spacing=spacing,
+                label=os.path.basename(path.rstrip(os.sep)),
+            )
+        )
         if not self._scripted:
             self._settings.setValue("files/last_folder", os.path.dirname(path) if os.path.isfile(path) else path)
 
@@ -84,7 +108,7 @@ class OpenController(QObject):
             return not any(os.path.exists(stem + ext) for ext in (".hdr", ".HDR"))
         try:
             return guess_raw_params(path) is not None
-        except Exception:  # noqa: BLE001 - a guess is optional
+        except Exception:
             return False
 
     def open_volume(self, volume: Any, label: str = "") -> None:
@@ -93,7 +117,7 @@ class OpenController(QObject):
 
     def open_phantom(self, shape: tuple[int, int, int] | None = None) -> None:
         """Open the built-in CT head phantom (optionally at a reduced shape)."""
-        from fvr_core.phantom import head_phantom  # noqa: PLC0415
+        from fvr_core.phantom import head_phantom
 
         if shape is None:
             self.open_volume(head_phantom, "sample head phantom")
@@ -105,14 +129,19 @@ class OpenController(QObject):
     def _open(self, job: PrepareJob) -> None:
         """A new volume (not a rebuild): the spectra settings of the panel, the view of the volume's own."""
         self._installer.keep_rotation = False
-        self._service.open(job.again(basis=str(self._controls.basis.currentData()),
-                                     n_spectra=int(self._controls.terms.value()) + 1,
-                                     image_size=self._scheduler.build_size()))
+        self._service.open(
+            job.again(
+                basis=str(self._controls.basis.currentData()),
+                n_spectra=int(self._controls.terms.value()) + 1,
+                image_size=self._scheduler.build_size(),
+            )
+        )
 
     def open_dialog(self) -> None:
         patterns = " ".join(VOLUME_PATTERNS)
-        path, _ = QFileDialog.getOpenFileName(self._parent, "Open volume", self.last_folder(),
-                                              f"Volumes ({patterns});;All files (*)")
+        path, _ = QFileDialog.getOpenFileName(
+            self._parent, "Open volume", self.last_folder(), f"Volumes ({patterns});;All files (*)"
+        )
         if path:
             self.open_path(path)
 
@@ -125,8 +154,9 @@ class OpenController(QObject):
         """Ask for a headerless file's layout (prefilled from its name and size; ``spacing``, when given, fills
         the voxel size) and open it."""
         if path is None:
-            path, _ = QFileDialog.getOpenFileName(self._parent, "Import raw volume", self.last_folder(),
-                                                  "All files (*)")
+            path, _ = QFileDialog.getOpenFileName(
+                self._parent, "Import raw volume", self.last_folder(), "All files (*)"
+            )
             if not path:
                 return
         try:
@@ -134,8 +164,10 @@ class OpenController(QObject):
         except OSError:
             empty = False
         if empty:
-            self._show_error("Import raw", f"{os.path.basename(path)}: the file is empty (0 bytes); there is no "
-                                           "volume in it to import")
+            self._show_error(
+                "Import raw",
+                f"{os.path.basename(path)}: the file is empty (0 bytes); there is no volume in it to import",
+            )
             return
         dialog = RawImportDialog(path, self._parent)
         if spacing is not None:
@@ -156,19 +188,24 @@ class OpenController(QObject):
             self._show_error("Rebuild spectra", "This volume cannot be reloaded; open it again.")
             return
         self._installer.keep_rotation = True
-        self._service.open(job.again(basis=basis, n_spectra=n_spectra, image_size=self._scheduler.build_size(),
-                                     label=job.label or info.name))
+        self._service.open(
+            job.again(
+                basis=basis, n_spectra=n_spectra, image_size=self._scheduler.build_size(), label=job.label or info.name
+            )
+        )
 
     # -------------------------------------------------------------------------- questions of a load
     def _on_series_choice_needed(self, job: PrepareJob, exc: Any) -> None:
-        series = [s for s in getattr(exc, "series", []) if not getattr(s, "problem", "")] or \
-            list(getattr(exc, "series", []))
+        series = [s for s in getattr(exc, "series", []) if not getattr(s, "problem", "")] or list(
+            getattr(exc, "series", [])
+        )
         if not series or self._scripted:
             self._show_error("Several DICOM series", str(exc))
             return
         labels = [getattr(s, "label", str(s)) for s in series]
-        label, ok = QInputDialog.getItem(self._parent, "Choose a DICOM series", "The folder holds several series:",
-                                         labels, 0, False)
+        label, ok = QInputDialog.getItem(
+            self._parent, "Choose a DICOM series", "The folder holds several series:", labels, 0, False
+        )
         if ok:
             self.open_path(str(job.source), series_uid=series[labels.index(label)].uid, spacing=job.spacing)
 
@@ -184,13 +221,19 @@ class OpenController(QObject):
         if not choices and getattr(exc, "suggested_downsample", None):
             relative = max(2, int(exc.suggested_downsample))
             factor = job.downsample * relative
-            choices = [MemoryChoice(f"downsample by {factor} (every {ordinal(factor)} voxel)",
-                                    {"downsample": relative}, 0)]
+            choices = [
+                MemoryChoice(f"downsample by {factor} (every {ordinal(factor)} voxel)", {"downsample": relative}, 0)
+            ]
         if self._scripted or not choices:
             self._show_error("Not enough memory", str(exc))
             return
-        box = QMessageBox(QMessageBox.Warning, "Not enough memory", f"{exc}\n\nOpen it with one of these changes?",
-                          QMessageBox.Cancel, self._parent)
+        box = QMessageBox(
+            QMessageBox.Warning,
+            "Not enough memory",
+            f"{exc}\n\nOpen it with one of these changes?",
+            QMessageBox.Cancel,
+            self._parent,
+        )
         box.setObjectName("memory_choices")
         buttons = {box.addButton(c.label[0].upper() + c.label[1:], QMessageBox.AcceptRole): c for c in choices}
         box.setDefaultButton(next(iter(buttons)))
@@ -203,8 +246,13 @@ class OpenController(QObject):
             return
         changes = dict(chosen.changes)
         if "downsample" in changes:
-            self.open_path(str(job.source), raw=job.raw, series_uid=job.series_uid,
-                           downsample=job.downsample * int(changes["downsample"]), spacing=job.spacing)
+            self.open_path(
+                str(job.source),
+                raw=job.raw,
+                series_uid=job.series_uid,
+                downsample=job.downsample * int(changes["downsample"]),
+                spacing=job.spacing,
+            )
         else:
             self._service.open(job.again(**changes))
 

@@ -36,8 +36,15 @@ class PanelSync(QObject):
 
     notice = Signal(str, int)
 
-    def __init__(self, model: ViewModel, service: RenderService, canvas: ImageCanvas, controls: ControlsPanel,
-                 histogram: HistogramPanel, parent: QObject | None = None) -> None:
+    def __init__(
+        self,
+        model: ViewModel,
+        service: RenderService,
+        canvas: ImageCanvas,
+        controls: ControlsPanel,
+        histogram: HistogramPanel,
+        parent: QObject | None = None,
+    ) -> None:
         super().__init__(parent)
         self._model, self._service, self._canvas = model, service, canvas
         self._controls, self._histogram = controls, histogram
@@ -64,8 +71,9 @@ class PanelSync(QObject):
             self._pending_weight = diag["effective_weight"]
             self.mark_dirty()
         if "image_relative_error" in diag:
-            self.estimate = {k: diag[k] for k in ("image_relative_error", "paper_bound", "refined", "kept_fraction")
-                             if k in diag}
+            self.estimate = {
+                k: diag[k] for k in ("image_relative_error", "paper_bound", "refined", "kept_fraction") if k in diag
+            }
             self.mark_dirty()
         if "error" in diag:
             self.notice.emit(f"error estimate unavailable: {diag['error']}", 5000)
@@ -112,7 +120,10 @@ class PanelSync(QObject):
         frame = self._frame
         if self.estimate and frame is not None and self._service.is_refined(frame) and frame.transfer == tf:
             text += " · exact"
-        elif self.estimate and "image_relative_error" in self.estimate and math.isfinite(
-                self.estimate["image_relative_error"]):
+        elif (
+            self.estimate
+            and "image_relative_error" in self.estimate
+            and math.isfinite(self.estimate["image_relative_error"])
+        ):
             text += f" · error ≈ {100 * self.estimate['image_relative_error']:.1f} %"
         return text

@@ -6,7 +6,7 @@ import os
 import threading
 import time
 import warnings
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from PySide6.QtCore import QObject, Signal, Slot
@@ -94,27 +94,45 @@ class PrepareWorker(QObject):
                 raise PreprocessCancelled("cancelled")
             self._make_room(job, volume)
             renderer = FourierRenderer(
-                volume, basis=job.basis, n_spectra=job.n_spectra, image_size=job.image_size,
-                progress=lambda f, m: report(0.1 + 0.9 * f, m), cancel=job.cancel.is_set,
-                exact_edges=job.exact_edges, cache=default_cache(),
+                volume,
+                basis=job.basis,
+                n_spectra=job.n_spectra,
+                image_size=job.image_size,
+                progress=lambda f, m: report(0.1 + 0.9 * f, m),
+                cancel=job.cancel.is_set,
+                exact_edges=job.exact_edges,
+                cache=default_cache(),
             )
             info = VolumeInfo(
                 name=volume.name or (os.path.basename(job.path) if job.path else "volume"),
-                path=job.path, kind=volume_kind(volume), shape=volume.shape, spacing=volume.spacing,
-                units=volume.units, modality=volume.modality, value_range=renderer.value_range,
-                floor=renderer.floor, values=np.array(renderer.grid.values), hist=np.array(renderer.hist),
-                basis=job.basis, basis_description=renderer.basis.describe(),
-                n_spectra=renderer.basis.n_spectra, image_size=renderer.image_size,
-                field_of_view=renderer.field_of_view, nbytes=renderer.nbytes, load_seconds=load_s,
-                preprocess_seconds=renderer.preprocess_seconds, job_id=job.job_id,
+                path=job.path,
+                kind=volume_kind(volume),
+                shape=volume.shape,
+                spacing=volume.spacing,
+                units=volume.units,
+                modality=volume.modality,
+                value_range=renderer.value_range,
+                floor=renderer.floor,
+                values=np.array(renderer.grid.values),
+                hist=np.array(renderer.hist),
+                basis=job.basis,
+                basis_description=renderer.basis.describe(),
+                n_spectra=renderer.basis.n_spectra,
+                image_size=renderer.image_size,
+                field_of_view=renderer.field_of_view,
+                nbytes=renderer.nbytes,
+                load_seconds=load_s,
+                preprocess_seconds=renderer.preprocess_seconds,
+                job_id=job.job_id,
                 warnings=tuple(dict.fromkeys(notes)),
-                content=content_corners(volume, renderer.floor), center=np.array(volume.center),
+                content=content_corners(volume, renderer.floor),
+                center=np.array(volume.center),
                 dicom=dict(volume.meta["dicom_identity"]) if volume.meta.get("dicom_identity") else None,
             )
         except PreprocessCancelled:
             self.cancelled.emit(job.job_id)
             return
-        except Exception as exc:  # noqa: BLE001 - every failure becomes a message
+        except Exception as exc:
             if job.cancel.is_set():
                 self.cancelled.emit(job.job_id)
             elif type(exc).__name__ == "MultipleSeriesError":
@@ -137,9 +155,15 @@ class PrepareWorker(QObject):
             report(0.0, f"making {job.label or 'the volume'}")
             return src()
         report(0.0, f"reading {os.path.basename(str(src).rstrip(os.sep))}")
-        return load_volume(str(src), raw=job.raw, series_uid=job.series_uid,
-                           progress=lambda f, m: report(0.1 * f, m), cancel=job.cancel.is_set,
-                           downsample=job.downsample, spacing=job.spacing)
+        return load_volume(
+            str(src),
+            raw=job.raw,
+            series_uid=job.series_uid,
+            progress=lambda f, m: report(0.1 * f, m),
+            cancel=job.cancel.is_set,
+            downsample=job.downsample,
+            spacing=job.spacing,
+        )
 
     def _make_room(self, job: PrepareJob, volume: Volume) -> None:
         """If the new spectra do not fit next to the current ones, ask the render worker to drop them."""
@@ -154,4 +178,3 @@ class PrepareWorker(QObject):
             if job.cancel.is_set():
                 raise PreprocessCancelled("cancelled")
         self.has_renderer = False
-

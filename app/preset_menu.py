@@ -32,8 +32,14 @@ class PresetController(QObject):
     applies a chosen preset to the model (one undo step). ``preset_actions`` maps each preset's name to its
     action in the menu as last built."""
 
-    def __init__(self, parent_widget: QWidget, model: ViewModel, store: PresetStore,
-                 show_error: Callable[..., None], status: Callable[[str, int], None]) -> None:
+    def __init__(
+        self,
+        parent_widget: QWidget,
+        model: ViewModel,
+        store: PresetStore,
+        show_error: Callable[..., None],
+        status: Callable[[str, int], None],
+    ) -> None:
         super().__init__(parent_widget)
         self._parent, self._model, self.store = parent_widget, model, store
         self._show_error, self._status = show_error, status
@@ -124,8 +130,9 @@ class PresetController(QObject):
         return True
 
     def export_dialog(self) -> None:
-        path, _ = QFileDialog.getSaveFileName(self._parent, "Save presets", os.path.join(
-            os.path.expanduser("~"), "fvr-presets.json"), _FILTER)
+        path, _ = QFileDialog.getSaveFileName(
+            self._parent, "Save presets", os.path.join(os.path.expanduser("~"), "fvr-presets.json"), _FILTER
+        )
         if path:
             self.export_to(path)
 

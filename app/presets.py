@@ -20,8 +20,15 @@ from pathlib import Path
 
 from fvr_core import TransferFunction
 
-__all__ = ["BUILTIN_PRESETS", "Preset", "PresetError", "PresetStore", "load_presets", "save_presets",
-           "user_presets_path"]
+__all__ = [
+    "BUILTIN_PRESETS",
+    "Preset",
+    "PresetError",
+    "PresetStore",
+    "load_presets",
+    "save_presets",
+    "user_presets_path",
+]
 
 FORMAT, VERSION = "fvr-presets", 1
 
@@ -48,8 +55,12 @@ class Preset:
         self.transfer()  # the transfer function's own checks (mode, finite edges, hi above lo, soft >= 0)
 
     def transfer(self) -> TransferFunction:
-        return TransferFunction(self.mode, float(self.lo),  # type: ignore[arg-type] # checked there
-                                None if self.mode != "window" else self.hi, float(self.soft))
+        return TransferFunction(
+            self.mode,
+            float(self.lo),  # type: ignore[arg-type] # checked there
+            None if self.mode != "window" else self.hi,
+            float(self.soft),
+        )
 
     def fits(self, units: str) -> bool:
         """Whether the preset is meant for data in ``units`` (presets without units fit any data)."""
@@ -57,8 +68,15 @@ class Preset:
 
     @classmethod
     def from_transfer(cls, name: str, tf: TransferFunction, units: str = "", description: str = "") -> Preset:
-        return cls(name.strip(), tf.mode, float(tf.lo), tf.hi if tf.mode == "window" else None, float(tf.soft),
-                   units, description)
+        return cls(
+            name.strip(),
+            tf.mode,
+            float(tf.lo),
+            tf.hi if tf.mode == "window" else None,
+            float(tf.soft),
+            units,
+            description,
+        )
 
     @classmethod
     def from_dict(cls, d: dict) -> Preset:
@@ -79,18 +97,39 @@ class Preset:
         lo = number("lo")
         if lo is None:
             raise ValueError("'lo' (the threshold) is missing")
-        return cls(str(d.get("name", "")), str(d.get("mode", "above")), lo, number("hi"),
-                   number("soft", 0.0) or 0.0, str(d.get("units", "")), str(d.get("description", "")))
+        return cls(
+            str(d.get("name", "")),
+            str(d.get("mode", "above")),
+            lo,
+            number("hi"),
+            number("soft", 0.0) or 0.0,
+            str(d.get("units", "")),
+            str(d.get("description", "")),
+        )
 
 
 #: for CT in Hounsfield units: what each shows is in its description
 BUILTIN_PRESETS: tuple[Preset, ...] = (
     Preset("Bone", "above", 250.0, None, 100.0, "HU", "cortical and trabecular bone, teeth; soft tissue gone"),
-    Preset("Soft tissue + bone", "above", -20.0, None, 60.0, "HU",
-           "muscle, organs and bone; air and fat (below about -50 HU) gone"),
+    Preset(
+        "Soft tissue + bone",
+        "above",
+        -20.0,
+        None,
+        60.0,
+        "HU",
+        "muscle, organs and bone; air and fat (below about -50 HU) gone",
+    ),
     Preset("Lung", "window", -950.0, -300.0, 50.0, "HU", "aerated lung between the outside air and soft tissue"),
-    Preset("Contrast vessels", "window", 150.0, 600.0, 50.0, "HU",
-           "iodine-filled vessels (about 150-500 HU); dense bone above 600 HU gone"),
+    Preset(
+        "Contrast vessels",
+        "window",
+        150.0,
+        600.0,
+        50.0,
+        "HU",
+        "iodine-filled vessels (about 150-500 HU); dense bone above 600 HU gone",
+    ),
 )
 
 
@@ -114,11 +153,11 @@ def load_presets(path: str | Path) -> list[Preset]:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise PresetError(f"{path.name}: not a presets file (not JSON: {exc})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("presets"), list):
-        raise PresetError(f"{path.name}: not a presets file (expected {{\"format\": \"{FORMAT}\", \"presets\": "
-                          "[...]}})")
+        raise PresetError(f'{path.name}: not a presets file (expected {{"format": "{FORMAT}", "presets": [...]}}}})')
     if not isinstance(doc.get("version"), int) or doc["version"] > VERSION:
-        raise PresetError(f"{path.name}: presets file version {doc.get('version')!r}; this viewer reads "
-                          f"version {VERSION}")
+        raise PresetError(
+            f"{path.name}: presets file version {doc.get('version')!r}; this viewer reads version {VERSION}"
+        )
     out = []
     for i, item in enumerate(doc["presets"]):
         try:
@@ -136,6 +175,7 @@ def save_presets(path: str | Path, presets: list[Preset]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {"format": FORMAT, "version": VERSION, "presets": [asdict(p) for p in presets]}
     text = json.dumps(doc, indent=2, allow_nan=False)
+
     def write(tmp: Path) -> None:
         tmp.write_text(text, encoding="utf-8")
 

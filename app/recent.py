@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from PySide6.QtCore import QObject, QSettings, Signal
 from PySide6.QtWidgets import QMenu
@@ -30,8 +31,14 @@ class RecentFiles(QObject):
 
     open_requested = Signal(object)
 
-    def __init__(self, menu: QMenu, settings: QSettings, scripted: bool, status: Callable[[str, int], None],
-                 parent: QObject | None = None) -> None:
+    def __init__(
+        self,
+        menu: QMenu,
+        settings: QSettings,
+        scripted: bool,
+        status: Callable[[str, int], None],
+        parent: QObject | None = None,
+    ) -> None:
         super().__init__(parent)
         self._menu, self._settings = menu, settings
         self._scripted, self._status = scripted, status
@@ -47,16 +54,22 @@ class RecentFiles(QObject):
             entry["path"] = job.source
             if job.raw is not None:
                 r = job.raw
-                entry["raw"] = {"shape": list(r.shape), "dtype": r.dtype, "endian": r.endian,
-                                "spacing": list(r.spacing), "offset": r.offset}
+                entry["raw"] = {
+                    "shape": list(r.shape),
+                    "dtype": r.dtype,
+                    "endian": r.endian,
+                    "spacing": list(r.spacing),
+                    "offset": r.offset,
+                }
             if job.series_uid:
                 entry["series_uid"] = job.series_uid
             if job.downsample != 1:
                 entry["downsample"] = job.downsample
             if job.spacing is not None:
                 entry["spacing"] = list(job.spacing)
-        recent = [e for e in self.entries() if (e["path"], e.get("series_uid")) !=
-                  (entry["path"], entry.get("series_uid"))]
+        recent = [
+            e for e in self.entries() if (e["path"], e.get("series_uid")) != (entry["path"], entry.get("series_uid"))
+        ]
         recent.insert(0, entry)
         self._settings.setValue("files/recent", json.dumps(recent[:MAX_RECENT]))
         self.update_menu()
@@ -85,16 +98,27 @@ class RecentFiles(QObject):
         raw = None
         try:
             if "raw" in entry:
-                raw = RawParams(tuple(entry["raw"]["shape"]), entry["raw"]["dtype"], entry["raw"]["endian"],
-                                tuple(entry["raw"]["spacing"]), int(entry["raw"]["offset"]))
+                raw = RawParams(
+                    tuple(entry["raw"]["shape"]),
+                    entry["raw"]["dtype"],
+                    entry["raw"]["endian"],
+                    tuple(entry["raw"]["spacing"]),
+                    int(entry["raw"]["offset"]),
+                )
             spacing = tuple(float(v) for v in entry["spacing"]) if "spacing" in entry else None
             downsample = int(entry.get("downsample", 1))
         except (KeyError, TypeError, ValueError) as exc:  # a damaged settings file: open it as new
-            self._status(f"The remembered settings of {entry['path']} are unusable ({exc}); opening it afresh",
-                         8000)
+            self._status(f"The remembered settings of {entry['path']} are unusable ({exc}); opening it afresh", 8000)
             raw, spacing, downsample = None, None, 1
-        self.open_requested.emit({"path": entry["path"], "raw": raw, "series_uid": entry.get("series_uid"),
-                                  "downsample": downsample, "spacing": spacing})
+        self.open_requested.emit(
+            {
+                "path": entry["path"],
+                "raw": raw,
+                "series_uid": entry.get("series_uid"),
+                "downsample": downsample,
+                "spacing": spacing,
+            }
+        )
 
     def clear(self) -> None:
         self._settings.setValue("files/recent", "[]")

@@ -104,7 +104,7 @@ class RenderWorker(QObject):
         self._limit_threads()
         try:
             frame = renderer.render_request(request)
-        except Exception as exc:  # noqa: BLE001 - reported to the GUI, never raised out of a slot
+        except Exception as exc:
             self.failed.emit(request.id, user_message(exc), FailureKind.RENDER)
             return
         try:
@@ -114,7 +114,7 @@ class RenderWorker(QObject):
             diag: dict = {"effective_weight": (np.array(values), np.array(wt)), "transfer": request.transfer}
             if request.quality == "final" and estimate:
                 diag.update(renderer.error_estimate(request.rotation, request.transfer))
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             diag = {"error": user_message(exc)}
         # diagnostics first: queued signals keep their order, so when a final frame arrives (and the view
         # settles, and may be exported) its own error estimate is already in the window, never the last one's
@@ -139,9 +139,8 @@ class RenderWorker(QObject):
             except PreprocessCancelled:
                 self.refine_cancelled.emit(request.id)
                 return
-            except Exception as exc:  # noqa: BLE001 - e.g. MemoryError for the temporary spectrum
-                self.failed.emit(request.id, f"could not refine the image: {user_message(exc)}",
-                                 FailureKind.REFINE)
+            except Exception as exc:
+                self.failed.emit(request.id, f"could not refine the image: {user_message(exc)}", FailureKind.REFINE)
                 return
         if interrupt.is_set():
             self.refine_cancelled.emit(request.id)  # refined, but a newer request is waiting: serve it first
@@ -151,7 +150,7 @@ class RenderWorker(QObject):
         # so that the first threshold change here only reweights (stopped at once by any newer request)
         try:
             renderer.prepare_view(request.rotation, request.quality, request.image_size, interrupt=interrupt.is_set)
-        except Exception:  # noqa: BLE001 - a preparation ahead of time may fail silently: the frame is shown
+        except Exception:
             pass
 
     def _limit_threads(self) -> None:
@@ -163,7 +162,7 @@ class RenderWorker(QObject):
         if not self._threads:
             return
         try:
-            import numba  # noqa: PLC0415
+            import numba
 
             numba.set_num_threads(max(1, min(self._threads, numba.config.NUMBA_NUM_THREADS)))
         except (ImportError, ValueError):
@@ -192,7 +191,7 @@ class RenderWorker(QObject):
             self.turntable_failed.emit("no volume is loaded yet")
             return
         try:
-            import imageio.v3 as iio  # noqa: PLC0415
+            import imageio.v3 as iio
 
             axis = np.asarray(job.rotation)[:, 1]  # image 'down' in world: the vertical axis on screen
             images = []
@@ -202,26 +201,27 @@ class RenderWorker(QObject):
                     self.turntable_cancelled.emit()
                     return
                 turn = quaternion_to_matrix(axis_angle_quaternion(axis, 2.0 * math.pi * k / job.n_frames))
-                frame = renderer.render(turn @ job.rotation, job.transfer, "final", job.image_size,
-                                        antialias=job.antialias)
+                frame = renderer.render(
+                    turn @ job.rotation, job.transfer, "final", job.image_size, antialias=job.antialias
+                )
                 if window is None:
                     window = auto_window(frame.image)
                 images.append(window_to_uint8(frame.image, window, job.invert))
                 self.turntable_progress.emit(k + 1, job.n_frames)
             # encode in memory, then write with a plain file: imageio writing to the path itself leaves a plugin
             # whose __del__ retries the open after a failure ('Exception ignored in: PluginV3.__del__' on stderr)
-            data = iio.imwrite("<bytes>", np.stack(images), extension=".gif",
-                               duration=int(round(1000.0 / job.fps)), loop=0)
+            data = iio.imwrite(
+                "<bytes>", np.stack(images), extension=".gif", duration=int(round(1000.0 / job.fps)), loop=0
+            )
             with open(job.path, "wb") as fh:
                 fh.write(data)
         except OSError as exc:
             self.turntable_failed.emit(f"could not write the animation to {job.path}: {exc.strerror or exc}")
             return
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             self.turntable_failed.emit(f"could not write the animation: {user_message(exc)}")
             return
         self.turntable_finished.emit(job.path)
-
 
     @Slot(object)
     def render_export(self, job: ExportJob) -> None:
@@ -236,13 +236,16 @@ class RenderWorker(QObject):
             exact = renderer.refined_transfer == job.transfer
             if not exact and job.refine:
                 try:
-                    renderer.refine(job.transfer, progress=lambda f, m: self.export_progress.emit(0.9 * f, m),
-                                    cancel=job.cancel.is_set)
+                    renderer.refine(
+                        job.transfer,
+                        progress=lambda f, m: self.export_progress.emit(0.9 * f, m),
+                        cancel=job.cancel.is_set,
+                    )
                     exact = True
                 except PreprocessCancelled:
                     self.export_cancelled.emit()
                     return
-                except Exception:  # noqa: BLE001 - e.g. no memory for the exact spectrum: the basis's image
+                except Exception:
                     exact = False
             if job.cancel.is_set():
                 self.export_cancelled.emit()
@@ -257,16 +260,18 @@ class RenderWorker(QObject):
             need = (1 if exact else 1.5 * renderer.basis.n_spectra) * 8.0 * work.shape[0] * work.shape[1]
             room = available_memory()
             if room is not None and need > 0.8 * room:
-                raise MemoryError(f"the export needs {need / 2**30:.1f} GiB for its {work.shape[1]} x "
-                                  f"{work.shape[0]} working image but {room / 2**30:.1f} GiB are free; choose a "
-                                  "coarser export resolution (File > Export resolution) or zoom out")
+                raise MemoryError(
+                    f"the export needs {need / 2**30:.1f} GiB for its {work.shape[1]} x "
+                    f"{work.shape[0]} working image but {room / 2**30:.1f} GiB are free; choose a "
+                    "coarser export resolution (File > Export resolution) or zoom out"
+                )
             frame = View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
             self.export_progress.emit(0.97, "writing the export")
             written = job.write(frame, exact)
         except OSError as exc:
             self.export_failed.emit(f"could not write {job.path}: {exc.strerror or exc}")
             return
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             self.export_failed.emit(user_message(exc))
             return
         self.export_finished.emit(written, renderer.refined_transfer)

@@ -56,8 +56,15 @@ class RenderScheduler(QObject):
     refine_failed = Signal(str)
     notice = Signal(str, int)
 
-    def __init__(self, model: ViewModel, service: RenderService, canvas: ImageCanvas, trackball: Trackball,
-                 panels: PanelSync, parent: QObject | None = None) -> None:
+    def __init__(
+        self,
+        model: ViewModel,
+        service: RenderService,
+        canvas: ImageCanvas,
+        trackball: Trackball,
+        panels: PanelSync,
+        parent: QObject | None = None,
+    ) -> None:
         super().__init__(parent)
         self._model, self._service, self._canvas = model, service, canvas
         self._trackball, self._panels = trackball, panels
@@ -166,8 +173,13 @@ class RenderScheduler(QObject):
     def is_settled(self) -> bool:
         """Whether the final frame of the current state is shown and no render is due."""
         frame = self.frame
-        return (frame is not None and self._service.idle and self.matches_state(frame)
-                and frame.quality == "final" and not self._settle_timer.isActive())
+        return (
+            frame is not None
+            and self._service.idle
+            and self.matches_state(frame)
+            and frame.quality == "final"
+            and not self._settle_timer.isActive()
+        )
 
     def _on_refine_due(self) -> None:
         if self._model.info is None or not self._service.idle or self._trackball.dragging:
@@ -237,8 +249,11 @@ class RenderScheduler(QObject):
             r = self._model.rotation
             rel = info.content - info.center
             u, v = rel @ r[:, 0], rel @ r[:, 1]
-            self._canvas.set_fit_region((0.5 * (u.max() + u.min()), 0.5 * (v.max() + v.min())),
-                                        (u.max() - u.min(), v.max() - v.min()), info.field_of_view)
+            self._canvas.set_fit_region(
+                (0.5 * (u.max() + u.min()), 0.5 * (v.max() + v.min())),
+                (u.max() - u.min(), v.max() - v.min()),
+                info.field_of_view,
+            )
         self._canvas.zoom_to_fit()
 
     def stop(self) -> None:

@@ -383,4 +383,3 @@ class RenderService(QObject):
             thread.wait()
         self._render_worker._renderer = None  # the thread has stopped; free the spectra now
         self.info = None
-

@@ -27,8 +27,15 @@ from fvr_core.views import (
 
 from .model import ViewModel
 
-__all__ = ["Trackball", "WindowLevelDrag", "PressEndsEditing", "arcball_point", "drag_rotation", "roll_rotation",
-           "window_after_drag"]
+__all__ = [
+    "Trackball",
+    "WindowLevelDrag",
+    "PressEndsEditing",
+    "arcball_point",
+    "drag_rotation",
+    "roll_rotation",
+    "window_after_drag",
+]
 
 
 def arcball_point(x: float, y: float, width: float, height: float) -> np.ndarray:
@@ -98,7 +105,7 @@ class Trackball(QObject):
     def dragging(self) -> bool:
         return self._mode is not None
 
-    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:
         et = event.type()
         if et == QEvent.Type.MouseButtonPress:
             return self._press(event)  # type: ignore[arg-type]
@@ -188,15 +195,18 @@ class WindowLevelDrag(QObject):
     def dragging(self) -> bool:
         return self._start is not None
 
-    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:
         et = event.type()
         if et == QEvent.Type.MouseButtonPress:
             if self._start is not None:
                 return True  # another button during the drag: neither it nor its release goes to the trackball
             ev: QMouseEvent = event  # type: ignore[assignment]
-            if (self.enabled and ev.button() == Qt.MouseButton.LeftButton
-                    and ev.buttons() == Qt.MouseButton.LeftButton  # not in the middle of another button's drag
-                    and ev.modifiers() & Qt.KeyboardModifier.ControlModifier):
+            if (
+                self.enabled
+                and ev.button() == Qt.MouseButton.LeftButton
+                and ev.buttons() == Qt.MouseButton.LeftButton  # not in the middle of another button's drag
+                and ev.modifiers() & Qt.KeyboardModifier.ControlModifier
+            ):
                 self._start = (ev.position(), self._state.display.window)
                 self._widget.setCursor(Qt.CursorShape.SizeAllCursor)
                 return True
@@ -231,7 +241,7 @@ class PressEndsEditing(QObject):
         self._window = window
         widget.installEventFilter(self)
 
-    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:
         if event.type() == QEvent.Type.MouseButtonPress:
             focused = QApplication.focusWidget()
             if focused is not None and focused.window() is self._window:

@@ -15,8 +15,21 @@ __all__ = ["NumberSpinBox", "error_colour", "GREEN", "AMBER", "RED", "WINDOW_KEY
 K = Qt.Key
 #: the window's one-key shortcuts (views 1-6, reset R, threshold [ ] { }): a number box that is not being edited
 #: passes them on to the window instead of typing them
-WINDOW_KEYS = frozenset((K.Key_1, K.Key_2, K.Key_3, K.Key_4, K.Key_5, K.Key_6, K.Key_R, K.Key_BracketLeft,
-                         K.Key_BracketRight, K.Key_BraceLeft, K.Key_BraceRight))
+WINDOW_KEYS = frozenset(
+    (
+        K.Key_1,
+        K.Key_2,
+        K.Key_3,
+        K.Key_4,
+        K.Key_5,
+        K.Key_6,
+        K.Key_R,
+        K.Key_BracketLeft,
+        K.Key_BracketRight,
+        K.Key_BraceLeft,
+        K.Key_BraceRight,
+    )
+)
 _COMMIT_KEYS = (K.Key_Return, K.Key_Enter, K.Key_Tab, K.Key_Backtab)
 
 GREEN, AMBER, RED = "#2fb344", "#f0a020", "#d63939"
@@ -38,7 +51,8 @@ class NumberSpinBox(QDoubleSpinBox):
     into a box that ends at 2000 otherwise shows 300).
 
     Keys: the box is *being edited* after a click into its text (which selects it, ready to be typed over), when
-    it is reached with Tab, or once its text is changed (not after a click on its arrows); until then the window's one-key shortcuts (:data:`WINDOW_KEYS`) work in it.
+    it is reached with Tab, or once its text is changed (not after a click on its arrows); until then the
+    window's one-key shortcuts (:data:`WINDOW_KEYS`) work in it.
     Esc reverts the text and leaves the box; Enter applies and leaves it. A typed value out of range is first
     shown clamped, with a message (Enter or Tab again applies it, Esc keeps the old value).
 
@@ -70,11 +84,15 @@ class NumberSpinBox(QDoubleSpinBox):
         """Whether the user is editing the text (clicked into it, or changed it)."""
         return self.hasFocus() and (self._editing or self.lineEdit().isModified())
 
-    def focusInEvent(self, event) -> None:  # noqa: N802 - Qt override
+    def focusInEvent(self, event) -> None:
         # reached on purpose to type (Tab, a mnemonic, the program): editing; by a mouse press only if the press
         # is in the text (see eventFilter), not on the arrows; a window coming back keeps the state it had
-        if event.reason() in (Qt.FocusReason.TabFocusReason, Qt.FocusReason.BacktabFocusReason,
-                              Qt.FocusReason.ShortcutFocusReason, Qt.FocusReason.OtherFocusReason):
+        if event.reason() in (
+            Qt.FocusReason.TabFocusReason,
+            Qt.FocusReason.BacktabFocusReason,
+            Qt.FocusReason.ShortcutFocusReason,
+            Qt.FocusReason.OtherFocusReason,
+        ):
             self._editing = True
         super().focusInEvent(event)
 
@@ -82,7 +100,7 @@ class NumberSpinBox(QDoubleSpinBox):
         self._editing = False
         self.lineEdit().setModified(False)
 
-    def eventFilter(self, obj: QObject, event: QEvent) -> bool:  # noqa: N802 - Qt override
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:
         if obj is self.lineEdit() and event.type() == QEvent.Type.MouseButtonPress and not self.editing:
             self._editing = True  # a click into the text (not the arrows): typing starts here
             QTimer.singleShot(0, self.selectAll)  # after the press has placed the cursor
@@ -114,20 +132,25 @@ class NumberSpinBox(QDoubleSpinBox):
         self.lineEdit().setModified(True)
         self.selectAll()
         above = v > self.maximum()
-        self.clamped.emit(f"{v:g}{unit} is {'above' if above else 'below'} {self._where(above)}: {self.name} "
-                          f"shown as {self.textFromValue(end)}{unit}, not applied yet; Enter applies it, Esc keeps "
-                          f"{self.textFromValue(self.value())}{unit}")
+        self.clamped.emit(
+            f"{v:g}{unit} is {'above' if above else 'below'} {self._where(above)}: {self.name} "
+            f"shown as {self.textFromValue(end)}{unit}, not applied yet; Enter applies it, Esc keeps "
+            f"{self.textFromValue(self.value())}{unit}"
+        )
         return True
 
-    def event(self, event: QEvent) -> bool:  # noqa: D102 - Qt override
+    def event(self, event: QEvent) -> bool:
         kind = event.type()
         if kind == QEvent.Type.ShortcutOverride and isinstance(event, QKeyEvent):
             mods = event.modifiers() & ~Qt.KeyboardModifier.KeypadModifier
             if event.key() == K.Key_Escape:
                 event.accept()  # Esc reverts this box (the window's Esc, cancel loading, comes next time)
                 return True
-            if event.key() in WINDOW_KEYS and mods in (Qt.KeyboardModifier.NoModifier,
-                                                        Qt.KeyboardModifier.ShiftModifier) and not self.editing:
+            if (
+                event.key() in WINDOW_KEYS
+                and mods in (Qt.KeyboardModifier.NoModifier, Qt.KeyboardModifier.ShiftModifier)
+                and not self.editing
+            ):
                 event.ignore()  # not being edited: the window's shortcut takes the key
                 return True
         if kind == QEvent.Type.KeyPress and isinstance(event, QKeyEvent):
@@ -149,7 +172,7 @@ class NumberSpinBox(QDoubleSpinBox):
         if suffix and t.endswith(suffix):
             t = t[: len(t) - len(suffix)]
         if prefix and t.startswith(prefix):
-            t = t[len(prefix):]
+            t = t[len(prefix) :]
         return t.strip()
 
     def _parse(self, text: str) -> float | None:
@@ -162,14 +185,14 @@ class NumberSpinBox(QDoubleSpinBox):
                 return None
         return v if math.isfinite(v) else None
 
-    def validate(self, text: str, pos: int) -> tuple[QValidator.State, str, int]:  # noqa: D102 - Qt override
+    def validate(self, text: str, pos: int) -> tuple[QValidator.State, str, int]:
         if self._parse(text) is not None:
             return QValidator.State.Acceptable, text, pos
         if _PARTIAL_NUMBER.fullmatch(self._number_text(text)):
             return QValidator.State.Intermediate, text, pos  # "", "-", "1e": on the way to a number
         return QValidator.State.Invalid, text, pos
 
-    def valueFromText(self, text: str) -> float:  # noqa: N802 - Qt override
+    def valueFromText(self, text: str) -> float:
         v = self._parse(text)
         if v is None:
             return self.value()
@@ -180,8 +203,10 @@ class NumberSpinBox(QDoubleSpinBox):
         """The range's name for a message: "the volume's values (-1024–3071 HU)"."""
         if self.range_name is None:
             return f"the {'largest' if above else 'smallest'} value allowed"
-        return (f"{self.range_name} ({self.textFromValue(self.minimum())}–"
-                f"{self.textFromValue(self.maximum())}{self.suffix()})")
+        return (
+            f"{self.range_name} ({self.textFromValue(self.minimum())}–"
+            f"{self.textFromValue(self.maximum())}{self.suffix()})"
+        )
 
     def _report_clamp(self) -> None:
         typed, self._typed = self._typed, None
@@ -190,5 +215,7 @@ class NumberSpinBox(QDoubleSpinBox):
         unit = self.suffix()
         above = typed > self.maximum()
         end = self.maximum() if above else self.minimum()
-        self.clamped.emit(f"{typed:g}{unit} is {'above' if above else 'below'} {self._where(above)}: {self.name} "
-                          f"set to {self.textFromValue(end)}{unit}")
+        self.clamped.emit(
+            f"{typed:g}{unit} is {'above' if above else 'below'} {self._where(above)}: {self.name} "
+            f"set to {self.textFromValue(end)}{unit}"
+        )

@@ -70,7 +70,7 @@ class SpatialRenderer:
         self._pool.shutdown(wait=True)
         self.samples = None
 
-    def __enter__(self) -> "SpatialRenderer":
+    def __enter__(self) -> SpatialRenderer:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -88,18 +88,29 @@ class SpatialRenderer:
         s0 = (ns - 1) / 2.0
         inv = self._inv
         # index coordinates = offset + M @ (row, col, s)
-        m = np.column_stack([
-            inv @ (geometry.pixel_size * geometry.down),
-            inv @ (geometry.pixel_size * geometry.right),
-            inv @ (self.step * geometry.view_direction),
-        ])
+        m = np.column_stack(
+            [
+                inv @ (geometry.pixel_size * geometry.down),
+                inv @ (geometry.pixel_size * geometry.right),
+                inv @ (self.step * geometry.view_direction),
+            ]
+        )
         start = geometry.pixel00 - s0 * self.step * geometry.view_direction - np.asarray(self.volume.origin)
         offset = inv @ start
         out = np.empty((rows, cols, ns), dtype=np.float32)
 
         def work(r0: int, r1: int) -> None:
-            ndimage.affine_transform(data, m, offset + r0 * m[:, 0], output_shape=(r1 - r0, cols, ns),
-                                     output=out[r0:r1], order=1, mode="constant", cval=cval, prefilter=False)
+            ndimage.affine_transform(
+                data,
+                m,
+                offset + r0 * m[:, 0],
+                output_shape=(r1 - r0, cols, ns),
+                output=out[r0:r1],
+                order=1,
+                mode="constant",
+                cval=cval,
+                prefilter=False,
+            )
 
         list(self._pool.map(lambda rr: work(*rr), _chunks(rows, 4 * self.workers)))
         return out
@@ -162,8 +173,15 @@ class VTKRayCaster:
     in the volume's world frame and mapped into that index-aligned frame.
     """
 
-    def __init__(self, volume, image_size: int, field_of_view: float, floor: float,
-                 sample_distance: float | None = None, opacity_level: float | None = None) -> None:
+    def __init__(
+        self,
+        volume,
+        image_size: int,
+        field_of_view: float,
+        floor: float,
+        sample_distance: float | None = None,
+        opacity_level: float | None = None,
+    ) -> None:
         import pyvista as pv
 
         pv.OFF_SCREEN = True
@@ -178,9 +196,17 @@ class VTKRayCaster:
         self.vmin, self.vmax = float(data.min()), float(data.max())
         self.plotter = pv.Plotter(off_screen=True, window_size=(int(image_size), int(image_size)))
         self.plotter.background_color = "black"
-        self.actor = self.plotter.add_volume(grid, scalars="v", mapper="fixed_point", blending="additive",
-                                             cmap="gray", opacity=[0.0, 1.0], clim=(self.vmin, self.vmax),
-                                             show_scalar_bar=False, opacity_unit_distance=1.0)
+        self.actor = self.plotter.add_volume(
+            grid,
+            scalars="v",
+            mapper="fixed_point",
+            blending="additive",
+            cmap="gray",
+            opacity=[0.0, 1.0],
+            clim=(self.vmin, self.vmax),
+            show_scalar_bar=False,
+            opacity_unit_distance=1.0,
+        )
         mapper = self.actor.GetMapper()
         mapper.SetAutoAdjustSampleDistances(False)
         mapper.SetLockSampleDistanceToInputSpacing(False)
@@ -196,8 +222,9 @@ class VTKRayCaster:
         self.plotter.camera_set = True
         # additive blending sums colour x opacity per sample: a small step height keeps the 8-bit screenshot
         # an unsaturated X-ray-like projection (the cost per frame does not depend on it)
-        self.opacity_level = (min(1.0, 8.0 * self.sample_distance / self.fov) if opacity_level is None
-                              else float(opacity_level))
+        self.opacity_level = (
+            min(1.0, 8.0 * self.sample_distance / self.fov) if opacity_level is None else float(opacity_level)
+        )
 
     def set_view(self, rotation: np.ndarray) -> None:
         """Orthographic camera looking along rotation[:, 2] with image down = rotation[:, 1]."""

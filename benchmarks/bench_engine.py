@@ -51,8 +51,11 @@ VOLUMES: dict[str, tuple[str | None, str, str]] = {
     "engine": ("open_scivis/engine.nii.gz", "", "GE engine CT, 256x256x128 uint8"),
     "bonsai": ("open_scivis/bonsai.nii.gz", "", "bonsai CT, 256^3 uint8"),
     "head": ("visible_human_female_head_512x512x234_HU.nrrd", "HU", "Visible Human female head CT, 512x512x234 HU"),
-    "ct600": ("visible_human_female_head_512x512x234_HU.nrrd", "HU",
-              "clinical-length CT made from the head: 512x512x702 HU (3 mirrored copies along z)"),
+    "ct600": (
+        "visible_human_female_head_512x512x234_HU.nrrd",
+        "HU",
+        "clinical-length CT made from the head: 512x512x702 HU (3 mirrored copies along z)",
+    ),
     "synthetic": (None, "", "synthetic 40x36x30 blobs, anisotropic spacing (smoke test)"),
 }
 DEFAULT_VOLUMES = ("bonsai", "head", "ct600")
@@ -86,16 +89,25 @@ def synthetic_volume(shape: tuple[int, int, int] = (40, 36, 30), seed: int = 0) 
     data += 60.0 * np.exp(-((ii + 0.4) ** 2 + (jj - 0.3) ** 2 + (kk - 0.3) ** 2) / 0.05)
     data += 30.0 * (np.abs(kk + 0.5) < 0.15) * (np.abs(ii) < 0.7)
     data += rng.normal(0.0, 2.0, shape)
-    return Volume(np.clip(np.round(data), 0, None).astype(np.int16), spacing=(1.0, 1.2, 0.9), origin=(-20.0, 5.0, 30.0),
-                  name="synthetic")
+    return Volume(
+        np.clip(np.round(data), 0, None).astype(np.int16),
+        spacing=(1.0, 1.2, 0.9),
+        origin=(-20.0, 5.0, 30.0),
+        name="synthetic",
+    )
 
 
 def write_nrrd(path: Path, data: np.ndarray, like: Volume) -> Path:
     """``data`` as a raw NRRD with ``like``'s spacing and origin (LPS, axis-aligned), index order i, j, k."""
     import nrrd
 
-    header = {"space": "left-posterior-superior", "space directions": np.diag(like.spacing).tolist(),
-              "space origin": list(like.origin), "encoding": "raw", "kinds": ["domain"] * 3}
+    header = {
+        "space": "left-posterior-superior",
+        "space directions": np.diag(like.spacing).tolist(),
+        "space origin": list(like.origin),
+        "encoding": "raw",
+        "kinds": ["domain"] * 3,
+    }
     nrrd.write(str(path), np.asfortranarray(data), header, index_order="F")
     return path
 
@@ -237,8 +249,9 @@ def warm_up_kernels(basis: str, n_spectra: int, like: np.ndarray | None = None) 
 
 
 # ------------------------------------------------------------------------------------------------- timing
-def bench_fvr_views(renderer: FourierRenderer, rotations: list[np.ndarray], transfer: TransferFunction,
-                    quality: str, image_size: int) -> tuple[list[float], dict, list]:
+def bench_fvr_views(
+    renderer: FourierRenderer, rotations: list[np.ndarray], transfer: TransferFunction, quality: str, image_size: int
+) -> tuple[list[float], dict, list]:
     """Wall ms of each new view (distinct rotations), the median of each Frame.timings entry, the frames."""
     renderer.render(random_rotations(1, 12345)[0], transfer, quality=quality, image_size=image_size)  # plans
     walls, frames = [], []
@@ -253,8 +266,9 @@ def bench_fvr_views(renderer: FourierRenderer, rotations: list[np.ndarray], tran
     return walls, parts, frames
 
 
-def bench_fvr_tf(renderer: FourierRenderer, rotation: np.ndarray, taus: list[float],
-                 image_size: int, keep: int = 10) -> tuple[list[float], list]:
+def bench_fvr_tf(
+    renderer: FourierRenderer, rotation: np.ndarray, taus: list[float], image_size: int, keep: int = 10
+) -> tuple[list[float], list]:
     """Wall ms of each transfer-function change on an already sliced view, and the first ``keep`` frames.
 
     Like the viewer, which shows a frame and drops the one before, the loop lets each frame go once the next
@@ -279,8 +293,9 @@ def bench_fvr_tf(renderer: FourierRenderer, rotation: np.ndarray, taus: list[flo
     return walls, frames
 
 
-def bench_scipy(volume: Volume, floor: float, final_frames: list, transfer: TransferFunction,
-                taus: list[float], tf_frames: list) -> dict:
+def bench_scipy(
+    volume: Volume, floor: float, final_frames: list, transfer: TransferFunction, taus: list[float], tf_frames: list
+) -> dict:
     """scipy baseline on the FVR frames' own grids; the last frame's view is the one of ``tf_frames``."""
     res: dict = {}
     with SpatialRenderer(volume, floor) as sp:
@@ -310,8 +325,16 @@ def bench_scipy(volume: Volume, floor: float, final_frames: list, transfer: Tran
     return res
 
 
-def bench_vtk(volume: Volume, image_size: int, fov: float, floor: float, rotations: list[np.ndarray],
-              tau_ref: float, taus: list[float], fvr_last_image: np.ndarray | None = None) -> dict:
+def bench_vtk(
+    volume: Volume,
+    image_size: int,
+    fov: float,
+    floor: float,
+    rotations: list[np.ndarray],
+    tau_ref: float,
+    taus: list[float],
+    fvr_last_image: np.ndarray | None = None,
+) -> dict:
     res: dict = {}
     t0 = time.perf_counter()
     vt = VTKRayCaster(volume, image_size, fov, floor)
@@ -345,9 +368,16 @@ def bench_vtk(volume: Volume, image_size: int, fov: float, floor: float, rotatio
 
 
 #: preprocessing phases as the constructor reports them (message prefix -> short column name)
-PHASES = (("analysing values", "scan"), ("grouping voxels", "group"), ("fitting the value basis", "basis"),
-          ("allocating memory", "alloc"), ("transforming", "fft"), ("preparing the error", "rest"),
-          ("planning image", "rest"), ("ready", "rest"))
+PHASES = (
+    ("analysing values", "scan"),
+    ("grouping voxels", "group"),
+    ("fitting the value basis", "basis"),
+    ("allocating memory", "alloc"),
+    ("transforming", "fft"),
+    ("preparing the error", "rest"),
+    ("planning image", "rest"),
+    ("ready", "rest"),
+)
 
 
 def preprocess_phases(stamps: list[tuple[float, str]], t_start: float, t_end: float) -> dict:
@@ -391,8 +421,12 @@ def bench_reopen(path: Path, cache_dir: Path, image_size: int, tau: float) -> di
     """Open ``path`` again in a fresh process with the cache filled by the first open (its file is still in
     the page cache, as after a recent first open); the wall time includes the interpreter's start."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", REOPEN_SCRIPT, str(path), str(cache_dir), str(image_size),
-                           repr(tau)], cwd=str(ROOT), capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", REOPEN_SCRIPT, str(path), str(cache_dir), str(image_size), repr(tau)],
+        cwd=str(ROOT),
+        capture_output=True,
+        text=True,
+    )
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         return {"reopen_error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
@@ -400,10 +434,22 @@ def bench_reopen(path: Path, cache_dir: Path, image_size: int, tau: float) -> di
     return {"reopen_s": wall, "reopen_parts": got, "reopen_from_cache": bool(got["from_cache"])}
 
 
-def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_size: int = 256,
-               repeats: int = 7, tf_repeats: int = 40, preprocess_repeats: int = 1, seed: int = 0,
-               scipy: bool = True, vtk: bool = True, warm_up: bool = True, source: Path | None = None,
-               scratch: Path | None = None) -> dict:
+def run_volume(
+    volume: Volume,
+    *,
+    basis: str = "svd",
+    n_spectra: int = 9,
+    image_size: int = 256,
+    repeats: int = 7,
+    tf_repeats: int = 40,
+    preprocess_repeats: int = 1,
+    seed: int = 0,
+    scipy: bool = True,
+    vtk: bool = True,
+    warm_up: bool = True,
+    source: Path | None = None,
+    scratch: Path | None = None,
+) -> dict:
     """All measurements for one volume (call it in a fresh process for a meaningful peak RSS).
 
     With ``source`` (the file the volume was read from) and ``scratch`` (a temporary folder), the first open
@@ -411,10 +457,18 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
     """
     from fvr_core.cache import SpectraCache
 
-    res: dict = {"name": volume.name, "shape": list(volume.shape), "dtype": str(volume.data.dtype),
-                 "spacing": list(volume.spacing), "basis": basis, "n_spectra": n_spectra,
-                 "image_size": image_size, "repeats": repeats, "tf_repeats": tf_repeats,
-                 "load_before": load_average()}
+    res: dict = {
+        "name": volume.name,
+        "shape": list(volume.shape),
+        "dtype": str(volume.data.dtype),
+        "spacing": list(volume.spacing),
+        "basis": basis,
+        "n_spectra": n_spectra,
+        "image_size": image_size,
+        "repeats": repeats,
+        "tf_repeats": tf_repeats,
+        "load_before": load_average(),
+    }
     cpu0 = cpu_snapshot()
     if warm_up:
         warm_up_kernels(basis, n_spectra, volume.data)
@@ -424,8 +478,14 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
     cache = SpectraCache(cache_dir) if cache_dir is not None else None
     stamps: list[tuple[float, str]] = []
     t0 = time.perf_counter()
-    renderer = FourierRenderer(volume, basis=basis, n_spectra=n_spectra, image_size=image_size, cache=cache,
-                               progress=lambda f, msg: stamps.append((time.perf_counter(), str(msg))))
+    renderer = FourierRenderer(
+        volume,
+        basis=basis,
+        n_spectra=n_spectra,
+        image_size=image_size,
+        cache=cache,
+        progress=lambda f, msg: stamps.append((time.perf_counter(), str(msg))),
+    )
     wall = time.perf_counter() - t0
     mem1 = memory_status()
     res["preprocess_phases"] = preprocess_phases(stamps, t0, t0 + wall)
@@ -440,13 +500,22 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
         t0 = time.perf_counter()
         cache.wait()  # the entry is written in the background; the reopen needs it whole
         res["cache_write_wait_s"] = time.perf_counter() - t0
-    res.update(preprocess_s=median(times), preprocess_all_s=times, peak_rss_build_gib=mem1["VmHWM"],
-               rss_before_gib=mem0["VmRSS"], spectra_gib=renderer.spectra.nbytes / 2**30,
-               held_gib=renderer.nbytes / 2**30, padded_shape=list(renderer.padded_shape),
-               box_shape=list(renderer.box_shape), storage=renderer.storage,
-               band_limit=renderer.band_limit, floor=renderer.floor,
-               value_range=list(renderer.value_range), field_of_view_mm=renderer.field_of_view,
-               basis_terms=renderer.basis.n_spectra)
+    res.update(
+        preprocess_s=median(times),
+        preprocess_all_s=times,
+        peak_rss_build_gib=mem1["VmHWM"],
+        rss_before_gib=mem0["VmRSS"],
+        spectra_gib=renderer.spectra.nbytes / 2**30,
+        held_gib=renderer.nbytes / 2**30,
+        padded_shape=list(renderer.padded_shape),
+        box_shape=list(renderer.box_shape),
+        storage=renderer.storage,
+        band_limit=renderer.band_limit,
+        floor=renderer.floor,
+        value_range=list(renderer.value_range),
+        field_of_view_mm=renderer.field_of_view,
+        basis_terms=renderer.basis.n_spectra,
+    )
 
     tau_ref = reference_threshold(renderer.value_range)
     if volume.units == "HU":
@@ -458,32 +527,50 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
     res["tau_ref"] = tau_ref
 
     walls, parts, frames = bench_fvr_views(renderer, rot_preview, tf_ref, "preview", image_size)
-    res.update(fvr_view_preview_ms=median(walls), fvr_view_preview_p90_ms=p90(walls),
-               fvr_view_preview_all_ms=walls, fvr_preview_parts=parts,
-               preview_shape=list(frames[0].geometry.shape))
+    res.update(
+        fvr_view_preview_ms=median(walls),
+        fvr_view_preview_p90_ms=p90(walls),
+        fvr_view_preview_all_ms=walls,
+        fvr_preview_parts=parts,
+        preview_shape=list(frames[0].geometry.shape),
+    )
     walls, parts, final_frames = bench_fvr_views(renderer, rot_final, tf_ref, "final", image_size)
-    res.update(fvr_view_final_ms=median(walls), fvr_view_final_p90_ms=p90(walls), fvr_view_final_all_ms=walls,
-               fvr_final_parts=parts,
-               final_shape=list(final_frames[0].geometry.shape),
-               pixel_size_mm=final_frames[0].geometry.pixel_size)
+    res.update(
+        fvr_view_final_ms=median(walls),
+        fvr_view_final_p90_ms=p90(walls),
+        fvr_view_final_all_ms=walls,
+        fvr_final_parts=parts,
+        final_shape=list(final_frames[0].geometry.shape),
+        pixel_size_mm=final_frames[0].geometry.pixel_size,
+    )
     res["fvr_error_estimate"] = median(renderer.error_estimate(r, tf_ref)["image_relative_error"] for r in rot_final)
     walls, tf_frames = bench_fvr_tf(renderer, rot_final[-1], taus, image_size)
-    res.update(fvr_tf_ms=median(walls), fvr_tf_p90_ms=p90(walls), fvr_tf_all_ms=walls,
-               fvr_tf_weight_ms=median(f.timings.get("weight_ms", np.nan) for f in tf_frames))
+    res.update(
+        fvr_tf_ms=median(walls),
+        fvr_tf_p90_ms=p90(walls),
+        fvr_tf_all_ms=walls,
+        fvr_tf_weight_ms=median(f.timings.get("weight_ms", np.nan) for f in tf_frames),
+    )
     # the frames whose thresholds put exact edges to work (voxels splatted) against those the basis serves alone
     banded = [f.timings.get("band_voxels", 0) > 0 for f in tf_frames]
-    res.update(fvr_tf_plain_ms=median(w for w, b in zip(walls, banded) if not b),
-               fvr_tf_bands_ms=median(w for w, b in zip(walls, banded) if b),
-               fvr_tf_band_frames=int(sum(banded)), fvr_tf_frames=len(banded))
+    res.update(
+        fvr_tf_plain_ms=median(w for w, b in zip(walls, banded) if not b),
+        fvr_tf_bands_ms=median(w for w, b in zip(walls, banded) if b),
+        fvr_tf_band_frames=int(sum(banded)),
+        fvr_tf_frames=len(banded),
+    )
     # the settled image: the resting threshold refined (its own exact spectrum), then new views of it
     t0 = time.perf_counter()
     renderer.refine(tf_ref)
     res["refine_s"] = time.perf_counter() - t0
     walls, parts, exact_frames = bench_fvr_views(renderer, rot_final, tf_ref, "final", image_size)
-    res.update(fvr_view_final_exact_ms=median(walls), fvr_view_final_exact_p90_ms=p90(walls),
-               fvr_view_final_exact_all_ms=walls, fvr_final_exact_parts=parts,
-               exact_vs_basis_rel_l2=median(relative_l2(e.image, f.image)
-                                            for e, f in zip(exact_frames, final_frames)))
+    res.update(
+        fvr_view_final_exact_ms=median(walls),
+        fvr_view_final_exact_p90_ms=p90(walls),
+        fvr_view_final_exact_all_ms=walls,
+        fvr_final_exact_parts=parts,
+        exact_vs_basis_rel_l2=median(relative_l2(e.image, f.image) for e, f in zip(exact_frames, final_frames)),
+    )
     res["peak_rss_gib"] = memory_status()["VmHWM"]  # the FVR phase: build, views, TF changes, refinement
     floor = renderer.floor
     del renderer, frames
@@ -497,8 +584,18 @@ def run_volume(volume: Volume, *, basis: str = "svd", n_spectra: int = 9, image_
     del tf_frames
     if vtk:
         try:
-            res.update(bench_vtk(volume, image_size, res["field_of_view_mm"], floor, rot_final,
-                                 tau_ref, taus[: max(5, tf_repeats // 2)], exact_frames[-1].image))
+            res.update(
+                bench_vtk(
+                    volume,
+                    image_size,
+                    res["field_of_view_mm"],
+                    floor,
+                    rot_final,
+                    tau_ref,
+                    taus[: max(5, tf_repeats // 2)],
+                    exact_frames[-1].image,
+                )
+            )
         except Exception as exc:  # report, do not lose the other numbers
             res["vtk_error"] = f"{type(exc).__name__}: {exc}"
     res["load_after"] = load_average()
@@ -557,15 +654,20 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     wv = max(13, *(len(n) + 2 for n in names), *(len(c) + 2 for c in part_cells))
 
     def row(label: str, cells: list[str], target: str = "", verdict: str = "", others: str = "") -> str:
-        return (f"{label:<{w0}}" + "".join(f"{c:>{wv}}" for c in cells)
-                + (f"  {target:<24}{verdict:<8}{others}" if target else ""))
+        return (
+            f"{label:<{w0}}"
+            + "".join(f"{c:>{wv}}" for c in cells)
+            + (f"  {target:<24}{verdict:<8}{others}" if target else "")
+        )
 
     lines = []
     preview = "x".join(map(str, next(iter(results.values())).get("preview_shape", ["?"])))
     sizes = ", ".join(f"{n} {results[n].get('image_size')}" for n in names)
-    lines.append(f"FVR engine benchmark: basis {meta['basis']}, {meta['n_spectra']} complex spectra, final image "
-                 f"({sizes}) (preview of the first {preview}); "
-                 f"medians of {meta['repeats']} views / {meta['tf_repeats']} thresholds")
+    lines.append(
+        f"FVR engine benchmark: basis {meta['basis']}, {meta['n_spectra']} complex spectra, final image "
+        f"({sizes}) (preview of the first {preview}); "
+        f"medians of {meta['repeats']} views / {meta['tf_repeats']} thresholds"
+    )
     lines.append(f"host: {meta['host']}; VTK offscreen: {meta.get('vtk', 'not run')}")
     lines.append("")
     lines.append(row("", names, "target", "result", "other volumes"))
@@ -584,26 +686,53 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
         targeted = {t[4] for t in mine}
         for i, (_, op, limit, unit, where, _) in enumerate(mine):  # one line per target of a volume run
             verdict = _check(results[where].get(key), op, limit) if where in results else "n/a"
-            others = "" if i else ", ".join(f"{n} {_check(results[n].get(key), op, limit)}" for n in names
-                                            if n not in targeted)
-            lines.append(row(label if i == 0 else "", cells if i == 0 else [""] * len(cells),
-                             f"{op} {limit:g} {unit} @{where}", verdict, others))
+            others = (
+                ""
+                if i
+                else ", ".join(f"{n} {_check(results[n].get(key), op, limit)}" for n in names if n not in targeted)
+            )
+            lines.append(
+                row(
+                    label if i == 0 else "",
+                    cells if i == 0 else [""] * len(cells),
+                    f"{op} {limit:g} {unit} @{where}",
+                    verdict,
+                    others,
+                )
+            )
 
     def cells(fn) -> list[str]:
         return [fn(results[n]) for n in names]
 
     phase_names = [name for name in dict.fromkeys(n for _, n in PHASES)]
     lines.append(row("volume shape", cells(lambda r: "x".join(map(str, r["shape"])))))
-    lines.append(row("occupied box / padded grid", cells(
-        lambda r: f"{'x'.join(map(str, r.get('box_shape', [])))}/{r.get('padded_shape', ['?'])[0]}")))
+    lines.append(
+        row(
+            "occupied box / padded grid",
+            cells(lambda r: f"{'x'.join(map(str, r.get('box_shape', [])))}/{r.get('padded_shape', ['?'])[0]}"),
+        )
+    )
     metric("spectra size, int16 (GiB)", "spectra_gib", 2)
     metric("preprocess, first open (s)", "preprocess_s", 2)
-    lines.append(row("  " + "/".join(phase_names) + " (s)", cells(
-        lambda r: "/".join(_fmt(r.get("preprocess_phases", {}).get(f"{k}_s"), 1) for k in phase_names))))
+    lines.append(
+        row(
+            "  " + "/".join(phase_names) + " (s)",
+            cells(lambda r: "/".join(_fmt(r.get("preprocess_phases", {}).get(f"{k}_s"), 1) for k in phase_names)),
+        )
+    )
     metric("  cache write after it, waited (s)", "cache_write_wait_s", 2)
     metric("reopen to first image, fresh process (s)", "reopen_s", 2)
-    lines.append(row("  imports/load/renderer/image (s)", cells(lambda r: "/".join(
-        _fmt(r.get("reopen_parts", {}).get(k), 2) for k in ("imports_s", "load_s", "renderer_s", "first_image_s")))))
+    lines.append(
+        row(
+            "  imports/load/renderer/image (s)",
+            cells(
+                lambda r: "/".join(
+                    _fmt(r.get("reopen_parts", {}).get(k), 2)
+                    for k in ("imports_s", "load_s", "renderer_s", "first_image_s")
+                )
+            ),
+        )
+    )
     metric("peak RSS, FVR phase (GiB)", "peak_rss_gib", 2)
     metric("  peak RSS after preprocessing (GiB)", "peak_rss_build_gib", 2)
     metric("  RSS before preprocessing (GiB)", "rss_before_gib", 2)
@@ -617,10 +746,18 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     lines.append(row("  points/slice/fft/weight (ms)", cells(lambda r: _parts(r.get("fvr_final_exact_parts")))))
     metric("FVR TF change, final (ms)", "fvr_tf_ms", 2)
     metric("  p90 (ms)", "fvr_tf_p90_ms", 2)
-    lines.append(row("  basis alone / with exact edges (ms)", cells(
-        lambda r: f"{_fmt(r.get('fvr_tf_plain_ms'), 2)} / {_fmt(r.get('fvr_tf_bands_ms'), 2)}")))
-    lines.append(row("  frames with exact edges", cells(
-        lambda r: f"{r.get('fvr_tf_band_frames', '-')} of {r.get('fvr_tf_frames', '-')}")))
+    lines.append(
+        row(
+            "  basis alone / with exact edges (ms)",
+            cells(lambda r: f"{_fmt(r.get('fvr_tf_plain_ms'), 2)} / {_fmt(r.get('fvr_tf_bands_ms'), 2)}"),
+        )
+    )
+    lines.append(
+        row(
+            "  frames with exact edges",
+            cells(lambda r: f"{r.get('fvr_tf_band_frames', '-')} of {r.get('fvr_tf_frames', '-')}"),
+        )
+    )
     metric("scipy new view (ms)", "scipy_view_ms")
     metric("scipy TF change (ms)", "scipy_tf_ms")
     metric("VTK new view (ms)", "vtk_view_ms")
@@ -636,14 +773,22 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
     metric("basis vs refined rel L2 (median of views)", "exact_vs_basis_rel_l2", 3)
     metric("FVR own error estimate (median)", "fvr_error_estimate", 3)
     metric("VTK vs FVR image correlation", "vtk_fvr_correlation", 3)
-    lines.append(row("tau / pixel mm / scipy steps per ray", cells(
-        lambda r: f"{_fmt(r.get('tau_ref'), 0)}/{_fmt(r.get('pixel_size_mm'), 2)}/{r.get('scipy_steps', '-')}")))
+    lines.append(
+        row(
+            "tau / pixel mm / scipy steps per ray",
+            cells(
+                lambda r: f"{_fmt(r.get('tau_ref'), 0)}/{_fmt(r.get('pixel_size_mm'), 2)}/{r.get('scipy_steps', '-')}"
+            ),
+        )
+    )
     metric("CPU used by other processes (cores)", "others_cores", 2)
     busy = [results[n].get("others_cores") for n in names]
     busy = [b for b in busy if b is not None and np.isfinite(b)]
     if busy and max(busy) > 0.25:
-        lines.append(f"WARNING: other processes used up to {max(busy):.2f} of {os.cpu_count()} cores on average "
-                     "during a volume's run: timings are inflated; rerun on an idle machine")
+        lines.append(
+            f"WARNING: other processes used up to {max(busy):.2f} of {os.cpu_count()} cores on average "
+            "during a volume's run: timings are inflated; rerun on an idle machine"
+        )
     for n in names:
         if "vtk_error" in results[n]:
             lines.append(f"VTK failed on {n}: {results[n]['vtk_error']}")
@@ -688,34 +833,56 @@ def _worker(args: argparse.Namespace) -> int:
         volume, how = load_volume(args.worker, args.data_dir, scratch)
         size = args.image_size or IMAGE_SIZES.get(args.worker, 256)
         scipy = not args.no_scipy and (args.worker != "ct600" or args.scipy_ct600)
-        res = run_volume(volume, basis=args.basis, n_spectra=args.n_spectra, image_size=size,
-                         repeats=args.repeats, tf_repeats=args.tf_repeats,
-                         preprocess_repeats=args.preprocess_repeats, seed=args.seed,
-                         scipy=scipy, vtk=not args.no_vtk, source=source_path(args.worker, args.data_dir, scratch),
-                         scratch=scratch)
+        res = run_volume(
+            volume,
+            basis=args.basis,
+            n_spectra=args.n_spectra,
+            image_size=size,
+            repeats=args.repeats,
+            tf_repeats=args.tf_repeats,
+            preprocess_repeats=args.preprocess_repeats,
+            seed=args.seed,
+            scipy=scipy,
+            vtk=not args.no_vtk,
+            source=source_path(args.worker, args.data_dir, scratch),
+            scratch=scratch,
+        )
     res["loader"] = how
     Path(args.json).write_text(json.dumps(res, default=float))
     return 0
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--volumes", nargs="+", default=list(DEFAULT_VOLUMES), choices=list(VOLUMES),
-                   help="volumes to run, each in its own subprocess (default: bonsai head ct600)")
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--volumes",
+        nargs="+",
+        default=list(DEFAULT_VOLUMES),
+        choices=list(VOLUMES),
+        help="volumes to run, each in its own subprocess (default: bonsai head ct600)",
+    )
     p.add_argument("--repeats", type=int, default=7, help="distinct random rotations per new-view median (7)")
     p.add_argument("--tf-repeats", type=int, default=40, help="thresholds per TF-change median (40)")
     p.add_argument("--preprocess-repeats", type=int, default=1, help="preprocessing runs per volume (1)")
-    p.add_argument("--image-size", type=int, default=0,
-                   help="final image size in pixels (default 0: 512 for the CTs, 256 for the others)")
+    p.add_argument(
+        "--image-size",
+        type=int,
+        default=0,
+        help="final image size in pixels (default 0: 512 for the CTs, 256 for the others)",
+    )
     p.add_argument("--basis", choices=["svd", "fourier"], default="svd")
     p.add_argument("--n-spectra", type=int, default=9, help="complex spectra M (9; fourier: t = M - 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--data-dir", type=Path, default=None, help=f"shared data folder (default {DATA_DIR})")
     p.add_argument("--no-scipy", action="store_true", help="skip the scipy baseline")
     p.add_argument("--no-vtk", action="store_true", help="skip the VTK baseline")
-    p.add_argument("--scipy-ct600", action="store_true",
-                   help="also run the scipy baseline on ct600 (minutes: it is skipped by default)")
+    p.add_argument(
+        "--scipy-ct600",
+        action="store_true",
+        help="also run the scipy baseline on ct600 (minutes: it is skipped by default)",
+    )
     p.add_argument("--json-out", type=Path, default=None, help="also write all results to this JSON file")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     p.add_argument("--json", default=None, help=argparse.SUPPRESS)
@@ -730,9 +897,22 @@ def main(argv=None) -> int:
     if args.worker:
         return _worker(args)
     results: dict[str, dict] = {}
-    forwarded = ["--repeats", str(args.repeats), "--tf-repeats", str(args.tf_repeats),
-                 "--preprocess-repeats", str(args.preprocess_repeats), "--image-size", str(args.image_size),
-                 "--basis", args.basis, "--n-spectra", str(args.n_spectra), "--seed", str(args.seed)]
+    forwarded = [
+        "--repeats",
+        str(args.repeats),
+        "--tf-repeats",
+        str(args.tf_repeats),
+        "--preprocess-repeats",
+        str(args.preprocess_repeats),
+        "--image-size",
+        str(args.image_size),
+        "--basis",
+        args.basis,
+        "--n-spectra",
+        str(args.n_spectra),
+        "--seed",
+        str(args.seed),
+    ]
     if args.data_dir:
         forwarded += ["--data-dir", str(args.data_dir)]
     if args.no_scipy:
@@ -746,8 +926,10 @@ def main(argv=None) -> int:
             out = Path(tmp) / f"{name}.json"
             print(f"[bench] {name}: running in a fresh process ...", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", name,
-                                   "--json", str(out), *forwarded], cwd=str(ROOT))
+            proc = subprocess.run(
+                [sys.executable, str(Path(__file__).resolve()), "--worker", name, "--json", str(out), *forwarded],
+                cwd=str(ROOT),
+            )
             if proc.returncode != 0 or not out.exists():
                 print(f"[bench] {name}: worker failed (exit {proc.returncode})", file=sys.stderr)
                 continue
@@ -757,8 +939,14 @@ def main(argv=None) -> int:
         print("no volume finished", file=sys.stderr)
         return 1
     vtk_runs = [r for r in results.values() if "vtk_window" in r]
-    meta = {"basis": args.basis, "n_spectra": args.n_spectra, "image_size": args.image_size,
-            "repeats": args.repeats, "tf_repeats": args.tf_repeats, "host": host_text()}
+    meta = {
+        "basis": args.basis,
+        "n_spectra": args.n_spectra,
+        "image_size": args.image_size,
+        "repeats": args.repeats,
+        "tf_repeats": args.tf_repeats,
+        "host": host_text(),
+    }
     if vtk_runs:
         r = vtk_runs[0]
         disp = f"DISPLAY={r['vtk_display']}" if r.get("vtk_display") else "no X display, pyvista off_screen=True"

@@ -17,12 +17,11 @@ import sys
 import time
 from pathlib import Path
 
-
 from fvr_core import FourierRenderer, TransferFunction, named_view
 from fvr_core.bands import DEFAULT_BAND_BUDGET
-from fvr_core.renderer import BAND_MIN_GAIN
 from fvr_core.io import load_volume
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
+from fvr_core.renderer import BAND_MIN_GAIN
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 HU_TAUS = (-300.0, 100.0, 300.0, 700.0)
@@ -42,8 +41,14 @@ def thresholds(vol, spec) -> list[float]:
     return [lo + f / 255.0 * (hi - lo) for f in spec]
 
 
-def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = True,
-        band_budget: int = DEFAULT_BAND_BUDGET, band_min_gain: float = BAND_MIN_GAIN) -> list[tuple]:
+def run(
+    names: list[str],
+    bases: list[str],
+    n_spectra: int,
+    exact_edges: bool = True,
+    band_budget: int = DEFAULT_BAND_BUDGET,
+    band_min_gain: float = BAND_MIN_GAIN,
+) -> list[tuple]:
     rows = []
     for name in names:
         rel, spec = VOLUMES[name]
@@ -54,8 +59,14 @@ def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = 
         vol = load_volume(path)
         for basis in bases:
             t0 = time.perf_counter()
-            r = FourierRenderer(vol, basis=basis, n_spectra=n_spectra, exact_edges=exact_edges,
-                                band_budget=band_budget, band_min_gain=band_min_gain)
+            r = FourierRenderer(
+                vol,
+                basis=basis,
+                n_spectra=n_spectra,
+                exact_edges=exact_edges,
+                band_budget=band_budget,
+                band_min_gain=band_min_gain,
+            )
             prep = time.perf_counter() - t0
             for tau in thresholds(vol, spec):
                 tf = TransferFunction.threshold(tau)
@@ -67,8 +78,12 @@ def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = 
                     kw = dict(pixel_size=geo.pixel_size, image_size=geo.shape[0], centre=geo.centre)
                     drag = r.render(rot, tf, **kw)
                     ref = exact_projection(vol, drag.geometry, cls)
-                    res[view] = [relative_error(drag.image, ref), r.error_estimate(rot, tf)["image_relative_error"],
-                                 ref, drag.timings["band_voxels"] > 0]
+                    res[view] = [
+                        relative_error(drag.image, ref),
+                        r.error_estimate(rot, tf)["image_relative_error"],
+                        ref,
+                        drag.timings["band_voxels"] > 0,
+                    ]
                 t1 = time.perf_counter()
                 r.refine(tf)
                 refine_s = time.perf_counter() - t1
@@ -77,11 +92,25 @@ def run(names: list[str], bases: list[str], n_spectra: int, exact_edges: bool = 
                     geo = aligned_geometry(vol, rot)
                     settled = r.render(rot, tf, pixel_size=geo.pixel_size, image_size=geo.shape[0], centre=geo.centre)
                     err_drag, est, ref, banded = res[view]
-                    row = (name, basis, view, tau, err_drag, relative_error(settled.image, ref), est, prep, refine_s,
-                           "on " if banded else "off")
+                    row = (
+                        name,
+                        basis,
+                        view,
+                        tau,
+                        err_drag,
+                        relative_error(settled.image, ref),
+                        est,
+                        prep,
+                        refine_s,
+                        "on " if banded else "off",
+                    )
                     rows.append(row)
-                    print("%-11s %-8s %-9s %8.1f  drag %.4f  settled %.5f  estimate %.4f  (prep %.1fs, refine %.2fs, "
-                          "edges %s)" % row, flush=True)
+                    name_, basis_, view_, tau_, drag_, settled_, est_, prep_, refine_, edges_ = row
+                    print(
+                        f"{name_:<11s} {basis_:<8s} {view_:<9s} {tau_:8.1f}  drag {drag_:.4f}  settled {settled_:.5f}"
+                        f"  estimate {est_:.4f}  (prep {prep_:.1f}s, refine {refine_:.2f}s, edges {edges_})",
+                        flush=True,
+                    )
             del r
             gc.collect()
     return rows
@@ -96,15 +125,18 @@ def summary(rows: list[tuple]) -> None:
         cells = []
         for tau in taus:
             s = [r for r in sel if r[3] == tau]
-            cells.append("%7.1f: %5.1f%% / %6.3f%%" % (tau, 100 * max(r[4] for r in s), 100 * max(r[5] for r in s)))
+            drag, settled = 100 * max(r[4] for r in s), 100 * max(r[5] for r in s)
+            cells.append(f"{tau:7.1f}: {drag:5.1f}% / {settled:6.3f}%")
         print(f"{vol:11s} {basis:8s} " + " | ".join(cells))
     hu = [r for r in rows if r[3] in HU_TAUS and VOLUMES[r[0]][1] is HU_TAUS and r[1] == "svd"]
     if hu:
         worst_drag = max(r[4] for r in hu)
         worst_settled = max(r[5] for r in hu)
-        print(f"\ndefault basis (svd) on HU CTs at tau = -300/100/300/700, front and side: worst drag error "
-              f"{100 * worst_drag:.1f} % ({'PASS' if worst_drag <= 0.05 else 'FAIL'} <= 5 %), worst settled error "
-              f"{100 * worst_settled:.3f} % ({'PASS' if worst_settled <= 0.05 else 'FAIL'} <= 5 %)")
+        print(
+            f"\ndefault basis (svd) on HU CTs at tau = -300/100/300/700, front and side: worst drag error "
+            f"{100 * worst_drag:.1f} % ({'PASS' if worst_drag <= 0.05 else 'FAIL'} <= 5 %), worst settled error "
+            f"{100 * worst_settled:.3f} % ({'PASS' if worst_settled <= 0.05 else 'FAIL'} <= 5 %)"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,14 +146,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--spectra", type=int, default=9)
     p.add_argument("--no-exact-edges", action="store_true", help="the SVD basis alone while dragging")
     p.add_argument("--band-budget", type=int, default=DEFAULT_BAND_BUDGET, help="voxels corrected per edge")
-    p.add_argument("--band-min-gain", type=float, default=BAND_MIN_GAIN,
-                   help=f"correct the bands only where they hold this share of the classified mass ({BAND_MIN_GAIN})")
+    p.add_argument(
+        "--band-min-gain",
+        type=float,
+        default=BAND_MIN_GAIN,
+        help=f"correct the bands only where they hold this share of the classified mass ({BAND_MIN_GAIN})",
+    )
     args = p.parse_args(argv)
-    edges = (f"at most {args.band_budget} voxels per edge, where the bands hold more than {args.band_min_gain:g} "
-             "of the classified mass")
+    edges = (
+        f"at most {args.band_budget} voxels per edge, where the bands hold more than {args.band_min_gain:g} "
+        "of the classified mass"
+    )
     print(f"# exact edges: {'off' if args.no_exact_edges else edges}")
-    summary(run(args.volumes, args.bases, args.spectra, not args.no_exact_edges, args.band_budget,
-                args.band_min_gain))
+    summary(run(args.volumes, args.bases, args.spectra, not args.no_exact_edges, args.band_budget, args.band_min_gain))
     return 0
 
 

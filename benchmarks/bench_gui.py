@@ -49,10 +49,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--turntable-frames", type=int, default=12, help="frames of the turntable phase")
     p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
     p.add_argument("--json", type=Path, help="also write the results here")
-    p.add_argument("--keep-cache", action="store_true",
-                   help="use the user's spectra cache (default: an empty temporary one, so every build is real)")
-    p.add_argument("--sample-stacks", action="store_true",
-                   help="sample the threads' Python stacks and name what ran in the longest gap")
+    p.add_argument(
+        "--keep-cache",
+        action="store_true",
+        help="use the user's spectra cache (default: an empty temporary one, so every build is real)",
+    )
+    p.add_argument(
+        "--sample-stacks",
+        action="store_true",
+        help="sample the threads' Python stacks and name what ran in the longest gap",
+    )
     args = p.parse_args(argv)
     os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
     import shutil
@@ -131,8 +137,13 @@ def main(argv: list[str] | None = None) -> int:
         if phase == "start":
             gc_start["t"] = time.perf_counter()
         elif "t" in gc_start:
-            gc_pauses.append((time.perf_counter() - gc_start.pop("t"), int(info.get("generation", -1)),
-                              threading.current_thread().name))
+            gc_pauses.append(
+                (
+                    time.perf_counter() - gc_start.pop("t"),
+                    int(info.get("generation", -1)),
+                    threading.current_thread().name,
+                )
+            )
 
     gc.callbacks.append(on_gc)
     # a sampler of the GUI thread's Python stack, to name what ran during the longest gaps
@@ -151,8 +162,13 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 stack = traceback.extract_stack(frame)[-5:]
                 who = "GUI" if ident == main_id else "other"
-                samples.append((now, f"[{who}] " + " < ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}"
-                                                             for f in reversed(stack))))
+                samples.append(
+                    (
+                        now,
+                        f"[{who}] "
+                        + " < ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}" for f in reversed(stack)),
+                    )
+                )
 
     if args.sample_stacks:  # off by default: the sampler's own GIL use lengthens the gaps it explains
         threading.Thread(target=sample, name="stack-sampler", daemon=True).start()
@@ -163,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         if gaps and len(beat_times) == len(gaps):
             i = int(np.argmax(gaps))
             worst_windows.append((gaps[i], beat_times[i] - gaps[i], beat_times[i]))
+
     heartbeat = QTimer()
     heartbeat.setTimerType(Qt.TimerType.PreciseTimer)
     heartbeat.setInterval(5)
@@ -171,8 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     win.canvas.frame_shown.connect(lambda f: painted.append((time.perf_counter(), f)))
 
     def send(widget, kind, pos: QPoint, button, buttons) -> None:
-        ev = QMouseEvent(kind, QPointF(pos), QPointF(widget.mapToGlobal(pos)), button, buttons,
-                         Qt.KeyboardModifier.NoModifier)
+        ev = QMouseEvent(
+            kind, QPointF(pos), QPointF(widget.mapToGlobal(pos)), button, buttons, Qt.KeyboardModifier.NoModifier
+        )
         QApplication.sendEvent(widget, ev)
 
     def run_drag(widget, path_fn, seconds: float) -> tuple[float, float]:
@@ -208,8 +226,12 @@ def main(argv: list[str] | None = None) -> int:
 
         def found():
             for t, f in painted:
-                if t >= release and f.quality == "final" and f.transfer == transfer \
-                        and np.allclose(f.geometry.rotation, rotation, atol=1e-9):
+                if (
+                    t >= release
+                    and f.quality == "final"
+                    and f.transfer == transfer
+                    and np.allclose(f.geometry.rotation, rotation, atol=1e-9)
+                ):
                     return t
             return None
 
@@ -220,9 +242,14 @@ def main(argv: list[str] | None = None) -> int:
     def fps(start: float, end: float) -> float:
         return sum(1 for t, _ in painted if start <= t <= end) / max(end - start, 1e-9)
 
-    results: dict = {"volume": info.name, "shape": list(info.shape), "complex_spectra": info.n_spectra,
-                     "image_size": args.size, "load_and_build_s": round(load_s, 1),
-                     "platform": QCoreApplication.instance().platformName()}
+    results: dict = {
+        "volume": info.name,
+        "shape": list(info.shape),
+        "complex_spectra": info.n_spectra,
+        "image_size": args.size,
+        "load_and_build_s": round(load_s, 1),
+        "platform": QCoreApplication.instance().platformName(),
+    }
     heartbeat.start()
     wait_for(lambda: False, 0.3)
 
@@ -239,8 +266,9 @@ def main(argv: list[str] | None = None) -> int:
         page-step the slider, and the drag would move nothing)."""
         opt = QStyleOptionSlider()
         slider.initStyleOption(opt)
-        rect = slider.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt,
-                                             QStyle.SubControl.SC_SliderHandle, slider)
+        rect = slider.style().subControlRect(
+            QStyle.ComplexControl.CC_Slider, opt, QStyle.SubControl.SC_SliderHandle, slider
+        )
         hand.update(x0=rect.center().x(), y0=rect.center().y())
         hand["span"] = int(0.6 * min(slider.width() - hand["x0"], slider.width()))  # to the right, inside
 
@@ -267,13 +295,17 @@ def main(argv: list[str] | None = None) -> int:
         t0_, t1_ = run_drag(widget, path, args.seconds)
         stall = max(gaps) * 1e3 if gaps else math.nan
         worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
-        phases[name] = {"fps": round(fps(t0_, t1_), 1), "final_latency_ms": round(final_latency(t1_), 1),
-                        "stall_ms": round(stall, 1),
-                        "worst_gaps_ms": [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst]}
+        phases[name] = {
+            "fps": round(fps(t0_, t1_), 1),
+            "final_latency_ms": round(final_latency(t1_), 1),
+            "stall_ms": round(stall, 1),
+            "worst_gaps_ms": [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst],
+        }
         previews = [f for _, f in painted if f.quality == "preview"]
         if previews:
-            phases[name]["preview_render_ms_median"] = round(float(np.median([f.timings["total_ms"]
-                                                                               for f in previews])), 1)
+            phases[name]["preview_render_ms_median"] = round(
+                float(np.median([f.timings["total_ms"] for f in previews])), 1
+            )
         wait_for(lambda: False, 0.3)
 
     def settle() -> None:
@@ -287,9 +319,15 @@ def main(argv: list[str] | None = None) -> int:
         return wait_for(lambda: win.service.refining, 10)
 
     phases: dict[str, dict] = {}
-    results: dict = {"volume": info.name, "shape": list(info.shape), "complex_spectra": info.n_spectra,
-                     "image_size": args.size, "load_and_build_s": round(load_s, 1),
-                     "platform": QCoreApplication.instance().platformName(), "phases": phases}
+    results: dict = {
+        "volume": info.name,
+        "shape": list(info.shape),
+        "complex_spectra": info.n_spectra,
+        "image_size": args.size,
+        "load_and_build_s": round(load_s, 1),
+        "platform": QCoreApplication.instance().platformName(),
+        "phases": phases,
+    }
     heartbeat.start()
     win.state.set_threshold(lo + 0.2 * (hi - lo))
     settle()
@@ -319,8 +357,11 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     win.exporter.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
     wait_for(lambda: bool(done), 600)
-    phases["turntable"] = {"stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
-                           "seconds": round(time.perf_counter() - t_start, 1), "result": str(done[0] if done else "")}
+    phases["turntable"] = {
+        "stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
+        "seconds": round(time.perf_counter() - t_start, 1),
+        "result": str(done[0] if done else ""),
+    }
     heartbeat.stop()
     win.close()
 
@@ -339,25 +380,42 @@ def main(argv: list[str] | None = None) -> int:
     }
     results["pass"] = checks
     size = "automatic" if args.size == 0 else f"{args.size}^2"
-    print(f"bench_gui: {info.name} {info.shape[0]}x{info.shape[1]}x{info.shape[2]}, {info.n_spectra} spectra, "
-          f"{size} final, built in {load_s:.1f} s ({results['platform']})")
+    print(
+        f"bench_gui: {info.name} {info.shape[0]}x{info.shape[1]}x{info.shape[2]}, {info.n_spectra} spectra, "
+        f"{size} final, built in {load_s:.1f} s ({results['platform']})"
+    )
     print(f"  {'phase':26s} {'stall ms':>9s} {'fps':>6s} {'final ms':>9s}  worst gaps [wall ms, GUI-thread CPU ms]")
     for name, ph in phases.items():
         fps_s = f"{ph['fps']:6.1f}" if "fps" in ph else f"{'-':>6s}"
         fin = f"{ph['final_latency_ms']:9.1f}" if "final_latency_ms" in ph else f"{'-':>9s}"
         extra = ph.get("worst_gaps_ms", f"({ph.get('seconds', '')} s, {Path(str(ph.get('result', ''))).name})")
-        flags = "" if ph.get("refinement_was_running", True) and ph.get("rebuild_was_running", True) else \
-            "  (the background work had ended before the drag)"
+        flags = (
+            ""
+            if ph.get("refinement_was_running", True) and ph.get("rebuild_was_running", True)
+            else "  (the background work had ended before the drag)"
+        )
         print(f"  {name:26s} {ph['stall_ms']:9.1f} {fps_s} {fin}  {extra}{flags}")
     rows = [
         ("GUI longest stall, every phase (ms)", results["stall_ms"], f"<= {TARGETS['stall_ms']:g}", checks["stall_ms"]),
         ("slider drag fps (idle)", results["slider_fps"], f">= {TARGETS['slider_fps']:g}", checks["slider_fps"]),
-        ("rotation drag fps (idle)", results["rotation_fps"], f">= {TARGETS['rotation_fps']:g}",
-         checks["rotation_fps"]),
-        ("final after slider (ms)", results["slider_final_latency_ms"], f"<= {TARGETS['final_latency_ms']:g}",
-         results["slider_final_latency_ms"] <= TARGETS["final_latency_ms"]),
-        ("final after rotation (ms)", results["rotation_final_latency_ms"], f"<= {TARGETS['final_latency_ms']:g}",
-         results["rotation_final_latency_ms"] <= TARGETS["final_latency_ms"]),
+        (
+            "rotation drag fps (idle)",
+            results["rotation_fps"],
+            f">= {TARGETS['rotation_fps']:g}",
+            checks["rotation_fps"],
+        ),
+        (
+            "final after slider (ms)",
+            results["slider_final_latency_ms"],
+            f"<= {TARGETS['final_latency_ms']:g}",
+            results["slider_final_latency_ms"] <= TARGETS["final_latency_ms"],
+        ),
+        (
+            "final after rotation (ms)",
+            results["rotation_final_latency_ms"],
+            f"<= {TARGETS['final_latency_ms']:g}",
+            results["rotation_final_latency_ms"] <= TARGETS["final_latency_ms"],
+        ),
     ]
     for name, value, target, ok in rows:
         print(f"  {name:36s} {value:8.1f}   target {target:8s} {'PASS' if ok else 'FAIL'}")
@@ -376,8 +434,10 @@ def main(argv: list[str] | None = None) -> int:
         worst = max(gc_pauses)
         results["gc_collections"] = len(gc_pauses)
         results["gc_longest_ms"] = round(1e3 * worst[0], 1)
-        print(f"  garbage collections during the run: {len(gc_pauses)}, longest {1e3 * worst[0]:.1f} ms "
-              f"(generation {worst[1]}, {worst[2]} thread)")
+        print(
+            f"  garbage collections during the run: {len(gc_pauses)}, longest {1e3 * worst[0]:.1f} ms "
+            f"(generation {worst[1]}, {worst[2]} thread)"
+        )
     try:
         load1 = os.getloadavg()[0]
         print(f"  load average {load1:.2f} on {os.cpu_count()} cores")

@@ -52,16 +52,43 @@ FVR_DIR = str(ROOT / "fvr_core")
 NAMES = {
     "volume": ("volume", "spacing", "direction", "origin", "values", "dtype", "voxel", "3-D"),
     "transfer": ("mode", "threshold", "hi", "lo", "window", "soft", "edge"),
-    "renderer": ("volume", "floor", "n_spectra", "image_size", "basis", "values", "memory", "constant", "NaN",
-                 "spectra", "pixels", "image"),
-    "render": ("rotation", "transfer", "quality", "image_size", "pixel_size", "centre", "pixels", "image",
-               "view"),
+    "renderer": (
+        "volume",
+        "floor",
+        "n_spectra",
+        "image_size",
+        "basis",
+        "values",
+        "memory",
+        "constant",
+        "NaN",
+        "spectra",
+        "pixels",
+        "image",
+    ),
+    "render": ("rotation", "transfer", "quality", "image_size", "pixel_size", "centre", "pixels", "image", "view"),
 }
 #: phrases of numpy's, numba's and Python's own messages: a refusal that contains one leaks internals
-INTERNAL = ("numba", "llvm", "Traceback", "ufunc", "unsupported operand", "object of type", "could not convert",
-            "only integer scalar", "index out of bounds", "NoneType", "has no attribute", "not subscriptable",
-            "cannot reshape", "setting an array element", "truth value of an array", "invalid literal",
-            "got an unexpected keyword", "positional argument")
+INTERNAL = (
+    "numba",
+    "llvm",
+    "Traceback",
+    "ufunc",
+    "unsupported operand",
+    "object of type",
+    "could not convert",
+    "only integer scalar",
+    "index out of bounds",
+    "NoneType",
+    "has no attribute",
+    "not subscriptable",
+    "cannot reshape",
+    "setting an array element",
+    "truth value of an array",
+    "invalid literal",
+    "got an unexpected keyword",
+    "positional argument",
+)
 #: the tolerance of the refined image against the closed-form projection of smooth volumes (slice interpolation
 #: and int16 spectra: 2e-5 to 3e-5 measured on blobs of sigma 1.6-2 voxels)
 SMOOTH_TOLERANCE = 1e-3
@@ -103,45 +130,88 @@ class Case:
             what = repr(d)[:80]
         direction = self.direction.tolist() if isinstance(self.direction, np.ndarray) else self.direction
         rotation = self.rotation.round(4).tolist() if isinstance(self.rotation, np.ndarray) else self.rotation
-        return (f"data={what} spacing={self.spacing!r} direction={direction!r} "
-                f"origin={self.origin!r} transfer={self.transfer!r} floor={self.floor!r} n_spectra={self.n_spectra!r} "
-                f"image_size={self.image_size!r} rotation={rotation!r} "
-                f"quality={self.quality!r} render_size={self.render_size!r} pixel_size={self.pixel_size!r} "
-                f"centre={self.centre!r} smooth={self.smooth}")
+        return (
+            f"data={what} spacing={self.spacing!r} direction={direction!r} "
+            f"origin={self.origin!r} transfer={self.transfer!r} floor={self.floor!r} n_spectra={self.n_spectra!r} "
+            f"image_size={self.image_size!r} rotation={rotation!r} "
+            f"quality={self.quality!r} render_size={self.render_size!r} pixel_size={self.pixel_size!r} "
+            f"centre={self.centre!r} smooth={self.smooth}"
+        )
 
 
 # --------------------------------------------------------------------------------------------- strategies
 NUMBERS = st.one_of(
-    st.floats(-1e3, 1e3, allow_nan=False), st.sampled_from([0.0, -0.0, 1.0, -1.0, 1e-300, 1e-30, 1e29, 1e30,
-                                                            -1e36, 1e38, math.inf, -math.inf, math.nan]),
-    st.floats(allow_nan=True, allow_infinity=True))
-POSITIVE = st.one_of(st.floats(0.05, 20.0), st.sampled_from([1.0, 0.5, 2.5]),
-                     st.sampled_from([0.0, -1.0, 1e-9, 1e7, math.nan, math.inf]))
+    st.floats(-1e3, 1e3, allow_nan=False),
+    st.sampled_from([0.0, -0.0, 1.0, -1.0, 1e-300, 1e-30, 1e29, 1e30, -1e36, 1e38, math.inf, -math.inf, math.nan]),
+    st.floats(allow_nan=True, allow_infinity=True),
+)
+POSITIVE = st.one_of(
+    st.floats(0.05, 20.0), st.sampled_from([1.0, 0.5, 2.5]), st.sampled_from([0.0, -1.0, 1e-9, 1e7, math.nan, math.inf])
+)
 
-DTYPES = ["uint8", "int8", "uint16", "int16", ">i2", "int32", "uint32", "int64", "uint64", "float16", "float32",
-          ">f4", "float64", "bool", "complex64", "object", "U3"]
+DTYPES = [
+    "uint8",
+    "int8",
+    "uint16",
+    "int16",
+    ">i2",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "float16",
+    "float32",
+    ">f4",
+    "float64",
+    "bool",
+    "complex64",
+    "object",
+    "U3",
+]
 
 
 def rotations(valid: bool) -> st.SearchStrategy:
     def rot(q: tuple[float, float, float, float]) -> np.ndarray:
         w, x, y, z = np.asarray(q) / max(np.linalg.norm(q), 1e-12)
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+
     if valid:
         unit = st.floats(-1, 1, allow_nan=False)
-        return st.one_of(st.tuples(unit, unit, unit, unit).filter(lambda q: sum(v * v for v in q) > 1e-2).map(rot),
-                         st.sampled_from(["anterior", "left", "superior", "posterior"]).map(named_view))
-    return st.one_of(st.just(np.diag([1.0, 1.0, -1.0])), st.just(np.full((3, 3), np.nan)), st.just(np.eye(2)),
-                     st.just(2 * np.eye(3)), st.just("left"), st.just(None), st.lists(NUMBERS, min_size=9, max_size=9))
+        return st.one_of(
+            st.tuples(unit, unit, unit, unit).filter(lambda q: sum(v * v for v in q) > 1e-2).map(rot),
+            st.sampled_from(["anterior", "left", "superior", "posterior"]).map(named_view),
+        )
+    return st.one_of(
+        st.just(np.diag([1.0, 1.0, -1.0])),
+        st.just(np.full((3, 3), np.nan)),
+        st.just(np.eye(2)),
+        st.just(2 * np.eye(3)),
+        st.just("left"),
+        st.just(None),
+        st.lists(NUMBERS, min_size=9, max_size=9),
+    )
 
 
 @st.composite
 def volume_arrays(draw, bad: bool = False) -> tuple[Any, list | None]:
     if bad:  # not a 3-D array of numbers at all
-        return draw(st.one_of(st.just(None), st.just([[1, 2], [3, 4]]), st.just(np.zeros((4, 4))),
-                              st.just(np.zeros((2, 3, 4, 5))), st.just(np.zeros((1, 5, 5))), st.just("vol"),
-                              st.just(np.zeros((0, 4, 4))))), None
+        return draw(
+            st.one_of(
+                st.just(None),
+                st.just([[1, 2], [3, 4]]),
+                st.just(np.zeros((4, 4))),
+                st.just(np.zeros((2, 3, 4, 5))),
+                st.just(np.zeros((1, 5, 5))),
+                st.just("vol"),
+                st.just(np.zeros((0, 4, 4))),
+            )
+        ), None
     if draw(st.booleans()):  # smooth: Gaussians well inside the grid, with a closed-form projection
         shape = tuple(draw(st.integers(18, 26)) for _ in range(3))
         blobs = []
@@ -170,8 +240,9 @@ def volume_arrays(draw, bad: bool = False) -> tuple[Any, list | None]:
         arr[tuple(slice(n // 4, n - n // 4) for n in shape)] = 100
     elif kind == "extreme":
         if info is not None:
-            arr = rng.integers(info.min, info.max, size=shape, dtype=np.int64 if dtype.kind == "i" else np.uint64,
-                               endpoint=True).astype(dtype)
+            arr = rng.integers(
+                info.min, info.max, size=shape, dtype=np.int64 if dtype.kind == "i" else np.uint64, endpoint=True
+            ).astype(dtype)
         else:
             mag = draw(st.sampled_from([1e-300, 1e-40, 1e-20, 1e20, 1e29, 1e35, 3e38]))
             with np.errstate(over="ignore"):  # 3e38 in float16: Inf, which the API must refuse
@@ -188,8 +259,24 @@ def volume_arrays(draw, bad: bool = False) -> tuple[Any, list | None]:
 
 
 #: the arguments a case may get wrong; a case gets at most one wrong (most get none), so most reach render
-FIELDS = ("data", "spacing", "direction", "origin", "mode", "lo", "hi", "soft", "floor", "n_spectra", "image_size",
-          "rotation", "quality", "render_size", "pixel_size", "centre")
+FIELDS = (
+    "data",
+    "spacing",
+    "direction",
+    "origin",
+    "mode",
+    "lo",
+    "hi",
+    "soft",
+    "floor",
+    "n_spectra",
+    "image_size",
+    "rotation",
+    "quality",
+    "render_size",
+    "pixel_size",
+    "centre",
+)
 
 
 @st.composite
@@ -201,18 +288,31 @@ def cases(draw) -> Case:
 
     data, blobs = draw(volume_arrays(bad == "data"))
     smooth = blobs is not None
-    spacing = pick("spacing", st.tuples(st.floats(0.1, 5.0), st.floats(0.1, 5.0), st.floats(0.1, 5.0)),
-                   st.one_of(st.tuples(POSITIVE, POSITIVE, POSITIVE), st.just((1.0, 2.0)), st.just("1mm")))
-    direction = pick("direction", st.one_of(st.just(np.eye(3)), rotations(valid=True)),
-                     st.sampled_from([np.zeros((3, 3)), np.ones((3, 3)), np.full((3, 3), np.nan), "lps", np.eye(4),
-                                      np.diag([1.0, 1.0, -1.0])]))
-    origin = pick("origin", st.tuples(st.floats(-500, 500), st.floats(-500, 500), st.floats(-500, 500)),
-                  st.tuples(NUMBERS, NUMBERS, NUMBERS))
+    spacing = pick(
+        "spacing",
+        st.tuples(st.floats(0.1, 5.0), st.floats(0.1, 5.0), st.floats(0.1, 5.0)),
+        st.one_of(st.tuples(POSITIVE, POSITIVE, POSITIVE), st.just((1.0, 2.0)), st.just("1mm")),
+    )
+    direction = pick(
+        "direction",
+        st.one_of(st.just(np.eye(3)), rotations(valid=True)),
+        st.sampled_from(
+            [np.zeros((3, 3)), np.ones((3, 3)), np.full((3, 3), np.nan), "lps", np.eye(4), np.diag([1.0, 1.0, -1.0])]
+        ),
+    )
+    origin = pick(
+        "origin",
+        st.tuples(st.floats(-500, 500), st.floats(-500, 500), st.floats(-500, 500)),
+        st.tuples(NUMBERS, NUMBERS, NUMBERS),
+    )
     mode = pick("mode", st.sampled_from(["above", "above", "below", "window"]), st.sampled_from(["sideways", None]))
     lo = pick("lo", st.floats(-1100, 4000), NUMBERS)
     if mode == "window":
-        hi = pick("hi", st.floats(-1100, 4000).map(lambda h: max(h, lo) if math.isfinite(lo) else h),
-                  st.one_of(st.none(), NUMBERS))
+        hi = pick(
+            "hi",
+            st.floats(-1100, 4000).map(lambda h: max(h, lo) if math.isfinite(lo) else h),
+            st.one_of(st.none(), NUMBERS),
+        )
     else:
         hi = pick("hi", st.none(), NUMBERS)
     soft = pick("soft", st.one_of(st.just(0.0), st.floats(0, 500)), NUMBERS)
@@ -226,14 +326,20 @@ def cases(draw) -> Case:
     image_size = pick("image_size", st.integers(8, 64), st.sampled_from([0, 7, -16, 100000, 32.5, "64", [32]]))
     rotation = pick("rotation", rotations(valid=True), rotations(valid=False))
     quality = pick("quality", st.sampled_from(["final", "preview"]), st.sampled_from(["best", None, 1]))
-    render_size = pick("render_size", st.one_of(st.none(), st.integers(8, 96)),
-                       st.sampled_from([0, 9000, 12.5, "32"]))
-    pixel_size = pick("pixel_size", st.one_of(st.none(), st.none(), st.floats(0.05, 50.0)),
-                      st.sampled_from([0.0, -1.0, 1e-9, math.nan, "1", [1.0]]))
+    render_size = pick("render_size", st.one_of(st.none(), st.integers(8, 96)), st.sampled_from([0, 9000, 12.5, "32"]))
+    pixel_size = pick(
+        "pixel_size",
+        st.one_of(st.none(), st.none(), st.floats(0.05, 50.0)),
+        st.sampled_from([0.0, -1.0, 1e-9, math.nan, "1", [1.0]]),
+    )
     # a valid centre is an offset in mm from the volume's centre (see _run); an invalid one is taken as is
-    centre = pick("centre", st.one_of(st.none(), st.none(), st.tuples(st.floats(-20, 20), st.floats(-20, 20),
-                                                                     st.floats(-20, 20)).map(np.array)),
-                  st.sampled_from([(math.nan, 0.0, 0.0), (1e9, 0.0, 0.0), (1.0, 2.0), "here"]))
+    centre = pick(
+        "centre",
+        st.one_of(
+            st.none(), st.none(), st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-20, 20)).map(np.array)
+        ),
+        st.sampled_from([(math.nan, 0.0, 0.0), (1e9, 0.0, 0.0), (1.0, 2.0), "here"]),
+    )
     if smooth:
         floor, pixel_size, centre, quality = None, None, None, "final"
         n_spectra = n_spectra if isinstance(n_spectra, int) and 1 <= n_spectra <= 9 else 4
@@ -241,8 +347,22 @@ def cases(draw) -> Case:
         diagonal = float(np.linalg.norm(np.asarray(data.shape) * np.asarray(spacing)))
         image_size = max(32, int(math.ceil(diagonal / min(spacing))))
         render_size = None
-    return Case(data, spacing, direction, origin, transfer, floor, n_spectra, image_size, rotation, quality,
-                render_size, pixel_size, centre, blobs)
+    return Case(
+        data,
+        spacing,
+        direction,
+        origin,
+        transfer,
+        floor,
+        n_spectra,
+        image_size,
+        rotation,
+        quality,
+        render_size,
+        pixel_size,
+        centre,
+        blobs,
+    )
 
 
 # --------------------------------------------------------------------------------------------- running
@@ -254,8 +374,10 @@ def _refusal(exc: BaseException, step: str) -> str:
     origin = frames[-1].filename if frames else ""
     msg = str(exc)
     if not origin.startswith(FVR_DIR):
-        raise ApiBug(f"{step}: {type(exc).__name__} raised in {origin}:{frames[-1].lineno if frames else '?'} "
-                     f"(not by fvr_core): {msg}") from exc
+        raise ApiBug(
+            f"{step}: {type(exc).__name__} raised in {origin}:{frames[-1].lineno if frames else '?'} "
+            f"(not by fvr_core): {msg}"
+        ) from exc
     if not msg.strip() or "\n" in msg.strip():
         raise ApiBug(f"{step}: {type(exc).__name__} with an empty or multi-line message: {msg!r}") from exc
     leaked = [p for p in INTERNAL if p.lower() in msg.lower()]
@@ -291,16 +413,22 @@ def run_case(case: Case) -> str:
 def _run(case: Case) -> str:
     try:
         volume = Volume(case.data, spacing=case.spacing, direction=case.direction, origin=case.origin)
-    except BaseException as exc:  # noqa: BLE001 - judged by _refusal
+    except BaseException as exc:
         return _refusal(exc, "volume")
     try:
         tf = TransferFunction(**case.transfer)
-    except BaseException as exc:  # noqa: BLE001
+    except BaseException as exc:
         return _refusal(exc, "transfer")
     try:
-        renderer = FourierRenderer(volume, n_spectra=case.n_spectra, floor=case.floor, image_size=case.image_size,
-                                   cache=None, max_bytes=1 << 30)
-    except BaseException as exc:  # noqa: BLE001
+        renderer = FourierRenderer(
+            volume,
+            n_spectra=case.n_spectra,
+            floor=case.floor,
+            image_size=case.image_size,
+            cache=None,
+            max_bytes=1 << 30,
+        )
+    except BaseException as exc:
         return _refusal(exc, "renderer")
     centre = volume.center + case.centre if isinstance(case.centre, np.ndarray) else case.centre
     try:
@@ -309,13 +437,15 @@ def _run(case: Case) -> str:
         errors = renderer.error_estimate(case.rotation, tf)
         renderer.refine(tf)
         exact = renderer.render(case.rotation, tf, case.quality, case.render_size, case.pixel_size, centre)
-    except BaseException as exc:  # noqa: BLE001
+    except BaseException as exc:
         return _refusal(exc, "render")
     for f in (frame, exact):
         image = f.image
         if image.dtype != np.float32 or image.shape != tuple(f.geometry.shape) or not np.isfinite(image).all():
-            raise ApiBug(f"bad image: {image.dtype} {image.shape} vs geometry {f.geometry.shape}, finite "
-                         f"{bool(np.isfinite(image).all())}")
+            raise ApiBug(
+                f"bad image: {image.dtype} {image.shape} vs geometry {f.geometry.shape}, finite "
+                f"{bool(np.isfinite(image).all())}"
+            )
     if not 0.0 <= kept <= 1.0:
         raise ApiBug(f"kept fraction {kept} outside [0, 1]")
     for k, v in errors.items():
@@ -326,8 +456,10 @@ def _run(case: Case) -> str:
         err = relative_error(exact.image, reference)
         WORST_SMOOTH[0] = max(WORST_SMOOTH[0], err)
         if not err <= SMOOTH_TOLERANCE:
-            raise ApiBug(f"refined image differs from the exact projection by {100 * err:.2f} % "
-                         f"(tolerance {100 * SMOOTH_TOLERANCE:g} %)")
+            raise ApiBug(
+                f"refined image differs from the exact projection by {100 * err:.2f} % "
+                f"(tolerance {100 * SMOOTH_TOLERANCE:g} %)"
+            )
         return "image (checked against the reference)"
     return "image"
 
@@ -337,9 +469,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=1.0, help="how long to fuzz (default 1)")
     ap.add_argument("--batch", type=int, default=100, help="examples per Hypothesis run")
     ap.add_argument("--seed", type=int, default=None, help="Hypothesis seed (default: random)")
-    ap.add_argument("--last-case", default=str(Path(tempfile.gettempdir()) / "fvr_fuzz_api_last_case.txt"),
-                    help="file that always describes the case being run (its array beside it, .npy), to find "
-                         "native crashes")
+    ap.add_argument(
+        "--last-case",
+        default=str(Path(tempfile.gettempdir()) / "fvr_fuzz_api_last_case.txt"),
+        help="file that always describes the case being run (its array beside it, .npy), to find native crashes",
+    )
     args = ap.parse_args(argv)
     global LAST_CASE
     LAST_CASE = Path(args.last_case) if args.last_case else None
@@ -350,8 +484,13 @@ def main(argv: list[str] | None = None) -> int:
     seen: set[str] = set()
     tried = 0
 
-    @settings(max_examples=args.batch, deadline=None, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=args.batch,
+        deadline=None,
+        database=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
     @given(case=cases())
     def one(case: Case) -> None:
         nonlocal tried
@@ -374,15 +513,16 @@ def main(argv: list[str] | None = None) -> int:
     runs = 0
     while time.monotonic() < deadline:
         if args.seed is not None:
-            one = settings(derandomize=False)(one)  # noqa: PLW2901
+            one = settings(derandomize=False)(one)
         one()
         runs += 1
-    print(f"fuzz_api: {tried} inputs in {time.monotonic() - t0:.0f} s ({runs} Hypothesis runs), "
-          f"{len(bugs)} bug(s)")
+    print(f"fuzz_api: {tried} inputs in {time.monotonic() - t0:.0f} s ({runs} Hypothesis runs), {len(bugs)} bug(s)")
     for k in sorted(counts, key=lambda k: -counts[k]):
         print(f"  {counts[k]:6d}  {k}")
-    print(f"  worst refined-vs-exact error on smooth volumes: {100 * WORST_SMOOTH[0]:.2f} % "
-          f"(tolerance {100 * SMOOTH_TOLERANCE:g} %)")
+    print(
+        f"  worst refined-vs-exact error on smooth volumes: {100 * WORST_SMOOTH[0]:.2f} % "
+        f"(tolerance {100 * SMOOTH_TOLERANCE:g} %)"
+    )
     return 1 if bugs else 0
 
 

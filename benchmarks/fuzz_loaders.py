@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import argparse
 import bz2
+import errno
 import gzip
 import io
 import os
-import errno
 import shutil
 import signal
 import socket
@@ -45,8 +45,12 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from fvr_core.io import RawParams, VolumeLoadError, VolumeLoadWarning, load_volume  # noqa: E402
-from fvr_core.io import NotARegularFileError, VolumePermissionError  # noqa: E402,F401
+from fvr_core.io import (  # noqa: E402  # noqa: E402,F401
+    RawParams,
+    VolumeLoadError,
+    VolumeLoadWarning,
+    load_volume,
+)
 from fvr_core.volume import Volume  # noqa: E402
 
 FVR_DIR = str(ROOT / "fvr_core")
@@ -465,17 +469,14 @@ _DATA_FILES = {"nhdr": "v.raw", "mhd": "w.raw"}  # seeds whose header names a da
 def special_case(draw) -> Case:
     """A seed whose target, data file or a folder entry is a FIFO, a socket or may not be read; a device; an
     empty or blank path."""
-    what = draw(
-        st.sampled_from(
-            ["target", "data", "extra", "slice", "folder", "device", "empty", "nested", "glob"]
-        )
-    )
+    what = draw(st.sampled_from(["target", "data", "extra", "slice", "folder", "device", "empty", "nested", "glob"]))
     how = draw(st.sampled_from(["fifo", "fifo", "socket", "noread"]))
     kwargs = {"max_bytes": MAX_BYTES}
     if what == "empty":
         target = draw(st.sampled_from(["", " ", "  \t", "\n"]))
-        return Case("special-empty", {"x.nrrd": seeds()["nrrd_raw"][0]["v.nrrd"]}, target, kwargs,
-                    expect=("ValueError",))
+        return Case(
+            "special-empty", {"x.nrrd": seeds()["nrrd_raw"][0]["v.nrrd"]}, target, kwargs, expect=("ValueError",)
+        )
     if what == "device":
         dev = draw(st.sampled_from(["/dev/null", "/dev/zero", "/dev/urandom", "/dev/full"]))
         return Case("special-device", {}, dev, kwargs, expect=("NotARegularFileError",))
@@ -484,8 +485,9 @@ def special_case(draw) -> Case:
         files = {"s.1": raw[:120], "s.2": raw[120:]}
         kwargs["raw"] = RawParams((6, 5, 4), "int16")
         how = "socket" if how == "socket" else "fifo"
-        return Case(f"special-glob-{how}", files, "s.*", kwargs, special={"s.3": how}, expect=("volume",),
-                    expect_warning="s.3")
+        return Case(
+            f"special-glob-{how}", files, "s.*", kwargs, special={"s.3": how}, expect=("volume",), expect_warning="s.3"
+        )
     if what in ("slice", "folder", "nested"):
         files, target = seeds()["dicom"]
         files = dict(files)
@@ -496,11 +498,24 @@ def special_case(draw) -> Case:
         if what == "nested":  # an extra entry in a sub-folder of the series folder
             extra = "dcm/sub/" + draw(st.sampled_from(["x.dcm", "pipe", "DICOMDIR"]))
             files["dcm/sub/keep.txt"] = b"notes"
-            return Case(f"special-dicom-nested-{how}", files, target, kwargs, special={extra: how},
-                        expect=("volume",), expect_warning=extra.split("/")[-1])
+            return Case(
+                f"special-dicom-nested-{how}",
+                files,
+                target,
+                kwargs,
+                special={extra: how},
+                expect=("volume",),
+                expect_warning=extra.split("/")[-1],
+            )
         # the series folder itself may not be read
-        return Case("special-dicom-folder-noread", files, target, kwargs, special={"dcm": "noread"},
-                    expect=("VolumePermissionError",))
+        return Case(
+            "special-dicom-folder-noread",
+            files,
+            target,
+            kwargs,
+            special={"dcm": "noread"},
+            expect=("VolumePermissionError",),
+        )
     seed = draw(st.sampled_from(_FILE_SEEDS))
     files, target = seeds()[seed]
     files = dict(files)
@@ -575,7 +590,7 @@ def run_case(case: Case, base: Path) -> str:
                 outcome = type(exc).__name__
             except _Hung:
                 raise LoaderBug(f"the load did not end within {CASE_SECONDS} s (it blocks)") from None
-            except BaseException as exc:  # noqa: BLE001 - that is what we are looking for (MemoryError too)
+            except BaseException as exc:
                 if isinstance(exc, KeyboardInterrupt):
                     raise
                 if not (type(exc) is ValueError and "ValueError" in case.expect and "`path`" in str(exc)):
@@ -618,6 +633,7 @@ class _time_limit:
 
     def __enter__(self):
         if hasattr(signal, "setitimer") and threading_is_main():
+
             def on_alarm(signum, frame):
                 raise _Hung()
 

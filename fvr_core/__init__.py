@@ -10,9 +10,9 @@ import os as _os
 # set is kept.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from .basis import BASES, FourierBasis, SVDBasis, ValueBasis, ValueGrid, make_basis
 from ._memory import available_memory
 from .antialias import antialias
+from .basis import BASES, FourierBasis, SVDBasis, ValueBasis, ValueGrid, make_basis
 from .estimate import ErrorEstimator
 from .renderer import (
     QUALITIES,
@@ -32,10 +32,33 @@ from .views import NAMED_VIEWS, named_view, view_from_angles
 from .volume import Volume
 
 __all__ = [
-    "available_memory", "BASES", "FourierBasis", "SVDBasis", "ValueBasis", "ValueGrid", "make_basis", "ErrorEstimator",
-    "QUALITIES", "FourierRenderer", "Frame", "ImageGeometry", "NotEnoughMemoryError", "PreprocessCancelled",
-    "RenderRequest", "View", "default_memory_limit", "memory_estimate", "render_volume", "TransferFunction",
+    "available_memory",
+    "BASES",
+    "FourierBasis",
+    "SVDBasis",
+    "ValueBasis",
+    "ValueGrid",
+    "make_basis",
+    "ErrorEstimator",
+    "QUALITIES",
+    "FourierRenderer",
+    "Frame",
+    "ImageGeometry",
+    "NotEnoughMemoryError",
+    "PreprocessCancelled",
+    "RenderRequest",
+    "View",
+    "default_memory_limit",
+    "memory_estimate",
+    "render_volume",
+    "TransferFunction",
     "default_floor",
-    "paper_bound", "kept_fraction", "default_threshold", "antialias",
-    "NAMED_VIEWS", "named_view", "view_from_angles", "Volume",
+    "paper_bound",
+    "kept_fraction",
+    "default_threshold",
+    "antialias",
+    "NAMED_VIEWS",
+    "named_view",
+    "view_from_angles",
+    "Volume",
 ]

@@ -177,6 +177,7 @@ def _tf_weight(v, mode, lo, hi, soft):  # pragma: no cover - compiled
 # A threshold change runs these right after the weighted sum has streamed the view's images through the
 # caches; the numpy and Python they replace cost ~60 us there (10-20 us when warm), these a few.
 
+
 @nb.njit(cache=True, nogil=True)
 def edge_smoothing(cum, start, step, top, budget, s_max, low_edge, high_edge, k):  # pragma: no cover
     """EdgeBands.smoothing: the widest s <= s_max (to a quarter of a bin, by bisection) whose band of bins
@@ -288,8 +289,26 @@ def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3):  # pragm
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def splat_residual(ijk, values, offsets, b0, b1, per_bin, wt_table, grid_start, grid_inv_step, floor, mode, lo,
-                   hi, soft, col_map, row_map, scale, scratch):  # pragma: no cover - compiled
+def splat_residual(
+    ijk,
+    values,
+    offsets,
+    b0,
+    b1,
+    per_bin,
+    wt_table,
+    grid_start,
+    grid_inv_step,
+    floor,
+    mode,
+    lo,
+    hi,
+    soft,
+    col_map,
+    row_map,
+    scale,
+    scratch,
+):  # pragma: no cover - compiled
     """scratch[thread] += scale * x (w(v) - w_t(v)) bilinearly at (row_map, col_map) . (i, j, k, 1) for the
     voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
 

@@ -51,9 +51,10 @@ def _cgroup_room() -> tuple[int | None, int | None]:
                         break
     except OSError:
         return None, None
-    for root, limit_name, usage_name in (("/sys/fs/cgroup", "memory.max", "memory.current"),
-                                         ("/sys/fs/cgroup/memory", "memory.limit_in_bytes",
-                                          "memory.usage_in_bytes")):
+    for root, limit_name, usage_name in (
+        ("/sys/fs/cgroup", "memory.max", "memory.current"),
+        ("/sys/fs/cgroup/memory", "memory.limit_in_bytes", "memory.usage_in_bytes"),
+    ):
         base = os.path.join(root, rel.lstrip("/"))
         limit = _read_int(os.path.join(base, limit_name))
         if limit is None:
@@ -112,8 +113,10 @@ def out_of_memory_message(what: str = "rendering") -> str:
     if free is not None:
         limits.append(f"{free / 2**30:.1f} GiB of free memory")
     where = f" (this process has {', '.join(limits)})" if limits else ""
-    return (f"out of memory while {what}{where}; use a smaller volume (--downsample 2, a crop), fewer spectra "
-            "(--terms) or a smaller image (--size), or raise the limit")
+    return (
+        f"out of memory while {what}{where}; use a smaller volume (--downsample 2, a crop), fewer spectra "
+        "(--terms) or a smaller image (--size), or raise the limit"
+    )
 
 
 def total_memory() -> int | None:

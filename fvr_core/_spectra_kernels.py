@@ -33,8 +33,9 @@ def touch_pages(buf, start, stop, page):  # pragma: no cover - compiled
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def fill_lines(data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, corr_y, corr_z, cx, exact,
-               out):  # pragma: no cover - compiled
+def fill_lines(
+    data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, corr_y, corr_z, cx, exact, out
+):  # pragma: no cover - compiled
     """out[j - j0, k, (i - cx) % P] = x(v) lut(v) corr_x[i] corr_y[j] corr_z[k] for v = data[lo + (i, j, k)],
     j0 <= j < j1: the lines along x of one basis volume, zero-padded to P = out.shape[2] (complex64).
 
@@ -52,7 +53,7 @@ def fill_lines(data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, 
         for q in range(nx - cx, p - cx):  # the padding between the wrapped data
             row[q] = 0.0
         cjk = corr_y[j] * corr_z[k]
-        src = data[lo[0]:lo[0] + nx, lo[1] + j, lo[2] + k]
+        src = data[lo[0] : lo[0] + nx, lo[1] + j, lo[2] + k]
         for i in range(nx):
             q = i - cx
             if q < 0:
@@ -71,8 +72,9 @@ def fill_lines(data, lo, j0, j1, lut, grid_start, grid_inv_step, floor, corr_x, 
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def fill_lines_exact(data, lo, j0, j1, mode, tlo, thi, soft, floor, corr_x, corr_y, corr_z, cx,
-                     out):  # pragma: no cover - compiled
+def fill_lines_exact(
+    data, lo, j0, j1, mode, tlo, thi, soft, floor, corr_x, corr_y, corr_z, cx, out
+):  # pragma: no cover - compiled
     """out[j - j0, k, (i - cx) % P] = x(v) w(v) corr_x[i] corr_y[j] corr_z[k] (float32, zero-padded): the
     exactly classified volume, w the transfer function evaluated at each voxel's own value."""
     nx = corr_x.shape[0]
@@ -182,8 +184,9 @@ def _column_mirrored(row, zlo, zlen, pz, tmp):  # pragma: no cover - compiled
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def store_columns_i16(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo, col_zlen, col_start, m, n_m,
-                      store, scales):  # pragma: no cover - compiled
+def store_columns_i16(
+    planes, q0, nq, plane_first, plane_count, col_gy, col_zlo, col_zlen, col_start, m, n_m, store, scales
+):  # pragma: no cover - compiled
     """Quantise the columns of the transformed planes (planes[b] holds x frequency index q0 + b) as int16.
 
     The columns fed by plane q are ids plane_first[q] .. plane_first[q] + plane_count[q] - 1, each with its y
@@ -202,8 +205,9 @@ def store_columns_i16(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo,
     n_chunks = min(c_end - c_first, 32)
     for chunk in nb.prange(n_chunks):
         tmp = np.empty(longest, dtype=np.complex64)
-        for c in range(c_first + (c_end - c_first) * chunk // n_chunks,
-                       c_first + (c_end - c_first) * (chunk + 1) // n_chunks):
+        for c in range(
+            c_first + (c_end - c_first) * chunk // n_chunks, c_first + (c_end - c_first) * (chunk + 1) // n_chunks
+        ):
             b = 0
             while plane_first[q0 + b] + plane_count[q0 + b] <= c:
                 b += 1
@@ -217,14 +221,15 @@ def store_columns_i16(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo,
             scales[c, m] = step
             inv = np.float32(1.0 / step)
             o = 2 * (col_start[c] * n_m + m * zlen)
-            dst = store[o:o + 2 * zlen]
+            dst = store[o : o + 2 * zlen]
             for q in range(2 * zlen):
                 dst[q] = _i16(flat[q] * inv)
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-def store_columns_f32(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo, col_zlen, col_start, col_mirror,
-                      m, n_m, store):  # pragma: no cover - compiled
+def store_columns_f32(
+    planes, q0, nq, plane_first, plane_count, col_gy, col_zlo, col_zlen, col_start, col_mirror, m, n_m, store
+):  # pragma: no cover - compiled
     """As store_columns_i16 for float32 values (no scales). A column with col_mirror[c] (a Hermitian
     half-spectrum's columns at negative x frequencies) gets S(g) = conj S(-g) of a real volume: the conjugate
     of its plane's column at -gy, read at -gz."""
@@ -238,8 +243,9 @@ def store_columns_f32(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo,
     n_chunks = min(c_end - c_first, 32)
     for chunk in nb.prange(n_chunks):
         tmp = np.empty(longest, dtype=np.complex64)
-        for c in range(c_first + (c_end - c_first) * chunk // n_chunks,
-                       c_first + (c_end - c_first) * (chunk + 1) // n_chunks):
+        for c in range(
+            c_first + (c_end - c_first) * chunk // n_chunks, c_first + (c_end - c_first) * (chunk + 1) // n_chunks
+        ):
             b = 0
             while plane_first[q0 + b] + plane_count[q0 + b] <= c:
                 b += 1
@@ -249,7 +255,7 @@ def store_columns_f32(planes, q0, nq, plane_first, plane_count, col_gy, col_zlo,
             else:
                 _column(planes[b, _fold(col_gy[c], py)], col_zlo[c], zlen, pz, tmp)
             o = 2 * (col_start[c] * n_m + m * zlen)
-            dst = store[o:o + 2 * zlen]
+            dst = store[o : o + 2 * zlen]
             flat = tmp[:zlen].view(np.float32)
             for q in range(2 * zlen):
                 dst[q] = flat[q]
@@ -276,7 +282,7 @@ def interleave_i16(store, col_start, col_zlen, n_m, scales, m_scale, c0, c1, col
             o = 2 * col_start[c] * n_m
             for m in range(n_m):
                 ratio = np.float32(scales[c, m] / (m_scale[m] * step))
-                src = store[o + 2 * m * zlen: o + 2 * (m + 1) * zlen]
+                src = store[o + 2 * m * zlen : o + 2 * (m + 1) * zlen]
                 if ratio == np.float32(1.0):
                     for q in range(zlen):
                         tmp[2 * (q * n_m + m)] = src[2 * q]
@@ -285,7 +291,7 @@ def interleave_i16(store, col_start, col_zlen, n_m, scales, m_scale, c0, c1, col
                     for q in range(zlen):
                         tmp[2 * (q * n_m + m)] = _i16(np.float32(src[2 * q]) * ratio)
                         tmp[2 * (q * n_m + m) + 1] = _i16(np.float32(src[2 * q + 1]) * ratio)
-            dst = store[o:o + 2 * zlen * n_m]
+            dst = store[o : o + 2 * zlen * n_m]
             for q in range(2 * zlen * n_m):
                 dst[q] = tmp[q]
 
@@ -303,11 +309,11 @@ def interleave_f32(store, col_start, col_zlen, n_m, c0, c1):  # pragma: no cover
             zlen = col_zlen[c]
             o = 2 * col_start[c] * n_m
             for m in range(n_m):
-                src = store[o + 2 * m * zlen: o + 2 * (m + 1) * zlen]
+                src = store[o + 2 * m * zlen : o + 2 * (m + 1) * zlen]
                 for q in range(zlen):
                     tmp[2 * (q * n_m + m)] = src[2 * q]
                     tmp[2 * (q * n_m + m) + 1] = src[2 * q + 1]
-            dst = store[o:o + 2 * zlen * n_m]
+            dst = store[o : o + 2 * zlen * n_m]
             for q in range(2 * zlen * n_m):
                 dst[q] = tmp[q]
 
@@ -321,7 +327,7 @@ TABLE_ROWS = 4096
 def weight_table(width: int, beta: float, rows: int = TABLE_ROWS) -> np.ndarray:
     """(rows + 1, width) float64: row q holds the kernel at the taps of a sample ``q / rows`` of a cell past the
     first tap's nearest position, phi(q / rows + width / 2 - 1 - t) for t < width (``_weights`` reads it)."""
-    from ._es import es_kernel  # noqa: PLC0415
+    from ._es import es_kernel
 
     u = np.arange(rows + 1)[:, None] / rows
     t = np.arange(width)[None, :]
@@ -389,9 +395,9 @@ def _tap_sum(st, base, scale, hx, hy, gx, gy, gz, w, n2, table, quant, ww, acc, 
             o0 = (base[ix, iy0 + b] + lz) * n2
             o1 = (base[ix, iy0 + b + 1] + lz) * n2
             o2 = (base[ix, iy0 + b + 2] + lz) * n2
-            r0 = st[o0:o0 + run]
-            r1 = st[o1:o1 + run]
-            r2 = st[o2:o2 + run]
+            r0 = st[o0 : o0 + run]
+            r1 = st[o1 : o1 + run]
+            r2 = st[o2 : o2 + run]
             for j in range(run):
                 acc[j] += w0 * np.float32(r0[j]) + w1 * np.float32(r1[j]) + w2 * np.float32(r2[j])
             b += 3
@@ -401,7 +407,7 @@ def _tap_sum(st, base, scale, hx, hy, gx, gy, gz, w, n2, table, quant, ww, acc, 
             else:
                 w0 = np.float32(wa * ww[w + b])
             o0 = (base[ix, iy0 + b] + lz) * n2
-            r0 = st[o0:o0 + run]
+            r0 = st[o0 : o0 + run]
             for j in range(run):
                 acc[j] += w0 * np.float32(r0[j])
             b += 1
@@ -416,8 +422,9 @@ def _tap_sum(st, base, scale, hx, hy, gx, gy, gz, w, n2, table, quant, ww, acc, 
 
 
 @nb.njit(inline="always", fastmath=True)
-def _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc,
-            res):  # pragma: no cover - compiled
+def _sample(
+    st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc, res
+):  # pragma: no cover - compiled
     """res = the spectra at index frequency (k0, k1, k2) (cycles per index); ``fold``: a Hermitian half,
     samples with k0 < 0 read at -k and conjugated (S(-k) = conj S(k) of a real volume)."""
     if fold and k0 < 0.0:
@@ -429,8 +436,35 @@ def _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant
 
 
 @nb.njit(inline="always", fastmath=True)
-def _nyquist_bin(st, base, scale, m_scale, hx, hy, px, py, pz, table, r2max, f_r, f_c, kr, kc, e_r, e_c, on_r,
-                 on_c, w, n2, quant, fold, ww, acc, res, sums):  # pragma: no cover - compiled
+def _nyquist_bin(
+    st,
+    base,
+    scale,
+    m_scale,
+    hx,
+    hy,
+    px,
+    py,
+    pz,
+    table,
+    r2max,
+    f_r,
+    f_c,
+    kr,
+    kc,
+    e_r,
+    e_c,
+    on_r,
+    on_c,
+    w,
+    n2,
+    quant,
+    fold,
+    ww,
+    acc,
+    res,
+    sums,
+):  # pragma: no cover - compiled
     """sums[m] = a Nyquist bin of the slice: the mean of spectrum m's phased samples at the frequencies the bin
     stands for, f and -f along each even axis it is the Nyquist bin of (``on_r``, ``on_c``), each with its own
     phase (that of -f is the conjugate: the phase is odd in the frequency and ``factor`` is real).
@@ -488,14 +522,57 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
             acc = np.empty(run, dtype=np.float32)
             res = np.empty(n2 // 2, dtype=np.complex64)
             for p in range(c * 256, min(n, (c + 1) * 256)):
-                _sample(st, base, scale, hx, hy, px, py, pz, kappa[p, 0], kappa[p, 1], kappa[p, 2], w, n2, table,
-                        quant, fold, ww, acc, res)
+                _sample(
+                    st,
+                    base,
+                    scale,
+                    hx,
+                    hy,
+                    px,
+                    py,
+                    pz,
+                    kappa[p, 0],
+                    kappa[p, 1],
+                    kappa[p, 2],
+                    w,
+                    n2,
+                    table,
+                    quant,
+                    fold,
+                    ww,
+                    acc,
+                    res,
+                )
                 for m in range(n2 // 2):
                     out[m, p] = res[m] * m_scale[m]
 
     @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
-    def slice_view(st, base, scale, m_scale, hx, hy, px, py, pz, table, r2max, fr, fc, kr, kc, row_phase,
-                   col_phase, shift, factor, gamma, tile0, tile1, out, mixed):  # pragma: no cover - compiled
+    def slice_view(
+        st,
+        base,
+        scale,
+        m_scale,
+        hx,
+        hy,
+        px,
+        py,
+        pz,
+        table,
+        r2max,
+        fr,
+        fc,
+        kr,
+        kc,
+        row_phase,
+        col_phase,
+        shift,
+        factor,
+        gamma,
+        tile0,
+        tile1,
+        out,
+        mixed,
+    ):  # pragma: no cover - compiled
         """The central slice of a view, in FFT order, into ``out`` (M, rows, cols) complex64, and
         ``mixed[r, c] = sum_m gamma[m] out[m, r, c]``.
 
@@ -542,9 +619,35 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                     if c < 0:
                         c += cols
                     if r == nyq_r or c == nyq_c:  # an even axis's Nyquist bin: both its frequencies
-                        _nyquist_bin(st, base, scale, m_scale, hx, hy, px, py, pz, table, r2max, fr[r], fc[c], kr,
-                                     kc, erow[r], ecol[c], r == nyq_r, c == nyq_c, w, n2, quant, fold, ww, acc, res,
-                                     sums)
+                        _nyquist_bin(
+                            st,
+                            base,
+                            scale,
+                            m_scale,
+                            hx,
+                            hy,
+                            px,
+                            py,
+                            pz,
+                            table,
+                            r2max,
+                            fr[r],
+                            fc[c],
+                            kr,
+                            kc,
+                            erow[r],
+                            ecol[c],
+                            r == nyq_r,
+                            c == nyq_c,
+                            w,
+                            n2,
+                            quant,
+                            fold,
+                            ww,
+                            acc,
+                            res,
+                            sums,
+                        )
                         mix = 0j
                         for m in range(n2 // 2):
                             v = np.complex64(sums[m])
@@ -555,14 +658,12 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                     k0 = fr[r] * kr[0] + fc[c] * kc[0]
                     k1 = fr[r] * kr[1] + fc[c] * kc[1]
                     k2 = fr[r] * kr[2] + fc[c] * kc[2]
-                    if (abs(k0) > lim or abs(k1) > lim or abs(k2) > lim
-                            or k0 * k0 + k1 * k1 + k2 * k2 > r2max):
+                    if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim or k0 * k0 + k1 * k1 + k2 * k2 > r2max:
                         for m in range(n2 // 2):
                             out[m, r, c] = 0.0
                         mixed[r, c] = 0.0
                         continue
-                    _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc,
-                            res)
+                    _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc, res)
                     f = erow[r] * ecol[c]
                     mix = 0j
                     for m in range(n2 // 2):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import contextlib
 import sys
 import warnings
-from typing import TextIO
 from collections.abc import Iterator
+from typing import TextIO
 
 __all__ = ["ordinal", "one_line_warnings"]
 
@@ -17,13 +17,20 @@ def one_line_warnings(program: str) -> Iterator[None]:
     the file, line and source line Python adds (a command-line user cannot act on those)."""
     previous = warnings.showwarning
 
-    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
-             file: TextIO | None = None, line: str | None = None) -> None:
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
         text = " ".join(str(message).split()) or category.__name__
         try:
             print(f"{program}: warning: {text}", file=file or sys.stderr)
         except OSError:
             pass  # a closed stderr: nowhere to tell
+
     warnings.showwarning = show
     try:
         yield

@@ -18,7 +18,8 @@ once. Voxels are grouped by value-grid bin (``ValueGrid``: bin ``n`` holds value
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -70,8 +71,9 @@ class EdgeBands:
         Widest smoothing in data units.
     """
 
-    def __init__(self, values: np.ndarray, counts: np.ndarray, budget: int = DEFAULT_BAND_BUDGET,
-                 s_max: float | None = None) -> None:
+    def __init__(
+        self, values: np.ndarray, counts: np.ndarray, budget: int = DEFAULT_BAND_BUDGET, s_max: float | None = None
+    ) -> None:
         self.values = np.asarray(values, dtype=float)
         self.start = float(self.values[0])
         self.step = float(self.values[1] - self.values[0]) if self.values.size > 1 else 1.0
@@ -97,8 +99,17 @@ class EdgeBands:
     def smoothing(self, centre: float, width: float = 0.0) -> tuple[float, tuple[int, int] | None]:
         """(s, bins) for an edge: the widest s <= s_max whose band holds at most ``budget`` voxels (to a quarter
         of a bin; compiled: every threshold change asks once per edge)."""
-        s, first, last = _kernels.edge_smoothing(self._cum, self.start, self.step, self.n - 1, self.budget,
-                                                 self.s_max, centre - 0.5 * width, centre + 0.5 * width, K)
+        s, first, last = _kernels.edge_smoothing(
+            self._cum,
+            self.start,
+            self.step,
+            self.n - 1,
+            self.budget,
+            self.s_max,
+            centre - 0.5 * width,
+            centre + 0.5 * width,
+            K,
+        )
         return (0.0, None) if first < 0 else (s, (first, last))
 
     def edges(self, tf: TransferFunction) -> tuple[float, list[Edge]]:
@@ -113,8 +124,10 @@ class EdgeBands:
             const, edges = self._edges(tf)
             packed = None
             if all(e.width <= 0 for e in edges):
-                packed = (float(const), np.array([[e.centre, e.sign, e.s, e.inclusive_high] for e in edges],
-                                                 dtype=float))
+                packed = (
+                    float(const),
+                    np.array([[e.centre, e.sign, e.s, e.inclusive_high] for e in edges], dtype=float),
+                )
             found = (const, edges, packed)
             self._recent = remember(self._recent, tf, found)
         return found
@@ -147,7 +160,7 @@ class EdgeBands:
         """(n,) bool: the bins (grid nodes) corrected exactly for ``tf``."""
         mask = np.zeros(self.n, dtype=bool)
         for a, b in self.corrected_bins(tf):
-            mask[a: b + 1] = True
+            mask[a : b + 1] = True
         return mask
 
     # ------------------------------------------------------------------------------ what the basis fits
@@ -157,8 +170,11 @@ class EdgeBands:
         const, edges, packed = self._edges_packed(tf)
         if packed is not None:  # hard edges (the slider's threshold): compiled, one pass
             out = np.empty(v.shape)
-            _kernels.smoothed_hard_weight(np.ascontiguousarray(v).reshape(-1), *packed,  # type: ignore[call-arg]
-                                          out.reshape(-1))
+            _kernels.smoothed_hard_weight(
+                np.ascontiguousarray(v).reshape(-1),
+                *packed,  # type: ignore[call-arg]
+                out.reshape(-1),
+            )
             return out
         out = np.full(v.shape, const, dtype=float)
         for e in edges:
@@ -205,7 +221,7 @@ def _convolve_valid(a: np.ndarray, k: np.ndarray) -> np.ndarray:
     n = a.size + k.size - 1
     size = 1 << (n - 1).bit_length()
     full = np.fft.irfft(np.fft.rfft(a, size) * np.fft.rfft(k, size), size)[:n]
-    return full[k.size - 1: a.size]
+    return full[k.size - 1 : a.size]
 
 
 class VoxelBuckets:
@@ -219,11 +235,20 @@ class VoxelBuckets:
     ``cancel()`` becomes True.
     """
 
-    def __init__(self, data: np.ndarray, grid_start: float, grid_step: float, n_bins: int, floor: float,
-                 counts: np.ndarray | None = None, keep_values: bool = True,
-                 progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None) -> None:
-        from . import _scan  # noqa: PLC0415 - the kernels of the volume scan
-        from .scan import Cancelled, memory_order  # noqa: PLC0415
+    def __init__(
+        self,
+        data: np.ndarray,
+        grid_start: float,
+        grid_step: float,
+        n_bins: int,
+        floor: float,
+        counts: np.ndarray | None = None,
+        keep_values: bool = True,
+        progress: Callable[[float], None] | None = None,
+        cancel: Callable[[], bool] | None = None,
+    ) -> None:
+        from . import _scan
+        from .scan import Cancelled, memory_order
 
         if max(data.shape) > 65535:
             raise ValueError(f"volume dimensions above 65535 are not supported (got {data.shape})")
@@ -241,15 +266,25 @@ class VoxelBuckets:
         for a0 in range(0, view.shape[0], per):
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
-            _scan.bucket_voxels(view, a0, min(view.shape[0], a0 + per), np.asarray(perm, np.int64), grid_start,
-                                1.0 / grid_step, floor, cursor, self.ijk, self.values)
+            _scan.bucket_voxels(
+                view,
+                a0,
+                min(view.shape[0], a0 + per),
+                np.asarray(perm, np.int64),
+                grid_start,
+                1.0 / grid_step,
+                floor,
+                cursor,
+                self.ijk,
+                self.values,
+            )
             if progress is not None:
                 progress(min(1.0, (a0 + per) / view.shape[0]))
         self.counts = counts
         self._scratch: np.ndarray | None = None  # per-thread float64 images of the splat
 
     @classmethod
-    def from_arrays(cls, offsets: np.ndarray, ijk: np.ndarray, values: np.ndarray) -> "VoxelBuckets":
+    def from_arrays(cls, offsets: np.ndarray, ijk: np.ndarray, values: np.ndarray) -> VoxelBuckets:
         """Buckets made earlier (the disk cache): ``offsets`` (n_bins + 1), ``ijk`` (n, 3) uint16, ``values``."""
         self = cls.__new__(cls)
         self.offsets = np.asarray(offsets, dtype=np.int64)
@@ -270,9 +305,20 @@ class VoxelBuckets:
     def count(self, runs: list[tuple[int, int]]) -> int:
         return int(sum(self.offsets[b + 1] - self.offsets[a] for a, b in runs))
 
-    def splat(self, runs: list[tuple[int, int]], tf: TransferFunction, wt_table: np.ndarray,
-              grid_start: float, grid_step: float, floor: float, col_of_ijk: np.ndarray, row_of_ijk: np.ndarray,
-              scale: float, out: np.ndarray, exact_bins: bool = False) -> int:
+    def splat(
+        self,
+        runs: list[tuple[int, int]],
+        tf: TransferFunction,
+        wt_table: np.ndarray,
+        grid_start: float,
+        grid_step: float,
+        floor: float,
+        col_of_ijk: np.ndarray,
+        row_of_ijk: np.ndarray,
+        scale: float,
+        out: np.ndarray,
+        exact_bins: bool = False,
+    ) -> int:
         """Add ``scale * x (w - w_t)`` of the voxels in ``runs`` to ``out`` (rows, cols) at their projections.
 
         ``col_of_ijk`` / ``row_of_ijk`` are (4,) affine maps from (i, j, k, 1) to fractional pixel positions;
@@ -295,9 +341,26 @@ class VoxelBuckets:
         for a, b in runs:
             count = int(self.offsets[b + 1] - self.offsets[a])
             if count:
-                _kernels.splat_residual(self.ijk, self.values, self.offsets, a, b, per_bin, wt_table, grid_start,
-                                        1.0 / grid_step, floor, mode, float(tf.lo), hi, float(tf.soft),
-                                        col_of_ijk, row_of_ijk, float(scale), self._scratch)
+                _kernels.splat_residual(
+                    self.ijk,
+                    self.values,
+                    self.offsets,
+                    a,
+                    b,
+                    per_bin,
+                    wt_table,
+                    grid_start,
+                    1.0 / grid_step,
+                    floor,
+                    mode,
+                    float(tf.lo),
+                    hi,
+                    float(tf.soft),
+                    col_of_ijk,
+                    row_of_ijk,
+                    float(scale),
+                    self._scratch,
+                )
                 n += count
         if n:
             _kernels.add_scratch(self._scratch, out)

@@ -31,9 +31,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .transfer import TransferFunction
 from ._kernels import value_bin, value_bins
 from ._recent import remember
+from .transfer import TransferFunction
 
 if TYPE_CHECKING:
     from .bands import EdgeBands
@@ -58,7 +58,7 @@ class ValueGrid:
     n: int
 
     @classmethod
-    def for_data(cls, data: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> "ValueGrid":
+    def for_data(cls, data: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> ValueGrid:
         vmin = float(np.min(data)) if vmin is None else float(vmin)
         vmax = float(np.max(data)) if vmax is None else float(vmax)
         if data.dtype.kind in "iu" and vmax - vmin <= _MAX_EXACT_INTEGER_RANGE:
@@ -76,8 +76,9 @@ class ValueGrid:
         inv = 1.0 / self.step
         if isinstance(v, (int, float)):
             return int(value_bin(float(v), self.start, inv, self.n))
-        return value_bins(np.ascontiguousarray(v, dtype=np.float64).reshape(-1), self.start, inv,
-                          self.n).reshape(np.shape(v))
+        return value_bins(np.ascontiguousarray(v, dtype=np.float64).reshape(-1), self.start, inv, self.n).reshape(
+            np.shape(v)
+        )
 
     def position(self, v: np.ndarray) -> np.ndarray:
         """Fractional grid position of values (clipped to the grid)."""
@@ -222,9 +223,16 @@ class SVDBasis(ValueBasis):
 
     name = "svd"
 
-    def __init__(self, grid: ValueGrid, floor: float, hist: np.ndarray, n_spectra: int = 9,
-                 n_thresholds: int = 768, bands: EdgeBands | None = None,
-                 progress: Callable[[float], None] | None = None) -> None:
+    def __init__(
+        self,
+        grid: ValueGrid,
+        floor: float,
+        hist: np.ndarray,
+        n_spectra: int = 9,
+        n_thresholds: int = 768,
+        bands: EdgeBands | None = None,
+        progress: Callable[[float], None] | None = None,
+    ) -> None:
         super().__init__(grid, floor)
         tick = progress or (lambda f: None)
         self.bands = bands
@@ -283,8 +291,9 @@ class SVDBasis(ValueBasis):
         return {"real": self._real, "sqrt_w": self._sqrt_w, "fit": self._fit, "singular_values": self.singular_values}
 
     @classmethod
-    def from_state(cls, grid: ValueGrid, floor: float, state: dict[str, np.ndarray],
-                   bands: EdgeBands | None = None) -> "SVDBasis":
+    def from_state(
+        cls, grid: ValueGrid, floor: float, state: dict[str, np.ndarray], bands: EdgeBands | None = None
+    ) -> SVDBasis:
         """The basis :meth:`state` described, without the SVD."""
         self = cls.__new__(cls)
         ValueBasis.__init__(self, grid, floor)
@@ -314,13 +323,14 @@ class SVDBasis(ValueBasis):
         return f"svd ({2 * self.n_spectra - 1} real functions in {self.n_spectra} complex spectra{edges})"
 
 
-def _top_right_singular(mat: np.ndarray, k: int,
-                        tick: Callable[[float], None] = lambda f: None) -> tuple[np.ndarray, np.ndarray]:
+def _top_right_singular(
+    mat: np.ndarray, k: int, tick: Callable[[float], None] = lambda f: None
+) -> tuple[np.ndarray, np.ndarray]:
     """(singular values, (k, n) right singular vectors) of ``mat`` (t, n), the k largest, from the k leading
     eigenvectors of the t x t Gram matrix: 0.15 s instead of 1.5 s for a CT's 768 x 4089 threshold matrix (only
     the leading vectors are needed, far above the Gram matrix's rounding; tests/fvr_core/test_transfer_views_basis.py).
     SciPy's subset eigensolver finds only those k (1.5-2x faster than all 768 with NumPy)."""
-    import scipy.linalg  # noqa: PLC0415 - SciPy's import is slow and only the SVD basis needs it
+    import scipy.linalg
 
     gram = mat @ mat.T
     tick(0.55)
@@ -343,9 +353,16 @@ def _top_right_singular(mat: np.ndarray, k: int,
 BASES = ("svd", "fourier")
 
 
-def make_basis(name: str, data: np.ndarray, floor: float, n_spectra: int = 9,
-               grid: ValueGrid | None = None, hist: np.ndarray | None = None,
-               bands: EdgeBands | None = None, progress: Callable[[float], None] | None = None) -> ValueBasis:
+def make_basis(
+    name: str,
+    data: np.ndarray,
+    floor: float,
+    n_spectra: int = 9,
+    grid: ValueGrid | None = None,
+    hist: np.ndarray | None = None,
+    bands: EdgeBands | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> ValueBasis:
     """Build a basis by name with ``n_spectra`` complex spectra (the Fourier basis gets t = n_spectra - 1).
 
     ``bands`` (exact edges) apply to the SVD basis; the Fourier basis stays the paper's series.
@@ -354,6 +371,7 @@ def make_basis(name: str, data: np.ndarray, floor: float, n_spectra: int = 9,
     if name == "fourier":
         return FourierBasis(grid, floor, t=n_spectra - 1)
     if name == "svd":
-        return SVDBasis(grid, floor, histogram(data, grid) if hist is None else hist, n_spectra, bands=bands,
-                        progress=progress)
+        return SVDBasis(
+            grid, floor, histogram(data, grid) if hist is None else hist, n_spectra, bands=bands, progress=progress
+        )
     raise ValueError(f"unknown basis {name!r}; choose one of {', '.join(BASES)}")

@@ -37,8 +37,7 @@ from typing import Any
 import numpy as np
 import xxhash
 
-__all__ = ["SpectraCache", "CacheEntry", "default_cache", "volume_hash", "CACHE_VERSION", "load_wisdom",
-           "save_wisdom"]
+__all__ = ["SpectraCache", "CacheEntry", "default_cache", "volume_hash", "CACHE_VERSION", "load_wisdom", "save_wisdom"]
 
 #: bump when the entries' layout or meaning changes: older entries then miss (and are evicted in time)
 #: 2: the SVD basis leaves out nodes within 1e-6 of the floor (a floor just below the data broke it)
@@ -53,7 +52,7 @@ def _root_from_env() -> Path | None:
     given = os.environ.get("FVR_CACHE_DIR")
     if given:
         return Path(given)
-    import platformdirs  # noqa: PLC0415 - only where a cache is used
+    import platformdirs
 
     return Path(platformdirs.user_cache_dir("fvr-viewer", appauthor=False)) / "spectra"
 
@@ -67,7 +66,7 @@ def volume_hash(data: np.ndarray) -> str:
         flat = np.ascontiguousarray(flat)
     raw = memoryview(flat).cast("B")  # type: ignore[arg-type]  # ndarray is a buffer
     for a in range(0, raw.nbytes, _CHUNK):
-        h.update(raw[a: a + _CHUNK])
+        h.update(raw[a : a + _CHUNK])
     return h.hexdigest()
 
 
@@ -90,7 +89,7 @@ def _array_hash(a: np.ndarray) -> str:
     h = xxhash.xxh3_128()
     raw = memoryview(np.ascontiguousarray(a)).cast("B")  # type: ignore[arg-type]  # ndarray is a buffer
     for i in range(0, raw.nbytes, _CHUNK):
-        h.update(raw[i: i + _CHUNK])
+        h.update(raw[i : i + _CHUNK])
     return h.hexdigest()
 
 
@@ -172,8 +171,9 @@ class SpectraCache:
         shutil.rmtree(folder, ignore_errors=True)
 
     # ------------------------------------------------------------------------------------------- saving
-    def save(self, key: str, meta: dict, arrays: dict[str, np.ndarray], mapped: tuple[str, ...] = (),
-             background: bool = True) -> threading.Thread | None:
+    def save(
+        self, key: str, meta: dict, arrays: dict[str, np.ndarray], mapped: tuple[str, ...] = (), background: bool = True
+    ) -> threading.Thread | None:
         """Write an entry (in a background thread unless ``background`` is False); returns the thread.
 
         ``mapped``: arrays loaded later as memory maps (the big ones). Failures to write turn saving off
@@ -212,12 +212,14 @@ class SpectraCache:
         if not self._warned:
             self._warned = True
             reason = exc.strerror or str(exc)
-            warnings.warn(f"cannot write the spectra cache in {self.root} ({reason}); working from memory "
-                          f"(set FVR_CACHE_DIR to a writable folder, or FVR_CACHE=off)", RuntimeWarning,
-                          stacklevel=2)
+            warnings.warn(
+                f"cannot write the spectra cache in {self.root} ({reason}); working from memory "
+                f"(set FVR_CACHE_DIR to a writable folder, or FVR_CACHE=off)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
 
-    def _write(self, key: str, meta: dict, arrays: dict[str, np.ndarray], mapped: tuple[str, ...],
-               total: int) -> None:
+    def _write(self, key: str, meta: dict, arrays: dict[str, np.ndarray], mapped: tuple[str, ...], total: int) -> None:
         assert self.root is not None
         self.root.mkdir(parents=True, exist_ok=True)
         final = self._entry(key)
@@ -235,11 +237,17 @@ class SpectraCache:
                 h = xxhash.xxh3_128()
                 with open(tmp / fname, "wb") as fh:
                     for i in range(0, raw.nbytes, _CHUNK):
-                        block = raw[i: i + _CHUNK]
+                        block = raw[i : i + _CHUNK]
                         fh.write(block)
                         h.update(block)
-                specs[name] = {"file": fname, "dtype": a.dtype.str, "shape": list(a.shape), "nbytes": int(a.nbytes),
-                               "xxh3": h.hexdigest(), "map": name in mapped}
+                specs[name] = {
+                    "file": fname,
+                    "dtype": a.dtype.str,
+                    "shape": list(a.shape),
+                    "nbytes": int(a.nbytes),
+                    "xxh3": h.hexdigest(),
+                    "map": name in mapped,
+                }
             doc = {"version": CACHE_VERSION, "key": key, "created": time.time(), "arrays": specs, **meta}
             (tmp / "meta.json").write_text(json.dumps(doc, sort_keys=True, default=str), encoding="utf-8")
             try:
@@ -327,7 +335,7 @@ def load_wisdom() -> None:
         if path is None or not path.is_file():
             return
         try:
-            import pyfftw  # noqa: PLC0415
+            import pyfftw
 
             parts = json.loads(path.read_text(encoding="ascii"))
             pyfftw.import_wisdom(tuple(bytes.fromhex(p) for p in parts))
@@ -341,7 +349,7 @@ def save_wisdom() -> None:
     if path is None:
         return
     try:
-        import pyfftw  # noqa: PLC0415
+        import pyfftw
 
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}")

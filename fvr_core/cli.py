@@ -46,21 +46,29 @@ class UsageError(ValueError):
 def add_transfer_options(parser: argparse.ArgumentParser, soft_default: float | None = 0.0) -> None:
     """The transfer-function options of ``fvr render`` and the viewer (checked by :func:`check_model_options`)."""
     tf = parser.add_argument_group("transfer function (values in the data's units, HU for CT)")
-    tf.add_argument("--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else "
-                    "Otsu's threshold)")
+    tf.add_argument(
+        "--tau", type=float, help="threshold: keep values >= TAU (default: 300 HU for CT, else Otsu's threshold)"
+    )
     tf.add_argument("--below", action="store_true", help="keep values below TAU instead")
     tf.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"), help="keep LO <= value <= HI")
-    tf.add_argument("--soft", type=float, default=soft_default, metavar="WIDTH",
-                    help="edge width (soft threshold), data units")
+    tf.add_argument(
+        "--soft", type=float, default=soft_default, metavar="WIDTH", help="edge width (soft threshold), data units"
+    )
 
 
 def add_basis_options(parser: argparse.ArgumentParser) -> None:
     """The value-basis options of ``fvr render`` and the viewer."""
     b = parser.add_argument_group("basis")
-    b.add_argument("--terms", type=int, default=8, metavar="T",
-                   help="t: the volume is expanded over T+1 complex spectra (Fourier terms 0..T); default 8")
-    b.add_argument("--basis", choices=("svd", "fourier"), default="svd",
-                   help="value basis (default svd: measured best)")
+    b.add_argument(
+        "--terms",
+        type=int,
+        default=8,
+        metavar="T",
+        help="t: the volume is expanded over T+1 complex spectra (Fourier terms 0..T); default 8",
+    )
+    b.add_argument(
+        "--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd: measured best)"
+    )
 
 
 def check_model_options(args: argparse.Namespace) -> None:
@@ -70,8 +78,10 @@ def check_model_options(args: argparse.Namespace) -> None:
     if not 0 <= args.terms <= 63:
         raise UsageError(f"--terms must be 0..63, got {args.terms}")
     if args.window is not None and not args.window[0] <= args.window[1]:
-        raise UsageError(f"--window LO HI needs LO <= HI, got {args.window[0]:g} {args.window[1]:g} (the edges are "
-                         "reversed: swap them)")
+        raise UsageError(
+            f"--window LO HI needs LO <= HI, got {args.window[0]:g} {args.window[1]:g} (the edges are "
+            "reversed: swap them)"
+        )
     soft = 0.0 if args.soft is None else args.soft
     try:  # the transfer function's own checks (finite values, edge order, edge width), with stand-ins
         if args.window is not None:
@@ -85,56 +95,105 @@ def check_model_options(args: argparse.Namespace) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fvr render", description="Render an X-ray-like Fourier volume rendering of a volume.")
     p.add_argument("volume", help="volume file or DICOM folder (NRRD, NIfTI, MetaImage, DICOM, raw, .npy/.npz)")
-    p.add_argument("-o", "--output", required=True,
-                   help="output image: .png (8-bit), .tif/.tiff (16-bit), .npy (float32), .dcm (DICOM Secondary "
-                        "Capture, 16-bit, in the source's study when the volume is DICOM)")
-    p.add_argument("--patient-name", metavar="NAME", default="",
-                   help=".dcm from a non-DICOM volume: the patient's name (default: an anonymous export)")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="output image: .png (8-bit), .tif/.tiff (16-bit), .npy (float32), .dcm (DICOM Secondary "
+        "Capture, 16-bit, in the source's study when the volume is DICOM)",
+    )
+    p.add_argument(
+        "--patient-name",
+        metavar="NAME",
+        default="",
+        help=".dcm from a non-DICOM volume: the patient's name (default: an anonymous export)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace OUT and OUT.json if they exist")
     add_transfer_options(p)
-    p.add_argument("--floor", type=float,
-                   help="value mapped to zero weight (default -1024 for CT in HU, or the data minimum if lower; "
-                        "else the minimum)")
+    p.add_argument(
+        "--floor",
+        type=float,
+        help="value mapped to zero weight (default -1024 for CT in HU, or the data minimum if lower; else the minimum)",
+    )
     add_basis_options(p)
     v = p.add_argument_group("view (patient directions)")
     v.add_argument("--view", choices=tuple(NAMED_VIEWS), help="named view (default anterior)")
     v.add_argument("--azimuth", type=float, metavar="DEG", help="turn from anterior towards the patient's left")
     v.add_argument("--elevation", type=float, default=None, metavar="DEG", help="tilt the camera towards superior")
-    v.add_argument("--rotation", nargs=9, type=float, metavar="R",
-                   help="3x3 matrix row by row; columns: world directions of image right, down and the view direction")
+    v.add_argument(
+        "--rotation",
+        nargs=9,
+        type=float,
+        metavar="R",
+        help="3x3 matrix row by row; columns: world directions of image right, down and the view direction",
+    )
     v.add_argument("--quality", choices=("preview", "final"), default="final")
     v.add_argument("--size", type=int, default=512, metavar="PIXELS", help="final image size (square, default 512)")
-    v.add_argument("--antialias", action="store_true",
-                   help="suppress ringing at edges sharper than a pixel (a little softer image; fvr_core.antialias)")
+    v.add_argument(
+        "--antialias",
+        action="store_true",
+        help="suppress ringing at edges sharper than a pixel (a little softer image; fvr_core.antialias)",
+    )
     sh = p.add_argument_group("directional shading (fvr_core.shading)")
-    sh.add_argument("--shade", type=float, metavar="DEG",
-                    help="add the projection of the gradient along a light direction in the image plane, DEG from "
-                         "the image's right towards its down (0: right, 90: down, -90: up)")
-    sh.add_argument("--relief", type=float, default=None, metavar="MM",
-                   help="with --shade: the image + MM x its derivative towards the light (default 2 pixel sizes)")
+    sh.add_argument(
+        "--shade",
+        type=float,
+        metavar="DEG",
+        help="add the projection of the gradient along a light direction in the image plane, DEG from "
+        "the image's right towards its down (0: right, 90: down, -90: up)",
+    )
+    sh.add_argument(
+        "--relief",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="with --shade: the image + MM x its derivative towards the light (default 2 pixel sizes)",
+    )
     s = p.add_argument_group("which part of the file")
     s.add_argument("--series", metavar="UID", help="the DICOM series to open when a folder or DICOMDIR holds several")
-    s.add_argument("--crop", nargs=6, type=int, metavar=("I0", "I1", "J0", "J1", "K0", "K1"),
-                   help="keep voxels I0 <= i < I1, J0 <= j < J1, K0 <= k < K1 (index ranges of the file)")
+    s.add_argument(
+        "--crop",
+        nargs=6,
+        type=int,
+        metavar=("I0", "I1", "J0", "J1", "K0", "K1"),
+        help="keep voxels I0 <= i < I1, J0 <= j < J1, K0 <= k < K1 (index ranges of the file)",
+    )
     s.add_argument("--downsample", type=int, default=1, metavar="N", help="keep every N-th voxel along each axis")
     g = p.add_argument_group("voxel spacing")
-    g.add_argument("--spacing", nargs=3, type=float, metavar=("SI", "SJ", "SK"),
-                   help="voxel size in mm along the file's i, j, k axes, replacing the file's own (needed for "
-                        ".npy/.npz, which store none: 1 mm is assumed, with a warning); before --downsample, which "
-                        "multiplies it; direction and origin stay the file's")
+    g.add_argument(
+        "--spacing",
+        nargs=3,
+        type=float,
+        metavar=("SI", "SJ", "SK"),
+        help="voxel size in mm along the file's i, j, k axes, replacing the file's own (needed for "
+        ".npy/.npz, which store none: 1 mm is assumed, with a warning); before --downsample, which "
+        "multiplies it; direction and origin stay the file's",
+    )
     r = p.add_argument_group("headerless raw files")
     r.add_argument("--raw-shape", nargs=3, type=int, metavar=("X", "Y", "Z"))
     r.add_argument("--raw-dtype", choices=("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"))
     r.add_argument("--raw-endian", choices=("little", "big"), default="little")
-    r.add_argument("--raw-spacing", nargs=3, type=float, metavar=("SX", "SY", "SZ"),
-                   help="voxel size in mm (default 1 1 1); or give --spacing, not both")
+    r.add_argument(
+        "--raw-spacing",
+        nargs=3,
+        type=float,
+        metavar=("SX", "SY", "SZ"),
+        help="voxel size in mm (default 1 1 1); or give --spacing, not both",
+    )
     r.add_argument("--raw-offset", type=int, default=0, metavar="BYTES")
     return p
 
 
 def _rotation(args: argparse.Namespace) -> np.ndarray:
-    chosen = [n for n, on in (("--view", args.view is not None), ("--rotation", args.rotation is not None),
-                              ("--azimuth/--elevation", args.azimuth is not None or args.elevation is not None)) if on]
+    chosen = [
+        n
+        for n, on in (
+            ("--view", args.view is not None),
+            ("--rotation", args.rotation is not None),
+            ("--azimuth/--elevation", args.azimuth is not None or args.elevation is not None),
+        )
+        if on
+    ]
     if len(chosen) > 1:
         raise UsageError(f"give only one of {', '.join(chosen)}")
     if args.rotation is not None:
@@ -185,7 +244,9 @@ def _load(args: argparse.Namespace):
         if args.raw_shape is None or args.raw_dtype is None:
             raise UsageError("a raw file needs both --raw-shape and --raw-dtype")
         if min(args.raw_shape) < 1:
-            raise UsageError(f"--raw-shape must be three positive voxel counts, got {' '.join(map(str, args.raw_shape))}")
+            raise UsageError(
+                f"--raw-shape must be three positive voxel counts, got {' '.join(map(str, args.raw_shape))}"
+            )
         raw_spacing = (1.0, 1.0, 1.0)
         if args.raw_spacing is not None:
             raw_spacing = spacing_option("--raw-spacing", args.raw_spacing)
@@ -194,8 +255,10 @@ def _load(args: argparse.Namespace):
             raise UsageError(f"--raw-offset must be 0 or more bytes, got {args.raw_offset}")
         raw = fio.RawParams(tuple(args.raw_shape), args.raw_dtype, args.raw_endian, raw_spacing, args.raw_offset)
     elif args.raw_spacing is not None:
-        raise UsageError("--raw-spacing is for headerless raw files (with --raw-shape and --raw-dtype); use "
-                         "--spacing to give the voxel size of any other file")
+        raise UsageError(
+            "--raw-spacing is for headerless raw files (with --raw-shape and --raw-dtype); use "
+            "--spacing to give the voxel size of any other file"
+        )
     crop = None
     if args.crop is not None:
         c = args.crop
@@ -206,33 +269,48 @@ def _load(args: argparse.Namespace):
         raise UsageError(f"--downsample must be 1 or more, got {args.downsample}")
     with warnings.catch_warnings(record=True) as caught:  # printed as one line each, not with source lines
         warnings.simplefilter("always", fio.VolumeLoadWarning)
-        volume = fio.load_volume(args.volume, raw=raw, series_uid=args.series, crop=crop, downsample=args.downsample,
-                                 spacing=spacing)
+        volume = fio.load_volume(
+            args.volume, raw=raw, series_uid=args.series, crop=crop, downsample=args.downsample, spacing=spacing
+        )
     fmt = str(volume.meta.get("format", "")) if isinstance(volume.meta, dict) else ""
     if args.series is not None and not fmt.startswith("DICOM"):
-        raise UsageError(f"--series chooses a DICOM series, but {Path(args.volume).name} is {fmt or 'not DICOM'} "
-                         "and holds one volume; drop --series")
+        raise UsageError(
+            f"--series chooses a DICOM series, but {Path(args.volume).name} is {fmt or 'not DICOM'} "
+            "and holds one volume; drop --series"
+        )
     for w in caught:  # one line each (run() shows every other warning that way too)
         warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     if raw is not None and args.raw_spacing is None and spacing is None:  # raw data store no voxel size
-        print("fvr render: warning: no --raw-spacing: 1 mm isotropic voxel spacing was assumed for the raw data; "
-              "give the real one with --raw-spacing SX SY SZ", file=sys.stderr)
+        print(
+            "fvr render: warning: no --raw-spacing: 1 mm isotropic voxel spacing was assumed for the raw data; "
+            "give the real one with --raw-spacing SX SY SZ",
+            file=sys.stderr,
+        )
     return volume
 
 
 def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timings: dict, encoding: dict) -> dict:
     """The JSON record written beside every output image."""
     return {
-        "volume": {"name": volume.name, "shape": list(volume.shape), "spacing_mm": list(volume.spacing),
-                   "units": volume.units, "modality": volume.modality},
+        "volume": {
+            "name": volume.name,
+            "shape": list(volume.shape),
+            "spacing_mm": list(volume.spacing),
+            "units": volume.units,
+            "modality": volume.modality,
+        },
         "geometry": frame.geometry.to_dict(),
         "value_floor": renderer.floor,
         "transfer_function": frame.transfer.to_dict(),
         "basis": renderer.basis.name,
         "t": renderer.basis.n_spectra - 1,
         "complex_spectra": renderer.basis.n_spectra,
-        "spectra": {"storage": renderer.storage, "padded_grid": list(renderer.padded_shape),
-                    "band_limit": json_number(renderer.band_limit), "from_cache": renderer.from_cache},
+        "spectra": {
+            "storage": renderer.storage,
+            "padded_grid": list(renderer.padded_shape),
+            "band_limit": json_number(renderer.band_limit),
+            "from_cache": renderer.from_cache,
+        },
         "quality": frame.quality,
         "antialias": frame.antialiased,
         "error_estimates": errors,
@@ -286,8 +364,9 @@ def run(argv: list[str]) -> int:
     volume = _load(args)
     t1 = time.perf_counter()
     cache = default_cache()  # a second render of the same file skips preprocessing
-    renderer = FourierRenderer(volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor,
-                               image_size=args.size, cache=cache)
+    renderer = FourierRenderer(
+        volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor, image_size=args.size, cache=cache
+    )
     tf = _transfer(args, renderer)
     assert tf is not None
     t2 = time.perf_counter()
@@ -295,16 +374,22 @@ def run(argv: list[str]) -> int:
     if kept == 0.0:
         lo, hi = renderer.value_range
         unit = f" {volume.units}" if volume.units else ""
-        print(f"fvr render: warning: {tf.describe()} keeps no voxel (values {lo:g}..{hi:g}{unit} above the floor "
-              f"{renderer.floor:g}): the image is black; choose a threshold or window inside that range",
-              file=sys.stderr)
+        print(
+            f"fvr render: warning: {tf.describe()} keeps no voxel (values {lo:g}..{hi:g}{unit} above the floor "
+            f"{renderer.floor:g}): the image is black; choose a threshold or window inside that range",
+            file=sys.stderr,
+        )
     if args.quality == "final":
         renderer.refine(tf)  # the residual of this transfer function: the image becomes exact
     frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
     errors = renderer.error_estimate(rotation, tf)
     t3 = time.perf_counter()
-    timings = {"load": 1e3 * (t1 - t0), "preprocess": 1e3 * (t2 - t1), "render": 1e3 * (t3 - t2),
-               **{f"render_{k}": v for k, v in frame.timings.items()}}
+    timings = {
+        "load": 1e3 * (t1 - t0),
+        "preprocess": 1e3 * (t2 - t1),
+        "render": 1e3 * (t3 - t2),
+        **{f"render_{k}": v for k, v in frame.timings.items()},
+    }
     json_errors = {k: (json_number(v) if isinstance(v, float) else v) for k, v in errors.items()}
     if kept == 0.0:  # a relative error against an empty reference is undefined (NaN)
         json_errors["note"] = "the transfer function keeps no voxel: there is no image to be relative to"
@@ -312,8 +397,11 @@ def run(argv: list[str]) -> int:
     if args.shade is not None:
         relief = 2.0 * frame.geometry.pixel_size if args.relief is None else args.relief
         frame = dataclasses.replace(frame, image=shade(frame.image, frame.geometry.pixel_size, args.shade, relief))
-        shading = {"light_angle_deg": args.shade, "relief_mm": relief,
-                   "image": "line integrals + relief_mm x their derivative along the light (fvr_core.shading)"}
+        shading = {
+            "light_angle_deg": args.shade,
+            "relief_mm": relief,
+            "image": "line integrals + relief_mm x their derivative along the light (fvr_core.shading)",
+        }
 
     def record(enc: dict) -> dict:
         out = sidecar(frame, renderer, volume, json_errors, timings, enc)
@@ -325,16 +413,27 @@ def run(argv: list[str]) -> int:
         identity = volume.meta.get("dicom_identity") or None
         if identity is None and args.patient_name:
             identity = {"PatientName": args.patient_name}
-        publish_dicom(out, frame.image, record, overwrite=args.overwrite, rotation=frame.geometry.rotation,
-                      pixel_size_mm=frame.geometry.pixel_size, identity=identity, units=volume.units,
-                      description=series_description(tf.describe() + (f" {volume.units}" if volume.units else ""),
-                                                     frame.geometry.rotation))
+        publish_dicom(
+            out,
+            frame.image,
+            record,
+            overwrite=args.overwrite,
+            rotation=frame.geometry.rotation,
+            pixel_size_mm=frame.geometry.pixel_size,
+            identity=identity,
+            units=volume.units,
+            description=series_description(
+                tf.describe() + (f" {volume.units}" if volume.units else ""), frame.geometry.rotation
+            ),
+        )
     else:
         publish_image(out, frame.image, record, pixel_size_mm=frame.geometry.pixel_size, overwrite=args.overwrite)
     err = errors["image_relative_error"]
     err_text = f"{100 * err:.1f} %" if math.isfinite(err) else "undefined (nothing kept)"
-    _say(f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
-         f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)")
+    _say(
+        f"{out}: {frame.image.shape[1]}x{frame.image.shape[0]} {tf.describe()}, {renderer.basis.describe()}, "
+        f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)"
+    )
     cache.wait()  # the cache entry is written in the background: let it finish before the process ends
     return 0
 
@@ -370,8 +469,11 @@ def main(argv: list[str] | None = None) -> int:
         if os.environ.get("FVR_DEBUG"):
             raise
         msg = str(exc).replace("\n", " ") or "no message"
-        print(f"fvr render: error: could not render ({type(exc).__name__}: {msg}); this is a bug, please report "
-              "it with the command (FVR_DEBUG=1 shows the details)", file=sys.stderr)
+        print(
+            f"fvr render: error: could not render ({type(exc).__name__}: {msg}); this is a bug, please report "
+            "it with the command (FVR_DEBUG=1 shows the details)",
+            file=sys.stderr,
+        )
         return 2
 
 

@@ -24,8 +24,17 @@ import numpy as np
 
 from .display import _check_image, auto_window, publish, sidecar_path
 
-__all__ = ["DICOM_SUFFIXES", "SOP_CLASS", "anonymous_identity", "frame_dataset", "orientation_letters",
-           "publish_dicom", "series_description", "view_name", "write_dicom"]
+__all__ = [
+    "DICOM_SUFFIXES",
+    "SOP_CLASS",
+    "anonymous_identity",
+    "frame_dataset",
+    "orientation_letters",
+    "publish_dicom",
+    "series_description",
+    "view_name",
+    "write_dicom",
+]
 
 #: the extensions a DICOM export is written with
 DICOM_SUFFIXES = (".dcm",)
@@ -34,9 +43,22 @@ DICOM_SUFFIXES = (".dcm",)
 SOP_CLASS = "1.2.840.10008.5.1.4.1.1.7"
 
 #: identity keywords that pass from the source into the derived series (the source series' own ones do not)
-_COPIED = ("PatientName", "PatientID", "PatientBirthDate", "PatientSex", "PatientAge", "StudyInstanceUID",
-           "StudyDate", "StudyTime", "StudyID", "StudyDescription", "AccessionNumber", "ReferringPhysicianName",
-           "InstitutionName", "BodyPartExamined")
+_COPIED = (
+    "PatientName",
+    "PatientID",
+    "PatientBirthDate",
+    "PatientSex",
+    "PatientAge",
+    "StudyInstanceUID",
+    "StudyDate",
+    "StudyTime",
+    "StudyID",
+    "StudyDescription",
+    "AccessionNumber",
+    "ReferringPhysicianName",
+    "InstitutionName",
+    "BodyPartExamined",
+)
 
 
 def anonymous_identity(patient_name: str = "") -> dict:
@@ -93,15 +115,25 @@ def _encode(image: np.ndarray) -> tuple[np.ndarray, float, float]:
     return pixels, intercept, slope
 
 
-def frame_dataset(image: np.ndarray, *, rotation: np.ndarray, pixel_size_mm: float,
-                  window: tuple[float, float] | None = None, invert: bool = False,
-                  identity: dict | None = None, description: str = "", units: str = "",
-                  series_number: int | None = None, derivation: str = ""):
+def frame_dataset(
+    image: np.ndarray,
+    *,
+    rotation: np.ndarray,
+    pixel_size_mm: float,
+    window: tuple[float, float] | None = None,
+    invert: bool = False,
+    identity: dict | None = None,
+    description: str = "",
+    units: str = "",
+    series_number: int | None = None,
+    derivation: str = "",
+):
     """The highdicom SCImage of a frame's line-integral ``image`` (rows down, columns right).
 
     ``identity``: the source's patient/study keywords (``meta["dicom_identity"]``); without a PatientID (a
     non-DICOM source, perhaps with just a PatientName) a new patient ID and study (:func:`anonymous_identity`).
-    ``window`` (default :func:`fvr_core.display.auto_window`) is in image units; ``invert`` writes MONOCHROME1 (dense material dark). New series and instance UIDs every call.
+    ``window`` (default :func:`fvr_core.display.auto_window`) is in image units; ``invert`` writes MONOCHROME1
+    (dense material dark). New series and instance UIDs every call.
     """
     import highdicom as hd
 
@@ -159,8 +191,9 @@ def frame_dataset(image: np.ndarray, *, rotation: np.ndarray, pixel_size_mm: flo
     ds.WindowCenter = _ds_number(0.5 * (lo + hi))
     ds.WindowWidth = _ds_number(max(hi - lo, slope))
     ds.VOILUTFunction = "LINEAR"
-    ds.DerivationDescription = (derivation or "Fourier volume rendering: line integrals of the classified "
-                                "volume along the view")[:1024]
+    ds.DerivationDescription = (
+        derivation or "Fourier volume rendering: line integrals of the classified volume along the view"
+    )[:1024]
     if source.get("SeriesInstanceUID"):  # the series it was rendered from
         from pydicom.dataset import Dataset
 
@@ -175,17 +208,25 @@ def write_dicom(path: str | Path, image: np.ndarray, **kwargs) -> dict:
     """Write :func:`frame_dataset` to ``path`` directly; returns the encoding for the sidecar."""
     ds = frame_dataset(image, **kwargs)
     ds.save_as(str(path), enforce_file_format=True)
-    return {"encoding": "DICOM Secondary Capture, 16-bit, value = RescaleIntercept + pixel * RescaleSlope",
-            "rescale_intercept": float(ds.RescaleIntercept), "rescale_slope": float(ds.RescaleSlope),
-            "window_center": float(ds.WindowCenter), "window_width": float(ds.WindowWidth),
-            "photometric": str(ds.PhotometricInterpretation), "sop_class_uid": SOP_CLASS,
-            "study_instance_uid": str(ds.StudyInstanceUID), "series_instance_uid": str(ds.SeriesInstanceUID),
-            "sop_instance_uid": str(ds.SOPInstanceUID), "series_description": str(ds.SeriesDescription),
-            "anonymous": not kwargs.get("identity")}
+    return {
+        "encoding": "DICOM Secondary Capture, 16-bit, value = RescaleIntercept + pixel * RescaleSlope",
+        "rescale_intercept": float(ds.RescaleIntercept),
+        "rescale_slope": float(ds.RescaleSlope),
+        "window_center": float(ds.WindowCenter),
+        "window_width": float(ds.WindowWidth),
+        "photometric": str(ds.PhotometricInterpretation),
+        "sop_class_uid": SOP_CLASS,
+        "study_instance_uid": str(ds.StudyInstanceUID),
+        "series_instance_uid": str(ds.SeriesInstanceUID),
+        "sop_instance_uid": str(ds.SOPInstanceUID),
+        "series_description": str(ds.SeriesDescription),
+        "anonymous": not kwargs.get("identity"),
+    }
 
 
-def publish_dicom(path: str | Path, image: np.ndarray, record: Callable[[dict], dict], *,
-                  overwrite: bool = False, **kwargs) -> list[Path]:
+def publish_dicom(
+    path: str | Path, image: np.ndarray, record: Callable[[dict], dict], *, overwrite: bool = False, **kwargs
+) -> list[Path]:
     """Publish the DICOM file at ``path`` and its sidecar ``path.json``, all or nothing (see
     :func:`fvr_core.display.publish`); ``kwargs`` as :func:`frame_dataset`'s."""
     path = Path(path)

@@ -22,8 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["IMAGE_SUFFIXES", "OutputExistsError", "auto_window", "to_uint8", "to_uint16", "sidecar_path",
-           "write_image", "check_targets", "publish", "publish_image", "json_number"]
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "OutputExistsError",
+    "auto_window",
+    "to_uint8",
+    "to_uint16",
+    "sidecar_path",
+    "write_image",
+    "check_targets",
+    "publish",
+    "publish_image",
+    "json_number",
+]
 
 #: the extensions an image file is written with (PNG 8-bit windowed, TIFF 16-bit data, NumPy float32 data)
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
@@ -100,13 +111,22 @@ def _check_image(image: np.ndarray) -> np.ndarray:
         raise ValueError(f"an image must be a non-empty 2-D array, got shape {image.shape}")
     if not np.isfinite(image).all():
         bad = int(image.size - np.count_nonzero(np.isfinite(image)))
-        raise ValueError(f"the image has {bad} non-finite pixel(s) (NaN or Inf) and was not written; this is a "
-                         "bug (please report it with the command)")
+        raise ValueError(
+            f"the image has {bad} non-finite pixel(s) (NaN or Inf) and was not written; this is a "
+            "bug (please report it with the command)"
+        )
     return image
 
 
-def write_image(path: str | Path, image: np.ndarray, window: tuple[float, float] | None = None, *,
-                invert: bool = False, pixel_size_mm: float | None = None, suffix: str | None = None) -> dict:
+def write_image(
+    path: str | Path,
+    image: np.ndarray,
+    window: tuple[float, float] | None = None,
+    *,
+    invert: bool = False,
+    pixel_size_mm: float | None = None,
+    suffix: str | None = None,
+) -> dict:
     """Write ``image`` to ``path`` in the format its extension (or ``suffix``) names; returns the encoding for
     the sidecar.
 
@@ -136,8 +156,9 @@ def write_image(path: str | Path, image: np.ndarray, window: tuple[float, float]
             px_cm = 10.0 / pixel_size_mm  # pixels per centimetre
             extra = {"resolution": (px_cm, px_cm), "resolutionunit": "CENTIMETER"}
         # metadata=None: the description below is the file's only ImageDescription (tifffile adds its own else)
-        tifffile.imwrite(path, u16, metadata=None, description=json.dumps({"value_offset": offset,
-                                                                           "value_scale": scale}), **extra)
+        tifffile.imwrite(
+            path, u16, metadata=None, description=json.dumps({"value_offset": offset, "value_scale": scale}), **extra
+        )
         return {"encoding": "16-bit, value = offset + pixel * scale", "offset": offset, "scale": scale}
     raise ValueError(f"unknown image type {ext!r}: use .png, .tif/.tiff or .npy")
 
@@ -159,8 +180,9 @@ def check_targets(paths: Sequence[str | Path], overwrite: bool = False) -> None:
             with tempfile.NamedTemporaryFile(dir=folder, prefix=".fvr-write-test-"):
                 pass
         except OSError as exc:
-            raise ValueError(f"the output folder {folder} is not writable ({exc.strerror or exc}); choose a "
-                             "folder you can write to") from None
+            raise ValueError(
+                f"the output folder {folder} is not writable ({exc.strerror or exc}); choose a folder you can write to"
+            ) from None
         if p.exists() and not os.access(p, os.W_OK):
             raise ValueError(f"{p} exists and is read-only; choose another name or make it writable")
 
@@ -192,8 +214,10 @@ def _claim(tmp: Path, target: Path) -> None:
     try:
         os.link(tmp, target)
     except FileExistsError:
-        raise OutputExistsError(f"{target} appeared while this one was being written (another program wrote "
-                                "it); nothing was replaced: pass --overwrite to replace it") from None
+        raise OutputExistsError(
+            f"{target} appeared while this one was being written (another program wrote "
+            "it); nothing was replaced: pass --overwrite to replace it"
+        ) from None
     except OSError as exc:
         if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK, errno.ENOTSUP):
             raise
@@ -201,8 +225,10 @@ def _claim(tmp: Path, target: Path) -> None:
         try:
             fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         except FileExistsError:
-            raise OutputExistsError(f"{target} appeared while this one was being written; nothing was replaced: "
-                                    "pass --overwrite to replace it") from None
+            raise OutputExistsError(
+                f"{target} appeared while this one was being written; nothing was replaced: "
+                "pass --overwrite to replace it"
+            ) from None
         with os.fdopen(fd, "wb") as dst, open(tmp, "rb") as src:
             shutil.copyfileobj(src, dst)
     tmp.unlink(missing_ok=True)
@@ -210,8 +236,10 @@ def _claim(tmp: Path, target: Path) -> None:
 
 def _space_message(exc: OSError, target: Path) -> OSError:
     if exc.errno == errno.ENOSPC:
-        return OSError(errno.ENOSPC, f"the disk holding {target.parent} is full; nothing was written (free some "
-                                     "space or choose another folder)")
+        return OSError(
+            errno.ENOSPC,
+            f"the disk holding {target.parent} is full; nothing was written (free some space or choose another folder)",
+        )
     if exc.errno == errno.EDQUOT:
         return OSError(errno.EDQUOT, f"the disk quota for {target.parent} is exceeded; nothing was written")
     return OSError(exc.errno, f"could not write {target}: {exc.strerror or exc}; nothing was written")
@@ -252,9 +280,16 @@ def publish(files: Sequence[tuple[str | Path, Callable[[Path], None]]], overwrit
     return targets
 
 
-def publish_image(path: str | Path, image: np.ndarray, record: Callable[[dict], dict], *,
-                  window: tuple[float, float] | None = None, invert: bool = False,
-                  pixel_size_mm: float | None = None, overwrite: bool = False) -> list[Path]:
+def publish_image(
+    path: str | Path,
+    image: np.ndarray,
+    record: Callable[[dict], dict],
+    *,
+    window: tuple[float, float] | None = None,
+    invert: bool = False,
+    pixel_size_mm: float | None = None,
+    overwrite: bool = False,
+) -> list[Path]:
     """Publish ``image`` at ``path`` and its sidecar ``path.json`` (all or nothing, see :func:`publish`).
 
     ``record(encoding)`` returns the sidecar's JSON object given the image's encoding (from :func:`write_image`).
@@ -264,11 +299,9 @@ def publish_image(path: str | Path, image: np.ndarray, record: Callable[[dict], 
     encoding: dict = {}
 
     def image_writer(tmp: Path) -> None:
-        encoding.update(write_image(tmp, image, window, invert=invert, pixel_size_mm=pixel_size_mm,
-                                    suffix=path.suffix))
+        encoding.update(write_image(tmp, image, window, invert=invert, pixel_size_mm=pixel_size_mm, suffix=path.suffix))
 
     def sidecar_writer(tmp: Path) -> None:
         tmp.write_text(json.dumps(record(dict(encoding)), indent=2, allow_nan=False))
 
     return publish([(path, image_writer), (sidecar_path(path), sidecar_writer)], overwrite=overwrite)
-

@@ -9,9 +9,8 @@ This costs a few milliseconds per transfer-function change (the splat indices ar
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -72,8 +71,13 @@ class ErrorEstimator:
             self._rot_key = key
         return self._bins, self._n_bins  # type: ignore[return-value]
 
-    def estimate(self, rotation: np.ndarray, transfer: TransferFunction, weight_grid: np.ndarray,
-                 exact_bins: Sequence[tuple[int, int]] = ()) -> float:
+    def estimate(
+        self,
+        rotation: np.ndarray,
+        transfer: TransferFunction,
+        weight_grid: np.ndarray,
+        exact_bins: Sequence[tuple[int, int]] = (),
+    ) -> float:
         """Relative L2 error ||P(g - g_t)|| / ||P(g)|| of the projection along ``rotation``'s view direction.
 
         ``weight_grid`` is the weight the image applies (w_t) at the basis grid's nodes; voxels in the value

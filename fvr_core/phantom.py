@@ -28,8 +28,9 @@ DENSE_HU = 2500.0
 VERTEBRA_HU = 900.0
 
 
-def _ellipsoid_distance(x: np.ndarray, y: np.ndarray, z: np.ndarray, centre: tuple[float, float, float],
-                        radii: tuple[float, float, float]) -> np.ndarray:
+def _ellipsoid_distance(
+    x: np.ndarray, y: np.ndarray, z: np.ndarray, centre: tuple[float, float, float], radii: tuple[float, float, float]
+) -> np.ndarray:
     """Approximate signed distance (mm, negative inside) to an axis-aligned ellipsoid's surface."""
     cx, cy, cz = centre
     ax, ay, az = radii
@@ -37,9 +38,12 @@ def _ellipsoid_distance(x: np.ndarray, y: np.ndarray, z: np.ndarray, centre: tup
     return (r - 1.0) * min(radii)
 
 
-def head_phantom(shape: tuple[int, int, int] = (160, 160, 140),
-                 spacing: tuple[float, float, float] = (1.2, 1.2, 1.5),
-                 noise: float = 8.0, seed: int = 12345) -> Volume:
+def head_phantom(
+    shape: tuple[int, int, int] = (160, 160, 140),
+    spacing: tuple[float, float, float] = (1.2, 1.2, 1.5),
+    noise: float = 8.0,
+    seed: int = 12345,
+) -> Volume:
     """A CT-like head in HU, superior up (+z) and the face towards anterior (-y).
 
     Parameters
@@ -79,14 +83,16 @@ def head_phantom(shape: tuple[int, int, int] = (160, 160, 140),
     out = np.full(shape_t, AIR_HU, dtype=np.float32)
 
     # ---- body outline: cranium, lower face, nose, chin, neck, ears (union of signed distances)
-    d_body = np.minimum.reduce([
-        ell((0, 4, 15), (72, 84, 92)),        # cranium and scalp
-        ell((0, -26, -38), (54, 54, 50)),     # lower face and cheeks
-        ell((0, -80, -8), (10, 12, 22)),      # nose
-        ell((0, -66, -74), (22, 16, 16)),     # chin
-        ell((75, 8, 2), (6, 13, 20)),         # left ear
-        ell((-75, 8, 2), (6, 13, 20)),        # right ear
-    ])
+    d_body = np.minimum.reduce(
+        [
+            ell((0, 4, 15), (72, 84, 92)),  # cranium and scalp
+            ell((0, -26, -38), (54, 54, 50)),  # lower face and cheeks
+            ell((0, -80, -8), (10, 12, 22)),  # nose
+            ell((0, -66, -74), (22, 16, 16)),  # chin
+            ell((75, 8, 2), (6, 13, 20)),  # left ear
+            ell((-75, 8, 2), (6, 13, 20)),  # right ear
+        ]
+    )
     neck = np.sqrt((x / 48.0) ** 2 + ((y - 18) / 52.0) ** 2) - 1.0
     d_body = np.minimum(d_body, np.where(z < -40, neck * 48.0, np.inf))
     out[d_body <= 0] = FAT_HU
@@ -95,8 +101,7 @@ def head_phantom(shape: tuple[int, int, int] = (160, 160, 140),
     # ---- skull: an ellipsoidal shell 5-9 mm thick (thicker at the back and the vertex), open below
     d_skull = ell((0, 5, 18), (66, 78, 85))
     theta = np.arctan2(y - 5, x)
-    thickness = (7.0 + 1.2 * np.tanh((y - 5) / 40.0) + 0.6 * np.sin(3 * theta)
-                 + 0.5 * np.clip((z - 18) / 90.0, -1, 1))
+    thickness = 7.0 + 1.2 * np.tanh((y - 5) / 40.0) + 0.6 * np.sin(3 * theta) + 0.5 * np.clip((z - 18) / 90.0, -1, 1)
     cranium = z > -30.0 + 0.25 * (y - 5)  # the skull base slopes up towards the back
     shell = (d_skull <= 0) & (d_skull >= -thickness) & cranium
     depth = np.clip(-d_skull / thickness, 0.0, 1.0)  # 0 outer surface .. 1 inner surface
@@ -117,7 +122,7 @@ def head_phantom(shape: tuple[int, int, int] = (160, 160, 140),
         out[ell((sx * 30, -60, 14), (11, 11, 11)) <= 0] = 10.0
 
     # ---- facial bones: nasal bone, maxilla and mandible arcs, teeth
-    arc = ((x / 40.0) ** 2 + ((y + 20) / 44.0) ** 2)
+    arc = (x / 40.0) ** 2 + ((y + 20) / 44.0) ** 2
     front = y < -20
     out[(arc >= 0.72) & (arc <= 1.0) & front & (z >= -48) & (z <= -30)] = CORTICAL_HU - 300.0  # maxilla
     out[(arc >= 0.70) & (arc <= 1.0) & front & (z >= -80) & (z <= -62)] = CORTICAL_HU - 200.0  # mandible
@@ -133,12 +138,12 @@ def head_phantom(shape: tuple[int, int, int] = (160, 160, 140),
         out[ell((sx * 56, 10, -30), (8, 10, 12)) <= 0] = CORTICAL_HU - 500.0  # mastoids
 
     # ---- cervical spine: vertebral bodies with discs, behind the pharynx
-    spine = (np.sqrt(x ** 2 + (y - 22) ** 2) <= 12.0) & (z < -34)
+    spine = (np.sqrt(x**2 + (y - 22) ** 2) <= 12.0) & (z < -34)
     disc = np.mod(z + 200.0, 16.0) < 4.0
     out = np.where(spine, np.where(disc, 80.0, VERTEBRA_HU), out)
-    out[(np.sqrt(x ** 2 + (y + 8) ** 2) <= 8.0) & (z < -60) & (d_body < -4)] = AIR_HU + 100.0  # pharynx
+    out[(np.sqrt(x**2 + (y + 8) ** 2) <= 8.0) & (z < -60) & (d_body < -4)] = AIR_HU + 100.0  # pharynx
 
-    from scipy.ndimage import gaussian_filter  # noqa: PLC0415 - scanner blur: soft partial-volume edges
+    from scipy.ndimage import gaussian_filter
 
     # partial-volume blur: about 1 mm, at most 0.7 voxel (coarse phantoms stay sharp enough to test)
     out = gaussian_filter(out, sigma=[min(0.7, 1.0 / s) for s in spacing_t], mode="nearest")
@@ -146,6 +151,13 @@ def head_phantom(shape: tuple[int, int, int] = (160, 160, 140),
         rng = np.random.default_rng(seed)
         out += rng.normal(0.0, noise, size=shape_t).astype(np.float32)
     data = np.clip(np.rint(out), -1024, 3071).astype(np.int16)
-    return Volume(data, spacing=spacing_t, origin=(origin[0], origin[1], origin[2]), direction=np.eye(3), units="HU",
-                  modality="CT",
-                  name="sample head phantom", meta={"source": "fvr_core.phantom.head_phantom"})
+    return Volume(
+        data,
+        spacing=spacing_t,
+        origin=(origin[0], origin[1], origin[2]),
+        direction=np.eye(3),
+        units="HU",
+        modality="CT",
+        name="sample head phantom",
+        meta={"source": "fvr_core.phantom.head_phantom"},
+    )

@@ -102,8 +102,9 @@ def relative_error(image: np.ndarray, reference: np.ndarray) -> float:
     return float(np.linalg.norm(image - reference)) / den if den > 0 else float(np.linalg.norm(image))
 
 
-def gaussian_blobs(shape: tuple[int, int, int], blobs: list[tuple[float, tuple[float, float, float], float]]
-                   ) -> np.ndarray:
+def gaussian_blobs(
+    shape: tuple[int, int, int], blobs: list[tuple[float, tuple[float, float, float], float]]
+) -> np.ndarray:
     """Samples on a grid of ``shape`` of a sum of Gaussians ``(amplitude, centre_index (i, j, k), sigma_voxels)``,
     each isotropic in index space (so anisotropic in the world where the spacing is)."""
     ijk = np.stack(np.meshgrid(*(np.arange(n, dtype=float) for n in shape), indexing="ij"), axis=-1)
@@ -113,8 +114,9 @@ def gaussian_blobs(shape: tuple[int, int, int], blobs: list[tuple[float, tuple[f
     return out
 
 
-def gaussian_blobs_projection(volume: Volume, blobs: list[tuple[float, tuple[float, float, float], float]],
-                              geometry: ImageGeometry) -> np.ndarray:
+def gaussian_blobs_projection(
+    volume: Volume, blobs: list[tuple[float, tuple[float, float, float], float]], geometry: ImageGeometry
+) -> np.ndarray:
     """The exact line integrals (value x mm) of :func:`gaussian_blobs` on ``geometry``'s pixel centres, in closed
     form: a Gaussian of world covariance S along direction d through p integrates to
     a sqrt(2 pi / q) exp(-(r.S^-1.r - (d.S^-1.r)^2 / q) / 2), with r = p - mean and q = d.S^-1.d.
@@ -149,8 +151,13 @@ def _axis_bins(n: int) -> tuple[np.ndarray, np.ndarray]:
     return k.astype(float), w
 
 
-def bandlimited_projection(volume: Volume, geometry: ImageGeometry, values: np.ndarray,
-                           period: tuple[int, int] | None = None, method: str = "auto") -> np.ndarray:
+def bandlimited_projection(
+    volume: Volume,
+    geometry: ImageGeometry,
+    values: np.ndarray,
+    period: tuple[int, int] | None = None,
+    method: str = "auto",
+) -> np.ndarray:
     """The line integrals (value x mm) of ``values`` (a classified volume) band-limited to ``geometry``'s pixel
     grid, by exact Fourier sums over the voxels: the oracle for the renderer's slices and FFT.
 
@@ -202,8 +209,9 @@ def bandlimited_projection(volume: Volume, geometry: ImageGeometry, values: np.n
     return image.real
 
 
-def voxel_transform(values: np.ndarray, kappa: np.ndarray, centre: np.ndarray, method: str = "auto",
-                    chunk: int = 1 << 14) -> np.ndarray:
+def voxel_transform(
+    values: np.ndarray, kappa: np.ndarray, centre: np.ndarray, method: str = "auto", chunk: int = 1 << 14
+) -> np.ndarray:
     """``sum_v values[v] exp(-2 pi i kappa . (v - centre))`` over the voxels v (index coordinates) at index
     frequencies ``kappa`` (n, 3) (cycles per voxel): the transform the renderer's spectra interpolate.
 
@@ -226,7 +234,7 @@ def voxel_transform(values: np.ndarray, kappa: np.ndarray, centre: np.ndarray, m
 
         # FINUFFT's modes are k = i - n // 2 per axis; its points x = 2 pi kappa lie in [-pi, pi] in the cube
         x = [np.ascontiguousarray(2.0 * np.pi * kappa[:, a]) for a in range(3)]
-        out = finufft.nufft3d2(*x, np.ascontiguousarray(g, dtype=np.complex128), isign=-1, eps=1e-12)
+        out = finufft.nufft3d2(x[0], x[1], x[2], np.ascontiguousarray(g, dtype=np.complex128), isign=-1, eps=1e-12)
         offset = np.array([n // 2 for n in g.shape], dtype=np.float64) - centre
         return out * np.exp(-2j * np.pi * (kappa @ offset))
     if method != "direct":
@@ -234,7 +242,7 @@ def voxel_transform(values: np.ndarray, kappa: np.ndarray, centre: np.ndarray, m
     idx = np.flatnonzero(g)
     out = np.zeros(kappa.shape[0], np.complex128)
     for s in range(0, idx.size, chunk):
-        part = idx[s: s + chunk]
+        part = idx[s : s + chunk]
         ijk = np.stack(np.unravel_index(part, g.shape), axis=-1).astype(np.float64) - centre
         out += np.exp(-2j * np.pi * (kappa @ ijk.T)) @ g.ravel()[part]
     return out

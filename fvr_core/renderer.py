@@ -31,8 +31,8 @@ import math
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numba
 import numpy as np
@@ -42,10 +42,10 @@ from . import _kernels
 from . import cache as _cache
 from . import spectra as _sp
 from ._es import es_beta
-from ._spectra_kernels import n_tiles as _n_tiles
 from ._fftsize import next_fast_even_size, next_fast_size
 from ._memory import available_memory, total_memory
 from ._recent import remember
+from ._spectra_kernels import n_tiles as _n_tiles
 from .antialias import antialias as antialias_image
 from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
 from .basis import BASES, SVDBasis, ValueBasis, ValueGrid, make_basis
@@ -157,8 +157,16 @@ class ImageGeometry:
             a = np.array(getattr(self, name), dtype=float)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        object.__setattr__(self, "view_key", (self.rotation.round(12).tobytes(), self.centre.round(9).tobytes(),
-                                              float(self.pixel_size), tuple(self.shape)))
+        object.__setattr__(
+            self,
+            "view_key",
+            (
+                self.rotation.round(12).tobytes(),
+                self.centre.round(9).tobytes(),
+                float(self.pixel_size),
+                tuple(self.shape),
+            ),
+        )
 
     @property
     def right(self) -> np.ndarray:
@@ -176,8 +184,11 @@ class ImageGeometry:
     def pixel00(self) -> np.ndarray:
         """World position of the centre of pixel [0, 0]."""
         rows, cols = self.shape
-        return (self.centre - (cols - 1) / 2.0 * self.pixel_size * self.right
-                - (rows - 1) / 2.0 * self.pixel_size * self.down)
+        return (
+            self.centre
+            - (cols - 1) / 2.0 * self.pixel_size * self.right
+            - (rows - 1) / 2.0 * self.pixel_size * self.down
+        )
 
     def world_of_pixel(self, row: float | np.ndarray, col: float | np.ndarray) -> np.ndarray:
         """World position (on the image plane) of pixel positions; arrays give (..., 3)."""
@@ -275,9 +286,16 @@ def _blocks_bytes(q: int, box: tuple[int, int, int]) -> int:
     return -(-q // 8) * 8 * box[1] * box[2] * 8
 
 
-def plan_memory(box_shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA,
-                width: int = DEFAULT_WIDTH, storage: str = DEFAULT_STORAGE, band: float = math.inf,
-                grouped_voxels: int = 0, value_bytes: int = 0) -> MemoryPlan:
+def plan_memory(
+    box_shape: tuple[int, int, int],
+    n_spectra: int,
+    sigma: float = DEFAULT_SIGMA,
+    width: int = DEFAULT_WIDTH,
+    storage: str = DEFAULT_STORAGE,
+    band: float = math.inf,
+    grouped_voxels: int = 0,
+    value_bytes: int = 0,
+) -> MemoryPlan:
     """The :class:`MemoryPlan` of a box of voxels (``grouped_voxels`` of them grouped for exact edges, with
     ``value_bytes`` each for their values: 0 on an integer grid, 4 otherwise)."""
     grid = padded_shape(box_shape, sigma)
@@ -288,16 +306,32 @@ def plan_memory(box_shape: tuple[int, int, int], n_spectra: int, sigma: float = 
     building = _blocks_bytes(grid[0], box_shape)
     exact = half_cells * 8  # its x-transformed lines live inside it while it is built (spectra.py)
     groups = VoxelBuckets.bytes_needed(grouped_voxels, value_bytes)
-    return MemoryPlan((int(box_shape[0]), int(box_shape[1]), int(box_shape[2])), grid, int(n_spectra), storage, float(band), int(spectra), int(building),
-                      int(exact), int(groups))
+    return MemoryPlan(
+        (int(box_shape[0]), int(box_shape[1]), int(box_shape[2])),
+        grid,
+        int(n_spectra),
+        storage,
+        float(band),
+        int(spectra),
+        int(building),
+        int(exact),
+        int(groups),
+    )
 
 
-def memory_estimate(shape: tuple[int, int, int], n_spectra: int, sigma: float = DEFAULT_SIGMA,
-                    exact_edges: bool = False, storage: str = DEFAULT_STORAGE) -> int:
+def memory_estimate(
+    shape: tuple[int, int, int],
+    n_spectra: int,
+    sigma: float = DEFAULT_SIGMA,
+    exact_edges: bool = False,
+    storage: str = DEFAULT_STORAGE,
+) -> int:
     """Peak bytes of the renderer for a box of ``shape`` voxels (see :class:`MemoryPlan`; with ``exact_edges``
     every voxel is counted as grouped, a bound)."""
     voxels = int(np.prod(shape, dtype=np.int64)) if exact_edges else 0
-    return plan_memory((int(shape[0]), int(shape[1]), int(shape[2])), n_spectra, sigma, DEFAULT_WIDTH, storage, math.inf, voxels, 4).peak
+    return plan_memory(
+        (int(shape[0]), int(shape[1]), int(shape[2])), n_spectra, sigma, DEFAULT_WIDTH, storage, math.inf, voxels, 4
+    ).peak
 
 
 def _whole_number(value: object, name: str, unit: str) -> int:
@@ -338,7 +372,7 @@ class View:
     ``renderer.render``) and coming back slices again. Frames of a view share its ``geometry``.
     """
 
-    renderer: "FourierRenderer"
+    renderer: FourierRenderer
     geometry: ImageGeometry
     quality: str = "final"
 
@@ -360,16 +394,19 @@ class View:
 
     def render(self, transfer: TransferFunction, antialias: bool = False, request_id: int | None = None) -> Frame:
         """The frame of ``transfer`` on this view (exact when ``transfer`` is the renderer's refined one)."""
-        return self.renderer._render_on(self.geometry, transfer, self.quality, request_id, antialias,
-                                        time.perf_counter())
+        return self.renderer._render_on(
+            self.geometry, transfer, self.quality, request_id, antialias, time.perf_counter()
+        )
 
 
 def _check_floor(floor: float, vmin: float, name: str, units: str) -> None:
     """Refuse a floor above the data minimum, in one line (see :class:`FourierRenderer`'s ``floor``)."""
     if floor > vmin:
         default = default_floor(units, vmin)
-        raise ValueError(f"the floor {floor!r} is above the smallest value {vmin!r} of {name}: every value must be at "
-                         f"or above the floor (give {vmin!r} or less, or leave it out for the default {default!r})")
+        raise ValueError(
+            f"the floor {floor!r} is above the smallest value {vmin!r} of {name}: every value must be at "
+            f"or above the floor (give {vmin!r} or less, or leave it out for the default {default!r})"
+        )
 
 
 def _gib(n: float) -> str:
@@ -432,15 +469,26 @@ class FourierRenderer:
     calls are serialised by an internal lock and every frame owns its arrays.
     """
 
-    def __init__(self, volume: Volume, basis: str | ValueBasis = "svd", n_spectra: int = 9,
-                 floor: float | None = None, sigma: float = DEFAULT_SIGMA, kernel_width: int = DEFAULT_WIDTH,
-                 image_size: int = DEFAULT_IMAGE_SIZE,
-                 progress: Callable[[float, str], None] | None = None,
-                 cancel: Callable[[], bool] | None = None, max_bytes: int | None = None,
-                 threads: int | None = None, exact_edges: bool = True,
-                 band_budget: int = DEFAULT_BAND_BUDGET, band_min_gain: float = BAND_MIN_GAIN,
-                 storage: str = DEFAULT_STORAGE, band: float | None = None,
-                 cache: "_cache.SpectraCache | None" = None) -> None:
+    def __init__(
+        self,
+        volume: Volume,
+        basis: str | ValueBasis = "svd",
+        n_spectra: int = 9,
+        floor: float | None = None,
+        sigma: float = DEFAULT_SIGMA,
+        kernel_width: int = DEFAULT_WIDTH,
+        image_size: int = DEFAULT_IMAGE_SIZE,
+        progress: Callable[[float, str], None] | None = None,
+        cancel: Callable[[], bool] | None = None,
+        max_bytes: int | None = None,
+        threads: int | None = None,
+        exact_edges: bool = True,
+        band_budget: int = DEFAULT_BAND_BUDGET,
+        band_min_gain: float = BAND_MIN_GAIN,
+        storage: str = DEFAULT_STORAGE,
+        band: float | None = None,
+        cache: _cache.SpectraCache | None = None,
+    ) -> None:
         t_start = time.perf_counter()
         if not isinstance(volume, Volume):
             raise TypeError(f"`volume` must be a fvr_core.Volume, got {type(volume).__name__}")
@@ -456,8 +504,9 @@ class FourierRenderer:
         image_size = _whole_number(image_size, "image_size", "pixels")
         if not 8 <= image_size <= 8192:
             raise ValueError(f"`image_size` must be 8..8192 pixels, got {image_size}")
-        if isinstance(band_min_gain, (bool, str)) or not (isinstance(band_min_gain, (int, float, np.number))
-                                                          and math.isfinite(band_min_gain) and band_min_gain >= 0):
+        if isinstance(band_min_gain, (bool, str)) or not (
+            isinstance(band_min_gain, (int, float, np.number)) and math.isfinite(band_min_gain) and band_min_gain >= 0
+        ):
             raise ValueError(f"`band_min_gain` must be a fraction >= 0, got {band_min_gain!r}")
         if storage not in _sp.STORAGES:
             raise ValueError(f"`storage` must be one of {_sp.STORAGES}, got {storage!r}")
@@ -524,10 +573,21 @@ class FourierRenderer:
         entry = None
         if cache is not None and isinstance(basis, str):
             self._progress(0.0, "looking for cached spectra")
-            self.cache_key = cache.key(_cache.volume_hash(data), {
-                "basis": basis, "n_spectra": m, "floor": floor, "units": volume.units, "sigma": self.sigma,
-                "width": self.kernel_width, "storage": storage, "band": band, "exact_edges": use_bands,
-                "band_budget": int(band_budget)})
+            self.cache_key = cache.key(
+                _cache.volume_hash(data),
+                {
+                    "basis": basis,
+                    "n_spectra": m,
+                    "floor": floor,
+                    "units": volume.units,
+                    "sigma": self.sigma,
+                    "width": self.kernel_width,
+                    "storage": storage,
+                    "band": band,
+                    "exact_edges": use_bands,
+                    "band_budget": int(band_budget),
+                },
+            )
             entry = cache.load(self.cache_key)
             if entry is not None and not self._restore(entry, limit, band, band_budget, name):
                 entry = None
@@ -544,23 +604,43 @@ class FourierRenderer:
             self._ifft_plan(shape, self.basis.n_spectra)
             self._ifft_plan(shape, 1)
         if self._bin_mass is not None:  # compiled now too (1.3 s the first time on a machine, then cached on disk)
-            _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
-                               np.zeros(self.basis.n_spectra, np.complex128), np.zeros((0, 2), np.int64), 0, 0.0,
-                               0.0, 0.0)
+            _kernels.band_gain(
+                self._bin_mass,
+                self._values,
+                self.basis.functions,
+                np.zeros(self.basis.n_spectra, np.complex128),
+                np.zeros((0, 2), np.int64),
+                0,
+                0.0,
+                0.0,
+                0.0,
+            )
         self.build_seconds = time.perf_counter() - t_start
         self._progress(1.0, "ready")
 
-    def _build(self, volume: Volume, basis: str | ValueBasis, m: int, floor: float | None, storage: str,
-               band: float | None, use_bands: bool, band_budget: int, limit: int, name: str) -> None:
+    def _build(
+        self,
+        volume: Volume,
+        basis: str | ValueBasis,
+        m: int,
+        floor: float | None,
+        storage: str,
+        band: float | None,
+        use_bands: bool,
+        band_budget: int,
+        limit: int,
+        name: str,
+    ) -> None:
         """Preprocessing from the data: scan, memory plan, exact edges, basis, spectra."""
         data = volume.data
         # ---- the values: one scan (range, histogram, box above the floor, voxels per bin)
         self._progress(0.0, "analysing values")
+
         def floor_rule(vmin: float) -> float:
             return default_floor(volume.units, vmin) if floor is None else float(floor)
+
         try:
-            found = scan_volume(data, floor_rule, lambda f: self._progress(0.04 * f, "analysing values"),
-                                self._cancel)
+            found = scan_volume(data, floor_rule, lambda f: self._progress(0.04 * f, "analysing values"), self._cancel)
         except _ScanCancelled:
             raise PreprocessCancelled("preprocessing was cancelled") from None
         if found.nonfinite:
@@ -569,8 +649,10 @@ class FourierRenderer:
         if vmax <= vmin:
             raise ValueError(f"{name} is constant (all values {vmin:g}): nothing to render")
         if max(abs(vmin), abs(vmax)) > MAX_ABS_VALUE:
-            raise ValueError(f"{name} has values up to {max(abs(vmin), abs(vmax)):.3g}, beyond "
-                             f"the {MAX_ABS_VALUE:g} the float32 spectra can sum; rescale the data (e.g. to HU or 0..1)")
+            raise ValueError(
+                f"{name} has values up to {max(abs(vmin), abs(vmax)):.3g}, beyond "
+                f"the {MAX_ABS_VALUE:g} the float32 spectra can sum; rescale the data (e.g. to HU or 0..1)"
+            )
         self.value_range = (vmin, vmax)
         self.floor = found.floor
         _check_floor(self.floor, vmin, name, volume.units)
@@ -592,11 +674,17 @@ class FourierRenderer:
         if use_bands:
             self._progress(0.04, "grouping voxels by value")
             try:
-                self._buckets = VoxelBuckets(data, self.grid.start, self.grid.step, self.grid.n, self.floor,
-                                             counts=found.counts, keep_values=not self._integer_grid,
-                                             progress=lambda f: self._progress(0.04 + 0.04 * f,
-                                                                               "grouping voxels by value"),
-                                             cancel=self._cancel)
+                self._buckets = VoxelBuckets(
+                    data,
+                    self.grid.start,
+                    self.grid.step,
+                    self.grid.n,
+                    self.floor,
+                    counts=found.counts,
+                    keep_values=not self._integer_grid,
+                    progress=lambda f: self._progress(0.04 + 0.04 * f, "grouping voxels by value"),
+                    cancel=self._cancel,
+                )
             except _ScanCancelled:
                 raise PreprocessCancelled("preprocessing was cancelled") from None
             if isinstance(basis, str):
@@ -604,12 +692,14 @@ class FourierRenderer:
         self._check_cancel()
         self._progress(0.08, "fitting the value basis")
         if isinstance(basis, str):
+
             def fitted(f: float) -> None:
                 self._check_cancel()
                 self._progress(0.08 + 0.02 * f, "fitting the value basis")
 
-            self.basis = make_basis(basis, data, self.floor, m, grid=self.grid, hist=self.hist, bands=bands,
-                                    progress=fitted)
+            self.basis = make_basis(
+                basis, data, self.floor, m, grid=self.grid, hist=self.hist, bands=bands, progress=fitted
+            )
         else:
             self.basis = basis
         if self._buckets is not None:
@@ -617,47 +707,87 @@ class FourierRenderer:
         self._check_cancel()
 
         # ---- the spectra
-        self._box = _sp.VolumeBox.make(data, self.box_lo, self.box_shape, self.padded_shape, self.kernel_width,
-                                       self.beta)
+        self._box = _sp.VolumeBox.make(
+            data, self.box_lo, self.box_shape, self.padded_shape, self.kernel_width, self.beta
+        )
         self._layout = _sp.ColumnLayout.make(self.padded_shape, self.kernel_width, self.memory_plan.band)
         try:
             self.spectra = _sp.build_spectra(
-                self._box, self.basis.functions, self.grid.start, self.grid.step, self.floor, self._layout,
-                storage, self.beta, self.threads, lambda f, msg: self._progress(0.1 + 0.86 * f, msg),
-                self._cancel)
+                self._box,
+                self.basis.functions,
+                self.grid.start,
+                self.grid.step,
+                self.floor,
+                self._layout,
+                storage,
+                self.beta,
+                self.threads,
+                lambda f, msg: self._progress(0.1 + 0.86 * f, msg),
+                self._cancel,
+            )
         except _sp.Cancelled:
             raise PreprocessCancelled("preprocessing was cancelled") from None
         _cache.save_wisdom()  # the FFT plans measured for these sizes: free next time
 
     # ------------------------------------------------------------------------------------------ the cache
-    def _save(self, cache: "_cache.SpectraCache") -> None:
+    def _save(self, cache: _cache.SpectraCache) -> None:
         """Write what the build made to the disk cache, in the background."""
         assert self.cache_key is not None
         plan = self.memory_plan
-        meta = {"scan": {"vmin": self.value_range[0], "vmax": self.value_range[1], "floor": self.floor,
-                         "grid": [self.grid.start, self.grid.step, self.grid.n], "box_lo": list(self.box_lo),
-                         "box_shape": list(self.box_shape), "integer_grid": self._integer_grid},
-                "plan": {"grid": list(plan.grid), "n_spectra": plan.n_spectra, "storage": plan.storage,
-                         "band": None if math.isinf(plan.band) else plan.band, "spectra": plan.spectra,
-                         "building": plan.building, "exact": plan.exact, "groups": plan.groups},
-                "basis": self.basis.name, "volume": self.volume.name}
-        arrays = {"hist": self.hist, "cells": self.spectra.cells, "col_step": self.spectra.col_step,
-                  "m_scale": self.spectra.m_scale}
+        meta = {
+            "scan": {
+                "vmin": self.value_range[0],
+                "vmax": self.value_range[1],
+                "floor": self.floor,
+                "grid": [self.grid.start, self.grid.step, self.grid.n],
+                "box_lo": list(self.box_lo),
+                "box_shape": list(self.box_shape),
+                "integer_grid": self._integer_grid,
+            },
+            "plan": {
+                "grid": list(plan.grid),
+                "n_spectra": plan.n_spectra,
+                "storage": plan.storage,
+                "band": None if math.isinf(plan.band) else plan.band,
+                "spectra": plan.spectra,
+                "building": plan.building,
+                "exact": plan.exact,
+                "groups": plan.groups,
+            },
+            "basis": self.basis.name,
+            "volume": self.volume.name,
+        }
+        arrays = {
+            "hist": self.hist,
+            "cells": self.spectra.cells,
+            "col_step": self.spectra.col_step,
+            "m_scale": self.spectra.m_scale,
+        }
         if isinstance(self.basis, SVDBasis):
             arrays.update({f"basis_{k}": v for k, v in self.basis.state().items()})
         if self._buckets is not None:
-            arrays.update(buckets_offsets=self._buckets.offsets, buckets_ijk=self._buckets.ijk,
-                          buckets_values=self._buckets.values)
+            arrays.update(
+                buckets_offsets=self._buckets.offsets,
+                buckets_ijk=self._buckets.ijk,
+                buckets_values=self._buckets.values,
+            )
         cache.save(self.cache_key, meta, arrays, mapped=("cells", "buckets_ijk", "buckets_values"))
 
-    def _restore(self, entry: "_cache.CacheEntry", limit: int, band: float | None, band_budget: int,
-                 name: str) -> bool:
+    def _restore(self, entry: _cache.CacheEntry, limit: int, band: float | None, band_budget: int, name: str) -> bool:
         """Take a cache entry's build; False (a rebuild) when it does not fit ``limit`` or a better one would."""
         meta, arr = entry.meta, entry.arrays
         pl = meta["plan"]
-        plan = MemoryPlan(tuple(meta["scan"]["box_shape"]), tuple(pl["grid"]), int(pl["n_spectra"]), pl["storage"],
-                          math.inf if pl["band"] is None else float(pl["band"]), int(pl["spectra"]),
-                          int(pl["building"]), int(pl["exact"]), int(pl["groups"]))
+        plan = MemoryPlan(
+            tuple(meta["scan"]["box_shape"]),
+            tuple(pl["grid"]),
+            int(pl["n_spectra"]),
+            pl["storage"],
+            math.inf if pl["band"] is None else float(pl["band"]),
+            int(pl["spectra"]),
+            int(pl["building"]),
+            int(pl["exact"]),
+            int(pl["groups"]),
+        )
         if plan.peak > limit:
             return False
         if band is None and math.isfinite(plan.band):  # band-limited for memory then: the full cube may fit now
@@ -682,17 +812,25 @@ class FourierRenderer:
             bands = EdgeBands(self.grid.values, self._buckets.counts, band_budget)
             self._bin_mass = np.maximum(self.grid.values - self.floor, 0.0) * self._buckets.counts
         if meta["basis"] == "svd":
-            state = {k[len("basis_"):]: v for k, v in arr.items() if k.startswith("basis_")}
+            state = {k[len("basis_") :]: v for k, v in arr.items() if k.startswith("basis_")}
             self.basis = SVDBasis.from_state(self.grid, self.floor, state, bands)
         else:
-            self.basis = make_basis(meta["basis"], self.volume.data, self.floor, plan.n_spectra, grid=self.grid,
-                                    hist=self.hist)
-        self._box = _sp.VolumeBox.make(self.volume.data, self.box_lo, self.box_shape, self.padded_shape,
-                                       self.kernel_width, self.beta)
+            self.basis = make_basis(
+                meta["basis"], self.volume.data, self.floor, plan.n_spectra, grid=self.grid, hist=self.hist
+            )
+        self._box = _sp.VolumeBox.make(
+            self.volume.data, self.box_lo, self.box_shape, self.padded_shape, self.kernel_width, self.beta
+        )
         self._layout = _sp.ColumnLayout.make(self.padded_shape, self.kernel_width, plan.band)
-        self.spectra = _sp.Spectra(self._layout, plan.n_spectra, plan.storage, self.beta, arr["cells"],
-                                   np.asarray(arr["col_step"]) if plan.storage == "int16" else None,
-                                   np.asarray(arr["m_scale"]))
+        self.spectra = _sp.Spectra(
+            self._layout,
+            plan.n_spectra,
+            plan.storage,
+            self.beta,
+            arr["cells"],
+            np.asarray(arr["col_step"]) if plan.storage == "int16" else None,
+            np.asarray(arr["m_scale"]),
+        )
         self.from_cache = True
         self._progress(0.9, "cached spectra loaded")
         return True
@@ -708,19 +846,24 @@ class FourierRenderer:
         peak = self.classified_peak
         voxels = float(np.prod(self.box_shape, dtype=np.float64))
         if peak * voxels > MAX_SUM:
-            raise ValueError(f"{name}: values up to {self.value_range[1]:g} over the floor {self.floor:g}, summed "
-                             f"over {voxels:.3g} voxels, reach {peak * voxels:.3g}, beyond the {MAX_SUM:g} the "
-                             "float32 spectra hold; raise the floor or rescale the data (e.g. to HU or 0..1)")
+            raise ValueError(
+                f"{name}: values up to {self.value_range[1]:g} over the floor {self.floor:g}, summed "
+                f"over {voxels:.3g} voxels, reach {peak * voxels:.3g}, beyond the {MAX_SUM:g} the "
+                "float32 spectra hold; raise the floor or rescale the data (e.g. to HU or 0..1)"
+            )
         if peak < MIN_SPREAD:
-            raise ValueError(f"{name}: values reach only {peak:.3g} above the floor {self.floor:g}, too small for "
-                             "the float32 spectra (the image would be all zero); rescale the data (e.g. to 0..1)")
+            raise ValueError(
+                f"{name}: values reach only {peak:.3g} above the floor {self.floor:g}, too small for "
+                "the float32 spectra (the image would be all zero); rescale the data (e.g. to 0..1)"
+            )
 
     def _check_cancel(self) -> None:
         if self._cancel():
             raise PreprocessCancelled("preprocessing was cancelled")
 
-    def _choose_plan(self, m: int, storage: str, band: float | None, grouped: int, value_bytes: int, limit: int,
-                     name: str) -> MemoryPlan:
+    def _choose_plan(
+        self, m: int, storage: str, band: float | None, grouped: int, value_bytes: int, limit: int, name: str
+    ) -> MemoryPlan:
         """The plan with the most of the spectrum that fits ``limit``; else NotEnoughMemoryError with choices."""
         box = self.box_shape
         args = (self.sigma, self.kernel_width, storage)
@@ -738,8 +881,9 @@ class FourierRenderer:
                 return plan
         raise NotEnoughMemoryError(*self._advice(full, limit, name, m, storage, grouped, value_bytes))
 
-    def _advice(self, plan: MemoryPlan, limit: int, name: str, m: int, storage: str, grouped: int,
-                value_bytes: int) -> tuple[str, tuple[MemoryChoice, ...]]:
+    def _advice(
+        self, plan: MemoryPlan, limit: int, name: str, m: int, storage: str, grouped: int, value_bytes: int
+    ) -> tuple[str, tuple[MemoryChoice, ...]]:
         """What a volume that does not fit needs, and choices that fit, each with its figure."""
         box = self.box_shape
         args = (self.sigma, self.kernel_width, storage)
@@ -753,8 +897,9 @@ class FourierRenderer:
         if fewer:
             k = fewer[0]
             nbytes = need(box, k, grouped)
-            choices.append(MemoryChoice(f"fewer terms (--terms {k - 1}: {k} spectra, {_gib(nbytes)})",
-                                        {"n_spectra": k}, nbytes))
+            choices.append(
+                MemoryChoice(f"fewer terms (--terms {k - 1}: {k} spectra, {_gib(nbytes)})", {"n_spectra": k}, nbytes)
+            )
         for factor in (2, 3, 4):
             small = (-(-box[0] // factor), -(-box[1] // factor), -(-box[2] // factor))
             full = plan_memory(small, m, *args, math.inf, grouped // factor**3, value_bytes).peak
@@ -766,10 +911,15 @@ class FourierRenderer:
             choices.append(MemoryChoice(f"no exact edges ({_gib(plain)})", {"exact_edges": False}, plain))
         shape = self.volume.shape
         cropped = "" if tuple(box) == tuple(shape) else f" (the box of its voxels above the floor, {tuple(box)})"
-        options = ("; ".join(c.label for c in choices) if choices
-                   else "a smaller crop of the volume (--crop) or a machine with more memory")
-        message = (f"{name} {shape}{cropped} needs {_gib(need(box, m, grouped))} for {m} spectra even band-limited "
-                   f"to the Nyquist sphere, but only {_gib(limit)} can be used; choose {options}")
+        options = (
+            "; ".join(c.label for c in choices)
+            if choices
+            else "a smaller crop of the volume (--crop) or a machine with more memory"
+        )
+        message = (
+            f"{name} {shape}{cropped} needs {_gib(need(box, m, grouped))} for {m} spectra even band-limited "
+            f"to the Nyquist sphere, but only {_gib(limit)} can be used; choose {options}"
+        )
         return message, tuple(choices)
 
     @property
@@ -783,8 +933,12 @@ class FourierRenderer:
         """The transfer function whose image is currently exact (see :meth:`refine`), or None."""
         return self._refined
 
-    def refine(self, transfer: TransferFunction, progress: Callable[[float, str], None] | None = None,
-               cancel: Callable[[], bool] | None = None) -> None:
+    def refine(
+        self,
+        transfer: TransferFunction,
+        progress: Callable[[float, str], None] | None = None,
+        cancel: Callable[[], bool] | None = None,
+    ) -> None:
         """Make ``transfer``'s images exact: build the spectrum of its exactly classified volume x(v) w(v).
 
         One fill and one real 3-D FFT (about a second on a 512 x 512 x 234 CT) and half a complex spectrum of
@@ -805,8 +959,17 @@ class FourierRenderer:
         mode = _kernels.MODES[transfer.mode]
         args = (mode, float(transfer.lo), float(transfer.hi) if transfer.hi is not None else 0.0, float(transfer.soft))
         try:
-            spectrum = _sp.build_half_spectrum(self._box, args, self.floor, layout, self.beta, self.threads,
-                                               lambda f, msg: report(0.98 * f, "refining: " + msg), stop, cells)
+            spectrum = _sp.build_half_spectrum(
+                self._box,
+                args,
+                self.floor,
+                layout,
+                self.beta,
+                self.threads,
+                lambda f, msg: report(0.98 * f, "refining: " + msg),
+                stop,
+                cells,
+            )
         except _sp.Cancelled:
             raise PreprocessCancelled("refinement was cancelled") from None
         with self._lock:
@@ -817,8 +980,9 @@ class FourierRenderer:
     def _half_layout(self) -> _sp.ColumnLayout:
         layout = getattr(self, "_half", None)
         if layout is None:
-            layout = self._half = _sp.ColumnLayout.make(self.padded_shape, self.kernel_width, self.memory_plan.band,
-                                                        half=True)
+            layout = self._half = _sp.ColumnLayout.make(
+                self.padded_shape, self.kernel_width, self.memory_plan.band, half=True
+            )
         return layout
 
     @property
@@ -828,8 +992,14 @@ class FourierRenderer:
         return int(self.spectra.nbytes) + exact + (self._buckets.nbytes if self._buckets is not None else 0)
 
     # --------------------------------------------------------------------------------------- rendering
-    def geometry(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
-                 pixel_size: float | None = None, centre: np.ndarray | None = None) -> ImageGeometry:
+    def geometry(
+        self,
+        rotation: np.ndarray,
+        quality: str = "final",
+        image_size: int | None = None,
+        pixel_size: float | None = None,
+        centre: np.ndarray | None = None,
+    ) -> ImageGeometry:
         """The image geometry a render with these arguments produces."""
         try:
             r = np.asarray(rotation, dtype=float)
@@ -841,16 +1011,29 @@ class FourierRenderer:
         if not isinstance(quality, str) or quality not in QUALITIES:
             raise ValueError(f"`quality` must be one of {tuple(QUALITIES)}, got {quality!r}")
         c = None if centre is None else _world_point(centre, "centre")
-        key = (r.tobytes(), r.shape, quality, self.image_size if image_size is None else image_size, pixel_size,
-               self.field_of_view, None if c is None else c.tobytes())
+        key = (
+            r.tobytes(),
+            r.shape,
+            quality,
+            self.image_size if image_size is None else image_size,
+            pixel_size,
+            self.field_of_view,
+            None if c is None else c.tobytes(),
+        )
         geo = self._geometries.get(key)
         if geo is None:  # checking the rotation (an SVD) costs more than a threshold change's weighted sum
             geo = self._geometry(r, quality, image_size, pixel_size, c)
             self._geometries = remember(self._geometries, key, geo)
         return geo
 
-    def _geometry(self, rotation: np.ndarray, quality: str, image_size: int | None, pixel_size: float | None,
-                  centre: np.ndarray | None) -> ImageGeometry:
+    def _geometry(
+        self,
+        rotation: np.ndarray,
+        quality: str,
+        image_size: int | None,
+        pixel_size: float | None,
+        centre: np.ndarray | None,
+    ) -> ImageGeometry:
         if quality not in QUALITIES:
             raise ValueError(f"`quality` must be one of {tuple(QUALITIES)}, got {quality!r}")
         size = self.image_size if image_size is None else int(image_size)
@@ -864,10 +1047,12 @@ class FourierRenderer:
         scale = self.volume.voxel_volume / float(pixel_size) ** 2  # classified value x voxel -> pixel
         top = self.classified_peak * float(np.prod(self.box_shape, dtype=np.float64)) * scale
         if not top <= MAX_SUM:
-            raise ValueError(f"a {size}x{size} image with {float(pixel_size):g} mm pixels, of voxels of "
-                             f"{self.volume.voxel_volume:.3g} mm^3 and values up to {self.classified_peak:.3g} over the "
-                             f"floor, has line integrals up to {top:.3g}, beyond float32 images; use fewer or larger "
-                             "pixels (`image_size`, `pixel_size`) or rescale the data")
+            raise ValueError(
+                f"a {size}x{size} image with {float(pixel_size):g} mm pixels, of voxels of "
+                f"{self.volume.voxel_volume:.3g} mm^3 and values up to {self.classified_peak:.3g} over the "
+                f"floor, has line integrals up to {top:.3g}, beyond float32 images; use fewer or larger "
+                "pixels (`image_size`, `pixel_size`) or rescale the data"
+            )
         c = self.volume.center if centre is None else centre
         return ImageGeometry(check_rotation(rotation), c, float(pixel_size), (size, size))
 
@@ -899,10 +1084,12 @@ class FourierRenderer:
             if rows % 2 or cols % 2:  # same parity as the image: it is the working image's centred crop
                 size += 1
             if size > self.MAX_WORK_SIZE:
-                raise ValueError(f"an image of {cols}x{rows} pixels of {geo.pixel_size:g} mm around "
-                                 f"{np.round(geo.centre, 1).tolist()} mm sees a projection {2 * reach:.4g} mm wide; "
-                                 f"without wrap-around that needs a working image of {size} pixels, more than "
-                                 f"{self.MAX_WORK_SIZE}: use larger pixels or a centre nearer the volume")
+                raise ValueError(
+                    f"an image of {cols}x{rows} pixels of {geo.pixel_size:g} mm around "
+                    f"{np.round(geo.centre, 1).tolist()} mm sees a projection {2 * reach:.4g} mm wide; "
+                    f"without wrap-around that needs a working image of {size} pixels, more than "
+                    f"{self.MAX_WORK_SIZE}: use larger pixels or a centre nearer the volume"
+                )
             cover = ImageGeometry(geo.rotation, geo.centre, geo.pixel_size, (max(size, rows), max(size, cols)))
         self._covers = remember(self._covers, geo.view_key, cover)
         return cover
@@ -932,15 +1119,29 @@ class FourierRenderer:
             buf = pyfftw.empty_aligned(key, dtype=np.complex64)
             # measured once per image size (0.13 s at 9 x 256^2, bounded at 0.5 s; later sizes reuse FFTW's
             # wisdom), then 1.6 ms per view instead of 4.2 ms with FFTW_ESTIMATE on 2 cores
-            plan = pyfftw.FFTW(buf, buf, axes=(1, 2), direction="FFTW_BACKWARD", threads=self.threads,
-                               flags=("FFTW_MEASURE",), planning_timelimit=0.5)
+            plan = pyfftw.FFTW(
+                buf,
+                buf,
+                axes=(1, 2),
+                direction="FFTW_BACKWARD",
+                threads=self.threads,
+                flags=("FFTW_MEASURE",),
+                planning_timelimit=0.5,
+            )
             _cache.save_wisdom()  # measured once per machine and size
             # keep the last few (preview and final alternate while the user drags; M images and one each)
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
 
-    def _slice(self, spectra: _sp.Spectra, geo: ImageGeometry, gamma: np.ndarray, out: np.ndarray,
-               mixed: np.ndarray, interrupt: Callable[[], bool] | None = None) -> dict:
+    def _slice(
+        self,
+        spectra: _sp.Spectra,
+        geo: ImageGeometry,
+        gamma: np.ndarray,
+        out: np.ndarray,
+        mixed: np.ndarray,
+        interrupt: Callable[[], bool] | None = None,
+    ) -> dict:
         """Slice ``spectra`` on the view's plane into ``out`` (M, rows, cols) and the gamma-weighted sum into
         ``mixed``; returns the timings. With ``interrupt``, the slice runs in parts of about 20 ms and stops
         (``timings['interrupted']``) as soon as ``interrupt()`` is True between them."""
@@ -969,9 +1170,14 @@ class FourierRenderer:
             timings["interrupted"] = True
         return timings
 
-    def view_images(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
-                    pixel_size: float | None = None, centre: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, ImageGeometry]:
+    def view_images(
+        self,
+        rotation: np.ndarray,
+        quality: str = "final",
+        image_size: int | None = None,
+        pixel_size: float | None = None,
+        centre: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, ImageGeometry]:
         """A copy of the M complex images P_m of a view (computed, or the cached ones of the current view), and
         their geometry (the working geometry: larger than asked where the field must hold the projection)."""
         with self._lock:
@@ -980,9 +1186,15 @@ class FourierRenderer:
             self._transform_view()
             return self._images.copy(), geo  # type: ignore[union-attr]
 
-    def prepare_view(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
-                     pixel_size: float | None = None, centre: np.ndarray | None = None,
-                     interrupt: Callable[[], bool] | None = None) -> bool:
+    def prepare_view(
+        self,
+        rotation: np.ndarray,
+        quality: str = "final",
+        image_size: int | None = None,
+        pixel_size: float | None = None,
+        centre: np.ndarray | None = None,
+        interrupt: Callable[[], bool] | None = None,
+    ) -> bool:
         """Compute the M images of a view ahead of its first transfer-function change (a refined frame of a
         new view reads only the exact spectrum). ``interrupt`` is polled every 20 ms or so; True if the images
         are ready (now or already), False if interrupted (nothing is kept)."""
@@ -1001,8 +1213,9 @@ class FourierRenderer:
             self._transform_view()
             return True
 
-    def _view_images(self, geo: ImageGeometry, gamma: np.ndarray, interrupt: Callable[[], bool] | None = None
-                     ) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
+    def _view_images(
+        self, geo: ImageGeometry, gamma: np.ndarray, interrupt: Callable[[], bool] | None = None
+    ) -> tuple[np.ndarray, ImageGeometry, dict, bool]:
         """(slices or images of the view, its geometry, timings, resliced). A new view is sliced, and its
         slices' sum weighted by ``gamma`` lands in the one-image plan's buffer, ready for its inverse FFT."""
         key = geo.view_key
@@ -1036,9 +1249,17 @@ class FourierRenderer:
             raise TypeError(f"`transfer` must be a TransferFunction, got {type(transfer).__name__}")
         return np.array(self.basis.coefficients(transfer), dtype=np.complex128)
 
-    def render(self, rotation: np.ndarray, transfer: TransferFunction, quality: str = "final",
-               image_size: int | None = None, pixel_size: float | None = None,
-               centre: np.ndarray | None = None, request_id: int | None = None, antialias: bool = False) -> Frame:
+    def render(
+        self,
+        rotation: np.ndarray,
+        transfer: TransferFunction,
+        quality: str = "final",
+        image_size: int | None = None,
+        pixel_size: float | None = None,
+        centre: np.ndarray | None = None,
+        request_id: int | None = None,
+        antialias: bool = False,
+    ) -> Frame:
         """Render one frame: a new view slices and FFTs; the same view with another ``transfer`` only reweights;
         the refined transfer function slices its own exact spectrum.
 
@@ -1063,8 +1284,14 @@ class FourierRenderer:
         geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
         return self._render_on(geo, transfer, quality, request_id, antialias, t0)
 
-    def view(self, rotation: np.ndarray, quality: str = "final", image_size: int | None = None,
-             pixel_size: float | None = None, centre: np.ndarray | None = None) -> "View":
+    def view(
+        self,
+        rotation: np.ndarray,
+        quality: str = "final",
+        image_size: int | None = None,
+        pixel_size: float | None = None,
+        centre: np.ndarray | None = None,
+    ) -> View:
         """The per-view step: a :class:`View` with this geometry. Its first render (or ``prepare()``) slices the
         spectra; every further transfer function on it is a weighted sum of its M images.
 
@@ -1074,8 +1301,15 @@ class FourierRenderer:
         geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
         return View(self, geo, quality)
 
-    def _render_on(self, geo: ImageGeometry, transfer: TransferFunction, quality: str, request_id: int | None,
-                   antialias: bool, t0: float) -> Frame:
+    def _render_on(
+        self,
+        geo: ImageGeometry,
+        transfer: TransferFunction,
+        quality: str,
+        request_id: int | None,
+        antialias: bool,
+        t0: float,
+    ) -> Frame:
         gamma = self.coefficients(transfer)
         runs = self.exact_bins(transfer)  # decided before the weighted sum streams the images through the caches
         work = self.working_geometry(geo)  # geo itself, unless a larger image must hold the whole projection
@@ -1112,10 +1346,12 @@ class FourierRenderer:
             timings["antialias_ms"] = 1e3 * (time.perf_counter() - t3)
         if work.shape != geo.shape:  # the requested image is the working image's centred crop
             r0, c0 = (work.shape[0] - geo.shape[0]) // 2, (work.shape[1] - geo.shape[1]) // 2
-            out = np.ascontiguousarray(out[r0: r0 + geo.shape[0], c0: c0 + geo.shape[1]])
+            out = np.ascontiguousarray(out[r0 : r0 + geo.shape[0], c0 : c0 + geo.shape[1]])
         if not math.isfinite(float(out.sum())):  # any NaN or Inf reaches the sum (about 30 us at 512^2)
-            raise FloatingPointError(f"the image of {transfer.describe()} has non-finite pixels (NaN or Inf); this "
-                                     "is a bug (please report it with the volume's value range and the view)")
+            raise FloatingPointError(
+                f"the image of {transfer.describe()} has non-finite pixels (NaN or Inf); this "
+                "is a bug (please report it with the volume's value range and the view)"
+            )
         timings["total_ms"] = 1e3 * (time.perf_counter() - t0)
         return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced, bool(antialias))
 
@@ -1142,14 +1378,27 @@ class FourierRenderer:
         # without them and 0.8-3.4 % with. At 7 % a dragged frame stays within the worst error the bands
         # leave elsewhere, and a threshold change below it is the weighted sum alone (0.2 ms at 256^2, not 2)
         assert self._bin_mass is not None  # exact edges group the voxels
-        held, mass = _kernels.band_gain(self._bin_mass, self._values, self.basis.functions,
-                                        self.basis.coefficients(transfer), np.array(runs, dtype=np.int64),
-                                        _kernels.MODES[transfer.mode], float(transfer.lo),
-                                        float(transfer.hi) if transfer.hi is not None else 0.0, float(transfer.soft))
+        held, mass = _kernels.band_gain(
+            self._bin_mass,
+            self._values,
+            self.basis.functions,
+            self.basis.coefficients(transfer),
+            np.array(runs, dtype=np.int64),
+            _kernels.MODES[transfer.mode],
+            float(transfer.lo),
+            float(transfer.hi) if transfer.hi is not None else 0.0,
+            float(transfer.soft),
+        )
         return runs if held > self.band_min_gain * mass else []
 
-    def _correct_edges(self, out: np.ndarray, geo: ImageGeometry, transfer: TransferFunction,
-                       gamma: np.ndarray, runs: list[tuple[int, int]] | None = None) -> int:
+    def _correct_edges(
+        self,
+        out: np.ndarray,
+        geo: ImageGeometry,
+        transfer: TransferFunction,
+        gamma: np.ndarray,
+        runs: list[tuple[int, int]] | None = None,
+    ) -> int:
         """Add the exact residual of the band voxels (``runs``, default ``exact_bins(transfer)``) to ``out``;
         returns how many voxels were splatted."""
         runs = self.exact_bins(transfer) if runs is None else runs
@@ -1162,14 +1411,33 @@ class FourierRenderer:
         col_map = np.append(a.T @ geo.right, (origin - p00) @ geo.right) / geo.pixel_size
         row_map = np.append(a.T @ geo.down, (origin - p00) @ geo.down) / geo.pixel_size
         scale = self.volume.voxel_volume / geo.pixel_size**2
+        buckets = self._buckets
+        assert buckets is not None  # exact edges are on (the caller checked)
         with _kernel_lock:
-            return self._buckets.splat(runs, transfer, wt_table, self.grid.start, self.grid.step,  # type: ignore[union-attr]
-                                       self.floor, col_map, row_map, scale, out, exact_bins=self._integer_grid)
+            return buckets.splat(
+                runs,
+                transfer,
+                wt_table,
+                self.grid.start,
+                self.grid.step,
+                self.floor,
+                col_map,
+                row_map,
+                scale,
+                out,
+                exact_bins=self._integer_grid,
+            )
 
     def render_request(self, request: RenderRequest) -> Frame:
         """Render a :class:`RenderRequest` (the worker's entry point)."""
-        return self.render(request.rotation, request.transfer, request.quality, request.image_size,
-                           request_id=request.id, antialias=request.antialias)
+        return self.render(
+            request.rotation,
+            request.transfer,
+            request.quality,
+            request.image_size,
+            request_id=request.id,
+            antialias=request.antialias,
+        )
 
     # ------------------------------------------------------------------------------------ diagnostics
     def effective_weight(self, transfer: TransferFunction) -> tuple[np.ndarray, np.ndarray]:
@@ -1183,7 +1451,7 @@ class FourierRenderer:
             return v, transfer.weight(v)
         wt = self.basis.effective_weight(self.basis.coefficients(transfer))
         for a, b in self.exact_bins(transfer):
-            wt[a: b + 1] = transfer.weight(v[a: b + 1])
+            wt[a : b + 1] = transfer.weight(v[a : b + 1])
         return v, wt
 
     def kept_fraction(self, transfer: TransferFunction) -> float:
@@ -1194,10 +1462,19 @@ class FourierRenderer:
         """Estimated relative L2 error of the image for this view and transfer function, the paper's bound, and
         the fraction of the classified mass kept. Where nothing is kept the relative error is undefined: NaN."""
         kept = self.kept_fraction(transfer)
-        est = math.nan if kept == 0.0 else self.estimator.estimate(
-            check_rotation(rotation), transfer, self.effective_weight(transfer)[1], self.exact_bins(transfer))
-        return {"image_relative_error": est, "paper_bound": paper_bound(self.basis.n_spectra - 1),
-                "refined": bool(self._refined is not None and transfer == self._refined), "kept_fraction": kept}
+        est = (
+            math.nan
+            if kept == 0.0
+            else self.estimator.estimate(
+                check_rotation(rotation), transfer, self.effective_weight(transfer)[1], self.exact_bins(transfer)
+            )
+        )
+        return {
+            "image_relative_error": est,
+            "paper_bound": paper_bound(self.basis.n_spectra - 1),
+            "refined": bool(self._refined is not None and transfer == self._refined),
+            "kept_fraction": kept,
+        }
 
 
 def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:

@@ -10,8 +10,8 @@ checking ``cancel`` between slabs (a few tens of milliseconds each on a 512 x 51
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numba
 import numpy as np
@@ -62,9 +62,12 @@ def _slabs(n: int, per_slab: int) -> list[tuple[int, int]]:
     return [(a, min(n, a + step)) for a in range(0, n, step)]
 
 
-def scan_volume(data: np.ndarray, floor: float | Callable[[float], float],
-                progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None
-                ) -> VolumeScan:
+def scan_volume(
+    data: np.ndarray,
+    floor: float | Callable[[float], float],
+    progress: Callable[[float], None] | None = None,
+    cancel: Callable[[], bool] | None = None,
+) -> VolumeScan:
     """Scan ``data`` (3-D, real). ``floor`` is a value, or a rule giving it from the data minimum.
 
     Raises :class:`Cancelled` when ``cancel()`` becomes True; ``progress(fraction)`` goes from 0 to 1.
@@ -103,7 +106,7 @@ def scan_volume(data: np.ndarray, floor: float | Callable[[float], float],
     maxs = box[:, 1, :].max(axis=0)
     shape = data.shape
     if maxs[0] < 0:  # nothing above the floor
-        box_lo, box_shape = (0, 0, 0), tuple(int(n) for n in shape)
+        box_lo, box_shape = (0, 0, 0), (int(shape[0]), int(shape[1]), int(shape[2]))
     else:
         lo_v = [0, 0, 0]
         sh_v = [0, 0, 0]
@@ -111,5 +114,6 @@ def scan_volume(data: np.ndarray, floor: float | Callable[[float], float],
             lo_v[perm[a]] = int(mins[a])
             sh_v[perm[a]] = int(maxs[a] - mins[a] + 1)
         box_lo, box_shape = (lo_v[0], lo_v[1], lo_v[2]), (sh_v[0], sh_v[1], sh_v[2])
-    return VolumeScan(vmin, vmax, int(bad.sum()), the_floor, grid, hist.sum(axis=0)[: grid.n], counts.sum(axis=0),
-                      box_lo, box_shape)  # type: ignore[arg-type]
+    return VolumeScan(
+        vmin, vmax, int(bad.sum()), the_floor, grid, hist.sum(axis=0)[: grid.n], counts.sum(axis=0), box_lo, box_shape
+    )

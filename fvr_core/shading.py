@@ -59,8 +59,9 @@ def directional_derivative(image: np.ndarray, pixel_size: float, angle_deg: floa
     return scipy.fft.irfft2(spectrum, s=img.shape, workers=-1).astype(np.float32, copy=False)
 
 
-def shade(image: np.ndarray, pixel_size: float, angle_deg: float, relief_mm: float,
-          clip_negative: bool = True) -> np.ndarray:
+def shade(
+    image: np.ndarray, pixel_size: float, angle_deg: float, relief_mm: float, clip_negative: bool = True
+) -> np.ndarray:
     """``image + relief_mm * d image / dL``: the X-ray with directional shading (see the module docstring).
     ``relief_mm`` = 0 gives the image back; a few pixel sizes is a visible relief. ``clip_negative``: no value
     below 0 (the displaced image of line integrals is never negative; the first-order term can be where the

@@ -38,8 +38,8 @@ import functools
 import math
 import os
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pyfftw
@@ -48,8 +48,18 @@ from . import _spectra_kernels as _sk
 from ._es import es_transform
 from ._memory import fresh_zeros
 
-__all__ = ["ColumnLayout", "Spectra", "HalfSpectrum", "STORAGES", "Cancelled", "build_spectra",
-           "build_half_spectrum", "precompensation", "spectra_from_grid", "VolumeBox"]
+__all__ = [
+    "ColumnLayout",
+    "Spectra",
+    "HalfSpectrum",
+    "STORAGES",
+    "Cancelled",
+    "build_spectra",
+    "build_half_spectrum",
+    "precompensation",
+    "spectra_from_grid",
+    "VolumeBox",
+]
 
 #: how the M spectra's values are stored
 STORAGES = ("int16", "float32")
@@ -146,8 +156,7 @@ class ColumnLayout:
         return int((zhi - zlo + 1)[keep].sum())
 
     @classmethod
-    def make(cls, grid: tuple[int, int, int], width: int, band: float = math.inf, half: bool = False
-             ) -> "ColumnLayout":
+    def make(cls, grid: tuple[int, int, int], width: int, band: float = math.inf, half: bool = False) -> ColumnLayout:
         px, py, pz = (int(n) for n in grid)
         n_planes = px // 2 + 1 if half else px
         h, gx_s, gy_f, plane, mirror, keep, zlo, zhi = cls._extents((px, py, pz), width, band, half)
@@ -173,9 +182,25 @@ class ColumnLayout:
         cid = ids[np.ix_(fx, fy)]
         unused = -(1 << 40)  # never read: no sample within the band has a tap there
         base = np.where(cid >= 0, col_start[np.maximum(cid, 0)] - col_zlo[np.maximum(cid, 0)], unused)
-        return cls((px, py, pz), int(width), float(band), bool(half), h, col_gx, col_gy, col_zlo, col_zlen,
-                   col_start, col_mirror, plane_first, plane_count, np.ascontiguousarray(base, np.int64),
-                   int(-gx_e[0]), int(-gy_e[0]), int(col_zlen.sum()))
+        return cls(
+            (px, py, pz),
+            int(width),
+            float(band),
+            bool(half),
+            h,
+            col_gx,
+            col_gy,
+            col_zlo,
+            col_zlen,
+            col_start,
+            col_mirror,
+            plane_first,
+            plane_count,
+            np.ascontiguousarray(base, np.int64),
+            int(-gx_e[0]),
+            int(-gy_e[0]),
+            int(col_zlen.sum()),
+        )
 
     @property
     def n_columns(self) -> int:
@@ -218,8 +243,16 @@ class Spectra:
     :meth:`slice` on a view's central slice.
     """
 
-    def __init__(self, layout: ColumnLayout, n_spectra: int, storage: str, beta: float, cells: np.ndarray,
-                 col_step: np.ndarray | None, m_scale: np.ndarray) -> None:
+    def __init__(
+        self,
+        layout: ColumnLayout,
+        n_spectra: int,
+        storage: str,
+        beta: float,
+        cells: np.ndarray,
+        col_step: np.ndarray | None,
+        m_scale: np.ndarray,
+    ) -> None:
         if storage not in STORAGES:
             raise ValueError(f"`storage` must be one of {STORAGES}, got {storage!r}")
         self.layout = layout
@@ -228,13 +261,15 @@ class Spectra:
         self.width = layout.width
         self.beta = float(beta)
         self.cells = cells
-        self.col_step = (np.asarray(col_step, dtype=np.float64) if col_step is not None
-                         else np.ones(layout.n_columns, np.float64))
+        self.col_step = (
+            np.asarray(col_step, dtype=np.float64) if col_step is not None else np.ones(layout.n_columns, np.float64)
+        )
         self._step_table = layout.column_table(self.col_step.astype(np.float32))
         self.m_scale = np.ascontiguousarray(m_scale, dtype=np.float32)
         self._table = _sk.weight_table(layout.width, self.beta)
-        self._gather, self._slice = _sk.slicers(layout.width, self.n_spectra, self.beta, storage == "int16",
-                                                layout.half)
+        self._gather, self._slice = _sk.slicers(
+            layout.width, self.n_spectra, self.beta, storage == "int16", layout.half
+        )
 
     @property
     def nbytes(self) -> int:
@@ -246,7 +281,7 @@ class Spectra:
         return self.layout.band
 
     def _r2(self) -> float:
-        return self.layout.band ** 2 if math.isfinite(self.layout.band) else 1e30
+        return self.layout.band**2 if math.isfinite(self.layout.band) else 1e30
 
     def gather(self, kappa: np.ndarray) -> np.ndarray:
         """(M, n) complex64: the spectra at index frequencies ``kappa`` (n, 3) within the Nyquist cube and band."""
@@ -254,24 +289,72 @@ class Spectra:
         out = np.empty((self.n_spectra, kappa.shape[0]), np.complex64)
         px, py, pz = self.layout.grid
         with kernel_lock:
-            self._gather(self.cells, self.layout.base, self._step_table, self.m_scale, self.layout.hx,
-                         self.layout.hy, px, py, pz, self._table, kappa, out)
+            self._gather(
+                self.cells,
+                self.layout.base,
+                self._step_table,
+                self.m_scale,
+                self.layout.hx,
+                self.layout.hy,
+                px,
+                py,
+                pz,
+                self._table,
+                kappa,
+                out,
+            )
         return out
 
-    def slice(self, fr: np.ndarray, fc: np.ndarray, kr: np.ndarray, kc: np.ndarray, row_phase: np.ndarray,
-              col_phase: np.ndarray, shift: np.ndarray, factor: float, gamma: np.ndarray, out: np.ndarray,
-              mixed: np.ndarray, tiles: tuple[int, int] | None = None) -> None:
+    def slice(
+        self,
+        fr: np.ndarray,
+        fc: np.ndarray,
+        kr: np.ndarray,
+        kc: np.ndarray,
+        row_phase: np.ndarray,
+        col_phase: np.ndarray,
+        shift: np.ndarray,
+        factor: float,
+        gamma: np.ndarray,
+        out: np.ndarray,
+        mixed: np.ndarray,
+        tiles: tuple[int, int] | None = None,
+    ) -> None:
         """A view's central slice into ``out`` (M, rows, cols) and its gamma-weighted sum into ``mixed``
         (see ``_spectra_kernels.make_slicers``); ``tiles``: only that range of its tiles."""
         px, py, pz = self.layout.grid
         t0, t1 = tiles if tiles is not None else (0, _sk.n_tiles(fr.shape[0], fc.shape[0]))
-        self._slice(self.cells, self.layout.base, self._step_table, self.m_scale, self.layout.hx, self.layout.hy,
-                    px, py, pz, self._table, self._r2(), fr, fc, kr, kc, row_phase, col_phase, shift, float(factor),
-                    np.ascontiguousarray(gamma, np.complex128), int(t0), int(t1), out, mixed)
+        self._slice(
+            self.cells,
+            self.layout.base,
+            self._step_table,
+            self.m_scale,
+            self.layout.hx,
+            self.layout.hy,
+            px,
+            py,
+            pz,
+            self._table,
+            self._r2(),
+            fr,
+            fc,
+            kr,
+            kc,
+            row_phase,
+            col_phase,
+            shift,
+            float(factor),
+            np.ascontiguousarray(gamma, np.complex128),
+            int(t0),
+            int(t1),
+            out,
+            mixed,
+        )
 
 
-def spectra_from_grid(grid_values: np.ndarray, width: int, beta: float, storage: str = "int16",
-                      band: float = math.inf) -> Spectra:
+def spectra_from_grid(
+    grid_values: np.ndarray, width: int, beta: float, storage: str = "int16", band: float = math.inf
+) -> Spectra:
     """Spectra holding given grid values (Px, Py, Pz, M) complex: S_m at grid frequency g is
     ``grid_values[g mod P, m]``, stored as the builders store them (for tests of the storage and the kernels)."""
     px, py, pz, n_m = grid_values.shape
@@ -281,14 +364,39 @@ def spectra_from_grid(grid_values: np.ndarray, width: int, beta: float, storage:
     scales = np.zeros((layout.n_columns, n_m))
     for m in range(n_m):
         for q in range(px):
-            plane = np.ascontiguousarray(grid_values[q:q + 1, :, :, m], dtype=np.complex64)
+            plane = np.ascontiguousarray(grid_values[q : q + 1, :, :, m], dtype=np.complex64)
             if storage == "int16":
-                _sk.store_columns_i16(plane, 0, 1, layout.plane_first[q:], layout.plane_count[q:], layout.col_gy,
-                                      layout.col_zlo, layout.col_zlen, layout.col_start, m, n_m, cells, scales)
+                _sk.store_columns_i16(
+                    plane,
+                    0,
+                    1,
+                    layout.plane_first[q:],
+                    layout.plane_count[q:],
+                    layout.col_gy,
+                    layout.col_zlo,
+                    layout.col_zlen,
+                    layout.col_start,
+                    m,
+                    n_m,
+                    cells,
+                    scales,
+                )
             else:
-                _sk.store_columns_f32(plane, 0, 1, layout.plane_first[q:], layout.plane_count[q:], layout.col_gy,
-                                      layout.col_zlo, layout.col_zlen, layout.col_start, layout.col_mirror, m, n_m,
-                                      cells)
+                _sk.store_columns_f32(
+                    plane,
+                    0,
+                    1,
+                    layout.plane_first[q:],
+                    layout.plane_count[q:],
+                    layout.col_gy,
+                    layout.col_zlo,
+                    layout.col_zlen,
+                    layout.col_start,
+                    layout.col_mirror,
+                    m,
+                    n_m,
+                    cells,
+                )
     if storage == "int16":
         m_scale = np.maximum(scales.max(axis=0) * 32767.0, 1e-300)
         step = np.zeros(layout.n_columns)
@@ -317,11 +425,23 @@ class VolumeBox:
     corr: tuple[np.ndarray, np.ndarray, np.ndarray]
 
     @classmethod
-    def make(cls, data: np.ndarray, lo: tuple[int, int, int], shape: tuple[int, int, int],
-             grid: tuple[int, int, int], width: int, beta: float) -> "VolumeBox":
-        corr = tuple(precompensation(n, p, width, beta) for n, p in zip(shape, grid))
-        return cls(data, np.asarray(lo, np.int64), (int(shape[0]), int(shape[1]), int(shape[2])),
-                   (int(grid[0]), int(grid[1]), int(grid[2])), corr)  # type: ignore[arg-type]
+    def make(
+        cls,
+        data: np.ndarray,
+        lo: tuple[int, int, int],
+        shape: tuple[int, int, int],
+        grid: tuple[int, int, int],
+        width: int,
+        beta: float,
+    ) -> VolumeBox:
+        cx, cy, cz = (precompensation(n, p, width, beta) for n, p in zip(shape, grid))
+        return cls(
+            data,
+            np.asarray(lo, np.int64),
+            (int(shape[0]), int(shape[1]), int(shape[2])),
+            (int(grid[0]), int(grid[1]), int(grid[2])),
+            (cx, cy, cz),
+        )
 
 
 #: most seconds FFTW may spend measuring plans for one array shape
@@ -343,9 +463,14 @@ class _Planner:
         key = (kind, a.shape, a.dtype.str, b.shape, b.dtype.str, axes, a.strides, b.strides)
         plan = self._plans.get(key)
         if plan is None:
-            plan = pyfftw.FFTW(a, b, axes=axes, threads=self.threads,
-                               flags=("FFTW_MEASURE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED"),
-                               planning_timelimit=PLAN_SECONDS)
+            plan = pyfftw.FFTW(
+                a,
+                b,
+                axes=axes,
+                threads=self.threads,
+                flags=("FFTW_MEASURE", "FFTW_DESTROY_INPUT", "FFTW_UNALIGNED"),
+                planning_timelimit=PLAN_SECONDS,
+            )
             self._plans[key] = plan
         return plan
 
@@ -381,8 +506,15 @@ def _blocks(box: VolumeBox, n_q: int) -> np.ndarray:
     return fresh_zeros((-(-n_q // _sk.BLOCK), ny * nz, _sk.BLOCK), np.complex64)
 
 
-def _x_lines(box: VolumeBox, fill: Callable[[int, int, np.ndarray], None], blocks: np.ndarray, real: bool,
-             planner: _Planner, report: Callable[[float], None], cancel: Callable[[], bool]) -> None:
+def _x_lines(
+    box: VolumeBox,
+    fill: Callable[[int, int, np.ndarray], None],
+    blocks: np.ndarray,
+    real: bool,
+    planner: _Planner,
+    report: Callable[[float], None],
+    cancel: Callable[[], bool],
+) -> None:
     """Fill and transform the x lines of a basis volume, slab by slab of y rows, into ``blocks``."""
     nx, ny, nz = box.shape
     px = box.grid[0]
@@ -406,8 +538,15 @@ def _x_lines(box: VolumeBox, fill: Callable[[int, int, np.ndarray], None], block
         report(j1 / ny)
 
 
-def _planes(box: VolumeBox, layout: ColumnLayout, blocks: np.ndarray, store: Callable[[np.ndarray, int, int], None],
-            planner: _Planner, report: Callable[[float], None], cancel: Callable[[], bool]) -> None:
+def _planes(
+    box: VolumeBox,
+    layout: ColumnLayout,
+    blocks: np.ndarray,
+    store: Callable[[np.ndarray, int, int], None],
+    planner: _Planner,
+    report: Callable[[float], None],
+    cancel: Callable[[], bool],
+) -> None:
     """Gather, transform over (y, z) and store each x-frequency plane that feeds stored columns."""
     _, py, pz = box.grid
     nx, ny, nz = box.shape
@@ -415,7 +554,7 @@ def _planes(box: VolumeBox, layout: ColumnLayout, blocks: np.ndarray, store: Cal
     nb = _sk.BLOCK
     buf = pyfftw.empty_aligned((nb, py, pz), np.complex64)
     n_q = layout.n_planes
-    wanted = [qb for qb in range(-(-n_q // nb)) if layout.plane_count[qb * nb: (qb + 1) * nb].sum() > 0]
+    wanted = [qb for qb in range(-(-n_q // nb)) if layout.plane_count[qb * nb : (qb + 1) * nb].sum() > 0]
     for i, qb in enumerate(wanted):
         if cancel():
             raise Cancelled("cancelled")
@@ -432,10 +571,20 @@ def _planes(box: VolumeBox, layout: ColumnLayout, blocks: np.ndarray, store: Cal
         report((i + 1) / len(wanted))
 
 
-def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step: float, floor: float,
-                  layout: ColumnLayout, storage: str = "int16", beta: float = 0.0, threads: int | None = None,
-                  progress: Callable[[float, str], None] | None = None, cancel: Callable[[], bool] | None = None,
-                  cells: np.ndarray | None = None) -> Spectra:
+def build_spectra(
+    box: VolumeBox,
+    luts: np.ndarray,
+    grid_start: float,
+    grid_step: float,
+    floor: float,
+    layout: ColumnLayout,
+    storage: str = "int16",
+    beta: float = 0.0,
+    threads: int | None = None,
+    progress: Callable[[float, str], None] | None = None,
+    cancel: Callable[[], bool] | None = None,
+    cells: np.ndarray | None = None,
+) -> Spectra:
     """The M spectra of the basis volumes x(v) lut[:, m](v) of ``box`` (``luts``: (n_grid, M) complex values
     on the value grid ``grid_start + grid_step * n``), stored in ``layout``.
 
@@ -478,18 +627,44 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
 
         def store(planes: np.ndarray, q0: int, n: int, m: int = m) -> None:
             if storage == "int16":
-                _sk.store_columns_i16(planes, q0, n, layout.plane_first, layout.plane_count, layout.col_gy,
-                                      layout.col_zlo, layout.col_zlen, layout.col_start, m, n_m, cells, scales)
+                _sk.store_columns_i16(
+                    planes,
+                    q0,
+                    n,
+                    layout.plane_first,
+                    layout.plane_count,
+                    layout.col_gy,
+                    layout.col_zlo,
+                    layout.col_zlen,
+                    layout.col_start,
+                    m,
+                    n_m,
+                    cells,
+                    scales,
+                )
             else:
-                _sk.store_columns_f32(planes, q0, n, layout.plane_first, layout.plane_count, layout.col_gy,
-                                      layout.col_zlo, layout.col_zlen, layout.col_start, layout.col_mirror, m,
-                                      n_m, cells)
+                _sk.store_columns_f32(
+                    planes,
+                    q0,
+                    n,
+                    layout.plane_first,
+                    layout.plane_count,
+                    layout.col_gy,
+                    layout.col_zlo,
+                    layout.col_zlen,
+                    layout.col_start,
+                    layout.col_mirror,
+                    m,
+                    n_m,
+                    cells,
+                )
 
         lo_f = (m + 0.3) / units
         span = 1.0 / units
         _x_lines(box, fill, lines, False, planner, _part(report, lo_f, span * 0.35, "transforming"), stop)
-        _planes(box, layout, lines, store, planner, _part(report, lo_f + span * 0.35, span * 0.65, "transforming"),
-                stop)
+        _planes(
+            box, layout, lines, store, planner, _part(report, lo_f + span * 0.35, span * 0.65, "transforming"), stop
+        )
         if storage == "int16":
             m_peak[m] = float(scales[:, m].max()) * 32767.0
     del lines
@@ -507,8 +682,17 @@ def build_spectra(box: VolumeBox, luts: np.ndarray, grid_start: float, grid_step
             if stop():
                 raise Cancelled("cancelled")
             with kernel_lock:
-                _sk.interleave_i16(cells, layout.col_start, layout.col_zlen, n_m, scales, m_scale, c0,
-                                   min(layout.n_columns, c0 + chunk), col_step)
+                _sk.interleave_i16(
+                    cells,
+                    layout.col_start,
+                    layout.col_zlen,
+                    n_m,
+                    scales,
+                    m_scale,
+                    c0,
+                    min(layout.n_columns, c0 + chunk),
+                    col_step,
+                )
             report_interleave(min(layout.n_columns, c0 + chunk))
         return Spectra(layout, n_m, storage, beta, cells, col_step, m_scale.astype(np.float32))
     for c0 in range(0, layout.n_columns, chunk):
@@ -542,10 +726,17 @@ def _blocks_inside(layout: ColumnLayout, box: VolumeBox, n_q: int, cells: np.nda
     return flat[offset:].reshape(n_blocks, box.shape[1] * box.shape[2], nb)
 
 
-def build_half_spectrum(box: VolumeBox, transfer_args: tuple[int, float, float, float], floor: float,
-                        layout: ColumnLayout, beta: float, threads: int | None = None,
-                        progress: Callable[[float, str], None] | None = None,
-                        cancel: Callable[[], bool] | None = None, cells: np.ndarray | None = None) -> HalfSpectrum:
+def build_half_spectrum(
+    box: VolumeBox,
+    transfer_args: tuple[int, float, float, float],
+    floor: float,
+    layout: ColumnLayout,
+    beta: float,
+    threads: int | None = None,
+    progress: Callable[[float, str], None] | None = None,
+    cancel: Callable[[], bool] | None = None,
+    cells: np.ndarray | None = None,
+) -> HalfSpectrum:
     """The spectrum of the exactly classified volume x(v) w(v) of ``box`` (``transfer_args``: the compiled
     transfer function's mode, lo, hi, soft), in a half ``layout``.
 
@@ -572,8 +763,21 @@ def build_half_spectrum(box: VolumeBox, transfer_args: tuple[int, float, float, 
         _sk.fill_lines_exact(box.data, box.lo, j0, j1, mode, lo, hi, soft, floor, *box.corr, cx, out)
 
     def store(planes: np.ndarray, q0: int, n: int) -> None:
-        _sk.store_columns_f32(planes, q0, n, layout.plane_first, layout.plane_count, layout.col_gy, layout.col_zlo,
-                              layout.col_zlen, layout.col_start, layout.col_mirror, 0, 1, cells)
+        _sk.store_columns_f32(
+            planes,
+            q0,
+            n,
+            layout.plane_first,
+            layout.plane_count,
+            layout.col_gy,
+            layout.col_zlo,
+            layout.col_zlen,
+            layout.col_start,
+            layout.col_mirror,
+            0,
+            1,
+            cells,
+        )
 
     _x_lines(box, fill, lines, True, planner, lambda f: report(0.35 * f, "exact image: transforming"), stop)
     _planes(box, layout, lines, store, planner, lambda f: report(0.35 + 0.65 * f, "exact image: transforming"), stop)

@@ -12,8 +12,15 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["TransferFunction", "Mode", "default_floor", "default_threshold", "otsu_threshold", "paper_bound",
-           "kept_fraction"]
+__all__ = [
+    "TransferFunction",
+    "Mode",
+    "default_floor",
+    "default_threshold",
+    "otsu_threshold",
+    "paper_bound",
+    "kept_fraction",
+]
 
 Mode = Literal["above", "below", "window"]
 _MODES = ("above", "below", "window")
@@ -68,17 +75,17 @@ class TransferFunction:
             raise ValueError(f"`soft` must be a finite width >= 0 in data units, got {self.soft}")
 
     @classmethod
-    def threshold(cls, tau: float, soft: float = 0.0) -> "TransferFunction":
+    def threshold(cls, tau: float, soft: float = 0.0) -> TransferFunction:
         """The paper's threshold: keep values at or above ``tau``."""
         return cls("above", float(tau), None, float(soft))
 
     @classmethod
-    def below(cls, tau: float, soft: float = 0.0) -> "TransferFunction":
+    def below(cls, tau: float, soft: float = 0.0) -> TransferFunction:
         """Keep values below ``tau``."""
         return cls("below", float(tau), None, float(soft))
 
     @classmethod
-    def window(cls, lo: float, hi: float, soft: float = 0.0) -> "TransferFunction":
+    def window(cls, lo: float, hi: float, soft: float = 0.0) -> TransferFunction:
         """Keep values with ``lo <= value <= hi`` (reversed edges are refused with a ValueError)."""
         return cls("window", float(lo), float(hi), float(soft))
 

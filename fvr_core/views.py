@@ -69,8 +69,10 @@ def check_rotation(r: np.ndarray, *, atol: float = 1e-4) -> np.ndarray:
         r = np.asarray(r, dtype=float)
     except (TypeError, ValueError):
         text = " ".join(repr(r).split())
-        raise ValueError(f"the view `rotation` must be a 3x3 matrix of numbers, got {text[:80]}; for a named view "
-                         "use fvr_core.named_view(name)") from None
+        raise ValueError(
+            f"the view `rotation` must be a 3x3 matrix of numbers, got {text[:80]}; for a named view "
+            "use fvr_core.named_view(name)"
+        ) from None
     if r.shape != (3, 3):
         raise ValueError(f"a view rotation must be a 3x3 matrix, got shape {r.shape}")
     if not np.all(np.isfinite(r)):
@@ -78,9 +80,7 @@ def check_rotation(r: np.ndarray, *, atol: float = 1e-4) -> np.ndarray:
     if not np.allclose(r.T @ r, np.eye(3), atol=atol):
         raise ValueError("the view rotation is not orthonormal: its columns must be unit vectors at right angles")
     if np.linalg.det(r) < 0:
-        raise ValueError(
-            "the view rotation is a reflection (det -1): right x down must equal the viewing direction"
-        )
+        raise ValueError("the view rotation is a reflection (det -1): right x down must equal the viewing direction")
     u, _, vt = np.linalg.svd(r)
     return u @ vt
 

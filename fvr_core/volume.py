@@ -91,9 +91,11 @@ class Volume:
         if len(origin) != 3 or not all(np.isfinite(s) for s in origin):
             raise ValueError(f"`origin` must be 3 finite numbers in mm, got {_short(self.origin)}")
         if max(abs(s) for s in origin) > MAX_ORIGIN_MM:
-            raise ValueError(f"`origin` {_short(self.origin)} mm is more than {MAX_ORIGIN_MM:g} mm (10 km) from the "
-                             "scanner's origin: the file's origin or units are wrong (world positions that far "
-                             "lose the precision of a voxel); give the right origin")
+            raise ValueError(
+                f"`origin` {_short(self.origin)} mm is more than {MAX_ORIGIN_MM:g} mm (10 km) from the "
+                "scanner's origin: the file's origin or units are wrong (world positions that far "
+                "lose the precision of a voxel); give the right origin"
+            )
         direction = np.array(_numbers(self.direction, "direction", "a finite 3x3 matrix"), dtype=float)
         if direction.size == 9:
             direction = direction.reshape(3, 3)
@@ -158,7 +160,7 @@ class Volume:
         """(min, max) of the finite values."""
         return float(np.min(self.data)), float(np.max(self.data))
 
-    def replace(self, **changes) -> "Volume":
+    def replace(self, **changes) -> Volume:
         """A copy with some fields replaced (validated again)."""
         return dataclasses.replace(self, **changes)
 

@@ -10,11 +10,22 @@ from pydicom.uid import ExplicitVRLittleEndian, generate_uid
 
 __all__ = ["IDENTITY", "write_ct_series"]
 
-IDENTITY = {"PatientName": "Doe^Jane", "PatientID": "P-0042", "PatientBirthDate": "19700101", "PatientSex": "F",
-            "StudyInstanceUID": "1.2.826.0.1.3680043.8.498.1", "StudyDate": "20240131", "StudyTime": "101500",
-            "StudyID": "77", "AccessionNumber": "ACC9", "StudyDescription": "CT head",
-            "SeriesInstanceUID": "1.2.826.0.1.3680043.8.498.2", "SeriesDescription": "Head 1mm", "SeriesNumber": "3",
-            "Modality": "CT"}
+IDENTITY = {
+    "PatientName": "Doe^Jane",
+    "PatientID": "P-0042",
+    "PatientBirthDate": "19700101",
+    "PatientSex": "F",
+    "StudyInstanceUID": "1.2.826.0.1.3680043.8.498.1",
+    "StudyDate": "20240131",
+    "StudyTime": "101500",
+    "StudyID": "77",
+    "AccessionNumber": "ACC9",
+    "StudyDescription": "CT head",
+    "SeriesInstanceUID": "1.2.826.0.1.3680043.8.498.2",
+    "SeriesDescription": "Head 1mm",
+    "SeriesNumber": "3",
+    "Modality": "CT",
+}
 
 
 def write_ct_series(folder: Path, shape=(20, 18, 10), spacing=(0.8, 0.8, 2.0)) -> None:

@@ -16,9 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from .._memory import available_memory
-
-from ..volume import MAX_SPACING_MM, MIN_SPACING_MM, Volume
 from .._text import ordinal
+from ..volume import MAX_SPACING_MM, MIN_SPACING_MM, Volume
 from ._errors import (
     CorruptFileError,
     EmptyVolumeError,

@@ -145,10 +145,26 @@ _NO_MARKER = "it has no 'DICM' marker at byte 128, so its start is damaged or it
 #: what a derived series (an exported rendering) copies from its source: the patient, the study, and the
 #: source series for reference; all text (person names as their DICOM strings)
 IDENTITY_KEYWORDS = (
-    "PatientName", "PatientID", "PatientBirthDate", "PatientSex", "PatientAge", "StudyInstanceUID", "StudyDate",
-    "StudyTime", "StudyID", "StudyDescription", "AccessionNumber", "ReferringPhysicianName",
-    "SeriesInstanceUID", "SeriesDescription", "SeriesNumber", "SeriesDate", "Modality", "FrameOfReferenceUID",
-    "InstitutionName", "BodyPartExamined",
+    "PatientName",
+    "PatientID",
+    "PatientBirthDate",
+    "PatientSex",
+    "PatientAge",
+    "StudyInstanceUID",
+    "StudyDate",
+    "StudyTime",
+    "StudyID",
+    "StudyDescription",
+    "AccessionNumber",
+    "ReferringPhysicianName",
+    "SeriesInstanceUID",
+    "SeriesDescription",
+    "SeriesNumber",
+    "SeriesDate",
+    "Modality",
+    "FrameOfReferenceUID",
+    "InstitutionName",
+    "BodyPartExamined",
 )
 
 
@@ -158,7 +174,7 @@ def _identity(ds) -> dict:
     for key in IDENTITY_KEYWORDS:
         try:
             value = ds.get(key)
-        except Exception:  # noqa: BLE001 - a damaged element must not stop the load
+        except Exception:
             value = None
         if value is not None and str(value).strip():
             out[key] = str(value).strip()
@@ -184,7 +200,7 @@ def _garbage(ds, meta) -> bool:
         if meta is not None and "TransferSyntaxUID" in meta:
             return False
         return not any(k in ds for k in _IDENTITY)
-    except Exception:  # noqa: BLE001 - a damaged data set
+    except Exception:
         return True
 
 
@@ -285,7 +301,7 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
         ds = _dcmread(path, force=not part10)
     except InvalidDicomError:
         return _Unreadable(path, _NO_MARKER) if dicom_name else None
-    except Exception as exc:  # noqa: BLE001 - pydicom raises many types on damaged or non-DICOM files
+    except Exception as exc:
         if part10 and strict:
             raise CorruptFileError(
                 f"{path.name}: its DICOM header cannot be read ({_reason(exc)}); the file is damaged", path
@@ -307,8 +323,9 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
         if not rows or not cols:
             if part10 and _garbage(ds, meta):
                 if strict:
-                    raise CorruptFileError(f"{path.name}: {_GARBAGE}; the file is damaged: replace it with an intact "
-                                           "copy", path)
+                    raise CorruptFileError(
+                        f"{path.name}: {_GARBAGE}; the file is damaged: replace it with an intact copy", path
+                    )
                 return _Unreadable(path, _GARBAGE)
             return "noimage"
         if not part10 and "PixelData" not in ds and "FloatPixelData" not in ds and ds.get("BitsAllocated") is None:
@@ -351,7 +368,7 @@ def _header(path: Path, *, strict: bool) -> _Image | _Unreadable | str | None:
         )
     except CorruptFileError:
         raise
-    except Exception as exc:  # noqa: BLE001 - a damaged value of any element
+    except Exception as exc:
         if part10 and strict:
             raise CorruptFileError(
                 f"{path.name}: its DICOM header holds invalid values ({_reason(exc)}); the file is damaged", path
@@ -462,7 +479,7 @@ def dicomdir_files(path: Path) -> FolderListing:
     try:
         ds = _dcmread(path, force=True, pixels=True)
         records = ds.DirectoryRecordSequence
-    except Exception as exc:  # noqa: BLE001 - damaged DICOMDIRs raise many types
+    except Exception as exc:
         raise CorruptFileError(
             f"{path.name}: this DICOMDIR cannot be read ({type(exc).__name__}: {exc}); open the folder of the "
             "series instead",
@@ -840,7 +857,7 @@ def plan_series(
         kdir = normal
         origin = np.zeros(3)
         warns.append(
-            f"{name}: its images have no ImagePositionPatient; slices ordered by InstanceNumber, " f"{dk:g} mm apart"
+            f"{name}: its images have no ImagePositionPatient; slices ordered by InstanceNumber, {dk:g} mm apart"
         )
     if first.pixel_spacing is None:
         si = sj = 1.0
@@ -932,7 +949,7 @@ def _decode(
             "DICOM (gdcmconv --raw)",
             path,
         ) from None
-    except Exception as exc:  # noqa: BLE001 - decoders raise many types on damaged data
+    except Exception as exc:
         raise CorruptFileError(
             f"{name}: the pixel data of {path.name} are damaged or truncated ({type(exc).__name__}: {exc})", path
         ) from None
@@ -1077,7 +1094,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
     try:
         per_frame = ds.get("PerFrameFunctionalGroupsSequence")
         n_items = None if per_frame is None else len(per_frame)
-    except Exception:  # noqa: BLE001 - a damaged sequence
+    except Exception:
         n_items = None
     if n_items not in (None, 0, n):
         raise CorruptFileError(
@@ -1158,7 +1175,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
 
             try:
                 planes = iter_pixels(str(im.path), indices=frames)
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 raise CorruptFileError(
                     f"{name}: its pixel data cannot be read ({type(exc).__name__}: {exc})", im.path
                 ) from None
@@ -1171,7 +1188,7 @@ def _plan_multiframe(im: _Image, name: str, task: Task) -> ReadPlan:
                     arr, rescaled = next(planes), False
                 except StopIteration:
                     raise CorruptFileError(f"{name}: holds fewer frames than NumberOfFrames ({n})", im.path) from None
-                except Exception as exc:  # noqa: BLE001 - decoders raise many types on damaged data
+                except Exception as exc:
                     raise CorruptFileError(
                         f"{name}: its pixel data are damaged or truncated ({type(exc).__name__}: {exc})", im.path
                     ) from None

@@ -142,8 +142,14 @@ class RawParamsRequiredError(VolumeLoadError):
         for a raw layout.
     """
 
-    def __init__(self, message: str, path: str | Path | None = None, *, hint: dict | None = None,
-                 header: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        message: str,
+        path: str | Path | None = None,
+        *,
+        hint: dict | None = None,
+        header: str | Path | None = None,
+    ) -> None:
         super().__init__(message, path)
         self.hint = dict(hint or {})
         self.header = Path(header) if header is not None else None

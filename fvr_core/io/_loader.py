@@ -157,8 +157,10 @@ def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Tas
     # a FIFO, device or socket is never opened; a file that may not be read says so
     empty = check_regular_file(p) == 0
     if empty:
-        raise CorruptFileError(f"{name}: the file is empty (0 bytes); there is no volume in it (a download or copy "
-                               "that did not finish?)", p)
+        raise CorruptFileError(
+            f"{name}: the file is empty (0 bytes); there is no volume in it (a download or copy that did not finish?)",
+            p,
+        )
     if raw is not None:
         files = expand_single(p, raw)
         return plan_raw(files, raw, name if len(files) == 1 else f"{p.parent.name}/{name} (+{len(files) - 1} slices)")
@@ -189,7 +191,8 @@ def _plan_file(p: Path, raw: RawParams | None, series_uid: str | None, task: Tas
             plan.spacing_in_file = False
             plan.spacing_warnings.append(
                 f"{name}: the layout was read from the file name, which gives no voxel size: 1 mm isotropic spacing "
-                f"was assumed; give the real spacing with {SPACING_HINT}")
+                f"was assumed; give the real spacing with {SPACING_HINT}"
+            )
         return plan
     # no reader claims it: perhaps a raw file described by a header next to it
     hint = parse_name(p.name)

@@ -10,8 +10,8 @@ import gzip
 import math
 import os
 import zlib
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,10 +21,10 @@ from ._common import (
     Task,
     check_min_size,
     check_regular_file,
-    permission_denied,
     fmt_shape,
     geometry_from_axes,
     modality_from_text,
+    permission_denied,
     squeeze_to_3d,
     volume_dtype,
 )
@@ -88,7 +88,7 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
             raise CorruptFileError(
                 f"{name}: a file of the image is missing ({exc.filename}); put it next to {name}", path
             ) from None
-        except Exception as exc:  # noqa: BLE001 - nibabel raises many types (HeaderDataError, struct.error...)
+        except Exception as exc:
             raise CorruptFileError(
                 f"{name}: its NIfTI header cannot be read ({type(exc).__name__}: {exc}); the file is damaged or "
                 "truncated",
@@ -98,10 +98,8 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
             shape = tuple(int(s) for s in img.shape)
             hdr = img.header
             file_dtype = np.dtype(img.get_data_dtype())
-        except Exception as exc:  # noqa: BLE001 - damaged header fields
-            raise CorruptFileError(
-                f"{name}: its NIfTI header is invalid ({type(exc).__name__}: {exc})", path
-            ) from None
+        except Exception as exc:
+            raise CorruptFileError(f"{name}: its NIfTI header is invalid ({type(exc).__name__}: {exc})", path) from None
     warns = [
         f"{name}: its NIfTI header is damaged and was repaired while reading ({line}); re-save the file to fix it"
         for line in dict.fromkeys(log.lines)
@@ -138,13 +136,13 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
     # ----------------------------------------------------------------------------------------- geometry
     try:
         aff = np.asarray(img.affine, dtype=float)
-    except Exception as exc:  # noqa: BLE001 - damaged quaternions or matrices
+    except Exception as exc:
         raise CorruptFileError(f"{name}: its affine (qform/sform) is invalid ({exc}); fix the header", path) from None
     if aff.shape != (4, 4) or not np.all(np.isfinite(aff)):
         raise CorruptFileError(f"{name}: its affine (qform/sform) is not finite; fix the header", path)
     try:
         space_unit = hdr.get_xyzt_units()[0]
-    except Exception:  # noqa: BLE001 - unknown unit codes
+    except Exception:
         space_unit = "unknown"
     scale = _UNIT_MM.get(space_unit, 1.0)
     lps = _RAS_TO_LPS @ aff
@@ -196,7 +194,7 @@ def plan_nifti(path: Path, name: str) -> ReadPlan:
             index = (isl, jsl, slice(kk.start, kk.stop, kk.step)) + tail
             try:
                 block = np.asarray(proxy[index])
-            except Exception as exc:  # noqa: BLE001 - gzip, zlib, mmap and nibabel errors on damaged data
+            except Exception as exc:
                 raise _wrap_read_error(exc, name, path) from None
             if int_scaled:
                 block = np.rint(block)

@@ -163,7 +163,7 @@ def _parse_value(field: str, value: str, magic: str, name: str, path: Path):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return nrrd.read_header([magic, f"{field}: {value}"])[field]
-    except Exception as exc:  # noqa: BLE001 - pynrrd raises many types on bad text
+    except Exception as exc:
         raise CorruptFileError(
             f"{name}: the header field '{field}: {value[:80]}' cannot be parsed ({type(exc).__name__}: {exc}); "
             "fix the header",
@@ -330,9 +330,7 @@ def _check_directions(raw: str, dirs: np.ndarray, name: str, path: Path) -> None
             )
 
 
-def _spacings_disagreement(
-    hdr: NrrdHeader, dirs: np.ndarray, keep: list[int], spacing: np.ndarray, name: str
-) -> str:
+def _spacings_disagreement(hdr: NrrdHeader, dirs: np.ndarray, keep: list[int], spacing: np.ndarray, name: str) -> str:
     """The warning when 'spacings' (ignored: 'space directions' give the geometry) disagree with the lengths of
     the direction vectors by more than 1e-3 (relative) on a spatial axis, else ``''``. NaN spacings (what teem
     writes beside space directions) say nothing and are skipped."""
@@ -380,7 +378,7 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
         )
     if tname not in _TYPES:
         raise UnsupportedDataTypeError(
-            f"{name}: the NRRD type {tname!r} is unknown; use a standard type such as " "'short' or 'float'", path
+            f"{name}: the NRRD type {tname!r} is unknown; use a standard type such as 'short' or 'float'", path
         )
     base_dtype = np.dtype(_TYPES[tname])
     enc_name = str(_require(hdr, "encoding", name, path)).strip().lower()
@@ -525,8 +523,10 @@ def plan_nrrd(path: Path, name: str) -> ReadPlan:
         else:
             notes.append("no spacing in the header; 1 mm assumed")
             spacing_in_file = False
-            spacing_warns.append(f"{name}: its header has neither 'space directions' nor 'spacings': 1 mm isotropic "
-                                 f"voxel spacing was assumed; give the real spacing with {SPACING_HINT}")
+            spacing_warns.append(
+                f"{name}: its header has neither 'space directions' nor 'spacings': 1 mm isotropic "
+                f"voxel spacing was assumed; give the real spacing with {SPACING_HINT}"
+            )
         if flip is None and not space:
             notes.append("no 'space' field: index axes taken as the patient's L, P, S axes")
     origin = np.zeros(3)

@@ -38,7 +38,7 @@ def _load_npy(path: Path, name: str) -> np.ndarray:
                 f"{name}: holds fewer bytes than its .npy header describes; the file is truncated", path
             ) from None
         raise CorruptFileError(f"{name}: is not a valid .npy file ({text}); the file is damaged", path) from None
-    except Exception as exc:  # noqa: BLE001 - numpy's header parser raises many types on damaged files
+    except Exception as exc:
         raise CorruptFileError(
             f"{name}: cannot be read as a .npy file ({type(exc).__name__}: {exc}); the file is damaged or truncated",
             path,
@@ -68,7 +68,7 @@ def _npz_member(path: Path, name: str) -> tuple[str, tuple[int, ...], np.dtype]:
             return keys[0][:-4], tuple(int(s) for s in shape), np.dtype(dtype)
     except (CorruptFileError, UnsupportedFormatError):
         raise
-    except Exception as exc:  # noqa: BLE001 - zipfile/zlib/numpy raise many types on damaged archives
+    except Exception as exc:
         raise CorruptFileError(
             f"{name}: is not a readable .npz archive ({type(exc).__name__}: {exc}); the file is damaged or truncated",
             path,
@@ -87,7 +87,7 @@ def _load_npz(path: Path, name: str, key: str) -> np.ndarray:
         raise CorruptFileError(
             f"{name}: its .npz data cannot be read ({exc}); the file is damaged or truncated", path
         ) from None
-    except Exception as exc:  # noqa: BLE001 - zipfile/zlib/numpy raise many types on damaged archives
+    except Exception as exc:
         raise CorruptFileError(
             f"{name}: its .npz data cannot be read ({type(exc).__name__}: {exc}); the file is damaged or truncated",
             path,

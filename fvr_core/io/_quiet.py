@@ -15,7 +15,6 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-
 #: one redirection at a time: two threads redirecting fd 2 at once could restore it to the other's file
 _redirect_lock = threading.RLock()
 
@@ -105,7 +104,7 @@ class _ListHandler(logging.Handler):
     def emit(self, record: logging.LogRecord) -> None:
         try:
             self.cap.text += record.getMessage() + "\n"
-        except Exception:  # noqa: BLE001 - a bad log record must not break the read
+        except Exception:
             pass
 
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -386,11 +385,16 @@ def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
         ratio = swapped_byte_order(np.ascontiguousarray(mid))
         if ratio is not None:
             other = _other(params.endian)
-            why = (f"neighbouring voxels differ {ratio:.0f}x less when read as {other}-endian than as "
-                   f"{params.endian}-endian (as asked)" if ratio < 1e6 else
-                   f"as {params.endian}-endian (as asked) they are mostly NaN or infinite, as {other}-endian numbers")
-            warns.append(f"{name}: the values look byte-swapped: {why}; if the image is noise, open it again with "
-                         f"byte order {other} (--raw-endian {other})")
+            why = (
+                f"neighbouring voxels differ {ratio:.0f}x less when read as {other}-endian than as "
+                f"{params.endian}-endian (as asked)"
+                if ratio < 1e6
+                else f"as {params.endian}-endian (as asked) they are mostly NaN or infinite, as {other}-endian numbers"
+            )
+            warns.append(
+                f"{name}: the values look byte-swapped: {why}; if the image is noise, open it again with "
+                f"byte order {other} (--raw-endian {other})"
+            )
         return data
 
     hint = modality_from_text(name)
@@ -447,4 +451,3 @@ def guess_slice_params(path: str | os.PathLike) -> RawParams | None:
         if swapped_byte_order(middle) is not None:
             endian = "big"
     return RawParams((r, r, len(files)), dtype, endian, (1.0, 1.0, 1.0), 0)
-

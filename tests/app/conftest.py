@@ -75,12 +75,16 @@ def phantom_nrrd(tmp_path_factory: pytest.TempPathFactory, small_phantom) -> Pat
 
     path = tmp_path_factory.mktemp("data") / "phantom_small.nrrd"
     v = small_phantom
-    nrrd.write(str(path), np.asarray(v.data), {
-        "space": "left-posterior-superior",
-        "space directions": (v.direction * np.asarray(v.spacing)[None, :]).T,
-        "space origin": np.asarray(v.origin),
-        "kinds": ["domain"] * 3,
-    })
+    nrrd.write(
+        str(path),
+        np.asarray(v.data),
+        {
+            "space": "left-posterior-superior",
+            "space directions": (v.direction * np.asarray(v.spacing)[None, :]).T,
+            "space origin": np.asarray(v.origin),
+            "kinds": ["domain"] * 3,
+        },
+    )
     return path
 
 
@@ -129,7 +133,7 @@ def loaded(window, small_phantom, open_and_wait):
 
 def energy(frame) -> float:
     """Sum of a frame's line integrals times the pixel area (value x mm^3; independent of the image size)."""
-    return float(np.sum(frame.image, dtype=np.float64) * frame.geometry.pixel_size ** 2)
+    return float(np.sum(frame.image, dtype=np.float64) * frame.geometry.pixel_size**2)
 
 
 @pytest.fixture()

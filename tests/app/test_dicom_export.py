@@ -38,8 +38,9 @@ def _settle(qtbot, win) -> None:
         qtbot.waitSignal(win.view_settled, timeout=30_000).wait()
 
 
-def test_dicom_source_shows_its_patient_and_exports_into_its_study(window, qtbot, tmp_path, monkeypatch,
-                                                                   open_and_wait) -> None:
+def test_dicom_source_shows_its_patient_and_exports_into_its_study(
+    window, qtbot, tmp_path, monkeypatch, open_and_wait
+) -> None:
     series = tmp_path / "series"
     series.mkdir()
     write_ct_series(series, shape=(40, 36, 16))
@@ -58,8 +59,12 @@ def test_dicom_source_shows_its_patient_and_exports_into_its_study(window, qtbot
     out = tmp_path / "shown.dcm"
     _save_with_ctrl_s(qtbot, window, monkeypatch, out)
     assert out.is_file() and (tmp_path / "shown.dcm.json").is_file()
-    frame = SimpleNamespace(image=np.load(data), geometry=SimpleNamespace(
-        pixel_size=json.loads((tmp_path / "shown.dcm.json").read_text())["geometry"]["pixel_size_mm"]))
+    frame = SimpleNamespace(
+        image=np.load(data),
+        geometry=SimpleNamespace(
+            pixel_size=json.loads((tmp_path / "shown.dcm.json").read_text())["geometry"]["pixel_size_mm"]
+        ),
+    )
     ds = pydicom.dcmread(out)
     assert str(ds.PatientName) == "Doe^Jane" and ds.StudyInstanceUID == IDENTITY["StudyInstanceUID"]
     assert ds.StudyDate == "20240131" and ds.SeriesInstanceUID != IDENTITY["SeriesInstanceUID"]

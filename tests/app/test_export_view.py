@@ -25,15 +25,24 @@ SHOTS = Path(os.environ.get("FVR_SHOTS", "/tmp/shots17b"))
 
 
 def _mouse(canvas, kind: QEvent.Type, pos: QPoint, button, buttons) -> None:
-    ev = QMouseEvent(kind, QPointF(pos), QPointF(canvas.mapToGlobal(pos)), button, buttons,
-                     Qt.KeyboardModifier.NoModifier)
+    ev = QMouseEvent(
+        kind, QPointF(pos), QPointF(canvas.mapToGlobal(pos)), button, buttons, Qt.KeyboardModifier.NoModifier
+    )
     QApplication.sendEvent(canvas, ev)
 
 
 def _wheel(canvas, pos: QPoint, notches: int) -> None:
     """A mouse wheel turned ``notches`` clicks (120 each) over ``pos``, as a real wheel sends it."""
-    ev = QWheelEvent(QPointF(pos), QPointF(canvas.mapToGlobal(pos)), QPoint(0, 0), QPoint(0, 120 * notches),
-                     N, Qt.KeyboardModifier.NoModifier, Qt.ScrollPhase.NoScrollPhase, False)
+    ev = QWheelEvent(
+        QPointF(pos),
+        QPointF(canvas.mapToGlobal(pos)),
+        QPoint(0, 0),
+        QPoint(0, 120 * notches),
+        N,
+        Qt.KeyboardModifier.NoModifier,
+        Qt.ScrollPhase.NoScrollPhase,
+        False,
+    )
     QApplication.sendEvent(canvas, ev)
 
 
@@ -81,8 +90,9 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
     y0, y1 = max(0.0, rect.top()), min(float(h), rect.bottom())
     assert x1 - x0 < rect.width() and y1 - y0 < rect.height()  # zoomed in: only part of the image is visible
     width_mm, height_mm = (x1 - x0) * mm_px, (y1 - y0) * mm_px
-    top_left = (shown.centre + (x0 - rect.center().x()) * mm_px * shown.right
-                + (y0 - rect.center().y()) * mm_px * shown.down)
+    top_left = (
+        shown.centre + (x0 - rect.center().x()) * mm_px * shown.right + (y0 - rect.center().y()) * mm_px * shown.down
+    )
     centre = top_left + width_mm / 2 * shown.right + height_mm / 2 * shown.down
     data_mm = min(small_phantom.spacing)
     expected_px = min(data_mm, mm_px / canvas.devicePixelRatio())  # the data's, or the screen's where finer
@@ -99,8 +109,10 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
         assert "Rendering the export" in win.statusBar().currentMessage()
     timer.stop()
     gaps = np.diff([t0, *ticks, time.perf_counter()])
-    print(f"export took {1e3 * gaps.sum():.0f} ms; GUI thread: {len(ticks)} timer ticks, longest gap "
-          f"{1e3 * gaps.max():.0f} ms")
+    print(
+        f"export took {1e3 * gaps.sum():.0f} ms; GUI thread: {len(ticks)} timer ticks, longest gap "
+        f"{1e3 * gaps.max():.0f} ms"
+    )
     assert len(ticks) >= 3  # the GUI thread's event loop ran while the export rendered
     assert win.exporter.progress_dialog is None
     record = json.loads((tmp_path / "zoomed.npy.json").read_text())
@@ -142,8 +154,10 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
 
     err = error_to(egeo)
     off = error_to(ImageGeometry(egeo.rotation, egeo.centre + data_mm * egeo.right, p, (rows, cols)))
-    print(f"export {cols}x{rows} px of {p:.4g} mm; relative error to exact_projection {err:.4f} "
-          f"(blurred by a voxel; a region one voxel off: {off:.4f})")
+    print(
+        f"export {cols}x{rows} px of {p:.4g} mm; relative error to exact_projection {err:.4f} "
+        f"(blurred by a voxel; a region one voxel off: {off:.4f})"
+    )
     assert err < 0.03 and off > 5 * err  # measured: 2.2 % and 21 %
     # the exported PNG of the same view, to look at beside the window
     png = SHOTS / "zoomed_export.png"
@@ -241,8 +255,7 @@ def test_export_resolution_is_chosen_in_the_file_menu(loaded, qtbot, tmp_path) -
     _settle(qtbot, win)
 
 
-def test_an_export_too_large_for_the_memory_is_refused_with_the_way_out(loaded, qtbot, tmp_path,
-                                                                        monkeypatch) -> None:
+def test_an_export_too_large_for_the_memory_is_refused_with_the_way_out(loaded, qtbot, tmp_path, monkeypatch) -> None:
     """Without refinement an export slices all M spectra at its working size; when that would not fit, it fails
     with a message naming the size and the fix, before allocating, and writes nothing."""
     import app.render_worker as rw

@@ -14,16 +14,19 @@ from app.launcher import main, parse_args
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["--tau", "abc"], "invalid float value"),
-    (["--window", "500", "100"], "LO <= HI"),
-    (["--window", "0", "1", "--tau", "3"], "cannot be combined"),
-    (["--terms", "99"], "--terms"),
-    (["--view", "sideways"], "invalid choice"),
-    (["/no/such/file.nrrd"], "does not exist"),
-    (["--screenshot", "/no/such/folder/out.png"], "does not exist"),
-    (["--screenshot", "out.gif"], "must end in .png"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--tau", "abc"], "invalid float value"),
+        (["--window", "500", "100"], "LO <= HI"),
+        (["--window", "0", "1", "--tau", "3"], "cannot be combined"),
+        (["--terms", "99"], "--terms"),
+        (["--view", "sideways"], "invalid choice"),
+        (["/no/such/file.nrrd"], "does not exist"),
+        (["--screenshot", "/no/such/folder/out.png"], "does not exist"),
+        (["--screenshot", "out.gif"], "must end in .png"),
+    ],
+)
 def test_bad_arguments_one_line_exit_2(argv, match, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         main(argv)
@@ -46,10 +49,17 @@ def _env(tmp_path: Path) -> dict:
 
 def test_fvr_render_dispatches_without_qt(tmp_path, phantom_nrrd) -> None:
     out = tmp_path / "render.png"
-    code = ("import sys; from app.launcher import main; rc = main(['render', sys.argv[1], '-o', sys.argv[2], "
-            "'--size', '64', '--terms', '4']); print('QT' if 'PySide6' in sys.modules else 'NOQT'); sys.exit(rc)")
-    res = subprocess.run([sys.executable, "-c", code, str(phantom_nrrd), str(out)], capture_output=True, text=True,
-                         env=_env(tmp_path), timeout=300)
+    code = (
+        "import sys; from app.launcher import main; rc = main(['render', sys.argv[1], '-o', sys.argv[2], "
+        "'--size', '64', '--terms', '4']); print('QT' if 'PySide6' in sys.modules else 'NOQT'); sys.exit(rc)"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code, str(phantom_nrrd), str(out)],
+        capture_output=True,
+        text=True,
+        env=_env(tmp_path),
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip().endswith("NOQT")
     assert out.is_file() and (tmp_path / "render.png.json").is_file()
@@ -58,9 +68,29 @@ def test_fvr_render_dispatches_without_qt(tmp_path, phantom_nrrd) -> None:
 @pytest.mark.gui
 def test_scripted_screenshot(tmp_path, phantom_nrrd) -> None:
     out = tmp_path / "shot.png"
-    res = subprocess.run([sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--tau", "300", "--view", "left",
-                          "--size", "96", "--no-refine", "--screenshot", str(out), "--quit"],
-                         capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "app.launcher",
+            str(phantom_nrrd),
+            "--tau",
+            "300",
+            "--view",
+            "left",
+            "--size",
+            "96",
+            "--no-refine",
+            "--screenshot",
+            str(out),
+            "--quit",
+        ],
+        capture_output=True,
+        text=True,
+        env=_env(tmp_path),
+        timeout=300,
+        cwd=ROOT,
+    )
     assert res.returncode == 0, res.stderr
     assert "Traceback" not in res.stderr
     from PIL import Image
@@ -81,14 +111,25 @@ def test_scripted_screenshot_of_a_file_with_warnings_and_given_spacing(tmp_path)
     data[6:18, 6:18, 6:18] = 100.0
     np.save(vol, data)
     out = tmp_path / "shot.png"
-    cmd = [sys.executable, "-m", "app.launcher", str(vol), "--size", "64", "--no-refine", "--screenshot", str(out),
-           "--quit"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "app.launcher",
+        str(vol),
+        "--size",
+        "64",
+        "--no-refine",
+        "--screenshot",
+        str(out),
+        "--quit",
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT)
     assert res.returncode == 0, res.stderr
     assert out.is_file()
     assert res.stderr.count("fvr: warning:") == 1 and "--spacing SI SJ SK" in res.stderr and "error" not in res.stderr
-    res = subprocess.run(cmd + ["--spacing", "1", "1", "2.5"], capture_output=True, text=True, env=_env(tmp_path),
-                         timeout=300, cwd=ROOT)
+    res = subprocess.run(
+        cmd + ["--spacing", "1", "1", "2.5"], capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT
+    )
     assert res.returncode == 0, res.stderr
     assert "warning" not in res.stderr
 
@@ -97,8 +138,14 @@ def test_scripted_screenshot_of_a_file_with_warnings_and_given_spacing(tmp_path)
 def test_scripted_bad_file_exits_2_with_one_line(tmp_path) -> None:
     bad = tmp_path / "notes.nrrd"
     bad.write_text("not a volume\n")
-    res = subprocess.run([sys.executable, "-m", "app.launcher", str(bad), "--screenshot", str(tmp_path / "x.png"),
-                          "--quit"], capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT)
+    res = subprocess.run(
+        [sys.executable, "-m", "app.launcher", str(bad), "--screenshot", str(tmp_path / "x.png"), "--quit"],
+        capture_output=True,
+        text=True,
+        env=_env(tmp_path),
+        timeout=300,
+        cwd=ROOT,
+    )
     assert res.returncode == 2, res.stderr
     lines = [line for line in res.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("fvr: error: ") and "notes.nrrd" in lines[0]
@@ -120,6 +167,7 @@ def _limit_address_space(nbytes: int):
 
     def apply() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (nbytes, nbytes))
+
     return apply
 
 
@@ -127,8 +175,15 @@ def _limit_address_space(nbytes: int):
 def test_too_little_address_space_is_one_line_not_a_traceback(tmp_path, argv) -> None:
     """Issue 15 item 5: under `prlimit --as=300M` the imports failed with a 24-line traceback and exit 1."""
     (tmp_path / "vol.nrrd").write_bytes(b"")
-    res = subprocess.run([sys.executable, "-m", "app.launcher", *argv], capture_output=True, text=True,
-                         env=_env(tmp_path), timeout=120, cwd=tmp_path, preexec_fn=_limit_address_space(300 * 2**20))
+    res = subprocess.run(
+        [sys.executable, "-m", "app.launcher", *argv],
+        capture_output=True,
+        text=True,
+        env=_env(tmp_path),
+        timeout=120,
+        cwd=tmp_path,
+        preexec_fn=_limit_address_space(300 * 2**20),
+    )
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr
@@ -141,8 +196,14 @@ def test_ctrl_c_in_batch_mode_says_interrupted(tmp_path, phantom_nrrd) -> None:
     import signal
     import time
 
-    proc = subprocess.Popen([sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--quit"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(tmp_path), cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--quit"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(tmp_path),
+        cwd=ROOT,
+    )
     time.sleep(4.0)  # the window is up and the volume is being prepared
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)

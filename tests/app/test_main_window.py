@@ -20,15 +20,22 @@ pytestmark = pytest.mark.gui
 L, M, N = Qt.MouseButton.LeftButton, Qt.MouseButton.MiddleButton, Qt.MouseButton.NoButton
 
 
-def send_mouse(widget: QWidget, kind: QEvent.Type, pos: QPoint, button: Qt.MouseButton,
-               buttons: Qt.MouseButton, modifiers=Qt.KeyboardModifier.NoModifier) -> None:
+def send_mouse(
+    widget: QWidget,
+    kind: QEvent.Type,
+    pos: QPoint,
+    button: Qt.MouseButton,
+    buttons: Qt.MouseButton,
+    modifiers=Qt.KeyboardModifier.NoModifier,
+) -> None:
     """Deliver a real mouse event (event filters included) at widget position ``pos``."""
     ev = QMouseEvent(kind, QPointF(pos), QPointF(widget.mapToGlobal(pos)), button, buttons, modifiers)
     QApplication.sendEvent(widget, ev)
 
 
-def drag(qtbot, widget: QWidget, points: list[QPoint], button=L, modifiers=Qt.KeyboardModifier.NoModifier,
-         wait_ms: int = 20) -> None:
+def drag(
+    qtbot, widget: QWidget, points: list[QPoint], button=L, modifiers=Qt.KeyboardModifier.NoModifier, wait_ms: int = 20
+) -> None:
     """Press at points[0], move through the others (waiting between events), release at the last."""
     send_mouse(widget, QEvent.Type.MouseButtonPress, points[0], button, button, modifiers)
     for p in points[1:]:
@@ -41,8 +48,9 @@ def drag(qtbot, widget: QWidget, points: list[QPoint], button=L, modifiers=Qt.Ke
 def slider_handle_centre(slider) -> QPoint:
     opt = QStyleOptionSlider()
     slider.initStyleOption(opt)
-    rect = slider.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt, QStyle.SubControl.SC_SliderHandle,
-                                         slider)
+    rect = slider.style().subControlRect(
+        QStyle.ComplexControl.CC_Slider, opt, QStyle.SubControl.SC_SliderHandle, slider
+    )
     return rect.center()
 
 
@@ -214,15 +222,17 @@ def test_a_transfer_function_that_keeps_nothing_says_so(loaded, qtbot) -> None:
     lo, hi = win.state.info.value_range
     for tf in (TransferFunction("below", lo), TransferFunction("window", hi + 10.0, hi + 10.0)):
         set_and_settle(qtbot, win, tf)
-        qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction") == 0.0,
-                        timeout=10_000)
+        qtbot.waitUntil(
+            lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction") == 0.0, timeout=10_000
+        )
         win.panels.refresh()
         assert "nothing kept" in win.controls.error_label.text() and "%" not in win.controls.error_label.text()
         assert "nothing kept" in win.panels.info_line()
         assert win.state.display.window == window_before  # not fitted to the truncation leak
     set_and_settle(qtbot, win, TransferFunction.threshold(300.0))
-    qtbot.waitUntil(lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction", 0) > 0,
-                    timeout=10_000)
+    qtbot.waitUntil(
+        lambda: win.panels.estimate is not None and win.panels.estimate.get("kept_fraction", 0) > 0, timeout=10_000
+    )
     win.panels.refresh()
     assert "%" in win.controls.error_label.text() and "nothing kept" not in win.panels.info_line()
 
@@ -368,8 +378,10 @@ def test_resizing_the_window_repaints_the_image(loaded, qtbot) -> None:
         win.resize(*size)
         qtbot.waitUntil(lambda before=before: win.canvas.paints > before and win.canvas.width() > 0, timeout=3000)
         image = win.canvas.grab_image()
-        assert (image.width(), image.height()) == (win.canvas.width() * win.canvas.devicePixelRatio(),
-                                                   win.canvas.height() * win.canvas.devicePixelRatio())
+        assert (image.width(), image.height()) == (
+            win.canvas.width() * win.canvas.devicePixelRatio(),
+            win.canvas.height() * win.canvas.devicePixelRatio(),
+        )
 
 
 def test_a_click_on_the_image_applies_a_typed_threshold(loaded, qtbot) -> None:
@@ -432,8 +444,11 @@ def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path
     path = tmp_path / "obj.nrrd"
     import nrrd
 
-    nrrd.write(str(path), data, {"space": "left-posterior-superior", "space directions": np.eye(3),
-                                 "space origin": [0.0, 0.0, 0.0]})
+    nrrd.write(
+        str(path),
+        data,
+        {"space": "left-posterior-superior", "space directions": np.eye(3), "space origin": [0.0, 0.0, 0.0]},
+    )
     open_and_wait(window, path=path)
     info = window.state.info
     assert window.state.transfer.lo == default_threshold(info.values, info.hist, info.floor, info.units)
@@ -650,11 +665,11 @@ def test_refinement_makes_the_settled_image_exact(loaded, qtbot) -> None:
 def test_too_large_volume_offers_choices_that_fit(window, qtbot, phantom_nrrd, monkeypatch) -> None:
     """Spectra that would not fit: the window offers the renderer's choices as buttons, each with its size; a
     click on "Downsample by 2" opens the file downsampled instead of failing."""
-    import fvr_core.renderer as renderer_module
+    import nrrd
     from PySide6.QtCore import Qt
     from PySide6.QtWidgets import QMessageBox
 
-    import nrrd
+    import fvr_core.renderer as renderer_module
 
     shape = tuple(int(n) for n in nrrd.read_header(str(phantom_nrrd))["sizes"])
     # the full-resolution spectra do not fit, even band-limited; the half-resolution ones do

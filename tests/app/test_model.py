@@ -14,10 +14,27 @@ def info(lo: float = -1000.0, hi: float = 2000.0, step: float = 1.0, units: str 
     values = np.arange(lo, hi + step / 2, step)
     hist = np.ones_like(values)
     hist[values < 0] = 0.0
-    return VolumeInfo(name="v", path=None, kind="CT-HU", shape=(8, 8, 8), spacing=(1.0, 1.0, 1.0), units=units,
-                      modality="CT", value_range=(lo, hi), floor=lo, values=values, hist=hist, basis="svd",
-                      basis_description="", n_spectra=9, image_size=64, field_of_view=14.0, nbytes=0,
-                      load_seconds=0.0, preprocess_seconds=0.0)
+    return VolumeInfo(
+        name="v",
+        path=None,
+        kind="CT-HU",
+        shape=(8, 8, 8),
+        spacing=(1.0, 1.0, 1.0),
+        units=units,
+        modality="CT",
+        value_range=(lo, hi),
+        floor=lo,
+        values=values,
+        hist=hist,
+        basis="svd",
+        basis_description="",
+        n_spectra=9,
+        image_size=64,
+        field_of_view=14.0,
+        nbytes=0,
+        load_seconds=0.0,
+        preprocess_seconds=0.0,
+    )
 
 
 @pytest.fixture()

@@ -31,16 +31,21 @@ def test_save_and_load_round_trip(tmp_path) -> None:
     assert not list(tmp_path.glob(".*partial"))  # written whole, no temporary left
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("not json", "not JSON"),
-    ('{"presets": []}', "not a presets file"),
-    ('{"format": "fvr-presets", "version": 9, "presets": []}', "version 9"),
-    ('{"format": "fvr-presets", "version": 1, "presets": [{"name": "x", "mode": "window", "lo": 5, "hi": 1}]}',
-     "preset 1: window edges are reversed"),
-    ('{"format": "fvr-presets", "version": 1, "presets": [{"name": "x", "lo": "high"}]}', "'lo' must be a finite"),
-    ('{"format": "fvr-presets", "version": 1, "presets": [{"name": "", "lo": 1}]}', "needs a name"),
-    ('{"format": "fvr-presets", "version": 1, "presets": [{"name": "x", "lo": 1, "colour": 2}]}', "unknown keys"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("not json", "not JSON"),
+        ('{"presets": []}', "not a presets file"),
+        ('{"format": "fvr-presets", "version": 9, "presets": []}', "version 9"),
+        (
+            '{"format": "fvr-presets", "version": 1, "presets": [{"name": "x", "mode": "window", "lo": 5, "hi": 1}]}',
+            "preset 1: window edges are reversed",
+        ),
+        ('{"format": "fvr-presets", "version": 1, "presets": [{"name": "x", "lo": "high"}]}', "'lo' must be a finite"),
+        ('{"format": "fvr-presets", "version": 1, "presets": [{"name": "", "lo": 1}]}', "needs a name"),
+        ('{"format": "fvr-presets", "version": 1, "presets": [{"name": "x", "lo": 1, "colour": 2}]}', "unknown keys"),
+    ],
+)
 def test_bad_files_are_refused_with_the_reason(tmp_path, text, message) -> None:
     path = tmp_path / "bad.json"
     path.write_text(text)

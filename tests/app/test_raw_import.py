@@ -54,8 +54,12 @@ def test_slice_files_open_as_one_volume(window, qtbot) -> None:
     def fill() -> None:
         dialog = next(w for w in QApplication.topLevelWidgets() if isinstance(w, RawImportDialog) and w.isVisible())
         # prefilled from the slice size, the numbered files and the smoother byte order (was 1 x 1 x 1 uint8)
-        seen["prefill"] = (tuple(s.value() for s in dialog.shape), dialog.dtype.currentText(),
-                           dialog.endian.currentText(), dialog.buttons.button(OK).isEnabled())
+        seen["prefill"] = (
+            tuple(s.value() for s in dialog.shape),
+            dialog.dtype.currentText(),
+            dialog.endian.currentText(),
+            dialog.buttons.button(OK).isEnabled(),
+        )
         for s, v in zip(dialog.shape, (256, 256, 113)):
             s.setValue(v)
         dialog.dtype.setCurrentText("uint16")

@@ -63,13 +63,15 @@ def test_plain_and_keypad_plus_minus_zoom_but_not_while_typing(loaded, qtbot) ->
     qtbot.waitUntil(win.isActiveWindow, timeout=5000)
     win.setFocus()
     keypad = Qt.KeyboardModifier.KeypadModifier
-    for key, mods, factor in ((Qt.Key.Key_Plus, Qt.KeyboardModifier.NoModifier, 1.25),
-                              (Qt.Key.Key_Minus, Qt.KeyboardModifier.NoModifier, 0.8),
-                              (Qt.Key.Key_Plus, keypad, 1.25),
-                              (Qt.Key.Key_Minus, keypad, 0.8),
-                              (Qt.Key.Key_Equal, Qt.KeyboardModifier.NoModifier, 1.25),
-                              (Qt.Key.Key_Plus, Qt.KeyboardModifier.ControlModifier, 1.25),
-                              (Qt.Key.Key_Minus, Qt.KeyboardModifier.ControlModifier, 0.8)):
+    for key, mods, factor in (
+        (Qt.Key.Key_Plus, Qt.KeyboardModifier.NoModifier, 1.25),
+        (Qt.Key.Key_Minus, Qt.KeyboardModifier.NoModifier, 0.8),
+        (Qt.Key.Key_Plus, keypad, 1.25),
+        (Qt.Key.Key_Minus, keypad, 0.8),
+        (Qt.Key.Key_Equal, Qt.KeyboardModifier.NoModifier, 1.25),
+        (Qt.Key.Key_Plus, Qt.KeyboardModifier.ControlModifier, 1.25),
+        (Qt.Key.Key_Minus, Qt.KeyboardModifier.ControlModifier, 0.8),
+    ):
         z0 = win.canvas.zoom
         QTest.keyClick(win, key, mods)
         qtbot.wait(20)
@@ -79,8 +81,11 @@ def test_plain_and_keypad_plus_minus_zoom_but_not_while_typing(loaded, qtbot) ->
     qtbot.waitUntil(spin.hasFocus, timeout=2000)
     spin.lineEdit().selectAll()
     z0 = win.canvas.zoom
-    for key, mods in ((Qt.Key.Key_Minus, Qt.KeyboardModifier.NoModifier), (Qt.Key.Key_Minus, keypad),
-                      (Qt.Key.Key_Plus, Qt.KeyboardModifier.NoModifier)):
+    for key, mods in (
+        (Qt.Key.Key_Minus, Qt.KeyboardModifier.NoModifier),
+        (Qt.Key.Key_Minus, keypad),
+        (Qt.Key.Key_Plus, Qt.KeyboardModifier.NoModifier),
+    ):
         QTest.keyClick(spin.lineEdit(), key, mods)
         qtbot.wait(20)
     assert win.canvas.zoom == pytest.approx(z0)
@@ -229,9 +234,10 @@ def test_too_large_without_a_suggestion_only_shows_the_error(window, qtbot, tmp_
     """A 1 KB gzip NRRD claiming 100000^3 voxels: no downsampling up to 16 fits (suggested_downsample None),
     so there is nothing to offer; the loader's message (crop) is shown, no question."""
     huge = tmp_path / "huge.nrrd"
-    huge.write_bytes(b"NRRD0004\ntype: short\ndimension: 3\nsizes: 100000 100000 100000\nendian: little\n"
-                     b"encoding: gzip\n\n"
-                     + gzip.compress(b"\0" * 1000))
+    huge.write_bytes(
+        b"NRRD0004\ntype: short\ndimension: 3\nsizes: 100000 100000 100000\nendian: little\n"
+        b"encoding: gzip\n\n" + gzip.compress(b"\0" * 1000)
+    )
     asked: list[str] = []
     monkeypatch.setattr(QMessageBox, "question", staticmethod(lambda p, t, text, *a, **k: asked.append(text) or NO))
     errors: list[str] = []
@@ -303,8 +309,10 @@ def write_metaimage(folder: Path, stem: str) -> Path:
     data = (np.arange(8 * 8 * 8) % 251).astype(np.uint8)
     (folder / f"{stem}.raw").write_bytes(data.tobytes())
     header = folder / f"{stem}.mhd"
-    header.write_text(f"ObjectType = Image\nNDims = 3\nDimSize = 8 8 8\nElementType = MET_UCHAR\n"
-                      f"ElementSpacing = 1 1 1\nElementDataFile = {stem}.raw\n")
+    header.write_text(
+        f"ObjectType = Image\nNDims = 3\nDimSize = 8 8 8\nElementType = MET_UCHAR\n"
+        f"ElementSpacing = 1 1 1\nElementDataFile = {stem}.raw\n"
+    )
     return header
 
 

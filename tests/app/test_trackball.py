@@ -39,11 +39,14 @@ def test_roll_turns_in_the_image_plane() -> None:
     np.testing.assert_allclose(r[:, 0], -r0[:, 1], atol=1e-12)  # the object turned clockwise on screen
 
 
-@pytest.mark.parametrize("view, expected", [
-    ("anterior", {"right": "L", "left": "R", "top": "S", "bottom": "I"}),
-    ("left", {"right": "P", "left": "A", "top": "S", "bottom": "I"}),
-    ("superior", {"right": "R", "left": "L", "top": "A", "bottom": "P"}),
-])
+@pytest.mark.parametrize(
+    "view, expected",
+    [
+        ("anterior", {"right": "L", "left": "R", "top": "S", "bottom": "I"}),
+        ("left", {"right": "P", "left": "A", "top": "S", "bottom": "I"}),
+        ("superior", {"right": "R", "left": "L", "top": "A", "bottom": "P"}),
+    ],
+)
 def test_orientation_labels(view, expected) -> None:
     assert orientation_labels(named_view(view)) == expected
 
@@ -63,7 +66,7 @@ def test_nice_scale_length() -> None:
 
 def test_window_level_drag_widens_right_and_raises_the_level_down() -> None:
     lo, hi = window_after_drag((0.0, 10.0), 400, 0, 400)  # a whole widget to the right: width x e^2
-    assert hi - lo == pytest.approx(10.0 * math.e ** 2) and (lo + hi) / 2 == pytest.approx(5.0)
+    assert hi - lo == pytest.approx(10.0 * math.e**2) and (lo + hi) / 2 == pytest.approx(5.0)
     lo, hi = window_after_drag((0.0, 10.0), -200, 0, 400)  # half to the left: width / e
     assert hi - lo == pytest.approx(10.0 / math.e)
     lo, hi = window_after_drag((0.0, 10.0), 0, 100, 400)  # a quarter down: level + width / 4

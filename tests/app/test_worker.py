@@ -33,8 +33,10 @@ def test_requests_are_coalesced_latest_wins(qtbot, service, small_phantom) -> No
     assert info.shape == small_phantom.shape and info.n_spectra == 9
     frames = []
     service.frame_ready.connect(frames.append)
-    requests = [RenderRequest(named_view("anterior"), TransferFunction.threshold(float(tau)), "final")
-                for tau in np.linspace(-500, 1500, 30)]
+    requests = [
+        RenderRequest(named_view("anterior"), TransferFunction.threshold(float(tau)), "final")
+        for tau in np.linspace(-500, 1500, 30)
+    ]
     for req in requests:  # a burst faster than any render: one goes, the rest overwrite one slot
         service.request(req)
     qtbot.waitUntil(lambda: service.idle and frames and frames[-1].request_id == requests[-1].id, timeout=30_000)

@@ -46,11 +46,31 @@ def blob():
 
 def test_run_volume_and_table(bench, tmp_path):
     vol, _ = bench.load_volume("synthetic", scratch=tmp_path)
-    res = bench.run_volume(vol, image_size=32, repeats=2, tf_repeats=3, vtk=False,
-                           source=bench.source_path("synthetic", None, tmp_path), scratch=tmp_path)
-    for key in ("preprocess_s", "peak_rss_gib", "fvr_view_preview_ms", "fvr_view_final_ms",
-                "fvr_view_final_exact_ms", "refine_s", "reopen_s", "fvr_tf_ms", "scipy_view_ms", "scipy_tf_ms",
-                "ratio_scipy_view", "ratio_scipy_tf", "agree_view_rel_l2", "agree_preclassified_rel_l2"):
+    res = bench.run_volume(
+        vol,
+        image_size=32,
+        repeats=2,
+        tf_repeats=3,
+        vtk=False,
+        source=bench.source_path("synthetic", None, tmp_path),
+        scratch=tmp_path,
+    )
+    for key in (
+        "preprocess_s",
+        "peak_rss_gib",
+        "fvr_view_preview_ms",
+        "fvr_view_final_ms",
+        "fvr_view_final_exact_ms",
+        "refine_s",
+        "reopen_s",
+        "fvr_tf_ms",
+        "scipy_view_ms",
+        "scipy_tf_ms",
+        "ratio_scipy_view",
+        "ratio_scipy_tf",
+        "agree_view_rel_l2",
+        "agree_preclassified_rel_l2",
+    ):
         assert np.isfinite(res[key]) and res[key] > 0, key
     assert res["reopen_from_cache"], "the second open must come from the cache the first one wrote"
     assert res["agree_view_rel_l2"] < 0.1  # the refined image is the projection scipy integrates
@@ -60,8 +80,10 @@ def test_run_volume_and_table(bench, tmp_path):
     assert res["peak_rss_gib"] >= res["rss_before_gib"] > 0
     assert set(res["fvr_final_parts"]) >= {"points_ms", "slice_ms", "fft_ms", "weight_ms"}
     assert res["agree_preclassified_rel_l2"] < 0.2  # the same picture (loose: 32 px, noisy volume)
-    table = bench.format_table({"synthetic": res}, {"basis": "svd", "n_spectra": 9, "image_size": 32,
-                                                    "repeats": 2, "tf_repeats": 3, "host": "test"})
+    table = bench.format_table(
+        {"synthetic": res},
+        {"basis": "svd", "n_spectra": 9, "image_size": 32, "repeats": 2, "tf_repeats": 3, "host": "test"},
+    )
     assert "synthetic" in table and "scipy/FVR TF change" in table and "n/a" in table
     assert "reopen to first image" in table
 
@@ -82,7 +104,7 @@ def test_scipy_baseline_is_the_fvr_projection(bench, blob):
             img = sp.render(frame.geometry, everything)
             assert img.shape == frame.image.shape
             assert relative_l2(frame.image, img) < 0.06  # trilinear vs band-limited interpolation
-            mass = float(img.sum()) * frame.geometry.pixel_size ** 2  # line integrals in mm: mass is kept
+            mass = float(img.sum()) * frame.geometry.pixel_size**2  # line integrals in mm: mass is kept
             assert mass == pytest.approx(exact_mass, rel=0.02)
         # a wrong orientation would be far off: the blob is off-centre
         assert relative_l2(np.flipud(frame.image), img) > 0.3
@@ -133,9 +155,25 @@ def test_vtk_baseline(bench, blob):
 def test_cli_end_to_end(tmp_path):
     out = tmp_path / "res.json"
     proc = subprocess.run(
-        [sys.executable, str(BENCH_DIR / "bench_engine.py"), "--volumes", "synthetic", "--repeats", "2",
-         "--tf-repeats", "3", "--image-size", "32", "--no-vtk", "--json-out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            str(BENCH_DIR / "bench_engine.py"),
+            "--volumes",
+            "synthetic",
+            "--repeats",
+            "2",
+            "--tf-repeats",
+            "3",
+            "--image-size",
+            "32",
+            "--no-vtk",
+            "--json-out",
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "synthetic" in proc.stdout and "preprocess" in proc.stdout and "TF change" in proc.stdout

@@ -57,6 +57,25 @@ def test_fvr_render_antialias_is_recorded(tmp_path, capsys) -> None:
     np.save(path, data)
     for flag, want in (([], False), (["--antialias"], True)):
         out = tmp_path / f"o{int(want)}.npy"
-        assert main([str(path), "-o", str(out), "--spacing", "1", "1", "1", "--tau", "50", "--size", "32",
-                     "--terms", "2", *flag]) == 0
+        assert (
+            main(
+                [
+                    str(path),
+                    "-o",
+                    str(out),
+                    "--spacing",
+                    "1",
+                    "1",
+                    "1",
+                    "--tau",
+                    "50",
+                    "--size",
+                    "32",
+                    "--terms",
+                    "2",
+                    *flag,
+                ]
+            )
+            == 0
+        )
         assert json.loads((tmp_path / f"o{int(want)}.npy.json").read_text())["antialias"] is want

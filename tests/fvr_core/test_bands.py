@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fvr_core import FourierRenderer, TransferFunction, Volume, _kernels, named_view, view_from_angles
-from fvr_core.bands import K, EdgeBands, VoxelBuckets, smoothed_ramp
+from fvr_core.bands import EdgeBands, K, VoxelBuckets, smoothed_ramp
 from fvr_core.basis import ValueGrid
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
 
@@ -34,8 +34,11 @@ def test_smoothed_weight_equals_the_transfer_function_outside_the_bands() -> Non
     counts = np.full(1000, 10)
     bands = _bands(counts, budget=100_000)
     v = bands.values
-    for tf in (TransferFunction.threshold(300.0), TransferFunction("below", 300.0, soft=40.0),
-               TransferFunction("window", 200.0, 600.0)):
+    for tf in (
+        TransferFunction.threshold(300.0),
+        TransferFunction("below", 300.0, soft=40.0),
+        TransferFunction("window", 200.0, 600.0),
+    ):
         ws = bands.smoothed_weight(tf)
         inside = bands.corrected_mask(tf)
         assert inside.any()
@@ -163,8 +166,11 @@ def test_smoothed_hard_edges_are_the_erf_steps() -> None:
     counts = np.full(1000, 10)
     bands = _bands(counts, budget=100_000)
     v = bands.values
-    for tf in (TransferFunction.threshold(300.2), TransferFunction("below", 300.0),
-               TransferFunction("window", 200.0, 600.0)):
+    for tf in (
+        TransferFunction.threshold(300.2),
+        TransferFunction("below", 300.0),
+        TransferFunction("window", 200.0, 600.0),
+    ):
         const, edges = bands.edges(tf)
         ref = np.full(v.shape, const)
         for e in edges:
@@ -184,18 +190,30 @@ def test_bands_are_corrected_only_where_they_hold_enough_of_the_mass() -> None:
     v = probe.grid.values
     counts = probe._buckets.counts
     x = np.maximum(v - probe.floor, 0.0) * counts
-    for tf in (TransferFunction.threshold(150.0), TransferFunction("window", 60.0, 250.0, soft=15.0),
-               TransferFunction("below", 90.0), TransferFunction("window", 100.0, 201.0)):  # v == hi is kept
+    for tf in (
+        TransferFunction.threshold(150.0),
+        TransferFunction("window", 60.0, 250.0, soft=15.0),
+        TransferFunction("below", 90.0),
+        TransferFunction("window", 100.0, 201.0),
+    ):  # v == hi is kept
         runs = probe.exact_bins(tf)
         assert runs
         wt = np.real(probe.basis.functions @ probe.basis.coefficients(tf))
-        held = sum(np.dot(x[a: b + 1], np.abs(tf.weight(v[a: b + 1]) - wt[a: b + 1])) for a, b in runs)
+        held = sum(np.dot(x[a : b + 1], np.abs(tf.weight(v[a : b + 1]) - wt[a : b + 1])) for a, b in runs)
         mass = np.dot(x, tf.weight(v))
         share = held / mass
         assert 0 < share < 1
-        compiled = _kernels.band_gain(x, v, probe.basis.functions, probe.basis.coefficients(tf),
-                                      np.array(runs, dtype=np.int64), _kernels.MODES[tf.mode], tf.lo,
-                                      tf.hi if tf.hi is not None else 0.0, tf.soft)
+        compiled = _kernels.band_gain(
+            x,
+            v,
+            probe.basis.functions,
+            probe.basis.coefficients(tf),
+            np.array(runs, dtype=np.int64),
+            _kernels.MODES[tf.mode],
+            tf.lo,
+            tf.hi if tf.hi is not None else 0.0,
+            tf.soft,
+        )
         np.testing.assert_allclose(compiled, (held, mass), rtol=1e-12)
         below = FourierRenderer(vol, basis=probe.basis, n_spectra=3, band_budget=800, band_min_gain=0.9 * share)
         above = FourierRenderer(vol, basis=probe.basis, n_spectra=3, band_budget=800, band_min_gain=1.1 * share)

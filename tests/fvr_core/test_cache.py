@@ -27,10 +27,17 @@ def _blob(seed: int = 0, shape=(30, 26, 22)) -> np.ndarray:
 
 
 def _write(path: Path, data: np.ndarray) -> Path:
-    nrrd.write(str(path), np.asfortranarray(data), {"space": "left-posterior-superior",
-                                                     "space directions": np.diag([1.0, 1.1, 0.9]).tolist(),
-                                                     "encoding": "raw", "kinds": ["domain"] * 3},
-               index_order="F")
+    nrrd.write(
+        str(path),
+        np.asfortranarray(data),
+        {
+            "space": "left-posterior-superior",
+            "space directions": np.diag([1.0, 1.1, 0.9]).tolist(),
+            "encoding": "raw",
+            "kinds": ["domain"] * 3,
+        },
+        index_order="F",
+    )
     return path
 
 
@@ -79,7 +86,7 @@ def test_a_damaged_entry_is_detected_deleted_and_rebuilt(tmp_path, damage):
     path = _write(tmp_path / "vol.nrrd", _blob())
     cache = SpectraCache(tmp_path / "cache")
     reference = _image(_open(path, cache))
-    (_, _, folder), = cache.entries()
+    ((_, _, folder),) = cache.entries()
     cells = folder / "cells.bin"
     if damage == "flip a byte":
         raw = bytearray(cells.read_bytes())

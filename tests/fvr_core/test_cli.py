@@ -21,18 +21,29 @@ def small_nrrd(tmp_path):
     data[8:22, 6:20, 5:17] = 40
     data[12:18, 10:16, 8:14] = 1500 + rng.integers(0, 50, (6, 6, 6))
     path = tmp_path / "vol.nrrd"
-    nrrd.write(str(path), data, {"space": "left-posterior-superior", "space directions": np.diag([1.0, 1.0, 2.0]),
-                                 "space origin": [0.0, 0.0, 0.0]})
+    nrrd.write(
+        str(path),
+        data,
+        {
+            "space": "left-posterior-superior",
+            "space directions": np.diag([1.0, 1.0, 2.0]),
+            "space origin": [0.0, 0.0, 0.0],
+        },
+    )
     return path
 
 
 @pytest.mark.parametrize("ext", [".png", ".tif", ".npy"])
 def test_render_writes_image_and_sidecar(small_nrrd, tmp_path, ext, capsys):
     out = tmp_path / f"img{ext}"
-    assert main([str(small_nrrd), "-o", str(out), "--tau", "300", "--view", "left", "--size", "64", "--terms", "3"]) == 0
+    assert (
+        main([str(small_nrrd), "-o", str(out), "--tau", "300", "--view", "left", "--size", "64", "--terms", "3"]) == 0
+    )
     side = json.loads((tmp_path / f"img{ext}.json").read_text())
     assert side["transfer_function"] == {"mode": "above", "lo": 300.0, "hi": None, "soft": 0.0}
-    assert side["t"] == 3 and side["basis"] == "svd" and side["value_floor"] == pytest.approx(-1024.0)  # HU-like: CT floor
+    assert (
+        side["t"] == 3 and side["basis"] == "svd" and side["value_floor"] == pytest.approx(-1024.0)
+    )  # HU-like: CT floor
     geo = side["geometry"]
     assert np.allclose(geo["view_direction"], [-1, 0, 0])  # left view looks towards the patient's right
     assert geo["pixel_size_mm"] > 0 and len(geo["pixel00_world_mm"]) == 3
@@ -61,14 +72,17 @@ def test_refuses_to_overwrite(small_nrrd, tmp_path, capsys):
     assert out.read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("args, msg", [
-    (["--view", "sideways"], "invalid choice"),
-    (["--tau", "abc"], "invalid float"),
-    (["--view", "left", "--azimuth", "10"], "only one of"),
-    (["--rotation", "1", "0", "0", "0", "1", "0", "0", "0", "-1"], "reflection"),
-    (["--window", "100", "0"], "reversed"),
-    (["--terms", "-1"], "--terms"),
-])
+@pytest.mark.parametrize(
+    "args, msg",
+    [
+        (["--view", "sideways"], "invalid choice"),
+        (["--tau", "abc"], "invalid float"),
+        (["--view", "left", "--azimuth", "10"], "only one of"),
+        (["--rotation", "1", "0", "0", "0", "1", "0", "0", "0", "-1"], "reflection"),
+        (["--window", "100", "0"], "reversed"),
+        (["--terms", "-1"], "--terms"),
+    ],
+)
 def test_bad_arguments_one_line_exit_2(small_nrrd, tmp_path, args, msg, capsys):
     assert main([str(small_nrrd), "-o", str(tmp_path / "x.png"), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -78,33 +92,55 @@ def test_bad_arguments_one_line_exit_2(small_nrrd, tmp_path, args, msg, capsys):
 def test_bad_file_one_line_exit_2(tmp_path):
     bad = tmp_path / "broken.nrrd"
     bad.write_bytes(b"NRRD0004\ntype: short\ndimension: 3\nsizes: 10 10 10\nencoding: raw\n\n" + b"\0" * 100)
-    proc = subprocess.run([sys.executable, "-m", "fvr_core.cli", str(bad), "-o", str(tmp_path / "o.png")],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "fvr_core.cli", str(bad), "-o", str(tmp_path / "o.png")], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "broken.nrrd" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "o.png").exists()
 
 
-@pytest.mark.parametrize("args, msg", [
-    (["--floor", "nan"], "--floor must be a finite value"),
-    (["--rotation", "nan", "0", "0", "0", "1", "0", "0", "0", "1"], "NaN or infinite"),
-    (["--tau", "-inf"], "finite number"),
-    (["--crop", "10", "5", "0", "26", "0", "22"], "--crop needs"),
-    (["--downsample", "0"], "--downsample must be 1 or more"),
-    (["--raw-shape", "4", "0", "4", "--raw-dtype", "uint8"], "--raw-shape must be three positive"),
-    (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-spacing", "1", "0", "1"], "--raw-spacing"),
-    (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-offset", "-3"], "--raw-offset"),
-    (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-spacing", "1", "1", "1e9"],
-     "--raw-spacing must be three positive voxel sizes in mm, got 1 1 1e+09 (1e+09 mm is outside 1e-06..1e+06 mm"),
-    (["--spacing", "0", "1", "1"], "--spacing must be three positive voxel sizes in mm, got 0 1 1 (0 is not positive)"),
-    (["--spacing", "1", "-2", "1"], "--spacing must be three positive voxel sizes in mm, got 1 -2 1 (-2 is not positive)"),
-    (["--spacing", "1", "1", "nan"], "--spacing must be three positive voxel sizes in mm, got 1 1 nan (nan is not a finite"),
-    (["--spacing", "1", "1", "1e7"], "--spacing must be three positive voxel sizes in mm, got 1 1 1e+07 (1e+07 mm is outside"),
-    (["--spacing", "1", "1"], "argument --spacing: expected 3 arguments"),
-    (["--spacing", "1", "1", "x"], "argument --spacing: invalid float value: 'x'"),
-    (["--spacing", "1", "1", "2", "--raw-spacing", "1", "1", "2"], "give the voxel size once: --spacing or --raw-spacing"),
-    (["--raw-spacing", "1", "1", "2"], "--raw-spacing is for headerless raw files"),
-])
+@pytest.mark.parametrize(
+    "args, msg",
+    [
+        (["--floor", "nan"], "--floor must be a finite value"),
+        (["--rotation", "nan", "0", "0", "0", "1", "0", "0", "0", "1"], "NaN or infinite"),
+        (["--tau", "-inf"], "finite number"),
+        (["--crop", "10", "5", "0", "26", "0", "22"], "--crop needs"),
+        (["--downsample", "0"], "--downsample must be 1 or more"),
+        (["--raw-shape", "4", "0", "4", "--raw-dtype", "uint8"], "--raw-shape must be three positive"),
+        (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-spacing", "1", "0", "1"], "--raw-spacing"),
+        (["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-offset", "-3"], "--raw-offset"),
+        (
+            ["--raw-shape", "4", "4", "4", "--raw-dtype", "uint8", "--raw-spacing", "1", "1", "1e9"],
+            "--raw-spacing must be three positive voxel sizes in mm, got 1 1 1e+09 "
+            "(1e+09 mm is outside 1e-06..1e+06 mm",
+        ),
+        (
+            ["--spacing", "0", "1", "1"],
+            "--spacing must be three positive voxel sizes in mm, got 0 1 1 (0 is not positive)",
+        ),
+        (
+            ["--spacing", "1", "-2", "1"],
+            "--spacing must be three positive voxel sizes in mm, got 1 -2 1 (-2 is not positive)",
+        ),
+        (
+            ["--spacing", "1", "1", "nan"],
+            "--spacing must be three positive voxel sizes in mm, got 1 1 nan (nan is not a finite",
+        ),
+        (
+            ["--spacing", "1", "1", "1e7"],
+            "--spacing must be three positive voxel sizes in mm, got 1 1 1e+07 (1e+07 mm is outside",
+        ),
+        (["--spacing", "1", "1"], "argument --spacing: expected 3 arguments"),
+        (["--spacing", "1", "1", "x"], "argument --spacing: invalid float value: 'x'"),
+        (
+            ["--spacing", "1", "1", "2", "--raw-spacing", "1", "1", "2"],
+            "give the voxel size once: --spacing or --raw-spacing",
+        ),
+        (["--raw-spacing", "1", "1", "2"], "--raw-spacing is for headerless raw files"),
+    ],
+)
 def test_more_bad_arguments_name_the_option(small_nrrd, tmp_path, args, msg, capsys):
     assert main([str(small_nrrd), "-o", str(tmp_path / "x.png"), "--size", "32", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -114,8 +150,24 @@ def test_more_bad_arguments_name_the_option(small_nrrd, tmp_path, args, msg, cap
 
 def test_negative_numbers_in_exponent_form_are_values(small_nrrd, tmp_path, capsys):
     # argparse alone reads "-1e3" as an option ("expected one argument")
-    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
-                 "--floor", "-1.1e3", "--tau", "-5e2"]) == 0
+    assert (
+        main(
+            [
+                str(small_nrrd),
+                "-o",
+                str(tmp_path / "x.npy"),
+                "--size",
+                "32",
+                "--terms",
+                "2",
+                "--floor",
+                "-1.1e3",
+                "--tau",
+                "-5e2",
+            ]
+        )
+        == 0
+    )
     side = json.loads((tmp_path / "x.npy.json").read_text())
     assert side["value_floor"] == -1100.0 and side["transfer_function"]["lo"] == -500.0
 
@@ -126,8 +178,26 @@ def test_rotation_typed_to_three_decimals_is_accepted(small_nrrd, tmp_path, caps
     geo = json.loads((tmp_path / "x.npy.json").read_text())["geometry"]
     assert np.allclose(geo["view_direction"], [np.sqrt(0.5), 0, np.sqrt(0.5)], atol=1e-9)  # re-orthonormalised
     # a matrix that is not a rotation is still refused
-    assert main([str(small_nrrd), "-o", str(tmp_path / "y.npy"), "--rotation", "1", "0", "0", "0", "1", "0",
-                 "0", "0.9", "1"]) == 2
+    assert (
+        main(
+            [
+                str(small_nrrd),
+                "-o",
+                str(tmp_path / "y.npy"),
+                "--rotation",
+                "1",
+                "0",
+                "0",
+                "0",
+                "1",
+                "0",
+                "0",
+                "0.9",
+                "1",
+            ]
+        )
+        == 2
+    )
 
 
 def test_output_targets_checked_before_rendering(small_nrrd, tmp_path, capsys):
@@ -149,16 +219,50 @@ def test_nothing_kept_warns_and_writes_valid_json(small_nrrd, tmp_path, capsys):
     captured = capsys.readouterr()
     assert "keeps no voxel" in captured.err and "undefined" in captured.out
     side = json.loads((tmp_path / "x.png.json").read_text())  # strict JSON: no Infinity / NaN
-    assert side["error_estimates"]["image_relative_error"] is None and "keeps no voxel" in side["error_estimates"]["note"]
+    assert (
+        side["error_estimates"]["image_relative_error"] is None and "keeps no voxel" in side["error_estimates"]["note"]
+    )
 
 
 def test_tiff_keeps_negative_values(small_nrrd, tmp_path, capsys):
     import tifffile
 
-    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
-                 "--quality", "preview", "--tau", "1000"]) == 0
-    assert main([str(small_nrrd), "-o", str(tmp_path / "x.tif"), "--size", "32", "--terms", "2",
-                 "--quality", "preview", "--tau", "1000"]) == 0
+    assert (
+        main(
+            [
+                str(small_nrrd),
+                "-o",
+                str(tmp_path / "x.npy"),
+                "--size",
+                "32",
+                "--terms",
+                "2",
+                "--quality",
+                "preview",
+                "--tau",
+                "1000",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                str(small_nrrd),
+                "-o",
+                str(tmp_path / "x.tif"),
+                "--size",
+                "32",
+                "--terms",
+                "2",
+                "--quality",
+                "preview",
+                "--tau",
+                "1000",
+            ]
+        )
+        == 0
+    )
     img = np.load(tmp_path / "x.npy")
     assert img.min() < 0  # preview ringing of a hard threshold
     enc = json.loads((tmp_path / "x.tif.json").read_text())["file_encoding"]
@@ -167,8 +271,29 @@ def test_tiff_keeps_negative_values(small_nrrd, tmp_path, capsys):
 
 
 def test_crop_and_downsample_reach_the_loader(small_nrrd, tmp_path, capsys):
-    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
-                 "--crop", "4", "24", "0", "26", "2", "20", "--downsample", "2"]) == 0
+    assert (
+        main(
+            [
+                str(small_nrrd),
+                "-o",
+                str(tmp_path / "x.npy"),
+                "--size",
+                "32",
+                "--terms",
+                "2",
+                "--crop",
+                "4",
+                "24",
+                "0",
+                "26",
+                "2",
+                "20",
+                "--downsample",
+                "2",
+            ]
+        )
+        == 0
+    )
     vol = json.loads((tmp_path / "x.npy.json").read_text())["volume"]
     assert vol["shape"] == [10, 13, 9] and vol["spacing_mm"] == [2.0, 2.0, 4.0]
 
@@ -226,8 +351,26 @@ def test_numpy_file_without_spacing_warns_how_to_give_it(small_npy, tmp_path, ca
 
 
 def test_spacing_replaces_the_files_before_downsampling(small_nrrd, tmp_path, capsys):
-    assert main([str(small_nrrd), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
-                 "--spacing", "0.5", "0.5", "3", "--downsample", "2"]) == 0  # the file says 1 1 2
+    assert (
+        main(
+            [
+                str(small_nrrd),
+                "-o",
+                str(tmp_path / "x.npy"),
+                "--size",
+                "32",
+                "--terms",
+                "2",
+                "--spacing",
+                "0.5",
+                "0.5",
+                "3",
+                "--downsample",
+                "2",
+            ]
+        )
+        == 0
+    )  # the file says 1 1 2
     vol = json.loads((tmp_path / "x.npy.json").read_text())["volume"]
     assert vol["shape"] == [15, 13, 11] and vol["spacing_mm"] == [1.0, 1.0, 6.0]
 
@@ -238,8 +381,12 @@ def test_spacing_replaces_a_guessed_raw_files(tmp_path, capsys):
     data[2:8, 2:7, 2:6] = 200
     path = tmp_path / "scan_10x9x8_uint8.raw"
     path.write_bytes(data.tobytes(order="F"))
-    assert main([str(path), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2",
-                 "--spacing", "0.5", "0.5", "1.5"]) == 0
+    assert (
+        main(
+            [str(path), "-o", str(tmp_path / "x.npy"), "--size", "32", "--terms", "2", "--spacing", "0.5", "0.5", "1.5"]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "x.npy.json").read_text())["volume"]["spacing_mm"] == [0.5, 0.5, 1.5]
 
 
@@ -271,8 +418,28 @@ def test_int8_raw_files_render(tmp_path, capsys):
     path = tmp_path / "signed.raw"
     path.write_bytes(data.tobytes(order="F"))
     out = tmp_path / "s.npy"
-    assert main([str(path), "-o", str(out), "--raw-shape", "20", "18", "16", "--raw-dtype", "int8", "--tau", "50",
-                 "--size", "32", "--terms", "3"]) == 0
+    assert (
+        main(
+            [
+                str(path),
+                "-o",
+                str(out),
+                "--raw-shape",
+                "20",
+                "18",
+                "16",
+                "--raw-dtype",
+                "int8",
+                "--tau",
+                "50",
+                "--size",
+                "32",
+                "--terms",
+                "3",
+            ]
+        )
+        == 0
+    )
     assert np.load(out).max() > 0
 
 
@@ -281,8 +448,24 @@ def test_raw_data_without_a_spacing_warn(tmp_path, capsys):
     data[3:9, 3:7, 2:6] = 200
     path = tmp_path / "blob.bin"
     path.write_bytes(data.tobytes(order="F"))
-    args = [str(path), "-o", str(tmp_path / "b.npy"), "--raw-shape", "12", "10", "8", "--raw-dtype", "uint8",
-            "--tau", "100", "--size", "32", "--terms", "2", "--overwrite"]
+    args = [
+        str(path),
+        "-o",
+        str(tmp_path / "b.npy"),
+        "--raw-shape",
+        "12",
+        "10",
+        "8",
+        "--raw-dtype",
+        "uint8",
+        "--tau",
+        "100",
+        "--size",
+        "32",
+        "--terms",
+        "2",
+        "--overwrite",
+    ]
     assert main(args) == 0
     assert "no --raw-spacing: 1 mm isotropic voxel spacing was assumed" in capsys.readouterr().err
     assert main(args + ["--raw-spacing", "1", "1", "2"]) == 0
@@ -333,9 +516,13 @@ def test_a_closed_stdout_does_not_fail_a_finished_render(small_nrrd, tmp_path):
     """`fvr render ... > /dev/full`: the files are written, so the exit status is 0."""
     out = tmp_path / "x.npy"
     with open("/dev/full", "w") as full:
-        proc = subprocess.run([sys.executable, "-m", "fvr_core.cli", str(small_nrrd), "-o", str(out), "--size", "32",
-                               "--terms", "2"], stdout=full, stderr=subprocess.PIPE, text=True,
-                              env={**__import__("os").environ, "FVR_CACHE": "off"})
+        proc = subprocess.run(
+            [sys.executable, "-m", "fvr_core.cli", str(small_nrrd), "-o", str(out), "--size", "32", "--terms", "2"],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**__import__("os").environ, "FVR_CACHE": "off"},
+        )
     assert proc.returncode == 0, proc.stderr
     assert out.exists() and (tmp_path / "x.npy.json").exists()
 

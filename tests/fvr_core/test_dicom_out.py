@@ -39,8 +39,16 @@ def test_round_trip_pydicom_and_simpleitk(tmp_path) -> None:
     img = _image()
     path = tmp_path / "frame.dcm"
     rotation = named_view("left")
-    enc = write_dicom(path, img, rotation=rotation, pixel_size_mm=0.625, window=(100.0, 6000.0), units="HU",
-                      identity=IDENTITY, description=series_description("value >= 300 HU", rotation))
+    enc = write_dicom(
+        path,
+        img,
+        rotation=rotation,
+        pixel_size_mm=0.625,
+        window=(100.0, 6000.0),
+        units="HU",
+        identity=IDENTITY,
+        description=series_description("value >= 300 HU", rotation),
+    )
     ds = pydicom.dcmread(path)
     assert ds.SOPClassUID == SOP_CLASS and ds.file_meta.MediaStorageSOPClassUID == SOP_CLASS
     assert ds.BitsAllocated == 16 and ds.PixelRepresentation == 0 and ds.PhotometricInterpretation == "MONOCHROME2"
@@ -76,8 +84,13 @@ def test_anonymous_and_named_exports_and_invert(tmp_path) -> None:
     assert str(ds.PatientName) == "ANONYMOUS" and ds.PatientID.startswith("FVR-")
     assert ds.PhotometricInterpretation == "MONOCHROME1"  # inverted: dense material dark
     assert list(ds.PatientOrientation) == ["L", "F"]  # anterior view: image right = patient left, down = feet
-    write_dicom(tmp_path / "n.dcm", img, rotation=named_view("anterior"), pixel_size_mm=1.0,
-                identity={"PatientName": "Smith^John"})
+    write_dicom(
+        tmp_path / "n.dcm",
+        img,
+        rotation=named_view("anterior"),
+        pixel_size_mm=1.0,
+        identity={"PatientName": "Smith^John"},
+    )
     ds2 = pydicom.dcmread(tmp_path / "n.dcm")
     assert str(ds2.PatientName) == "Smith^John" and ds2.PatientID.startswith("FVR-")
     assert ds2.StudyInstanceUID != ds.StudyInstanceUID  # two anonymous exports are two studies
@@ -85,7 +98,10 @@ def test_anonymous_and_named_exports_and_invert(tmp_path) -> None:
 
 def test_publish_dicom_is_all_or_nothing_and_never_overwrites(tmp_path) -> None:
     path = tmp_path / "x.dcm"
-    record = lambda enc: {"file_encoding": enc}
+
+    def record(enc: dict) -> dict:
+        return {"file_encoding": enc}
+
     publish_dicom(path, _image(), record, rotation=np.eye(3), pixel_size_mm=1.0)
     side = json.loads((tmp_path / "x.dcm.json").read_text())
     assert side["file_encoding"]["sop_class_uid"] == SOP_CLASS
@@ -137,8 +153,11 @@ def test_fvr_render_dicom_from_a_non_dicom_volume(tmp_path) -> None:
     data = np.full((20, 18, 16), -1000, np.int16)
     data[5:15, 4:14, 4:12] = 700
     src = tmp_path / "v.nrrd"
-    nrrd.write(str(src), data, {"space": "left-posterior-superior", "space directions": np.eye(3),
-                                "space origin": [0.0, 0.0, 0.0]})
+    nrrd.write(
+        str(src),
+        data,
+        {"space": "left-posterior-superior", "space directions": np.eye(3), "space origin": [0.0, 0.0, 0.0]},
+    )
     common = ["--tau", "300", "--size", "32", "--terms", "2"]
     assert main([str(src), "-o", str(tmp_path / "anon.dcm"), *common]) == 0
     assert main([str(src), "-o", str(tmp_path / "named.dcm"), "--patient-name", "Roe^Richard", *common]) == 0

@@ -13,8 +13,16 @@ import threading
 import numpy as np
 import pytest
 
-from fvr_core.display import (OutputExistsError, auto_window, check_targets, publish, publish_image, to_uint8,
-                              to_uint16, write_image)
+from fvr_core.display import (
+    OutputExistsError,
+    auto_window,
+    check_targets,
+    publish,
+    publish_image,
+    to_uint8,
+    to_uint16,
+    write_image,
+)
 
 
 def test_auto_window_is_zero_to_the_998th_percentile_and_ignores_ringing() -> None:
@@ -102,6 +110,7 @@ def test_two_writers_racing_for_one_name_one_wins_whole(tmp_path) -> None:
         def sidecar(enc: dict) -> dict:
             barrier.wait(timeout=10)  # both are past the check and have written the image
             return {"writer": k}
+
         try:
             publish_image(tmp_path / "o.npy", np.full((4, 4), float(k), np.float32), sidecar)
             results[k] = "ok"
@@ -148,11 +157,24 @@ def test_two_concurrent_renders_to_one_output(tmp_path) -> None:
     data = np.zeros((20, 20, 20), np.float32)
     data[5:15, 6:14, 4:16] = 1.0
     np.save(tmp_path / "v.npy", data)
-    cmd = [sys.executable, "-m", "fvr_core.cli", str(tmp_path / "v.npy"), "-o", str(tmp_path / "o.npy"),
-           "--size", "32", "--terms", "2", "--tau", "0.5"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "fvr_core.cli",
+        str(tmp_path / "v.npy"),
+        "-o",
+        str(tmp_path / "o.npy"),
+        "--size",
+        "32",
+        "--terms",
+        "2",
+        "--tau",
+        "0.5",
+    ]
     env = dict(os.environ, FVR_CACHE_DIR=str(tmp_path / "cache"))
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-             for _ in range(2)]
+    procs = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for _ in range(2)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     codes = sorted(p.returncode for p in procs)
     assert codes == [0, 2], outs

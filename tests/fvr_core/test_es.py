@@ -63,8 +63,9 @@ def test_half_spectrum_of_a_real_volume_equals_its_full_spectrum():
         grid = tuple(int(n * 1.4) + 1 for n in shape)
         beta = es_beta(6, 1.4)
         box = VolumeBox.make(data, (0, 0, 0), shape, grid, 6, beta)
-        full = build_spectra(box, np.ones((4, 1), np.complex64), 0.0, 1.0, -1.0, ColumnLayout.make(grid, 6),
-                             "float32", beta)
+        full = build_spectra(
+            box, np.ones((4, 1), np.complex64), 0.0, 1.0, -1.0, ColumnLayout.make(grid, 6), "float32", beta
+        )
         half = build_half_spectrum(box, (0, -1.0, 0.0, 0.0), -1.0, ColumnLayout.make(grid, 6, half=True), beta)
         kappa = rng.uniform(-0.5, 0.5, (300, 3))
         a, b = full.gather(kappa), half.gather(kappa)
@@ -76,7 +77,7 @@ def test_weighted_sum_equals_the_real_part_of_the_weighted_images():
     errors of the largest term (the images themselves carry that much from their float32 FFT)."""
     rng = np.random.default_rng(11)
     shape = (7, 33, 50)
-    images = ((rng.normal(size=shape) + 1j * rng.normal(size=shape)) * np.logspace(0, 3, 7)[:, None, None])
+    images = (rng.normal(size=shape) + 1j * rng.normal(size=shape)) * np.logspace(0, 3, 7)[:, None, None]
     images = images.astype(np.complex64)
     gamma = rng.normal(size=7) + 1j * rng.normal(size=7)
     out = np.full(shape[1:], np.nan, np.float32)
@@ -112,7 +113,7 @@ def test_packed_weighted_sum_is_within_half_a_step_of_each_image_row():
     ones: each pixel within sum_m |gamma_m| step_m,row / 2 per part (plus float32 rounding) of the exact sum."""
     rng = np.random.default_rng(12)
     shape = (7, 33, 50)
-    images = ((rng.normal(size=shape) + 1j * rng.normal(size=shape)) * np.logspace(0, 3, 7)[:, None, None])
+    images = (rng.normal(size=shape) + 1j * rng.normal(size=shape)) * np.logspace(0, 3, 7)[:, None, None]
     images = images.astype(np.complex64)
     gamma = rng.normal(size=7) + 1j * rng.normal(size=7)
     packed = np.empty((7, 2, 33, 50), np.int16)

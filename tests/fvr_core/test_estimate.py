@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fvr_testdata import data_file
 from fvr_core import FourierRenderer, TransferFunction, Volume, named_view, paper_bound
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
+from fvr_testdata import data_file
 
 
 def _nifti_ct(rel: str, step: int = 1) -> Volume:
@@ -27,8 +27,9 @@ def _nrrd_ct(rel: str, step: int = 1) -> Volume:
     data, hdr = nrrd.read(str(data_file(rel)))
     dirs = np.asarray(hdr["space directions"], float).T * step  # columns = index axes
     sp = np.linalg.norm(dirs, axis=0)
-    return Volume(np.ascontiguousarray(data[::step, ::step, ::step]), sp, hdr["space origin"], dirs / sp,
-                  units="HU", name=rel)
+    return Volume(
+        np.ascontiguousarray(data[::step, ::step, ::step]), sp, hdr["space origin"], dirs / sp, units="HU", name=rel
+    )
 
 
 CTS = [

@@ -91,15 +91,23 @@ def _nyquist_volume(dtype: type = np.int16) -> Volume:
     rng = np.random.default_rng(14)
     shape = (22, 20, 18)
     i, _, k = np.indices(shape)
-    data = 200.0 * rng.random(shape) + 600.0 * (((i + 1) // 2 + (k + 1) // 2) % 2) + 900.0 * ((i > 6) & (i < 15) & (k > 5))
+    data = (
+        200.0 * rng.random(shape) + 600.0 * (((i + 1) // 2 + (k + 1) // 2) % 2) + 900.0 * ((i > 6) & (i < 15) & (k > 5))
+    )
     data[:, :, :2] = -1000.0  # some air at the floor
     if np.dtype(dtype).kind == "f":
         return Volume((data + rng.random(shape)).astype(dtype), units="HU")
     return Volume(np.round(data).astype(dtype), units="HU")
 
 
-def _settled_error(r: FourierRenderer, vol: Volume, tf: TransferFunction, rotation: np.ndarray,
-                   image_size: int | None = None, pixel_size: float | None = None) -> tuple[float, float]:
+def _settled_error(
+    r: FourierRenderer,
+    vol: Volume,
+    tf: TransferFunction,
+    rotation: np.ndarray,
+    image_size: int | None = None,
+    pixel_size: float | None = None,
+) -> tuple[float, float]:
     """(relative L2 error of the refined frame against the band-limited oracle, the fraction of the oracle's
     energy on the image spectrum's Nyquist row and column)."""
     r.refine(tf)
@@ -212,15 +220,26 @@ def _floor_cases(draw: st.DrawFn) -> tuple[np.ndarray, float | None, float]:
         data = np.round(lo + span * smooth / smooth.max()).astype(dtype)
     vmin, vmax = float(data.min()), float(data.max())
     below = draw(st.sampled_from(["none", "at", "ulp", "tiny", "range", "far"]))
-    floor = {"none": None, "at": vmin, "ulp": float(np.nextafter(vmin, -np.inf)), "tiny": vmin - 1e-6 * (vmax - vmin),
-             "range": vmin - (vmax - vmin), "far": vmin - 100.0 * (vmax - vmin)}[below]
+    floor = {
+        "none": None,
+        "at": vmin,
+        "ulp": float(np.nextafter(vmin, -np.inf)),
+        "tiny": vmin - 1e-6 * (vmax - vmin),
+        "range": vmin - (vmax - vmin),
+        "far": vmin - 100.0 * (vmax - vmin),
+    }[below]
     q = draw(st.sampled_from([None, 0.3, 0.7]))
     tau = vmin - 1.0 - abs(vmin) if q is None else float(np.quantile(data, q))
     return data, floor, tau
 
 
-@settings(max_examples=20, deadline=None, database=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(
+    max_examples=20,
+    deadline=None,
+    database=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 @given(case=_floor_cases())
 def test_any_floor_at_or_below_the_minimum_gives_the_exact_settled_image(case) -> None:
     """Issue 14: a floor just below the data minimum (``--floor 0`` on values from 6e-26) gave images of

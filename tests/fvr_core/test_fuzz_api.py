@@ -28,11 +28,14 @@ def test_api_gives_an_image_or_a_clear_error(case) -> None:
     fuzz.run_case(case)  # raises ApiBug, with the reason, for any other outcome
 
 
-@pytest.mark.parametrize("spacing, direction, rotation", [
-    ((1.0, 1.0, 1.0), np.eye(3), named_view("anterior")),
-    ((0.7, 1.3, 1.0), np.eye(3), view_from_angles(30.0, 20.0)),
-    ((1.1, 0.9, 2.0), named_view("left"), view_from_angles(-70.0, 45.0)),
-])
+@pytest.mark.parametrize(
+    "spacing, direction, rotation",
+    [
+        ((1.0, 1.0, 1.0), np.eye(3), named_view("anterior")),
+        ((0.7, 1.3, 1.0), np.eye(3), view_from_angles(30.0, 20.0)),
+        ((1.1, 0.9, 2.0), named_view("left"), view_from_angles(-70.0, 45.0)),
+    ],
+)
 def test_refined_images_equal_the_closed_form_projection(spacing, direction, rotation) -> None:
     """An oracle independent of the slice and of the reference's interpolation: Gaussians have closed-form line
     integrals. The refined image matches them to 1e-3 (2e-5 to 3e-5 measured); the interpolating reference
@@ -46,8 +49,13 @@ def test_refined_images_equal_the_closed_form_projection(spacing, direction, rot
     frame = renderer.render(rotation, tf)
     assert relative_error(frame.image, gaussian_blobs_projection(volume, blobs, frame.geometry)) < 1e-3
     # zoomed and off-centre (rendered on a larger working image, issue 15 item 8): the same agreement
-    zoomed = renderer.render(rotation, tf, image_size=40, pixel_size=frame.geometry.pixel_size / 2,
-                             centre=volume.center + np.array([3.0, -2.0, 1.0]))
+    zoomed = renderer.render(
+        rotation,
+        tf,
+        image_size=40,
+        pixel_size=frame.geometry.pixel_size / 2,
+        centre=volume.center + np.array([3.0, -2.0, 1.0]),
+    )
     assert relative_error(zoomed.image, gaussian_blobs_projection(volume, blobs, zoomed.geometry)) < 1e-3
 
 

@@ -149,8 +149,10 @@ def test_zoomed_or_off_centre_images_do_not_wrap_around(case):
 
 def test_a_centre_far_outside_the_volume_is_refused_not_wrapped():
     r = FourierRenderer(Volume(_blob()), image_size=16, cache=None)
-    with pytest.raises(ValueError, match="without wrap-around that needs a working image of .* use larger pixels "
-                                         "or a centre nearer the volume"):
+    with pytest.raises(
+        ValueError,
+        match="without wrap-around that needs a working image of .* use larger pixels or a centre nearer the volume",
+    ):
         r.render(np.eye(3), TransferFunction.threshold(100.0), centre=(1e6, 0.0, 0.0))
 
 

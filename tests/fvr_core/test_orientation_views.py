@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from fvr_testdata import data_file
 from fvr_core import FourierRenderer, TransferFunction, named_view
 from fvr_core.io import load_volume
 from fvr_core.reference import exact_projection, relative_error
+from fvr_testdata import data_file
 
 FILES = ["nrrd_tests/prostate_phantom_subvolume.nrrd", "nrrd_tests/FLAIR.nrrd", "misc_ct/CT_pitch.nii.gz"]
 
@@ -39,8 +39,9 @@ def test_patient_views_match_resampled_sums(rel):
         img = ndimage.gaussian_filter(frame.image.astype(np.float64), sigma)
         ref = ndimage.gaussian_filter(raw, sigma)
         err = relative_error(img[inside], ref[inside])
-        mirrored = min(relative_error(img[inside], ref[:, ::-1][inside]),
-                       relative_error(img[inside], ref[::-1, :][inside]))
+        mirrored = min(
+            relative_error(img[inside], ref[:, ::-1][inside]), relative_error(img[inside], ref[::-1, :][inside])
+        )
         print(f"{rel} {view}: error {err:.4f}, mirrored {mirrored:.4f}")
         assert err < 0.08, (view, err)
         assert mirrored > 2 * err, (view, err, mirrored)  # the prostate phantom is nearly symmetric: 3x

@@ -44,7 +44,7 @@ def test_tissue_values(small: Volume) -> None:
     # a ray from the centre to the left side crosses the skull (bone) and ends in air
     j, k = np.rint(small.index_from_world(np.array([0.0, 5.0, 10.0])))[1:].astype(int)
     row = d[:, j, k].astype(float)
-    assert row[row.size // 2:].max() > 1000 and row[:row.size // 2].max() > 1000  # both sides of the skull
+    assert row[row.size // 2 :].max() > 1000 and row[: row.size // 2].max() > 1000  # both sides of the skull
     assert row[-1] < -900 and row[0] < -900
     # dense structures (teeth, petrous bone) exist
     assert np.count_nonzero(d > 2000) > 0
@@ -58,11 +58,13 @@ def test_orientation_face_anterior_head_superior(small: Volume) -> None:
     body = small.data > -500
     assert not body[0].any() and not body[-1].any() and not body[:, 0].any() and not body[:, -1].any()
     assert not body[:, :, -1].any()  # the head fits in the box (the neck leaves through the bottom)
+
     # anterior (-y): only the nose reaches far forward, at the midline; posterior (+y): the wide back of the head
     def width(y: float) -> float:
         xs = np.arange(-90, 91, 2.0)
         inside = [x for x in xs if _value_at(small, (x, y, 0)) > -500]
         return max(inside) - min(inside) if inside else 0.0
+
     assert 0 < width(-86) < 30
     assert width(76) > 60
     assert _value_at(small, (0, -86, -2)) > -500
@@ -82,11 +84,14 @@ def test_deterministic_and_noise() -> None:
     assert 3 < diff.std() < 20
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"shape": (4, 48, 48)}, "shape"),
-    ({"spacing": (1.0, -1.0, 1.0)}, "spacing"),
-    ({"noise": -1.0}, "noise"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"shape": (4, 48, 48)}, "shape"),
+        ({"spacing": (1.0, -1.0, 1.0)}, "spacing"),
+        ({"noise": -1.0}, "noise"),
+    ],
+)
 def test_bad_arguments(kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):
         head_phantom(**kwargs)

@@ -20,8 +20,13 @@ pytestmark = pytest.mark.slow
 
 HEAD = "visible_human_female_head_512x512x234_HU.nrrd"
 #: the constructor's phases as its progress messages name them, in order
-PHASES = ("analysing values", "grouping voxels by value", "fitting the value basis", "allocating memory",
-          "transforming")
+PHASES = (
+    "analysing values",
+    "grouping voxels by value",
+    "fitting the value basis",
+    "allocating memory",
+    "transforming",
+)
 ANSWER_S = 1.0  # a cancel is answered, and progress moves, within this
 
 
@@ -38,8 +43,9 @@ def test_progress_moves_at_least_once_a_second_and_refinement_cancels_fast(head)
     times = np.array([t0] + [t for t, _ in stamps])
     gaps = np.diff(times)
     worst = int(np.argmax(gaps))
-    assert gaps.max() <= ANSWER_S, (f"no progress for {gaps.max():.2f} s before {stamps[worst][1]!r} "
-                                    f"(build {times[-1] - t0:.1f} s)")
+    assert gaps.max() <= ANSWER_S, (
+        f"no progress for {gaps.max():.2f} s before {stamps[worst][1]!r} (build {times[-1] - t0:.1f} s)"
+    )
     seen = [m for _, m in stamps]
     for phase in PHASES:
         assert phase in seen, f"the build never said {phase!r}"
@@ -59,8 +65,11 @@ def test_progress_moves_at_least_once_a_second_and_refinement_cancels_fast(head)
 
     stamps.clear()
     with pytest.raises(PreprocessCancelled):
-        r.refine(TransferFunction.threshold(500.0), progress=lambda f, m: stamps.append((time.perf_counter(), m)),
-                 cancel=cancel)
+        r.refine(
+            TransferFunction.threshold(500.0),
+            progress=lambda f, m: stamps.append((time.perf_counter(), m)),
+            cancel=cancel,
+        )
     assert time.perf_counter() - asked[0] <= ANSWER_S
     assert r.refined_transfer is None  # its memory was reused: nothing half-built is shown as exact
     assert np.isfinite(r.render(np.eye(3), tf).image).all()

@@ -34,7 +34,7 @@ def _direct_anterior(r: FourierRenderer, frame, data: np.ndarray, spacing_j: flo
     r0 = (rows - 1) / 2 + (nk - 1) / 2
     assert c0 == int(c0) and r0 == int(r0)
     for k in range(nk):
-        out[int(r0) - k, int(c0): int(c0) + ni] = proj[:, k]
+        out[int(r0) - k, int(c0) : int(c0) + ni] = proj[:, k]
     return out
 
 
@@ -51,8 +51,11 @@ def test_axis_view_equals_direct_sum(shape, dtype, basis, band_budget):
     # band_min_gain 0: the bands are corrected wherever there are any (the rule itself: test_bands.py)
     r = FourierRenderer(vol, basis=basis, n_spectra=4, band_budget=band_budget, band_min_gain=0.0)
     size = 40 if shape[0] % 2 == 0 else 41  # keeps pixel and voxel centres aligned
-    for tf in (TransferFunction("above", 50.0), TransferFunction("below", 120.0, soft=10.0),
-               TransferFunction("window", 40.0, 150.0)):
+    for tf in (
+        TransferFunction("above", 50.0),
+        TransferFunction("below", 120.0, soft=10.0),
+        TransferFunction("window", 40.0, 150.0),
+    ):
         frame = r.render(named_view("anterior"), tf, pixel_size=1.0, image_size=size)
         ref = _direct_anterior(r, frame, data, 2.0)
         err = np.linalg.norm(frame.image - ref) / np.linalg.norm(ref)
@@ -63,8 +66,9 @@ def test_axis_view_equals_direct_sum(shape, dtype, basis, band_budget):
 
 
 def test_real_volume_axis_view(request):
-    from fvr_testdata import data_file
     import nibabel as nib
+
+    from fvr_testdata import data_file
 
     path = data_file("open_scivis/engine.nii.gz")
     data = np.asanyarray(nib.load(str(path)).dataobj)[96:160, 96:160, 32:96].copy()
@@ -77,8 +81,9 @@ def test_real_volume_axis_view(request):
 
 
 @pytest.mark.parametrize("storage", ["int16", "float32"])
-@pytest.mark.parametrize("seed, shape", [(0, (32, 30, 28)), (1, (32, 30, 28)), (2, (32, 30, 28)), (3, (16, 3, 2)),
-                                         (4, (17, 19, 23))])
+@pytest.mark.parametrize(
+    "seed, shape", [(0, (32, 30, 28)), (1, (32, 30, 28)), (2, (32, 30, 28)), (3, (16, 3, 2)), (4, (17, 19, 23))]
+)
 def test_slice_interpolation_matches_exact_dft(seed, shape, storage):
     """Final-quality slice samples are within 1e-3 (relative L2) of the exact DFT at random in-band points
     (white noise: the flattest spectrum, the hardest case for the interpolation), also for thin and odd-sized
@@ -253,8 +258,11 @@ def test_memory_check_refuses_with_advice_that_fits():
     sphere9 = plan_memory((40, 40, 40), 9, band=0.5).peak
     sphere3 = plan_memory((40, 40, 40), 3, band=0.5).peak
     limit = (sphere9 + sphere3) // 2
-    with pytest.raises(NotEnoughMemoryError, match=r"needs .* GiB .* choose fewer terms \(--terms \d: \d spectra, "
-                                                   r".* GiB\); downsample by 2 \(.* GiB\)") as info:
+    with pytest.raises(
+        NotEnoughMemoryError,
+        match=r"needs .* GiB .* choose fewer terms \(--terms \d: \d spectra, "
+        r".* GiB\); downsample by 2 \(.* GiB\)",
+    ) as info:
         FourierRenderer(Volume(data, name="big"), basis="fourier", n_spectra=9, max_bytes=limit)
     k = int(str(info.value).split("spectra,")[0].split(": ")[-1])
     r = FourierRenderer(Volume(data), basis="fourier", n_spectra=k, max_bytes=limit)  # the advice fits
@@ -288,14 +296,23 @@ def test_cancel_is_seen_before_the_value_analysis_and_the_voxel_grouping():
     for phase in ("analysing values", "grouping voxels by value"):
         seen: list[str] = []
         with pytest.raises(PreprocessCancelled):
-            FourierRenderer(Volume(data), progress=lambda f, m: seen.append(m), cancel=lambda: phase in seen)
+            FourierRenderer(
+                Volume(data),
+                progress=lambda f, m, seen=seen: seen.append(m),
+                cancel=lambda seen=seen, phase=phase: phase in seen,
+            )
         assert seen[-1] == phase  # stopped in that phase: nothing after it was reported
 
 
-@pytest.mark.parametrize("bad, match", [
-    (dict(n_spectra=0), "n_spectra"), (dict(sigma=0.5), "sigma"), (dict(kernel_width=1), "kernel_width"),
-    (dict(floor=float("nan")), "floor must be a finite"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (dict(n_spectra=0), "n_spectra"),
+        (dict(sigma=0.5), "sigma"),
+        (dict(kernel_width=1), "kernel_width"),
+        (dict(floor=float("nan")), "floor must be a finite"),
+    ],
+)
 def test_bad_arguments(bad, match):
     with pytest.raises(ValueError, match=match):
         FourierRenderer(Volume(np.random.rand(8, 8, 8)), **bad)
@@ -381,9 +398,12 @@ def test_refine_makes_the_settled_transfer_function_exact():
         assert r.error_estimate(rot, tf)["image_relative_error"] < 1e-9
         # other transfer functions are unaffected by the refinement slot
         other = TransferFunction.threshold(60.0)
-        assert np.allclose(r.render(rot, other, pixel_size=1.0, image_size=40).image,
-                           _direct_anterior(r, r.render(rot, other, pixel_size=1.0, image_size=40), data, 2.0),
-                           rtol=0, atol=1e-3 * np.abs(ones.image).max())
+        assert np.allclose(
+            r.render(rot, other, pixel_size=1.0, image_size=40).image,
+            _direct_anterior(r, r.render(rot, other, pixel_size=1.0, image_size=40), data, 2.0),
+            rtol=0,
+            atol=1e-3 * np.abs(ones.image).max(),
+        )
 
 
 def test_refine_cancel_keeps_previous_state():
@@ -407,10 +427,12 @@ def test_nothing_kept_has_no_relative_error():
     data[5:7, 5:7, 5:7] = 200
     r = FourierRenderer(Volume(data), n_spectra=3, floor=0.0)
     rot = named_view("anterior")
-    for tf, kept in ((TransferFunction.threshold(150.0), 8 * 200 / (8 * 200 + 208 * 100)),
-                     (TransferFunction.threshold(500.0), 0.0),
-                     (TransferFunction("window", 150.0, 150.0), 0.0),
-                     (TransferFunction("below", 50.0), 0.0)):
+    for tf, kept in (
+        (TransferFunction.threshold(150.0), 8 * 200 / (8 * 200 + 208 * 100)),
+        (TransferFunction.threshold(500.0), 0.0),
+        (TransferFunction("window", 150.0, 150.0), 0.0),
+        (TransferFunction("below", 50.0), 0.0),
+    ):
         assert r.kept_fraction(tf) == pytest.approx(kept)
         est = r.error_estimate(rot, tf)
         assert est["kept_fraction"] == pytest.approx(kept)
@@ -458,8 +480,10 @@ def test_memory_choices_are_structured_and_each_fits():
     from fvr_core.renderer import plan_memory
 
     data = (np.random.default_rng(4).random((48, 44, 40)) * 1000).astype(np.int16)
-    limit = (plan_memory((48, 44, 40), 9, band=0.5, grouped_voxels=data.size).peak
-             + plan_memory((48, 44, 40), 2, band=0.5).peak) // 2
+    limit = (
+        plan_memory((48, 44, 40), 9, band=0.5, grouped_voxels=data.size).peak
+        + plan_memory((48, 44, 40), 2, band=0.5).peak
+    ) // 2
     with pytest.raises(NotEnoughMemoryError) as info:
         FourierRenderer(Volume(data), n_spectra=9, max_bytes=limit)
     choices = info.value.choices
@@ -467,8 +491,12 @@ def test_memory_choices_are_structured_and_each_fits():
     for c in choices:
         assert c.nbytes <= limit and c.label in str(info.value)
         if "n_spectra" in c.changes or "exact_edges" in c.changes:
-            FourierRenderer(Volume(data), n_spectra=c.changes.get("n_spectra", 9), max_bytes=limit,
-                            exact_edges=c.changes.get("exact_edges", True))
+            FourierRenderer(
+                Volume(data),
+                n_spectra=c.changes.get("n_spectra", 9),
+                max_bytes=limit,
+                exact_edges=c.changes.get("exact_edges", True),
+            )
 
 
 def test_the_view_step_is_visible_and_renders_as_render() -> None:

@@ -32,11 +32,14 @@ def blobs_gradient_projection(volume, blobs, geometry, direction) -> np.ndarray:
 BLOBS = [(1.0, (11.0, 10.5, 9.0), 2.0), (0.5, (13.0, 9.0, 11.0), 1.6)]
 
 
-@pytest.mark.parametrize("spacing, rotation, angle, size", [
-    ((1.0, 1.0, 1.0), view_from_angles(0.0, 0.0), 0.0, 64),
-    ((0.7, 1.3, 1.0), view_from_angles(30.0, 20.0), 135.0, 63),
-    ((1.1, 0.9, 2.0), view_from_angles(-70.0, 45.0), -60.0, 64),
-])
+@pytest.mark.parametrize(
+    "spacing, rotation, angle, size",
+    [
+        ((1.0, 1.0, 1.0), view_from_angles(0.0, 0.0), 0.0, 64),
+        ((0.7, 1.3, 1.0), view_from_angles(30.0, 20.0), 135.0, 63),
+        ((1.1, 0.9, 2.0), view_from_angles(-70.0, 45.0), -60.0, 64),
+    ],
+)
 def test_shading_is_the_projection_of_the_gradient_along_the_light(spacing, rotation, angle, size) -> None:
     volume = Volume(gaussian_blobs((24, 22, 20), BLOBS).astype(np.float32), spacing=spacing)
     renderer = FourierRenderer(volume, n_spectra=4, image_size=size, cache=None)

@@ -7,8 +7,13 @@ import pytest
 
 from fvr_core import FourierBasis, SVDBasis, TransferFunction, ValueGrid, named_view, paper_bound, view_from_angles
 from fvr_core.basis import histogram, make_basis
-from fvr_core.views import (axis_angle_quaternion, check_rotation, matrix_to_quaternion, quaternion_multiply,
-                            quaternion_to_matrix)
+from fvr_core.views import (
+    axis_angle_quaternion,
+    check_rotation,
+    matrix_to_quaternion,
+    quaternion_multiply,
+    quaternion_to_matrix,
+)
 
 
 def test_transfer_weights():
@@ -20,10 +25,16 @@ def test_transfer_weights():
     assert soft == pytest.approx([0.0, 0.5, 1.0])
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(mode="sideways"), "mode"), (dict(lo=float("nan")), "finite"), (dict(mode="window", lo=1.0), "high edge"),
-    (dict(mode="window", lo=5.0, hi=1.0), "reversed"), (dict(soft=-1.0), "soft"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(mode="sideways"), "mode"),
+        (dict(lo=float("nan")), "finite"),
+        (dict(mode="window", lo=1.0), "high edge"),
+        (dict(mode="window", lo=5.0, hi=1.0), "reversed"),
+        (dict(soft=-1.0), "soft"),
+    ],
+)
 def test_transfer_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TransferFunction(**kwargs)
@@ -62,8 +73,9 @@ def test_quaternions_round_trip():
         assert np.allclose(matrix_to_quaternion(quaternion_to_matrix(q)), q, atol=1e-9)
     qa = axis_angle_quaternion([0, 0, 1], 0.3)
     qb = axis_angle_quaternion([0, 0, 1], 0.5)
-    assert np.allclose(quaternion_to_matrix(quaternion_multiply(qa, qb)),
-                       quaternion_to_matrix(axis_angle_quaternion([0, 0, 1], 0.8)))
+    assert np.allclose(
+        quaternion_to_matrix(quaternion_multiply(qa, qb)), quaternion_to_matrix(axis_angle_quaternion([0, 0, 1], 0.8))
+    )
 
 
 def test_integer_grid_is_exact_and_histogram_counts():
@@ -125,8 +137,9 @@ def test_one_bin_rule_for_the_grid_the_counts_and_the_edge_search():
 
     grid = ValueGrid(-1024.0, 0.7, 600)
     nodes = grid.start + grid.step * np.arange(grid.n)
-    values = np.concatenate([nodes, np.nextafter(nodes, -np.inf), np.nextafter(nodes, np.inf),
-                             [-1e300, 1e300, 1e20, -2000.0, 5000.0]])
+    values = np.concatenate(
+        [nodes, np.nextafter(nodes, -np.inf), np.nextafter(nodes, np.inf), [-1e300, 1e300, 1e20, -2000.0, 5000.0]]
+    )
     data = values.reshape(1, 1, -1)
     counts = np.zeros(grid.n, np.int64)
     _kernels.count_bins(data, grid.start, 1.0 / grid.step, -np.inf, counts)

@@ -35,9 +35,9 @@ def nrrd_file(tmp_path, encoding="gzip"):
     raw = a.astype("<i4").tobytes(order="F")
     body = gzip.compress(raw) if encoding == "gzip" else raw
     hdr = (
-        "NRRD0004\ntype: int\ndimension: 3\nsizes: 40 30 20\nencoding: {}\nendian: little\n"
+        f"NRRD0004\ntype: int\ndimension: 3\nsizes: 40 30 20\nencoding: {encoding}\nendian: little\n"
         "space: left-posterior-superior\nspace directions: (0,0.5,0) (-0.5,0,0) (0,0,2)\nspace origin: (1,2,3)\n\n"
-    ).format(encoding)
+    )
     p = tmp_path / "ramp.nrrd"
     p.write_bytes(hdr.encode() + body)
     return p, a

@@ -249,9 +249,8 @@ def test_undecodable_transfer_syntax(tmp_path, monkeypatch) -> None:
 
 def test_jpeg2000_through_the_gdcm_fallback(monkeypatch) -> None:
     """With pydicom's decoders hidden, the real JPEG 2000 series is decoded by GDCM (SimpleITK) instead."""
-    from fvr_io_testdata import data
-
     import fvr_core.io._dicom as dicom_mod
+    from fvr_io_testdata import data
 
     folder = data("totalsegmentator/example_ct_dicom")
     ref = load_volume(folder, crop=(None, None, (0, 3)))
@@ -484,8 +483,15 @@ def write_big_series(folder, slope, intercept, n=3):
     folder.mkdir(parents=True, exist_ok=True)
     series = generate_uid()
     for k in range(n):
-        write_slice(folder / f"IM{k:04d}", pixels(k) + 1000, ORIGIN + NORMAL * 2.0 * k, series=series, instance=k + 1,
-                    slope=slope, intercept=intercept)
+        write_slice(
+            folder / f"IM{k:04d}",
+            pixels(k) + 1000,
+            ORIGIN + NORMAL * 2.0 * k,
+            series=series,
+            instance=k + 1,
+            slope=slope,
+            intercept=intercept,
+        )
 
 
 @pytest.mark.parametrize("slope,intercept", [("1E16", "0"), ("-1E16", "7"), ("1E17", "1E20"), ("3", "-9E18")])
@@ -506,12 +512,16 @@ def test_whole_number_rescale_that_fits_stays_an_exact_integer(tmp_path) -> None
     assert np.array_equal(vol.data[:, :, 2], want.T)
 
 
-@pytest.mark.parametrize("slope,intercept,shown", [("1e35", "0", "RescaleSlope 1e+35"),
-                                                   ("1", "1E30", "RescaleIntercept 1e+30"),
-                                                   ("1E300", "-1E300", "RescaleSlope 1e+300"),
-                                                   ("2.5e37", "0.5", "RescaleSlope 2.5e+37")])
-def test_rescale_beyond_what_the_renderer_accepts_is_refused_naming_the_tags(tmp_path, slope, intercept,
-                                                                              shown) -> None:
+@pytest.mark.parametrize(
+    "slope,intercept,shown",
+    [
+        ("1e35", "0", "RescaleSlope 1e+35"),
+        ("1", "1E30", "RescaleIntercept 1e+30"),
+        ("1E300", "-1E300", "RescaleSlope 1e+300"),
+        ("2.5e37", "0.5", "RescaleSlope 2.5e+37"),
+    ],
+)
+def test_rescale_beyond_what_the_renderer_accepts_is_refused_naming_the_tags(tmp_path, slope, intercept, shown) -> None:
     # these used to end in "OverflowError: Python int too large to convert to C long"
     write_big_series(tmp_path / "s", slope, intercept)
     with pytest.raises(CorruptFileError) as exc:

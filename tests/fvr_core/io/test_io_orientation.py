@@ -10,9 +10,9 @@ import nrrd
 import numpy as np
 import pytest
 import SimpleITK as sitk
-from fvr_io_testdata import data, needs_data
 
 from fvr_core.io import load_volume
+from fvr_io_testdata import data, needs_data
 
 pytestmark = needs_data
 TOL = 1e-4

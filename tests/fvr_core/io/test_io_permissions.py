@@ -118,9 +118,22 @@ def as_nobody():
         cases = _build(root)
         env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), HOME=str(cache))
         r = subprocess.run(
-            ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups", sys.executable, "-c", _CHILD,
-             str(REPO), json.dumps(cases)],
-            capture_output=True, text=True, timeout=240, env=env, check=False,
+            [
+                "setpriv",
+                f"--reuid={NOBODY}",
+                f"--regid={NOBODY}",
+                "--clear-groups",
+                sys.executable,
+                "-c",
+                _CHILD,
+                str(REPO),
+                json.dumps(cases),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=240,
+            env=env,
+            check=False,
         )
         if r.returncode != 0 or not r.stdout.strip():
             pytest.fail(f"the child process as nobody failed: {r.stderr[-2000:]}")
@@ -146,15 +159,18 @@ def _denied(outcome, *names: str) -> str:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("case,names", [
-    ("nifti", ["v.nii.gz"]),
-    ("nifti_pair", ["p.hdr", "p.img"]),
-    ("nhdr_data", ["d.nhdr", "d.raw"]),
-    ("mhd_data", ["m.mhd", "m.raw"]),
-    ("folder", ["closed", "r-x"]),
-    ("series_folder", ["closed"]),
-    ("behind_folder", ["v.npy", "a folder above it"]),
-])
+@pytest.mark.parametrize(
+    "case,names",
+    [
+        ("nifti", ["v.nii.gz"]),
+        ("nifti_pair", ["p.hdr", "p.img"]),
+        ("nhdr_data", ["d.nhdr", "d.raw"]),
+        ("mhd_data", ["m.mhd", "m.raw"]),
+        ("folder", ["closed", "r-x"]),
+        ("series_folder", ["closed"]),
+        ("behind_folder", ["v.npy", "a folder above it"]),
+    ],
+)
 def test_unreadable_files_and_folders_say_permission_denied(as_nobody, case, names) -> None:
     _denied(as_nobody[case], *names)
 

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fvr_io_testdata import DATA, needs_data
 
 from fvr_core.io import (
     CorruptFileError,
@@ -28,6 +27,7 @@ from fvr_core.io import (
     list_dicom_series,
     load_volume,
 )
+from fvr_io_testdata import DATA, needs_data
 
 pytestmark = needs_data
 

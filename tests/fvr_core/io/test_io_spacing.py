@@ -161,8 +161,9 @@ def test_invalid_spacing_is_refused_naming_the_argument(tmp_path, spacing, error
         load_volume(p, spacing=spacing)
     assert type(ei.value) is error  # a plain argument error, not a VolumeLoadError about the file
     msg = str(ei.value)
-    assert msg.startswith("`spacing` must be three voxel sizes in mm along the array's i, j, k axes, like "
-                          "spacing=(0.5, 0.5, 2.0); got ")
+    assert msg.startswith(
+        "`spacing` must be three voxel sizes in mm along the array's i, j, k axes, like spacing=(0.5, 0.5, 2.0); got "
+    )
     assert msg.endswith(reason) and "\n" not in msg
 
 

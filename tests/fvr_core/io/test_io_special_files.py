@@ -80,8 +80,9 @@ def test_metaimage_data_file_that_is_a_fifo_is_refused(tmp_path, form) -> None:
 
 
 @pytest.mark.timeout(20)
-@pytest.mark.parametrize("name", ["v.nrrd", "v.nii", "v.nii.gz", "v.mha", "v.npy", "v.npz", "v.dcm", "v", "v.raw",
-                                  "v_4x5x6_uint8.raw"])
+@pytest.mark.parametrize(
+    "name", ["v.nrrd", "v.nii", "v.nii.gz", "v.mha", "v.npy", "v.npz", "v.dcm", "v", "v.raw", "v_4x5x6_uint8.raw"]
+)
 def test_a_fifo_given_directly_is_refused_by_name(tmp_path, name) -> None:
     p = fifo(tmp_path / name)
     with pytest.raises(NotARegularFileError) as exc:
@@ -208,8 +209,12 @@ def test_a_failing_read_is_named_as_a_read_error_not_damage(tmp_path, monkeypatc
     import fvr_core.io._stream as stream
 
     raw = ramp().tobytes(order="F")
-    data = {"raw": raw, "gzip": gzip.compress(raw), "bzip2": bz2.compress(raw),
-            "ascii": " ".join(map(str, ramp().flatten("F"))).encode()}[encoding]
+    data = {
+        "raw": raw,
+        "gzip": gzip.compress(raw),
+        "bzip2": bz2.compress(raw),
+        "ascii": " ".join(map(str, ramp().flatten("F"))).encode(),
+    }[encoding]
     (tmp_path / "d.bin").write_bytes(data)
     (tmp_path / "h.nhdr").write_text(NHDR.format("d.bin").replace("encoding: raw", f"encoding: {encoding}"))
     real = stream.open_regular
