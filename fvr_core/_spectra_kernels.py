@@ -435,7 +435,7 @@ def _sample(
         _tap_sum(st, base, scale, hx, hy, k0 * px, k1 * py, k2 * pz, w, n2, table, quant, ww, acc, res)
 
 
-@nb.njit(inline="always", fastmath=True)
+@nb.njit(fastmath=True, cache=True, nogil=True)
 def _nyquist_bin(
     st,
     base,
