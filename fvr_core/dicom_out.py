@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .display import _check_image, auto_window, publish, sidecar_path
+from .io._dicom import IDENTITY_KEYWORDS
 
 __all__ = [
     "DICOM_SUFFIXES",
@@ -42,7 +43,11 @@ DICOM_SUFFIXES = (".dcm",)
 #: Secondary Capture Image Storage
 SOP_CLASS = "1.2.840.10008.5.1.4.1.1.7"
 
-#: identity keywords that pass from the source into the derived series (the source series' own ones do not)
+#: identity keywords that pass from the source into the derived series: those the loader keeps
+#: (``fvr_core.io``'s IDENTITY_KEYWORDS) but the source series' own
+_COPIED = tuple(
+    k for k in IDENTITY_KEYWORDS if not k.startswith("Series") and k not in ("Modality", "FrameOfReferenceUID")
+)
 _COPIED = (
     "PatientName",
     "PatientID",
