@@ -48,22 +48,6 @@ SOP_CLASS = "1.2.840.10008.5.1.4.1.1.7"
 _COPIED = tuple(
     k for k in IDENTITY_KEYWORDS if not k.startswith("Series") and k not in ("Modality", "FrameOfReferenceUID")
 )
-_COPIED = (
-    "PatientName",
-    "PatientID",
-    "PatientBirthDate",
-    "PatientSex",
-    "PatientAge",
-    "StudyInstanceUID",
-    "StudyDate",
-    "StudyTime",
-    "StudyID",
-    "StudyDescription",
-    "AccessionNumber",
-    "ReferringPhysicianName",
-    "InstitutionName",
-    "BodyPartExamined",
-)
 
 
 def anonymous_identity(patient_name: str = "") -> dict:
