@@ -115,7 +115,10 @@ def gaussian_blobs(
 
 
 def gaussian_blobs_projection(
-    volume: Volume, blobs: list[tuple[float, tuple[float, float, float], float]], geometry: ImageGeometry
+    volume: Volume,
+    blobs: list[tuple[float, tuple[float, float, float], float]],
+    geometry: ImageGeometry,
+    gradient_along: np.ndarray | None = None,
 ) -> np.ndarray:
     """The exact line integrals (value x mm) of :func:`gaussian_blobs` on ``geometry``'s pixel centres, in closed
     form: a Gaussian of world covariance S along direction d through p integrates to
@@ -123,6 +126,9 @@ def gaussian_blobs_projection(
 
     Independent of the sampling, the Fourier slice and the reference's interpolation: an oracle for smooth
     volumes (blobs of sigma >= 1.5 voxels lose under 1e-6 of their energy to the grid's Nyquist limit).
+
+    ``gradient_along`` (a world direction L perpendicular to the view): the line integrals of L . grad g
+    instead, the derivative of that closed form along L: -P (L.S^-1.r - (d.S^-1.r)(L.S^-1.d) / q).
     """
     a = volume.index_to_world  # index step -> world mm
     d = geometry.view_direction
@@ -134,7 +140,12 @@ def gaussian_blobs_projection(
         r = p - mean
         q = float(d @ s_inv @ d)
         sr = r @ s_inv
-        out += amplitude * np.sqrt(2.0 * np.pi / q) * np.exp(-0.5 * (np.einsum("ij,ij->i", sr, r) - (sr @ d) ** 2 / q))
+        proj = amplitude * np.sqrt(2.0 * np.pi / q) * np.exp(-0.5 * (np.einsum("ij,ij->i", sr, r) - (sr @ d) ** 2 / q))
+        if gradient_along is None:
+            out += proj
+        else:
+            direction = np.asarray(gradient_along, dtype=float)
+            out -= proj * (sr @ direction - (sr @ d) * float(direction @ s_inv @ d) / q)
     return out.reshape(geometry.shape)
 
 

@@ -1,4 +1,5 @@
-"""Directional shading (fvr_core.shading) against the closed-form projection of L . grad g of Gaussian blobs."""
+"""Directional shading (fvr_core.shading) against the closed-form projection of L . grad g of Gaussian blobs
+(fvr_core.reference.gaussian_blobs_projection with ``gradient_along``)."""
 
 from __future__ import annotations
 
@@ -8,26 +9,6 @@ import pytest
 from fvr_core import FourierRenderer, TransferFunction, Volume, view_from_angles
 from fvr_core.reference import gaussian_blobs, gaussian_blobs_projection, relative_error
 from fvr_core.shading import directional_derivative, light_direction, shade
-
-
-def blobs_gradient_projection(volume, blobs, geometry, direction) -> np.ndarray:
-    """The exact line integrals of direction . grad g for the blobs of fvr_core.reference.gaussian_blobs, with
-    ``direction`` perpendicular to the view: d/dL of each blob's closed-form projection,
-    P(p) = a sqrt(2 pi / q) exp(-f(r) / 2), f = r.S.r - (d.S.r)^2 / q, so dP/dL = -P (L.S.r - (d.S.r)(L.S.d) / q)."""
-    a = volume.index_to_world
-    d = geometry.view_direction
-    p = geometry.pixel_centres().reshape(-1, 3)
-    out = np.zeros(p.shape[0])
-    for amplitude, centre, sigma in blobs:
-        mean = volume.world_from_index(np.asarray(centre, dtype=float))
-        s_inv = np.linalg.inv(sigma**2 * a @ a.T)
-        r = p - mean
-        q = float(d @ s_inv @ d)
-        sr = r @ s_inv
-        proj = amplitude * np.sqrt(2.0 * np.pi / q) * np.exp(-0.5 * (np.einsum("ij,ij->i", sr, r) - (sr @ d) ** 2 / q))
-        out += -proj * (sr @ direction - (sr @ d) * float(direction @ s_inv @ d) / q)
-    return out.reshape(geometry.shape)
-
 
 BLOBS = [(1.0, (11.0, 10.5, 9.0), 2.0), (0.5, (13.0, 9.0, 11.0), 1.6)]
 
@@ -49,7 +30,7 @@ def test_shading_is_the_projection_of_the_gradient_along_the_light(spacing, rota
     g = frame.geometry
     dc, dr = light_direction(angle)
     world_l = dc * g.right + dr * g.down
-    exact = blobs_gradient_projection(volume, BLOBS, g, world_l)
+    exact = gaussian_blobs_projection(volume, BLOBS, g, gradient_along=world_l)
     got = directional_derivative(frame.image, g.pixel_size, angle)
     assert relative_error(got, exact) < 1e-3
     # the shaded image is the image plus the relief times that derivative
