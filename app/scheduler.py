@@ -1,8 +1,9 @@
 """RenderScheduler: between the view model and the render service; decides which frame to ask for and when.
 
-It owns the timing (previews during a drag, the final frame once the view settles, the background refinement
-after that), the estimate throttle, the "is this view already rendered at final quality?" decision (a new
-transfer function there only reweights) and the auto window, and hands frames to the canvas.
+It owns the timing (previews during a rotation drag, the final frame once the view settles, the background
+refinement after that), the estimate throttle and the auto window, and hands frames to the canvas. Whether a
+transfer-function change is only a reweight is the renderer's business: it keeps the current view's images
+(:class:`fvr_core.View`), so a new transfer function always asks for a final frame of the current view.
 """
 
 from __future__ import annotations
@@ -72,7 +73,6 @@ class RenderScheduler(QObject):
         self.image_size = 0
         self.antialias = False
         self.refine_enabled = True
-        self._last_request_key: tuple[str, bytes] | None = None
         self._last_estimate_request = 0.0
         self._settle_timer = QTimer(self, singleShot=True, interval=SETTLE_MS)
         self._refine_timer = QTimer(self, singleShot=True, interval=REFINE_MS)
@@ -103,7 +103,6 @@ class RenderScheduler(QObject):
             return
         self._refine_timer.stop()
         req = self._model.to_request(quality, self.render_size(), self.antialias)
-        self._last_request_key = (quality, np.round(req.rotation, 12).tobytes())
         now = time.perf_counter()
         estimate = not dragging or now - self._last_estimate_request >= ESTIMATE_MS / 1000.0
         if estimate and quality == "final":
@@ -111,13 +110,8 @@ class RenderScheduler(QObject):
         self._service.request(req, estimate=estimate)
 
     def redraw(self) -> None:
-        """Render the current state again at final quality (the renderer's cached view may be gone)."""
-        self._last_request_key = None
+        """Render the current state again at final quality."""
         self._request_render("final")
-
-    def _final_view_cached(self) -> bool:
-        """True if the last request was final quality at the current rotation: a new transfer only reweights."""
-        return self._last_request_key == ("final", np.round(self._model.rotation, 12).tobytes())
 
     def _on_rotation_changed(self, _rotation: np.ndarray) -> None:
         self._request_render("preview")
@@ -129,20 +123,14 @@ class RenderScheduler(QObject):
 
     def _on_transfer_changed(self, _tf: TransferFunction, finished: bool = False) -> None:
         self._panels.mark_dirty()  # the info line follows with the next frame
-        if self._final_view_cached():
-            self._request_render("final", dragging=not finished)  # same view: a reweight, about a millisecond
-        elif finished:
-            self._settle_timer.stop()
-            self._request_render("final")
-        else:
-            self._request_render("preview")
-            self._settle_timer.start()
+        # the view is fixed: its first final frame slices the spectra once (unless the renderer still holds this
+        # view's images), every further one is a weighted sum, about a millisecond
+        self._request_render("final", dragging=not finished)
 
     def _on_transfer_change_finished(self, tf: TransferFunction) -> None:
         self._on_transfer_changed(tf, finished=True)
 
     def _on_volume_changed(self, info: VolumeInfo | None) -> None:
-        self._last_request_key = None  # new spectra: no view of them is cached
         if info is None:
             self.frame = None
             self._canvas.set_frame(None)
@@ -186,8 +174,6 @@ class RenderScheduler(QObject):
             return
         req = self._model.to_request("final", self.render_size(), self.antialias)
         if self._service.refine(req):
-            # the worker renders this view at final quality after refining, so it is cached again
-            self._last_request_key = ("final", np.round(req.rotation, 12).tobytes())
             self.notice.emit("Refining: making this transfer function exact…", 0)
 
     def _on_render_failed(self, _request_id: int, message: str, kind: FailureKind) -> None:

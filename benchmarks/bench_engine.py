@@ -489,6 +489,12 @@ def run_volume(
     wall = time.perf_counter() - t0
     mem1 = memory_status()
     res["preprocess_phases"] = preprocess_phases(stamps, t0, t0 + wall)
+    if cache is not None:
+        t0 = time.perf_counter()
+        # the entry is written in the background from the spectra: the reopen needs it whole, and a repeated
+        # build must neither share the cores with the write nor hold both sets of spectra (the peak RSS)
+        cache.wait()
+        res["cache_write_wait_s"] = time.perf_counter() - t0
     times = [wall]
     for _ in range(max(0, preprocess_repeats - 1)):
         del renderer
@@ -496,10 +502,6 @@ def run_volume(
         t0 = time.perf_counter()
         renderer = FourierRenderer(volume, basis=basis, n_spectra=n_spectra, image_size=image_size)
         times.append(time.perf_counter() - t0)
-    if cache is not None:
-        t0 = time.perf_counter()
-        cache.wait()  # the entry is written in the background; the reopen needs it whole
-        res["cache_write_wait_s"] = time.perf_counter() - t0
     res.update(
         preprocess_s=median(times),
         preprocess_all_s=times,
