@@ -92,6 +92,7 @@ class RenderWorker(QObject):
         self._threads = threads
         self._threads_set = False
         self._renderer: FourierRenderer | None = None
+        self._view: View | None = None  # the view of the last frame (the renderer keeps its images)
 
     @Slot(object, bool)
     def render(self, request: RenderRequest, estimate: bool = True) -> None:
@@ -103,7 +104,7 @@ class RenderWorker(QObject):
             return
         self._limit_threads()
         try:
-            frame = renderer.render_request(request)
+            frame = self._view_of(renderer, request).render(request.transfer, request.antialias, request.id)
         except Exception as exc:
             self.failed.emit(request.id, user_message(exc), FailureKind.RENDER)
             return
@@ -153,6 +154,16 @@ class RenderWorker(QObject):
         except Exception:
             pass
 
+    def _view_of(self, renderer: FourierRenderer, request: RenderRequest) -> View:
+        """The View the request is drawn on: the one held if it is the same view (its further transfer
+        functions are weighted sums of its images), else a new one, held from now on."""
+        view = renderer.view(request.rotation, request.quality, request.image_size)
+        held = self._view
+        if held is not None and held.renderer is renderer and held.key == view.key:
+            return held
+        self._view = view
+        return view
+
     def _limit_threads(self) -> None:
         """Once, in the render thread: a lower priority than the GUI, and $FVR_RENDER_THREADS if set."""
         if self._threads_set:
@@ -173,12 +184,14 @@ class RenderWorker(QObject):
         """Use new spectra from now on (the old ones are freed)."""
         if self._threads:
             renderer.threads = self._threads  # FFT threads of rendering and refinement
+        self._view = None  # it holds the old renderer
         self._renderer = renderer  # the old one is freed here (no reference cycles; see main_window's collector)
         self.installed.emit(job_id, info)
 
     @Slot(object)
     def release(self, done: threading.Event) -> None:
         """Drop the renderer (to free memory for a new one) and set ``done``."""
+        self._view = None  # it holds the renderer
         self._renderer = None
         self.released.emit()
         done.set()
