@@ -141,3 +141,28 @@ def test_refinement_yields_to_new_requests(qtbot, service) -> None:
     with qtbot.waitSignal(service.frame_ready, timeout=60_000) as blocker:
         assert service.refine(ref)
     assert blocker.args[0].request_id == ref.id and service.is_refined(blocker.args[0])
+
+
+def test_a_new_volume_frees_the_old_renderer_and_its_view(qtbot, service, small_phantom) -> None:
+    """The render thread holds the View of its last frame; a View holds its renderer, so installing the next
+    volume must drop both, or the old spectra stay in memory (by reference count: no cycle collection needed)."""
+    import gc
+    import weakref
+
+    from fvr_core.phantom import head_phantom
+
+    install(qtbot, service, small_phantom)
+    worker = service._render_worker
+    with qtbot.waitSignal(service.frame_ready, timeout=30_000):
+        service.request(RenderRequest(named_view("left"), TransferFunction.threshold(300.0), "final"))
+    old = weakref.ref(worker._renderer)
+    assert worker._view is not None and worker._view.renderer is old()
+    gc.disable()
+    try:
+        install(qtbot, service, head_phantom((24, 24, 24), (8.0, 8.0, 8.75)))
+        qtbot.waitUntil(lambda: old() is None, timeout=10_000)
+    finally:
+        gc.enable()
+    with qtbot.waitSignal(service.frame_ready, timeout=30_000) as blocker:
+        service.request(RenderRequest(named_view("left"), TransferFunction.threshold(300.0), "final"))
+    assert blocker.args[0].geometry.shape == (64, 64) and worker._view.renderer is worker._renderer
