@@ -9,10 +9,20 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QMainWindow, QToolBar
 
-__all__ = ["build_actions", "VIEW_KEYS"]
+__all__ = ["build_actions", "VIEW_KEYS", "VIEW_LABELS"]
 
 #: named views with their keyboard shortcuts
 VIEW_KEYS = (("anterior", "1"), ("posterior", "2"), ("left", "3"), ("right", "4"), ("superior", "5"), ("inferior", "6"))
+
+#: the toolbar's short labels of the named views (the menu and the tool tips say the whole word)
+VIEW_LABELS = {
+    "anterior": "Ant",
+    "posterior": "Post",
+    "left": "Left",
+    "right": "Right",
+    "superior": "Sup",
+    "inferior": "Inf",
+}
 
 
 def _action(
@@ -104,7 +114,16 @@ def build_actions(win: Any) -> None:
         "Dense material dark, like film",
         checkable=True,
     )
-    win.act_auto = _action(win, "&Auto window", win.scheduler.fit_window, "A", "Fit the grey window to the image")
+    win.act_auto = _action(
+        win,
+        "&Auto window",
+        lambda: win.scheduler.set_auto_window(win.act_auto.isChecked()),
+        "A",
+        "Fit the grey window to every image (on), or keep the window as it is (off)",
+        checkable=True,
+    )
+    win.act_auto.setChecked(win.state.display.auto_window)
+    win.state.display_changed.connect(lambda d: win.act_auto.setChecked(d.auto_window))
     win.act_roll_l = _action(
         win, "Roll 90° left", lambda: win.state.roll(-90.0), "Ctrl+Left", "Turn the image 90 degrees anticlockwise"
     )
@@ -210,7 +229,7 @@ def build_actions(win: Any) -> None:
     tb.addSeparator()
     for name, _key in VIEW_KEYS:
         act = win.view_actions[name]
-        act.setIconText(f"{name[:3].capitalize()}")
+        act.setIconText(VIEW_LABELS[name])
         tb.addAction(act)
     tb.addAction(win.act_reset)
     tb.addSeparator()

@@ -14,49 +14,19 @@ and keyboard navigation keep working; files dropped on it are passed on (``files
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from OpenGL import GL
 from PySide6.QtCore import QEvent, QPointF, QRect, QRectF, Qt, QTimer, Signal
-from PySide6.QtGui import QColor, QFont, QGuiApplication, QImage, QPainter, QPen
+from PySide6.QtGui import QColor, QImage, QPainter
 from PySide6.QtOpenGL import QOpenGLWindow
 
 from fvr_core import Frame
 
+from .annotations import Annotator, nice_scale_length, orientation_labels
 from .canvas_input import CanvasInput, embed_canvas
 from .gl_setup import make_gl_objects
 
 __all__ = ["ImageCanvas", "embed_canvas", "orientation_labels", "nice_scale_length"]
-
-_LETTERS = (("L", "R"), ("P", "A"), ("S", "I"))  # world +x, +y, +z (LPS) and their opposites
-
-
-def orientation_labels(rotation: np.ndarray) -> dict[str, str]:
-    """Patient-direction letters at the image's left, right, top and bottom edges for a view rotation.
-
-    Each label lists the world axes a screen direction leans along (components above 0.3), largest first,
-    e.g. ``'L'`` for the anterior view's right edge or ``'LA'`` for an oblique view.
-    """
-    r = np.asarray(rotation, dtype=float)
-
-    def label(d: np.ndarray) -> str:
-        order = np.argsort(-np.abs(d))
-        return "".join(_LETTERS[a][0 if d[a] > 0 else 1] for a in order if abs(d[a]) > 0.3)
-
-    return {"right": label(r[:, 0]), "left": label(-r[:, 0]), "bottom": label(r[:, 1]), "top": label(-r[:, 1])}
-
-
-def nice_scale_length(mm_per_pixel: float, target_pixels: float) -> float:
-    """A 1-2-5 x 10^n length in mm whose bar is close to ``target_pixels`` long."""
-    if not (mm_per_pixel > 0 and target_pixels > 0):
-        return 0.0
-    raw = mm_per_pixel * target_pixels
-    base = 10.0 ** math.floor(math.log10(raw))
-    for step in (5.0, 2.0, 1.0):
-        if step * base <= raw:
-            return step * base
-    return base
 
 
 class ImageCanvas(CanvasInput, QOpenGLWindow):
@@ -113,8 +83,8 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         self._texture = 0
         self._tex_shape: tuple[int, int] | None = None
         self._uniforms: dict[str, int] = {}
-        self._fonts: dict[tuple[int, bool], QFont] = {}
-        self._glyphs_warm = False
+        self._annotator = Annotator()
+        self._orientation_known = True
         self._zoom_timer = QTimer(self)
         self._zoom_timer.setInterval(16)
         self._zoom_timer.timeout.connect(self._on_zoom_tick)
@@ -155,6 +125,12 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         """Text shown while there is no frame (e.g. loading progress)."""
         if text != self._placeholder:
             self._placeholder = text
+            self.update()
+
+    def set_orientation_known(self, known: bool) -> None:
+        """Patient letters at the edges (True), or the text "orientation not known" (headerless raw data)."""
+        if bool(known) != self._orientation_known:
+            self._orientation_known = bool(known)
             self.update()
 
     def set_info_text(self, text: str) -> None:
@@ -300,65 +276,6 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         GL.glUseProgram(0)
 
     # -------------------------------------------------------------------------------------- overlay
-    def _text(
-        self,
-        painter: QPainter,
-        x: float,
-        y: float,
-        text: str,
-        align: Qt.AlignmentFlag,
-        size: int = 11,
-        bold: bool = False,
-        colour: QColor | None = None,
-        shadow: QColor | None = None,
-    ) -> None:
-        """Shadowed text anchored at (x, y) with the given alignment, readable on any grey level."""
-        key = (size, bold)
-        font = self._fonts.get(key)
-        if font is None:
-            font = QFont(QGuiApplication.font())
-            font.setPointSize(size)
-            font.setBold(bold)
-            self._fonts[key] = font
-        painter.setFont(font)
-        fm = painter.fontMetrics()
-        tw, th = fm.horizontalAdvance(text), fm.height()
-        if align & Qt.AlignmentFlag.AlignHCenter:
-            x -= tw / 2
-        elif align & Qt.AlignmentFlag.AlignRight:
-            x -= tw
-        if align & Qt.AlignmentFlag.AlignVCenter:
-            y += fm.ascent() - th / 2
-        elif align & Qt.AlignmentFlag.AlignTop:
-            y += fm.ascent()
-        # two plain drawText calls: a path outline costs ~10x more on a software GL stack
-        painter.setPen(shadow or QColor(0, 0, 0, 220))
-        painter.drawText(QPointF(x + 1.2, y + 1.2), text)
-        painter.setPen(colour or QColor(255, 214, 90))
-        painter.drawText(QPointF(x, y), text)
-
-    #: every character the overlay draws, per font it uses (letters, digits, the info line's text)
-    _GLYPHS = "0123456789 .,-+=<>≥≤·%[]()/:_ abcdefghijklmnopqrstuvwxyz ABCDEFGHIJKLMNOPQRSTUVWXYZ"
-
-    def _warm_glyphs(self, painter: QPainter, bg: float) -> None:
-        """Rasterise every glyph of every overlay font once, invisibly (in the clear colour), before the first
-        frame: a glyph first drawn in the middle of a drag (a new orientation letter, '[preview]') grows the
-        GL paint engine's glyph cache on the GUI thread, tens of milliseconds with software OpenGL."""
-        colour = QColor.fromRgbF(bg, bg, bg)
-        for size, bold in ((16, True), (10, False), (11, False), (13, False)):
-            self._text(
-                painter,
-                4,
-                4,
-                self._GLYPHS,
-                Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop,
-                size,
-                bold,
-                colour=colour,
-                shadow=colour,
-            )
-        self._glyphs_warm = True
-
     def _draw_overlay(
         self,
         painter: QPainter,
@@ -374,61 +291,27 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
     ) -> None:
         """The annotations of a canvas of w x h logical pixels showing ``frame`` in ``rect`` (or the placeholder,
         or the OpenGL error); ``bg`` is the clear colour's grey level."""
-        if not self._glyphs_warm:
-            self._warm_glyphs(painter, bg)
+        if not self._annotator.warm:
+            self._annotator.warm_glyphs(painter, bg)
         if gl_error:
-            self._text(painter, w / 2, h / 2, gl_error, Qt.AlignmentFlag.AlignCenter, 11, colour=QColor(255, 120, 120))
+            self._annotator.text(
+                painter, w / 2, h / 2, gl_error, Qt.AlignmentFlag.AlignCenter, 11, colour=QColor(255, 120, 120)
+            )
             return
         if frame is None:
-            self._text(
+            self._annotator.text(
                 painter, w / 2, h / 2, placeholder, Qt.AlignmentFlag.AlignCenter, 13, colour=QColor(200, 200, 200)
             )
             return
-        margin = 8.0
-        labels = orientation_labels(frame.geometry.rotation)
-        cx = float(np.clip(rect.center().x(), 30, w - 30))
-        cy = float(np.clip(rect.center().y(), 30, h - 30))
-        A = Qt.AlignmentFlag
-        self._text(
-            painter, max(margin, rect.left() + margin), cy, labels["left"], A.AlignLeft | A.AlignVCenter, 16, True
+        self._annotator.draw(
+            painter, w, h, rect, frame.geometry.rotation, self._orientation_known, mm_px, 22 if info_text else 0
         )
-        self._text(
-            painter,
-            min(w - margin, rect.right() - margin),
-            cy,
-            labels["right"],
-            A.AlignRight | A.AlignVCenter,
-            16,
-            True,
-        )
-        top = max(margin + (22 if info_text else 0), rect.top() + margin)  # below the info line
-        self._text(painter, cx, top, labels["top"], A.AlignHCenter | A.AlignTop, 16, True)
-        self._text(
-            painter,
-            cx,
-            min(h - margin, rect.bottom() - margin),
-            labels["bottom"],
-            A.AlignHCenter | A.AlignBottom,
-            16,
-            True,
-        )
-        # scale bar, bottom left
-        if mm_px:
-            length_mm = nice_scale_length(mm_px, 0.2 * w)
-            bar = length_mm / mm_px
-            x0, y0 = 16.0, h - 18.0
-            painter.setPen(QPen(QColor(0, 0, 0, 200), 5.0))
-            painter.drawLine(QPointF(x0, y0), QPointF(x0 + bar, y0))
-            painter.setPen(QPen(QColor(255, 214, 90), 2.0))
-            painter.drawLine(QPointF(x0, y0), QPointF(x0 + bar, y0))
-            painter.drawLine(QPointF(x0, y0 - 5), QPointF(x0, y0 + 5))
-            painter.drawLine(QPointF(x0 + bar, y0 - 5), QPointF(x0 + bar, y0 + 5))
-            self._text(painter, x0 + bar / 2, y0 - 8, f"{length_mm:g} mm", A.AlignHCenter | A.AlignBottom, 10)
         info = info_text
         if frame.quality != "final":
             info = f"{info}   [{frame.quality}]" if info else f"[{frame.quality}]"
         if info:
-            self._text(painter, 10, 8, info, A.AlignLeft | A.AlignTop, 10, colour=QColor(230, 230, 230))
+            A = Qt.AlignmentFlag
+            self._annotator.text(painter, 10, 8, info, A.AlignLeft | A.AlignTop, 10, colour=QColor(230, 230, 230))
 
     # --------------------------------------------------------------------------------------- events
     def event(self, event: QEvent) -> bool:

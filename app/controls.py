@@ -7,13 +7,9 @@ the widgets' signals blocked) unless the widgets show them already.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from contextlib import contextmanager
 
-import numpy as np
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
-    QCheckBox,
     QComboBox,
     QFormLayout,
     QGridLayout,
@@ -29,9 +25,10 @@ from PySide6.QtWidgets import (
 
 from fvr_core import BASES, TransferFunction, memory_estimate
 
+from .display_box import DisplayBox
 from .jobs import VolumeInfo
 from .model import DisplaySettings, ViewModel
-from .widgets import NumberSpinBox, error_colour
+from .widgets import NumberSpinBox, error_colour, signals_blocked
 
 __all__ = ["ControlsPanel", "ValueSlider", "signals_blocked"]
 
@@ -40,17 +37,6 @@ _MODES = (
     ("below", "Keep below τ  (value < τ)"),
     ("window", "Window  (lo ≤ value ≤ hi)"),
 )
-
-
-@contextmanager
-def signals_blocked(*widgets: QWidget) -> Iterator[None]:
-    """Block the widgets' signals while they are updated from the state."""
-    previous = [w.blockSignals(True) for w in widgets]
-    try:
-        yield
-    finally:
-        for w, p in zip(widgets, previous):
-            w.blockSignals(p)
 
 
 class ValueSlider(QWidget):
@@ -132,14 +118,11 @@ class ControlsPanel(QWidget):
     -------
     rebuild_requested(str, int)
         Basis name and number of complex spectra (terms + 1) to build (the 'Rebuild spectra' button).
-    auto_window_requested()
-        Fit the window to the current frame once.
     notice(str)
         A message for the status bar (a typed value was out of range and was clamped).
     """
 
     rebuild_requested = Signal(str, int)
-    auto_window_requested = Signal()
     notice = Signal(str)
 
     def __init__(self, model: ViewModel, parent: QWidget | None = None) -> None:
@@ -229,31 +212,9 @@ class ControlsPanel(QWidget):
         sp_form.addRow(row)
         sp_form.addRow(self.spectra_label)
 
-        # ---- display
-        disp_box = QGroupBox("Display")
-        self.auto_window = QCheckBox("Auto window")
-        self.auto_window.setToolTip("Fit the grey-level window to every frame (A fits once)")
-        self.invert = QCheckBox("Invert")
-        self.invert.setToolTip("Dense material dark, like X-ray film (I)")
-        self.level = NumberSpinBox("the level")
-        self.width = NumberSpinBox("the window width")  # positive: its minimum is one step of its decimals
-        for w, tip in (
-            (self.level, "Window level (centre) in image units: value × mm"),
-            (self.width, "Window width in image units: value × mm"),
-        ):
-            w.setDecimals(1)
-            w.setRange(0.1 if w is self.width else -1e12, 1e12)
-            w.setToolTip(tip)
-        self.fit_button = QPushButton("Fit")
-        self.fit_button.setToolTip("Fit the window to the current image once (A)")
-        d_grid = QGridLayout(disp_box)
-        d_grid.addWidget(self.auto_window, 0, 0)
-        d_grid.addWidget(self.invert, 0, 1)
-        d_grid.addWidget(self.fit_button, 0, 2)
-        d_grid.addWidget(QLabel("Level"), 1, 0)
-        d_grid.addWidget(self.level, 1, 1, 1, 2)
-        d_grid.addWidget(QLabel("Width"), 2, 0)
-        d_grid.addWidget(self.width, 2, 1, 1, 2)
+        # ---- display (level/width in a readable unit; the auto-window button is the window's action)
+        self.display_box = disp_box = DisplayBox(model)
+        self.invert, self.level, self.width = disp_box.invert, disp_box.level, disp_box.width
 
         layout = QVBoxLayout(self)
         layout.setContentsMargins(4, 4, 4, 4)
@@ -273,11 +234,6 @@ class ControlsPanel(QWidget):
         )
         self.terms.valueChanged.connect(self._update_rebuild)
         self.basis.currentIndexChanged.connect(self._update_rebuild)
-        self.auto_window.toggled.connect(lambda on: model.set_display(auto_window=on))
-        self.invert.toggled.connect(lambda on: model.set_display(invert=on))
-        self.level.valueChanged.connect(self._on_window_edited)
-        self.width.valueChanged.connect(self._on_window_edited)
-        self.fit_button.clicked.connect(self.auto_window_requested)
         for box in (self.threshold.spin, self.window_hi.spin, self.soft, self.level, self.width):
             box.clamped.connect(self.notice)
         self._update_mode_widgets("above")
@@ -323,11 +279,6 @@ class ControlsPanel(QWidget):
         self.window_hi.setVisible(window)
         self._hi_label.setVisible(window)
         self._lo_label.setText("lo" if window else "τ")
-
-    def _on_window_edited(self, _value: float) -> None:
-        lo = self.level.value() - self.width.value() / 2.0
-        hi = self.level.value() + self.width.value() / 2.0
-        self._model.set_display(window=(lo, hi), auto_window=False)
 
     def _update_rebuild(self, *_args) -> None:
         info = self._info
@@ -382,21 +333,7 @@ class ControlsPanel(QWidget):
 
     def set_display(self, display: DisplaySettings) -> None:
         """Show the display settings (no signals)."""
-        with signals_blocked(self.auto_window, self.invert, self.level, self.width):
-            self.auto_window.setChecked(display.auto_window)
-            self.invert.setChecked(display.invert)
-            span = max(abs(display.width), 1e-6)
-            decimals = 1 if span >= 10 else 4
-            for w in (self.level, self.width):
-                if w.decimals() != decimals:  # a new decimals count relayouts the panel: only on change
-                    w.setDecimals(decimals)
-                    if w is self.width:
-                        w.setMinimum(10.0**-decimals)
-                step = float(10.0 ** np.floor(np.log10(span / 20.0)))
-                if w.singleStep() != step:
-                    w.setSingleStep(step)
-            self.level.setValue(display.level)
-            self.width.setValue(display.width)
+        self.display_box.set_display(display)
 
     def set_error(self, estimate: dict | None) -> None:
         """Show an error estimate dict (image_relative_error, paper_bound) or clear it."""

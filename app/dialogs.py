@@ -12,6 +12,7 @@ from types import TracebackType
 from PySide6.QtCore import QStandardPaths, Qt
 from PySide6.QtWidgets import (
     QApplication,
+    QCheckBox,
     QComboBox,
     QDialog,
     QDialogButtonBox,
@@ -90,6 +91,26 @@ class RawImportDialog(QDialog):
             s.setDecimals(4)
             s.setValue(1.0)
             s.setSuffix(" mm")
+        self.spacing_note = QLabel(
+            "A raw file does not store its voxel size: with the 1 mm default a wrong slice distance squashes or "
+            "stretches the shape. Take the spacing from the scanner's or the data set's description."
+        )
+        self.spacing_note.setWordWrap(True)
+        self.orientation = QComboBox()
+        for text, code in (
+            ("Orientation not known (no patient letters)", None),
+            ("Axial slices, first slice inferior (towards the feet)", "S"),
+            ("Axial slices, first slice superior (towards the head)", "I"),
+        ):
+            self.orientation.addItem(text, code)
+        self.orientation.setToolTip(
+            "Where the patient's head is along the slices (k). A raw file does not say: unless you know, the "
+            "image is shown without the patient letters A/P/L/R/S/I"
+        )
+        self.flip_lr = QCheckBox("Columns (i) run towards the patient's right")
+        self.flip_ap = QCheckBox("Rows (j) run towards the patient's front")
+        for box in (self.flip_lr, self.flip_ap):
+            box.setToolTip("Off: i runs towards the patient's left and j towards the back, as in DICOM axial slices")
         self.offset = QSpinBox()
         self.offset.setRange(0, 2**31 - 1)
         self.offset.setToolTip("Bytes to skip at the start of the file (a header)")
@@ -111,6 +132,10 @@ class RawImportDialog(QDialog):
         form.addRow("Data type", self.dtype)
         form.addRow("Byte order", self.endian)
         form.addRow("Spacing (mm)", row(self.spacing))
+        form.addRow(self.spacing_note)
+        form.addRow("Orientation", self.orientation)
+        form.addRow("", self.flip_lr)
+        form.addRow("", self.flip_ap)
         form.addRow("Header offset (bytes)", self.offset)
         form.addRow(self.check_label)
         form.addRow(self.buttons)
@@ -121,7 +146,28 @@ class RawImportDialog(QDialog):
             w.valueChanged.connect(self._check)
         self.dtype.currentIndexChanged.connect(self._check)
         self.endian.currentIndexChanged.connect(self._check)
+        self.orientation.currentIndexChanged.connect(self._on_orientation_changed)
+        self._on_orientation_changed()
         self._check()
+
+    def orientation_code(self) -> str | None:
+        """The orientation chosen (fvr_core.volume.orientation_direction's letters), or None: not known."""
+        k = self.orientation.currentData()
+        if k is None:
+            return None
+        return ("R" if self.flip_lr.isChecked() else "L") + ("A" if self.flip_ap.isChecked() else "P") + str(k)
+
+    def set_orientation(self, code: str | None) -> None:
+        """Show an orientation code (e.g. a remembered 'LPI'), or None: not known."""
+        code = None if code is None else str(code).upper()
+        self.orientation.setCurrentIndex(max(0, self.orientation.findData(None if code is None else code[2])))
+        self.flip_lr.setChecked(code is not None and code[0] == "R")
+        self.flip_ap.setChecked(code is not None and code[1] == "A")
+
+    def _on_orientation_changed(self, *_args) -> None:
+        known = self.orientation.currentData() is not None
+        self.flip_lr.setEnabled(known)
+        self.flip_ap.setEnabled(known)
 
     def _prefill(self) -> None:
         try:  # from the name (tooth_103x94x161_uint8.raw), else numbered square slices (CThead.1 ...)
@@ -151,6 +197,7 @@ class RawImportDialog(QDialog):
             self.endian.currentText(),
             tuple(float(s.value()) for s in self.spacing),
             int(self.offset.value()),
+            self.orientation_code(),
         )
 
     def _check(self) -> None:
@@ -168,6 +215,8 @@ class RawImportDialog(QDialog):
             text = str(exc)
         self.check_label.setText(text)
         self.check_label.setStyleSheet("color: #2fb344" if ok else "color: #d63939")
+        default = all(s.value() == 1.0 for s in self.spacing)  # the 1 mm guess: it matters for the shape
+        self.spacing_note.setStyleSheet("color: #f0a020; font-weight: bold" if default else "color: gray")
         self.buttons.button(QDialogButtonBox.StandardButton.Ok).setEnabled(ok)
 
 

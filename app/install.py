@@ -3,7 +3,6 @@ and the progress of a load in the status bar while they are built."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 
 import numpy as np
@@ -29,8 +28,9 @@ def default_transfer(info: VolumeInfo) -> TransferFunction:
 
 
 class VolumeInstaller(QObject):
-    """Puts a newly built volume into the model: the transfer function last used for its kind of data (or the
-    command line's), the view (kept on a rebuild), auto window and zoom to fit.
+    """Puts a newly built volume into the model: the transfer function and view this file was last shown with
+    (Open recent's memory; a file never opened before gets the modality's default), or the command line's; the
+    view is kept on a rebuild; auto window and zoom to fit.
 
     Signals
     -------
@@ -66,7 +66,8 @@ class VolumeInstaller(QObject):
         service.prepare_started.connect(self._on_prepare_started)
         service.volume_changed.connect(self._on_volume_changed)
         service.volume_released.connect(self._on_volume_released)
-        model.transfer_change_finished.connect(self._remember_transfer)
+        model.transfer_change_finished.connect(self._remember_view)
+        model.rotation_change_finished.connect(self._remember_view)
 
     def set_pending_state(
         self,
@@ -95,7 +96,7 @@ class VolumeInstaller(QObject):
         self.loaded_job = self._started_jobs.get(info.job_id, self._current_job)
         same_volume = self.keep_rotation and self._model.info is not None
         model = self._model
-        tf = model.transfer if same_volume else self._initial_transfer(info)
+        tf, remembered_rotation = (model.transfer, None) if same_volume else self._initial_state(info)
         model.set_volume(info)  # the panels take the new ranges and histogram
         self._recent.add(self.loaded_job, info)
         pending = self.pending_state or {}
@@ -115,7 +116,9 @@ class VolumeInstaller(QObject):
         model.set_transfer(tf, finished=False)
         rotation = pending.get("rotation")
         if rotation is None:
-            rotation = model.rotation if same_volume else named_view("anterior")
+            rotation = model.rotation if same_volume else remembered_rotation
+        if rotation is None:
+            rotation = named_view("anterior")
         model.set_rotation(rotation, finished=True)  # renders final
         if not same_volume:
             self._scheduler.zoom_to_fit()  # the object, not the air around it
@@ -129,29 +132,35 @@ class VolumeInstaller(QObject):
             self._show_error("Opened with warnings", "\n".join(info.warnings), warning=True)
         self.volume_loaded.emit(info)
 
-    def _initial_transfer(self, info: VolumeInfo) -> TransferFunction:
-        """The transfer function last used for this kind of data, if it fits the value range; else a default."""
-        raw = None if self._scripted else self._settings.value(f"transfer/{info.kind}")
-        if raw:
-            try:
-                d = json.loads(str(raw))
-                tf = TransferFunction(
+    def _initial_state(self, info: VolumeInfo) -> tuple[TransferFunction, np.ndarray | None]:
+        """The transfer function and rotation this file was last shown with (Open recent remembers them per
+        file), if they fit; else the modality's default (``default_transfer``) and no rotation."""
+        memory = self._recent.remembered(self.loaded_job, info)
+        tf, rotation = default_transfer(info), None
+        try:
+            d = memory.get("transfer")
+            if d:
+                known = TransferFunction(
                     d["mode"],
                     float(d["lo"]),
                     None if d.get("hi") is None else float(d["hi"]),
                     float(d.get("soft", 0.0)),
                 )
                 lo, hi = info.value_range
-                if lo <= tf.lo <= hi and (tf.hi is None or tf.hi <= hi):
-                    return tf
-            except (ValueError, KeyError, TypeError):
-                pass
-        return default_transfer(info)
+                if lo <= known.lo <= hi and (known.hi is None or known.hi <= hi):
+                    tf = known
+            r = memory.get("rotation")
+            if r is not None:
+                m = np.asarray(r, dtype=float).reshape(3, 3)
+                if np.all(np.isfinite(m)) and np.allclose(m @ m.T, np.eye(3), atol=1e-6):
+                    rotation = m
+        except (ValueError, KeyError, TypeError):  # a damaged settings entry: the defaults
+            pass
+        return tf, rotation
 
-    def _remember_transfer(self, tf: TransferFunction) -> None:
-        info = self._model.info
-        if info is not None and not self._scripted:
-            self._settings.setValue(f"transfer/{info.kind}", json.dumps(tf.to_dict()))
+    def _remember_view(self, *_args: object) -> None:
+        if self._model.info is not None and not self._scripted:
+            self._recent.remember_view(self._model.transfer, self._model.rotation)
 
     def _on_volume_released(self) -> None:
         self._model.set_volume(None)

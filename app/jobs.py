@@ -58,6 +58,7 @@ class VolumeInfo:
     content: np.ndarray | None = None  # (8, 3) world corners of the box holding the object (not the air)
     center: np.ndarray | None = None  # world position of the volume centre (the image centre)
     dicom: dict | None = None  # a DICOM source's patient/study/series identity (keyword -> text), else None
+    orientation_known: bool = True  # False: no patient letters (headerless raw read without an orientation)
 
     @property
     def integer_values(self) -> bool:

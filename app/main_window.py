@@ -195,7 +195,7 @@ class MainWindow(QMainWindow):
         model.volume_changed.connect(self._on_volume_changed)
         self.canvas.invert_changed.connect(self.act_invert.setChecked)  # the canvas follows the model
         self.recent.open_requested.connect(lambda kwargs: self.opener.open_path(**kwargs))
-        self.controls.auto_window_requested.connect(self.scheduler.fit_window)
+        self.controls.display_box.set_auto_action(self.act_auto)
         self.controls.notice.connect(lambda message: status(message, 8000))
         self.canvas.cursor_moved.connect(self._on_cursor_moved)
         self.canvas.gl_failed.connect(lambda msg: self.show_error("OpenGL", msg))
@@ -286,6 +286,7 @@ class MainWindow(QMainWindow):
 
     def _on_volume_changed(self, info: Any) -> None:
         self.setWindowTitle(f"{info.name} – FVR viewer" if info is not None else self.windowTitle())
+        self.canvas.set_orientation_known(info is None or info.orientation_known)
         self._update_actions()
 
     def _on_cursor_moved(self, where: dict | None) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from fvr_core import Frame
+from fvr_core.display import window_unit
 
 from .canvas import ImageCanvas
 from .controls import ControlsPanel
@@ -83,9 +84,19 @@ class PanelSync(QObject):
         if not self._timer.isActive():
             self._timer.start()
 
+    def window_unit(self) -> tuple[str, float]:
+        """The unit of the level/width boxes for the volume and frame shown (fvr_core.display.window_unit)."""
+        info, frame = self._model.info, self._frame
+        if info is None:
+            return "value·mm", 1.0
+        image_max = float(np.max(frame.image)) if frame is not None and frame.image.size else 0.0
+        return window_unit(info.units, info.floor, image_max)
+
     def frame_shown(self, frame: Frame) -> None:
         """A frame went to the canvas: pending updates go with it (unless the last refresh was just now)."""
         self._frame = frame
+        if self._controls.display_box.unit == "%":  # per cent of this image's maximum: the numbers follow it
+            self._dirty = True
         if self._dirty or self._pending_weight is not None:
             self.refresh(force=False)
 
@@ -103,6 +114,7 @@ class PanelSync(QObject):
         if self._dirty:
             self._dirty = False
             self._controls.set_error(self.estimate)
+            self._controls.display_box.set_unit(*self.window_unit())
             self._controls.set_display(self._model.display)
             self._canvas.set_info_text(self.info_line())
 

@@ -20,6 +20,7 @@ from fvr_core import (
 )
 from fvr_core.cache import default_cache
 from fvr_core.io import load_volume
+from fvr_core.volume import orientation_known
 
 from .jobs import (
     PREPARE_NICE,
@@ -128,6 +129,7 @@ class PrepareWorker(QObject):
                 content=content_corners(volume, renderer.floor),
                 center=np.array(volume.center),
                 dicom=dict(volume.meta["dicom_identity"]) if volume.meta.get("dicom_identity") else None,
+                orientation_known=orientation_known(volume),
             )
         except PreprocessCancelled:
             self.cancelled.emit(job.job_id)

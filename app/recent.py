@@ -1,4 +1,5 @@
-"""RecentFiles: the File menu's "Open recent": how each volume was opened, so it reopens the same way."""
+"""RecentFiles: the File menu's "Open recent": how each volume was opened, so it reopens the same way, and the
+transfer function and view it was last shown with (per file: the next patient's file opens with the defaults)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,11 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from PySide6.QtCore import QObject, QSettings, Signal
 from PySide6.QtWidgets import QMenu
 
+from fvr_core import TransferFunction
 from fvr_core.io import RawParams
 
 from .jobs import PrepareJob, VolumeInfo
@@ -17,6 +20,10 @@ from .jobs import PrepareJob, VolumeInfo
 __all__ = ["RecentFiles", "MAX_RECENT"]
 
 MAX_RECENT = 10
+
+
+def _key(entry: dict) -> tuple[str, str | None]:
+    return entry["path"], entry.get("series_uid")
 
 
 class RecentFiles(QObject):
@@ -42,13 +49,14 @@ class RecentFiles(QObject):
         super().__init__(parent)
         self._menu, self._settings = menu, settings
         self._scripted, self._status = scripted, status
+        self._current: tuple[str, str | None] | None = None  # the entry of the volume shown, if it has one
         self.update_menu()
 
-    def add(self, job: PrepareJob | None, info: VolumeInfo) -> None:
-        """Remember how the volume shown was opened (path, and the raw layout, series, downsample and spacing
-        it took), so Open recent reopens it the same way without asking again."""
-        if self._scripted or not info.path:
-            return
+    @staticmethod
+    def entry_for(job: PrepareJob | None, info: VolumeInfo) -> dict | None:
+        """The entry that reopens the volume of ``job``/``info`` (None: it has no file, like the phantom)."""
+        if not info.path:
+            return None
         entry: dict[str, Any] = {"path": info.path, "label": info.name}
         if job is not None and isinstance(job.source, str):
             entry["path"] = job.source
@@ -61,15 +69,50 @@ class RecentFiles(QObject):
                     "spacing": list(r.spacing),
                     "offset": r.offset,
                 }
+                if r.orientation is not None:
+                    entry["raw"]["orientation"] = r.orientation
             if job.series_uid:
                 entry["series_uid"] = job.series_uid
             if job.downsample != 1:
                 entry["downsample"] = job.downsample
             if job.spacing is not None:
                 entry["spacing"] = list(job.spacing)
-        recent = [
-            e for e in self.entries() if (e["path"], e.get("series_uid")) != (entry["path"], entry.get("series_uid"))
-        ]
+        return entry
+
+    def remembered(self, job: PrepareJob | None, info: VolumeInfo) -> dict:
+        """What was remembered of this file's last showing (``transfer``: a dict, ``rotation``: 9 numbers), or
+        ``{}`` for a file never opened before."""
+        entry = self.entry_for(job, info)
+        if entry is None or self._scripted:
+            return {}
+        for e in self.entries():
+            if _key(e) == _key(entry):
+                return {k: e[k] for k in ("transfer", "rotation") if k in e}
+        return {}
+
+    def remember_view(self, transfer: TransferFunction, rotation: np.ndarray) -> None:
+        """Store the transfer function and view rotation with the entry of the volume shown (if it has one)."""
+        if self._scripted or self._current is None:
+            return
+        entries = self.entries()
+        for e in entries:
+            if _key(e) == self._current:
+                e["transfer"] = transfer.to_dict()
+                e["rotation"] = [round(float(x), 12) for x in np.asarray(rotation, dtype=float).ravel()]
+                self._settings.setValue("files/recent", json.dumps(entries[:MAX_RECENT]))
+                return
+
+    def add(self, job: PrepareJob | None, info: VolumeInfo) -> None:
+        """Remember how the volume shown was opened (path, and the raw layout, series, downsample and spacing
+        it took), so Open recent reopens it the same way without asking again; the transfer function and view
+        remembered for it stay, and its later changes are stored with it (:meth:`remember_view`)."""
+        entry = self.entry_for(job, info)
+        self._current = None if entry is None or self._scripted else _key(entry)
+        if entry is None or self._scripted:
+            return
+        before = {**self.remembered(job, info)}  # what this file was shown with stays with it
+        entry.update(before)
+        recent = [e for e in self.entries() if _key(e) != _key(entry)]
         recent.insert(0, entry)
         self._settings.setValue("files/recent", json.dumps(recent[:MAX_RECENT]))
         self.update_menu()
@@ -104,6 +147,7 @@ class RecentFiles(QObject):
                     entry["raw"]["endian"],
                     tuple(entry["raw"]["spacing"]),
                     int(entry["raw"]["offset"]),
+                    entry["raw"].get("orientation"),
                 )
             spacing = tuple(float(v) for v in entry["spacing"]) if "spacing" in entry else None
             downsample = int(entry.get("downsample", 1))

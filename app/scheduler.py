@@ -198,10 +198,13 @@ class RenderScheduler(QObject):
                 self.view_settled.emit(self.frame)
         self.render_failed.emit(message)
 
-    def fit_window(self) -> None:
-        """Fit the grey window to the current frame once (and stop following frames)."""
-        if self.frame is not None:
-            self._model.set_display(window=auto_window(self.frame.image), auto_window=False)
+    def set_auto_window(self, on: bool) -> None:
+        """Fit the grey window to every frame from now on (at once to the current one), or keep it as it is."""
+        frame = self.frame
+        if on and frame is not None and not self._model.keeps_nothing(frame.transfer):
+            self._model.set_display(window=auto_window(frame.image), auto_window=True)
+        else:
+            self._model.set_display(auto_window=bool(on))
 
     # ---------------------------------------------------------------------------------------- settings
     def set_image_size(self, size: int) -> None:

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from PySide6.QtCore import QEvent, QObject, Qt, QTimer, Signal
 from PySide6.QtGui import QKeyEvent, QValidator
 from PySide6.QtWidgets import QDoubleSpinBox, QWidget
 
-__all__ = ["NumberSpinBox", "error_colour", "GREEN", "AMBER", "RED", "WINDOW_KEYS"]
+__all__ = ["NumberSpinBox", "signals_blocked", "error_colour", "GREEN", "AMBER", "RED", "WINDOW_KEYS"]
 
 K = Qt.Key
 #: the window's one-key shortcuts (views 1-6, reset R, threshold [ ] { }): a number box that is not being edited
@@ -40,6 +42,17 @@ def error_colour(relative_error: float) -> str:
     if not math.isfinite(relative_error) or relative_error >= 0.15:
         return RED
     return GREEN if relative_error < 0.05 else AMBER
+
+
+@contextmanager
+def signals_blocked(*widgets: QWidget) -> Iterator[None]:
+    """Block the widgets' signals while they are updated from the state."""
+    previous = [w.blockSignals(True) for w in widgets]
+    try:
+        yield
+    finally:
+        for w, p in zip(widgets, previous):
+            w.blockSignals(p)
 
 
 _PARTIAL_NUMBER = re.compile(r"[+-]?(\d*\.?\d*)?([eE][+-]?)?")  # what typing a number passes through

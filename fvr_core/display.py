@@ -26,6 +26,8 @@ __all__ = [
     "IMAGE_SUFFIXES",
     "OutputExistsError",
     "auto_window",
+    "window_unit",
+    "WATER_HU",
     "to_uint8",
     "to_uint16",
     "sidecar_path",
@@ -70,6 +72,44 @@ def auto_window(image: np.ndarray) -> tuple[float, float]:
     if not math.isfinite(hi) or hi <= lo:
         hi = lo + 1.0
     return lo, hi
+
+
+#: the value of water in Hounsfield units: the reference of the water-equivalent window unit
+WATER_HU = 0.0
+
+
+def window_unit(units: str, floor: float, image_max: float) -> tuple[str, float]:
+    """The unit a person reads the display window (level, width) in: ``(name, scale)``, shown = integral / scale.
+
+    The one home of this rule (the viewer's level/width boxes and its status bar use it).
+
+    Parameters
+    ----------
+    units : str
+        The volume's value units; ``'HU'`` (any case) is CT in Hounsfield units.
+    floor : float
+        The floor of the classified volume ``g(v) = (v - floor) w(v)`` (:func:`fvr_core.transfer.default_floor`:
+        -1024 HU for CT).
+    image_max : float
+        The maximum of the image shown (line integrals, value x mm), the reference of the per-cent unit.
+
+    Returns
+    -------
+    name : {'mm water', '%', 'value·mm'}
+    scale : float
+        CT in HU: ``WATER_HU - floor`` (1024 at the CT floor of -1024 HU), so a line integral of ``HU - floor``
+        over mm divided by it is millimetres of water equivalent: 1 mm of water (0 HU) counts 1 mm, 1 mm of bone
+        at +1000 HU about 1.98 mm, 1 mm of air (-1000 HU) 0.023 mm (the floor, not -1000 HU, weighs nothing).
+        Otherwise per cent of ``image_max``: ``image_max / 100``. Where neither reference is positive and finite
+        (a floor at or above 0 HU, an empty image): the image's own unit, scale 1.
+    """
+    if units.strip().upper() == "HU":
+        scale = WATER_HU - float(floor)
+        if math.isfinite(scale) and scale > 0:
+            return "mm water", scale
+    elif math.isfinite(image_max) and image_max > 0:
+        return "%", float(image_max) / 100.0
+    return "value·mm", 1.0
 
 
 def to_uint8(image: np.ndarray, window: tuple[float, float], invert: bool = False) -> np.ndarray:

@@ -18,7 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Volume", "MIN_SPACING_MM", "MAX_SPACING_MM"]
+__all__ = [
+    "Volume",
+    "MIN_SPACING_MM",
+    "MAX_SPACING_MM",
+    "ORIENTATION_UNKNOWN",
+    "orientation_direction",
+    "orientation_known",
+]
 
 #: voxel sizes outside this range (1 nm .. 1 km) are header errors, not scans
 MIN_SPACING_MM = 1e-6
@@ -184,3 +191,39 @@ def _numbers(value: object, name: str, what: str) -> tuple[float, ...]:
         return tuple(float(x) for x in np.asarray(value, dtype=float).reshape(-1))
     except (TypeError, ValueError):
         raise ValueError(f"`{name}` must be {what}, got {_short(value)}") from None
+
+
+#: what is shown instead of patient letters when a volume's orientation is not known (headerless raw data)
+ORIENTATION_UNKNOWN = "orientation not known"
+
+_AXIS_OF_LETTER = {"L": (0, 1.0), "R": (0, -1.0), "P": (1, 1.0), "A": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
+
+
+def orientation_direction(code: str) -> np.ndarray:
+    """The ``direction`` matrix of an orientation code: one letter per index axis i, j, k naming the patient
+    direction the axis points to (``'LPS'``: i towards the patient's Left, j Posterior, k Superior, so the
+    first slice is the most inferior; ``'LPI'``: the first slice is the most superior).
+
+    Raises
+    ------
+    ValueError
+        When ``code`` is not three letters of L/R, P/A, S/I with each pair once.
+    """
+    letters = str(code).strip().upper()
+    axes = [_AXIS_OF_LETTER.get(c) for c in letters]
+    if len(letters) != 3 or None in axes or len({a[0] for a in axes if a}) != 3:
+        raise ValueError(
+            f"an orientation must be three letters, one of L/R, one of P/A and one of S/I (e.g. 'LPS'), got {code!r}"
+        )
+    direction = np.zeros((3, 3))
+    for column, (row, sign) in enumerate(a for a in axes if a):
+        direction[row, column] = sign
+    return direction
+
+
+def orientation_known(volume: Volume) -> bool:
+    """Whether ``volume``'s direction says where the patient's left, back and head are. False only where the
+    reader said it is not known (``meta["orientation_known"] is False``: headerless raw data read without an
+    orientation), so patient letters must not be shown."""
+    meta = volume.meta if isinstance(volume.meta, dict) else {}
+    return meta.get("orientation_known", True) is not False

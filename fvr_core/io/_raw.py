@@ -22,6 +22,7 @@ from ._common import (
     parse_spacing,
     volume_dtype,
 )
+from ..volume import orientation_direction
 from ._errors import SizeMismatchError
 from ._stream import DataSource, read_sources
 
@@ -47,6 +48,10 @@ class RawParams:
         replaces it.
     offset : int
         Bytes to skip at the start of the file (a header), or of each file when the slices are separate files.
+    orientation : str or None
+        Where the index axes point in the patient, as :func:`fvr_core.volume.orientation_direction` reads it
+        (``'LPS'``: the first slice is inferior; ``'LPI'``: superior). None (the default): not known; the volume
+        is then shown along L, P, S without patient letters.
 
     Raises
     ------
@@ -62,6 +67,7 @@ class RawParams:
     endian: str = "little"
     spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
     offset: int = 0
+    orientation: str | None = None
 
     def __post_init__(self) -> None:
         shape = self.shape
@@ -90,6 +96,9 @@ class RawParams:
         if self.offset < 0:
             raise ValueError(f"RawParams.offset must be >= 0, got {self.offset}")
         object.__setattr__(self, "offset", int(self.offset))
+        if self.orientation is not None:
+            orientation_direction(self.orientation)  # a ValueError naming the accepted letters
+            object.__setattr__(self, "orientation", str(self.orientation).strip().upper())
 
     @property
     def numpy_dtype(self) -> np.dtype:
@@ -405,6 +414,7 @@ def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
         dtype=out_dtype,
         read=read,
         spacing=np.asarray(params.spacing, float),
+        direction=np.eye(3) if params.orientation is None else orientation_direction(params.orientation),
         modality="MR" if hint == "MR" else "",
         ct_hint=hint == "CT",
         format="raw",
@@ -412,7 +422,12 @@ def plan_raw(paths: list[Path], params: RawParams, name: str) -> ReadPlan:
             "format": "raw",
             "raw_params": params,
             "data_files": [str(p) for p in paths] if len(paths) <= 16 else [str(paths[0]), "...", str(paths[-1])],
-            "geometry_notes": ["headerless raw: origin 0 and axes along L, P, S assumed"],
+            "geometry_notes": [
+                "headerless raw: origin 0; orientation not known (shown along L, P, S, without patient letters)"
+                if params.orientation is None
+                else f"headerless raw: origin 0; axes i, j, k towards {', '.join(params.orientation)} (as given)"
+            ],
+            "orientation_known": params.orientation is not None,
         },
         warnings=warns,
         extra_bytes=lambda sel: 0,  # streamed

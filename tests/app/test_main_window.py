@@ -321,8 +321,8 @@ def test_window_width_stays_positive(loaded, qtbot) -> None:
     settle(qtbot, win)
     type_into(qtbot, win.controls.width, "-5")  # shown clamped first, applied by a second Enter
     QTest.keyClick(win.controls.width, Qt.Key.Key_Return)
-    width = win.state.display.width
-    assert 0 < width <= 0.1 + 1e-9 and not win.state.display.auto_window
+    width = win.state.display.width  # the box's smallest width is 0.1 of its unit (mm of water for the CT)
+    assert 0 < width <= (0.1 + 1e-9) * win.controls.display_box.scale and not win.state.display.auto_window
     assert "below the smallest value allowed: the window width shown as" in win.statusBar().currentMessage()
 
 
@@ -343,7 +343,8 @@ def test_ctrl_drag_sets_window_and_level_without_rotating(loaded, qtbot) -> None
     lo2, hi2 = win.state.display.window
     assert (lo2 + hi2) / 2 == pytest.approx((lo1 + hi1) / 2 + (hi1 - lo1) * 60 / size, rel=1e-6)
     np.testing.assert_array_equal(win.state.rotation, r0)  # the trackball did not see the drags
-    qtbot.waitUntil(lambda: win.controls.width.value() == pytest.approx(hi2 - lo2, rel=1e-3), timeout=2000)
+    shown = (hi2 - lo2) / win.controls.display_box.scale  # the box shows the width in its unit (mm of water)
+    qtbot.waitUntil(lambda: win.controls.width.value() == pytest.approx(shown, rel=1e-3), timeout=2000)
     # a right click in the middle of a window/level drag is not half given to the trackball (it would roll on
     # every later mouse move, its release having been taken)
     send_mouse(canvas, QEvent.Type.MouseButtonPress, c, L, L, ctrl)

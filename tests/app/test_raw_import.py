@@ -122,3 +122,84 @@ def test_open_recent_reopens_a_raw_file_with_its_layout(window, qtbot, tmp_path)
     with qtbot.waitSignal(window.volume_loaded, timeout=60_000):
         action.trigger()  # no raw dialog: it would block this test until its timeout
     assert window.state.info.shape == shape and window.state.info.spacing == pytest.approx(spacing)
+
+
+def _wedge_raw(tmp_path):
+    """A raw CT-like block whose values grow towards its last slice (k), so a flip of k shows."""
+    k = np.arange(20, dtype=np.int16)[:, None, None]
+    data = np.zeros((20, 16, 16), np.int16) - 1000
+    data[2:18, 3:13, 3:13] = (k[2:18] * 60).astype(np.int16) + 100
+    path = tmp_path / "wedge_16x16x20_int16.raw"
+    data.tofile(path)
+    return path
+
+
+def _open_through_dialog(window, qtbot, path, keys_down: int, flip_lr: bool) -> dict:
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+
+    seen: dict = {}
+
+    def fill() -> None:
+        dialog = next(w for w in QApplication.topLevelWidgets() if isinstance(w, RawImportDialog) and w.isVisible())
+        seen["default"] = dialog.orientation.currentData()
+        seen["flip_enabled"] = dialog.flip_lr.isEnabled()
+        seen["note"] = dialog.spacing_note.text()
+        seen["note_style"] = dialog.spacing_note.styleSheet()
+        dialog.orientation.setFocus()
+        for _ in range(keys_down):
+            QTest.keyClick(dialog.orientation, Qt.Key.Key_Down)  # a closed combo box steps with the arrow keys
+        if flip_lr:
+            qtbot.mouseClick(dialog.flip_lr, Qt.MouseButton.LeftButton, pos=dialog.flip_lr.rect().center())
+        seen["code"] = dialog.orientation_code()
+        qtbot.mouseClick(dialog.buttons.button(OK), Qt.MouseButton.LeftButton)
+
+    QTimer.singleShot(200, fill)
+    with qtbot.waitSignal(window.view_settled, timeout=60_000):
+        window.opener.import_raw_dialog(str(path))
+    return seen
+
+
+def test_raw_orientation_not_known_by_default_and_first_slice_superior_flips(window, qtbot, tmp_path) -> None:
+    """Raw data got patient letters it does not have (issue 17): the dialog now asks, "not known" by default."""
+    path = _wedge_raw(tmp_path)
+    seen = _open_through_dialog(window, qtbot, path, keys_down=0, flip_lr=False)
+    assert seen["default"] is None and not seen["flip_enabled"] and seen["code"] is None
+    assert "1 mm" in seen["note"] and "shape" in seen["note"] and "f0a020" in seen["note_style"]
+    assert not window.state.info.orientation_known and not window.canvas._orientation_known
+    assert "orientation" not in window.recent.entries()[0]["raw"]
+    unknown = window.scheduler.frame.image.copy()
+
+    seen = _open_through_dialog(window, qtbot, path, keys_down=2, flip_lr=True)  # first slice superior
+    assert seen["code"] == "RPI"
+    assert window.state.info.orientation_known and window.canvas._orientation_known
+    assert window.recent.entries()[0]["raw"]["orientation"] == "RPI"
+    superior = window.scheduler.frame.image
+    # the anterior view of the same block with k towards the feet and i towards the right: turned upside down
+    # and mirrored left to right
+    assert superior.shape == unknown.shape
+    turned = np.flipud(np.fliplr(unknown))
+    assert np.corrcoef(superior.ravel(), turned.ravel())[0, 1] > 0.99
+    assert np.corrcoef(superior.ravel(), unknown.ravel())[0, 1] < 0.9
+
+
+def test_annotations_say_orientation_not_known_instead_of_letters(qapp) -> None:
+    from PySide6.QtCore import QRectF
+    from PySide6.QtGui import QColor, QImage, QPainter
+
+    from app.annotations import Annotator
+    from fvr_core import named_view
+
+    def drawn(known: bool) -> np.ndarray:
+        image = QImage(300, 200, QImage.Format.Format_RGB32)
+        image.fill(QColor(0, 0, 0))
+        painter = QPainter(image)
+        Annotator().draw(painter, 300, 200, QRectF(0, 0, 300, 200), named_view("anterior"), known, None)
+        painter.end()
+        a = np.frombuffer(image.constBits(), np.uint8).reshape(200, 300, 4)[..., :3]
+        return a.max(axis=2) > 60
+
+    known, unknown = drawn(True), drawn(False)
+    assert known[80:120, :40].any() and known[80:120, -40:].any()  # R and L at the sides
+    assert not unknown[80:120, :40].any() and not unknown[80:120, -40:].any()  # no letters
+    assert unknown[:40, 60:240].sum() > 3 * known[:40, 60:240].sum()  # a line of text instead of 'S'

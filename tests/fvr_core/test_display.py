@@ -21,6 +21,7 @@ from fvr_core.display import (
     publish_image,
     to_uint8,
     to_uint16,
+    window_unit,
     write_image,
 )
 
@@ -181,3 +182,19 @@ def test_two_concurrent_renders_to_one_output(tmp_path) -> None:
     err = next(e for p, (_, e) in zip(procs, outs) if p.returncode == 2)
     assert "o.npy" in err and ("exists" in err or "appeared" in err) and ".partial" not in err
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(("o", "."))) == ["o.npy", "o.npy.json"]
+
+
+def test_window_unit_is_mm_of_water_for_ct_and_per_cent_of_the_maximum_otherwise() -> None:
+    from fvr_core.transfer import default_floor
+
+    floor = default_floor("HU", -1024.0)
+    name, scale = window_unit("HU", floor, 5e5)
+    assert name == "mm water" and scale == 1024.0
+    # 100 mm of water (0 HU) through the floor of -1024 HU is a line integral of 1024 * 100: 100 mm
+    assert (0.0 - floor) * 100.0 / scale == pytest.approx(100.0)
+    # a scanner's padding below -1024 lowers the floor: water still counts 1 mm per mm
+    deep = default_floor("HU", -3024.0)
+    assert window_unit("hu", deep, 1.0) == ("mm water", 3024.0)
+    assert window_unit("", 0.0, 250.0) == ("%", 2.5)  # 250 is 100 %
+    assert window_unit("", 0.0, 0.0) == ("value·mm", 1.0)  # an empty image: no per-cent reference
+    assert window_unit("HU", 10.0, 1.0) == ("value·mm", 1.0)  # a floor above water: no water reference

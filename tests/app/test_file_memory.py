@@ -1,0 +1,59 @@
+"""Per-file memory of the transfer function and view (issue 17): the next patient's file opens with the
+modality's default, not with the threshold last used on another patient; reopening a file brings its own back."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from PySide6.QtCore import Qt
+from PySide6.QtTest import QTest
+
+from app.install import default_transfer
+from fvr_core import named_view
+from tests.app.test_main_window import settle
+
+pytestmark = pytest.mark.gui
+
+
+def _keys(qtbot, win, *keys) -> None:
+    win.activateWindow()
+    qtbot.waitUntil(win.isActiveWindow, timeout=5000)
+    win.canvas_container.setFocus()
+    for key in keys:
+        QTest.keyClick(win, key)
+        settle(qtbot, win)
+
+
+def test_each_file_keeps_its_transfer_function_and_view(window, phantom_nrrd, open_and_wait, qtbot, tmp_path):
+    win = window
+    a = tmp_path / "patient_a.nrrd"
+    b = tmp_path / "patient_b.nrrd"
+    shutil.copy(phantom_nrrd, a)
+    shutil.copy(phantom_nrrd, b)
+    open_and_wait(win, path=a)
+    default = default_transfer(win.state.info)
+    assert win.state.transfer == default
+    _keys(qtbot, win, Qt.Key.Key_BracketRight, Qt.Key.Key_BracketRight, Qt.Key.Key_BracketRight, Qt.Key.Key_3)
+    tf_a, rotation_a = win.state.transfer, win.state.rotation
+    assert tf_a.lo > default.lo
+    np.testing.assert_allclose(rotation_a, named_view("left"), atol=1e-9)
+
+    open_and_wait(win, path=b)  # never opened before: the default, not A's threshold
+    assert win.state.transfer == default_transfer(win.state.info)
+    np.testing.assert_allclose(win.state.rotation, named_view("anterior"), atol=1e-9)
+    _keys(qtbot, win, Qt.Key.Key_BracketLeft, Qt.Key.Key_5)  # B's own changes
+    tf_b = win.state.transfer
+
+    action = next(x for x in win.recent_menu.actions() if x.statusTip() == str(a))
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        action.trigger()
+    assert win.state.transfer == tf_a
+    np.testing.assert_allclose(win.state.rotation, rotation_a, atol=1e-9)
+
+    action = next(x for x in win.recent_menu.actions() if x.statusTip() == str(b))
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        action.trigger()
+    assert win.state.transfer == tf_b
+    np.testing.assert_allclose(win.state.rotation, named_view("superior"), atol=1e-9)
