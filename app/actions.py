@@ -71,7 +71,7 @@ def build_actions(win: Any) -> None:
     win.act_copy = _action(win, "&Copy image", win.exporter.copy_image, K.Copy, "Copy the image as shown")
     win.act_turntable = _action(
         win,
-        "Export &turntable GIF…",
+        "Export &turntable (GIF, MP4)…",
         win.exporter.turntable_dialog,
         None,
         "An animated turn around the vertical screen axis",

@@ -1,4 +1,4 @@
-"""ExportController: Save image, Copy image and the turntable GIF (dialogs, overwrite questions, progress)."""
+"""ExportController: Save image, Copy image and the turntable (dialogs, overwrite questions, progress)."""
 
 from __future__ import annotations
 
@@ -8,13 +8,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QObject, QSettings, Qt
+from PySide6.QtCore import QObject, QSettings
 from PySide6.QtGui import QActionGroup, QGuiApplication, QImage
 from PySide6.QtWidgets import QFileDialog, QInputDialog, QLineEdit, QMenu, QMessageBox, QProgressDialog, QWidget
 
 from fvr_core.display import to_uint8 as window_to_uint8
 
-from .dialogs import TurntableDialog
 from .export import (
     EXPORT_FILTERS,
     EXPORT_SUFFIXES,
@@ -26,11 +25,12 @@ from .export import (
     target_problem,
     visible_region,
 )
-from .jobs import ExportJob, TurntableJob
+from .jobs import ExportJob
 from .model import ViewModel
 from .panels import PanelSync
 from .scheduler import RenderScheduler
 from .service import RenderService
+from .turntable import TurntableExports
 
 __all__ = ["ExportController", "EXPORT_RESOLUTIONS"]
 
@@ -43,7 +43,7 @@ EXPORT_RESOLUTIONS = {
 }
 
 
-class ExportController(QObject):
+class ExportController(TurntableExports, QObject):
     """Writes what is shown: the region of the view visible on the canvas (image and JSON sidecar), rendered
     afresh at the data's resolution in the render thread, or a turntable of the current view.
 
@@ -62,11 +62,13 @@ class ExportController(QObject):
         last_folder: Callable[[], str],
         show_error: Callable[..., None],
         status: Callable[[str, int], None],
+        hold: Callable[[str, int], None] | None = None,
     ) -> None:
         super().__init__(parent_widget)
         self._parent, self._model, self._service, self._scheduler = parent_widget, model, service, scheduler
         self._panels, self._settings, self._last_folder = panels, settings, last_folder
         self._show_error, self._status = show_error, status
+        self._hold = hold or status  # a message the user asked for ("Saved ..."), kept long enough to read
         self.progress_dialog: QProgressDialog | None = None
         self.last_region: ExportRegion | None = None
         self._saved_message = ""  # shown again once the view has settled after an export (see _on_export_finished)
@@ -200,19 +202,12 @@ class ExportController(QObject):
         )
         self.last_region = region
         rows, cols = region.shape
-        dialog = QProgressDialog(
+        self.open_progress(
+            "Save image",
             f"Rendering the export ({cols} x {rows} pixels of {region.pixel_size:.3g} mm)…",
-            "Cancel",
-            0,
             100,
-            self._parent,
+            self._service.cancel_export,
         )
-        dialog.setWindowTitle("Save image")
-        dialog.setWindowModality(Qt.WindowModality.WindowModal)
-        dialog.setMinimumDuration(0)
-        dialog.canceled.connect(self._service.cancel_export)
-        dialog.show()
-        self.progress_dialog = dialog
         self._status("Rendering the export…", 0)
         self._service.render_export(job)
         return True
@@ -233,12 +228,12 @@ class ExportController(QObject):
                 f"{region.wanted:.3g} mm; zoom in to export finer)"
             )
         self._saved_message = f"Saved {written[0]} and {Path(written[1]).name}{note}"
-        self._status(self._saved_message, 8000)
+        self._hold(self._saved_message, 8000)
 
     def _repeat_saved_message(self, _frame: object) -> None:
         """The redraw after an export ends in a 'refined' notice; the saved message is what the user asked for."""
         if self._saved_message:
-            self._status(self._saved_message, 8000)
+            self._hold(self._saved_message, 8000)
             self._saved_message = ""
 
     def _on_export_failed(self, message: str) -> None:
@@ -296,76 +291,9 @@ class ExportController(QObject):
         QGuiApplication.clipboard().setImage(qimage)
         self._status("Image copied to the clipboard", 3000)
 
-    # ---------------------------------------------------------------------------------------- turntable
-    def turntable_dialog(self) -> None:
-        if self._scheduler.frame is None or self._model.info is None:
-            return
-        dialog = TurntableDialog(self._parent)
-        if dialog.exec() != TurntableDialog.DialogCode.Accepted:
-            return
-        path, _ = QFileDialog.getSaveFileName(
-            self._parent, "Save turntable", os.path.join(self._export_folder(), "turntable.gif"), "Animated GIF (*.gif)"
-        )
-        if not path:
-            return
-        try:
-            final = settle_extension(path, (".gif",), ".gif")
-        except ValueError as exc:
-            self._show_error("Turntable", str(exc))
-            return
-        # the dialog confirmed only the name it returned; 'movie' typed over an existing movie.gif is asked here
-        if final != path and Path(final).exists() and not self._confirm_overwrite([Path(final)]):
-            self._status("Not saved: the file exists.", 5000)
-            return
-        self.export_turntable(final, int(dialog.frames.value()), float(dialog.fps.value()))
-
-    def export_turntable(self, path: str, n_frames: int = 36, fps: float = 12.0) -> None:
-        """Render a turntable GIF in the background, with a progress dialog that can cancel it (after checking
-        that the file can be written: no frame is rendered for a target that would fail)."""
-        problem = target_problem(path)
-        if problem is not None:
-            self._show_error("Turntable", f"Cannot save the turntable: {problem}")
-            return
-        display, scheduler = self._model.display, self._scheduler
-        job = TurntableJob(
-            path,
-            self._model.rotation,
-            self._model.transfer,
-            n_frames,
-            fps,
-            None if display.auto_window else display.window,
-            display.invert,
-            scheduler.render_size(),
-            scheduler.antialias,
-        )
-        dialog = QProgressDialog("Rendering the turntable…", "Cancel", 0, n_frames, self._parent)
-        dialog.setWindowTitle("Turntable")
-        dialog.setWindowModality(Qt.WindowModality.WindowModal)
-        dialog.setMinimumDuration(0)
-        dialog.canceled.connect(self._service.cancel_turntable)
-        dialog.show()
-        self.progress_dialog = dialog
-        self._service.render_turntable(job)
-
-    def _on_turntable_progress(self, done: int, total: int) -> None:
-        if self.progress_dialog is not None:
-            self.progress_dialog.setValue(done)
-
     def _close_progress(self) -> None:
         if self.progress_dialog is not None:
             self.progress_dialog.canceled.disconnect()
             self.progress_dialog.close()
             self.progress_dialog = None
         self._scheduler.redraw()  # the turntable replaced the renderer's cached view
-
-    def _on_turntable_finished(self, path: str) -> None:
-        self._close_progress()
-        self._status(f"Saved the turntable to {path}", 6000)
-
-    def _on_turntable_failed(self, message: str) -> None:
-        self._close_progress()
-        self._show_error("Turntable", message)
-
-    def _on_turntable_cancelled(self) -> None:
-        self._close_progress()
-        self._status("Turntable cancelled", 4000)

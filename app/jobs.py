@@ -102,7 +102,10 @@ class PrepareJob:
 
 @dataclass(frozen=True, eq=False)
 class TurntableJob:
-    """N final-quality frames around the view's vertical axis, written as an animated GIF."""
+    """N final-quality frames around the view's vertical axis (through ``pivot``, the volume centre), written as
+    an animated GIF or an MP4 with its sidecar (``record``, app.movie). With ``shape`` the frames are the image
+    export's region: ``centre`` (world mm), ``pixel_size`` mm and (rows, cols), turned with the view; without it
+    the whole field of view at ``image_size``."""
 
     path: str
     rotation: np.ndarray
@@ -114,6 +117,11 @@ class TurntableJob:
     image_size: int | None = None
     antialias: bool = False
     cancel: threading.Event = field(default_factory=threading.Event)
+    centre: np.ndarray | None = None
+    pivot: np.ndarray | None = None
+    pixel_size: float | None = None
+    shape: tuple[int, int] | None = None
+    record: dict | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -47,6 +47,7 @@ from .presets import PresetStore
 from .recent import RecentFiles
 from .scheduler import RenderScheduler
 from .service import RenderService
+from .status import StatusLine
 from .trackball import PressEndsEditing, Trackball, WindowLevelDrag
 
 __all__ = ["MainWindow"]
@@ -112,7 +113,8 @@ class MainWindow(QMainWindow):
         self._settings = settings = QSettings()
         self.last_error = ""
         self._message_boxes: list[QMessageBox] = []
-        status = self.statusBar().showMessage
+        self.status_line = StatusLine(self.statusBar(), self)
+        status = self.status_line.show  # notices wait while a message the user asked for is being read
         self.state = model = ViewModel()
         self.history = History(model)  # undo/redo of the transfer function and the view (Edit menu)
         self.service = RenderService(self)
@@ -167,6 +169,7 @@ class MainWindow(QMainWindow):
             self.opener.last_folder,
             self.show_error,
             status,
+            self.status_line.hold,
         )
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         self.frame_displayed = self.scheduler.frame_displayed
@@ -196,7 +199,7 @@ class MainWindow(QMainWindow):
         self.canvas.invert_changed.connect(self.act_invert.setChecked)  # the canvas follows the model
         self.recent.open_requested.connect(lambda kwargs: self.opener.open_path(**kwargs))
         self.controls.display_box.set_auto_action(self.act_auto)
-        self.controls.notice.connect(lambda message: status(message, 8000))
+        self.controls.notice.connect(lambda message: self.status_line.hold(message, 8000))
         self.canvas.cursor_moved.connect(self._on_cursor_moved)
         self.canvas.gl_failed.connect(lambda msg: self.show_error("OpenGL", msg))
         self.canvas.files_dropped.connect(lambda paths: self.opener.open_path(paths[0]))

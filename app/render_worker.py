@@ -22,6 +22,7 @@ from .jobs import (
     lower_thread_priority,
     user_message,
 )
+from .movie import write_movie
 
 __all__ = ["RenderWorker", "render_threads"]
 
@@ -185,14 +186,12 @@ class RenderWorker(QObject):
 
     @Slot(object)
     def render_turntable(self, job: TurntableJob) -> None:
-        """Render ``job.n_frames`` frames about the view's vertical axis and write them as a GIF."""
+        """Render ``job.n_frames`` frames about the view's vertical axis and write them (GIF or MP4, sidecar)."""
         renderer = self._renderer
         if renderer is None:
             self.turntable_failed.emit("no volume is loaded yet")
             return
         try:
-            import imageio.v3 as iio
-
             axis = np.asarray(job.rotation)[:, 1]  # image 'down' in world: the vertical axis on screen
             images = []
             window = job.window
@@ -201,20 +200,23 @@ class RenderWorker(QObject):
                     self.turntable_cancelled.emit()
                     return
                 turn = quaternion_to_matrix(axis_angle_quaternion(axis, 2.0 * math.pi * k / job.n_frames))
-                frame = renderer.render(
-                    turn @ job.rotation, job.transfer, "final", job.image_size, antialias=job.antialias
-                )
+                rotation = turn @ job.rotation
+                if job.shape is None or job.centre is None or job.pixel_size is None:
+                    frame = renderer.render(rotation, job.transfer, "final", job.image_size, antialias=job.antialias)
+                else:  # the export's region, turned with the view about the volume centre
+                    pivot = np.asarray(job.centre if job.pivot is None else job.pivot, dtype=float)
+                    centre = pivot + turn @ (np.asarray(job.centre, dtype=float) - pivot)
+                    rows, cols = job.shape
+                    square = renderer.geometry(rotation, "final", max(rows, cols), job.pixel_size, centre)
+                    geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols))
+                    frame = View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
                 if window is None:
                     window = auto_window(frame.image)
                 images.append(window_to_uint8(frame.image, window, job.invert))
                 self.turntable_progress.emit(k + 1, job.n_frames)
-            # encode in memory, then write with a plain file: imageio writing to the path itself leaves a plugin
-            # whose __del__ retries the open after a failure ('Exception ignored in: PluginV3.__del__' on stderr)
-            data = iio.imwrite(
-                "<bytes>", np.stack(images), extension=".gif", duration=int(round(1000.0 / job.fps)), loop=0
-            )
-            with open(job.path, "wb") as fh:
-                fh.write(data)
+            record = dict(job.record or {})
+            record.setdefault("display", {})["window"] = [float(window[0]), float(window[1])]  # type: ignore[index]
+            write_movie(job.path, np.stack(images), job.fps, record)
         except OSError as exc:
             self.turntable_failed.emit(f"could not write the animation to {job.path}: {exc.strerror or exc}")
             return

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..volume import orientation_direction
 from ._common import (
     ReadPlan,
     Selection,
@@ -22,7 +23,6 @@ from ._common import (
     parse_spacing,
     volume_dtype,
 )
-from ..volume import orientation_direction
 from ._errors import SizeMismatchError
 from ._stream import DataSource, read_sources
 

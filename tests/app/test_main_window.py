@@ -605,7 +605,7 @@ def test_turntable_gif(loaded, qtbot, tmp_path) -> None:
     with qtbot.waitSignal(win.service.turntable_finished, timeout=60_000):
         win.exporter.export_turntable(str(out), n_frames=6, fps=10)
     frames = iio.imread(out, index=None)
-    assert frames.shape[0] == 6 and frames.shape[1:3] == (128, 128)
+    assert frames.shape[0] == 6 and frames.shape[1:3] == win.exporter.last_region.shape  # framed as the export
     assert not np.array_equal(frames[0], frames[1])  # it turns
     settle(qtbot, win)  # interaction resumes
 
