@@ -76,6 +76,15 @@ def build_actions(win: Any) -> None:
         None,
         "An animated turn around the vertical screen axis",
     )
+    win.act_burn_in = _action(
+        win,
+        "Burn in &annotations (PNG)",
+        lambda: win.exporter.set_annotate(win.act_burn_in.isChecked()),
+        None,
+        "PNG exports show the orientation letters, a scale bar in mm and the transfer function in their pixels",
+        checkable=True,
+    )
+    win.act_burn_in.setChecked(win.exporter.annotate)
     win.act_quit = _action(win, "&Quit", win.close, K.Quit, "Close the viewer")
     win.act_undo = _action(win, "&Undo", win.history.undo, K.Undo, "Undo the last transfer-function or view change")
     win.act_redo = _action(win, "&Redo", win.history.redo, K.Redo, "Redo the change undone last")
@@ -183,6 +192,7 @@ def build_actions(win: Any) -> None:
         m_file.addAction(a)
     win.export_resolution_menu = win.exporter.resolution_menu(m_file)
     m_file.addMenu(win.export_resolution_menu)
+    m_file.addAction(win.act_burn_in)
     m_file.addSeparator()
     m_file.addAction(win.act_quit)
     m_edit = menu.addMenu("&Edit")

@@ -152,7 +152,7 @@ class Annotator:
             self.text(painter, cx, bottom, labels["bottom"], A.AlignHCenter | A.AlignBottom, 16, True)
         if mm_px:
             length_mm, bar = scale_bar(mm_px, w)
-            x0, y0 = 16.0, float(round(h - 18.0))
+            x0, y0 = 16.0, float(round(h - 18.0))  # app.burn_in.SCALE_BAR_X0, SCALE_BAR_FROM_BOTTOM
             painter.setPen(QPen(QColor(0, 0, 0, 200), 5.0))
             painter.drawLine(QPointF(x0, y0), QPointF(x0 + bar, y0))
             painter.setPen(QPen(QColor(255, 214, 90), 2.0))

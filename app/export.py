@@ -3,6 +3,7 @@ with a JSON sidecar (no Qt)."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import tempfile
@@ -10,9 +11,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from fvr_core import Frame, ImageGeometry
 from fvr_core.dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
-from fvr_core.display import IMAGE_SUFFIXES, publish_image, sidecar_path
+from fvr_core.display import IMAGE_SUFFIXES, publish, publish_image, sidecar_path, to_uint8
 
 from .jobs import VolumeInfo
 from .model import DisplaySettings
@@ -23,6 +26,7 @@ __all__ = [
     "sidecar_path",
     "export_paths",
     "export_frame",
+    "burn_in",
     "sidecar_record",
     "dicom_description",
     "ExportRegion",
@@ -277,6 +281,35 @@ def dicom_description(frame: Frame, info: VolumeInfo) -> str:
     return series_description(frame.transfer.describe() + units, frame.geometry.rotation)
 
 
+def burn_in(grey: np.ndarray, layer: np.ndarray) -> np.ndarray:
+    """(rows, cols, 3) uint8: the (rows, cols) uint8 grey image with the RGBA ``layer`` (straight alpha) laid over
+    it; pixels the layer leaves transparent keep their grey level exactly."""
+    if layer.shape[:2] != grey.shape or layer.shape[2] != 4:
+        raise ValueError(f"the annotation layer is {layer.shape}, the image {grey.shape}: they must match")
+    alpha = layer[..., 3:4].astype(np.float32) / 255.0
+    out = grey[..., None].astype(np.float32) * (1.0 - alpha) + layer[..., :3].astype(np.float32) * alpha
+    return np.rint(out).astype(np.uint8)
+
+
+def _publish_annotated(path: Path, frame: Frame, display: DisplaySettings, layer: np.ndarray, record) -> list[Path]:
+    from PIL import Image
+
+    rgb = burn_in(to_uint8(frame.image, display.window, display.invert), layer)
+    encoding = {
+        "encoding": "8-bit RGB windowed as shown, with burned-in annotations (grey where there are none)",
+        "window": list(display.window),
+        "inverted": bool(display.invert),
+    }
+    text = json.dumps(record(encoding), indent=2, allow_nan=False)
+    return publish(
+        [
+            (path, lambda tmp: Image.fromarray(rgb, "RGB").save(tmp, format="PNG")),
+            (sidecar_path(path), lambda tmp: tmp.write_text(text)),
+        ],
+        overwrite=True,
+    )
+
+
 def export_frame(
     path: str | Path,
     frame: Frame,
@@ -285,12 +318,15 @@ def export_frame(
     estimate: dict | None = None,
     patient_name: str = "",
     region: dict | None = None,
+    annotations: tuple[np.ndarray, dict] | None = None,
 ) -> list[Path]:
     """Write ``frame`` to ``path`` (type from the extension) and its sidecar, all or nothing
     (:func:`fvr_core.display.publish_image`); replaces them (the caller asks first).
 
     ``.dcm``: a Secondary Capture in the source's study (``info.dicom``); from a non-DICOM source one of the
-    patient ``patient_name``, or anonymous when it is empty."""
+    patient ``patient_name``, or anonymous when it is empty. ``annotations`` (PNG only): an RGBA layer of the
+    image's size and its record (app.burn_in.annotation_overlay), burned into the pixels and named in the
+    sidecar's ``annotations``."""
     path = Path(path)
     if not path.parent.is_dir():
         raise ValueError(f"the folder {path.parent} does not exist")
@@ -311,6 +347,15 @@ def export_frame(
             units=info.units,
             description=dicom_description(frame, info),
         )
+    if annotations is not None:
+        if path.suffix.lower() != ".png":
+            raise ValueError(f"annotations are burned into PNG images only, not {path.suffix}; save a .png")
+        layer, burned = annotations
+
+        def annotated_record(enc: dict) -> dict:
+            return dict(sidecar_record(frame, info, display, estimate, enc, region), annotations=burned)
+
+        return _publish_annotated(path, frame, display, layer, annotated_record)
     return publish_image(
         path,
         frame.image,

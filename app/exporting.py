@@ -14,6 +14,7 @@ from PySide6.QtWidgets import QFileDialog, QInputDialog, QLineEdit, QMenu, QMess
 
 from fvr_core.display import to_uint8 as window_to_uint8
 
+from .burn_in import annotation_overlay
 from .export import (
     EXPORT_FILTERS,
     EXPORT_SUFFIXES,
@@ -148,8 +149,29 @@ class ExportController(TurntableExports, QObject):
             at_least_screen=not pixel_size,
         )
 
+    @property
+    def annotate(self) -> bool:
+        """Whether PNG exports get burned-in annotations (File > Burn in annotations; remembered)."""
+        return str(self._settings.value("export/annotate", "false")).lower() == "true"
+
+    def set_annotate(self, on: bool) -> None:
+        self._settings.setValue("export/annotate", "true" if on else "false")
+
+    def _annotations(self, region: ExportRegion, shown, info) -> tuple[np.ndarray, dict]:
+        """The burned-in layer of a PNG export of ``region`` (letters, scale bar, transfer function, window)."""
+        name, scale = self._panels.window_unit()
+        lo, hi = (v / scale for v in self._model.display.window)
+        units = f" {info.units}" if info.units else ""
+        text = f"{self._model.transfer.describe()}{units} · window {lo:.4g}–{hi:.4g} {name}"
+        return annotation_overlay(region.shape, shown.rotation, info.orientation_known, region.pixel_size, text)
+
     def export_image(
-        self, path: str, overwrite: bool = False, patient_name: str | None = None, pixel_size: float | None = None
+        self,
+        path: str,
+        overwrite: bool = False,
+        patient_name: str | None = None,
+        pixel_size: float | None = None,
+        annotate: bool | None = None,
     ) -> bool:
         """Start writing the region visible on the canvas (type from the extension) and ``path.json``; asks
         before replacing files. True: the export was started (in the render thread, with a progress dialog;
@@ -184,10 +206,12 @@ class ExportController(TurntableExports, QObject):
             return False
         display, estimate, shown = self._model.display, self._panels.estimate, frame.geometry
         name = patient_name or ""
+        annotate = self.annotate if annotate is None else annotate
+        layer = self._annotations(region, shown, info) if annotate and path.lower().endswith(".png") else None
 
         def write(out, exact: bool) -> list:  # in the render thread, once the export's frame is rendered
             record = dict(region.to_dict(shown), exact=bool(exact))
-            return export_frame(path, out, info, display, None if exact else estimate, name, record)
+            return export_frame(path, out, info, display, None if exact else estimate, name, record, layer)
 
         job = ExportJob(
             path,
