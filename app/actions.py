@@ -9,6 +9,8 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QMainWindow, QToolBar
 
+from .dialogs import show_about, show_help
+
 __all__ = ["build_actions", "VIEW_KEYS", "VIEW_LABELS"]
 
 #: named views with their keyboard shortcuts
@@ -179,8 +181,8 @@ def build_actions(win: Any) -> None:
     # Not as extra shortcuts: where Qt offers both readings of one press, two matches would be ambiguous
     win._more_threshold_actions = (more_down, more_up)
     _action(win, "Cancel", win.progress.cancel, "Esc", "Cancel loading")
-    win.act_help = _action(win, "&Mouse and keys", win.show_help, K.HelpContents, "Mouse and keyboard help")
-    win.act_about = _action(win, "&About", win.show_about)
+    win.act_help = _action(win, "&Mouse and keys", lambda: show_help(win), K.HelpContents, "Mouse and keyboard help")
+    win.act_about = _action(win, "&About", lambda: show_about(win))
 
     menu = win.menuBar()
     m_file = menu.addMenu("&File")

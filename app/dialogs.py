@@ -34,7 +34,7 @@ from fvr_core.io import (
     raw_files,
 )
 
-__all__ = ["RawImportDialog", "TurntableDialog", "install_excepthook", "SHORTCUTS_HELP"]
+__all__ = ["RawImportDialog", "TurntableDialog", "install_excepthook", "SHORTCUTS_HELP", "show_help", "show_about"]
 
 SHORTCUTS_HELP = """<table cellspacing=4>
 <tr><td><b>Left drag</b></td><td>rotate (arcball)</td></tr>
@@ -47,7 +47,7 @@ the level</td></tr>
 <tr><td><b>R</b></td><td>reset the view (anterior, fitted)</td></tr>
 <tr><td><b>[</b> / <b>]</b></td><td>threshold down / up (Shift: 10x)</td></tr>
 <tr><td><b>Ctrl+1/2/3</b></td><td>keep above / below / window</td></tr>
-<tr><td><b>A</b>, <b>I</b></td><td>fit the grey window once (then it stays), invert</td></tr>
+<tr><td><b>A</b>, <b>I</b></td><td>auto window on (fits every image) / off (the window stays), invert</td></tr>
 <tr><td><b>Ctrl+Left</b> / <b>Ctrl+Right</b></td><td>roll 90° left / right</td></tr>
 <tr><td><b>Ctrl+O</b>, <b>Ctrl+Shift+O</b></td><td>open a file, open a DICOM folder</td></tr>
 <tr><td><b>Ctrl+S</b>, <b>Ctrl+C</b></td><td>save image, copy image</td></tr>
@@ -244,6 +244,26 @@ class TurntableDialog(QDialog):
             QLabel("Rotates about the current vertical screen axis, at final quality,\nwith the current grey window.")
         )
         form.addRow(buttons)
+
+
+def show_help(parent: QWidget) -> None:
+    """The mouse-and-keys help, not blocking."""
+    box = QMessageBox(
+        QMessageBox.Icon.Information, "Mouse and keys", SHORTCUTS_HELP, QMessageBox.StandardButton.Ok, parent
+    )
+    box.setTextFormat(Qt.TextFormat.RichText)
+    box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+    box.open()
+
+
+def show_about(parent: QWidget) -> None:
+    QMessageBox.about(
+        parent,
+        "About FVR viewer",
+        "Fourier volume rendering: X-ray-like projections of CT and MR volumes with an "
+        "interactive threshold transfer function.\n\nImage values are line integrals of the "
+        "classified volume (value − floor)·w(value) in value·mm.",
+    )
 
 
 # ------------------------------------------------------------------------------------------ crash hook

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QObject, QSettings
+from PySide6.QtCore import QObject, QSettings, QStandardPaths
 from PySide6.QtGui import QActionGroup, QGuiApplication, QImage
 from PySide6.QtWidgets import QFileDialog, QInputDialog, QLineEdit, QMenu, QMessageBox, QProgressDialog, QWidget
 
@@ -33,7 +33,7 @@ from .scheduler import RenderScheduler
 from .service import RenderService
 from .turntable import TurntableExports
 
-__all__ = ["ExportController", "EXPORT_RESOLUTIONS"]
+__all__ = ["ExportController", "EXPORT_RESOLUTIONS", "default_export_folder"]
 
 #: the pixels Save image renders at (File > Export resolution): key -> (menu text, finest voxel spacing divided
 #: by this; None: the data's resolution, or the screen's pixels where finer)
@@ -42,6 +42,16 @@ EXPORT_RESOLUTIONS = {
     "data": ("Data's resolution (finest voxel spacing)", 1.0),
     "double": ("Twice the data's resolution", 2.0),
 }
+
+
+def default_export_folder() -> str:
+    """The user's pictures folder, else documents, else home (QStandardPaths: the platform's own)."""
+    L = QStandardPaths.StandardLocation
+    for where in (L.PicturesLocation, L.DocumentsLocation, L.HomeLocation):
+        folder = QStandardPaths.writableLocation(where)
+        if folder and os.path.isdir(folder):
+            return folder
+    return os.path.expanduser("~")
 
 
 class ExportController(TurntableExports, QObject):
@@ -84,7 +94,9 @@ class ExportController(TurntableExports, QObject):
         service.export_cancelled.connect(self._on_export_cancelled)
 
     def _export_folder(self) -> str:
-        return str(self._settings.value("files/last_export_folder", self._last_folder()))
+        """Where Save image and Save turntable open: the folder of the last export, else the user's pictures
+        (or documents, or home) folder, never the data's folder."""
+        return str(self._settings.value("files/last_export_folder", "") or default_export_folder())
 
     def windowed_image(self) -> np.ndarray | None:
         """The current frame as 8-bit grey levels, windowed and inverted as shown."""

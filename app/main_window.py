@@ -9,7 +9,7 @@ from __future__ import annotations
 import gc
 from typing import Any
 
-from PySide6.QtCore import QPoint, QSettings, Qt, Signal
+from PySide6.QtCore import QEventLoop, QPoint, QSettings, Qt, Signal
 from PySide6.QtGui import (
     QCloseEvent,
     QDragEnterEvent,
@@ -19,6 +19,7 @@ from PySide6.QtGui import (
     QPixmap,
 )
 from PySide6.QtWidgets import (
+    QApplication,
     QDockWidget,
     QLabel,
     QMainWindow,
@@ -33,7 +34,6 @@ from PySide6.QtWidgets import (
 from .actions import build_actions
 from .canvas import ImageCanvas, embed_canvas
 from .controls import ControlsPanel
-from .dialogs import SHORTCUTS_HELP
 from .exporting import ExportController
 from .histogram import HistogramPanel
 from .history import History
@@ -361,23 +361,6 @@ class MainWindow(QMainWindow):
         self._message_boxes.append(box)
         box.open()
 
-    def show_help(self) -> None:
-        box = QMessageBox(
-            QMessageBox.Icon.Information, "Mouse and keys", SHORTCUTS_HELP, QMessageBox.StandardButton.Ok, self
-        )
-        box.setTextFormat(Qt.TextFormat.RichText)
-        box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
-        box.open()
-
-    def show_about(self) -> None:
-        QMessageBox.about(
-            self,
-            "About FVR viewer",
-            "Fourier volume rendering: X-ray-like projections of CT and MR volumes with an "
-            "interactive threshold transfer function.\n\nImage values are line integrals of the "
-            "classified volume (value − floor)·w(value) in value·mm.",
-        )
-
     # ============================================================================ drag and drop
     def dragEnterEvent(self, event: QDragEnterEvent) -> None:
         if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
@@ -405,6 +388,9 @@ class MainWindow(QMainWindow):
         if not self._scripted:
             self._settings.setValue("window/geometry", self.saveGeometry())
             self._settings.setValue("window/state", self.saveState())
+        # a load in progress may take seconds to notice its cancel: the window goes at once, not frozen meanwhile
+        self.hide()
+        QApplication.processEvents(QEventLoop.ProcessEventsFlag.ExcludeUserInputEvents)
         self.scheduler.stop()
         self.service.shutdown()
         super().closeEvent(event)
