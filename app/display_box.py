@@ -7,7 +7,7 @@ in HU, else per cent of the image's maximum); the model keeps the window in the 
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtWidgets import QCheckBox, QGridLayout, QGroupBox, QLabel, QToolButton, QWidget
+from PySide6.QtWidgets import QCheckBox, QGridLayout, QGroupBox, QLabel, QSizePolicy, QToolButton, QWidget
 
 from .model import DisplaySettings, ViewModel
 from .widgets import NumberSpinBox, signals_blocked
@@ -38,6 +38,9 @@ class DisplayBox(QGroupBox):
         for w in (self.level, self.width):
             w.setDecimals(1)
             w.setRange(0.1 if w is self.width else -1e12, 1e12)
+            # the size hint fits "-1000000000000.0 mm water" (the range's ends): the panel would scroll sideways
+            w.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+            w.setMinimumWidth(120)
         self.level_label, self.width_label = QLabel("Level"), QLabel("Width")
         grid = QGridLayout(self)
         grid.addWidget(self.auto_button, 0, 0)

@@ -78,8 +78,10 @@ class ExportController(TurntableExports, QObject):
         super().__init__(parent_widget)
         self._parent, self._model, self._service, self._scheduler = parent_widget, model, service, scheduler
         self._panels, self._settings, self._last_folder = panels, settings, last_folder
-        self._show_error, self._status = show_error, status
-        self._hold = hold or status  # a message the user asked for ("Saved ..."), kept long enough to read
+        # every message here answers the user ("Saved ...", "Not saved: ..."): kept long enough to read, and shown
+        # at once even while the previous one is held
+        self._show_error, self._status = show_error, hold or status
+        self._hold = self._status
         self.progress_dialog: QProgressDialog | None = None
         self.last_region: ExportRegion | None = None
         self._saved_message = ""  # shown again once the view has settled after an export (see _on_export_finished)

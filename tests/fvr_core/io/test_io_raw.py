@@ -270,3 +270,24 @@ def test_a_digit_in_a_single_files_name_is_not_a_slice_series(tmp_path) -> None:
     p = tmp_path / "head256.raw"
     p.write_bytes(bytes(256 * 256))  # a square number of bytes, one file
     assert guess_slice_params(p) is None
+
+
+def test_raw_orientation_is_not_known_unless_given(tmp_path) -> None:
+    """Issue 17: a headerless raw volume has no orientation; RawParams.orientation gives one (letters per axis)."""
+    import numpy as np
+    import pytest
+
+    from fvr_core.io import RawParams, load_volume
+    from fvr_core.volume import orientation_known
+
+    data = (np.arange(4 * 5 * 6, dtype="<i2") % 50).reshape(6, 5, 4)
+    path = tmp_path / "v.raw"
+    data.tofile(path)
+    plain = load_volume(path, raw=RawParams((4, 5, 6), "int16"))
+    assert not orientation_known(plain)
+    np.testing.assert_array_equal(plain.direction, np.eye(3))
+    head_first = load_volume(path, raw=RawParams((4, 5, 6), "int16", orientation="rpi"))
+    assert orientation_known(head_first)
+    np.testing.assert_array_equal(head_first.direction, np.diag([-1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError, match="one of L/R, one of P/A and one of S/I"):
+        RawParams((4, 5, 6), "int16", orientation="LPX")
