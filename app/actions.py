@@ -9,10 +9,22 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QMainWindow, QToolBar
 
-__all__ = ["build_actions", "VIEW_KEYS"]
+from .dialogs import show_about, show_help
+
+__all__ = ["build_actions", "VIEW_KEYS", "VIEW_LABELS"]
 
 #: named views with their keyboard shortcuts
 VIEW_KEYS = (("anterior", "1"), ("posterior", "2"), ("left", "3"), ("right", "4"), ("superior", "5"), ("inferior", "6"))
+
+#: the toolbar's short labels of the named views (the menu and the tool tips say the whole word)
+VIEW_LABELS = {
+    "anterior": "Ant",
+    "posterior": "Post",
+    "left": "Left",
+    "right": "Right",
+    "superior": "Sup",
+    "inferior": "Inf",
+}
 
 
 def _action(
@@ -61,11 +73,20 @@ def build_actions(win: Any) -> None:
     win.act_copy = _action(win, "&Copy image", win.exporter.copy_image, K.Copy, "Copy the image as shown")
     win.act_turntable = _action(
         win,
-        "Export &turntable GIF…",
+        "Export &turntable (GIF, MP4)…",
         win.exporter.turntable_dialog,
         None,
         "An animated turn around the vertical screen axis",
     )
+    win.act_burn_in = _action(
+        win,
+        "Burn in &annotations (PNG)",
+        lambda: win.exporter.set_annotate(win.act_burn_in.isChecked()),
+        None,
+        "PNG exports show the orientation letters, a scale bar in mm and the transfer function in their pixels",
+        checkable=True,
+    )
+    win.act_burn_in.setChecked(win.exporter.annotate)
     win.act_quit = _action(win, "&Quit", win.close, K.Quit, "Close the viewer")
     win.act_undo = _action(win, "&Undo", win.history.undo, K.Undo, "Undo the last transfer-function or view change")
     win.act_redo = _action(win, "&Redo", win.history.redo, K.Redo, "Redo the change undone last")
@@ -104,7 +125,16 @@ def build_actions(win: Any) -> None:
         "Dense material dark, like film",
         checkable=True,
     )
-    win.act_auto = _action(win, "&Auto window", win.scheduler.fit_window, "A", "Fit the grey window to the image")
+    win.act_auto = _action(
+        win,
+        "&Auto window",
+        lambda: win.scheduler.set_auto_window(win.act_auto.isChecked()),
+        "A",
+        "Fit the grey window to every image (on), or keep the window as it is (off)",
+        checkable=True,
+    )
+    win.act_auto.setChecked(win.state.display.auto_window)
+    win.state.display_changed.connect(lambda d: win.act_auto.setChecked(d.auto_window))
     win.act_roll_l = _action(
         win, "Roll 90° left", lambda: win.state.roll(-90.0), "Ctrl+Left", "Turn the image 90 degrees anticlockwise"
     )
@@ -151,8 +181,8 @@ def build_actions(win: Any) -> None:
     # Not as extra shortcuts: where Qt offers both readings of one press, two matches would be ambiguous
     win._more_threshold_actions = (more_down, more_up)
     _action(win, "Cancel", win.progress.cancel, "Esc", "Cancel loading")
-    win.act_help = _action(win, "&Mouse and keys", win.show_help, K.HelpContents, "Mouse and keyboard help")
-    win.act_about = _action(win, "&About", win.show_about)
+    win.act_help = _action(win, "&Mouse and keys", lambda: show_help(win), K.HelpContents, "Mouse and keyboard help")
+    win.act_about = _action(win, "&About", lambda: show_about(win))
 
     menu = win.menuBar()
     m_file = menu.addMenu("&File")
@@ -164,6 +194,7 @@ def build_actions(win: Any) -> None:
         m_file.addAction(a)
     win.export_resolution_menu = win.exporter.resolution_menu(m_file)
     m_file.addMenu(win.export_resolution_menu)
+    m_file.addAction(win.act_burn_in)
     m_file.addSeparator()
     m_file.addAction(win.act_quit)
     m_edit = menu.addMenu("&Edit")
@@ -210,7 +241,7 @@ def build_actions(win: Any) -> None:
     tb.addSeparator()
     for name, _key in VIEW_KEYS:
         act = win.view_actions[name]
-        act.setIconText(f"{name[:3].capitalize()}")
+        act.setIconText(VIEW_LABELS[name])
         tb.addAction(act)
     tb.addAction(win.act_reset)
     tb.addSeparator()

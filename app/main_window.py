@@ -9,7 +9,7 @@ from __future__ import annotations
 import gc
 from typing import Any
 
-from PySide6.QtCore import QPoint, QSettings, Qt, Signal
+from PySide6.QtCore import QEventLoop, QPoint, QSettings, Qt, Signal
 from PySide6.QtGui import (
     QCloseEvent,
     QDragEnterEvent,
@@ -19,6 +19,7 @@ from PySide6.QtGui import (
     QPixmap,
 )
 from PySide6.QtWidgets import (
+    QApplication,
     QDockWidget,
     QLabel,
     QMainWindow,
@@ -33,7 +34,6 @@ from PySide6.QtWidgets import (
 from .actions import build_actions
 from .canvas import ImageCanvas, embed_canvas
 from .controls import ControlsPanel
-from .dialogs import SHORTCUTS_HELP
 from .exporting import ExportController
 from .histogram import HistogramPanel
 from .history import History
@@ -47,6 +47,7 @@ from .presets import PresetStore
 from .recent import RecentFiles
 from .scheduler import RenderScheduler
 from .service import RenderService
+from .status import StatusLine
 from .trackball import PressEndsEditing, Trackball, WindowLevelDrag
 
 __all__ = ["MainWindow"]
@@ -112,7 +113,8 @@ class MainWindow(QMainWindow):
         self._settings = settings = QSettings()
         self.last_error = ""
         self._message_boxes: list[QMessageBox] = []
-        status = self.statusBar().showMessage
+        self.status_line = StatusLine(self.statusBar(), self)
+        status = self.status_line.show  # notices wait while a message the user asked for is being read
         self.state = model = ViewModel()
         self.history = History(model)  # undo/redo of the transfer function and the view (Edit menu)
         self.service = RenderService(self)
@@ -167,6 +169,7 @@ class MainWindow(QMainWindow):
             self.opener.last_folder,
             self.show_error,
             status,
+            self.status_line.hold,
         )
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         self.frame_displayed = self.scheduler.frame_displayed
@@ -195,8 +198,8 @@ class MainWindow(QMainWindow):
         model.volume_changed.connect(self._on_volume_changed)
         self.canvas.invert_changed.connect(self.act_invert.setChecked)  # the canvas follows the model
         self.recent.open_requested.connect(lambda kwargs: self.opener.open_path(**kwargs))
-        self.controls.auto_window_requested.connect(self.scheduler.fit_window)
-        self.controls.notice.connect(lambda message: status(message, 8000))
+        self.controls.display_box.set_auto_action(self.act_auto)
+        self.controls.notice.connect(lambda message: self.status_line.hold(message, 8000))
         self.canvas.cursor_moved.connect(self._on_cursor_moved)
         self.canvas.gl_failed.connect(lambda msg: self.show_error("OpenGL", msg))
         self.canvas.files_dropped.connect(lambda paths: self.opener.open_path(paths[0]))
@@ -286,6 +289,7 @@ class MainWindow(QMainWindow):
 
     def _on_volume_changed(self, info: Any) -> None:
         self.setWindowTitle(f"{info.name} – FVR viewer" if info is not None else self.windowTitle())
+        self.canvas.set_orientation_known(info is None or info.orientation_known)
         self._update_actions()
 
     def _on_cursor_moved(self, where: dict | None) -> None:
@@ -357,23 +361,6 @@ class MainWindow(QMainWindow):
         self._message_boxes.append(box)
         box.open()
 
-    def show_help(self) -> None:
-        box = QMessageBox(
-            QMessageBox.Icon.Information, "Mouse and keys", SHORTCUTS_HELP, QMessageBox.StandardButton.Ok, self
-        )
-        box.setTextFormat(Qt.TextFormat.RichText)
-        box.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
-        box.open()
-
-    def show_about(self) -> None:
-        QMessageBox.about(
-            self,
-            "About FVR viewer",
-            "Fourier volume rendering: X-ray-like projections of CT and MR volumes with an "
-            "interactive threshold transfer function.\n\nImage values are line integrals of the "
-            "classified volume (value − floor)·w(value) in value·mm.",
-        )
-
     # ============================================================================ drag and drop
     def dragEnterEvent(self, event: QDragEnterEvent) -> None:
         if event.mimeData().hasUrls() and any(u.isLocalFile() for u in event.mimeData().urls()):
@@ -401,6 +388,9 @@ class MainWindow(QMainWindow):
         if not self._scripted:
             self._settings.setValue("window/geometry", self.saveGeometry())
             self._settings.setValue("window/state", self.saveState())
+        # a load in progress may take seconds to notice its cancel: the window goes at once, not frozen meanwhile
+        self.hide()
+        QApplication.processEvents(QEventLoop.ProcessEventsFlag.ExcludeUserInputEvents)
         self.scheduler.stop()
         self.service.shutdown()
         super().closeEvent(event)
