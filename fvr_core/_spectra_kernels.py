@@ -456,6 +456,7 @@ def _nyquist_bin(
     e_c,
     on_r,
     on_c,
+    offset,
     w,
     n2,
     quant,
@@ -490,8 +491,13 @@ def _nyquist_bin(
             k0 = g_r * kr[0] + g_c * kc[0]
             k1 = g_r * kr[1] + g_c * kc[1]
             k2 = g_r * kr[2] + g_c * kc[2]
-            if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim or k0 * k0 + k1 * k1 + k2 * k2 > r2max:
-                continue  # outside the volume's Nyquist cube or the stored band: zero
+            if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim:
+                continue  # outside the volume's Nyquist cube: zero
+            k0 += offset[0]
+            k1 += offset[1]
+            k2 += offset[2]
+            if k0 * k0 + k1 * k1 + k2 * k2 > r2max:
+                continue  # beyond the stored band: zero
             _sample(st, base, scale, hx, hy, px, py, pz, k0, k1, k2, w, n2, table, quant, fold, ww, acc, res)
             f = p_r * p_c * share
             for m in range(n2 // 2):
@@ -568,6 +574,7 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         shift,
         factor,
         gamma,
+        offset,
         tile0,
         tile1,
         out,
@@ -582,6 +589,12 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         factor * exp(-2 pi i (kappa . shift + row_phase[r] + col_phase[c])). Samples run in tiles of TILE^2
         neighbouring frequencies (their taps share cache lines), tiles in parallel; only tiles tile0..tile1-1
         (of ``n_tiles``: a slice can be made in parts, each short enough to be interrupted between them).
+
+        ``offset`` (3,) index frequency: each sample is read at kappa + offset instead of kappa (the phase
+        stays that of kappa; the caller multiplies by exp(-2 pi i offset . shift)), for the slices beside the
+        central one whose difference is the derivative along the view (``fvr_core.depth``). Which samples are
+        zero is decided at kappa (the Nyquist cube), and at kappa + offset for the stored band; an offset of at
+        most half a grid cell keeps every tap inside the stored columns (``ColumnLayout``'s spare cell).
         """
         rows = fr.shape[0]
         cols = fc.shape[0]
@@ -639,6 +652,7 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                             ecol[c],
                             r == nyq_r,
                             c == nyq_c,
+                            offset,
                             w,
                             n2,
                             quant,
@@ -658,7 +672,14 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                     k0 = fr[r] * kr[0] + fc[c] * kc[0]
                     k1 = fr[r] * kr[1] + fc[c] * kc[1]
                     k2 = fr[r] * kr[2] + fc[c] * kc[2]
-                    if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim or k0 * k0 + k1 * k1 + k2 * k2 > r2max:
+                    if abs(k0) > lim or abs(k1) > lim or abs(k2) > lim:
+                        zero = True
+                    else:
+                        k0 += offset[0]
+                        k1 += offset[1]
+                        k2 += offset[2]
+                        zero = k0 * k0 + k1 * k1 + k2 * k2 > r2max
+                    if zero:
                         for m in range(n2 // 2):
                             out[m, r, c] = 0.0
                         mixed[r, c] = 0.0

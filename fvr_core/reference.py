@@ -119,6 +119,7 @@ def gaussian_blobs_projection(
     blobs: list[tuple[float, tuple[float, float, float], float]],
     geometry: ImageGeometry,
     gradient_along: np.ndarray | None = None,
+    depth_weight: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """The exact line integrals (value x mm) of :func:`gaussian_blobs` on ``geometry``'s pixel centres, in closed
     form: a Gaussian of world covariance S along direction d through p integrates to
@@ -129,7 +130,13 @@ def gaussian_blobs_projection(
 
     ``gradient_along`` (a world direction L perpendicular to the view): the line integrals of L . grad g
     instead, the derivative of that closed form along L: -P (L.S^-1.r - (d.S^-1.r)(L.S^-1.d) / q).
+
+    ``depth_weight`` (a, b): the line integrals of (a + b z) g instead, z in mm along the view from the image
+    plane (through ``geometry.centre``). Along a ray a Gaussian is a Gaussian in z centred on
+    z* = -(d.S^-1.r) / q, so the integral is P (a + b z*).
     """
+    if gradient_along is not None and depth_weight is not None:
+        raise ValueError("give `gradient_along` or `depth_weight`, not both")
     a = volume.index_to_world  # index step -> world mm
     d = geometry.view_direction
     p = geometry.pixel_centres().reshape(-1, 3)
@@ -141,7 +148,9 @@ def gaussian_blobs_projection(
         q = float(d @ s_inv @ d)
         sr = r @ s_inv
         proj = amplitude * np.sqrt(2.0 * np.pi / q) * np.exp(-0.5 * (np.einsum("ij,ij->i", sr, r) - (sr @ d) ** 2 / q))
-        if gradient_along is None:
+        if depth_weight is not None:
+            out += proj * (float(depth_weight[0]) - float(depth_weight[1]) * (sr @ d) / q)
+        elif gradient_along is None:
             out += proj
         else:
             direction = np.asarray(gradient_along, dtype=float)

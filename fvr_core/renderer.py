@@ -1141,10 +1141,12 @@ class FourierRenderer:
         out: np.ndarray,
         mixed: np.ndarray,
         interrupt: Callable[[], bool] | None = None,
+        offset: np.ndarray | None = None,
     ) -> dict:
         """Slice ``spectra`` on the view's plane into ``out`` (M, rows, cols) and the gamma-weighted sum into
         ``mixed``; returns the timings. With ``interrupt``, the slice runs in parts of about 20 ms and stops
-        (``timings['interrupted']``) as soon as ``interrupt()`` is True between them."""
+        (``timings['interrupted']``) as soon as ``interrupt()`` is True between them. ``offset``: samples read
+        at kappa + offset (``spectra.Spectra.slice``; ``fvr_core.depth``)."""
         t0 = time.perf_counter()
         args = self._slice_args(geo)
         t1 = time.perf_counter()
@@ -1161,7 +1163,7 @@ class FourierRenderer:
                 # load: median 88 ms / max 111 ms against 103 / 202 ms with numba's static split)
                 old = numba.set_parallel_chunksize(2)
                 try:
-                    spectra.slice(*args, gamma, out, mixed, tiles=part)  # type: ignore[call-arg, misc]
+                    spectra.slice(*args, gamma, out, mixed, tiles=part, offset=offset)  # type: ignore[call-arg, misc]
                 finally:
                     numba.set_parallel_chunksize(old)
         t2 = time.perf_counter()

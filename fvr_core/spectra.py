@@ -319,9 +319,11 @@ class Spectra:
         out: np.ndarray,
         mixed: np.ndarray,
         tiles: tuple[int, int] | None = None,
+        offset: np.ndarray | None = None,
     ) -> None:
         """A view's central slice into ``out`` (M, rows, cols) and its gamma-weighted sum into ``mixed``
-        (see ``_spectra_kernels.make_slicers``); ``tiles``: only that range of its tiles."""
+        (see ``_spectra_kernels.make_slicers``); ``tiles``: only that range of its tiles; ``offset``: the
+        samples read at kappa + offset (index frequency, at most half a grid cell; the phase is kappa's)."""
         px, py, pz = self.layout.grid
         t0, t1 = tiles if tiles is not None else (0, _sk.n_tiles(fr.shape[0], fc.shape[0]))
         self._slice(
@@ -345,6 +347,7 @@ class Spectra:
             shift,
             float(factor),
             np.ascontiguousarray(gamma, np.complex128),
+            np.zeros(3) if offset is None else np.ascontiguousarray(offset, np.float64).reshape(3),
             int(t0),
             int(t1),
             out,

@@ -1,0 +1,138 @@
+"""Depth cueing: line integrals weighted by a linear ramp along the view, integral (a + b z) g dz (no Qt).
+
+z is the distance in mm along the viewing direction d (into the screen) from the image plane, which passes
+through the image centre (the volume centre by default). By the Fourier slice theorem the image of z g is, in
+the image's spectrum, (i / 2 pi) times the derivative of the 3-D spectrum G along d, sampled on the central
+slice (docs/method.md, "Depth cueing"). The derivative is a central difference of two slices of the same
+spectra read at kappa +- h u (u = A^T d, the view direction in index frequency), through the renderer's own
+slicer: S_z = (i / 2 pi) (S_+ - S_-) / (2 h), and the plain image's spectrum is their mean, S_0 = (S_+ + S_-) / 2.
+Both are off by O((2 pi h z)^2), and the difference divides the slices' own interpolation error by 2 h; that
+error is smooth over a grid cell, so at h = 1/50 of a cell the z term alone meets the closed form of Gaussian
+blobs to 5-8e-4 (1/1000 of a cell: 1.6-2.4e-3, 1/10: 1.5-4e-3) and the depth-cued image to 0.8-1.7e-4
+(``tests/fvr_core/test_depth.py``). A new view costs two slices instead of one
+and the same single inverse FFT.
+
+The ramp is set by a ``strength`` s in [0, 1] relative to the object's depth: the weight is 1 at the nearest
+point of the box of voxels above the floor and 1 - s at its farthest, so near parts are bright, far parts dim,
+and no weight is negative (s is clipped to [0, 1]). Views from the front and from the back then differ.
+
+Settled frames (the renderer's refined transfer function) slice the exact spectrum and are exact to the slice
+interpolation; others slice the M basis spectra with the frame's coefficients (the basis alone: the exact
+edges' spatial splat has no depth weight, so a dragged depth-cued frame carries the basis's truncation error).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .renderer import FourierRenderer, Frame, ImageGeometry, _kernel_lock
+from .transfer import TransferFunction
+
+__all__ = ["STEP_CELLS", "check_strength", "depth_cued_frame", "depth_range", "ramp"]
+
+#: the difference step h in grid cells along the padded grid's most-sampled axis: measured best at 1/50 to 1/30
+#: of a cell (the z term alone 5-8e-4 off the closed form; 1/1000: 1.6-2.4e-3, rounding; 1/10: 1.5-4e-3, the
+#: (2 pi h z)^2 term), and inside the stored columns (at most half a cell: ``_spectra_kernels.make_slicers``)
+STEP_CELLS = 0.02
+
+
+def check_strength(strength: object) -> float:
+    """A depth-cue strength as a float in [0, 1], or a ValueError naming the fix."""
+    if isinstance(strength, bool) or not isinstance(strength, (int, float, np.integer, np.floating)):
+        raise TypeError(f"the depth-cue strength must be a number from 0 to 1, got {strength!r}")
+    s = float(strength)
+    if not (math.isfinite(s) and 0.0 <= s <= 1.0):
+        raise ValueError(f"the depth-cue strength must be from 0 (none) to 1 (the far side black), got {strength!r}")
+    return s
+
+
+def depth_range(renderer: FourierRenderer, geometry: ImageGeometry) -> tuple[float, float]:
+    """(z_near, z_far) in mm along the view from the image plane: the depth of the box of voxels above the
+    floor (its corners' centres)."""
+    lo = np.asarray(renderer.box_lo, dtype=float)
+    hi = lo + np.asarray(renderer.box_shape, dtype=float) - 1.0
+    corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
+    z = (renderer.volume.world_from_index(corners) - geometry.centre) @ geometry.view_direction
+    return float(z.min()), float(z.max())
+
+
+def ramp(strength: float, z_near: float, z_far: float) -> tuple[float, float]:
+    """(a, b) of the weight a + b z that is 1 at ``z_near`` and 1 - ``strength`` at ``z_far`` (mm)."""
+    s = check_strength(strength)
+    depth = max(z_far - z_near, 1e-9)
+    return 1.0 + s * z_near / depth, -s / depth
+
+
+def _scratch(renderer: FourierRenderer, m: int, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    key = (m, *shape)
+    held = getattr(renderer, "_depth_scratch", None)
+    if held is None or held[0] != key:
+        bufs = tuple(np.empty((m, *shape), np.complex64) for _ in range(2)) + tuple(
+            np.empty(shape, np.complex64) for _ in range(2)
+        )
+        held = (key, bufs)
+        renderer._depth_scratch = held  # type: ignore[attr-defined]
+    return held[1]
+
+
+def depth_cued_frame(
+    renderer: FourierRenderer,
+    rotation: np.ndarray,
+    transfer: TransferFunction,
+    strength: float,
+    quality: str = "final",
+    image_size: int | None = None,
+    pixel_size: float | None = None,
+    centre: np.ndarray | None = None,
+    weights: tuple[float, float] | None = None,
+) -> Frame:
+    """The frame of integral (a + b z) g dz: ``weights`` (a, b) as given (b per mm), else the ramp of
+    ``strength`` over the object's depth (:func:`ramp`). ``frame.timings`` holds ``depth_ramp`` (a, b)."""
+    t0 = time.perf_counter()
+    s = check_strength(strength)
+    geo = renderer.geometry(rotation, quality, image_size, pixel_size, centre)
+    work = renderer.working_geometry(geo)
+    a, b = ramp(s, *depth_range(renderer, geo)) if weights is None else (float(weights[0]), float(weights[1]))
+    refined = renderer.refined_transfer is not None and transfer == renderer.refined_transfer
+    gamma = np.ones(1, np.complex128) if refined else renderer.coefficients(transfer)
+    with renderer._lock:
+        spectra = renderer._exact if refined else renderer.spectra
+        assert spectra is not None
+        u = renderer.volume.index_to_world.T @ work.view_direction  # index frequency per cycle / mm along d
+        h = STEP_CELLS / float(np.max(np.abs(u) * np.asarray(renderer.padded_shape, float)))  # cycles / mm
+        out_p, out_m, mix_p, mix_m = _scratch(renderer, len(gamma), work.shape)
+        t1 = time.perf_counter()
+        renderer._slice(spectra, work, gamma, out_p, mix_p, offset=h * u)
+        renderer._slice(spectra, work, gamma, out_m, mix_m, offset=-h * u)
+        t2 = time.perf_counter()
+        # the samples keep kappa's phase: the phase of kappa +- h u differs by exp(-+ 2 pi i h u . shift)
+        shift = renderer._slice_args(work)[6]
+        turn = complex(np.exp(-2j * np.pi * h * float(u @ shift)))
+        one, plan = renderer._ifft_plan(work.shape, 1)
+        plus = mix_p * np.complex64(turn)
+        minus = mix_m * np.complex64(turn.conjugate())
+        # a S_0 + b S_z with S_0 = (S+ + S-) / 2 and S_z = i / (2 pi) (S+ - S-) / (2 h)
+        cp = np.complex64(a / 2.0 + 1j * b / (4.0 * np.pi * h))
+        cm = np.complex64(a / 2.0 - 1j * b / (4.0 * np.pi * h))
+        np.multiply(plus, cp, out=one[0])
+        one[0] += minus * cm
+        with _kernel_lock:  # numba's workqueue layer and FFTW's threads are not entered concurrently
+            plan()
+        image = np.ascontiguousarray(one[0].real, dtype=np.float32)
+    t3 = time.perf_counter()
+    if work.shape != geo.shape:
+        r0, c0 = (work.shape[0] - geo.shape[0]) // 2, (work.shape[1] - geo.shape[1]) // 2
+        image = np.ascontiguousarray(image[r0 : r0 + geo.shape[0], c0 : c0 + geo.shape[1]])
+    if not math.isfinite(float(image.sum())):
+        raise FloatingPointError("the depth-cued image has non-finite pixels; this is a bug (please report it)")
+    timings = {
+        "slice_ms": 1e3 * (t2 - t1),
+        "fft_ms": 1e3 * (t3 - t2),
+        "total_ms": 1e3 * (time.perf_counter() - t0),
+        "depth_ramp": [a, b],
+        "depth_step_per_mm": h,
+    }
+    return Frame(image, geo, transfer, quality, gamma, timings, None, True, False)

@@ -1,0 +1,90 @@
+"""Depth cueing (fvr_core.depth) against the closed-form projection of (a + b z) g of Gaussian blobs
+(fvr_core.reference.gaussian_blobs_projection with ``depth_weight``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fvr_core import FourierRenderer, TransferFunction, Volume, view_from_angles
+from fvr_core.depth import check_strength, depth_cued_frame, depth_range, ramp
+from fvr_core.reference import gaussian_blobs, gaussian_blobs_projection, relative_error
+
+#: blobs at different depths (so the ramp changes the image) of sigma >= 1.6 voxels (band-limited)
+BLOBS = [(1.0, (11.0, 10.5, 9.0), 2.0), (0.5, (15.0, 7.0, 13.0), 1.6), (0.8, (6.0, 14.0, 6.0), 1.8)]
+ALL = TransferFunction.threshold(-1e30)  # keeps every value: the classified volume is the blobs themselves
+
+
+def _renderer(spacing, size, storage="int16") -> tuple[Volume, FourierRenderer]:
+    volume = Volume(gaussian_blobs((22, 21, 20), BLOBS).astype(np.float32), spacing=spacing)
+    return volume, FourierRenderer(volume, n_spectra=4, image_size=size, storage=storage, cache=None)
+
+
+@pytest.mark.parametrize(
+    "spacing, rotation, size",
+    [
+        ((1.0, 1.0, 1.0), view_from_angles(0.0, 0.0), 48),
+        ((0.7, 1.3, 1.0), view_from_angles(30.0, 20.0), 47),
+        ((1.1, 0.9, 2.0), view_from_angles(-70.0, 45.0), 48),
+        ((1.0, 1.0, 1.0), view_from_angles(143.0, -61.0), 50),
+    ],
+)
+def test_depth_cue_is_the_projection_of_the_ramp_weighted_volume(spacing, rotation, size) -> None:
+    volume, r = _renderer(spacing, size)
+    r.refine(ALL)
+    for strength in (0.0, 0.6, 1.0):
+        frame = depth_cued_frame(r, rotation, ALL, strength)
+        a, b = frame.timings["depth_ramp"]
+        exact = gaussian_blobs_projection(volume, BLOBS, frame.geometry, depth_weight=(a, b))
+        assert relative_error(frame.image, exact) < 1e-3
+    # the z term alone (a = 0) is the hard part: it is the derivative of the spectrum
+    frame = depth_cued_frame(r, rotation, ALL, 0.0, weights=(0.0, 0.1))
+    exact = gaussian_blobs_projection(volume, BLOBS, frame.geometry, depth_weight=(0.0, 0.1))
+    assert relative_error(frame.image, exact) < 1e-3
+
+
+def test_no_depth_cue_is_the_plain_frame_and_the_ramp_spans_the_box() -> None:
+    volume, r = _renderer((1.0, 1.0, 1.0), 32)
+    rot = view_from_angles(20.0, 10.0)
+    r.refine(ALL)
+    plain = r.render(rot, ALL)
+    cued = depth_cued_frame(r, rot, ALL, 0.0)
+    assert relative_error(cued.image, plain.image) < 1e-4
+    z0, z1 = depth_range(r, plain.geometry)
+    a, b = ramp(0.8, z0, z1)
+    assert a + b * z0 == pytest.approx(1.0) and a + b * z1 == pytest.approx(0.2)
+
+
+def test_front_and_back_differ_only_with_depth_cueing() -> None:
+    """A plain X-ray from the back is the mirror image of the front one; depth cueing tells them apart."""
+    volume, r = _renderer((1.0, 1.0, 1.0), 40)
+    r.refine(ALL)
+    front = view_from_angles(0.0, 0.0)
+    back = front @ np.diag([-1.0, 1.0, -1.0])  # turned about the image's down axis: right and view flip
+    plain_f, plain_b = r.render(front, ALL).image, r.render(back, ALL).image
+    assert relative_error(plain_b[:, ::-1], plain_f) < 2e-2  # mirror images (even size: exact up to the grid)
+    cued_f = depth_cued_frame(r, front, ALL, 1.0).image
+    cued_b = depth_cued_frame(r, back, ALL, 1.0).image
+    assert relative_error(cued_b[:, ::-1], cued_f) > 0.2
+
+
+def test_a_dragged_depth_cued_frame_carries_only_the_basis_error() -> None:
+    """Unrefined: the M basis spectra with the frame's coefficients, within the transfer function's truncation."""
+    volume, r = _renderer((1.0, 1.0, 1.0), 40)
+    tf = TransferFunction.threshold(0.2, soft=0.1)
+    rot = view_from_angles(37.0, -23.0)
+    frame = depth_cued_frame(r, rot, tf, 0.7)
+    plain = r.render(rot, tf)
+    r.refine(tf)
+    settled = depth_cued_frame(r, rot, tf, 0.7)
+    exact_plain = r.render(rot, tf)
+    assert relative_error(frame.image, settled.image) < 3 * relative_error(plain.image, exact_plain.image) + 1e-3
+
+
+def test_bad_strengths_are_named() -> None:
+    assert check_strength(0.5) == 0.5
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="depth-cue strength"):
+            check_strength(bad)
+    with pytest.raises(TypeError, match="depth-cue strength"):
+        check_strength("strong")
