@@ -18,9 +18,19 @@ import numpy as np
 
 from ._memory import out_of_memory_message
 from ._text import one_line_warnings
+from .antialias import antialias as antialias_image
 from .cache import default_cache
+from .classes import MAX_CLASSES, ClassView, ColourClass, compose, load_presets, parse_class
+from .depth import check_strength, depth_cued_frame, depth_range
 from .dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
-from .display import IMAGE_SUFFIXES, OutputExistsError, check_targets, json_number, publish_image
+from .display import (
+    IMAGE_SUFFIXES,
+    OutputExistsError,
+    check_targets,
+    json_number,
+    publish_colour_image,
+    publish_image,
+)
 from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
 from .shading import shade
 from .transfer import TransferFunction, default_threshold
@@ -33,7 +43,8 @@ class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         # argparse takes "-1e3" and "-inf" for options ("expected one argument"); numbers they are
-        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf(inity)?$", re.I)
+        # and so are class specs that start with one ("--class -100:150:skin")
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(:.*)?$|^-inf(inity)?$", re.I)
 
     def error(self, message: str) -> NoReturn:  # one line, exit 2
         self.exit(2, f"fvr render: error: {message} (see fvr render --help)\n")
@@ -148,6 +159,30 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="MM",
         help="with --shade: the image + MM x its derivative towards the light (default 2 pixel sizes)",
+    )
+    c = p.add_argument_group("colour classes (fvr_core.classes) and depth cueing (fvr_core.depth)")
+    c.add_argument(
+        "--class",
+        dest="classes",
+        action="append",
+        metavar="LO:HI:COLOUR[:WEIGHT]",
+        help=f"a colour class (repeat for up to {MAX_CLASSES}): keep LO <= value <= HI (LO empty: below HI; HI "
+        "empty: at or above LO), coloured COLOUR (a name such as white, bone, red, skin, cyan, or #rrggbb), "
+        "weighted WEIGHT (default 1); the classes add up to an RGB image (.png RGB, .tif 16-bit RGB, .npy one "
+        "plane per class)",
+    )
+    c.add_argument("--class-soft", type=float, default=0.0, metavar="WIDTH", help="edge width of the --class windows")
+    c.add_argument(
+        "--class-preset",
+        metavar="NAME",
+        help="colour classes from resources/class_presets.json (CT in HU: bone-soft-vessels, bone, lung, ct-four)",
+    )
+    c.add_argument(
+        "--depth-cue",
+        type=float,
+        metavar="STRENGTH",
+        help="weight the line integrals by a ramp along the view: 1 at the nearest point of the object, "
+        "1 - STRENGTH at the farthest (0..1): near parts bright, far parts dim",
     )
     s = p.add_argument_group("which part of the file")
     s.add_argument("--series", metavar="UID", help="the DICOM series to open when a folder or DICOMDIR holds several")
@@ -343,6 +378,69 @@ def _say(text: str) -> None:
         pass
 
 
+def _classes(args: argparse.Namespace) -> list[ColourClass] | None:
+    """The colour classes the options ask for (None: one grey transfer function), checked in one line."""
+    if args.classes is None and args.class_preset is None:
+        return None
+    if args.tau is not None or args.window is not None or args.below:
+        raise UsageError("--class cannot be combined with --tau, --window or --below (each class has its own)")
+    if args.classes is not None and args.class_preset is not None:
+        raise UsageError("give --class or --class-preset, not both")
+    if not (math.isfinite(args.class_soft) and args.class_soft >= 0):
+        raise UsageError(f"--class-soft must be a width >= 0 in the data's units, got {args.class_soft}")
+    if args.class_preset is not None:
+        presets = load_presets()
+        if args.class_preset not in presets:
+            raise UsageError(f"unknown --class-preset {args.class_preset!r}; choose one of {', '.join(presets)}")
+        return presets[args.class_preset]
+    if len(args.classes) > MAX_CLASSES:
+        raise UsageError(f"at most {MAX_CLASSES} --class options, got {len(args.classes)}")
+    try:
+        return [parse_class(spec, args.class_soft) for spec in args.classes]
+    except ValueError as exc:
+        raise UsageError(f"--class: {exc}") from None
+
+
+def _depth_record(renderer: FourierRenderer, frame: Frame, strength: float) -> dict:
+    z0, z1 = depth_range(renderer, frame.geometry)
+    a, b = frame.timings["depth_ramp"]
+    return {
+        "strength": strength,
+        "weight": "a + b z, z in mm along the view from the image plane (through the image centre)",
+        "a": a,
+        "b_per_mm": b,
+        "z_near_mm": z0,
+        "z_far_mm": z1,
+    }
+
+
+def _render_classes(args, renderer: FourierRenderer, rotation: np.ndarray, classes: list[ColourClass]) -> tuple:
+    """(rgb, planes, geometry, per-class records, depth record) of the colour classes."""
+    depth = None
+    if args.depth_cue is None:
+        cv = ClassView(renderer, rotation, classes, args.quality)
+        if args.quality == "final":
+            cv.settle()
+        images, geo, exact = list(cv.images), cv.geometry, list(cv.exact)
+        if args.antialias:
+            images = [antialias_image(im) for im in images]
+    else:
+        images, exact = [], []
+        for c in classes:
+            if args.quality == "final":
+                renderer.refine(c.transfer)
+            f = depth_cued_frame(renderer, rotation, c.transfer, args.depth_cue, args.quality)
+            images.append(antialias_image(f.image) if args.antialias else f.image)
+            exact.append(renderer.refined_transfer == c.transfer)
+            depth = _depth_record(renderer, f, args.depth_cue)
+        geo = f.geometry
+    if args.shade is not None:
+        relief = 2.0 * geo.pixel_size if args.relief is None else args.relief
+        images = [shade(im, geo.pixel_size, args.shade, relief) for im in images]
+    records = [dict(c.to_dict(), exact=bool(e)) for c, e in zip(classes, exact)]
+    return compose(images, classes), np.stack(images), geo, records, depth
+
+
 def run(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     out = Path(args.output)
@@ -354,7 +452,16 @@ def run(argv: list[str]) -> int:
     if args.floor is not None and not math.isfinite(args.floor):
         raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
-    _transfer(args)  # bad combinations and values before any work
+    classes = _classes(args)
+    if classes is None:
+        _transfer(args)  # bad combinations and values before any work
+    elif out.suffix.lower() in DICOM_SUFFIXES:
+        raise UsageError("--class writes a colour image: use .png, .tif/.tiff or .npy, not .dcm")
+    if args.depth_cue is not None:
+        try:
+            check_strength(args.depth_cue)
+        except ValueError as exc:
+            raise UsageError(f"--depth-cue: {exc}") from None
     if args.relief is not None and args.shade is None:
         raise UsageError("--relief needs --shade DEG (the light direction)")
     for name in ("shade", "relief"):
@@ -367,6 +474,8 @@ def run(argv: list[str]) -> int:
     renderer = FourierRenderer(
         volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor, image_size=args.size, cache=cache
     )
+    if classes is not None:
+        return _run_classes(args, renderer, volume, rotation, classes, out, 1e3 * (t1 - t0), t1, cache)
     tf = _transfer(args, renderer)
     assert tf is not None
     t2 = time.perf_counter()
@@ -381,7 +490,14 @@ def run(argv: list[str]) -> int:
         )
     if args.quality == "final":
         renderer.refine(tf)  # the residual of this transfer function: the image becomes exact
-    frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
+    depth = None
+    if args.depth_cue is None:
+        frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
+    else:
+        frame = depth_cued_frame(renderer, rotation, tf, args.depth_cue, args.quality)
+        if args.antialias:
+            frame = dataclasses.replace(frame, image=antialias_image(frame.image), antialiased=True)
+        depth = _depth_record(renderer, frame, args.depth_cue)
     errors = renderer.error_estimate(rotation, tf)
     t3 = time.perf_counter()
     timings = {
@@ -407,6 +523,8 @@ def run(argv: list[str]) -> int:
         out = sidecar(frame, renderer, volume, json_errors, timings, enc)
         if shading is not None:
             out["shading"] = shading
+        if depth is not None:
+            out["depth_cue"] = depth
         return out
 
     if out.suffix.lower() in DICOM_SUFFIXES:
@@ -435,6 +553,42 @@ def run(argv: list[str]) -> int:
         f"estimated image error {err_text} (paper bound {100 * errors['paper_bound']:.1f} %)"
     )
     cache.wait()  # the cache entry is written in the background: let it finish before the process ends
+    return 0
+
+
+def _run_classes(args, renderer, volume, rotation, classes, out: Path, load_ms: float, t1: float, cache) -> int:
+    """``fvr render --class ...``: the colour classes composed into one RGB image, with its sidecar."""
+    t2 = time.perf_counter()
+    rgb, planes, geo, records, depth = _render_classes(args, renderer, rotation, classes)
+    t3 = time.perf_counter()
+
+    def record(enc: dict) -> dict:
+        doc = {
+            "volume": {"name": volume.name, "shape": list(volume.shape), "spacing_mm": list(volume.spacing)},
+            "geometry": geo.to_dict(),
+            "value_floor": renderer.floor,
+            "classes": records,
+            "basis": renderer.basis.name,
+            "complex_spectra": renderer.basis.n_spectra,
+            "quality": args.quality,
+            "image_values": "RGB = sum over the classes of weight x colour x the line integrals of "
+            "(value - floor) * w_class(value), value x mm; the .npy holds the class images, one plane each",
+            "file_encoding": enc,
+            "timings_ms": {"load": load_ms, "preprocess": 1e3 * (t2 - t1), "render": 1e3 * (t3 - t2)},
+        }
+        if depth is not None:
+            doc["depth_cue"] = depth
+        if args.shade is not None:
+            doc["shading"] = {
+                "light_angle_deg": args.shade,
+                "relief_mm": 2.0 * geo.pixel_size if args.relief is None else args.relief,
+            }
+        return doc
+
+    publish_colour_image(out, rgb, planes, record, pixel_size_mm=geo.pixel_size, overwrite=args.overwrite)
+    exact = "exact" if all(r["exact"] for r in records) else "from the basis"
+    _say(f"{out}: {rgb.shape[1]}x{rgb.shape[0]} RGB of {len(classes)} colour classes ({exact})")
+    cache.wait()
     return 0
 
 

@@ -33,6 +33,8 @@ __all__ = [
     "check_targets",
     "publish",
     "publish_image",
+    "publish_colour_image",
+    "write_colour_image",
     "json_number",
 ]
 
@@ -300,6 +302,79 @@ def publish_image(
 
     def image_writer(tmp: Path) -> None:
         encoding.update(write_image(tmp, image, window, invert=invert, pixel_size_mm=pixel_size_mm, suffix=path.suffix))
+
+    def sidecar_writer(tmp: Path) -> None:
+        tmp.write_text(json.dumps(record(dict(encoding)), indent=2, allow_nan=False))
+
+    return publish([(path, image_writer), (sidecar_path(path), sidecar_writer)], overwrite=overwrite)
+
+
+def write_colour_image(
+    path: str | Path,
+    rgb: np.ndarray,
+    planes: np.ndarray,
+    window: tuple[float, float] | None = None,
+    *,
+    pixel_size_mm: float | None = None,
+    suffix: str | None = None,
+) -> dict:
+    """Write a colour image (``fvr_core.classes``) in the format its extension names; returns the encoding.
+
+    ``.png``: 8-bit RGB, every channel through one ``window`` (default :func:`auto_window` of the brightest
+    channel, so the colours keep their ratios). ``.tif``/``.tiff``: 16-bit per channel RGB, value = offset +
+    pixel * scale with one offset and scale for the three channels. ``.npy``: the float32 ``planes`` (one per
+    class, (n, rows, cols)), the class images before they were coloured.
+    """
+    path = Path(path)
+    rgb = np.asarray(rgb, dtype=np.float32)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.size == 0 or not np.isfinite(rgb).all():
+        raise ValueError(f"a colour image must be a finite (rows, cols, 3) array, got shape {rgb.shape}")
+    ext = (path.suffix if suffix is None else suffix).lower()
+    if ext == ".npy":
+        with open(path, "wb") as f:
+            np.save(f, np.asarray(planes, dtype=np.float32))
+        return {"encoding": "float32 line integrals (value x mm), one plane per class (n, rows, cols)"}
+    if ext == ".png":
+        from PIL import Image
+
+        lo, hi = auto_window(rgb.max(axis=2)) if window is None else (float(window[0]), float(window[1]))
+        Image.fromarray(to_uint8(rgb, (lo, hi)), mode="RGB").save(path, format="PNG")
+        return {"encoding": "8-bit RGB, one window for the three channels", "window": [lo, hi]}
+    if ext in (".tif", ".tiff"):
+        import tifffile
+
+        u16, offset, scale = to_uint16(rgb)
+        extra: dict = {}
+        if pixel_size_mm is not None and math.isfinite(pixel_size_mm) and pixel_size_mm > 0:
+            px_cm = 10.0 / pixel_size_mm
+            extra = {"resolution": (px_cm, px_cm), "resolutionunit": "CENTIMETER"}
+        tifffile.imwrite(
+            path,
+            u16,
+            photometric="rgb",
+            metadata=None,
+            description=json.dumps({"value_offset": offset, "value_scale": scale}),
+            **extra,
+        )
+        return {"encoding": "16-bit RGB, value = offset + pixel * scale", "offset": offset, "scale": scale}
+    raise ValueError(f"unknown image type {ext!r}: use .png, .tif/.tiff or .npy")
+
+
+def publish_colour_image(
+    path: str | Path,
+    rgb: np.ndarray,
+    planes: np.ndarray,
+    record: Callable[[dict], dict],
+    *,
+    pixel_size_mm: float | None = None,
+    overwrite: bool = False,
+) -> list[Path]:
+    """Publish a colour image and its sidecar, all or nothing (:func:`publish`, :func:`write_colour_image`)."""
+    path = Path(path)
+    encoding: dict = {}
+
+    def image_writer(tmp: Path) -> None:
+        encoding.update(write_colour_image(tmp, rgb, planes, pixel_size_mm=pixel_size_mm, suffix=path.suffix))
 
     def sidecar_writer(tmp: Path) -> None:
         tmp.write_text(json.dumps(record(dict(encoding)), indent=2, allow_nan=False))
