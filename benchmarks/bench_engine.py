@@ -41,6 +41,8 @@ if str(HERE) not in sys.path:
 from _baselines import SpatialRenderer, VTKRayCaster, relative_l2  # noqa: E402
 
 from fvr_core import FourierRenderer, TransferFunction, Volume  # noqa: E402
+from fvr_core.classes import ClassView, ColourClass  # noqa: E402
+from fvr_core.depth import depth_cued_frame  # noqa: E402
 from fvr_core.io import load_volume as project_loader  # noqa: E402
 from fvr_core.views import quaternion_to_matrix  # noqa: E402
 
@@ -74,6 +76,9 @@ TARGETS = [
     ("preprocess_s", "<=", 4.0, "s", "bonsai", "preprocessing"),
     ("fvr_view_final_exact_ms", "<=", 15.0, "ms", "bonsai", "new view, final (refined)"),
     ("fvr_tf_ms", "<=", 0.3, "ms", "bonsai", "TF change"),
+    # issue 19: colour classes and depth cueing
+    ("fvr_class_change_ms", "<=", 1.0, "ms", "bonsai", "one of four classes changed"),
+    ("ratio_depth_view", "<=", 1.6, "x", "bonsai", "depth-cued / plain new view"),
 ]
 
 
@@ -291,6 +296,72 @@ def bench_fvr_tf(
             frames.append(dataclasses.replace(frame, image=np.zeros((1, 1), np.float32)))
         del frame
     return walls, frames
+
+
+def spread(xs) -> str:
+    """min..max of a list of timings, for the table."""
+    xs = [x for x in xs if np.isfinite(x)]
+    return f"{min(xs):.2f}..{max(xs):.2f}" if xs else "-"
+
+
+def bench_classes(
+    renderer: FourierRenderer, rotation: np.ndarray, value_range: tuple[float, float], image_size: int, n: int
+) -> dict:
+    """Wall ms of changing one of four colour classes at a fixed view (``ClassView.set_class``: its weighted
+    sum and the RGB update; then again with exact edges), ``n`` changes, the moved class cycling through the
+    four."""
+    lo, hi = value_range
+    edges = [lo + f * (hi - lo) for f in (0.1, 0.3, 0.5, 0.7, 1.0)]
+    colours = [(0.2, 0.9, 1.0), (0.95, 0.7, 0.55), (1.0, 0.15, 0.1), (1.0, 0.95, 0.8)]
+    classes = [
+        ColourClass(TransferFunction.window(edges[i], edges[i + 1]), colours[i], 1.0, f"class {i}") for i in range(4)
+    ]
+    out: dict = {}
+    for exact_edges, key in ((False, "fvr_class_change"), (True, "fvr_class_change_edges")):
+        cv = ClassView(renderer, rotation, classes, "final", image_size, exact_edges=exact_edges)
+        rng = np.random.default_rng(19)
+        walls = []
+        for k in range(n):
+            i = k % 4
+            a, b = edges[i], edges[i + 1]
+            jitter = 0.05 * (hi - lo) * rng.uniform(-1, 1, 2)
+            new = ColourClass(TransferFunction.window(a + jitter[0], max(a + jitter[0], b + jitter[1])), colours[i])
+            t0 = time.perf_counter()
+            cv.set_class(i, new)
+            walls.append(_ms(t0))
+        out.update({f"{key}_ms": median(walls), f"{key}_p90_ms": p90(walls), f"{key}_spread": spread(walls)})
+    out["fvr_class_changes"] = n
+    return out
+
+
+def bench_depth(
+    renderer: FourierRenderer, rotations: list[np.ndarray], transfer: TransferFunction, image_size: int, tag: str
+) -> dict:
+    """New views with depth cueing against plain new views, interleaved in the same run (distinct rotations,
+    so each reslices): wall ms of each, and the ratio of the medians with its spread over pairs."""
+    renderer.render(random_rotations(1, 54321)[0], transfer, image_size=image_size)  # plans
+    depth_cued_frame(renderer, random_rotations(1, 54322)[0], transfer, 0.7, image_size=image_size)
+    plain, cued = [], []
+    for k, r in enumerate(rotations):
+        other = r @ quaternion_to_matrix(np.array([np.cos(0.1), np.sin(0.1), 0.0, 0.0]))  # another view
+        for which in (0, 1) if k % 2 == 0 else (1, 0):  # alternate which goes first
+            t0 = time.perf_counter()
+            if which == 0:
+                frame = renderer.render(r, transfer, image_size=image_size)
+                plain.append(_ms(t0))
+                assert frame.resliced
+            else:
+                depth_cued_frame(renderer, other, transfer, 0.7, image_size=image_size)
+                cued.append(_ms(t0))
+    ratios = [c / p for c, p in zip(cued, plain)]
+    return {
+        f"fvr_view_{tag}_ms": median(plain),
+        f"fvr_depth_view_{tag}_ms": median(cued),
+        f"fvr_depth_view_{tag}_spread": spread(cued),
+        f"fvr_view_{tag}_spread": spread(plain),
+        f"ratio_depth_view{'' if tag == 'basis' else '_' + tag}": median(cued) / median(plain),
+        f"ratio_depth_view_{tag}_pairs": spread(ratios),
+    }
 
 
 def bench_scipy(
@@ -559,10 +630,13 @@ def run_volume(
         fvr_tf_band_frames=int(sum(banded)),
         fvr_tf_frames=len(banded),
     )
+    res.update(bench_classes(renderer, rot_final[-1], renderer.value_range, image_size, tf_repeats))
+    res.update(bench_depth(renderer, random_rotations(repeats, seed + 4), tf_ref, image_size, "basis"))
     # the settled image: the resting threshold refined (its own exact spectrum), then new views of it
     t0 = time.perf_counter()
     renderer.refine(tf_ref)
     res["refine_s"] = time.perf_counter() - t0
+    res.update(bench_depth(renderer, random_rotations(repeats, seed + 5), tf_ref, image_size, "refined"))
     walls, parts, exact_frames = bench_fvr_views(renderer, rot_final, tf_ref, "final", image_size)
     res.update(
         fvr_view_final_exact_ms=median(walls),
@@ -758,6 +832,19 @@ def format_table(results: dict[str, dict], meta: dict) -> str:
             cells(lambda r: f"{r.get('fvr_tf_band_frames', '-')} of {r.get('fvr_tf_frames', '-')}"),
         )
     )
+    metric("one of 4 colour classes changed (ms)", "fvr_class_change_ms", 2)
+    metric("  p90 (ms)", "fvr_class_change_p90_ms", 2)
+    lines.append(row("  min..max (ms)", cells(lambda r: r.get("fvr_class_change_spread", "-"))))
+    metric("  with exact edges (ms)", "fvr_class_change_edges_ms", 2)
+    lines.append(row("    min..max (ms)", cells(lambda r: r.get("fvr_class_change_edges_spread", "-"))))
+    metric("new view, basis: plain (ms)", "fvr_view_basis_ms")
+    metric("  depth-cued (ms)", "fvr_depth_view_basis_ms")
+    metric("  depth-cued / plain (medians)", "ratio_depth_view", 2)
+    lines.append(row("    ratio min..max over pairs", cells(lambda r: r.get("ratio_depth_view_basis_pairs", "-"))))
+    metric("new view, refined: plain (ms)", "fvr_view_refined_ms")
+    metric("  depth-cued (ms)", "fvr_depth_view_refined_ms")
+    metric("  depth-cued / plain (medians)", "ratio_depth_view_refined", 2)
+    lines.append(row("    ratio min..max over pairs", cells(lambda r: r.get("ratio_depth_view_refined_pairs", "-"))))
     metric("scipy new view (ms)", "scipy_view_ms")
     metric("scipy TF change (ms)", "scipy_tf_ms")
     metric("VTK new view (ms)", "vtk_view_ms")

@@ -3,9 +3,10 @@ additively into an RGB X-ray (no Qt).
 
 Each class is a :class:`~fvr_core.transfer.TransferFunction` (a window, or above / below a threshold, with a
 soft edge), an RGB colour in [0, 1] and a weight. Its image is the renderer's image of its transfer function:
-at a view whose M images P_m are kept, one weighted sum Re(sum_m gamma_m P_m) with the class's own coefficients
-(and its own exact edges), so changing one class at a fixed view costs one weighted sum and an update of the
-RGB image. The RGB image is sum_c weight_c colour_c image_c (line integrals, value x mm, per channel).
+at a view whose M images P_m are kept, one weighted sum Re(sum_m gamma_m P_m) with the class's own
+coefficients, so changing one class at a fixed view costs one weighted sum and an update of the RGB image (the
+renderer's exact edges, a spatial splat of the voxels near each edge, are added unless ``exact_edges=False``).
+The RGB image is sum_c weight_c colour_c image_c (line integrals, value x mm, per channel).
 
 Settled, each class is exact: :meth:`ClassView.settle` refines each class in turn (the spectrum of its exactly
 classified volume, one real 3-D FFT) and renders it on the view from that spectrum, exact to the slice
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _kernels
 from .renderer import FourierRenderer, ImageGeometry
 from .transfer import TransferFunction
 
@@ -182,8 +184,14 @@ def compose(images: Sequence[np.ndarray], classes: Sequence[ColourClass]) -> np.
 class ClassView:
     """The images of up to four colour classes on one view of a renderer, and their RGB composition.
 
-    ``set_class(i, cls)`` renders class i from the view's kept images (a weighted sum with its coefficients,
-    and its exact edges) and updates the RGB image by its difference; :meth:`settle` makes every class exact.
+    ``set_class(i, cls)`` renders class i from the view's kept images (a weighted sum with its coefficients)
+    and updates the RGB image by its difference (``_kernels.update_planes``); :meth:`settle` makes every class
+    exact. ``exact_edges`` (default True): each dragged class also gets the renderer's exact edges (the band
+    voxels near its edges splatted in the spatial domain), as a single transfer function does. False: the
+    weighted sum alone, a fraction of a millisecond at 256^2, where a window class on a 256^3 volume splats
+    2.5-5e5 band voxels (10-20 ms); its images are then those of the basis, smoothed across the bands (on the
+    small CT-like test volume windows are 14-21 % off the exact projection that way, 1.5-3.5 % with exact
+    edges); the settled images are exact either way.
     """
 
     def __init__(
@@ -194,6 +202,7 @@ class ClassView:
         quality: str = "final",
         image_size: int | None = None,
         pixel_size: float | None = None,
+        exact_edges: bool = True,
     ) -> None:
         classes = list(classes)
         if not 1 <= len(classes) <= MAX_CLASSES:
@@ -202,13 +211,14 @@ class ClassView:
             if not isinstance(c, ColourClass):
                 raise TypeError(f"classes must be ColourClass objects, got {type(c).__name__}")
         self.renderer = renderer
+        self.exact_edges = bool(exact_edges)
         self.view = renderer.view(rotation, quality, image_size, pixel_size)
         self.classes = classes
         self.images: list[np.ndarray] = []
         self.exact: list[bool] = []
         self.timings: dict = {}
         for c in classes:
-            self.images.append(self.view.render(c.transfer).image)
+            self.images.append(self.view.render(c.transfer, exact_edges=self.exact_edges).image)
             self.exact.append(renderer.refined_transfer == c.transfer)
         self._planes = np.moveaxis(compose(self.images, classes), -1, 0).copy()  # (3, rows, cols)
 
@@ -229,10 +239,11 @@ class ClassView:
             raise IndexError(f"class index {index} is out of range: there are {len(self.classes)} classes")
         t0 = time.perf_counter()
         old, old_k = self.images[index], self.classes[index].rgb_weight
-        new = old if cls.transfer == self.classes[index].transfer else self.view.render(cls.transfer).image
-        for ch, (k0, k1) in enumerate(zip(old_k, cls.rgb_weight)):
-            if k0 or k1:
-                self._planes[ch] += np.float32(k1) * new - np.float32(k0) * old
+        if cls.transfer == self.classes[index].transfer:
+            new = old
+        else:
+            new = self.view.render(cls.transfer, exact_edges=self.exact_edges).image
+        _kernels.update_planes(self._planes, new, old, cls.rgb_weight.astype(np.float32), old_k.astype(np.float32))
         self.images[index] = new
         if new is not old:
             self.exact[index] = self.renderer.refined_transfer == cls.transfer

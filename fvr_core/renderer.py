@@ -392,10 +392,18 @@ class View:
         r = self.renderer
         return r._images is not None and r._view_key == r.working_geometry(self.geometry).view_key
 
-    def render(self, transfer: TransferFunction, antialias: bool = False, request_id: int | None = None) -> Frame:
-        """The frame of ``transfer`` on this view (exact when ``transfer`` is the renderer's refined one)."""
+    def render(
+        self,
+        transfer: TransferFunction,
+        antialias: bool = False,
+        request_id: int | None = None,
+        exact_edges: bool = True,
+    ) -> Frame:
+        """The frame of ``transfer`` on this view (exact when ``transfer`` is the renderer's refined one).
+        ``exact_edges=False``: the basis alone, without the band voxels' spatial splat (the weighted sum only;
+        a window on a 256^3 volume splats 2.5-5e5 voxels, 10-20 ms, ``fvr_core.classes``)."""
         return self.renderer._render_on(
-            self.geometry, transfer, self.quality, request_id, antialias, time.perf_counter()
+            self.geometry, transfer, self.quality, request_id, antialias, time.perf_counter(), exact_edges
         )
 
 
@@ -1311,9 +1319,11 @@ class FourierRenderer:
         request_id: int | None,
         antialias: bool,
         t0: float,
+        exact_edges: bool = True,
     ) -> Frame:
         gamma = self.coefficients(transfer)
-        runs = self.exact_bins(transfer)  # decided before the weighted sum streams the images through the caches
+        # decided before the weighted sum streams the images through the caches
+        runs = self.exact_bins(transfer) if exact_edges else []
         work = self.working_geometry(geo)  # geo itself, unless a larger image must hold the whole projection
         with self._lock:
             exact = self._exact if (self._refined is not None and transfer == self._refined) else None
@@ -1340,7 +1350,7 @@ class FourierRenderer:
                         timings = {"fft_ms": self._transform_view()}
                         _kernels.weighted_sum_packed(self._packed, self._packed_steps, gamma, out)
             t2 = time.perf_counter()
-            band_voxels = self._correct_edges(out, work, transfer, gamma, runs) if exact is None else 0
+            band_voxels = self._correct_edges(out, work, transfer, gamma, runs) if exact is None and runs else 0
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         if antialias:

@@ -82,10 +82,15 @@ def test_dragging_one_class_is_its_weighted_sum_and_leaves_the_others_exact(ct) 
     cv.set_class(2, moved)
     assert cv.exact == [True, True, False, True]
     assert cv.view.prepared  # the view's M images are kept: the change was a weighted sum
-    # the dragged class is what the renderer draws for that transfer function on that view
+    # the dragged class is what the renderer draws for that transfer function on that view (exact edges on) ...
     np.testing.assert_array_equal(cv.images[2], r.render(rot, moved.transfer, image_size=20, pixel_size=1.5).image)
-    # ... within the transfer function's truncation error of its exact projection
+    # ... within the transfer function's truncation error of its exact projection (3.5 % measured)
     assert relative_error(cv.images[2], _oracle(vol, r, cv, moved.transfer)) < 5e-2
+    # without exact edges: the view's weighted sum alone
+    fast = ClassView(r, rot, CLASSES, image_size=20, pixel_size=1.5, exact_edges=False)
+    fast.set_class(2, moved)
+    np.testing.assert_array_equal(fast.images[2], fast.view.render(moved.transfer, exact_edges=False).image)
+    assert fast.view.render(moved.transfer).timings["band_voxels"] > 0  # the two differ: there are band voxels
     for i in (0, 1, 3):
         np.testing.assert_array_equal(cv.images[i], settled[i])
     # the RGB image followed the change incrementally
