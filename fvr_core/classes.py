@@ -114,7 +114,7 @@ class ColourClass:
         tf = d["transfer_function"]
         transfer = TransferFunction(tf["mode"], float(tf["lo"]), tf.get("hi"), float(tf.get("soft", 0.0)))
         colour = parse_colour(d["colour"]) if "colour" in d else tuple(d["colour_rgb"])
-        return cls(transfer, colour, float(d.get("weight", 1.0)), str(d.get("name", "")))  # type: ignore[arg-type]
+        return cls(transfer, colour, float(d.get("weight", 1.0)), str(d.get("name", "")))
 
 
 def _number(text: str, what: str, spec: str) -> float:
