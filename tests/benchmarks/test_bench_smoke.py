@@ -70,6 +70,10 @@ def test_run_volume_and_table(bench, tmp_path):
         "ratio_scipy_tf",
         "agree_view_rel_l2",
         "agree_preclassified_rel_l2",
+        "fvr_class_change_ms",
+        "fvr_class_change_edges_ms",
+        "ratio_depth_view",
+        "ratio_depth_view_refined",
     ):
         assert np.isfinite(res[key]) and res[key] > 0, key
     assert res["reopen_from_cache"], "the second open must come from the cache the first one wrote"
@@ -86,6 +90,7 @@ def test_run_volume_and_table(bench, tmp_path):
     )
     assert "synthetic" in table and "scipy/FVR TF change" in table and "n/a" in table
     assert "reopen to first image" in table
+    assert "one of 4 colour classes changed" in table and "depth-cued / plain" in table
 
 
 def test_scipy_baseline_is_the_fvr_projection(bench, blob):
