@@ -3,18 +3,24 @@
 z is the distance in mm along the viewing direction d (into the screen) from the image plane, which passes
 through the image centre (the volume centre by default). By the Fourier slice theorem the image of z g is, in
 the image's spectrum, (i / 2 pi) times the derivative of the 3-D spectrum G along d, sampled on the central
-slice (docs/method.md, "Depth cueing"). The derivative is a central difference of two slices of the same
-spectra read at kappa +- h u (u = A^T d, the view direction in index frequency), through the renderer's own
-slicer: S_z = (i / 2 pi) (S_+ - S_-) / (2 h), and the plain image's spectrum is their mean, S_0 = (S_+ + S_-) / 2.
-Both are off by O((2 pi h z)^2), and the difference divides the slices' own interpolation error by 2 h; that
-error is smooth over a grid cell, so at h = 1/50 of a cell the z term alone meets the closed form of Gaussian
-blobs to 5-8e-4 (1/1000 of a cell: 1.6-2.4e-3, 1/10: 1.5-4e-3) and the depth-cued image to 0.8-1.7e-4
-(``tests/fvr_core/test_depth.py``). A new view costs two slices instead of one
-and the same single inverse FFT.
+slice (docs/method.md, "Depth cueing"). Two routes (``method``):
+
+* ``'gather'`` (default): one pass over each sample's kernel taps sums them twice, with the ES kernel's weights
+  (the slice) and with the derivative of the tensor-product kernel along u = A^T d (the view direction in index
+  frequency), ``_depth_kernels``: the slice and dS/dt together. Measured on bonsai at 256^2 (2 loaded cores,
+  interleaved with plain new views): 1.8x the plain new view from the basis spectra, 1.5x refined.
+* ``'difference'``: a central difference of two slices of the same spectra read at kappa +- h u through the
+  renderer's own slicer, S_z = (i / 2 pi) (S_+ - S_-) / (2 h), the plain term their mean (S_+ + S_-) / 2:
+  2.3x and 2.5x the plain new view in the same measurement.
+
+Both meet the closed form of Gaussian blobs (``tests/fvr_core/test_depth.py``): the depth-cued image within
+0.8-2.4e-4; the z term alone within 5-9e-4 by the difference at h = 1/50 of a grid cell (1/1000: 1.6-2.4e-3,
+rounding; 1/10: 1.5-4e-3, the O((2 pi h z)^2) term) and 0.7-3.9e-3 by the kernel's derivative (the slope of the
+interpolated weight table; the kernel's step of exp(-beta) at its support's edge is not differentiated).
 
 The ramp is set by a ``strength`` s in [0, 1] relative to the object's depth: the weight is 1 at the nearest
 point of the box of voxels above the floor and 1 - s at its farthest, so near parts are bright, far parts dim,
-and no weight is negative (s is clipped to [0, 1]). Views from the front and from the back then differ.
+and no weight is negative (s outside [0, 1] is refused). Views from the front and from the back then differ.
 
 Settled frames (the renderer's refined transfer function) slice the exact spectrum and are exact to the slice
 interpolation; others slice the M basis spectra with the frame's coefficients (the basis alone: the exact
@@ -31,7 +37,10 @@ import numpy as np
 from .renderer import FourierRenderer, Frame, ImageGeometry, _kernel_lock
 from .transfer import TransferFunction
 
-__all__ = ["STEP_CELLS", "check_strength", "depth_cued_frame", "depth_range", "ramp"]
+__all__ = ["METHODS", "STEP_CELLS", "check_strength", "depth_cued_frame", "depth_range", "ramp"]
+
+#: how the derivative along the view is taken (see the module docstring)
+METHODS = ("gather", "difference")
 
 #: the difference step h in grid cells along the padded grid's most-sampled axis: measured best at 1/50 to 1/30
 #: of a cell (the z term alone 5-8e-4 off the closed form; 1/1000: 1.6-2.4e-3, rounding; 1/10: 1.5-4e-3, the
@@ -78,6 +87,57 @@ def _scratch(renderer: FourierRenderer, m: int, shape: tuple[int, int]) -> tuple
     return held[1]
 
 
+def _gather(
+    renderer: FourierRenderer,
+    spectra,
+    geo: ImageGeometry,
+    gamma: np.ndarray,
+    u: np.ndarray,
+    out: np.ndarray,
+    mixed: np.ndarray,
+    mixed_d: np.ndarray,
+) -> None:
+    """The slice into ``out``/``mixed`` and the gamma-weighted derivative along u into ``mixed_d``."""
+    import numba
+
+    from ._depth_kernels import depth_slicer
+
+    fr, fc, kr, kc, row_phase, col_phase, shift, scale = renderer._slice_args(geo)
+    kernel = depth_slicer(spectra.width, spectra.n_spectra, spectra.storage == "int16", spectra.layout.half)
+    px, py, pz = spectra.layout.grid
+    with _kernel_lock:
+        old = numba.set_parallel_chunksize(2)  # as the renderer's slice: a busy core slows it, not stalls it
+        try:
+            kernel(
+                spectra.cells,
+                spectra.layout.base,
+                spectra._step_table,
+                spectra.m_scale,
+                spectra.layout.hx,
+                spectra.layout.hy,
+                px,
+                py,
+                pz,
+                spectra._table,
+                spectra._r2(),
+                fr,
+                fc,
+                kr,
+                kc,
+                row_phase,
+                col_phase,
+                shift,
+                float(scale),
+                np.ascontiguousarray(gamma, np.complex128),
+                np.ascontiguousarray(u, np.float64),
+                out,
+                mixed,
+                mixed_d,
+            )
+        finally:
+            numba.set_parallel_chunksize(old)
+
+
 def depth_cued_frame(
     renderer: FourierRenderer,
     rotation: np.ndarray,
@@ -88,9 +148,12 @@ def depth_cued_frame(
     pixel_size: float | None = None,
     centre: np.ndarray | None = None,
     weights: tuple[float, float] | None = None,
+    method: str = "gather",
 ) -> Frame:
     """The frame of integral (a + b z) g dz: ``weights`` (a, b) as given (b per mm), else the ramp of
-    ``strength`` over the object's depth (:func:`ramp`). ``frame.timings`` holds ``depth_ramp`` (a, b)."""
+    ``strength`` over the object's depth (:func:`ramp`). ``frame.timings`` holds ``depth_ramp`` (a, b).
+    ``method``: ``'gather'`` (the slice and its derivative in one pass, ``_depth_kernels``) or
+    ``'difference'`` (two slices at kappa +- h u through the renderer's slicer)."""
     t0 = time.perf_counter()
     s = check_strength(strength)
     geo = renderer.geometry(rotation, quality, image_size, pixel_size, centre)
@@ -98,27 +161,36 @@ def depth_cued_frame(
     a, b = ramp(s, *depth_range(renderer, geo)) if weights is None else (float(weights[0]), float(weights[1]))
     refined = renderer.refined_transfer is not None and transfer == renderer.refined_transfer
     gamma = np.ones(1, np.complex128) if refined else renderer.coefficients(transfer)
+    if method not in METHODS:
+        raise ValueError(f"`method` must be one of {METHODS}, got {method!r}")
     with renderer._lock:
         spectra = renderer._exact if refined else renderer.spectra
         assert spectra is not None
         u = renderer.volume.index_to_world.T @ work.view_direction  # index frequency per cycle / mm along d
-        h = STEP_CELLS / float(np.max(np.abs(u) * np.asarray(renderer.padded_shape, float)))  # cycles / mm
         out_p, out_m, mix_p, mix_m = _scratch(renderer, len(gamma), work.shape)
-        t1 = time.perf_counter()
-        renderer._slice(spectra, work, gamma, out_p, mix_p, offset=h * u)
-        renderer._slice(spectra, work, gamma, out_m, mix_m, offset=-h * u)
-        t2 = time.perf_counter()
-        # the samples keep kappa's phase: the phase of kappa +- h u differs by exp(-+ 2 pi i h u . shift)
-        shift = renderer._slice_args(work)[6]
-        turn = complex(np.exp(-2j * np.pi * h * float(u @ shift)))
         one, plan = renderer._ifft_plan(work.shape, 1)
-        plus = mix_p * np.complex64(turn)
-        minus = mix_m * np.complex64(turn.conjugate())
-        # a S_0 + b S_z with S_0 = (S+ + S-) / 2 and S_z = i / (2 pi) (S+ - S-) / (2 h)
-        cp = np.complex64(a / 2.0 + 1j * b / (4.0 * np.pi * h))
-        cm = np.complex64(a / 2.0 - 1j * b / (4.0 * np.pi * h))
-        np.multiply(plus, cp, out=one[0])
-        one[0] += minus * cm
+        t1 = time.perf_counter()
+        if method == "gather":  # the slice and its derivative along d in one pass over the taps
+            _gather(renderer, spectra, work, gamma, u, out_p, mix_p, mix_m)
+            # a S_0 + b S_z with S_z = i / (2 pi) dS/dt
+            np.multiply(mix_p, np.complex64(a), out=one[0])
+            one[0] += mix_m * np.complex64(1j * b / (2.0 * np.pi))
+            h = 0.0
+        else:
+            h = STEP_CELLS / float(np.max(np.abs(u) * np.asarray(renderer.padded_shape, float)))  # cycles / mm
+            renderer._slice(spectra, work, gamma, out_p, mix_p, offset=h * u)
+            renderer._slice(spectra, work, gamma, out_m, mix_m, offset=-h * u)
+            # the samples keep kappa's phase: the phase of kappa +- h u differs by exp(-+ 2 pi i h u . shift)
+            shift = renderer._slice_args(work)[6]
+            turn = complex(np.exp(-2j * np.pi * h * float(u @ shift)))
+            plus = mix_p * np.complex64(turn)
+            minus = mix_m * np.complex64(turn.conjugate())
+            # a S_0 + b S_z with S_0 = (S+ + S-) / 2 and S_z = i / (2 pi) (S+ - S-) / (2 h)
+            cp = np.complex64(a / 2.0 + 1j * b / (4.0 * np.pi * h))
+            cm = np.complex64(a / 2.0 - 1j * b / (4.0 * np.pi * h))
+            np.multiply(plus, cp, out=one[0])
+            one[0] += minus * cm
+        t2 = time.perf_counter()
         with _kernel_lock:  # numba's workqueue layer and FFTW's threads are not entered concurrently
             plan()
         image = np.ascontiguousarray(one[0].real, dtype=np.float32)

@@ -29,18 +29,32 @@ def _renderer(spacing, size, storage="int16") -> tuple[Volume, FourierRenderer]:
         ((1.0, 1.0, 1.0), view_from_angles(143.0, -61.0), 50),
     ],
 )
-def test_depth_cue_is_the_projection_of_the_ramp_weighted_volume(spacing, rotation, size) -> None:
+@pytest.mark.parametrize("method", ["gather", "difference"])
+def test_depth_cue_is_the_projection_of_the_ramp_weighted_volume(spacing, rotation, size, method) -> None:
     volume, r = _renderer(spacing, size)
     r.refine(ALL)
     for strength in (0.0, 0.6, 1.0):
-        frame = depth_cued_frame(r, rotation, ALL, strength)
+        frame = depth_cued_frame(r, rotation, ALL, strength, method=method)
         a, b = frame.timings["depth_ramp"]
         exact = gaussian_blobs_projection(volume, BLOBS, frame.geometry, depth_weight=(a, b))
-        assert relative_error(frame.image, exact) < 1e-3
-    # the z term alone (a = 0) is the hard part: it is the derivative of the spectrum
-    frame = depth_cued_frame(r, rotation, ALL, 0.0, weights=(0.0, 0.1))
+        assert relative_error(frame.image, exact) < 1e-3  # 0.8-2.4e-4 measured
+    # the z term alone (a = 0) is the hard part: it is the derivative of the spectrum (measured: the
+    # difference 5-9e-4, the kernel's derivative 0.7-3.9e-3)
+    frame = depth_cued_frame(r, rotation, ALL, 0.0, weights=(0.0, 0.1), method=method)
     exact = gaussian_blobs_projection(volume, BLOBS, frame.geometry, depth_weight=(0.0, 0.1))
-    assert relative_error(frame.image, exact) < 1e-3
+    assert relative_error(frame.image, exact) < (1e-3 if method == "difference" else 5e-3)
+
+
+def test_the_two_routes_agree_on_the_basis_spectra() -> None:
+    """Unrefined (int16 basis spectra, M = 4, a soft threshold): the fused gather and the difference agree."""
+    volume, r = _renderer((0.9, 1.0, 1.2), 44)
+    tf = TransferFunction.threshold(0.1, soft=0.05)
+    rot = view_from_angles(-20.0, 65.0)
+    g = depth_cued_frame(r, rot, tf, 0.9, method="gather").image
+    d = depth_cued_frame(r, rot, tf, 0.9, method="difference").image
+    assert relative_error(g, d) < 1e-3
+    with pytest.raises(ValueError, match="method"):
+        depth_cued_frame(r, rot, tf, 0.9, method="exact")
 
 
 def test_no_depth_cue_is_the_plain_frame_and_the_ramp_spans_the_box() -> None:
