@@ -125,8 +125,8 @@ def build_actions(win: Any) -> None:
         "Suppress &ringing",
         lambda: win.set_antialias(win.act_antialias.isChecked()),
         None,
-        "Taper the image's spectrum so sharp edges do not ring (halos, "
-        "negative values beside thin structures); a little softer",
+        "Show each pixel as the exact projection averaged over its footprint would (within the image's "
+        "band, and never below 0): no halos or negative values beside thin structures; a little softer",
         checkable=True,
     )
     win.act_antialias.setChecked(win.scheduler.antialias)

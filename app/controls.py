@@ -182,9 +182,9 @@ class ControlsPanel(QWidget):
         self.bound_label = QLabel("paper bound: –")
         for w in (self.error_dot, self.error_label):
             w.setToolTip(
-                "Estimated relative L2 error of this image from truncating the transfer function to "
-                "the basis (green < 5 %, amber < 15 %, red above). More terms or a soft edge lower it. "
-                "It does not count the image's finite resolution (ringing) or the ringing filter."
+                "Estimated relative difference between this image and the exact projection averaged over "
+                "each pixel, from the transfer function's truncation, the slice interpolation and the "
+                "pixels' ringing and resolution (green < 5 %, amber < 15 %, red above)."
             )
         self.bound_label.setToolTip(
             "The paper's worst-case relative residual for a hard threshold with this many Fourier terms"

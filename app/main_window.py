@@ -129,7 +129,8 @@ class MainWindow(QMainWindow):
         # 0: "auto", the data's resolution up to the screen's (see render_size); batch runs keep 256 pixels
         self.scheduler.image_size = 256 if scripted else int(settings.value("render/image_size", 0))
         self.scheduler.refine_enabled = scripted or str(settings.value("render/refine", "true")).lower() == "true"
-        self.scheduler.antialias = not scripted and str(settings.value("render/antialias", "false")).lower() == "true"
+        # ringing suppressed by default: measured nearer the footprint-averaged exact projection (fvr_core.antialias)
+        self.scheduler.antialias = not scripted and str(settings.value("render/antialias", "true")).lower() == "true"
         self.recent_menu = QMenu("Open &recent", self)
         self.recent = RecentFiles(self.recent_menu, settings, scripted, status, self)
         self.installer = VolumeInstaller(

@@ -113,7 +113,7 @@ class RenderWorker(QObject):
             values, wt = renderer.effective_weight(request.transfer)
             diag: dict = {"effective_weight": (np.array(values), np.array(wt)), "transfer": request.transfer}
             if request.quality == "final" and estimate:
-                diag.update(renderer.error_estimate(request.rotation, request.transfer))
+                diag.update(renderer.error_estimate(request.rotation, request.transfer, frame))
         except Exception as exc:
             diag = {"error": user_message(exc)}
         # diagnostics first: queued signals keep their order, so when a final frame arrives (and the view

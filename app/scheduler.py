@@ -70,7 +70,7 @@ class RenderScheduler(QObject):
         self._trackball, self._panels = trackball, panels
         self.frame: Frame | None = None
         self.image_size = 0
-        self.antialias = False
+        self.antialias = True  # the window sets it from the settings
         self.refine_enabled = True
         self._last_request_key: tuple[str, bytes] | None = None
         self._last_estimate_request = 0.0

@@ -1,27 +1,50 @@
-"""Fidelity table: relative L2 error of FVR images against the exact spatial-domain threshold projection.
+"""Fidelity table: FVR images against the exact spatial projection, the band-limited one and the footprint average.
 
-For each volume, basis (at equal memory: 9 complex spectra) and threshold, front (anterior) and side (left)
-views are rendered at voxel resolution and compared with the direct sum of the exactly classified volume:
-``drag`` is what the viewer shows while the threshold moves (the basis, with exact edges for the SVD basis
-unless --no-exact-edges), ``settled`` after ``FourierRenderer.refine`` (what it shows once the threshold
-rests), ``estimate`` the engine's own estimate of the drag error.
+For each volume and threshold, front (anterior) and side (left) views are rendered on three geometries:
+``aligned`` (pixel centres on voxel columns, pixels of the voxel spacing), ``fitted`` (what ``fvr render`` gives
+by default: the data's resolution over the view's projected extent) and ``diag256`` (256 pixels over the
+volume's diagonal, the renderer's own default). Each frame is compared with three references
+(``fvr_core.reference``):
 
-    python benchmarks/bench_fidelity.py [--volumes ...] [--bases svd fourier] [--band-budget N]
+* ``E``, the exact spatial projection at the pixel centres (voxel columns, bilinear in-plane);
+* ``B``, the projection of the band-limited voxel model band-limited to the pixel grid (FINUFFT, or exact sums);
+* ``F``, the projection of the band-limited voxel model averaged over each pixel's footprint (every frequency of
+  the voxels, folded back by the pixels as a detector does): what the accuracy readout covers;
+* ``S``, the exact spatial projection (trilinear voxels) averaged over each pixel's footprint (4 x 4 rays): the
+  same with another model of the volume between its voxels; where the pixels are about as fine as the voxels
+  the two models differ by several per cent at sharp edges, which no readout here counts.
+
+``drag`` is what the viewer shows while the threshold moves (the basis, with exact edges), ``settled`` after
+``FourierRenderer.refine``; ``shown`` is the settled frame through the footprint filter (View > Suppress
+ringing, on by default). ``est`` is the readout (``FourierRenderer.error_estimate`` with the frame) and
+``ratio`` = est / measured error against F (each for the unfiltered drag, the shown drag and the shown settled
+frame). One PASS/FAIL line per target of issue 14 ends the run.
+
+    python benchmarks/bench_fidelity.py [--volumes ...] [--downsample N] [--geometries aligned fitted diag256]
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import math
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from fvr_core import FourierRenderer, TransferFunction, named_view
-from fvr_core.bands import DEFAULT_BAND_BUDGET
 from fvr_core.io import load_volume
-from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
-from fvr_core.renderer import BAND_MIN_GAIN
+from fvr_core.reference import (
+    aligned_geometry,
+    bandlimited_projection,
+    classified,
+    exact_projection,
+    footprint_projection,
+    relative_error,
+)
+from fvr_core.renderer import View
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 HU_TAUS = (-300.0, 100.0, 300.0, 700.0)
@@ -32,6 +55,10 @@ VOLUMES = {
     "ct_cropped": ("totalsegmentator/ct_cropped.nii.gz", HU_TAUS),
     "example_ct": ("totalsegmentator/example_ct.nii.gz", HU_TAUS),
 }
+GEOMETRIES = ("aligned", "fitted", "diag256")
+DRAG_TARGET = 0.02  # issue 14: dragged frames within 2 % of the exact spatial projection at the HU thresholds
+SETTLED_TARGET = 1e-3  # settled frames within 1e-3 of the band-limited projection
+RATIO_OVER, RATIO_UNDER = 2.0, 1.5  # the estimate within 2x, never under the measured error by more than 1.5x
 
 
 def thresholds(vol, spec) -> list[float]:
@@ -41,124 +68,141 @@ def thresholds(vol, spec) -> list[float]:
     return [lo + f / 255.0 * (hi - lo) for f in spec]
 
 
-def run(
-    names: list[str],
-    bases: list[str],
-    n_spectra: int,
-    exact_edges: bool = True,
-    band_budget: int = DEFAULT_BAND_BUDGET,
-    band_min_gain: float = BAND_MIN_GAIN,
-) -> list[tuple]:
-    rows = []
+def geometry_of(r: FourierRenderer, vol, rot: np.ndarray, name: str):
+    if name == "aligned":
+        return aligned_geometry(vol, rot)
+    if name == "fitted":
+        return r.fitted_geometry(rot)
+    return r.geometry(rot, image_size=256)
+
+
+def run(names: list[str], geometries: list[str], downsample: int = 1) -> list[dict]:
+    rows: list[dict] = []
     for name in names:
         rel, spec = VOLUMES[name]
         path = DATA / rel
         if not path.exists():
             print(f"# {name}: {path} missing, skipped", flush=True)
             continue
-        vol = load_volume(path)
-        for basis in bases:
-            t0 = time.perf_counter()
-            r = FourierRenderer(
-                vol,
-                basis=basis,
-                n_spectra=n_spectra,
-                exact_edges=exact_edges,
-                band_budget=band_budget,
-                band_min_gain=band_min_gain,
-            )
-            prep = time.perf_counter() - t0
-            for tau in thresholds(vol, spec):
-                tf = TransferFunction.threshold(tau)
-                cls = classified(vol, tf, r.floor)
-                res = {}
-                for view in ("anterior", "left"):
-                    rot = named_view(view)
-                    geo = aligned_geometry(vol, rot)
-                    kw = dict(pixel_size=geo.pixel_size, image_size=geo.shape[0], centre=geo.centre)
-                    drag = r.render(rot, tf, **kw)
-                    ref = exact_projection(vol, drag.geometry, cls)
-                    res[view] = [
-                        relative_error(drag.image, ref),
-                        r.error_estimate(rot, tf)["image_relative_error"],
-                        ref,
-                        drag.timings["band_voxels"] > 0,
-                    ]
-                t1 = time.perf_counter()
-                r.refine(tf)
-                refine_s = time.perf_counter() - t1
-                for view in ("anterior", "left"):
-                    rot = named_view(view)
-                    geo = aligned_geometry(vol, rot)
-                    settled = r.render(rot, tf, pixel_size=geo.pixel_size, image_size=geo.shape[0], centre=geo.centre)
-                    err_drag, est, ref, banded = res[view]
-                    row = (
-                        name,
-                        basis,
-                        view,
-                        tau,
-                        err_drag,
-                        relative_error(settled.image, ref),
-                        est,
-                        prep,
-                        refine_s,
-                        "on " if banded else "off",
-                    )
-                    rows.append(row)
-                    name_, basis_, view_, tau_, drag_, settled_, est_, prep_, refine_, edges_ = row
-                    print(
-                        f"{name_:<11s} {basis_:<8s} {view_:<9s} {tau_:8.1f}  drag {drag_:.4f}  settled {settled_:.5f}"
-                        f"  estimate {est_:.4f}  (prep {prep_:.1f}s, refine {refine_:.2f}s, edges {edges_})",
-                        flush=True,
-                    )
-            del r
-            gc.collect()
+        vol = load_volume(path, downsample=downsample) if downsample > 1 else load_volume(path)
+        t0 = time.perf_counter()
+        r = FourierRenderer(vol, cache=None)
+        print(
+            f"# {name}: {vol.shape} voxels of {tuple(round(s, 3) for s in vol.spacing)} mm, "
+            f"prep {time.perf_counter() - t0:.1f} s",
+            flush=True,
+        )
+        for tau in thresholds(vol, spec):
+            tf = TransferFunction.threshold(tau)
+            cls = classified(vol, tf, r.floor)
+            cases = []
+            for view in ("anterior", "left"):
+                rot = named_view(view)
+                for gname in geometries:
+                    geo = geometry_of(r, vol, rot, gname)
+                    drag = View(r, geo).render(tf)
+                    dshown = View(r, geo).render(tf, antialias=True)  # what the viewer shows while dragging
+                    est = (r.error_estimate(rot, tf, drag), r.error_estimate(rot, tf, dshown))
+                    cases.append((view, gname, rot, geo, drag, dshown, est))
+            r.refine(tf)
+            for view, gname, rot, geo, drag, dshown, (est_drag, est_dshown) in cases:
+                work = r.working_geometry(geo)
+                ref_e = exact_projection(vol, geo, cls)
+                ref_b = bandlimited_projection(vol, geo, cls, period=work.shape)
+                ref_f = footprint_projection(vol, geo, cls, period=work.shape)
+                ref_s = exact_projection(vol, geo, cls, supersample=4)
+                settled = View(r, geo).render(tf)
+                shown = View(r, geo).render(tf, antialias=True)
+                est_settled = r.error_estimate(rot, tf, shown)["image_relative_error"]
+                row = dict(
+                    volume=name,
+                    view=view,
+                    geometry=gname,
+                    tau=tau,
+                    hu=spec is HU_TAUS,
+                    drag_e=relative_error(drag.image, ref_e),
+                    drag_b=relative_error(drag.image, ref_b),
+                    settled_e=relative_error(settled.image, ref_e),
+                    settled_b=relative_error(settled.image, ref_b),
+                    settled_f=relative_error(settled.image, ref_f),
+                    shown_f=relative_error(shown.image, ref_f),
+                    settled_s=relative_error(settled.image, ref_s),
+                    shown_s=relative_error(shown.image, ref_s),
+                    est_drag=est_drag["image_relative_error"],
+                    drag_f=relative_error(drag.image, ref_f),
+                    dshown_f=relative_error(dshown.image, ref_f),
+                    est_dshown=est_dshown["image_relative_error"],
+                    est_shown=est_settled,
+                )
+                rows.append(row)
+                print(
+                    f"{name:<10s} {view[:4]} {gname:<7s} {tau:7.1f} {geo.shape[1]:4d}x{geo.shape[0]:<4d} "
+                    f"{geo.pixel_size:5.2f}mm | drag E {row['drag_e']:.4f} B {row['drag_b']:.4f} "
+                    f"F {row['drag_f']:.4f} est {row['est_drag']:.4f} ratio {row['est_drag'] / row['drag_f']:.2f}; "
+                    f"shown F {row['dshown_f']:.4f} est {row['est_dshown']:.4f} "
+                    f"ratio {row['est_dshown'] / row['dshown_f']:.2f} | settled E {row['settled_e']:.4f} "
+                    f"B {row['settled_b']:.5f} F {row['settled_f']:.4f}; shown F {row['shown_f']:.4f} "
+                    f"est {est_settled:.4f} ratio {est_settled / row['shown_f']:.2f} | "
+                    f"S: settled {row['settled_s']:.4f} shown {row['shown_s']:.4f}",
+                    flush=True,
+                )
+        del r
+        gc.collect()
     return rows
 
 
-def summary(rows: list[tuple]) -> None:
-    print("\nmax error over front+side views, 9 complex spectra (drag = while the threshold moves / settled = refined)")
-    keys = sorted({(r[0], r[1]) for r in rows}, key=lambda k: (list(VOLUMES).index(k[0]), k[1]))
-    for vol, basis in keys:
-        sel = [r for r in rows if r[0] == vol and r[1] == basis]
-        taus = sorted({r[3] for r in sel})
-        cells = []
-        for tau in taus:
-            s = [r for r in sel if r[3] == tau]
-            drag, settled = 100 * max(r[4] for r in s), 100 * max(r[5] for r in s)
-            cells.append(f"{tau:7.1f}: {drag:5.1f}% / {settled:6.3f}%")
-        print(f"{vol:11s} {basis:8s} " + " | ".join(cells))
-    hu = [r for r in rows if r[3] in HU_TAUS and VOLUMES[r[0]][1] is HU_TAUS and r[1] == "svd"]
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def summary(rows: list[dict]) -> None:
+    if not rows:
+        return
+    hu = [r for r in rows if r["hu"] and r["geometry"] == "aligned"]
     if hu:
-        worst_drag = max(r[4] for r in hu)
-        worst_settled = max(r[5] for r in hu)
+        worst = max(hu, key=lambda r: r["drag_e"])
         print(
-            f"\ndefault basis (svd) on HU CTs at tau = -300/100/300/700, front and side: worst drag error "
-            f"{100 * worst_drag:.1f} % ({'PASS' if worst_drag <= 0.05 else 'FAIL'} <= 5 %), worst settled error "
-            f"{100 * worst_settled:.3f} % ({'PASS' if worst_settled <= 0.05 else 'FAIL'} <= 5 %)"
+            f"\n{verdict(worst['drag_e'] <= DRAG_TARGET)}: dragged frames <= 2 % of the exact spatial projection at "
+            f"tau = -300/100/300/700 HU, front and side, voxel-aligned: worst {100 * worst['drag_e']:.2f} % "
+            f"({worst['volume']} {worst['view']} {worst['tau']:g})"
+        )
+    for geo in sorted({r["geometry"] for r in rows}):
+        sel = [r for r in rows if r["geometry"] == geo]
+        worst = max(sel, key=lambda r: r["settled_b"])
+        print(
+            f"{verdict(worst['settled_b'] <= SETTLED_TARGET)}: settled frames <= 1e-3 of the band-limited "
+            f"projection ({geo}): worst {worst['settled_b']:.2e} ({worst['volume']} {worst['view']} {worst['tau']:g})"
+        )
+    names = {"est_drag": "dragged", "est_dshown": "shown dragged", "est_shown": "shown settled"}
+    for key, meas in (("est_drag", "drag_f"), ("est_dshown", "dshown_f"), ("est_shown", "shown_f")):
+        ratios = [r[key] / r[meas] for r in rows if r[meas] > 0 and math.isfinite(r[key])]
+        if not ratios:
+            continue
+        lo, hi = min(ratios), max(ratios)
+        what = names[key]
+        print(
+            f"{verdict(lo >= 1 / RATIO_UNDER)}: estimate of {what} frames never under the error against the "
+            f"footprint average by more than 1.5x: lowest ratio {lo:.2f}"
+        )
+        print(f"{verdict(hi <= RATIO_OVER)}: estimate of {what} frames within 2x above it: highest ratio {hi:.2f}")
+    for ref in ("f", "s"):
+        better = sum(r[f"shown_{ref}"] < r[f"settled_{ref}"] for r in rows)
+        print(
+            f"footprint filter (shown) nearer {ref.upper()} than the unfiltered settled frame in {better} of "
+            f"{len(rows)} cases (median {100 * float(np.median([r[f'shown_{ref}'] for r in rows])):.2f} % vs "
+            f"{100 * float(np.median([r[f'settled_{ref}'] for r in rows])):.2f} %)"
         )
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--volumes", nargs="+", default=list(VOLUMES), choices=list(VOLUMES))
-    p.add_argument("--bases", nargs="+", default=["svd", "fourier"], choices=["svd", "fourier"])
-    p.add_argument("--spectra", type=int, default=9)
-    p.add_argument("--no-exact-edges", action="store_true", help="the SVD basis alone while dragging")
-    p.add_argument("--band-budget", type=int, default=DEFAULT_BAND_BUDGET, help="voxels corrected per edge")
-    p.add_argument(
-        "--band-min-gain",
-        type=float,
-        default=BAND_MIN_GAIN,
-        help=f"correct the bands only where they hold this share of the classified mass ({BAND_MIN_GAIN})",
-    )
+    p.add_argument("--geometries", nargs="+", default=list(GEOMETRIES), choices=list(GEOMETRIES))
+    p.add_argument("--downsample", type=int, default=1, metavar="N", help="keep every N-th voxel (faster)")
     args = p.parse_args(argv)
-    edges = (
-        f"at most {args.band_budget} voxels per edge, where the bands hold more than {args.band_min_gain:g} "
-        "of the classified mass"
-    )
-    print(f"# exact edges: {'off' if args.no_exact_edges else edges}")
-    summary(run(args.volumes, args.bases, args.spectra, not args.no_exact_edges, args.band_budget, args.band_min_gain))
+    if args.downsample < 1:
+        p.error(f"--downsample must be 1 or more, got {args.downsample}")
+    summary(run(args.volumes, args.geometries, args.downsample))
     return 0
 
 

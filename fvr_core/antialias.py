@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ANTIALIAS_SIGMA", "antialias"]
+__all__ = ["ANTIALIAS_SIGMA", "antialias", "footprint_filter"]
 
 #: width of the Gaussian taper, as a fraction of the image's Nyquist frequency
 ANTIALIAS_SIGMA = 0.6
@@ -51,4 +51,24 @@ def antialias(image: np.ndarray, sigma: float = ANTIALIAS_SIGMA) -> np.ndarray:
         raise ValueError(f"`sigma` must be between 0.2 and 4 (fraction of the Nyquist frequency), got {sigma}")
     rows, cols = img.shape
     window = _taper(rows, sigma)[:, None] * _taper(cols, sigma, real=True)[None, :]
+    return np.fft.irfft2(np.fft.rfft2(img) * window, s=img.shape).astype(np.float32)
+
+
+def footprint_filter(image: np.ndarray) -> np.ndarray:
+    """The image as the exact projection averaged over each pixel's footprint shows it within the image's
+    band: its spectrum times sinc(f_r) sinc(f_c) (f in cycles per pixel; :func:`fvr_core.estimate.footprint_response`),
+    float32, same shape. It keeps the image's sum.
+
+    Parameters
+    ----------
+    image : (rows, cols) array_like
+        An FVR image (line integrals on its pixel grid).
+    """
+    from .estimate import footprint_response
+
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim != 2 or min(img.shape) < 2:
+        raise ValueError(f"`image` must be a 2-D image of at least 2 x 2 pixels, got shape {img.shape}")
+    rows, cols = img.shape
+    window = footprint_response(rows)[:, None] * footprint_response(cols, real=True)[None, :]
     return np.fft.irfft2(np.fft.rfft2(img) * window, s=img.shape).astype(np.float32)

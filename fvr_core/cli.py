@@ -21,7 +21,7 @@ from ._text import one_line_warnings
 from .cache import default_cache
 from .dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from .display import IMAGE_SUFFIXES, OutputExistsError, check_targets, json_number, publish_image
-from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
+from .renderer import DEFAULT_IMAGE_SIZE, FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled, View
 from .shading import shade
 from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
@@ -128,7 +128,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="3x3 matrix row by row; columns: world directions of image right, down and the view direction",
     )
     v.add_argument("--quality", choices=("preview", "final"), default="final")
-    v.add_argument("--size", type=int, default=512, metavar="PIXELS", help="final image size (square, default 512)")
+    v.add_argument(
+        "--size",
+        type=int,
+        default=None,
+        metavar="PIXELS",
+        help="final image size (square, over the volume's diagonal); default: the data's resolution (pixels of "
+        "the finest in-plane voxel spacing) over the view's projected extent of the volume",
+    )
+    v.add_argument(
+        "--pixel-size",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="pixel size in mm over the view's projected extent (default the finest in-plane voxel spacing)",
+    )
     v.add_argument(
         "--antialias",
         action="store_true",
@@ -349,8 +363,12 @@ def run(argv: list[str]) -> int:
     side = out.with_name(out.name + ".json") if out.name else Path(".json")
     _check_targets(out, side, args.overwrite, args.output)
     check_model_options(args)
-    if args.size < 16 or args.size > 4096:
+    if args.size is not None and (args.size < 16 or args.size > 4096):
         raise UsageError(f"--size must be 16..4096 pixels, got {args.size}")
+    if args.pixel_size is not None and not (math.isfinite(args.pixel_size) and args.pixel_size > 0):
+        raise UsageError(f"--pixel-size must be a positive number of mm, got {args.pixel_size}")
+    if args.size is not None and args.pixel_size is not None:
+        raise UsageError("give --size (a square over the diagonal) or --pixel-size (the projected extent), not both")
     if args.floor is not None and not math.isfinite(args.floor):
         raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
@@ -365,7 +383,12 @@ def run(argv: list[str]) -> int:
     t1 = time.perf_counter()
     cache = default_cache()  # a second render of the same file skips preprocessing
     renderer = FourierRenderer(
-        volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor, image_size=args.size, cache=cache
+        volume,
+        basis=args.basis,
+        n_spectra=args.terms + 1,
+        floor=args.floor,
+        image_size=args.size or DEFAULT_IMAGE_SIZE,
+        cache=cache,
     )
     tf = _transfer(args, renderer)
     assert tf is not None
@@ -381,8 +404,12 @@ def run(argv: list[str]) -> int:
         )
     if args.quality == "final":
         renderer.refine(tf)  # the residual of this transfer function: the image becomes exact
-    frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
-    errors = renderer.error_estimate(rotation, tf)
+    if args.size is None:  # the data's resolution over the view's projected extent
+        view = View(renderer, renderer.fitted_geometry(rotation, args.quality, args.pixel_size), args.quality)
+        frame = view.render(tf, antialias=args.antialias)
+    else:
+        frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
+    errors = renderer.error_estimate(rotation, tf, frame)
     t3 = time.perf_counter()
     timings = {
         "load": 1e3 * (t1 - t0),

@@ -18,7 +18,7 @@ from .basis import ValueBasis
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["ErrorEstimator"]
+__all__ = ["ErrorEstimator", "footprint_gap", "footprint_response"]
 
 
 class ErrorEstimator:
@@ -98,3 +98,85 @@ class ErrorEstimator:
         if den == 0.0:
             return 0.0 if num == 0.0 else math.inf
         return num / den
+
+
+def footprint_response(n: int, real: bool = False) -> np.ndarray:
+    """Per DFT bin of an n-pixel axis: the transfer function of the average over one pixel, sinc(f) (f in
+    cycles per pixel). Within the band it takes an FVR image (the projection band-limited to its pixel grid) to
+    the exact projection averaged over each pixel's footprint."""
+    f = np.fft.rfftfreq(n) if real else np.fft.fftfreq(n)
+    return np.sinc(f)
+
+
+def _folded_response(n: int, voxels_per_pixel: float, real: bool = False) -> np.ndarray:
+    """Per DFT bin f of an n-pixel axis: the sum of sinc^2(f + k) over k != 0 with |f + k| <= r / 2 (the data's
+    band in cycles per pixel, r = pixel size / voxel spacing): how much of a flat spectrum beyond the pixel
+    grid's band, detail the pixels cannot show, the footprint folds back onto the bin."""
+    f = np.fft.rfftfreq(n) if real else np.fft.fftfreq(n)
+    r = float(voxels_per_pixel)
+    out = np.zeros_like(f)
+    for k in range(1, int(math.ceil(r / 2 + 0.5)) + 1):
+        for g in (f + k, f - k):
+            out += np.where(np.abs(g) <= r / 2, np.sinc(g) ** 2, 0.0)
+    return out
+
+
+#: the outer part of the pixel grid's band (cycles per pixel, max over the axes) whose mean power stands for the
+#: power beyond the band (which the image cannot show) in :func:`footprint_gap`
+SHELL = 0.375
+
+
+def footprint_gap(image: np.ndarray, voxels_per_pixel: float, filtered: bool = False) -> float:
+    """Estimated relative L2 distance between an FVR image and the exact projection (of the band-limited voxel
+    model, the renderer's) averaged over each pixel's footprint, from the image's own spectrum: its ringing and
+    resolution.
+
+    Within the pixel grid's band the footprint-averaged projection has the spectrum H B, where B is the image
+    band-limited to its pixel grid (``image``) and H :func:`footprint_response`; the shown image is T B (T = 1,
+    or H and then clipped at 0 when ``filtered``: :func:`fvr_core.antialias.footprint_filter`, whose
+    difference is then the negative part of H B, counted exactly). Beyond the band, up to the data's own
+    resolution (``voxels_per_pixel`` / 2 cycles per pixel, where the pixels are coarser than the voxels), the
+    projection has detail the pixels cannot show, which the footprint folds back: its power is taken as flat at
+    the mean power of the band's outer shell (|f| >= :data:`SHELL`), high for smooth images (little power there)
+    and right for sharp, sparse ones (a few bright voxels are white).
+
+    Returns sqrt((||T B - H B||^2 + F) / (||H B||^2 + F)), F the folded power.
+
+    Parameters
+    ----------
+    image : (rows, cols) ndarray of float32
+        The FVR image before any filter (line integrals).
+    voxels_per_pixel : float
+        Pixel size over the finest voxel spacing in the image plane.
+    filtered : bool
+        Whether the image is shown through :func:`fvr_core.antialias.footprint_filter`.
+    """
+    img = np.asarray(image, dtype=np.float64)
+    rows, cols = img.shape
+    spec = np.fft.rfft2(img)
+    r = float(voxels_per_pixel)
+    hr, hc = footprint_response(rows), footprint_response(cols, real=True)
+    h = hr[:, None] * hc[None, :]
+    power = np.abs(spec) ** 2
+    # rfft2 holds each column frequency but 0 (and Nyquist) once for two in the full spectrum: weight them so
+    weight = np.full(spec.shape[1], 2.0)
+    weight[0] = 1.0
+    if cols % 2 == 0:
+        weight[-1] = 1.0
+    weight = np.broadcast_to(weight, spec.shape)
+    if filtered:  # shown: H B clipped at 0, so it differs from H B by its negative part, exactly
+        neg = np.minimum(np.fft.irfft2(spec * h, s=img.shape), 0.0)
+        num = float(np.sum(neg * neg)) * rows * cols  # Parseval: the spectral sums are rows x cols times larger
+    else:
+        num = float(np.sum(weight * (1.0 - h) ** 2 * power))
+    den = float(np.sum(weight * h**2 * power))
+    if r > 1.0:
+        fr, fc = np.abs(np.fft.fftfreq(rows)), np.fft.rfftfreq(cols)
+        shell = np.maximum(fr[:, None], fc[None, :]) >= SHELL
+        level = float(np.sum(weight[shell] * power[shell]) / np.sum(weight[shell]))
+        ar = hr**2 + _folded_response(rows, r)
+        ac = hc**2 + _folded_response(cols, r, real=True)
+        folded = level * float(np.sum(weight * (ar[:, None] * ac[None, :] - h**2)))
+        num += folded
+        den += folded
+    return math.sqrt(num / den) if den > 0 else 0.0

@@ -4,6 +4,8 @@ Slow and simple on purpose: used by tests and the fidelity benchmark to measure 
 
 * :func:`exact_projection`: spatial-domain line integrals (voxel columns, or trilinear resampling along rays).
 * :func:`gaussian_blobs_projection`: closed-form line integrals of a sum of Gaussians.
+* :func:`footprint_projection`: the same voxel model averaged over each pixel's footprint (every frequency
+  of the voxels, folded back by the pixels as a detector folds them): the reference of the error readout.
 * :func:`bandlimited_projection`: the projection of the band-limited voxel model (the renderer's: the voxels'
   discrete-time Fourier transform inside the Nyquist cube), band-limited to the image's own pixel grid, by
   exact sums (or FINUFFT) at the DFT bins of the image. What "band-limited to the pixel grid" means on an even
@@ -27,6 +29,7 @@ __all__ = [
     "bandlimited_projection",
     "classified",
     "exact_projection",
+    "footprint_projection",
     "gaussian_blobs",
     "gaussian_blobs_projection",
     "relative_error",
@@ -68,12 +71,22 @@ def aligned_geometry(volume: Volume, rotation: np.ndarray) -> ImageGeometry:
     return ImageGeometry(np.asarray(rotation, float), volume.world_from_index(centre_idx), float(sp[0]), (size, size))
 
 
-def exact_projection(volume: Volume, geometry: ImageGeometry, values: np.ndarray) -> np.ndarray:
+def exact_projection(volume: Volume, geometry: ImageGeometry, values: np.ndarray, supersample: int = 1) -> np.ndarray:
     """Line integrals (value x mm) of ``values`` (a classified volume) on ``geometry``'s pixel grid.
 
     Views along an index axis sum voxel columns exactly (bilinear in-plane lookup); other views resample the
-    volume along the rays with trilinear interpolation (step = smallest spacing / 2).
+    volume along the rays with trilinear interpolation (step = smallest spacing / 2). ``supersample`` s > 1:
+    each pixel is the mean of s x s rays spread evenly over its square footprint (the projection averaged over
+    the pixel, as a detector records it, to the s x s rule's accuracy).
     """
+    s = int(supersample)
+    if s < 1:
+        raise ValueError(f"`supersample` must be 1 or more rays per pixel side, got {supersample}")
+    if s > 1:
+        rows, cols = geometry.shape
+        fine = ImageGeometry(geometry.rotation, geometry.centre, geometry.pixel_size / s, (rows * s, cols * s))
+        sub = exact_projection(volume, fine, values)
+        return sub.reshape(rows, s, cols, s).mean(axis=(1, 3))
     rows, cols = geometry.shape
     pix = geometry.pixel_centres()
     d = geometry.view_direction
@@ -196,9 +209,61 @@ def bandlimited_projection(
     pr, pc = (rows, cols) if period is None else (int(period[0]), int(period[1]))
     if (pr - rows) % 2 or (pc - cols) % 2 or pr < rows or pc < cols:
         raise ValueError(f"`period` {period} must be at least the image {geometry.shape} with the same parity")
-    dx = geometry.pixel_size
     kr, hr = _axis_bins(pr)
     kc, hc = _axis_bins(pc)
+    return _fourier_image(volume, geometry, values, (pr, pc), (kr, hr), (kc, hc), method)
+
+
+def footprint_projection(
+    volume: Volume,
+    geometry: ImageGeometry,
+    values: np.ndarray,
+    period: tuple[int, int] | None = None,
+    method: str = "auto",
+) -> np.ndarray:
+    """The line integrals (value x mm) of ``values`` averaged over each pixel's square footprint: what an ideal
+    detector with ``geometry``'s pixels would record of the band-limited voxel model (the renderer's model, see
+    :func:`bandlimited_projection`), by exact Fourier sums over every frequency of the voxels (not only the
+    pixel grid's band).
+
+    The average over a pixel of side dx multiplies the projection's 2-D transform by sinc(f_r dx) sinc(f_c dx);
+    its samples at the pixel centres are the Fourier series of that over the bins k / L (L = ``period`` x dx,
+    default the image) of the whole Nyquist cube, frequencies beyond the pixel grid's Nyquist included (they
+    fold back into the samples, as they do in a detector). The reference the image error is measured against:
+    an image with no ringing or blur beyond what its pixels must have.
+    """
+    rows, cols = geometry.shape
+    pr, pc = (rows, cols) if period is None else (int(period[0]), int(period[1]))
+    if (pr - rows) % 2 or (pc - cols) % 2 or pr < rows or pc < cols:
+        raise ValueError(f"`period` {period} must be at least the image {geometry.shape} with the same parity")
+    # the highest frequency of the Nyquist cube along any direction: sqrt(3) / 2 cycles per finest voxel
+    fmax = 0.5 * np.sqrt(3.0) / float(min(volume.spacing))
+    axes = []
+    for n in (pr, pc):
+        kmax = int(np.ceil(fmax * n * geometry.pixel_size))
+        k = np.arange(-kmax, kmax + 1, dtype=float)
+        axes.append((k, np.sinc(k / n)))
+    return _fourier_image(volume, geometry, values, (pr, pc), axes[0], axes[1], method, faces=True)
+
+
+def _fourier_image(
+    volume: Volume,
+    geometry: ImageGeometry,
+    values: np.ndarray,
+    period: tuple[int, int],
+    row_bins: tuple[np.ndarray, np.ndarray],
+    col_bins: tuple[np.ndarray, np.ndarray],
+    method: str,
+    faces: bool = False,
+) -> np.ndarray:
+    """The Fourier series of the projection of ``values`` over the bins (k, weight) of each axis of a field of
+    ``period`` pixels, at ``geometry``'s pixel centres (:func:`bandlimited_projection`). ``faces``: a bin on a
+    face of the Nyquist cube (|kappa_i| = 1/2) gets weight 1/2 per face, the voxel model's value at its jump
+    (the pixel grid's own Nyquist bins carry that weight in ``row_bins`` and ``col_bins`` otherwise)."""
+    rows, cols = geometry.shape
+    pr, pc = period
+    (kr, hr), (kc, hc) = row_bins, col_bins
+    dx = geometry.pixel_size
     fr = kr / (pr * dx)  # cycles per mm along down
     fc = kc / (pc * dx)  # along right
     a = volume.index_to_world
@@ -211,6 +276,8 @@ def bandlimited_projection(
     spec = np.zeros((kr.size, kc.size), np.complex128)
     spec[inside] = voxel_transform(g, kappa[inside], volume.index_from_world(geometry.centre), method)
     spec *= volume.voxel_volume * (hr[:, None] * hc[None, :]) * inside
+    if faces:
+        spec *= 0.5 ** np.sum(np.abs(np.abs(kappa) - 0.5) <= 1e-9, axis=-1)
     # pixel centres relative to the image centre (mm)
     yr = (np.arange(rows) - (rows - 1) / 2.0) * dx
     xc = (np.arange(cols) - (cols - 1) / 2.0) * dx

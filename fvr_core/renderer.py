@@ -46,10 +46,10 @@ from ._fftsize import next_fast_even_size, next_fast_size
 from ._memory import available_memory, total_memory
 from ._recent import remember
 from ._spectra_kernels import n_tiles as _n_tiles
-from .antialias import antialias as antialias_image
+from .antialias import footprint_filter
 from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
 from .basis import BASES, SVDBasis, ValueBasis, ValueGrid, make_basis
-from .estimate import ErrorEstimator
+from .estimate import ErrorEstimator, footprint_gap
 from .scan import Cancelled as _ScanCancelled
 from .scan import scan_volume
 from .transfer import TransferFunction, default_floor, kept_fraction, paper_bound
@@ -97,6 +97,14 @@ MIN_SPREAD = 1e-20
 #: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
 #: (the measurements behind it: FourierRenderer._worthwhile_runs)
 BAND_MIN_GAIN = 0.07
+
+#: measured relative residual of a slice against the exact DFT (white noise, the hardest case; the spectra's
+#: storage: int16 for the M basis spectra by default, float32 for a refined spectrum; tests/fvr_core/test_renderer.py)
+SLICE_RESIDUAL = {"int16": 6.4e-4, "float32": 4.5e-4}
+
+#: pixels around a fitted view's projected extent (FourierRenderer.fitted_geometry): room for the ringing tails
+#: of edges at the box's border before the periodic image wraps them onto the other side
+FIT_MARGIN = 8
 
 _request_ids = itertools.count(1)
 _kernel_lock = _sp.kernel_lock  # numba's workqueue threading layer must not be entered concurrently
@@ -225,7 +233,10 @@ class Frame:
     timings: dict
     request_id: int | None = None
     resliced: bool = True
-    antialiased: bool = False  # the image went through fvr_core.antialias
+    #: the image went through the footprint filter (fvr_core.antialias.footprint_filter) and was clipped at 0
+    antialiased: bool = False
+    #: for a filtered final frame: fvr_core.estimate.footprint_gap of its image before the filter (NaN otherwise)
+    footprint_gap: float = math.nan
 
 
 def default_memory_limit() -> int:
@@ -1059,30 +1070,35 @@ class FourierRenderer:
     #: largest working image (pixels per side) a zoomed or off-centre view may need to be free of wrap-around
     MAX_WORK_SIZE = 8192
 
+    def _box_corners(self) -> np.ndarray:
+        """(8, 3) world positions (mm) of the corner voxel centres of the box of voxels above the floor."""
+        lo = np.asarray(self.box_lo, dtype=float)
+        hi = lo + np.asarray(self.box_shape, dtype=float) - 1.0
+        corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
+        return self.volume.world_from_index(corners)
+
     def working_geometry(self, geo: ImageGeometry) -> ImageGeometry:
         """The geometry ``geo`` is rendered on: ``geo`` itself when its field of view holds the whole projection
         of the voxels above the floor, else a larger image with the same pixels and centre, cropped afterwards.
 
         A Fourier image is periodic over its field of view: a projection wider than the field (small pixels, or
         a centre away from the volume) would wrap around into the image. The default geometry (the volume's
-        diagonal around its centre) always holds it.
+        diagonal around its centre) and :meth:`fitted_geometry` always hold it. Each axis is widened only as
+        far as its own extent needs (a wide, flat view stays wide and flat).
         """
         cover = self._covers.get(geo.view_key)
         if cover is not None:
             return cover
-        lo = np.asarray(self.box_lo, dtype=float)
-        hi = lo + np.asarray(self.box_shape, dtype=float) - 1.0
-        corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
-        offsets = self.volume.world_from_index(corners) - geo.centre  # (8, 3) mm
-        reach = max(np.abs(offsets @ geo.right).max(), np.abs(offsets @ geo.down).max())  # mm from the centre
+        offsets = self._box_corners() - geo.centre  # (8, 3) mm
         rows, cols = geo.shape
-        need = int(math.ceil(2.0 * reach / geo.pixel_size)) + 1  # pixels per side that hold the projection
-        if need <= min(rows, cols):
-            cover = geo
-        else:
-            size = next_fast_even_size(need)
-            if rows % 2 or cols % 2:  # same parity as the image: it is the working image's centred crop
-                size += 1
+        shape = []
+        for axis, n in ((geo.down, rows), (geo.right, cols)):
+            reach = np.abs(offsets @ axis).max()  # mm from the centre
+            need = int(math.ceil(2.0 * reach / geo.pixel_size)) + 1  # pixels that hold the projection
+            if need <= n:
+                shape.append(n)
+                continue
+            size = next_fast_even_size(need) + n % 2  # same parity: the image is the working image's centred crop
             if size > self.MAX_WORK_SIZE:
                 raise ValueError(
                     f"an image of {cols}x{rows} pixels of {geo.pixel_size:g} mm around "
@@ -1090,9 +1106,62 @@ class FourierRenderer:
                     f"without wrap-around that needs a working image of {size} pixels, more than "
                     f"{self.MAX_WORK_SIZE}: use larger pixels or a centre nearer the volume"
                 )
-            cover = ImageGeometry(geo.rotation, geo.centre, geo.pixel_size, (max(size, rows), max(size, cols)))
+            shape.append(size)
+        cover = (
+            geo
+            if tuple(shape) == (rows, cols)
+            else ImageGeometry(geo.rotation, geo.centre, geo.pixel_size, (shape[0], shape[1]))
+        )
         self._covers = remember(self._covers, geo.view_key, cover)
         return cover
+
+    def data_pixel_size(self, rotation: np.ndarray) -> float:
+        """The data's resolution in a view (mm): the finest spacing of the index axes that lie in the image
+        plane (all axes for an oblique view, whose pixels see every axis's spacing)."""
+        r = check_rotation(rotation)
+        cos = np.abs(self.volume.direction.T @ r[:, 2])  # per index axis: how much it lies along the view
+        spacing = np.asarray(self.volume.spacing, dtype=float)
+        in_plane = spacing[cos < 1.0 - 1e-6]
+        return float((in_plane if in_plane.size else spacing).min())
+
+    def fitted_geometry(
+        self,
+        rotation: np.ndarray,
+        quality: str = "final",
+        pixel_size: float | None = None,
+        margin: int = FIT_MARGIN,
+    ) -> ImageGeometry:
+        """The geometry of the view's projected extent: pixels of ``pixel_size`` mm (default the data's
+        resolution, :meth:`data_pixel_size`; twice that at ``quality='preview'``) over the box of the voxels above
+        the floor as projected on the image plane, plus ``margin`` pixels on each side for the tails of the
+        band-limited edges, centred on it. Rows and columns are sized separately (a side view of a flat volume
+        is wide and low). The projection lies inside it, so nothing wraps around (:meth:`working_geometry`).
+        """
+        r = check_rotation(rotation)
+        if not isinstance(quality, str) or quality not in QUALITIES:
+            raise ValueError(f"`quality` must be one of {tuple(QUALITIES)}, got {quality!r}")
+        margin = _whole_number(margin, "margin", "pixels")
+        if margin < 0:
+            raise ValueError(f"`margin` must be 0 or more pixels, got {margin}")
+        if pixel_size is None:
+            pixel_size = self.data_pixel_size(r) / QUALITIES[quality]
+        pixel_size = _positive_number(pixel_size, "pixel_size", "mm")
+        corners = self._box_corners()
+        centre = self.volume.center
+        u, v = (corners - centre) @ r[:, 0], (corners - centre) @ r[:, 1]
+        mid = centre + 0.5 * (u.max() + u.min()) * r[:, 0] + 0.5 * (v.max() + v.min()) * r[:, 1]
+        # the voxel centres' extent plus one voxel (each voxel's own width) and the margin on both sides
+        step = float(np.max(self.volume.spacing))
+        cols = next_fast_even_size(int(math.ceil((u.max() - u.min() + step) / pixel_size)) + 2 * margin + 1)
+        rows = next_fast_even_size(int(math.ceil((v.max() - v.min() + step) / pixel_size)) + 2 * margin + 1)
+        if max(rows, cols) > self.MAX_WORK_SIZE:
+            raise ValueError(
+                f"the view's projected extent needs {cols}x{rows} pixels of {pixel_size:g} mm, more than "
+                f"{self.MAX_WORK_SIZE} per side: give larger pixels (`pixel_size`, fvr render --pixel-size) "
+                "or an image size (--size)"
+            )
+        square = self.geometry(r, "final", max(8, rows, cols), pixel_size, mid)  # checks the float32 range
+        return ImageGeometry(square.rotation, square.centre, square.pixel_size, (max(rows, 8), max(cols, 8)))
 
     def _slice_args(self, geo: ImageGeometry) -> tuple:
         """Per-row and per-column inputs of the slice kernel for this geometry (all O(rows + cols))."""
@@ -1277,8 +1346,9 @@ class FourierRenderer:
         centre : (3,) array_like, optional
             World point at the image centre; default the volume centre.
         antialias : bool
-            Taper the finished image's spectrum to suppress ringing at sharp edges (:mod:`fvr_core.antialias`;
-            a little softer, about 1 ms at 256^2).
+            Suppress ringing: filter the finished image to what the exact projection averaged over each pixel's
+            footprint shows within the image's band (:func:`fvr_core.antialias.footprint_filter`), and clip it at
+            0 (a line integral of weights in [0, 1] is never negative); about 1-2 ms at 256^2.
         """
         t0 = time.perf_counter()
         geo = self.geometry(rotation, quality, image_size, pixel_size, centre)
@@ -1341,8 +1411,13 @@ class FourierRenderer:
             band_voxels = self._correct_edges(out, work, transfer, gamma, runs) if exact is None else 0
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
-        if antialias:
-            out = antialias_image(out)
+        gap = math.nan
+        if antialias:  # the footprint filter, then no value below 0 (every exact line integral is >= 0)
+            ratio = work.pixel_size / self.data_pixel_size(work.rotation)
+            if quality == "final":  # the readout's ringing-and-resolution part, from the unfiltered image
+                gap = footprint_gap(out, ratio, filtered=True)
+            out = footprint_filter(out)
+            np.maximum(out, 0.0, out=out)
             timings["antialias_ms"] = 1e3 * (time.perf_counter() - t3)
         if work.shape != geo.shape:  # the requested image is the working image's centred crop
             r0, c0 = (work.shape[0] - geo.shape[0]) // 2, (work.shape[1] - geo.shape[1]) // 2
@@ -1353,7 +1428,7 @@ class FourierRenderer:
                 "is a bug (please report it with the volume's value range and the view)"
             )
         timings["total_ms"] = 1e3 * (time.perf_counter() - t0)
-        return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced, bool(antialias))
+        return Frame(out, geo, transfer, quality, gamma, timings, request_id, resliced, bool(antialias), gap)
 
     def exact_bins(self, transfer: TransferFunction) -> list[tuple[int, int]]:
         """Inclusive runs of value-grid bins whose voxels the image of ``transfer`` gets exactly in the
@@ -1458,21 +1533,44 @@ class FourierRenderer:
         """Fraction of the classified mass that ``transfer`` keeps (0.0: nothing, the exact image is empty)."""
         return kept_fraction(self.grid.values, self.hist, self.floor, transfer)
 
-    def error_estimate(self, rotation: np.ndarray, transfer: TransferFunction) -> dict:
-        """Estimated relative L2 error of the image for this view and transfer function, the paper's bound, and
-        the fraction of the classified mass kept. Where nothing is kept the relative error is undefined: NaN."""
+    def error_estimate(self, rotation: np.ndarray, transfer: TransferFunction, frame: Frame | None = None) -> dict:
+        """Estimated relative L2 difference between the image and the exact projection averaged over each
+        pixel's footprint, and its parts; the paper's bound; the fraction of the classified mass kept.
+
+        ``image_relative_error`` combines (root sum of squares, the parts being independent):
+
+        * ``truncation``: the transfer function's truncation to the basis (0 once it is refined), estimated in
+          the spatial domain (:class:`fvr_core.estimate.ErrorEstimator`);
+        * ``interpolation``: the slice interpolation's measured residual (:data:`SLICE_RESIDUAL`);
+        * ``resolution``: with ``frame`` (the image shown), the ringing and resolution its pixels carry: how far
+          its spectrum is from that of the footprint-averaged projection (:func:`fvr_core.estimate.footprint_gap`).
+          Without ``frame`` it is not counted (and ``resolution`` is NaN).
+
+        Where nothing is kept the relative error is undefined: NaN.
+        """
         kept = self.kept_fraction(transfer)
-        est = (
+        refined = bool(self._refined is not None and transfer == self._refined)
+        trunc = (
             math.nan
             if kept == 0.0
             else self.estimator.estimate(
                 check_rotation(rotation), transfer, self.effective_weight(transfer)[1], self.exact_bins(transfer)
             )
         )
+        interp = SLICE_RESIDUAL["float32" if refined else self.spectra.storage]
+        res = math.nan
+        if frame is not None:
+            ratio = frame.geometry.pixel_size / self.data_pixel_size(frame.geometry.rotation)
+            res = frame.footprint_gap if frame.antialiased else footprint_gap(frame.image, ratio)
+        parts = [trunc, interp] + ([] if frame is None else [res])
+        total = math.sqrt(sum(x * x for x in parts)) if kept != 0.0 else math.nan
         return {
-            "image_relative_error": est,
+            "image_relative_error": total,
+            "truncation": trunc,
+            "interpolation": interp,
+            "resolution": res,
             "paper_bound": paper_bound(self.basis.n_spectra - 1),
-            "refined": bool(self._refined is not None and transfer == self._refined),
+            "refined": refined,
             "kept_fraction": kept,
         }
 
