@@ -125,11 +125,10 @@ class MainWindow(QMainWindow):
         self.source_panel = SourcePanel(model)
         self.panels = PanelSync(model, self.service, self.canvas, self.controls, self.histogram, self)
         self.scheduler = RenderScheduler(model, self.service, self.canvas, self.trackball, self.panels, self)
-        # batch runs are reproducible: they ignore the remembered resolution and refinement choice
+        # batch runs are reproducible: they ignore the remembered resolution, refinement and ringing choice
         # 0: "auto", the data's resolution up to the screen's (see render_size); batch runs keep 256 pixels
         self.scheduler.image_size = 256 if scripted else int(settings.value("render/image_size", 0))
         self.scheduler.refine_enabled = scripted or str(settings.value("render/refine", "true")).lower() == "true"
-        # ringing suppressed by default: measured nearer the footprint-averaged exact projection (fvr_core.antialias)
         self.scheduler.antialias = not scripted and str(settings.value("render/antialias", "true")).lower() == "true"
         self.recent_menu = QMenu("Open &recent", self)
         self.recent = RecentFiles(self.recent_menu, settings, scripted, status, self)

@@ -1408,7 +1408,15 @@ class FourierRenderer:
                         timings = {"fft_ms": self._transform_view()}
                         _kernels.weighted_sum_packed(self._packed, self._packed_steps, gamma, out)
             t2 = time.perf_counter()
-            band_voxels = self._correct_edges(out, work, transfer, gamma, runs) if exact is None else 0
+            band_voxels = 0
+            if exact is None and runs:
+                ratio = work.pixel_size / self.data_pixel_size(work.rotation)
+                if ratio < 1.0:  # pixels finer than the voxels: the splat points must become band-limited voxels
+                    plain = out.copy()
+                    band_voxels = self._correct_edges(out, work, transfer, gamma, runs)
+                    out = plain + _within_band(out - plain, ratio)
+                else:  # each pixel gathers the voxels in its footprint: the footprint average of the voxels
+                    band_voxels = self._correct_edges(out, work, transfer, gamma, runs)
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         gap = math.nan
@@ -1573,6 +1581,16 @@ class FourierRenderer:
             "refined": refined,
             "kept_fraction": kept,
         }
+
+
+def _within_band(image: np.ndarray, voxels_per_pixel: float) -> np.ndarray:
+    """``image`` (float32) without its frequencies beyond the voxels' band, |f| > r / 2 cycles per pixel along
+    either image axis (r < 1: pixels finer than the voxels). Points splatted on fine pixels become the
+    band-limited voxels they stand for, as the spectra's own slices hold them."""
+    rows, cols = image.shape
+    half = 0.5 * float(voxels_per_pixel)
+    mask = (np.abs(np.fft.fftfreq(rows)) <= half)[:, None] & (np.fft.rfftfreq(cols) <= half)[None, :]
+    return np.fft.irfft2(np.fft.rfft2(image) * mask, s=image.shape).astype(np.float32)
 
 
 def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:

@@ -456,17 +456,22 @@ def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path
 
 
 def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_path, monkeypatch) -> None:
-    from fvr_core import antialias
+    from fvr_core.antialias import footprint_filter
 
     win = loaded
     settle(qtbot, win)
+    assert win.scheduler.antialias and win.act_antialias.isChecked()  # on by default (fvr_core.antialias)
+    assert win.scheduler.frame.antialiased
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        win.act_antialias.trigger()
     plain = win.scheduler.frame
-    assert not plain.antialiased
+    assert not plain.antialiased and QSettings().value("render/antialias") == "false"
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.act_antialias.trigger()
     smooth = win.scheduler.frame
     assert win.scheduler.antialias and smooth.antialiased and smooth.transfer == plain.transfer
-    np.testing.assert_allclose(smooth.image, antialias(plain.image), atol=2e-3 * float(np.abs(plain.image).max()))
+    want = np.maximum(footprint_filter(plain.image), 0.0)  # the pixel-footprint filter, never below 0
+    np.testing.assert_allclose(smooth.image, want, atol=2e-3 * float(np.abs(plain.image).max()))
     assert QSettings().value("render/antialias") == "true"
     out = tmp_path / "smooth.npy"
     assert export_and_wait(qtbot, win, out)
@@ -712,3 +717,27 @@ def test_settings_persist_between_runs(window, qtbot, phantom_nrrd, open_and_wai
     open_and_wait(again, path=phantom_nrrd)
     assert again.state.transfer == tf and again.scheduler.frame.transfer == tf
     again.close()
+
+
+def test_auto_resolution_follows_the_data_and_the_zoom(loaded, qtbot) -> None:
+    """Auto size: a settled frame's pixels are no coarser than the finest voxel spacing or the screen's pixels at
+    the current zoom, whichever is coarser; previews take at most half the pixels per side."""
+    win = loaded
+    win.scheduler.image_size = 0  # batch runs start at 256; auto is the window's default
+    info = win.state.info
+    spacing = float(min(info.spacing))
+    for zoom in (1.0, 4.0):
+        if zoom != 1.0:
+            win.canvas.zoom_by(zoom)
+            qtbot.waitUntil(lambda: not win.canvas._zoom_timer.isActive(), timeout=5000)
+        win.scheduler.redraw()
+        settle(qtbot, win)
+        frame = win.scheduler.frame
+        assert frame.quality == "final"
+        screen = info.field_of_view / win.canvas.image_side_device_pixels()  # mm per screen pixel
+        px = frame.geometry.pixel_size
+        assert px <= 1.02 * max(spacing, screen), (zoom, px, spacing, screen)
+        assert frame.geometry.shape[0] == win.scheduler.render_size()
+    renderer = win.service._render_worker._renderer  # the spectra the frames come from
+    preview = renderer.geometry(win.state.rotation, "preview", win.scheduler.render_size())
+    assert preview.shape[0] <= frame.geometry.shape[0] // 2 + 1

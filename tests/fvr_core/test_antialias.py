@@ -1,5 +1,6 @@
-"""Ringing suppression: a Gaussian taper of the image spectrum (fvr_core.antialias), checked on its definition
-and on the case that needs it: a slab thinner than a pixel, whose band-limited image rings negative."""
+"""Ringing suppression (fvr_core.antialias): the Gaussian taper and the pixel-footprint filter, checked on their
+definitions and on the case that needs them: a slab thinner than a pixel, whose band-limited image rings
+negative."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ import numpy as np
 import pytest
 
 from fvr_core import FourierRenderer, TransferFunction, Volume, antialias, named_view
+from fvr_core.antialias import footprint_filter
 from fvr_core.cli import main
+from fvr_core.reference import classified, exact_projection, footprint_projection, relative_error
 
 
 def test_the_taper_keeps_constants_and_the_sum_and_damps_the_highest_frequency() -> None:
@@ -36,18 +39,33 @@ def test_only_images(bad) -> None:
 def test_a_thin_slab_stops_ringing_negative() -> None:
     data = np.zeros((64, 64, 6), np.float32)
     data[8:56, 8:56, 2:4] = 1000.0  # a 2 mm slab under ~2.6 mm pixels, seen edge-on
-    r = FourierRenderer(Volume(data, spacing=(1.0, 1.0, 1.0)), n_spectra=3, image_size=36)
+    vol = Volume(data, spacing=(1.0, 1.0, 1.0))
+    r = FourierRenderer(vol, n_spectra=3, image_size=36)
     tf = TransferFunction.threshold(500.0)
     r.refine(tf)
     plain = r.render(named_view("anterior"), tf)
     smooth = r.render(named_view("anterior"), tf, antialias=True)
     assert not plain.antialiased and smooth.antialiased
-    np.testing.assert_allclose(smooth.image, antialias(plain.image), atol=1e-4 * plain.image.max())
-    # the band-limited image of a structure thinner than a pixel rings to -29 % of its peak; the taper's own
-    # side lobe for such a structure is -5.6 % (module docstring)
+    # View > Suppress ringing: the pixel-footprint filter, then nothing below 0
+    np.testing.assert_allclose(smooth.image, np.maximum(footprint_filter(plain.image), 0.0), atol=1e-4 * plain.image.max())
+    # the band-limited image of a structure thinner than a pixel rings to -29 % of its peak
     assert plain.image.min() < -0.2 * plain.image.max()
-    assert smooth.image.min() > -0.056 * smooth.image.max()
-    assert smooth.image.sum() == pytest.approx(float(plain.image.sum()), rel=1e-4)  # nothing lost
+    assert smooth.image.min() >= 0.0
+    assert smooth.image.sum() >= 0.999 * float(plain.image.sum())  # nothing lost (the filter keeps the sum)
+    # nearer the projection averaged over each pixel (both models of the voxels) than the plain image
+    cls = classified(vol, tf, r.floor)
+    for ref in (footprint_projection(vol, plain.geometry, cls), exact_projection(vol, plain.geometry, cls, 4)):
+        assert relative_error(smooth.image, ref) < 0.8 * relative_error(plain.image, ref)
+
+
+def test_the_footprint_filter_is_the_pixel_box() -> None:
+    rng = np.random.default_rng(1)
+    img = rng.standard_normal((30, 41)).astype(np.float32)
+    want = np.fft.ifft2(np.fft.fft2(img) * np.sinc(np.fft.fftfreq(30))[:, None] * np.sinc(np.fft.fftfreq(41))).real
+    np.testing.assert_allclose(footprint_filter(img), want, atol=1e-5)
+    assert footprint_filter(img).sum() == pytest.approx(float(img.sum()), abs=1e-3)
+    with pytest.raises(ValueError, match="2-D image"):
+        footprint_filter(np.zeros(4))
 
 
 def test_fvr_render_antialias_is_recorded(tmp_path, capsys) -> None:
