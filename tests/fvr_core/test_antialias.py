@@ -47,7 +47,9 @@ def test_a_thin_slab_stops_ringing_negative() -> None:
     smooth = r.render(named_view("anterior"), tf, antialias=True)
     assert not plain.antialiased and smooth.antialiased
     # View > Suppress ringing: the pixel-footprint filter, then nothing below 0
-    np.testing.assert_allclose(smooth.image, np.maximum(footprint_filter(plain.image), 0.0), atol=1e-4 * plain.image.max())
+    np.testing.assert_allclose(
+        smooth.image, np.maximum(footprint_filter(plain.image), 0.0), atol=1e-4 * plain.image.max()
+    )
     # the band-limited image of a structure thinner than a pixel rings to -29 % of its peak
     assert plain.image.min() < -0.2 * plain.image.max()
     assert smooth.image.min() >= 0.0

@@ -46,6 +46,7 @@ def phantom():
     return vol, FourierRenderer(vol, cache=None)
 
 
+@pytest.mark.slow  # 1-2 min: the footprint oracle of 12 frames
 @pytest.mark.parametrize("refine", [False, True], ids=["dragged", "settled"])
 def test_the_readout_covers_the_footprint_average_on_a_phantom(phantom, refine) -> None:
     vol, r = phantom

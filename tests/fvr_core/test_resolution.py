@@ -34,7 +34,9 @@ def refined(flat_volume):
 
 
 @pytest.mark.parametrize(
-    "rotation", [named_view("anterior"), named_view("left"), view_from_angles(35.0, 25.0)], ids=["front", "side", "oblique"]
+    "rotation",
+    [named_view("anterior"), named_view("left"), view_from_angles(35.0, 25.0)],
+    ids=["front", "side", "oblique"],
 )
 def test_fitted_geometry_is_the_projected_extent_and_does_not_wrap(flat_volume, refined, rotation) -> None:
     r, tf = refined
