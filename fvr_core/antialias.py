@@ -10,8 +10,16 @@ side lobes -5.6 %, point-spread FWHM 1.44 pixels instead of 1.19 (``sigma = 0.6`
 Measured on refined default views (front and side, 256 px) against the exact projection at the pixel centres:
 the Visible Human DICOM slab (8 slices of 1 mm under 2.83 mm pixels) went from -12.6 % to -1.5 % negative
 lobes; ct_cropped (300 HU) from 4.6-5.7 % to 3.1-4.1 % error, its negatives from -3.8..-6.8 % to -0.8..-1.2 %;
-but bonsai (70, fine branches the pixels resolve) from 2.3-2.4 % to 4.7-5.0 %. So it is an option, off by
-default: ``FourierRenderer.render(..., antialias=True)``, ``fvr render --antialias``, the viewer's View menu.
+but bonsai (70, fine branches the pixels resolve) from 2.3-2.4 % to 4.7-5.0 %.
+
+What ``FourierRenderer.render(..., antialias=True)`` (``fvr render --antialias``, View > Suppress ringing, on by
+default in the viewer) applies is :func:`footprint_filter` instead, then a clip at 0: the image as the exact
+projection averaged over each pixel's footprint shows it within the band. Measured by
+``benchmarks/bench_fidelity.py`` (the head at 2 mm, ct_cropped, example_ct; -300..700 HU, front and side, three
+geometries): nearer the footprint average of the band-limited voxel model than the plain image in 67 of 72 cases
+(median 0.34-0.96 % vs 2.1-3.1 %) and nearer that of the trilinear voxels in all 72 (median 4.0-7.5 % vs
+6.7-10.1 %). On the head at 2921 HU (3 mm pixels) against the trilinear footprint average: plain 61-75 %,
+Gaussian taper 39-48 %, footprint filter (unclipped) 43-46 %.
 
 The filter is applied to the finished image (after any exact-edge correction), so it treats every part of the
 image alike; it keeps the image's sum (the DC term) exactly. The field of view (the volume's diagonal) leaves
