@@ -18,7 +18,7 @@ import numpy as np
 
 from ._memory import out_of_memory_message
 from ._text import one_line_warnings
-from .antialias import antialias as antialias_image
+from .antialias import suppress_ringing
 from .cache import default_cache
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose, load_presets, parse_class
 from .depth import check_strength, depth_cued_frame, depth_range
@@ -31,7 +31,7 @@ from .display import (
     publish_colour_image,
     publish_image,
 )
-from .renderer import FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled
+from .renderer import DEFAULT_IMAGE_SIZE, FourierRenderer, Frame, NotEnoughMemoryError, PreprocessCancelled, View
 from .shading import shade
 from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
@@ -139,7 +139,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="3x3 matrix row by row; columns: world directions of image right, down and the view direction",
     )
     v.add_argument("--quality", choices=("preview", "final"), default="final")
-    v.add_argument("--size", type=int, default=512, metavar="PIXELS", help="final image size (square, default 512)")
+    v.add_argument(
+        "--size",
+        type=int,
+        default=None,
+        metavar="PIXELS",
+        help="final image size (square, over the volume's diagonal); default: the data's resolution (pixels of "
+        "the finest in-plane voxel spacing) over the view's projected extent of the volume",
+    )
+    v.add_argument(
+        "--pixel-size",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="pixel size in mm over the view's projected extent (default the finest in-plane voxel spacing)",
+    )
     v.add_argument(
         "--antialias",
         action="store_true",
@@ -423,14 +437,14 @@ def _render_classes(args, renderer: FourierRenderer, rotation: np.ndarray, class
             cv.settle()
         images, geo, exact = list(cv.images), cv.geometry, list(cv.exact)
         if args.antialias:
-            images = [antialias_image(im) for im in images]
+            images = [suppress_ringing(im) for im in images]
     else:
         images, exact = [], []
         for c in classes:
             if args.quality == "final":
                 renderer.refine(c.transfer)
             f = depth_cued_frame(renderer, rotation, c.transfer, args.depth_cue, args.quality)
-            images.append(antialias_image(f.image) if args.antialias else f.image)
+            images.append(suppress_ringing(f.image) if args.antialias else f.image)
             exact.append(renderer.refined_transfer == c.transfer)
             depth = _depth_record(renderer, f, args.depth_cue)
         geo = f.geometry
@@ -447,8 +461,12 @@ def run(argv: list[str]) -> int:
     side = out.with_name(out.name + ".json") if out.name else Path(".json")
     _check_targets(out, side, args.overwrite, args.output)
     check_model_options(args)
-    if args.size < 16 or args.size > 4096:
+    if args.size is not None and (args.size < 16 or args.size > 4096):
         raise UsageError(f"--size must be 16..4096 pixels, got {args.size}")
+    if args.pixel_size is not None and not (math.isfinite(args.pixel_size) and args.pixel_size > 0):
+        raise UsageError(f"--pixel-size must be a positive number of mm, got {args.pixel_size}")
+    if args.size is not None and args.pixel_size is not None:
+        raise UsageError("give --size (a square over the diagonal) or --pixel-size (the projected extent), not both")
     if args.floor is not None and not math.isfinite(args.floor):
         raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
@@ -472,7 +490,12 @@ def run(argv: list[str]) -> int:
     t1 = time.perf_counter()
     cache = default_cache()  # a second render of the same file skips preprocessing
     renderer = FourierRenderer(
-        volume, basis=args.basis, n_spectra=args.terms + 1, floor=args.floor, image_size=args.size, cache=cache
+        volume,
+        basis=args.basis,
+        n_spectra=args.terms + 1,
+        floor=args.floor,
+        image_size=args.size or DEFAULT_IMAGE_SIZE,
+        cache=cache,
     )
     if classes is not None:
         return _run_classes(args, renderer, volume, rotation, classes, out, 1e3 * (t1 - t0), t1, cache)
@@ -491,14 +514,17 @@ def run(argv: list[str]) -> int:
     if args.quality == "final":
         renderer.refine(tf)  # the residual of this transfer function: the image becomes exact
     depth = None
-    if args.depth_cue is None:
-        frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
-    else:
+    if args.depth_cue is not None:  # over the diagonal at --size (default DEFAULT_IMAGE_SIZE) pixels
         frame = depth_cued_frame(renderer, rotation, tf, args.depth_cue, args.quality)
         if args.antialias:
-            frame = dataclasses.replace(frame, image=antialias_image(frame.image), antialiased=True)
+            frame = dataclasses.replace(frame, image=suppress_ringing(frame.image), antialiased=True)
         depth = _depth_record(renderer, frame, args.depth_cue)
-    errors = renderer.error_estimate(rotation, tf)
+    elif args.size is None:  # the data's resolution over the view's projected extent
+        view = View(renderer, renderer.fitted_geometry(rotation, args.quality, args.pixel_size), args.quality)
+        frame = view.render(tf, antialias=args.antialias)
+    else:
+        frame = renderer.render(rotation, tf, args.quality, antialias=args.antialias)
+    errors = renderer.error_estimate(rotation, tf, frame)
     t3 = time.perf_counter()
     timings = {
         "load": 1e3 * (t1 - t0),
