@@ -119,7 +119,8 @@ class PanelSync(QObject):
             self._canvas.set_info_text(self.info_line())
 
     def info_line(self) -> str:
-        """The canvas's line about the volume and transfer function (and whether the image is exact)."""
+        """The canvas's line about the volume and transfer function (and whether it is refined: exact in the
+        transfer function; the accuracy readout still counts the slice interpolation and the pixels)."""
         info = self._model.info
         if info is None:
             return ""
@@ -131,7 +132,7 @@ class PanelSync(QObject):
             return text + f" · nothing kept: the values span {lo:g}..{hi:g}{units}"
         frame = self._frame
         if self.estimate and frame is not None and self._service.is_refined(frame) and frame.transfer == tf:
-            text += " · exact"
+            text += " · refined"
         elif (
             self.estimate
             and "image_relative_error" in self.estimate

@@ -665,7 +665,7 @@ def test_refinement_makes_the_settled_image_exact(loaded, qtbot) -> None:
     assert win.service.is_refined(win.scheduler.frame)
     qtbot.waitUntil(lambda: bool(win.panels.estimate and win.panels.estimate.get("refined")), timeout=5000)
     assert win.panels.estimate["image_relative_error"] < 1e-3
-    assert "exact" in win.panels.info_line()
+    assert "refined" in win.panels.info_line()
 
 
 def test_too_large_volume_offers_choices_that_fit(window, qtbot, phantom_nrrd, monkeypatch) -> None:
