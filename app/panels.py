@@ -73,7 +73,17 @@ class PanelSync(QObject):
             self.mark_dirty()
         if "image_relative_error" in diag:
             self.estimate = {
-                k: diag[k] for k in ("image_relative_error", "paper_bound", "refined", "kept_fraction") if k in diag
+                k: diag[k]
+                for k in (
+                    "image_relative_error",
+                    "truncation",
+                    "interpolation",
+                    "resolution",
+                    "paper_bound",
+                    "refined",
+                    "kept_fraction",
+                )
+                if k in diag
             }
             self.mark_dirty()
         if "error" in diag:

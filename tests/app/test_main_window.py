@@ -664,7 +664,10 @@ def test_refinement_makes_the_settled_image_exact(loaded, qtbot) -> None:
         win.state.set_threshold(250.0)
     assert win.service.is_refined(win.scheduler.frame)
     qtbot.waitUntil(lambda: bool(win.panels.estimate and win.panels.estimate.get("refined")), timeout=5000)
-    assert win.panels.estimate["image_relative_error"] < 1e-3
+    est = win.panels.estimate
+    assert est["truncation"] == 0.0  # refined: no transfer-function truncation left
+    # what remains is the slice interpolation and the pixels' ringing and resolution, not 0.00 %
+    assert est["interpolation"] > 0 and est["image_relative_error"] >= est["interpolation"]
     assert "refined" in win.panels.info_line()
 
 
