@@ -434,7 +434,7 @@ def _run(case: Case) -> str:
     try:
         frame = renderer.render(case.rotation, tf, case.quality, case.render_size, case.pixel_size, centre)
         kept = renderer.kept_fraction(tf)
-        errors = renderer.error_estimate(case.rotation, tf)
+        errors = renderer.error_estimate(case.rotation, tf, frame)  # the readout of that image
         renderer.refine(tf)
         exact = renderer.render(case.rotation, tf, case.quality, case.render_size, case.pixel_size, centre)
     except BaseException as exc:

@@ -138,7 +138,9 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
     tf = win.state.transfer
     ref = FourierRenderer(small_phantom, n_spectra=win.state.info.n_spectra)
     ref.refine(tf)
-    direct = View(ref, egeo, "final").render(tf).image
+    # as shown: with View > Suppress ringing (on by default) the export is footprint-filtered too
+    assert record["antialias"] is win.scheduler.antialias is True
+    direct = View(ref, egeo, "final").render(tf, antialias=win.scheduler.antialias).image
     assert relative_error(image, direct) < 1e-4
     # the spatial-domain projection interpolates the voxel columns bilinearly, the Fourier image trigonometrically:
     # at 0.2 mm pixels of 4 mm voxels they differ at the phantom's sharp edges by several per cent, so both are

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fvr_core import FourierRenderer, TransferFunction, Volume, named_view
+from fvr_core import FourierRenderer, TransferFunction, View, Volume, named_view
 from fvr_core.cli import build_parser
 from fvr_core.reference import (
     bandlimited_projection,
@@ -182,16 +182,23 @@ def test_settled_images_are_exact_at_any_rotation(nyquist_renderer) -> None:
 
 
 def test_settled_images_are_exact_at_the_default_cli_geometry() -> None:
-    """``fvr render``'s geometry: a 512^2 image over the volume's diagonal (here pixels finer than the voxels,
-    so the volume's Nyquist cube ends inside the image's band)."""
+    """``fvr render``'s geometries: by default the data's resolution over the view's projected extent
+    (``fitted_geometry``), and ``--size 512``, a 512^2 image over the volume's diagonal (pixels finer than the
+    voxels, so the volume's Nyquist cube ends inside the image's band)."""
     pytest.importorskip("finufft")  # 263,000 frequencies: exact sums would take a minute
-    size = build_parser().parse_args(["in.nrrd", "-o", "out.npy"]).size
+    assert build_parser().parse_args(["in.nrrd", "-o", "out.npy"]).size is None
+    size = build_parser().parse_args(["in.nrrd", "-o", "out.npy", "--size", "512"]).size
     vol = _nyquist_volume()
     r = FourierRenderer(vol, image_size=size, cache=None)
     tf = TransferFunction.threshold(500.0)
-    err, _ = _settled_error(r, vol, tf, named_view("anterior"))
-    assert r.geometry(named_view("anterior")).shape == (size, size)
+    front = named_view("anterior")
+    err, _ = _settled_error(r, vol, tf, front)
+    assert r.geometry(front).shape == (size, size)
     assert err < 1e-3
+    fitted = r.fitted_geometry(front)  # the default: refined above, so this frame is exact too
+    frame = View(r, fitted).render(tf)
+    ref = bandlimited_projection(vol, fitted, classified(vol, tf, r.floor), period=r.working_geometry(fitted).shape)
+    assert fitted.pixel_size == pytest.approx(min(vol.spacing)) and relative_error(frame.image, ref) < 1e-3
 
 
 # ------------------------------------------------------------------------------------------------ the floor

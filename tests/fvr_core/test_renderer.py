@@ -395,7 +395,9 @@ def test_refine_makes_the_settled_transfer_function_exact():
         err_after = np.linalg.norm(after.image - ref_exact) / np.linalg.norm(ref_exact)
         assert err_after < 1e-3 < err_before
         assert r.error_estimate(rot, tf)["refined"]
-        assert r.error_estimate(rot, tf)["image_relative_error"] < 1e-9
+        est = r.error_estimate(rot, tf)
+        # no truncation left; the readout keeps the slice interpolation's residual of the float32 spectrum
+        assert est["truncation"] < 1e-9 and est["image_relative_error"] == pytest.approx(est["interpolation"])
         # other transfer functions are unaffected by the refinement slot
         other = TransferFunction.threshold(60.0)
         assert np.allclose(
@@ -415,8 +417,11 @@ def test_refine_cancel_keeps_previous_state():
     with pytest.raises(PreprocessCancelled):
         r.refine(tf, cancel=lambda: True)
     assert r.refined_transfer is None and np.array_equal(before, r.spectra.cells)
-    again = r.render(named_view("left"), tf).image  # the basis image, as before
-    assert np.abs(again - first.image).max() <= 1e-5 * np.abs(first.image).max()
+    again = r.render(named_view("left"), tf)  # the basis image, as before
+    # the view's images survive the cancel: this frame reweights them (int16-packed, within 3e-5 of the first
+    # frame's complex64 sum, see _kernels.weighted_sum_packed) instead of slicing again
+    assert not again.resliced
+    assert np.abs(again.image - first.image).max() <= 3e-5 * np.abs(first.image).max()
 
 
 def test_nothing_kept_has_no_relative_error():
