@@ -244,14 +244,7 @@ def sidecar_record(
     """The JSON record beside every exported image (same keys as ``fvr render``'s, plus the display, and with
     ``region``, what part of the canvas's view it is and whether it is exact)."""
     record = {
-        "volume": {
-            "name": info.name,
-            "path": info.path,
-            "shape": list(info.shape),
-            "spacing_mm": list(info.spacing),
-            "units": info.units,
-            "modality": info.modality,
-        },
+        "volume": info.record(),
         "geometry": frame.geometry.to_dict(),
         "value_floor": info.floor,
         "transfer_function": frame.transfer.to_dict(),

@@ -60,6 +60,17 @@ class VolumeInfo:
     dicom: dict | None = None  # a DICOM source's patient/study/series identity (keyword -> text), else None
     orientation_known: bool = True  # False: no patient letters (headerless raw read without an orientation)
 
+    def record(self) -> dict:
+        """The ``volume`` entry of every sidecar the viewer writes (images, turntables)."""
+        return {
+            "name": self.name,
+            "path": self.path,
+            "shape": list(self.shape),
+            "spacing_mm": list(self.spacing),
+            "units": self.units,
+            "modality": self.modality,
+        }
+
     @property
     def integer_values(self) -> bool:
         """Whether the values are whole numbers on a unit grid (integer data such as CT in HU): thresholds

@@ -80,14 +80,7 @@ def turntable_record(
     which world axis, in what steps, and the framing (``region``: as the image export's)."""
     return {
         "kind": "turntable",
-        "volume": {
-            "name": info.name,
-            "path": info.path,
-            "shape": list(info.shape),
-            "spacing_mm": list(info.spacing),
-            "units": info.units,
-            "modality": info.modality,
-        },
+        "volume": info.record(),
         "value_floor": info.floor,
         "transfer_function": transfer,
         "image_values": "line integrals of (value - floor) * w(value) along the view, in value x mm",
