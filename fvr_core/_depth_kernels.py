@@ -15,27 +15,24 @@ import math
 import numba as nb
 import numpy as np
 
-from ._spectra_kernels import TILE
+from ._spectra_kernels import TILE, _weights
 
 
 @nb.njit(inline="always", fastmath=True)
 def _weights_d(u, table, w, ww, wd, o):  # pragma: no cover - compiled
-    """ww[o + t] = phi at tap t (the table row, interpolated) and wd[o + t] its slope per grid cell."""
+    """ww[o + t] = phi at tap t, exactly as the slice's ``_spectra_kernels._weights`` (its edge rule included),
+    and wd[o + t] its slope per grid cell (of the same interpolated table row)."""
+    _weights(u, table, w, ww, o)
     rows = table.shape[0] - 1
-    x = u * rows
-    q = int(x)
+    q = int(u * rows)
     if q >= rows:
         q = rows - 1
     elif q < 0:
         q = 0
-    f = x - q
     a = table[q]
     b = table[q + 1]
     for t in range(w):
-        ww[o + t] = a[t] + f * (b[t] - a[t])
         wd[o + t] = (b[t] - a[t]) * rows
-    if x == 0.0:
-        ww[o + w - 1] = 0.0
 
 
 @nb.njit(inline="always", fastmath=True)
