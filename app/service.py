@@ -381,5 +381,7 @@ class RenderService(QObject):
             thread.quit()
         for thread in (self._prepare_thread, self._render_thread):
             thread.wait()
-        self._render_worker._renderer = None  # the thread has stopped; free the spectra now
+        # the thread has stopped; free the spectra now (the held View holds the renderer too)
+        self._render_worker._view = None
+        self._render_worker._renderer = None
         self.info = None

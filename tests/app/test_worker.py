@@ -166,3 +166,24 @@ def test_a_new_volume_frees_the_old_renderer_and_its_view(qtbot, service, small_
     with qtbot.waitSignal(service.frame_ready, timeout=30_000) as blocker:
         service.request(RenderRequest(named_view("left"), TransferFunction.threshold(300.0), "final"))
     assert blocker.args[0].geometry.shape == (64, 64) and worker._view.renderer is worker._renderer
+
+
+def test_shutdown_frees_the_renderer_and_its_view(qtbot, qapp, small_phantom) -> None:
+    """After shutdown() nothing of the service holds the spectra: neither the renderer nor the View of the
+    last frame (which holds its renderer)."""
+    import gc
+    import weakref
+
+    from app.service import RenderService
+
+    svc = RenderService()
+    install(qtbot, svc, small_phantom)
+    with qtbot.waitSignal(svc.frame_ready, timeout=30_000):
+        svc.request(RenderRequest(named_view("left"), TransferFunction.threshold(300.0), "final"))
+    old = weakref.ref(svc._render_worker._renderer)
+    gc.disable()
+    try:
+        svc.shutdown()
+        assert old() is None
+    finally:
+        gc.enable()
