@@ -15,7 +15,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ._spectra_kernels import TILE, _weights
+from ._spectra_kernels import TILE, _phase_factors, _weights
 
 
 @nb.njit(inline="always", fastmath=True)
@@ -155,18 +155,9 @@ def make_depth_slicer(width: int, m_count: int, quantised: bool, half: bool):
         tiles_c = (cols + TILE - 1) // TILE
         tiles = ((rows + TILE - 1) // TILE) * tiles_c
         lim = 0.5 + 1e-9
-        sr = kr[0] * shift[0] + kr[1] * shift[1] + kr[2] * shift[2]
-        sc = kc[0] * shift[0] + kc[1] * shift[1] + kc[2] * shift[2]
         su = u[0] * shift[0] + u[1] * shift[1] + u[2] * shift[2]
         dphase = complex(0.0, -2.0 * math.pi * su)
-        erow = np.empty(rows, dtype=np.complex128)
-        ecol = np.empty(cols, dtype=np.complex128)
-        for r in range(rows):
-            ph = -2.0 * math.pi * (fr[r] * sr + row_phase[r])
-            erow[r] = complex(factor * math.cos(ph), factor * math.sin(ph))
-        for c in range(cols):
-            ph = -2.0 * math.pi * (fc[c] * sc + col_phase[c])
-            ecol[c] = complex(math.cos(ph), math.sin(ph))
+        erow, ecol = _phase_factors(fr, fc, kr, kc, shift, row_phase, col_phase, factor)
         nyq_r = rows // 2 if rows % 2 == 0 else -1
         nyq_c = cols // 2 if cols % 2 == 0 else -1
         for tile in nb.prange(tiles):

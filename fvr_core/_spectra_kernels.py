@@ -358,6 +358,23 @@ def _weights(u, table, w, ww, o):  # pragma: no cover - compiled
 
 
 @nb.njit(inline="always", fastmath=True)
+def _phase_factors(fr, fc, kr, kc, shift, row_phase, col_phase, factor):  # pragma: no cover - compiled
+    """(erow, ecol): the separable phase of the slice's samples, exp(-2 pi i (kappa . shift + pixel phase)) =
+    erow[r] * ecol[c] for kappa = fr[r] kr + fc[c] kc, with ``factor`` folded into the rows."""
+    sr = kr[0] * shift[0] + kr[1] * shift[1] + kr[2] * shift[2]
+    sc = kc[0] * shift[0] + kc[1] * shift[1] + kc[2] * shift[2]
+    erow = np.empty(fr.shape[0], dtype=np.complex128)
+    ecol = np.empty(fc.shape[0], dtype=np.complex128)
+    for r in range(fr.shape[0]):
+        ph = -2.0 * math.pi * (fr[r] * sr + row_phase[r])
+        erow[r] = complex(factor * math.cos(ph), factor * math.sin(ph))
+    for c in range(fc.shape[0]):
+        ph = -2.0 * math.pi * (fc[c] * sc + col_phase[c])
+        ecol[c] = complex(math.cos(ph), math.sin(ph))
+    return erow, ecol
+
+
+@nb.njit(inline="always", fastmath=True)
 def _tap_sum(st, base, scale, hx, hy, gx, gy, gz, w, n2, table, quant, ww, acc, res):  # pragma: no cover
     """res[m] = sum over the w^3 taps around grid point (gx, gy, gz) of phi * spectrum m (see module doc).
 
@@ -603,16 +620,7 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         # the phase is separable: kappa . shift = fr[r] (kr . shift) + fc[c] (kc . shift), so each sample's
         # factor is a product of a row's and a column's (rows + cols sines instead of rows x cols: 8 % of a
         # 512^2 slice of the refined spectrum)
-        sr = kr[0] * shift[0] + kr[1] * shift[1] + kr[2] * shift[2]
-        sc = kc[0] * shift[0] + kc[1] * shift[1] + kc[2] * shift[2]
-        erow = np.empty(rows, dtype=np.complex128)
-        ecol = np.empty(cols, dtype=np.complex128)
-        for r in range(rows):
-            ph = -2.0 * math.pi * (fr[r] * sr + row_phase[r])
-            erow[r] = complex(factor * math.cos(ph), factor * math.sin(ph))
-        for c in range(cols):
-            ph = -2.0 * math.pi * (fc[c] * sc + col_phase[c])
-            ecol[c] = complex(math.cos(ph), math.sin(ph))
+        erow, ecol = _phase_factors(fr, fc, kr, kc, shift, row_phase, col_phase, factor)
         # the Nyquist bin of an even axis (FFT index n / 2, frequency -n / 2 = +n / 2 of the DFT); -1: none
         nyq_r = rows // 2 if rows % 2 == 0 else -1
         nyq_c = cols // 2 if cols % 2 == 0 else -1
