@@ -55,27 +55,36 @@ def test_diagnostics_follow_final_frames(qtbot, service, small_phantom) -> None:
 
 
 def test_stale_frames_of_an_old_volume_are_dropped(qtbot, service, small_phantom) -> None:
+    import threading
+
+    from PySide6.QtCore import QTimer
+
     from app.jobs import PrepareJob
     from fvr_core.phantom import head_phantom
 
     install(qtbot, service, small_phantom)
-    shown, failed = [], []
+    shown, failed, changed = [], [], []
     service.frame_ready.connect(shown.append)
     service.render_failed.connect(lambda rid, *_: failed.append(rid))
-    # a slow request keeps the render thread busy while the next volume is built ...
-    slow = RenderRequest(named_view("anterior"), TransferFunction.threshold(300.0), "final", 1024)
-    service.request(slow)
+    service.volume_changed.connect(changed.append)
+    # the render thread is held busy (a gate in its own event queue) while the next volume is built, so that
+    # `first` and then the installation wait in its queue, in that order, whatever the machine's speed
+    gate = threading.Event()
+    QTimer.singleShot(0, service._render_worker, lambda: gate.wait(60))
+    first = RenderRequest(named_view("anterior"), TransferFunction.threshold(300.0), "final")
+    service.request(first)
     tiny = head_phantom((24, 24, 24), (8.0, 8.0, 8.75))
     with qtbot.waitSignal(service._prepare_worker.prepared, timeout=60_000):
         service.open(PrepareJob(tiny, image_size=64))
-    # ... so its installation waits in the render thread's queue behind `slow`; this request is sent after
-    # `slow` finishes and is rendered after the installation, with the state of the old volume: stale
+    # sent while `first` is in flight, so it goes out when `first`'s frame arrives: after the installation,
+    # which is already queued, yet carrying the old volume's state: stale
     old_state = RenderRequest(named_view("left"), TransferFunction.threshold(100.0), "final")
     service.request(old_state)
-    with qtbot.waitSignal(service.volume_changed, timeout=60_000):
-        pass
+    assert not changed, "the installation must wait behind the held render thread"
+    gate.set()
+    qtbot.waitUntil(lambda: bool(changed), timeout=60_000)
     qtbot.waitUntil(lambda: service.idle and service.stale_dropped == 1, timeout=30_000)
-    assert [f.request_id for f in shown] == [slow.id]  # the old volume's frame, shown before the switch
+    assert [f.request_id for f in shown] == [first.id]  # the old volume's frame, shown before the switch
     assert service.info.shape == (24, 24, 24)
     fresh = RenderRequest(named_view("left"), TransferFunction.threshold(100.0), "final")
     with qtbot.waitSignal(service.frame_ready, timeout=30_000) as blocker:
