@@ -103,6 +103,23 @@ class CacheEntry:
     arrays: dict[str, np.ndarray]
 
 
+def _writer_alive(partial_name: str) -> bool:
+    """Whether the process named in a partial folder (``.KEY.partial-PID-TAG``) still runs on this machine."""
+    try:
+        pid = int(partial_name.rsplit(".partial-", 1)[1].split("-")[0])
+    except (IndexError, ValueError):
+        return True  # not ours to judge: left to the one-day rule
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True  # exists, owned by another user
+    return True
+
+
 class SpectraCache:
     """A folder of cache entries (see the module docstring). ``root=None``: a cache that stores nothing."""
 
@@ -194,7 +211,9 @@ class SpectraCache:
         if not background:
             work()
             return None
-        thread = threading.Thread(target=work, name="fvr-cache-writer", daemon=True)
+        # not a daemon: a process that exits right after a build (``fvr render``, a script) finishes the entry
+        # first; a daemon writer was killed at exit, leaving a partial folder and no entry
+        thread = threading.Thread(target=work, name="fvr-cache-writer", daemon=False)
         with self._lock:
             self._writers = [t for t in self._writers if t.is_alive()] + [thread]
         thread.start()
@@ -279,13 +298,15 @@ class SpectraCache:
         return sorted(out)
 
     def _evict(self, incoming: int) -> None:
-        """Delete least recently used entries until ``incoming`` more bytes fit the limit; also stale partial
-        folders of dead writers (older than a day)."""
+        """Delete least recently used entries until ``incoming`` more bytes fit the limit; also the partial
+        folders of writers that are gone (older than a day, or than ten minutes when no process of this machine
+        has the writer's pid: the folder may be on a disk that other machines share)."""
         assert self.root is not None
         now = time.time()
         for folder in self.root.glob(".*.partial-*"):
             try:
-                if now - folder.stat().st_mtime > 86400:
+                age = now - folder.stat().st_mtime
+                if age > 86400 or (age > 600 and not _writer_alive(folder.name)):
                     shutil.rmtree(folder, ignore_errors=True)
             except OSError:
                 pass

@@ -7,6 +7,7 @@ real folders on disk, and every renderer below builds (or loads) real spectra.
 from __future__ import annotations
 
 import os
+import time
 import warnings
 from pathlib import Path
 
@@ -176,3 +177,49 @@ def test_a_cached_volume_is_the_same_volume_as_built(tmp_path):
     np.testing.assert_allclose(again.coefficients(tf), first.coefficients(tf), rtol=1e-12, atol=1e-12)
     assert again.kept_fraction(tf) == pytest.approx(first.kept_fraction(tf))
     assert isinstance(again.volume, Volume)
+
+
+_BUILD_AND_EXIT = r"""
+import sys
+import numpy as np
+from fvr_core import FourierRenderer, Volume
+from fvr_core.cache import SpectraCache
+ii, jj, kk = np.meshgrid(*(np.linspace(-1, 1, 96),) * 3, indexing="ij")
+data = np.round(1000.0 * np.exp(-(ii**2 + 2 * jj**2 + 3 * kk**2) / 0.2)).astype(np.int16)
+FourierRenderer(Volume(data, spacing=(1.0, 1.0, 1.0)), image_size=32, cache=SpectraCache(sys.argv[1]))
+"""  # and exits at once, while the entry is still being written in the background
+
+
+def test_a_process_that_exits_right_after_a_build_leaves_a_complete_entry(tmp_path):
+    import subprocess
+    import sys
+
+    root = tmp_path / "cache"
+    subprocess.run([sys.executable, "-c", _BUILD_AND_EXIT, str(root)], check=True, timeout=600)
+    cache = SpectraCache(root)
+    assert len(cache.entries()) == 1, "the writer was cut off at exit"
+    assert not list(root.glob(".*.partial-*")), "a partial folder was left behind"
+    entry = cache.load(cache.entries()[0][2].name)
+    assert entry is not None  # and it verifies
+
+
+def test_partial_folders_of_writers_that_are_gone_are_removed(tmp_path):
+    import subprocess
+    import sys
+
+    root = tmp_path / "cache"
+    root.mkdir()
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead_pid = int(gone.stdout)
+    old = time.time() - 3600
+    dead_old = root / f".abc.partial-{dead_pid}-0000aaaa"
+    dead_new = root / f".abd.partial-{dead_pid}-0000bbbb"  # may be a writer on another machine: wait
+    alive_old = root / f".abe.partial-{os.getpid()}-0000cccc"
+    for folder in (dead_old, dead_new, alive_old):
+        folder.mkdir()
+        (folder / "spectra.bin").write_bytes(b"x" * 100)
+    for folder in (dead_old, alive_old):
+        os.utime(folder, (old, old))
+    _open(_write(tmp_path / "v.nrrd", _blob()), SpectraCache(root))  # a save cleans up first
+    assert not dead_old.exists()
+    assert dead_new.exists() and alive_old.exists()
