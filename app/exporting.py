@@ -70,14 +70,13 @@ class ExportController(TurntableExports, QObject):
         scheduler: RenderScheduler,
         panels: PanelSync,
         settings: QSettings,
-        last_folder: Callable[[], str],
         show_error: Callable[..., None],
         status: Callable[[str, int], None],
         hold: Callable[[str, int], None] | None = None,
     ) -> None:
         super().__init__(parent_widget)
         self._parent, self._model, self._service, self._scheduler = parent_widget, model, service, scheduler
-        self._panels, self._settings, self._last_folder = panels, settings, last_folder
+        self._panels, self._settings = panels, settings
         # every message here answers the user ("Saved ...", "Not saved: ..."): kept long enough to read, and shown
         # at once even while the previous one is held
         self._show_error, self._status = show_error, hold or status

@@ -166,7 +166,6 @@ class MainWindow(QMainWindow):
             self.scheduler,
             self.panels,
             settings,
-            self.opener.last_folder,
             self.show_error,
             status,
             self.status_line.hold,
