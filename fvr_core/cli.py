@@ -35,6 +35,7 @@ from .renderer import DEFAULT_IMAGE_SIZE, FourierRenderer, Frame, NotEnoughMemor
 from .shading import shade
 from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
+from .volume import RAW_ORIENTATIONS, orientation_known
 
 __all__ = ["main", "build_parser", "sidecar", "spacing_option"]
 
@@ -230,6 +231,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="voxel size in mm (default 1 1 1); or give --spacing, not both",
     )
     r.add_argument("--raw-offset", type=int, default=0, metavar="BYTES")
+    r.add_argument(
+        "--raw-orientation",
+        type=str.upper,
+        choices=("UNKNOWN", *RAW_ORIENTATIONS),
+        default="UNKNOWN",
+        metavar="CODE",
+        help="where the axes i, j, k point in the patient, as in the viewer's raw dialog: LPS (axial slices, the "
+        "first one inferior), LPI (the first one superior), with R for i running towards the patient's right "
+        "and A for j towards the front; default unknown (the views are along the axes, not patient directions)",
+    )
     return p
 
 
@@ -302,7 +313,15 @@ def _load(args: argparse.Namespace):
 
         if args.raw_offset < 0:
             raise UsageError(f"--raw-offset must be 0 or more bytes, got {args.raw_offset}")
-        raw = fio.RawParams(tuple(args.raw_shape), args.raw_dtype, args.raw_endian, raw_spacing, args.raw_offset)
+        orientation = None if args.raw_orientation == "UNKNOWN" else args.raw_orientation
+        raw = fio.RawParams(
+            tuple(args.raw_shape), args.raw_dtype, args.raw_endian, raw_spacing, args.raw_offset, orientation
+        )
+    elif args.raw_orientation != "UNKNOWN":
+        raise UsageError(
+            "--raw-orientation is for headerless raw files (with --raw-shape and --raw-dtype); other formats "
+            "store their orientation"
+        )
     elif args.raw_spacing is not None:
         raise UsageError(
             "--raw-spacing is for headerless raw files (with --raw-shape and --raw-dtype); use "
@@ -347,6 +366,7 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
             "spacing_mm": list(volume.spacing),
             "units": volume.units,
             "modality": volume.modality,
+            "orientation_known": orientation_known(volume),
         },
         "geometry": frame.geometry.to_dict(),
         "value_floor": renderer.floor,

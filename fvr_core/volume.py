@@ -25,6 +25,7 @@ __all__ = [
     "ORIENTATION_UNKNOWN",
     "orientation_direction",
     "orientation_known",
+    "RAW_ORIENTATIONS",
 ]
 
 #: voxel sizes outside this range (1 nm .. 1 km) are header errors, not scans
@@ -197,6 +198,12 @@ def _numbers(value: object, name: str, what: str) -> tuple[float, ...]:
 ORIENTATION_UNKNOWN = "orientation not known"
 
 _AXIS_OF_LETTER = {"L": (0, 1.0), "R": (0, -1.0), "P": (1, 1.0), "A": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
+
+
+#: the orientations a headerless raw file can be given (the raw dialog's and ``fvr render --raw-orientation``'s
+#: choices): axial slices, i towards the patient's Left or Right, j Posterior or Anterior, k Superior (the first
+#: slice is the most inferior) or Inferior (the first slice is the most superior)
+RAW_ORIENTATIONS = tuple(i + j + k for k in "SI" for i in "LR" for j in "PA")
 
 
 def orientation_direction(code: str) -> np.ndarray:

@@ -148,7 +148,10 @@ def plan_numpy(path: Path, name: str) -> ReadPlan:
         meta={
             "format": fmt,
             "npz_key": key,
-            "geometry_notes": ["NumPy array: origin 0, axes L, P, S assumed"],
+            "geometry_notes": [
+                "NumPy array: origin 0; orientation not known (shown along L, P, S, without patient letters)"
+            ],
+            "orientation_known": False,  # an array stores no patient directions (as headerless raw data)
         },
         spacing_in_file=False,
         spacing_warnings=[

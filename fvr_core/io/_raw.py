@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..volume import orientation_direction
+from ..volume import RAW_ORIENTATIONS, orientation_direction
 from ._common import (
     ReadPlan,
     Selection,
@@ -26,7 +26,7 @@ from ._common import (
 from ._errors import SizeMismatchError
 from ._stream import DataSource, read_sources
 
-__all__ = ["RawParams", "guess_raw_params", "check_raw_params", "raw_files"]
+__all__ = ["RAW_ORIENTATIONS", "RawParams", "guess_raw_params", "check_raw_params", "raw_files"]
 
 RAW_DTYPES = ("uint8", "int8", "int16", "uint16", "int32", "uint32", "float32", "float64")
 

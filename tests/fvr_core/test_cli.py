@@ -139,6 +139,7 @@ def test_bad_file_one_line_exit_2(tmp_path):
             "give the voxel size once: --spacing or --raw-spacing",
         ),
         (["--raw-spacing", "1", "1", "2"], "--raw-spacing is for headerless raw files"),
+        (["--raw-orientation", "LPI"], "--raw-orientation is for headerless raw files"),
     ],
 )
 def test_more_bad_arguments_name_the_option(small_nrrd, tmp_path, args, msg, capsys):
@@ -553,3 +554,30 @@ def test_a_floor_above_the_data_minimum_is_refused_in_one_line(small_nrrd, tmp_p
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the floor 0.0 is above the smallest value -1000.0" in err[0], err
     assert not (tmp_path / "x.npy").exists()
+
+
+def test_raw_orientation_sets_the_patient_directions(tmp_path, capsys):
+    """Issue 17: ``--raw-orientation`` gives a raw file the raw dialog's orientations. LPI (first slice superior)
+    shows the anterior view upside down compared with LPS; without it the orientation is not known (sidecar),
+    as for a .npy file, which stores no orientation either."""
+    data = np.zeros((16, 14, 20), np.uint8)
+    data[4:12, 4:10, 3:8] = 200  # a block near the first slices
+    path = tmp_path / "block.raw"
+    path.write_bytes(data.tobytes(order="F"))
+    raw = ["--raw-shape", "16", "14", "20", "--raw-dtype", "uint8", "--raw-spacing", "1", "1", "1"]
+    images, known = {}, {}
+    for code in ("LPS", "lpi", "unknown"):
+        out = tmp_path / f"{code}.npy"
+        assert main([str(path), "-o", str(out), "--size", "32", "--terms", "2", "--tau", "100", *raw,
+                     "--raw-orientation", code]) == 0  # fmt: skip
+        images[code.upper()] = np.load(out)
+        known[code.upper()] = json.loads((tmp_path / f"{code}.npy.json").read_text())["volume"]["orientation_known"]
+    assert known == {"LPS": True, "LPI": True, "UNKNOWN": False}
+    rows = lambda im: np.flatnonzero(im.sum(axis=1) > 0.5 * im.sum(axis=1).max())  # noqa: E731
+    assert rows(images["LPS"]).mean() > 16 > rows(images["LPI"]).mean()  # the block at the feet / at the head
+    np.testing.assert_allclose(images["LPI"], images["LPS"][::-1], atol=1e-3 * images["LPS"].max())
+    np.save(tmp_path / "block.npy", data)
+    assert main([str(tmp_path / "block.npy"), "-o", str(tmp_path / "n.npy"), "--size", "32", "--terms", "2"]) == 0
+    assert json.loads((tmp_path / "n.npy.json").read_text())["volume"]["orientation_known"] is False
+    assert main([str(path), "-o", str(tmp_path / "b.png"), *raw, "--raw-orientation", "LPX"]) == 2
+    assert "--raw-orientation: invalid choice: 'LPX'" in capsys.readouterr().err

@@ -20,6 +20,7 @@ from fvr_core.io import (
     VolumeNotFoundError,
     load_volume,
 )
+from fvr_core.volume import orientation_known
 
 
 def arr(shape=(6, 5, 4), dtype=np.int16) -> np.ndarray:
@@ -178,6 +179,8 @@ def test_numpy_files(tmp_path) -> None:
     vol = load_volume(tmp_path / "z.npz")
     np.testing.assert_array_equal(vol.data, a)
     assert vol.meta["npz_key"] == "arr_0" and vol.spacing == (1.0, 1.0, 1.0)
+    # issue 17: an array stores no patient directions: no letters, as for headerless raw data
+    assert not orientation_known(vol) and not orientation_known(load_volume(tmp_path / "v.npy"))
     np.savez(tmp_path / "named.npz", volume=a)
     np.testing.assert_array_equal(load_volume(tmp_path / "named.npz").data, a)
     np.savez(tmp_path / "two.npz", ct=a, mask=a > 3)
