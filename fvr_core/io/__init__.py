@@ -40,7 +40,15 @@ from ._errors import (
     VolumeTooLargeError,
 )
 from ._loader import load_volume
-from ._raw import RAW_DTYPES, RAW_ORIENTATIONS, RawParams, check_raw_params, guess_raw_params, guess_slice_params, raw_files
+from ._raw import (
+    RAW_DTYPES,
+    RAW_ORIENTATIONS,
+    RawParams,
+    check_raw_params,
+    guess_raw_params,
+    guess_slice_params,
+    raw_files,
+)
 
 __all__ = [
     "load_volume",
