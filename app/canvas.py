@@ -23,7 +23,7 @@ from PySide6.QtOpenGL import QOpenGLWindow
 from fvr_core import Frame
 
 from .annotations import Annotator, nice_scale_length, orientation_labels
-from .canvas_input import CanvasInput, embed_canvas
+from .canvas_input import FRAMING_SETTLE_MS, CanvasInput, embed_canvas
 from .gl_setup import make_gl_objects
 
 __all__ = ["ImageCanvas", "embed_canvas", "orientation_labels", "nice_scale_length"]
@@ -46,6 +46,9 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         Local files were dropped on the canvas (their paths).
     zoom_finished()
         A zoom (wheel, keys or fit) has come to rest: the image's size on screen changed.
+    framing_change_finished()
+        The zoom and pan (:meth:`framing`) have stayed still for FRAMING_SETTLE_MS after a wheel, key, fit or
+        pan gesture: one finished change (an undo step; remembered with the file).
     invert_changed(bool)
         The image is shown inverted (True) or not, from now on.
     """
@@ -55,6 +58,7 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
     gl_failed = Signal(str)
     files_dropped = Signal(list)
     zoom_finished = Signal()
+    framing_change_finished = Signal()
     invert_changed = Signal(bool)
 
     FIT_FRACTION = 0.94
@@ -88,6 +92,10 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         self._zoom_timer = QTimer(self)
         self._zoom_timer.setInterval(16)
         self._zoom_timer.timeout.connect(self._on_zoom_tick)
+        self._framing_timer = QTimer(self)
+        self._framing_timer.setSingleShot(True)
+        self._framing_timer.setInterval(FRAMING_SETTLE_MS)
+        self._framing_timer.timeout.connect(self.framing_change_finished.emit)
         self.frames_painted = 0  # distinct frames that reached the screen (benchmarks)
         self.paints = 0  # paintGL calls (tests: a resize repaints)
 

@@ -16,7 +16,9 @@ from PySide6.QtGui import QMouseEvent, QWheelEvent, QWindow
 from PySide6.QtWidgets import QWidget
 from shiboken6 import Shiboken
 
-__all__ = ["CanvasInput", "embed_canvas"]
+from .model import Framing
+
+__all__ = ["CanvasInput", "embed_canvas", "FRAMING_SETTLE_MS"]
 
 _containers: weakref.WeakSet[QWidget] = weakref.WeakSet()
 
@@ -41,8 +43,14 @@ def _destroy_containers() -> None:
             Shiboken.delete(container)
 
 
+#: how long the zoom and pan stay still before a gesture (wheel notches, a pan drag, zoom keys) counts as one
+#: finished framing change (one undo step, remembered with the file)
+FRAMING_SETTLE_MS = 400
+
+
 class CanvasInput:
-    """Zoom, pan and pointer handling of ImageCanvas (it owns ``_zoom``, ``_pan`` and the signals)."""
+    """Zoom, pan and pointer handling of ImageCanvas (it owns ``_zoom``, ``_pan``, the signals and
+    ``_framing_timer``, a single-shot timer of FRAMING_SETTLE_MS connected to ``framing_change_finished``)."""
 
     _zoom: float
     _target_zoom: float
@@ -51,7 +59,40 @@ class CanvasInput:
     _pan: QPointF
     _pan_start: QPointF | None
     _zoom_timer: QTimer
+    _framing_timer: QTimer
     FIT_FRACTION: float
+
+    # ---------------------------------------------------------------------------------------- framing
+    def _fit_side(self) -> float:
+        return self.FIT_FRACTION * max(1, min(self.width(), self.height()))
+
+    def framing(self) -> Framing:
+        """The zoom and pan the canvas is going to (a zoom still gliding counts at its target), independent of
+        the window's size: (zoom, pan right, pan down), the pan in fractions of the image square's side."""
+        side = self._target_zoom * self._fit_side()
+        scale = self._target_zoom / max(self._zoom, 1e-12)  # the pan the glide ends at, about its anchor
+        cx, cy = self.width() / 2.0 + self._pan.x(), self.height() / 2.0 + self._pan.y()
+        if self._zoom_timer.isActive():
+            a = self._zoom_anchor
+            cx, cy = a.x() - (a.x() - cx) * scale, a.y() - (a.y() - cy) * scale
+        return float(self._target_zoom), (cx - self.width() / 2.0) / side, (cy - self.height() / 2.0) / side
+
+    def set_framing(self, framing: Framing) -> None:
+        """Zoom and pan at once to a :meth:`framing` (clamped to the zoom range); an undo, a file's remembered
+        view. Emits zoom_finished (the resolution follows) but starts no framing change of its own."""
+        zoom, u, v = (float(x) for x in framing)
+        if not all(np.isfinite((zoom, u, v))):
+            raise ValueError(f"a framing must be three finite numbers (zoom, pan right, pan down), got {framing}")
+        self._zoom_timer.stop()
+        self._zoom = self._target_zoom = float(np.clip(zoom, 0.1, 40.0))
+        side = self._zoom * self._fit_side()
+        self._pan = QPointF(u * side, v * side)
+        self.update()
+        self.zoom_finished.emit()
+
+    def _framing_moved(self) -> None:
+        """A zoom or pan came to rest: the framing change finishes once nothing moves for FRAMING_SETTLE_MS."""
+        self._framing_timer.start()
 
     def set_fit_zoom(self, zoom: float) -> None:
         """The zoom that 'zoom to fit' restores (the main window fits the volume, not the field of view)."""
@@ -80,6 +121,7 @@ class CanvasInput:
             scale = zoom * side / fov  # screen pixels per mm
             self._pan = QPointF(-cu * scale, -cv * scale)
         self.update()
+        self._framing_moved()
 
     def zoom_by(self, factor: float, anchor: QPointF | None = None) -> None:
         """Zoom smoothly by ``factor`` keeping the screen point ``anchor`` (default: the centre) fixed."""
@@ -115,6 +157,7 @@ class CanvasInput:
             factor = self._target_zoom / self._zoom
             self._zoom_timer.stop()
             QTimer.singleShot(0, self.zoom_finished.emit)  # after this tick has applied the zoom
+            self._framing_moved()
         else:
             factor = math.exp(0.4 * step)
         cx = self.width() / 2.0 + self._pan.x()
@@ -146,6 +189,7 @@ class CanvasInput:
         if event.button() == Qt.MouseButton.MiddleButton and self._pan_start is not None:
             self._pan_start = None
             self.unsetCursor()
+            self._framing_moved()
             event.accept()
             return
         super().mouseReleaseEvent(event)

@@ -51,8 +51,8 @@ the level</td></tr>
 <tr><td><b>Ctrl+Left</b> / <b>Ctrl+Right</b></td><td>roll 90° left / right</td></tr>
 <tr><td><b>Ctrl+O</b>, <b>Ctrl+Shift+O</b></td><td>open a file, open a DICOM folder</td></tr>
 <tr><td><b>Ctrl+S</b>, <b>Ctrl+C</b></td><td>save image, copy image</td></tr>
-<tr><td><b>Ctrl+Z</b>, <b>Ctrl+Shift+Z</b></td><td>undo / redo a transfer-function or view change
-(a drag is one step)</td></tr>
+<tr><td><b>Ctrl+Z</b>, <b>Ctrl+Shift+Z</b></td><td>undo / redo a change of the transfer function, view, grey
+window or zoom and pan (a drag, or wheel notches in a row, is one step)</td></tr>
 <tr><td><b>Esc</b></td><td>cancel loading / building; in a box: revert what was typed and go back to the image</td></tr>
 <tr><td><b>F1</b>, <b>Ctrl+Q</b></td><td>this help, quit</td></tr>
 <tr><td colspan=2>Typed values outside a box's range are set to the nearest end (the status bar says so).</td></tr>

@@ -1,50 +1,87 @@
-"""History: undo and redo of the transfer function and the view rotation (no Qt).
+"""History: undo and redo of the transfer function, the view rotation, the grey window and the zoom and pan
+(no Qt).
 
-A step is what the model reports as *finished*: a slider or histogram-line release, a typed value, a mode, a
-preset, a view key, a roll, the end of a trackball drag. The intermediate values of a drag never become steps,
-so a whole drag is undone at once. Undoing sets the model back through its setters (the panels and the
-renderer follow as for any edit) without recording a new step. A newly opened volume starts a new history.
+A step is what is reported as *finished*: a slider or histogram-line release, a typed value, a mode, a preset,
+a view key, a roll, the end of a trackball or window drag, and a zoom or pan that has come to rest (wheel
+notches in a row, a pan drag, the zoom keys, zoom to fit: the canvas's ``framing_change_finished``). The
+intermediate values of a drag never become steps, so a whole drag or wheel gesture is undone at once. Undoing
+sets the model (and the canvas's framing) back through their setters without recording a new step. A newly
+opened volume starts a new history.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 from psygnal import Signal
 
 from fvr_core import TransferFunction
 
-from .model import ViewModel
+from .model import DisplaySettings, Framing, ViewModel
 
 __all__ = ["History", "Snapshot"]
 
 
 @dataclass(frozen=True, eq=False)
 class Snapshot:
-    """The undoable state: the rotation and the transfer function."""
+    """The undoable state: the rotation, the transfer function, the grey window (with auto window and invert)
+    and the framing (None while the history follows no canvas)."""
 
     rotation: np.ndarray
     transfer: TransferFunction
+    window: tuple[float, float] = (0.0, 1.0)
+    auto_window: bool = True
+    invert: bool = False
+    framing: Framing | None = None
 
     def same_view(self, other: Snapshot) -> bool:
         return bool(np.allclose(self.rotation, other.rotation, atol=1e-9))
 
+    def same_display(self, other: Snapshot) -> bool:
+        """The same grey window: both fitted to each frame (auto), or the same fixed window; the same invert."""
+        if self.auto_window != other.auto_window or self.invert != other.invert:
+            return False
+        return self.auto_window or bool(np.allclose(self.window, other.window, rtol=1e-9, atol=1e-12))
+
+    def same_framing(self, other: Snapshot) -> bool:
+        if self.framing is None or other.framing is None:
+            return self.framing is other.framing
+        return bool(np.allclose(self.framing, other.framing, rtol=1e-6, atol=1e-6))
+
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, Snapshot) and self.transfer == other.transfer and self.same_view(other)
+        return (
+            isinstance(other, Snapshot)
+            and self.transfer == other.transfer
+            and self.same_view(other)
+            and self.same_display(other)
+            and self.same_framing(other)
+        )
 
     __hash__ = None  # type: ignore[assignment]
 
     def change_to(self, other: Snapshot) -> str:
-        """What changes from this state to ``other``, for the Edit menu ('view', 'transfer function', both)."""
+        """What changes from this state to ``other``, for the Edit menu ('view', 'zoom/pan', 'grey window',
+        'transfer function', or several of them)."""
         parts = [] if self.same_view(other) else ["view"]
+        if not self.same_framing(other):
+            parts.append("zoom/pan")
+        if not self.same_display(other):
+            parts.append("grey window")
         if self.transfer != other.transfer:
             parts.append("transfer function")
-        return " and ".join(parts) or "nothing"
+        if not parts:
+            return "nothing"
+        return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
 
 
 class History:
-    """Undo and redo stacks of :class:`Snapshot` following a :class:`ViewModel`.
+    """Undo and redo stacks of :class:`Snapshot` following a :class:`ViewModel` (and, with
+    :meth:`follow_framing`, a canvas's zoom and pan).
+
+    A step is made of the *finished* values only: a framing change that comes to rest in the middle of a slider
+    drag records the threshold the drag started from, not the one it has reached.
 
     Signals
     -------
@@ -59,26 +96,66 @@ class History:
         self.limit = int(limit)
         self._undo: list[Snapshot] = []
         self._redo: list[Snapshot] = []
-        self._current: Snapshot | None = self._snapshot()
+        self._get_framing: Callable[[], Framing] | None = None
+        self._set_framing: Callable[[Framing], None] | None = None
+        self._done = self._live()  # the last finished value of each part
+        self._current: Snapshot | None = self._done
         self._applying = False
-        model.rotation_change_finished.connect(self._on_finished)
-        model.transfer_change_finished.connect(self._on_finished)
+        model.rotation_change_finished.connect(lambda r: self._finish(rotation=np.array(r, dtype=float)))
+        model.transfer_change_finished.connect(lambda tf: self._finish(transfer=tf))
+        model.display_change_finished.connect(self._on_display_finished)
+        model.display_changed.connect(self._on_display_changed)
         model.volume_changed.connect(self._on_volume_changed)
 
-    def _snapshot(self) -> Snapshot:
-        return Snapshot(self._model.rotation, self._model.transfer)
+    def follow_framing(self, get: Callable[[], Framing], set_: Callable[[Framing], None]) -> None:
+        """Undo the canvas's zoom and pan too: ``get`` reads the framing, ``set_`` restores one. Connect the
+        canvas's finished framing changes to :meth:`record`."""
+        self._get_framing, self._set_framing = get, set_
+        self._done = replace(self._done, framing=self._framing())
+        if self._current is not None:
+            self._current = self._done
+
+    def _framing(self) -> Framing | None:
+        if self._get_framing is None:
+            return None
+        zoom, u, v = (float(x) for x in self._get_framing())
+        return zoom, u, v
+
+    def _live(self) -> Snapshot:
+        """The model's (and the canvas's) values now, finished or not."""
+        d = self._model.display
+        return Snapshot(self._model.rotation, self._model.transfer, d.window, d.auto_window, d.invert, self._framing())
 
     # ---------------------------------------------------------------------------------- recording
     def _on_volume_changed(self, _info: object) -> None:
         """A new volume: a new history, whose first state is the one the volume opens with (the installer's
-        first finished change after it, which sets the initial view)."""
+        first finished change after it, then :meth:`clear` once it has been installed)."""
         self.clear()
         self._current = None
 
-    def _on_finished(self, _value: object) -> None:
+    def _on_display_finished(self, d: DisplaySettings) -> None:
+        self._finish(window=d.window, auto_window=d.auto_window, invert=d.invert)
+
+    def _on_display_changed(self, d: DisplaySettings) -> None:
+        """An auto fit to a new frame is no step, but the finished window is that fit (an undo back to auto
+        window shows it at once, before any new frame)."""
+        if not self._applying and self._done.auto_window and d.auto_window:
+            self._done = replace(self._done, window=d.window)
+            if self._current is not None and self._current.auto_window:
+                self._current = replace(self._current, window=d.window)
+
+    def record(self, *_args: object) -> None:
+        """The canvas's zoom and pan came to rest: a step if they changed."""
+        framing = self._framing()
+        if framing is not None:
+            self._finish(framing=framing)
+
+    def _finish(self, **parts: object) -> None:
+        """One part finished changing (``rotation``, ``transfer``, ``window``/``auto_window``/``invert``,
+        ``framing``): a step when the finished state differs from the present one."""
         if self._applying:
             return
-        new = self._snapshot()
+        self._done = new = replace(self._done, **parts)  # type: ignore[arg-type]
         if self._current is None:  # the opening state of a new volume
             self._current = new
             return
@@ -95,7 +172,7 @@ class History:
         had = bool(self._undo or self._redo)
         self._undo.clear()
         self._redo.clear()
-        self._current = self._snapshot()
+        self._done = self._current = self._live()
         if had:
             self.changed.emit()
 
@@ -121,7 +198,9 @@ class History:
 
     # ------------------------------------------------------------------------------------ actions
     def undo(self) -> bool:
-        """Go back one step; False when there is none."""
+        """Go back one step; False when there is none. A zoom or pan not yet come to rest (a wheel zoom within
+        the canvas's FRAMING_SETTLE_MS) becomes a step first, so undo goes back before it."""
+        self.record()
         if not self._undo or self._current is None:
             return False
         self._redo.append(self._current)
@@ -137,11 +216,14 @@ class History:
         return True
 
     def _restore(self, state: Snapshot) -> None:
-        self._current = state
+        self._current = self._done = state
         self._applying = True
         try:
             self._model.set_transfer(state.transfer, finished=True)
             self._model.set_rotation(state.rotation, finished=True)
+            self._model.set_display(window=state.window, auto_window=state.auto_window, invert=state.invert)
+            if state.framing is not None and self._set_framing is not None:
+                self._set_framing(state.framing)
         finally:
             self._applying = False
         self.changed.emit()

@@ -119,6 +119,8 @@ class MainWindow(QMainWindow):
         self.history = History(model)  # undo/redo of the transfer function and the view (Edit menu)
         self.service = RenderService(self)
         self.canvas = ImageCanvas()
+        self.history.follow_framing(self.canvas.framing, self.canvas.set_framing)  # zoom and pan are steps too
+        self.canvas.framing_change_finished.connect(self.history.record)
         self.trackball = Trackball(self.canvas, model)
         self.window_level = WindowLevelDrag(self.canvas, model)  # after the trackball: it sees Ctrl+left first
         PressEndsEditing(self.canvas, self)  # last: a press on the image first ends typing in a side-panel box
@@ -170,6 +172,7 @@ class MainWindow(QMainWindow):
             status,
             self.status_line.hold,
         )
+        self.installer.volume_loaded.connect(self.history.clear)  # the opening state: fitted or remembered framing
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled

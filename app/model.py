@@ -17,7 +17,11 @@ from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
 from .jobs import VolumeInfo
 
-__all__ = ["DisplaySettings", "ViewModel"]
+__all__ = ["DisplaySettings", "Framing", "ViewModel"]
+
+#: the canvas's zoom and pan (:meth:`app.canvas.ImageCanvas.framing`): (zoom, pan right, pan down), the pan in
+#: fractions of the image square's side, so it means the same part of the image in a window of any size
+Framing = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -57,7 +61,9 @@ class ViewModel:
     transfer_change_finished(object)
         The transfer function after a release, a typed value or a mode change.
     display_changed(object)
-        New DisplaySettings (window, auto window, invert).
+        New DisplaySettings (window, auto window, invert), also during a window drag and at each auto fit.
+    display_change_finished(object)
+        The DisplaySettings after a drag's release, a typed level or width, a button or a key.
     volume_changed(object)
         The VolumeInfo of the volume now shown (None: none), whose value range the edit rules use.
     """
@@ -67,6 +73,7 @@ class ViewModel:
     transfer_changed = Signal(object)
     transfer_change_finished = Signal(object)
     display_changed = Signal(object)
+    display_change_finished = Signal(object)
     volume_changed = Signal(object)
 
     def __init__(self) -> None:
@@ -182,8 +189,9 @@ class ViewModel:
     def display(self) -> DisplaySettings:
         return self._display
 
-    def set_display(self, **changes) -> None:
-        """Change display fields (window, auto_window, invert); emits display_changed on a real change."""
+    def set_display(self, finished: bool = True, **changes) -> None:
+        """Change display fields (window, auto_window, invert); emits display_changed on a real change, then
+        display_change_finished unless ``finished`` is False (a drag's intermediate value, an auto fit)."""
         if "window" in changes:
             lo, hi = (float(v) for v in changes["window"])
             if not (np.isfinite(lo) and np.isfinite(hi)):
@@ -195,6 +203,8 @@ class ViewModel:
         if new != self._display:
             self._display = new
             self.display_changed.emit(new)
+        if finished:
+            self.display_change_finished.emit(self._display)
 
     # ------------------------------------------------------------------------------------------- request
     def to_request(

@@ -140,7 +140,7 @@ class RenderScheduler(QObject):
         self.frame = frame
         # an image that keeps nothing is pure truncation leak: fitting the window to it would show ringing as data
         if self._model.display.auto_window and not self._model.keeps_nothing(frame.transfer):
-            self._model.set_display(window=auto_window(frame.image))
+            self._model.set_display(window=auto_window(frame.image), finished=False)
         self._canvas.set_frame(frame)
         self._panels.frame_shown(frame)  # in the same window flush as the frame
         self.frame_displayed.emit(frame)

@@ -217,18 +217,20 @@ class WindowLevelDrag(QObject):
             self._apply(event)  # type: ignore[arg-type]
             return True
         if et == QEvent.Type.MouseButtonRelease and event.button() == Qt.MouseButton.LeftButton:  # type: ignore[attr-defined]
-            self._apply(event)  # type: ignore[arg-type]
+            self._apply(event, finished=True)  # type: ignore[arg-type]
             self._start = None
             self._widget.unsetCursor()
             self.drag_finished.emit()
             return True
         return et == QEvent.Type.MouseButtonRelease
 
-    def _apply(self, event: QMouseEvent) -> None:
+    def _apply(self, event: QMouseEvent, finished: bool = False) -> None:
+        """The window the drag has reached; ``finished`` at the release (the drag is one change: one undo step)."""
         pos0, window0 = self._start  # type: ignore[misc]
         d = event.position() - pos0
         size = min(self._widget.width(), self._widget.height())
-        self._state.set_display(window=window_after_drag(window0, d.x(), d.y(), size), auto_window=False)
+        window = window_after_drag(window0, d.x(), d.y(), size)
+        self._state.set_display(window=window, auto_window=False, finished=finished)
 
 
 class PressEndsEditing(QObject):

@@ -79,3 +79,26 @@ def test_the_history_is_bounded() -> None:
     while history.undo():
         count += 1
     assert count == 5 and model.transfer.lo == 104.0
+
+
+def test_zoom_pan_and_window_are_steps_made_of_finished_values_only() -> None:
+    """Issue 17: the framing (a canvas's zoom and pan) and the grey window are undone too; a framing change
+    that comes to rest during a slider drag records the threshold the drag started from, not its middle."""
+    model, history = _model_and_history()
+    canvas = {"framing": (1.5, 0.0, 0.0)}  # what a canvas's framing() / set_framing() read and write
+    history.follow_framing(lambda: canvas["framing"], lambda f: canvas.update(framing=f))
+    tau0 = model.transfer.lo
+    model.set_threshold(tau0 + 50.0, finished=False)  # a slider drag in progress ...
+    canvas["framing"] = (2.5, 0.1, -0.05)
+    history.record()  # ... while a wheel zoom comes to rest
+    assert history.undo_text() == "Undo zoom/pan change"
+    model.set_threshold(tau0 + 80.0, finished=True)  # the release
+    model.set_display(window=(10.0, 500.0), auto_window=False, finished=False)  # a window drag ...
+    model.set_display(window=(20.0, 600.0), auto_window=False)  # ... and its release: one step
+    assert history.undo_text() == "Undo grey window change"
+    assert history.undo() and model.display.auto_window and model.transfer.lo == tau0 + 80.0
+    assert history.undo() and model.transfer.lo == tau0 and canvas["framing"] == (2.5, 0.1, -0.05)
+    assert history.undo() and canvas["framing"] == (1.5, 0.0, 0.0) and model.transfer.lo == tau0
+    assert not history.can_undo
+    assert history.redo() and history.redo() and history.redo()
+    assert model.display.window == (20.0, 600.0) and not model.display.auto_window

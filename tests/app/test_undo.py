@@ -1,14 +1,17 @@
-"""Undo and redo in the window: Ctrl+Z / Ctrl+Shift+Z and the Edit menu; a slider or trackball drag is one step."""
+"""Undo and redo in the window: Ctrl+Z / Ctrl+Shift+Z and the Edit menu; a slider, trackball, window or pan drag
+and a wheel gesture are one step each."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QEvent, QPoint, Qt
+from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtGui import QWheelEvent
 from PySide6.QtTest import QTest
+from PySide6.QtWidgets import QApplication
 
 from fvr_core import named_view
-from tests.app.test_main_window import L, N, drag, send_mouse, settle, slider_handle_centre
+from tests.app.test_main_window import L, M, N, drag, send_mouse, settle, slider_handle_centre
 
 pytestmark = pytest.mark.gui
 CTRL, SHIFT = Qt.KeyboardModifier.ControlModifier, Qt.KeyboardModifier.ShiftModifier
@@ -81,4 +84,104 @@ def test_the_edit_menu_undoes_and_redoes(loaded, qtbot) -> None:
     assert win.state.transfer.lo != 700.0 and win.act_redo.text() == "&Redo transfer function change"
     win.act_redo.trigger()
     assert win.state.transfer.lo == 700.0
+    settle(qtbot, win)
+
+
+def wheel(canvas, pos: QPoint, notches: int = 1) -> None:
+    """A real wheel event (``notches`` of 120) at ``pos`` on the canvas."""
+    ev = QWheelEvent(
+        QPointF(pos),
+        QPointF(canvas.mapToGlobal(pos)),
+        QPoint(0, 0),
+        QPoint(0, 120 * notches),
+        Qt.MouseButton.NoButton,
+        Qt.KeyboardModifier.NoModifier,
+        Qt.ScrollPhase.NoScrollPhase,
+        False,
+    )
+    QApplication.sendEvent(canvas, ev)
+
+
+def test_wheel_notches_in_a_row_and_a_pan_drag_are_one_step_each(loaded, qtbot) -> None:
+    """Issue 17: undo covers zoom and pan; a wheel gesture (several notches) and a middle drag are one step."""
+    win = loaded
+    settle(qtbot, win)
+    _activate(qtbot, win)
+    canvas = win.canvas
+    f0 = canvas.framing()
+    assert not win.act_undo.isEnabled()
+    c = canvas.rect().center()
+    at = QPoint(c.x() + 60, c.y() - 40)
+    with qtbot.waitSignal(canvas.framing_change_finished, timeout=5000):
+        for _ in range(3):
+            wheel(canvas, at)
+            qtbot.wait(60)
+    f1 = canvas.framing()
+    assert f1[0] == pytest.approx(f0[0] * 2.0 ** (3 * 120 / 600))
+    assert win.act_undo.isEnabled() and win.act_undo.text() == "&Undo zoom/pan change"
+    with qtbot.waitSignal(canvas.framing_change_finished, timeout=5000):
+        drag(qtbot, canvas, [c, QPoint(c.x() + 30, c.y() + 10), QPoint(c.x() + 70, c.y() + 25)], button=M)
+    f2 = canvas.framing()
+    assert f2[0] == pytest.approx(f1[0]) and f2[1] > f1[1] and f2[2] > f1[2]
+    _activate(qtbot, win)
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL)  # the pan
+    np.testing.assert_allclose(canvas.framing(), f1, rtol=1e-6, atol=1e-6)
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL)  # the three notches at once
+    np.testing.assert_allclose(canvas.framing(), f0, rtol=1e-6, atol=1e-6)
+    assert canvas.zoom == pytest.approx(f0[0]) and not win.act_undo.isEnabled()
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL | SHIFT)
+    np.testing.assert_allclose(canvas.framing(), f1, rtol=1e-6, atol=1e-6)
+    qtbot.wait(600)  # the restored framing is no new step (the redo step of the pan stays)
+    assert win.act_redo.isEnabled() and win.act_redo.text() == "&Redo zoom/pan change"
+    settle(qtbot, win)
+
+
+def test_a_zoom_undone_at_once_goes_back_before_it(loaded, qtbot) -> None:
+    """Ctrl+Z right after the wheel (before the gesture counts as finished) undoes that zoom, not the step before."""
+    win = loaded
+    settle(qtbot, win)
+    _activate(qtbot, win)
+    canvas = win.canvas
+    QTest.keyClick(win, Qt.Key.Key_3)  # left view: a step
+    f0 = canvas.framing()
+    wheel(canvas, canvas.rect().center(), 2)
+    qtbot.waitUntil(lambda: not canvas._zoom_timer.isActive(), timeout=3000)
+    win.history.undo()  # the Edit menu's action, within the settle time
+    np.testing.assert_allclose(canvas.framing(), f0, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(win.state.rotation, named_view("left"), atol=1e-9)
+    settle(qtbot, win)
+
+
+def test_a_window_drag_and_a_typed_width_are_steps(loaded, qtbot) -> None:
+    """The grey window (Ctrl+left drag, the level/width boxes) is undone too; a drag is one step."""
+    win = loaded
+    settle(qtbot, win)
+    _activate(qtbot, win)
+    canvas = win.canvas
+    w0 = win.state.display.window
+    assert win.state.display.auto_window
+    c = canvas.rect().center()
+    points = [QPoint(c.x() + dx, c.y() + dx // 4) for dx in range(0, 121, 20)]
+    drag(qtbot, canvas, points, modifiers=CTRL)
+    w1 = win.state.display.window
+    assert not win.state.display.auto_window and w1[1] - w1[0] > 1.2 * (w0[1] - w0[0])
+    assert win.act_undo.text() == "&Undo grey window change"
+    box = win.controls.display_box.width
+    scale = win.controls.display_box.scale
+    qtbot.waitUntil(lambda: box.value() == pytest.approx((w1[1] - w1[0]) / scale, rel=1e-3), timeout=2000)
+    qtbot.mouseClick(box.lineEdit(), L, pos=box.lineEdit().rect().center())
+    qtbot.wait(20)
+    QTest.keyClicks(box, box.textFromValue(2 * box.value()))
+    QTest.keyClick(box, Qt.Key.Key_Return)
+    w2 = win.state.display.window
+    assert w2[1] - w2[0] == pytest.approx(2 * (w1[1] - w1[0]), rel=1e-2)
+    _activate(qtbot, win)
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL)
+    np.testing.assert_allclose(win.state.display.window, w1, rtol=1e-9)
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL)  # the whole drag: back to the auto window fitted to the image
+    assert win.state.display.auto_window and win.act_auto.isChecked()
+    np.testing.assert_allclose(win.state.display.window, w0, rtol=1e-9)
+    assert not win.act_undo.isEnabled()
+    shown = (w0[1] - w0[0]) / scale
+    qtbot.waitUntil(lambda: box.value() == pytest.approx(shown, rel=1e-3), timeout=2000)  # the box follows
     settle(qtbot, win)
