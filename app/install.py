@@ -13,7 +13,7 @@ from fvr_core import TransferFunction, default_threshold, named_view
 
 from .canvas import ImageCanvas
 from .jobs import PrepareJob, VolumeInfo
-from .model import ViewModel
+from .model import Framing, ViewModel
 from .panels import PanelSync
 from .recent import RecentFiles
 from .scheduler import RenderScheduler
@@ -68,6 +68,7 @@ class VolumeInstaller(QObject):
         service.volume_released.connect(self._on_volume_released)
         model.transfer_change_finished.connect(self._remember_view)
         model.rotation_change_finished.connect(self._remember_view)
+        canvas.framing_change_finished.connect(self._remember_view)
 
     def set_pending_state(
         self,
@@ -96,7 +97,7 @@ class VolumeInstaller(QObject):
         self.loaded_job = self._started_jobs.get(info.job_id, self._current_job)
         same_volume = self.keep_rotation and self._model.info is not None
         model = self._model
-        tf, remembered_rotation = (model.transfer, None) if same_volume else self._initial_state(info)
+        tf, remembered_rotation, framing = (model.transfer, None, None) if same_volume else self._initial_state(info)
         model.set_volume(info)  # the panels take the new ranges and histogram
         self._recent.add(self.loaded_job, info)
         pending = self.pending_state or {}
@@ -121,7 +122,10 @@ class VolumeInstaller(QObject):
             rotation = named_view("anterior")
         model.set_rotation(rotation, finished=True)  # renders final
         if not same_volume:
-            self._scheduler.zoom_to_fit()  # the object, not the air around it
+            self._scheduler.zoom_to_fit()  # the object, not the air around it (and what F goes back to)
+            if framing is not None and "rotation" not in pending:  # the zoom and pan it was last shown with
+                self._canvas.set_framing(framing)
+            self._remember_view()  # this file's framing, not the previous file's
         self._canvas.set_info_text(self._panels.info_line())
         self._status(
             f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "
@@ -132,11 +136,12 @@ class VolumeInstaller(QObject):
             self._show_error("Opened with warnings", "\n".join(info.warnings), warning=True)
         self.volume_loaded.emit(info)
 
-    def _initial_state(self, info: VolumeInfo) -> tuple[TransferFunction, np.ndarray | None]:
-        """The transfer function and rotation this file was last shown with (Open recent remembers them per
-        file), if they fit; else the modality's default (``default_transfer``) and no rotation."""
+    def _initial_state(self, info: VolumeInfo) -> tuple[TransferFunction, np.ndarray | None, Framing | None]:
+        """The transfer function, rotation and framing (zoom and pan) this file was last shown with (Open recent
+        remembers them per file), if they fit; else the modality's default (``default_transfer``), no rotation
+        and no framing (zoom to fit)."""
         memory = self._recent.remembered(self.loaded_job, info)
-        tf, rotation = default_transfer(info), None
+        tf, rotation, framing = default_transfer(info), None, None
         try:
             d = memory.get("transfer")
             if d:
@@ -154,13 +159,18 @@ class VolumeInstaller(QObject):
                 m = np.asarray(r, dtype=float).reshape(3, 3)
                 if np.all(np.isfinite(m)) and np.allclose(m @ m.T, np.eye(3), atol=1e-6):
                     rotation = m
+            f = memory.get("framing")
+            if f is not None:
+                zoom, u, v = (float(x) for x in f)
+                if np.all(np.isfinite((zoom, u, v))) and zoom > 0:
+                    framing = (zoom, u, v)
         except (ValueError, KeyError, TypeError):  # a damaged settings entry: the defaults
             pass
-        return tf, rotation
+        return tf, rotation, framing
 
     def _remember_view(self, *_args: object) -> None:
         if self._model.info is not None and not self._scripted:
-            self._recent.remember_view(self._model.transfer, self._model.rotation)
+            self._recent.remember_view(self._model.transfer, self._model.rotation, self._canvas.framing())
 
     def _on_volume_released(self) -> None:
         self._model.set_volume(None)

@@ -1,5 +1,6 @@
 """RecentFiles: the File menu's "Open recent": how each volume was opened, so it reopens the same way, and the
-transfer function and view it was last shown with (per file: the next patient's file opens with the defaults)."""
+transfer function, view, zoom and pan it was last shown with (per file: the next patient's file opens with the
+defaults)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from fvr_core import TransferFunction
 from fvr_core.io import RawParams
 
 from .jobs import PrepareJob, VolumeInfo
+from .model import Framing
 
 __all__ = ["RecentFiles", "MAX_RECENT"]
 
@@ -80,18 +82,19 @@ class RecentFiles(QObject):
         return entry
 
     def remembered(self, job: PrepareJob | None, info: VolumeInfo) -> dict:
-        """What was remembered of this file's last showing (``transfer``: a dict, ``rotation``: 9 numbers), or
-        ``{}`` for a file never opened before."""
+        """What was remembered of this file's last showing (``transfer``: a dict, ``rotation``: 9 numbers,
+        ``framing``: the canvas's zoom and pan, 3 numbers), or ``{}`` for a file never opened before."""
         entry = self.entry_for(job, info)
         if entry is None or self._scripted:
             return {}
         for e in self.entries():
             if _key(e) == _key(entry):
-                return {k: e[k] for k in ("transfer", "rotation") if k in e}
+                return {k: e[k] for k in ("transfer", "rotation", "framing") if k in e}
         return {}
 
-    def remember_view(self, transfer: TransferFunction, rotation: np.ndarray) -> None:
-        """Store the transfer function and view rotation with the entry of the volume shown (if it has one)."""
+    def remember_view(self, transfer: TransferFunction, rotation: np.ndarray, framing: Framing | None = None) -> None:
+        """Store the transfer function, view rotation and framing (the canvas's zoom and pan) with the entry of
+        the volume shown (if it has one)."""
         if self._scripted or self._current is None:
             return
         entries = self.entries()
@@ -99,6 +102,8 @@ class RecentFiles(QObject):
             if _key(e) == self._current:
                 e["transfer"] = transfer.to_dict()
                 e["rotation"] = [round(float(x), 12) for x in np.asarray(rotation, dtype=float).ravel()]
+                if framing is not None:
+                    e["framing"] = [round(float(x), 9) for x in framing]
                 self._settings.setValue("files/recent", json.dumps(entries[:MAX_RECENT]))
                 return
 

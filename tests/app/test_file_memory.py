@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QPoint, Qt
 from PySide6.QtTest import QTest
 
 from app.install import default_transfer
@@ -57,3 +57,42 @@ def test_each_file_keeps_its_transfer_function_and_view(window, phantom_nrrd, op
         action.trigger()
     assert win.state.transfer == tf_b
     np.testing.assert_allclose(win.state.rotation, named_view("superior"), atol=1e-9)
+
+
+def test_each_file_keeps_its_zoom_and_pan(window, phantom_nrrd, open_and_wait, qtbot, tmp_path):
+    """Issue 17: the zoom and pan are remembered per file too (a wheel zoom and a middle-button pan, real
+    events); another file opens fitted; Open recent brings the first file's framing back, and that opening
+    state is no undo step."""
+    from tests.app.test_main_window import M, drag
+    from tests.app.test_undo import wheel
+
+    win = window
+    a, b = tmp_path / "patient_a.nrrd", tmp_path / "patient_b.nrrd"
+    shutil.copy(phantom_nrrd, a)
+    shutil.copy(phantom_nrrd, b)
+    open_and_wait(win, path=a)
+    canvas = win.canvas
+    fitted = canvas.framing()
+    c = canvas.rect().center()
+    with qtbot.waitSignal(canvas.framing_change_finished, timeout=5000):
+        wheel(canvas, QPoint(c.x() + 80, c.y() + 50), 2)
+    with qtbot.waitSignal(canvas.framing_change_finished, timeout=5000):
+        drag(qtbot, canvas, [c, QPoint(c.x() - 40, c.y() + 20), QPoint(c.x() - 90, c.y() + 35)], button=M)
+    framing_a = canvas.framing()
+    assert framing_a[0] > 1.3 * fitted[0] and abs(framing_a[1] - fitted[1]) > 0.02
+    settle(qtbot, win)
+
+    open_and_wait(win, path=b)  # never opened before: fitted
+    np.testing.assert_allclose(canvas.framing(), fitted, rtol=1e-6, atol=1e-6)
+
+    action = next(x for x in win.recent_menu.actions() if x.statusTip() == str(a))
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        action.trigger()
+    np.testing.assert_allclose(canvas.framing(), framing_a, rtol=1e-6, atol=1e-6)
+    qtbot.wait(600)  # the restored framing settles: not an undo step
+    assert not win.act_undo.isEnabled()
+    action = next(x for x in win.recent_menu.actions() if x.statusTip() == str(b))
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        action.trigger()
+    np.testing.assert_allclose(canvas.framing(), fitted, rtol=1e-6, atol=1e-6)
+    settle(qtbot, win)
