@@ -9,7 +9,9 @@ import traceback
 from pathlib import Path
 from types import TracebackType
 
-from PySide6.QtCore import QStandardPaths, Qt
+import numpy as np
+from PySide6.QtCore import QRectF, QStandardPaths, Qt, QTimer
+from PySide6.QtGui import QColor, QFont, QImage, QPainter, QPixmap
 from PySide6.QtWidgets import (
     QApplication,
     QCheckBox,
@@ -25,6 +27,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from fvr_core.display import auto_window, to_uint8
 from fvr_core.io import (
     RAW_DTYPES,
     RawParams,
@@ -32,7 +35,9 @@ from fvr_core.io import (
     guess_raw_params,
     guess_slice_params,
     raw_files,
+    raw_preview,
 )
+from fvr_core.volume import ORIENTATION_UNKNOWN
 
 __all__ = ["RawImportDialog", "TurntableDialog", "install_excepthook", "SHORTCUTS_HELP", "show_help", "show_about"]
 
@@ -59,11 +64,57 @@ window or zoom and pan (a drag, or wheel notches in a row, is one step)</td></tr
 </table>"""
 
 
+#: side of the raw dialog's two preview pictures (logical pixels)
+PREVIEW_SIDE = 220
+#: how long the raw dialog's fields stay unchanged before the preview is read again (typing a size)
+PREVIEW_DELAY_MS = 120
+
+
+def preview_pixmap(image: np.ndarray, aspect: float, letters: tuple[str, str, str, str] | None) -> QPixmap:
+    """A grey picture of ``image`` (auto window) in a PREVIEW_SIDE square, its height ``aspect`` times its width
+    (the voxel spacing), with patient letters (top, bottom, left, right) or "orientation not known"."""
+    grey = np.ascontiguousarray(to_uint8(image, auto_window(image)))
+    rows, cols = grey.shape
+    picture = QImage(grey.data, cols, rows, cols, QImage.Format.Format_Grayscale8).copy()
+    pixmap = QPixmap(PREVIEW_SIDE, PREVIEW_SIDE)
+    pixmap.fill(QColor(0, 0, 0))
+    scale = 0.86 * PREVIEW_SIDE / max(1.0, aspect)
+    w, h = scale, scale * aspect
+    if h > 0.86 * PREVIEW_SIDE:
+        w, h = w * 0.86 * PREVIEW_SIDE / h, 0.86 * PREVIEW_SIDE
+    target = QRectF((PREVIEW_SIDE - w) / 2, (PREVIEW_SIDE - h) / 2, w, h)
+    painter = QPainter(pixmap)
+    try:
+        painter.setRenderHint(QPainter.RenderHint.SmoothPixmapTransform)
+        painter.drawImage(target, picture)
+        painter.setPen(QColor(255, 210, 80))
+        font = QFont(painter.font())
+        font.setBold(True)
+        painter.setFont(font)
+        A = Qt.AlignmentFlag
+        box = QRectF(2, 0, PREVIEW_SIDE - 4, PREVIEW_SIDE)
+        if letters is None:
+            painter.drawText(box, int(A.AlignHCenter | A.AlignTop), ORIENTATION_UNKNOWN)
+        else:
+            top, bottom, left, right = letters
+            painter.drawText(box, int(A.AlignHCenter | A.AlignTop), top)
+            painter.drawText(box, int(A.AlignHCenter | A.AlignBottom), bottom)
+            painter.drawText(box, int(A.AlignLeft | A.AlignVCenter), left)
+            painter.drawText(box, int(A.AlignRight | A.AlignVCenter), right)
+    finally:
+        painter.end()
+    return pixmap
+
+
 class RawImportDialog(QDialog):
     """Shape, dtype, byte order, spacing and header offset of a headerless raw file, prefilled from its name.
 
     The OK button is enabled only while the parameters account for the file size exactly, or for the sizes of
     the numbered slice files that start with it (``CThead.1`` ... ``CThead.113``), which are then read together.
+    Two previews show the data as read with the current fields (:func:`fvr_core.io.raw_preview`, from a memory
+    map): the middle slice as seen from the feet and a maximum projection as seen from the front, oriented as
+    the viewer will show them, so a wrong shape (stripes), byte order (noise) or orientation (head down) shows
+    before the file is opened.
     """
 
     def __init__(self, path: str, parent: QWidget | None = None) -> None:
@@ -116,6 +167,21 @@ class RawImportDialog(QDialog):
         self.offset.setToolTip("Bytes to skip at the start of the file (a header)")
         self.check_label = QLabel()
         self.check_label.setWordWrap(True)
+        self.slice_preview, self.front_preview = QLabel(), QLabel()
+        for label, tip in (
+            (self.slice_preview, "The middle slice as read, seen from the feet (anterior at the top)"),
+            (self.front_preview, "A maximum projection as read, seen from the front (superior at the top)"),
+        ):
+            label.setFixedSize(PREVIEW_SIDE, PREVIEW_SIDE)
+            label.setAlignment(Qt.AlignmentFlag.AlignCenter)
+            label.setStyleSheet("background: black; color: gray")
+            label.setToolTip(tip)
+        self.preview_images: tuple[np.ndarray, np.ndarray] | None = None  # the pictures shown (slice, front)
+        self.preview_error = ""  # why there is no preview
+        self.preview_timer = QTimer(self)
+        self.preview_timer.setSingleShot(True)
+        self.preview_timer.setInterval(PREVIEW_DELAY_MS)
+        self.preview_timer.timeout.connect(self.update_preview)
         self.buttons = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel)
         self.buttons.accepted.connect(self.accept)
         self.buttons.rejected.connect(self.reject)
@@ -138,6 +204,7 @@ class RawImportDialog(QDialog):
         form.addRow("", self.flip_ap)
         form.addRow("Header offset (bytes)", self.offset)
         form.addRow(self.check_label)
+        form.addRow("Preview", row([self.slice_preview, self.front_preview]))
         form.addRow(self.buttons)
         self._prefill()
         for w in (*self.shape, self.offset):
@@ -147,8 +214,11 @@ class RawImportDialog(QDialog):
         self.dtype.currentIndexChanged.connect(self._check)
         self.endian.currentIndexChanged.connect(self._check)
         self.orientation.currentIndexChanged.connect(self._on_orientation_changed)
+        for box in (self.flip_lr, self.flip_ap):
+            box.toggled.connect(self.preview_timer.start)
         self._on_orientation_changed()
         self._check()
+        self.update_preview()  # at once: the dialog opens with it
 
     def orientation_code(self) -> str | None:
         """The orientation chosen (fvr_core.volume.orientation_direction's letters), or None: not known."""
@@ -168,6 +238,33 @@ class RawImportDialog(QDialog):
         known = self.orientation.currentData() is not None
         self.flip_lr.setEnabled(known)
         self.flip_ap.setEnabled(known)
+        self.preview_timer.start()
+
+    def update_preview(self) -> None:
+        """Read the previews with the current fields (a memory map of a few million voxels at most), or say
+        why there is none."""
+        self.preview_timer.stop()
+        try:
+            params = self.params()
+            slice_, front = raw_preview(self._path, params)
+        except (ValueError, TypeError, OSError) as exc:  # the fields do not fit the file: _check says why
+            for label in (self.slice_preview, self.front_preview):
+                label.clear()
+                label.setText("no preview:\nthe fields do not fit the file")
+            self.preview_error, self.preview_images = str(exc), None
+            return
+        self.preview_error = ""
+        si, sj, sk = params.spacing
+        ni, nj, nk = params.shape
+        code = params.orientation
+        known = code is not None
+        self.slice_preview.setPixmap(
+            preview_pixmap(slice_, (nj * sj) / (ni * si), ("A", "P", "R", "L") if known else None)
+        )
+        self.front_preview.setPixmap(
+            preview_pixmap(front, (nk * sk) / (ni * si), ("S", "I", "R", "L") if known else None)
+        )
+        self.preview_images = (slice_, front)
 
     def _prefill(self) -> None:
         try:  # from the name (tooth_103x94x161_uint8.raw), else numbered square slices (CThead.1 ...)
@@ -218,6 +315,7 @@ class RawImportDialog(QDialog):
         default = all(s.value() == 1.0 for s in self.spacing)  # the 1 mm guess: it matters for the shape
         self.spacing_note.setStyleSheet("color: #f0a020; font-weight: bold" if default else "color: gray")
         self.buttons.button(QDialogButtonBox.StandardButton.Ok).setEnabled(ok)
+        self.preview_timer.start()
 
 
 class TurntableDialog(QDialog):

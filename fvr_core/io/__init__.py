@@ -48,6 +48,7 @@ from ._raw import (
     guess_raw_params,
     guess_slice_params,
     raw_files,
+    raw_preview,
 )
 
 __all__ = [
@@ -59,6 +60,7 @@ __all__ = [
     "guess_slice_params",
     "check_raw_params",
     "raw_files",
+    "raw_preview",
     "list_dicom_series",
     "DicomSeriesInfo",
     "default_display",

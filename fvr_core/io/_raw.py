@@ -466,3 +466,67 @@ def guess_slice_params(path: str | os.PathLike) -> RawParams | None:
         if swapped_byte_order(middle) is not None:
             endian = "big"
     return RawParams((r, r, len(files)), dtype, endian, (1.0, 1.0, 1.0), 0)
+
+
+# ------------------------------------------------------------------------------------------------ preview
+def raw_preview(
+    path: str | os.PathLike, params: RawParams, max_values: int = 2_000_000
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two small pictures of a raw file read as ``params`` say, to check the layout before loading it: the
+    middle slice (k) and a maximum projection along j, both from a memory map of at most about ``max_values``
+    voxels (every n-th row and slice of a large file), so they cost milliseconds.
+
+    Both are oriented as the viewer shows the volume (:func:`fvr_core.volume.orientation_direction`; an unknown
+    orientation as ``'LPS'``): the slice as the inferior view (the patient's left on the right, anterior at the
+    top), the projection as the anterior view (the patient's left on the right, superior at the top). Wrong
+    dimensions show as sheared stripes, a wrong byte order as noise, a wrong orientation as an upside-down head.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The raw file, or the first of numbered slice files (as :func:`raw_files` expands it).
+    params : RawParams
+        The layout to read (checked against the file size first).
+
+    Returns
+    -------
+    slice : (rows, cols) ndarray of float32
+        The middle slice (rows along j, cols along i, each flipped as the orientation says).
+    projection : (rows, cols) ndarray of float32
+        The maximum along j (rows along k, cols along i).
+
+    Raises
+    ------
+    SizeMismatchError, VolumeNotFoundError
+        As :func:`check_raw_params`, when the file(s) do not hold the bytes ``params`` describe.
+    """
+    files = raw_files(path, params)
+    check_raw_params(files, params)
+    ni, nj, nk = params.shape
+    per = nk // len(files)  # slices in each file
+    dtype = params.numpy_dtype
+    limit = max(int(max_values), 1)
+    s2 = max(1, math.ceil(math.sqrt(ni * nj / limit)))  # the slice: every s2-th row and column beyond the limit
+    s3 = max(1, math.ceil(math.sqrt(ni * nj * nk / limit)))  # the projection: every s3-th row of every s3-th slice
+    maps = [np.memmap(f, dtype=dtype, mode="r", offset=params.offset, shape=(per, nj, ni)) for f in files]
+    mid = nk // 2
+    slice_ = np.array(maps[mid // per][mid % per, ::s2, ::s2], dtype=np.float32)
+    projection = np.array(
+        [np.asarray(maps[k // per][k % per, ::s3, :], dtype=np.float64).max(axis=0) for k in range(0, nk, s3)],
+        dtype=np.float32,
+    )
+    del maps  # copies were taken: the files are closed now
+    direction = orientation_direction(params.orientation or "LPS")
+    if direction[0, 0] < 0:  # i runs towards the patient's right: flip so the left is on the right
+        slice_, projection = slice_[:, ::-1], projection[:, ::-1]
+    if direction[1, 1] < 0:  # j runs to the front: anterior at the top
+        slice_ = slice_[::-1]
+    if direction[2, 2] > 0:  # k runs towards the head: superior at the top
+        projection = projection[::-1]
+    bad = ~np.isfinite(slice_)
+    if bad.any():
+        slice_ = np.where(bad, 0.0, slice_).astype(np.float32)
+    bad = ~np.isfinite(projection)
+    if bad.any():
+        projection = np.where(bad, 0.0, projection).astype(np.float32)
+    return np.ascontiguousarray(slice_), np.ascontiguousarray(projection)

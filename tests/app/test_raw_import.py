@@ -203,3 +203,61 @@ def test_annotations_say_orientation_not_known_instead_of_letters(qapp) -> None:
     assert known[80:120, :40].any() and known[80:120, -40:].any()  # R and L at the sides
     assert not unknown[80:120, :40].any() and not unknown[80:120, -40:].any()  # no letters
     assert unknown[:40, 60:240].sum() > 3 * known[:40, 60:240].sum()  # a line of text instead of 'S'
+
+
+def test_the_preview_follows_the_fields_typed_and_chosen(qtbot) -> None:
+    """Issue 17: the raw dialog previews the data as read with its fields (real clicks and keys): the
+    orientation turns the front view upside down, a wrong size leaves no preview, the other byte order noise."""
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+
+    first = data_file("stanford_CThead/CThead.1")
+    dialog = RawImportDialog(str(first))
+    qtbot.addWidget(dialog)
+    dialog.show()
+    qtbot.waitExposed(dialog)
+    assert dialog.preview_images is not None and not dialog.front_preview.pixmap().isNull()
+    slice0, front0 = dialog.preview_images  # orientation not known: shown as LPS
+    assert slice0.shape == (256, 256) and front0.shape[1] == 256
+
+    def changed(before):
+        qtbot.waitUntil(lambda: dialog.preview_images is not before, timeout=3000)
+        return dialog.preview_images
+
+    combo = dialog.orientation
+    before = dialog.preview_images
+    qtbot.mouseClick(combo, Qt.MouseButton.LeftButton)  # opens the list
+    qtbot.waitUntil(lambda: combo.view().isVisible(), timeout=3000)
+    QTest.keyClick(combo.view(), Qt.Key.Key_Down)
+    QTest.keyClick(combo.view(), Qt.Key.Key_Down)
+    QTest.keyClick(combo.view(), Qt.Key.Key_Return)  # "first slice superior"
+    assert combo.currentData() == "I"
+    _, front_i = changed(before)
+    np.testing.assert_array_equal(front_i, front0[::-1])  # the head turned upright
+    before = dialog.preview_images
+    qtbot.mouseClick(dialog.flip_lr, Qt.MouseButton.LeftButton)  # columns towards the patient's right
+    slice_r, front_r = changed(before)
+    np.testing.assert_array_equal(slice_r, slice0[:, ::-1])
+    np.testing.assert_array_equal(front_r, front_i[:, ::-1])
+
+    box = dialog.shape[0].lineEdit()  # a wrong size typed: no preview, and why
+    box.setFocus()
+    box.selectAll()
+    before = dialog.preview_images
+    QTest.keyClicks(box, "255")
+    QTest.keyClick(box, Qt.Key.Key_Tab)
+    qtbot.waitUntil(lambda: dialog.preview_images is None, timeout=3000)
+    assert "bytes expected" in dialog.preview_error and "do not fit" in dialog.front_preview.text()
+    box.setFocus()
+    box.selectAll()
+    QTest.keyClicks(box, "256")
+    QTest.keyClick(box, Qt.Key.Key_Tab)
+    qtbot.waitUntil(lambda: dialog.preview_images is not None, timeout=3000)
+    np.testing.assert_array_equal(dialog.preview_images[0], slice_r)
+
+    before = dialog.preview_images
+    dialog.endian.setFocus()
+    QTest.keyClick(dialog.endian, Qt.Key.Key_Up)  # big -> little: the wrong byte order
+    assert dialog.endian.currentText() == "little"
+    noisy, _ = changed(before)
+    np.testing.assert_array_equal(noisy, slice_r.astype(np.int16).byteswap())  # each value's bytes swapped

@@ -291,3 +291,35 @@ def test_raw_orientation_is_not_known_unless_given(tmp_path) -> None:
     np.testing.assert_array_equal(head_first.direction, np.diag([-1.0, 1.0, -1.0]))
     with pytest.raises(ValueError, match="one of L/R, one of P/A and one of S/I"):
         RawParams((4, 5, 6), "int16", orientation="LPX")
+
+
+def test_raw_preview_shows_the_layout_as_the_viewer_will(tmp_path) -> None:
+    """Issue 17: the raw dialog's preview: the middle slice (seen from the feet) and a maximum projection (seen
+    from the front), read from a memory map and oriented as the chosen orientation says."""
+    import numpy as np
+    import pytest
+
+    from fvr_core.io import RawParams, SizeMismatchError, raw_preview
+
+    ni, nj, nk = 40, 30, 20
+    data = np.zeros((nk, nj, ni), "<i2")  # k, j, i: i fastest in the file
+    data[:, 5:25, 2:12] = 100  # a column on the low-i side, through every slice
+    data[0:4, 5:25, 2:38] = 500  # a bright plate in the first four slices
+    data[:, 2:5, 2:38] = 50  # a strip at low j (rows 2-4)
+    path = tmp_path / "v.raw"
+    data.tofile(path)
+    sl, front = raw_preview(path, RawParams((ni, nj, nk), "int16"))  # not known: shown as LPS
+    assert sl.shape == (nj, ni) and front.shape == (nk, ni) and sl.dtype == np.float32
+    np.testing.assert_array_equal(sl, data[nk // 2])  # i to the right (L), j down (P)
+    assert front[-1].max() == 500 and front[0].max() == 100  # k up (S): the first slices at the bottom
+    _, head_first = raw_preview(path, RawParams((ni, nj, nk), "int16", orientation="LPI"))
+    np.testing.assert_array_equal(head_first, front[::-1])  # the first slice superior: at the top
+    sl_r, front_r = raw_preview(path, RawParams((ni, nj, nk), "int16", orientation="RAS"))
+    np.testing.assert_array_equal(sl_r, sl[::-1, ::-1])  # i to the patient's right, j to the front
+    np.testing.assert_array_equal(front_r, front[:, ::-1])
+    swapped, _ = raw_preview(path, RawParams((ni, nj, nk), "int16", "big"))
+    assert swapped.max() != 100  # the wrong byte order reads other numbers
+    small_slice, small_front = raw_preview(path, RawParams((ni, nj, nk), "int16"), max_values=2000)
+    assert small_slice.size <= 2000 and small_front.size <= 2000 and small_front.max() == 500  # subsampled
+    with pytest.raises(SizeMismatchError, match="bytes expected"):
+        raw_preview(path, RawParams((ni, nj, nk + 1), "int16"))
