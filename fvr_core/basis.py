@@ -329,14 +329,19 @@ def _top_right_singular(
     """(singular values, (k, n) right singular vectors) of ``mat`` (t, n), the k largest, from the k leading
     eigenvectors of the t x t Gram matrix: 0.15 s instead of 1.5 s for a CT's 768 x 4089 threshold matrix (only
     the leading vectors are needed, far above the Gram matrix's rounding; tests/fvr_core/test_transfer_views_basis.py).
-    SciPy's subset eigensolver finds only those k (1.5-2x faster than all 768 with NumPy)."""
-    import scipy.linalg
+    SciPy's subset eigensolver finds only those k (1.5-2x faster than all 768 with NumPy).
 
-    gram = mat @ mat.T
-    tick(0.55)
-    t = gram.shape[0]
-    k_eig = max(1, min(k, t))
-    w, u = scipy.linalg.eigh(gram, subset_by_index=[t - k_eig, t - 1], driver="evr")
+    In one BLAS thread: OpenBLAS's threaded eigensolver took 0.2-2.5 s on 2 busy cores (its first call in a
+    process 1-2.5 s even when idle) against 0.03-0.04 s in one thread, and the Gram product 0.07 s."""
+    import scipy.linalg
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        gram = mat @ mat.T
+        tick(0.55)
+        t = gram.shape[0]
+        k_eig = max(1, min(k, t))
+        w, u = scipy.linalg.eigh(gram, subset_by_index=[t - k_eig, t - 1], driver="evr")
     tick(0.85)
     order = np.argsort(w)[::-1][:k]
     sv = np.sqrt(np.maximum(w[order], 0.0))
