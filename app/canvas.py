@@ -1,7 +1,8 @@
 """ImageCanvas: the rendered frame as a float texture, windowed in a shader, with zoom, pan and annotations.
 
-The frame's float32 line integrals are uploaded unchanged (GL_R32F); window/level and inversion happen in
-the fragment shader, so changing the window or showing a frame costs no per-pixel work on the CPU.
+The frame's float32 line integrals are uploaded unchanged (GL_R32F; a colour frame's RGB image as GL_RGB32F,
+one window for its three channels); window/level and inversion happen in the fragment shader, so changing
+the window or showing a frame costs no per-pixel work on the CPU.
 Annotations (orientation letters from the frame's rotation, a scale bar in mm, an info line) are drawn with
 QPainter over the GL image.
 
@@ -81,7 +82,8 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         self._vao = 0
         self._vbo = 0
         self._texture = 0
-        self._tex_shape: tuple[int, int] | None = None
+        self._tex_shape: tuple[int, int, int] | None = None
+        self._rgb = False  # the texture holds an RGB image (colour classes)
         self._uniforms: dict[str, int] = {}
         self._annotator = Annotator()
         self._orientation_known = True
@@ -183,17 +185,22 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
             QTimer.singleShot(0, lambda: self.gl_failed.emit(self._gl_error))
 
     def _upload(self, frame: Frame) -> None:
-        image = np.ascontiguousarray(frame.image, dtype=np.float32)
-        rows, cols = image.shape
+        # colour classes (fvr_core.effects.EffectsFrame with an RGB image) go up as RGB32F, every other frame as
+        # R32F: the grey path uploads and draws as before, its only extra being the shader's ``rgb`` uniform
+        rgb = getattr(frame, "rgb", None)
+        image = np.ascontiguousarray(frame.image if rgb is None else rgb, dtype=np.float32)
+        rows, cols = image.shape[:2]
+        internal, fmt = (GL.GL_R32F, GL.GL_RED) if rgb is None else (GL.GL_RGB32F, GL.GL_RGB)
         GL.glBindTexture(GL.GL_TEXTURE_2D, self._texture)
         GL.glPixelStorei(GL.GL_UNPACK_ALIGNMENT, 4)  # float rows are 4-byte aligned; QPainter's glyph cache
         # also relies on the default of 4, so never leave another value behind
-        if self._tex_shape != (rows, cols):
-            GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_R32F, cols, rows, 0, GL.GL_RED, GL.GL_FLOAT, image)
-            self._tex_shape = (rows, cols)
+        if self._tex_shape != (rows, cols, fmt):
+            GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, internal, cols, rows, 0, fmt, GL.GL_FLOAT, image)
+            self._tex_shape = (rows, cols, fmt)
         else:
-            GL.glTexSubImage2D(GL.GL_TEXTURE_2D, 0, 0, 0, cols, rows, GL.GL_RED, GL.GL_FLOAT, image)
+            GL.glTexSubImage2D(GL.GL_TEXTURE_2D, 0, 0, 0, cols, rows, fmt, GL.GL_FLOAT, image)
         self._uploaded = frame
+        self._rgb = rgb is not None
 
     def _background_grey(self) -> float:
         lo, hi = self._window
@@ -264,6 +271,7 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         GL.glUniform1f(self._uniforms["lo"], lo)
         GL.glUniform1f(self._uniforms["inv_width"], 1.0 / max(hi - lo, 1e-12))
         GL.glUniform1i(self._uniforms["invert"], int(self._invert))
+        GL.glUniform1i(self._uniforms["rgb"], int(self._rgb))
         GL.glActiveTexture(GL.GL_TEXTURE0)
         GL.glBindTexture(GL.GL_TEXTURE_2D, self._texture)
         GL.glBindVertexArray(self._vao)

@@ -1,4 +1,5 @@
-"""The canvas's OpenGL set-up, done once per context: the windowing shader, the quad's buffers, the texture."""
+"""The canvas's OpenGL set-up, done once per context: the windowing shader (grey, or RGB colour classes with one
+window for the three channels), the quad's buffers, the texture."""
 
 from __future__ import annotations
 
@@ -25,10 +26,13 @@ uniform sampler2D image;
 uniform float lo;
 uniform float inv_width;
 uniform int invert;
+uniform int rgb;
 void main() {
-    float g = clamp((texture(image, v_uv).r - lo) * inv_width, 0.0, 1.0);
+    vec4 t = texture(image, v_uv);
+    vec3 v = rgb == 1 ? t.rgb : vec3(t.r);
+    vec3 g = clamp((v - lo) * inv_width, 0.0, 1.0);
     if (invert == 1) g = 1.0 - g;
-    colour = vec4(g, g, g, 1.0);
+    colour = vec4(g, 1.0);
 }
 """
 
@@ -66,7 +70,7 @@ def make_gl_objects() -> GLObjects:
         raise RuntimeError(GL.glGetProgramInfoLog(prog).decode(errors="replace"))
     GL.glDeleteShader(vs)
     GL.glDeleteShader(fs)
-    uniforms = {n: GL.glGetUniformLocation(prog, n) for n in ("image", "lo", "inv_width", "invert")}
+    uniforms = {n: GL.glGetUniformLocation(prog, n) for n in ("image", "lo", "inv_width", "invert", "rgb")}
     vao = GL.glGenVertexArrays(1)
     vbo = GL.glGenBuffers(1)
     GL.glBindVertexArray(vao)

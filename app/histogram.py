@@ -238,6 +238,15 @@ class HistogramPanel(QWidget):
 
     # ---------------------------------------------------------------------------------- items shown
     @property
+    def plot_item(self) -> pg.PlotItem:
+        """The plot the histogram is drawn in (app.class_regions adds the colour classes' regions to it)."""
+        return self._plot.getPlotItem()
+
+    @property
+    def plot_widget(self) -> pg.PlotWidget:
+        return self._plot
+
+    @property
     def threshold_line(self) -> pg.InfiniteLine:
         self.flush()
         return self._lo_line

@@ -34,6 +34,7 @@ from PySide6.QtWidgets import (
 from .actions import build_actions
 from .canvas import ImageCanvas, embed_canvas
 from .controls import ControlsPanel
+from .effects_panel import EffectsController
 from .exporting import ExportController
 from .histogram import HistogramPanel
 from .history import History
@@ -172,6 +173,10 @@ class MainWindow(QMainWindow):
             self.status_line.hold,
         )
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
+        # colour classes, depth cue and shading: a dock of its own and the histogram's class regions
+        self.effects = EffectsController(
+            self, model, self.scheduler, self.service, self.histogram, self.show_error, status
+        )
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled
         self.volume_loaded = self.installer.volume_loaded

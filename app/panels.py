@@ -13,6 +13,7 @@ import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from fvr_core import Frame
+from fvr_core.effects import EffectsFrame, effects_line
 from fvr_core.display import window_unit
 
 from .canvas import ImageCanvas
@@ -141,6 +142,8 @@ class PanelSync(QObject):
             lo, hi = info.value_range
             return text + f" · nothing kept: the values span {lo:g}..{hi:g}{units}"
         frame = self._frame
+        if isinstance(frame, EffectsFrame) and frame.effects.active:  # what the effects frame shows instead
+            return f"{info.name} · {effects_line(frame)}"
         if self.estimate and frame is not None and self._service.is_refined(frame) and frame.transfer == tf:
             text += " · refined"
         elif (

@@ -12,6 +12,7 @@ from PySide6.QtCore import QObject, Signal, Slot
 from fvr_core import FourierRenderer, ImageGeometry, PreprocessCancelled, RenderRequest, View, available_memory
 from fvr_core.display import auto_window
 from fvr_core.display import to_uint8 as window_to_uint8
+from fvr_core.effects import EffectsRequest, EffectsView
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
 from .jobs import (
@@ -94,6 +95,7 @@ class RenderWorker(QObject):
         self._threads_set = False
         self._renderer: FourierRenderer | None = None
         self._view: View | None = None  # the view of the last frame (the renderer keeps its images)
+        self._effects: EffectsView | None = None  # colour classes, depth cue, shading (fvr_core.effects)
 
     @Slot(object, bool)
     def render(self, request: RenderRequest, estimate: bool = True) -> None:
@@ -104,18 +106,34 @@ class RenderWorker(QObject):
             self.failed.emit(request.id, "no volume is loaded yet", FailureKind.RENDER)
             return
         self._limit_threads()
+        effects = isinstance(request, EffectsRequest) and request.effects.active
         try:
-            frame = self._view_of(renderer, request).render(request.transfer, request.antialias, request.id)
+            if effects:
+                frame = self._effects_of(renderer).render(request)  # type: ignore[arg-type]
+            else:
+                frame = self._view_of(renderer, request).render(request.transfer, request.antialias, request.id)
         except Exception as exc:
             self.failed.emit(request.id, user_message(exc), FailureKind.RENDER)
             return
+        self._emit_frame(renderer, request, frame, estimate)
+
+    def _effects_of(self, renderer: FourierRenderer) -> EffectsView:
+        if self._effects is None or self._effects.renderer is not renderer:
+            self._effects = EffectsView(renderer)
+        return self._effects
+
+    def _emit_frame(self, renderer: FourierRenderer, request: RenderRequest, frame, estimate: bool) -> None:
+        """The diagnostics of ``frame``, then the frame."""
         try:
             # no caching across requests here: the GUI may drop a request's diagnostics as stale, and then the
             # next request needs its own (the weight costs ~0.1 ms, the estimate a few ms per final frame)
             values, wt = renderer.effective_weight(request.transfer)
             diag: dict = {"effective_weight": (np.array(values), np.array(wt)), "transfer": request.transfer}
             if request.quality == "final" and estimate:
-                diag.update(renderer.error_estimate(request.rotation, request.transfer, frame))
+                if isinstance(request, EffectsRequest) and request.effects.active:
+                    diag.update(self._effects_of(renderer).estimate(request))
+                else:
+                    diag.update(renderer.error_estimate(request.rotation, request.transfer, frame))
         except Exception as exc:
             diag = {"error": user_message(exc)}
         # diagnostics first: queued signals keep their order, so when a final frame arrives (and the view
@@ -135,6 +153,9 @@ class RenderWorker(QObject):
             self.failed.emit(request.id, "no volume is loaded yet", FailureKind.RENDER)
             return
         self._limit_threads()
+        if isinstance(request, EffectsRequest) and request.effects.active:
+            self._settle_effects(renderer, request, interrupt)
+            return
         if renderer.refined_transfer != request.transfer:
             try:
                 renderer.refine(request.transfer, cancel=interrupt.is_set)
@@ -154,6 +175,21 @@ class RenderWorker(QObject):
             renderer.prepare_view(request.rotation, request.quality, request.image_size, interrupt=interrupt.is_set)
         except Exception:
             pass
+
+    def _settle_effects(self, renderer: FourierRenderer, request: EffectsRequest, interrupt: threading.Event) -> None:
+        """The exact frame of an effects request: each of its transfer functions refined in turn."""
+        try:
+            frame = self._effects_of(renderer).render(request, settle=interrupt.is_set)
+        except PreprocessCancelled:
+            self.refine_cancelled.emit(request.id)
+            return
+        except Exception as exc:
+            self.failed.emit(request.id, f"could not refine the image: {user_message(exc)}", FailureKind.REFINE)
+            return
+        if interrupt.is_set():
+            self.refine_cancelled.emit(request.id)
+            return
+        self._emit_frame(renderer, request, frame, True)
 
     def _view_of(self, renderer: FourierRenderer, request: RenderRequest) -> View:
         """The View the request is drawn on: the one held if it is the same view (its further transfer
@@ -186,6 +222,7 @@ class RenderWorker(QObject):
         if self._threads:
             renderer.threads = self._threads  # FFT threads of rendering and refinement
         self._view = None  # it holds the old renderer
+        self._effects = None
         self._renderer = renderer  # the old one is freed here (no reference cycles; see main_window's collector)
         self.installed.emit(job_id, info)
 
@@ -193,6 +230,7 @@ class RenderWorker(QObject):
     def release(self, done: threading.Event) -> None:
         """Drop the renderer (to free memory for a new one) and set ``done``."""
         self._view = None  # it holds the renderer
+        self._effects = None
         self._renderer = None
         self.released.emit()
         done.set()

@@ -9,12 +9,14 @@ transfer-function change is only a reweight is the renderer's business: it keeps
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
-from fvr_core import Frame, TransferFunction
+from fvr_core import Frame, RenderRequest, TransferFunction
 from fvr_core.display import auto_window
+from fvr_core.effects import Effects, EffectsFrame, EffectsRequest
 
 from .canvas import ImageCanvas
 from .jobs import FailureKind, VolumeInfo
@@ -73,6 +75,8 @@ class RenderScheduler(QObject):
         self.image_size = 0
         self.antialias = True  # the window sets it from the settings
         self.refine_enabled = True
+        #: the effects to draw (a callable giving fvr_core.effects.Effects; None: the grey transfer function only)
+        self.effects: Callable[[], Effects] | None = None
         self._last_estimate_request = 0.0
         self._settle_timer = QTimer(self, singleShot=True, interval=SETTLE_MS)
         self._refine_timer = QTimer(self, singleShot=True, interval=REFINE_MS)
@@ -102,12 +106,26 @@ class RenderScheduler(QObject):
         if self._model.info is None:
             return
         self._refine_timer.stop()
-        req = self._model.to_request(quality, self.render_size(), self.antialias)
+        req = self._request(quality)
         now = time.perf_counter()
         estimate = not dragging or now - self._last_estimate_request >= ESTIMATE_MS / 1000.0
         if estimate and quality == "final":
             self._last_estimate_request = now
         self._service.request(req, estimate=estimate)
+
+    def _request(self, quality: str) -> RenderRequest:
+        """The request of the current state: with the effects (``effects``, app.effects) where any is on."""
+        req = self._model.to_request(quality, self.render_size(), self.antialias)
+        effects = self.effects() if self.effects is not None else None
+        if effects is None or not effects.active:
+            return req
+        return EffectsRequest(req.rotation, req.transfer, quality, req.image_size, req.antialias, effects=effects)
+
+    def effects_changed(self, finished: bool) -> None:
+        """The colour classes, depth cue or shading changed: a final frame of the view (a drag skips the
+        estimate)."""
+        self._panels.mark_dirty()
+        self._request_render("final", dragging=not finished)
 
     def redraw(self) -> None:
         """Render the current state again at final quality."""
@@ -156,7 +174,14 @@ class RenderScheduler(QObject):
 
     def matches_state(self, frame: Frame) -> bool:
         """Whether ``frame`` shows the current rotation, transfer function and ringing setting."""
-        return frame.antialiased == self.antialias and self._model.shows(frame.geometry.rotation, frame.transfer)
+        effects = self.effects() if self.effects is not None else None
+        want = effects if effects is not None and effects.active else None
+        shown = frame.effects if isinstance(frame, EffectsFrame) else None
+        return (
+            shown == want
+            and frame.antialiased == self.antialias
+            and self._model.shows(frame.geometry.rotation, frame.transfer)
+        )
 
     def is_settled(self) -> bool:
         """Whether the final frame of the current state is shown and no render is due."""
@@ -172,7 +197,7 @@ class RenderScheduler(QObject):
     def _on_refine_due(self) -> None:
         if self._model.info is None or not self._service.idle or self._trackball.dragging:
             return
-        req = self._model.to_request("final", self.render_size(), self.antialias)
+        req = self._request("final")
         if self._service.refine(req):
             self.notice.emit("Refining: making this transfer function exact…", 0)
 

@@ -13,6 +13,7 @@ import threading
 from PySide6.QtCore import QObject, QThread, Signal, Slot
 
 from fvr_core import Frame, RenderRequest, TransferFunction
+from fvr_core.effects import EffectsFrame
 
 from .jobs import ExportJob, FailureKind, PrepareJob, TurntableJob, VolumeInfo
 from .prepare_worker import PrepareWorker
@@ -182,6 +183,8 @@ class RenderService(QObject):
 
     def is_refined(self, frame: Frame) -> bool:
         """True if ``frame`` was rendered with its transfer function refined (exact)."""
+        if isinstance(frame, EffectsFrame):
+            return frame.exact
         return self.refined_transfer is not None and frame.transfer == self.refined_transfer
 
     @property
@@ -212,8 +215,8 @@ class RenderService(QObject):
         rid = frame.request_id or 0
         if rid in self._refine_ids:
             self._refine_ids.discard(rid)
-            if rid >= self._min_valid_id:
-                self.refined_transfer = frame.transfer
+            if rid >= self._min_valid_id:  # an effects frame refined its transfer functions in turn
+                self.refined_transfer = frame.refined_after if isinstance(frame, EffectsFrame) else frame.transfer
         self._release_and_send_next()
         if rid < self._min_valid_id or rid <= self._last_shown_id:
             self.stale_dropped += 1
@@ -383,5 +386,6 @@ class RenderService(QObject):
             thread.wait()
         # the thread has stopped; free the spectra now (the held View holds the renderer too)
         self._render_worker._view = None
+        self._render_worker._effects = None
         self._render_worker._renderer = None
         self.info = None

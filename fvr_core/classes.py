@@ -252,9 +252,13 @@ class ClassView:
         self.timings["set_class_ms"] = ms
         return ms
 
-    def settle(self, progress: Callable[[float, str], None] | None = None) -> float:
+    def settle(
+        self, progress: Callable[[float, str], None] | None = None, cancel: Callable[[], bool] | None = None
+    ) -> float:
         """Make every class image exact (refine each class, render it from its exact spectrum); returns the
-        seconds it took. The renderer is left refined for the last class."""
+        seconds it took. The renderer is left refined for the last class. ``cancel`` (polled by each
+        refinement) stops it with :class:`~fvr_core.PreprocessCancelled`; the classes settled so far stay
+        exact and the RGB image stays that of the images held."""
         report = progress or (lambda f, m: None)
         t0 = time.perf_counter()
         n = len(self.classes)
@@ -263,8 +267,12 @@ class ClassView:
                 continue
             report(i / n, f"settling class {i + 1} of {n}")
             if self.renderer.refined_transfer != c.transfer:
-                self.renderer.refine(c.transfer)
-            self.images[i] = self.view.render(c.transfer).image
+                self.renderer.refine(c.transfer, cancel=cancel)
+            image = self.view.render(c.transfer).image
+            _kernels.update_planes(
+                self._planes, image, self.images[i], c.rgb_weight.astype(np.float32), c.rgb_weight.astype(np.float32)
+            )
+            self.images[i] = image
             self.exact[i] = True
         self._planes = np.moveaxis(compose(self.images, self.classes), -1, 0).copy()
         report(1.0, "settled")

@@ -1,0 +1,274 @@
+"""EffectsPanel and EffectsController: colour classes, depth cueing and shading in the viewer, and colour export.
+
+The panel (a dock of its own) holds the class preset choice, the depth-cue strength, the shading relief and light
+angle, the accuracy of each class, and Save colour image. The controller binds it to an EffectsModel, the
+histogram's class regions (app.class_regions) and the render scheduler; the frames come from
+``fvr_core.effects`` in the render thread, previews while a control or region is dragged and exact once settled.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+from PySide6.QtCore import QObject, Qt
+from PySide6.QtWidgets import (
+    QComboBox,
+    QDockWidget,
+    QFileDialog,
+    QFormLayout,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QPushButton,
+    QScrollArea,
+    QSlider,
+    QVBoxLayout,
+    QWidget,
+)
+
+from fvr_core.display import publish_colour_image, sidecar_path
+from fvr_core.effects import Effects, EffectsFrame
+
+from .class_regions import ClassRegions
+from .effects_model import EffectsModel
+from .histogram import HistogramPanel
+from .model import ViewModel
+from .scheduler import RenderScheduler
+from .service import RenderService
+
+__all__ = ["EffectsController", "EffectsPanel", "colour_record"]
+
+COLOUR_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
+
+
+def _slider(lo: int, hi: int, tip: str) -> QSlider:
+    s = QSlider(Qt.Orientation.Horizontal)
+    s.setRange(lo, hi)
+    s.setToolTip(tip)
+    return s
+
+
+class EffectsPanel(QWidget):
+    """The controls of an EffectsModel (bound to it: a control calls its setters, its changes are shown)."""
+
+    def __init__(self, effects: EffectsModel, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self._effects = effects
+        form = QFormLayout()
+        self.preset = QComboBox()
+        self.preset.addItem("Off (grey X-ray)", "")
+        for name in effects.presets:
+            self.preset.addItem(name, name)
+        self.preset.setToolTip(
+            "Colour classes from resources/class_presets.json (CT in HU); drag each class's region in the histogram"
+        )
+        form.addRow("Colour classes", self.preset)
+        self.classes_label = QLabel("")
+        self.classes_label.setWordWrap(True)
+        self.classes_label.setTextFormat(Qt.TextFormat.RichText)
+        form.addRow(self.classes_label)
+        self.depth = _slider(0, 100, "Depth cue: near parts bright, far parts dim (0: off, 100: the far side black)")
+        self.depth_value = QLabel("off")
+        form.addRow("Depth cue", self.depth)
+        form.addRow("", self.depth_value)
+        self.relief = _slider(0, 40, "Shading: relief in half pixel sizes (0: off)")
+        self.light = _slider(0, 359, "Light direction in the image plane (degrees from the right towards the bottom)")
+        self.light.setValue(round(effects.effects.light_deg))
+        self.shade_value = QLabel("off")
+        form.addRow("Shading", self.relief)
+        form.addRow("Light angle", self.light)
+        form.addRow("", self.shade_value)
+        self.accuracy = QLabel("accuracy: –")
+        self.accuracy.setWordWrap(True)
+        self.accuracy.setTextFormat(Qt.TextFormat.RichText)
+        self.save = QPushButton("Save colour image…")
+        self.save.setToolTip("PNG (8-bit RGB), TIFF (16-bit per channel) or NPY (one float plane per class) + sidecar")
+        layout = QVBoxLayout(self)
+        layout.addLayout(form)
+        layout.addWidget(self.accuracy)
+        layout.addWidget(self.save)
+        layout.addStretch(1)
+        self.preset.currentIndexChanged.connect(lambda _i: effects.set_preset(self.preset.currentData() or ""))
+        for s in (self.depth, self.relief, self.light):
+            s.valueChanged.connect(lambda _v, sl=s: self._on_slider(not sl.isSliderDown()))
+            s.sliderReleased.connect(lambda: self._on_slider(True))
+        effects.changed.connect(lambda e, _finished: self.show_effects(e))
+        self.show_effects(effects.effects)
+
+    def _on_slider(self, finished: bool) -> None:
+        e = replace(
+            self._effects.effects,
+            depth=self.depth.value() / 100.0,
+            relief_px=self.relief.value() / 2.0,
+            light_deg=float(self.light.value()),
+        )
+        self._effects.set_effects(e, finished)
+
+    def show_effects(self, effects: Effects) -> None:
+        """Show the effects (no signals back)."""
+        for w, v in ((self.depth, round(100 * effects.depth)), (self.relief, round(2 * effects.relief_px))):
+            w.blockSignals(True)
+            w.setValue(v)
+            w.blockSignals(False)
+        i = self.preset.findData(self._effects.preset if effects.classes else "")
+        if i >= 0 and i != self.preset.currentIndex():
+            self.preset.blockSignals(True)
+            self.preset.setCurrentIndex(i)
+            self.preset.blockSignals(False)
+        rows = []
+        for c in effects.classes:
+            hexc = "#" + "".join(f"{round(255 * x):02x}" for x in c.colour)
+            rows.append(
+                f"<span style='color:{hexc}'>■</span> {c.name or 'class'}: {c.transfer.describe()} ×{c.weight:g}"
+            )
+        self.classes_label.setText("<br>".join(rows))
+        self.depth_value.setText(f"strength {effects.depth:.2f}" if effects.depth > 0 else "off")
+        self.shade_value.setText(
+            f"relief {effects.relief_px:g} px, light {effects.light_deg:.0f}°" if effects.relief_px > 0 else "off"
+        )
+
+    def show_accuracy(self, diag: dict | None) -> None:
+        """The accuracy readout of an effects frame (fvr_core.effects.EffectsView.estimate), or none."""
+        if not diag or "per_transfer" not in diag:
+            self.accuracy.setText("accuracy: – (grey X-ray: see the Controls panel)")
+            return
+        lines = []
+        for p in diag["per_transfer"]:
+            err = p.get("image_relative_error", math.nan)
+            text = f"{100 * err:.1f} %" if math.isfinite(err) else "– (nothing kept)"
+            lines.append(f"{p['name']}: {text}{' (refined)' if p.get('refined') else ''}")
+        if diag.get("covers"):
+            lines.append(f"<i>{diag['covers']}</i>")
+        self.accuracy.setText("accuracy per class:<br>" + "<br>".join(lines))
+
+
+def colour_record(frame: EffectsFrame, info, floor: float | None, estimate: dict | None) -> Callable[[dict], dict]:
+    """The sidecar of a colour export (as ``fvr render --class`` writes one): volume, geometry, the classes with
+    their exactness, depth cue and shading, the accuracy readout."""
+
+    def record(enc: dict) -> dict:
+        eff = frame.effects
+        doc = {
+            "volume": info.record() if info is not None and hasattr(info, "record") else None,
+            "geometry": frame.geometry.to_dict(),
+            "value_floor": floor,
+            "classes": [dict(c.to_dict(), exact=bool(e)) for c, e in zip(eff.classes, frame.class_exact)],
+            "quality": frame.quality,
+            "exact": bool(frame.exact),
+            "ringing_suppressed": bool(frame.antialiased),
+            "image_values": "RGB = sum over the classes of weight x colour x the line integrals of "
+            "(value - floor) * w_class(value), value x mm; the .npy holds the class images, one plane each",
+            "file_encoding": enc,
+            **{k: v for k, v in eff.to_dict(frame.geometry.pixel_size).items() if k != "classes"},
+        }
+        if estimate is not None:
+            doc["accuracy"] = {
+                "per_class": [
+                    {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in p.items()}
+                    for p in estimate.get("per_transfer", [])
+                ],
+                "covers": estimate.get("covers", ""),
+            }
+        return doc
+
+    return record
+
+
+class EffectsController(QObject):
+    """Adds the Colour, depth and shading dock to ``window`` and binds it to the scheduler and the histogram.
+
+    Attributes: ``model`` (EffectsModel), ``panel`` (EffectsPanel), ``regions`` (ClassRegions), ``dock``.
+    """
+
+    def __init__(
+        self,
+        window: QMainWindow,
+        view: ViewModel,
+        scheduler: RenderScheduler,
+        service: RenderService,
+        histogram: HistogramPanel,
+        show_error: Callable[..., None],
+        status: Callable[[str, int], None],
+    ) -> None:
+        super().__init__(window)
+        self._window, self._view, self._scheduler, self._service = window, view, scheduler, service
+        self._show_error, self._status = show_error, status
+        self.model = EffectsModel(view)
+        self.panel = EffectsPanel(self.model)
+        self.regions = ClassRegions(histogram, self.model, view)
+        self.estimate: dict | None = None
+        scheduler.effects = lambda: self.model.effects
+        self.model.changed.connect(lambda _e, finished: scheduler.effects_changed(finished))
+        service.diagnostics_ready.connect(self._on_diagnostics)
+        self.panel.save.clicked.connect(self.save_dialog)
+        self.dock = QDockWidget("Colour, depth and shading", window)
+        self.dock.setObjectName("effects_dock")
+        scroll = QScrollArea()
+        scroll.setWidget(self.panel)
+        scroll.setWidgetResizable(True)
+        self.dock.setWidget(scroll)
+        self.dock.setFeatures(
+            QDockWidget.DockWidgetFeature.DockWidgetMovable | QDockWidget.DockWidgetFeature.DockWidgetFloatable
+        )
+        window.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
+
+    def _on_diagnostics(self, diag: dict) -> None:
+        if "per_transfer" in diag:
+            self.estimate = diag
+            self.panel.show_accuracy(diag)
+        elif "image_relative_error" in diag:
+            self.estimate = None
+            self.panel.show_accuracy(None)
+
+    def colour_frame(self) -> EffectsFrame | None:
+        """The colour frame shown, or None (grey, or nothing yet)."""
+        frame = self._scheduler.frame
+        return frame if isinstance(frame, EffectsFrame) and frame.rgb is not None else None
+
+    def save_colour_image(self, path: str | Path, overwrite: bool = False) -> list[Path]:
+        """Write the colour frame shown (``.png`` 8-bit RGB, ``.tif`` 16-bit per channel, ``.npy`` one float32
+        plane per class) with its sidecar, all or nothing (fvr_core.display.publish_colour_image)."""
+        frame = self.colour_frame()
+        if frame is None:
+            raise ValueError("no colour image is shown: choose colour classes (Colour, depth and shading) first")
+        path = Path(path)
+        if path.suffix.lower() not in COLOUR_SUFFIXES:
+            raise ValueError(f"a colour image is saved as .png, .tif/.tiff or .npy, not {path.suffix or 'no suffix'!r}")
+        info = self._view.info
+        floor = getattr(info, "floor", None)
+        return publish_colour_image(
+            path,
+            frame.rgb,
+            frame.planes,
+            colour_record(frame, info, floor, self.estimate),
+            pixel_size_mm=frame.geometry.pixel_size,
+            overwrite=overwrite,
+        )
+
+    def save_dialog(self) -> None:
+        if self.colour_frame() is None:
+            self._show_error("Save colour image", "No colour image is shown: choose colour classes first.")
+            return
+        path, _ = QFileDialog.getSaveFileName(
+            self._window, "Save colour image", "", "PNG (*.png);;16-bit TIFF (*.tif);;Class planes (*.npy)"
+        )
+        if not path:
+            return
+        if not Path(path).suffix:
+            path += ".png"
+        targets = [Path(path), sidecar_path(Path(path))]
+        overwrite = False
+        if any(t.exists() for t in targets):
+            answer = QMessageBox.question(self._window, "Replace?", f"{path} or its sidecar exists. Replace?")
+            if answer != QMessageBox.StandardButton.Yes:
+                return
+            overwrite = True
+        try:
+            written = self.save_colour_image(path, overwrite=overwrite)
+        except (OSError, ValueError) as exc:
+            self._show_error("Save colour image", f"could not write {path}: {exc}")
+            return
+        self._status(f"Saved {', '.join(str(p) for p in written)}", 6000)

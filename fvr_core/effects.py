@@ -1,0 +1,233 @@
+"""Beyond one threshold at one view: colour classes, depth cueing and shading composed into one frame (no Qt).
+
+The viewer's frames with effects come from here, so that the viewer and ``fvr render`` mean the same thing by
+each effect: the colour classes are :class:`~fvr_core.classes.ClassView` (a changed class at a fixed view is one
+weighted sum), depth cueing is :func:`~fvr_core.depth.depth_cued_frame` (one gather pass per transfer function),
+shading is :func:`~fvr_core.shading.shade` of each class image (a derivative of the frame), and the RGB image is
+:func:`~fvr_core.classes.compose`. :class:`EffectsView` keeps the class images of the last view, so a class
+dragged at a fixed view is a reweight and a new view slices once.
+
+An :class:`EffectsFrame` is a :class:`~fvr_core.renderer.Frame` whose ``image`` is what a grey window is fitted
+to: the brightest channel of the RGB image for classes (so that one window keeps the colours' ratios), the
+depth-cued and/or shaded line integrals otherwise. ``planes`` are the class images (one per class, before
+colour), ``rgb`` the composition or None.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .antialias import suppress_ringing
+from .classes import MAX_CLASSES, ClassView, ColourClass, compose
+from .depth import check_strength, depth_cued_frame
+from .renderer import FourierRenderer, Frame, ImageGeometry, RenderRequest
+from .shading import light_direction, shade
+from .transfer import TransferFunction
+
+__all__ = ["Effects", "EffectsFrame", "EffectsRequest", "EffectsView", "coverage_note", "effects_line"]
+
+
+@dataclass(frozen=True)
+class Effects:
+    """What is drawn beyond one grey transfer function.
+
+    classes : tuple of ColourClass, or empty
+        Up to :data:`~fvr_core.classes.MAX_CLASSES` colour classes (empty: the grey transfer function).
+    depth : float
+        Depth-cue strength in [0, 1] (0: none): weight 1 at the object's nearest point, 1 - depth at its farthest.
+    relief_px : float
+        Shading: the image plus ``relief_px`` pixel sizes times its derivative towards the light (0: none).
+    light_deg : float
+        The light's direction in the image plane, degrees from the image's right towards its down.
+    """
+
+    classes: tuple[ColourClass, ...] = ()
+    depth: float = 0.0
+    relief_px: float = 0.0
+    light_deg: float = 315.0
+
+    def __post_init__(self) -> None:
+        classes = tuple(self.classes)
+        if len(classes) > MAX_CLASSES:
+            raise ValueError(f"at most {MAX_CLASSES} colour classes, got {len(classes)}")
+        for c in classes:
+            if not isinstance(c, ColourClass):
+                raise TypeError(f"classes must be ColourClass objects, got {type(c).__name__}")
+        object.__setattr__(self, "classes", classes)
+        object.__setattr__(self, "depth", check_strength(self.depth))
+        if not (math.isfinite(self.relief_px) and 0.0 <= self.relief_px <= 50.0):
+            raise ValueError(f"the shading relief must be 0 to 50 pixel sizes, got {self.relief_px!r}")
+        light_direction(self.light_deg)  # finite
+
+    @property
+    def active(self) -> bool:
+        """Whether anything beyond the plain grey X-ray is asked for."""
+        return bool(self.classes) or self.depth > 0.0 or self.relief_px > 0.0
+
+    def to_dict(self, pixel_size: float | None = None) -> dict:
+        out: dict = {"classes": [c.to_dict() for c in self.classes]}
+        if self.depth > 0:
+            out["depth_cue"] = {"strength": self.depth}
+        if self.relief_px > 0:
+            out["shading"] = {"light_angle_deg": self.light_deg, "relief_px": self.relief_px}
+            if pixel_size is not None:
+                out["shading"]["relief_mm"] = self.relief_px * pixel_size
+        return out
+
+
+@dataclass(frozen=True)
+class EffectsRequest(RenderRequest):
+    """A :class:`~fvr_core.renderer.RenderRequest` with effects (``transfer`` is the grey one, used when
+    ``effects.classes`` is empty)."""
+
+    effects: Effects = field(default_factory=Effects)
+
+
+@dataclass(frozen=True, eq=False)
+class EffectsFrame(Frame):
+    """A Frame with effects (see the module docstring). ``exact``: every transfer function in it was refined
+    when it was rendered (exact to the slice interpolation); ``refined_after``: the renderer's refined transfer
+    function once the frame was made (the renderer holds one at a time)."""
+
+    effects: Effects = field(default_factory=Effects)
+    planes: np.ndarray | None = None
+    rgb: np.ndarray | None = None
+    exact: bool = False
+    class_exact: tuple[bool, ...] = ()
+    refined_after: TransferFunction | None = None
+
+
+def coverage_note(effects: Effects) -> str:
+    """What the accuracy readout covers for these effects, in one honest sentence or two."""
+    parts = []
+    if effects.classes:
+        parts.append("each class's estimated error (truncation, interpolation); the Controls panel shows the worst")
+    if effects.depth > 0:
+        parts.append("depth cue: exact when settled; while dragging the basis alone (no exact edges), not estimated")
+    if effects.relief_px > 0:
+        parts.append("shading: not estimated (a derivative of the image, exact where the image is)")
+    return "; ".join(parts)
+
+
+def effects_line(frame: EffectsFrame) -> str:
+    """One line naming what an effects frame shows and whether it is exact (the viewer's info line)."""
+    eff = frame.effects
+    parts = []
+    if eff.classes:
+        parts.append(f"{len(eff.classes)} colour classes")
+    else:
+        parts.append(frame.transfer.describe())
+    if eff.depth > 0:
+        parts.append(f"depth cue {eff.depth:.2f}")
+    if eff.relief_px > 0:
+        parts.append(f"shading {eff.relief_px:g} px at {eff.light_deg:.0f}°")
+    parts.append("exact (refined)" if frame.exact else "from the basis")
+    return " · ".join(parts)
+
+
+class EffectsView:
+    """Renders :class:`EffectsRequest` s on one renderer, keeping the last view's class images."""
+
+    def __init__(self, renderer: FourierRenderer) -> None:
+        self.renderer = renderer
+        self._classes: ClassView | None = None
+
+    def _class_view(self, request: EffectsRequest) -> ClassView:
+        r = self.renderer
+        classes = list(request.effects.classes)
+        key = r.view(request.rotation, request.quality, request.image_size).key
+        held = self._classes
+        if held is not None and held.view.key == key and len(held.classes) == len(classes):
+            for i, c in enumerate(classes):
+                if held.classes[i] != c:
+                    held.set_class(i, c)
+            return held
+        self._classes = ClassView(r, request.rotation, classes, request.quality, request.image_size)
+        return self._classes
+
+    def render(self, request: EffectsRequest, settle: Callable[[], bool] | None = None) -> EffectsFrame:
+        """The frame of ``request``. With ``settle`` (a cancel callback polled by the refinements) every
+        transfer function in it is refined first, so the frame is exact (:class:`PreprocessCancelled` when
+        cancelled)."""
+        t0 = time.perf_counter()
+        r, eff = self.renderer, request.effects
+        transfers = [c.transfer for c in eff.classes] or [request.transfer]
+        if eff.depth > 0:
+            images, exact = [], []
+            frame = None
+            for tf in transfers:
+                if settle is not None and r.refined_transfer != tf:
+                    r.refine(tf, cancel=settle)
+                frame = depth_cued_frame(r, request.rotation, tf, eff.depth, request.quality, request.image_size)
+                images.append(frame.image)
+                exact.append(r.refined_transfer == tf)
+            assert frame is not None
+            geo: ImageGeometry = frame.geometry
+            gamma = frame.coefficients
+        elif eff.classes:
+            cv = self._class_view(request)
+            if settle is not None:
+                cv.settle(cancel=settle)
+            images, exact, geo = list(cv.images), list(cv.exact), cv.geometry
+            gamma = r.coefficients(transfers[0])
+        else:
+            if settle is not None and r.refined_transfer != request.transfer:
+                r.refine(request.transfer, cancel=settle)
+            plain = r.view(request.rotation, request.quality, request.image_size).render(request.transfer)
+            images, exact, geo, gamma = (
+                [plain.image],
+                [r.refined_transfer == request.transfer],
+                plain.geometry,
+                plain.coefficients,
+            )
+        if request.antialias:
+            images = [suppress_ringing(im) for im in images]
+        if eff.relief_px > 0:
+            images = [shade(im, geo.pixel_size, eff.light_deg, eff.relief_px * geo.pixel_size) for im in images]
+        planes = np.stack(images).astype(np.float32, copy=False)
+        rgb = compose(images, eff.classes) if eff.classes else None
+        image = np.ascontiguousarray(rgb.max(axis=2) if rgb is not None else planes[0])
+        timings = {"total_ms": 1e3 * (time.perf_counter() - t0)}
+        return EffectsFrame(
+            image,
+            geo,
+            request.transfer,
+            request.quality,
+            np.asarray(gamma),
+            timings,
+            request.id,
+            True,
+            bool(request.antialias),
+            effects=eff,
+            planes=planes,
+            rgb=rgb,
+            exact=all(exact),
+            class_exact=tuple(bool(e) for e in exact),
+            refined_after=r.refined_transfer,
+        )
+
+    def estimate(self, request: EffectsRequest) -> dict:
+        """The accuracy readout of an effects frame: per transfer function the renderer's estimate (truncation
+        and interpolation, of the image without depth weight or shading), the worst as ``image_relative_error``,
+        and ``covers``: what it does not count (:func:`coverage_note`)."""
+        r, eff = self.renderer, request.effects
+        named = [(c.name or c.transfer.describe(), c.transfer) for c in eff.classes] or [
+            (request.transfer.describe(), request.transfer)
+        ]
+        per = []
+        for name, tf in named:
+            e = r.error_estimate(request.rotation, tf)
+            per.append({"name": name, **{k: e[k] for k in ("image_relative_error", "truncation", "refined") if k in e}})
+        errs = [p["image_relative_error"] for p in per if math.isfinite(p["image_relative_error"])]
+        bound = r.error_estimate(request.rotation, named[0][1])["paper_bound"]
+        return {
+            "image_relative_error": max(errs) if errs else math.nan,
+            "paper_bound": bound,
+            "per_transfer": per,
+            "covers": coverage_note(eff),
+        }

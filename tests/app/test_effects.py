@@ -1,0 +1,158 @@
+"""Colour classes, depth cueing and shading in the real window: histogram regions dragged with real mouse events,
+the settled class images against the band-limited oracle (fvr_core.reference), depth cue from the front and the
+back, the RGB canvas, the per-class accuracy readout and the colour export."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+
+from fvr_core import named_view
+from fvr_core.effects import EffectsFrame
+from fvr_core.reference import bandlimited_projection, classified, relative_error
+from tests.app.test_main_window import drag, send_mouse, slider_handle_centre
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture()
+def colour(window, small_phantom, open_and_wait, qtbot):
+    """The window on the small phantom with the bone / soft tissue / vessels classes settled (exact)."""
+    win = window
+    win.scheduler.antialias = False  # the oracle is the band-limited projection (no footprint filter)
+    open_and_wait(win, small_phantom)
+    win.scheduler.refine_enabled = True
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        win.effects.panel.preset.setCurrentIndex(win.effects.panel.preset.findData("bone-soft-vessels"))
+    qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.frame.exact, timeout=60_000)
+    return win
+
+
+def _renderer(win):
+    return win.service._render_worker._renderer  # the render thread's; read only, between frames
+
+
+def _region_point(win, value: float) -> QPoint:
+    """Where the histogram shows ``value`` (at mid height), in the plot's viewport coordinates."""
+    vb = win.histogram.plot_item.vb
+    y = vb.viewRect().center().y()
+    return win.histogram.plot_widget.mapFromScene(vb.mapViewToScene(QPointF(value, y)))
+
+
+def test_dragging_a_class_region_rerenders_and_settles_to_the_exact_projection(colour, qtbot, small_phantom) -> None:
+    win = colour
+    before = win.scheduler.frame
+    soft = win.effects.model.effects.classes[0]
+    assert soft.transfer.mode == "window" and (soft.transfer.lo, soft.transfer.hi) == (-100.0, 150.0)
+    assert len(win.effects.regions.regions) == 3
+    shown: list = []
+    win.frame_displayed.connect(shown.append)
+    viewport = win.histogram.plot_widget.viewport()
+    # drag the soft-tissue region's middle 120 HU up: it leaves the phantom's fat (-114..-85 HU) behind and keeps
+    # its soft tissue (16..57 HU)
+    points = [_region_point(win, v) for v in (25.0, 45.0, 75.0, 105.0, 145.0)]
+    # the pointer first rests over the region (pyqtgraph gives a drag to the item the hover offered it to)
+    send_mouse(viewport, QEvent.Type.MouseMove, points[0], Qt.MouseButton.NoButton, Qt.MouseButton.NoButton)
+    qtbot.wait(40)
+    drag(qtbot, viewport, points, wait_ms=40)
+    moved = win.effects.model.effects.classes[0].transfer
+    assert -20.0 < moved.lo < 60.0 and 230.0 < moved.hi < 310.0  # both edges moved by the drag (~120 HU)
+    assert moved.hi - moved.lo == pytest.approx(250.0, abs=2.0)
+    assert win.effects.model.effects.classes[1:] == before.effects.classes[1:]  # the other classes stay
+    qtbot.waitUntil(lambda: len(shown) >= 2, timeout=30_000)  # the drag re-rendered (while dragging, then exact)
+    qtbot.waitUntil(
+        lambda: (
+            isinstance(win.scheduler.frame, EffectsFrame)
+            and win.scheduler.frame.exact
+            and win.scheduler.frame.effects == win.effects.model.effects
+        ),
+        timeout=60_000,
+    )
+    frame = win.scheduler.frame
+    assert relative_error(frame.planes[0], before.planes[0]) > 0.05  # the soft-tissue image changed (no fat)
+    assert relative_error(frame.rgb, before.rgb) > 0.01  # and so did the RGB image
+    np.testing.assert_array_equal(frame.planes[2], before.planes[2])  # bone: untouched, still exact
+    r = _renderer(win)
+    geo = frame.geometry
+    for c, plane in zip(frame.effects.classes, frame.planes):
+        ref = bandlimited_projection(
+            small_phantom, geo, classified(small_phantom, c.transfer, r.floor), period=r.working_geometry(geo).shape
+        )
+        if np.linalg.norm(ref) == 0:  # the phantom has no contrast vessels: the settled class image is empty
+            assert np.abs(plane).max() < 1e-4 * np.abs(frame.planes).max(), c.name
+        else:
+            assert relative_error(plane, ref) < 1e-3, c.name
+    assert sum(np.linalg.norm(p) > 0 for p in frame.planes) >= 2
+    # the canvas shows the RGB texture: bone white-ish, soft tissue skin, vessels red -> channels differ
+    img = win.canvas.grab_image()
+    assert not img.isNull()
+    arr = np.array(
+        [[img.pixelColor(x, y).getRgb()[:3] for x in range(0, img.width(), 8)] for y in range(0, img.height(), 8)]
+    )
+    lit = arr[arr.sum(axis=2) > 90]
+    assert lit.size and np.mean(lit[:, 0].astype(float) - lit[:, 2]) > 10  # red above blue: colour, not grey
+    # the accuracy readout covers each class and says what it does not cover
+    text = win.effects.panel.accuracy.text()
+    for c in frame.effects.classes:
+        assert c.name in text
+    assert "refined" in win.canvas._info_text or "exact" in win.canvas._info_text
+
+
+def test_depth_cue_changes_the_image_and_tells_front_from_back(window, small_phantom, open_and_wait, qtbot) -> None:
+    win = window
+    win.scheduler.antialias = False
+    open_and_wait(win, small_phantom)
+
+    def shown(view: str):
+        with qtbot.waitSignal(win.view_settled, timeout=60_000):
+            win.state.set_view(view)
+        return win.scheduler.frame.image.copy()
+
+    front, back = shown("anterior"), shown("posterior")
+    # a plain X-ray seen from the back is the mirror image of the one from the front
+    assert relative_error(np.fliplr(back), front) < 0.02
+    slider = win.effects.panel.depth
+    c = slider_handle_centre(slider)
+    end = QPoint(slider.width() - 4, c.y())
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        drag(qtbot, slider, [c, QPoint((c.x() + end.x()) // 2, c.y()), end], wait_ms=40)
+    assert win.effects.model.effects.depth > 0.9
+    cued_back = win.scheduler.frame.image.copy()
+    assert isinstance(win.scheduler.frame, EffectsFrame)
+    assert relative_error(cued_back, back) > 0.05  # depth cue on changes the image
+    cued_front = shown("anterior")
+    assert relative_error(np.fliplr(cued_back), cued_front) > 0.05  # and the front and back now differ
+    assert np.allclose(win.state.rotation, named_view("anterior"))
+    assert "depth cue" in win.canvas._info_text
+
+
+def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path) -> None:
+    win = colour
+    plain = win.scheduler.frame
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        win.effects.model.set_shading(3.0, 45.0)
+    shaded = win.scheduler.frame
+    assert shaded.effects.relief_px == 3.0
+    assert relative_error(shaded.planes[2], plain.planes[2]) > 0.02
+    written = []
+    for suffix in (".png", ".tif", ".npy"):
+        written += win.effects.save_colour_image(tmp_path / f"head{suffix}")
+    assert sorted(p.name for p in written) == sorted(
+        ["head.png", "head.png.json", "head.tif", "head.tif.json", "head.npy", "head.npy.json"]
+    )
+    planes = np.load(tmp_path / "head.npy")
+    np.testing.assert_array_equal(planes, shaded.planes)
+    side = json.loads((tmp_path / "head.tif.json").read_text())
+    assert [c["name"] for c in side["classes"]] == [c.name for c in shaded.effects.classes]
+    assert side["shading"]["relief_px"] == 3.0 and "covers" in side["accuracy"]
+    import tifffile
+
+    tif = tifffile.imread(tmp_path / "head.tif")
+    assert tif.dtype == np.uint16 and tif.shape == (*shaded.geometry.shape, 3)
+    with pytest.raises(FileExistsError):
+        win.effects.save_colour_image(tmp_path / "head.png")
+    with pytest.raises(ValueError, match=r"\.png, \.tif"):
+        win.effects.save_colour_image(tmp_path / "head.dcm")
