@@ -13,8 +13,8 @@ import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from fvr_core import Frame
-from fvr_core.effects import EffectsFrame, effects_line
 from fvr_core.display import window_unit
+from fvr_core.effects import EffectsFrame, effects_line
 
 from .canvas import ImageCanvas
 from .controls import ControlsPanel

@@ -108,7 +108,7 @@ def coverage_note(effects: Effects) -> str:
     if effects.classes:
         parts.append("each class's estimated error (truncation, interpolation); the Controls panel shows the worst")
     if effects.depth > 0:
-        parts.append("depth cue: exact when settled; while dragging the basis alone (no exact edges), not estimated")
+        parts.append("depth cue: not estimated (exact when settled; while dragging, the basis without exact edges)")
     if effects.relief_px > 0:
         parts.append("shading: not estimated (a derivative of the image, exact where the image is)")
     return "; ".join(parts)

@@ -32,7 +32,7 @@ if os.environ.get("DISPLAY") and not os.environ.get("QT_QPA_PLATFORM"):
 
 HERE = Path(__file__).resolve().parent
 #: test modules of the Qt-free view model: no display, no Qt, not marked gui
-QT_FREE = frozenset({"test_model.py", "test_history.py", "test_presets.py"})
+QT_FREE = frozenset({"test_model.py", "test_history.py", "test_presets.py", "test_effects_model.py"})
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -1,0 +1,95 @@
+"""fvr_core.effects: the viewer's frames with colour classes, depth cue and shading are the engine's own (ClassView,
+depth_cued_frame, shade, compose), settled frames are exact, and bad effects are refused in one line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fvr_core import FourierRenderer, TransferFunction
+from fvr_core.classes import ClassView, compose
+from fvr_core.depth import depth_cued_frame
+from fvr_core.effects import Effects, EffectsRequest, EffectsView, coverage_note
+from fvr_core.reference import bandlimited_projection, classified, relative_error
+from fvr_core.shading import shade
+from tests.fvr_core.test_classes import CLASSES, _ct_like, _rotation
+
+
+@pytest.fixture(scope="module")
+def ct():
+    vol = _ct_like()
+    return vol, FourierRenderer(vol, image_size=18, cache=None)
+
+
+def _request(effects: Effects, seed: int = 3, size: int = 20) -> EffectsRequest:
+    return EffectsRequest(_rotation(seed), TransferFunction.threshold(450.0), "final", size, False, effects=effects)
+
+
+def test_a_dragged_class_is_a_reweight_of_the_held_view_and_settles_exact(ct) -> None:
+    vol, r = ct
+    ev = EffectsView(r)
+    f0 = ev.render(_request(Effects(tuple(CLASSES))))
+    held = ev._classes
+    moved = list(CLASSES)
+    moved[1] = type(CLASSES[1])(TransferFunction.window(60.0, 250.0, 20.0), CLASSES[1].colour, 1.0, "soft")
+    f1 = ev.render(_request(Effects(tuple(moved))))
+    assert ev._classes is held  # same view: the class view is kept, one class reweighted
+    np.testing.assert_array_equal(f1.planes[0], f0.planes[0])
+    assert relative_error(f1.planes[1], f0.planes[1]) > 0.01
+    np.testing.assert_allclose(f1.rgb, compose(list(f1.planes), moved), atol=1e-4 * float(f1.rgb.max()))
+    settled = ev.render(_request(Effects(tuple(moved))), settle=lambda: False)
+    assert settled.exact and all(settled.class_exact)
+    period = r.working_geometry(settled.geometry).shape
+    for c, plane in zip(moved, settled.planes):
+        ref = bandlimited_projection(vol, settled.geometry, classified(vol, c.transfer, r.floor), period=period)
+        assert relative_error(plane, ref) < 1e-3
+    assert settled.image.shape == settled.geometry.shape and np.allclose(settled.image, settled.rgb.max(axis=2))
+
+
+def test_depth_cue_and_shading_are_the_engines_own(ct) -> None:
+    vol, r = ct
+    tf = TransferFunction.threshold(450.0)
+    req = _request(Effects(depth=0.7, relief_px=2.0, light_deg=30.0))
+    got = EffectsView(r).render(req, settle=lambda: False)
+    assert got.exact and got.rgb is None and r.refined_transfer == tf
+    want = depth_cued_frame(r, req.rotation, tf, 0.7, "final", req.image_size)
+    want_img = shade(want.image, want.geometry.pixel_size, 30.0, 2.0 * want.geometry.pixel_size)
+    np.testing.assert_allclose(got.image, want_img, rtol=0, atol=1e-5 * float(np.abs(want_img).max()))
+    plain = EffectsView(r).render(_request(Effects(relief_px=2.0, light_deg=30.0)))
+    assert relative_error(plain.image, got.image) > 0.05  # the depth cue is in the image
+
+
+def test_classes_with_depth_cue_settle_each_class(ct) -> None:
+    vol, r = ct
+    got = EffectsView(r).render(_request(Effects(tuple(CLASSES[:2]), depth=0.5)), settle=lambda: False)
+    assert got.class_exact == (True, True) and got.planes.shape == (2, *got.geometry.shape)
+    for c, plane in zip(CLASSES[:2], got.planes):
+        r.refine(c.transfer)
+        want = depth_cued_frame(r, _rotation(3), c.transfer, 0.5, "final", 20).image
+        np.testing.assert_allclose(plane, want, rtol=0, atol=1e-5 * float(np.abs(want).max()))
+
+
+def test_the_estimate_covers_each_class_and_says_what_it_does_not(ct) -> None:
+    vol, r = ct
+    ev = EffectsView(r)
+    req = _request(Effects(tuple(CLASSES), depth=0.3, relief_px=1.0))
+    est = ev.estimate(req)
+    assert [p["name"] for p in est["per_transfer"]] == [c.name for c in CLASSES]
+    assert est["image_relative_error"] == max(p["image_relative_error"] for p in est["per_transfer"])
+    assert "depth cue: not estimated" in est["covers"] and "shading: not estimated" in est["covers"]
+    assert coverage_note(Effects()) == ""
+    assert ClassView  # the class images of one view are ClassView's (fvr_core.classes)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"depth": 1.5}, "depth-cue strength must be from 0"),
+        ({"relief_px": -1.0}, "relief must be 0 to 50"),
+        ({"light_deg": float("nan")}, "light angle must be a finite"),
+        ({"classes": tuple(CLASSES) * 2}, "at most 4 colour classes"),
+    ],
+)
+def test_bad_effects_are_refused_in_one_line(kwargs, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        Effects(**kwargs)
