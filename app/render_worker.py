@@ -131,7 +131,7 @@ class RenderWorker(QObject):
             diag: dict = {"effective_weight": (np.array(values), np.array(wt)), "transfer": request.transfer}
             if request.quality == "final" and estimate:
                 if isinstance(request, EffectsRequest) and request.effects.active:
-                    diag.update(self._effects_of(renderer).estimate(request))
+                    diag.update(self._effects_of(renderer).estimate(request, frame))  # type: ignore[arg-type]
                 else:
                     diag.update(renderer.error_estimate(request.rotation, request.transfer, frame))
         except Exception as exc:

@@ -25,7 +25,7 @@ import numpy as np
 from .antialias import suppress_ringing
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose
 from .depth import check_strength, depth_cued_frame
-from .renderer import FourierRenderer, Frame, ImageGeometry, RenderRequest
+from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, RenderRequest
 from .shading import light_direction, shade
 from .transfer import TransferFunction
 
@@ -106,7 +106,10 @@ def coverage_note(effects: Effects) -> str:
     """What the accuracy readout covers for these effects, in one honest sentence or two."""
     parts = []
     if effects.classes:
-        parts.append("each class's estimated error (truncation, interpolation); the Controls panel shows the worst")
+        parts.append(
+            "each class's estimated error (truncation, slice interpolation; not the pixels' ringing); "
+            "the Controls panel shows the worst"
+        )
     if effects.depth > 0:
         parts.append("depth cue: not estimated (exact when settled; while dragging, the basis without exact edges)")
     if effects.relief_px > 0:
@@ -211,17 +214,23 @@ class EffectsView:
             refined_after=r.refined_transfer,
         )
 
-    def estimate(self, request: EffectsRequest) -> dict:
+    def estimate(self, request: EffectsRequest, frame: EffectsFrame | None = None) -> dict:
         """The accuracy readout of an effects frame: per transfer function the renderer's estimate (truncation
-        and interpolation, of the image without depth weight or shading), the worst as ``image_relative_error``,
-        and ``covers``: what it does not count (:func:`coverage_note`)."""
+        and slice interpolation, of the image without depth weight or shading; the pixels' ringing is not
+        counted), the worst as ``image_relative_error``, and ``covers``: what it does not count
+        (:func:`coverage_note`). A transfer function that ``frame`` holds exact (``frame.class_exact``: refined
+        when it was rendered, though the renderer now holds another) has no truncation: its error is the slice
+        interpolation's residual alone."""
         r, eff = self.renderer, request.effects
         named = [(c.name or c.transfer.describe(), c.transfer) for c in eff.classes] or [
             (request.transfer.describe(), request.transfer)
         ]
+        held = frame.class_exact if frame is not None else ()
         per = []
-        for name, tf in named:
+        for i, (name, tf) in enumerate(named):
             e = r.error_estimate(request.rotation, tf)
+            if i < len(held) and held[i] and r.kept_fraction(tf) > 0.0:
+                e = dict(e, truncation=0.0, image_relative_error=SLICE_RESIDUAL["float32"], refined=True)
             per.append({"name": name, **{k: e[k] for k in ("image_relative_error", "truncation", "refined") if k in e}})
         errs = [p["image_relative_error"] for p in per if math.isfinite(p["image_relative_error"])]
         bound = r.error_estimate(request.rotation, named[0][1])["paper_bound"]

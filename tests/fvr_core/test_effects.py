@@ -78,6 +78,12 @@ def test_the_estimate_covers_each_class_and_says_what_it_does_not(ct) -> None:
     assert est["image_relative_error"] == max(p["image_relative_error"] for p in est["per_transfer"])
     assert "depth cue: not estimated" in est["covers"] and "shading: not estimated" in est["covers"]
     assert coverage_note(Effects()) == ""
+    # a settled frame holds every class exact, though the renderer keeps only the last one refined
+    settled = ev.render(_request(Effects(tuple(CLASSES))), settle=lambda: False)
+    assert r.refined_transfer == CLASSES[-1].transfer
+    held = ev.estimate(_request(Effects(tuple(CLASSES))), settled)
+    assert all(p["truncation"] == 0.0 and p["refined"] for p in held["per_transfer"])
+    assert held["image_relative_error"] < 1e-3 < est["image_relative_error"]
     assert ClassView  # the class images of one view are ClassView's (fvr_core.classes)
 
 
