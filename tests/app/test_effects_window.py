@@ -105,11 +105,17 @@ def test_depth_cue_changes_the_image_and_tells_front_from_back(window, small_pha
     win = window
     win.scheduler.antialias = False
     open_and_wait(win, small_phantom)
+    win.scheduler.refine_enabled = True  # every image compared is exact: only the depth cue tells them apart
 
-    def shown(view: str):
-        with qtbot.waitSignal(win.view_settled, timeout=60_000):
-            win.state.set_view(view)
+    def exact_shown() -> np.ndarray:
+        qtbot.waitUntil(
+            lambda: win.scheduler.is_settled() and win.service.is_refined(win.scheduler.frame), timeout=60_000
+        )
         return win.scheduler.frame.image.copy()
+
+    def shown(view: str) -> np.ndarray:
+        win.state.set_view(view)
+        return exact_shown()
 
     front, back = shown("anterior"), shown("posterior")
     # a plain X-ray seen from the back is the mirror image of the one from the front
@@ -117,11 +123,10 @@ def test_depth_cue_changes_the_image_and_tells_front_from_back(window, small_pha
     slider = win.effects.panel.depth
     c = slider_handle_centre(slider)
     end = QPoint(slider.width() - 4, c.y())
-    with qtbot.waitSignal(win.view_settled, timeout=60_000):
-        drag(qtbot, slider, [c, QPoint((c.x() + end.x()) // 2, c.y()), end], wait_ms=40)
+    drag(qtbot, slider, [c, QPoint((c.x() + end.x()) // 2, c.y()), end], wait_ms=40)
     assert win.effects.model.effects.depth > 0.9
-    cued_back = win.scheduler.frame.image.copy()
-    assert isinstance(win.scheduler.frame, EffectsFrame)
+    cued_back = exact_shown()
+    assert isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.frame.effects.depth > 0.9
     assert relative_error(cued_back, back) > 0.05  # depth cue on changes the image
     cued_front = shown("anterior")
     assert relative_error(np.fliplr(cued_back), cued_front) > 0.05  # and the front and back now differ
