@@ -41,6 +41,8 @@ class ClassRegions:
     def show(self, effects: Effects) -> None:
         """One region per class, where the classes are (no signals to the model)."""
         plot = self._histogram.plot_item
+        if bool(effects.classes) != (not self._histogram.lines_shown):
+            self._histogram.set_lines_shown(not effects.classes)  # the regions stand in for the grey lines
         self._updating = True
         try:
             while len(self.regions) > len(effects.classes):

@@ -132,6 +132,7 @@ class HistogramPanel(QWidget):
             lambda ln: self.window_hi_change_finished.emit(float(ln.value()))
         )
         self._values = np.zeros(0)
+        self._lines_shown = True
         self._pending_transfer: TransferFunction | None = None
         self._pending_weight: tuple[np.ndarray, np.ndarray] | None = None
         self._apply_timer = QTimer(self, singleShot=True, interval=100)
@@ -205,11 +206,21 @@ class HistogramPanel(QWidget):
         if weight is not None:
             self._show_weight(*weight)
 
+    def set_lines_shown(self, shown: bool) -> None:
+        """Show the grey transfer function's lines and weights (True), or hide them while colour classes,
+        drawn as regions by app.class_regions, stand in for it."""
+        self._lines_shown = bool(shown)
+        self._lo_line.setVisible(self._lines_shown)
+        for curve in (self._exact_curve, self._wt_curve):
+            curve.setVisible(self._lines_shown)
+        self._pending_transfer = self._model.transfer
+        self._schedule()
+
     def _show_transfer(self, transfer: TransferFunction) -> None:
         # sigDragged / sigPositionChangeFinished fire only on mouse drags, so setValue needs no blocking
         # (and blocking would freeze the lines' value labels)
         self._lo_line.setValue(transfer.lo)
-        self._hi_line.setVisible(transfer.mode == "window")
+        self._hi_line.setVisible(transfer.mode == "window" and self._lines_shown)
         if transfer.mode == "window" and transfer.hi is not None:
             self._hi_line.setValue(transfer.hi)
         if self._values.size:
@@ -241,6 +252,11 @@ class HistogramPanel(QWidget):
     def plot_item(self) -> pg.PlotItem:
         """The plot the histogram is drawn in (app.class_regions adds the colour classes' regions to it)."""
         return self._plot.getPlotItem()
+
+    @property
+    def lines_shown(self) -> bool:
+        """Whether the grey transfer function's lines and weights are shown (see :meth:`set_lines_shown`)."""
+        return self._lines_shown
 
     @property
     def plot_widget(self) -> pg.PlotWidget:

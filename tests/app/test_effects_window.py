@@ -48,6 +48,7 @@ def test_dragging_a_class_region_rerenders_and_settles_to_the_exact_projection(c
     soft = win.effects.model.effects.classes[0]
     assert soft.transfer.mode == "window" and (soft.transfer.lo, soft.transfer.hi) == (-100.0, 150.0)
     assert len(win.effects.regions.regions) == 3
+    assert not win.histogram.threshold_line.isVisible()  # the class regions stand in for the grey line
     shown: list = []
     win.frame_displayed.connect(shown.append)
     viewport = win.histogram.plot_widget.viewport()
@@ -161,3 +162,8 @@ def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path) -> None
         win.effects.save_colour_image(tmp_path / "head.png")
     with pytest.raises(ValueError, match=r"\.png, \.tif"):
         win.effects.save_colour_image(tmp_path / "head.dcm")
+    win.effects.panel.preset.setCurrentIndex(0)  # classes off: the grey line and no regions again
+    assert win.effects.regions.regions == [] and win.histogram.threshold_line.isVisible()
+    with pytest.raises(ValueError, match="no colour image is shown"):
+        qtbot.waitUntil(lambda: not isinstance(win.scheduler.frame, EffectsFrame) or win.scheduler.frame.rgb is None)
+        win.effects.save_colour_image(tmp_path / "grey.png")
