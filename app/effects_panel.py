@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import replace
+from html import escape
 from pathlib import Path
 
 from PySide6.QtCore import QObject, Qt
@@ -121,9 +122,8 @@ class EffectsPanel(QWidget):
         rows = []
         for c in effects.classes:
             hexc = "#" + "".join(f"{round(255 * x):02x}" for x in c.colour)
-            rows.append(
-                f"<span style='color:{hexc}'>■</span> {c.name or 'class'}: {c.transfer.describe()} ×{c.weight:g}"
-            )
+            text = escape(f"{c.name or 'class'}: {c.transfer.describe()} ×{c.weight:g}")  # "<=" is no tag
+            rows.append(f"<span style='color:{hexc}'>■</span> {text}")
         self.classes_label.setText("<br>".join(rows))
         self.depth_value.setText(f"strength {effects.depth:.2f}" if effects.depth > 0 else "off")
         self.shade_value.setText(
@@ -138,10 +138,10 @@ class EffectsPanel(QWidget):
         lines = []
         for p in diag["per_transfer"]:
             err = p.get("image_relative_error", math.nan)
-            text = f"{100 * err:.1f} %" if math.isfinite(err) else "– (nothing kept)"
-            lines.append(f"{p['name']}: {text}{' (refined)' if p.get('refined') else ''}")
+            text = f"{100 * err:.2f} %" if math.isfinite(err) else "– (nothing kept)"
+            lines.append(escape(f"{p['name']}: {text}{' (refined)' if p.get('refined') else ''}"))
         if diag.get("covers"):
-            lines.append(f"<i>{diag['covers']}</i>")
+            lines.append(f"<i>{escape(diag['covers'])}</i>")
         self.accuracy.setText("accuracy per class:<br>" + "<br>".join(lines))
 
 

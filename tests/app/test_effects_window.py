@@ -96,6 +96,9 @@ def test_dragging_a_class_region_rerenders_and_settles_to_the_exact_projection(c
     lit = arr[arr.sum(axis=2) > 90]
     assert lit.size and np.mean(lit[:, 0].astype(float) - lit[:, 2]) > 10  # red above blue: colour, not grey
     # the accuracy readout covers each class and says what it does not cover
+    listed = win.effects.panel.classes_label.text()
+    # every class listed whole: its "<=" escaped, not read as the start of a tag that hides the rest
+    assert "bone: value &gt;= 450" in listed and "&lt;= value &lt;=" in listed
     text = win.effects.panel.accuracy.text()
     for c in frame.effects.classes:
         assert c.name in text
