@@ -126,7 +126,8 @@ def test_export_is_the_zoomed_and_panned_region_exact(loaded, qtbot, tmp_path, s
     # (a) the region: centre and extent within a pixel of what the canvas shows
     region = record["region"]
     np.testing.assert_allclose(region["centre_world_mm"], centre, atol=1e-6)
-    assert abs(cols * p - width_mm) <= p and abs(rows * p - height_mm) <= p
+    # (an even count of pixels: exactly one pixel off where the extent is an odd whole number of them)
+    assert abs(cols * p - width_mm) <= p * (1 + 1e-9) and abs(rows * p - height_mm) <= p * (1 + 1e-9)
     np.testing.assert_allclose(region["extent_mm"], [width_mm, height_mm], rtol=1e-9)
     corner = np.asarray(geo["pixel00_world_mm"]) - 0.5 * p * shown.right - 0.5 * p * shown.down
     assert np.linalg.norm(corner - top_left) <= p
