@@ -203,6 +203,7 @@ class EffectsController(QObject):
         scheduler.effects = lambda: self.model.effects
         self.model.changed.connect(lambda _e, finished: scheduler.effects_changed(finished))
         service.diagnostics_ready.connect(self._on_diagnostics)
+        view.volume_changed.connect(self._on_volume_changed)
         self.panel.save.clicked.connect(self.save_dialog)
         self.dock = QDockWidget("Colour, depth and shading", window)
         self.dock.setObjectName("effects_dock")
@@ -214,6 +215,12 @@ class EffectsController(QObject):
             QDockWidget.DockWidgetFeature.DockWidgetMovable | QDockWidget.DockWidgetFeature.DockWidgetFloatable
         )
         window.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
+
+    def _on_volume_changed(self, info) -> None:
+        """The presets are HU windows: on a volume in other units the classes go (with a message)."""
+        if info is not None and self.model.effects.classes and info.units != "HU":
+            self.model.set_preset("")
+            self._status(f"Colour classes off: their presets are in HU, {info.name} is not", 6000)
 
     def _on_diagnostics(self, diag: dict) -> None:
         if "per_transfer" in diag:

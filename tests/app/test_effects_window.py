@@ -170,3 +170,16 @@ def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path) -> None
     with pytest.raises(ValueError, match="no colour image is shown"):
         qtbot.waitUntil(lambda: not isinstance(win.scheduler.frame, EffectsFrame) or win.scheduler.frame.rgb is None)
         win.effects.save_colour_image(tmp_path / "grey.png")
+
+
+def test_classes_go_off_on_a_volume_not_in_hu(colour, qtbot, open_and_wait) -> None:
+    from fvr_core import Volume
+
+    win = colour
+    said: list[str] = []
+    win.effects._status = lambda message, ms: said.append(message)  # the status line shows later notices over it
+    data = np.zeros((24, 24, 24), np.uint8)
+    data[6:18, 6:18, 6:18] = 200
+    open_and_wait(win, Volume(data, units="", name="cube"))
+    assert win.effects.model.effects.classes == () and win.effects.regions.regions == []
+    assert any("presets are in HU, cube is not" in m for m in said)
