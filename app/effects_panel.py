@@ -30,11 +30,12 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from fvr_core.display import publish_colour_image, sidecar_path
+from fvr_core.display import publish_colour_image, publish_image, sidecar_path
 from fvr_core.effects import Effects, EffectsFrame
 
 from .class_regions import ClassRegions
 from .effects_model import EffectsModel
+from .exporting import ExportController
 from .histogram import HistogramPanel
 from .model import ViewModel
 from .scheduler import RenderScheduler
@@ -85,8 +86,11 @@ class EffectsPanel(QWidget):
         self.accuracy = QLabel("accuracy: –")
         self.accuracy.setWordWrap(True)
         self.accuracy.setTextFormat(Qt.TextFormat.RichText)
-        self.save = QPushButton("Save colour image…")
-        self.save.setToolTip("PNG (8-bit RGB), TIFF (16-bit per channel) or NPY (one float plane per class) + sidecar")
+        self.save = QPushButton("Save image…")
+        self.save.setToolTip(
+            "The image shown with its effects (also File > Save image): PNG, 16-bit TIFF (per channel for colour) "
+            "or NPY (one float plane per class) with a JSON sidecar"
+        )
         layout = QVBoxLayout(self)
         layout.addLayout(form)
         layout.addWidget(self.accuracy)
@@ -159,8 +163,13 @@ def colour_record(frame: EffectsFrame, info, floor: float | None, estimate: dict
             "quality": frame.quality,
             "exact": bool(frame.exact),
             "ringing_suppressed": bool(frame.antialiased),
-            "image_values": "RGB = sum over the classes of weight x colour x the line integrals of "
-            "(value - floor) * w_class(value), value x mm; the .npy holds the class images, one plane each",
+            "image_values": (
+                "RGB = sum over the classes of weight x colour x the line integrals of "
+                "(value - floor) * w_class(value), value x mm; the .npy holds the class images, one plane each"
+                if eff.classes
+                else "line integrals of (value - floor) * w(value), value x mm, with the depth cue and shading"
+            ),
+            "transfer_function": None if eff.classes else frame.transfer.to_dict(),
             "file_encoding": enc,
             **{k: v for k, v in eff.to_dict(frame.geometry.pixel_size).items() if k != "classes"},
         }
@@ -190,6 +199,7 @@ class EffectsController(QObject):
         scheduler: RenderScheduler,
         service: RenderService,
         histogram: HistogramPanel,
+        exporter: ExportController,
         show_error: Callable[..., None],
         status: Callable[[str, int], None],
     ) -> None:
@@ -205,6 +215,7 @@ class EffectsController(QObject):
         service.diagnostics_ready.connect(self._on_diagnostics)
         view.volume_changed.connect(self._on_volume_changed)
         self.panel.save.clicked.connect(self.save_dialog)
+        exporter.effects_save = self._save_if_shown  # Save image (Ctrl+S) writes what is shown
         self.dock = QDockWidget("Colour, depth and shading", window)
         self.dock.setObjectName("effects_dock")
         scroll = QScrollArea()
@@ -230,34 +241,49 @@ class EffectsController(QObject):
             self.estimate = None
             self.panel.show_accuracy(None)
 
-    def colour_frame(self) -> EffectsFrame | None:
-        """The colour frame shown, or None (grey, or nothing yet)."""
+    def effects_frame(self) -> EffectsFrame | None:
+        """The frame with effects shown (colour classes, depth cue or shading), or None (plain grey, or nothing)."""
         frame = self._scheduler.frame
-        return frame if isinstance(frame, EffectsFrame) and frame.rgb is not None else None
+        return frame if isinstance(frame, EffectsFrame) and frame.effects.active else None
 
-    def save_colour_image(self, path: str | Path, overwrite: bool = False) -> list[Path]:
-        """Write the colour frame shown (``.png`` 8-bit RGB, ``.tif`` 16-bit per channel, ``.npy`` one float32
-        plane per class) with its sidecar, all or nothing (fvr_core.display.publish_colour_image)."""
-        frame = self.colour_frame()
+    def _save_if_shown(self) -> bool:
+        if self.effects_frame() is None:
+            return False
+        self.save_dialog()
+        return True
+
+    def save_image(self, path: str | Path, overwrite: bool = False) -> list[Path]:
+        """Write the image with effects shown, with its sidecar, all or nothing, with the writers of ``fvr
+        render``: colour classes as ``.png`` 8-bit RGB, ``.tif`` 16-bit per channel or ``.npy`` one float32 plane
+        per class (fvr_core.display.publish_colour_image); a grey depth-cued or shaded image as ``fvr render
+        --depth-cue/--shade`` writes it (publish_image: ``.png`` in the shown window, ``.tif`` 16-bit,
+        ``.npy`` float32)."""
+        frame = self.effects_frame()
         if frame is None:
-            raise ValueError("no colour image is shown: choose colour classes (Colour, depth and shading) first")
+            raise ValueError("no image with effects is shown: choose colour classes, depth cue or shading first")
         path = Path(path)
         if path.suffix.lower() not in COLOUR_SUFFIXES:
-            raise ValueError(f"a colour image is saved as .png, .tif/.tiff or .npy, not {path.suffix or 'no suffix'!r}")
+            raise ValueError(f"the image is saved as .png, .tif/.tiff or .npy, not {path.suffix or 'no suffix'!r}")
         info = self._view.info
-        floor = getattr(info, "floor", None)
+        record = colour_record(frame, info, getattr(info, "floor", None), self.estimate)
+        if frame.rgb is None:
+            display = self._view.display
+            return publish_image(
+                path,
+                frame.image,
+                record,
+                window=display.window,
+                invert=display.invert,
+                pixel_size_mm=frame.geometry.pixel_size,
+                overwrite=overwrite,
+            )
         return publish_colour_image(
-            path,
-            frame.rgb,
-            frame.planes,
-            colour_record(frame, info, floor, self.estimate),
-            pixel_size_mm=frame.geometry.pixel_size,
-            overwrite=overwrite,
+            path, frame.rgb, frame.planes, record, pixel_size_mm=frame.geometry.pixel_size, overwrite=overwrite
         )
 
     def save_dialog(self) -> None:
-        if self.colour_frame() is None:
-            self._show_error("Save colour image", "No colour image is shown: choose colour classes first.")
+        if self.effects_frame() is None:
+            self._show_error("Save image", "No image with effects is shown: choose colour classes, depth or shading.")
             return
         path, _ = QFileDialog.getSaveFileName(
             self._window, "Save colour image", "", "PNG (*.png);;16-bit TIFF (*.tif);;Class planes (*.npy)"
@@ -274,7 +300,7 @@ class EffectsController(QObject):
                 return
             overwrite = True
         try:
-            written = self.save_colour_image(path, overwrite=overwrite)
+            written = self.save_image(path, overwrite=overwrite)
         except (OSError, ValueError) as exc:
             self._show_error("Save colour image", f"could not write {path}: {exc}")
             return

@@ -78,6 +78,8 @@ class ExportController(TurntableExports, QObject):
         super().__init__(parent_widget)
         self._parent, self._model, self._service, self._scheduler = parent_widget, model, service, scheduler
         self._panels, self._settings, self._last_folder = panels, settings, last_folder
+        #: Save image hands over to this when it returns True (app.effects_panel: an image with effects is shown)
+        self.effects_save: Callable[[], bool] | None = None
         # every message here answers the user ("Saved ...", "Not saved: ..."): kept long enough to read, and shown
         # at once even while the previous one is held
         self._show_error, self._status = show_error, hold or status
@@ -294,6 +296,8 @@ class ExportController(TurntableExports, QObject):
         return answer == QMessageBox.StandardButton.Yes
 
     def save_dialog(self) -> None:
+        if self.effects_save is not None and self.effects_save():  # colour classes, depth cue or shading shown
+            return
         info = self._model.info
         if self._scheduler.frame is None or info is None:
             return

@@ -175,7 +175,7 @@ class MainWindow(QMainWindow):
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         # colour classes, depth cue and shading: a dock of its own and the histogram's class regions
         self.effects = EffectsController(
-            self, model, self.scheduler, self.service, self.histogram, self.show_error, status
+            self, model, self.scheduler, self.service, self.histogram, self.exporter, self.show_error, status
         )
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled

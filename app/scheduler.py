@@ -114,7 +114,7 @@ class RenderScheduler(QObject):
         self._service.request(req, estimate=estimate)
 
     def _request(self, quality: str) -> RenderRequest:
-        """The request of the current state: with the effects (``effects``, app.effects) where any is on."""
+        """The request of the current state: with the effects (``effects``, app.effects_panel) where any is on."""
         req = self._model.to_request(quality, self.render_size(), self.antialias)
         effects = self.effects() if self.effects is not None else None
         if effects is None or not effects.active:

@@ -148,7 +148,7 @@ def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path) -> None
     assert relative_error(shaded.planes[2], plain.planes[2]) > 0.02
     written = []
     for suffix in (".png", ".tif", ".npy"):
-        written += win.effects.save_colour_image(tmp_path / f"head{suffix}")
+        written += win.effects.save_image(tmp_path / f"head{suffix}")
     assert sorted(p.name for p in written) == sorted(
         ["head.png", "head.png.json", "head.tif", "head.tif.json", "head.npy", "head.npy.json"]
     )
@@ -162,14 +162,21 @@ def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path) -> None
     tif = tifffile.imread(tmp_path / "head.tif")
     assert tif.dtype == np.uint16 and tif.shape == (*shaded.geometry.shape, 3)
     with pytest.raises(FileExistsError):
-        win.effects.save_colour_image(tmp_path / "head.png")
-    with pytest.raises(ValueError, match=r"\.png, \.tif"):
-        win.effects.save_colour_image(tmp_path / "head.dcm")
+        win.effects.save_image(tmp_path / "head.png")
+    with pytest.raises(ValueError, match=r"saved as \.png, \.tif"):
+        win.effects.save_image(tmp_path / "head.dcm")
     win.effects.panel.preset.setCurrentIndex(0)  # classes off: the grey line and no regions again
     assert win.effects.regions.regions == [] and win.histogram.threshold_line.isVisible()
-    with pytest.raises(ValueError, match="no colour image is shown"):
-        qtbot.waitUntil(lambda: not isinstance(win.scheduler.frame, EffectsFrame) or win.scheduler.frame.rgb is None)
-        win.effects.save_colour_image(tmp_path / "grey.png")
+    # a grey shaded image is written as fvr render --shade writes it, in the window shown
+    qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.frame.rgb is None)
+    win.effects.save_image(tmp_path / "grey.npy")
+    np.testing.assert_array_equal(np.load(tmp_path / "grey.npy"), win.scheduler.frame.image)
+    side = json.loads((tmp_path / "grey.npy.json").read_text())
+    assert side["classes"] == [] and side["shading"]["relief_px"] == 3.0 and side["transfer_function"]["lo"] == 300
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        win.effects.model.set_shading(0.0, 45.0)  # nothing beyond the grey X-ray: Save image is the usual export
+    with pytest.raises(ValueError, match="no image with effects is shown"):
+        win.effects.save_image(tmp_path / "plain.png")
 
 
 def test_classes_go_off_on_a_volume_not_in_hu(colour, qtbot, open_and_wait) -> None:
