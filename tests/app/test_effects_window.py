@@ -190,3 +190,29 @@ def test_classes_go_off_on_a_volume_not_in_hu(colour, qtbot, open_and_wait) -> N
     open_and_wait(win, Volume(data, units="", name="cube"))
     assert win.effects.model.effects.classes == () and win.effects.regions.regions == []
     assert any("presets are in HU, cube is not" in m for m in said)
+
+
+def test_depth_cue_and_shading_follow_a_rotation_drag_and_settle(window, small_phantom, open_and_wait, qtbot) -> None:
+    win = window
+    open_and_wait(win, small_phantom)
+    win.scheduler.refine_enabled = True
+    win.effects.model.set_depth(0.8)
+    slider = win.effects.panel.relief  # shading: a real drag of its slider, previews while it moves
+    c = slider_handle_centre(slider)
+    seen: list = []
+    win.frame_displayed.connect(seen.append)
+    drag(qtbot, slider, [c, QPoint(c.x() + 20, c.y()), QPoint(c.x() + 60, c.y())], wait_ms=40)
+    assert win.effects.model.effects.relief_px > 0
+    qtbot.waitUntil(lambda: win.scheduler.is_settled(), timeout=60_000)
+    seen.clear()
+    r0 = win.state.rotation
+    canvas = win.canvas
+    m = QPoint(canvas.width() // 2, canvas.height() // 2)
+    drag(qtbot, canvas, [m, *(QPoint(m.x() + 15 * k, m.y() + 4 * k) for k in range(1, 7))], wait_ms=60)
+    assert not np.allclose(win.state.rotation, r0)
+    qtbot.waitUntil(lambda: win.scheduler.is_settled() and win.service.is_refined(win.scheduler.frame), timeout=60_000)
+    previews = [f for f in seen if f.quality == "preview"]
+    assert previews and all(isinstance(f, EffectsFrame) and f.effects.depth == 0.8 for f in seen)
+    assert all(f.effects.relief_px > 0 for f in seen)  # every frame of the drag had both effects
+    final = win.scheduler.frame
+    assert final.quality == "final" and final.exact and np.allclose(final.geometry.rotation, win.state.rotation)
