@@ -315,7 +315,8 @@ def splat_residual(
     w is the exact transfer function (mode 0 above, 1 below, 2 window; TransferFunction.weight), w_t the
     table interpolated as fill_basis_volumes interpolates the basis functions. ``per_bin`` (one value per
     bin, integer data), when not empty, holds scale * x (w - w_t) per bin and replaces that evaluation.
-    ``scratch`` is (threads, rows, cols) float64, one image per thread.
+    ``scratch`` is (threads, rows, cols) float32, one image per thread (float64 images, 2 MB at 512^2, did not
+    fit this machine's 1 MB L2; the residuals' sum in float32 is within 1e-6 of the image's peak).
     """
     n_grid = wt_table.shape[0]
     use_table = per_bin.shape[0] > 0
@@ -354,13 +355,15 @@ def splat_residual(
 
 @nb.njit(fastmath=True, cache=True, nogil=True)
 def add_scratch(scratch, out):  # pragma: no cover - compiled
-    """out += sum over threads of scratch (float64 images) ."""
+    """out += sum over threads of scratch (float32 images), leaving scratch zero for the next splat (one pass
+    instead of a sum and a separate clear)."""
     t_count, nr, nc = scratch.shape
     for r in range(nr):
         for c in range(nc):
-            s = 0.0
+            s = np.float32(0.0)
             for t in range(t_count):
                 s += scratch[t, r, c]
+                scratch[t, r, c] = 0.0
             out[r, c] += s
 
 

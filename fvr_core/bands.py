@@ -281,7 +281,7 @@ class VoxelBuckets:
             if progress is not None:
                 progress(min(1.0, (a0 + per) / view.shape[0]))
         self.counts = counts
-        self._scratch: np.ndarray | None = None  # per-thread float64 images of the splat
+        self._scratch: np.ndarray | None = None  # per-thread float32 images of the splat, all zero between splats
 
     @classmethod
     def from_arrays(cls, offsets: np.ndarray, ijk: np.ndarray, values: np.ndarray) -> VoxelBuckets:
@@ -334,9 +334,7 @@ class VoxelBuckets:
             per_bin = np.zeros(0)
         threads = numba.get_num_threads()
         if self._scratch is None or self._scratch.shape != (threads, *out.shape):
-            self._scratch = np.zeros((threads, *out.shape))
-        else:
-            self._scratch[...] = 0.0
+            self._scratch = np.zeros((threads, *out.shape), np.float32)  # kept zero by add_scratch
         n = 0
         for a, b in runs:
             count = int(self.offsets[b + 1] - self.offsets[a])
