@@ -168,7 +168,7 @@ class RenderScheduler(QObject):
                 self._refine_timer.start()
             else:
                 if refined:
-                    self.notice.emit("Exact image for this transfer function (refined)", 4000)
+                    self.notice.emit("Refined: no transfer-function error left (the readout shows what remains)", 4000)
                 self.view_settled.emit(frame)
             self._canvas.set_info_text(self._panels.info_line())
 
