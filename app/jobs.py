@@ -59,6 +59,8 @@ class VolumeInfo:
     center: np.ndarray | None = None  # world position of the volume centre (the image centre)
     dicom: dict | None = None  # a DICOM source's patient/study/series identity (keyword -> text), else None
     orientation_known: bool = True  # False: no patient letters (headerless raw read without an orientation)
+    crop: dict | None = None  # fvr_core.crop_record: the file's voxels kept, when not the whole file
+    box_mm: np.ndarray | None = None  # (3, 2) world (LPS, mm) bounds of the voxel centres of the volume shown
 
     def record(self) -> dict:
         """The ``volume`` entry of every sidecar the viewer writes (images, turntables)."""
@@ -69,6 +71,7 @@ class VolumeInfo:
             "spacing_mm": list(self.spacing),
             "units": self.units,
             "modality": self.modality,
+            "crop": self.crop,
         }
 
     @property
@@ -96,6 +99,7 @@ class PrepareJob:
     downsample: int = 1
     spacing: tuple[float, float, float] | None = None  # the caller's voxel size (mm, i j k), replacing the file's
     exact_edges: bool = True  # the SVD basis's exact edges (off only to fit memory)
+    crop: Any | None = None  # fvr_core.CropBox of the loaded volume's voxels to keep (None: all)
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))

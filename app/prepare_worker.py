@@ -19,6 +19,7 @@ from fvr_core import (
     memory_estimate,
 )
 from fvr_core.cache import default_cache
+from fvr_core.crop import CropBox, box_to_mm, crop_record, crop_volume
 from fvr_core.io import load_volume
 from fvr_core.volume import orientation_known
 
@@ -87,6 +88,8 @@ class PrepareWorker(QObject):
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 volume = self._load(job, report)
+                if job.crop is not None:
+                    volume = crop_volume(volume, job.crop)
             notes = [str(w.message) for w in caught]
             meta_notes = volume.meta.get("warnings", []) if isinstance(volume.meta, dict) else []
             notes += [str(n) for n in (meta_notes if isinstance(meta_notes, (list, tuple)) else [meta_notes])]
@@ -130,6 +133,8 @@ class PrepareWorker(QObject):
                 center=np.array(volume.center),
                 dicom=dict(volume.meta["dicom_identity"]) if volume.meta.get("dicom_identity") else None,
                 orientation_known=orientation_known(volume),
+                crop=crop_record(volume),
+                box_mm=box_to_mm(volume, CropBox.full(volume.shape)),
             )
         except PreprocessCancelled:
             self.cancelled.emit(job.job_id)

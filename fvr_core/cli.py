@@ -21,6 +21,7 @@ from ._text import one_line_warnings
 from .antialias import suppress_ringing
 from .cache import default_cache
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose, load_presets, parse_class
+from .crop import box_from_mm, crop_record, crop_volume, find_table
 from .depth import check_strength, depth_cued_frame, depth_range
 from .dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from .display import (
@@ -207,6 +208,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("I0", "I1", "J0", "J1", "K0", "K1"),
         help="keep voxels I0 <= i < I1, J0 <= j < J1, K0 <= k < K1 (index ranges of the file)",
     )
+    s.add_argument(
+        "--crop-mm",
+        nargs=6,
+        type=float,
+        metavar=("X0", "X1", "Y0", "Y1", "Z0", "Z1"),
+        help="keep the voxels whose centres lie in this world box (patient LPS, mm: +x left, +y posterior, "
+        "+z superior); recorded in the sidecar's volume.crop",
+    )
+    s.add_argument(
+        "--remove-table",
+        action="store_true",
+        help="find the patient table behind the body (fvr_core.crop.find_table) and crop it away; after --crop-mm",
+    )
     s.add_argument("--downsample", type=int, default=1, metavar="N", help="keep every N-th voxel along each axis")
     g = p.add_argument_group("voxel spacing")
     g.add_argument(
@@ -335,6 +349,23 @@ def _load(args: argparse.Namespace):
             "give the real one with --raw-spacing SX SY SZ",
             file=sys.stderr,
         )
+    if args.crop is not None and args.crop_mm is not None:
+        raise UsageError("give the crop once: --crop (voxel indices) or --crop-mm (world mm), not both")
+    if args.crop_mm is not None:
+        try:
+            volume = crop_volume(volume, box_from_mm(volume, np.reshape(args.crop_mm, (3, 2))))
+        except ValueError as exc:
+            raise UsageError(f"--crop-mm: {exc}") from None
+    if args.remove_table:
+        table = find_table(volume)
+        if table is None:
+            print(
+                f"fvr render: warning: --remove-table found no table behind the body in {volume.name}; "
+                "nothing was cropped",
+                file=sys.stderr,
+            )
+        else:
+            volume = crop_volume(volume, table.box)
     return volume
 
 
@@ -347,6 +378,7 @@ def sidecar(frame: Frame, renderer: FourierRenderer, volume, errors: dict, timin
             "spacing_mm": list(volume.spacing),
             "units": volume.units,
             "modality": volume.modality,
+            "crop": crop_record(volume),
         },
         "geometry": frame.geometry.to_dict(),
         "value_floor": renderer.floor,
