@@ -59,8 +59,11 @@ class VolumeInfo:
     center: np.ndarray | None = None  # world position of the volume centre (the image centre)
     dicom: dict | None = None  # a DICOM source's patient/study/series identity (keyword -> text), else None
     orientation_known: bool = True  # False: no patient letters (headerless raw read without an orientation)
-    crop: dict | None = None  # fvr_core.crop_record: the file's voxels kept, when not the whole file
-    box_mm: np.ndarray | None = None  # (3, 2) world (LPS, mm) bounds of the voxel centres of the volume shown
+    crop: dict | None = None  # fvr_core.crop.crop_record: the file's voxels kept, when not the whole file
+    affine: np.ndarray | None = None  # (4, 4) index -> world (LPS, mm) of the volume shown
+    full_box_mm: np.ndarray | None = None  # (3, 2) world bounds of the voxel centres of the volume before the crop
+    coarse: np.ndarray | None = None  # every coarse_step-th voxel of the volume shown (the 3-D pane's surface)
+    coarse_step: int = 1
 
     def record(self) -> dict:
         """The ``volume`` entry of every sidecar the viewer writes (images, turntables)."""
@@ -99,7 +102,7 @@ class PrepareJob:
     downsample: int = 1
     spacing: tuple[float, float, float] | None = None  # the caller's voxel size (mm, i j k), replacing the file's
     exact_edges: bool = True  # the SVD basis's exact edges (off only to fit memory)
-    crop: Any | None = None  # fvr_core.CropBox of the loaded volume's voxels to keep (None: all)
+    crop_mm: Any | None = None  # (3, 2) world (LPS, mm) box of the loaded volume's voxels to keep (None: all)
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))

@@ -40,6 +40,7 @@ from .history import History
 from .info_panel import SourcePanel
 from .install import PrepareProgress, VolumeInstaller
 from .model import ViewModel
+from .navigator import NavigatorPane
 from .opening import OpenController
 from .panels import PanelSync
 from .preset_menu import PresetController
@@ -171,6 +172,7 @@ class MainWindow(QMainWindow):
             status,
             self.status_line.hold,
         )
+        self.navigator = NavigatorPane(model, self.opener.crop, self)  # the 3-D pane: hidden until shown
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled
@@ -237,7 +239,12 @@ class MainWindow(QMainWindow):
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, source)
         self.tabifyDockWidget(right, source)
         right.raise_()
-        self._docks = (right, bottom, source)
+        nav = self.navigator
+        nav.setFeatures(right.features() | QDockWidget.DockWidgetFeature.DockWidgetClosable)
+        self.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, nav)
+        nav.hide()  # shown from the View menu (F4); a restored layout may show it
+        nav.toggleViewAction().setShortcut("F4")
+        self._docks = (right, bottom, source, nav)
 
     def _build_status_bar(self) -> None:
         bar = self.statusBar()
@@ -392,5 +399,6 @@ class MainWindow(QMainWindow):
         self.hide()
         QApplication.processEvents(QEventLoop.ProcessEventsFlag.ExcludeUserInputEvents)
         self.scheduler.stop()
+        self.navigator.shutdown()
         self.service.shutdown()
         super().closeEvent(event)

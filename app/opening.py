@@ -194,6 +194,26 @@ class OpenController(QObject):
             )
         )
 
+    def crop(self, bounds_mm: Any) -> None:
+        """Build the spectra of the voxels inside the world box ``bounds_mm`` ((3, 2) LPS mm; None: the whole
+        volume) of the volume shown, in the background; the current spectra render until they are ready."""
+        info = self._model.info
+        job = self._installer.loaded_job
+        if info is None or job is None or job.source is None:
+            self._show_error("Crop", "This volume cannot be reloaded to crop it; open it again.")
+            return
+        self._installer.keep_rotation = True
+        crop = None if bounds_mm is None else tuple(tuple(float(v) for v in row) for row in np.asarray(bounds_mm))
+        self._service.open(
+            job.again(
+                crop_mm=crop,
+                basis=info.basis,
+                n_spectra=info.n_spectra,
+                image_size=self._scheduler.build_size(),
+                label=job.label or info.name,
+            )
+        )
+
     # -------------------------------------------------------------------------- questions of a load
     def _on_series_choice_needed(self, job: PrepareJob, exc: Any) -> None:
         series = [s for s in getattr(exc, "series", []) if not getattr(s, "problem", "")] or list(

@@ -19,7 +19,7 @@ from fvr_core import (
     memory_estimate,
 )
 from fvr_core.cache import default_cache
-from fvr_core.crop import CropBox, box_to_mm, crop_record, crop_volume
+from fvr_core.crop import CropBox, box_from_mm, box_to_mm, coarse_step, crop_record, crop_volume
 from fvr_core.io import load_volume
 from fvr_core.volume import orientation_known
 
@@ -88,8 +88,9 @@ class PrepareWorker(QObject):
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 volume = self._load(job, report)
-                if job.crop is not None:
-                    volume = crop_volume(volume, job.crop)
+                full_box = box_to_mm(volume, CropBox.full(volume.shape))
+                if job.crop_mm is not None:
+                    volume = crop_volume(volume, box_from_mm(volume, job.crop_mm))
             notes = [str(w.message) for w in caught]
             meta_notes = volume.meta.get("warnings", []) if isinstance(volume.meta, dict) else []
             notes += [str(n) for n in (meta_notes if isinstance(meta_notes, (list, tuple)) else [meta_notes])]
@@ -107,6 +108,8 @@ class PrepareWorker(QObject):
                 exact_edges=job.exact_edges,
                 cache=default_cache(),
             )
+            step = coarse_step(volume.shape)
+            coarse = np.ascontiguousarray(volume.data[::step, ::step, ::step])
             info = VolumeInfo(
                 name=volume.name or (os.path.basename(job.path) if job.path else "volume"),
                 path=job.path,
@@ -134,7 +137,10 @@ class PrepareWorker(QObject):
                 dicom=dict(volume.meta["dicom_identity"]) if volume.meta.get("dicom_identity") else None,
                 orientation_known=orientation_known(volume),
                 crop=crop_record(volume),
-                box_mm=box_to_mm(volume, CropBox.full(volume.shape)),
+                affine=volume.affine,
+                full_box_mm=full_box,
+                coarse=coarse,
+                coarse_step=step,
             )
         except PreprocessCancelled:
             self.cancelled.emit(job.job_id)

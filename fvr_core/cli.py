@@ -622,7 +622,12 @@ def _run_classes(args, renderer, volume, rotation, classes, out: Path, load_ms: 
 
     def record(enc: dict) -> dict:
         doc = {
-            "volume": {"name": volume.name, "shape": list(volume.shape), "spacing_mm": list(volume.spacing)},
+            "volume": {
+                "name": volume.name,
+                "shape": list(volume.shape),
+                "spacing_mm": list(volume.spacing),
+                "crop": crop_record(volume),
+            },
             "geometry": geo.to_dict(),
             "value_floor": renderer.floor,
             "classes": records,

@@ -22,6 +22,7 @@ __all__ = [
     "TableCrop",
     "box_from_mm",
     "box_to_mm",
+    "coarse_step",
     "crop_record",
     "crop_volume",
     "find_table",
@@ -75,6 +76,11 @@ class CropBox:
                     f"crop box {list(self.ranges)} does not fit the volume of {tuple(int(s) for s in shape)} voxels "
                     f"along {'ijk'[a]}: it needs 0 <= start, start + 2 <= stop <= {n}; choose a box inside the volume"
                 )
+
+
+def coarse_step(shape: Sequence[int], grid: int = 128) -> int:
+    """The step that leaves at most ``grid`` voxels along each axis of ``shape`` (every step-th voxel kept)."""
+    return max(1, int(np.ceil(max(int(n) for n in shape) / grid)))
 
 
 def box_to_mm(volume: Volume, box: CropBox) -> np.ndarray:
@@ -201,7 +207,7 @@ def find_table(
         raise ValueError(f"`grid` must be 16..1024 voxels, got {grid}")
     if not (np.isfinite(opening_mm) and 0 <= opening_mm <= 100):
         raise ValueError(f"`opening_mm` must be 0..100 mm, got {opening_mm}")
-    step = max(1, int(np.ceil(max(volume.shape) / grid)))
+    step = coarse_step(volume.shape, grid)
     coarse = volume.data[::step, ::step, ::step] > threshold
     radii = [max(opening_mm / (s * step), 0.0) for s in volume.spacing]
     reach = [int(np.floor(r)) for r in radii]
@@ -216,8 +222,8 @@ def find_table(
     shape = coarse.shape
     idx = np.indices(shape).reshape(3, -1).T * step
     y = volume.world_from_index(idx)[:, _POSTERIOR].reshape(shape)
-    coarse_step = float(np.max(np.abs(volume.index_to_world[_POSTERIOR])) * step)
-    cut = float(y[body].max()) + 0.5 * coarse_step
+    y_step = float(np.max(np.abs(volume.index_to_world[_POSTERIOR])) * step)
+    cut = float(y[body].max()) + 0.5 * y_step
     behind = coarse & (y > cut)
     n_body = int(body.sum())
     if behind.sum() < min_table_fraction * n_body:

@@ -1,0 +1,198 @@
+"""The 3-D navigator pane: one rotation for both views, the crop box, the threshold surface, a hidden pane.
+
+Real mouse events on the X-ray canvas and on the VTK widget; real spectra of the cropped volume compared with
+the exact projection (fvr_core.reference)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtGui import QMouseEvent
+from PySide6.QtTest import QTest
+from PySide6.QtWidgets import QApplication
+
+from fvr_core import TransferFunction, Volume
+from fvr_core.crop import CropBox, crop_volume
+from fvr_core.reference import bandlimited_projection, classified, exact_projection, relative_error
+
+L, N = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
+
+
+def _send(target, kind: QEvent.Type, pos: QPoint, button, buttons) -> None:
+    ev = QMouseEvent(kind, QPointF(pos), QPointF(target.mapToGlobal(pos)), button, buttons, Qt.KeyboardModifier(0))
+    QApplication.sendEvent(target, ev)
+
+
+def _drag(qtbot, target, points: list[QPoint], wait_ms: int = 30) -> None:
+    _send(target, QEvent.Type.MouseButtonPress, points[0], L, L)
+    for p in points[1:]:
+        qtbot.wait(wait_ms)
+        _send(target, QEvent.Type.MouseMove, p, N, L)
+    qtbot.wait(wait_ms)
+    _send(target, QEvent.Type.MouseButtonRelease, points[-1], L, N)
+
+
+def _show_pane(qtbot, win):
+    nav = win.navigator
+    with qtbot.waitSignal(nav.surface_built, timeout=30_000):
+        nav.show()
+    assert nav.plotter is not None, nav.unavailable
+    return nav
+
+
+def _screen_point(nav, world) -> QPoint:
+    """Widget position of a world point in the pane (VTK display coordinates: origin bottom left, pixels)."""
+    ren = nav.plotter.renderer
+    ren.SetWorldPoint(*[float(v) for v in world], 1.0)
+    ren.WorldToDisplay()
+    x, y, _ = ren.GetDisplayPoint()
+    ratio = nav.plotter.devicePixelRatioF()
+    return QPoint(round(x / ratio), round(nav.plotter.height() - y / ratio))
+
+
+def test_turning_the_xray_turns_the_3d_camera(qtbot, loaded) -> None:
+    win = loaded
+    nav = _show_pane(qtbot, win)
+    np.testing.assert_allclose(nav.view_direction(), win.state.rotation[:, 2], atol=1e-6)
+    before = win.state.rotation
+    c = QPoint(win.canvas.width() // 2, win.canvas.height() // 2)
+    _drag(qtbot, win.canvas, [c, c + QPoint(40, 10), c + QPoint(90, 30)])
+    after = win.state.rotation
+    assert np.degrees(np.arccos(np.clip(after[:, 2] @ before[:, 2], -1, 1))) > 10
+    np.testing.assert_allclose(nav.view_direction(), after[:, 2], atol=1e-6)
+    np.testing.assert_allclose(-np.asarray(nav.plotter.camera.up), after[:, 1], atol=1e-6)  # image up too
+    win.activateWindow()
+    qtbot.waitUntil(win.isActiveWindow, timeout=5000)
+    QTest.mouseClick(nav.plotter, L, Qt.KeyboardModifier.NoModifier, QPoint(5, 5))  # the pane has the keyboard
+    qtbot.keyClick(win, Qt.Key.Key_3)  # a patient-view key acts on both
+    np.testing.assert_allclose(win.state.rotation[:, 2], [-1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(nav.view_direction(), [-1, 0, 0], atol=1e-6)
+
+
+def test_turning_the_3d_pane_turns_the_xray(qtbot, loaded) -> None:
+    win = loaded
+    nav = _show_pane(qtbot, win)
+    before = win.state.rotation
+    widget = nav.plotter
+    c = QPoint(widget.width() // 2, widget.height() // 2 + 40)  # the crop box is off: a drag anywhere turns
+    with qtbot.waitSignal(win.state.rotation_change_finished, timeout=5000):
+        _drag(qtbot, widget, [c, c + QPoint(20, 0), c + QPoint(50, 5), c + QPoint(80, 10)])
+    after = win.state.rotation
+    assert np.degrees(np.arccos(np.clip(after[:, 2] @ before[:, 2], -1, 1))) > 10
+    np.testing.assert_allclose(nav.view_direction(), after[:, 2], atol=1e-6)
+    np.testing.assert_allclose(after.T @ after, np.eye(3), atol=1e-9)
+    settled = win.scheduler.frame
+    if not win.scheduler.is_settled():
+        qtbot.waitSignal(win.view_settled, timeout=30_000).wait()
+        settled = win.scheduler.frame
+    np.testing.assert_allclose(settled.geometry.rotation[:, 2], after[:, 2], atol=1e-6)  # the X-ray's view
+
+
+def test_moving_the_crop_box_shows_the_exact_projection_of_the_crop(qtbot, loaded, small_phantom, tmp_path) -> None:
+    win = loaded
+    win.scheduler.refine_enabled = True
+    win.scheduler.antialias = False
+    nav = _show_pane(qtbot, win)
+    nav.edit_box.setChecked(True)
+    full = np.asarray(win.state.info.full_box_mm)
+    # the anterior view: the screen's right is the patient's left (+x); drag the +x face's handle to the middle
+    handle = np.array([full[0, 1], full[1].mean(), full[2].mean()])
+    target = handle.copy()
+    target[0] = full[0].mean()
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        a, b = _screen_point(nav, handle), _screen_point(nav, target)
+        _drag(qtbot, nav.plotter, [a, (a + b) / 2, b])
+    info = win.state.info
+    assert info.crop is not None
+    ranges = info.crop["index_ranges"]
+    assert ranges[1] == [0, small_phantom.shape[1]] and ranges[2] == [0, small_phantom.shape[2]]
+    assert 0.35 < ranges[0][1] / small_phantom.shape[0] < 0.65  # about half the volume kept along x
+    tf = TransferFunction.threshold(300.0)
+    win.state.set_transfer(tf)
+    qtbot.waitUntil(lambda: win.service.refined_transfer == tf and win.scheduler.is_settled(), timeout=60_000)
+    frame = win.scheduler.frame
+    sub = crop_volume(small_phantom, CropBox.from_ranges(ranges))
+    # the renderer's exact image: the projection of the crop band-limited to the pixels (the refined image meets
+    # it to well under 1e-3, tests/fvr_core/test_exactness.py); the uncropped volume's is far from it
+    ref = bandlimited_projection(sub, frame.geometry, classified(sub, tf, info.floor))
+    whole = bandlimited_projection(small_phantom, frame.geometry, classified(small_phantom, tf, info.floor))
+    err = relative_error(frame.image, ref)
+    assert err < 1e-3, err
+    assert relative_error(frame.image, whole) > 0.1
+    assert relative_error(frame.image, exact_projection(sub, frame.geometry, classified(sub, tf, info.floor))) < 0.2
+    out = tmp_path / "cropped.npy"
+    with qtbot.waitSignal(win.service.export_finished, timeout=60_000):
+        assert win.exporter.export_image(str(out))
+    side = json.loads((tmp_path / "cropped.npy.json").read_text())
+    assert side["volume"]["crop"] == info.crop  # the crop is in the sidecar
+
+
+def test_the_surface_follows_the_threshold(qtbot, loaded) -> None:
+    win = loaded
+    nav = _show_pane(qtbot, win)
+    assert nav.shown_levels == (300.0,)
+    area = {}
+    for tau in (300.0, 1500.0):
+        if nav.shown_levels != (tau,):
+            with qtbot.waitSignal(nav.surface_built, timeout=30_000):
+                win.state.set_threshold(tau)
+        area[tau] = sum(a.mapper.dataset.area for n, a in nav._actors.items() if n.startswith("surface"))
+    assert nav.shown_levels == (1500.0,) and 0 < area[1500.0] < 0.8 * area[300.0]
+    with qtbot.waitSignal(nav.surface_built, timeout=30_000):
+        win.state.set_mode("window", 1800.0)
+    assert nav.shown_levels == (1500.0, 1800.0)
+
+
+def test_a_hidden_pane_costs_nothing(qtbot, loaded) -> None:
+    win = loaded
+    nav = win.navigator
+    assert not nav.isVisible() and nav.plotter is None  # never shown: no VTK window, pyvista not even used
+    win.state.set_threshold(700.0)
+    win.set_view("left")
+    qtbot.wait(SURFACE_WAIT_MS)
+    assert nav.surface_builds == 0
+    _show_pane(qtbot, win)
+    builds = nav.surface_builds
+    nav.hide()
+    win.state.set_threshold(1200.0)
+    win.set_view("anterior")
+    qtbot.wait(SURFACE_WAIT_MS)
+    assert nav.surface_builds == builds
+    with qtbot.waitSignal(nav.surface_built, timeout=30_000):  # shown again: it catches up once
+        nav.show()
+    assert nav.shown_levels == (1200.0,)
+    np.testing.assert_allclose(nav.view_direction(), win.state.rotation[:, 2], atol=1e-6)
+
+
+SURFACE_WAIT_MS = 800
+
+
+def _phantom_on_a_table() -> Volume:
+    shape = (56, 52, 36)
+    i, j, k = np.indices(shape)
+    data = np.full(shape, -1000, np.int16)
+    body = ((i - 28) / 22.0) ** 2 + ((j - 22) / 15.0) ** 2 < 1.0
+    data[body] = 40
+    data[(i - 28) ** 2 + (j - 18) ** 2 < 12] = 900
+    back = int(np.max(j[body]))
+    data[:, back + 1 : back + 3, :] = -850  # a mattress
+    data[2:54, back + 3 : back + 7, :] = 200  # the table
+    return Volume(data, spacing=(3.0, 3.0, 4.0), units="HU", modality="CT", name="body on a table")
+
+
+def test_remove_table_crops_the_table_away(qtbot, window, open_and_wait) -> None:
+    win = window
+    vol = _phantom_on_a_table()
+    open_and_wait(win, vol)
+    nav = _show_pane(qtbot, win)
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        qtbot.mouseClick(nav.table_button, L)
+    info = win.state.info
+    assert info.crop is not None
+    (i0, i1), (j0, j1), (k0, k1) = info.crop["index_ranges"]
+    table_j = np.nonzero(np.any(vol.data == 200, axis=(0, 2)))[0]
+    body_j = np.nonzero(np.any(vol.data == 40, axis=(0, 2)))[0]
+    assert (i0, i1, k0, k1) == (0, vol.shape[0], 0, vol.shape[2])
+    assert j1 <= table_j.min() and j1 > body_j.max()
