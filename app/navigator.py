@@ -225,6 +225,8 @@ class NavigatorPane(QDockWidget):
     # ================================================================================== the scene
     def _on_volume_changed(self, info: VolumeInfo | None) -> None:
         self._info = info
+        crop = None if info is None else info.crop
+        self.status.setText("" if crop is None else "Projecting the crop: " + _describe_crop(crop))
         self._set_enabled()
         if self._active():
             self._sync_scene()
@@ -293,9 +295,11 @@ class NavigatorPane(QDockWidget):
         if not self.edit_box.isChecked():
             self._box_widget.Off()
         self._set_fields(shown)
-        extent = float(np.linalg.norm(hi - lo))
-        p.camera.parallel_scale = 0.55 * extent
-        p.camera.clipping_range = (1e-3 * extent, 10 * extent)
+        if info.crop is not None:  # the box projected now, inside the volume's
+            c = shown
+            crop_box = pv.Box(bounds=(c[0, 0], c[0, 1], c[1, 0], c[1, 1], c[2, 0], c[2, 1])).outline()
+            self._actors["crop"] = p.add_mesh(crop_box, color="#40c0ff", line_width=2, render=False)
+        p.camera.parallel_scale = 0.6 * self._extent()  # the object fills the pane
 
     def _shown_box(self, info: VolumeInfo) -> np.ndarray:
         """The world box of the voxels now projected (the crop, or the whole volume)."""
@@ -305,6 +309,15 @@ class NavigatorPane(QDockWidget):
         corners = np.array([[n[a] * ((c >> a) & 1) for a in range(3)] for c in range(8)], float)
         w = corners @ info.affine[:3, :3].T + info.affine[:3, 3]
         return np.stack([w.min(axis=0), w.max(axis=0)], axis=1)
+
+    def _extent(self) -> float:
+        """Diagonal (mm) of the box holding the object (not the air around it), else of the volume."""
+        info = self._info
+        if info is None or info.full_box_mm is None:
+            return 1.0
+        if info.content is not None:
+            return float(np.linalg.norm(np.ptp(np.asarray(info.content, float), axis=0)))
+        return float(np.linalg.norm(np.ptp(np.asarray(info.full_box_mm, float), axis=1)))
 
     def _focal(self) -> np.ndarray:
         info = self._info
@@ -322,24 +335,27 @@ class NavigatorPane(QDockWidget):
 
         r = np.asarray(rotation, float)
         info = self._info
-        extent = 1.0 if info is None or info.full_box_mm is None else float(np.ptp(info.full_box_mm, axis=1).max())
+        extent = self._extent()
         focal = self._focal()
         if self.link.isChecked():
-            position, focal_pt, up = camera_from_rotation(r, focal, 3.0 * extent)
+            # outside the whole volume's box, whatever the object's size (parallel projection: no perspective)
+            full = np.ptp(np.asarray(info.full_box_mm, float), axis=1) if info is not None else np.ones(3)
+            distance = 2.0 * float(np.linalg.norm(full)) + 2.0 * extent
+            position, focal_pt, up = camera_from_rotation(r, focal, distance)
             cam = self.plotter.camera
             self._syncing = True
             try:
                 cam.position, cam.focal_point, cam.up = tuple(position), tuple(focal_pt), tuple(up)
-                cam.clipping_range = (1e-3 * extent, 10 * extent)
+                cam.clipping_range = (1e-3 * distance, 3.0 * distance)
             finally:
                 self._syncing = False
         if info is not None and info.full_box_mm is not None:
             # the view arrow comes from the source side; the image plane (its field of view) lies behind
-            start = focal - 1.1 * extent * r[:, 2]
-            arrow = pv.Arrow(start=start, direction=r[:, 2], scale=0.6 * extent, tip_radius=0.06, shaft_radius=0.02)
-            fov = float(info.field_of_view)
+            # (drawn at the size of the object: the part of the image plane that holds it)
+            start = focal - 1.0 * extent * r[:, 2]
+            arrow = pv.Arrow(start=start, direction=r[:, 2], scale=0.45 * extent, tip_radius=0.06, shaft_radius=0.02)
             plane = pv.Plane(
-                center=focal + 0.75 * extent * r[:, 2], direction=r[:, 2], i_size=fov, j_size=fov
+                center=focal + 0.6 * extent * r[:, 2], direction=r[:, 2], i_size=extent, j_size=extent
             ).extract_feature_edges(boundary_edges=True, feature_edges=False, manifold_edges=False)
             self._replace("arrow", arrow, color="#ff7040")
             self._replace("plane", plane, color="#ff7040", line_width=2)
@@ -509,3 +525,9 @@ class NavigatorPane(QDockWidget):
 def _covers(outer: np.ndarray, inner: np.ndarray, tol: float) -> bool:
     """Whether the (3, 2) box ``outer`` holds ``inner`` to within ``tol`` mm."""
     return bool(np.all(outer[:, 0] <= inner[:, 0] + tol) and np.all(outer[:, 1] >= inner[:, 1] - tol))
+
+
+def _describe_crop(crop: dict) -> str:
+    """The crop record as one line: the world box in mm."""
+    b = crop["bounds_mm_lps"]
+    return ", ".join(f"{axis} {lo:.0f}..{hi:.0f}" for axis, (lo, hi) in zip("xyz", b)) + " mm"
