@@ -13,11 +13,12 @@ hidden pane follows no signal. Without OpenGL (or VTK) the pane says so and the 
 from __future__ import annotations
 
 import itertools
+import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from PySide6.QtCore import Qt, QThread, QTimer, Signal
+from PySide6.QtCore import QEvent, Qt, QThread, QTimer, Signal
 from PySide6.QtWidgets import (
     QCheckBox,
     QDockWidget,
@@ -40,6 +41,8 @@ __all__ = ["NavigatorPane", "camera_from_rotation", "rotation_from_camera"]
 _FACE_LETTERS = (("L", 0, 1.0), ("R", 0, -1.0), ("P", 1, 1.0), ("A", 1, -1.0), ("S", 2, 1.0), ("I", 2, -1.0))
 #: the threshold must rest this long (ms) during a drag before the pane builds its surface
 SURFACE_REST_MS = 300
+#: while the X-ray is dragged the pane's camera follows every rotation, and the pane is drawn at most this often (ms)
+RENDER_INTERVAL_MS = 250
 
 
 def camera_from_rotation(rotation: np.ndarray, focal: np.ndarray, distance: float) -> tuple:
@@ -104,6 +107,10 @@ class NavigatorPane(QDockWidget):
         self.surface_builds = 0
         self._thread: QThread | None = None
         self._worker: SurfaceWorker | None = None
+        self._render_timer = QTimer(self)
+        self._render_timer.setSingleShot(True)
+        self._render_timer.timeout.connect(self._render_now)
+        self._last_render = 0.0
         self._rest = QTimer(self)
         self._rest.setSingleShot(True)
         self._rest.setInterval(SURFACE_REST_MS)
@@ -162,7 +169,7 @@ class NavigatorPane(QDockWidget):
         self.setWidget(body)
 
         model.volume_changed.connect(self._on_volume_changed)
-        model.rotation_changed.connect(self._on_rotation_changed)
+        model.rotation_changed.connect(lambda r: self._on_rotation_changed(r, live=True))
         model.rotation_change_finished.connect(self._on_rotation_changed)
         model.transfer_changed.connect(lambda _tf: self._rest.start() if self._active() else None)
         model.transfer_change_finished.connect(lambda _tf: self._request_surface())
@@ -190,6 +197,7 @@ class NavigatorPane(QDockWidget):
             plotter = QtInteractor(self.widget(), auto_update=False)
             plotter.set_background("#202428")
             plotter.enable_parallel_projection()
+            plotter.ren_win.SetMultiSamples(0)  # 4x MSAA made a software-GL frame 4x slower (115 vs 31 ms)
             plotter.add_axes(xlabel="L", ylabel="P", zlabel="S")
         except Exception as exc:  # no VTK, no OpenGL context: say so, the X-ray is unaffected
             self.unavailable = f"No 3-D view: {exc}. The X-ray works without it."
@@ -198,9 +206,14 @@ class NavigatorPane(QDockWidget):
         self.plotter = plotter
         self._layout.replaceWidget(self._placeholder, plotter)
         self._placeholder.hide()
-        style = plotter.iren.interactor.GetInteractorStyle()
+        iren = plotter.iren.interactor
+        style = iren.GetInteractorStyle()
+        # during a drag in the pane VTK would draw on every mouse move (and pyvistaqt's paint once more: 20-35 ms
+        # of the GUI thread each in software GL); the pane draws on its own schedule then (_render_later)
+        style.AddObserver("StartInteractionEvent", lambda *_: iren.SetEnableRender(False))
         style.AddObserver("InteractionEvent", lambda *_: self._on_camera_moved(False))
         style.AddObserver("EndInteractionEvent", lambda *_: self._on_camera_moved(True))
+        plotter.installEventFilter(self)
         self._thread = QThread()
         self._thread.setObjectName("fvr-surface")
         self._worker = SurfaceWorker()
@@ -210,6 +223,11 @@ class NavigatorPane(QDockWidget):
         self._worker.table_found.connect(self._on_table_found)
         self._worker.failed.connect(self._on_failed)
         self._thread.start()
+
+    def eventFilter(self, obj: Any, event: QEvent) -> bool:
+        if obj is self.plotter and event.type() == QEvent.Type.Resize:
+            self._render_later()  # a new size needs a new frame (a paint only shows the last one)
+        return False
 
     def shutdown(self) -> None:
         """Stop the surface thread and close the VTK window (the main window closes)."""
@@ -258,7 +276,7 @@ class NavigatorPane(QDockWidget):
             self._box_widget = None
         self.shown_levels = ()
         if info is None or info.full_box_mm is None:
-            p.render()
+            self._render_later()
             return
         full = np.asarray(info.full_box_mm, float)
         lo, hi = full[:, 0], full[:, 1]
@@ -281,6 +299,15 @@ class NavigatorPane(QDockWidget):
             always_visible=True,
             render=False,
         )
+        # the view arrow comes from the source side and the image plane (the part that holds the object) lies
+        # behind it; made once in camera coordinates and placed by the view's pose (_on_rotation_changed)
+        e = self._extent()
+        arrow = pv.Arrow(start=(0, 0, -e), direction=(0, 0, 1), scale=0.45 * e, tip_radius=0.06, shaft_radius=0.02)
+        plane = pv.Plane(center=(0, 0, 0.6 * e), direction=(0, 0, 1), i_size=e, j_size=e).extract_feature_edges(
+            boundary_edges=True, feature_edges=False, manifold_edges=False
+        )
+        self._actors["arrow"] = p.add_mesh(arrow, color="#ff7040", render=False, reset_camera=False)
+        self._actors["plane"] = p.add_mesh(plane, color="#ff7040", line_width=2, render=False, reset_camera=False)
         shown = self._shown_box(info)
         self._placing = True  # pyvista calls back once when it places the widget: that is no user's move
         self._box_widget = p.add_box_widget(
@@ -292,6 +319,7 @@ class NavigatorPane(QDockWidget):
             interaction_event="end",
         )
         self._placing = False
+        self._box_widget.AddObserver("InteractionEvent", lambda *_: self._render_later(live=True))
         if not self.edit_box.isChecked():
             self._box_widget.Off()
         self._set_fields(shown)
@@ -328,11 +356,11 @@ class NavigatorPane(QDockWidget):
         return np.asarray(info.full_box_mm, float).mean(axis=1)
 
     # ================================================================================== rotation
-    def _on_rotation_changed(self, rotation: np.ndarray) -> None:
+    def _on_rotation_changed(self, rotation: np.ndarray, live: bool = False) -> None:
+        """The camera (linked) and the view's arrow and plane follow the model's rotation at once; the pane is
+        drawn again soon (``live``: a drag, at most every RENDER_INTERVAL_MS)."""
         if not self._active() or self._syncing:
             return
-        import pyvista as pv
-
         r = np.asarray(rotation, float)
         info = self._info
         extent = self._extent()
@@ -349,28 +377,46 @@ class NavigatorPane(QDockWidget):
                 cam.clipping_range = (1e-3 * distance, 3.0 * distance)
             finally:
                 self._syncing = False
-        if info is not None and info.full_box_mm is not None:
-            # the view arrow comes from the source side; the image plane (its field of view) lies behind
-            # (drawn at the size of the object: the part of the image plane that holds it)
-            start = focal - 1.0 * extent * r[:, 2]
-            arrow = pv.Arrow(start=start, direction=r[:, 2], scale=0.45 * extent, tip_radius=0.06, shaft_radius=0.02)
-            plane = pv.Plane(
-                center=focal + 0.6 * extent * r[:, 2], direction=r[:, 2], i_size=extent, j_size=extent
-            ).extract_feature_edges(boundary_edges=True, feature_edges=False, manifold_edges=False)
-            self._replace("arrow", arrow, color="#ff7040")
-            self._replace("plane", plane, color="#ff7040", line_width=2)
-        self.plotter.render()
+        # while the view turns, only the pane's own schedule draws (a paint shows the last frame): pyvistaqt's
+        # paint would draw each frame twice
+        self.plotter.iren.interactor.SetEnableRender(not live)
+        pose = np.eye(4)  # camera coordinates (right, down, along the view) -> world
+        pose[:3, :3], pose[:3, 3] = r, focal
+        for name in ("arrow", "plane"):
+            if name in self._actors:
+                self._actors[name].user_matrix = pose
+        self._render_later(live)
 
-    def _replace(self, name: str, mesh: Any, **kwargs: Any) -> None:
-        old = self._actors.get(name)
-        if old is not None:
-            old.mapper.dataset.copy_from(mesh)
+    def _render_later(self, live: bool = False) -> None:
+        """Render the pane soon; during a drag (``live``) at most every RENDER_INTERVAL_MS: a drag of the X-ray
+        sends 60 rotations a second, and a frame of the pane in software GL (llvmpipe) takes 20-35 ms of the
+        GUI thread, which the X-ray's frames must not wait for."""
+        delay = 0.0
+        if live:
+            delay = max(0.0, RENDER_INTERVAL_MS - 1e3 * (time.perf_counter() - self._last_render))
+        if self._render_timer.isActive() and self._render_timer.remainingTime() <= delay:
             return
-        self._actors[name] = self.plotter.add_mesh(mesh, render=False, reset_camera=False, **kwargs)
+        self._render_timer.start(int(delay))
+
+    def _render_now(self) -> None:
+        if self.plotter is not None:
+            self._last_render = time.perf_counter()
+            iren = self.plotter.iren.interactor
+            if iren.GetEnableRender():
+                self.plotter.render()
+                return
+            iren.SetEnableRender(True)  # a drag in the pane: this one paint draws a frame
+            try:
+                self.plotter.repaint()
+            finally:
+                iren.SetEnableRender(False)
 
     def _on_camera_moved(self, finished: bool) -> None:
         """A drag in the pane moved the camera: its rotation is the view's (linked camera only)."""
+        if finished:
+            self.plotter.iren.interactor.SetEnableRender(True)
         if self._syncing or not self.link.isChecked():
+            self._render_later(live=not finished)
             return
         cam = self.plotter.camera
         r = rotation_from_camera(cam.position, cam.focal_point, cam.up)
@@ -379,12 +425,12 @@ class NavigatorPane(QDockWidget):
             self._model.set_rotation(r, finished=finished)
         finally:
             self._syncing = False
-        self._on_rotation_changed(self._model.rotation)  # arrow and plane; the camera to the model's exact one
+        self._on_rotation_changed(self._model.rotation, live=not finished)  # the camera to the model's exact one
 
     def _on_edit_box_changed(self, on: bool) -> None:
         if self._box_widget is not None:
             self._box_widget.SetEnabled(int(on))
-            self.plotter.render()
+            self._render_later()
 
     def _on_link_changed(self, on: bool) -> None:
         if on and self._active():
@@ -443,7 +489,7 @@ class NavigatorPane(QDockWidget):
             )
         self.shown_levels = req.levels
         self.surface_builds += 1
-        self.plotter.render()
+        self._render_later()
         self.surface_built.emit(req.levels)
 
     def _on_failed(self, req_id: int, message: str) -> None:
@@ -473,7 +519,7 @@ class NavigatorPane(QDockWidget):
         b = self.crop_bounds()
         if self._box_widget is not None:
             self._box_widget.PlaceWidget(tuple(np.sort(b, axis=1).ravel()))
-            self.plotter.render()
+            self._render_later()
 
     def set_crop_bounds(self, bounds: Any) -> None:
         """Show ``bounds`` ((3, 2) LPS mm) in the fields and the box widget (not applied)."""

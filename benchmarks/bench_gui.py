@@ -12,6 +12,9 @@ drags (a circle on the image), each ``--seconds`` long, in these phases:
 * ``rebuilding``: while new spectra (other terms) are built in the background (``--no-rebuild`` skips it);
 * ``turntable``: a turntable export runs (no drag: the render thread is busy; only the stall counts).
 
+``--navigator`` opens the 3-D pane first (every phase then also moves its camera and rebuilds its threshold
+surface when the threshold rests) and adds ``rotation in the 3-D pane``: the same circle dragged on the pane.
+
 It reports per phase the GUI thread's longest stall (a 5 ms QTimer heartbeat measures the gaps between its
 ticks), displayed frames per second (distinct frames painted) and the time from the release to the painted
 final-quality frame of that state. Targets: stall <= 50 ms in every phase, >= 20 fps slider and >= 15 fps
@@ -48,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-rebuild", action="store_true", help="skip the phases during a rebuild of the spectra")
     p.add_argument("--turntable-frames", type=int, default=12, help="frames of the turntable phase")
     p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
+    p.add_argument("--navigator", action="store_true", help="with the 3-D pane open (and a phase dragged in it)")
     p.add_argument("--json", type=Path, help="also write the results here")
     p.add_argument(
         "--keep-cache",
@@ -115,6 +119,14 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     load_s = time.perf_counter() - t0
     info = win.state.info
+    nav = win.navigator
+    if args.navigator:
+        built: list = []
+        nav.surface_built.connect(built.append)
+        nav.show()
+        if nav.plotter is None or not wait_for(lambda: built, 120):
+            print(f"bench_gui: the 3-D pane did not open ({nav.unavailable or 'no surface'})", file=sys.stderr)
+            return 1
 
     # ---- instruments: heartbeat gaps, painted frames
     gaps: list[float] = []
@@ -279,6 +291,11 @@ def main(argv: list[str] | None = None) -> int:
         a = 2 * math.pi * 1.5 * t
         return QPoint(int(c.x() + 150 * math.sin(a)), int(c.y() - 150 * (1 - math.cos(a)) * 0.5))
 
+    def pane_circle(t: float) -> QPoint:  # the same turns, in the 3-D pane (radius a third of its size)
+        w = nav.plotter
+        r, a = min(w.width(), w.height()) / 3.0, 2 * math.pi * 1.5 * t
+        return QPoint(int(w.width() / 2 + r * math.sin(a)), int(w.height() / 2 - r * (1 - math.cos(a)) * 0.5))
+
     def reset_instruments() -> None:
         remember_worst_gap()
         gaps.clear()
@@ -291,7 +308,11 @@ def main(argv: list[str] | None = None) -> int:
         reset_instruments()
         if kind == "slider":
             grab_handle()
-        widget, path = (slider, slider_path) if kind == "slider" else (canvas, circle)
+        widget, path = {
+            "slider": (slider, slider_path),
+            "rotation": (canvas, circle),
+            "pane": (nav.plotter, pane_circle),
+        }[kind]
         t0_, t1_ = run_drag(widget, path, args.seconds)
         stall = max(gaps) * 1e3 if gaps else math.nan
         worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
@@ -334,6 +355,10 @@ def main(argv: list[str] | None = None) -> int:
     measure("slider (idle)", "slider")
     settle()
     measure("rotation (idle)", "rotation")
+    if args.navigator:
+        settle()
+        measure("rotation in the 3-D pane", "pane")
+        phases["rotation in the 3-D pane"]["surface_builds"] = nav.surface_builds
     for kind in ("slider", "rotation"):
         settle()
         ran = start_refinement(lo + (0.25 if kind == "slider" else 0.35) * (hi - lo))
@@ -366,6 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     win.close()
 
     idle_s, idle_r = phases["slider (idle)"], phases["rotation (idle)"]
+    results["navigator"] = bool(args.navigator)
     results["stall_ms"] = max(ph["stall_ms"] for ph in phases.values())
     results["slider_fps"] = idle_s["fps"]
     results["rotation_fps"] = idle_r["fps"]
