@@ -54,6 +54,7 @@ the level</td></tr>
 <tr><td><b>Ctrl+Z</b>, <b>Ctrl+Shift+Z</b></td><td>undo / redo a transfer-function or view change
 (a drag is one step)</td></tr>
 <tr><td><b>Esc</b></td><td>cancel loading / building; in a box: revert what was typed and go back to the image</td></tr>
+<tr><td><b>F4</b></td><td>show / hide the 3-D navigator (a drag in it turns the X-ray too)</td></tr>
 <tr><td><b>F1</b>, <b>Ctrl+Q</b></td><td>this help, quit</td></tr>
 <tr><td colspan=2>Typed values outside a box's range are set to the nearest end (the status bar says so).</td></tr>
 </table>"""
