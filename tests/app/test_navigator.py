@@ -196,3 +196,37 @@ def test_remove_table_crops_the_table_away(qtbot, window, open_and_wait) -> None
     body_j = np.nonzero(np.any(vol.data == 40, axis=(0, 2)))[0]
     assert (i0, i1, k0, k1) == (0, vol.shape[0], 0, vol.shape[2])
     assert j1 <= table_j.min() and j1 > body_j.max()
+
+
+def test_camera_and_rotation_convert_both_ways() -> None:
+    from app.navigator import camera_from_rotation, rotation_from_camera
+    from fvr_core import named_view, view_from_angles
+
+    for r in (named_view("anterior"), named_view("superior"), view_from_angles(37.0, -21.0)):
+        position, focal, up = camera_from_rotation(r, np.array([5.0, -3.0, 40.0]), 500.0)
+        np.testing.assert_allclose(rotation_from_camera(position, focal, up), r, atol=1e-12)
+        np.testing.assert_allclose((focal - position) / 500.0, r[:, 2], atol=1e-12)
+
+
+def test_a_soft_edge_shows_its_band(qtbot, loaded) -> None:
+    win = loaded
+    nav = _show_pane(qtbot, win)
+    with qtbot.waitSignal(nav.surface_built, timeout=30_000):
+        win.state.set_transfer(TransferFunction("above", 300.0, None, 200.0))
+    assert nav.shown_levels == (300.0, 200.0)  # the edge, and the band's outer end (translucent)
+    opacities = sorted(a.prop.opacity for n, a in nav._actors.items() if n.startswith("surface"))
+    assert opacities == [0.25, 1.0]
+
+
+def test_without_vtk_the_pane_says_so_and_the_xray_works(qtbot, loaded, monkeypatch) -> None:
+    import sys
+
+    win = loaded
+    monkeypatch.setitem(sys.modules, "pyvistaqt", None)  # as where VTK or its OpenGL cannot load
+    win.navigator.show()
+    qtbot.wait(100)
+    assert win.navigator.plotter is None and "No 3-D view" in win.navigator.unavailable
+    assert "X-ray works without it" in win.navigator._placeholder.text()
+    with qtbot.waitSignal(win.view_settled, timeout=30_000):
+        win.set_view("left")
+    np.testing.assert_allclose(win.scheduler.frame.geometry.rotation[:, 2], [-1, 0, 0], atol=1e-12)
