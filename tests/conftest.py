@@ -28,6 +28,7 @@ SLOW_TESTS = {
     "benchmarks/test_bench_smoke.py": "*",
     "fvr_core/io/test_fuzz.py": "*",
     "fvr_core/test_cli.py": "*",
+    "fvr_core/test_crop.py": {"test_fvr_render_crop_mm_writes_the_crop_in_the_sidecar"},
     "fvr_core/test_cache.py": "*",
     "fvr_core/test_fuzz_api.py": {
         "test_api_gives_an_image_or_a_clear_error",
