@@ -59,6 +59,7 @@ class VolumeInstaller(QObject):
         self._recent, self._settings, self._scripted = recent, settings, scripted
         self._show_error, self._status = show_error, status
         self.keep_rotation = False  # the next volume keeps the view (a rebuild of the same volume)
+        self.refit = False  # the next volume is zoomed to fit even when it keeps the view (a new crop)
         self.pending_state: dict | None = None  # transfer / view to apply to the next volume (launcher)
         self._current_job: PrepareJob | None = None
         self.loaded_job: PrepareJob | None = None  # the load of the volume shown: a rebuild repeats it
@@ -120,8 +121,9 @@ class VolumeInstaller(QObject):
         if rotation is None:
             rotation = named_view("anterior")
         model.set_rotation(rotation, finished=True)  # renders final
-        if not same_volume:
+        if not same_volume or self.refit:
             self._scheduler.zoom_to_fit()  # the object, not the air around it
+        self.refit = False
         self._canvas.set_info_text(self._panels.info_line())
         self._status(
             f"{info.name}: {info.shape[0]}×{info.shape[1]}×{info.shape[2]} voxels, "

@@ -203,6 +203,7 @@ class OpenController(QObject):
             self._show_error("Crop", "This volume cannot be reloaded to crop it; open it again.")
             return
         self._installer.keep_rotation = True
+        self._installer.refit = True  # the crop's centre is the image's: the object is fitted again
         crop = None if bounds_mm is None else tuple(tuple(float(v) for v in row) for row in np.asarray(bounds_mm))
         self._service.open(
             job.again(
