@@ -230,3 +230,27 @@ def test_without_vtk_the_pane_says_so_and_the_xray_works(qtbot, loaded, monkeypa
     with qtbot.waitSignal(win.view_settled, timeout=30_000):
         win.set_view("left")
     np.testing.assert_allclose(win.scheduler.frame.geometry.rotation[:, 2], [-1, 0, 0], atol=1e-12)
+
+
+def test_the_uncropped_spectra_render_while_the_crop_is_built(qtbot, window, open_and_wait) -> None:
+    from fvr_core.phantom import head_phantom
+
+    win = window
+    vol = head_phantom((112, 112, 98), (1.7, 1.7, 2.1))  # a build long enough to turn the view meanwhile
+    open_and_wait(win, vol)
+    nav = _show_pane(qtbot, win)
+    before = win.state.info
+    b = np.asarray(before.full_box_mm).copy()
+    b[2, 0] = b[2].mean()  # the upper half
+    nav.set_crop_bounds(b)
+    frames = []
+    win.frame_displayed.connect(frames.append)
+    nav.apply_crop()
+    assert win.service.preparing is not None
+    with qtbot.waitSignal(win.frame_displayed, timeout=10_000):
+        win.set_view("left")
+    assert win.service.preparing is not None, "the crop was built before the view turned"
+    assert win.state.info is before  # still the uncropped volume, and it rendered the new view
+    np.testing.assert_allclose(frames[-1].geometry.rotation[:, 2], [-1, 0, 0], atol=1e-12)
+    qtbot.waitSignal(win.volume_loaded, timeout=60_000).wait()
+    assert win.state.info.crop is not None
