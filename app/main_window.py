@@ -41,6 +41,7 @@ from .history import History
 from .info_panel import SourcePanel
 from .install import PrepareProgress, VolumeInstaller
 from .model import ViewModel
+from .navigator import NavigatorPane
 from .opening import OpenController
 from .panels import PanelSync
 from .preset_menu import PresetController
@@ -174,6 +175,7 @@ class MainWindow(QMainWindow):
             self.status_line.hold,
         )
         self.installer.volume_loaded.connect(self.history.clear)  # the opening state: fitted or remembered framing
+        self.navigator = NavigatorPane(model, self.opener.crop, self)  # the 3-D pane: hidden until shown
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         # colour classes, depth cue and shading: a dock of its own and the histogram's class regions
         self.effects = EffectsController(
@@ -244,7 +246,12 @@ class MainWindow(QMainWindow):
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, source)
         self.tabifyDockWidget(right, source)
         right.raise_()
-        self._docks = (right, bottom, source)
+        nav = self.navigator
+        nav.setFeatures(right.features() | QDockWidget.DockWidgetFeature.DockWidgetClosable)
+        self.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, nav)
+        nav.hide()  # shown from the View menu (F4); a restored layout may show it
+        nav.toggleViewAction().setShortcut("F4")
+        self._docks = (right, bottom, source, nav)
 
     def _build_status_bar(self) -> None:
         bar = self.statusBar()
@@ -399,5 +406,6 @@ class MainWindow(QMainWindow):
         self.hide()
         QApplication.processEvents(QEventLoop.ProcessEventsFlag.ExcludeUserInputEvents)
         self.scheduler.stop()
+        self.navigator.shutdown()
         self.service.shutdown()
         super().closeEvent(event)
