@@ -251,41 +251,50 @@ def band_gain(x, values, functions, gamma, runs, mode, lo, hi, soft):  # pragma:
 
 
 @nb.njit(inline="always")
+def _bspline3(t):  # pragma: no cover - compiled
+    """The cubic B-spline's weights at the taps floor - 1 .. floor + 2 of a point t past its floor (t in [0, 1))."""
+    u = 1.0 - t
+    t2 = t * t
+    t3 = t2 * t
+    return u * u * u / 6.0, (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0, (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0, t3 / 6.0
+
+
+@nb.njit(inline="always")
 def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3):  # pragma: no cover - compiled
-    """Bilinear splat of r at voxel p's pixel position (maps carry +16384 so int() floors)."""
+    """Cubic B-spline splat (4 x 4 taps) of r at voxel p's pixel position (maps carry +16384 so int() floors)."""
     nr, nc = out.shape
     fi = np.float64(ijk[p, 0])
     fj = np.float64(ijk[p, 1])
     fk = np.float64(ijk[p, 2])
     c = cm0 * fi + cm1 * fj + cm2 * fk + cm3
     rr = rm0 * fi + rm1 * fj + rm2 * fk + rm3
-    if c < 16383.0 or rr < 16383.0:
-        return  # more than a pixel off the image's top or left
+    if c < 16382.0 or rr < 16382.0:
+        return  # more than two pixels off the image's top or left
     ci = int(c)
     ri = int(rr)
-    fc = c - ci
-    fr = rr - ri
-    ci -= 16384
-    ri -= 16384
-    if ri >= 0 and ci >= 0 and ri < nr - 1 and ci < nc - 1:  # the usual case: all four inside
-        a = r * (1.0 - fr)
-        b = r * fr
-        out[ri, ci] += a * (1.0 - fc)
-        out[ri, ci + 1] += a * fc
-        out[ri + 1, ci] += b * (1.0 - fc)
-        out[ri + 1, ci + 1] += b * fc
+    wc0, wc1, wc2, wc3 = _bspline3(c - ci)
+    wr0, wr1, wr2, wr3 = _bspline3(rr - ri)
+    ci -= 16385  # the first tap
+    ri -= 16385
+    if ri >= 0 and ci >= 0 and ri < nr - 3 and ci < nc - 3:  # the usual case: all 16 inside
+        for dr in range(4):
+            a = r * (wr0 if dr == 0 else wr1 if dr == 1 else wr2 if dr == 2 else wr3)
+            row = out[ri + dr]
+            row[ci] += a * wc0
+            row[ci + 1] += a * wc1
+            row[ci + 2] += a * wc2
+            row[ci + 3] += a * wc3
         return
-    for dr in range(2):
+    for dr in range(4):
         y = ri + dr
         if y < 0 or y >= nr:
             continue
-        wy = fr if dr == 1 else 1.0 - fr
-        for dc in range(2):
+        a = r * (wr0 if dr == 0 else wr1 if dr == 1 else wr2 if dr == 2 else wr3)
+        for dc in range(4):
             x = ci + dc
             if x < 0 or x >= nc:
                 continue
-            wx = fc if dc == 1 else 1.0 - fc
-            out[y, x] += r * wy * wx
+            out[y, x] += a * (wc0 if dc == 0 else wc1 if dc == 1 else wc2 if dc == 2 else wc3)
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -309,8 +318,8 @@ def splat_residual(
     scale,
     scratch,
 ):  # pragma: no cover - compiled
-    """scratch[thread] += scale * x (w(v) - w_t(v)) bilinearly at (row_map, col_map) . (i, j, k, 1) for the
-    voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
+    """scratch[thread] += scale * x (w(v) - w_t(v)), spread by the cubic B-spline, at (row_map, col_map) .
+    (i, j, k, 1) for the voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
 
     w is the exact transfer function (mode 0 above, 1 below, 2 window; TransferFunction.weight), w_t the
     table interpolated as fill_basis_volumes interpolates the basis functions. ``per_bin`` (one value per

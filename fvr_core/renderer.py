@@ -94,6 +94,11 @@ MAX_SUM = 1e37
 #: with the kernel weights and the int16 scales underflow (float32 normals start at 1.2e-38)
 MIN_SPREAD = 1e-20
 
+#: the exact edges are splatted on a grid this many times finer than the image's pixels, then taken to the
+#: pixel grid's band (``_pixel_band``): the cubic B-spline's aliases stay under 1.5 % of the splat at the
+#: pixels' Nyquist frequency, 0.1 % at half of it
+SPLAT_OVERSAMPLE = 2
+
 #: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
 #: (the measurements behind it: FourierRenderer._worthwhile_runs)
 BAND_MIN_GAIN = 0.07
@@ -1422,13 +1427,12 @@ class FourierRenderer:
             t2 = time.perf_counter()
             band_voxels = 0
             if exact is None and runs:
+                # the band voxels' residual, splatted on a finer grid and taken to the band the slices hold
                 ratio = work.pixel_size / self.data_pixel_size(work.rotation)
-                if ratio < 1.0:  # pixels finer than the voxels: the splat points must become band-limited voxels
-                    plain = out.copy()
-                    band_voxels = self._correct_edges(out, work, transfer, gamma, runs)
-                    out = plain + _within_band(out - plain, ratio)
-                else:  # each pixel gathers the voxels in its footprint: the footprint average of the voxels
-                    band_voxels = self._correct_edges(out, work, transfer, gamma, runs)
+                fine = np.zeros((SPLAT_OVERSAMPLE * work.shape[0], SPLAT_OVERSAMPLE * work.shape[1]), np.float32)
+                band_voxels = self._correct_edges(fine, work, transfer, gamma, runs, SPLAT_OVERSAMPLE)
+                if band_voxels:
+                    out += _pixel_band(fine, work.shape, ratio)
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         gap = math.nan
@@ -1492,8 +1496,11 @@ class FourierRenderer:
         transfer: TransferFunction,
         gamma: np.ndarray,
         runs: list[tuple[int, int]] | None = None,
+        oversample: int = 1,
     ) -> int:
-        """Add the exact residual of the band voxels (``runs``, default ``exact_bins(transfer)``) to ``out``;
+        """Add the exact residual of the band voxels (``runs``, default ``exact_bins(transfer)``) to ``out``,
+        spread by the cubic B-spline on ``geo``'s pixels, or on a grid ``oversample`` times finer that shares
+        its pixel [0, 0] (``out`` then has that many times more rows and columns; values stay line integrals);
         returns how many voxels were splatted."""
         runs = self.exact_bins(transfer) if runs is None else runs
         if not runs:
@@ -1502,8 +1509,9 @@ class FourierRenderer:
         a = self.volume.index_to_world
         origin = self.volume.world_from_index(np.zeros(3))
         p00 = geo.pixel00
-        col_map = np.append(a.T @ geo.right, (origin - p00) @ geo.right) / geo.pixel_size
-        row_map = np.append(a.T @ geo.down, (origin - p00) @ geo.down) / geo.pixel_size
+        step = geo.pixel_size / oversample
+        col_map = np.append(a.T @ geo.right, (origin - p00) @ geo.right) / step
+        row_map = np.append(a.T @ geo.down, (origin - p00) @ geo.down) / step
         scale = self.volume.voxel_volume / geo.pixel_size**2
         buckets = self._buckets
         assert buckets is not None  # exact edges are on (the caller checked)
@@ -1594,14 +1602,27 @@ class FourierRenderer:
         }
 
 
-def _within_band(image: np.ndarray, voxels_per_pixel: float) -> np.ndarray:
-    """``image`` (float32) without its frequencies beyond the voxels' band, |f| > r / 2 cycles per pixel along
-    either image axis (r < 1: pixels finer than the voxels). Points splatted on fine pixels become the
-    band-limited voxels they stand for, as the spectra's own slices hold them."""
-    rows, cols = image.shape
-    half = 0.5 * float(voxels_per_pixel)
-    mask = (np.abs(np.fft.fftfreq(rows)) <= half)[:, None] & (np.fft.rfftfreq(cols) <= half)[None, :]
-    return np.fft.irfft2(np.fft.rfft2(image) * mask, s=image.shape).astype(np.float32)
+def _pixel_band(fine: np.ndarray, shape: tuple[int, int], voxels_per_pixel: float) -> np.ndarray:
+    """The image on a pixel grid of ``shape`` of the points splatted on ``fine`` (cubic B-spline, a grid
+    :data:`SPLAT_OVERSAMPLE` times finer sharing pixel [0, 0]): their projection band-limited to the pixel grid
+    (the spline's sinc^4 divided out, an even axis's two Nyquist frequencies averaged) and, where the pixels are
+    finer than the voxels (r < 1), to the voxels' band |f| <= r / 2 cycles per pixel: the image the spectra's
+    slices give of the same voxels, so that the readout's footprint gap covers it as it covers a settled frame.
+    (The bilinear splat on the pixels themselves was a blurred model, up to 0.5x under-reported; issue 14.)"""
+    rows, cols = shape
+    nr, nc = fine.shape
+    spec = np.fft.rfft2(fine)
+    kr = np.rint(np.fft.fftfreq(rows) * rows).astype(np.int64)  # the pixel grid's row frequencies (cycles)
+    kc = np.arange(cols // 2 + 1)
+    sub = spec[kr % nr][:, kc]
+    if rows % 2 == 0:  # bin -rows/2 stands for both -rows/2 and +rows/2 (the columns' pair: irfft2 averages it)
+        sub[rows // 2] = 0.5 * (spec[nr - rows // 2, kc] + spec[rows // 2, kc])
+    fr, fc = kr / rows, kc / cols  # cycles per pixel
+    sub /= (np.sinc(kr / nr) ** 4)[:, None] * (np.sinc(kc / nc) ** 4)[None, :]
+    if voxels_per_pixel < 1.0:
+        half = 0.5 * float(voxels_per_pixel)
+        sub *= (np.abs(fr) <= half)[:, None] & (fc <= half)[None, :]
+    return np.fft.irfft2(sub, s=shape).astype(np.float32)
 
 
 def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:

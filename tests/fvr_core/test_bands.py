@@ -72,7 +72,8 @@ def test_buckets_group_voxels_by_bin_and_skip_the_floor() -> None:
 
 
 def _numpy_splat(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarray) -> np.ndarray:
-    """Brute force: every voxel in the exact bins, its residual x (w - w_t), bilinear at its world position."""
+    """Brute force: every voxel in the exact bins, its residual x (w - w_t), spread by the cubic B-spline at its
+    world position."""
     vol = r.volume
     data = vol.data.astype(float)
     bins = np.clip(np.floor((data - r.grid.start) / r.grid.step), 0, r.grid.n - 1)
@@ -89,11 +90,15 @@ def _numpy_splat(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarr
     row = rel @ geo.down / geo.pixel_size
     out = np.zeros(geo.shape)
     c0, r0 = np.floor(col).astype(int), np.floor(row).astype(int)
-    fc, fr = col - c0, row - r0
-    for dr, dc, wgt in ((0, 0, (1 - fr) * (1 - fc)), (0, 1, (1 - fr) * fc), (1, 0, fr * (1 - fc)), (1, 1, fr * fc)):
-        rr, cc = r0 + dr, c0 + dc
-        ok = (rr >= 0) & (rr < geo.shape[0]) & (cc >= 0) & (cc < geo.shape[1])
-        np.add.at(out, (rr[ok], cc[ok]), (res * wgt)[ok])
+
+    def taps(t: np.ndarray) -> list[np.ndarray]:  # the cubic B-spline at the taps floor - 1 .. floor + 2
+        return [(1 - t) ** 3 / 6, (3 * t**3 - 6 * t**2 + 4) / 6, (-3 * t**3 + 3 * t**2 + 3 * t + 1) / 6, t**3 / 6]
+
+    for dr, wr in enumerate(taps(row - r0)):
+        for dc, wc in enumerate(taps(col - c0)):
+            rr, cc = r0 - 1 + dr, c0 - 1 + dc
+            ok = (rr >= 0) & (rr < geo.shape[0]) & (cc >= 0) & (cc < geo.shape[1])
+            np.add.at(out, (rr[ok], cc[ok]), (res * wr * wc)[ok])
     return out
 
 
