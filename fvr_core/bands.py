@@ -322,9 +322,10 @@ class VoxelBuckets:
         """Add ``scale * x (w - w_t)`` of the voxels in ``runs`` to ``out`` (rows, cols) at their projections.
 
         ``col_of_ijk`` / ``row_of_ijk`` are (4,) affine maps from (i, j, k, 1) to fractional pixel positions;
-        each voxel is spread by the cubic B-spline (4 x 4 pixels; its transform sinc^4 is what
-        ``fvr_core.renderer`` divides out when it takes the splat to the pixel grid's band). ``exact_bins``: every bin holds one value (integer data on an integer grid), so
-        the residual is evaluated once per bin. Returns the number of voxels splatted.
+        each voxel is spread by the cubic B-spline over 4 x 4 pixels (its transform, sinc^4, is what
+        ``fvr_core.renderer`` divides out when it takes the splat to the pixel grid's band). ``exact_bins``:
+        every bin holds one value (integer data on an integer grid), so the residual is evaluated once per bin.
+        Returns the number of voxels splatted.
         """
         mode = _kernels.MODES[tf.mode]
         hi = float(tf.hi) if tf.hi is not None else 0.0

@@ -578,6 +578,7 @@ class FourierRenderer:
         self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
+        self._edge_grids: dict[tuple[int, int], _EdgeGrid] = {}
         self._refined: TransferFunction | None = None
         self._exact: _sp.HalfSpectrum | None = None  # the refined transfer function's own spectrum
         self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
@@ -1215,6 +1216,15 @@ class FourierRenderer:
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
 
+    def _edge_grid(self, shape: tuple[int, int]) -> _EdgeGrid:
+        """The exact edges' fine grid and FFTs for images of ``shape`` (kept for the last few sizes)."""
+        grid = self._edge_grids.get(shape)
+        if grid is None:
+            grid = _EdgeGrid(shape, self.threads)
+            _cache.save_wisdom()  # measured once per machine and size
+            self._edge_grids = remember(self._edge_grids, shape, grid, keep=4)
+        return grid
+
     def _slice(
         self,
         spectra: _sp.Spectra,
@@ -1429,10 +1439,12 @@ class FourierRenderer:
             if exact is None and runs:
                 # the band voxels' residual, splatted on a finer grid and taken to the band the slices hold
                 ratio = work.pixel_size / self.data_pixel_size(work.rotation)
-                fine = np.zeros((SPLAT_OVERSAMPLE * work.shape[0], SPLAT_OVERSAMPLE * work.shape[1]), np.float32)
-                band_voxels = self._correct_edges(fine, work, transfer, gamma, runs, SPLAT_OVERSAMPLE)
+                edges = self._edge_grid(work.shape)
+                edges.fine[...] = 0.0
+                band_voxels = self._correct_edges(edges.fine, work, transfer, gamma, runs, SPLAT_OVERSAMPLE)
                 if band_voxels:
-                    out += _pixel_band(fine, work.shape, ratio)
+                    with _kernel_lock:
+                        out += edges.to_pixels(ratio)
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         gap = math.nan
@@ -1602,27 +1614,64 @@ class FourierRenderer:
         }
 
 
-def _pixel_band(fine: np.ndarray, shape: tuple[int, int], voxels_per_pixel: float) -> np.ndarray:
-    """The image on a pixel grid of ``shape`` of the points splatted on ``fine`` (cubic B-spline, a grid
-    :data:`SPLAT_OVERSAMPLE` times finer sharing pixel [0, 0]): their projection band-limited to the pixel grid
-    (the spline's sinc^4 divided out, an even axis's two Nyquist frequencies averaged) and, where the pixels are
-    finer than the voxels (r < 1), to the voxels' band |f| <= r / 2 cycles per pixel: the image the spectra's
-    slices give of the same voxels, so that the readout's footprint gap covers it as it covers a settled frame.
-    (The bilinear splat on the pixels themselves was a blurred model, up to 0.5x under-reported; issue 14.)"""
-    rows, cols = shape
-    nr, nc = fine.shape
-    spec = np.fft.rfft2(fine)
-    kr = np.rint(np.fft.fftfreq(rows) * rows).astype(np.int64)  # the pixel grid's row frequencies (cycles)
-    kc = np.arange(cols // 2 + 1)
-    sub = spec[kr % nr][:, kc]
-    if rows % 2 == 0:  # bin -rows/2 stands for both -rows/2 and +rows/2 (the columns' pair: irfft2 averages it)
-        sub[rows // 2] = 0.5 * (spec[nr - rows // 2, kc] + spec[rows // 2, kc])
-    fr, fc = kr / rows, kc / cols  # cycles per pixel
-    sub /= (np.sinc(kr / nr) ** 4)[:, None] * (np.sinc(kc / nc) ** 4)[None, :]
-    if voxels_per_pixel < 1.0:
-        half = 0.5 * float(voxels_per_pixel)
-        sub *= (np.abs(fr) <= half)[:, None] & (fc <= half)[None, :]
-    return np.fft.irfft2(sub, s=shape).astype(np.float32)
+class _EdgeGrid:
+    """The grid :data:`SPLAT_OVERSAMPLE` times finer than an image of ``shape`` (sharing its pixel [0, 0]) that
+    the exact edges are splatted on (cubic B-spline), and the FFTs that take the splat to the pixel grid.
+
+    :meth:`to_pixels` gives the splatted points' projection band-limited to the pixel grid (the spline's sinc^4
+    divided out, an even axis's two Nyquist frequencies averaged) and, where the pixels are finer than the
+    voxels, to the voxels' band: the image the spectra's slices give of the same voxels, so that the readout's
+    footprint gap covers a dragged frame as it covers a settled one (issue 14: the bilinear splat on the pixels
+    themselves was a blurred model, under-reported by up to 0.5x on pixels not aligned with the voxels).
+    """
+
+    def __init__(self, shape: tuple[int, int], threads: int) -> None:
+        rows, cols = shape
+        nr, nc = SPLAT_OVERSAMPLE * rows, SPLAT_OVERSAMPLE * cols
+        self.shape = (rows, cols)
+        self.fine = pyfftw.empty_aligned((nr, nc), dtype=np.float32)
+        self._spec = pyfftw.empty_aligned((nr, nc // 2 + 1), dtype=np.complex64)
+        self._band = pyfftw.empty_aligned((rows, cols // 2 + 1), dtype=np.complex64)
+        self._image = pyfftw.empty_aligned((rows, cols), dtype=np.float32)
+        flags = ("FFTW_MEASURE", "FFTW_DESTROY_INPUT")
+        self._forward = pyfftw.FFTW(
+            self.fine, self._spec, axes=(0, 1), threads=threads, flags=flags, planning_timelimit=0.5
+        )
+        self._inverse = pyfftw.FFTW(
+            self._band,
+            self._image,
+            axes=(0, 1),
+            direction="FFTW_BACKWARD",
+            threads=threads,
+            flags=flags,
+            planning_timelimit=0.5,
+        )
+        kr = np.rint(np.fft.fftfreq(rows) * rows).astype(np.int64)  # the pixel grid's frequencies (cycles)
+        kc = np.arange(cols // 2 + 1)
+        self._rows = kr % nr  # where they lie in the fine grid's spectrum
+        self._cols = kc
+        self._nyquist = rows // 2 if rows % 2 == 0 else -1
+        self._fr, self._fc = np.abs(kr) / rows, kc / cols  # cycles per pixel
+        self._deconvolve = (1.0 / (np.sinc(kr / nr) ** 4)[:, None] / (np.sinc(kc / nc) ** 4)[None, :]).astype(
+            np.float32
+        )
+
+    def to_pixels(self, voxels_per_pixel: float) -> np.ndarray:
+        """The image (rows, cols) float32 of what :attr:`fine` holds; ``fine`` is consumed. A view of a buffer
+        the next call overwrites."""
+        nr = self.fine.shape[0]
+        self._forward()
+        spec, cols = self._spec, self._cols.size
+        np.take(spec[:, :cols], self._rows, axis=0, out=self._band)
+        if self._nyquist >= 0:  # bin -rows/2 stands for -rows/2 and +rows/2 (the columns' pair: c2r averages it)
+            k = self._nyquist
+            self._band[k] = 0.5 * (spec[nr - k, :cols] + spec[k, :cols])
+        self._band *= self._deconvolve
+        if voxels_per_pixel < 1.0:
+            half = 0.5 * float(voxels_per_pixel)
+            self._band *= (self._fr <= half)[:, None] & (self._fc <= half)[None, :]
+        self._inverse()
+        return self._image
 
 
 def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:

@@ -9,6 +9,7 @@ from fvr_core import FourierRenderer, TransferFunction, Volume, _kernels, named_
 from fvr_core.bands import EdgeBands, K, VoxelBuckets, smoothed_ramp
 from fvr_core.basis import ValueGrid
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
+from fvr_core.renderer import View
 
 
 def _bands(counts: np.ndarray, budget: int) -> EdgeBands:
@@ -71,9 +72,9 @@ def test_buckets_group_voxels_by_bin_and_skip_the_floor() -> None:
         np.testing.assert_array_equal(data[i, j, k], b.values[sl])
 
 
-def _numpy_splat(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarray) -> np.ndarray:
-    """Brute force: every voxel in the exact bins, its residual x (w - w_t), spread by the cubic B-spline at its
-    world position."""
+def _residual_points(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Every voxel in the exact bins: its residual x (w - w_t) as a line integral on ``geo``'s pixels, and its
+    fractional (row, col) pixel position."""
     vol = r.volume
     data = vol.data.astype(float)
     bins = np.clip(np.floor((data - r.grid.start) / r.grid.step), 0, r.grid.n - 1)
@@ -86,8 +87,13 @@ def _numpy_splat(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarr
     wt = r.grid.interpolate(np.real(r.basis.functions @ coeffs), v)
     res = (v - r.floor) * (tf.weight(v) - wt) * vol.voxel_volume / geo.pixel_size**2
     rel = vol.world_from_index(ijk) - geo.pixel00
-    col = rel @ geo.right / geo.pixel_size
-    row = rel @ geo.down / geo.pixel_size
+    return res, rel @ geo.down / geo.pixel_size, rel @ geo.right / geo.pixel_size
+
+
+def _numpy_splat(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarray) -> np.ndarray:
+    """Brute force: every voxel in the exact bins, its residual x (w - w_t), spread by the cubic B-spline at its
+    world position."""
+    res, row, col = _residual_points(r, geo, tf, coeffs)
     out = np.zeros(geo.shape)
     c0, r0 = np.floor(col).astype(int), np.floor(row).astype(int)
 
@@ -119,6 +125,46 @@ def test_splat_matches_a_numpy_brute_force_at_oblique_views() -> None:
             ref = _numpy_splat(r, geo, tf, coeffs)
             np.testing.assert_allclose(out, ref, rtol=0, atol=1e-5 * np.abs(ref).max())
             assert np.abs(ref).max() > 0
+
+
+def _band_limited(res: np.ndarray, row: np.ndarray, col: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Exact Fourier sums: the points band-limited to the pixel grid (an even axis's +-n/2 weighted 1/2 each)."""
+
+    def axis(n: int, y: np.ndarray) -> np.ndarray:  # (pixels, points)
+        k = np.arange(-(n // 2), n // 2 + 1)
+        w = np.ones(k.size)
+        if n % 2 == 0:
+            w[0] = w[-1] = 0.5
+        return (w * np.exp(2j * np.pi * k * (np.arange(n)[:, None, None] - y[None, :, None]) / n)).sum(-1).real / n
+
+    return np.einsum("rp,cp,p->rc", axis(shape[0], row), axis(shape[1], col), res)
+
+
+@pytest.mark.parametrize("size", [40, 41])
+def test_the_edge_splat_is_the_points_band_limited_to_the_pixel_grid(size) -> None:
+    """A dragged frame's exact edges are the band voxels' residual band-limited to the pixel grid, as the slices
+    hold every other voxel (the bilinear splat on the pixels is 44 % off it here; issue 14), even and odd sizes."""
+    from fvr_core.renderer import SPLAT_OVERSAMPLE
+
+    rng = np.random.default_rng(5)
+    data = (rng.random((22, 18, 15)) * 400 - 50).astype(np.float32)
+    vol = Volume(data, spacing=(0.8, 1.1, 2.0), origin=(5.0, -3.0, 7.0), direction=view_from_angles(20.0, 35.0))
+    r = FourierRenderer(vol, n_spectra=3, band_budget=900, band_min_gain=0.0)
+    tf = TransferFunction.threshold(150.0)
+    rot = view_from_angles(33.0, -12.0)
+    geo = r.geometry(rot, image_size=size)  # 1.0 and 0.95 mm pixels, not aligned with the 0.8-2 mm voxels
+    assert r.working_geometry(geo) == geo
+    coeffs = r.coefficients(tf)
+    edges = r._edge_grid(geo.shape)
+    edges.fine[...] = 0.0
+    assert r._correct_edges(edges.fine, geo, tf, coeffs, oversample=SPLAT_OVERSAMPLE) > 0
+    got = edges.to_pixels(geo.pixel_size / r.data_pixel_size(rot)).copy()
+    ref = _band_limited(*_residual_points(r, geo, tf, coeffs), geo.shape)
+    assert relative_error(got, ref) < 0.01
+    view = View(r, geo)  # and a dragged frame is the basis image plus that
+    frame, plain = view.render(tf), view.render(tf, exact_edges=False)
+    assert frame.timings["band_voxels"] > 0
+    np.testing.assert_allclose(frame.image - plain.image, ref, rtol=0, atol=0.01 * np.abs(ref).max())
 
 
 def test_exact_edges_bring_a_bone_threshold_within_five_percent() -> None:

@@ -92,3 +92,25 @@ def test_the_readout_on_the_head(tau) -> None:
     rot = named_view("anterior")
     geos = {"viewer": (rot, r.geometry(rot, image_size=256)), "fitted": (rot, r.fitted_geometry(rot))}
     assert check_readout(r, vol, TransferFunction.threshold(tau), geos, refine=True) == []
+
+
+@pytest.mark.slow  # about a minute: the footprint oracle of 16 frames of a 122 x 101 x 112 CT
+@pytest.mark.parametrize("tau", [300.0, 700.0])
+def test_the_readout_of_dragged_frames_on_pixels_not_aligned_with_the_voxels(tau) -> None:
+    """example_ct (3 mm voxels), side and front, dragged: the fitted image (3 mm pixels, centred off the voxel
+    columns) and the renderer's default (256 pixels of 2.27 mm over the diagonal). The exact edges' splat must be
+    the band-limited voxel model the readout assumes: the bilinear splat on the pixels was under-reported down
+    to 0.52x, green at 5.7 % (issue 14)."""
+    from fvr_testdata import data_file
+
+    vol = load_volume(data_file("totalsegmentator/example_ct.nii.gz"))
+    r = FourierRenderer(vol, cache=None)
+    tf = TransferFunction.threshold(tau)
+    assert r.exact_bins(tf)  # dragged frames at these thresholds splat their edges
+    geos = {}
+    for view in ("left", "anterior"):
+        rot = named_view(view)
+        geos[f"{view} fitted"] = (rot, r.fitted_geometry(rot))
+        geos[f"{view} default"] = (rot, r.geometry(rot, image_size=256))
+    bad = check_readout(r, vol, tf, geos, refine=False)
+    assert bad == [], bad
