@@ -250,51 +250,66 @@ def band_gain(x, values, functions, gamma, runs, mode, lo, hi, soft):  # pragma:
     return held, mass
 
 
-@nb.njit(inline="always")
-def _bspline3(t):  # pragma: no cover - compiled
-    """The cubic B-spline's weights at the taps floor - 1 .. floor + 2 of a point t past its floor (t in [0, 1))."""
-    u = 1.0 - t
-    t2 = t * t
-    t3 = t2 * t
-    return u * u * u / 6.0, (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0, (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0, t3 / 6.0
+#: taps per axis of the exact edges' splat kernel (ES, on a grid twice as fine as the pixels: fvr_core.bands)
+SPLAT_WIDTH = 5
+
+
+#: samples per grid cell of the splat kernel's table (linear interpolation between them: within 1e-5 of the
+#: kernel, whose exponentials cost 3x the splat itself)
+SPLAT_TABLE_STEPS = 1024
+
+
+@nb.njit(cache=True)
+def _es5_taps(x, table):  # pragma: no cover - compiled
+    """The first of the 5 taps nearest x (x carries +16384 so int() floors; so does the tap) and their weights
+    (``table``: the kernel at z = -2.5 .. 2.5 in 1 / SPLAT_TABLE_STEPS cells, one sample more past the end)."""
+    first = int(x - 2.5) + 1
+    u = (first - x + 2.5) * SPLAT_TABLE_STEPS  # the first tap's place in the table, in [0, SPLAT_TABLE_STEPS)
+    k = int(u)
+    f = u - k
+    g = 1.0 - f
+    s = SPLAT_TABLE_STEPS
+    return first, (
+        table[k] * g + table[k + 1] * f,
+        table[k + s] * g + table[k + s + 1] * f,
+        table[k + 2 * s] * g + table[k + 2 * s + 1] * f,
+        table[k + 3 * s] * g + table[k + 3 * s + 1] * f,
+        table[k + 4 * s] * g + table[k + 4 * s + 1] * f,
+    )
 
 
 @nb.njit(inline="always")
-def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3):  # pragma: no cover - compiled
-    """Cubic B-spline splat (4 x 4 taps) of r at voxel p's pixel position (maps carry +16384 so int() floors)."""
+def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table):  # pragma: no cover - compiled
+    """Splat of r at voxel p's pixel position by the ES kernel of width 5 (5 x 5 taps; maps carry +16384)."""
     nr, nc = out.shape
     fi = np.float64(ijk[p, 0])
     fj = np.float64(ijk[p, 1])
     fk = np.float64(ijk[p, 2])
     c = cm0 * fi + cm1 * fj + cm2 * fk + cm3
     rr = rm0 * fi + rm1 * fj + rm2 * fk + rm3
-    if c < 16382.0 or rr < 16382.0:
-        return  # more than two pixels off the image's top or left
-    ci = int(c)
-    ri = int(rr)
-    wc0, wc1, wc2, wc3 = _bspline3(c - ci)
-    wr0, wr1, wr2, wr3 = _bspline3(rr - ri)
-    ci -= 16385  # the first tap
-    ri -= 16385
-    if ri >= 0 and ci >= 0 and ri < nr - 3 and ci < nc - 3:  # the usual case: all 16 inside
-        for dr in range(4):
-            a = r * (wr0 if dr == 0 else wr1 if dr == 1 else wr2 if dr == 2 else wr3)
+    if c < 16381.0 or rr < 16381.0:
+        return  # every tap off the image's top or left
+    ci, wc = _es5_taps(c, table)
+    ri, wr = _es5_taps(rr, table)
+    ci -= 16384
+    ri -= 16384
+    if ri >= 0 and ci >= 0 and ri < nr - 4 and ci < nc - 4:  # the usual case: all 25 inside
+        for dr in range(5):
+            a = r * wr[dr]
             row = out[ri + dr]
-            row[ci] += a * wc0
-            row[ci + 1] += a * wc1
-            row[ci + 2] += a * wc2
-            row[ci + 3] += a * wc3
+            for dc in range(5):
+                row[ci + dc] += a * wc[dc]
         return
-    for dr in range(4):
+    for dr in range(5):
         y = ri + dr
         if y < 0 or y >= nr:
             continue
-        a = r * (wr0 if dr == 0 else wr1 if dr == 1 else wr2 if dr == 2 else wr3)
-        for dc in range(4):
+        a = r * wr[dr]
+        for dc in range(5):
             x = ci + dc
             if x < 0 or x >= nc:
                 continue
-            out[y, x] += a * (wc0 if dc == 0 else wc1 if dc == 1 else wc2 if dc == 2 else wc3)
+            out[y, x] += a * wc[dc]
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -316,10 +331,11 @@ def splat_residual(
     col_map,
     row_map,
     scale,
+    table,
     scratch,
 ):  # pragma: no cover - compiled
-    """scratch[thread] += scale * x (w(v) - w_t(v)), spread by the cubic B-spline, at (row_map, col_map) .
-    (i, j, k, 1) for the voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
+    """scratch[thread] += scale * x (w(v) - w_t(v)), spread by the ES kernel (width 5, tabulated in ``table``), at
+    (row_map, col_map) . (i, j, k, 1) for the voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
 
     w is the exact transfer function (mode 0 above, 1 below, 2 window; TransferFunction.weight), w_t the
     table interpolated as fill_basis_volumes interpolates the basis functions. ``per_bin`` (one value per
@@ -347,7 +363,7 @@ def splat_residual(
                 r = per_bin[b]
                 if r != 0.0:
                     for q in range(p, stop):
-                        _splat_one(out, ijk, q, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
+                        _splat_one(out, ijk, q, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table)
                 p = stop
                 b += 1
             continue
@@ -358,7 +374,7 @@ def splat_residual(
             idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
             r = scale * x * (w - (wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f))
             if r != 0.0:
-                _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
+                _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table)
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)

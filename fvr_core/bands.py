@@ -25,11 +25,28 @@ import numba
 import numpy as np
 
 from . import _kernels
+from ._es import es_beta, es_kernel
 from ._recent import remember
 from .basis import ValueGrid
 from .transfer import TransferFunction
 
 __all__ = ["EdgeBands", "VoxelBuckets", "DEFAULT_BAND_BUDGET"]
+
+#: the exact edges are splatted on a grid this many times finer than the image's pixels (sharing pixel [0, 0]),
+#: by the ES kernel of ``_kernels.SPLAT_WIDTH`` (5) taps per axis, then taken to the pixel grid's band in Fourier
+#: (``fvr_core.renderer``): within 1e-4 of the exact Fourier sums of the band-limited voxels (measured on white
+#: points, aligned or not; the cubic B-spline with 4 taps was 5e-3, a bilinear splat on the pixels 0.44)
+SPLAT_OVERSAMPLE = 2
+#: the ES kernel's shape for that width and oversampling (FINUFFT's rule at sigma = 2: 2.30 per tap)
+SPLAT_BETA = es_beta(_kernels.SPLAT_WIDTH, float(SPLAT_OVERSAMPLE))
+#: that kernel at z = -2.5 .. 2.5 cells in steps of 1 / ``_kernels.SPLAT_TABLE_STEPS``, and one 0 more, for the
+#: splat kernel's linear interpolation
+SPLAT_TABLE = es_kernel(
+    np.arange(_kernels.SPLAT_WIDTH * _kernels.SPLAT_TABLE_STEPS + 2) / _kernels.SPLAT_TABLE_STEPS
+    - _kernels.SPLAT_WIDTH / 2,
+    _kernels.SPLAT_WIDTH,
+    SPLAT_BETA,
+)
 
 #: voxels corrected exactly per edge (about a millisecond of splatting per 10^5 voxels on one core)
 DEFAULT_BAND_BUDGET = 250_000
@@ -322,8 +339,9 @@ class VoxelBuckets:
         """Add ``scale * x (w - w_t)`` of the voxels in ``runs`` to ``out`` (rows, cols) at their projections.
 
         ``col_of_ijk`` / ``row_of_ijk`` are (4,) affine maps from (i, j, k, 1) to fractional pixel positions;
-        each voxel is spread by the cubic B-spline over 4 x 4 pixels (its transform, sinc^4, is what
-        ``fvr_core.renderer`` divides out when it takes the splat to the pixel grid's band). ``exact_bins``:
+        each voxel is spread by the ES kernel over 5 x 5 pixels (:data:`SPLAT_BETA`; its transform is what
+        ``fvr_core.renderer`` divides out when it takes the splat, made on a grid :data:`SPLAT_OVERSAMPLE` times
+        finer than its pixels, to the pixel grid's band). ``exact_bins``:
         every bin holds one value (integer data on an integer grid), so the residual is evaluated once per bin.
         Returns the number of voxels splatted.
         """
@@ -361,6 +379,7 @@ class VoxelBuckets:
                     col_of_ijk,
                     row_of_ijk,
                     float(scale),
+                    SPLAT_TABLE,
                     self._scratch,
                 )
                 n += count

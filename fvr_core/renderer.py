@@ -41,13 +41,13 @@ import pyfftw
 from . import _kernels
 from . import cache as _cache
 from . import spectra as _sp
-from ._es import es_beta
+from ._es import es_beta, es_transform
 from ._fftsize import next_fast_even_size, next_fast_size
 from ._memory import available_memory, total_memory
 from ._recent import remember
 from ._spectra_kernels import n_tiles as _n_tiles
 from .antialias import suppress_ringing
-from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
+from .bands import DEFAULT_BAND_BUDGET, SPLAT_BETA, SPLAT_OVERSAMPLE, EdgeBands, VoxelBuckets
 from .basis import BASES, SVDBasis, ValueBasis, ValueGrid, make_basis
 from .estimate import ErrorEstimator, footprint_gap
 from .scan import Cancelled as _ScanCancelled
@@ -93,11 +93,6 @@ MAX_SUM = 1e37
 #: smallest spread of classified values (largest value - floor) float32 spectra resolve: below it, products
 #: with the kernel weights and the int16 scales underflow (float32 normals start at 1.2e-38)
 MIN_SPREAD = 1e-20
-
-#: the exact edges are splatted on a grid this many times finer than the image's pixels, then taken to the
-#: pixel grid's band (``_pixel_band``): the cubic B-spline's aliases stay under 1.5 % of the splat at the
-#: pixels' Nyquist frequency, 0.1 % at half of it
-SPLAT_OVERSAMPLE = 2
 
 #: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
 #: (the measurements behind it: FourierRenderer._worthwhile_runs)
@@ -1511,9 +1506,9 @@ class FourierRenderer:
         oversample: int = 1,
     ) -> int:
         """Add the exact residual of the band voxels (``runs``, default ``exact_bins(transfer)``) to ``out``,
-        spread by the cubic B-spline on ``geo``'s pixels, or on a grid ``oversample`` times finer that shares
-        its pixel [0, 0] (``out`` then has that many times more rows and columns; values stay line integrals);
-        returns how many voxels were splatted."""
+        spread by the ES kernel (``fvr_core.bands``) on ``geo``'s pixels, or on a grid ``oversample`` times finer
+        that shares its pixel [0, 0] (``out`` then has that many times more rows and columns; values stay line
+        integrals); returns how many voxels were splatted."""
         runs = self.exact_bins(transfer) if runs is None else runs
         if not runs:
             return 0
@@ -1616,10 +1611,11 @@ class FourierRenderer:
 
 class _EdgeGrid:
     """The grid :data:`SPLAT_OVERSAMPLE` times finer than an image of ``shape`` (sharing its pixel [0, 0]) that
-    the exact edges are splatted on (cubic B-spline), and the FFTs that take the splat to the pixel grid.
+    the exact edges are splatted on (ES kernel, ``fvr_core.bands``), and the FFTs that take the splat to the
+    pixel grid.
 
-    :meth:`to_pixels` gives the splatted points' projection band-limited to the pixel grid (the spline's sinc^4
-    divided out, an even axis's two Nyquist frequencies averaged) and, where the pixels are finer than the
+    :meth:`to_pixels` gives the splatted points' projection band-limited to the pixel grid (the kernel's
+    transform divided out, an even axis's two Nyquist frequencies averaged) and, where the pixels are finer than the
     voxels, to the voxels' band: the image the spectra's slices give of the same voxels, so that the readout's
     footprint gap covers a dragged frame as it covers a settled one (issue 14: the bilinear splat on the pixels
     themselves was a blurred model, under-reported by up to 0.5x on pixels not aligned with the voxels).
@@ -1652,9 +1648,10 @@ class _EdgeGrid:
         self._cols = kc
         self._nyquist = rows // 2 if rows % 2 == 0 else -1
         self._fr, self._fc = np.abs(kr) / rows, kc / cols  # cycles per pixel
-        self._deconvolve = (1.0 / (np.sinc(kr / nr) ** 4)[:, None] / (np.sinc(kc / nc) ** 4)[None, :]).astype(
-            np.float32
-        )
+        width = _kernels.SPLAT_WIDTH
+        self._deconvolve = (
+            1.0 / es_transform(kr / nr, width, SPLAT_BETA)[:, None] / es_transform(kc / nc, width, SPLAT_BETA)[None, :]
+        ).astype(np.float32)
 
     def to_pixels(self, voxels_per_pixel: float) -> np.ndarray:
         """The image (rows, cols) float32 of what :attr:`fine` holds; ``fine`` is consumed. A view of a buffer

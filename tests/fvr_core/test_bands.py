@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fvr_core import FourierRenderer, TransferFunction, Volume, _kernels, named_view, view_from_angles
-from fvr_core.bands import EdgeBands, K, VoxelBuckets, smoothed_ramp
+from fvr_core._es import es_kernel
+from fvr_core.bands import SPLAT_BETA, SPLAT_OVERSAMPLE, EdgeBands, K, VoxelBuckets, smoothed_ramp
 from fvr_core.basis import ValueGrid
 from fvr_core.reference import aligned_geometry, classified, exact_projection, relative_error
 from fvr_core.renderer import View
@@ -91,20 +92,18 @@ def _residual_points(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.n
 
 
 def _numpy_splat(r: FourierRenderer, geo, tf: TransferFunction, coeffs: np.ndarray) -> np.ndarray:
-    """Brute force: every voxel in the exact bins, its residual x (w - w_t), spread by the cubic B-spline at its
-    world position."""
+    """Brute force: every voxel in the exact bins, its residual x (w - w_t), spread by the ES kernel at its world
+    position."""
     res, row, col = _residual_points(r, geo, tf, coeffs)
     out = np.zeros(geo.shape)
-    c0, r0 = np.floor(col).astype(int), np.floor(row).astype(int)
-
-    def taps(t: np.ndarray) -> list[np.ndarray]:  # the cubic B-spline at the taps floor - 1 .. floor + 2
-        return [(1 - t) ** 3 / 6, (3 * t**3 - 6 * t**2 + 4) / 6, (-3 * t**3 + 3 * t**2 + 3 * t + 1) / 6, t**3 / 6]
-
-    for dr, wr in enumerate(taps(row - r0)):
-        for dc, wc in enumerate(taps(col - c0)):
-            rr, cc = r0 - 1 + dr, c0 - 1 + dc
+    width, half = _kernels.SPLAT_WIDTH, _kernels.SPLAT_WIDTH / 2
+    r0, c0 = np.floor(row - half).astype(int) + 1, np.floor(col - half).astype(int) + 1  # the first taps
+    for dr in range(width):
+        for dc in range(width):
+            rr, cc = r0 + dr, c0 + dc
+            wgt = es_kernel(rr - row, width, SPLAT_BETA) * es_kernel(cc - col, width, SPLAT_BETA)
             ok = (rr >= 0) & (rr < geo.shape[0]) & (cc >= 0) & (cc < geo.shape[1])
-            np.add.at(out, (rr[ok], cc[ok]), (res * wr * wc)[ok])
+            np.add.at(out, (rr[ok], cc[ok]), (res * wgt)[ok])
     return out
 
 
@@ -144,8 +143,6 @@ def _band_limited(res: np.ndarray, row: np.ndarray, col: np.ndarray, shape: tupl
 def test_the_edge_splat_is_the_points_band_limited_to_the_pixel_grid(size) -> None:
     """A dragged frame's exact edges are the band voxels' residual band-limited to the pixel grid, as the slices
     hold every other voxel (the bilinear splat on the pixels is 44 % off it here; issue 14), even and odd sizes."""
-    from fvr_core.renderer import SPLAT_OVERSAMPLE
-
     rng = np.random.default_rng(5)
     data = (rng.random((22, 18, 15)) * 400 - 50).astype(np.float32)
     vol = Volume(data, spacing=(0.8, 1.1, 2.0), origin=(5.0, -3.0, 7.0), direction=view_from_angles(20.0, 35.0))
@@ -160,11 +157,11 @@ def test_the_edge_splat_is_the_points_band_limited_to_the_pixel_grid(size) -> No
     assert r._correct_edges(edges.fine, geo, tf, coeffs, oversample=SPLAT_OVERSAMPLE) > 0
     got = edges.to_pixels(geo.pixel_size / r.data_pixel_size(rot)).copy()
     ref = _band_limited(*_residual_points(r, geo, tf, coeffs), geo.shape)
-    assert relative_error(got, ref) < 0.01
+    assert relative_error(got, ref) < 1e-3
     view = View(r, geo)  # and a dragged frame is the basis image plus that
     frame, plain = view.render(tf), view.render(tf, exact_edges=False)
     assert frame.timings["band_voxels"] > 0
-    np.testing.assert_allclose(frame.image - plain.image, ref, rtol=0, atol=0.01 * np.abs(ref).max())
+    np.testing.assert_allclose(frame.image - plain.image, ref, rtol=0, atol=1e-3 * np.abs(ref).max())
 
 
 def test_exact_edges_bring_a_bone_threshold_within_five_percent() -> None:

@@ -9,6 +9,7 @@ import pytest
 from fvr_core import FourierRenderer, TransferFunction, Volume, view_from_angles
 from fvr_core.depth import check_strength, depth_cued_frame, depth_range, ramp
 from fvr_core.reference import gaussian_blobs, gaussian_blobs_projection, relative_error
+from fvr_core.renderer import View
 
 #: blobs at different depths (so the ramp changes the image) of sigma >= 1.6 voxels (band-limited)
 BLOBS = [(1.0, (11.0, 10.5, 9.0), 2.0), (0.5, (15.0, 7.0, 13.0), 1.6), (0.8, (6.0, 14.0, 6.0), 1.8)]
@@ -83,16 +84,17 @@ def test_front_and_back_differ_only_with_depth_cueing() -> None:
 
 
 def test_a_dragged_depth_cued_frame_carries_only_the_basis_error() -> None:
-    """Unrefined: the M basis spectra with the frame's coefficients, within the transfer function's truncation."""
+    """Unrefined: the M basis spectra with the frame's coefficients, within the transfer function's truncation
+    (the basis alone's: the exact edges' splat has no depth weight)."""
     volume, r = _renderer((1.0, 1.0, 1.0), 40)
     tf = TransferFunction.threshold(0.2, soft=0.1)
     rot = view_from_angles(37.0, -23.0)
     frame = depth_cued_frame(r, rot, tf, 0.7)
-    plain = r.render(rot, tf)
+    basis = View(r, frame.geometry).render(tf, exact_edges=False)
     r.refine(tf)
     settled = depth_cued_frame(r, rot, tf, 0.7)
     exact_plain = r.render(rot, tf)
-    assert relative_error(frame.image, settled.image) < 3 * relative_error(plain.image, exact_plain.image) + 1e-3
+    assert relative_error(frame.image, settled.image) < 1.5 * relative_error(basis.image, exact_plain.image) + 1e-3
 
 
 def test_bad_strengths_are_named() -> None:
