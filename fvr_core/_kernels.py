@@ -259,23 +259,14 @@ SPLAT_WIDTH = 5
 SPLAT_TABLE_STEPS = 1024
 
 
-@nb.njit(cache=True)
-def _es5_taps(x, table):  # pragma: no cover - compiled
-    """The first of the 5 taps nearest x (x carries +16384 so int() floors; so does the tap) and their weights
-    (``table``: the kernel at z = -2.5 .. 2.5 in 1 / SPLAT_TABLE_STEPS cells, one sample more past the end)."""
-    first = int(x - 2.5) + 1
-    u = (first - x + 2.5) * SPLAT_TABLE_STEPS  # the first tap's place in the table, in [0, SPLAT_TABLE_STEPS)
-    k = int(u)
-    f = u - k
-    g = 1.0 - f
-    s = SPLAT_TABLE_STEPS
-    return first, (
-        table[k] * g + table[k + 1] * f,
-        table[k + s] * g + table[k + s + 1] * f,
-        table[k + 2 * s] * g + table[k + 2 * s + 1] * f,
-        table[k + 3 * s] * g + table[k + 3 * s + 1] * f,
-        table[k + 4 * s] * g + table[k + 4 * s + 1] * f,
-    )
+@nb.njit(inline="always")
+def _add5(row, c, a, w0, w1, w2, w3, w4):  # pragma: no cover - compiled
+    """row[c + d] += a * w_d for d = 0..4."""
+    row[c] += a * w0
+    row[c + 1] += a * w1
+    row[c + 2] += a * w2
+    row[c + 3] += a * w3
+    row[c + 4] += a * w4
 
 
 @nb.njit(inline="always")
@@ -289,27 +280,48 @@ def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table):  
     rr = rm0 * fi + rm1 * fj + rm2 * fk + rm3
     if c < 16381.0 or rr < 16381.0:
         return  # every tap off the image's top or left
-    ci, wc = _es5_taps(c, table)
-    ri, wr = _es5_taps(rr, table)
+    # the first of the 5 taps nearest each position (int() floors the +16384) and their weights from the
+    # table (the kernel at z = -2.5 .. 2.5 in 1 / SPLAT_TABLE_STEPS cells, one sample more past the end)
+    s = SPLAT_TABLE_STEPS
+    ci = int(c - 2.5) + 1
+    u = (ci - c + 2.5) * s  # the first tap's place in the table, in (0, s]
+    k = int(u)
+    f = u - k
+    g = 1.0 - f
+    c0 = table[k] * g + table[k + 1] * f
+    c1 = table[k + s] * g + table[k + s + 1] * f
+    c2 = table[k + 2 * s] * g + table[k + 2 * s + 1] * f
+    c3 = table[k + 3 * s] * g + table[k + 3 * s + 1] * f
+    c4 = table[k + 4 * s] * g + table[k + 4 * s + 1] * f
+    ri = int(rr - 2.5) + 1
+    u = (ri - rr + 2.5) * s
+    k = int(u)
+    f = u - k
+    g = 1.0 - f
+    r0 = table[k] * g + table[k + 1] * f
+    r1 = table[k + s] * g + table[k + s + 1] * f
+    r2 = table[k + 2 * s] * g + table[k + 2 * s + 1] * f
+    r3 = table[k + 3 * s] * g + table[k + 3 * s + 1] * f
+    r4 = table[k + 4 * s] * g + table[k + 4 * s + 1] * f
     ci -= 16384
     ri -= 16384
     if ri >= 0 and ci >= 0 and ri < nr - 4 and ci < nc - 4:  # the usual case: all 25 inside
-        for dr in range(5):
-            a = r * wr[dr]
-            row = out[ri + dr]
-            for dc in range(5):
-                row[ci + dc] += a * wc[dc]
+        _add5(out[ri], ci, r * r0, c0, c1, c2, c3, c4)
+        _add5(out[ri + 1], ci, r * r1, c0, c1, c2, c3, c4)
+        _add5(out[ri + 2], ci, r * r2, c0, c1, c2, c3, c4)
+        _add5(out[ri + 3], ci, r * r3, c0, c1, c2, c3, c4)
+        _add5(out[ri + 4], ci, r * r4, c0, c1, c2, c3, c4)
         return
-    for dr in range(5):
+    for dr in range(5):  # near the border: only the taps inside
         y = ri + dr
         if y < 0 or y >= nr:
             continue
-        a = r * wr[dr]
+        a = r * (r0 if dr == 0 else r1 if dr == 1 else r2 if dr == 2 else r3 if dr == 3 else r4)
         for dc in range(5):
             x = ci + dc
             if x < 0 or x >= nc:
                 continue
-            out[y, x] += a * wc[dc]
+            out[y, x] += a * (c0 if dc == 0 else c1 if dc == 1 else c2 if dc == 2 else c3 if dc == 3 else c4)
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
