@@ -48,7 +48,7 @@ SPLAT_TABLE = es_kernel(
     SPLAT_BETA,
 )
 
-#: voxels corrected exactly per edge (about a millisecond of splatting per 10^5 voxels on one core)
+#: voxels corrected exactly per edge (5-8 ms of splatting per 10^5 voxels on two cores: 25 taps each)
 DEFAULT_BAND_BUDGET = 250_000
 #: a band spans K widths of the smoothing Gaussian either side of the edge (its tail there is 0.13 %)
 K = 3.0
