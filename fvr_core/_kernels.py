@@ -250,42 +250,78 @@ def band_gain(x, values, functions, gamma, runs, mode, lo, hi, soft):  # pragma:
     return held, mass
 
 
+#: taps per axis of the exact edges' splat kernel (ES, on a grid twice as fine as the pixels: fvr_core.bands)
+SPLAT_WIDTH = 5
+
+
+#: samples per grid cell of the splat kernel's table (linear interpolation between them: within 1e-5 of the
+#: kernel, whose exponentials cost 3x the splat itself)
+SPLAT_TABLE_STEPS = 1024
+
+
 @nb.njit(inline="always")
-def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3):  # pragma: no cover - compiled
-    """Bilinear splat of r at voxel p's pixel position (maps carry +16384 so int() floors)."""
+def _add5(row, c, a, w0, w1, w2, w3, w4):  # pragma: no cover - compiled
+    """row[c + d] += a * w_d for d = 0..4."""
+    row[c] += a * w0
+    row[c + 1] += a * w1
+    row[c + 2] += a * w2
+    row[c + 3] += a * w3
+    row[c + 4] += a * w4
+
+
+@nb.njit(inline="always")
+def _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table):  # pragma: no cover - compiled
+    """Splat of r at voxel p's pixel position by the ES kernel of width 5 (5 x 5 taps; maps carry +16384)."""
     nr, nc = out.shape
     fi = np.float64(ijk[p, 0])
     fj = np.float64(ijk[p, 1])
     fk = np.float64(ijk[p, 2])
     c = cm0 * fi + cm1 * fj + cm2 * fk + cm3
     rr = rm0 * fi + rm1 * fj + rm2 * fk + rm3
-    if c < 16383.0 or rr < 16383.0:
-        return  # more than a pixel off the image's top or left
-    ci = int(c)
-    ri = int(rr)
-    fc = c - ci
-    fr = rr - ri
+    if c < 16381.0 or rr < 16381.0:
+        return  # every tap off the image's top or left
+    # the first of the 5 taps nearest each position (int() floors the +16384) and their weights from the
+    # table (the kernel at z = -2.5 .. 2.5 in 1 / SPLAT_TABLE_STEPS cells, one sample more past the end)
+    s = SPLAT_TABLE_STEPS
+    ci = int(c - 2.5) + 1
+    u = (ci - c + 2.5) * s  # the first tap's place in the table, in (0, s]
+    k = int(u)
+    f = u - k
+    g = 1.0 - f
+    c0 = table[k] * g + table[k + 1] * f
+    c1 = table[k + s] * g + table[k + s + 1] * f
+    c2 = table[k + 2 * s] * g + table[k + 2 * s + 1] * f
+    c3 = table[k + 3 * s] * g + table[k + 3 * s + 1] * f
+    c4 = table[k + 4 * s] * g + table[k + 4 * s + 1] * f
+    ri = int(rr - 2.5) + 1
+    u = (ri - rr + 2.5) * s
+    k = int(u)
+    f = u - k
+    g = 1.0 - f
+    r0 = table[k] * g + table[k + 1] * f
+    r1 = table[k + s] * g + table[k + s + 1] * f
+    r2 = table[k + 2 * s] * g + table[k + 2 * s + 1] * f
+    r3 = table[k + 3 * s] * g + table[k + 3 * s + 1] * f
+    r4 = table[k + 4 * s] * g + table[k + 4 * s + 1] * f
     ci -= 16384
     ri -= 16384
-    if ri >= 0 and ci >= 0 and ri < nr - 1 and ci < nc - 1:  # the usual case: all four inside
-        a = r * (1.0 - fr)
-        b = r * fr
-        out[ri, ci] += a * (1.0 - fc)
-        out[ri, ci + 1] += a * fc
-        out[ri + 1, ci] += b * (1.0 - fc)
-        out[ri + 1, ci + 1] += b * fc
+    if ri >= 0 and ci >= 0 and ri < nr - 4 and ci < nc - 4:  # the usual case: all 25 inside
+        _add5(out[ri], ci, r * r0, c0, c1, c2, c3, c4)
+        _add5(out[ri + 1], ci, r * r1, c0, c1, c2, c3, c4)
+        _add5(out[ri + 2], ci, r * r2, c0, c1, c2, c3, c4)
+        _add5(out[ri + 3], ci, r * r3, c0, c1, c2, c3, c4)
+        _add5(out[ri + 4], ci, r * r4, c0, c1, c2, c3, c4)
         return
-    for dr in range(2):
+    for dr in range(5):  # near the border: only the taps inside
         y = ri + dr
         if y < 0 or y >= nr:
             continue
-        wy = fr if dr == 1 else 1.0 - fr
-        for dc in range(2):
+        a = r * (r0 if dr == 0 else r1 if dr == 1 else r2 if dr == 2 else r3 if dr == 3 else r4)
+        for dc in range(5):
             x = ci + dc
             if x < 0 or x >= nc:
                 continue
-            wx = fc if dc == 1 else 1.0 - fc
-            out[y, x] += r * wy * wx
+            out[y, x] += a * (c0 if dc == 0 else c1 if dc == 1 else c2 if dc == 2 else c3 if dc == 3 else c4)
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
@@ -307,10 +343,11 @@ def splat_residual(
     col_map,
     row_map,
     scale,
+    table,
     scratch,
 ):  # pragma: no cover - compiled
-    """scratch[thread] += scale * x (w(v) - w_t(v)) bilinearly at (row_map, col_map) . (i, j, k, 1) for the
-    voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
+    """scratch[thread] += scale * x (w(v) - w_t(v)), spread by the ES kernel (width 5, tabulated in ``table``), at
+    (row_map, col_map) . (i, j, k, 1) for the voxels of bins b0..b1 (``offsets[b]`` is where bin b starts).
 
     w is the exact transfer function (mode 0 above, 1 below, 2 window; TransferFunction.weight), w_t the
     table interpolated as fill_basis_volumes interpolates the basis functions. ``per_bin`` (one value per
@@ -339,7 +376,7 @@ def splat_residual(
                 r = per_bin[b]
                 if r != 0.0:
                     for q in range(p, stop):
-                        _splat_one(out, ijk, q, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
+                        _splat_one(out, ijk, q, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table)
                 p = stop
                 b += 1
             continue
@@ -350,7 +387,7 @@ def splat_residual(
             idx, f = _grid_cell(v, grid_start, grid_inv_step, n_grid)
             r = scale * x * (w - (wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f))
             if r != 0.0:
-                _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3)
+                _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table)
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True)

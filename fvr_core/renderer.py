@@ -41,13 +41,13 @@ import pyfftw
 from . import _kernels
 from . import cache as _cache
 from . import spectra as _sp
-from ._es import es_beta
+from ._es import es_beta, es_transform
 from ._fftsize import next_fast_even_size, next_fast_size
 from ._memory import available_memory, total_memory
 from ._recent import remember
 from ._spectra_kernels import n_tiles as _n_tiles
 from .antialias import suppress_ringing
-from .bands import DEFAULT_BAND_BUDGET, EdgeBands, VoxelBuckets
+from .bands import DEFAULT_BAND_BUDGET, SPLAT_BETA, SPLAT_OVERSAMPLE, EdgeBands, VoxelBuckets
 from .basis import BASES, SVDBasis, ValueBasis, ValueGrid, make_basis
 from .estimate import ErrorEstimator, footprint_gap
 from .scan import Cancelled as _ScanCancelled
@@ -573,6 +573,7 @@ class FourierRenderer:
         self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
+        self._edge_grids: dict[tuple[int, int], _EdgeGrid] = {}
         self._refined: TransferFunction | None = None
         self._exact: _sp.HalfSpectrum | None = None  # the refined transfer function's own spectrum
         self._exact_runs: dict[TransferFunction, list[tuple[int, int]]] = {}  # recent exact_bins answers
@@ -1210,6 +1211,15 @@ class FourierRenderer:
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
 
+    def _edge_grid(self, shape: tuple[int, int]) -> _EdgeGrid:
+        """The exact edges' fine grid and FFTs for images of ``shape`` (kept for the last few sizes)."""
+        grid = self._edge_grids.get(shape)
+        if grid is None:
+            grid = _EdgeGrid(shape, self.threads)
+            _cache.save_wisdom()  # measured once per machine and size
+            self._edge_grids = remember(self._edge_grids, shape, grid, keep=4)
+        return grid
+
     def _slice(
         self,
         spectra: _sp.Spectra,
@@ -1422,13 +1432,14 @@ class FourierRenderer:
             t2 = time.perf_counter()
             band_voxels = 0
             if exact is None and runs:
+                # the band voxels' residual, splatted on a finer grid and taken to the band the slices hold
                 ratio = work.pixel_size / self.data_pixel_size(work.rotation)
-                if ratio < 1.0:  # pixels finer than the voxels: the splat points must become band-limited voxels
-                    plain = out.copy()
-                    band_voxels = self._correct_edges(out, work, transfer, gamma, runs)
-                    out = plain + _within_band(out - plain, ratio)
-                else:  # each pixel gathers the voxels in its footprint: the footprint average of the voxels
-                    band_voxels = self._correct_edges(out, work, transfer, gamma, runs)
+                edges = self._edge_grid(work.shape)
+                edges.fine[...] = 0.0
+                band_voxels = self._correct_edges(edges.fine, work, transfer, gamma, runs, SPLAT_OVERSAMPLE)
+                if band_voxels:
+                    with _kernel_lock:
+                        out += edges.to_pixels(ratio)
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         gap = math.nan
@@ -1492,9 +1503,12 @@ class FourierRenderer:
         transfer: TransferFunction,
         gamma: np.ndarray,
         runs: list[tuple[int, int]] | None = None,
+        oversample: int = 1,
     ) -> int:
-        """Add the exact residual of the band voxels (``runs``, default ``exact_bins(transfer)``) to ``out``;
-        returns how many voxels were splatted."""
+        """Add the exact residual of the band voxels (``runs``, default ``exact_bins(transfer)``) to ``out``,
+        spread by the ES kernel (``fvr_core.bands``) on ``geo``'s pixels, or on a grid ``oversample`` times finer
+        that shares its pixel [0, 0] (``out`` then has that many times more rows and columns; values stay line
+        integrals); returns how many voxels were splatted."""
         runs = self.exact_bins(transfer) if runs is None else runs
         if not runs:
             return 0
@@ -1502,8 +1516,9 @@ class FourierRenderer:
         a = self.volume.index_to_world
         origin = self.volume.world_from_index(np.zeros(3))
         p00 = geo.pixel00
-        col_map = np.append(a.T @ geo.right, (origin - p00) @ geo.right) / geo.pixel_size
-        row_map = np.append(a.T @ geo.down, (origin - p00) @ geo.down) / geo.pixel_size
+        step = geo.pixel_size / oversample
+        col_map = np.append(a.T @ geo.right, (origin - p00) @ geo.right) / step
+        row_map = np.append(a.T @ geo.down, (origin - p00) @ geo.down) / step
         scale = self.volume.voxel_volume / geo.pixel_size**2
         buckets = self._buckets
         assert buckets is not None  # exact edges are on (the caller checked)
@@ -1594,14 +1609,66 @@ class FourierRenderer:
         }
 
 
-def _within_band(image: np.ndarray, voxels_per_pixel: float) -> np.ndarray:
-    """``image`` (float32) without its frequencies beyond the voxels' band, |f| > r / 2 cycles per pixel along
-    either image axis (r < 1: pixels finer than the voxels). Points splatted on fine pixels become the
-    band-limited voxels they stand for, as the spectra's own slices hold them."""
-    rows, cols = image.shape
-    half = 0.5 * float(voxels_per_pixel)
-    mask = (np.abs(np.fft.fftfreq(rows)) <= half)[:, None] & (np.fft.rfftfreq(cols) <= half)[None, :]
-    return np.fft.irfft2(np.fft.rfft2(image) * mask, s=image.shape).astype(np.float32)
+class _EdgeGrid:
+    """The grid :data:`SPLAT_OVERSAMPLE` times finer than an image of ``shape`` (sharing its pixel [0, 0]) that
+    the exact edges are splatted on (ES kernel, ``fvr_core.bands``), and the FFTs that take the splat to the
+    pixel grid.
+
+    :meth:`to_pixels` gives the splatted points' projection band-limited to the pixel grid (the kernel's
+    transform divided out, an even axis's two Nyquist frequencies averaged) and, where the pixels are finer than the
+    voxels, to the voxels' band: the image the spectra's slices give of the same voxels, so that the readout's
+    footprint gap covers a dragged frame as it covers a settled one (issue 14: the bilinear splat on the pixels
+    themselves was a blurred model, under-reported by up to 0.5x on pixels not aligned with the voxels).
+    """
+
+    def __init__(self, shape: tuple[int, int], threads: int) -> None:
+        rows, cols = shape
+        nr, nc = SPLAT_OVERSAMPLE * rows, SPLAT_OVERSAMPLE * cols
+        self.shape = (rows, cols)
+        self.fine = pyfftw.empty_aligned((nr, nc), dtype=np.float32)
+        self._spec = pyfftw.empty_aligned((nr, nc // 2 + 1), dtype=np.complex64)
+        self._band = pyfftw.empty_aligned((rows, cols // 2 + 1), dtype=np.complex64)
+        self._image = pyfftw.empty_aligned((rows, cols), dtype=np.float32)
+        flags = ("FFTW_MEASURE", "FFTW_DESTROY_INPUT")
+        self._forward = pyfftw.FFTW(
+            self.fine, self._spec, axes=(0, 1), threads=threads, flags=flags, planning_timelimit=0.5
+        )
+        self._inverse = pyfftw.FFTW(
+            self._band,
+            self._image,
+            axes=(0, 1),
+            direction="FFTW_BACKWARD",
+            threads=threads,
+            flags=flags,
+            planning_timelimit=0.5,
+        )
+        kr = np.rint(np.fft.fftfreq(rows) * rows).astype(np.int64)  # the pixel grid's frequencies (cycles)
+        kc = np.arange(cols // 2 + 1)
+        self._rows = kr % nr  # where they lie in the fine grid's spectrum
+        self._cols = kc
+        self._nyquist = rows // 2 if rows % 2 == 0 else -1
+        self._fr, self._fc = np.abs(kr) / rows, kc / cols  # cycles per pixel
+        width = _kernels.SPLAT_WIDTH
+        self._deconvolve = (
+            1.0 / es_transform(kr / nr, width, SPLAT_BETA)[:, None] / es_transform(kc / nc, width, SPLAT_BETA)[None, :]
+        ).astype(np.float32)
+
+    def to_pixels(self, voxels_per_pixel: float) -> np.ndarray:
+        """The image (rows, cols) float32 of what :attr:`fine` holds; ``fine`` is consumed. A view of a buffer
+        the next call overwrites."""
+        nr = self.fine.shape[0]
+        self._forward()
+        spec, cols = self._spec, self._cols.size
+        np.take(spec[:, :cols], self._rows, axis=0, out=self._band)
+        if self._nyquist >= 0:  # bin -rows/2 stands for -rows/2 and +rows/2 (the columns' pair: c2r averages it)
+            k = self._nyquist
+            self._band[k] = 0.5 * (spec[nr - k, :cols] + spec[k, :cols])
+        self._band *= self._deconvolve
+        if voxels_per_pixel < 1.0:
+            half = 0.5 * float(voxels_per_pixel)
+            self._band *= (self._fr <= half)[:, None] & (self._fc <= half)[None, :]
+        self._inverse()
+        return self._image
 
 
 def render_volume(volume: Volume, rotation: np.ndarray, transfer: TransferFunction, **kwargs) -> Frame:
