@@ -245,6 +245,8 @@ class MainWindow(QMainWindow):
         source.setFeatures(right.features())
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, source)
         self.tabifyDockWidget(right, source)
+        # a tab beside Controls, not stacked over it: stacked, it pushed the Display box out of sight
+        self.tabifyDockWidget(right, self.effects.dock)
         right.raise_()
         nav = self.navigator
         nav.setFeatures(right.features() | QDockWidget.DockWidgetFeature.DockWidgetClosable)
