@@ -12,6 +12,7 @@ hidden pane follows no signal. Without OpenGL (or VTK) the pane says so and the 
 
 from __future__ import annotations
 
+import gc
 import itertools
 import time
 from collections.abc import Callable
@@ -223,6 +224,10 @@ class NavigatorPane(QDockWidget):
         self._worker.table_found.connect(self._on_table_found)
         self._worker.failed.connect(self._on_failed)
         self._thread.start()
+        # VTK's and pyvista's objects (2e5, imported now, never garbage) join the start-up's in the permanent
+        # generation: each full collection in the GUI thread traversed them, 120-135 ms a time with the pane open
+        gc.collect()
+        gc.freeze()
 
     def eventFilter(self, obj: Any, event: QEvent) -> bool:
         if obj is self.plotter and event.type() == QEvent.Type.Resize:
