@@ -83,7 +83,8 @@ def test_level_and_width_are_per_cent_of_the_maximum_without_units(window, small
     open_and_wait(win, plain)
     settle(qtbot, win)
     level, width = win.controls.level, win.controls.width
-    assert level.suffix() == " %"
+    # the side panel follows a shown frame within PANEL_MS (its refresh is throttled), not always at once
+    qtbot.waitUntil(lambda: level.suffix() == " %", timeout=2_000)
     image_max = float(win.scheduler.frame.image.max())
     _type(qtbot, width, "40")
     _type(qtbot, level, "50")
