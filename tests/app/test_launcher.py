@@ -196,8 +196,9 @@ def test_ctrl_c_in_batch_mode_says_interrupted(tmp_path, phantom_nrrd) -> None:
     import signal
     import time
 
+    shot = tmp_path / "shot.png"  # written when the run is done
     proc = subprocess.Popen(
-        [sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--quit"],
+        [sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--screenshot", str(shot), "--quit"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -207,7 +208,9 @@ def test_ctrl_c_in_batch_mode_says_interrupted(tmp_path, phantom_nrrd) -> None:
     time.sleep(4.0)  # the window is up and the volume is being prepared
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
-    if proc.returncode == 0:
+    if proc.returncode == 0 or (proc.returncode == -signal.SIGINT and shot.is_file()):
+        # done before the interrupt (its screenshot written); a SIGINT in the interpreter's last moments, after
+        # Python has given the signal back to the system, ends it as the shell's Ctrl-C does (seen once in CI)
         pytest.skip("the run finished before the interrupt arrived")
-    assert proc.returncode == 130, err
+    assert proc.returncode == 130, f"exit status {proc.returncode}, stdout {out!r}, stderr {err!r}"
     assert "fvr: interrupted" in err and "fvr: error: \n" not in err + "\n" and "Traceback" not in err
