@@ -70,6 +70,9 @@ class Effects:
         return bool(self.classes) or self.depth > 0.0 or self.relief_px > 0.0
 
     def to_dict(self, pixel_size: float | None = None) -> dict:
+        """JSON-able: the classes, ``depth_cue`` (if on) and ``shading`` (if on; ``relief_mm`` too with
+        ``pixel_size``), as the sidecars of ``fvr render`` and the viewer's colour export write them; read back
+        by :meth:`from_dict`."""
         out: dict = {"classes": [c.to_dict() for c in self.classes]}
         if self.depth > 0:
             out["depth_cue"] = {"strength": self.depth}
@@ -78,6 +81,22 @@ class Effects:
             if pixel_size is not None:
                 out["shading"]["relief_mm"] = self.relief_px * pixel_size
         return out
+
+    @classmethod
+    def from_dict(cls, d: object) -> Effects:
+        """The Effects of a :meth:`to_dict` (a sidecar's or a remembered one): ``ValueError`` naming the part
+        that is not one (the caller falls back to ``Effects()``)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"effects must be a JSON object, got {type(d).__name__}")
+        try:
+            classes = tuple(ColourClass.from_dict(c) for c in d.get("classes") or ())
+            depth = float((d.get("depth_cue") or {}).get("strength", 0.0))
+            shading = d.get("shading") or {}
+            relief = float(shading.get("relief_px", 0.0))
+            light = float(shading.get("light_angle_deg", cls.light_deg))
+            return cls(classes, depth, relief, light)
+        except (KeyError, TypeError, AttributeError, ValueError) as exc:
+            raise ValueError(f"not a valid effects record ({type(exc).__name__}: {exc})") from None
 
 
 @dataclass(frozen=True)

@@ -99,3 +99,24 @@ def test_the_estimate_covers_each_class_and_says_what_it_does_not(ct) -> None:
 def test_bad_effects_are_refused_in_one_line(kwargs, message) -> None:
     with pytest.raises(ValueError, match=message):
         Effects(**kwargs)
+
+
+def test_effects_round_trip_through_json_and_bad_records_are_refused() -> None:
+    import json
+
+    eff = Effects(tuple(CLASSES), depth=0.4, relief_px=3.5, light_deg=45.0)
+    back = Effects.from_dict(json.loads(json.dumps(eff.to_dict(pixel_size=0.7))))
+    assert back == eff
+    assert Effects.from_dict(Effects().to_dict()) == Effects()
+    assert Effects.from_dict({}) == Effects()
+    for bad in (
+        [],
+        "x",
+        {"classes": [{"transfer_function": {"mode": "sideways", "lo": 1}, "colour_rgb": [1, 1, 1]}]},
+        {"classes": [{"colour_rgb": [1, 1, 1]}]},
+        {"depth_cue": {"strength": 7}},
+        {"shading": {"relief_px": "a lot"}},
+        {"classes": 3},
+    ):
+        with pytest.raises(ValueError, match="effects"):
+            Effects.from_dict(bad)
