@@ -89,7 +89,7 @@ def build_actions(win: Any) -> None:
     win.act_burn_in.setChecked(win.exporter.annotate)
     win.act_quit = _action(win, "&Quit", win.close, K.Quit, "Close the viewer")
     win.act_undo = _action(
-        win, "&Undo", win.history.undo, K.Undo, "Undo the last transfer-function, view, window or zoom change"
+        win, "&Undo", win.history.undo, K.Undo, "Undo the last transfer-function, view, window, zoom or effects change"
     )
     win.act_redo = _action(win, "&Redo", win.history.redo, K.Redo, "Redo the change undone last")
     # Ctrl+Shift+Z everywhere (the platform's Redo may be Ctrl+Y only), as the help says

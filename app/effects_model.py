@@ -49,6 +49,16 @@ class EffectsModel:
         if changed or finished:
             self.changed.emit(effects, finished)
 
+    def restore(self, effects: Effects) -> None:
+        """Set ``effects`` back (undo, redo, a file's remembered effects): a finished change; the preset named is
+        the one whose classes these are, else the present one while classes remain (they were edited from it)."""
+        named = [p for p, classes in self.presets.items() if tuple(classes) == effects.classes]
+        if named:
+            self.preset = named[0]
+        elif not effects.classes:
+            self.preset = ""
+        self.set_effects(effects, finished=True)
+
     def set_preset(self, name: str) -> None:
         """Colour classes from a preset of ``resources/class_presets.json`` ("" : no classes, grey)."""
         if name and name not in self.presets:

@@ -114,7 +114,11 @@ class EffectsPanel(QWidget):
 
     def show_effects(self, effects: Effects) -> None:
         """Show the effects (no signals back)."""
-        for w, v in ((self.depth, round(100 * effects.depth)), (self.relief, round(2 * effects.relief_px))):
+        for w, v in (
+            (self.depth, round(100 * effects.depth)),
+            (self.relief, round(2 * effects.relief_px)),
+            (self.light, round(effects.light_deg) % 360),
+        ):
             w.blockSignals(True)
             w.setValue(v)
             w.blockSignals(False)

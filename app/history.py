@@ -1,9 +1,11 @@
-"""History: undo and redo of the transfer function, the view rotation, the grey window and the zoom and pan
-(no Qt).
+"""History: undo and redo of the transfer function, the view rotation, the grey window, the zoom and pan and the
+effects (colour classes, depth cue, shading) (no Qt).
 
 A step is what is reported as *finished*: a slider or histogram-line release, a typed value, a mode, a preset,
-a view key, a roll, the end of a trackball or window drag, and a zoom or pan that has come to rest (wheel
-notches in a row, a pan drag, the zoom keys, zoom to fit: the canvas's ``framing_change_finished``). The
+a view key, a roll, the end of a trackball or window drag, a zoom or pan that has come to rest (wheel
+notches in a row, a pan drag, the zoom keys, zoom to fit: the canvas's ``framing_change_finished``), and a
+finished effects change (a class preset, a class region's release, a depth or shading slider's release: the
+EffectsModel's ``changed`` with ``finished``). The
 intermediate values of a drag never become steps, so a whole drag or wheel gesture is undone at once. Undoing
 sets the model (and the canvas's framing) back through their setters without recording a new step. A newly
 opened volume starts a new history.
@@ -18,7 +20,9 @@ import numpy as np
 from psygnal import Signal
 
 from fvr_core import TransferFunction
+from fvr_core.effects import Effects
 
+from .effects_model import EffectsModel
 from .model import DisplaySettings, Framing, ViewModel
 
 __all__ = ["History", "Snapshot"]
@@ -26,8 +30,9 @@ __all__ = ["History", "Snapshot"]
 
 @dataclass(frozen=True, eq=False)
 class Snapshot:
-    """The undoable state: the rotation, the transfer function, the grey window (with auto window and invert)
-    and the framing (None while the history follows no canvas)."""
+    """The undoable state: the rotation, the transfer function, the grey window (with auto window and invert),
+    the framing (None while the history follows no canvas) and the effects (``Effects()`` while it follows no
+    EffectsModel)."""
 
     rotation: np.ndarray
     transfer: TransferFunction
@@ -35,6 +40,7 @@ class Snapshot:
     auto_window: bool = True
     invert: bool = False
     framing: Framing | None = None
+    effects: Effects = Effects()
 
     def same_view(self, other: Snapshot) -> bool:
         return bool(np.allclose(self.rotation, other.rotation, atol=1e-9))
@@ -57,13 +63,14 @@ class Snapshot:
             and self.same_view(other)
             and self.same_display(other)
             and self.same_framing(other)
+            and self.effects == other.effects
         )
 
     __hash__ = None  # type: ignore[assignment]
 
     def change_to(self, other: Snapshot) -> str:
         """What changes from this state to ``other``, for the Edit menu ('view', 'zoom/pan', 'grey window',
-        'transfer function', or several of them)."""
+        'transfer function', 'colour classes', 'depth cue', 'shading', or several of them)."""
         parts = [] if self.same_view(other) else ["view"]
         if not self.same_framing(other):
             parts.append("zoom/pan")
@@ -71,6 +78,13 @@ class Snapshot:
             parts.append("grey window")
         if self.transfer != other.transfer:
             parts.append("transfer function")
+        a, b = self.effects, other.effects
+        if a.classes != b.classes:
+            parts.append("colour classes")
+        if a.depth != b.depth:
+            parts.append("depth cue")
+        if (a.relief_px, a.light_deg) != (b.relief_px, b.light_deg):
+            parts.append("shading")
         if not parts:
             return "nothing"
         return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
@@ -98,6 +112,7 @@ class History:
         self._redo: list[Snapshot] = []
         self._get_framing: Callable[[], Framing] | None = None
         self._set_framing: Callable[[Framing], None] | None = None
+        self._effects: EffectsModel | None = None
         self._done = self._live()  # the last finished value of each part
         self._current: Snapshot | None = self._done
         self._applying = False
@@ -115,6 +130,19 @@ class History:
         if self._current is not None:
             self._current = self._done
 
+    def follow_effects(self, effects: EffectsModel) -> None:
+        """Undo the effects too: each finished change of ``effects`` (a preset, a region's or slider's release)
+        is a step; its intermediate drag values are not."""
+        self._effects = effects
+        self._done = replace(self._done, effects=effects.effects)
+        if self._current is not None:
+            self._current = replace(self._current, effects=effects.effects)
+        effects.changed.connect(self._on_effects_changed)
+
+    def _on_effects_changed(self, effects: Effects, finished: bool) -> None:
+        if finished:
+            self._finish(effects=effects)
+
     def _framing(self) -> Framing | None:
         if self._get_framing is None:
             return None
@@ -124,7 +152,10 @@ class History:
     def _live(self) -> Snapshot:
         """The model's (and the canvas's) values now, finished or not."""
         d = self._model.display
-        return Snapshot(self._model.rotation, self._model.transfer, d.window, d.auto_window, d.invert, self._framing())
+        effects = self._effects.effects if self._effects is not None else Effects()
+        return Snapshot(
+            self._model.rotation, self._model.transfer, d.window, d.auto_window, d.invert, self._framing(), effects
+        )
 
     # ---------------------------------------------------------------------------------- recording
     def _on_volume_changed(self, _info: object) -> None:
@@ -152,7 +183,7 @@ class History:
 
     def _finish(self, **parts: object) -> None:
         """One part finished changing (``rotation``, ``transfer``, ``window``/``auto_window``/``invert``,
-        ``framing``): a step when the finished state differs from the present one."""
+        ``framing``, ``effects``): a step when the finished state differs from the present one."""
         if self._applying:
             return
         self._done = new = replace(self._done, **parts)  # type: ignore[arg-type]
@@ -224,6 +255,8 @@ class History:
             self._model.set_display(window=state.window, auto_window=state.auto_window, invert=state.invert)
             if state.framing is not None and self._set_framing is not None:
                 self._set_framing(state.framing)
+            if self._effects is not None:
+                self._effects.restore(state.effects)
         finally:
             self._applying = False
         self.changed.emit()

@@ -181,6 +181,7 @@ class MainWindow(QMainWindow):
         self.effects = EffectsController(
             self, model, self.scheduler, self.service, self.histogram, self.exporter, self.show_error, status
         )
+        self.history.follow_effects(self.effects.model)  # a finished effects change is a step too
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled
         self.volume_loaded = self.installer.volume_loaded

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from app.history import History
@@ -102,3 +104,38 @@ def test_zoom_pan_and_window_are_steps_made_of_finished_values_only() -> None:
     assert not history.can_undo
     assert history.redo() and history.redo() and history.redo()
     assert model.display.window == (20.0, 600.0) and not model.display.auto_window
+
+
+def test_finished_effects_changes_are_steps_and_drag_values_are_not() -> None:
+    """Issue 19: a preset, a class region's release and a depth or shading slider's release are steps; undo sets
+    the effects (and the preset's name) back without recording."""
+    from app.effects_model import EffectsModel
+    from fvr_core.effects import Effects
+
+    model, history = _model_and_history()
+    effects = EffectsModel(model)
+    history.follow_effects(effects)
+    effects.set_preset("bone-soft-vessels")
+    assert history.undo_text() == "Undo colour classes change"
+    preset = effects.effects
+    for lo in (-90.0, -60.0, -30.0):  # a region drag: intermediate edges, then the release
+        effects.set_class_edges(0, lo, lo + 250.0, finished=False)
+    effects.set_class_edges(0, 0.0, 250.0, finished=True)
+    dragged = effects.effects
+    for d in (0.1, 0.3, 0.5):
+        effects.set_depth(d, finished=False)
+    effects.set_depth(0.6, finished=True)
+    assert history.undo_text() == "Undo depth cue change"
+    effects.set_shading(2.0, 90.0, finished=True)
+    assert history.undo_text() == "Undo shading change"
+    model.set_threshold(700.0, finished=True)  # the steps interleave with the other parts'
+    assert history.undo() and model.transfer.lo != 700.0
+    assert history.undo() and effects.effects == replace(dragged, depth=0.6)
+    assert history.undo() and effects.effects == dragged  # the whole depth drag at once
+    assert history.undo() and effects.effects == preset and effects.preset == "bone-soft-vessels"
+    assert history.undo() and effects.effects == Effects() and effects.preset == ""
+    assert not history.can_undo
+    assert history.redo_text() == "Redo colour classes change"
+    assert history.redo() and effects.effects == preset and effects.preset == "bone-soft-vessels"
+    effects.set_effects(preset, finished=True)  # a release without a change: no step, and redo stays
+    assert history.can_redo

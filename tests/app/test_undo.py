@@ -185,3 +185,55 @@ def test_a_window_drag_and_a_typed_width_are_steps(loaded, qtbot) -> None:
     shown = (w0[1] - w0[0]) / scale
     qtbot.waitUntil(lambda: box.value() == pytest.approx(shown, rel=1e-3), timeout=2000)  # the box follows
     settle(qtbot, win)
+
+
+def test_effects_changes_are_steps_undone_with_the_image(loaded, qtbot) -> None:
+    """Issue 19: a class preset chosen with the keyboard and a depth-cue slider drag are one step each; Ctrl+Z
+    puts the effects, the panel and the image back, Ctrl+Shift+Z redoes."""
+    from fvr_core.effects import EffectsFrame
+    from fvr_core.reference import relative_error
+
+    win = loaded
+    settle(qtbot, win)
+    grey = win.scheduler.frame.image.copy()
+
+    def shown_depth() -> float:
+        """The depth cue of the settled frame shown (-1 while it is not settled)."""
+        frame = win.scheduler.frame
+        return frame.effects.depth if isinstance(frame, EffectsFrame) and win.scheduler.is_settled() else -1.0
+
+    panel, model = win.effects.panel, win.effects.model
+    win.effects.dock.raise_()
+    panel.preset.setFocus()
+    QTest.keyClick(panel.preset, Qt.Key.Key_Down)  # the first preset
+    name = panel.preset.currentData()
+    assert name and model.preset == name and model.effects.classes
+    qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=30_000)
+    coloured = win.scheduler.frame.rgb.copy()
+    assert win.act_undo.text() == "&Undo colour classes change"
+    slider = panel.depth
+    c = slider_handle_centre(slider)
+    end = QPoint(slider.width() - 4, c.y())
+    drag(qtbot, slider, [c, *(QPoint(int(x), c.y()) for x in np.linspace(c.x(), end.x(), 8)[1:])], wait_ms=30)
+    assert model.effects.depth > 0.9
+    qtbot.waitUntil(lambda: shown_depth() > 0.9, timeout=60_000)
+    cued = win.scheduler.frame.rgb.copy()
+    assert relative_error(cued, coloured) > 0.05
+    assert win.act_undo.text() == "&Undo depth cue change"
+
+    _activate(qtbot, win)
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL)  # the whole drag at once
+    assert model.effects.depth == 0.0 and model.effects.classes and panel.depth.value() == 0
+    qtbot.waitUntil(lambda: shown_depth() == 0.0, timeout=60_000)
+    assert relative_error(win.scheduler.frame.rgb, coloured) < 1e-4  # the image is back
+    assert win.act_undo.text() == "&Undo colour classes change"
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL)
+    assert not model.effects.active and panel.preset.currentIndex() == 0 and not win.act_undo.isEnabled()
+    qtbot.waitUntil(lambda: not isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000)
+    assert relative_error(win.scheduler.frame.image, grey) < 1e-4  # grey again
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL | SHIFT)
+    assert model.preset == name and panel.preset.currentData() == name and model.effects.classes
+    QTest.keyClick(win, Qt.Key.Key_Z, CTRL | SHIFT)
+    assert model.effects.depth > 0.9 and panel.depth.value() > 90
+    qtbot.waitUntil(lambda: shown_depth() > 0.9, timeout=60_000)
+    assert relative_error(win.scheduler.frame.rgb, cued) < 1e-4
