@@ -49,11 +49,14 @@ class EffectsModel:
         if changed or finished:
             self.changed.emit(effects, finished)
 
-    def restore(self, effects: Effects) -> None:
-        """Set ``effects`` back (undo, redo, a file's remembered effects): a finished change; the preset named is
-        the one whose classes these are, else the present one while classes remain (they were edited from it)."""
+    def restore(self, effects: Effects, preset: str | None = None) -> None:
+        """Set ``effects`` back (undo, redo, a file's remembered effects): a finished change. The preset named is
+        ``preset`` if it is a known one, else the one whose classes these are, else the present one while
+        classes remain (they were edited from it)."""
         named = [p for p, classes in self.presets.items() if tuple(classes) == effects.classes]
-        if named:
+        if preset in self.presets and effects.classes:
+            self.preset = preset
+        elif named:
             self.preset = named[0]
         elif not effects.classes:
             self.preset = ""

@@ -10,8 +10,10 @@ from PySide6.QtCore import QObject, QSettings, Qt, Signal
 from PySide6.QtWidgets import QLabel, QProgressBar, QPushButton
 
 from fvr_core import TransferFunction, default_threshold, named_view
+from fvr_core.effects import Effects
 
 from .canvas import ImageCanvas
+from .effects_model import EffectsModel
 from .jobs import PrepareJob, VolumeInfo
 from .model import Framing, ViewModel
 from .panels import PanelSync
@@ -28,9 +30,9 @@ def default_transfer(info: VolumeInfo) -> TransferFunction:
 
 
 class VolumeInstaller(QObject):
-    """Puts a newly built volume into the model: the transfer function and view this file was last shown with
-    (Open recent's memory; a file never opened before gets the modality's default), or the command line's; the
-    view is kept on a rebuild; auto window and zoom to fit.
+    """Puts a newly built volume into the model: the transfer function, view and effects this file was last shown
+    with (Open recent's memory; a file never opened before gets the modality's default transfer function and
+    keeps the effects shown), or the command line's; the view is kept on a rebuild; auto window and zoom to fit.
 
     Signals
     -------
@@ -64,12 +66,19 @@ class VolumeInstaller(QObject):
         self._current_job: PrepareJob | None = None
         self.loaded_job: PrepareJob | None = None  # the load of the volume shown: a rebuild repeats it
         self._started_jobs: dict[int, PrepareJob] = {}
+        self._effects: EffectsModel | None = None
+        self._installing = False  # within _on_volume_changed: the state is half the old file's
         service.prepare_started.connect(self._on_prepare_started)
         service.volume_changed.connect(self._on_volume_changed)
         service.volume_released.connect(self._on_volume_released)
         model.transfer_change_finished.connect(self._remember_view)
         model.rotation_change_finished.connect(self._remember_view)
         canvas.framing_change_finished.connect(self._remember_view)
+
+    def follow_effects(self, effects: EffectsModel) -> None:
+        """Remember each file's effects too (each finished change), and restore them when it is opened again."""
+        self._effects = effects
+        effects.changed.connect(lambda _e, finished: finished and not self._installing and self._remember_view())
 
     def set_pending_state(
         self,
@@ -95,10 +104,18 @@ class VolumeInstaller(QObject):
             del self._started_jobs[next(iter(self._started_jobs))]
 
     def _on_volume_changed(self, info: VolumeInfo) -> None:
+        self._installing = True
+        try:
+            self._install(info)
+        finally:
+            self._installing = False
+
+    def _install(self, info: VolumeInfo) -> None:
         self.loaded_job = self._started_jobs.get(info.job_id, self._current_job)
         same_volume = self.keep_rotation and self._model.info is not None
         model = self._model
         tf, remembered_rotation, framing = (model.transfer, None, None) if same_volume else self._initial_state(info)
+        effects = None if same_volume else self._remembered_effects(info)
         model.set_volume(info)  # the panels take the new ranges and histogram
         self._recent.add(self.loaded_job, info)
         pending = self.pending_state or {}
@@ -116,6 +133,8 @@ class VolumeInstaller(QObject):
             self._canvas.set_fit_zoom(min(1.6, info.field_of_view / max(extent, 1e-9)))
             model.set_display(auto_window=True)  # auto window/level on load
         model.set_transfer(tf, finished=False)
+        if effects is not None and self._effects is not None:
+            self._effects.restore(*effects)
         rotation = pending.get("rotation")
         if rotation is None:
             rotation = model.rotation if same_volume else remembered_rotation
@@ -170,9 +189,28 @@ class VolumeInstaller(QObject):
             pass
         return tf, rotation, framing
 
+    def _remembered_effects(self, info: VolumeInfo) -> tuple[Effects, str] | None:
+        """The effects this file was last shown with and their preset's name (None: none remembered, the
+        effects shown stay); a damaged entry gives no effects (with a message), never an error."""
+        memory = self._recent.remembered(self.loaded_job, info)
+        if self._effects is None or "effects" not in memory:
+            return None
+        try:
+            return Effects.from_dict(memory["effects"]), str(memory.get("effects_preset", ""))
+        except ValueError as exc:
+            self._status(f"The remembered colour classes, depth cue and shading of {info.name} are unusable ({exc})", 8000)
+            return Effects(), ""
+
     def _remember_view(self, *_args: object) -> None:
         if self._model.info is not None and not self._scripted:
-            self._recent.remember_view(self._model.transfer, self._model.rotation, self._canvas.framing())
+            effects = self._effects
+            self._recent.remember_view(
+                self._model.transfer,
+                self._model.rotation,
+                self._canvas.framing(),
+                None if effects is None else effects.effects,
+                "" if effects is None else effects.preset,
+            )
 
     def _on_volume_released(self) -> None:
         self._model.set_volume(None)

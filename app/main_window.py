@@ -182,6 +182,7 @@ class MainWindow(QMainWindow):
             self, model, self.scheduler, self.service, self.histogram, self.exporter, self.show_error, status
         )
         self.history.follow_effects(self.effects.model)  # a finished effects change is a step too
+        self.installer.follow_effects(self.effects.model)  # and remembered with the file (Open recent)
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled
         self.volume_loaded = self.installer.volume_loaded

@@ -1,6 +1,6 @@
 """RecentFiles: the File menu's "Open recent": how each volume was opened, so it reopens the same way, and the
-transfer function, view, zoom and pan it was last shown with (per file: the next patient's file opens with the
-defaults)."""
+transfer function, view, zoom and pan and effects (colour classes, depth cue, shading) it was last shown with
+(per file: the next patient's file opens with the defaults)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from PySide6.QtCore import QObject, QSettings, Signal
 from PySide6.QtWidgets import QMenu
 
 from fvr_core import TransferFunction
+from fvr_core.effects import Effects
 from fvr_core.io import RawParams
 
 from .jobs import PrepareJob, VolumeInfo
@@ -22,6 +23,8 @@ from .model import Framing
 __all__ = ["RecentFiles", "MAX_RECENT"]
 
 MAX_RECENT = 10
+#: what is remembered of each file's last showing
+REMEMBERED = ("transfer", "rotation", "framing", "effects", "effects_preset")
 
 
 def _key(entry: dict) -> tuple[str, str | None]:
@@ -83,18 +86,26 @@ class RecentFiles(QObject):
 
     def remembered(self, job: PrepareJob | None, info: VolumeInfo) -> dict:
         """What was remembered of this file's last showing (``transfer``: a dict, ``rotation``: 9 numbers,
-        ``framing``: the canvas's zoom and pan, 3 numbers), or ``{}`` for a file never opened before."""
+        ``framing``: the canvas's zoom and pan, 3 numbers, ``effects``: ``Effects.to_dict``, ``effects_preset``: the
+        class preset's name), or ``{}`` for a file never opened before."""
         entry = self.entry_for(job, info)
         if entry is None or self._scripted:
             return {}
         for e in self.entries():
             if _key(e) == _key(entry):
-                return {k: e[k] for k in ("transfer", "rotation", "framing") if k in e}
+                return {k: e[k] for k in REMEMBERED if k in e}
         return {}
 
-    def remember_view(self, transfer: TransferFunction, rotation: np.ndarray, framing: Framing | None = None) -> None:
-        """Store the transfer function, view rotation and framing (the canvas's zoom and pan) with the entry of
-        the volume shown (if it has one)."""
+    def remember_view(
+        self,
+        transfer: TransferFunction,
+        rotation: np.ndarray,
+        framing: Framing | None = None,
+        effects: Effects | None = None,
+        preset: str = "",
+    ) -> None:
+        """Store the transfer function, view rotation, framing (the canvas's zoom and pan) and effects (with the
+        name of the class preset they came from) with the entry of the volume shown (if it has one)."""
         if self._scripted or self._current is None:
             return
         entries = self.entries()
@@ -104,6 +115,9 @@ class RecentFiles(QObject):
                 e["rotation"] = [round(float(x), 12) for x in np.asarray(rotation, dtype=float).ravel()]
                 if framing is not None:
                     e["framing"] = [round(float(x), 9) for x in framing]
+                if effects is not None:
+                    e["effects"] = effects.to_dict()
+                    e["effects_preset"] = preset if effects.classes else ""
                 self._settings.setValue("files/recent", json.dumps(entries[:MAX_RECENT]))
                 return
 

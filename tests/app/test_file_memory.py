@@ -96,3 +96,76 @@ def test_each_file_keeps_its_zoom_and_pan(window, phantom_nrrd, open_and_wait, q
         action.trigger()
     np.testing.assert_allclose(canvas.framing(), fitted, rtol=1e-6, atol=1e-6)
     settle(qtbot, win)
+
+
+def test_each_file_keeps_its_effects_and_a_damaged_entry_opens_without(
+    window, phantom_nrrd, open_and_wait, qtbot, tmp_path
+):
+    """Issue 19: the colour classes, depth cue and shading are remembered per file (chosen with real keys);
+    Open recent brings them back and the image is in colour again; a damaged entry opens without effects."""
+    import json
+
+    from PySide6.QtCore import QSettings
+
+    from fvr_core.effects import Effects, EffectsFrame
+
+    win = window
+    a, b = tmp_path / "patient_a.nrrd", tmp_path / "patient_b.nrrd"
+    shutil.copy(phantom_nrrd, a)
+    shutil.copy(phantom_nrrd, b)
+    open_and_wait(win, path=a)
+    panel, model = win.effects.panel, win.effects.model
+    win.effects.dock.raise_()
+    panel.preset.setFocus()
+    QTest.keyClick(panel.preset, Qt.Key.Key_Down)  # the first preset
+    name = panel.preset.currentData()
+    panel.depth.setFocus()
+    for _ in range(3):
+        QTest.keyClick(panel.depth, Qt.Key.Key_PageUp)  # 10 steps each: strength 0.3
+    panel.relief.setFocus()
+    QTest.keyClick(panel.relief, Qt.Key.Key_PageUp)
+    effects_a = model.effects
+    assert effects_a.classes and effects_a.depth == pytest.approx(0.3) and effects_a.relief_px > 0
+    settle(qtbot, win)
+
+    open_and_wait(win, path=b)  # never opened before: the effects shown stay
+    assert model.effects == effects_a
+    panel.preset.setFocus()
+    QTest.keyClick(panel.preset, Qt.Key.Key_Home)  # off
+    panel.depth.setFocus()
+    QTest.keyClick(panel.depth, Qt.Key.Key_Home)
+    panel.relief.setFocus()
+    QTest.keyClick(panel.relief, Qt.Key.Key_Home)
+    assert not model.effects.active
+    settle(qtbot, win)
+
+    action = next(x for x in win.recent_menu.actions() if x.statusTip() == str(a))
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        action.trigger()
+    assert model.effects == effects_a and model.preset == name and panel.preset.currentData() == name
+    assert panel.depth.value() == 30
+    qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000)
+    assert win.scheduler.frame.effects == effects_a and win.scheduler.frame.rgb is not None
+    assert not win.act_undo.isEnabled()  # the opening state is no undo step
+
+    action = next(x for x in win.recent_menu.actions() if x.statusTip() == str(b))
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        action.trigger()
+    assert model.effects == Effects()
+
+    settings = QSettings()
+    entries = json.loads(str(settings.value("files/recent")))
+    for e in entries:
+        if e["path"] == str(a):
+            e["effects"] = {"classes": [{"transfer_function": {"mode": "sideways"}}], "depth_cue": "deep"}
+    settings.setValue("files/recent", json.dumps(entries))
+    win.recent.update_menu()
+    tf_a = next(e for e in entries if e["path"] == str(a))["transfer"]
+    model.restore(effects_a)  # shown before the damaged file opens: it opens without
+    settle(qtbot, win)
+    action = next(x for x in win.recent_menu.actions() if x.statusTip() == str(a))
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        action.trigger()
+    assert model.effects == Effects() and panel.preset.currentIndex() == 0
+    assert win.state.transfer.to_dict() == tf_a  # the rest of the entry still counts
+    settle(qtbot, win)
