@@ -22,7 +22,6 @@ from psygnal import Signal
 from fvr_core import TransferFunction
 from fvr_core.effects import Effects
 
-from .effects_model import EffectsModel
 from .model import DisplaySettings, Framing, ViewModel
 
 __all__ = ["History", "Snapshot"]
@@ -112,7 +111,8 @@ class History:
         self._redo: list[Snapshot] = []
         self._get_framing: Callable[[], Framing] | None = None
         self._set_framing: Callable[[Framing], None] | None = None
-        self._effects: EffectsModel | None = None
+        self._get_effects: Callable[[], Effects] | None = None
+        self._set_effects: Callable[[Effects], None] | None = None
         self._done = self._live()  # the last finished value of each part
         self._current: Snapshot | None = self._done
         self._applying = False
@@ -130,16 +130,17 @@ class History:
         if self._current is not None:
             self._current = self._done
 
-    def follow_effects(self, effects: EffectsModel) -> None:
-        """Undo the effects too: each finished change of ``effects`` (a preset, a region's or slider's release)
-        is a step; its intermediate drag values are not."""
-        self._effects = effects
-        self._done = replace(self._done, effects=effects.effects)
+    def follow_effects(self, get: Callable[[], Effects], set_: Callable[[Effects], None]) -> None:
+        """Undo the effects too: ``get`` reads them, ``set_`` restores them (``EffectsModel.restore``). Connect
+        the EffectsModel's ``changed`` to :meth:`record_effects`."""
+        self._get_effects, self._set_effects = get, set_
+        self._done = replace(self._done, effects=get())
         if self._current is not None:
-            self._current = replace(self._current, effects=effects.effects)
-        effects.changed.connect(self._on_effects_changed)
+            self._current = replace(self._current, effects=self._done.effects)
 
-    def _on_effects_changed(self, effects: Effects, finished: bool) -> None:
+    def record_effects(self, effects: Effects, finished: bool) -> None:
+        """The effects changed: a step when the change is finished (a preset, a region's or slider's release);
+        a drag's intermediate values are none."""
         if finished:
             self._finish(effects=effects)
 
@@ -152,7 +153,7 @@ class History:
     def _live(self) -> Snapshot:
         """The model's (and the canvas's) values now, finished or not."""
         d = self._model.display
-        effects = self._effects.effects if self._effects is not None else Effects()
+        effects = self._get_effects() if self._get_effects is not None else Effects()
         return Snapshot(
             self._model.rotation, self._model.transfer, d.window, d.auto_window, d.invert, self._framing(), effects
         )
@@ -255,8 +256,8 @@ class History:
             self._model.set_display(window=state.window, auto_window=state.auto_window, invert=state.invert)
             if state.framing is not None and self._set_framing is not None:
                 self._set_framing(state.framing)
-            if self._effects is not None:
-                self._effects.restore(state.effects)
+            if self._set_effects is not None:
+                self._set_effects(state.effects)
         finally:
             self._applying = False
         self.changed.emit()

@@ -181,7 +181,9 @@ class MainWindow(QMainWindow):
         self.effects = EffectsController(
             self, model, self.scheduler, self.service, self.histogram, self.exporter, self.show_error, status
         )
-        self.history.follow_effects(self.effects.model)  # a finished effects change is a step too
+        effects = self.effects.model  # a finished effects change is an undo step too
+        self.history.follow_effects(lambda: effects.effects, effects.restore)
+        effects.changed.connect(self.history.record_effects)
         self.installer.follow_effects(self.effects.model)  # and remembered with the file (Open recent)
         self.frame_displayed = self.scheduler.frame_displayed
         self.view_settled = self.scheduler.view_settled

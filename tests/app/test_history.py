@@ -114,7 +114,8 @@ def test_finished_effects_changes_are_steps_and_drag_values_are_not() -> None:
 
     model, history = _model_and_history()
     effects = EffectsModel(model)
-    history.follow_effects(effects)
+    history.follow_effects(lambda: effects.effects, effects.restore)
+    effects.changed.connect(history.record_effects)
     effects.set_preset("bone-soft-vessels")
     assert history.undo_text() == "Undo colour classes change"
     preset = effects.effects
