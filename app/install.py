@@ -198,7 +198,9 @@ class VolumeInstaller(QObject):
         try:
             return Effects.from_dict(memory["effects"]), str(memory.get("effects_preset", ""))
         except ValueError as exc:
-            self._status(f"The remembered colour classes, depth cue and shading of {info.name} are unusable ({exc})", 8000)
+            self._status(
+                f"The remembered colour classes, depth cue and shading of {info.name} are unusable ({exc})", 8000
+            )
             return Effects(), ""
 
     def _remember_view(self, *_args: object) -> None:

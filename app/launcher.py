@@ -5,6 +5,8 @@
 ``fvr FILE --spacing 1 1 2``  ... with the voxel size in mm along i, j, k (for .npy/.npz, or a wrong header)
 ``fvr FILE --tau 300 --view left --screenshot OUT.png --quit``
                               open, render at final quality, save a screenshot of the whole window, exit
+``fvr FILE --class 300::bone --class -100:150:skin --depth-cue 0.5 --shade 45 --screenshot OUT.png --quit``
+                              ... with colour classes, depth cue and shading (the options of ``fvr render``)
 
 Bad arguments end with one line on stderr and exit status 2. Qt is imported only on the viewer's path.
 """
@@ -22,12 +24,18 @@ VIEWS = ("anterior", "posterior", "left", "right", "superior", "inferior")
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        from fvr_core.cli import NEGATIVE_ARGUMENT
+
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_ARGUMENT  # "--class -100:150:skin", "--tau -1e3" are values
+
     def error(self, message: str) -> None:  # one line, exit 2
         self.exit(2, f"fvr: error: {message} (see fvr --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fvr_core.cli import add_basis_options, add_transfer_options
+    from fvr_core.cli import add_basis_options, add_effects_options, add_transfer_options
 
     p = _Parser(
         prog="fvr",
@@ -37,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", nargs="?", help="volume file or DICOM folder (default: the built-in head phantom)")
     add_transfer_options(p, soft_default=None)  # the same options as fvr render's; no --soft: the last used
     add_basis_options(p)
+    add_effects_options(p)  # fvr render's --class, --class-preset, --depth-cue, --shade, --relief
     b = p.add_argument_group("display")
     b.add_argument(
         "--size",
@@ -69,12 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     """Parse and check the viewer's arguments; exits with status 2 and one line on a bad argument."""
-    from fvr_core.cli import UsageError, check_model_options
+    from fvr_core.cli import UsageError, check_effects_options, check_model_options
 
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         check_model_options(args)
+        args.colour_classes = check_effects_options(args)
     except UsageError as exc:
         parser.error(str(exc))
     if args.size is not None and args.size != 0 and not 32 <= args.size <= 2048:
@@ -158,6 +168,28 @@ def _startup_failed(exc: BaseException) -> int:
     return 2
 
 
+def effects_of(args: argparse.Namespace, pixel_size: float):
+    """The :class:`~fvr_core.effects.Effects` the command line asks for, as ``fvr render`` means them, at an
+    image of ``pixel_size`` mm (``--relief`` is in mm, the viewer's relief in pixel sizes; without it, 2 pixel
+    sizes, as ``fvr render``); None when it asks for none. ``ValueError`` (one line) for a relief the viewer
+    cannot show."""
+    from fvr_core.effects import Effects
+
+    classes = getattr(args, "colour_classes", None)
+    if classes is None and args.depth_cue is None and args.shade is None:
+        return None
+    relief_px, light = 0.0, Effects.light_deg
+    if args.shade is not None:
+        light = float(args.shade)
+        relief_px = 2.0 if args.relief is None else float(args.relief) / pixel_size
+        if not 0.0 <= relief_px <= 50.0:
+            raise ValueError(
+                f"--relief {args.relief:g} mm is {relief_px:.3g} pixel sizes of this image ({pixel_size:.3g} mm): "
+                "the viewer shows 0 to 50; give a smaller --relief or a larger --size"
+            )
+    return Effects(tuple(classes or ()), float(args.depth_cue or 0.0), relief_px, light)
+
+
 def _run_viewer(args: argparse.Namespace) -> int:
     try:
         from PySide6.QtCore import QTimer
@@ -216,6 +248,16 @@ def _run_viewer(args: argparse.Namespace) -> int:
             soft=args.soft,
             rotation=named_view(args.view) if args.view else None,
         )
+    if getattr(args, "colour_classes", None) is not None or args.depth_cue is not None or args.shade is not None:
+
+        def apply_effects(info) -> None:  # the first volume: the image size and pixel size are known now
+            if getattr(apply_effects, "done", False):
+                return
+            apply_effects.done = True  # type: ignore[attr-defined]
+            effects = effects_of(args, info.field_of_view / window.scheduler.render_size())
+            window.effects.model.restore(effects, args.class_preset)
+
+        window.volume_loaded.connect(apply_effects)
     window.show()
 
     if scripted:

@@ -38,7 +38,12 @@ from .transfer import TransferFunction, default_threshold
 from .views import NAMED_VIEWS, check_rotation, named_view, view_from_angles
 from .volume import RAW_ORIENTATIONS, orientation_known
 
-__all__ = ["main", "build_parser", "sidecar", "spacing_option"]
+__all__ = ["main", "build_parser", "check_effects_options", "add_effects_options", "sidecar", "spacing_option"]
+
+
+#: what argparse must take for a value, not an option: "-1e3", "-inf" and class specs that start with a number
+#: ("--class -100:150:skin"); ``fvr render``'s and the viewer's parsers set it as ``_negative_number_matcher``
+NEGATIVE_ARGUMENT = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(:.*)?$|^-inf(inity)?$", re.I)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -46,7 +51,7 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
         # argparse takes "-1e3" and "-inf" for options ("expected one argument"); numbers they are
         # and so are class specs that start with one ("--class -100:150:skin")
-        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(:.*)?$|^-inf(inity)?$", re.I)
+        self._negative_number_matcher = NEGATIVE_ARGUMENT
 
     def error(self, message: str) -> NoReturn:  # one line, exit 2
         self.exit(2, f"fvr render: error: {message} (see fvr render --help)\n")
@@ -81,6 +86,50 @@ def add_basis_options(parser: argparse.ArgumentParser) -> None:
     )
     b.add_argument(
         "--basis", choices=("svd", "fourier"), default="svd", help="value basis (default svd: measured best)"
+    )
+
+
+def add_effects_options(parser: argparse.ArgumentParser) -> None:
+    """The shading, colour-class and depth-cue options of ``fvr render`` and the viewer (checked by
+    :func:`check_effects_options`)."""
+    sh = parser.add_argument_group("directional shading (fvr_core.shading)")
+    sh.add_argument(
+        "--shade",
+        type=float,
+        metavar="DEG",
+        help="add the projection of the gradient along a light direction in the image plane, DEG from "
+        "the image's right towards its down (0: right, 90: down, -90: up)",
+    )
+    sh.add_argument(
+        "--relief",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="with --shade: the image + MM x its derivative towards the light (default 2 pixel sizes)",
+    )
+    c = parser.add_argument_group("colour classes (fvr_core.classes) and depth cueing (fvr_core.depth)")
+    c.add_argument(
+        "--class",
+        dest="classes",
+        action="append",
+        metavar="LO:HI:COLOUR[:WEIGHT]",
+        help=f"a colour class (repeat for up to {MAX_CLASSES}): keep LO <= value <= HI (LO empty: below HI; HI "
+        "empty: at or above LO), coloured COLOUR (a name such as white, bone, red, skin, cyan, or #rrggbb), "
+        "weighted WEIGHT (default 1); the classes add up to an RGB image (.png RGB, .tif 16-bit RGB, .npy one "
+        "plane per class)",
+    )
+    c.add_argument("--class-soft", type=float, default=0.0, metavar="WIDTH", help="edge width of the --class windows")
+    c.add_argument(
+        "--class-preset",
+        metavar="NAME",
+        help="colour classes from resources/class_presets.json (CT in HU: bone-soft-vessels, bone, lung, ct-four)",
+    )
+    c.add_argument(
+        "--depth-cue",
+        type=float,
+        metavar="STRENGTH",
+        help="weight the line integrals by a ramp along the view: 1 at the nearest point of the object, "
+        "1 - STRENGTH at the farthest (0..1): near parts bright, far parts dim",
     )
 
 
@@ -161,45 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="suppress ringing at edges sharper than a pixel (a little softer image; fvr_core.antialias)",
     )
-    sh = p.add_argument_group("directional shading (fvr_core.shading)")
-    sh.add_argument(
-        "--shade",
-        type=float,
-        metavar="DEG",
-        help="add the projection of the gradient along a light direction in the image plane, DEG from "
-        "the image's right towards its down (0: right, 90: down, -90: up)",
-    )
-    sh.add_argument(
-        "--relief",
-        type=float,
-        default=None,
-        metavar="MM",
-        help="with --shade: the image + MM x its derivative towards the light (default 2 pixel sizes)",
-    )
-    c = p.add_argument_group("colour classes (fvr_core.classes) and depth cueing (fvr_core.depth)")
-    c.add_argument(
-        "--class",
-        dest="classes",
-        action="append",
-        metavar="LO:HI:COLOUR[:WEIGHT]",
-        help=f"a colour class (repeat for up to {MAX_CLASSES}): keep LO <= value <= HI (LO empty: below HI; HI "
-        "empty: at or above LO), coloured COLOUR (a name such as white, bone, red, skin, cyan, or #rrggbb), "
-        "weighted WEIGHT (default 1); the classes add up to an RGB image (.png RGB, .tif 16-bit RGB, .npy one "
-        "plane per class)",
-    )
-    c.add_argument("--class-soft", type=float, default=0.0, metavar="WIDTH", help="edge width of the --class windows")
-    c.add_argument(
-        "--class-preset",
-        metavar="NAME",
-        help="colour classes from resources/class_presets.json (CT in HU: bone-soft-vessels, bone, lung, ct-four)",
-    )
-    c.add_argument(
-        "--depth-cue",
-        type=float,
-        metavar="STRENGTH",
-        help="weight the line integrals by a ramp along the view: 1 at the nearest point of the object, "
-        "1 - STRENGTH at the farthest (0..1): near parts bright, far parts dim",
-    )
+    add_effects_options(p)
     s = p.add_argument_group("which part of the file")
     s.add_argument("--series", metavar="UID", help="the DICOM series to open when a folder or DICOMDIR holds several")
     s.add_argument(
@@ -444,6 +455,23 @@ def _say(text: str) -> None:
         pass
 
 
+def check_effects_options(args: argparse.Namespace) -> list[ColourClass] | None:
+    """The colour classes the options of :func:`add_effects_options` ask for (None: one grey transfer function),
+    with the depth cue and shading options checked: :class:`UsageError` (one line) for a bad one."""
+    classes = _classes(args)
+    if args.depth_cue is not None:
+        try:
+            check_strength(args.depth_cue)
+        except ValueError as exc:
+            raise UsageError(f"--depth-cue: {exc}") from None
+    if args.relief is not None and args.shade is None:
+        raise UsageError("--relief needs --shade DEG (the light direction)")
+    for name in ("shade", "relief"):
+        if getattr(args, name) is not None and not math.isfinite(getattr(args, name)):
+            raise UsageError(f"--{name} must be a finite number, got {getattr(args, name)}")
+    return classes
+
+
 def _classes(args: argparse.Namespace) -> list[ColourClass] | None:
     """The colour classes the options ask for (None: one grey transfer function), checked in one line."""
     if args.classes is None and args.class_preset is None:
@@ -522,21 +550,11 @@ def run(argv: list[str]) -> int:
     if args.floor is not None and not math.isfinite(args.floor):
         raise UsageError(f"--floor must be a finite value in the data's units, got {args.floor}")
     rotation = _rotation(args)
-    classes = _classes(args)
+    classes = check_effects_options(args)
     if classes is None:
         _transfer(args)  # bad combinations and values before any work
     elif out.suffix.lower() in DICOM_SUFFIXES:
         raise UsageError("--class writes a colour image: use .png, .tif/.tiff or .npy, not .dcm")
-    if args.depth_cue is not None:
-        try:
-            check_strength(args.depth_cue)
-        except ValueError as exc:
-            raise UsageError(f"--depth-cue: {exc}") from None
-    if args.relief is not None and args.shade is None:
-        raise UsageError("--relief needs --shade DEG (the light direction)")
-    for name in ("shade", "relief"):
-        if getattr(args, name) is not None and not math.isfinite(getattr(args, name)):
-            raise UsageError(f"--{name} must be a finite number, got {getattr(args, name)}")
     t0 = time.perf_counter()
     volume = _load(args)
     t1 = time.perf_counter()

@@ -144,7 +144,9 @@ def test_each_file_keeps_its_effects_and_a_damaged_entry_opens_without(
         action.trigger()
     assert model.effects == effects_a and model.preset == name and panel.preset.currentData() == name
     assert panel.depth.value() == 30
-    qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000)
+    qtbot.waitUntil(
+        lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000
+    )
     assert win.scheduler.frame.effects == effects_a and win.scheduler.frame.rgb is not None
     assert not win.act_undo.isEnabled()  # the opening state is no undo step
 

@@ -214,3 +214,81 @@ def test_ctrl_c_in_batch_mode_says_interrupted(tmp_path, phantom_nrrd) -> None:
         pytest.skip("the run finished before the interrupt arrived")
     assert proc.returncode == 130, f"exit status {proc.returncode}, stdout {out!r}, stderr {err!r}"
     assert "fvr: interrupted" in err and "fvr: error: \n" not in err + "\n" and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--class", "300:100:red"], "swap them"),
+        (["--class", "300::white", "--tau", "3"], "cannot be combined"),
+        (["--class", "300::white", "--class-preset", "bone"], "not both"),
+        (["--class-preset", "nope"], "unknown --class-preset"),
+        (["--relief", "2"], "--relief needs --shade"),
+        (["--depth-cue", "2"], "--depth-cue"),
+    ],
+)
+def test_bad_effects_arguments_one_line_exit_2(argv, match, capsys) -> None:
+    """Issue 19: the viewer takes fvr render's effects options, with fvr render's checks (one line, exit 2)."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fvr: error:") and match in err
+
+
+def test_effects_arguments_mean_what_fvr_render_means() -> None:
+    from app.launcher import effects_of
+    from fvr_core.classes import load_presets
+    from fvr_core.cli import build_parser as render_parser
+    from fvr_core.cli import check_effects_options
+
+    argv = ["--class", "-100:150:skin", "--class", "300::white:0.5", "--depth-cue", "0.3", "--shade", "45"]
+    args = parse_args(argv)
+    assert check_effects_options(render_parser().parse_args(["v.nrrd", "-o", "v.png", *argv])) == list(
+        args.colour_classes
+    )
+    eff = effects_of(args, 0.5)
+    assert [c.transfer.describe() for c in eff.classes] == ["-100 <= value <= 150", "value >= 300"]
+    assert eff.classes[1].weight == 0.5 and eff.depth == 0.3 and eff.light_deg == 45.0
+    assert eff.relief_px == 2.0  # fvr render's default: 2 pixel sizes
+    assert effects_of(parse_args([*argv, "--relief", "1.5"]), 0.5).relief_px == 3.0  # mm -> pixel sizes
+    with pytest.raises(ValueError, match="--relief 100 mm is 200 pixel sizes"):
+        effects_of(parse_args([*argv, "--relief", "100"]), 0.5)
+    assert effects_of(parse_args(["--tau", "300"]), 0.5) is None
+    assert effects_of(parse_args(["--class-preset", "bone"]), 0.5).classes == tuple(load_presets()["bone"])
+
+
+def _red_pixels(path: Path) -> int:
+    import numpy as np
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(path).convert("RGB"), dtype=int)
+    rgb = rgb[: int(0.6 * rgb.shape[0]), : int(0.6 * rgb.shape[1])]  # the image area, not the histogram's regions
+    return int(np.count_nonzero((rgb[..., 0] > 90) & (rgb[..., 0] - rgb[..., 2] > 60)))
+
+
+@pytest.mark.gui
+def test_scripted_screenshot_with_colour_classes_depth_and_shading(tmp_path, phantom_nrrd) -> None:
+    """Issue 19: --screenshot shows the classes, depth cue and shading of fvr render's options: the image is in
+    colour (a red bone class), where the same run without them is grey."""
+    common = [sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--no-refine", "--quit"]
+    runs = {}
+    for name, extra in (
+        ("grey", []),
+        ("colour", ["--class", "300::red", "--class", "-100:150:#404040", "--depth-cue", "0.3", "--shade", "45"]),
+    ):
+        out = tmp_path / f"{name}.png"
+        res = subprocess.run(
+            [*common, *extra, "--screenshot", str(out)],
+            capture_output=True,
+            text=True,
+            env=_env(tmp_path),
+            timeout=300,
+            cwd=ROOT,
+        )
+        assert res.returncode == 0, res.stderr
+        assert "Traceback" not in res.stderr and out.is_file()
+        runs[name] = (_red_pixels(out), res.stdout)
+    assert "2 colour classes · depth cue 0.30 · shading 2 px at 45°" in runs["colour"][1]
+    assert "colour classes" not in runs["grey"][1]
+    assert runs["colour"][0] > runs["grey"][0] + 20000, runs  # the canvas shows red bone

@@ -208,7 +208,9 @@ def test_effects_changes_are_steps_undone_with_the_image(loaded, qtbot) -> None:
     QTest.keyClick(panel.preset, Qt.Key.Key_Down)  # the first preset
     name = panel.preset.currentData()
     assert name and model.preset == name and model.effects.classes
-    qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=30_000)
+    qtbot.waitUntil(
+        lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=30_000
+    )
     coloured = win.scheduler.frame.rgb.copy()
     assert win.act_undo.text() == "&Undo colour classes change"
     slider = panel.depth
@@ -229,7 +231,9 @@ def test_effects_changes_are_steps_undone_with_the_image(loaded, qtbot) -> None:
     assert win.act_undo.text() == "&Undo colour classes change"
     QTest.keyClick(win, Qt.Key.Key_Z, CTRL)
     assert not model.effects.active and panel.preset.currentIndex() == 0 and not win.act_undo.isEnabled()
-    qtbot.waitUntil(lambda: not isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000)
+    qtbot.waitUntil(
+        lambda: not isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000
+    )
     assert relative_error(win.scheduler.frame.image, grey) < 1e-4  # grey again
     QTest.keyClick(win, Qt.Key.Key_Z, CTRL | SHIFT)
     assert model.preset == name and panel.preset.currentData() == name and model.effects.classes
