@@ -15,11 +15,16 @@ from .export import settle_extension, target_problem
 from .jobs import TurntableJob
 from .movie import MOVIE_SUFFIXES, turntable_record
 
-__all__ = ["TurntableExports", "TURNTABLE_FILTERS", "TURNTABLE_MAX_SIDE"]
+__all__ = ["TurntableExports", "TURNTABLE_FILTERS", "TURNTABLE_MAX_SIDE", "NO_EFFECTS"]
 
 TURNTABLE_FILTERS = {"Animated GIF (*.gif)": ".gif", "MP4 video (*.mp4)": ".mp4"}
 #: most pixels per side of a turntable frame (the region is rendered coarser beyond it: a movie of 36+ frames)
 TURNTABLE_MAX_SIDE = 720
+#: why a turntable is refused while effects are shown (the engine's class images and depth cue take no region)
+NO_EFFECTS = (
+    "Turntables are grey X-rays only: colour classes, depth cue and shading are not in turntables; turn them off "
+    "in the Colour, depth and shading tab to save one"
+)
 
 
 class TurntableExports:
@@ -39,8 +44,15 @@ class TurntableExports:
         self.progress_dialog = dialog
         return dialog
 
+    def _effects_shown(self) -> bool:
+        effects = self._scheduler.effects() if self._scheduler.effects is not None else None
+        return effects is not None and effects.active
+
     def turntable_dialog(self) -> None:
         if self._scheduler.frame is None or self._model.info is None:
+            return
+        if self._effects_shown():  # before asking for frames and a file name
+            self._show_error("Turntable", NO_EFFECTS)
             return
         dialog = TurntableDialog(self._parent)
         if dialog.exec() != TurntableDialog.DialogCode.Accepted:
@@ -71,6 +83,9 @@ class TurntableExports:
         problem = target_problem(path)
         if problem is None and Path(path).suffix.lower() not in MOVIE_SUFFIXES:
             problem = f"a turntable is a .gif or .mp4 file, not {Path(path).suffix or 'a name without extension'}"
+        if self._effects_shown():
+            self._show_error("Turntable", NO_EFFECTS)
+            return
         if problem is not None:
             self._show_error("Turntable", f"Cannot save the turntable: {problem}")
             return

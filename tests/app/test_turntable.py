@@ -113,3 +113,50 @@ def test_turntable_progress_paints_at_once_cancels_and_saved_message_stays(loade
         lambda: "Saved" not in win.statusBar().currentMessage() or win.scheduler.is_settled(), timeout=60_000
     )
     settle(qtbot, win, timeout=60_000)
+
+
+def test_turntable_is_refused_in_one_line_while_effects_are_shown(loaded, qtbot, tmp_path) -> None:
+    """Issue 19: turntables are grey X-rays only; with a depth cue on (a real key on the slider) Save turntable says
+    so in one line before asking anything and writes nothing; with the effects off it saves as before."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtTest import QTest
+    from PySide6.QtWidgets import QApplication
+
+    from app.dialogs import TurntableDialog
+    from app.turntable import NO_EFFECTS
+
+    win = loaded
+    settle(qtbot, win)
+    slider = win.effects.panel.depth
+    win.effects.dock.raise_()
+    slider.setFocus()
+    QTest.keyClick(slider, Qt.Key.Key_PageUp)
+    assert win.effects.model.effects.active
+    settle(qtbot, win)
+    asked: list = []
+
+    def reject_dialogs() -> None:  # a dialog that should not have opened is closed, not waited on
+        for w in QApplication.topLevelWidgets():
+            if isinstance(w, TurntableDialog) and w.isVisible():
+                asked.append(w)
+                w.reject()
+
+    guard = QTimer()
+    guard.timeout.connect(reject_dialogs)
+    guard.start(100)
+    win.act_turntable.trigger()
+    guard.stop()
+    assert not asked and win.last_error == NO_EFFECTS and "\n" not in NO_EFFECTS
+    gif = tmp_path / "turn.gif"
+    win.last_error = ""
+    win.exporter.export_turntable(str(gif), n_frames=4, fps=4)
+    qtbot.wait(300)
+    assert win.last_error == NO_EFFECTS and not gif.exists()
+    for box in list(win._message_boxes):
+        box.close()
+    QTest.keyClick(slider, Qt.Key.Key_Home)  # effects off: the turntable is saved
+    settle(qtbot, win)
+    with qtbot.waitSignal(win.service.turntable_finished, timeout=120_000):
+        win.exporter.export_turntable(str(gif), n_frames=4, fps=4)
+    assert gif.is_file()
+    settle(qtbot, win)
