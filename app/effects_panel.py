@@ -122,8 +122,10 @@ class EffectsPanel(QWidget):
             w.blockSignals(True)
             w.setValue(v)
             w.blockSignals(False)
-        i = self.preset.findData(self._effects.preset if effects.classes else "")
-        if i >= 0 and i != self.preset.currentIndex():
+        name = self._effects.preset if effects.classes else ""
+        # classes from no preset (the command line's --class): no entry chosen, so any entry, Off too, can be
+        i = self.preset.findData(name) if name or not effects.classes else -1
+        if i != self.preset.currentIndex():
             self.preset.blockSignals(True)
             self.preset.setCurrentIndex(i)
             self.preset.blockSignals(False)

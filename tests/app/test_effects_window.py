@@ -216,3 +216,24 @@ def test_depth_cue_and_shading_follow_a_rotation_drag_and_settle(window, small_p
     assert all(f.effects.relief_px > 0 for f in seen)  # every frame of the drag had both effects
     final = win.scheduler.frame
     assert final.quality == "final" and final.exact and np.allclose(final.geometry.rotation, win.state.rotation)
+
+
+def test_classes_of_no_preset_choose_no_entry_so_off_can_be_chosen(loaded, qtbot) -> None:
+    """Classes from the command line (--class) are of no preset: the preset box shows none, not "Off" (which
+    then could not be chosen to turn them off); a key on the box chooses Off and the classes go."""
+    from PySide6.QtTest import QTest
+
+    from fvr_core.classes import parse_class
+    from fvr_core.effects import Effects
+
+    win = loaded
+    panel, model = win.effects.panel, win.effects.model
+    model.restore(Effects((parse_class("300::red"),)))
+    assert model.preset == "" and panel.preset.currentIndex() == -1
+    win.effects.dock.raise_()
+    panel.preset.setFocus()
+    QTest.keyClick(panel.preset, Qt.Key.Key_Home)
+    assert panel.preset.currentIndex() == 0 and not model.effects.classes
+    qtbot.waitUntil(
+        lambda: not isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000
+    )
