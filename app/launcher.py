@@ -254,7 +254,11 @@ def _run_viewer(args: argparse.Namespace) -> int:
             if getattr(apply_effects, "done", False):
                 return
             apply_effects.done = True  # type: ignore[attr-defined]
-            effects = effects_of(args, info.field_of_view / window.scheduler.render_size())
+            try:
+                effects = effects_of(args, info.field_of_view / window.scheduler.render_size())
+            except ValueError as exc:  # batch: one line and exit status 2 (no frame yet); else a message
+                window.show_error("Colour, depth and shading", str(exc))
+                return
             window.effects.model.restore(effects, args.class_preset)
 
         window.volume_loaded.connect(apply_effects)

@@ -292,3 +292,20 @@ def test_scripted_screenshot_with_colour_classes_depth_and_shading(tmp_path, pha
     assert "2 colour classes · depth cue 0.30 · shading 2 px at 45°" in runs["colour"][1]
     assert "colour classes" not in runs["grey"][1]
     assert runs["colour"][0] > runs["grey"][0] + 20000, runs  # the canvas shows red bone
+
+
+@pytest.mark.gui
+def test_scripted_relief_the_viewer_cannot_show_is_one_line_exit_2(tmp_path, phantom_nrrd) -> None:
+    out = tmp_path / "shot.png"
+    cmd = [sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--no-refine", "--quit"]
+    res = subprocess.run(
+        [*cmd, "--shade", "45", "--relief", "1000", "--screenshot", str(out)],
+        capture_output=True,
+        text=True,
+        env=_env(tmp_path),
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("fvr: error: --relief 1000 mm is")
+    assert not out.exists()
