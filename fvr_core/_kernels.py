@@ -406,12 +406,12 @@ def splat_residual(
                 _splat_one(out, ijk, p, r, cm0, cm1, cm2, cm3, rm0, rm1, rm2, rm3, table)
 
 
-@nb.njit(fastmath=True, cache=True, nogil=True)
+@nb.njit(fastmath=True, cache=True, nogil=True, parallel=True)
 def add_scratch(scratch, out):  # pragma: no cover - compiled
     """out += sum over threads of scratch (float32 images), leaving scratch zero for the next splat (one pass
-    instead of a sum and a separate clear)."""
+    instead of a sum and a separate clear); rows in parallel."""
     t_count, nr, nc = scratch.shape
-    for r in range(nr):
+    for r in nb.prange(nr):
         for c in range(nc):
             s = np.float32(0.0)
             for t in range(t_count):

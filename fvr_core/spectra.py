@@ -509,6 +509,12 @@ def _blocks(box: VolumeBox, n_q: int) -> np.ndarray:
     return fresh_zeros((-(-n_q // _sk.BLOCK), ny * nz, _sk.BLOCK), np.complex64)
 
 
+def _stop_if(cancel: Callable[[], bool]) -> None:
+    """Raise :class:`Cancelled` when ``cancel()`` is True."""
+    if cancel():
+        raise Cancelled("cancelled")
+
+
 def _x_lines(
     box: VolumeBox,
     fill: Callable[[int, int, np.ndarray], None],
@@ -533,8 +539,10 @@ def _x_lines(
         dst = out[: j1 - j0]
         plan = planner.plan("rx" if real else "cx", src, dst, (2,))  # before the fill: planning overwrites
         report(j0 / ny)  # planning a new shape may take PLAN_SECONDS: say so before the slab's work
+        _stop_if(cancel)  # between every step of a slab: none is longer than a fraction of a second, even loaded
         with kernel_lock:
             fill(j0, j1, src)
+        _stop_if(cancel)
         plan(src, dst)
         with kernel_lock:
             _sk.scatter_blocks(dst.reshape(-1, nq), j0 * nz, blocks)
@@ -566,9 +574,12 @@ def _planes(
         sub = buf[:n]
         plan = planner.plan("yz", sub, sub, (1, 2))  # before the gather: planning overwrites the array
         report(i / len(wanted))  # planning a new shape may take PLAN_SECONDS: say so before the block's work
+        _stop_if(cancel)  # between every step of a block (cancel within 1 s measured up to 1.6 s when loaded)
         with kernel_lock:
             _sk.gather_planes(blocks, qb, n, ny, nz, cy, cz, buf)
+        _stop_if(cancel)
         plan(sub, sub)
+        _stop_if(cancel)
         with kernel_lock:
             store(sub, q0, n)
         report((i + 1) / len(wanted))
