@@ -203,7 +203,9 @@ def test_depth_cue_and_shading_follow_a_rotation_drag_and_settle(window, small_p
     win.frame_displayed.connect(seen.append)
     drag(qtbot, slider, [c, QPoint(c.x() + 20, c.y()), QPoint(c.x() + 60, c.y())], wait_ms=40)
     assert win.effects.model.effects.relief_px > 0
-    qtbot.waitUntil(lambda: win.scheduler.is_settled(), timeout=60_000)
+    # the first depth-cued and shaded frames compile their kernels (numba, cached after): on a fresh clone of
+    # a loaded 2-core machine that took over 60 s (twice in a row, then 6-8 s for the whole test)
+    qtbot.waitUntil(lambda: win.scheduler.is_settled(), timeout=180_000)
     seen.clear()
     r0 = win.state.rotation
     canvas = win.canvas
