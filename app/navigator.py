@@ -15,6 +15,7 @@ from __future__ import annotations
 import gc
 import itertools
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -112,6 +113,9 @@ class NavigatorPane(QDockWidget):
         self._render_timer.setSingleShot(True)
         self._render_timer.timeout.connect(self._render_now)
         self._last_render = 0.0
+        #: milliseconds of each frame the pane's VTK window drew, whoever asked (the GUI thread's cost of a frame
+        #: in software GL); the latest 1000, for benchmarks/bench_gui.py and the tests
+        self.render_ms: deque[float] = deque(maxlen=1000)
         self._rest = QTimer(self)
         self._rest.setSingleShot(True)
         self._rest.setInterval(SURFACE_REST_MS)
@@ -207,6 +211,11 @@ class NavigatorPane(QDockWidget):
         self.plotter = plotter
         self._layout.replaceWidget(self._placeholder, plotter)
         self._placeholder.hide()
+        started = [0.0]
+        plotter.ren_win.AddObserver("StartEvent", lambda *_: started.__setitem__(0, time.perf_counter()))
+        plotter.ren_win.AddObserver(
+            "EndEvent", lambda *_: self.render_ms.append(1e3 * (time.perf_counter() - started[0]))
+        )
         iren = plotter.iren.interactor
         style = iren.GetInteractorStyle()
         # during a drag in the pane VTK would draw on every mouse move (and pyvistaqt's paint once more: 20-35 ms

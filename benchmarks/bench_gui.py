@@ -302,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
         beat_times.clear()
         gap_cpu.clear()
         painted.clear()
+        nav.render_ms.clear()
 
     def measure(name: str, kind: str) -> None:
         """One drag of ``kind`` ('slider' or 'rotation'), recorded under ``name``."""
@@ -327,7 +328,15 @@ def main(argv: list[str] | None = None) -> int:
             phases[name]["preview_render_ms_median"] = round(
                 float(np.median([f.timings["total_ms"] for f in previews])), 1
             )
+        add_pane_renders(phases[name])
         wait_for(lambda: False, 0.3)
+
+    def add_pane_renders(phase: dict) -> None:
+        """The 3-D pane's frames during the phase: how many, and the GUI thread's time in each (ms)."""
+        if args.navigator and nav.render_ms:
+            ms = np.asarray(nav.render_ms)
+            phase["pane_renders"] = len(ms)
+            phase["pane_render_ms"] = [round(float(np.median(ms)), 1), round(float(ms.max()), 1)]
 
     def settle() -> None:
         wait_for(lambda: win.service.idle and win.service.preparing is None, 120)
@@ -387,7 +396,10 @@ def main(argv: list[str] | None = None) -> int:
         "seconds": round(time.perf_counter() - t_start, 1),
         "result": str(done[0] if done else ""),
     }
+    add_pane_renders(phases["turntable"])
     heartbeat.stop()
+    if args.navigator:
+        results["pane_size_px"] = [nav.plotter.width(), nav.plotter.height()]
     win.close()
 
     idle_s, idle_r = phases["slider (idle)"], phases["rotation (idle)"]
@@ -421,6 +433,12 @@ def main(argv: list[str] | None = None) -> int:
             else "  (the background work had ended before the drag)"
         )
         print(f"  {name:26s} {ph['stall_ms']:9.1f} {fps_s} {fin}  {extra}{flags}")
+    if args.navigator:
+        pw, ph_ = results["pane_size_px"]
+        print(f"  3-D pane ({pw}x{ph_} px): {'frames':>14s} {'median ms':>9s} {'max ms':>7s}")
+        for name, ph in phases.items():
+            med, top = ph.get("pane_render_ms", (math.nan, math.nan))
+            print(f"  {name:26s} {ph.get('pane_renders', 0):6d} {med:9.1f} {top:7.1f}")
     rows = [
         ("GUI longest stall, every phase (ms)", results["stall_ms"], f"<= {TARGETS['stall_ms']:g}", checks["stall_ms"]),
         ("slider drag fps (idle)", results["slider_fps"], f">= {TARGETS['slider_fps']:g}", checks["slider_fps"]),
