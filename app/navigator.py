@@ -6,6 +6,10 @@ its up is the image's up), and a drag in the pane writes the camera's rotation b
 trackball does (``finished=False`` while dragging, ``True`` at the release). With "Link camera" off the camera
 is free, and the view arrow and image plane show where the X-ray looks from.
 
+While either view turns (or the threshold is dragged) the pane draws each surface's level of detail (a
+decimated copy the surface thread made, about 6 000 triangles), and the full surface once the view rests: a frame
+in software GL costs about 0.5 ms per thousand triangles.
+
 Nothing is built while the pane is hidden: pyvista is imported and the VTK window made on the first show, and a
 hidden pane follows no signal. Without OpenGL (or VTK) the pane says so and the X-ray works as before.
 """
@@ -45,6 +49,9 @@ _FACE_LETTERS = (("L", 0, 1.0), ("R", 0, -1.0), ("P", 1, 1.0), ("A", 1, -1.0), (
 SURFACE_REST_MS = 300
 #: while the X-ray is dragged the pane's camera follows every rotation, and the pane is drawn at most this often (ms)
 RENDER_INTERVAL_MS = 250
+#: while the view (or the threshold) moves the pane draws each surface's level of detail (about
+#: surface_worker.LOD_TRIANGLES triangles); the full surface once it has rested this long (ms), or at a release
+DETAIL_REST_MS = 400
 
 
 def camera_from_rotation(rotation: np.ndarray, focal: np.ndarray, distance: float) -> tuple:
@@ -113,6 +120,12 @@ class NavigatorPane(QDockWidget):
         self._render_timer.setSingleShot(True)
         self._render_timer.timeout.connect(self._render_now)
         self._last_render = 0.0
+        self._moving = False  # the view or the threshold moves: the pane draws the levels of detail
+        self._lod_of: dict[str, str] = {}  # full surface's actor name -> its level of detail's
+        self._detail_timer = QTimer(self)
+        self._detail_timer.setSingleShot(True)
+        self._detail_timer.setInterval(DETAIL_REST_MS)
+        self._detail_timer.timeout.connect(self._rested)
         #: milliseconds of each frame the pane's VTK window drew, whoever asked (the GUI thread's cost of a frame
         #: in software GL); the latest 1000, for benchmarks/bench_gui.py and the tests
         self.render_ms: deque[float] = deque(maxlen=1000)
@@ -176,7 +189,7 @@ class NavigatorPane(QDockWidget):
         model.volume_changed.connect(self._on_volume_changed)
         model.rotation_changed.connect(lambda r: self._on_rotation_changed(r, live=True))
         model.rotation_change_finished.connect(self._on_rotation_changed)
-        model.transfer_changed.connect(lambda _tf: self._rest.start() if self._active() else None)
+        model.transfer_changed.connect(self._on_transfer_dragged)
         model.transfer_change_finished.connect(lambda _tf: self._request_surface())
         self.visibilityChanged.connect(self._on_visibility_changed)
         self._set_enabled()
@@ -185,6 +198,11 @@ class NavigatorPane(QDockWidget):
     def _active(self) -> bool:
         """Whether the pane is shown and has its 3-D view (else it does nothing at all)."""
         return self.plotter is not None and self.isVisible()
+
+    def _on_transfer_dragged(self, _transfer: Any) -> None:
+        if self._active():
+            self._moved()
+            self._rest.start()
 
     def _on_visibility_changed(self, visible: bool) -> None:
         if not visible:
@@ -212,10 +230,9 @@ class NavigatorPane(QDockWidget):
         self._layout.replaceWidget(self._placeholder, plotter)
         self._placeholder.hide()
         started = [0.0]
-        plotter.ren_win.AddObserver("StartEvent", lambda *_: started.__setitem__(0, time.perf_counter()))
-        plotter.ren_win.AddObserver(
-            "EndEvent", lambda *_: self.render_ms.append(1e3 * (time.perf_counter() - started[0]))
-        )
+        ren_win: Any = plotter.ren_win
+        ren_win.AddObserver("StartEvent", lambda *_: started.__setitem__(0, time.perf_counter()))
+        ren_win.AddObserver("EndEvent", lambda *_: self.render_ms.append(1e3 * (time.perf_counter() - started[0])))
         iren = plotter.iren.interactor
         style = iren.GetInteractorStyle()
         # during a drag in the pane VTK would draw on every mouse move (and pyvistaqt's paint once more: 20-35 ms
@@ -285,6 +302,7 @@ class NavigatorPane(QDockWidget):
         p = self.plotter
         for name in list(self._actors):
             p.remove_actor(self._actors.pop(name), render=False)
+        self._lod_of = {}
         if self._box_widget is not None:
             p.clear_box_widgets()
             self._box_widget = None
@@ -333,7 +351,8 @@ class NavigatorPane(QDockWidget):
             interaction_event="end",
         )
         self._placing = False
-        self._box_widget.AddObserver("InteractionEvent", lambda *_: self._render_later(live=True))
+        self._box_widget.AddObserver("InteractionEvent", lambda *_: self._on_box_dragged())
+        self._box_widget.AddObserver("EndInteractionEvent", lambda *_: self._rested())
         if not self.edit_box.isChecked():
             self._box_widget.Off()
         self._set_fields(shown)
@@ -394,6 +413,10 @@ class NavigatorPane(QDockWidget):
         # while the view turns, only the pane's own schedule draws (a paint shows the last frame): pyvistaqt's
         # paint would draw each frame twice
         self.plotter.iren.interactor.SetEnableRender(not live)
+        if live:
+            self._moved()
+        else:
+            self._rested()
         pose = np.eye(4)  # camera coordinates (right, down, along the view) -> world
         pose[:3, :3], pose[:3, 3] = r, focal
         for name in ("arrow", "plane"):
@@ -403,8 +426,9 @@ class NavigatorPane(QDockWidget):
 
     def _render_later(self, live: bool = False) -> None:
         """Render the pane soon; during a drag (``live``) at most every RENDER_INTERVAL_MS: a drag of the X-ray
-        sends 60 rotations a second, and a frame of the pane in software GL (llvmpipe) takes 20-35 ms of the
-        GUI thread, which the X-ray's frames must not wait for."""
+        sends 60 rotations a second, and a frame of the pane in software GL (llvmpipe) takes the GUI thread
+        8-10 ms with the levels of detail drawn while moving (20-25 ms with the head CT's full 36 000-triangle
+        surface, twice that on a busy machine), which the X-ray's frames must not wait for."""
         delay = 0.0
         if live:
             delay = max(0.0, RENDER_INTERVAL_MS - 1e3 * (time.perf_counter() - self._last_render))
@@ -412,8 +436,29 @@ class NavigatorPane(QDockWidget):
             return
         self._render_timer.start(int(delay))
 
+    def _moved(self) -> None:
+        """The view or the threshold moves: the pane draws the levels of detail until DETAIL_REST_MS after the
+        last move (or a release)."""
+        self._moving = True
+        self._detail_timer.start()
+
+    def _rested(self) -> None:
+        """The view rests (a release, or DETAIL_REST_MS without a move): the full surfaces are drawn again."""
+        self._detail_timer.stop()
+        if self._moving:
+            self._moving = False
+            self._render_later()
+
+    def _show_detail(self) -> None:
+        """The full surfaces at rest, their levels of detail while moving (a surface with no coarser level of
+        detail is always drawn)."""
+        for full, lod in self._lod_of.items():
+            self._actors[full].SetVisibility(not self._moving)
+            self._actors[lod].SetVisibility(self._moving)
+
     def _render_now(self) -> None:
         if self.plotter is not None:
+            self._show_detail()
             self._last_render = time.perf_counter()
             iren = self.plotter.iren.interactor
             if iren.GetEnableRender():
@@ -430,6 +475,10 @@ class NavigatorPane(QDockWidget):
         if finished:
             self.plotter.iren.interactor.SetEnableRender(True)
         if self._syncing or not self.link.isChecked():
+            if finished:
+                self._rested()
+            else:
+                self._moved()
             self._render_later(live=not finished)
             return
         cam = self.plotter.camera
@@ -487,20 +536,25 @@ class NavigatorPane(QDockWidget):
             or req.coarse is not getattr(self._info, "coarse", 0)
         ):
             return
-        for name in [n for n in self._actors if n.startswith("surface")]:
+        for name in [n for n in self._actors if n.startswith(("surface", "lod"))]:
             self.plotter.remove_actor(self._actors.pop(name), render=False)
-        for n, (_level, mesh) in enumerate(surfaces):
+        self._lod_of = {}
+        for n, (_level, mesh, lod) in enumerate(surfaces):
             if mesh is None:
                 continue
             outer = n == 2 or (n == 1 and self._model.transfer.mode != "window")
-            self._actors[f"surface{n}"] = self.plotter.add_mesh(
-                mesh,
-                color="#e8dcc8" if not outer else "#6fa8dc",
-                opacity=0.25 if outer else 1.0,
-                smooth_shading=True,
-                render=False,
-                reset_camera=False,
-            )
+            look = {
+                "color": "#e8dcc8" if not outer else "#6fa8dc",
+                "opacity": 0.25 if outer else 1.0,
+                "smooth_shading": True,  # the worker made the normals: pyvista uses them
+                "render": False,
+                "reset_camera": False,
+            }
+            self._actors[f"surface{n}"] = self.plotter.add_mesh(mesh, **look)
+            if lod is not None and lod is not mesh:
+                self._actors[f"lod{n}"] = self.plotter.add_mesh(lod, **look)
+                self._lod_of[f"surface{n}"] = f"lod{n}"
+        self._show_detail()
         self.shown_levels = req.levels
         self.surface_builds += 1
         self._render_later()
@@ -520,6 +574,12 @@ class NavigatorPane(QDockWidget):
     def crop_bounds(self) -> np.ndarray:
         """The (3, 2) world box in the fields (LPS mm)."""
         return np.array([f.value() for f in self.fields]).reshape(3, 2)
+
+    def _on_box_dragged(self) -> None:
+        """A handle of the box widget is dragged: the pane draws coarse surfaces, at most every
+        RENDER_INTERVAL_MS."""
+        self._moved()
+        self._render_later(live=True)
 
     def _on_box_moved(self, box: Any) -> None:
         """The box widget was released: its bounds go to the fields, and the crop is applied."""

@@ -1,5 +1,6 @@
 """SurfaceWorker: the 3-D pane's background work (threshold surfaces by flying edges on the downsampled volume,
-the patient-table rule), in a thread of its own so that neither stalls the GUI."""
+their normals and their decimated level of detail, the patient-table rule), in a thread of its own so that none
+of it stalls the GUI."""
 
 from __future__ import annotations
 
@@ -13,7 +14,11 @@ from fvr_core.crop import find_table
 
 from .jobs import BACKGROUND_NICE, lower_thread_priority, user_message
 
-__all__ = ["SurfaceRequest", "SurfaceWorker", "surface_levels", "threshold_surface"]
+__all__ = ["LOD_TRIANGLES", "SurfaceRequest", "SurfaceWorker", "level_of_detail", "surface_levels", "threshold_surface"]
+
+#: triangles (about) of the surface the pane draws while its view moves: a frame of the pane in software GL
+#: (llvmpipe) costs about 0.5 ms per thousand triangles, and the head CT's skin has 36 000
+LOD_TRIANGLES = 6000
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,7 +47,8 @@ def surface_levels(transfer: TransferFunction) -> tuple[float, ...]:
 
 def threshold_surface(coarse: np.ndarray, affine: np.ndarray, level: float):
     """The surface where ``coarse`` crosses ``level`` (VTK's flying edges) as a pyvista PolyData in world mm
-    (LPS); None when the level is outside the values."""
+    (LPS), with point normals (for smooth shading: made here, not by pyvista in the GUI thread at its first
+    frame); None when the level is outside the values."""
     import pyvista as pv
 
     lo, hi = float(np.min(coarse)), float(np.max(coarse))
@@ -54,7 +60,39 @@ def threshold_surface(coarse: np.ndarray, affine: np.ndarray, level: float):
     if mesh.n_points == 0:
         return None
     mesh.points = np.asarray(mesh.points, float) @ affine[:3, :3].T + affine[:3, 3]
-    return mesh
+    return _with_normals(mesh)
+
+
+def level_of_detail(mesh, triangles: int = LOD_TRIANGLES):
+    """``mesh`` with about ``triangles`` triangles (VTK's quadric clustering, 15-50 ms for the head's 36 000
+    where quadric decimation takes 470 ms), with point normals; ``mesh`` itself when it has no more."""
+    import pyvista as pv
+    from vtkmodules.vtkFiltersCore import vtkQuadricClustering
+
+    if mesh.n_cells <= triangles:
+        return mesh
+    extent = np.ptp(np.asarray(mesh.bounds, float).reshape(3, 2), axis=1)
+    extent = np.maximum(extent, 1e-6 * extent.max())
+    out, n = None, 32.0
+    for _ in range(2):  # a surface's triangles grow with the bins' count squared: one trial, one correction
+        bins = np.maximum(2, np.round(n * extent / extent.max())).astype(int)
+        f = vtkQuadricClustering()
+        f.SetInputData(mesh)
+        f.AutoAdjustNumberOfDivisionsOff()
+        f.SetNumberOfDivisions(*(int(b) for b in bins))
+        f.Update()
+        out = pv.wrap(f.GetOutput())
+        if out.n_cells == 0 or abs(out.n_cells - triangles) < 0.2 * triangles:
+            break
+        n *= float(np.sqrt(triangles / out.n_cells))
+    if out is None or out.n_cells == 0 or out.n_cells >= mesh.n_cells:
+        return mesh
+    return _with_normals(out)
+
+
+def _with_normals(mesh):
+    """``mesh`` with point normals (no split vertices: the surface stays one piece, drawn smooth)."""
+    return mesh.compute_normals(cell_normals=False, point_normals=True, split_vertices=False, consistent_normals=False)
 
 
 class SurfaceWorker(QObject):
@@ -63,7 +101,8 @@ class SurfaceWorker(QObject):
     Signals
     -------
     built(int, object)
-        Request id and a list of (level, PolyData or None), one per level.
+        Request id and a list of (level, surface, level of detail), one per level (PolyData, or None for
+        both where the level is outside the values).
     table_found(int, object)
         Request id and the fvr_core.crop.TableCrop found on the coarse copy (None: no table).
     failed(int, str)
@@ -84,6 +123,10 @@ class SurfaceWorker(QObject):
                 vol = Volume(req.coarse, spacing=tuple(spacing), origin=tuple(req.affine[:3, 3]), direction=a / spacing)
                 self.table_found.emit(req.id, find_table(vol))
                 return
-            self.built.emit(req.id, [(lv, threshold_surface(req.coarse, req.affine, lv)) for lv in req.levels])
+            surfaces = []
+            for lv in req.levels:
+                mesh = threshold_surface(req.coarse, req.affine, lv)
+                surfaces.append((lv, mesh, None if mesh is None else level_of_detail(mesh)))
+            self.built.emit(req.id, surfaces)
         except Exception as exc:  # no exception leaves a worker slot
             self.failed.emit(req.id, user_message(exc))

@@ -254,3 +254,33 @@ def test_the_uncropped_spectra_render_while_the_crop_is_built(qtbot, window, ope
     np.testing.assert_allclose(frames[-1].geometry.rotation[:, 2], [-1, 0, 0], atol=1e-12)
     qtbot.waitSignal(win.volume_loaded, timeout=60_000).wait()
     assert win.state.info.crop is not None
+
+
+def test_a_moving_view_draws_the_level_of_detail_and_a_resting_one_the_full_surface(qtbot, loaded) -> None:
+    from app.navigator import DETAIL_REST_MS, RENDER_INTERVAL_MS
+
+    win = loaded
+    nav = _show_pane(qtbot, win)
+    full, lod = nav._actors["surface0"], nav._actors["lod0"]
+    assert lod.mapper.dataset.n_cells < 0.5 * full.mapper.dataset.n_cells  # the phantom's 21 700 -> about 6 000
+    drawn: list[str] = []  # which surface each frame of the pane's VTK window showed
+    nav.plotter.ren_win.AddObserver(
+        "StartEvent", lambda *_: drawn.append("lod" if lod.GetVisibility() else "full" if full.GetVisibility() else "")
+    )
+    for target in (win.canvas, nav.plotter):  # the X-ray dragged, then the pane itself
+        drawn.clear()
+        c = QPoint(target.width() // 2, target.height() // 2 + 40)
+        _send(target, QEvent.Type.MouseButtonPress, c, L, L)
+        for step in range(1, 16):  # 0.6 s of moves: frames at most every RENDER_INTERVAL_MS, all coarse
+            qtbot.wait(40)
+            _send(target, QEvent.Type.MouseMove, c + QPoint(6 * step, step), N, L)
+        qtbot.waitUntil(lambda: "lod" in drawn, timeout=5 * RENDER_INTERVAL_MS)
+        assert set(drawn) == {"lod"}, drawn
+        qtbot.waitUntil(lambda: drawn[-1] == "full", timeout=4 * DETAIL_REST_MS)  # held still: the full one
+        qtbot.wait(40)
+        _send(target, QEvent.Type.MouseMove, c + QPoint(100, 20), N, L)  # moving again: coarse again
+        qtbot.waitUntil(lambda: drawn[-1] == "lod", timeout=5 * RENDER_INTERVAL_MS)
+        _send(target, QEvent.Type.MouseButtonRelease, c + QPoint(100, 20), L, N)
+        qtbot.waitUntil(lambda: drawn[-1] == "full", timeout=DETAIL_REST_MS // 2)  # at the release, at once
+        assert full.GetVisibility() and not lod.GetVisibility()
+    assert len(nav.render_ms) > 0 and all(ms > 0 for ms in nav.render_ms)
