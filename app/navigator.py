@@ -126,9 +126,12 @@ class NavigatorPane(QDockWidget):
         self._detail_timer.setSingleShot(True)
         self._detail_timer.setInterval(DETAIL_REST_MS)
         self._detail_timer.timeout.connect(self._rested)
-        #: milliseconds of each frame the pane's VTK window drew, whoever asked (the GUI thread's cost of a frame
-        #: in software GL); the latest 1000, for benchmarks/bench_gui.py and the tests
+        #: milliseconds of each frame the pane's VTK window drew, whoever asked (the GUI thread's stall for a
+        #: frame in software GL), and the GUI thread's CPU time in it (what a busy machine inflates less: llvmpipe
+        #: shades the vertices in the calling thread); the latest 1000, for benchmarks/bench_gui.py and the tests
         self.render_ms: deque[float] = deque(maxlen=1000)
+        self.render_cpu_ms: deque[float] = deque(maxlen=1000)
+        self._frame_start = (0.0, 0.0)
         self._rest = QTimer(self)
         self._rest.setSingleShot(True)
         self._rest.setInterval(SURFACE_REST_MS)
@@ -229,10 +232,9 @@ class NavigatorPane(QDockWidget):
         self.plotter = plotter
         self._layout.replaceWidget(self._placeholder, plotter)
         self._placeholder.hide()
-        started = [0.0]
         ren_win: Any = plotter.ren_win
-        ren_win.AddObserver("StartEvent", lambda *_: started.__setitem__(0, time.perf_counter()))
-        ren_win.AddObserver("EndEvent", lambda *_: self.render_ms.append(1e3 * (time.perf_counter() - started[0])))
+        ren_win.AddObserver("StartEvent", lambda *_: self._frame_started())
+        ren_win.AddObserver("EndEvent", lambda *_: self._frame_ended())
         iren = plotter.iren.interactor
         style = iren.GetInteractorStyle()
         # during a drag in the pane VTK would draw on every mouse move (and pyvistaqt's paint once more: 20-35 ms
@@ -254,6 +256,14 @@ class NavigatorPane(QDockWidget):
         # generation: each full collection in the GUI thread traversed them, 120-135 ms a time with the pane open
         gc.collect()
         gc.freeze()
+
+    def _frame_started(self) -> None:
+        self._frame_start = (time.perf_counter(), time.thread_time())
+
+    def _frame_ended(self) -> None:
+        wall, cpu = self._frame_start
+        self.render_ms.append(1e3 * (time.perf_counter() - wall))
+        self.render_cpu_ms.append(1e3 * (time.thread_time() - cpu))
 
     def eventFilter(self, obj: Any, event: QEvent) -> bool:
         if obj is self.plotter and event.type() == QEvent.Type.Resize:

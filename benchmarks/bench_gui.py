@@ -13,7 +13,9 @@ drags (a circle on the image), each ``--seconds`` long, in these phases:
 * ``turntable``: a turntable export runs (no drag: the render thread is busy; only the stall counts).
 
 ``--navigator`` opens the 3-D pane first (every phase then also moves its camera and rebuilds its threshold
-surface when the threshold rests) and adds ``rotation in the 3-D pane``: the same circle dragged on the pane.
+surface when the threshold rests) and adds ``rotation in the 3-D pane``: the same circle dragged on the pane;
+it also prints the pane's frames of each phase, with the median and longest time the GUI thread spent drawing one
+(``NavigatorPane.render_ms``: in software GL that frame is the stall).
 
 It reports per phase the GUI thread's longest stall (a 5 ms QTimer heartbeat measures the gaps between its
 ticks), displayed frames per second (distinct frames painted) and the time from the release to the painted
@@ -303,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
         gap_cpu.clear()
         painted.clear()
         nav.render_ms.clear()
+        nav.render_cpu_ms.clear()
 
     def measure(name: str, kind: str) -> None:
         """One drag of ``kind`` ('slider' or 'rotation'), recorded under ``name``."""
@@ -337,6 +340,8 @@ def main(argv: list[str] | None = None) -> int:
             ms = np.asarray(nav.render_ms)
             phase["pane_renders"] = len(ms)
             phase["pane_render_ms"] = [round(float(np.median(ms)), 1), round(float(ms.max()), 1)]
+            cpu = np.asarray(nav.render_cpu_ms)
+            phase["pane_render_cpu_ms"] = [round(float(np.median(cpu)), 1), round(float(cpu.max()), 1)]
 
     def settle() -> None:
         wait_for(lambda: win.service.idle and win.service.preparing is None, 120)
@@ -435,10 +440,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:26s} {ph['stall_ms']:9.1f} {fps_s} {fin}  {extra}{flags}")
     if args.navigator:
         pw, ph_ = results["pane_size_px"]
-        print(f"  3-D pane ({pw}x{ph_} px): {'frames':>14s} {'median ms':>9s} {'max ms':>7s}")
+        print(f"  3-D pane ({pw}x{ph_} px): {'frames':>14s} {'median ms':>9s} {'max ms':>7s}  GUI CPU med, max")
         for name, ph in phases.items():
             med, top = ph.get("pane_render_ms", (math.nan, math.nan))
-            print(f"  {name:26s} {ph.get('pane_renders', 0):6d} {med:9.1f} {top:7.1f}")
+            cmed, ctop = ph.get("pane_render_cpu_ms", (math.nan, math.nan))
+            print(f"  {name:26s} {ph.get('pane_renders', 0):6d} {med:9.1f} {top:7.1f}   {cmed:6.1f} {ctop:6.1f}")
     rows = [
         ("GUI longest stall, every phase (ms)", results["stall_ms"], f"<= {TARGETS['stall_ms']:g}", checks["stall_ms"]),
         ("slider drag fps (idle)", results["slider_fps"], f">= {TARGETS['slider_fps']:g}", checks["slider_fps"]),

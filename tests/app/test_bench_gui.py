@@ -27,4 +27,5 @@ def test_bench_gui_smoke(qapp, tmp_path, capsys) -> None:
     assert results["slider_fps"] > 0 and results["rotation_fps"] > 0
     pane = results["phases"]["rotation in the 3-D pane"]  # with the 3-D pane open, and a drag in it
     assert results["navigator"] and pane["fps"] > 0 and pane["surface_builds"] >= 1
+    assert pane["pane_renders"] >= 1 and 0 < pane["pane_render_ms"][0] <= pane["pane_render_ms"][1]  # its frames
     assert "GUI longest stall" in capsys.readouterr().out
