@@ -6,6 +6,7 @@ the exact projection (fvr_core.reference)."""
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
@@ -267,6 +268,9 @@ def test_a_moving_view_draws_the_level_of_detail_and_a_resting_one_the_full_surf
     nav.plotter.ren_win.AddObserver(
         "StartEvent", lambda *_: drawn.append("lod" if lod.GetVisibility() else "full" if full.GetVisibility() else "")
     )
+    rest_s = 1e-3 * DETAIL_REST_MS
+    turned = [time.perf_counter()]  # when the view last turned
+    win.state.rotation_changed.connect(lambda _r: turned.append(time.perf_counter()))
     for target in (win.canvas, nav.plotter):  # the X-ray dragged, then the pane itself
         drawn.clear()
         c = QPoint(target.width() // 2, target.height() // 2 + 40)
@@ -276,11 +280,13 @@ def test_a_moving_view_draws_the_level_of_detail_and_a_resting_one_the_full_surf
             _send(target, QEvent.Type.MouseMove, c + QPoint(6 * step, step), N, L)
         qtbot.waitUntil(lambda: "lod" in drawn, timeout=5 * RENDER_INTERVAL_MS)
         assert set(drawn) == {"lod"}, drawn
-        qtbot.waitUntil(lambda: drawn[-1] == "full", timeout=4 * DETAIL_REST_MS)  # held still: the full one
+        # held still, the button down: the full one, once the view has rested DETAIL_REST_MS
+        qtbot.waitUntil(lambda: time.perf_counter() - turned[-1] > rest_s and drawn[-1] == "full", timeout=10_000)
         qtbot.wait(40)
         _send(target, QEvent.Type.MouseMove, c + QPoint(100, 20), N, L)  # moving again: coarse again
         qtbot.waitUntil(lambda: drawn[-1] == "lod", timeout=5 * RENDER_INTERVAL_MS)
-        _send(target, QEvent.Type.MouseButtonRelease, c + QPoint(100, 20), L, N)
+        _send(target, QEvent.Type.MouseMove, c + QPoint(110, 22), N, L)  # a release right after a move: the
+        _send(target, QEvent.Type.MouseButtonRelease, c + QPoint(110, 22), L, N)  # full one without the rest
         qtbot.waitUntil(lambda: drawn[-1] == "full", timeout=DETAIL_REST_MS // 2)  # at the release, at once
         assert full.GetVisibility() and not lod.GetVisibility()
     assert len(nav.render_ms) > 0 and all(ms > 0 for ms in nav.render_ms)
