@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _kernels
-from .renderer import FourierRenderer, ImageGeometry
+from .renderer import FourierRenderer, ImageGeometry, View
 from .transfer import TransferFunction
 
 __all__ = [
@@ -191,7 +191,8 @@ class ClassView:
     weighted sum alone, a fraction of a millisecond at 256^2, where a window class on a 256^3 volume splats
     2.5-5e5 band voxels (10-20 ms); its images are then those of the basis, smoothed across the bands (on the
     small CT-like test volume windows are 14-21 % off the exact projection that way, 1.5-3.5 % with exact
-    edges); the settled images are exact either way.
+    edges); the settled images are exact either way. ``geometry`` (an ImageGeometry of any shape) places the
+    view instead of ``rotation``, ``image_size`` and ``pixel_size``.
     """
 
     def __init__(
@@ -203,6 +204,7 @@ class ClassView:
         image_size: int | None = None,
         pixel_size: float | None = None,
         exact_edges: bool = True,
+        geometry: ImageGeometry | None = None,
     ) -> None:
         classes = list(classes)
         if not 1 <= len(classes) <= MAX_CLASSES:
@@ -212,7 +214,10 @@ class ClassView:
                 raise TypeError(f"classes must be ColourClass objects, got {type(c).__name__}")
         self.renderer = renderer
         self.exact_edges = bool(exact_edges)
-        self.view = renderer.view(rotation, quality, image_size, pixel_size)
+        if geometry is None:
+            self.view = renderer.view(rotation, quality, image_size, pixel_size)
+        else:  # any image geometry (an export's region, not square); the renderer checks it when it renders
+            self.view = View(renderer, geometry, quality)
         self.classes = classes
         self.images: list[np.ndarray] = []
         self.exact: list[bool] = []

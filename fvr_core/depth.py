@@ -149,14 +149,17 @@ def depth_cued_frame(
     centre: np.ndarray | None = None,
     weights: tuple[float, float] | None = None,
     method: str = "gather",
+    geometry: ImageGeometry | None = None,
 ) -> Frame:
     """The frame of integral (a + b z) g dz: ``weights`` (a, b) as given (b per mm), else the ramp of
     ``strength`` over the object's depth (:func:`ramp`). ``frame.timings`` holds ``depth_ramp`` (a, b).
+    ``geometry``: render on this image geometry (any shape, e.g. an export's region) instead of the one the
+    other arguments give.
     ``method``: ``'gather'`` (the slice and its derivative in one pass, ``_depth_kernels``) or
     ``'difference'`` (two slices at kappa +- h u through the renderer's slicer)."""
     t0 = time.perf_counter()
     s = check_strength(strength)
-    geo = renderer.geometry(rotation, quality, image_size, pixel_size, centre)
+    geo = renderer.geometry(rotation, quality, image_size, pixel_size, centre) if geometry is None else geometry
     work = renderer.working_geometry(geo)
     a, b = ramp(s, *depth_range(renderer, geo)) if weights is None else (float(weights[0]), float(weights[1]))
     refined = renderer.refined_transfer is not None and transfer == renderer.refined_transfer

@@ -25,7 +25,7 @@ import numpy as np
 from .antialias import suppress_ringing
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose
 from .depth import check_strength, depth_cued_frame
-from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, RenderRequest
+from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, RenderRequest, View
 from .shading import light_direction, shade
 from .transfer import TransferFunction
 
@@ -172,35 +172,56 @@ class EffectsView:
         self._classes = ClassView(r, request.rotation, classes, request.quality, request.image_size)
         return self._classes
 
-    def render(self, request: EffectsRequest, settle: Callable[[], bool] | None = None) -> EffectsFrame:
+    def render(
+        self,
+        request: EffectsRequest,
+        settle: Callable[[], bool] | None = None,
+        geometry: ImageGeometry | None = None,
+        progress: Callable[[float, str], None] | None = None,
+    ) -> EffectsFrame:
         """The frame of ``request``. With ``settle`` (a cancel callback polled by the refinements) every
         transfer function in it is refined first, so the frame is exact (:class:`PreprocessCancelled` when
-        cancelled)."""
+        cancelled). ``geometry``: render on this image geometry (e.g. an export's region, any shape) instead of
+        the request's view; such a frame does not replace the class images kept for the request's view.
+        ``progress(fraction, message)`` is told as each transfer function is settled."""
         t0 = time.perf_counter()
         r, eff = self.renderer, request.effects
+        report = progress or (lambda f, m: None)
         transfers = [c.transfer for c in eff.classes] or [request.transfer]
+        n = len(transfers)
         if eff.depth > 0:
             images, exact = [], []
             frame = None
-            for tf in transfers:
+            for i, tf in enumerate(transfers):
                 if settle is not None and r.refined_transfer != tf:
+                    report(i / n, f"settling {i + 1} of {n}")
                     r.refine(tf, cancel=settle)
-                frame = depth_cued_frame(r, request.rotation, tf, eff.depth, request.quality, request.image_size)
+                frame = depth_cued_frame(
+                    r, request.rotation, tf, eff.depth, request.quality, request.image_size, geometry=geometry
+                )
                 images.append(frame.image)
                 exact.append(r.refined_transfer == tf)
             assert frame is not None
             geo: ImageGeometry = frame.geometry
             gamma = frame.coefficients
         elif eff.classes:
-            cv = self._class_view(request)
+            if geometry is None:
+                cv = self._class_view(request)
+            else:
+                cv = ClassView(r, request.rotation, list(eff.classes), request.quality, geometry=geometry)
             if settle is not None:
-                cv.settle(cancel=settle)
+                cv.settle(progress=report, cancel=settle)
             images, exact, geo = list(cv.images), list(cv.exact), cv.geometry
             gamma = r.coefficients(transfers[0])
         else:
             if settle is not None and r.refined_transfer != request.transfer:
+                report(0.0, "settling")
                 r.refine(request.transfer, cancel=settle)
-            plain = r.view(request.rotation, request.quality, request.image_size).render(request.transfer)
+            if geometry is None:
+                view = r.view(request.rotation, request.quality, request.image_size)
+            else:
+                view = View(r, geometry, request.quality)
+            plain = view.render(request.transfer)
             images, exact, geo, gamma = (
                 [plain.image],
                 [r.refined_transfer == request.transfer],
