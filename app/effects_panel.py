@@ -22,7 +22,6 @@ from PySide6.QtWidgets import (
     QFormLayout,
     QLabel,
     QMainWindow,
-    QMessageBox,
     QPushButton,
     QScrollArea,
     QSlider,
@@ -30,11 +29,13 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from fvr_core.display import publish_colour_image, publish_image, sidecar_path
+from fvr_core import ImageGeometry
+from fvr_core.display import publish_colour_image, publish_image
 from fvr_core.effects import Effects, EffectsFrame
 
 from .class_regions import ClassRegions
 from .effects_model import EffectsModel
+from .export import ExportRegion
 from .exporting import ExportController
 from .histogram import HistogramPanel
 from .model import ViewModel
@@ -211,7 +212,7 @@ class EffectsController(QObject):
     ) -> None:
         super().__init__(window)
         self._window, self._view, self._scheduler, self._service = window, view, scheduler, service
-        self._show_error, self._status = show_error, status
+        self._show_error, self._status, self._exporter = show_error, status, exporter
         self.model = EffectsModel(view)
         self.panel = EffectsPanel(self.model)
         self.regions = ClassRegions(histogram, self.model, view)
@@ -258,56 +259,66 @@ class EffectsController(QObject):
         self.save_dialog()
         return True
 
-    def save_image(self, path: str | Path, overwrite: bool = False) -> list[Path]:
-        """Write the image with effects shown, with its sidecar, all or nothing, with the writers of ``fvr
-        render``: colour classes as ``.png`` 8-bit RGB, ``.tif`` 16-bit per channel or ``.npy`` one float32 plane
-        per class (fvr_core.display.publish_colour_image); a grey depth-cued or shaded image as ``fvr render
-        --depth-cue/--shade`` writes it (publish_image: ``.png`` in the shown window, ``.tif`` 16-bit,
-        ``.npy`` float32)."""
+    def save_image(self, path: str | Path, overwrite: bool = False) -> bool:
+        """Start writing the image with effects shown as the grey Save image does (ExportController.export_effects):
+        the region visible on the canvas at the export resolution (File > Export resolution), rendered in the
+        render thread with its transfer functions settled (exact) when refinement is on, with a progress dialog
+        and Cancel, then written with its sidecar (region, pixel size, classes), all or nothing, with the writers
+        of ``fvr render``: colour classes as ``.png`` 8-bit RGB, ``.tif`` 16-bit per channel or ``.npy`` one
+        float32 plane per class (fvr_core.display.publish_colour_image); a grey depth-cued or shaded image as
+        ``fvr render --depth-cue/--shade`` writes it (publish_image: ``.png`` in the shown window, ``.tif``
+        16-bit, ``.npy`` float32). Asks before replacing files unless ``overwrite``. True: the export was
+        started (the service's ``export_finished`` says when the files are there)."""
         frame = self.effects_frame()
         if frame is None:
             raise ValueError("no image with effects is shown: choose colour classes, depth cue or shading first")
         path = Path(path)
         if path.suffix.lower() not in COLOUR_SUFFIXES:
             raise ValueError(f"the image is saved as .png, .tif/.tiff or .npy, not {path.suffix or 'no suffix'!r}")
-        info = self._view.info
-        record = colour_record(frame, info, getattr(info, "floor", None), self.estimate)
-        if frame.rgb is None:
-            display = self._view.display
-            return publish_image(
-                path,
-                frame.image,
-                record,
-                window=display.window,
-                invert=display.invert,
-                pixel_size_mm=frame.geometry.pixel_size,
-                overwrite=overwrite,
-            )
-        return publish_colour_image(
-            path, frame.rgb, frame.planes, record, pixel_size_mm=frame.geometry.pixel_size, overwrite=overwrite
-        )
+        info, display, estimate = self._view.info, self._view.display, self.estimate
+
+        def write_for(region: ExportRegion, shown: ImageGeometry) -> Callable[[EffectsFrame, bool], list]:
+            def write(out: EffectsFrame, exact: bool) -> list[Path]:  # in the render thread
+                base = colour_record(out, info, getattr(info, "floor", None), None if exact else estimate)
+
+                def record(enc: dict) -> dict:
+                    return dict(base(enc), region=dict(region.to_dict(shown), exact=bool(exact)))
+
+                pixel = out.geometry.pixel_size
+                if out.rgb is None:
+                    return publish_image(
+                        path,
+                        out.image,
+                        record,
+                        window=display.window,
+                        invert=display.invert,
+                        pixel_size_mm=pixel,
+                        overwrite=True,
+                    )
+                return publish_colour_image(path, out.rgb, out.planes, record, pixel_size_mm=pixel, overwrite=True)
+
+            return write
+
+        return self._exporter.export_effects(str(path), frame.effects, write_for, overwrite=overwrite)
 
     def save_dialog(self) -> None:
         if self.effects_frame() is None:
             self._show_error("Save image", "No image with effects is shown: choose colour classes, depth or shading.")
             return
         path, _ = QFileDialog.getSaveFileName(
-            self._window, "Save colour image", "", "PNG (*.png);;16-bit TIFF (*.tif);;Class planes (*.npy)"
+            self._window,
+            "Save colour image",
+            self._exporter.export_folder(),
+            "PNG (*.png);;16-bit TIFF (*.tif);;Class planes (*.npy)",
         )
         if not path:
             return
+        chosen = path
         if not Path(path).suffix:
             path += ".png"
-        targets = [Path(path), sidecar_path(Path(path))]
-        overwrite = False
-        if any(t.exists() for t in targets):
-            answer = QMessageBox.question(self._window, "Replace?", f"{path} or its sidecar exists. Replace?")
-            if answer != QMessageBox.StandardButton.Yes:
-                return
-            overwrite = True
+        # the dialog asked about replacing the very name it returned (and its sidecar goes with it), as the grey
+        # Save image does; any other existing file (the name with .png added, a lone sidecar) is asked there
         try:
-            written = self.save_image(path, overwrite=overwrite)
-        except (OSError, ValueError) as exc:
+            self.save_image(path, overwrite=path == chosen and Path(path).exists())
+        except ValueError as exc:
             self._show_error("Save colour image", f"could not write {path}: {exc}")
-            return
-        self._status(f"Saved {', '.join(str(p) for p in written)}", 6000)

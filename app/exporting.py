@@ -6,13 +6,16 @@ import os
 import re
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, QStandardPaths
 from PySide6.QtGui import QActionGroup, QGuiApplication, QImage
 from PySide6.QtWidgets import QFileDialog, QInputDialog, QLineEdit, QMenu, QMessageBox, QProgressDialog, QWidget
 
+from fvr_core import ImageGeometry
 from fvr_core.display import to_uint8 as window_to_uint8
+from fvr_core.effects import Effects
 
 from .burn_in import annotation_overlay
 from .export import (
@@ -95,6 +98,10 @@ class ExportController(TurntableExports, QObject):
         service.export_finished.connect(self._on_export_finished)
         service.export_failed.connect(self._on_export_failed)
         service.export_cancelled.connect(self._on_export_cancelled)
+
+    def export_folder(self) -> str:
+        """Where the Save image dialogs open (see :meth:`_export_folder`)."""
+        return self._export_folder()
 
     def _export_folder(self) -> str:
         """Where Save image and Save turntable open: the folder of the last export, else the user's pictures
@@ -193,31 +200,16 @@ class ExportController(TurntableExports, QObject):
         the service's ``export_finished`` says when the files are there).
 
         A DICOM export of a non-DICOM volume asks for the patient's name unless ``patient_name`` is given."""
-        frame, info = self._scheduler.frame, self._model.info
-        if frame is None or info is None:
-            self._show_error("Save image", "There is no image to save yet.")
+        start = self._export_region(pixel_size)
+        if start is None:
             return False
-        if self._service.exporting or self.progress_dialog is not None:
-            self._status("Not saved: an export is being rendered; wait for it or cancel it.", 5000)
-            return False
-        region = self.visible_region(pixel_size or self._chosen_pixel_size())
-        if region is None:
-            self._show_error(
-                "Save image", "No part of the image is visible: zoom or pan it into view (or press Fit) and save again."
-            )
-            return False
+        frame, info, region = start
         if path.lower().endswith(".dcm") and info.dicom is None and patient_name is None:
             patient_name = self.ask_patient_name()
             if patient_name is None:
                 self._status("Not saved: the DICOM export was cancelled.", 5000)
                 return False
-        existing = [p for p in export_paths(path) if p.exists()]
-        if existing and not overwrite and not self._confirm_overwrite(existing):
-            self._status("Not saved: the files exist.", 5000)
-            return False
-        problem = target_problem(path)
-        if problem is not None:
-            self._show_error("Save image", f"Could not save {os.path.basename(path)}: {problem}")
+        if not self._may_write(path, overwrite):
             return False
         display, estimate, shown = self._model.display, self._panels.estimate, frame.geometry
         name = patient_name or ""
@@ -228,6 +220,70 @@ class ExportController(TurntableExports, QObject):
             record = dict(region.to_dict(shown), exact=bool(exact))
             return export_frame(path, out, info, display, None if exact else estimate, name, record, layer)
 
+        self._start_export(path, frame, region, write)
+        return True
+
+    def export_effects(
+        self,
+        path: str,
+        effects: Effects,
+        write_for: Callable[[ExportRegion, ImageGeometry], Callable[[Any, bool], list]],
+        overwrite: bool = False,
+        pixel_size: float | None = None,
+    ) -> bool:
+        """Start an export of the visible region with ``effects`` (colour classes, depth cue, shading) as
+        :meth:`export_image` does for the grey image: at the chosen export resolution, in the render thread,
+        every transfer function settled (exact) when refinement is on, with the progress dialog and Cancel.
+        ``write_for(region, shown geometry)`` gives the ``write(frame, exact)`` run in the render thread with
+        the region's EffectsFrame (it replaces the files: this asks first). True: the export was started."""
+        start = self._export_region(pixel_size)
+        if start is None or not self._may_write(path, overwrite):
+            return False
+        frame, _info, region = start
+        self._start_export(path, frame, region, write_for(region, frame.geometry), effects)
+        return True
+
+    def _export_region(self, pixel_size: float | None) -> tuple[Any, Any, ExportRegion] | None:
+        """(shown frame, volume info, region to export) or None, the user told why (nothing shown, an export
+        running, nothing visible)."""
+        frame, info = self._scheduler.frame, self._model.info
+        if frame is None or info is None:
+            self._show_error("Save image", "There is no image to save yet.")
+            return None
+        if self._service.exporting or self.progress_dialog is not None:
+            self._status("Not saved: an export is being rendered; wait for it or cancel it.", 5000)
+            return None
+        region = self.visible_region(pixel_size or self._chosen_pixel_size())
+        if region is None:
+            self._show_error(
+                "Save image", "No part of the image is visible: zoom or pan it into view (or press Fit) and save again."
+            )
+            return None
+        return frame, info, region
+
+    def _may_write(self, path: str, overwrite: bool) -> bool:
+        """Whether ``path`` and its sidecar may be written: replacing existing ones is asked first (unless
+        ``overwrite``), a folder that cannot take them is named."""
+        existing = [p for p in export_paths(path) if p.exists()]
+        if existing and not overwrite and not self._confirm_overwrite(existing):
+            self._status("Not saved: the files exist.", 5000)
+            return False
+        problem = target_problem(path)
+        if problem is not None:
+            self._show_error("Save image", f"Could not save {os.path.basename(path)}: {problem}")
+            return False
+        return True
+
+    def _start_export(
+        self,
+        path: str,
+        frame: Any,
+        region: ExportRegion,
+        write: Callable[[Any, bool], list],
+        effects: Effects | None = None,
+    ) -> None:
+        """Hand the export of ``region`` of the shown ``frame`` to the render thread, with its progress dialog."""
+        shown = frame.geometry
         job = ExportJob(
             path,
             shown.rotation,
@@ -238,6 +294,7 @@ class ExportController(TurntableExports, QObject):
             write,
             frame.antialiased,
             refine=self._scheduler.refine_enabled,
+            effects=effects,
         )
         self.last_region = region
         rows, cols = region.shape
@@ -249,7 +306,6 @@ class ExportController(TurntableExports, QObject):
         )
         self._status("Rendering the export…", 0)
         self._service.render_export(job)
-        return True
 
     def _on_export_progress(self, fraction: float, message: str) -> None:
         dialog = self.progress_dialog

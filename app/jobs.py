@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from fvr_core import NotEnoughMemoryError, TransferFunction
+from fvr_core.effects import Effects
 
 __all__ = [
     "VolumeInfo",
@@ -146,7 +147,9 @@ class TurntableJob:
 class ExportJob:
     """One image of ``transfer`` on a region of the view (rotation, world centre, pixel size, (rows, cols)),
     made exact first when ``refine`` (the renderer's refinement), then handed to ``write(frame, exact)``, which
-    writes the files in the render thread and returns their paths."""
+    writes the files in the render thread and returns their paths. With active ``effects`` (colour classes,
+    depth cue, shading) the image is their :class:`~fvr_core.effects.EffectsFrame` on that region, every
+    transfer function of it settled (exact) when ``refine``."""
 
     path: str
     rotation: np.ndarray
@@ -158,6 +161,7 @@ class ExportJob:
     antialias: bool = False
     refine: bool = True
     cancel: threading.Event = field(default_factory=threading.Event)
+    effects: Effects | None = None
 
 
 class FailureKind(enum.Enum):

@@ -12,7 +12,7 @@ from PySide6.QtCore import QObject, Signal, Slot
 from fvr_core import FourierRenderer, ImageGeometry, PreprocessCancelled, RenderRequest, View, available_memory
 from fvr_core.display import auto_window
 from fvr_core.display import to_uint8 as window_to_uint8
-from fvr_core.effects import EffectsRequest, EffectsView
+from fvr_core.effects import EffectsFrame, EffectsRequest, EffectsView
 from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
 from .jobs import (
@@ -279,46 +279,41 @@ class RenderWorker(QObject):
     @Slot(object)
     def render_export(self, job: ExportJob) -> None:
         """Refine ``job.transfer`` (exact; if ``job.refine``), render the job's region at its pixels and write it
-        (``job.write``); when the refinement fails the image is the basis's, and ``write`` is told it is not exact."""
+        (``job.write``); when the refinement fails the image is the basis's, and ``write`` is told it is not exact.
+        With active ``job.effects`` the region's EffectsFrame is rendered instead (:meth:`_export_effects`)."""
         renderer = self._renderer
         if renderer is None:
             self.export_failed.emit("no volume is loaded yet")
             return
         self._limit_threads()
         try:
-            exact = renderer.refined_transfer == job.transfer
-            if not exact and job.refine:
-                try:
-                    renderer.refine(
-                        job.transfer,
-                        progress=lambda f, m: self.export_progress.emit(0.9 * f, m),
-                        cancel=job.cancel.is_set,
-                    )
-                    exact = True
-                except PreprocessCancelled:
+            if job.effects is not None and job.effects.active:
+                done = self._export_effects(renderer, job)
+                if done is None:
                     self.export_cancelled.emit()
                     return
-                except Exception:
-                    exact = False
-            if job.cancel.is_set():
-                self.export_cancelled.emit()
-                return
-            self.export_progress.emit(0.9, "rendering the export")
-            rows, cols = job.shape
-            # the renderer checks the rotation and that the pixels' line integrals fit float32 images
-            square = renderer.geometry(job.rotation, "final", max(rows, cols), job.pixel_size, job.centre)
-            geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols))
-            work = renderer.working_geometry(geo)  # larger than geo where it must hold the whole projection
-            # an inexact image slices all M spectra: M complex images of the working size and their int16 copy
-            need = (1 if exact else 1.5 * renderer.basis.n_spectra) * 8.0 * work.shape[0] * work.shape[1]
-            room = available_memory()
-            if room is not None and need > 0.8 * room:
-                raise MemoryError(
-                    f"the export needs {need / 2**30:.1f} GiB for its {work.shape[1]} x "
-                    f"{work.shape[0]} working image but {room / 2**30:.1f} GiB are free; choose a "
-                    "coarser export resolution (File > Export resolution) or zoom out"
-                )
-            frame = View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
+                frame, exact = done
+            else:
+                exact = renderer.refined_transfer == job.transfer
+                if not exact and job.refine:
+                    try:
+                        renderer.refine(
+                            job.transfer,
+                            progress=lambda f, m: self.export_progress.emit(0.9 * f, m),
+                            cancel=job.cancel.is_set,
+                        )
+                        exact = True
+                    except PreprocessCancelled:
+                        self.export_cancelled.emit()
+                        return
+                    except Exception:
+                        exact = False
+                if job.cancel.is_set():
+                    self.export_cancelled.emit()
+                    return
+                self.export_progress.emit(0.9, "rendering the export")
+                geo = self._export_geometry(renderer, job, 1 if exact else 1.5 * renderer.basis.n_spectra)
+                frame = View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
             self.export_progress.emit(0.97, "writing the export")
             written = job.write(frame, exact)
         except OSError as exc:
@@ -328,3 +323,52 @@ class RenderWorker(QObject):
             self.export_failed.emit(user_message(exc))
             return
         self.export_finished.emit(written, renderer.refined_transfer)
+
+    @staticmethod
+    def _export_geometry(renderer: FourierRenderer, job: ExportJob, images: float) -> ImageGeometry:
+        """The export's region as an ImageGeometry; MemoryError naming the fix when ``images`` complex images of
+        its working size would not fit in the free memory."""
+        rows, cols = job.shape
+        # the renderer checks the rotation and that the pixels' line integrals fit float32 images
+        square = renderer.geometry(job.rotation, "final", max(rows, cols), job.pixel_size, job.centre)
+        geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols))
+        work = renderer.working_geometry(geo)  # larger than geo where it must hold the whole projection
+        # an inexact image slices all M spectra: M complex images of the working size and their int16 copy
+        need = images * 8.0 * work.shape[0] * work.shape[1]
+        room = available_memory()
+        if room is not None and need > 0.8 * room:
+            raise MemoryError(
+                f"the export needs {need / 2**30:.1f} GiB for its {work.shape[1]} x "
+                f"{work.shape[0]} working image but {room / 2**30:.1f} GiB are free; choose a "
+                "coarser export resolution (File > Export resolution) or zoom out"
+            )
+        return geo
+
+    def _export_effects(self, renderer: FourierRenderer, job: ExportJob) -> tuple[EffectsFrame, bool] | None:
+        """The EffectsFrame of ``job.effects`` on the job's region, each transfer function settled first when
+        ``job.refine`` (the basis's images where settling fails), or None when cancelled."""
+        assert job.effects is not None
+        # the classes' images start from the basis (M images of the working size) before they are settled
+        geo = self._export_geometry(renderer, job, 1.5 * renderer.basis.n_spectra + len(job.effects.classes))
+        request = EffectsRequest(job.rotation, job.transfer, "final", None, job.antialias, effects=job.effects)
+        view = EffectsView(renderer)  # its own: the class images kept for the screen's view stay as they are
+
+        def progress(fraction: float, message: str) -> None:
+            self.export_progress.emit(0.9 * fraction, message)
+
+        self.export_progress.emit(0.0, "rendering the export")
+        frame = None
+        if job.refine:
+            try:
+                frame = view.render(request, settle=job.cancel.is_set, geometry=geo, progress=progress)
+            except PreprocessCancelled:
+                return None
+            except MemoryError:
+                raise
+            except Exception:
+                frame = None  # the basis's images, not exact (the sidecar says so)
+        if job.cancel.is_set():
+            return None
+        if frame is None:
+            frame = view.render(request, geometry=geo)
+        return frame, frame.exact
