@@ -69,6 +69,38 @@ def test_classes_with_depth_cue_settle_each_class(ct) -> None:
         np.testing.assert_allclose(plane, want, rtol=0, atol=1e-5 * float(np.abs(want).max()))
 
 
+def test_effects_render_on_an_export_region_of_any_shape_and_keep_the_screen_view(ct) -> None:
+    """An export's region (another centre, pixel size and a non-square shape): settled class planes equal to the
+    exact projection on that geometry, progress told per class, the class images held for the screen kept."""
+    from fvr_core import ImageGeometry
+
+    vol = ct[0]
+    r = FourierRenderer(vol, image_size=18, cache=None)  # its own: the refinements here leave it refined
+    ev = EffectsView(r)
+    screen = ev.render(_request(Effects(tuple(CLASSES))))
+    held = ev._classes
+    rot = _rotation(3)
+    square = r.geometry(rot, "final", 26, 0.7 * screen.geometry.pixel_size, vol.center + 0.8 * rot[:, 0])
+    geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (20, 26))
+    told: list[tuple[float, str]] = []
+    got = ev.render(
+        _request(Effects(tuple(CLASSES))), settle=lambda: False, geometry=geo, progress=lambda f, m: told.append((f, m))
+    )
+    assert got.geometry.shape == (20, 26) and got.planes.shape == (len(CLASSES), 20, 26) and got.exact
+    assert got.rgb.shape == (20, 26, 3) and got.geometry.pixel_size == pytest.approx(geo.pixel_size)
+    assert told[-1][0] == 1.0 and any("settling class" in m for _, m in told)
+    period = r.working_geometry(geo).shape
+    for c, plane in zip(CLASSES, got.planes):
+        ref = bandlimited_projection(vol, geo, classified(vol, c.transfer, r.floor), period=period)
+        assert relative_error(plane, ref) < 1e-3
+    assert ev._classes is held  # the screen's class view is not replaced by the export's
+    cued = ev.render(_request(Effects(depth=0.6, relief_px=1.0)), settle=lambda: False, geometry=geo)
+    want = depth_cued_frame(r, rot, TransferFunction.threshold(450.0), 0.6, geometry=geo).image
+    want = shade(want, geo.pixel_size, 315.0, geo.pixel_size)
+    assert cued.image.shape == (20, 26) and cued.exact
+    np.testing.assert_allclose(cued.image, want, rtol=0, atol=1e-5 * float(np.abs(want).max()))
+
+
 def test_the_estimate_covers_each_class_and_says_what_it_does_not(ct) -> None:
     vol, r = ct
     ev = EffectsView(r)
