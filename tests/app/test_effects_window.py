@@ -5,6 +5,8 @@ back, the RGB canvas, the per-class accuracy readout and the colour export."""
 from __future__ import annotations
 
 import json
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -138,7 +140,16 @@ def test_depth_cue_changes_the_image_and_tells_front_from_back(window, small_pha
     assert "depth cue" in win.canvas._info_text
 
 
-def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path) -> None:
+def _saved(qtbot, win, path, **kwargs) -> list[Path]:
+    """Save the image with effects (rendered in the render thread) and wait for the files."""
+    with qtbot.waitSignal(win.service.export_finished, timeout=120_000) as done:
+        assert win.effects.save_image(path, **kwargs)
+    return [Path(p) for p in done.args[0]]
+
+
+def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path, monkeypatch) -> None:
+    from tests.app.test_review_fixes import NO, Dialogs
+
     win = colour
     plain = win.scheduler.frame
     with qtbot.waitSignal(win.view_settled, timeout=60_000):
@@ -146,37 +157,98 @@ def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path) -> None
     shaded = win.scheduler.frame
     assert shaded.effects.relief_px == 3.0
     assert relative_error(shaded.planes[2], plain.planes[2]) > 0.02
+    region = win.exporter.visible_region(win.exporter._chosen_pixel_size())
     written = []
     for suffix in (".png", ".tif", ".npy"):
-        written += win.effects.save_image(tmp_path / f"head{suffix}")
+        written += _saved(qtbot, win, tmp_path / f"head{suffix}")
     assert sorted(p.name for p in written) == sorted(
         ["head.png", "head.png.json", "head.tif", "head.tif.json", "head.npy", "head.npy.json"]
     )
     planes = np.load(tmp_path / "head.npy")
-    np.testing.assert_array_equal(planes, shaded.planes)
+    assert planes.shape == (3, *region.shape) and planes.dtype == np.float32
     side = json.loads((tmp_path / "head.tif.json").read_text())
     assert [c["name"] for c in side["classes"]] == [c.name for c in shaded.effects.classes]
-    assert side["shading"]["relief_px"] == 3.0 and "covers" in side["accuracy"]
+    assert side["shading"]["relief_px"] == 3.0 and side["region"]["pixel_size_mm"] == region.pixel_size
+    assert side["exact"] and side["region"]["exact"]  # settled: exact, so no basis error readout to report
     import tifffile
 
     tif = tifffile.imread(tmp_path / "head.tif")
-    assert tif.dtype == np.uint16 and tif.shape == (*shaded.geometry.shape, 3)
-    with pytest.raises(FileExistsError):
-        win.effects.save_image(tmp_path / "head.png")
+    assert tif.dtype == np.uint16 and tif.shape == (*region.shape, 3)
+    d = Dialogs(monkeypatch)  # the files exist: asked first (answered No), nothing is rendered or replaced
+    before = (tmp_path / "head.png").read_bytes()
+    assert not win.effects.save_image(tmp_path / "head.png")
+    assert len(d.questions) == 1 and d.answer == NO and "head.png" in d.questions[0][1]
+    assert (tmp_path / "head.png").read_bytes() == before and not win.service.exporting
     with pytest.raises(ValueError, match=r"saved as \.png, \.tif"):
         win.effects.save_image(tmp_path / "head.dcm")
     win.effects.panel.preset.setCurrentIndex(0)  # classes off: the grey line and no regions again
     assert win.effects.regions.regions == [] and win.histogram.threshold_line.isVisible()
     # a grey shaded image is written as fvr render --shade writes it, in the window shown
     qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.frame.rgb is None)
-    win.effects.save_image(tmp_path / "grey.npy")
-    np.testing.assert_array_equal(np.load(tmp_path / "grey.npy"), win.scheduler.frame.image)
+    _saved(qtbot, win, tmp_path / "grey.npy")
+    grey = np.load(tmp_path / "grey.npy")
+    assert grey.shape == region.shape and grey.dtype == np.float32
     side = json.loads((tmp_path / "grey.npy.json").read_text())
     assert side["classes"] == [] and side["shading"]["relief_px"] == 3.0 and side["transfer_function"]["lo"] == 300
+    qtbot.waitUntil(win.scheduler.is_settled, timeout=60_000)
     with qtbot.waitSignal(win.view_settled, timeout=60_000):
         win.effects.model.set_shading(0.0, 45.0)  # nothing beyond the grey X-ray: Save image is the usual export
     with pytest.raises(ValueError, match="no image with effects is shown"):
         win.effects.save_image(tmp_path / "plain.png")
+
+
+def test_colour_save_renders_the_visible_region_at_the_export_resolution(
+    colour, qtbot, tmp_path, small_phantom, monkeypatch
+) -> None:
+    """File > Save image with colour classes shown renders the visible region at the export resolution (here the
+    data's, 4 mm, not the canvas frame's pixels) in the render thread, every class settled: the GUI thread runs
+    while it renders, the planes are the classes' exact images on that geometry, the sidecar records it."""
+    from PySide6.QtCore import QTimer
+
+    from fvr_core import FourierRenderer, ImageGeometry
+    from fvr_core.classes import ClassView
+    from tests.app.test_review_fixes import Dialogs
+
+    win = colour
+    win.exporter.set_resolution("data")
+    shown = win.scheduler.frame
+    spacing = min(small_phantom.spacing)
+    region = win.exporter.visible_region(spacing)
+    assert region.pixel_size == spacing and region.shape != shown.geometry.shape  # not the canvas frame's
+    out = tmp_path / "classes.npy"
+    d = Dialogs(monkeypatch)
+    d.typed = (str(out), "Class planes (*.npy)")
+    ticks: list[float] = []
+    timer = QTimer(interval=10)
+    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
+    with qtbot.waitSignal(win.service.export_finished, timeout=120_000):
+        win.exporter.save_dialog()  # File > Save image (Ctrl+S): effects are shown, so the colour save
+        # it returned before the render finished: the export is in the render thread, its progress dialog up
+        assert win.service.exporting and win.exporter.progress_dialog is not None and not out.exists()
+        timer.start()
+    timer.stop()
+    assert len(ticks) >= 3 and not d.questions  # the GUI thread's event loop ran while the export rendered
+    assert win.exporter.progress_dialog is None and "Saved" in win.statusBar().currentMessage()
+    planes = np.load(out)
+    side = json.loads((tmp_path / "classes.npy.json").read_text())
+    assert planes.shape == (len(shown.effects.classes), *region.shape)
+    assert side["geometry"]["pixel_size_mm"] == spacing and side["region"]["pixel_size_mm"] == spacing
+    assert side["geometry"]["shape_rows_cols"] == list(region.shape) == side["region"]["shape_rows_cols"]
+    assert side["exact"] and all(c["exact"] for c in side["classes"])
+    # the classes' exact images rendered directly at that geometry, on a renderer of its own
+    geo = ImageGeometry(
+        shown.geometry.rotation, np.array(side["region"]["centre_world_mm"]), region.pixel_size, region.shape
+    )
+    cv = ClassView(FourierRenderer(small_phantom, cache=None), geo.rotation, shown.effects.classes, geometry=geo)
+    cv.settle()
+    assert all(cv.exact)
+    top = float(np.abs(planes).max())
+    for c, plane, want in zip(shown.effects.classes, planes, cv.images):
+        if np.linalg.norm(want) == 0:  # the phantom has no contrast vessels
+            assert np.abs(plane).max() <= 1e-5 * top, c.name
+        else:
+            assert relative_error(plane, want) < 1e-5, c.name
+    qtbot.waitUntil(win.scheduler.is_settled, timeout=60_000)
 
 
 def test_classes_go_off_on_a_volume_not_in_hu(colour, qtbot, open_and_wait) -> None:
