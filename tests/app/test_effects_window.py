@@ -309,3 +309,35 @@ def test_classes_of_no_preset_choose_no_entry_so_off_can_be_chosen(loaded, qtbot
     qtbot.waitUntil(
         lambda: not isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.is_settled(), timeout=60_000
     )
+
+
+def test_cancel_the_colour_export_from_its_progress_dialog(colour, qtbot, tmp_path, monkeypatch) -> None:
+    """The colour save's progress dialog says which class is being settled; Cancel (a real click) stops it in the
+    render thread and nothing is written, as for the grey export."""
+    from PySide6.QtWidgets import QPushButton
+
+    from fvr_core import PreprocessCancelled
+
+    win = colour
+    renderer = _renderer(win)
+    started = []
+
+    def slow_refine(transfer, progress=None, cancel=None):  # a long refinement that polls its cancel flag
+        started.append(transfer)
+        while not cancel():
+            time.sleep(0.01)
+        raise PreprocessCancelled("refinement was cancelled")
+
+    monkeypatch.setattr(renderer, "refine", slow_refine)
+    monkeypatch.setattr(type(renderer), "refined_transfer", property(lambda self: None))
+    out = tmp_path / "never.png"
+    assert win.effects.save_image(out)
+    dialog = win.exporter.progress_dialog
+    qtbot.waitUntil(lambda: bool(started) and "settling class 1 of" in dialog.labelText(), timeout=20_000)
+    with qtbot.waitSignal(win.service.export_cancelled, timeout=10_000):
+        qtbot.mouseClick(dialog.findChild(QPushButton), Qt.MouseButton.LeftButton)
+    assert win.exporter.progress_dialog is None and not win.service.exporting
+    assert not out.exists() and not (tmp_path / "never.png.json").exists()
+    assert "cancelled" in win.statusBar().currentMessage()
+    monkeypatch.undo()
+    qtbot.waitUntil(win.scheduler.is_settled, timeout=60_000)
