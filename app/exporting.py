@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -235,11 +236,17 @@ class ExportController(TurntableExports, QObject):
         :meth:`export_image` does for the grey image: at the chosen export resolution, in the render thread,
         every transfer function settled (exact) when refinement is on, with the progress dialog and Cancel.
         ``write_for(region, shown geometry)`` gives the ``write(frame, exact)`` run in the render thread with
-        the region's EffectsFrame (it replaces the files: this asks first). True: the export was started."""
+        the region's EffectsFrame (it replaces the files: this asks first). True: the export was started.
+
+        The shading's relief stays the one shown in mm (so the export looks as the screen does): its pixel sizes
+        are scaled to the export's pixels (at most 50 of them, the most Effects takes)."""
         start = self._export_region(pixel_size)
         if start is None or not self._may_write(path, overwrite):
             return False
         frame, _info, region = start
+        if effects.relief_px > 0:
+            scaled = effects.relief_px * frame.geometry.pixel_size / region.pixel_size
+            effects = replace(effects, relief_px=min(50.0, scaled))
         self._start_export(path, frame, region, write_for(region, frame.geometry), effects)
         return True
 

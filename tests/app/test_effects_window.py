@@ -168,7 +168,10 @@ def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path, monkeyp
     assert planes.shape == (3, *region.shape) and planes.dtype == np.float32
     side = json.loads((tmp_path / "head.tif.json").read_text())
     assert [c["name"] for c in side["classes"]] == [c.name for c in shaded.effects.classes]
-    assert side["shading"]["relief_px"] == 3.0 and side["region"]["pixel_size_mm"] == region.pixel_size
+    assert side["region"]["pixel_size_mm"] == region.pixel_size
+    # the relief shown, in mm, on the export's pixels (the export looks as the screen does)
+    assert side["shading"]["relief_mm"] == pytest.approx(3.0 * shaded.geometry.pixel_size)
+    assert side["shading"]["relief_px"] == pytest.approx(3.0 * shaded.geometry.pixel_size / region.pixel_size)
     assert side["exact"] and side["region"]["exact"]  # settled: exact, so no basis error readout to report
     import tifffile
 
@@ -189,7 +192,8 @@ def test_shading_and_colour_export_with_sidecar(colour, qtbot, tmp_path, monkeyp
     grey = np.load(tmp_path / "grey.npy")
     assert grey.shape == region.shape and grey.dtype == np.float32
     side = json.loads((tmp_path / "grey.npy.json").read_text())
-    assert side["classes"] == [] and side["shading"]["relief_px"] == 3.0 and side["transfer_function"]["lo"] == 300
+    assert side["classes"] == [] and side["transfer_function"]["lo"] == 300
+    assert side["shading"]["relief_mm"] == pytest.approx(3.0 * shaded.geometry.pixel_size)
     qtbot.waitUntil(win.scheduler.is_settled, timeout=60_000)
     with qtbot.waitSignal(win.view_settled, timeout=60_000):
         win.effects.model.set_shading(0.0, 45.0)  # nothing beyond the grey X-ray: Save image is the usual export
