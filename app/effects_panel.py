@@ -295,6 +295,7 @@ class EffectsController(QObject):
                         pixel_size_mm=pixel,
                         overwrite=True,
                     )
+                assert out.planes is not None  # a colour frame holds its class images
                 return publish_colour_image(path, out.rgb, out.planes, record, pixel_size_mm=pixel, overwrite=True)
 
             return write
