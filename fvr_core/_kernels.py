@@ -109,9 +109,8 @@ def pack_images(images, packed, steps):  # pragma: no cover - compiled
 
 
 @nb.njit(fastmath=True, cache=True, nogil=True, parallel=True)
-def weighted_sum_packed(packed, steps, gamma, out, spans):  # pragma: no cover - compiled
-    """out[r, c] = Re(sum_m gamma[m] images[m, r, c]) from the int16 parts of ``pack_images`` (float32), for
-    spans[r, 0] <= c < spans[r, 1]; 0 elsewhere in the row (where the images hold no projection).
+def weighted_sum_packed(packed, steps, gamma, out):  # pragma: no cover - compiled
+    """out[r, c] = Re(sum_m gamma[m] images[m, r, c]) from the int16 parts of ``pack_images`` (float32).
 
     Rows in parallel, each accumulated in its (cached) output row; each image row's step is folded into its
     two weights. The quantisation leaves each image within 1.5e-5 of its row's largest value (a frame of the
@@ -120,8 +119,6 @@ def weighted_sum_packed(packed, steps, gamma, out, spans):  # pragma: no cover -
     m_count, _, nr, nc = packed.shape
     for r in nb.prange(nr):
         o = out[r]
-        c0 = max(0, spans[r, 0])
-        c1 = min(nc, spans[r, 1])
         for c in range(nc):
             o[c] = 0.0
         for m in range(m_count):
@@ -130,21 +127,8 @@ def weighted_sum_packed(packed, steps, gamma, out, spans):  # pragma: no cover -
             gi = np.float32(-gamma[m].imag) * s
             re = packed[m, 0, r]
             im = packed[m, 1, r]
-            for c in range(c0, c1):
+            for c in range(nc):
                 o[c] += gr * np.float32(re[c]) + gi * np.float32(im[c])
-
-
-@nb.njit(parallel=True, cache=True, nogil=True)
-def zero_outside_spans(out, spans):  # pragma: no cover - compiled
-    """out[r, c] = 0 outside spans[r, 0] <= c < spans[r, 1] (what ``weighted_sum_packed`` leaves 0)."""
-    nr, nc = out.shape
-    for r in nb.prange(nr):
-        c0 = min(nc, max(0, spans[r, 0]))
-        c1 = max(c0, min(nc, spans[r, 1]))
-        for c in range(c0):
-            out[r, c] = 0.0
-        for c in range(c1, nc):
-            out[r, c] = 0.0
 
 
 # ------------------------------------------------------------------------------------------ exact bands

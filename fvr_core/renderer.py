@@ -418,42 +418,6 @@ class View:
         )
 
 
-#: pixels kept around the projected box of the voxels above the floor in a view's weighted sum, beyond two voxel
-#: spacings: outside it the images P_m hold only ringing and the slice interpolation's error, and a threshold
-#: change at a fixed view skips those pixels (head at 512^2 over its diagonal: about half of them)
-SPAN_MARGIN_PX = 8
-
-
-def projected_spans(points: np.ndarray, shape: tuple[int, int], margin: float) -> np.ndarray:
-    """(rows, 2) int32 column spans [c0, c1) of each pixel row that holds part of the convex hull of ``points``
-    ((n, 2) (row, col) pixel positions), the hull grown by ``margin`` pixels in every direction (a square's
-    Minkowski sum); rows it misses get c0 = c1 = 0.
-
-    The hull's extent in a strip of rows is that of the point pairs' segments clipped to the strip: every hull
-    edge is such a segment, and every segment lies in the hull."""
-    pts = np.asarray(points, dtype=float)
-    rows, cols = shape
-    i, j = np.triu_indices(len(pts), 1)
-    a, d = pts[i], pts[j] - pts[i]  # segments a + t d, 0 <= t <= 1
-    y = np.arange(rows, dtype=float)[:, None]
-    lo, hi = y - margin, y + margin  # (rows, 1): the strip of rows within the margin of each row
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_lo, t_hi = (lo - a[:, 0]) / d[:, 0], (hi - a[:, 0]) / d[:, 0]
-    flat = d[:, 0] == 0.0
-    inside = (a[:, 0] >= lo) & (a[:, 0] <= hi)  # a flat segment: all of it, or none
-    t0 = np.where(flat, np.where(inside, 0.0, 1.0), np.maximum(0.0, np.minimum(t_lo, t_hi)))
-    t1 = np.where(flat, np.where(inside, 1.0, 0.0), np.minimum(1.0, np.maximum(t_lo, t_hi)))
-    hit = t0 <= t1
-    x0, x1 = a[:, 1] + t0 * d[:, 1], a[:, 1] + t1 * d[:, 1]
-    xmin = np.where(hit, np.minimum(x0, x1), np.inf).min(axis=1)
-    xmax = np.where(hit, np.maximum(x0, x1), -np.inf).max(axis=1)
-    spans = np.zeros((rows, 2), np.int32)
-    found = np.isfinite(xmin)
-    spans[found, 0] = np.clip(np.floor(xmin[found] - margin), 0, cols)
-    spans[found, 1] = np.clip(np.ceil(xmax[found] + margin) + 1, 0, cols)
-    return spans
-
-
 def _check_floor(floor: float, vmin: float, name: str, units: str) -> None:
     """Refuse a floor above the data minimum, in one line (see :class:`FourierRenderer`'s ``floor``)."""
     if floor > vmin:
@@ -606,7 +570,6 @@ class FourierRenderer:
         self._transformed = False  # whether self._images holds the images P_m (else the slices S_m)
         self._packed: np.ndarray | None = None  # (M, 2, rows, cols) int16: the images P_m, for the weighted sum
         self._packed_steps: np.ndarray | None = None  # (M, rows) their steps
-        self._packed_spans: np.ndarray | None = None  # (rows, 2) each row's columns that hold the projection
         self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
@@ -1351,7 +1314,6 @@ class FourierRenderer:
         buf, plan = self._ifft_plan(geo.shape, self.basis.n_spectra)
         timings = self._slice(self.spectra, geo, gamma, buf, self._ifft_plan(geo.shape, 1)[0][0], interrupt)
         self._view_key, self._images, self._view_plan, self._view_geometry = key, buf, plan, geo
-        self._packed_spans = self._projection_spans(geo)
         self._transformed = False
         return buf, geo, timings, True
 
@@ -1369,14 +1331,6 @@ class FourierRenderer:
         _kernels.pack_images(self._images, self._packed, self._packed_steps)
         self._transformed = True
         return 1e3 * (time.perf_counter() - t0)
-
-    def _projection_spans(self, geo: ImageGeometry) -> np.ndarray:
-        """Each pixel row's columns that hold the projection of the box of voxels above the floor, with
-        SPAN_MARGIN_PX pixels and two voxel spacings around it (:func:`projected_spans`)."""
-        rel = self._box_corners() - geo.pixel00
-        pts = np.stack([rel @ geo.down, rel @ geo.right], axis=1) / geo.pixel_size
-        margin = SPAN_MARGIN_PX + 2.0 * float(np.max(self.volume.spacing)) / geo.pixel_size
-        return projected_spans(pts, geo.shape, margin)
 
     def coefficients(self, transfer: TransferFunction) -> np.ndarray:
         """The coefficients gamma_m of a transfer function in the value basis."""
@@ -1471,12 +1425,10 @@ class FourierRenderer:
                         one, plan = self._ifft_plan(work.shape, 1)
                         plan()
                         np.copyto(out, one[0].real)
-                        # as the view's later frames (the weighted sum over the spans): 0 outside them
-                        _kernels.zero_outside_spans(out, self._packed_spans)
                         timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
                     else:  # another frame of this view: the images P_m (transformed once), then a weighted sum
                         timings = {"fft_ms": self._transform_view()}
-                        _kernels.weighted_sum_packed(self._packed, self._packed_steps, gamma, out, self._packed_spans)
+                        _kernels.weighted_sum_packed(self._packed, self._packed_steps, gamma, out)
             t2 = time.perf_counter()
             band_voxels = 0
             if exact is None and runs:

@@ -120,14 +120,8 @@ def test_packed_weighted_sum_is_within_half_a_step_of_each_image_row():
     steps = np.empty((7, 33), np.float32)
     _kernels.pack_images(images, packed, steps)
     out = np.full(shape[1:], np.nan, np.float32)
-    spans = np.tile(np.array([[0, 50]], np.int32), (33, 1))
-    spans[5] = (10, 20)  # a row whose projection covers some columns: the rest is 0
-    spans[6] = (0, 0)  # a row outside the projection
-    _kernels.weighted_sum_packed(packed, steps, gamma, out, spans)
+    _kernels.weighted_sum_packed(packed, steps, gamma, out)
     ref = np.real(np.tensordot(gamma, images.astype(np.complex128), axes=1))
-    assert np.all(out[6] == 0) and np.all(out[5, :10] == 0) and np.all(out[5, 20:] == 0)
-    ref[6] = 0
-    ref[5, :10] = ref[5, 20:] = 0
     step_bound = 0.5 * ((np.abs(gamma.real) + np.abs(gamma.imag))[:, None] * steps).sum(axis=0)[:, None]
     largest = np.abs(gamma[:, None, None] * images).max()
     assert np.all(np.abs(out - ref) <= step_bound + 2 * 14 * np.finfo(np.float32).eps * largest)

@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from fvr_core import FourierRenderer, TransferFunction, Volume, _kernels, named_view, view_from_angles
+from fvr_core import FourierRenderer, TransferFunction, Volume, named_view, view_from_angles
 from fvr_core.renderer import NotEnoughMemoryError, PreprocessCancelled
 
 
@@ -232,7 +232,6 @@ def test_first_frame_of_a_view_equals_its_later_frames(band_budget):
     if band_budget == 0:
         images, _ = r.view_images(rot)
         by_hand = np.real(np.tensordot(r.coefficients(tau), images, axes=1))
-        _kernels.zero_outside_spans(by_hand, r._packed_spans)  # a view's frames keep the projection's rows' spans
         assert np.abs(by_hand - first.image).max() < 1e-5 * np.abs(first.image).max()
 
 
