@@ -56,9 +56,10 @@ def auto_window(image: np.ndarray) -> tuple[float, float]:
 
     Low is 0: line integrals of a classified volume are never negative, so what lies below 0 is ringing or
     truncation error and must not take the contrast (a threshold keeping a few voxels showed its ringing at full
-    contrast, issue 14). High is the 99.8th percentile (a few bright pixels do not dim the rest), but at least a
-    quarter of the maximum (a small bright object is not washed out by the ringing around it). Never empty: a
-    flat or empty image gets a window of width 1. Non-finite pixels are ignored.
+    contrast, issue 14). High is the 99.8th percentile of the pixels at or above 0 (a few bright pixels do not dim
+    the rest; how many pixels ring below 0 does not move it), but at least a quarter of the maximum (a small bright
+    object is not washed out by the ringing around it). Never empty: a flat or empty image gets a window of width
+    1. Non-finite pixels are ignored.
     """
     sample = np.asarray(image, dtype=np.float32)
     if sample.ndim == 2 and sample.size > _WINDOW_SAMPLE:
@@ -66,6 +67,7 @@ def auto_window(image: np.ndarray) -> tuple[float, float]:
         sample = sample[::step, ::step]
     flat = sample.ravel()
     flat = flat[np.isfinite(flat)] if not np.isfinite(flat).all() else flat
+    flat = flat[flat >= 0.0]  # negative values are ringing or truncation: not ranked
     if flat.size == 0:
         return 0.0, 1.0
     k = max(0, min(flat.size - 1, int(0.998 * (flat.size - 1))))

@@ -39,6 +39,11 @@ def test_auto_window_is_zero_to_the_998th_percentile_and_ignores_ringing() -> No
     lo, hi = auto_window(sparse)
     assert lo == 0.0 and hi >= 0.25  # the ringing stays below a fifth of the grey range
     assert auto_window(np.zeros((4, 4))) == (0.0, 1.0)  # never an empty window
+    assert auto_window(np.full((4, 4), -3.0)) == (0.0, 1.0)  # nothing at or above 0: still a window
+    # how many pixels ring below 0 does not move the window: the percentile ranks the pixels at or above 0
+    ramp = np.linspace(0.0, 1000.0, 100 * 100, dtype=np.float32).reshape(100, 100)
+    ringing = np.concatenate([ramp, np.full((300, 100), -1.0, np.float32)])  # three times as many below 0
+    assert auto_window(ringing) == auto_window(ramp)
     flat = np.full((4, 4), 7.0)
     lo, hi = auto_window(flat)
     assert hi > lo
