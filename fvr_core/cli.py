@@ -517,14 +517,16 @@ def _render_classes(args, renderer: FourierRenderer, rotation: np.ndarray, class
             cv.settle()
         images, geo, exact = list(cv.images), cv.geometry, list(cv.exact)
         if args.antialias:
-            images = [suppress_ringing(im) for im in images]
+            images = [suppress_ringing(im, renderer.voxels_per_pixel(geo)) for im in images]
     else:
         images, exact = [], []
         for c in classes:
             if args.quality == "final":
                 renderer.refine(c.transfer)
             f = depth_cued_frame(renderer, rotation, c.transfer, args.depth_cue, args.quality)
-            images.append(suppress_ringing(f.image) if args.antialias else f.image)
+            images.append(
+                suppress_ringing(f.image, renderer.voxels_per_pixel(f.geometry)) if args.antialias else f.image
+            )
             exact.append(renderer.refined_transfer == c.transfer)
             depth = _depth_record(renderer, f, args.depth_cue)
         geo = f.geometry
@@ -587,7 +589,8 @@ def run(argv: list[str]) -> int:
     if args.depth_cue is not None:  # over the diagonal at --size (default DEFAULT_IMAGE_SIZE) pixels
         frame = depth_cued_frame(renderer, rotation, tf, args.depth_cue, args.quality)
         if args.antialias:
-            frame = dataclasses.replace(frame, image=suppress_ringing(frame.image), antialiased=True)
+            shown = suppress_ringing(frame.image, renderer.voxels_per_pixel(frame.geometry))
+            frame = dataclasses.replace(frame, image=shown, antialiased=True)
         depth = _depth_record(renderer, frame, args.depth_cue)
     elif args.size is None:  # the data's resolution over the view's projected extent
         view = View(renderer, renderer.fitted_geometry(rotation, args.quality, args.pixel_size), args.quality)

@@ -208,7 +208,7 @@ class EffectsView:
                 plain.coefficients,
             )
         if request.antialias:
-            images = [suppress_ringing(im) for im in images]
+            images = [suppress_ringing(im, r.voxels_per_pixel(geo)) for im in images]
         if eff.relief_px > 0:
             images = [shade(im, geo.pixel_size, eff.light_deg, eff.relief_px * geo.pixel_size) for im in images]
         planes = np.stack(images).astype(np.float32, copy=False)

@@ -126,15 +126,17 @@ def _folded_response(n: int, voxels_per_pixel: float, real: bool = False) -> np.
 SHELL = 0.375
 
 
-def footprint_gap(image: np.ndarray, voxels_per_pixel: float, filtered: bool = False) -> float:
+def footprint_gap(
+    image: np.ndarray, voxels_per_pixel: float, filtered: bool = False, shown: np.ndarray | None = None
+) -> float:
     """Estimated relative L2 distance between an FVR image and the exact projection (of the band-limited voxel
     model, the renderer's) averaged over each pixel's footprint, from the image's own spectrum: its ringing and
     resolution.
 
     Within the pixel grid's band the footprint-averaged projection has the spectrum H B, where B is the image
-    band-limited to its pixel grid (``image``) and H :func:`footprint_response`; the shown image is T B (T = 1,
-    or H and then clipped at 0 when ``filtered``: :func:`fvr_core.antialias.footprint_filter`, whose
-    difference is then the negative part of H B, counted exactly). Beyond the band, up to the data's own
+    band-limited to its pixel grid (``image``) and H :func:`footprint_response`; the shown image is B, or with
+    ``filtered`` :func:`fvr_core.antialias.suppress_ringing` of it (H, a taper where it would ring, a clip at 0),
+    whose difference from H B is counted exactly, in the image. Beyond the band, up to the data's own
     resolution (``voxels_per_pixel`` / 2 cycles per pixel, where the pixels are coarser than the voxels), the
     projection has detail the pixels cannot show, which the footprint folds back: its power is taken as flat at
     the mean power of the band's outer shell (|f| >= :data:`SHELL`), high for smooth images (little power there)
@@ -149,7 +151,9 @@ def footprint_gap(image: np.ndarray, voxels_per_pixel: float, filtered: bool = F
     voxels_per_pixel : float
         Pixel size over the finest voxel spacing in the image plane.
     filtered : bool
-        Whether the image is shown through :func:`fvr_core.antialias.footprint_filter`.
+        Whether the image is shown through :func:`fvr_core.antialias.suppress_ringing` (told ``voxels_per_pixel``).
+    shown : (rows, cols) ndarray, optional
+        With ``filtered``: that filtered image, where the caller has it already (else it is computed here).
     """
     img = np.asarray(image, dtype=np.float64)
     rows, cols = img.shape
@@ -164,9 +168,13 @@ def footprint_gap(image: np.ndarray, voxels_per_pixel: float, filtered: bool = F
     if cols % 2 == 0:
         weight[-1] = 1.0
     weight = np.broadcast_to(weight, spec.shape)
-    if filtered:  # shown: H B clipped at 0, so it differs from H B by its negative part, exactly
-        neg = np.minimum(np.fft.irfft2(spec * h, s=img.shape), 0.0)
-        num = float(np.sum(neg * neg)) * rows * cols  # Parseval: the spectral sums are rows x cols times larger
+    if filtered:  # shown: suppress_ringing's image, whose difference from H B is counted in the image, exactly
+        if shown is None:
+            from .antialias import suppress_ringing
+
+            shown = suppress_ringing(img, r)
+        diff = np.asarray(shown, dtype=np.float64) - np.fft.irfft2(spec * h, s=img.shape)
+        num = float(np.sum(diff * diff)) * rows * cols  # Parseval: the spectral sums are rows x cols times larger
     else:
         num = float(np.sum(weight * (1.0 - h) ** 2 * power))
     den = float(np.sum(weight * h**2 * power))

@@ -1170,6 +1170,11 @@ class FourierRenderer:
         in_plane = spacing[cos < 1.0 - 1e-6]
         return float((in_plane if in_plane.size else spacing).min())
 
+    def voxels_per_pixel(self, geometry: ImageGeometry) -> float:
+        """The pixel size of ``geometry`` over the data's resolution in its view (:meth:`data_pixel_size`): what
+        :func:`fvr_core.antialias.suppress_ringing` is told."""
+        return geometry.pixel_size / self.data_pixel_size(geometry.rotation)
+
     def fitted_geometry(
         self,
         rotation: np.ndarray,
@@ -1491,11 +1496,12 @@ class FourierRenderer:
         t3 = time.perf_counter()
         timings = dict(timings, weight_ms=1e3 * (t2 - t1), band_ms=1e3 * (t3 - t2), band_voxels=band_voxels)
         gap = math.nan
-        if antialias:  # the footprint filter, then no value below 0 (every exact line integral is >= 0)
-            ratio = work.pixel_size / self.data_pixel_size(work.rotation)
+        if antialias:  # the footprint filter (tapered where it would ring), then no value below 0
+            ratio = self.voxels_per_pixel(work)
+            shown = suppress_ringing(out, ratio)
             if quality == "final":  # the readout's ringing-and-resolution part, from the unfiltered image
-                gap = footprint_gap(out, ratio, filtered=True)
-            out = suppress_ringing(out)
+                gap = footprint_gap(out, ratio, filtered=True, shown=shown)
+            out = shown
             timings["antialias_ms"] = 1e3 * (time.perf_counter() - t3)
         if work.shape != geo.shape:  # the requested image is the working image's centred crop
             r0, c0 = (work.shape[0] - geo.shape[0]) // 2, (work.shape[1] - geo.shape[1]) // 2

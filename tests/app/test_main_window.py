@@ -457,7 +457,7 @@ def test_a_volume_opens_at_the_threshold_fvr_render_uses(window, qtbot, tmp_path
 
 
 def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_path, monkeypatch) -> None:
-    from fvr_core.antialias import footprint_filter
+    from fvr_core.antialias import suppress_ringing
 
     win = loaded
     settle(qtbot, win)
@@ -471,7 +471,8 @@ def test_suppress_ringing_redraws_the_view_and_is_remembered(loaded, qtbot, tmp_
         win.act_antialias.trigger()
     smooth = win.scheduler.frame
     assert win.scheduler.antialias and smooth.antialiased and smooth.transfer == plain.transfer
-    want = np.maximum(footprint_filter(plain.image), 0.0)  # the pixel-footprint filter, never below 0
+    renderer = win.service._render_worker._renderer  # the pixel-footprint filter (tapered where it rings), >= 0
+    want = suppress_ringing(plain.image, renderer.voxels_per_pixel(plain.geometry))
     np.testing.assert_allclose(smooth.image, want, atol=2e-3 * float(np.abs(plain.image).max()))
     assert QSettings().value("render/antialias") == "true"
     out = tmp_path / "smooth.npy"
