@@ -33,6 +33,7 @@ __all__ = [
     "gaussian_blobs",
     "gaussian_blobs_projection",
     "relative_error",
+    "ringing",
     "voxel_transform",
 ]
 
@@ -113,6 +114,23 @@ def relative_error(image: np.ndarray, reference: np.ndarray) -> float:
     """Relative L2 error ||image - reference|| / ||reference||."""
     den = float(np.linalg.norm(reference))
     return float(np.linalg.norm(image - reference)) / den if den > 0 else float(np.linalg.norm(image))
+
+
+def ringing(image: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    """(energy, peak) of ``image`` where ``reference`` (a footprint average, best the trilinear one of
+    :func:`exact_projection` with ``supersample``: >= 0 and compact) is empty, at pixels where it is below 1e-3 of
+    its peak and at least 2 pixels from any pixel where it is not: the norm of the image there over its whole norm,
+    and its largest value there over the reference's peak (0 where nothing there is above 0). Ringing that the
+    footprint-averaged projection would not have (issue 14; ``fvr_core.antialias``)."""
+    img = np.asarray(image, dtype=np.float64)
+    ref = np.abs(np.asarray(reference, dtype=np.float64))
+    peak = float(ref.max())
+    near = ndimage.binary_dilation(ref >= 1e-3 * peak, np.ones((3, 3), bool), iterations=2)
+    far = img[~near]
+    norm = float(np.linalg.norm(img))
+    if far.size == 0 or norm == 0.0 or peak == 0.0:
+        return 0.0, 0.0
+    return float(np.linalg.norm(far)) / norm, max(float(far.max()), 0.0) / peak
 
 
 def gaussian_blobs(

@@ -12,7 +12,7 @@ import pytest
 from fvr_core import FourierRenderer, TransferFunction, Volume, antialias, named_view
 from fvr_core.antialias import RINGING_SIGMA, edge_power, footprint_filter, ringing_sigma, suppress_ringing
 from fvr_core.cli import main
-from fvr_core.reference import classified, exact_projection, footprint_projection, relative_error
+from fvr_core.reference import classified, exact_projection, footprint_projection, relative_error, ringing
 
 
 def test_the_taper_keeps_constants_and_the_sum_and_damps_the_highest_frequency() -> None:
@@ -103,18 +103,6 @@ def test_fvr_render_antialias_is_recorded(tmp_path, capsys) -> None:
             == 0
         )
         assert json.loads((tmp_path / f"o{int(want)}.npy.json").read_text())["antialias"] is want
-
-
-def ringing(image: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
-    """(energy, peak) of ``image`` where the footprint-averaged ``reference`` is empty: at pixels where it is below
-    1e-3 of its peak and at least 2 pixels from any pixel where it is not, the norm of the image there over its
-    whole norm, and its largest value there over the reference's peak."""
-    from scipy import ndimage
-
-    peak = float(np.abs(reference).max())
-    near = ndimage.binary_dilation(np.abs(reference) >= 1e-3 * peak, np.ones((3, 3), bool), iterations=2)
-    far = image[~near]
-    return float(np.linalg.norm(far) / np.linalg.norm(image)), max(float(far.max()), 0.0) / peak
 
 
 def sparse_phantom(n: int = 64) -> Volume:
