@@ -15,7 +15,7 @@ volume's diagonal, the renderer's own default). Each frame is compared with thre
   the two models differ by several per cent at sharp edges, which no readout here counts.
 
 ``drag`` is what the viewer shows while the threshold moves (the basis, with exact edges), ``settled`` after
-``FourierRenderer.refine``; ``shown`` is the settled frame through the footprint filter (View > Suppress
+``FourierRenderer.refine``; ``shown`` is the settled frame through ``suppress_ringing`` (View > Suppress
 ringing, on by default). ``est`` is the readout (``FourierRenderer.error_estimate`` with the frame) and
 ``ratio`` = est / measured error against F (each for the unfiltered drag, the shown drag and the shown settled
 frame). One PASS/FAIL line per target of issue 14 ends the run.
