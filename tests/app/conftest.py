@@ -8,6 +8,7 @@ Run them under Xvfb:  xvfb-run -a -s "-screen 0 1600x1000x24" .venv/bin/python -
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -139,3 +140,28 @@ def energy(frame) -> float:
 @pytest.fixture()
 def frame_energy():
     return energy
+
+
+@pytest.fixture()
+def slow_refinement(monkeypatch):
+    """``patch(renderer, message=None)``: the renderer's refinement becomes a long one that polls its cancel
+    flag (saying ``message`` first, when given) and raises PreprocessCancelled once cancelled; returns the list
+    of transfer functions it was started with."""
+    from fvr_core import PreprocessCancelled
+
+    def patch(renderer, message: str | None = None) -> list:
+        started: list = []
+
+        def slow_refine(transfer, progress=None, cancel=None):
+            started.append(transfer)
+            if message is not None:
+                progress(0.1, message)
+            while not cancel():
+                time.sleep(0.01)
+            raise PreprocessCancelled("refinement was cancelled")
+
+        monkeypatch.setattr(renderer, "refine", slow_refine)
+        monkeypatch.setattr(type(renderer), "refined_transfer", property(lambda self: None))
+        return started
+
+    return patch

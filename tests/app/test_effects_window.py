@@ -317,25 +317,15 @@ def test_classes_of_no_preset_choose_no_entry_so_off_can_be_chosen(loaded, qtbot
     )
 
 
-def test_cancel_the_colour_export_from_its_progress_dialog(colour, qtbot, tmp_path, monkeypatch) -> None:
+def test_cancel_the_colour_export_from_its_progress_dialog(
+    colour, qtbot, tmp_path, monkeypatch, slow_refinement
+) -> None:
     """The colour save's progress dialog says which class is being settled; Cancel (a real click) stops it in the
     render thread and nothing is written, as for the grey export."""
     from PySide6.QtWidgets import QPushButton
 
-    from fvr_core import PreprocessCancelled
-
     win = colour
-    renderer = _renderer(win)
-    started = []
-
-    def slow_refine(transfer, progress=None, cancel=None):  # a long refinement that polls its cancel flag
-        started.append(transfer)
-        while not cancel():
-            time.sleep(0.01)
-        raise PreprocessCancelled("refinement was cancelled")
-
-    monkeypatch.setattr(renderer, "refine", slow_refine)
-    monkeypatch.setattr(type(renderer), "refined_transfer", property(lambda self: None))
+    started = slow_refinement(_renderer(win))  # a long refinement that polls its cancel flag
     out = tmp_path / "never.png"
     assert win.effects.save_image(out)
     dialog = win.exporter.progress_dialog

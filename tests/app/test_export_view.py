@@ -195,28 +195,16 @@ def test_visible_region_rules() -> None:
     assert visible_region((800, 600), (900.0, 0.0, 400.0), shown, 4.0) is None  # nothing on screen
 
 
-def test_cancel_the_export_from_its_progress_dialog(loaded, qtbot, tmp_path, monkeypatch) -> None:
+def test_cancel_the_export_from_its_progress_dialog(loaded, qtbot, tmp_path, monkeypatch, slow_refinement) -> None:
     """Cancel in the progress dialog (a real click) stops the export in the render thread: nothing is written,
     the status says so, and the view is drawn again."""
     from PySide6.QtWidgets import QPushButton
 
-    from fvr_core import PreprocessCancelled
-
     win = loaded
     win.scheduler.refine_enabled = True
     _settle(qtbot, win)
-    renderer = win.service._render_worker._renderer
-    started = []
-
-    def slow_refine(transfer, progress=None, cancel=None):  # a long refinement that polls its cancel flag
-        started.append(transfer)
-        progress(0.1, "refining: filling")
-        while not cancel():
-            time.sleep(0.01)
-        raise PreprocessCancelled("refinement was cancelled")
-
-    monkeypatch.setattr(renderer, "refine", slow_refine)
-    monkeypatch.setattr(type(renderer), "refined_transfer", property(lambda self: None))
+    # a long refinement that polls its cancel flag
+    started = slow_refinement(win.service._render_worker._renderer, "refining: filling")
     out = tmp_path / "never.png"
     assert win.exporter.export_image(str(out))
     dialog = win.exporter.progress_dialog

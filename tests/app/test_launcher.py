@@ -25,6 +25,13 @@ ROOT = Path(__file__).resolve().parents[2]
         (["/no/such/file.nrrd"], "does not exist"),
         (["--screenshot", "/no/such/folder/out.png"], "does not exist"),
         (["--screenshot", "out.gif"], "must end in .png"),
+        # issue 19: fvr render's effects options, with fvr render's checks
+        (["--class", "300:100:red"], "swap them"),
+        (["--class", "300::white", "--tau", "3"], "cannot be combined"),
+        (["--class", "300::white", "--class-preset", "bone"], "not both"),
+        (["--class-preset", "nope"], "unknown --class-preset"),
+        (["--relief", "2"], "--relief needs --shade"),
+        (["--depth-cue", "2"], "--depth-cue"),
     ],
 )
 def test_bad_arguments_one_line_exit_2(argv, match, capsys) -> None:
@@ -214,26 +221,6 @@ def test_ctrl_c_in_batch_mode_says_interrupted(tmp_path, phantom_nrrd) -> None:
         pytest.skip("the run finished before the interrupt arrived")
     assert proc.returncode == 130, f"exit status {proc.returncode}, stdout {out!r}, stderr {err!r}"
     assert "fvr: interrupted" in err and "fvr: error: \n" not in err + "\n" and "Traceback" not in err
-
-
-@pytest.mark.parametrize(
-    "argv, match",
-    [
-        (["--class", "300:100:red"], "swap them"),
-        (["--class", "300::white", "--tau", "3"], "cannot be combined"),
-        (["--class", "300::white", "--class-preset", "bone"], "not both"),
-        (["--class-preset", "nope"], "unknown --class-preset"),
-        (["--relief", "2"], "--relief needs --shade"),
-        (["--depth-cue", "2"], "--depth-cue"),
-    ],
-)
-def test_bad_effects_arguments_one_line_exit_2(argv, match, capsys) -> None:
-    """Issue 19: the viewer takes fvr render's effects options, with fvr render's checks (one line, exit 2)."""
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("fvr: error:") and match in err
 
 
 def test_effects_arguments_mean_what_fvr_render_means() -> None:
