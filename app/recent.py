@@ -116,7 +116,7 @@ class RecentFiles(QObject):
                 if framing is not None:
                     e["framing"] = [round(float(x), 9) for x in framing]
                 if effects is not None:
-                    e["effects"] = effects.to_dict()
+                    e["effects"] = effects.to_dict(keep_light=True)
                     e["effects_preset"] = preset if effects.classes else ""
                 self._settings.setValue("files/recent", json.dumps(entries[:MAX_RECENT]))
                 return

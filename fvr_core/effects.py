@@ -69,11 +69,14 @@ class Effects:
         """Whether anything beyond the plain grey X-ray is asked for."""
         return bool(self.classes) or self.depth > 0.0 or self.relief_px > 0.0
 
-    def to_dict(self, pixel_size: float | None = None) -> dict:
+    def to_dict(self, pixel_size: float | None = None, keep_light: bool = False) -> dict:
         """JSON-able: the classes, ``depth_cue`` (if on) and ``shading`` (if on; ``relief_mm`` too with
         ``pixel_size``), as the sidecars of ``fvr render`` and the viewer's colour export write them; read back
-        by :meth:`from_dict`."""
+        by :meth:`from_dict`. ``keep_light``: also ``light_angle_deg`` while shading is off (a remembered state:
+        the light slider keeps its place)."""
         out: dict = {"classes": [c.to_dict() for c in self.classes]}
+        if keep_light and self.relief_px <= 0:
+            out["light_angle_deg"] = self.light_deg
         if self.depth > 0:
             out["depth_cue"] = {"strength": self.depth}
         if self.relief_px > 0:
@@ -93,7 +96,7 @@ class Effects:
             depth = float((d.get("depth_cue") or {}).get("strength", 0.0))
             shading = d.get("shading") or {}
             relief = float(shading.get("relief_px", 0.0))
-            light = float(shading.get("light_angle_deg", cls.light_deg))
+            light = float(shading.get("light_angle_deg", d.get("light_angle_deg", cls.light_deg)))
             return cls(classes, depth, relief, light)
         except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise ValueError(f"not a valid effects record ({type(exc).__name__}: {exc})") from None

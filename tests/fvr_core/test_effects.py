@@ -141,6 +141,9 @@ def test_effects_round_trip_through_json_and_bad_records_are_refused() -> None:
     assert back == eff
     assert Effects.from_dict(Effects().to_dict()) == Effects()
     assert Effects.from_dict({}) == Effects()
+    unlit = Effects(depth=0.4, light_deg=45.0)  # shading off: the sidecar leaves the light out, a memory keeps it
+    assert Effects.from_dict(unlit.to_dict()).light_deg == Effects().light_deg
+    assert Effects.from_dict(json.loads(json.dumps(unlit.to_dict(keep_light=True)))) == unlit
     for bad in (
         [],
         "x",
