@@ -32,6 +32,10 @@ from .transfer import TransferFunction
 __all__ = ["Effects", "EffectsFrame", "EffectsRequest", "EffectsView", "coverage_note", "effects_line"]
 
 
+#: the light's default direction in the image plane (degrees from the image's right towards its down: upper left)
+DEFAULT_LIGHT_DEG = 315.0
+
+
 @dataclass(frozen=True)
 class Effects:
     """What is drawn beyond one grey transfer function.
@@ -49,7 +53,7 @@ class Effects:
     classes: tuple[ColourClass, ...] = ()
     depth: float = 0.0
     relief_px: float = 0.0
-    light_deg: float = 315.0
+    light_deg: float = DEFAULT_LIGHT_DEG
 
     def __post_init__(self) -> None:
         classes = tuple(self.classes)
@@ -94,9 +98,10 @@ class Effects:
         try:
             classes = tuple(ColourClass.from_dict(c) for c in d.get("classes") or ())
             depth = float((d.get("depth_cue") or {}).get("strength", 0.0))
-            shading = d.get("shading") or {}
+            shading: dict = d.get("shading") or {}
             relief = float(shading.get("relief_px", 0.0))
-            light = float(shading.get("light_angle_deg", d.get("light_angle_deg", cls.light_deg)))
+            light = shading.get("light_angle_deg", d.get("light_angle_deg"))
+            light = DEFAULT_LIGHT_DEG if light is None else float(light)
             return cls(classes, depth, relief, light)
         except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise ValueError(f"not a valid effects record ({type(exc).__name__}: {exc})") from None
