@@ -54,6 +54,18 @@ def _env(tmp_path: Path) -> dict:
     return env
 
 
+def _viewer(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    """``python -m app.launcher ARGS`` in a fresh process with its own settings folder (stdout, stderr as text)."""
+    return subprocess.run(
+        [sys.executable, "-m", "app.launcher", *args],
+        capture_output=True,
+        text=True,
+        env=_env(tmp_path),
+        timeout=300,
+        cwd=ROOT,
+    )
+
+
 def test_fvr_render_dispatches_without_qt(tmp_path, phantom_nrrd) -> None:
     out = tmp_path / "render.png"
     code = (
@@ -75,28 +87,19 @@ def test_fvr_render_dispatches_without_qt(tmp_path, phantom_nrrd) -> None:
 @pytest.mark.gui
 def test_scripted_screenshot(tmp_path, phantom_nrrd) -> None:
     out = tmp_path / "shot.png"
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "app.launcher",
-            str(phantom_nrrd),
-            "--tau",
-            "300",
-            "--view",
-            "left",
-            "--size",
-            "96",
-            "--no-refine",
-            "--screenshot",
-            str(out),
-            "--quit",
-        ],
-        capture_output=True,
-        text=True,
-        env=_env(tmp_path),
-        timeout=300,
-        cwd=ROOT,
+    res = _viewer(
+        tmp_path,
+        str(phantom_nrrd),
+        "--tau",
+        "300",
+        "--view",
+        "left",
+        "--size",
+        "96",
+        "--no-refine",
+        "--screenshot",
+        str(out),
+        "--quit",
     )
     assert res.returncode == 0, res.stderr
     assert "Traceback" not in res.stderr
@@ -119,9 +122,6 @@ def test_scripted_screenshot_of_a_file_with_warnings_and_given_spacing(tmp_path)
     np.save(vol, data)
     out = tmp_path / "shot.png"
     cmd = [
-        sys.executable,
-        "-m",
-        "app.launcher",
         str(vol),
         "--size",
         "64",
@@ -130,13 +130,11 @@ def test_scripted_screenshot_of_a_file_with_warnings_and_given_spacing(tmp_path)
         str(out),
         "--quit",
     ]
-    res = subprocess.run(cmd, capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT)
+    res = _viewer(tmp_path, *cmd)
     assert res.returncode == 0, res.stderr
     assert out.is_file()
     assert res.stderr.count("fvr: warning:") == 1 and "--spacing SI SJ SK" in res.stderr and "error" not in res.stderr
-    res = subprocess.run(
-        cmd + ["--spacing", "1", "1", "2.5"], capture_output=True, text=True, env=_env(tmp_path), timeout=300, cwd=ROOT
-    )
+    res = _viewer(tmp_path, *cmd, "--spacing", "1", "1", "2.5")
     assert res.returncode == 0, res.stderr
     assert "warning" not in res.stderr
 
@@ -145,14 +143,7 @@ def test_scripted_screenshot_of_a_file_with_warnings_and_given_spacing(tmp_path)
 def test_scripted_bad_file_exits_2_with_one_line(tmp_path) -> None:
     bad = tmp_path / "notes.nrrd"
     bad.write_text("not a volume\n")
-    res = subprocess.run(
-        [sys.executable, "-m", "app.launcher", str(bad), "--screenshot", str(tmp_path / "x.png"), "--quit"],
-        capture_output=True,
-        text=True,
-        env=_env(tmp_path),
-        timeout=300,
-        cwd=ROOT,
-    )
+    res = _viewer(tmp_path, str(bad), "--screenshot", str(tmp_path / "x.png"), "--quit")
     assert res.returncode == 2, res.stderr
     lines = [line for line in res.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("fvr: error: ") and "notes.nrrd" in lines[0]
@@ -258,21 +249,14 @@ def _red_pixels(path: Path) -> int:
 def test_scripted_screenshot_with_colour_classes_depth_and_shading(tmp_path, phantom_nrrd) -> None:
     """Issue 19: --screenshot shows the classes, depth cue and shading of fvr render's options: the image is in
     colour (a red bone class), where the same run without them is grey."""
-    common = [sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--no-refine", "--quit"]
+    common = [str(phantom_nrrd), "--size", "96", "--no-refine", "--quit"]
     runs = {}
     for name, extra in (
         ("grey", []),
         ("colour", ["--class", "300::red", "--class", "-100:150:#404040", "--depth-cue", "0.3", "--shade", "45"]),
     ):
         out = tmp_path / f"{name}.png"
-        res = subprocess.run(
-            [*common, *extra, "--screenshot", str(out)],
-            capture_output=True,
-            text=True,
-            env=_env(tmp_path),
-            timeout=300,
-            cwd=ROOT,
-        )
+        res = _viewer(tmp_path, *common, *extra, "--screenshot", str(out))
         assert res.returncode == 0, res.stderr
         assert "Traceback" not in res.stderr and out.is_file()
         runs[name] = (_red_pixels(out), res.stdout)
@@ -284,15 +268,8 @@ def test_scripted_screenshot_with_colour_classes_depth_and_shading(tmp_path, pha
 @pytest.mark.gui
 def test_scripted_relief_the_viewer_cannot_show_is_one_line_exit_2(tmp_path, phantom_nrrd) -> None:
     out = tmp_path / "shot.png"
-    cmd = [sys.executable, "-m", "app.launcher", str(phantom_nrrd), "--size", "96", "--no-refine", "--quit"]
-    res = subprocess.run(
-        [*cmd, "--shade", "45", "--relief", "1000", "--screenshot", str(out)],
-        capture_output=True,
-        text=True,
-        env=_env(tmp_path),
-        timeout=300,
-        cwd=ROOT,
-    )
+    cmd = [str(phantom_nrrd), "--size", "96", "--no-refine", "--quit"]
+    res = _viewer(tmp_path, *cmd, "--shade", "45", "--relief", "1000", "--screenshot", str(out))
     assert res.returncode == 2, res.stderr
     assert res.stderr.count("\n") == 1 and res.stderr.startswith("fvr: error: --relief 1000 mm is")
     assert not out.exists()
