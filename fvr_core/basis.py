@@ -341,16 +341,17 @@ def _top_right_singular(
     SciPy's subset eigensolver finds only those k (1.5-2x faster than all 768 with NumPy).
 
     In one BLAS thread: OpenBLAS's threaded eigensolver took 0.2-2.5 s on 2 busy cores (its first call in a
-    process 1-2.5 s even when idle) against 0.03-0.04 s in one thread, and the Gram product 0.07 s."""
-    import scipy.linalg
+    process 1-2.5 s even when idle) against 0.03-0.04 s in one thread, and the Gram product 0.07 s.
+
+    The leading eigenvectors come from ARPACK (``eigsh``), not from ``scipy.linalg.eigh``: that LAPACK wrapper
+    holds the GIL for its whole 30-40 ms, which stalled the viewer's GUI thread while a rebuild ran; ARPACK's
+    matrix products release it between iterations (same time, same vectors to 1e-15)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
         gram = mat @ mat.T
         tick(0.55)
-        t = gram.shape[0]
-        k_eig = max(1, min(k, t))
-        w, u = scipy.linalg.eigh(gram, subset_by_index=[t - k_eig, t - 1], driver="evr")
+        w, u = _leading_eigenpairs(gram, max(1, min(k, gram.shape[0])))
     tick(0.85)
     order = np.argsort(w)[::-1][:k]
     sv = np.sqrt(np.maximum(w[order], 0.0))
@@ -362,6 +363,24 @@ def _top_right_singular(
         q, rr = np.linalg.qr(vt[keep].T)
         vt[keep] = (q * np.sign(np.diag(rr))[None, :]).T
     return sv, vt
+
+
+def _leading_eigenpairs(sym: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The k largest eigenvalues and their eigenvectors of the symmetric matrix ``sym``, in any order.
+
+    Small matrices, or k near the size, use NumPy's full solver (it releases the GIL); larger ones ARPACK
+    from a fixed start vector, so the result does not depend on a random seed."""
+    import scipy.sparse.linalg
+
+    t = sym.shape[0]
+    if t <= 256 or k >= t - 1:
+        w, u = np.linalg.eigh(sym)
+        return w[t - k :], u[:, t - k :]
+    try:
+        return scipy.sparse.linalg.eigsh(sym, k=k, which="LA", v0=np.ones(t), tol=0.0)
+    except scipy.sparse.linalg.ArpackNoConvergence:
+        w, u = np.linalg.eigh(sym)
+        return w[t - k :], u[:, t - k :]
 
 
 BASES = ("svd", "fourier")

@@ -147,3 +147,24 @@ def test_one_bin_rule_for_the_grid_the_counts_and_the_edge_search():
     np.testing.assert_array_equal(counts, np.bincount(bins, minlength=grid.n))
     assert [grid.bin(float(v)) for v in values] == list(bins)
     assert bins.min() == 0 and bins.max() == grid.n - 1 and grid.bin(1e300) == grid.n - 1
+
+
+@pytest.mark.parametrize("t, k", [(40, 9), (300, 9), (600, 17), (300, 299)])
+def test_leading_eigenpairs_match_the_full_solver(t, k):
+    """Both routes of the basis's eigensolver (NumPy's full one for small matrices, ARPACK for the large ones
+    that must not hold the GIL) give the k largest eigenpairs of a Gram matrix like the basis's, which has a
+    fast-decaying spectrum and a rank below its size."""
+    from fvr_core.basis import _leading_eigenpairs
+
+    rng = np.random.default_rng(t + k)
+    rank = min(t, 120)
+    mat = rng.standard_normal((t, rank)) * np.exp(-0.15 * np.arange(rank))[None, :]
+    gram = mat @ mat.T
+    w_all, u_all = np.linalg.eigh(gram)
+    w, u = _leading_eigenpairs(gram, k)
+    order = np.argsort(w)
+    np.testing.assert_allclose(w[order], w_all[-k:], rtol=0, atol=1e-10 * w_all[-1])
+    # the same invariant subspace: the leading well-separated vectors agree up to their sign
+    top = min(k, 8)
+    dots = np.abs(np.sum(u[:, order][:, -top:] * u_all[:, -top:], axis=0))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-8)
