@@ -299,7 +299,6 @@ def main(argv: list[str] | None = None) -> int:
         return QPoint(int(w.width() / 2 + r * math.sin(a)), int(w.height() / 2 - r * (1 - math.cos(a)) * 0.5))
 
     def reset_instruments() -> None:
-        remember_worst_gap()
         gaps.clear()
         beat_times.clear()
         gap_cpu.clear()
@@ -318,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
             "pane": (nav.plotter, pane_circle),
         }[kind]
         t0_, t1_ = run_drag(widget, path, args.seconds)
+        remember_worst_gap()  # before the settling below, whose waits are the benchmark's own
         stall = max(gaps) * 1e3 if gaps else math.nan
         worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
         phases[name] = {
@@ -396,6 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     win.exporter.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
     wait_for(lambda: bool(done), 600)
+    remember_worst_gap()
     phases["turntable"] = {
         "stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
         "seconds": round(time.perf_counter() - t_start, 1),
@@ -471,7 +472,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:36s} {value:8.1f}   target {target:8s} {'PASS' if ok else 'FAIL'}")
     gc.callbacks.remove(on_gc)
     sampling.set()
-    remember_worst_gap()
     if worst_windows and max(worst_windows)[0] > 0.03:  # name what the GUI thread did in the longest gap
         from collections import Counter
 
