@@ -23,6 +23,7 @@ FFTW's wisdom (its measured plans) is kept beside the entries, so FFT planning i
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -30,6 +31,7 @@ import threading
 import time
 import uuid
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,7 +39,16 @@ from typing import Any
 import numpy as np
 import xxhash
 
-__all__ = ["SpectraCache", "CacheEntry", "default_cache", "volume_hash", "CACHE_VERSION", "load_wisdom", "save_wisdom"]
+__all__ = [
+    "SpectraCache",
+    "CacheEntry",
+    "default_cache",
+    "volume_hash",
+    "CACHE_VERSION",
+    "load_wisdom",
+    "save_wisdom",
+    "wisdom_saved_if_learned",
+]
 
 #: bump when the entries' layout or meaning changes: older entries then miss (and are evicted in time)
 #: 2: the SVD basis leaves out nodes within 1e-6 of the floor (a floor just below the data broke it)
@@ -362,6 +373,19 @@ def load_wisdom() -> None:
             pyfftw.import_wisdom(tuple(bytes.fromhex(p) for p in parts))
         except (OSError, ValueError, TypeError):
             pass
+
+
+@contextlib.contextmanager
+def wisdom_saved_if_learned(threshold_s: float = 0.02) -> Iterator[None]:
+    """Save FFTW's wisdom after the planning in the block, when it took long enough to have measured a plan.
+
+    A plan FFTW finds in its wisdom takes well under a millisecond; one measured anew takes tens of ms or more.
+    Exporting the wisdom holds the GIL for 15-20 ms (it grows with every size measured), which the viewer's GUI
+    thread would wait out while a rebuild plans sizes it already knows."""
+    t0 = time.perf_counter()
+    yield
+    if time.perf_counter() - t0 >= threshold_s:
+        save_wisdom()
 
 
 def save_wisdom() -> None:

@@ -1202,16 +1202,16 @@ class FourierRenderer:
             buf = pyfftw.empty_aligned(key, dtype=np.complex64)
             # measured once per image size (0.13 s at 9 x 256^2, bounded at 0.5 s; later sizes reuse FFTW's
             # wisdom), then 1.6 ms per view instead of 4.2 ms with FFTW_ESTIMATE on 2 cores
-            plan = pyfftw.FFTW(
-                buf,
-                buf,
-                axes=(1, 2),
-                direction="FFTW_BACKWARD",
-                threads=self.threads,
-                flags=("FFTW_MEASURE",),
-                planning_timelimit=0.5,
-            )
-            _cache.save_wisdom()  # measured once per machine and size
+            with _cache.wisdom_saved_if_learned():  # measured once per machine and size
+                plan = pyfftw.FFTW(
+                    buf,
+                    buf,
+                    axes=(1, 2),
+                    direction="FFTW_BACKWARD",
+                    threads=self.threads,
+                    flags=("FFTW_MEASURE",),
+                    planning_timelimit=0.5,
+                )
             # keep the last few (preview and final alternate while the user drags; M images and one each)
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
@@ -1220,8 +1220,8 @@ class FourierRenderer:
         """The exact edges' fine grid and FFTs for images of ``shape`` (kept for the last few sizes)."""
         grid = self._edge_grids.get(shape)
         if grid is None:
-            grid = _EdgeGrid(shape, self.threads)
-            _cache.save_wisdom()  # measured once per machine and size
+            with _cache.wisdom_saved_if_learned():  # measured once per machine and size
+                grid = _EdgeGrid(shape, self.threads)
             self._edge_grids = remember(self._edge_grids, shape, grid, keep=4)
         return grid
 

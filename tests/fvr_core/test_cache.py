@@ -223,3 +223,23 @@ def test_partial_folders_of_writers_that_are_gone_are_removed(tmp_path):
     _open(_write(tmp_path / "v.nrrd", _blob()), SpectraCache(root))  # a save cleans up first
     assert not dead_old.exists()
     assert dead_new.exists() and alive_old.exists()
+
+
+def test_wisdom_is_saved_only_after_planning_that_measured(tmp_path, monkeypatch) -> None:
+    """FFTW's wisdom is written after a real measurement (a new size), not after plans found in it: exporting
+    holds the GIL for 15-20 ms, which a rebuild's re-planning of known sizes made the GUI thread wait out."""
+    import pyfftw
+
+    from fvr_core.cache import CACHE_VERSION, wisdom_saved_if_learned
+
+    monkeypatch.setenv("FVR_CACHE_DIR", str(tmp_path / "spectra"))
+    wisdom = tmp_path / f"fftw-wisdom-v{CACHE_VERSION}.bin"
+    shape = (3, 97, 103)  # odd sizes no other test plans: FFTW measures them here
+    buf = pyfftw.empty_aligned(shape, dtype=np.complex64)
+    with wisdom_saved_if_learned(threshold_s=0.0):
+        pyfftw.FFTW(buf, buf, axes=(1, 2), flags=("FFTW_MEASURE",))
+    assert wisdom.is_file()
+    wisdom.unlink()
+    with wisdom_saved_if_learned():  # now found in the wisdom: well under the 20 ms threshold
+        pyfftw.FFTW(buf, buf, axes=(1, 2), flags=("FFTW_MEASURE",))
+    assert not wisdom.exists()
