@@ -612,9 +612,13 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
         central one whose difference is the derivative along the view (``fvr_core.depth``). Which samples are
         zero is decided at kappa (the Nyquist cube), and at kappa + offset for the stored band; an offset of at
         most half a grid cell keeps every tap inside the stored columns (``ColumnLayout``'s spare cell).
+
+        ``out`` and ``mixed`` may hold only the first cols // 2 + 1 columns (FFT order): the half that a real
+        image's c2r transform reads, all a Hermitian slice (one real function) needs; the others are skipped.
         """
         rows = fr.shape[0]
         cols = fc.shape[0]
+        out_cols = out.shape[2]
         tiles_c = (cols + TILE - 1) // TILE
         lim = 0.5 + 1e-9
         # the phase is separable: kappa . shift = fr[r] (kr . shift) + fc[c] (kc . shift), so each sample's
@@ -639,6 +643,8 @@ def make_slicers(width: int, m_count: int, beta: float, quantised: bool, half: b
                     c = cf - cols // 2
                     if c < 0:
                         c += cols
+                    if c >= out_cols:  # a half slice: the other columns are conjugates
+                        continue
                     if r == nyq_r or c == nyq_c:  # an even axis's Nyquist bin: both its frequencies
                         _nyquist_bin(
                             st,

@@ -573,6 +573,7 @@ class FourierRenderer:
         self._view_plan: pyfftw.FFTW | None = None  # the in-place FFT of self._images (S_m -> P_m)
         self._view_geometry: ImageGeometry | None = None
         self._fft_plans: dict[tuple, tuple[np.ndarray, pyfftw.FFTW]] = {}
+        self._c2r_plans: dict[tuple, tuple[np.ndarray, np.ndarray, pyfftw.FFTW]] = {}  # refined frames' FFTs
         self._edge_grids: dict[tuple[int, int], _EdgeGrid] = {}
         self._refined: TransferFunction | None = None
         self._exact: _sp.HalfSpectrum | None = None  # the refined transfer function's own spectrum
@@ -623,6 +624,7 @@ class FourierRenderer:
             shape = self.geometry(np.eye(3), quality).shape
             self._ifft_plan(shape, self.basis.n_spectra)
             self._ifft_plan(shape, 1)
+            self._c2r_plan(shape)
         if self._bin_mass is not None:  # compiled now too (1.3 s the first time on a machine, then cached on disk)
             _kernels.band_gain(
                 self._bin_mass,
@@ -1216,6 +1218,27 @@ class FourierRenderer:
             self._fft_plans = remember(self._fft_plans, key, (buf, plan), keep=8)
         return self._fft_plans[key]
 
+    def _c2r_plan(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, pyfftw.FFTW]:
+        """(half, image, plan): the inverse real FFT of a Hermitian slice's half ``half`` (1, rows, cols // 2 + 1)
+        complex64 into ``image`` (rows, cols) float32. A refined frame slices one real function: its slice is
+        Hermitian, so half the samples and a c2r transform give the real part of the full slice's c2c."""
+        if shape not in self._c2r_plans:
+            rows, cols = shape
+            half = pyfftw.empty_aligned((1, rows, cols // 2 + 1), dtype=np.complex64)
+            image = pyfftw.empty_aligned((rows, cols), dtype=np.float32)
+            with _cache.wisdom_saved_if_learned():
+                plan = pyfftw.FFTW(
+                    half[0],
+                    image,
+                    axes=(0, 1),
+                    direction="FFTW_BACKWARD",
+                    threads=self.threads,
+                    flags=("FFTW_MEASURE", "FFTW_DESTROY_INPUT"),
+                    planning_timelimit=0.5,
+                )
+            self._c2r_plans = remember(self._c2r_plans, shape, (half, image, plan), keep=4)
+        return self._c2r_plans[shape]
+
     def _edge_grid(self, shape: tuple[int, int]) -> _EdgeGrid:
         """The exact edges' fine grid and FFTs for images of ``shape`` (kept for the last few sizes)."""
         grid = self._edge_grids.get(shape)
@@ -1413,13 +1436,13 @@ class FourierRenderer:
         with self._lock:
             exact = self._exact if (self._refined is not None and transfer == self._refined) else None
             out = np.empty(work.shape, dtype=np.float32)
-            if exact is not None:  # the refined transfer function: one spectrum, exact
-                one, plan = self._ifft_plan(work.shape, 1)
-                timings = self._slice(exact, work, np.ones(1, np.complex128), one, one[0])
+            if exact is not None:  # the refined transfer function: one real spectrum, exact; half its slice
+                half, image, plan = self._c2r_plan(work.shape)
+                timings = self._slice(exact, work, np.ones(1, np.complex128), half, half[0])
                 t1 = time.perf_counter()
                 with _kernel_lock:
                     plan()
-                    np.copyto(out, one[0].real)
+                    np.copyto(out, image)
                 timings["fft_ms"] = 1e3 * (time.perf_counter() - t1)
                 resliced = True
             else:
