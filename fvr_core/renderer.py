@@ -96,7 +96,7 @@ MIN_SPREAD = 1e-20
 
 #: exact edges are splatted only when the residual in their bands exceeds this fraction of the classified mass
 #: (the measurements behind it: FourierRenderer._worthwhile_runs)
-BAND_MIN_GAIN = 0.07
+BAND_MIN_GAIN = 0.02
 
 #: measured relative residual of a slice against the exact DFT (white noise, the hardest case; the spectra's
 #: storage: int16 for the M basis spectra by default, float32 for a refined spectrum; tests/fvr_core/test_renderer.py)
@@ -1509,8 +1509,10 @@ class FourierRenderer:
         # Measured at voxel resolution, front and side (the benchmark's 40 thresholds on bonsai and engine, CTs
         # every 200 HU from -300 to 1100): where the bands held under 7 %, the basis alone was within 0.5-2.5 %
         # (exact edges: 0.2-1.3 %); where they held 7-99 % (CTs at 100 HU and up, engine above 140), 2.3-30 %
-        # without them and 0.8-3.4 % with. At 7 % a dragged frame stays within the worst error the bands
-        # leave elsewhere, and a threshold change below it is the weighted sum alone (0.2 ms at 256^2, not 2)
+        # without them and 0.8-3.4 % with. The Visible Human head at 100 and 300 HU holds 4.3-4.5 %: the basis
+        # alone left 1.8-2.2 % at 1 mm pixels (over the 2 % target), exact edges 0.6-1.2 %. So 2 %: below it
+        # (-300 HU: 0.6-0.9 %) the basis alone stays under 0.8 %, and a threshold change is the weighted sum
+        # alone (0.2 ms at 256^2); above it the splat costs 5-17 ms per frame
         assert self._bin_mass is not None  # exact edges group the voxels
         held, mass = _kernels.band_gain(
             self._bin_mass,
