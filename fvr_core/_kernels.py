@@ -173,6 +173,62 @@ def _tf_weight(v, mode, lo, hi, soft):  # pragma: no cover - compiled
     return 1.0 if (v >= lo and v <= hi) else 0.0
 
 
+@nb.njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def estimate_sums(
+    ijk,
+    v,
+    proj,
+    bin_size,
+    ncol,
+    nrow,
+    floor,
+    grid_start,
+    grid_inv_step,
+    n_grid,
+    wt_table,
+    exact,
+    mode,
+    lo,
+    hi,
+    soft,
+    n_threads,
+):  # pragma: no cover - compiled
+    """(P(x w), P(x (w - w_t))): the subsample's exact and truncated classified voxels projected into coarse
+    pixels of ``bin_size`` mm (``fvr_core.estimate.ErrorEstimator``), in one pass (chunks in parallel, one pair
+    of sums per thread).
+
+    ``ijk`` (n, 3) int16 voxel indices and ``v`` (n,) their values; ``proj`` (2, 4): the image coordinates (mm,
+    from the lowest corner) of index (i, j, k) are proj[:, :3] . ijk + proj[:, 3]. x = v - floor; w the
+    transfer function (``_tf_weight``), w_t ``wt_table`` interpolated (``_grid_cell``), or w itself in the
+    value bins marked in ``exact`` (the bands of exact edges). ``n_threads``: numba's thread count."""
+    n_pix = nrow * ncol
+    part = np.zeros((n_threads, 2, n_pix))
+    n_bins = exact.shape[0]
+    inv = 1.0 / bin_size
+    n = v.shape[0]
+    n_chunks = 4 * n_threads
+    for chunk in nb.prange(n_chunks):
+        acc = part[nb.get_thread_id()]
+        for p in range(n * chunk // n_chunks, n * (chunk + 1) // n_chunks):
+            i, j, k = np.float64(ijk[p, 0]), np.float64(ijk[p, 1]), np.float64(ijk[p, 2])
+            a = int((proj[0, 0] * i + proj[0, 1] * j + proj[0, 2] * k + proj[0, 3]) * inv)
+            b = int((proj[1, 0] * i + proj[1, 1] * j + proj[1, 2] * k + proj[1, 3]) * inv)
+            a = min(max(a, 0), nrow - 1)
+            b = min(max(b, 0), ncol - 1)
+            val = np.float64(v[p])
+            x = val - floor
+            w = _tf_weight(val, mode, lo, hi, soft)
+            if exact[value_bin(val, grid_start, grid_inv_step, n_bins)]:
+                wt = w
+            else:
+                idx, f = _grid_cell(val, grid_start, grid_inv_step, n_grid)
+                wt = wt_table[idx] * (1.0 - f) + wt_table[idx + 1] * f
+            acc[0, a * ncol + b] += x * w
+            acc[1, a * ncol + b] += x * (w - wt)
+    total = part.sum(axis=0)
+    return total[0], total[1]
+
+
 # --------------------------------------------------------------------- exact edges: the per-threshold rule
 # A threshold change runs these right after the weighted sum has streamed the view's images through the
 # caches; the numpy and Python they replace cost ~60 us there (10-20 us when warm), these a few.

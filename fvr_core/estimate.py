@@ -2,9 +2,9 @@
 
 The truncated transfer function w_t leaks excluded tissue; along long rays through soft tissue these small
 leaks add up while the kept bone is sparse, so a figure from the value histogram alone misleads. Instead the
-exact and the truncated classified volumes of a strided subsample (about 250k voxels) are projected along the
-current view by splatting into coarse pixels, and the relative L2 norm of their difference is reported.
-This costs a few milliseconds per transfer-function change (the splat indices are cached per view).
+exact and the truncated classified volumes of a strided subsample (about 2M voxels, :data:`ESTIMATE_BUDGET`) are
+projected along the current view into coarse pixels, and the relative L2 norm of their difference is reported.
+One compiled pass over the subsample, 4-6 ms per frame.
 """
 
 from __future__ import annotations
@@ -12,13 +12,20 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
 from .basis import ValueBasis
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["ErrorEstimator", "footprint_gap", "footprint_response"]
+__all__ = ["ErrorEstimator", "ESTIMATE_BUDGET", "footprint_gap", "footprint_response"]
+
+
+#: voxels in the estimate's strided subsample: at 250k (every 6th voxel of a 1 mm head CT) its coarse pixels held
+#: so few voxels that their noise doubled the estimate (head, 1 mm pixels: 0.041 where the measured truncation
+#: error was 0.020 at 100 HU, 0.0073 against 0.0037 at -300 HU); at 2M (every 3rd) 1.2-1.6x, a pass of 4-6 ms
+ESTIMATE_BUDGET = 2_000_000
 
 
 class ErrorEstimator:
@@ -30,46 +37,47 @@ class ErrorEstimator:
     floor : float
     basis : ValueBasis
     budget : int, optional
-        Approximate number of voxels in the subsample.
+        Approximate number of voxels in the subsample (10 bytes each: int16 indices and a float32 value).
     """
 
-    def __init__(self, volume: Volume, floor: float, basis: ValueBasis, budget: int = 250_000) -> None:
+    def __init__(self, volume: Volume, floor: float, basis: ValueBasis, budget: int = ESTIMATE_BUDGET) -> None:
         spacing = np.asarray(volume.spacing)
         shape = np.asarray(volume.shape)
         # strides giving a near-isotropic subsample of about `budget` voxels
         target = (np.prod(shape * spacing) / budget) ** (1.0 / 3.0)
         strides = np.maximum(1, np.round(target / spacing)).astype(int)
         sub = volume.data[:: strides[0], :: strides[1], :: strides[2]]
-        ii, jj, kk = np.meshgrid(*(np.arange(0, n, s) for n, s in zip(shape, strides)), indexing="ij")
-        ijk = np.stack([ii.ravel(), jj.ravel(), kk.ravel()], axis=1).astype(float)
-        v = sub.ravel().astype(float)
-        x = np.maximum(v - floor, 0.0)
-        keep = x > 0
-        self._world = volume.world_from_index(ijk[keep]) - volume.center
-        self._v = v[keep]
-        self._x = x[keep]
+        keep = (sub.astype(np.float64) - floor > 0).ravel()  # at or below the floor: nothing to classify
+        grids = np.meshgrid(*(np.arange(0, n, s, dtype=np.int16) for n, s in zip(shape, strides)), indexing="ij")
+        self._ijk = np.stack([g.ravel()[keep] for g in grids], axis=1)
+        self._v = np.ascontiguousarray(sub.ravel()[keep], dtype=np.float32)
+        self._volume = volume
+        self._floor = float(floor)
         self.bin_size = float(np.max(strides * spacing))
         self.strides = tuple(int(s) for s in strides)
         self._basis = basis
-        self._pos = basis.grid.position(self._v)
-        self._idx = np.floor(self._pos).astype(np.int64)
-        self._frac = self._pos - self._idx
-        self._bin = basis.grid.bin(self._v)  # value bins as fvr_core.bands groups voxels
         self._rot_key: bytes | None = None
-        self._bins: np.ndarray | None = None
-        self._n_bins = 0
+        self._proj = np.zeros((2, 4))
+        self._bins_shape = (1, 1)
 
-    def _splat_bins(self, rotation: np.ndarray) -> tuple[np.ndarray, int]:
+    def _projection(self, rotation: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """(proj, rows, cols) of the coarse pixels for ``rotation`` (``_kernels.estimate_sums``)."""
         key = np.asarray(rotation).round(9).tobytes()
         if key != self._rot_key:
-            uv = self._world @ rotation[:, :2]
-            ij = np.floor(uv / self.bin_size).astype(np.int64)
-            ij -= ij.min(axis=0)
-            ncol = int(ij[:, 1].max()) + 1
-            self._bins = ij[:, 0] * ncol + ij[:, 1]
-            self._n_bins = int(self._bins.max()) + 1
+            vol = self._volume
+            axes = np.asarray(rotation, dtype=np.float64)[:, :2]  # the image's right and down
+            a = vol.index_to_world
+            origin = vol.world_from_index(np.zeros(3)) - vol.center
+            corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)]) * (
+                np.asarray(vol.shape) - 1
+            )
+            uv = (corners @ a.T + origin) @ axes
+            low = uv.min(axis=0)
+            self._proj = np.column_stack([(a.T @ axes).T, origin @ axes - low])
+            size = np.floor((uv.max(axis=0) - low) / self.bin_size).astype(int) + 1
+            self._bins_shape = (int(size[0]), int(size[1]))
             self._rot_key = key
-        return self._bins, self._n_bins  # type: ignore[return-value]
+        return self._proj, *self._bins_shape
 
     def estimate(
         self,
@@ -84,17 +92,34 @@ class ErrorEstimator:
         bins ``exact_bins`` (inclusive runs) are rendered exactly. Returns 0.0 when nothing is kept and
         nothing leaks, and ``inf`` when nothing is kept but some leaks.
         """
-        bins, n = self._splat_bins(rotation)
-        wt_grid = np.asarray(weight_grid, dtype=float)
-        wt = wt_grid[self._idx] * (1.0 - self._frac) + wt_grid[np.minimum(self._idx + 1, wt_grid.size - 1)] * self._frac
-        w = transfer.weight(self._v)
+        from . import _kernels
+
+        proj, rows, cols = self._projection(rotation)
+        grid = self._basis.grid
+        exact = np.zeros(grid.n, dtype=np.bool_)
         for a, b in exact_bins:
-            inside = (self._bin >= a) & (self._bin <= b)
-            wt[inside] = w[inside]
-        exact = np.bincount(bins, weights=self._x * w, minlength=n)
-        diff = np.bincount(bins, weights=self._x * (w - wt), minlength=n)
+            exact[max(a, 0) : b + 1] = True
+        sums, diff = _kernels.estimate_sums(
+            self._ijk,
+            self._v,
+            proj,
+            self.bin_size,
+            cols,
+            rows,
+            self._floor,
+            float(grid.start),
+            1.0 / float(grid.step),
+            int(grid.n),
+            np.ascontiguousarray(weight_grid, dtype=np.float64),
+            exact,
+            _kernels.MODES[transfer.mode],
+            float(transfer.lo),
+            float(transfer.hi) if transfer.hi is not None else 0.0,
+            float(transfer.soft),
+            numba.get_num_threads(),
+        )
         num = float(np.sqrt(np.dot(diff, diff)))
-        den = float(np.sqrt(np.dot(exact, exact)))
+        den = float(np.sqrt(np.dot(sums, sums)))
         if den == 0.0:
             return 0.0 if num == 0.0 else math.inf
         return num / den
