@@ -8,7 +8,7 @@ import math
 import os
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,7 @@ import numpy as np
 from fvr_core import Frame, ImageGeometry
 from fvr_core.dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from fvr_core.display import IMAGE_SUFFIXES, publish, publish_image, sidecar_path, to_uint8
+from fvr_core.effects import Effects
 
 from .jobs import VolumeInfo
 from .model import DisplaySettings
@@ -34,7 +35,18 @@ __all__ = [
     "MAX_EXPORT_SIDE",
     "settle_extension",
     "target_problem",
+    "effects_at",
 ]
+
+
+def effects_at(effects: Effects, shown_pixel: float, pixel: float) -> Effects:
+    """``effects`` on pixels of ``pixel`` mm, shown on pixels of ``shown_pixel`` mm: the shading's relief stays
+    the one shown in mm (so an export looks as the screen does), its pixel sizes scaled to the new pixels (at
+    most 50 of them, the most Effects takes)."""
+    if effects.relief_px <= 0:
+        return effects
+    return replace(effects, relief_px=min(50.0, effects.relief_px * shown_pixel / pixel))
+
 
 #: most pixels per side of an exported image (finer pixels are made coarser to fit, and the user is told)
 MAX_EXPORT_SIDE = 4096

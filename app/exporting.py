@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +23,7 @@ from .export import (
     EXPORT_SUFFIXES,
     MAX_EXPORT_SIDE,
     ExportRegion,
+    effects_at,
     export_frame,
     export_paths,
     settle_extension,
@@ -244,9 +244,7 @@ class ExportController(TurntableExports, QObject):
         if start is None or not self._may_write(path, overwrite):
             return False
         frame, _info, region = start
-        if effects.relief_px > 0:
-            scaled = effects.relief_px * frame.geometry.pixel_size / region.pixel_size
-            effects = replace(effects, relief_px=min(50.0, scaled))
+        effects = effects_at(effects, frame.geometry.pixel_size, region.pixel_size)
         self._start_export(path, frame, region, write_for(region, frame.geometry), effects)
         return True
 

@@ -124,7 +124,9 @@ class TurntableJob:
     """N final-quality frames around the view's vertical axis (through ``pivot``, the volume centre), written as
     an animated GIF or an MP4 with its sidecar (``record``, app.movie). With ``shape`` the frames are the image
     export's region: ``centre`` (world mm), ``pixel_size`` mm and (rows, cols), turned with the view; without it
-    the whole field of view at ``image_size``."""
+    the whole field of view at ``image_size``. With active ``effects`` (colour classes, depth cue, shading) each
+    frame is their EffectsFrame at that rotation (RGB for classes), every transfer function settled (exact)
+    when ``refine``, as the image export's (ExportJob)."""
 
     path: str
     rotation: np.ndarray
@@ -141,6 +143,8 @@ class TurntableJob:
     pixel_size: float | None = None
     shape: tuple[int, int] | None = None
     record: dict | None = None
+    effects: Effects | None = None
+    refine: bool = True
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,7 +25,11 @@ from .jobs import (
 )
 from .movie import write_movie
 
-__all__ = ["RenderWorker", "render_threads"]
+__all__ = ["RenderWorker", "render_threads", "TURNTABLE_PLANES_BYTES"]
+
+#: most bytes of class images an effects turntable holds at once: its frames are rendered in runs that fit
+#: (each transfer function refined once per run), at most a quarter of the free memory
+TURNTABLE_PLANES_BYTES = 512 * 2**20
 
 
 def render_threads() -> int | None:
@@ -60,13 +64,13 @@ class RenderWorker(QObject):
     released()
         The renderer was dropped to make room for new spectra.
     turntable_progress(int, int)
-        Frames done, frames in all.
-    turntable_finished(str)
-        The GIF's path.
-    turntable_failed(str)
-        Message: the turntable could not be rendered or written.
-    turntable_cancelled()
-        The user cancelled the turntable (nothing was written).
+        Steps done, steps in all (frames; with colour classes, each class's image of a frame).
+    turntable_finished(str, object)
+        The movie's path, and the renderer's refined transfer function now (an effects turntable refines).
+    turntable_failed(str, object)
+        Message: the turntable could not be rendered or written; the refined transfer function now.
+    turntable_cancelled(object)
+        The user cancelled the turntable (nothing was written); the refined transfer function now.
     refine_cancelled(int)
         The refinement for this request id was interrupted by a newer request (nothing was rendered).
     export_progress(float, str), export_finished(object, object), export_failed(str), export_cancelled()
@@ -80,9 +84,9 @@ class RenderWorker(QObject):
     installed = Signal(int, object)
     released = Signal()
     turntable_progress = Signal(int, int)
-    turntable_finished = Signal(str)
-    turntable_failed = Signal(str)
-    turntable_cancelled = Signal()
+    turntable_finished = Signal(str, object)
+    turntable_failed = Signal(str, object)
+    turntable_cancelled = Signal(object)
     refine_cancelled = Signal(int)
     export_progress = Signal(float, str)
     export_finished = Signal(object, object)
@@ -237,44 +241,113 @@ class RenderWorker(QObject):
 
     @Slot(object)
     def render_turntable(self, job: TurntableJob) -> None:
-        """Render ``job.n_frames`` frames about the view's vertical axis and write them (GIF or MP4, sidecar)."""
+        """Render ``job.n_frames`` frames about the view's vertical axis and write them (GIF or MP4, sidecar); with
+        active ``job.effects`` their frames (:meth:`_effects_turntable`), RGB for colour classes."""
         renderer = self._renderer
         if renderer is None:
-            self.turntable_failed.emit("no volume is loaded yet")
+            self.turntable_failed.emit("no volume is loaded yet", None)
             return
+        self._limit_threads()
+        effects = job.effects is not None and job.effects.active
         try:
-            axis = np.asarray(job.rotation)[:, 1]  # image 'down' in world: the vertical axis on screen
-            images = []
-            window = job.window
-            for k in range(job.n_frames):
-                if job.cancel.is_set():
-                    self.turntable_cancelled.emit()
+            geometries = self._turntable_geometries(renderer, job)
+            if effects:
+                frames = self._effects_turntable(renderer, job, geometries)
+            else:
+                frames = self._grey_turntable(renderer, job, geometries)
+            images, window, exact = [], job.window, True
+            for frame in frames:
+                if frame is None:
+                    self.turntable_cancelled.emit(renderer.refined_transfer)
                     return
-                turn = quaternion_to_matrix(axis_angle_quaternion(axis, 2.0 * math.pi * k / job.n_frames))
-                rotation = turn @ job.rotation
-                if job.shape is None or job.centre is None or job.pixel_size is None:
-                    frame = renderer.render(rotation, job.transfer, "final", job.image_size, antialias=job.antialias)
-                else:  # the export's region, turned with the view about the volume centre
-                    pivot = np.asarray(job.centre if job.pivot is None else job.pivot, dtype=float)
-                    centre = pivot + turn @ (np.asarray(job.centre, dtype=float) - pivot)
-                    rows, cols = job.shape
-                    square = renderer.geometry(rotation, "final", max(rows, cols), job.pixel_size, centre)
-                    geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols))
-                    frame = View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
-                if window is None:
+                if window is None:  # one window for all frames (a colour frame's image: its brightest channel)
                     window = auto_window(frame.image)
-                images.append(window_to_uint8(frame.image, window, job.invert))
-                self.turntable_progress.emit(k + 1, job.n_frames)
+                shown = frame.rgb if isinstance(frame, EffectsFrame) and frame.rgb is not None else frame.image
+                images.append(window_to_uint8(shown, window, job.invert))
+                exact = exact and (frame.exact if isinstance(frame, EffectsFrame) else True)
+            assert window is not None
             record = dict(job.record or {})
             record.setdefault("display", {})["window"] = [float(window[0]), float(window[1])]  # type: ignore[index]
+            if effects:
+                record["exact"] = bool(exact)
             write_movie(job.path, np.stack(images), job.fps, record)
         except OSError as exc:
-            self.turntable_failed.emit(f"could not write the animation to {job.path}: {exc.strerror or exc}")
+            self.turntable_failed.emit(
+                f"could not write the animation to {job.path}: {exc.strerror or exc}", renderer.refined_transfer
+            )
             return
         except Exception as exc:
-            self.turntable_failed.emit(f"could not write the animation: {user_message(exc)}")
+            self.turntable_failed.emit(f"could not write the animation: {user_message(exc)}", renderer.refined_transfer)
             return
-        self.turntable_finished.emit(job.path)
+        self.turntable_finished.emit(job.path, renderer.refined_transfer)
+
+    @staticmethod
+    def _turntable_geometries(renderer: FourierRenderer, job: TurntableJob) -> list[ImageGeometry]:
+        """Each frame's image geometry: the view turned by k / n of a turn about its vertical axis (image 'down'
+        in world) through the volume centre; the export's region turned with it when the job has one, else the
+        whole field of view at ``job.image_size``."""
+        axis = np.asarray(job.rotation)[:, 1]
+        out = []
+        for k in range(job.n_frames):
+            turn = quaternion_to_matrix(axis_angle_quaternion(axis, 2.0 * math.pi * k / job.n_frames))
+            rotation = turn @ job.rotation
+            if job.shape is None or job.centre is None or job.pixel_size is None:
+                out.append(renderer.geometry(rotation, "final", job.image_size))
+                continue
+            pivot = np.asarray(job.centre if job.pivot is None else job.pivot, dtype=float)
+            centre = pivot + turn @ (np.asarray(job.centre, dtype=float) - pivot)
+            rows, cols = job.shape
+            square = renderer.geometry(rotation, "final", max(rows, cols), job.pixel_size, centre)
+            out.append(ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols)))
+        return out
+
+    def _grey_turntable(self, renderer: FourierRenderer, job: TurntableJob, geometries: list[ImageGeometry]):
+        """The grey frames one by one (None once cancelled), progress told after each."""
+        for k, geo in enumerate(geometries):
+            if job.cancel.is_set():
+                yield None
+                return
+            yield View(renderer, geo, "final").render(job.transfer, antialias=job.antialias)
+            self.turntable_progress.emit(k + 1, len(geometries))
+
+    def _effects_turntable(self, renderer: FourierRenderer, job: TurntableJob, geometries: list[ImageGeometry]):
+        """The effects frames (None once cancelled) from :meth:`EffectsView.render_many`, in runs of frames whose
+        class images fit in memory (each transfer function refined once per run), each transfer function settled
+        when ``job.refine`` (the basis's images where a refinement fails, the sidecar then says not exact)."""
+        assert job.effects is not None
+        n_tf = max(1, len(job.effects.classes))
+        rows, cols = geometries[0].shape
+        room = available_memory()
+        budget = min(TURNTABLE_PLANES_BYTES, 0.25 * room) if room is not None else TURNTABLE_PLANES_BYTES
+        run = max(1, int(budget // (4.0 * n_tf * rows * cols)))
+        request = EffectsRequest(job.rotation, job.transfer, "final", None, job.antialias, effects=job.effects)
+        view = EffectsView(renderer)  # its own: the class images kept for the screen's view stay as they are
+        n, settle = len(geometries), job.refine
+        units = n * n_tf  # progress: one unit per transfer function's image of a frame
+
+        for start in range(0, n, run):
+            chunk = geometries[start : start + run]
+
+            def progress(fraction: float, _message: str, start: int = start, size: int = len(chunk)) -> None:
+                self.turntable_progress.emit(int(round(n_tf * start + fraction * n_tf * size)), units)
+
+            try:
+                frames = view.render_many(request, chunk, settle, job.cancel.is_set, progress)
+            except PreprocessCancelled:
+                yield None
+                return
+            except MemoryError:
+                raise
+            except Exception:
+                if not settle:
+                    raise
+                settle = False  # a refinement failed: the basis's images from here on, not exact
+                try:
+                    frames = view.render_many(request, chunk, False, job.cancel.is_set, progress)
+                except PreprocessCancelled:
+                    yield None
+                    return
+            yield from frames
 
     @Slot(object)
     def render_export(self, job: ExportJob) -> None:

@@ -57,7 +57,7 @@ class RenderService(QObject):
     refine_cancelled()
         A refinement was interrupted by a newer request (it is retried when the view settles again).
     turntable_progress(int, int), turntable_finished(str), turntable_failed(str), turntable_cancelled()
-        Forwarded from RenderWorker.
+        Forwarded from RenderWorker (the refined transfer function it reports is kept here).
     export_progress(float, str), export_finished(object), export_failed(str), export_cancelled()
         An image export's progress, the paths written, the failure's message, its cancellation.
     """
@@ -325,27 +325,31 @@ class RenderService(QObject):
 
     # --------------------------------------------------------------------------------------- turntable
     def render_turntable(self, job: TurntableJob) -> None:
-        """Render and write a turntable GIF in the render thread (progress, then finished or failed)."""
+        """Render and write a turntable (GIF or MP4, grey or with effects) in the render thread (progress, then
+        finished, failed or cancelled)."""
         self._turntable = job
+        self._interrupt.set()  # a refinement in flight gives way (it is retried when the view settles)
         self._turntable_requested.emit(job)
 
     def cancel_turntable(self) -> None:
         if self._turntable is not None:
             self._turntable.cancel.set()
 
-    @Slot(str)
-    def _on_turntable_finished(self, path: str) -> None:
-        self._turntable = None
+    # an effects turntable refines its transfer functions in turn: frames of the last one are exact afterwards,
+    # and a refinement it cancelled leaves none
+    @Slot(str, object)
+    def _on_turntable_finished(self, path: str, refined: TransferFunction | None) -> None:
+        self._turntable, self.refined_transfer = None, refined
         self.turntable_finished.emit(path)
 
-    @Slot(str)
-    def _on_turntable_failed(self, message: str) -> None:
-        self._turntable = None
+    @Slot(str, object)
+    def _on_turntable_failed(self, message: str, refined: TransferFunction | None) -> None:
+        self._turntable, self.refined_transfer = None, refined
         self.turntable_failed.emit(message)
 
-    @Slot()
-    def _on_turntable_cancelled(self) -> None:
-        self._turntable = None
+    @Slot(object)
+    def _on_turntable_cancelled(self, refined: TransferFunction | None) -> None:
+        self._turntable, self.refined_transfer = None, refined
         self.turntable_cancelled.emit()
 
     # ------------------------------------------------------------------------------------------ export

@@ -1,5 +1,7 @@
 """TurntableExports: the turntable of the view (GIF or MP4), framed as the image export (the visible region),
-with a JSON sidecar and a progress dialog that paints at once and cancels. Part of ExportController."""
+grey or with the effects shown (colour classes in RGB, depth cue, shading; each frame settled, as the colour
+Save image renders it), with a JSON sidecar and a progress dialog that paints at once and cancels. Part of
+ExportController."""
 
 from __future__ import annotations
 
@@ -10,21 +12,18 @@ import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QApplication, QFileDialog, QProgressDialog
 
+from fvr_core.effects import Effects
+
 from .dialogs import TurntableDialog
-from .export import settle_extension, target_problem
+from .export import effects_at, settle_extension, target_problem
 from .jobs import TurntableJob
 from .movie import MOVIE_SUFFIXES, turntable_record
 
-__all__ = ["TurntableExports", "TURNTABLE_FILTERS", "TURNTABLE_MAX_SIDE", "NO_EFFECTS"]
+__all__ = ["TurntableExports", "TURNTABLE_FILTERS", "TURNTABLE_MAX_SIDE"]
 
 TURNTABLE_FILTERS = {"Animated GIF (*.gif)": ".gif", "MP4 video (*.mp4)": ".mp4"}
 #: most pixels per side of a turntable frame (the region is rendered coarser beyond it: a movie of 36+ frames)
 TURNTABLE_MAX_SIDE = 720
-#: why a turntable is refused while effects are shown (the engine's class images and depth cue take no region)
-NO_EFFECTS = (
-    "Turntables are grey X-rays only: colour classes, depth cue and shading are not in turntables; turn them off "
-    "in the Colour, depth and shading tab to save one"
-)
 
 
 class TurntableExports:
@@ -44,15 +43,13 @@ class TurntableExports:
         self.progress_dialog = dialog
         return dialog
 
-    def _effects_shown(self) -> bool:
+    def _effects_shown(self) -> Effects | None:
+        """The effects shown (colour classes, depth cue or shading), or None: the grey X-ray."""
         effects = self._scheduler.effects() if self._scheduler.effects is not None else None
-        return effects is not None and effects.active
+        return effects if effects is not None and effects.active else None
 
     def turntable_dialog(self) -> None:
         if self._scheduler.frame is None or self._model.info is None:
-            return
-        if self._effects_shown():  # before asking for frames and a file name
-            self._show_error("Turntable", NO_EFFECTS)
             return
         dialog = TurntableDialog(self._parent)
         if dialog.exec() != TurntableDialog.DialogCode.Accepted:
@@ -79,13 +76,12 @@ class TurntableExports:
     def export_turntable(self, path: str, n_frames: int = 36, fps: float = 12.0) -> None:
         """Render a turntable (GIF or MP4 by the extension) of the region visible on the canvas, in the
         background, with a progress dialog that can cancel it (after checking that the file can be written: no
-        frame is rendered for a target that would fail)."""
+        frame is rendered for a target that would fail). With effects shown each frame is their frame at that
+        rotation, RGB for colour classes, its transfer functions settled (exact) when refinement is on, and the
+        sidecar lists them as the colour image's does."""
         problem = target_problem(path)
         if problem is None and Path(path).suffix.lower() not in MOVIE_SUFFIXES:
             problem = f"a turntable is a .gif or .mp4 file, not {Path(path).suffix or 'a name without extension'}"
-        if self._effects_shown():
-            self._show_error("Turntable", NO_EFFECTS)
-            return
         if problem is not None:
             self._show_error("Turntable", f"Cannot save the turntable: {problem}")
             return
@@ -98,8 +94,18 @@ class TurntableExports:
             return
         display, scheduler, shown = self._model.display, self._scheduler, frame.geometry
         axis = np.asarray(shown.rotation)[:, 1]
+        effects = self._effects_shown()
+        if effects is not None:  # the relief shown in mm, on the turntable's pixels
+            effects = effects_at(effects, shown.pixel_size, region.pixel_size)
         record = turntable_record(
-            info, self._model.transfer.to_dict(), region.to_dict(shown), n_frames, fps, axis, display.invert
+            info,
+            self._model.transfer.to_dict(),
+            region.to_dict(shown),
+            n_frames,
+            fps,
+            axis,
+            display.invert,
+            None if effects is None else effects.to_dict(region.pixel_size),
         )
         job = TurntableJob(
             path,
@@ -116,20 +122,26 @@ class TurntableExports:
             pixel_size=region.pixel_size,
             shape=region.shape,
             record=record,
+            effects=effects,
+            refine=scheduler.refine_enabled,
         )
         self.last_region = region
         rows, cols = region.shape
+        what = "" if effects is None else (" in colour" if effects.classes else " with depth cue and shading")
         self.open_progress(
             "Turntable",
-            f"Rendering the turntable: {n_frames} frames of {cols} x {rows} pixels…",
+            f"Rendering the turntable{what}: {n_frames} frames of {cols} x {rows} pixels…",
             n_frames,
             self._service.cancel_turntable,
         )
         self._service.render_turntable(job)
 
     def _on_turntable_progress(self, done: int, total: int) -> None:
-        if self.progress_dialog is not None:
-            self.progress_dialog.setValue(done)
+        dialog = self.progress_dialog
+        if dialog is not None:  # steps: frames, or each class's image of each frame
+            if dialog.maximum() != total:
+                dialog.setMaximum(total)
+            dialog.setValue(done)
 
     def _on_turntable_finished(self, path: str) -> None:
         self._close_progress()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from .antialias import suppress_ringing
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose
 from .depth import check_strength, depth_cued_frame
-from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, RenderRequest, View
+from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, PreprocessCancelled, RenderRequest, View
 from .shading import light_direction, shade
 from .transfer import TransferFunction
 
@@ -195,7 +195,7 @@ class EffectsView:
         t0 = time.perf_counter()
         r, eff = self.renderer, request.effects
         report = progress or (lambda f, m: None)
-        transfers = [c.transfer for c in eff.classes] or [request.transfer]
+        transfers = self._transfers(request)
         n = len(transfers)
         if eff.depth > 0:
             images, exact = [], []
@@ -204,9 +204,7 @@ class EffectsView:
                 if settle is not None and r.refined_transfer != tf:
                     report(i / n, f"settling {i + 1} of {n}")
                     r.refine(tf, cancel=settle)
-                frame = depth_cued_frame(
-                    r, request.rotation, tf, eff.depth, request.quality, request.image_size, geometry=geometry
-                )
+                frame = self._plane(request, tf, geometry)
                 images.append(frame.image)
                 exact.append(r.refined_transfer == tf)
             assert frame is not None
@@ -225,17 +223,80 @@ class EffectsView:
             if settle is not None and r.refined_transfer != request.transfer:
                 report(0.0, "settling")
                 r.refine(request.transfer, cancel=settle)
-            if geometry is None:
-                view = r.view(request.rotation, request.quality, request.image_size)
-            else:
-                view = View(r, geometry, request.quality)
-            plain = view.render(request.transfer)
+            plain = self._plane(request, request.transfer, geometry)
             images, exact, geo, gamma = (
                 [plain.image],
                 [r.refined_transfer == request.transfer],
                 plain.geometry,
                 plain.coefficients,
             )
+        return self._finish(request, images, exact, geo, gamma, t0)
+
+    def render_many(
+        self,
+        request: EffectsRequest,
+        geometries: Sequence[ImageGeometry],
+        settle: bool = True,
+        cancel: Callable[[], bool] | None = None,
+        progress: Callable[[float, str], None] | None = None,
+    ) -> list[EffectsFrame]:
+        """The frames of ``request`` on each of ``geometries`` (a turntable's views), each what :meth:`render`
+        gives on that geometry. Transfer function by transfer function: with ``settle`` each is refined once
+        for all the geometries (the renderer holds one refined spectrum at a time, so frame by frame would
+        refine every class again for every frame), then its image rendered on each. ``cancel`` is polled by
+        the refinements and before each image (:class:`PreprocessCancelled`); ``progress(fraction, message)``
+        is told after each image. The class images of the screen's view are not replaced."""
+        t0 = time.perf_counter()
+        r = self.renderer
+        stop = cancel or (lambda: False)
+        report = progress or (lambda f, m: None)
+        transfers = self._transfers(request)
+        n, m = len(transfers), len(geometries)
+        planes: list[list[tuple[Frame, bool]]] = [[] for _ in geometries]
+        for i, tf in enumerate(transfers):
+            if settle and r.refined_transfer != tf:
+                report(i / n, f"settling {i + 1} of {n}")
+                r.refine(tf, cancel=stop)
+            for k, geo in enumerate(geometries):
+                if stop():
+                    raise PreprocessCancelled("cancelled")
+                planes[k].append((self._plane(request, tf, geo), r.refined_transfer == tf))
+                report((i * m + k + 1) / (n * m), f"frame {k + 1} of {m}" + (f", {i + 1} of {n}" if n > 1 else ""))
+        out = []
+        for held in planes:
+            first = held[0][0]
+            images, exact = [f.image for f, _ in held], [e for _, e in held]
+            out.append(self._finish(request, images, exact, first.geometry, first.coefficients, t0))
+        return out
+
+    @staticmethod
+    def _transfers(request: EffectsRequest) -> list[TransferFunction]:
+        return [c.transfer for c in request.effects.classes] or [request.transfer]
+
+    def _plane(self, request: EffectsRequest, transfer: TransferFunction, geometry: ImageGeometry | None) -> Frame:
+        """The image of one transfer function (exact when it is the renderer's refined one): depth-cued with the
+        request's depth cue, else the plain frame (with the renderer's exact edges while not refined); on
+        ``geometry``, else the request's view."""
+        r, eff = self.renderer, request.effects
+        if eff.depth > 0:
+            return depth_cued_frame(
+                r, request.rotation, transfer, eff.depth, request.quality, request.image_size, geometry=geometry
+            )
+        if geometry is None:
+            return r.view(request.rotation, request.quality, request.image_size).render(transfer)
+        return View(r, geometry, request.quality).render(transfer)
+
+    def _finish(
+        self,
+        request: EffectsRequest,
+        images: list[np.ndarray],
+        exact: list[bool],
+        geo: ImageGeometry,
+        gamma: np.ndarray,
+        t0: float,
+    ) -> EffectsFrame:
+        """The EffectsFrame of the transfer functions' images: ringing suppressed (if asked), shaded, composed."""
+        r, eff = self.renderer, request.effects
         if request.antialias:
             images = [suppress_ringing(im, r.voxels_per_pixel(geo)) for im in images]
         if eff.relief_px > 0:

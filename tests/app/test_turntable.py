@@ -115,48 +115,96 @@ def test_turntable_progress_paints_at_once_cancels_and_saved_message_stays(loade
     settle(qtbot, win, timeout=60_000)
 
 
-def test_turntable_is_refused_in_one_line_while_effects_are_shown(loaded, qtbot, tmp_path) -> None:
-    """Issue 19: turntables are grey X-rays only; with a depth cue on (a real key on the slider) Save turntable says
-    so in one line before asking anything and writes nothing; with the effects off it saves as before."""
-    from PySide6.QtCore import QTimer
-    from PySide6.QtTest import QTest
-    from PySide6.QtWidgets import QApplication
+def _colour(qtbot, win):
+    """Two colour classes (bone, soft tissue) shown and settled (exact) on the small phantom."""
+    from fvr_core import TransferFunction
+    from fvr_core.classes import ColourClass
+    from fvr_core.effects import Effects, EffectsFrame
 
-    from app.dialogs import TurntableDialog
-    from app.turntable import NO_EFFECTS
+    win.scheduler.antialias = False  # the oracle below is the classes' settled images (no footprint filter)
+    win.scheduler.refine_enabled = True
+    classes = (
+        ColourClass(TransferFunction.threshold(300.0), (1.0, 0.95, 0.8), 1.0, "bone"),
+        ColourClass(TransferFunction.window(-100.0, 150.0, 40.0), (0.95, 0.45, 0.3), 1.0, "soft"),
+    )
+    win.effects.model.set_effects(Effects(classes))
+    qtbot.waitUntil(lambda: isinstance(win.scheduler.frame, EffectsFrame) and win.scheduler.frame.exact, timeout=60_000)
+    settle(qtbot, win)
+    return classes
+
+
+def test_colour_turntable_frames_are_the_settled_class_frames_at_each_rotation(
+    loaded, qtbot, tmp_path, small_phantom
+) -> None:
+    """Issue 19: with colour classes shown the turntable is RGB, each frame the settled (exact) class frame at its
+    rotation on the visible region (ClassView.settle on a renderer of its own, through the sidecar's window, to
+    the GIF palette's quantisation), rendered in the render thread (the call returns with its dialog up and no
+    file yet), and the sidecar lists the classes."""
+    import imageio.v3 as iio
+
+    from fvr_core import FourierRenderer, ImageGeometry
+    from fvr_core.classes import ClassView
+    from fvr_core.display import to_uint8
+    from fvr_core.views import axis_angle_quaternion, quaternion_to_matrix
 
     win = loaded
-    settle(qtbot, win)
-    slider = win.effects.panel.depth
-    win.effects.dock.raise_()
-    slider.setFocus()
-    QTest.keyClick(slider, Qt.Key.Key_PageUp)
-    assert win.effects.model.effects.active
-    settle(qtbot, win)
-    asked: list = []
+    _zoomed(qtbot, win)
+    classes = _colour(qtbot, win)
+    shown = win.scheduler.frame.geometry
+    gif, n = tmp_path / "colour.gif", 6
+    with qtbot.waitSignal(win.service.turntable_finished, timeout=180_000):
+        win.exporter.export_turntable(str(gif), n_frames=n, fps=6)
+        assert win.exporter.progress_dialog is not None and win.exporter.progress_dialog.isVisible()
+        assert not gif.exists()
+    frames = iio.imread(gif, index=None)
+    record = json.loads((tmp_path / "colour.gif.json").read_text())
+    region = record["region"]
+    rows, cols = region["shape_rows_cols"]
+    assert frames.shape == (n, rows, cols, 3) and frames.dtype == np.uint8
+    assert [c["name"] for c in record["classes"]] == ["bone", "soft"] and record["transfer_function"] is None
+    assert record["exact"] and record["turn"]["frames"] == n and "depth_cue" not in record
+    assert np.abs(frames[..., 0].astype(float) - frames[..., 2]).mean() > 5  # colour, not grey in RGB
+    window = tuple(record["display"]["window"])
+    axis = np.asarray(record["turn"]["axis_world"])
+    centre, pivot = np.asarray(region["centre_world_mm"]), np.asarray(small_phantom.center)
+    r = FourierRenderer(small_phantom, cache=None)
+    wanted = []
+    for k in range(n):
+        turn = quaternion_to_matrix(axis_angle_quaternion(axis, 2.0 * np.pi * k / n))
+        square = r.geometry(
+            turn @ shown.rotation, "final", max(rows, cols), region["pixel_size_mm"], pivot + turn @ (centre - pivot)
+        )
+        geo = ImageGeometry(square.rotation, square.centre, square.pixel_size, (rows, cols))
+        cv = ClassView(r, geo.rotation, list(classes), geometry=geo)
+        cv.settle()
+        wanted.append(to_uint8(cv.rgb, window).astype(float))
+    for k in range(n):
+        diff = np.abs(frames[k].astype(float) - wanted[k])
+        # a GIF frame holds 256 colours: measured 1.0-1.2 levels on average, 7 at the 99th percentile
+        assert diff.mean() < 3.0 and np.percentile(diff, 99) <= 14, (k, diff.mean(), np.percentile(diff, 99))
+        if k % (n // 2):  # not the unturned frame (the symmetric phantom's back view is its mirror: the same)
+            unturned = np.abs(frames[k].astype(float) - wanted[0]).mean()
+            assert unturned > 4 * diff.mean() + 2, (k, unturned, diff.mean())  # measured 28
+    settle(qtbot, win, timeout=60_000)
 
-    def reject_dialogs() -> None:  # a dialog that should not have opened is closed, not waited on
-        for w in QApplication.topLevelWidgets():
-            if isinstance(w, TurntableDialog) and w.isVisible():
-                asked.append(w)
-                w.reject()
 
-    guard = QTimer()
-    guard.timeout.connect(reject_dialogs)
-    guard.start(100)
-    win.act_turntable.trigger()
-    guard.stop()
-    assert not asked and win.last_error == NO_EFFECTS and "\n" not in NO_EFFECTS
-    gif = tmp_path / "turn.gif"
-    win.last_error = ""
-    win.exporter.export_turntable(str(gif), n_frames=4, fps=4)
-    qtbot.wait(300)
-    assert win.last_error == NO_EFFECTS and not gif.exists()
-    for box in list(win._message_boxes):
-        box.close()
-    QTest.keyClick(slider, Qt.Key.Key_Home)  # effects off: the turntable is saved
-    settle(qtbot, win)
-    with qtbot.waitSignal(win.service.turntable_finished, timeout=120_000):
-        win.exporter.export_turntable(str(gif), n_frames=4, fps=4)
-    assert gif.is_file()
-    settle(qtbot, win)
+def test_effects_turntable_cancels_within_a_frame_and_writes_nothing(loaded, qtbot, tmp_path) -> None:
+    """Cancel (a real click) on a colour turntable's progress dialog, once its first class images are rendered,
+    stops it in the render thread: nothing is written, and the view settles again."""
+    from PySide6.QtWidgets import QProgressDialog
+
+    win = loaded
+    _colour(qtbot, win)
+    gone = tmp_path / "never.gif"
+    win.exporter.export_turntable(str(gone), n_frames=200, fps=10)
+    dialog = win.exporter.progress_dialog
+    assert isinstance(dialog, QProgressDialog) and dialog.isVisible() and "in colour" in dialog.labelText()
+    qtbot.waitUntil(lambda: dialog.value() >= 2, timeout=60_000)
+    assert dialog.maximum() == 400  # two classes: each class's image of each frame is a step
+    t0 = time.monotonic()
+    with qtbot.waitSignal(win.service.turntable_cancelled, timeout=20_000):
+        qtbot.mouseClick(dialog.findChild(QPushButton), Qt.MouseButton.LeftButton)
+    assert time.monotonic() - t0 < 5.0
+    assert win.exporter.progress_dialog is None and not gone.exists() and not (tmp_path / "never.gif.json").exists()
+    assert list(tmp_path.iterdir()) == []  # no temporary file left either
+    settle(qtbot, win, timeout=60_000)
