@@ -37,10 +37,16 @@ import numpy as np
 from .renderer import FourierRenderer, Frame, ImageGeometry, _kernel_lock
 from .transfer import TransferFunction
 
-__all__ = ["METHODS", "STEP_CELLS", "check_strength", "depth_cued_frame", "depth_range", "ramp"]
+__all__ = ["DEPTH_RESIDUAL", "METHODS", "STEP_CELLS", "check_strength", "depth_cued_frame", "depth_range", "ramp"]
 
 #: how the derivative along the view is taken (see the module docstring)
 METHODS = ("gather", "difference")
+
+#: measured relative residual of a settled (refined) depth-cued frame against the projection of the ramp-weighted
+#: voxels (fvr_core.reference.bandlimited_projection): 0.6-0.9e-3 on views along a volume axis, 0.1e-3 oblique, on
+#: the head phantom and a CT (docs/method.md, "The error estimate"); the derivative's kernel (the slope of its
+#: interpolated weight table) adds to the plain slice's :data:`~fvr_core.renderer.SLICE_RESIDUAL`
+DEPTH_RESIDUAL = 1.0e-3
 
 #: the difference step h in grid cells along the padded grid's most-sampled axis: measured best at 1/50 to 1/30
 #: of a cell (the z term alone 5-8e-4 off the closed form; 1/1000: 1.6-2.4e-3, rounding; 1/10: 1.5-4e-3, the

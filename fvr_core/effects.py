@@ -24,7 +24,8 @@ import numpy as np
 
 from .antialias import suppress_ringing
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose
-from .depth import check_strength, depth_cued_frame
+from .depth import DEPTH_RESIDUAL, check_strength, depth_cued_frame, depth_range, ramp
+from .estimate import shading_gain
 from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, PreprocessCancelled, RenderRequest, View
 from .shading import light_direction, shade
 from .transfer import TransferFunction
@@ -130,18 +131,23 @@ class EffectsFrame(Frame):
 
 
 def coverage_note(effects: Effects) -> str:
-    """What the accuracy readout covers for these effects, in one honest sentence or two."""
-    parts = []
+    """What the accuracy readout covers for these effects, in one honest sentence ('' for none)."""
+    if not effects.active:
+        return ""
+    text = "Estimated: truncation to the basis and slice interpolation"
     if effects.classes:
-        parts.append(
-            "each class's estimated error (truncation, slice interpolation; not the pixels' ringing); "
-            "the Controls panel shows the worst"
-        )
+        text += " for each class (the Controls panel shows the worst)"
+    extras = []
     if effects.depth > 0:
-        parts.append("depth cue: not estimated (exact when settled; while dragging, the basis without exact edges)")
+        extras.append(
+            "the depth cue's ramp at each voxel (dragged: the basis without exact edges; settled: the depth-cued "
+            f"slice's {100 * DEPTH_RESIDUAL:.1f} % residual)"
+        )
     if effects.relief_px > 0:
-        parts.append("shading: not estimated (a derivative of the image, exact where the image is)")
-    return "; ".join(parts)
+        extras.append("shading's derivative of the error")
+    if extras:
+        text += ", with " + " and ".join(extras)
+    return text + "; not the pixels' ringing."
 
 
 def effects_line(frame: EffectsFrame) -> str:
@@ -324,25 +330,60 @@ class EffectsView:
         )
 
     def estimate(self, request: EffectsRequest, frame: EffectsFrame | None = None) -> dict:
-        """The accuracy readout of an effects frame: per transfer function the renderer's estimate (truncation
-        and slice interpolation, of the image without depth weight or shading; the pixels' ringing is not
-        counted), the worst as ``image_relative_error``, and ``covers``: what it does not count
-        (:func:`coverage_note`). A transfer function that ``frame`` holds exact (``frame.class_exact``: refined
-        when it was rendered, though the renderer now holds another) has no truncation: its error is the slice
-        interpolation's residual alone."""
+        """The accuracy readout of an effects frame: per transfer function its estimated relative error
+        (truncation to the basis and slice interpolation, root sum of squares; the pixels' ringing is not
+        counted), the worst as ``image_relative_error``, and ``covers`` (:func:`coverage_note`).
+
+        * Plain or colour classes: the renderer's estimate (:meth:`FourierRenderer.error_estimate`).
+        * Depth cue: the truncation of the depth-weighted volume, each voxel's difference weighted by the ramp
+          at its depth (:meth:`ErrorEstimator.estimate` with ``depth_weight``) with the basis's own weight (a
+          dragged depth-cued frame has no exact edges); settled, :data:`~fvr_core.depth.DEPTH_RESIDUAL`.
+        * Shading: with the depth cue, the shaded truncation on the estimate's coarse pixels (the basis's
+          leakage is smooth: they resolve it); else the truncation (the exact edges' residual, finer than those
+          pixels) times :func:`~fvr_core.estimate.shading_gain` of the frame's shaded image of that transfer
+          function (``frame``, rendered here when not given). The interpolation residual, a figure above the
+          measured, is kept as it is.
+
+        A transfer function that ``frame`` holds exact (``frame.class_exact``: refined when it was rendered,
+        though the renderer now holds another) has no truncation: its error is the residual alone."""
         r, eff = self.renderer, request.effects
         named = [(c.name or c.transfer.describe(), c.transfer) for c in eff.classes] or [
             (request.transfer.describe(), request.transfer)
         ]
+        if eff.relief_px > 0 and frame is None:
+            frame = self.render(request)
         held = frame.class_exact if frame is not None else ()
-        per = []
+        geo = frame.geometry if frame is not None else r.geometry(request.rotation, request.quality, request.image_size)
+        rotation = geo.rotation
+        depth = ramp(eff.depth, *depth_range(r, geo)) if eff.depth > 0 else None
+        per, errs = [], []
         for i, (name, tf) in enumerate(named):
-            e = r.error_estimate(request.rotation, tf)
-            if i < len(held) and held[i] and r.kept_fraction(tf) > 0.0:
-                e = dict(e, truncation=0.0, image_relative_error=SLICE_RESIDUAL["float32"], refined=True)
-            per.append({"name": name, **{k: e[k] for k in ("image_relative_error", "truncation", "refined") if k in e}})
-        errs = [p["image_relative_error"] for p in per if math.isfinite(p["image_relative_error"])]
-        bound = r.error_estimate(request.rotation, named[0][1])["paper_bound"]
+            e = r.error_estimate(rotation, tf)
+            kept = r.kept_fraction(tf) > 0.0
+            refined = bool(e["refined"]) or (i < len(held) and held[i] and kept)
+            if refined:
+                trunc, interp = 0.0, SLICE_RESIDUAL["float32"]
+            else:
+                trunc, interp = float(e["truncation"]), float(e["interpolation"])
+            shading = (eff.relief_px * geo.pixel_size, eff.light_deg) if eff.relief_px > 0 else None
+            if depth is not None:
+                interp = max(interp, DEPTH_RESIDUAL)
+                if not refined and kept:
+                    basis = r.basis.effective_weight(r.basis.coefficients(tf))  # no exact edges: the basis alone
+                    trunc = r.estimator.estimate(
+                        rotation, tf, basis, (), depth_weight=(*depth, geo.centre), shading=shading
+                    )
+            entry: dict[str, float | str | bool] = {"name": name, "refined": refined, "truncation": trunc}
+            if shading is not None and depth is None and frame is not None and frame.planes is not None and not refined:
+                gain = shading_gain(frame.planes[i], geo.pixel_size, eff.light_deg, eff.relief_px * geo.pixel_size)
+                entry["shading_gain"] = gain
+                trunc *= gain
+            total = math.sqrt(trunc * trunc + interp * interp) if kept else math.nan
+            entry["image_relative_error"] = total
+            per.append(entry)
+            if math.isfinite(total):
+                errs.append(total)
+        bound = r.error_estimate(rotation, named[0][1])["paper_bound"]
         return {
             "image_relative_error": max(errs) if errs else math.nan,
             "paper_bound": bound,

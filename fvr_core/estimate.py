@@ -15,10 +15,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from .basis import ValueBasis
+from .shading import directional_derivative
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["ErrorEstimator", "footprint_gap", "footprint_response"]
+__all__ = ["ErrorEstimator", "footprint_gap", "footprint_response", "shading_gain"]
 
 
 class ErrorEstimator:
@@ -46,6 +47,7 @@ class ErrorEstimator:
         x = np.maximum(v - floor, 0.0)
         keep = x > 0
         self._world = volume.world_from_index(ijk[keep]) - volume.center
+        self._center = np.asarray(volume.center, dtype=float)
         self._v = v[keep]
         self._x = x[keep]
         self.bin_size = float(np.max(strides * spacing))
@@ -58,6 +60,7 @@ class ErrorEstimator:
         self._rot_key: bytes | None = None
         self._bins: np.ndarray | None = None
         self._n_bins = 0
+        self._ncol = 1
 
     def _splat_bins(self, rotation: np.ndarray) -> tuple[np.ndarray, int]:
         key = np.asarray(rotation).round(9).tobytes()
@@ -67,7 +70,8 @@ class ErrorEstimator:
             ij -= ij.min(axis=0)
             ncol = int(ij[:, 1].max()) + 1
             self._bins = ij[:, 0] * ncol + ij[:, 1]
-            self._n_bins = int(self._bins.max()) + 1
+            self._ncol = ncol
+            self._n_bins = (int(ij[:, 0].max()) + 1) * ncol  # whole rows: the coarse pixels are an image
             self._rot_key = key
         return self._bins, self._n_bins  # type: ignore[return-value]
 
@@ -77,13 +81,22 @@ class ErrorEstimator:
         transfer: TransferFunction,
         weight_grid: np.ndarray,
         exact_bins: Sequence[tuple[int, int]] = (),
+        depth_weight: tuple[float, float, np.ndarray] | None = None,
+        shading: tuple[float, float] | None = None,
     ) -> float:
         """Relative L2 error ||P(g - g_t)|| / ||P(g)|| of the projection along ``rotation``'s view direction.
 
         ``weight_grid`` is the weight the image applies (w_t) at the basis grid's nodes; voxels in the value
         bins ``exact_bins`` (inclusive runs) are rendered exactly. Returns 0.0 when nothing is kept and
         nothing leaks, and ``inf`` when nothing is kept but some leaks.
-        """
+
+        ``depth_weight`` (a, b, image centre): the depth-cued image's error, of the projections of
+        (a + b z) g and (a + b z) g_t, z in mm along the view from the image plane through the centre (world
+        mm): each voxel's difference weighted by the ramp at its own depth (the ramp's mean square over the
+        voxels of each value, exactly, on the subsample). ``shading`` (relief in mm, light angle in degrees): the
+        shaded image's error, of P + relief dP/dL for both projections, the derivative taken on the estimate's
+        coarse pixels by central differences: it sees an error as smooth as the basis's leakage (a depth-cued
+        frame's, without exact edges), not one at the edges' scale (:func:`shading_gain` is for those)."""
         bins, n = self._splat_bins(rotation)
         wt_grid = np.asarray(weight_grid, dtype=float)
         wt = wt_grid[self._idx] * (1.0 - self._frac) + wt_grid[np.minimum(self._idx + 1, wt_grid.size - 1)] * self._frac
@@ -91,13 +104,64 @@ class ErrorEstimator:
         for a, b in exact_bins:
             inside = (self._bin >= a) & (self._bin <= b)
             wt[inside] = w[inside]
-        exact = np.bincount(bins, weights=self._x * w, minlength=n)
-        diff = np.bincount(bins, weights=self._x * (w - wt), minlength=n)
+        x = self._x
+        if depth_weight is not None:
+            near, slope = float(depth_weight[0]), float(depth_weight[1])
+            centre = np.asarray(depth_weight[2], dtype=float)
+            z = (self._world + (self._center - centre)) @ np.asarray(rotation, dtype=float)[:, 2]
+            x = x * (near + slope * z)
+        exact = np.bincount(bins, weights=x * w, minlength=n)
+        diff = np.bincount(bins, weights=x * (w - wt), minlength=n)
+        if shading is not None:
+            exact, diff = (self._shaded(im, *shading) for im in (exact, diff))
         num = float(np.sqrt(np.dot(diff, diff)))
         den = float(np.sqrt(np.dot(exact, exact)))
         if den == 0.0:
             return 0.0 if num == 0.0 else math.inf
         return num / den
+
+    def _shaded(self, flat: np.ndarray, relief_mm: float, light_deg: float) -> np.ndarray:
+        """``flat`` (the coarse pixels of the last :meth:`_splat_bins`) plus ``relief_mm`` times its derivative
+        along the light (degrees from the image's right towards its down), spectrally as
+        :func:`fvr_core.shading.shade` takes it, on the pixels padded with empty ones (no wrap-around)."""
+        pad = 4
+        image = np.pad(flat.reshape(-1, self._ncol).T, pad)  # rows: the image's down, columns: its right
+        out = image + relief_mm * directional_derivative(image, self.bin_size, light_deg)
+        return out[pad:-pad, pad:-pad].T.ravel()
+
+
+def shading_gain(shaded: np.ndarray, pixel_size: float, light_deg: float, relief_mm: float) -> float:
+    """How much shading (:func:`fvr_core.shading.shade`: I + relief dI/dL) raises an image's relative error, from
+    the shaded image's own spectrum: ||E + relief dE/dL|| / ||E|| over ||I + relief dI/dL|| / ||I||.
+
+    For a real image ||I + r dI/dL||^2 = sum |I(f)|^2 (1 + (2 pi r f_L)^2) (the cross term vanishes), so each gain
+    is 1 + r^2 times the mean of (2 pi f_L)^2 under the power spectrum. The image's |I(f)|^2 is the shaded one's
+    divided by (1 + (2 pi r f_L)^2); the error's is taken one order rougher than the image's, |I(f)|^2 |f|:
+    truncation leaks at the classified edges, finer than the image (measured on the head phantom and a CT,
+    docs/method.md, "The error estimate": 0.7-1.6 of the measured gain where the truncation dominates; the
+    image's own spectrum, |I(f)|^2, gave 0.55 of it; |I(f)|^2 |f|^2 up to 2.5 times it). 1.0 for no relief."""
+    if relief_mm <= 0.0:
+        return 1.0
+    img = np.asarray(shaded, dtype=np.float64)
+    rows, cols = img.shape
+    power = np.abs(np.fft.rfft2(img)) ** 2
+    fr = np.fft.fftfreq(rows, d=pixel_size)[:, None]
+    fc = np.fft.rfftfreq(cols, d=pixel_size)[None, :]
+    rad = math.radians(light_deg)
+    lift = (2.0 * math.pi * relief_mm * (math.cos(rad) * fc + math.sin(rad) * fr)) ** 2
+    # rfft2 holds each column frequency but 0 (and an even axis's Nyquist) once for two in the full spectrum
+    weight = np.full(power.shape[1], 2.0)
+    weight[0] = 1.0
+    if cols % 2 == 0:
+        weight[-1] = 1.0
+    image_power = weight * power / (1.0 + lift)
+    rough = image_power * np.sqrt(fr**2 + fc**2)
+    den_i, den_e = float(image_power.sum()), float(rough.sum())
+    if den_i <= 0.0 or den_e <= 0.0:
+        return 1.0
+    g_image = 1.0 + float((lift * image_power).sum()) / den_i
+    g_error = 1.0 + float((lift * rough).sum()) / den_e
+    return math.sqrt(g_error / g_image)
 
 
 def footprint_response(n: int, real: bool = False) -> np.ndarray:

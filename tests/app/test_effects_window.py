@@ -337,3 +337,32 @@ def test_cancel_the_colour_export_from_its_progress_dialog(
     assert "cancelled" in win.statusBar().currentMessage()
     monkeypatch.undo()
     qtbot.waitUntil(win.scheduler.is_settled, timeout=60_000)
+
+
+def test_a_dragged_depth_cue_readout_is_its_own_error_and_over_5_percent_is_never_green(
+    window, small_phantom, open_and_wait, qtbot
+) -> None:
+    """Issue 19: with the depth cue on and the frame from the basis (refinement off: as while dragging) the Controls
+    panel's readout is the depth-cued frame's own estimate (the depth-weighted truncation of the basis without
+    exact edges: several per cent at 300 HU, not the plain frame's fraction of a per cent), never green above
+    5 %, and the Colour, depth and shading tab says in one sentence what it covers."""
+    from app.widgets import GREEN, error_colour
+
+    win = window
+    win.scheduler.antialias = False
+    open_and_wait(win, small_phantom)
+    win.scheduler.refine_enabled = False
+    qtbot.waitUntil(win.scheduler.is_settled, timeout=60_000)
+    plain = win.panels.estimate["image_relative_error"]
+    with qtbot.waitSignal(win.view_settled, timeout=60_000):
+        win.effects.model.set_depth(0.7)
+    qtbot.waitUntil(lambda: win.effects.estimate is not None, timeout=30_000)
+    frame, est = win.scheduler.frame, win.effects.estimate
+    assert isinstance(frame, EffectsFrame) and not frame.exact and frame.effects.depth == 0.7
+    err = est["image_relative_error"]
+    assert err > 0.05 > 10 * plain and win.panels.estimate["image_relative_error"] == err
+    style = win.controls.error_dot.styleSheet()
+    assert error_colour(err) in style and GREEN not in style
+    text = win.effects.panel.accuracy.text()
+    assert "depth cue&#x27;s ramp" in text or "depth cue's ramp" in text
+    assert "not estimated" not in text

@@ -3,12 +3,14 @@ depth_cued_frame, shade, compose), settled frames are exact, and bad effects are
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
 from fvr_core import FourierRenderer, TransferFunction
 from fvr_core.classes import ClassView, compose
-from fvr_core.depth import depth_cued_frame
+from fvr_core.depth import depth_cued_frame, depth_range, ramp
 from fvr_core.effects import Effects, EffectsRequest, EffectsView, coverage_note
 from fvr_core.reference import bandlimited_projection, classified, relative_error
 from fvr_core.shading import shade
@@ -108,7 +110,9 @@ def test_the_estimate_covers_each_class_and_says_what_it_does_not(ct) -> None:
     est = ev.estimate(req)
     assert [p["name"] for p in est["per_transfer"]] == [c.name for c in CLASSES]
     assert est["image_relative_error"] == max(p["image_relative_error"] for p in est["per_transfer"])
-    assert "depth cue: not estimated" in est["covers"] and "shading: not estimated" in est["covers"]
+    assert "not estimated" not in est["covers"] and est["covers"].endswith(".") and ". " not in est["covers"]
+    assert all(w in est["covers"] for w in ("each class", "depth cue's ramp", "shading's derivative", "ringing"))
+    assert "0.1 %" in est["covers"]  # a settled depth-cued frame: the depth-cued slice's residual, named
     assert coverage_note(Effects()) == ""
     # a settled frame holds every class exact, though the renderer keeps only the last one refined
     settled = ev.render(_request(Effects(tuple(CLASSES))), settle=lambda: False)
@@ -155,3 +159,65 @@ def test_effects_round_trip_through_json_and_bad_records_are_refused() -> None:
     ):
         with pytest.raises(ValueError, match="effects"):
             Effects.from_dict(bad)
+
+
+@functools.lru_cache(maxsize=1)
+def head_phantom_small():
+    """The CT-like head phantom at 64 x 64 x 56 voxels of 3 x 3 x 3.75 mm (a renderer of it builds in a second)."""
+    from fvr_core.phantom import head_phantom
+
+    return head_phantom((64, 64, 56), (3.0, 3.0, 3.75))
+
+
+def measured_and_estimated(
+    r: FourierRenderer, effects: Effects, tf: TransferFunction, rotation: np.ndarray, settle: bool, size: int = 96
+) -> tuple[float, float, dict]:
+    """(measured, estimated, readout) for a frame with ``effects`` of ``tf``: its relative error against the
+    reference (the band-limited projection of the classified voxels, each weighted by the depth ramp at its own
+    depth when the depth cue is on, then shaded as the frame is) and EffectsView.estimate's figure for it."""
+    vol = r.volume
+    ev = EffectsView(r)
+    req = EffectsRequest(rotation, tf, "final", size, False, effects=effects)
+    frame = ev.render(req, settle=(lambda: False) if settle else None)
+    assert frame.exact == settle
+    geo = frame.geometry
+    values = classified(vol, tf, r.floor)
+    if effects.depth > 0:
+        a, b = ramp(effects.depth, *depth_range(r, geo))
+        ijk = np.indices(vol.shape).reshape(3, -1).T.astype(float)
+        z = ((vol.world_from_index(ijk) - geo.centre) @ geo.view_direction).reshape(vol.shape)
+        values = values * (a + b * z)
+    ref = bandlimited_projection(vol, geo, values, period=r.working_geometry(geo).shape)
+    if effects.relief_px > 0:
+        ref = shade(ref, geo.pixel_size, effects.light_deg, effects.relief_px * geo.pixel_size)
+    readout = ev.estimate(req, frame)
+    return relative_error(frame.image, ref), readout["image_relative_error"], readout
+
+
+#: what the readout promises (docs/method.md, "The error estimate"): within 2x of the measured error, never under
+#: it by more than 1.5x
+OVER, UNDER = 2.0, 1.5
+
+#: thresholds of the phantom in HU where the dragged frames' errors are the basis's truncation (bone, dense bone,
+#: soft tissue)
+READOUT_TRANSFERS = [
+    TransferFunction.threshold(300.0),
+    TransferFunction.threshold(700.0, soft=20.0),
+    TransferFunction.window(-100.0, 150.0, 40.0),
+]
+
+
+def test_the_readout_of_depth_cue_with_shading_is_within_its_factors_of_the_measured_error() -> None:
+    """Depth cue and shading together: dragged (the basis without exact edges, depth-weighted, then shaded on the
+    estimate's coarse pixels) within OVER / UNDER of the measured error at three thresholds, where shading lowers
+    the relative error (the basis's smooth leakage, 10 % -> 7 % at 300 HU) and where it raises it (dense bone);
+    settled, the depth-cued residual figure, not 0, and not under the measured."""
+    from fvr_core.depth import DEPTH_RESIDUAL
+
+    r = FourierRenderer(head_phantom_small(), image_size=96, cache=None)
+    eff = Effects(depth=0.7, relief_px=3.0, light_deg=300.0)
+    for tf in READOUT_TRANSFERS:
+        m, e, readout = measured_and_estimated(r, eff, tf, _rotation(5), settle=False)
+        assert m / UNDER <= e <= OVER * m, (tf.describe(), m, e)  # measured 0.97-1.20
+    m, e, readout = measured_and_estimated(r, eff, READOUT_TRANSFERS[0], _rotation(5), settle=True)
+    assert readout["per_transfer"][0]["refined"] and e == pytest.approx(DEPTH_RESIDUAL) and m / UNDER <= e

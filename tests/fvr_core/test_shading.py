@@ -49,3 +49,31 @@ def test_no_relief_is_the_image_and_bad_arguments_are_named() -> None:
         shade(image, 1.0, float("nan"), 1.0)
     with pytest.raises(ValueError, match="2-D"):
         directional_derivative(image[0], 1.0, 0.0)
+
+
+def test_the_readout_of_a_shaded_frame_is_within_its_factors_of_the_measured_error() -> None:
+    """The accuracy readout covers shading: a dragged shaded frame's estimate (the truncation times the shading
+    gain of the frame's own spectrum, and the slice residual) within 2x of the error measured against the shaded
+    projection and never under it by more than 1.5x, on the head phantom where the truncation dominates (dense
+    bone) and where the slice residual does (bone, soft tissue), with the light from two sides."""
+    from fvr_core.effects import Effects
+    from fvr_core.phantom import head_phantom
+    from tests.fvr_core.test_effects import OVER, UNDER, measured_and_estimated
+
+    # finer than the effects tests' phantom: at 3 mm voxels the dragged frames' exact edges are 0.2-0.6 % off the
+    # projection, more than the plain readout says (its truncation), and shading's derivative shows it
+    r = FourierRenderer(head_phantom((96, 96, 84), (2.0, 2.0, 2.5)), image_size=128, cache=None)
+    oblique, front = view_from_angles(37.0, -23.0), view_from_angles(0.0, 0.0)
+    cases = [  # without the gain the first is under by 1.6x (the plain readout: 2.4 % where the shaded is 3.9 %)
+        (TransferFunction.threshold(700.0, soft=20.0), front, 315.0),
+        (TransferFunction.threshold(700.0, soft=20.0), oblique, 315.0),
+        (TransferFunction.threshold(1000.0), oblique, 200.0),
+        (TransferFunction.threshold(300.0), oblique, 315.0),
+        (TransferFunction.window(-100.0, 150.0, 40.0), oblique, 60.0),
+    ]
+    gains = []
+    for tf, rotation, light in cases:
+        m, e, readout = measured_and_estimated(r, Effects(relief_px=3.0, light_deg=light), tf, rotation, False, 128)
+        assert m / UNDER <= e <= OVER * m, (tf.describe(), m, e)
+        gains.append(readout["per_transfer"][0]["shading_gain"])
+    assert all(1.2 < g < 3.0 for g in gains), gains  # shading raises the relative error: the derivative is rougher
