@@ -319,7 +319,8 @@ class RenderWorker(QObject):
         rows, cols = geometries[0].shape
         room = available_memory()
         budget = min(TURNTABLE_PLANES_BYTES, 0.25 * room) if room is not None else TURNTABLE_PLANES_BYTES
-        run = max(1, int(budget // (4.0 * n_tf * rows * cols)))
+        # a finished frame holds its class images, its RGB image and its grey one: float32 planes each
+        run = max(1, int(budget // (4.0 * (n_tf + 4) * rows * cols)))
         request = EffectsRequest(job.rotation, job.transfer, "final", None, job.antialias, effects=job.effects)
         view = EffectsView(renderer)  # its own: the class images kept for the screen's view stay as they are
         n, settle = len(geometries), job.refine
