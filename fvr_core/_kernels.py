@@ -191,6 +191,7 @@ def estimate_sums(
     lo,
     hi,
     soft,
+    ramp,
     n_threads,
 ):  # pragma: no cover - compiled
     """(P(x w), P(x (w - w_t))): the subsample's exact and truncated classified voxels projected into coarse
@@ -200,7 +201,8 @@ def estimate_sums(
     ``ijk`` (n, 3) int16 voxel indices and ``v`` (n,) their values; ``proj`` (2, 4): the image coordinates (mm,
     from the lowest corner) of index (i, j, k) are proj[:, :3] . ijk + proj[:, 3]. x = v - floor; w the
     transfer function (``_tf_weight``), w_t ``wt_table`` interpolated (``_grid_cell``), or w itself in the
-    value bins marked in ``exact`` (the bands of exact edges). ``n_threads``: numba's thread count."""
+    value bins marked in ``exact`` (the bands of exact edges). ``ramp`` (4,): each voxel's x is weighted by
+    ramp[:3] . ijk + ramp[3] (a depth cue's a + b z; (0, 0, 0, 1) for none). ``n_threads``: numba's thread count."""
     n_pix = nrow * ncol
     part = np.zeros((n_threads, 2, n_pix))
     n_bins = exact.shape[0]
@@ -216,7 +218,7 @@ def estimate_sums(
             a = min(max(a, 0), nrow - 1)
             b = min(max(b, 0), ncol - 1)
             val = np.float64(v[p])
-            x = val - floor
+            x = (val - floor) * (ramp[0] * i + ramp[1] * j + ramp[2] * k + ramp[3])
             w = _tf_weight(val, mode, lo, hi, soft)
             if exact[value_bin(val, grid_start, grid_inv_step, n_bins)]:
                 wt = w

@@ -17,15 +17,16 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .antialias import suppress_ringing
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose
-from .depth import check_strength, depth_cued_frame
-from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, RenderRequest, View
+from .depth import DEPTH_RESIDUAL, check_strength, depth_cued_frame, depth_range, ramp
+from .estimate import shading_gain
+from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, PreprocessCancelled, RenderRequest, View
 from .shading import light_direction, shade
 from .transfer import TransferFunction
 
@@ -130,18 +131,23 @@ class EffectsFrame(Frame):
 
 
 def coverage_note(effects: Effects) -> str:
-    """What the accuracy readout covers for these effects, in one honest sentence or two."""
-    parts = []
+    """What the accuracy readout covers for these effects, in one honest sentence ('' for none)."""
+    if not effects.active:
+        return ""
+    text = "Estimated: truncation to the basis and slice interpolation"
     if effects.classes:
-        parts.append(
-            "each class's estimated error (truncation, slice interpolation; not the pixels' ringing); "
-            "the Controls panel shows the worst"
-        )
+        text += " for each class (the Controls panel shows the worst)"
+    extras = []
     if effects.depth > 0:
-        parts.append("depth cue: not estimated (exact when settled; while dragging, the basis without exact edges)")
+        extras.append(
+            "the depth cue's ramp at each voxel (dragged: the basis without exact edges; settled: the depth-cued "
+            f"slice's {100 * DEPTH_RESIDUAL:.1f} % residual)"
+        )
     if effects.relief_px > 0:
-        parts.append("shading: not estimated (a derivative of the image, exact where the image is)")
-    return "; ".join(parts)
+        extras.append("shading's derivative of the error")
+    if extras:
+        text += ", with " + " and ".join(extras)
+    return text + "; not the pixels' ringing."
 
 
 def effects_line(frame: EffectsFrame) -> str:
@@ -195,7 +201,7 @@ class EffectsView:
         t0 = time.perf_counter()
         r, eff = self.renderer, request.effects
         report = progress or (lambda f, m: None)
-        transfers = [c.transfer for c in eff.classes] or [request.transfer]
+        transfers = self._transfers(request)
         n = len(transfers)
         if eff.depth > 0:
             images, exact = [], []
@@ -204,9 +210,7 @@ class EffectsView:
                 if settle is not None and r.refined_transfer != tf:
                     report(i / n, f"settling {i + 1} of {n}")
                     r.refine(tf, cancel=settle)
-                frame = depth_cued_frame(
-                    r, request.rotation, tf, eff.depth, request.quality, request.image_size, geometry=geometry
-                )
+                frame = self._plane(request, tf, geometry)
                 images.append(frame.image)
                 exact.append(r.refined_transfer == tf)
             assert frame is not None
@@ -225,17 +229,80 @@ class EffectsView:
             if settle is not None and r.refined_transfer != request.transfer:
                 report(0.0, "settling")
                 r.refine(request.transfer, cancel=settle)
-            if geometry is None:
-                view = r.view(request.rotation, request.quality, request.image_size)
-            else:
-                view = View(r, geometry, request.quality)
-            plain = view.render(request.transfer)
+            plain = self._plane(request, request.transfer, geometry)
             images, exact, geo, gamma = (
                 [plain.image],
                 [r.refined_transfer == request.transfer],
                 plain.geometry,
                 plain.coefficients,
             )
+        return self._finish(request, images, exact, geo, gamma, t0)
+
+    def render_many(
+        self,
+        request: EffectsRequest,
+        geometries: Sequence[ImageGeometry],
+        settle: bool = True,
+        cancel: Callable[[], bool] | None = None,
+        progress: Callable[[float, str], None] | None = None,
+    ) -> list[EffectsFrame]:
+        """The frames of ``request`` on each of ``geometries`` (a turntable's views), each what :meth:`render`
+        gives on that geometry. Transfer function by transfer function: with ``settle`` each is refined once
+        for all the geometries (the renderer holds one refined spectrum at a time, so frame by frame would
+        refine every class again for every frame), then its image rendered on each. ``cancel`` is polled by
+        the refinements and before each image (:class:`PreprocessCancelled`); ``progress(fraction, message)``
+        is told after each image. The class images of the screen's view are not replaced."""
+        t0 = time.perf_counter()
+        r = self.renderer
+        stop = cancel or (lambda: False)
+        report = progress or (lambda f, m: None)
+        transfers = self._transfers(request)
+        n, m = len(transfers), len(geometries)
+        planes: list[list[tuple[Frame, bool]]] = [[] for _ in geometries]
+        for i, tf in enumerate(transfers):
+            if settle and r.refined_transfer != tf:
+                report(i / n, f"settling {i + 1} of {n}")
+                r.refine(tf, cancel=stop)
+            for k, geo in enumerate(geometries):
+                if stop():
+                    raise PreprocessCancelled("cancelled")
+                planes[k].append((self._plane(request, tf, geo), r.refined_transfer == tf))
+                report((i * m + k + 1) / (n * m), f"frame {k + 1} of {m}" + (f", {i + 1} of {n}" if n > 1 else ""))
+        out = []
+        for held in planes:
+            first = held[0][0]
+            images, exact = [f.image for f, _ in held], [e for _, e in held]
+            out.append(self._finish(request, images, exact, first.geometry, first.coefficients, t0))
+        return out
+
+    @staticmethod
+    def _transfers(request: EffectsRequest) -> list[TransferFunction]:
+        return [c.transfer for c in request.effects.classes] or [request.transfer]
+
+    def _plane(self, request: EffectsRequest, transfer: TransferFunction, geometry: ImageGeometry | None) -> Frame:
+        """The image of one transfer function (exact when it is the renderer's refined one): depth-cued with the
+        request's depth cue, else the plain frame (with the renderer's exact edges while not refined); on
+        ``geometry``, else the request's view."""
+        r, eff = self.renderer, request.effects
+        if eff.depth > 0:
+            return depth_cued_frame(
+                r, request.rotation, transfer, eff.depth, request.quality, request.image_size, geometry=geometry
+            )
+        if geometry is None:
+            return r.view(request.rotation, request.quality, request.image_size).render(transfer)
+        return View(r, geometry, request.quality).render(transfer)
+
+    def _finish(
+        self,
+        request: EffectsRequest,
+        images: list[np.ndarray],
+        exact: list[bool],
+        geo: ImageGeometry,
+        gamma: np.ndarray,
+        t0: float,
+    ) -> EffectsFrame:
+        """The EffectsFrame of the transfer functions' images: ringing suppressed (if asked), shaded, composed."""
+        r, eff = self.renderer, request.effects
         if request.antialias:
             images = [suppress_ringing(im, r.voxels_per_pixel(geo)) for im in images]
         if eff.relief_px > 0:
@@ -263,25 +330,60 @@ class EffectsView:
         )
 
     def estimate(self, request: EffectsRequest, frame: EffectsFrame | None = None) -> dict:
-        """The accuracy readout of an effects frame: per transfer function the renderer's estimate (truncation
-        and slice interpolation, of the image without depth weight or shading; the pixels' ringing is not
-        counted), the worst as ``image_relative_error``, and ``covers``: what it does not count
-        (:func:`coverage_note`). A transfer function that ``frame`` holds exact (``frame.class_exact``: refined
-        when it was rendered, though the renderer now holds another) has no truncation: its error is the slice
-        interpolation's residual alone."""
+        """The accuracy readout of an effects frame: per transfer function its estimated relative error
+        (truncation to the basis and slice interpolation, root sum of squares; the pixels' ringing is not
+        counted), the worst as ``image_relative_error``, and ``covers`` (:func:`coverage_note`).
+
+        * Plain or colour classes: the renderer's estimate (:meth:`FourierRenderer.error_estimate`).
+        * Depth cue: the truncation of the depth-weighted volume, each voxel's difference weighted by the ramp
+          at its depth (:meth:`ErrorEstimator.estimate` with ``depth_weight``) with the basis's own weight (a
+          dragged depth-cued frame has no exact edges); settled, :data:`~fvr_core.depth.DEPTH_RESIDUAL`.
+        * Shading: with the depth cue, the shaded truncation on the estimate's coarse pixels (the basis's
+          leakage is smooth: they resolve it); else the truncation (the exact edges' residual, finer than those
+          pixels) times :func:`~fvr_core.estimate.shading_gain` of the frame's shaded image of that transfer
+          function (``frame``, rendered here when not given). The interpolation residual, a figure above the
+          measured, is kept as it is.
+
+        A transfer function that ``frame`` holds exact (``frame.class_exact``: refined when it was rendered,
+        though the renderer now holds another) has no truncation: its error is the residual alone."""
         r, eff = self.renderer, request.effects
         named = [(c.name or c.transfer.describe(), c.transfer) for c in eff.classes] or [
             (request.transfer.describe(), request.transfer)
         ]
+        if eff.relief_px > 0 and frame is None:
+            frame = self.render(request)
         held = frame.class_exact if frame is not None else ()
-        per = []
+        geo = frame.geometry if frame is not None else r.geometry(request.rotation, request.quality, request.image_size)
+        rotation = geo.rotation
+        depth = ramp(eff.depth, *depth_range(r, geo)) if eff.depth > 0 else None
+        per, errs = [], []
         for i, (name, tf) in enumerate(named):
-            e = r.error_estimate(request.rotation, tf)
-            if i < len(held) and held[i] and r.kept_fraction(tf) > 0.0:
-                e = dict(e, truncation=0.0, image_relative_error=SLICE_RESIDUAL["float32"], refined=True)
-            per.append({"name": name, **{k: e[k] for k in ("image_relative_error", "truncation", "refined") if k in e}})
-        errs = [p["image_relative_error"] for p in per if math.isfinite(p["image_relative_error"])]
-        bound = r.error_estimate(request.rotation, named[0][1])["paper_bound"]
+            e = r.error_estimate(rotation, tf)
+            kept = r.kept_fraction(tf) > 0.0
+            refined = bool(e["refined"]) or (i < len(held) and held[i] and kept)
+            if refined:
+                trunc, interp = 0.0, SLICE_RESIDUAL["float32"]
+            else:
+                trunc, interp = float(e["truncation"]), float(e["interpolation"])
+            shading = (eff.relief_px * geo.pixel_size, eff.light_deg) if eff.relief_px > 0 else None
+            if depth is not None:
+                interp = max(interp, DEPTH_RESIDUAL)
+                if not refined and kept:
+                    basis = r.basis.effective_weight(r.basis.coefficients(tf))  # no exact edges: the basis alone
+                    trunc = r.estimator.estimate(
+                        rotation, tf, basis, (), depth_weight=(*depth, geo.centre), shading=shading
+                    )
+            entry: dict[str, float | str | bool] = {"name": name, "refined": refined, "truncation": trunc}
+            if shading is not None and depth is None and frame is not None and frame.planes is not None and not refined:
+                gain = shading_gain(frame.planes[i], geo.pixel_size, eff.light_deg, eff.relief_px * geo.pixel_size)
+                entry["shading_gain"] = gain
+                trunc *= gain
+            total = math.sqrt(trunc * trunc + interp * interp) if kept else math.nan
+            entry["image_relative_error"] = total
+            per.append(entry)
+            if math.isfinite(total):
+                errs.append(total)
+        bound = r.error_estimate(rotation, named[0][1])["paper_bound"]
         return {
             "image_relative_error": max(errs) if errs else math.nan,
             "paper_bound": bound,
