@@ -4,6 +4,7 @@ and the progress of a load in the status bar while they are built."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, Qt, Signal
@@ -111,7 +112,12 @@ class VolumeInstaller(QObject):
             self._installing = False
 
     def _install(self, info: VolumeInfo) -> None:
-        self.loaded_job = self._started_jobs.get(info.job_id, self._current_job)
+        job = self._started_jobs.get(info.job_id, self._current_job)
+        if job is not None and job.crop_mm is not None and info.crop is None:
+            # a remembered crop that no longer fits was dropped (the note says so): a rebuild repeats the whole
+            # volume, and Open recent forgets the crop
+            job = replace(job, crop_mm=None, crop_check=None)
+        self.loaded_job = job
         same_volume = self.keep_rotation and self._model.info is not None
         model = self._model
         tf, remembered_rotation, framing = (model.transfer, None, None) if same_volume else self._initial_state(info)

@@ -104,6 +104,9 @@ class PrepareJob:
     spacing: tuple[float, float, float] | None = None  # the caller's voxel size (mm, i j k), replacing the file's
     exact_edges: bool = True  # the SVD basis's exact edges (off only to fit memory)
     crop_mm: Any | None = None  # (3, 2) world (LPS, mm) box of the loaded volume's voxels to keep (None: all)
+    #: the crop_record ``crop_mm`` gave when it was remembered (Open recent): a box that gives another one now (the
+    #: file changed: its shape, spacing or position) or lies outside is dropped with a note, the whole volume opens
+    crop_check: dict | None = None
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))

@@ -66,8 +66,11 @@ class OpenController(QObject):
         series_uid: str | None = None,
         downsample: int = 1,
         spacing: tuple[float, float, float] | None = None,
+        crop_mm: Any | None = None,
+        crop_check: dict | None = None,
     ) -> None:
-        """Load a file or folder in the background (the current view stays usable)."""
+        """Load a file or folder in the background (the current view stays usable); ``crop_mm`` and
+        ``crop_check``: a remembered crop (Open recent), dropped with a note if it no longer fits the file."""
         path = os.path.abspath(os.path.expanduser(path))
         if raw is None and series_uid is None and not self._scripted and self._raw_dialog_first(path):
             self.import_raw_dialog(path, spacing)
@@ -79,6 +82,8 @@ class OpenController(QObject):
                 series_uid=series_uid,
                 downsample=downsample,
                 spacing=spacing,
+                crop_mm=crop_mm,
+                crop_check=crop_check,
                 label=os.path.basename(path.rstrip(os.sep)),
             )
         )
@@ -208,6 +213,7 @@ class OpenController(QObject):
         self._service.open(
             job.again(
                 crop_mm=crop,
+                crop_check=None,  # asked for now: a box that does not fit is an error, not a stale memory
                 basis=info.basis,
                 n_spectra=info.n_spectra,
                 image_size=self._scheduler.build_size(),

@@ -89,9 +89,10 @@ class PrepareWorker(QObject):
                 warnings.simplefilter("always")
                 volume = self._load(job, report)
                 full_box = box_to_mm(volume, CropBox.full(volume.shape))
+                dropped = ""
                 if job.crop_mm is not None:
-                    volume = crop_volume(volume, box_from_mm(volume, job.crop_mm))
-            notes = [str(w.message) for w in caught]
+                    volume, dropped = _apply_crop(volume, job)
+            notes = [str(w.message) for w in caught] + ([dropped] if dropped else [])
             meta_notes = volume.meta.get("warnings", []) if isinstance(volume.meta, dict) else []
             notes += [str(n) for n in (meta_notes if isinstance(meta_notes, (list, tuple)) else [meta_notes])]
             load_s = time.perf_counter() - t0
@@ -191,3 +192,47 @@ class PrepareWorker(QObject):
             if job.cancel.is_set():
                 raise PreprocessCancelled("cancelled")
         self.has_renderer = False
+
+
+def _apply_crop(volume: Volume, job: PrepareJob) -> tuple[Volume, str]:
+    """The voxels of ``job.crop_mm`` of ``volume``, and ``""``; a remembered crop (``job.crop_check``) that no
+    longer fits the file gives the whole volume and the note why (a crop asked for now that does not fit raises)."""
+    try:
+        cropped = crop_volume(volume, box_from_mm(volume, job.crop_mm))
+    except ValueError as exc:
+        if job.crop_check is None:
+            raise
+        return volume, _dropped_note(volume, str(exc))
+    if job.crop_check is not None:
+        why = _crop_changed(crop_record(cropped), job.crop_check)
+        if why:
+            return volume, _dropped_note(volume, why)
+    return cropped, ""
+
+
+def _dropped_note(volume: Volume, why: str) -> str:
+    name = volume.name or "this file"
+    return (
+        f"The crop remembered for {name} no longer fits the file ({why}): it was dropped and the whole volume "
+        "opened; crop it again in the 3-D navigator (View > 3-D navigator)."
+    )
+
+
+def _crop_changed(now: dict | None, then: dict) -> str:
+    """Why the crop record ``now`` (the remembered box applied to the file as it is) is not ``then`` (what it
+    gave when remembered), or ``""`` when it is the same crop."""
+    try:
+        if now is None:
+            return "it keeps nothing of the file"
+        if list(now["file_shape"]) != [int(n) for n in then["file_shape"]]:
+            a, b = ("×".join(str(int(n)) for n in r["file_shape"]) for r in (now, then))
+            return f"the file now has {a} voxels, the crop was made on {b}"
+        if list(now["step"]) != [int(n) for n in then["step"]]:
+            return "the file is now read with another downsample step"
+        if now["index_ranges"] != [[int(a), int(b)] for a, b in then["index_ranges"]]:
+            return "its box now holds other voxels of the file (the file's position or voxel size changed)"
+        if not np.allclose(now["bounds_mm_lps"], np.asarray(then["bounds_mm_lps"], float), rtol=0, atol=1e-3):
+            return "the file's voxels now lie at other positions (its origin or voxel size changed)"
+    except (KeyError, TypeError, ValueError) as exc:
+        return f"the remembered crop is unreadable: {exc}"
+    return ""

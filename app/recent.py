@@ -1,6 +1,6 @@
-"""RecentFiles: the File menu's "Open recent": how each volume was opened, so it reopens the same way, and the
-transfer function, view, zoom and pan and effects (colour classes, depth cue, shading) it was last shown with
-(per file: the next patient's file opens with the defaults)."""
+"""RecentFiles: the File menu's "Open recent": how each volume was opened (with its crop), so it reopens the same
+way, and the transfer function, view, zoom and pan and effects (colour classes, depth cue, shading) it was last shown
+with (per file: the next patient's file opens with the defaults)."""
 
 from __future__ import annotations
 
@@ -82,6 +82,12 @@ class RecentFiles(QObject):
                 entry["downsample"] = job.downsample
             if job.spacing is not None:
                 entry["spacing"] = list(job.spacing)
+            if job.crop_mm is not None and info.crop is not None:
+                # the box asked for (it gives the same voxels again) and what it gave (to tell a changed file)
+                entry["crop"] = {
+                    "bounds_mm": [[float(v) for v in row] for row in np.asarray(job.crop_mm, float)],
+                    "record": info.crop,
+                }
         return entry
 
     def remembered(self, job: PrepareJob | None, info: VolumeInfo) -> dict:
@@ -122,8 +128,8 @@ class RecentFiles(QObject):
                 return
 
     def add(self, job: PrepareJob | None, info: VolumeInfo) -> None:
-        """Remember how the volume shown was opened (path, and the raw layout, series, downsample and spacing
-        it took), so Open recent reopens it the same way without asking again; the transfer function and view
+        """Remember how the volume shown was opened (path, and the raw layout, series, downsample, spacing and
+        crop it took), so Open recent reopens it the same way without asking again; the transfer function and view
         remembered for it stay, and its later changes are stored with it (:meth:`remember_view`)."""
         entry = self.entry_for(job, info)
         self._current = None if entry is None or self._scripted else _key(entry)
@@ -156,8 +162,10 @@ class RecentFiles(QObject):
         return [e["path"] for e in self.entries()]
 
     def open(self, entry: dict) -> None:
-        """Reopen a remembered entry as it was opened (a damaged one afresh, with a message)."""
+        """Reopen a remembered entry as it was opened, with its crop (a damaged one afresh, with a message; a crop
+        that no longer fits the file is dropped by the prepare worker, ``PrepareJob.crop_check``)."""
         raw = None
+        crop_mm, crop_check = None, None
         try:
             if "raw" in entry:
                 raw = RawParams(
@@ -170,9 +178,14 @@ class RecentFiles(QObject):
                 )
             spacing = tuple(float(v) for v in entry["spacing"]) if "spacing" in entry else None
             downsample = int(entry.get("downsample", 1))
+            if "crop" in entry:
+                crop_mm = tuple(tuple(float(v) for v in row) for row in entry["crop"]["bounds_mm"])
+                crop_check = dict(entry["crop"]["record"])
+                if len(crop_mm) != 3 or any(len(row) != 2 for row in crop_mm):
+                    raise ValueError(f"a crop box needs three (low, high) pairs, got {entry['crop']['bounds_mm']}")
         except (KeyError, TypeError, ValueError) as exc:  # a damaged settings file: open it as new
             self._status(f"The remembered settings of {entry['path']} are unusable ({exc}); opening it afresh", 8000)
-            raw, spacing, downsample = None, None, 1
+            raw, spacing, downsample, crop_mm, crop_check = None, None, 1, None, None
         self.open_requested.emit(
             {
                 "path": entry["path"],
@@ -180,6 +193,8 @@ class RecentFiles(QObject):
                 "series_uid": entry.get("series_uid"),
                 "downsample": downsample,
                 "spacing": spacing,
+                "crop_mm": crop_mm,
+                "crop_check": crop_check,
             }
         )
 

@@ -171,3 +171,144 @@ def test_each_file_keeps_its_effects_and_a_damaged_entry_opens_without(
     assert model.effects == Effects() and panel.preset.currentIndex() == 0
     assert win.state.transfer.to_dict() == tf_a  # the rest of the entry still counts
     settle(qtbot, win)
+
+
+def _write_nrrd(path, volume) -> None:
+    import nrrd
+
+    nrrd.write(
+        str(path),
+        np.asarray(volume.data),
+        {
+            "space": "left-posterior-superior",
+            "space directions": (volume.direction * np.asarray(volume.spacing)[None, :]).T,
+            "space origin": np.asarray(volume.origin),
+            "kinds": ["domain"] * 3,
+        },
+    )
+
+
+def test_open_recent_restores_the_crop_and_drops_a_stale_one(window, phantom_nrrd, open_and_wait, qtbot, tmp_path):
+    """Issue 18: a crop typed into the 3-D pane's mm fields and applied (real keys and click) is remembered with
+    the file; after the window closed, Open recent in a new one builds the cropped spectra again (the refined
+    image is the exact projection of the crop), the pane's box and fields show it and the sidecar records it.
+    When the file has changed since (another shape), the crop is dropped with one message and the whole
+    volume opens."""
+    import json
+
+    from app.main_window import MainWindow
+    from fvr_core import TransferFunction
+    from fvr_core.crop import CropBox, crop_volume
+    from fvr_core.io import load_volume
+    from fvr_core.phantom import head_phantom
+    from fvr_core.reference import bandlimited_projection, classified, relative_error
+    from tests.app.test_navigator import _show_pane
+
+    win = window
+    a = tmp_path / "patient_a.nrrd"
+    shutil.copy(phantom_nrrd, a)
+    open_and_wait(win, path=a)
+    nav = _show_pane(qtbot, win)
+    full = np.asarray(win.state.info.full_box_mm)
+    x_high = float(np.round(full[0].mean(), 1))
+    field = nav.fields[1]  # x, highest
+    field.setFocus()
+    field.selectAll()
+    QTest.keyClicks(field, f"{x_high:.1f}")
+    QTest.keyClick(field, Qt.Key.Key_Return)
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        QTest.mouseClick(nav.apply_button, Qt.MouseButton.LeftButton)
+    crop = win.state.info.crop
+    assert crop is not None and crop["index_ranges"][1:] == [[0, 48], [0, 42]]
+    assert 0.35 < crop["index_ranges"][0][1] / 48 < 0.65
+    settle(qtbot, win)
+    win.close()
+
+    again = MainWindow()
+    qtbot.addWidget(again)
+    again.scheduler.image_size, again.scheduler.antialias = 128, False
+    again.scheduler.refine_enabled = False
+    again.resize(1200, 800)
+    again.show()
+    qtbot.waitExposed(again)
+    try:
+        action = next(x for x in again.recent_menu.actions() if x.statusTip() == str(a))
+        with qtbot.waitSignal(again.view_settled, timeout=60_000):
+            action.trigger()
+        info = again.state.info
+        assert info.crop == crop
+        tf = TransferFunction.threshold(300.0)
+        again.scheduler.refine_enabled = True  # the exact image of this transfer function
+        again.state.set_transfer(tf)
+        qtbot.waitUntil(lambda: again.service.refined_transfer == tf and again.scheduler.is_settled(), timeout=60_000)
+        frame = again.scheduler.frame
+        whole = load_volume(str(a))
+        sub = crop_volume(whole, CropBox.from_ranges(crop["index_ranges"]))
+        err = relative_error(frame.image, bandlimited_projection(sub, frame.geometry, classified(sub, tf, info.floor)))
+        assert err < 1e-3, err
+        full_ref = bandlimited_projection(whole, frame.geometry, classified(whole, tf, info.floor))
+        assert relative_error(frame.image, full_ref) > 0.1  # the whole volume's image is far from it
+
+        nav = again.navigator  # the pane (open again with the saved layout) shows the crop: box, fields, line
+        assert nav.isVisible()
+        qtbot.waitUntil(lambda: nav.plotter is not None and bool(nav.shown_levels), timeout=30_000)
+        np.testing.assert_allclose(nav.crop_bounds(), crop["bounds_mm_lps"], atol=0.051)
+        np.testing.assert_allclose(
+            np.asarray(nav._actors["crop"].GetBounds()),
+            np.asarray(crop["bounds_mm_lps"]).ravel(),
+            atol=1e-6,
+        )
+        import pyvista as pv
+
+        handles = pv.PolyData()
+        nav._box_widget.GetPolyData(handles)  # the box widget (to edit the crop) sits on the crop too
+        np.testing.assert_allclose(handles.bounds, np.asarray(crop["bounds_mm_lps"]).ravel(), atol=1e-6)
+        assert nav.status.text().startswith("Projecting the crop") and nav.uncrop_button.isEnabled()
+        out = tmp_path / "reopened.npy"
+        with qtbot.waitSignal(again.service.export_finished, timeout=60_000):
+            assert again.exporter.export_image(str(out))
+        assert json.loads((tmp_path / "reopened.npy.json").read_text())["volume"]["crop"] == crop
+
+        # the file changed (another shape): the crop is dropped with one message, the whole volume opens
+        _write_nrrd(a, head_phantom((40, 48, 42), (4.0, 4.0, 5.0)))
+        warnings: list[str] = []
+        again.warning_shown.connect(warnings.append)
+        action = next(x for x in again.recent_menu.actions() if x.statusTip() == str(a))
+        with qtbot.waitSignal(again.volume_loaded, timeout=60_000):
+            action.trigger()
+        assert again.state.info.shape == (40, 48, 42) and again.state.info.crop is None
+        assert len(warnings) == 1 and "crop remembered" in warnings[0] and "40×48×42" in warnings[0], warnings
+        assert "crop" not in next(e for e in again.recent.entries() if e["path"] == str(a))
+        assert not nav.uncrop_button.isEnabled()
+        for box in list(again._message_boxes):
+            box.done(0)
+        settle(qtbot, again)
+    finally:
+        again.close()
+
+
+def test_a_remembered_crop_that_no_longer_fits_is_dropped(small_phantom) -> None:
+    """The prepare worker's check of a remembered crop: the same file gives the same crop; a file moved (same
+    shape, the box now holds other voxels) or moved away (the box lies outside) gives the whole volume and a
+    note; a crop asked for now that does not fit is an error."""
+    from app.jobs import PrepareJob
+    from app.prepare_worker import _apply_crop
+    from fvr_core.crop import crop_record
+
+    vol = small_phantom
+    lo = np.asarray(vol.origin, float)
+    box = ((lo[0], lo[0] + 80.0), (lo[1], lo[1] + 100.0), (lo[2] + 20.0, lo[2] + 150.0))
+    cropped, note = _apply_crop(vol, PrepareJob("x", crop_mm=box))
+    assert note == "" and cropped.shape == (21, 26, 27)
+    check = crop_record(cropped)
+    job = PrepareJob("x", crop_mm=box, crop_check=check)
+    again, note = _apply_crop(vol, job)
+    assert note == "" and crop_record(again) == check
+    moved = vol.replace(origin=tuple(lo + [8.0, 0.0, 0.0]))
+    kept, note = _apply_crop(moved, job)
+    assert kept is moved and "no longer fits" in note and "other voxels" in note
+    away = vol.replace(origin=tuple(lo + [1000.0, 0.0, 0.0]))
+    kept, note = _apply_crop(away, job)
+    assert kept is away and "no longer fits" in note and "fewer than 2 voxels" in note
+    with pytest.raises(ValueError, match="fewer than 2 voxels"):
+        _apply_crop(away, PrepareJob("x", crop_mm=box))
