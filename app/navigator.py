@@ -8,7 +8,8 @@ is free, and the view arrow and image plane show where the X-ray looks from.
 
 While either view turns (or the threshold is dragged) the pane draws each surface's level of detail (a
 decimated copy the surface thread made, about 6 000 triangles), and the full surface once the view rests: a frame
-in software GL costs about 0.5 ms per thousand triangles.
+in software GL costs about 0.5 ms per thousand triangles. The translucent band of a soft edge (its outer end) is
+always drawn from its level of detail.
 
 Nothing is built while the pane is hidden: pyvista is imported and the VTK window made on the first show, and a
 hidden pane follows no signal. Without OpenGL (or VTK) the pane says so and the X-ray works as before.
@@ -224,6 +225,10 @@ class NavigatorPane(QDockWidget):
             plotter.set_background("#202428")
             plotter.enable_parallel_projection()
             plotter.ren_win.SetMultiSamples(0)  # 4x MSAA made a software-GL frame 4x slower (115 vs 31 ms)
+            # the band's one translucent surface over the opaque ones is drawn with plain blending: VTK's default
+            # order-independent translucency (float targets and a compositing pass) drew the same pixels (mean
+            # difference 0.01 of 255) and cost 10-15 % more of a soft edge's frame on the head CT
+            plotter.renderer.SetUseOIT(False)
             plotter.add_axes(xlabel="L", ylabel="P", zlabel="S")
         except Exception as exc:  # no VTK, no OpenGL context: say so, the X-ray is unaffected
             self.unavailable = f"No 3-D view: {exc}. The X-ray works without it."
@@ -560,6 +565,12 @@ class NavigatorPane(QDockWidget):
                 "render": False,
                 "reset_camera": False,
             }
+            if outer and lod is not None:
+                # the band's outer end, a quarter opaque, is drawn from its level of detail at rest too: the
+                # full one (its 44 000-87 000 triangles on the head CT) made a soft edge's frame, and its first
+                # (their upload), 30-40 % dearer in software GL for a look that differs in speckles only
+                self._actors[f"surface{n}"] = self.plotter.add_mesh(lod, **look)
+                continue
             self._actors[f"surface{n}"] = self.plotter.add_mesh(mesh, **look)
             if lod is not None and lod is not mesh:
                 self._actors[f"lod{n}"] = self.plotter.add_mesh(lod, **look)

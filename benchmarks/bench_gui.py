@@ -15,7 +15,8 @@ drags (a circle on the image), each ``--seconds`` long, in these phases:
 ``--navigator`` opens the 3-D pane first (every phase then also moves its camera and rebuilds its threshold
 surface when the threshold rests) and adds ``rotation in the 3-D pane``: the same circle dragged on the pane;
 it also prints the pane's frames of each phase, with the median and longest time the GUI thread spent drawing one
-(``NavigatorPane.render_ms``: in software GL that frame is the stall).
+(``NavigatorPane.render_ms``: in software GL that frame is the stall). ``--soft W`` gives the transfer function
+a soft edge of width W (the pane then draws its translucent band too).
 
 It reports per phase the GUI thread's longest stall (a 5 ms QTimer heartbeat measures the gaps between its
 ticks), displayed frames per second (distinct frames painted) and the time from the release to the painted
@@ -54,6 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--turntable-frames", type=int, default=12, help="frames of the turntable phase")
     p.add_argument("--smoke", action="store_true", help="1 s phases on the small phantom")
     p.add_argument("--navigator", action="store_true", help="with the 3-D pane open (and a phase dragged in it)")
+    p.add_argument(
+        "--soft",
+        type=float,
+        default=0.0,
+        help="soft-edge width of the transfer function (values; the 3-D pane then draws its translucent band)",
+    )
     p.add_argument("--json", type=Path, help="also write the results here")
     p.add_argument(
         "--keep-cache",
@@ -261,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         "shape": list(info.shape),
         "complex_spectra": info.n_spectra,
         "image_size": args.size,
+        "soft": args.soft,
         "load_and_build_s": round(load_s, 1),
         "platform": QCoreApplication.instance().platformName(),
     }
@@ -359,11 +367,15 @@ def main(argv: list[str] | None = None) -> int:
         "shape": list(info.shape),
         "complex_spectra": info.n_spectra,
         "image_size": args.size,
+        "soft": args.soft,
         "load_and_build_s": round(load_s, 1),
         "platform": QCoreApplication.instance().platformName(),
         "phases": phases,
     }
     heartbeat.start()
+    if args.soft > 0:  # the slider and the refinement keep it
+        tf = win.state.transfer
+        win.state.set_transfer(type(tf)(tf.mode, tf.lo, tf.hi, args.soft))
     win.state.set_threshold(lo + 0.2 * (hi - lo))
     settle()
     measure("slider (idle)", "slider")

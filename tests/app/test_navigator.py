@@ -217,6 +217,11 @@ def test_a_soft_edge_shows_its_band(qtbot, loaded) -> None:
     assert nav.shown_levels == (300.0, 200.0)  # the edge, and the band's outer end (translucent)
     opacities = sorted(a.prop.opacity for n, a in nav._actors.items() if n.startswith("surface"))
     assert opacities == [0.25, 1.0]
+    # the band is drawn from its level of detail even at rest (a frame in software GL costs by the triangle),
+    # blended plainly (no order-independent translucency pass)
+    edge, band = nav._actors["surface0"], nav._actors["surface1"]
+    assert band.mapper.dataset.n_cells < 0.5 * edge.mapper.dataset.n_cells
+    assert "lod1" not in nav._actors and not nav.plotter.renderer.GetUseOIT()
 
 
 def test_without_vtk_the_pane_says_so_and_the_xray_works(qtbot, loaded, monkeypatch) -> None:
