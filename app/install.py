@@ -113,7 +113,7 @@ class VolumeInstaller(QObject):
 
     def _install(self, info: VolumeInfo) -> None:
         job = self._started_jobs.get(info.job_id, self._current_job)
-        if job is not None and job.crop_mm is not None and info.crop is None:
+        if job is not None and info.crop_dropped:
             # a remembered crop that no longer fits was dropped (the note says so): a rebuild repeats the whole
             # volume, and Open recent forgets the crop
             job = replace(job, crop_mm=None, crop_check=None)

@@ -61,6 +61,7 @@ class VolumeInfo:
     dicom: dict | None = None  # a DICOM source's patient/study/series identity (keyword -> text), else None
     orientation_known: bool = True  # False: no patient letters (headerless raw read without an orientation)
     crop: dict | None = None  # fvr_core.crop.crop_record: the file's voxels kept, when not the whole file
+    crop_dropped: bool = False  # the job's remembered crop no longer fit the file: dropped (``warnings`` says why)
     affine: np.ndarray | None = None  # (4, 4) index -> world (LPS, mm) of the volume shown
     full_box_mm: np.ndarray | None = None  # (3, 2) world bounds of the voxel centres of the volume before the crop
     coarse: np.ndarray | None = None  # every coarse_step-th voxel of the volume shown (the 3-D pane's surface)

@@ -138,6 +138,7 @@ class PrepareWorker(QObject):
                 dicom=dict(volume.meta["dicom_identity"]) if volume.meta.get("dicom_identity") else None,
                 orientation_known=orientation_known(volume),
                 crop=crop_record(volume),
+                crop_dropped=bool(dropped),
                 affine=volume.affine,
                 full_box_mm=full_box,
                 coarse=coarse,

@@ -312,3 +312,33 @@ def test_a_remembered_crop_that_no_longer_fits_is_dropped(small_phantom) -> None
     assert kept is away and "no longer fits" in note and "fewer than 2 voxels" in note
     with pytest.raises(ValueError, match="fewer than 2 voxels"):
         _apply_crop(away, PrepareJob("x", crop_mm=box))
+
+
+def test_a_downsampled_file_keeps_its_crop_and_drops_a_stale_one(qapp, small_phantom, tmp_path) -> None:
+    """The prepare worker (run here in the test's thread) on a file read at every 2nd voxel, whose uncropped
+    volume has a crop record of its own (the downsample): a remembered crop that still fits is applied; one
+    remembered from another file is dropped, and the VolumeInfo says so (the installer then forgets it)."""
+    from app.jobs import PrepareJob
+    from app.prepare_worker import PrepareWorker
+
+    path = tmp_path / "patient.nrrd"
+    _write_nrrd(path, small_phantom)
+    worker = PrepareWorker()
+    got: list = []
+    worker.prepared.connect(lambda _id, _r, info: got.append(info))
+    worker.failed.connect(lambda _id, message: got.append(message))
+    lo = np.asarray(small_phantom.origin, float)
+    box = ((lo[0], lo[0] + 80.0), (lo[1], lo[1] + 188.0), (lo[2], lo[2] + 205.0))
+    worker.prepare(PrepareJob(str(path), n_spectra=2, image_size=64, downsample=2, crop_mm=box))
+    first = got.pop()
+    assert first.crop is not None and first.crop["step"] == [2, 2, 2] and first.crop["index_ranges"][0] == [0, 21]
+    assert not first.crop_dropped and not first.warnings
+    worker.prepare(PrepareJob(str(path), n_spectra=2, image_size=64, downsample=2, crop_mm=box, crop_check=first.crop))
+    same = got.pop()
+    assert same.crop == first.crop and not same.crop_dropped and not same.warnings
+    other = {**first.crop, "file_shape": [40, 48, 42]}  # remembered of the file before it changed
+    worker.prepare(PrepareJob(str(path), n_spectra=2, image_size=64, downsample=2, crop_mm=box, crop_check=other))
+    dropped = got.pop()
+    assert dropped.crop_dropped and dropped.shape == (24, 24, 21)
+    assert dropped.crop is not None and dropped.crop["index_ranges"] == [[0, 48], [0, 48], [0, 42]]  # the downsample
+    assert len(dropped.warnings) == 1 and "48×48×42" in dropped.warnings[0] and "40×48×42" in dropped.warnings[0]
