@@ -61,6 +61,7 @@ class VolumeInfo:
     dicom: dict | None = None  # a DICOM source's patient/study/series identity (keyword -> text), else None
     orientation_known: bool = True  # False: no patient letters (headerless raw read without an orientation)
     crop: dict | None = None  # fvr_core.crop.crop_record: the file's voxels kept, when not the whole file
+    crop_dropped: bool = False  # the job's remembered crop no longer fit the file: dropped (``warnings`` says why)
     affine: np.ndarray | None = None  # (4, 4) index -> world (LPS, mm) of the volume shown
     full_box_mm: np.ndarray | None = None  # (3, 2) world bounds of the voxel centres of the volume before the crop
     coarse: np.ndarray | None = None  # every coarse_step-th voxel of the volume shown (the 3-D pane's surface)
@@ -104,6 +105,9 @@ class PrepareJob:
     spacing: tuple[float, float, float] | None = None  # the caller's voxel size (mm, i j k), replacing the file's
     exact_edges: bool = True  # the SVD basis's exact edges (off only to fit memory)
     crop_mm: Any | None = None  # (3, 2) world (LPS, mm) box of the loaded volume's voxels to keep (None: all)
+    #: the crop_record ``crop_mm`` gave when it was remembered (Open recent): a box that gives another one now (the
+    #: file changed: its shape, spacing or position) or lies outside is dropped with a note, the whole volume opens
+    crop_check: dict | None = None
     label: str = ""
     cancel: threading.Event = field(default_factory=threading.Event)
     job_id: int = field(default_factory=lambda: next(_job_ids))
