@@ -210,8 +210,12 @@ def _folded_response(n: int, voxels_per_pixel: float, real: bool = False) -> np.
 
 
 #: the outer part of the pixel grid's band (cycles per pixel, max over the axes) whose mean power stands for the
-#: power beyond the band (which the image cannot show) in :func:`footprint_gap`
-SHELL = 0.375
+#: power beyond the band (which the image cannot show) in :func:`footprint_gap`: its outermost 1/16. A spectrum
+#: that falls keeps falling beyond the band, so the nearer the band edge the shell, the less a flat extension of
+#: it over-counts: from 0.375 up, the head CT at 2.97 voxels per pixel (-300 to 700 HU) had its shown frames'
+#: readout 1.95-2.15x the error against the footprint average, now 0.81-0.85 of that; white spectra (a few
+#: bright voxels, 2900 HU) and pixels as fine as the voxels are unchanged
+SHELL = 0.46875
 
 
 def footprint_gap(
