@@ -69,24 +69,33 @@ def small_phantom():
     return head_phantom((48, 48, 42), (4.0, 4.0, 5.0))
 
 
-@pytest.fixture(scope="session")
-def phantom_nrrd(tmp_path_factory: pytest.TempPathFactory, small_phantom) -> Path:
-    """The small phantom written as an NRRD file (LPS), to open like a user's file."""
+def _write_nrrd(path: Path, volume) -> Path:
+    """``volume`` written as an NRRD file (LPS, its spacing, direction and origin), as a user's file would be."""
     import nrrd
 
-    path = tmp_path_factory.mktemp("data") / "phantom_small.nrrd"
-    v = small_phantom
     nrrd.write(
         str(path),
-        np.asarray(v.data),
+        np.asarray(volume.data),
         {
             "space": "left-posterior-superior",
-            "space directions": (v.direction * np.asarray(v.spacing)[None, :]).T,
-            "space origin": np.asarray(v.origin),
+            "space directions": (volume.direction * np.asarray(volume.spacing)[None, :]).T,
+            "space origin": np.asarray(volume.origin),
             "kinds": ["domain"] * 3,
         },
     )
     return path
+
+
+@pytest.fixture(scope="session")
+def write_nrrd():
+    """The function that writes a volume as an NRRD file: ``write_nrrd(path, volume) -> path``."""
+    return _write_nrrd
+
+
+@pytest.fixture(scope="session")
+def phantom_nrrd(tmp_path_factory: pytest.TempPathFactory, small_phantom) -> Path:
+    """The small phantom written as an NRRD file (LPS), to open like a user's file."""
+    return _write_nrrd(tmp_path_factory.mktemp("data") / "phantom_small.nrrd", small_phantom)
 
 
 @pytest.fixture()

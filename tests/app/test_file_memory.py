@@ -173,22 +173,9 @@ def test_each_file_keeps_its_effects_and_a_damaged_entry_opens_without(
     settle(qtbot, win)
 
 
-def _write_nrrd(path, volume) -> None:
-    import nrrd
-
-    nrrd.write(
-        str(path),
-        np.asarray(volume.data),
-        {
-            "space": "left-posterior-superior",
-            "space directions": (volume.direction * np.asarray(volume.spacing)[None, :]).T,
-            "space origin": np.asarray(volume.origin),
-            "kinds": ["domain"] * 3,
-        },
-    )
-
-
-def test_open_recent_restores_the_crop_and_drops_a_stale_one(window, phantom_nrrd, open_and_wait, qtbot, tmp_path):
+def test_open_recent_restores_the_crop_and_drops_a_stale_one(
+    window, phantom_nrrd, open_and_wait, qtbot, tmp_path, write_nrrd
+):
     """Issue 18: a crop typed into the 3-D pane's mm fields and applied (real keys and click) is remembered with
     the file; after the window closed, Open recent in a new one builds the cropped spectra again (the refined
     image is the exact projection of the crop), the pane's box and fields show it and the sidecar records it.
@@ -270,7 +257,7 @@ def test_open_recent_restores_the_crop_and_drops_a_stale_one(window, phantom_nrr
         assert json.loads((tmp_path / "reopened.npy.json").read_text())["volume"]["crop"] == crop
 
         # the file changed (another shape): the crop is dropped with one message, the whole volume opens
-        _write_nrrd(a, head_phantom((40, 48, 42), (4.0, 4.0, 5.0)))
+        write_nrrd(a, head_phantom((40, 48, 42), (4.0, 4.0, 5.0)))
         warnings: list[str] = []
         again.warning_shown.connect(warnings.append)
         action = next(x for x in again.recent_menu.actions() if x.statusTip() == str(a))
@@ -314,7 +301,7 @@ def test_a_remembered_crop_that_no_longer_fits_is_dropped(small_phantom) -> None
         _apply_crop(away, PrepareJob("x", crop_mm=box))
 
 
-def test_a_downsampled_file_keeps_its_crop_and_drops_a_stale_one(qapp, small_phantom, tmp_path) -> None:
+def test_a_downsampled_file_keeps_its_crop_and_drops_a_stale_one(qapp, small_phantom, tmp_path, write_nrrd) -> None:
     """The prepare worker (run here in the test's thread) on a file read at every 2nd voxel, whose uncropped
     volume has a crop record of its own (the downsample): a remembered crop that still fits is applied; one
     remembered from another file is dropped, and the VolumeInfo says so (the installer then forgets it)."""
@@ -322,7 +309,7 @@ def test_a_downsampled_file_keeps_its_crop_and_drops_a_stale_one(qapp, small_pha
     from app.prepare_worker import PrepareWorker
 
     path = tmp_path / "patient.nrrd"
-    _write_nrrd(path, small_phantom)
+    write_nrrd(path, small_phantom)
     worker = PrepareWorker()
     got: list = []
     worker.prepared.connect(lambda _id, _r, info: got.append(info))
