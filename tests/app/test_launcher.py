@@ -54,15 +54,17 @@ def _env(tmp_path: Path) -> dict:
     return env
 
 
-def _viewer(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
-    """``python -m app.launcher ARGS`` in a fresh process with its own settings folder (stdout, stderr as text)."""
+def _viewer(tmp_path: Path, *args: str, cwd: Path = ROOT, timeout: float = 300, **run) -> subprocess.CompletedProcess:
+    """``python -m app.launcher ARGS`` in a fresh process with its own settings folder (stdout, stderr as text);
+    ``run``: more arguments of ``subprocess.run``."""
     return subprocess.run(
         [sys.executable, "-m", "app.launcher", *args],
         capture_output=True,
         text=True,
         env=_env(tmp_path),
-        timeout=300,
-        cwd=ROOT,
+        timeout=timeout,
+        cwd=cwd,
+        **run,
     )
 
 
@@ -173,15 +175,7 @@ def _limit_address_space(nbytes: int):
 def test_too_little_address_space_is_one_line_not_a_traceback(tmp_path, argv) -> None:
     """Issue 15 item 5: under `prlimit --as=300M` the imports failed with a 24-line traceback and exit 1."""
     (tmp_path / "vol.nrrd").write_bytes(b"")
-    res = subprocess.run(
-        [sys.executable, "-m", "app.launcher", *argv],
-        capture_output=True,
-        text=True,
-        env=_env(tmp_path),
-        timeout=120,
-        cwd=tmp_path,
-        preexec_fn=_limit_address_space(300 * 2**20),
-    )
+    res = _viewer(tmp_path, *argv, cwd=tmp_path, timeout=120, preexec_fn=_limit_address_space(300 * 2**20))
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr
