@@ -58,6 +58,29 @@ __all__ = ["MainWindow"]
 _collector = None
 
 
+#: modules the viewer would import on first use, after the start-up freeze: the basis's eigensolver and ringing
+#: suppression (scipy), the image and movie writers (PIL, imageio). Imported late, their objects (283 modules,
+#: about 55k objects with numba's parallel layer) went through the young generations, and the first generation-1
+#: collection after each import, on the GUI thread, took 25-50 ms (the head's bench_gui: 48 ms of GUI-thread CPU
+#: in a 56 ms stall). Imported before the freeze (0.48 s at start-up) they are never traversed again.
+_LATE_IMPORTS = ("scipy.sparse.linalg", "scipy.linalg", "scipy.fft", "threadpoolctl", "PIL.Image", "imageio.v3")
+
+
+def _import_late_modules() -> None:
+    """Import :data:`_LATE_IMPORTS`, PIL's format plugins and numba's parallel layer
+    (:func:`fvr_core.warmup.load_runtime`) now, before the start-up freeze."""
+    import importlib
+
+    import PIL.Image
+
+    from fvr_core.warmup import load_runtime
+
+    for name in _LATE_IMPORTS:
+        importlib.import_module(name)
+    PIL.Image.init()
+    load_runtime()
+
+
 def _collect_in_gui_thread() -> None:
     """Once per process: cyclic garbage is collected only in the GUI thread, on a timer.
 
@@ -71,6 +94,7 @@ def _collect_in_gui_thread() -> None:
     if _collector is None:
         from pyqtgraph.util.garbage_collector import GarbageCollector
 
+        _import_late_modules()
         gc.collect()
         gc.freeze()
         _collector = GarbageCollector(interval=1.0)

@@ -19,7 +19,16 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["warm_kernels"]
+__all__ = ["load_runtime", "warm_kernels"]
+
+
+def load_runtime() -> None:
+    """Load numba's runtime and parallel threading layer now (one tiny cached kernel, no compiling): what the
+    first kernel call would import otherwise, for a caller that wants those modules in place early (the viewer,
+    before it freezes its start-up objects out of the garbage collector's young generations)."""
+    from . import _kernels
+
+    _kernels.add_scratch(np.zeros((1, 1, 1), np.float32), np.zeros((1, 1), np.float32))
 
 
 def warm_kernels(report: Callable[[str], None] | None = None) -> float:
