@@ -373,14 +373,13 @@ def _leading_eigenpairs(sym: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray
     import scipy.sparse.linalg
 
     t = sym.shape[0]
-    if t <= 256 or k >= t - 1:
-        w, u = np.linalg.eigh(sym)
-        return w[t - k :], u[:, t - k :]
-    try:
-        return scipy.sparse.linalg.eigsh(sym, k=k, which="LA", v0=np.ones(t), tol=0.0)
-    except scipy.sparse.linalg.ArpackNoConvergence:
-        w, u = np.linalg.eigh(sym)
-        return w[t - k :], u[:, t - k :]
+    if t > 256 and k < t - 1:
+        try:
+            return scipy.sparse.linalg.eigsh(sym, k=k, which="LA", v0=np.ones(t), tol=0.0)
+        except scipy.sparse.linalg.ArpackNoConvergence:
+            pass  # the full solver below
+    w, u = np.linalg.eigh(sym)
+    return w[t - k :], u[:, t - k :]
 
 
 BASES = ("svd", "fourier")
