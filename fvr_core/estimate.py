@@ -4,7 +4,8 @@ The truncated transfer function w_t leaks excluded tissue; along long rays throu
 leaks add up while the kept bone is sparse, so a figure from the value histogram alone misleads. Instead the
 exact and the truncated classified volumes of a strided subsample (about 2M voxels, :data:`ESTIMATE_BUDGET`) are
 projected along the current view into coarse pixels, and the relative L2 norm of their difference is reported.
-One compiled pass over the subsample, 4-6 ms per frame.
+One compiled pass over the subsample per frame: 8.6-11.6 ms on the Visible Human head (0.5M voxels above the floor,
+two cores, quiet).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ __all__ = ["ErrorEstimator", "ESTIMATE_BUDGET", "footprint_gap", "footprint_resp
 
 #: voxels in the estimate's strided subsample: at 250k (every 6th voxel of a 1 mm head CT) its coarse pixels held
 #: so few voxels that their noise doubled the estimate (head, 1 mm pixels: 0.041 where the measured truncation
-#: error was 0.020 at 100 HU, 0.0073 against 0.0037 at -300 HU); at 2M (every 3rd) 1.2-1.6x, a pass of 4-6 ms
+#: error was 0.020 at 100 HU, 0.0073 against 0.0037 at -300 HU); at 2M (every 3rd) 1.2-1.6x, a pass of 9-12 ms
 ESTIMATE_BUDGET = 2_000_000
 
 
