@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from PySide6.QtCore import QEvent, Qt, QThread, QTimer, Signal
 from PySide6.QtWidgets import (
+    QApplication,
     QCheckBox,
     QDockWidget,
     QDoubleSpinBox,
@@ -122,6 +123,8 @@ class NavigatorPane(QDockWidget):
         self._render_timer.timeout.connect(self._render_now)
         self._last_render = 0.0
         self._moving = False  # the view or the threshold moves: the pane draws the levels of detail
+        #: a surface that was built while the view moved, shown when it rests: (request, surfaces)
+        self._deferred: tuple[SurfaceRequest, list] | None = None
         self._lod_of: dict[str, str] = {}  # full surface's actor name -> its level of detail's
         self._detail_timer = QTimer(self)
         self._detail_timer.setSingleShot(True)
@@ -218,10 +221,23 @@ class NavigatorPane(QDockWidget):
             self._sync_scene()
 
     def _make_plotter(self) -> None:
+        holder: QWidget | None = None
         try:
             from pyvistaqt import QtInteractor
 
-            plotter = QtInteractor(self.widget(), auto_update=False)
+            # the 3-D view in a native child window of its own: a QOpenGLWidget among the main window's widgets
+            # turns the whole window into an OpenGL-composed one, and every repaint of a slider, label or the
+            # histogram then composed the full window in software GL (llvmpipe took 0.3 of the 2 cores more during
+            # a threshold drag, and the GUI thread's longest stall went from 24-30 to 53-66 ms on the head CT
+            # while the pane drew nothing)
+            # (its siblings stay alien: made native too, the central widget's new window covered the X-ray's)
+            QApplication.setAttribute(Qt.ApplicationAttribute.AA_DontCreateNativeWidgetSiblings)
+            holder = QWidget(self.widget())
+            holder.setAttribute(Qt.WidgetAttribute.WA_NativeWindow)
+            holder_layout = QVBoxLayout(holder)
+            holder_layout.setContentsMargins(0, 0, 0, 0)
+            plotter = QtInteractor(holder, auto_update=False)
+            holder_layout.addWidget(plotter)
             plotter.set_background("#202428")
             plotter.enable_parallel_projection()
             plotter.ren_win.SetMultiSamples(0)  # 4x MSAA made a software-GL frame 4x slower (115 vs 31 ms)
@@ -231,11 +247,13 @@ class NavigatorPane(QDockWidget):
             plotter.renderer.SetUseOIT(False)
             plotter.add_axes(xlabel="L", ylabel="P", zlabel="S")
         except Exception as exc:  # no VTK, no OpenGL context: say so, the X-ray is unaffected
+            if holder is not None:
+                holder.deleteLater()
             self.unavailable = f"No 3-D view: {exc}. The X-ray works without it."
             self._placeholder.setText(self.unavailable)
             return
         self.plotter = plotter
-        self._layout.replaceWidget(self._placeholder, plotter)
+        self._layout.replaceWidget(self._placeholder, holder)
         self._placeholder.hide()
         ren_win: Any = plotter.ren_win
         ren_win.AddObserver("StartEvent", lambda *_: self._frame_started())
@@ -458,10 +476,13 @@ class NavigatorPane(QDockWidget):
         self._detail_timer.start()
 
     def _rested(self) -> None:
-        """The view rests (a release, or DETAIL_REST_MS without a move): the full surfaces are drawn again."""
+        """The view rests (a release, or DETAIL_REST_MS without a move): the full surfaces are drawn again, and a
+        surface built during the move replaces the old one."""
         self._detail_timer.stop()
         if self._moving:
             self._moving = False
+            if self._deferred is not None:
+                self._show_surfaces(*self._deferred)
             self._render_later()
 
     def _show_detail(self) -> None:
@@ -544,12 +565,17 @@ class NavigatorPane(QDockWidget):
     def _on_built(self, req_id: int, surfaces: list) -> None:
         req = self._in_flight
         self._next()
-        if (
-            req is None
-            or req.id != req_id
-            or self.plotter is None
-            or req.coarse is not getattr(self._info, "coarse", 0)
-        ):
+        if req is None or req.id != req_id:
+            return
+        if self._moving:  # shown when the view rests: a new surface's first frame (its upload) is a long one
+            self._deferred = (req, surfaces)
+            return
+        self._show_surfaces(req, surfaces)
+
+    def _show_surfaces(self, req: SurfaceRequest, surfaces: list) -> None:
+        """Replace the pane's surfaces by those built for ``req`` (dropped if the volume changed since)."""
+        self._deferred = None
+        if self.plotter is None or req.coarse is not getattr(self._info, "coarse", 0):
             return
         for name in [n for n in self._actors if n.startswith(("surface", "lod"))]:
             self.plotter.remove_actor(self._actors.pop(name), render=False)

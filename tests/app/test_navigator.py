@@ -146,6 +146,51 @@ def test_the_surface_follows_the_threshold(qtbot, loaded) -> None:
     assert nav.shown_levels == (1500.0, 1800.0)
 
 
+def test_the_pane_keeps_the_main_window_raster_and_the_xray_on_screen(qtbot, loaded) -> None:
+    """The 3-D view is a native child window: a QOpenGLWidget among the main window's widgets would make the whole
+    window composed in OpenGL (every slider or label repaint composing the full window in software GL), and a
+    native child with native siblings hid the X-ray's own window behind its container."""
+    win = loaded
+    nav = _show_pane(qtbot, win)
+    qtbot.wait(300)
+    assert win.windowHandle().surfaceType().name == "RasterSurface"
+    assert nav.plotter.window() is win and nav.plotter.isVisible()
+    shot = QApplication.primaryScreen().grabWindow(0).toImage()  # what the X server shows
+    for widget, name in ((win.canvas_container, "X-ray"), (nav.plotter, "3-D view")):
+        top_left = widget.mapToGlobal(QPoint(0, 0))
+        w, h = widget.width(), widget.height()
+        grey = np.array(
+            [
+                [shot.pixelColor(top_left.x() + x, top_left.y() + y).value() for x in range(4, w - 4, 7)]
+                for y in range(4, h - 4, 7)
+            ],
+            float,
+        )
+        # a projection or a scene on a dark background, not a blank (white or uniform) widget
+        assert np.median(grey) < 100 and grey.max() > 150, (name, np.median(grey), grey.max())
+
+
+def test_a_surface_built_while_the_view_turns_is_shown_when_it_rests(qtbot, loaded) -> None:
+    """A new surface's first frame uploads its triangles (30 ms of the GUI thread in software GL): it waits for
+    the view to rest instead of stalling a drag."""
+    win = loaded
+    nav = _show_pane(qtbot, win)
+    assert nav.shown_levels == (300.0,)
+    c = QPoint(win.canvas.width() // 2, win.canvas.height() // 2)
+    _send(win.canvas, QEvent.Type.MouseButtonPress, c, L, L)
+    win.state.set_threshold(1500.0)  # its surface is built in the background while the X-ray turns
+    step = 0
+    while nav._deferred is None:  # the built surface is held while the view moves
+        step += 1
+        assert step < 600, "no surface was built while the view turned"
+        _send(win.canvas, QEvent.Type.MouseMove, c + QPoint(step % 40, step % 7), N, L)
+        qtbot.wait(20)
+        assert nav.shown_levels == (300.0,)
+    with qtbot.waitSignal(nav.surface_built, timeout=5_000):  # at the release
+        _send(win.canvas, QEvent.Type.MouseButtonRelease, c, L, N)
+    assert nav.shown_levels == (1500.0,) and nav._deferred is None
+
+
 def test_a_hidden_pane_costs_nothing(qtbot, loaded) -> None:
     win = loaded
     nav = win.navigator
