@@ -81,6 +81,18 @@ def _import_late_modules() -> None:
     load_runtime()
 
 
+def _one_blas_thread() -> None:
+    """The viewer's BLAS calls (the basis's small matrix products, a frame's coefficients) run in one thread.
+
+    OpenBLAS's worker threads spin for a while after every threaded call: the render thread's small products woke
+    them on every frame, and during a threshold drag on the head CT they spun 7 % of both cores (perf), time the
+    GUI thread, the FFTs and the compiled kernels lost on 2 cores. The heavy work is FFTW's and numba's, which
+    have threads of their own."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def _collect_in_gui_thread() -> None:
     """Once per process: cyclic garbage is collected only in the GUI thread, on a timer.
 
@@ -246,6 +258,7 @@ class MainWindow(QMainWindow):
         self.scheduler.refine_failed.connect(lambda _message: self.act_refine.setChecked(False))
         self._restore_window()
         self._update_actions()
+        _one_blas_thread()
         _collect_in_gui_thread()
 
     # =============================================================================== construction
