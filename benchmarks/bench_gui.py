@@ -194,12 +194,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.sample_stacks:  # off by default: the sampler's own GIL use lengthens the gaps it explains
         threading.Thread(target=sample, name="stack-sampler", daemon=True).start()
     beat_times: list[float] = []
-    worst_windows: list[tuple[float, float, float]] = []  # (gap, start, end) of each phase's longest gap
+    worst_windows: list[tuple[float, float, float, str]] = []  # (gap, start, end, phase) of each phase's longest
 
-    def remember_worst_gap() -> None:
+    def remember_worst_gap(phase: str) -> None:
         if gaps and len(beat_times) == len(gaps):
             i = int(np.argmax(gaps))
-            worst_windows.append((gaps[i], beat_times[i] - gaps[i], beat_times[i]))
+            worst_windows.append((gaps[i], beat_times[i] - gaps[i], beat_times[i], phase))
 
     heartbeat = QTimer()
     heartbeat.setTimerType(Qt.TimerType.PreciseTimer)
@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
             "pane": (nav.plotter, pane_circle),
         }[kind]
         t0_, t1_ = run_drag(widget, path, args.seconds)
-        remember_worst_gap()  # before the settling below, whose waits are the benchmark's own
+        remember_worst_gap(name)  # before the settling below, whose waits are the benchmark's own
         stall = max(gaps) * 1e3 if gaps else math.nan
         worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
         phases[name] = {
@@ -408,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     win.exporter.export_turntable(str(out_dir / "turntable.gif"), n_frames=args.turntable_frames)
     wait_for(lambda: bool(done), 600)
-    remember_worst_gap()
+    remember_worst_gap("turntable")
     phases["turntable"] = {
         "stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
         "seconds": round(time.perf_counter() - t_start, 1),
@@ -484,14 +484,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:36s} {value:8.1f}   target {target:8s} {'PASS' if ok else 'FAIL'}")
     gc.callbacks.remove(on_gc)
     sampling.set()
-    if worst_windows and max(worst_windows)[0] > 0.03:  # name what the GUI thread did in the longest gap
-        from collections import Counter
+    from collections import Counter
 
-        gap, t0, t1 = max(worst_windows)
-        seen = Counter(st for t, st in samples if t0 <= t <= t1)
-        print(f"  threads during the longest gap ({1e3 * gap:.1f} ms), most sampled stacks:")
-        for st, n in seen.most_common(6):
-            print(f"    {n} x {st}")
+    for gap, t0, t1, phase in worst_windows:  # name what the threads did in each phase's longest gap
+        if samples and gap > TARGETS["stall_ms"] / 1e3:
+            seen = Counter(st for t, st in samples if t0 <= t <= t1)
+            print(f"  threads during the longest gap of {phase} ({1e3 * gap:.1f} ms), most sampled stacks:")
+            for st, n in seen.most_common(6):
+                print(f"    {n} x {st}")
     if gc_pauses:
         worst = max(gc_pauses)
         results["gc_collections"] = len(gc_pauses)
