@@ -1,14 +1,15 @@
-"""History: undo and redo of the transfer function, the view rotation, the grey window, the zoom and pan and the
-effects (colour classes, depth cue, shading) (no Qt).
+"""History: undo and redo of the transfer function, the view rotation, the grey window, the zoom and pan, the
+effects (colour classes, depth cue, shading) and the crop (no Qt).
 
 A step is what is reported as *finished*: a slider or histogram-line release, a typed value, a mode, a preset,
 a view key, a roll, the end of a trackball or window drag, a zoom or pan that has come to rest (wheel
 notches in a row, a pan drag, the zoom keys, zoom to fit: the canvas's ``framing_change_finished``), and a
 finished effects change (a class preset, a class region's release, a depth or shading slider's release: the
-EffectsModel's ``changed`` with ``finished``). The
+EffectsModel's ``changed`` with ``finished``), and a crop once its spectra are installed (undoing it builds, or
+takes from the cache, the spectra of the crop before). The
 intermediate values of a drag never become steps, so a whole drag or wheel gesture is undone at once. Undoing
 sets the model (and the canvas's framing) back through their setters without recording a new step. A newly
-opened volume starts a new history.
+opened volume starts a new history; a crop or a rebuild of the volume shown does not.
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ __all__ = ["History", "Snapshot"]
 @dataclass(frozen=True, eq=False)
 class Snapshot:
     """The undoable state: the rotation, the transfer function, the grey window (with auto window and invert),
-    the framing (None while the history follows no canvas) and the effects (``Effects()`` while it follows no
-    EffectsModel)."""
+    the framing (None while the history follows no canvas), the effects (``Effects()`` while it follows no
+    EffectsModel) and the crop (the world box of the voxel centres kept, LPS mm, as ((lo, hi),) * 3; None: the
+    whole volume)."""
 
     rotation: np.ndarray
     transfer: TransferFunction
@@ -40,6 +42,10 @@ class Snapshot:
     invert: bool = False
     framing: Framing | None = None
     effects: Effects = Effects()
+    crop: tuple[tuple[float, float], ...] | None = None
+
+    def same_crop(self, other: Snapshot) -> bool:
+        return _same_crop(self.crop, other.crop)
 
     def same_view(self, other: Snapshot) -> bool:
         return bool(np.allclose(self.rotation, other.rotation, atol=1e-9))
@@ -63,6 +69,7 @@ class Snapshot:
             and self.same_display(other)
             and self.same_framing(other)
             and self.effects == other.effects
+            and self.same_crop(other)
         )
 
     __hash__ = None  # type: ignore[assignment]
@@ -84,6 +91,8 @@ class Snapshot:
             parts.append("depth cue")
         if (a.relief_px, a.light_deg) != (b.relief_px, b.light_deg):
             parts.append("shading")
+        if not self.same_crop(other):
+            parts.append("crop")
         if not parts:
             return "nothing"
         return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
@@ -113,6 +122,9 @@ class History:
         self._set_framing: Callable[[Framing], None] | None = None
         self._get_effects: Callable[[], Effects] | None = None
         self._set_effects: Callable[[Effects], None] | None = None
+        self._set_crop: Callable[[object], None] | None = None
+        self._same_volume: Callable[[], bool] = lambda: False
+        self._crop_restored: Snapshot | None = None  # the state an undo or redo is cropping the volume to
         self._done = self._live()  # the last finished value of each part
         self._current: Snapshot | None = self._done
         self._applying = False
@@ -138,6 +150,28 @@ class History:
         if self._current is not None:
             self._current = replace(self._current, effects=self._done.effects)
 
+    def follow_crop(self, set_: Callable[[object], None], same_volume: Callable[[], bool]) -> None:
+        """Undo crops too: ``set_(bounds)`` crops the volume shown to a world box ((3, 2) LPS mm; None: the
+        whole volume), in the background, keeping the framing (the undone state's); ``same_volume()`` says
+        whether the volume being installed is the one shown, cropped or rebuilt (its history goes on), rather
+        than a new file. Connect the installer's finished installs to :meth:`installed`."""
+        self._set_crop, self._same_volume = set_, same_volume
+
+    def installed(self, info: object) -> None:
+        """A volume was installed: a new file starts a new history (its opening state: fitted or remembered
+        framing); the volume shown, cropped, makes the crop a step (undoing it crops back)."""
+        restored, self._crop_restored = self._crop_restored, None
+        if self._current is not None and self._same_volume():
+            if restored is not None and self._current is restored:  # an undone or redone crop: no new step
+                return
+            parts: dict = {"crop": _crop_of(info)}
+            framing = self._framing()
+            if framing is not None:  # the crop's zoom to fit belongs to its step
+                parts["framing"] = framing
+            self._finish(**parts)
+        else:
+            self.clear()
+
     def record_effects(self, effects: Effects, finished: bool) -> None:
         """The effects changed: a step when the change is finished (a preset, a region's or slider's release);
         a drag's intermediate values are none."""
@@ -155,13 +189,23 @@ class History:
         d = self._model.display
         effects = self._get_effects() if self._get_effects is not None else Effects()
         return Snapshot(
-            self._model.rotation, self._model.transfer, d.window, d.auto_window, d.invert, self._framing(), effects
+            self._model.rotation,
+            self._model.transfer,
+            d.window,
+            d.auto_window,
+            d.invert,
+            self._framing(),
+            effects,
+            _crop_of(self._model.info),
         )
 
     # ---------------------------------------------------------------------------------- recording
     def _on_volume_changed(self, _info: object) -> None:
         """A new volume: a new history, whose first state is the one the volume opens with (the installer's
-        first finished change after it, then :meth:`clear` once it has been installed)."""
+        first finished change after it, then :meth:`clear` once it has been installed); the volume shown,
+        cropped or rebuilt, keeps its history (:meth:`installed`)."""
+        if self._current is not None and self._same_volume():
+            return
         self.clear()
         self._current = None
 
@@ -258,6 +302,23 @@ class History:
                 self._set_framing(state.framing)
             if self._set_effects is not None:
                 self._set_effects(state.effects)
+            if self._set_crop is not None and not _same_crop(state.crop, _crop_of(self._model.info)):
+                self._crop_restored = state  # built in the background, installed with the framing restored now
+                self._set_crop(state.crop)
         finally:
             self._applying = False
         self.changed.emit()
+
+
+def _crop_of(info: object) -> tuple[tuple[float, float], ...] | None:
+    """The crop of a VolumeInfo as a Snapshot holds it (None: the whole volume, or no volume)."""
+    record = getattr(info, "crop", None)
+    if not record:
+        return None
+    return tuple((float(lo), float(hi)) for lo, hi in record["bounds_mm_lps"])
+
+
+def _same_crop(a: tuple | None, b: tuple | None) -> bool:
+    if a is None or b is None:
+        return a is b
+    return bool(np.allclose(a, b, rtol=0.0, atol=1e-6))

@@ -62,6 +62,8 @@ class VolumeInstaller(QObject):
         self._recent, self._settings, self._scripted = recent, settings, scripted
         self._show_error, self._status = show_error, status
         self.keep_rotation = False  # the next volume keeps the view (a rebuild of the same volume)
+        #: the volume being (or last) installed is the one shown before, rebuilt or cropped (not a new file)
+        self.same_volume = False
         self.refit = False  # the next volume is zoomed to fit even when it keeps the view (a new crop)
         self.pending_state: dict | None = None  # transfer / view to apply to the next volume (launcher)
         self._current_job: PrepareJob | None = None
@@ -118,7 +120,7 @@ class VolumeInstaller(QObject):
             # volume, and Open recent forgets the crop
             job = replace(job, crop_mm=None, crop_check=None)
         self.loaded_job = job
-        same_volume = self.keep_rotation and self._model.info is not None
+        same_volume = self.same_volume = self.keep_rotation and self._model.info is not None
         model = self._model
         tf, remembered_rotation, framing = (model.transfer, None, None) if same_volume else self._initial_state(info)
         effects = None if same_volume else self._remembered_effects(info)

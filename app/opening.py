@@ -199,16 +199,17 @@ class OpenController(QObject):
             )
         )
 
-    def crop(self, bounds_mm: Any) -> None:
+    def crop(self, bounds_mm: Any, refit: bool = True) -> None:
         """Build the spectra of the voxels inside the world box ``bounds_mm`` ((3, 2) LPS mm; None: the whole
-        volume) of the volume shown, in the background; the current spectra render until they are ready."""
+        volume) of the volume shown, in the background; the current spectra render until they are ready.
+        ``refit``: zoom to fit the crop once installed (else the framing stays: an undone crop's is restored)."""
         info = self._model.info
         job = self._installer.loaded_job
         if info is None or job is None or job.source is None:
             self._show_error("Crop", "This volume cannot be reloaded to crop it; open it again.")
             return
         self._installer.keep_rotation = True
-        self._installer.refit = True  # the crop's centre is the image's: the object is fitted again
+        self._installer.refit = refit  # the crop's centre is the image's: the object is fitted again
         crop = None if bounds_mm is None else tuple(tuple(float(v) for v in row) for row in np.asarray(bounds_mm))
         self._service.open(
             job.again(

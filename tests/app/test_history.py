@@ -140,3 +140,27 @@ def test_finished_effects_changes_are_steps_and_drag_values_are_not() -> None:
     assert history.redo() and effects.effects == preset and effects.preset == "bone-soft-vessels"
     effects.set_effects(preset, finished=True)  # a release without a change: no step, and redo stays
     assert history.can_redo
+
+
+def test_a_crop_of_the_volume_shown_is_a_step_and_a_new_file_starts_over() -> None:
+    model, history = _model_and_history()
+    same = [False]
+    asked: list = []  # the crops an undo or redo asks for
+    history.follow_crop(asked.append, lambda: same[0])
+    model.set_threshold(500.0)
+    box = ((-10.0, 10.0), (-20.0, 20.0), (0.0, 30.0))
+    cropped = replace(info(), crop={"bounds_mm_lps": [list(b) for b in box]})
+    same[0] = True  # the installer: the volume shown, cropped
+    model.set_volume(cropped)  # the history goes on
+    history.installed(cropped)
+    assert history.undo_text() == "Undo crop change"
+    assert history.undo() and asked == [None]  # back to the whole volume (built in the background)
+    whole = replace(info(), crop=None)
+    model.set_volume(whole)
+    history.installed(whole)  # the undone crop's own install: no new step
+    assert history.undo_text() == "Undo transfer function change" and history.redo_text() == "Redo crop change"
+    assert history.redo() and asked == [None, box]
+    same[0] = False  # a new file: a new history
+    model.set_volume(info())
+    history.installed(info())
+    assert not history.can_undo and not history.can_redo

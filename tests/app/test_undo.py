@@ -241,3 +241,39 @@ def test_effects_changes_are_steps_undone_with_the_image(loaded, qtbot) -> None:
     assert model.effects.depth > 0.9 and panel.depth.value() > 90
     qtbot.waitUntil(lambda: shown_depth() > 0.9, timeout=60_000)
     assert relative_error(win.scheduler.frame.rgb, cued) < 1e-4
+
+
+def test_a_crop_is_a_step_undone_back_to_the_whole_volume(loaded, qtbot) -> None:
+    """Ctrl+Z after a crop builds (or takes from the cache) the uncropped spectra; the steps before the crop
+    stay undoable, and redo crops the same voxels again."""
+    win = loaded
+    settle(qtbot, win)
+    win.state.set_threshold(500.0)  # a step before the crop
+    settle(qtbot, win)
+    win.canvas.set_framing((1.7, 4.0, -3.0))  # zoomed and panned before the crop
+    win.history.record()
+    before = win.canvas.framing()
+    info = win.state.info
+    box = np.asarray(info.full_box_mm, float).copy()
+    box[2, 1] = box[2].mean()  # the lower half along z
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        win.opener.crop(box)
+    settle(qtbot, win)
+    cropped = win.state.info.crop
+    assert cropped is not None
+    qtbot.wait(1000)  # the crop's zoom to fit has come to rest: it is part of the crop's step
+    _activate(qtbot, win)
+    assert win.act_undo.text() == "&Undo zoom/pan and crop change"
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        QTest.keyClick(win, Qt.Key.Key_Z, CTRL)
+    settle(qtbot, win)
+    assert win.state.info.crop is None and win.state.transfer.lo == 500.0
+    np.testing.assert_allclose(win.canvas.framing(), before, atol=1e-6)  # not the uncropped volume's fit
+    assert win.act_undo.text() == "&Undo zoom/pan change"  # the history before the crop is kept
+    assert win.act_redo.text() == "&Redo zoom/pan and crop change"
+    with qtbot.waitSignal(win.volume_loaded, timeout=60_000):
+        QTest.keyClick(win, Qt.Key.Key_Z, CTRL | SHIFT)
+    settle(qtbot, win)
+    assert win.state.info.crop["index_ranges"] == cropped["index_ranges"]
+    qtbot.wait(1000)
+    assert win.act_undo.text() == "&Undo zoom/pan and crop change"  # the crop's own install made no extra step
