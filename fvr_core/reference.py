@@ -3,6 +3,8 @@
 Slow and simple on purpose: used by tests and the fidelity benchmark to measure the engine's error.
 
 * :func:`exact_projection`: spatial-domain line integrals (voxel columns, or trilinear resampling along rays).
+* :func:`depth_weighted_projections`: the same, each line integral weighted by functions of the depth along the
+  view (the depth cue's linear ramp, or any other weight, several from one pass over the rays).
 * :func:`gaussian_blobs_projection`: closed-form line integrals of a sum of Gaussians.
 * :func:`footprint_projection`: the same voxel model averaged over each pixel's footprint (every frequency
   of the voxels, folded back by the pixels as a detector folds them): the reference of the error readout.
@@ -17,6 +19,8 @@ Slow and simple on purpose: used by tests and the fidelity benchmark to measure 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 from scipy import ndimage
 
@@ -28,6 +32,7 @@ __all__ = [
     "aligned_geometry",
     "bandlimited_projection",
     "classified",
+    "depth_weighted_projections",
     "exact_projection",
     "footprint_projection",
     "gaussian_blobs",
@@ -108,6 +113,53 @@ def exact_projection(volume: Volume, geometry: ImageGeometry, values: np.ndarray
         idx = volume.index_from_world(flat + t * d)
         out += ndimage.map_coordinates(values, idx.T, order=1, mode="constant", cval=0.0)
     return (out * step).reshape(rows, cols)
+
+
+def depth_weighted_projections(
+    volume: Volume,
+    geometry: ImageGeometry,
+    values: np.ndarray,
+    weights: Sequence[Callable[[np.ndarray], np.ndarray]],
+) -> np.ndarray:
+    """(k, rows, cols): the line integrals (value x mm) of w_k(z) ``values`` for each of the k ``weights``, z the
+    depth in mm along the view from the image plane (through ``geometry.centre``, as ``fvr_core.depth`` measures
+    it); each w_k maps an array of depths to an array of weights of the same shape.
+
+    The rays and their sampling are :func:`exact_projection`'s: a view along an index axis sums the voxel columns,
+    each voxel weighted at its own centre's depth (exact for any weight); another view weights each trilinear
+    sample along the ray at that sample's depth (the weighted integral of the trilinear model to the step's
+    rule). All weights share one pass over the rays."""
+    funcs = list(weights)
+    if not funcs:
+        raise ValueError("`weights` must hold at least one function of the depth (mm) along the view")
+    rows, cols = geometry.shape
+    pix = geometry.pixel_centres().reshape(-1, 3)
+    d = geometry.view_direction
+    off = (pix - geometry.centre) @ d  # each pixel centre's depth (0 on the image plane)
+    g = np.asarray(values, dtype=np.float64)
+    axis = _axis_of(volume, d)
+    out = np.zeros((len(funcs), rows * cols))
+    if axis is not None:
+        step = volume.spacing[axis]
+        others = [a for a in range(3) if a != axis]
+        centre_idx = volume.index_from_world(geometry.centre)
+        ijk = np.repeat(centre_idx[None, :], volume.shape[axis], axis=0)
+        ijk[:, axis] = np.arange(volume.shape[axis])
+        z = (volume.world_from_index(ijk) - geometry.centre) @ d  # the depth of each slab of voxels
+        idx = volume.index_from_world(pix)[:, others].T
+        for k, w in enumerate(funcs):
+            wz = np.asarray(w(z), dtype=np.float64)
+            sums = np.tensordot(np.moveaxis(g, axis, -1), wz, axes=([2], [0])) * step
+            out[k] = ndimage.map_coordinates(sums, idx, order=1, mode="constant", cval=0.0)
+        return out.reshape(len(funcs), rows, cols)
+    step = min(volume.spacing) / 2.0
+    half = volume.diagonal / 2.0
+    for t in np.arange(-half, half + step, step):
+        idx = volume.index_from_world(pix + t * d)
+        sample = ndimage.map_coordinates(g, idx.T, order=1, mode="constant", cval=0.0)
+        for k, w in enumerate(funcs):
+            out[k] += np.asarray(w(off + t), dtype=np.float64) * sample
+    return (out * step).reshape(len(funcs), rows, cols)
 
 
 def relative_error(image: np.ndarray, reference: np.ndarray) -> float:

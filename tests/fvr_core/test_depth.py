@@ -8,8 +8,14 @@ import pytest
 
 from fvr_core import FourierRenderer, TransferFunction, Volume, view_from_angles
 from fvr_core.depth import check_strength, depth_cued_frame, depth_range, ramp
-from fvr_core.reference import gaussian_blobs, gaussian_blobs_projection, relative_error
-from fvr_core.renderer import View
+from fvr_core.reference import (
+    depth_weighted_projections,
+    exact_projection,
+    gaussian_blobs,
+    gaussian_blobs_projection,
+    relative_error,
+)
+from fvr_core.renderer import ImageGeometry, View
 
 #: blobs at different depths (so the ramp changes the image) of sigma >= 1.6 voxels (band-limited)
 BLOBS = [(1.0, (11.0, 10.5, 9.0), 2.0), (0.5, (15.0, 7.0, 13.0), 1.6), (0.8, (6.0, 14.0, 6.0), 1.8)]
@@ -123,3 +129,33 @@ def test_the_readout_of_a_depth_cued_frame_is_within_its_factors_and_settled_nam
         assert not readout["per_transfer"][0]["refined"] and readout["per_transfer"][0]["truncation"] > 0.0
     m, e, readout = measured_and_estimated(r, Effects(depth=0.7), READOUT_TRANSFERS[0], view_from_angles(0, 0), True)
     assert readout["per_transfer"][0]["refined"] and e == pytest.approx(DEPTH_RESIDUAL) and m <= e
+
+
+def test_depth_weighted_projection_of_a_column_and_of_two_voxels_is_the_hand_computed_one() -> None:
+    """reference.depth_weighted_projections by hand: along an index axis (spacing 2 mm) a column of four unit voxels
+    at depths -3, -1, 1, 3 mm weighs to 2 sum w(z); obliquely (the cube's diagonal) two voxels at depths -2 sqrt 3
+    and 5 / sqrt 3 split by a step weight at z = 0 give each voxel's own unweighted projection, and the two add up
+    to the plain one."""
+    data = np.zeros((3, 3, 4))
+    data[1, 1, :] = 1.0
+    vol = Volume(data, spacing=(1.0, 1.0, 2.0))
+    geo = ImageGeometry(np.eye(3), vol.world_from_index(np.array([1.0, 1.0, 1.5])), 1.0, (3, 3))
+    mu = 0.5
+    img = depth_weighted_projections(vol, geo, data, [lambda z: np.exp(-mu * (z + 3.0)), lambda z: 0.4 - 0.1 * z])
+    want = 2.0 * sum(np.exp(-mu * k) for k in (0.0, 2.0, 4.0, 6.0))
+    assert img[0, 1, 1] == pytest.approx(want, rel=1e-12) and img[1, 1, 1] == pytest.approx(2.0 * 4 * 0.4)
+    assert np.count_nonzero(img[0]) == 1  # the other pixels miss the column
+
+    near, far = np.zeros((9, 9, 9)), np.zeros((9, 9, 9))
+    near[2, 2, 2] = far[6, 5, 6] = 1.0  # depths -2 sqrt 3 and 5 / sqrt 3, on different pixels
+    d = np.ones(3) / np.sqrt(3.0)
+    right = np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0)
+    rot = np.column_stack([right, np.cross(d, right), d])
+    vol = Volume(near + far)
+    geo = ImageGeometry(rot, vol.world_from_index(np.array([4.0, 4.0, 4.0])), 0.5, (21, 21))
+    both = vol.data
+    front, back = depth_weighted_projections(vol, geo, both, [lambda z: (z < 0) * 1.0, lambda z: (z >= 0) * 1.0])
+    assert front.max() > 0 and back.max() > 0 and np.abs(front - back).max() > 0.5 * front.max()
+    np.testing.assert_allclose(front, exact_projection(vol, geo, near), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(back, exact_projection(vol, geo, far), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(front + back, exact_projection(vol, geo, both), rtol=0, atol=1e-12)
