@@ -2,8 +2,8 @@
 """Is an exponential depth cue worth a second gather pass? (issue 19). Spatial-domain exact projections only.
 
 The product's depth cue weights each line integral by a linear ramp in d = z - z_near (z the depth in mm along
-the view, ``fvr_core.depth``): 1 - s d / D, D = z_far - z_near the depth extent of the box of voxels above the
-floor (``depth_range``). The exponential cue with the same far/near ratio 1 - s is exp(-mu d), mu = -ln(1 - s) / D.
+the view, ``fvr_core.depth``): 1 - s d / D, D = z_far - z_near the depth extent of what the transfer function
+keeps (``depth_range``). The exponential cue with the same far/near ratio 1 - s is exp(-mu d), mu = -ln(1 - s) / D.
 For each volume, view and s this prints how far three images that the Fourier route can make lie from the exact
 exponential-cued projection P_exp:
 
@@ -73,11 +73,12 @@ def measure(name: str, volume: Volume, transfer: TransferFunction) -> list[list[
     """One row per view and strength: D and the three differences (L2 %, peak %)."""
     found = scan_volume(volume.data, lambda vmin: default_floor(volume.units, vmin))
     values = classified(volume, transfer, found.floor)
-    box = SimpleNamespace(volume=volume, box_lo=found.box_lo, box_shape=found.box_shape)  # what depth_range reads
+    # what depth_range reads: the volume, its floor and its box above the floor
+    box = SimpleNamespace(volume=volume, box_lo=found.box_lo, box_shape=found.box_shape, floor=found.floor)
     rows = []
     for view, rotation in VIEWS.items():
         geo = image_geometry(volume, rotation)
-        z0, z1 = depth_range(box, geo)  # type: ignore[arg-type]
+        z0, z1 = depth_range(box, geo, [transfer])  # type: ignore[arg-type]  # the kept object's depth
         depth = z1 - z0
         ks = [-math.log(1.0 - s) for s in STRENGTHS]  # mu D
         weights = [lambda z, p=p, z0=z0, dz=depth: ((z - z0) / dz) ** p for p in range(3)]

@@ -42,7 +42,7 @@ def run(name, vol, tfs, rots, size) -> None:
                 geo = r.geometry(rot, "final", size)
                 if rname not in refs:
                     period = r.working_geometry(geo).shape
-                    a, b = ramp(0.7, *depth_range(r, geo))
+                    a, b = ramp(0.7, *depth_range(r, geo, [tf]))
                     cls = classified(vol, tf, r.floor)
                     refs[rname] = (
                         bandlimited_projection(vol, geo, cls, period=period),

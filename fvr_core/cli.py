@@ -22,7 +22,7 @@ from .antialias import suppress_ringing
 from .cache import default_cache
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose, load_presets, parse_class
 from .crop import box_from_mm, crop_record, crop_volume, find_table
-from .depth import check_strength, depth_cued_frame, depth_range
+from .depth import check_strength, depth_cued_frame, depth_range, ramp
 from .dicom_out import DICOM_SUFFIXES, publish_dicom, series_description
 from .display import (
     IMAGE_SUFFIXES,
@@ -495,8 +495,8 @@ def _classes(args: argparse.Namespace) -> list[ColourClass] | None:
         raise UsageError(f"--class: {exc}") from None
 
 
-def _depth_record(renderer: FourierRenderer, frame: Frame, strength: float) -> dict:
-    z0, z1 = depth_range(renderer, frame.geometry)
+def _depth_record(renderer: FourierRenderer, frame: Frame, strength: float, transfers: list[TransferFunction]) -> dict:
+    z0, z1 = depth_range(renderer, frame.geometry, transfers)  # what the ramp spans: the kept object's depth
     a, b = frame.timings["depth_ramp"]
     return {
         "strength": strength,
@@ -520,15 +520,20 @@ def _render_classes(args, renderer: FourierRenderer, rotation: np.ndarray, class
             images = [suppress_ringing(im, renderer.voxels_per_pixel(geo)) for im in images]
     else:
         images, exact = [], []
+        transfers = [c.transfer for c in classes]
+        geo = renderer.geometry(rotation, args.quality)
+        weights = ramp(args.depth_cue, *depth_range(renderer, geo, transfers))  # one ramp for every class
         for c in classes:
             if args.quality == "final":
                 renderer.refine(c.transfer)
-            f = depth_cued_frame(renderer, rotation, c.transfer, args.depth_cue, args.quality)
+            f = depth_cued_frame(
+                renderer, rotation, c.transfer, args.depth_cue, args.quality, weights=weights, geometry=geo
+            )
             images.append(
                 suppress_ringing(f.image, renderer.voxels_per_pixel(f.geometry)) if args.antialias else f.image
             )
             exact.append(renderer.refined_transfer == c.transfer)
-            depth = _depth_record(renderer, f, args.depth_cue)
+            depth = _depth_record(renderer, f, args.depth_cue, transfers)
         geo = f.geometry
     if args.shade is not None:
         relief = 2.0 * geo.pixel_size if args.relief is None else args.relief
@@ -591,7 +596,7 @@ def run(argv: list[str]) -> int:
         if args.antialias:
             shown = suppress_ringing(frame.image, renderer.voxels_per_pixel(frame.geometry))
             frame = dataclasses.replace(frame, image=shown, antialiased=True)
-        depth = _depth_record(renderer, frame, args.depth_cue)
+        depth = _depth_record(renderer, frame, args.depth_cue, [tf])
     elif args.size is None:  # the data's resolution over the view's projected extent
         view = View(renderer, renderer.fitted_geometry(rotation, args.quality, args.pixel_size), args.quality)
         frame = view.render(tf, antialias=args.antialias)

@@ -19,8 +19,13 @@ rounding; 1/10: 1.5-4e-3, the O((2 pi h z)^2) term) and 0.7-3.9e-3 by the kernel
 interpolated weight table; the kernel's step of exp(-beta) at its support's edge is not differentiated).
 
 The ramp is set by a ``strength`` s in [0, 1] relative to the object's depth: the weight is 1 at the nearest
-point of the box of voxels above the floor and 1 - s at its farthest, so near parts are bright, far parts dim,
+point of what the transfer functions keep and 1 - s at its farthest, so near parts are bright, far parts dim,
 and no weight is negative (s outside [0, 1] is refused). Views from the front and from the back then differ.
+What is kept is found on blocks of :data:`DEPTH_BLOCK` voxels per axis (each block's value range, made once per
+renderer): the depth of the blocks holding a kept value, at most a block more than the kept voxels' own. On a CT
+the box of all voxels above the floor holds the air of the scanner's field of view: on the Visible Human head the
+ramp spanned 438 mm of an anterior view where the bone above 300 HU spans 186 mm, so the bone saw less than half
+the strength asked for (``benchmarks/bench_depth_shape.py``'s note).
 
 Settled frames (the renderer's refined transfer function) slice the exact spectrum and are exact to the slice
 interpolation; others slice the M basis spectra with the frame's coefficients (the basis alone: the exact
@@ -31,13 +36,27 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
 from .renderer import FourierRenderer, Frame, ImageGeometry, _kernel_lock
 from .transfer import TransferFunction
 
-__all__ = ["DEPTH_RESIDUAL", "METHODS", "STEP_CELLS", "check_strength", "depth_cued_frame", "depth_range", "ramp"]
+__all__ = [
+    "DEPTH_BLOCK",
+    "DEPTH_RESIDUAL",
+    "METHODS",
+    "STEP_CELLS",
+    "check_strength",
+    "depth_cued_frame",
+    "depth_range",
+    "ramp",
+]
+
+#: voxels per axis of the blocks on which :func:`depth_range` finds what a transfer function keeps (the head CT:
+#: 64 x 64 x 30 blocks, their value ranges made in 0.1-0.2 s once, a depth range in well under a millisecond)
+DEPTH_BLOCK = 8
 
 #: how the derivative along the view is taken (see the module docstring)
 METHODS = ("gather", "difference")
@@ -64,14 +83,80 @@ def check_strength(strength: object) -> float:
     return s
 
 
-def depth_range(renderer: FourierRenderer, geometry: ImageGeometry) -> tuple[float, float]:
-    """(z_near, z_far) in mm along the view from the image plane: the depth of the box of voxels above the
-    floor (its corners' centres)."""
-    lo = np.asarray(renderer.box_lo, dtype=float)
-    hi = lo + np.asarray(renderer.box_shape, dtype=float) - 1.0
-    corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
-    z = (renderer.volume.world_from_index(corners) - geometry.centre) @ geometry.view_direction
-    return float(z.min()), float(z.max())
+def depth_range(
+    renderer: FourierRenderer, geometry: ImageGeometry, transfers: Sequence[TransferFunction] = ()
+) -> tuple[float, float]:
+    """(z_near, z_far) in mm along the view from the image plane of what ``transfers`` keep (a weight above 0 and
+    a value above the floor): the voxel centres of the :data:`DEPTH_BLOCK`-blocks holding such a value. Without
+    transfer functions, or when they keep nothing: the box of voxels above the floor (its corners' centres)."""
+    if transfers:
+        blocks = _kept_blocks(renderer, transfers)
+        if blocks is not None:
+            lo, hi = blocks
+            return _depth_of_boxes(renderer, geometry, lo, hi)
+    lo = np.asarray(renderer.box_lo, dtype=float)[None, :]
+    return _depth_of_boxes(renderer, geometry, lo, lo + np.asarray(renderer.box_shape, dtype=float) - 1.0)
+
+
+def _depth_of_boxes(
+    renderer: FourierRenderer, geometry: ImageGeometry, lo: np.ndarray, hi: np.ndarray
+) -> tuple[float, float]:
+    """The depth range of index boxes ``lo``..``hi`` ((n, 3) voxel centres, inclusive) along the view."""
+    a = renderer.volume.index_to_world
+    d = geometry.view_direction
+    grad = a.T @ d  # z per index step along each axis
+    z0 = float((renderer.volume.world_from_index(np.zeros(3)) - geometry.centre) @ d)
+    near = np.minimum(lo * grad, hi * grad).sum(axis=1)
+    far = np.maximum(lo * grad, hi * grad).sum(axis=1)
+    return z0 + float(near.min()), z0 + float(far.max())
+
+
+def _kept_interval(tf: TransferFunction) -> tuple[float, float]:
+    """The values where ``tf``'s weight can be above 0 (a soft edge reaches half its width past the edge)."""
+    half = 0.5 * float(tf.soft)
+    if tf.mode == "above":
+        return float(tf.lo) - half, math.inf
+    if tf.mode == "below":
+        return -math.inf, float(tf.lo) + half
+    hi = float(tf.hi) if tf.hi is not None else math.inf
+    return float(tf.lo) - half, hi + half
+
+
+def _block_ranges(renderer: FourierRenderer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(min, max, first index) of every DEPTH_BLOCK-block of the renderer's volume: (bx, by, bz) value arrays
+    and the (3,) block counts' starts per axis as a tuple of index arrays; made once, kept on the renderer."""
+    held = getattr(renderer, "_depth_blocks", None)
+    if held is not None and held[0] is renderer.volume.data:
+        return held[1]
+    data = renderer.volume.data
+    starts = [np.arange(0, n, DEPTH_BLOCK) for n in data.shape]
+    vmin, vmax = data, data
+    for axis, idx in enumerate(starts):  # one reduction per axis: the first reads the volume once
+        vmin = np.fmin.reduceat(vmin, idx, axis=axis)  # fmin, fmax: a NaN voxel hides no other
+        vmax = np.fmax.reduceat(vmax, idx, axis=axis)
+    found = (vmin.astype(np.float64), vmax.astype(np.float64), starts)
+    renderer._depth_blocks = (data, found)  # type: ignore[attr-defined]
+    return found  # type: ignore[return-value]
+
+
+def _kept_blocks(
+    renderer: FourierRenderer, transfers: Sequence[TransferFunction]
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lo, hi) (n, 3) inclusive voxel-index corners of the blocks that may hold a value ``transfers`` keep;
+    None when none does."""
+    vmin, vmax, starts = _block_ranges(renderer)
+    kept = np.zeros(vmin.shape, bool)
+    floor = float(renderer.floor)
+    for tf in transfers:
+        a, b = _kept_interval(tf)
+        kept |= (vmax >= max(a, floor)) & (vmin <= b) & (vmax > floor)
+    where = np.nonzero(kept)
+    if where[0].size == 0:
+        return None
+    lo = np.stack([starts[axis][where[axis]] for axis in range(3)], axis=1).astype(float)
+    shape = np.asarray(renderer.volume.data.shape, float)
+    hi = np.minimum(lo + DEPTH_BLOCK, shape) - 1.0
+    return lo, hi
 
 
 def ramp(strength: float, z_near: float, z_far: float) -> tuple[float, float]:
@@ -158,7 +243,8 @@ def depth_cued_frame(
     geometry: ImageGeometry | None = None,
 ) -> Frame:
     """The frame of integral (a + b z) g dz: ``weights`` (a, b) as given (b per mm), else the ramp of
-    ``strength`` over the object's depth (:func:`ramp`). ``frame.timings`` holds ``depth_ramp`` (a, b).
+    ``strength`` over the depth of what ``transfer`` keeps (:func:`ramp`, :func:`depth_range`).
+    ``frame.timings`` holds ``depth_ramp`` (a, b).
     ``geometry``: render on this image geometry (any shape, e.g. an export's region) instead of the one the
     other arguments give.
     ``method``: ``'gather'`` (the slice and its derivative in one pass, ``_depth_kernels``) or
@@ -167,7 +253,10 @@ def depth_cued_frame(
     s = check_strength(strength)
     geo = renderer.geometry(rotation, quality, image_size, pixel_size, centre) if geometry is None else geometry
     work = renderer.working_geometry(geo)
-    a, b = ramp(s, *depth_range(renderer, geo)) if weights is None else (float(weights[0]), float(weights[1]))
+    if weights is None:
+        a, b = ramp(s, *depth_range(renderer, geo, (transfer,)))
+    else:
+        a, b = float(weights[0]), float(weights[1])
     refined = renderer.refined_transfer is not None and transfer == renderer.refined_transfer
     gamma = np.ones(1, np.complex128) if refined else renderer.coefficients(transfer)
     if method not in METHODS:

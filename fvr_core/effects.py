@@ -284,9 +284,12 @@ class EffectsView:
         request's depth cue, else the plain frame (with the renderer's exact edges while not refined); on
         ``geometry``, else the request's view."""
         r, eff = self.renderer, request.effects
-        if eff.depth > 0:
+        if eff.depth > 0:  # one ramp for every class: over the depth of what any of them keeps
+            geo = geometry or r.geometry(request.rotation, request.quality, request.image_size)
+            weights = ramp(eff.depth, *depth_range(r, geo, self._transfers(request)))
+            size = request.image_size
             return depth_cued_frame(
-                r, request.rotation, transfer, eff.depth, request.quality, request.image_size, geometry=geometry
+                r, request.rotation, transfer, eff.depth, request.quality, size, weights=weights, geometry=geo
             )
         if geometry is None:
             return r.view(request.rotation, request.quality, request.image_size).render(transfer)
@@ -355,7 +358,7 @@ class EffectsView:
         held = frame.class_exact if frame is not None else ()
         geo = frame.geometry if frame is not None else r.geometry(request.rotation, request.quality, request.image_size)
         rotation = geo.rotation
-        depth = ramp(eff.depth, *depth_range(r, geo)) if eff.depth > 0 else None
+        depth = ramp(eff.depth, *depth_range(r, geo, [tf for _, tf in named])) if eff.depth > 0 else None
         per, errs = [], []
         for i, (name, tf) in enumerate(named):
             e = r.error_estimate(rotation, tf)

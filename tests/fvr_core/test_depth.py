@@ -76,6 +76,35 @@ def test_no_depth_cue_is_the_plain_frame_and_the_ramp_spans_the_box() -> None:
     assert a + b * z0 == pytest.approx(1.0) and a + b * z1 == pytest.approx(0.2)
 
 
+def test_the_ramp_spans_what_the_transfer_function_keeps() -> None:
+    """A CT's box above the floor holds the air of its field of view: the ramp spans the depth of the voxels the
+    transfer function keeps (to a block), so a kept object far from the box's faces gets the whole strength."""
+    from fvr_core.depth import DEPTH_BLOCK
+
+    data = np.full((64, 40, 48), -1000.0, np.float32)  # air (above a CT's floor) everywhere
+    data[20:30, 10:30, 8:40] = 40.0  # soft tissue
+    data[22:26, 12:20, 30:36] = 900.0  # a bone at the back, along z
+    vol = Volume(data, spacing=(1.0, 1.0, 2.0), units="HU")
+    r = FourierRenderer(vol, n_spectra=4, image_size=32, cache=None)
+    geo = r.geometry(np.eye(3))  # the view along +z: z = 2 mm per k
+    k_of = lambda z: z / 2.0 + (vol.shape[2] - 1) / 2.0  # noqa: E731  (the image centre is the volume's)
+    whole = depth_range(r, geo)  # the box above the floor: the whole volume
+    assert k_of(whole[0]) == pytest.approx(0.0) and k_of(whole[1]) == pytest.approx(vol.shape[2] - 1)
+    near, far = (k_of(z) for z in depth_range(r, geo, [TransferFunction.threshold(500.0)]))
+    assert 30 - DEPTH_BLOCK < near <= 30 and 35 <= far < 35 + DEPTH_BLOCK  # the bone's k = 30..35
+    near, far = (k_of(z) for z in depth_range(r, geo, [TransferFunction.window(0.0, 100.0, soft=20.0)]))
+    assert 8 - DEPTH_BLOCK < near <= 8 and 39 <= far < 39 + DEPTH_BLOCK  # the soft tissue's 8..39
+    both = depth_range(r, geo, [TransferFunction.threshold(500.0), TransferFunction.window(0.0, 100.0)])
+    assert both == depth_range(r, geo, [TransferFunction.window(0.0, 100.0)])  # the union
+    assert depth_range(r, geo, [TransferFunction.threshold(5000.0)]) == whole  # keeps nothing: the box
+    bone = TransferFunction.threshold(500.0)
+    r.refine(bone)
+    frame = depth_cued_frame(r, np.eye(3), bone, 1.0)
+    a, b = frame.timings["depth_ramp"]
+    z_near, z_far = depth_range(r, frame.geometry, [bone])
+    assert a + b * z_near == pytest.approx(1.0) and a + b * z_far == pytest.approx(0.0)  # all of the strength
+
+
 def test_front_and_back_differ_only_with_depth_cueing() -> None:
     """A plain X-ray from the back is the mirror image of the front one; depth cueing tells them apart."""
     volume, r = _renderer((1.0, 1.0, 1.0), 40)

@@ -65,9 +65,11 @@ def test_classes_with_depth_cue_settle_each_class(ct) -> None:
     vol, r = ct
     got = EffectsView(r).render(_request(Effects(tuple(CLASSES[:2]), depth=0.5)), settle=lambda: False)
     assert got.class_exact == (True, True) and got.planes.shape == (2, *got.geometry.shape)
+    # one ramp for both classes: over the depth of what either keeps
+    weights = ramp(0.5, *depth_range(r, got.geometry, [c.transfer for c in CLASSES[:2]]))
     for c, plane in zip(CLASSES[:2], got.planes):
         r.refine(c.transfer)
-        want = depth_cued_frame(r, _rotation(3), c.transfer, 0.5, "final", 20).image
+        want = depth_cued_frame(r, _rotation(3), c.transfer, 0.5, "final", 20, weights=weights).image
         np.testing.assert_allclose(plane, want, rtol=0, atol=1e-5 * float(np.abs(want).max()))
 
 
@@ -183,7 +185,7 @@ def measured_and_estimated(
     geo = frame.geometry
     values = classified(vol, tf, r.floor)
     if effects.depth > 0:
-        a, b = ramp(effects.depth, *depth_range(r, geo))
+        a, b = ramp(effects.depth, *depth_range(r, geo, [tf]))
         ijk = np.indices(vol.shape).reshape(3, -1).T.astype(float)
         z = ((vol.world_from_index(ijk) - geo.centre) @ geo.view_direction).reshape(vol.shape)
         values = values * (a + b * z)
