@@ -40,6 +40,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ._recent import remember
 from .renderer import FourierRenderer, Frame, ImageGeometry, _kernel_lock
 from .transfer import TransferFunction
 
@@ -90,10 +91,16 @@ def depth_range(
     a value above the floor): the voxel centres of the :data:`DEPTH_BLOCK`-blocks holding such a value. Without
     transfer functions, or when they keep nothing: the box of voxels above the floor (its corners' centres)."""
     if transfers:
-        blocks = _kept_blocks(renderer, transfers)
-        if blocks is not None:
-            lo, hi = blocks
-            return _depth_of_boxes(renderer, geometry, lo, hi)
+        # a frame of four colour classes asks once per class (0.6-1.8 ms each on the head CT): remembered
+        key = (tuple(transfers), geometry.view_direction.tobytes(), geometry.centre.tobytes())
+        memo = getattr(renderer, "_depth_ranges", {})
+        found = memo.get(key)
+        if found is None:
+            blocks = _kept_blocks(renderer, transfers)
+            found = None if blocks is None else _depth_of_boxes(renderer, geometry, *blocks)
+            renderer._depth_ranges = remember(memo, key, found)  # type: ignore[attr-defined]
+        if found is not None:
+            return found
     lo = np.asarray(renderer.box_lo, dtype=float)[None, :]
     return _depth_of_boxes(renderer, geometry, lo, lo + np.asarray(renderer.box_shape, dtype=float) - 1.0)
 
