@@ -1,6 +1,7 @@
 """The effects' accuracy readout (EffectsView.estimate) against the measured error: depth cue, shading and both,
-dragged (from the basis) and settled (refined), against fvr_core.reference.bandlimited_projection of the
-ramp-weighted classified voxels, shaded as the frame is (docs/method.md, "The error estimate").
+dragged (from the basis) and settled (refined), against fvr_core.reference.footprint_projection of the
+ramp-weighted classified voxels (the projection averaged over each pixel's footprint: what the readout estimates,
+its pixels' ringing and resolution included), shaded as the frame is (docs/method.md, "The error estimate").
 
     python benchmarks/bench_effects_readout.py phantom   # the head phantom, 96 x 96 x 84 at 128^2 (a minute)
     python benchmarks/bench_effects_readout.py ct        # the Visible Human head CT downsampled 4x at 160^2
@@ -15,7 +16,7 @@ import numpy as np
 from fvr_core import FourierRenderer, TransferFunction, named_view, view_from_angles
 from fvr_core.depth import depth_range, ramp
 from fvr_core.effects import Effects, EffectsRequest, EffectsView
-from fvr_core.reference import bandlimited_projection, classified, relative_error
+from fvr_core.reference import classified, footprint_projection, relative_error
 from fvr_core.shading import shade
 
 
@@ -45,8 +46,8 @@ def run(name, vol, tfs, rots, size) -> None:
                     a, b = ramp(0.7, *depth_range(r, geo, [tf]))
                     cls = classified(vol, tf, r.floor)
                     refs[rname] = (
-                        bandlimited_projection(vol, geo, cls, period=period),
-                        bandlimited_projection(vol, geo, cls * (a + b * vox_z(vol, geo)), period=period),
+                        footprint_projection(vol, geo, cls, period=period),
+                        footprint_projection(vol, geo, cls * (a + b * vox_z(vol, geo)), period=period),
                     )
                 for ename, eff in EFFECTS.items():
                     req = EffectsRequest(rot, tf, "final", size, False, effects=eff)

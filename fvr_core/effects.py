@@ -25,7 +25,7 @@ import numpy as np
 from .antialias import suppress_ringing
 from .classes import MAX_CLASSES, ClassView, ColourClass, compose
 from .depth import DEPTH_RESIDUAL, check_strength, depth_cued_frame, depth_range, ramp
-from .estimate import shading_gain
+from .estimate import footprint_gap, shading_gain
 from .renderer import SLICE_RESIDUAL, FourierRenderer, Frame, ImageGeometry, PreprocessCancelled, RenderRequest, View
 from .shading import light_direction, shade
 from .transfer import TransferFunction
@@ -128,6 +128,9 @@ class EffectsFrame(Frame):
     exact: bool = False
     class_exact: tuple[bool, ...] = ()
     refined_after: TransferFunction | None = None
+    #: per plane of a final frame, the ringing and resolution of its (shaded) image
+    #: (:func:`~fvr_core.estimate.footprint_gap`, as a plain frame's ``footprint_gap``); empty for previews
+    footprint_gaps: tuple[float, ...] = ()
 
 
 def coverage_note(effects: Effects) -> str:
@@ -147,7 +150,7 @@ def coverage_note(effects: Effects) -> str:
         extras.append("shading's derivative of the error")
     if extras:
         text += ", with " + " and ".join(extras)
-    return text + "; not the pixels' ringing."
+    return text + "; and the pixels' ringing and resolution (final frames)."
 
 
 def effects_line(frame: EffectsFrame) -> str:
@@ -306,10 +309,21 @@ class EffectsView:
     ) -> EffectsFrame:
         """The EffectsFrame of the transfer functions' images: ringing suppressed (if asked), shaded, composed."""
         r, eff = self.renderer, request.effects
-        if request.antialias:
-            images = [suppress_ringing(im, r.voxels_per_pixel(geo)) for im in images]
+        ratio = r.voxels_per_pixel(geo)
+        shown = [suppress_ringing(im, ratio) for im in images] if request.antialias else images
         if eff.relief_px > 0:
-            images = [shade(im, geo.pixel_size, eff.light_deg, eff.relief_px * geo.pixel_size) for im in images]
+            relief = eff.relief_px * geo.pixel_size
+            shown = [shade(im, geo.pixel_size, eff.light_deg, relief) for im in shown]
+            if request.antialias:  # the shaded image without the filter, for the readout
+                images = [shade(im, geo.pixel_size, eff.light_deg, relief) for im in images]
+            else:
+                images = shown
+        gaps: tuple[float, ...] = ()
+        if request.quality == "final":  # the readout's ringing-and-resolution part, as a plain frame's
+            gaps = tuple(
+                footprint_gap(im, ratio, filtered=bool(request.antialias), shown=sh) for im, sh in zip(images, shown)
+            )
+        images = shown
         planes = np.stack(images).astype(np.float32, copy=False)
         rgb = compose(images, eff.classes) if eff.classes else None
         image = np.ascontiguousarray(rgb.max(axis=2) if rgb is not None else planes[0])
@@ -330,12 +344,14 @@ class EffectsView:
             exact=all(exact),
             class_exact=tuple(bool(e) for e in exact),
             refined_after=r.refined_transfer,
+            footprint_gaps=gaps,
         )
 
     def estimate(self, request: EffectsRequest, frame: EffectsFrame | None = None) -> dict:
         """The accuracy readout of an effects frame: per transfer function its estimated relative error
-        (truncation to the basis and slice interpolation, root sum of squares; the pixels' ringing is not
-        counted), the worst as ``image_relative_error``, and ``covers`` (:func:`coverage_note`).
+        (truncation to the basis, slice interpolation and, with a final ``frame``, its pixels' ringing and
+        resolution, ``frame.footprint_gaps``: root sum of squares), the worst as ``image_relative_error``, and
+        ``covers`` (:func:`coverage_note`).
 
         * Plain or colour classes: the renderer's estimate (:meth:`FourierRenderer.error_estimate`).
         * Depth cue: the truncation of the depth-weighted volume, each voxel's difference weighted by the ramp
@@ -381,7 +397,10 @@ class EffectsView:
                 gain = shading_gain(frame.planes[i], geo.pixel_size, eff.light_deg, eff.relief_px * geo.pixel_size)
                 entry["shading_gain"] = gain
                 trunc *= gain
-            total = math.sqrt(trunc * trunc + interp * interp) if kept else math.nan
+            gaps = frame.footprint_gaps if frame is not None else ()
+            res = gaps[i] if i < len(gaps) else 0.0  # where the frame has it (final frames)
+            entry["resolution"] = res
+            total = math.sqrt(trunc * trunc + interp * interp + res * res) if kept else math.nan
             entry["image_relative_error"] = total
             per.append(entry)
             if math.isfinite(total):

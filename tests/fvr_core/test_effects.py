@@ -4,6 +4,7 @@ depth_cued_frame, shade, compose), settled frames are exact, and bad effects are
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ from fvr_core import FourierRenderer, TransferFunction
 from fvr_core.classes import ClassView, compose
 from fvr_core.depth import depth_cued_frame, depth_range, ramp
 from fvr_core.effects import Effects, EffectsRequest, EffectsView, coverage_note
-from fvr_core.reference import bandlimited_projection, classified, relative_error
+from fvr_core.reference import bandlimited_projection, classified, footprint_projection, relative_error
+from fvr_core.renderer import SLICE_RESIDUAL
 from fvr_core.shading import shade
 from tests.fvr_core.test_classes import CLASSES, _ct_like, _rotation
 
@@ -121,7 +123,10 @@ def test_the_estimate_covers_each_class_and_says_what_it_does_not(ct) -> None:
     assert r.refined_transfer == CLASSES[-1].transfer
     held = ev.estimate(_request(Effects(tuple(CLASSES))), settled)
     assert all(p["truncation"] == 0.0 and p["refined"] for p in held["per_transfer"])
-    assert held["image_relative_error"] < 1e-3 < est["image_relative_error"]
+    # what remains is the slice interpolation and the pixels' ringing and resolution, counted as a plain frame's
+    for p in held["per_transfer"]:
+        assert p["image_relative_error"] == pytest.approx(math.hypot(SLICE_RESIDUAL["float32"], p["resolution"]))
+    assert est["image_relative_error"] > held["image_relative_error"]
     assert ClassView  # the class images of one view are ClassView's (fvr_core.classes)
 
 
@@ -175,8 +180,9 @@ def measured_and_estimated(
     r: FourierRenderer, effects: Effects, tf: TransferFunction, rotation: np.ndarray, settle: bool, size: int = 96
 ) -> tuple[float, float, dict]:
     """(measured, estimated, readout) for a frame with ``effects`` of ``tf``: its relative error against the
-    reference (the band-limited projection of the classified voxels, each weighted by the depth ramp at its own
-    depth when the depth cue is on, then shaded as the frame is) and EffectsView.estimate's figure for it."""
+    reference (the projection of the classified voxels averaged over each pixel's footprint, as the readout
+    promises for plain frames, each voxel weighted by the depth ramp at its own depth when the depth cue is on,
+    then shaded as the frame is) and EffectsView.estimate's figure for it."""
     vol = r.volume
     ev = EffectsView(r)
     req = EffectsRequest(rotation, tf, "final", size, False, effects=effects)
@@ -189,7 +195,7 @@ def measured_and_estimated(
         ijk = np.indices(vol.shape).reshape(3, -1).T.astype(float)
         z = ((vol.world_from_index(ijk) - geo.centre) @ geo.view_direction).reshape(vol.shape)
         values = values * (a + b * z)
-    ref = bandlimited_projection(vol, geo, values, period=r.working_geometry(geo).shape)
+    ref = footprint_projection(vol, geo, values, period=r.working_geometry(geo).shape)
     if effects.relief_px > 0:
         ref = shade(ref, geo.pixel_size, effects.light_deg, effects.relief_px * geo.pixel_size)
     readout = ev.estimate(req, frame)
@@ -220,6 +226,8 @@ def test_the_readout_of_depth_cue_with_shading_is_within_its_factors_of_the_meas
     eff = Effects(depth=0.7, relief_px=3.0, light_deg=300.0)
     for tf in READOUT_TRANSFERS:
         m, e, readout = measured_and_estimated(r, eff, tf, _rotation(5), settle=False)
-        assert m / UNDER <= e <= OVER * m, (tf.describe(), m, e)  # measured 0.97-1.20
+        assert m / UNDER <= e <= OVER * m, (tf.describe(), m, e)
     m, e, readout = measured_and_estimated(r, eff, READOUT_TRANSFERS[0], _rotation(5), settle=True)
-    assert readout["per_transfer"][0]["refined"] and e == pytest.approx(DEPTH_RESIDUAL) and m / UNDER <= e
+    entry = readout["per_transfer"][0]
+    assert entry["refined"] and e == pytest.approx(math.hypot(DEPTH_RESIDUAL, entry["resolution"]))
+    assert m / UNDER <= e <= OVER * m, (m, e)  # settled: the pixels' ringing and resolution remain
