@@ -162,8 +162,8 @@ class History:
         framing); the volume shown, cropped, makes the crop a step (undoing it crops back)."""
         restored, self._crop_restored = self._crop_restored, None
         if self._current is not None and self._same_volume():
-            if restored is not None and self._current is restored:  # an undone or redone crop: no new step
-                return
+            if restored is not None and self._current is restored and _same_crop(restored.crop, _crop_of(info)):
+                return  # an undone or redone crop: no new step
             parts: dict = {"crop": _crop_of(info)}
             framing = self._framing()
             if framing is not None:  # the crop's zoom to fit belongs to its step
