@@ -7,6 +7,7 @@ the window adds the menus, the toolbar and the status bar, and persists its layo
 from __future__ import annotations
 
 import gc
+import os
 from typing import Any
 
 from PySide6.QtCore import QEventLoop, QPoint, QSettings, Qt, Signal
@@ -81,6 +82,18 @@ def _import_late_modules() -> None:
     load_runtime()
 
 
+def _software_gl_in_the_gui_thread() -> None:
+    """On 2 cores, Mesa's software GL (llvmpipe) rasterises in the thread that draws, not in threads of its own.
+
+    Its two rasteriser threads competed for the 2 cores with the render thread's kernels while the GUI thread
+    waited for them: with the 3-D pane open on the head CT the GUI thread's longest stall was 49-85 ms in 4 of 5
+    bench_gui runs (wall 2-4x its CPU time in those gaps), with ``LP_NUM_THREADS=0`` 43-55 ms (2 of 3 within
+    50 ms) and the pane's frame 7-8 ms instead of 10-15. Read when the first GL context is made; a value the
+    user set is kept, and other GL drivers ignore it. (Not measured on more cores: left to Mesa there.)"""
+    if (os.cpu_count() or 1) <= 2:
+        os.environ.setdefault("LP_NUM_THREADS", "0")
+
+
 def _one_blas_thread() -> None:
     """The viewer's BLAS calls (the basis's small matrix products, a frame's coefficients) run in one thread.
 
@@ -144,6 +157,7 @@ class MainWindow(QMainWindow):
     warning_shown = Signal(str)
 
     def __init__(self, scripted: bool = False, parent: QWidget | None = None) -> None:
+        _software_gl_in_the_gui_thread()  # before any GL context of the process
         super().__init__(parent)
         self.setWindowTitle("FVR viewer")
         self.setAcceptDrops(True)
