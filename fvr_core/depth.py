@@ -56,7 +56,7 @@ __all__ = [
 ]
 
 #: voxels per axis of the blocks on which :func:`depth_range` finds what a transfer function keeps (the head CT:
-#: 64 x 64 x 30 blocks, their value ranges made in 0.1-0.2 s once, a depth range in well under a millisecond)
+#: 64 x 64 x 30 blocks, their value ranges made once in 0.41 s, a depth range then 0.6 ms, four classes' 1.8 ms)
 DEPTH_BLOCK = 8
 
 #: how the derivative along the view is taken (see the module docstring)
@@ -129,9 +129,9 @@ def _kept_interval(tf: TransferFunction) -> tuple[float, float]:
     return float(tf.lo) - half, hi + half
 
 
-def _block_ranges(renderer: FourierRenderer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(min, max, first index) of every DEPTH_BLOCK-block of the renderer's volume: (bx, by, bz) value arrays
-    and the (3,) block counts' starts per axis as a tuple of index arrays; made once, kept on the renderer."""
+def _block_ranges(renderer: FourierRenderer) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """(min, max, starts) of the DEPTH_BLOCK-blocks of the renderer's volume: (bx, by, bz) value arrays and, per
+    axis, the blocks' first voxel indices; made once, kept on the renderer."""
     held = getattr(renderer, "_depth_blocks", None)
     if held is not None and held[0] is renderer.volume.data:
         return held[1]
@@ -143,7 +143,7 @@ def _block_ranges(renderer: FourierRenderer) -> tuple[np.ndarray, np.ndarray, np
         vmax = np.fmax.reduceat(vmax, idx, axis=axis)
     found = (vmin.astype(np.float64), vmax.astype(np.float64), starts)
     renderer._depth_blocks = (data, found)  # type: ignore[attr-defined]
-    return found  # type: ignore[return-value]
+    return found
 
 
 def _kept_blocks(
@@ -156,7 +156,7 @@ def _kept_blocks(
     floor = float(renderer.floor)
     for tf in transfers:
         a, b = _kept_interval(tf)
-        kept |= (vmax >= max(a, floor)) & (vmin <= b) & (vmax > floor)
+        kept |= (vmax > floor) & (vmax >= a) & (vmin <= b)
     where = np.nonzero(kept)
     if where[0].size == 0:
         return None

@@ -310,18 +310,18 @@ class EffectsView:
         """The EffectsFrame of the transfer functions' images: ringing suppressed (if asked), shaded, composed."""
         r, eff = self.renderer, request.effects
         ratio = r.voxels_per_pixel(geo)
-        shown = [suppress_ringing(im, ratio) for im in images] if request.antialias else images
-        if eff.relief_px > 0:
-            relief = eff.relief_px * geo.pixel_size
-            shown = [shade(im, geo.pixel_size, eff.light_deg, relief) for im in shown]
-            if request.antialias:  # the shaded image without the filter, for the readout
-                images = [shade(im, geo.pixel_size, eff.light_deg, relief) for im in images]
-            else:
-                images = shown
+
+        def shaded(im: np.ndarray) -> np.ndarray:
+            if eff.relief_px <= 0:
+                return im
+            return shade(im, geo.pixel_size, eff.light_deg, eff.relief_px * geo.pixel_size)
+
+        raw = [shaded(im) for im in images]  # without the ringing filter: what the readout's gap compares
+        shown = [shaded(suppress_ringing(im, ratio)) for im in images] if request.antialias else raw
         gaps: tuple[float, ...] = ()
         if request.quality == "final":  # the readout's ringing-and-resolution part, as a plain frame's
             gaps = tuple(
-                footprint_gap(im, ratio, filtered=bool(request.antialias), shown=sh) for im, sh in zip(images, shown)
+                footprint_gap(im, ratio, filtered=bool(request.antialias), shown=sh) for im, sh in zip(raw, shown)
             )
         images = shown
         planes = np.stack(images).astype(np.float32, copy=False)

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -143,9 +145,10 @@ def test_bad_strengths_are_named() -> None:
 
 def test_the_readout_of_a_depth_cued_frame_is_within_its_factors_and_settled_names_its_residual() -> None:
     """The accuracy readout covers the depth cue: dragged, the depth-weighted truncation of the basis (no exact
-    edges) within 2x of the error measured against the projection of the ramp-weighted voxels and never under it
-    by more than 1.5x, on the head phantom at three thresholds; settled, the depth-cued slice's residual
-    (DEPTH_RESIDUAL, not 0), at or above the measured."""
+    edges) within 2x of the error measured against the projection of the ramp-weighted voxels averaged over each
+    pixel's footprint and never under it by more than 1.5x, on the head phantom at three thresholds; settled, the
+    depth-cued slice's residual (DEPTH_RESIDUAL, not 0) with the pixels' ringing and resolution, within the same
+    factors."""
     from fvr_core.depth import DEPTH_RESIDUAL
     from fvr_core.effects import Effects
     from tests.fvr_core.test_classes import _rotation
@@ -154,10 +157,12 @@ def test_the_readout_of_a_depth_cued_frame_is_within_its_factors_and_settled_nam
     r = FourierRenderer(head_phantom_small(), image_size=96, cache=None)
     for tf in READOUT_TRANSFERS:
         m, e, readout = measured_and_estimated(r, Effects(depth=0.7), tf, _rotation(5), settle=False)
-        assert m / UNDER <= e <= OVER * m, (tf.describe(), m, e)  # measured 1.00
+        assert m / UNDER <= e <= OVER * m, (tf.describe(), m, e)
         assert not readout["per_transfer"][0]["refined"] and readout["per_transfer"][0]["truncation"] > 0.0
     m, e, readout = measured_and_estimated(r, Effects(depth=0.7), READOUT_TRANSFERS[0], view_from_angles(0, 0), True)
-    assert readout["per_transfer"][0]["refined"] and e == pytest.approx(DEPTH_RESIDUAL) and m <= e
+    entry = readout["per_transfer"][0]
+    assert entry["refined"] and e == pytest.approx(math.hypot(DEPTH_RESIDUAL, entry["resolution"]))
+    assert m / UNDER <= e <= OVER * m, (m, e)
 
 
 def test_depth_weighted_projection_of_a_column_and_of_two_voxels_is_the_hand_computed_one() -> None:
