@@ -56,7 +56,8 @@ __all__ = [
 ]
 
 #: voxels per axis of the blocks on which :func:`depth_range` finds what a transfer function keeps (the head CT:
-#: 64 x 64 x 30 blocks, their value ranges made once in 0.41 s, a depth range then 0.6 ms, four classes' 1.8 ms)
+#: 64 x 64 x 30 blocks, their value ranges made once in 0.41 s; the kept blocks' corners once per transfer
+#: functions, then a new view's depth range is one small product)
 DEPTH_BLOCK = 8
 
 #: how the derivative along the view is taken (see the module docstring)
@@ -90,32 +91,30 @@ def depth_range(
     """(z_near, z_far) in mm along the view from the image plane of what ``transfers`` keep (a weight above 0 and
     a value above the floor): the voxel centres of the :data:`DEPTH_BLOCK`-blocks holding such a value. Without
     transfer functions, or when they keep nothing: the box of voxels above the floor (its corners' centres)."""
+    corners = None
     if transfers:
-        # a frame of four colour classes asks once per class (0.6-1.8 ms each on the head CT): remembered
-        key = (tuple(transfers), geometry.view_direction.tobytes(), geometry.centre.tobytes())
-        memo = getattr(renderer, "_depth_ranges", {})
-        found = memo.get(key)
-        if found is None:
+        # the kept blocks' corners depend on the transfer functions only: remembered (0.2 ms on bonsai, a frame
+        # of four colour classes asks once per class), so a new view costs one small product
+        key = tuple(transfers)
+        memo = getattr(renderer, "_depth_corners", {})
+        if key not in memo:
             blocks = _kept_blocks(renderer, transfers)
-            found = None if blocks is None else _depth_of_boxes(renderer, geometry, *blocks)
-            renderer._depth_ranges = remember(memo, key, found)  # type: ignore[attr-defined]
-        if found is not None:
-            return found
-    lo = np.asarray(renderer.box_lo, dtype=float)[None, :]
-    return _depth_of_boxes(renderer, geometry, lo, lo + np.asarray(renderer.box_shape, dtype=float) - 1.0)
+            memo = remember(memo, key, None if blocks is None else _corners(renderer, *blocks))
+            renderer._depth_corners = memo  # type: ignore[attr-defined]
+        corners = memo[key]
+    if corners is None:
+        lo = np.asarray(renderer.box_lo, dtype=float)[None, :]
+        corners = _corners(renderer, lo, lo + np.asarray(renderer.box_shape, dtype=float) - 1.0)
+    z = (corners - geometry.centre) @ geometry.view_direction
+    return float(z.min()), float(z.max())
 
 
-def _depth_of_boxes(
-    renderer: FourierRenderer, geometry: ImageGeometry, lo: np.ndarray, hi: np.ndarray
-) -> tuple[float, float]:
-    """The depth range of index boxes ``lo``..``hi`` ((n, 3) voxel centres, inclusive) along the view."""
-    a = renderer.volume.index_to_world
-    d = geometry.view_direction
-    grad = a.T @ d  # z per index step along each axis
-    z0 = float((renderer.volume.world_from_index(np.zeros(3)) - geometry.centre) @ d)
-    near = np.minimum(lo * grad, hi * grad).sum(axis=1)
-    far = np.maximum(lo * grad, hi * grad).sum(axis=1)
-    return z0 + float(near.min()), z0 + float(far.max())
+def _corners(renderer: FourierRenderer, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The world points (8 n, 3) of the corners of index boxes ``lo``..``hi`` ((n, 3) voxel centres, inclusive):
+    along any view their depths span the boxes' own."""
+    pick = np.array([[b >> a & 1 for a in range(3)] for b in range(8)], bool)  # (8, 3): hi where True
+    ijk = np.where(pick[None, :, :], hi[:, None, :], lo[:, None, :]).reshape(-1, 3)
+    return renderer.volume.world_from_index(ijk)
 
 
 def _kept_interval(tf: TransferFunction) -> tuple[float, float]:
