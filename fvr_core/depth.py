@@ -8,7 +8,9 @@ slice (docs/method.md, "Depth cueing"). Two routes (``method``):
 * ``'gather'`` (default): one pass over each sample's kernel taps sums them twice, with the ES kernel's weights
   (the slice) and with the derivative of the tensor-product kernel along u = A^T d (the view direction in index
   frequency), ``_depth_kernels``: the slice and dS/dt together. Measured on bonsai at 256^2 (2 loaded cores,
-  interleaved with plain new views): 1.8x the plain new view from the basis spectra, 1.5x refined.
+  interleaved with plain new views): 1.8x the plain new view from the basis spectra, 1.5x refined; quiet
+  (``bench_engine.py``, bonsai and the head CT): 1.26-1.59x from the basis, 2.6-3.6x refined (the plain refined
+  view slices half the plane, the depth-cued one all of it).
 * ``'difference'``: a central difference of two slices of the same spectra read at kappa +- h u through the
   renderer's own slicer, S_z = (i / 2 pi) (S_+ - S_-) / (2 h), the plain term their mean (S_+ + S_-) / 2:
   2.3x and 2.5x the plain new view in the same measurement.
