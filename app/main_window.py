@@ -86,8 +86,8 @@ def _software_gl_in_the_gui_thread() -> None:
     """On 2 cores, Mesa's software GL (llvmpipe) rasterises in the thread that draws, not in threads of its own.
 
     Its two rasteriser threads competed for the 2 cores with the render thread's kernels while the GUI thread
-    waited for them: with the 3-D pane open on the head CT the GUI thread's longest stall was 49-85 ms in 4 of 5
-    bench_gui runs (wall 2-4x its CPU time in those gaps), with ``LP_NUM_THREADS=0`` 43-55 ms (2 of 3 within
+    waited for them: with the 3-D pane open on the head CT the GUI thread's longest stall was 49-85 ms in 5
+    bench_gui runs (wall 2-4x its CPU time in those gaps), with ``LP_NUM_THREADS=0`` 40-62 ms in 9 (6 within
     50 ms) and the pane's frame 7-8 ms instead of 10-15. Read when the first GL context is made; a value the
     user set is kept, and other GL drivers ignore it. (Not measured on more cores: left to Mesa there.)"""
     if (os.cpu_count() or 1) <= 2:
