@@ -4,6 +4,7 @@ of it stalls the GUI."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,11 +15,24 @@ from fvr_core.crop import find_table
 
 from .jobs import BACKGROUND_NICE, lower_thread_priority, user_message
 
-__all__ = ["LOD_TRIANGLES", "SurfaceRequest", "SurfaceWorker", "level_of_detail", "surface_levels", "threshold_surface"]
+__all__ = [
+    "FULL_TRIANGLES",
+    "LOD_TRIANGLES",
+    "SurfaceRequest",
+    "SurfaceWorker",
+    "level_of_detail",
+    "surface_levels",
+    "threshold_surface",
+]
 
 #: triangles (about) of the surface the pane draws while its view moves: a frame of the pane in software GL
 #: (llvmpipe) costs about 0.5 ms per thousand triangles, and the head CT's skin has 36 000
 LOD_TRIANGLES = 6000
+#: most triangles (about) of the surface the pane draws at rest; a surface with more is decimated to this many.
+#: The head CT's skin has 36 000, but at 0 HU (the soft tissue's noise) its surface has 87 000: that frame took the
+#: GUI thread 56-60 ms in software GL (benchmarks/bench_gui.py, the 3-D pane open), over the 50 ms stall target
+#: on its own; 40 000 keep a frame near 20-25 ms, so that a busy machine's doubling stays within it
+FULL_TRIANGLES = 40_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,8 +87,8 @@ def level_of_detail(mesh, triangles: int = LOD_TRIANGLES):
         return mesh
     extent = np.ptp(np.asarray(mesh.bounds, float).reshape(3, 2), axis=1)
     extent = np.maximum(extent, 1e-6 * extent.max())
-    out, n = None, 32.0
-    for _ in range(2):  # a surface's triangles grow with the bins' count squared: one trial, one correction
+    out, n = None, 32.0 * math.sqrt(triangles / LOD_TRIANGLES)  # 32 bins gave the head's skin 6 000
+    for _ in range(3):  # a surface's triangles grow with the bins' count squared: a trial, two corrections
         bins = np.maximum(2, np.round(n * extent / extent.max())).astype(int)
         f = vtkQuadricClustering()
         f.SetInputData(mesh)
@@ -101,7 +115,8 @@ class SurfaceWorker(QObject):
     Signals
     -------
     built(int, object)
-        Request id and a list of (level, surface, level of detail), one per level (PolyData, or None for
+        Request id and a list of (level, surface of at most about FULL_TRIANGLES, level of detail), one per level
+        (PolyData, or None for
         both where the level is outside the values).
     table_found(int, object)
         Request id and the fvr_core.crop.TableCrop found on the coarse copy (None: no table).
@@ -126,6 +141,8 @@ class SurfaceWorker(QObject):
             surfaces = []
             for lv in req.levels:
                 mesh = threshold_surface(req.coarse, req.affine, lv)
+                if mesh is not None:
+                    mesh = level_of_detail(mesh, FULL_TRIANGLES)
                 surfaces.append((lv, mesh, None if mesh is None else level_of_detail(mesh)))
             self.built.emit(req.id, surfaces)
         except Exception as exc:  # no exception leaves a worker slot
