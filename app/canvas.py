@@ -15,6 +15,9 @@ and keyboard navigation keep working; files dropped on it are passed on (``files
 
 from __future__ import annotations
 
+import math
+import time
+
 import numpy as np
 from OpenGL import GL
 from PySide6.QtCore import QEvent, QPointF, QRect, QRectF, Qt, QTimer, Signal
@@ -63,6 +66,9 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
     invert_changed = Signal(bool)
 
     FIT_FRACTION = 0.94
+    #: after a paint the GUI thread is left this long (s) before other long GUI work (the 3-D pane's frames)
+    #: starts: a turn of the event loop, so that input and timers are served between the two
+    PAINT_QUIET_S = 0.004
 
     def __init__(self) -> None:
         super().__init__()
@@ -70,6 +76,8 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         self._frame: Frame | None = None
         self._uploaded: Frame | None = None
         self._announced: Frame | None = None
+        self._paint_due = False  # update() asked for a paint that has not run yet
+        self._painted_at = -math.inf  # perf_counter() at the end of the last paint
         self._window = (0.0, 1.0)
         self._invert = False
         self._zoom = 1.0
@@ -113,6 +121,20 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
     @property
     def pan(self) -> tuple[float, float]:
         return self._pan.x(), self._pan.y()
+
+    def update(self, *args) -> None:  # type: ignore[override]
+        """Schedule a paint (Qt's ``update``), remembered for :meth:`paint_busy`."""
+        self._paint_due = True
+        super().update(*args)
+
+    def paint_busy(self) -> bool:
+        """Whether a paint is scheduled, or one ended less than PAINT_QUIET_S ago: other long work in the GUI
+        thread (a frame of the 3-D pane, 8-25 ms in software GL) waits, so that it never runs back to back with
+        an X-ray paint (8-12 ms) within one stall (benchmarks/bench_gui.py: the two together made the longest
+        gaps while the view turned, 45-55 ms against the 50 ms target)."""
+        if not self.isExposed():  # no paint comes while the canvas is not on screen
+            return False
+        return self._paint_due or time.perf_counter() - self._painted_at < self.PAINT_QUIET_S
 
     def set_frame(self, frame: Frame | None) -> None:
         """Show a frame (uploaded to the texture at the next paint)."""
@@ -220,7 +242,9 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
 
     def paintGL(self) -> None:
         self.paints += 1
+        self._paint_due = False
         frame = self._render()
+        self._painted_at = time.perf_counter()
         if frame is not None and frame is not self._announced:
             self._announced = frame
             self.frames_painted += 1

@@ -227,7 +227,8 @@ class MainWindow(QMainWindow):
         # a new file's history starts at its opening state (fitted or remembered framing); a crop is a step
         self.history.follow_crop(lambda b: self.opener.crop(b, refit=False), lambda: self.installer.same_volume)
         self.installer.volume_loaded.connect(self.history.installed)
-        self.navigator = NavigatorPane(model, self.opener.crop, self)  # the 3-D pane: hidden until shown
+        # the 3-D pane: hidden until shown; its frames keep out of the X-ray's paints
+        self.navigator = NavigatorPane(model, self.opener.crop, self, xray_busy=self.canvas.paint_busy)
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         # colour classes, depth cue and shading: a dock of its own and the histogram's class regions
         self.effects = EffectsController(

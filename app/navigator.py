@@ -54,6 +54,10 @@ RENDER_INTERVAL_MS = 250
 #: while the view (or the threshold) moves the pane draws each surface's level of detail (about
 #: surface_worker.LOD_TRIANGLES triangles); the full surface once it has rested this long (ms), or at a release
 DETAIL_REST_MS = 400
+#: a frame of the pane waits while the X-ray paints (``xray_busy``), at most this long (ms), checking every
+#: POSTPONE_STEP_MS
+MAX_POSTPONE_MS = 100
+POSTPONE_STEP_MS = 2
 
 
 def camera_from_rotation(rotation: np.ndarray, focal: np.ndarray, distance: float) -> tuple:
@@ -97,8 +101,18 @@ class NavigatorPane(QDockWidget):
     table_proposed = Signal(object)
     _build_requested = Signal(object)
 
-    def __init__(self, model: ViewModel, crop: Callable[[Any], None], parent: QWidget | None = None) -> None:
+    def __init__(
+        self,
+        model: ViewModel,
+        crop: Callable[[Any], None],
+        parent: QWidget | None = None,
+        xray_busy: Callable[[], bool] | None = None,
+    ) -> None:
         super().__init__("3-D navigator", parent)
+        #: whether the X-ray's canvas paints now or has just painted (ImageCanvas.paint_busy): a frame of the pane
+        #: then waits a turn of the event loop, so that the two never make one stall together
+        self._xray_busy = xray_busy or (lambda: False)
+        self._postponed_since: float | None = None
         self.setObjectName("navigator_dock")
         self._model = model
         self._crop = crop
@@ -493,7 +507,7 @@ class NavigatorPane(QDockWidget):
             self._actors[lod].SetVisibility(self._moving)
 
     def _render_now(self) -> None:
-        if self.plotter is not None:
+        if self.plotter is not None and not self._postpone():
             self._show_detail()
             self._last_render = time.perf_counter()
             iren = self.plotter.iren.interactor
@@ -505,6 +519,18 @@ class NavigatorPane(QDockWidget):
                 self.plotter.repaint()
             finally:
                 iren.SetEnableRender(False)
+
+    def _postpone(self) -> bool:
+        """True (and the frame asked again in POSTPONE_STEP_MS) while the X-ray paints, for at most
+        MAX_POSTPONE_MS."""
+        now = time.perf_counter()
+        if self._postponed_since is None:
+            self._postponed_since = now
+        if self._xray_busy() and now - self._postponed_since < 1e-3 * MAX_POSTPONE_MS:
+            self._render_timer.start(POSTPONE_STEP_MS)
+            return True
+        self._postponed_since = None
+        return False
 
     def _on_camera_moved(self, finished: bool) -> None:
         """A drag in the pane moved the camera: its rotation is the view's (linked camera only)."""

@@ -19,7 +19,8 @@ it also prints the pane's frames of each phase, with the median and longest time
 a soft edge of width W (the pane then draws its translucent band too).
 
 It reports per phase the GUI thread's longest stall (a 5 ms QTimer heartbeat measures the gaps between its
-ticks), displayed frames per second (distinct frames painted) and the time from the release to the painted
+ticks; for the three longest of a phase, the GUI thread's CPU time in them and the X-ray paints and 3-D pane
+frames they held), displayed frames per second (distinct frames painted) and the time from the release to the painted
 final-quality frame of that state. Targets: stall <= 50 ms in every phase, >= 20 fps slider and >= 15 fps
 rotation (idle), final frame <= 150 ms after the last event (idle). ``--size 0`` renders at the viewer's
 automatic resolution. ``--smoke`` runs short phases on the small head phantom (for the test suite).
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         scratch_cache = tempfile.mkdtemp(prefix="fvr-bench-gui-cache-")
         os.environ["FVR_CACHE_DIR"] = scratch_cache
 
-    from PySide6.QtCore import QCoreApplication, QEvent, QPoint, QPointF, QSettings, Qt, QTimer
+    from PySide6.QtCore import QCoreApplication, QEvent, QObject, QPoint, QPointF, QSettings, Qt, QTimer
     from PySide6.QtGui import QMouseEvent
     from PySide6.QtWidgets import QApplication, QStyle, QStyleOptionSlider
 
@@ -207,6 +208,35 @@ def main(argv: list[str] | None = None) -> int:
     heartbeat.timeout.connect(beat)
     painted: list[tuple[float, object]] = []
     win.canvas.frame_shown.connect(lambda f: painted.append((time.perf_counter(), f)))
+    # the GUI thread's long jobs, to say what each worst gap held: (start, end, "X" an X-ray paint from its update
+    # request to its swap | "P" a frame of the 3-D pane's VTK window)
+    jobs: list[tuple[float, float, str]] = []
+    paint_start = [0.0]
+
+    class PaintClock(QObject):
+        def eventFilter(self, obj, event) -> bool:
+            if event.type() in (QEvent.Type.UpdateRequest, QEvent.Type.Expose):
+                paint_start[0] = time.perf_counter()
+            return False
+
+    clock = PaintClock()
+    win.canvas.installEventFilter(clock)
+    win.canvas.frameSwapped.connect(lambda: jobs.append((paint_start[0], time.perf_counter(), "X")))
+    if args.navigator:
+        pane_start = [0.0]
+        nav.plotter.ren_win.AddObserver("StartEvent", lambda *_: pane_start.__setitem__(0, time.perf_counter()))
+        nav.plotter.ren_win.AddObserver("EndEvent", lambda *_: jobs.append((pane_start[0], time.perf_counter(), "P")))
+
+    def worst_gaps() -> list:
+        """The three longest gaps so far: [wall ms, GUI-thread CPU ms, what ran in it]."""
+        worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
+        return [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1), held(i)] for i in worst]
+
+    def held(i: int) -> str:
+        """The jobs within gap i, with their ms inside it (e.g. 'X8 P21'), '-' for none."""
+        a, b = beat_times[i] - gaps[i], beat_times[i]
+        inside = [f"{kind}{1e3 * (min(e, b) - max(s_, a)):.0f}" for s_, e, kind in jobs if e > a and s_ < b]
+        return " ".join(inside) or "-"
 
     def send(widget, kind, pos: QPoint, button, buttons) -> None:
         ev = QMouseEvent(
@@ -311,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         beat_times.clear()
         gap_cpu.clear()
         painted.clear()
+        jobs.clear()
         nav.render_ms.clear()
         nav.render_cpu_ms.clear()
 
@@ -327,12 +358,11 @@ def main(argv: list[str] | None = None) -> int:
         t0_, t1_ = run_drag(widget, path, args.seconds)
         remember_worst_gap(name)  # before the settling below, whose waits are the benchmark's own
         stall = max(gaps) * 1e3 if gaps else math.nan
-        worst = [int(i) for i in np.argsort(gaps)[-3:]] if gaps else []
         phases[name] = {
             "fps": round(fps(t0_, t1_), 1),
             "final_latency_ms": round(final_latency(t1_), 1),
             "stall_ms": round(stall, 1),
-            "worst_gaps_ms": [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1)] for i in worst],
+            "worst_gaps_ms": worst_gaps(),
         }
         previews = [f for _, f in painted if f.quality == "preview"]
         if previews:
@@ -413,6 +443,7 @@ def main(argv: list[str] | None = None) -> int:
         "stall_ms": round(max(gaps) * 1e3 if gaps else math.nan, 1),
         "seconds": round(time.perf_counter() - t_start, 1),
         "result": str(done[0] if done else ""),
+        "turntable_worst_gaps_ms": worst_gaps(),
     }
     add_pane_renders(phases["turntable"])
     heartbeat.stop()
@@ -440,11 +471,15 @@ def main(argv: list[str] | None = None) -> int:
         f"bench_gui: {info.name} {info.shape[0]}x{info.shape[1]}x{info.shape[2]}, {info.n_spectra} spectra, "
         f"{size} final, built in {load_s:.1f} s ({results['platform']})"
     )
-    print(f"  {'phase':26s} {'stall ms':>9s} {'fps':>6s} {'final ms':>9s}  worst gaps [wall ms, GUI-thread CPU ms]")
+    print(
+        f"  {'phase':26s} {'stall ms':>9s} {'fps':>6s} {'final ms':>9s}  worst gaps "
+        "[wall ms, GUI-thread CPU ms, what ran in it: X-ray paints X, pane frames P, ms]"
+    )
     for name, ph in phases.items():
         fps_s = f"{ph['fps']:6.1f}" if "fps" in ph else f"{'-':>6s}"
         fin = f"{ph['final_latency_ms']:9.1f}" if "final_latency_ms" in ph else f"{'-':>9s}"
-        extra = ph.get("worst_gaps_ms", f"({ph.get('seconds', '')} s, {Path(str(ph.get('result', ''))).name})")
+        done_as = f"({ph.get('seconds', '')} s, {Path(str(ph.get('result', ''))).name})"
+        extra = ph.get("worst_gaps_ms") or f"{done_as} {ph.get('turntable_worst_gaps_ms', '')}"
         flags = (
             ""
             if ph.get("refinement_was_running", True) and ph.get("rebuild_was_running", True)

@@ -322,6 +322,8 @@ def test_a_moving_view_draws_the_level_of_detail_and_a_resting_one_the_full_surf
     turned = [time.perf_counter()]  # when the view last turned
     win.state.rotation_changed.connect(lambda _r: turned.append(time.perf_counter()))
     for target in (win.canvas, nav.plotter):  # the X-ray dragged, then the pane itself
+        # a frame asked before the drag is drawn first (one may wait up to MAX_POSTPONE_MS for an X-ray paint)
+        qtbot.waitUntil(lambda: not nav._render_timer.isActive(), timeout=2_000)
         drawn.clear()
         c = QPoint(target.width() // 2, target.height() // 2 + 40)
         _send(target, QEvent.Type.MouseButtonPress, c, L, L)
@@ -340,3 +342,29 @@ def test_a_moving_view_draws_the_level_of_detail_and_a_resting_one_the_full_surf
         qtbot.waitUntil(lambda: drawn[-1] == "full", timeout=DETAIL_REST_MS // 2)  # at the release, at once
         assert full.GetVisibility() and not lod.GetVisibility()
     assert len(nav.render_ms) > 0 and all(ms > 0 for ms in nav.render_ms)
+
+
+def test_a_pane_frame_waits_for_the_xray_paint_and_at_most_its_cap(qtbot, loaded) -> None:
+    """A frame of the pane and an X-ray paint asked at once: the pane draws after the paint and PAINT_QUIET_S more
+    (a turn of the event loop between them, not one stall of both); an X-ray that never rests delays it by at most
+    MAX_POSTPONE_MS."""
+    from app.navigator import MAX_POSTPONE_MS
+
+    win = loaded
+    canvas = win.canvas
+    nav = _show_pane(qtbot, win)
+    qtbot.waitUntil(lambda: not nav._render_timer.isActive(), timeout=2_000)
+    starts: list[float] = []
+    nav.plotter.ren_win.AddObserver("StartEvent", lambda *_: starts.append(time.perf_counter()))
+    for _ in range(8):
+        n, painted = len(starts), canvas.paints
+        canvas.update()
+        nav._render_later()
+        qtbot.waitUntil(lambda: len(starts) > n and canvas.paints > painted, timeout=2_000)
+        assert starts[n] >= canvas._painted_at + canvas.PAINT_QUIET_S - 1e-4, (starts[n], canvas._painted_at)
+        qtbot.wait(20)
+    nav._xray_busy = lambda: True  # an X-ray that paints without end
+    n, t0 = len(starts), time.perf_counter()
+    nav._render_later()
+    qtbot.waitUntil(lambda: len(starts) > n, timeout=2_000)
+    assert 0.9 * MAX_POSTPONE_MS <= 1e3 * (starts[n] - t0) <= MAX_POSTPONE_MS + 400
