@@ -76,8 +76,9 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         self._frame: Frame | None = None
         self._uploaded: Frame | None = None
         self._announced: Frame | None = None
-        self._paint_due = False  # update() asked for a paint that has not run yet
-        self._painted_at = -math.inf  # perf_counter() at the end of the last paint
+        self._paint_due = False  # update() asked for a paint that has not been swapped to the screen yet
+        self._painted_at = -math.inf  # perf_counter() at the end of the last paint (its swap)
+        self.frameSwapped.connect(self._swapped)
         self._window = (0.0, 1.0)
         self._invert = False
         self._zoom = 1.0
@@ -242,13 +243,17 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
 
     def paintGL(self) -> None:
         self.paints += 1
-        self._paint_due = False
         frame = self._render()
-        self._painted_at = time.perf_counter()
         if frame is not None and frame is not self._announced:
             self._announced = frame
             self.frames_painted += 1
             self.frame_shown.emit(frame)
+
+    def _swapped(self) -> None:
+        """A paint has reached the screen: with software GL the swap is most of it (5-6 ms of 8-12 here, where
+        llvmpipe rasterises and the image is copied to the X server)."""
+        self._paint_due = False
+        self._painted_at = time.perf_counter()
 
     def grab_image(self) -> QImage:
         """The canvas as shown (image and annotations), painted afresh into the back buffer and read back."""

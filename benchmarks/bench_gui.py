@@ -233,9 +233,14 @@ def main(argv: list[str] | None = None) -> int:
         return [[round(1e3 * gaps[i], 1), round(1e3 * gap_cpu[i], 1), held(i)] for i in worst]
 
     def held(i: int) -> str:
-        """The jobs within gap i, with their ms inside it (e.g. 'X8 P21'), '-' for none."""
+        """The jobs within gap i, with their ms inside it and when they began in it (e.g. 'X8@0 P21@12': an X-ray
+        paint of 8 ms at its start, a pane frame of 21 ms 12 ms into it), '-' for none."""
         a, b = beat_times[i] - gaps[i], beat_times[i]
-        inside = [f"{kind}{1e3 * (min(e, b) - max(s_, a)):.0f}" for s_, e, kind in jobs if e > a and s_ < b]
+        inside = [
+            f"{kind}{1e3 * (min(e, b) - max(s_, a)):.0f}@{1e3 * (max(s_, a) - a):.0f}"
+            for s_, e, kind in jobs
+            if e > a and s_ < b
+        ]
         return " ".join(inside) or "-"
 
     def send(widget, kind, pos: QPoint, button, buttons) -> None:
@@ -358,11 +363,12 @@ def main(argv: list[str] | None = None) -> int:
         t0_, t1_ = run_drag(widget, path, args.seconds)
         remember_worst_gap(name)  # before the settling below, whose waits are the benchmark's own
         stall = max(gaps) * 1e3 if gaps else math.nan
+        worst = worst_gaps()  # before the wait for the final frame below
         phases[name] = {
             "fps": round(fps(t0_, t1_), 1),
             "final_latency_ms": round(final_latency(t1_), 1),
             "stall_ms": round(stall, 1),
-            "worst_gaps_ms": worst_gaps(),
+            "worst_gaps_ms": worst,
         }
         previews = [f for _, f in painted if f.quality == "preview"]
         if previews:
@@ -473,7 +479,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"  {'phase':26s} {'stall ms':>9s} {'fps':>6s} {'final ms':>9s}  worst gaps "
-        "[wall ms, GUI-thread CPU ms, what ran in it: X-ray paints X, pane frames P, ms]"
+        "[wall ms, GUI-thread CPU ms, what ran in it: X-ray paints X, pane frames P, ms@ms into it]"
     )
     for name, ph in phases.items():
         fps_s = f"{ph['fps']:6.1f}" if "fps" in ph else f"{'-':>6s}"

@@ -360,7 +360,7 @@ def test_a_pane_frame_waits_for_the_xray_paint_and_at_most_its_cap(qtbot, loaded
         n, painted = len(starts), canvas.paints
         canvas.update()
         nav._render_later()
-        qtbot.waitUntil(lambda: len(starts) > n and canvas.paints > painted, timeout=2_000)
+        qtbot.waitUntil(lambda n=n, painted=painted: len(starts) > n and canvas.paints > painted, timeout=2_000)
         assert starts[n] >= canvas._painted_at + canvas.PAINT_QUIET_S - 1e-4, (starts[n], canvas._painted_at)
         qtbot.wait(20)
     nav._xray_busy = lambda: True  # an X-ray that paints without end
