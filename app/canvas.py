@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 from OpenGL import GL
@@ -79,6 +80,12 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         self._paint_due = False  # update() asked for a paint that has not been swapped to the screen yet
         self._painted_at = -math.inf  # perf_counter() at the end of the last paint (its swap)
         self.frameSwapped.connect(self._swapped)
+        #: seconds another long job of the GUI thread still wants left to itself before a paint (the 3-D pane's
+        #: NavigatorPane.quiet_left; see paint_busy)
+        self.wait_for: Callable[[float], float] = lambda quiet: 0.0
+        self._paint_later = QTimer(self)
+        self._paint_later.setSingleShot(True)
+        self._paint_later.timeout.connect(lambda: QOpenGLWindow.update(self))
         self._window = (0.0, 1.0)
         self._invert = False
         self._zoom = 1.0
@@ -124,15 +131,21 @@ class ImageCanvas(CanvasInput, QOpenGLWindow):
         return self._pan.x(), self._pan.y()
 
     def update(self, *args) -> None:  # type: ignore[override]
-        """Schedule a paint (Qt's ``update``), remembered for :meth:`paint_busy`."""
+        """Schedule a paint (Qt's ``update``), remembered for :meth:`paint_busy`; right after a frame of the 3-D
+        pane it comes PAINT_QUIET_S later (``wait_for``), so that the two never run back to back."""
         self._paint_due = True
+        wait = self.wait_for(self.PAINT_QUIET_S)
+        if wait > 0.0:
+            if not self._paint_later.isActive():
+                self._paint_later.start(max(1, math.ceil(1e3 * wait)))
+            return
         super().update(*args)
 
     def paint_busy(self) -> bool:
         """Whether a paint is scheduled, or one ended less than PAINT_QUIET_S ago: other long work in the GUI
         thread (a frame of the 3-D pane, 8-25 ms in software GL) waits, so that it never runs back to back with
         an X-ray paint (8-12 ms) within one stall (benchmarks/bench_gui.py: the two together made the longest
-        gaps while the view turned, 45-55 ms against the 50 ms target)."""
+        gaps while the view turned, 45-55 ms against the 50 ms target); :meth:`update` waits for it in turn."""
         if not self.isExposed():  # no paint comes while the canvas is not on screen
             return False
         return self._paint_due or time.perf_counter() - self._painted_at < self.PAINT_QUIET_S

@@ -229,6 +229,7 @@ class MainWindow(QMainWindow):
         self.installer.volume_loaded.connect(self.history.installed)
         # the 3-D pane: hidden until shown; its frames keep out of the X-ray's paints
         self.navigator = NavigatorPane(model, self.opener.crop, self, xray_busy=self.canvas.paint_busy)
+        self.canvas.wait_for = self.navigator.quiet_left
         self.presets = PresetController(self, model, PresetStore(), self.show_error, status)
         # colour classes, depth cue and shading: a dock of its own and the histogram's class regions
         self.effects = EffectsController(

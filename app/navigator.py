@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import gc
 import itertools
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -113,6 +114,7 @@ class NavigatorPane(QDockWidget):
         #: then waits a turn of the event loop, so that the two never make one stall together
         self._xray_busy = xray_busy or (lambda: False)
         self._postponed_since: float | None = None
+        self._frame_end = -math.inf  # perf_counter() at the end of the pane's last frame
         self.setObjectName("navigator_dock")
         self._model = model
         self._crop = crop
@@ -299,6 +301,7 @@ class NavigatorPane(QDockWidget):
 
     def _frame_ended(self) -> None:
         wall, cpu = self._frame_start
+        self._frame_end = time.perf_counter()
         self.render_ms.append(1e3 * (time.perf_counter() - wall))
         self.render_cpu_ms.append(1e3 * (time.thread_time() - cpu))
 
@@ -519,6 +522,11 @@ class NavigatorPane(QDockWidget):
                 self.plotter.repaint()
             finally:
                 iren.SetEnableRender(False)
+
+    def quiet_left(self, quiet: float) -> float:
+        """Seconds until ``quiet`` seconds have passed since the pane's last frame ended (0.0 once they have): the
+        X-ray's paint waits that long after a frame of the pane, as the pane's frame waits for its paint."""
+        return max(0.0, self._frame_end + quiet - time.perf_counter())
 
     def _postpone(self) -> bool:
         """True (and the frame asked again in POSTPONE_STEP_MS) while the X-ray paints, for at most

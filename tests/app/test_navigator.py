@@ -344,10 +344,10 @@ def test_a_moving_view_draws_the_level_of_detail_and_a_resting_one_the_full_surf
     assert len(nav.render_ms) > 0 and all(ms > 0 for ms in nav.render_ms)
 
 
-def test_a_pane_frame_waits_for_the_xray_paint_and_at_most_its_cap(qtbot, loaded) -> None:
+def test_a_pane_frame_and_an_xray_paint_never_run_back_to_back(qtbot, loaded) -> None:
     """A frame of the pane and an X-ray paint asked at once: the pane draws after the paint and PAINT_QUIET_S more
-    (a turn of the event loop between them, not one stall of both); an X-ray that never rests delays it by at most
-    MAX_POSTPONE_MS."""
+    (a turn of the event loop between them, not one stall of both); a paint asked right after a frame of the pane
+    waits PAINT_QUIET_S too; an X-ray that never rests delays the pane by at most MAX_POSTPONE_MS."""
     from app.navigator import MAX_POSTPONE_MS
 
     win = loaded
@@ -363,6 +363,27 @@ def test_a_pane_frame_waits_for_the_xray_paint_and_at_most_its_cap(qtbot, loaded
         qtbot.waitUntil(lambda n=n, painted=painted: len(starts) > n and canvas.paints > painted, timeout=2_000)
         assert starts[n] >= canvas._painted_at + canvas.PAINT_QUIET_S - 1e-4, (starts[n], canvas._painted_at)
         qtbot.wait(20)
+    # and the reverse: an X-ray paint asked right after a frame of the pane comes PAINT_QUIET_S after that frame
+    from PySide6.QtCore import QObject
+
+    asked: list[float] = []
+
+    class UpdateClock(QObject):
+        def eventFilter(self, obj, event) -> bool:
+            if event.type() == QEvent.Type.UpdateRequest:
+                asked.append(time.perf_counter())
+            return False
+
+    clock = UpdateClock()
+    canvas.installEventFilter(clock)
+    for _ in range(5):
+        qtbot.wait(30)
+        nav.plotter.render()
+        ended, n = nav._frame_end, len(asked)
+        canvas.update()
+        qtbot.waitUntil(lambda n=n: len(asked) > n, timeout=2_000)
+        assert asked[n] >= ended + canvas.PAINT_QUIET_S - 1e-4, (asked[n], ended)
+    canvas.removeEventFilter(clock)
     nav._xray_busy = lambda: True  # an X-ray that paints without end
     n, t0 = len(starts), time.perf_counter()
     nav._render_later()
