@@ -116,8 +116,7 @@ class SurfaceWorker(QObject):
     -------
     built(int, object)
         Request id and a list of (level, surface of at most about FULL_TRIANGLES, level of detail), one per level
-        (PolyData, or None for
-        both where the level is outside the values).
+        (PolyData, or None for both where the level is outside the values).
     table_found(int, object)
         Request id and the fvr_core.crop.TableCrop found on the coarse copy (None: no table).
     failed(int, str)
