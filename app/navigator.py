@@ -302,7 +302,7 @@ class NavigatorPane(QDockWidget):
     def _frame_ended(self) -> None:
         wall, cpu = self._frame_start
         self._frame_end = time.perf_counter()
-        self.render_ms.append(1e3 * (time.perf_counter() - wall))
+        self.render_ms.append(1e3 * (self._frame_end - wall))
         self.render_cpu_ms.append(1e3 * (time.thread_time() - cpu))
 
     def eventFilter(self, obj: Any, event: QEvent) -> bool:

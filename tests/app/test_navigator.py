@@ -9,7 +9,7 @@ import json
 import time
 
 import numpy as np
-from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtCore import QEvent, QObject, QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication
@@ -364,8 +364,6 @@ def test_a_pane_frame_and_an_xray_paint_never_run_back_to_back(qtbot, loaded) ->
         assert starts[n] >= canvas._painted_at + canvas.PAINT_QUIET_S - 1e-4, (starts[n], canvas._painted_at)
         qtbot.wait(20)
     # and the reverse: an X-ray paint asked right after a frame of the pane comes PAINT_QUIET_S after that frame
-    from PySide6.QtCore import QObject
-
     asked: list[float] = []
 
     class UpdateClock(QObject):
