@@ -1,11 +1,12 @@
 """What the workers are asked and tell: VolumeInfo, PrepareJob, TurntableJob, the failure kinds, and the helpers
-both worker threads share (their CPU priority, user-readable messages). No Qt here."""
+both worker threads share (their CPU priority, the GIL's switch interval, user-readable messages). No Qt here."""
 
 from __future__ import annotations
 
 import enum
 import itertools
 import os
+import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -23,6 +24,7 @@ __all__ = [
     "ExportJob",
     "FailureKind",
     "lower_thread_priority",
+    "share_the_gil_often",
     "user_message",
     "BACKGROUND_NICE",
     "PREPARE_NICE",
@@ -198,6 +200,22 @@ def lower_thread_priority(nice: int = BACKGROUND_NICE) -> None:
             os.setpriority(os.PRIO_PROCESS, tid, nice)
     except (AttributeError, OSError, PermissionError):
         pass
+
+
+#: the longest a thread keeps the GIL while another waits for it (CPython's default is 5 ms)
+GIL_SWITCH_INTERVAL_S = 0.002
+
+
+def share_the_gil_often(interval: float = GIL_SWITCH_INTERVAL_S) -> None:
+    """Make the Python threads of this process hand the GIL over after ``interval`` seconds (never longer than
+    it is now): the GUI thread then waits at most about that long for a worker running Python code.
+
+    Measured here (2 cores): Pillow encoding a 12-frame turntable GIF (568 x 580) in the render thread, in 2 ms
+    calls, kept a 1 ms loop in the main thread from the GIL for 35-56 ms at the default 5 ms interval, and for
+    4-6 ms at 2 ms (and 1 ms); in the viewer that was the turntable's one stall over 50 ms.
+    """
+    if sys.getswitchinterval() > interval:
+        sys.setswitchinterval(interval)
 
 
 def user_message(exc: BaseException) -> str:

@@ -15,7 +15,7 @@ from PySide6.QtCore import QObject, QThread, Signal, Slot
 from fvr_core import Frame, RenderRequest, TransferFunction
 from fvr_core.effects import EffectsFrame
 
-from .jobs import ExportJob, FailureKind, PrepareJob, TurntableJob, VolumeInfo
+from .jobs import ExportJob, FailureKind, PrepareJob, TurntableJob, VolumeInfo, share_the_gil_often
 from .prepare_worker import PrepareWorker
 from .render_worker import RenderWorker, render_threads
 
@@ -108,6 +108,7 @@ class RenderService(QObject):
         self.refined_transfer: TransferFunction | None = None  # exact in the current spectra
         self.stale_dropped = 0  # frames dropped because a newer volume was installed
 
+        share_the_gil_often()  # the GUI thread shares the GIL with the worker threads made here
         self._render_thread = QThread()
         self._render_thread.setObjectName("fvr-render")
         self._prepare_thread = QThread()

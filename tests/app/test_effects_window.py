@@ -223,15 +223,19 @@ def test_colour_save_renders_the_visible_region_at_the_export_resolution(
     d = Dialogs(monkeypatch)
     d.typed = (str(out), "Class planes (*.npy)")
     ticks: list[float] = []
-    timer = QTimer(interval=10)
+    finished: list[float] = []
+    timer = QTimer(interval=1)
     timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
+    win.service.export_finished.connect(lambda *_: finished.append(time.perf_counter()))
     with qtbot.waitSignal(win.service.export_finished, timeout=120_000):
         win.exporter.save_dialog()  # File > Save image (Ctrl+S): effects are shown, so the colour save
         # it returned before the render finished: the export is in the render thread, its progress dialog up
         assert win.service.exporting and win.exporter.progress_dialog is not None and not out.exists()
         timer.start()
     timer.stop()
-    assert len(ticks) >= 3 and not d.questions  # the GUI thread's event loop ran while the export rendered
+    # the GUI thread's event loop ran while the export rendered: a 1 ms timer fired before the export's end
+    # (a count of ticks would depend on how long the small phantom's export takes)
+    assert finished and ticks and ticks[0] < finished[0] and not d.questions
     assert win.exporter.progress_dialog is None and "Saved" in win.statusBar().currentMessage()
     planes = np.load(out)
     side = json.loads((tmp_path / "classes.npy.json").read_text())
