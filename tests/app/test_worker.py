@@ -196,3 +196,25 @@ def test_shutdown_frees_the_renderer_and_its_view(qtbot, qapp, small_phantom) ->
         assert old() is None
     finally:
         gc.enable()
+
+
+def test_the_workers_hand_the_gil_to_the_gui_thread_within_2_ms(qtbot, service) -> None:
+    """With the workers started, a thread waiting for the GIL gets it after at most 2 ms (CPython's default is 5
+    ms: Pillow's GIF encoder in the render thread then kept the GUI thread waiting 35-56 ms; bench_gui's turntable
+    phase measures the stall), and the setting never lengthens a shorter interval chosen by the host."""
+    import sys
+
+    from app.jobs import GIL_SWITCH_INTERVAL_S, share_the_gil_often
+
+    assert GIL_SWITCH_INTERVAL_S <= 0.002
+    assert sys.getswitchinterval() <= GIL_SWITCH_INTERVAL_S + 1e-9
+    old = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.0005)
+        share_the_gil_often()
+        assert sys.getswitchinterval() == pytest.approx(0.0005)
+        sys.setswitchinterval(0.005)
+        share_the_gil_often()
+        assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_INTERVAL_S)
+    finally:
+        sys.setswitchinterval(old)
