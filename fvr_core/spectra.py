@@ -39,6 +39,7 @@ import math
 import os
 import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -478,19 +479,32 @@ class _Planner:
         return plan
 
 
-def _map_pages(arr: np.ndarray, cancel: Callable[[], bool], report: Callable[[float], None] | None = None) -> None:
-    """Map the pages of a fresh array before the builders write it (see ``_spectra_kernels.touch_pages``), in
-    chunks of 16 MiB: the kernel lock is held for each (20-40 ms here), so a render waits at most that long
-    (256 MiB chunks held it for 0.35-0.6 s: threshold changes during a rebuild took as long)."""
+def _map_pages(
+    arr: np.ndarray, cancel: Callable[[], bool], report: Callable[[float], None] | None = None, threads: int = 2
+) -> None:
+    """Map the pages of a fresh array before the builders write it (``_spectra_kernels.touch_pages``), in chunks
+    of 16 MiB (progress and cancel between them), each split over ``threads`` threads of its own.
+
+    The pages are mapped in parallel (fresh memory in this VM: 1.9-4.6 s for 4 GiB from two threads, 6.6-10.5 s
+    from one) but not by numba's parallel layer, so the kernel lock is not taken: a render never waits for it.
+    (A parallel kernel held the lock for up to 100 ms per chunk of fresh memory, and the frames rendered while
+    a rebuild allocated its spectra waited that long.)
+    """
     flat = arr.reshape(-1).view(np.uint8)
     chunk = 16 << 20
-    for a in range(0, flat.size, chunk):
-        if cancel():
-            raise Cancelled("cancelled")
-        with kernel_lock:
-            _sk.touch_pages(flat, a, min(flat.size, a + chunk), 4096)
-        if report is not None:
-            report(min(1.0, (a + chunk) / flat.size))
+    page = 4096
+    threads = max(1, int(threads))
+    with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="fvr-map-pages") as pool:
+        for a in range(0, flat.size, chunk):
+            if cancel():
+                raise Cancelled("cancelled")
+            b = min(flat.size, a + chunk)
+            pages = -(-(b - a) // page)
+            cuts = [a + page * (pages * t // threads) for t in range(threads)] + [b]
+            for f in [pool.submit(_sk.touch_pages, flat, lo, hi, page) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
+                f.result()
+            if report is not None:
+                report(min(1.0, b / flat.size))
 
 
 def _part(report: Callable[[float, str], None], start: float, width: float, message: str) -> Callable[[float], None]:
@@ -623,8 +637,8 @@ def build_spectra(
     planner = _Planner(threads or os.cpu_count() or 1)
     lines = _blocks(box, px)
     units = n_m + 0.6  # mapping the memory costs about a third of a spectrum, interleaving as much
-    _map_pages(cells, stop, lambda f: report(0.2 * f / units, "allocating memory"))
-    _map_pages(lines, stop, lambda f: report((0.2 + 0.1 * f) / units, "allocating memory"))
+    _map_pages(cells, stop, lambda f: report(0.2 * f / units, "allocating memory"), planner.threads)
+    _map_pages(lines, stop, lambda f: report((0.2 + 0.1 * f) / units, "allocating memory"), planner.threads)
     luts = np.ascontiguousarray(luts, dtype=np.complex64)
     inv_step = 1.0 / grid_step
     cx = nx // 2
