@@ -29,6 +29,7 @@ automatic resolution. ``--smoke`` runs short phases on the small head phantom (f
 from __future__ import annotations
 
 import argparse
+import atexit
 import gc
 import json
 import math
@@ -82,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.keep_cache:  # before fvr_core is imported: its default cache reads this once
         scratch_cache = tempfile.mkdtemp(prefix="fvr-bench-gui-cache-")
         os.environ["FVR_CACHE_DIR"] = scratch_cache
+        # gigabytes of spectra: removed however the run ends (an early return or an exception too)
+        atexit.register(shutil.rmtree, scratch_cache, True)
 
     from PySide6.QtCore import QCoreApplication, QEvent, QObject, QPoint, QPointF, QSettings, Qt, QTimer
     from PySide6.QtGui import QMouseEvent
@@ -438,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     settle()
     reset_instruments()
     out_dir = Path(tempfile.mkdtemp(prefix="fvr-bench-gui-"))
+    atexit.register(shutil.rmtree, out_dir, True)
     done: list[str] = []
     win.service.turntable_finished.connect(done.append)
     win.service.turntable_failed.connect(done.append)
@@ -549,8 +553,6 @@ def main(argv: list[str] | None = None) -> int:
         pass
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
-    if scratch_cache is not None:
-        shutil.rmtree(scratch_cache, ignore_errors=True)
     return 0
 
 

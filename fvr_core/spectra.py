@@ -696,8 +696,9 @@ def build_spectra(
         if storage == "int16":
             m_peak[m] = float(scales[:, m].max()) * 32767.0
     del lines
-    # one step per column, each spectrum normalised by its own peak; the cells interleaved
-    chunk = max(1, layout.n_columns // 32)
+    # one step per column, each spectrum normalised by its own peak; the cells interleaved, in 128 parts that
+    # each hold the kernel lock about 10 ms on the head (32 parts held it 40-44 ms: a render waited as long)
+    chunk = max(1, layout.n_columns // 128)
     done = (n_m + 0.3) / units
 
     def report_interleave(c1: int) -> None:
