@@ -28,7 +28,7 @@ TILE = 16
 def touch_pages(buf, start, stop, page):  # pragma: no cover - compiled
     """Write a zero into every ``page``-th byte of buf[start:stop] (uint8), mapping fresh pages without the
     GIL. Serial, so that it needs no kernel lock: ``spectra._map_pages`` runs it in several threads at once
-    (2.6 s for the head's 4.3 GB here, where the builders' own first writes cost 4.8 s)."""
+    (4 GiB of fresh memory here: 2.9-3.2 s from two threads, where the builders' own first writes were slower)."""
     for p in range((stop - start + page - 1) // page):
         buf[start + p * page] = 0
 

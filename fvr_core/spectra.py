@@ -483,17 +483,18 @@ def _map_pages(
     arr: np.ndarray, cancel: Callable[[], bool], report: Callable[[float], None] | None = None, threads: int = 2
 ) -> None:
     """Map the pages of a fresh array before the builders write it (``_spectra_kernels.touch_pages``), in chunks
-    of 16 MiB (progress and cancel between them), each split over ``threads`` threads of its own.
+    of 16 MiB (progress and cancel between them), each split over ``threads`` (at most 8) threads of its own.
 
-    The pages are mapped in parallel (fresh memory in this VM: 1.9-4.6 s for 4 GiB from two threads, 6.6-10.5 s
-    from one) but not by numba's parallel layer, so the kernel lock is not taken: a render never waits for it.
+    The pages are mapped in parallel (4 GiB of this VM's fresh memory: 2.9-3.2 s from two threads, 3.3-5.4 s
+    with numba's prange, 6.6-10.5 s from one thread) but not by numba's parallel layer, so the kernel lock is not
+    taken: a render never waits for it.
     (A parallel kernel held the lock for up to 100 ms per chunk of fresh memory, and the frames rendered while
     a rebuild allocated its spectra waited that long.)
     """
     flat = arr.reshape(-1).view(np.uint8)
     chunk = 16 << 20
     page = 4096
-    threads = max(1, int(threads))
+    threads = max(1, min(8, int(threads)))
     with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="fvr-map-pages") as pool:
         for a in range(0, flat.size, chunk):
             if cancel():
