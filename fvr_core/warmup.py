@@ -6,8 +6,9 @@ process loads it in milliseconds. Compiling holds the interpreter lock, so a fir
 exact-edge frame compiled in the viewer's render thread would freeze its window for as long. The installer
 (``.ci/install``) runs this once, so the viewer and the tests start with every kernel compiled.
 
-It renders a small CT-like phantom (:func:`fvr_core.phantom.head_phantom`, integer HU), a float copy of it
-and a copy with float32 spectra through every path: the build, new views and threshold changes with exact
+It renders a small CT-like phantom (:func:`fvr_core.phantom.head_phantom`, integer HU), a float copy of it,
+a copy with float32 spectra, and x-fastest (Fortran-ordered) int16 and uint8 copies, as NRRD and NIfTI files
+load, through every path: the build, new views and threshold changes with exact
 edges, ringing suppression, a refined frame, depth cueing, shading and colour classes.
 """
 
@@ -45,9 +46,20 @@ def warm_kernels(report: Callable[[str], None] | None = None) -> float:
     t0 = time.perf_counter()
     head = head_phantom(shape=(28, 28, 24), spacing=(6.0, 6.0, 7.0), noise=8.0)
     as_float = head.replace(data=head.data.astype(np.float32) + np.float32(0.25))
+    # numba compiles each kernel per dtype and memory layout: NRRD and NIfTI files load x-fastest (Fortran order;
+    # the head CT as int16, bonsai and engine as uint8), DICOM series and raw files in C order
+    x_fastest = head.replace(data=np.asfortranarray(head.data))
+    as_uint8 = head.replace(data=np.asfortranarray(np.clip(head.data // 16 + 64, 0, 255).astype(np.uint8)), units="")
     rot = view_from_angles(30.0, 20.0)
     tf = TransferFunction.threshold(300.0)
-    for name, vol, storage in (("integer", head, "int16"), ("float", as_float, "int16"), ("float32", head, "float32")):
+    volumes = (
+        ("integer", head, "int16"),
+        ("float", as_float, "int16"),
+        ("float32", head, "float32"),
+        ("x-fastest integer", x_fastest, "int16"),
+        ("x-fastest uint8", as_uint8, "int16"),
+    )
+    for name, vol, storage in volumes:
         say(f"{name} volume ({storage} spectra): building its spectra")
         r = FourierRenderer(vol, image_size=24, storage=storage)
         say(f"{name} volume: views and threshold changes")
