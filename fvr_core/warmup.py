@@ -8,8 +8,8 @@ exact-edge frame compiled in the viewer's render thread would freeze its window 
 
 It renders a small CT-like phantom (:func:`fvr_core.phantom.head_phantom`, integer HU), a float copy of it,
 a copy with float32 spectra, and x-fastest (Fortran-ordered) int16 and uint8 copies, as NRRD and NIfTI files
-load, through every path: the build, new views and threshold changes with exact
-edges, ringing suppression, a refined frame, depth cueing, shading and colour classes.
+load, through every path: the build, new views and threshold changes with exact edges, ringing suppression, a
+refined frame, depth cueing, shading and colour classes.
 """
 
 from __future__ import annotations

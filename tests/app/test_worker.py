@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
-from app.jobs import FailureKind
+from app.jobs import GIL_SWITCH_INTERVAL_S, FailureKind, share_the_gil_often
 from fvr_core import RenderRequest, TransferFunction, named_view
 
 pytestmark = pytest.mark.gui  # queued signals need a running Qt event loop (qtbot)
@@ -202,9 +204,6 @@ def test_the_workers_hand_the_gil_to_the_gui_thread_within_2_ms(qtbot, service) 
     """With the workers started, a thread waiting for the GIL gets it after at most 2 ms (CPython's default is 5
     ms: Pillow's GIF encoder in the render thread then kept the GUI thread waiting 35-56 ms; bench_gui's turntable
     phase measures the stall), and the setting never lengthens a shorter interval chosen by the host."""
-    import sys
-
-    from app.jobs import GIL_SWITCH_INTERVAL_S, share_the_gil_often
 
     assert GIL_SWITCH_INTERVAL_S <= 0.002
     assert sys.getswitchinterval() <= GIL_SWITCH_INTERVAL_S + 1e-9
